@@ -1,0 +1,1 @@
+"""Control core: numpy and Pinocchio only (no rclpy, no MuJoCo)."""

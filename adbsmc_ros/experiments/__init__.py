@@ -1,0 +1,1 @@
+"""Scenarios, offline runners, ROS graph bringup, reports and plots."""

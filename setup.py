@@ -1,0 +1,29 @@
+"""ament_python package adbsmc_ros: the controller side (adbsmc_ros) and the plant side (sim_bridge)."""
+from glob import glob
+
+from setuptools import find_packages, setup
+
+package_name = "adbsmc_ros"
+
+setup(
+    name=package_name,
+    version="0.1.0",
+    packages=find_packages(include=["adbsmc_ros", "adbsmc_ros.*", "sim_bridge", "sim_bridge.*"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
+        ("share/" + package_name, ["package.xml"]),
+        ("share/" + package_name + "/config", glob("config/*.yaml")),
+    ],
+    install_requires=["setuptools"],
+    zip_safe=False,
+    maintainer="adbsmc_ros developers",
+    maintainer_email="dev@adbsmc-ros.invalid",
+    description="ADBSMC controller, baselines, FCI-like MuJoCo Panda bridge, injector and reports for ROS 2 Jazzy",
+    license="BSD-3-Clause",
+    tests_require=["pytest"],
+    entry_points={
+        "console_scripts": [
+            "adbsmc = adbsmc_ros.cli:main",
+        ],
+    },
+)
