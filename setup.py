@@ -24,6 +24,10 @@ setup(
     entry_points={
         "console_scripts": [
             "adbsmc = adbsmc_ros.cli:main",
+            "mujoco_bridge = sim_bridge.bridge_node:main",
+            "adbsmc_controller = adbsmc_ros.nodes.controller_node:main",
+            "disturbance_injector = adbsmc_ros.nodes.injector_node:main",
+            "bag_recorder = adbsmc_ros.nodes.recorder_node:main",
         ],
     },
 )

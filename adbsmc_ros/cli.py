@@ -1,16 +1,46 @@
-"""The ``adbsmc`` command line."""
+"""The ``adbsmc`` command line: the paper's 2-DOF study, Panda runs over ROS 2, reports, benchmarks.
+
+Each subcommand lives in its own module exposing ``register(subparsers)``, which adds an argparse
+sub-parser whose ``func(args) -> int`` does the work.
+"""
 from __future__ import annotations
 
 import argparse
+import importlib
 import sys
+
+# Modules that register subcommands, in the order shown by --help.
+COMMAND_MODULES = (
+    "adbsmc_ros.experiments.paper",
+    "adbsmc_ros.experiments.bench",
+)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="adbsmc",
+        description="ADBSMC for the Franka Panda over ROS 2 Jazzy: paper study, runs, reports, benchmarks.",
+    )
+    sub = parser.add_subparsers(dest="cmd", required=True, metavar="COMMAND")
+    for mod_name in COMMAND_MODULES:
+        try:
+            mod = importlib.import_module(mod_name)
+        except ModuleNotFoundError as exc:
+            if exc.name != mod_name:
+                raise
+            continue  # a subcommand not built yet
+        mod.register(sub)
+    return parser
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="adbsmc", description=__doc__)
-    sub = parser.add_subparsers(dest="cmd", required=True)
-    sub.add_parser("paper", help="the paper's 2-DOF study (Table 2, Figs. 3-8)")
+    parser = build_parser()
     args = parser.parse_args(argv)
-    return 0
+    try:
+        return int(args.func(args) or 0)
+    except KeyboardInterrupt:
+        print("adbsmc: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":
