@@ -12,6 +12,7 @@ Convention everywhere: ``M(q) q̈ + C(q, q̇) q̇ + G(q) = τ + ξ`` (SI units: 
 from __future__ import annotations
 
 import glob
+import math
 import os
 import site
 import sys
@@ -118,6 +119,23 @@ class TwoLinkModel(RobotModel):
         m1, m2, l1, l2, g = self.m1, self.m2, self.l1, self.l2, self.g
         return np.array([(m1 * l2 + m2 * l1) * g * c1 + m2 * l2 * g * c12, m2 * l2 * g * c12])
 
+    def fd2(self, q1, q2, v1, v2, t1, t2, scale=1.0):
+        """Fast scalar forward dynamics of a plant whose M, C, G are ``scale`` × this model's:
+        returns (q̈1, q̈2) for torques (t1, t2). Same result as ``forward_dynamics`` (tested)."""
+        m1, m2, l1, l2, g = self.m1, self.m2, self.l1, self.l2, self.g
+        c2, s2 = math.cos(q2), math.sin(q2)
+        m11 = (m1 + m2) * l1 * l1 + m2 * l2 * l2 + 2.0 * l1 * l2 * m2 * c2
+        m12 = m2 * l2 * l2 + m2 * l1 * l2 * c2
+        m22 = m2 * l2 * l2 + self.J2
+        h = m2 * l1 * l2 * s2
+        c12 = math.cos(q1 + q2)
+        g2 = m2 * l2 * g * c12
+        g1 = (m1 * l2 + m2 * l1) * g * math.cos(q1) + g2
+        r1 = t1 / scale - (-h * v2 * v1 - h * (v1 + v2) * v2) - g1
+        r2 = t2 / scale - (h * v1 * v1) - g2
+        det = m11 * m22 - m12 * m12
+        return (m22 * r1 - m12 * r2) / det, (m11 * r2 - m12 * r1) / det
+
     def mass_matrix_dot(self, q, dq):
         """Ṁ(q, q̇) (analytic), for the Property 3 test."""
         s2 = np.sin(q[1])
@@ -142,6 +160,9 @@ class ScaledModel(RobotModel):
 
     def gravity(self, q):
         return self.factor * self.base.gravity(q)
+
+    def fd2(self, q1, q2, v1, v2, t1, t2, scale=1.0):
+        return self.base.fd2(q1, q2, v1, v2, t1, t2, scale * self.factor)
 
 
 def _erd_roots() -> list[str]:

@@ -1,0 +1,132 @@
+"""Disturbance torques ξ(t, q, q̇) [N·m] on the joints, all deterministic functions of their seed.
+
+* :class:`PaperW` — the paper's state-dependent w(q) (Sec. 5.1):
+  w1 = 2g cos q1 + 2g cos(q1+q2), w2 = 2g cos(q1+q2).
+* :class:`RandomTorque` — seeded band-limited Gaussian torque: white noise through a first-order
+  low-pass (cut-off ``bandwidth`` Hz), sampled every ``sample_dt`` and held; its standard deviation
+  is ``std`` per joint. Sample k depends only on (seed, k), so any query order gives the same values.
+* :class:`Step` — ``magnitude`` from ``t_on`` (until ``t_off``, if given).
+* :class:`Pulse` — a half-sine pulse of peak ``magnitude`` lasting ``duration`` from ``t_on``.
+* :class:`Sum` — the sum of several.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+__all__ = ["Disturbance", "PaperW", "RandomTorque", "Step", "Pulse", "Sum", "Zero"]
+
+
+class Disturbance:
+    n: int
+
+    def __call__(self, t: float, q=None, dq=None) -> np.ndarray:  # pragma: no cover - interface
+        raise NotImplementedError
+
+
+class Zero(Disturbance):
+    def __init__(self, n: int):
+        self.n = n
+
+    def __call__(self, t, q=None, dq=None):
+        return np.zeros(self.n)
+
+
+class PaperW(Disturbance):
+    """w(q) of the paper's Case One; ``scale`` multiplies it (1 = as printed)."""
+
+    n = 2
+
+    def __init__(self, g: float = 9.8, scale: float = 1.0):
+        self.g, self.scale = float(g), float(scale)
+
+    def __call__(self, t, q=None, dq=None):
+        c1, c12 = math.cos(q[0]), math.cos(q[0] + q[1])
+        k = 2.0 * self.g * self.scale
+        return np.array([k * c1 + k * c12, k * c12])
+
+
+class RandomTorque(Disturbance):
+    """Band-limited Gaussian torque, std ``std`` [N·m] per joint, cut-off ``bandwidth`` [Hz]."""
+
+    def __init__(self, std, bandwidth: float = 5.0, seed: int = 0, sample_dt: float = 0.001, t0: float = 0.0):
+        std = np.atleast_1d(np.asarray(std, dtype=float))
+        if np.any(std < 0) or not np.all(np.isfinite(std)):
+            raise ValueError(f"RandomTorque std must be finite and >= 0, got {std}")
+        if not (bandwidth > 0 and sample_dt > 0):
+            raise ValueError("RandomTorque bandwidth and sample_dt must be > 0")
+        self.n = std.size
+        self.std = std
+        self.bandwidth, self.seed, self.sample_dt, self.t0 = float(bandwidth), int(seed), float(sample_dt), float(t0)
+        self._a = math.exp(-2.0 * math.pi * self.bandwidth * self.sample_dt)
+        # stationary std of x+ = a x + sqrt(1 - a^2) w is that of w: scale w by std
+        self._b = math.sqrt(1.0 - self._a**2)
+        self._rng = np.random.default_rng(self.seed)
+        self._values = np.zeros((0, self.n))
+        self._x = self._rng.standard_normal(self.n)  # start in the stationary distribution
+
+    def _extend(self, k: int):
+        need = k + 1 - len(self._values)
+        if need <= 0:
+            return
+        need = max(need, 4096)
+        w = self._rng.standard_normal((need, self.n))
+        out = np.empty((need, self.n))
+        x = self._x
+        for i in range(need):
+            out[i] = x
+            x = self._a * x + self._b * w[i]
+        self._x = x
+        self._values = np.vstack([self._values, out])
+
+    def __call__(self, t, q=None, dq=None):
+        if t < self.t0:
+            return np.zeros(self.n)
+        k = int(math.floor((t - self.t0) / self.sample_dt + 1e-9))
+        self._extend(k)
+        return self.std * self._values[k]
+
+
+class Step(Disturbance):
+    """``magnitude`` [N·m] (vector) for t_on ≤ t < t_off."""
+
+    def __init__(self, magnitude, t_on: float, t_off: float | None = None):
+        self.magnitude = np.asarray(magnitude, dtype=float)
+        self.n = self.magnitude.size
+        self.t_on = float(t_on)
+        self.t_off = math.inf if t_off is None else float(t_off)
+
+    def __call__(self, t, q=None, dq=None):
+        return self.magnitude.copy() if self.t_on <= t < self.t_off else np.zeros(self.n)
+
+
+class Pulse(Disturbance):
+    """Half-sine pulse: magnitude · sin(π (t − t_on)/duration) for t_on ≤ t < t_on + duration."""
+
+    def __init__(self, magnitude, t_on: float, duration: float):
+        if not duration > 0:
+            raise ValueError("Pulse duration must be > 0")
+        self.magnitude = np.asarray(magnitude, dtype=float)
+        self.n = self.magnitude.size
+        self.t_on, self.duration = float(t_on), float(duration)
+
+    def __call__(self, t, q=None, dq=None):
+        x = (t - self.t_on) / self.duration
+        if 0.0 <= x < 1.0:
+            return self.magnitude * math.sin(math.pi * x)
+        return np.zeros(self.n)
+
+
+class Sum(Disturbance):
+    def __init__(self, parts):
+        self.parts = list(parts)
+        if not self.parts:
+            raise ValueError("Sum needs at least one disturbance")
+        self.n = self.parts[0].n
+
+    def __call__(self, t, q=None, dq=None):
+        out = np.zeros(self.n)
+        for p in self.parts:
+            out = out + p(t, q, dq)
+        return out

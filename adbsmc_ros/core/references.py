@@ -1,0 +1,79 @@
+"""Reference trajectories: q_d(t), q̇_d(t), q̈_d(t) analytic, in radians and seconds.
+
+* :class:`PaperSinusoid` — the paper's 2-DOF reference (Sec. 5.1):
+  q1d = cos(πt/12 + π/2), q2d = sin(πt/12 + π/2).
+* :class:`JointSinusoid` — smooth joint-space reference for the Panda: q_d = q0 + A ⊙ sin(ω t + φ)
+  · r(t), with a C² ramp r(t) (quintic smoothstep over ``ramp`` seconds) so that q_d, q̇_d and q̈_d
+  start at q0, 0, 0: the arm starts on the reference at rest and the first torque can be zero.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .controllers import Reference
+from .params import PER_JOINT, Param, Schema
+
+__all__ = ["PaperSinusoid", "JointSinusoid", "JOINT_SINUSOID_SCHEMA", "smoothstep5"]
+
+
+class PaperSinusoid:
+    """q_d = [cos(w t + π/2), sin(w t + π/2)], w = π/12 rad/s (paper Sec. 5.1)."""
+
+    n = 2
+
+    def __init__(self, omega: float = np.pi / 12.0):
+        self.omega = float(omega)
+
+    def __call__(self, t: float) -> Reference:
+        w = self.omega
+        ph = w * t + np.pi / 2.0
+        c, s = np.cos(ph), np.sin(ph)
+        return Reference(np.array([c, s]), np.array([-w * s, w * c]), np.array([-w * w * c, -w * w * s]))
+
+
+def smoothstep5(x):
+    """Quintic smoothstep on [0, 1] and its first two derivatives (w.r.t. x)."""
+    x = np.clip(x, 0.0, 1.0)
+    r = x**3 * (10 - 15 * x + 6 * x**2)
+    dr = 30 * x**2 * (1 - x) ** 2
+    ddr = 60 * x * (1 - x) * (1 - 2 * x)
+    return r, dr, ddr
+
+
+JOINT_SINUSOID_SCHEMA = Schema(
+    "reference",
+    (
+        Param("q0", float, [0.0, -0.785398, 0.0, -2.356194, 0.0, 1.570796, 0.785398], "rad", "centre pose (the Panda home pose)", size=PER_JOINT),
+        Param("amplitude", float, [0.2, 0.2, 0.0, 0.0, 0.0, 0.0, 0.0], "rad", "sinusoid amplitude per joint", lo=0.0, hi=1.0, size=PER_JOINT),
+        Param("period", float, 4.0, "s", "sinusoid period", lo=0.1, hi=1000.0),
+        Param("phase", float, [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], "rad", "phase per joint", size=PER_JOINT),
+        Param("ramp", float, 1.0, "s", "C² ramp-in time of the amplitude (0 = none)", lo=0.0, hi=100.0),
+    ),
+)
+
+
+class JointSinusoid:
+    """q_d = q0 + r(t) A ⊙ (sin(ω t + φ) − sin φ), with a quintic ramp r over ``ramp`` seconds."""
+
+    def __init__(self, params=None, n: int = 7):
+        p = JOINT_SINUSOID_SCHEMA.resolve(dict(params or {}), n_joints=n, prefix="reference.")
+        self.params = p
+        self.n = n
+        self.q0, self.A, self.phi, self.ramp = p.q0, p.amplitude, p.phase, p.ramp
+        self.omega = 2.0 * np.pi / p.period
+
+    def __call__(self, t: float) -> Reference:
+        w = self.omega
+        arg = w * t + self.phi
+        y = self.A * (np.sin(arg) - np.sin(self.phi))
+        dy = self.A * w * np.cos(arg)
+        ddy = -self.A * w * w * np.sin(arg)
+        if self.ramp > 0.0:
+            r, dr, ddr = smoothstep5(t / self.ramp)
+            dr, ddr = dr / self.ramp, ddr / self.ramp**2
+        else:
+            r, dr, ddr = 1.0, 0.0, 0.0
+        q_d = self.q0 + r * y
+        dq_d = dr * y + r * dy
+        ddq_d = ddr * y + 2.0 * dr * dy + r * ddy
+        return Reference(q_d, dq_d, ddq_d)

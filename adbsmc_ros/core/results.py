@@ -1,0 +1,67 @@
+"""One typed object for a run's time series: what metrics, plots, bags and reports share.
+
+Arrays are (samples, joints) unless stated; units SI (s, rad, rad/s, N·m).
+``internals`` holds controller internals by name (e.g. ``s`` (N, n), ``h_hat`` (N,), ``K_hat`` (N, 3),
+``xi_hat`` (N, n)); ``xi`` is the true disturbance torque on the joints when it is known (sim).
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .metrics import run_metrics
+
+__all__ = ["RunResult", "save_metrics", "load_metrics"]
+
+
+@dataclass
+class RunResult:
+    controller: str
+    scenario: str
+    joint_names: tuple[str, ...]
+    t: np.ndarray
+    q: np.ndarray
+    dq: np.ndarray
+    q_d: np.ndarray
+    dq_d: np.ndarray
+    tau: np.ndarray
+    xi: np.ndarray | None = None
+    internals: dict[str, np.ndarray] = field(default_factory=dict)
+    info: dict = field(default_factory=dict)
+
+    @property
+    def e(self) -> np.ndarray:
+        return self.q - self.q_d
+
+    def metrics(self, settle_from: float, joints=None) -> dict:
+        return run_metrics(self.t, self.q, self.q_d, self.joint_names, self.controller, self.scenario, settle_from, joints)
+
+    def save_npz(self, path: str) -> None:
+        arrays = {k: getattr(self, k) for k in ("t", "q", "dq", "q_d", "dq_d", "tau")}
+        if self.xi is not None:
+            arrays["xi"] = self.xi
+        for k, v in self.internals.items():
+            arrays["internal__" + k] = v
+        meta = {"controller": self.controller, "scenario": self.scenario, "joint_names": list(self.joint_names), "info": self.info}
+        np.savez_compressed(path, __meta__=np.array(json.dumps(meta)), **arrays)
+
+    @classmethod
+    def load_npz(cls, path: str) -> "RunResult":
+        with np.load(path, allow_pickle=False) as z:
+            meta = json.loads(str(z["__meta__"]))
+            internals = {k[len("internal__"):]: z[k] for k in z.files if k.startswith("internal__")}
+            return cls(meta["controller"], meta["scenario"], tuple(meta["joint_names"]), z["t"], z["q"], z["dq"],
+                       z["q_d"], z["dq_d"], z["tau"], z["xi"] if "xi" in z.files else None, internals, meta.get("info", {}))
+
+
+def save_metrics(path: str, runs: list[dict]) -> None:
+    with open(path, "w", encoding="utf-8") as fh:
+        json.dump(runs, fh, indent=2)
+        fh.write("\n")
+
+
+def load_metrics(path: str) -> list[dict]:
+    with open(path, encoding="utf-8") as fh:
+        return json.load(fh)

@@ -1,0 +1,387 @@
+"""Start a ROS 2 graph as separate processes on a private domain, watch it, stop it cleanly.
+
+The project's graph runs (bridge + controller + injector + recorder, the graph tests, ``adbsmc
+bench``) all go through :class:`Graph`::
+
+    with Graph(log_dir="out/run1") as g:
+        g.start_node("bridge", "sim_bridge.bridge_node", params={"timing": "lockstep", "duration": 2.0})
+        g.start_node("ctrl", "sim_bridge.test_controller")
+        g.wait_for_output("bridge", "ready", timeout=20)
+        g.wait("bridge", timeout=60)          # raises NodeFailed if any node crashed meanwhile
+
+Isolation: every graph gets its own ``ROS_DOMAIN_ID`` (random in 100–230 unless given) and
+localhost-only discovery. ROS 2 Jazzy honours ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` (Iron
+and later); ``ROS_LOCALHOST_ONLY=1`` is deprecated there but still honoured, and it *overrides*
+the discovery range with a warning on every node start, so it is only set when
+``legacy_localhost_only=True`` (for Humble).
+
+Processes: each node is its own process group (``setsid``) with ``PR_SET_PDEATHSIG`` = SIGTERM
+(Linux), so a parent killed outright takes its nodes with it. stdout and stderr of each node go
+to ``<log_dir>/<name>.log``. Stopping sends SIGINT (rclpy's clean shutdown), then SIGTERM, then
+SIGKILL to the whole group. Leaving the ``with`` block — normally, on an exception, or on Ctrl-C
+(KeyboardInterrupt) — stops every node still running. A node that exits non-zero on its own is a
+failure: :meth:`Graph.poll_failures` lists them and :meth:`Graph.wait` / :meth:`Graph.check`
+raise :class:`NodeFailed` with the tail of its log.
+"""
+from __future__ import annotations
+
+import ctypes
+import os
+import random
+import re
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass, field
+from typing import Any, Iterable, Mapping, Sequence
+
+__all__ = ["Graph", "NodeProcess", "NodeFailed", "GraphError", "ros_param_args", "free_domain_id"]
+
+#: Default domain ids are drawn from this range (Fast DDS port arithmetic allows ids up to 232).
+DOMAIN_RANGE = (100, 230)
+
+_PR_SET_PDEATHSIG = 1
+
+
+class GraphError(RuntimeError):
+    """A graph operation failed (timeout, unknown node, bad argument)."""
+
+
+class NodeFailed(GraphError):
+    """A node exited unexpectedly (non-zero, or any exit while waiting for readiness)."""
+
+    def __init__(self, name: str, returncode: int | None, log_path: str, tail: str, why: str = ""):
+        self.name = name
+        self.returncode = returncode
+        self.log_path = log_path
+        self.tail = tail
+        head = f"node '{name}' {why or 'failed'} (exit code {returncode}); log {log_path}"
+        super().__init__(f"{head}\n--- last lines of its log ---\n{tail}")
+
+
+def free_domain_id(rng: random.Random | None = None) -> int:
+    """A ROS_DOMAIN_ID in :data:`DOMAIN_RANGE`, random per call (seeded by pid and time)."""
+    rng = rng or random.Random(os.getpid() * 1_000_003 + time.monotonic_ns())
+    return rng.randint(*DOMAIN_RANGE)
+
+
+def _format_param(value: Any) -> str:
+    """A value in the ``-p name:=value`` YAML syntax rcl parses."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, (int, float)):
+        return repr(value)
+    if isinstance(value, str):
+        # quote strings that YAML would read as another type (numbers, bools, empty)
+        if value == "" or re.fullmatch(r"[-+.\d eE]+|true|false|True|False|null|~", value):
+            return "'" + value + "'"
+        return value
+    if hasattr(value, "tolist"):
+        value = value.tolist()
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(_format_param(v) for v in value) + "]"
+    raise GraphError(f"cannot pass parameter value {value!r} on the command line")
+
+
+def ros_param_args(params: Mapping[str, Any] | None = None, params_file: str | None = None,
+                   remap: Mapping[str, str] | None = None) -> list[str]:
+    """``--ros-args -p k:=v ... [--params-file F] [-r a:=b]`` (empty list when nothing is given)."""
+    out: list[str] = []
+    for k, v in (params or {}).items():
+        out += ["-p", f"{k}:={_format_param(v)}"]
+    if params_file:
+        out += ["--params-file", os.fspath(params_file)]
+    for a, b in (remap or {}).items():
+        out += ["-r", f"{a}:={b}"]
+    return ["--ros-args"] + out if out else []
+
+
+def _child_setup() -> None:  # pragma: no cover - runs in the child between fork and exec
+    os.setsid()
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(_PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
+    except Exception:
+        pass
+
+
+@dataclass
+class NodeProcess:
+    """One started node: its Popen, log file and what the graph knows about it."""
+
+    name: str
+    argv: list[str]
+    popen: subprocess.Popen
+    log_path: str
+    started: float
+    stopping: bool = False  # set when the graph stops it: its exit code is not a failure
+    expect_exit: bool = True  # False: any exit (even 0) before stop() is a failure
+    _log_fh: Any = field(default=None, repr=False)
+
+    @property
+    def pid(self) -> int:
+        return self.popen.pid
+
+    @property
+    def returncode(self) -> int | None:
+        return self.popen.poll()
+
+    def running(self) -> bool:
+        return self.popen.poll() is None
+
+    def output(self) -> str:
+        try:
+            with open(self.log_path, encoding="utf-8", errors="replace") as fh:
+                return fh.read()
+        except FileNotFoundError:
+            return ""
+
+    def tail(self, lines: int = 40) -> str:
+        return "\n".join(self.output().splitlines()[-lines:])
+
+
+class Graph:
+    """A set of node processes on one private ROS domain; a context manager.
+
+    Parameters
+    ----------
+    domain_id:
+        ``ROS_DOMAIN_ID`` for every node; ``None`` draws one with :func:`free_domain_id`.
+    log_dir:
+        Folder for ``<name>.log``; ``None`` makes a temporary folder (kept after the run).
+    env:
+        Extra environment for every node (on top of ``os.environ`` and the isolation variables).
+    python:
+        Interpreter for :meth:`start_node` (default: the running one, i.e. the venv's).
+    legacy_localhost_only:
+        Also set ``ROS_LOCALHOST_ONLY=1`` (needed on Humble; deprecated and noisy on Jazzy).
+    stop_timeout:
+        Seconds to wait after SIGINT and again after SIGTERM before escalating.
+    """
+
+    def __init__(self, domain_id: int | None = None, log_dir: str | os.PathLike | None = None,
+                 env: Mapping[str, str] | None = None, python: str | None = None,
+                 legacy_localhost_only: bool = False, stop_timeout: float = 5.0):
+        if domain_id is not None and not (0 <= int(domain_id) <= 232):
+            raise GraphError(f"domain_id must be in [0, 232], got {domain_id}")
+        self.domain_id = free_domain_id() if domain_id is None else int(domain_id)
+        self.log_dir = os.fspath(log_dir) if log_dir is not None else tempfile.mkdtemp(prefix="adbsmc_graph_")
+        os.makedirs(self.log_dir, exist_ok=True)
+        self.python = python or sys.executable
+        self.stop_timeout = float(stop_timeout)
+        self.nodes: dict[str, NodeProcess] = {}
+        base = dict(os.environ)
+        base.pop("ROS_LOCALHOST_ONLY", None)
+        base.update({
+            "ROS_DOMAIN_ID": str(self.domain_id),
+            "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
+            "ROS_STATIC_PEERS": "",
+            "PYTHONUNBUFFERED": "1",
+            "RCUTILS_COLORIZED_OUTPUT": "0",
+        })
+        if legacy_localhost_only:
+            base["ROS_LOCALHOST_ONLY"] = "1"
+        base.update(env or {})
+        self.env = base
+
+    # -- context manager -------------------------------------------------------------------
+    def __enter__(self) -> "Graph":
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        self.stop_all()
+
+    def __del__(self):  # last resort: never leave processes behind
+        try:
+            for node in self.nodes.values():
+                if node.running():
+                    os.killpg(node.pid, signal.SIGKILL)
+        except Exception:
+            pass
+
+    # -- starting --------------------------------------------------------------------------
+    def start(self, name: str, argv: Sequence[str], env: Mapping[str, str] | None = None,
+              cwd: str | None = None, expect_exit: bool = True) -> NodeProcess:
+        """Start ``argv`` as node ``name``; output to ``<log_dir>/<name>.log``.
+
+        ``expect_exit=False`` marks a node that should run until stopped: exiting on its own,
+        even with code 0, counts as a failure.
+        """
+        if not re.fullmatch(r"[A-Za-z0-9_.-]+", name):
+            raise GraphError(f"node name {name!r} must be a plain file name")
+        if name in self.nodes and self.nodes[name].running():
+            raise GraphError(f"node '{name}' is already running")
+        self.check()
+        log_path = os.path.join(self.log_dir, f"{name}.log")
+        fh = open(log_path, "w", encoding="utf-8")
+        fh.write(f"# {' '.join(argv)}\n# ROS_DOMAIN_ID={self.domain_id}\n")
+        fh.flush()
+        full_env = dict(self.env)
+        full_env.update(env or {})
+        try:
+            popen = subprocess.Popen(
+                list(argv), stdin=subprocess.DEVNULL, stdout=fh, stderr=subprocess.STDOUT,
+                env=full_env, cwd=cwd, preexec_fn=_child_setup, close_fds=True,
+            )
+        except Exception:
+            fh.close()
+            raise
+        node = NodeProcess(name, list(argv), popen, log_path, time.monotonic(), expect_exit=expect_exit,
+                           _log_fh=fh)
+        self.nodes[name] = node
+        return node
+
+    def start_node(self, name: str, module: str, params: Mapping[str, Any] | None = None,
+                   params_file: str | None = None, remap: Mapping[str, str] | None = None,
+                   args: Iterable[str] = (), **kwargs) -> NodeProcess:
+        """Start ``python -m module [args] --ros-args -p k:=v ...`` as node ``name``."""
+        argv = [self.python, "-m", module, *args, *ros_param_args(params, params_file, remap)]
+        return self.start(name, argv, **kwargs)
+
+    # -- watching --------------------------------------------------------------------------
+    def _get(self, name: str) -> NodeProcess:
+        try:
+            return self.nodes[name]
+        except KeyError:
+            raise GraphError(f"no node '{name}' in this graph (have: {', '.join(self.nodes)})") from None
+
+    def _is_failure(self, node: NodeProcess) -> bool:
+        rc = node.popen.poll()
+        if rc is None or node.stopping:
+            return False
+        return rc != 0 or not node.expect_exit
+
+    def poll_failures(self) -> list[NodeFailed]:
+        """Nodes that exited on their own with a failure (not stopped by the graph)."""
+        return [NodeFailed(n.name, n.returncode, n.log_path, n.tail(),
+                           "exited" if n.returncode == 0 else "crashed")
+                for n in self.nodes.values() if self._is_failure(n)]
+
+    def check(self) -> None:
+        """Raise :class:`NodeFailed` for the first failed node (the others keep running)."""
+        failures = self.poll_failures()
+        if failures:
+            raise failures[0]
+
+    def wait(self, name: str, timeout: float, poll: float = 0.02) -> int:
+        """Wait until node ``name`` exits; return its exit code.
+
+        Raises :class:`NodeFailed` if it (or any other node) fails meanwhile, :class:`GraphError`
+        on timeout.
+        """
+        node = self._get(name)
+        deadline = time.monotonic() + timeout
+        while True:
+            for other in self.nodes.values():
+                if other is not node and self._is_failure(other):
+                    raise NodeFailed(other.name, other.returncode, other.log_path, other.tail(),
+                                     f"failed while waiting for '{name}'")
+            rc = node.popen.poll()
+            if rc is not None:
+                if rc != 0 and not node.stopping:
+                    raise NodeFailed(name, rc, node.log_path, node.tail())
+                return rc
+            if time.monotonic() > deadline:
+                raise GraphError(f"node '{name}' still running after {timeout:.1f} s; log {node.log_path}\n"
+                                 f"--- last lines ---\n{node.tail()}")
+            time.sleep(poll)
+
+    def wait_for_output(self, name: str, pattern: str, timeout: float, poll: float = 0.02) -> re.Match:
+        """Wait until the log of ``name`` matches the regular expression ``pattern`` (readiness).
+
+        Raises :class:`NodeFailed` if that node exits first or another node fails,
+        :class:`GraphError` on timeout.
+        """
+        node = self._get(name)
+        rx = re.compile(pattern)
+        deadline = time.monotonic() + timeout
+        while True:
+            m = rx.search(node.output())
+            if m:
+                return m
+            for other in self.nodes.values():
+                if self._is_failure(other) or (other is node and not node.running()):
+                    raise NodeFailed(other.name, other.returncode, other.log_path, other.tail(),
+                                     f"exited before '{name}' printed /{pattern}/")
+            if time.monotonic() > deadline:
+                raise GraphError(f"node '{name}' did not print /{pattern}/ within {timeout:.1f} s; "
+                                 f"log {node.log_path}\n--- last lines ---\n{node.tail()}")
+            time.sleep(poll)
+
+    # -- stopping --------------------------------------------------------------------------
+    def signal(self, name: str, sig: int) -> None:
+        """Send ``sig`` to the node's process group (e.g. SIGKILL to simulate a crash).
+
+        The node is not marked as stopped: a non-zero exit after this still counts as a failure
+        unless :meth:`forget_failure` is called (tests that kill a node on purpose do so).
+        """
+        node = self._get(name)
+        if node.running():
+            try:
+                os.killpg(node.pid, sig)
+            except ProcessLookupError:
+                pass
+
+    def forget_failure(self, name: str) -> None:
+        """Do not count the exit of ``name`` as a failure (it was killed on purpose)."""
+        self._get(name).stopping = True
+
+    def stop(self, name: str, timeout: float | None = None) -> int:
+        """SIGINT, then SIGTERM, then SIGKILL to the node's process group; return its exit code."""
+        node = self._get(name)
+        node.stopping = True
+        timeout = self.stop_timeout if timeout is None else timeout
+        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
+            if node.popen.poll() is not None:
+                break
+            try:
+                os.killpg(node.pid, sig)
+            except ProcessLookupError:
+                break
+            try:
+                node.popen.wait(timeout if sig != signal.SIGKILL else 10.0)
+            except subprocess.TimeoutExpired:
+                continue
+        rc = node.popen.wait()
+        # reap anything left in the group (children of the node)
+        try:
+            os.killpg(node.pid, signal.SIGKILL)
+        except (ProcessLookupError, PermissionError):
+            pass
+        if node._log_fh is not None:
+            node._log_fh.close()
+            node._log_fh = None
+        return rc
+
+    def stop_all(self, timeout: float | None = None) -> dict[str, int]:
+        """Stop every node (SIGINT to all first, so they shut down in parallel)."""
+        for node in self.nodes.values():
+            if node.running():
+                node.stopping = True
+                try:
+                    os.killpg(node.pid, signal.SIGINT)
+                except ProcessLookupError:
+                    pass
+        codes = {}
+        for name in list(self.nodes):
+            try:
+                codes[name] = self.stop(name, timeout)
+            except KeyboardInterrupt:  # a second Ctrl-C: kill at once
+                for node in self.nodes.values():
+                    if node.running():
+                        try:
+                            os.killpg(node.pid, signal.SIGKILL)
+                        except ProcessLookupError:
+                            pass
+                raise
+        return codes
+
+    def summary(self) -> str:
+        """One line per node: name, pid, state, log."""
+        rows = []
+        for n in self.nodes.values():
+            state = "running" if n.running() else f"exit {n.returncode}"
+            rows.append(f"{n.name:<20} pid {n.pid:<7} {state:<10} {n.log_path}")
+        return "\n".join(rows)

@@ -1,0 +1,138 @@
+"""``adbsmc paper``: the paper's 2-DOF study (Sec. 5): SMC, T2F-SFOSMC, AISMC and ADBSMC on
+Cases One and Two, Table 2 beside the paper's numbers, figures in the manner of Figs. 3–8."""
+from __future__ import annotations
+
+import os
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+
+from adbsmc_ros.core.controllers import LABELS
+from adbsmc_ros.core.params import ParameterError
+from adbsmc_ros.core.results import save_metrics
+
+from . import plots
+from .two_dof import CASES, load_paper_config, run_case
+
+__all__ = ["register", "run_paper", "PAPER_TABLE2", "format_table2"]
+
+# The paper's Table 2 (pooled over the two joints, as printed; "MAE" there is ambiguous).
+PAPER_TABLE2 = {
+    "smc": {"case_one": (0.0357, 0.0299), "case_two": (0.1774, 0.0759)},
+    "t2f_sfosmc": {"case_one": (0.0344, 0.0320), "case_two": (0.0473, 0.0380)},
+    "aismc": {"case_one": (0.0165, 0.0146), "case_two": (0.0192, 0.0160)},
+    "adbsmc": {"case_one": (0.0084, 0.0033), "case_two": (0.0121, 0.0080)},
+}
+CASE_TITLES = {"case_one": "Case One (w(q) + random)", "case_two": "Case Two (+ 15 N·m at 1.3 s)"}
+
+
+def _job(args):
+    controller, case, config, overrides, duration = args
+    exp, gains = load_paper_config(config, overrides)
+    t0 = time.perf_counter()
+    result = run_case(controller, case, exp, gains, duration)
+    return result, time.perf_counter() - t0
+
+
+def run_paper(cases=CASES, duration=None, config=None, out="out/paper", workers=None, overrides=None,
+              log=print, plots_on=True):
+    """Run the study; write table.md, metrics.json and figures into ``out``; return (metrics, table)."""
+    exp, _ = load_paper_config(config, overrides)  # validate before starting anything
+    T = exp.duration if duration is None else float(duration)
+    if not T > exp.settle_from:
+        raise ParameterError(f"--duration {T} s must be longer than settle_from = {exp.settle_from} s")
+    os.makedirs(out, exist_ok=True)
+    jobs = [(c, case, config, overrides, T) for case in cases for c in exp.controllers]
+    workers = workers or min(len(jobs), max(1, os.cpu_count() or 1))
+    log(f"adbsmc paper: {len(jobs)} runs ({', '.join(exp.controllers)} × {', '.join(cases)}), "
+        f"{T:g} s each at {1.0 / exp.control_dt:g} Hz, {workers} worker(s)")
+    t_start = time.perf_counter()
+    results = {}
+    if workers == 1:
+        it = map(_job, jobs)
+    else:
+        pool = ProcessPoolExecutor(max_workers=workers)
+        it = pool.map(_job, jobs)
+    try:
+        for i, (job, (res, wall)) in enumerate(zip(jobs, it), 1):
+            results[(job[0], job[1])] = res
+            m = res.metrics(exp.settle_from)
+            log(f"  [{i}/{len(jobs)}] {job[1]:8s} {LABELS[job[0]]:28s} done in {wall:4.1f} s: "
+                f"RMSE {m['whole']['rmse_pooled']:.4f} rad (settled {m['settled']['rmse_pooled']:.5f})")
+    finally:
+        if workers != 1:
+            pool.shutdown()
+    metrics = [results[(c, case)].metrics(exp.settle_from) for case in cases for c in exp.controllers]
+    save_metrics(os.path.join(out, "metrics.json"), metrics)
+    table = format_table2(metrics, exp.controllers, cases, exp.settle_from, T)
+    with open(os.path.join(out, "table.md"), "w", encoding="utf-8") as fh:
+        fh.write(table)
+    if plots_on:
+        figs = _figures(results, exp, cases, out)
+        log(f"  figures: {', '.join(os.path.basename(f) for f in figs)}")
+    log(f"adbsmc paper: {len(jobs)} runs in {time.perf_counter() - t_start:.1f} s wall; wrote {out}/table.md, metrics.json")
+    return metrics, table
+
+
+def _figures(results, exp, cases, out):
+    figs = []
+    for case in cases:
+        runs = [results[(c, case)] for c in exp.controllers]
+        tag = CASE_TITLES[case]
+        figs.append(plots.plot_tracking(runs, os.path.join(out, f"{case}_tracking.png"), f"{tag}: tracking and error (cf. Figs. 3/6)"))
+        figs.append(plots.plot_tracking(runs, os.path.join(out, f"{case}_tracking_zoom.png"),
+                                        f"{tag}: error, zoomed", zoom_error=0.02))
+        figs.append(plots.plot_torques(runs, os.path.join(out, f"{case}_torques.png"), f"{tag}: control inputs (cf. Figs. 4/7)",
+                                       clip=[max(150.0, 1.2 * abs(runs[-1].tau[:, j]).max()) for j in range(2)]))
+        if ("adbsmc", case) in results:
+            r = results[("adbsmc", case)]
+            figs.append(plots.plot_h_hat(r, os.path.join(out, f"{case}_h_hat.png"), f"{tag}: ADBSMC ĥ(t) (cf. Figs. 5/8)"))
+            figs.append(plots.plot_observer(r, os.path.join(out, f"{case}_observer.png"), f"{tag}: observer ξ̂ vs the disturbance"))
+    return figs
+
+
+def format_table2(metrics, controllers, cases, settle_from, duration) -> str:
+    """Table 2's layout: per case RMSE and 'MAE', the paper's beside ours (pooled over both joints)."""
+    by = {(m["controller"], m["scenario"]): m for m in metrics}
+    lines = [
+        f"# Table 2 reproduction (2-DOF, {duration:g} s, pooled over joints 1–2, rad)",
+        "",
+        f"Ours: whole run, and settled = t ≥ {settle_from:g} s. The paper's \"MAE\" is ambiguous; we give mean |e| and max |e|.",
+        "",
+    ]
+    for case in cases:
+        lines += [f"## {CASE_TITLES[case]}", "",
+                  "| controller | RMSE paper | RMSE ours | RMSE ours settled | MAE paper | mean abs ours | max abs ours | max abs ours settled |",
+                  "|---|---:|---:|---:|---:|---:|---:|---:|"]
+        for ctrl in controllers:
+            m = by[(ctrl, case)]
+            p = PAPER_TABLE2.get(ctrl, {}).get(case)
+            prmse, pmae = (f"{p[0]:.4f}", f"{p[1]:.4f}") if p else ("–", "–")
+            lines.append(f"| {LABELS[ctrl]} | {prmse} | {m['whole']['rmse_pooled']:.4f} | {m['settled']['rmse_pooled']:.5f} | {pmae} | "
+                         f"{m['whole']['mean_abs_pooled']:.4f} | {m['whole']['max_abs_pooled']:.4f} | {m['settled']['max_abs_pooled']:.5f} |")
+        lines.append("")
+    lines.append("")
+    return "\n".join(lines)
+
+
+def _cmd(args) -> int:
+    cases = CASES if args.case == "both" else ("case_" + args.case,)
+    try:
+        _, table = run_paper(cases, args.duration, args.config, args.out, workers=args.workers)
+    except ParameterError as exc:
+        print(f"adbsmc paper: {exc}", file=sys.stderr)
+        return 2
+    print()
+    print(table)
+    return 0
+
+
+def register(sub) -> None:
+    p = sub.add_parser("paper", help="the paper's 2-DOF study: Table 2 and Figs. 3-8",
+                       description="Run SMC, T2F-SFOSMC, AISMC and ADBSMC on the paper's 2-DOF Cases One and Two.")
+    p.add_argument("--case", choices=("one", "two", "both"), default="both")
+    p.add_argument("--duration", type=float, default=None, help="seconds per run (default: the config's, 20 s)")
+    p.add_argument("--config", default=None, help="ROS 2 parameter file (default config/paper_2dof.yaml)")
+    p.add_argument("--out", default="out/paper", help="output folder (default out/paper)")
+    p.add_argument("--workers", type=int, default=None, help="parallel processes (default: one per core)")
+    p.set_defaults(func=_cmd)

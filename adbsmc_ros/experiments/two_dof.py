@@ -1,0 +1,127 @@
+"""The paper's 2-DOF study, offline: scenario config, closed loop, one RunResult per (controller, case).
+
+Closed loop at ``control_dt`` with a zero-order hold: at t_k the controller reads (q_k, q̇_k) and the
+reference, its torque is held while the plant integrates (RK4, ``n_substeps``) with the disturbance
+ξ(t, q, q̇) evaluated at every stage. Recorded per sample: q, q̇, q_d, q̇_d, τ, ξ(t_k, q_k, q̇_k) and the
+controller internals.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from adbsmc_ros.core.controllers import CONTROLLERS, make_controller
+from adbsmc_ros.core.disturbances import PaperW, RandomTorque, Step, Sum
+from adbsmc_ros.core.models import ScaledModel, TwoLinkModel
+from adbsmc_ros.core.params import (
+    PER_JOINT,
+    Param,
+    ParameterError,
+    Schema,
+    config_path,
+    load_param_file,
+    require_keys_known,
+    split_prefix,
+)
+from adbsmc_ros.core.references import PaperSinusoid
+from adbsmc_ros.core.results import RunResult
+from sim_bridge.two_dof import TwoDofPlant
+
+__all__ = ["PAPER_SCHEMA", "CASES", "load_paper_config", "run_case"]
+
+CASES = ("case_one", "case_two")
+PAPER_CONTROLLERS = ("smc", "t2f_sfosmc", "aismc", "adbsmc")  # the order of Table 2
+
+PAPER_SCHEMA = Schema(
+    "paper_2dof",
+    (
+        Param("control_dt", float, 0.001, "s", "control period", lo=1e-5, hi=0.1),
+        Param("n_substeps", int, 4, "", "RK4 sub-steps per control period", lo=1, hi=1000),
+        Param("duration", float, 20.0, "s", "run length", lo=0.0, hi=3600.0, lo_open=True),
+        Param("settle_from", float, 5.0, "s", "start of the settled-metrics window", lo=0.0),
+        Param("q0", float, [1.0, 0.1], "rad", "initial joint positions", size=PER_JOINT),
+        Param("dq0", float, [0.0, 0.1], "rad/s", "initial joint velocities", size=PER_JOINT),
+        Param("plant_scale", float, 1.2, "", "true M, C, G = plant_scale x nominal model", lo=0.1, hi=10.0),
+        Param("w_scale", float, 1.0, "", "scale of the paper's w(q)", lo=0.0, hi=100.0),
+        Param("random_std", float, [0.5, 0.5], "N·m", "std of the random torque", lo=0.0, hi=1000.0, size=PER_JOINT),
+        Param("random_bandwidth", float, 5.0, "Hz", "cut-off of the random torque", lo=0.0, hi=500.0, lo_open=True),
+        Param("random_seed", int, 7, "", "seed of the random torque", lo=0, hi=2**31 - 1),
+        Param("case_two_step", float, [15.0, 15.0], "N·m", "Case Two's added torque", lo=-1000.0, hi=1000.0, size=PER_JOINT),
+        Param("case_two_t_on", float, 1.3, "s", "when Case Two's torque is added", lo=0.0),
+    ),
+)
+
+
+def load_paper_config(path: str | None = None, overrides: dict | None = None):
+    """(experiment Params, {controller: flat gains}) from a ROS 2 parameter file (default config/paper_2dof.yaml)."""
+    flat = load_param_file(config_path(path or "paper_2dof"))
+    flat.update(overrides or {})
+    require_keys_known(flat, CONTROLLERS, PAPER_SCHEMA.names + ("controllers",), f"{path or 'paper_2dof.yaml'}")
+    ctrl = flat.pop("controllers", list(PAPER_CONTROLLERS))
+    if not isinstance(ctrl, (list, tuple)) or not ctrl:
+        raise ParameterError("parameter 'controllers' must be a non-empty list of controller names")
+    for c in ctrl:
+        if c not in CONTROLLERS:
+            raise ParameterError(f"parameter 'controllers' has unknown controller {c!r}; allowed: {', '.join(CONTROLLERS)}")
+    exp = PAPER_SCHEMA.resolve({k: v for k, v in flat.items() if "." not in k}, n_joints=2, strict=True)
+    exp = exp.replace(controllers=tuple(ctrl))
+    gains = {name: split_prefix(flat, name) for name in CONTROLLERS}
+    # validate every controller's gains now, so a bad value stops before any run
+    nominal = TwoLinkModel()
+    for name in exp.controllers:
+        make_controller(name, nominal, gains[name])
+    return exp, gains
+
+
+def disturbance_for(case: str, exp, g: float):
+    """(w, held): the state-dependent w(q) (acts continuously) and the time-only part (random torque,
+    plus Case Two's step), sampled at each control instant and held over the period."""
+    if case not in CASES:
+        raise ParameterError(f"unknown scenario {case!r}; allowed: {', '.join(CASES)}")
+    parts = [RandomTorque(exp.random_std, exp.random_bandwidth, exp.random_seed, exp.control_dt)]
+    if case == "case_two":
+        parts.append(Step(exp.case_two_step, exp.case_two_t_on))
+    return PaperW(g=g, scale=exp.w_scale), Sum(parts)
+
+
+def run_case(controller: str, case: str, exp, gains: dict, duration: float | None = None,
+             reaching_sign: float = 1.0, progress=None) -> RunResult:
+    """Run one controller on one case; returns the RunResult (``progress(fraction)`` is called ~20×)."""
+    nominal = TwoLinkModel()
+    plant_model = ScaledModel(nominal, exp.plant_scale) if exp.plant_scale != 1.0 else nominal
+    kwargs = {"reaching_sign": reaching_sign} if controller == "adbsmc" else {}
+    ctrl = make_controller(controller, nominal, gains.get(controller, {}), **kwargs)
+    plant = TwoDofPlant(plant_model, exp.control_dt, exp.n_substeps)
+    w, held = disturbance_for(case, exp, nominal.g)
+    w_state = lambda q, dq: w(0.0, q, dq)  # noqa: E731  (w depends on q only)
+    ref = PaperSinusoid()
+    T = exp.duration if duration is None else float(duration)
+    N = int(round(T / exp.control_dt))
+    n = 2
+    q0, dq0 = np.array(exp.q0), np.array(exp.dq0)
+    plant.reset(q0, dq0)
+    ctrl.reset(0.0, q0, dq0)
+    rec = {k: np.empty((N, n)) for k in ("q", "dq", "q_d", "dq_d", "tau", "xi")}
+    t_arr = np.arange(N) * exp.control_dt
+    internals: dict[str, list] = {}
+    every = max(1, N // 20)
+    for k in range(N):
+        t = t_arr[k]
+        q, dq = plant.q, plant.dq
+        r = ref(t)
+        tau, diag = ctrl.step(t, q, dq, r)
+        rec["q"][k], rec["dq"][k], rec["q_d"][k], rec["dq_d"][k], rec["tau"][k] = q, dq, r.q_d, r.dq_d, tau
+        xi_held = held(t)
+        rec["xi"][k] = w(t, q, dq) + xi_held
+        for name, v in diag.items():
+            internals.setdefault(name, []).append(v)
+        plant.step(tau + xi_held, w_state)
+        if progress is not None and (k + 1) % every == 0:
+            progress((k + 1) / N)
+    internals = {k: np.asarray(v) for k, v in internals.items()}
+    # What the observer estimates with the nominal model: M̂q̈ + Ĉq̇ + Ĝ = (τ + ξ)/s, i.e. τ + ξ_L
+    # with the lumped disturbance ξ_L = (ξ − (s − 1) τ) / s.
+    sc = exp.plant_scale
+    internals["xi_lumped"] = (rec["xi"] - (sc - 1.0) * rec["tau"]) / sc
+    return RunResult(controller, case, nominal.joint_names, t_arr, rec["q"], rec["dq"], rec["q_d"], rec["dq_d"],
+                     rec["tau"], rec["xi"], internals,
+                     {"plant_scale": exp.plant_scale, "control_dt": exp.control_dt})

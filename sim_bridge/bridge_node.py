@@ -1,0 +1,855 @@
+"""``mujoco_bridge``: the MuJoCo Panda behind FCI semantics as a ROS 2 node (lockstep or realtime).
+
+The node only converts messages and calls two plain objects: :class:`sim_bridge.panda_plant.PandaPlant`
+(MuJoCo, one 1 ms control period per ``step``) and :class:`sim_bridge.fci.FciLoop` (FCI rules:
+idle until the first command, misses and the 20-miss abort, success rate, limits, reflexes, error
+recovery). Per control step k (``t_k = k · control_dt``, sim time)::
+
+    publish /joint_states(k), truth(k), then /clock(t_k)       state first, clock second
+    wait for the command answering state k                     lockstep: until it comes (or timeout)
+                                                               realtime: until the cycle deadline
+    rec = fci.cycle(command or None, q, dq, tau_ext_hat)       tau_d without gravity
+    plant.step(rec.tau_d + G(q), disturbances)                 or the braked step when stopped
+
+Topics (defaults; every name is a parameter):
+
+* publishes ``/joint_states`` (sensor_msgs/JointState, every step: position [rad], velocity
+  [rad/s], effort = measured link-side torque τ_J [N·m]), ``/clock`` (rosgraph_msgs/Clock, after
+  the state of the same step), ``/diagnostics`` (diagnostic_msgs/DiagnosticArray every
+  ``diagnostics_period``), ``/mujoco_bridge/external_torque_truth`` (sensor_msgs/JointState, effort =
+  joint-space external torque actually applied to the plant [N·m], incl. Jᵀ·wrench; position and
+  velocity repeat q, dq so that no array is empty).
+* subscribes ``/effort_controller/commands`` (std_msgs/Float64MultiArray, 7 torques [N·m] WITHOUT
+  gravity — the bridge adds the plant's gravity as FCI does; wrong sizes are ignored and counted
+  like a ros2_control forward controller), ``/mujoco_bridge/disturbance_torque``
+  (std_msgs/Float64MultiArray, 7 joint torques [N·m] added to the plant, held until replaced; an
+  empty array clears it), ``/mujoco_bridge/disturbance_wrench`` (geometry_msgs/WrenchStamped, force
+  [N] and torque [N·m] in the world frame, applied at the body named in ``header.frame_id`` —
+  empty: ``wrench_default_body``; unknown body: warning, ignored; held until replaced).
+* service ``~/error_recovery`` (std_srvs/Trigger): clears the errors (FCI automatic error recovery);
+  the robot then waits, idle, for a new first command.
+
+Command matching. Float64MultiArray has no stamp, so a command says which state it answers with its
+layout: ``layout.dim[0].label == "step"`` and ``layout.data_offset == k`` (the state's
+``round(stamp / control_dt)`` modulo 2³²). ros2_control's forward command controller ignores the
+layout, so such commands work on hardware unchanged. A *tagged* command for another step is stale:
+dropped and counted. An *untagged* command (any other layout) answers the latest published state:
+the first one received after publishing state k is taken for k. Lockstep determinism needs tagging,
+or a controller that answers every distinct state exactly once (the bridge republishes state 0 while
+discovery settles, see below).
+
+Timing modes (``timing``):
+
+* ``lockstep``: before step 0 the bridge waits until a command publisher is matched, then publishes
+  state 0 every ``state_republish_period`` [s wall] until the first command answering it arrives
+  (a subscription matched late by DDS discovery would otherwise miss it). Then: publish state k,
+  spin until the command for k arrives, step. A command not received within ``command_timeout``
+  [s wall] counts as a miss (FCI reuses the last torque). Deterministic as long as no timeout hits.
+* ``realtime``: a 1 kHz wall-clock loop; the command for state k must arrive before the start of
+  cycle k+1 (the deadline), else it is a miss (the last torque is reused; 20 in a row raise
+  ``communication_constraints_violation``). Timing counters: cycle overruns (state published more
+  than one period late), late commands (tagged for an earlier step), resynchronisations (fell more
+  than ``realtime_resync_cycles`` behind: the schedule restarts from now) and the jitter of the state
+  publication against its nominal time.
+
+In both modes the robot is Idle (braked, no misses) until the first command; states keep flowing
+while it is stopped or in error. ``duration`` > 0 [s sim] publishes states 0 … N−1 (N =
+duration / control_dt), consumes N commands, steps N times, writes the summary and exits 0.
+
+Summary (``summary_path``, JSON, written on exit also after Ctrl-C): counters, FCI state, the error
+events with their step, the step of the last command used, round-trip latency statistics and the
+final state; see :meth:`MujocoBridge.summary`.
+"""
+from __future__ import annotations
+
+import argparse
+import array
+import json
+import math
+import os
+import re
+import sys
+import time
+from typing import Any, Mapping
+
+import numpy as np
+
+from adbsmc_ros.core.params import Param, ParameterError, Params, Schema
+
+__all__ = ["BRIDGE_SCHEMA", "bridge_schema", "MujocoBridge", "main", "STEP_LABEL"]
+
+NODE_NAME = "mujoco_bridge"
+STEP_LABEL = "step"  # layout.dim[0].label of a command tagged with the step it answers
+_U32 = 0xFFFFFFFF
+DEFAULT_JOINTS = tuple(f"panda_joint{i}" for i in range(1, 8))
+_ROS_RESERVED = ("use_sim_time", "start_type_description_service")
+_NAME_RX = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
+_TOPIC_RX = re.compile(r"~?/?[A-Za-z_][A-Za-z0-9_/]*")
+
+BRIDGE_SCHEMA = Schema(
+    "mujoco_bridge",
+    (
+        Param("timing", str, "lockstep", description="lockstep (deterministic) or realtime (1 kHz wall clock)",
+              choices=("lockstep", "realtime")),
+        Param("joint_names", str, list(DEFAULT_JOINTS), size=7,
+              description="names published in JointState, in plant joint order (e.g. fer_joint1..7)"),
+        Param("duration", float, 0.0, "s", "sim time to run, then exit 0 (0: run until stopped)", lo=0.0),
+        Param("command_timeout", float, 0.5, "s", "lockstep: wall time to wait for the command of a step "
+              "before it counts as a miss", lo=0.0, lo_open=True, hi=60.0),
+        Param("start_timeout", float, 0.0, "s", "lockstep: wall time to wait for a controller before step 0; "
+              "exceeded → exit 1 (0: wait forever)", lo=0.0),
+        Param("state_republish_period", float, 0.05, "s", "lockstep: republish state 0 this often (wall) until "
+              "the first command arrives", lo=0.001, hi=10.0),
+        Param("realtime_resync_cycles", int, 20, "", "realtime: when this many cycles behind, restart the "
+              "schedule from now (counted)", lo=2, hi=100000),
+        Param("diagnostics_period", float, 0.1, "s", "period of /diagnostics (sim time = wall time in realtime)",
+              lo=0.001, hi=60.0),
+        Param("truth_decimation", int, 1, "", "publish the external-torque truth every this many steps", lo=1),
+        Param("state_topic", str, "/joint_states", description="sensor_msgs/JointState output"),
+        Param("command_topic", str, "/effort_controller/commands",
+              description="std_msgs/Float64MultiArray input, torques without gravity"),
+        Param("clock_topic", str, "/clock", description="rosgraph_msgs/Clock output"),
+        Param("diagnostics_topic", str, "/diagnostics", description="diagnostic_msgs/DiagnosticArray output"),
+        Param("truth_topic", str, "~/external_torque_truth",
+              description="sensor_msgs/JointState output, effort = applied external joint torque"),
+        Param("disturbance_torque_topic", str, "~/disturbance_torque",
+              description="std_msgs/Float64MultiArray input, 7 joint torques, held"),
+        Param("disturbance_wrench_topic", str, "~/disturbance_wrench",
+              description="geometry_msgs/WrenchStamped input (world frame, at body header.frame_id), held"),
+        Param("wrench_default_body", str, "panda_hand", description="body for a wrench with empty frame_id"),
+        Param("summary_path", str, "", description="write the run summary as JSON here on exit ('' = none)"),
+        Param("latency_capacity", int, 200000, "", "round-trip latencies kept for the summary (ring)", lo=1,
+              hi=10_000_000),
+    ),
+)
+
+
+def bridge_schema() -> Schema:
+    """The bridge's own parameters plus the plant's and the FCI layer's, as one flat schema."""
+    parts = [BRIDGE_SCHEMA]
+    try:
+        from sim_bridge.panda_plant import PLANT_SCHEMA
+        parts.append(PLANT_SCHEMA)
+    except ImportError:  # pragma: no cover - during development only
+        pass
+    try:
+        from sim_bridge.fci import FCI_SCHEMA
+        parts.append(FCI_SCHEMA)
+    except ImportError:  # pragma: no cover
+        pass
+    params: dict[str, Param] = {}
+    for schema in parts:
+        for p in schema.params:
+            if p.name in params and params[p.name] != p:
+                raise RuntimeError(f"parameter '{p.name}' declared differently by two schemas ({schema.name})")
+            params[p.name] = p
+    return Schema("mujoco_bridge", tuple(params.values()))
+
+
+def _schema_names(name: str) -> tuple[str, ...]:
+    mod = {"plant": "sim_bridge.panda_plant", "fci": "sim_bridge.fci"}[name]
+    attr = {"plant": "PLANT_SCHEMA", "fci": "FCI_SCHEMA"}[name]
+    try:
+        module = __import__(mod, fromlist=[attr])
+        return getattr(module, attr).names
+    except ImportError:  # pragma: no cover
+        return ()
+
+
+def validate_bridge_params(p: Params) -> None:
+    """Cross-field checks the per-parameter ranges cannot express."""
+    names = list(p.joint_names)
+    for n in names:
+        if not _NAME_RX.fullmatch(n):
+            raise ParameterError(f"parameter 'joint_names' has an invalid joint name {n!r} "
+                                 "(letters, digits, underscore; not starting with a digit)")
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise ParameterError(f"parameter 'joint_names' repeats {dup}; 7 distinct names are needed")
+    for key in ("state_topic", "command_topic", "clock_topic", "diagnostics_topic", "truth_topic",
+                "disturbance_torque_topic", "disturbance_wrench_topic"):
+        if not _TOPIC_RX.fullmatch(p[key]) or "//" in p[key] or p[key].endswith("/"):
+            raise ParameterError(f"parameter '{key}' = {p[key]!r} is not a valid ROS topic name")
+
+
+def _descriptor(p: Param):
+    from rcl_interfaces.msg import ParameterDescriptor
+
+    text = f"{p.description} [{p.range_text()}]" if p.description else p.range_text()
+    return ParameterDescriptor(name=p.name, description=text, dynamic_typing=True)
+
+
+def _ros_default(value: Any) -> Any:
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, tuple):
+        return list(value)
+    return value
+
+
+def _stamp(msg_stamp, t_ns: int) -> None:
+    msg_stamp.sec = t_ns // 1_000_000_000
+    msg_stamp.nanosec = t_ns % 1_000_000_000
+
+
+def _field(rec: Any, *names: str, default: Any = None) -> Any:
+    """Read a field of the FCI record under the first name it has (adapter for the FCI API)."""
+    for n in names:
+        if isinstance(rec, Mapping) and n in rec:
+            return rec[n]
+        if hasattr(rec, n):
+            return getattr(rec, n)
+    return default
+
+
+def _mode_name(mode: Any) -> str:
+    return getattr(mode, "name", str(mode))
+
+
+class _Stop(Exception):
+    """Internal: leave the main loop (duration reached or shutdown requested)."""
+
+
+class MujocoBridge:
+    """The bridge: owns the rclpy node, the plant and the FCI loop; :meth:`run` is the main loop."""
+
+    def __init__(self, context=None):
+        import rclpy
+        from rclpy.node import Node
+
+        self._rclpy = rclpy
+        self.node = Node(NODE_NAME, context=context, start_parameter_services=True)
+        self.schema = bridge_schema()
+        self.params = self._read_params()
+        validate_bridge_params(self.params)
+        p = self.params
+
+        from sim_bridge.fci import FciLoop
+        from sim_bridge.panda_plant import PandaPlant
+
+        plant_values = {k: p[k] for k in _schema_names("plant")}
+        fci_values = {k: p[k] for k in _schema_names("fci")}
+        from sim_bridge.fci import FCI_SCHEMA
+        from sim_bridge.panda_plant import PLANT_SCHEMA
+
+        self.plant = PandaPlant(PLANT_SCHEMA.resolve(plant_values, n_joints=7))
+        self.fci = FciLoop(FCI_SCHEMA.resolve(fci_values, n_joints=7))
+        self.n = int(self.plant.n)
+        if self.n != 7:
+            raise ParameterError(f"the plant has {self.n} joints; the bridge publishes 7 joint_names")
+        self.control_dt = float(self.plant.control_dt)
+        self.dt_ns = int(round(self.control_dt * 1e9))
+        self.n_steps = int(round(p.duration / self.control_dt)) if p.duration > 0 else 0
+        self.diag_every = max(1, int(round(p.diagnostics_period / self.control_dt)))
+        self.timing = p.timing
+        self._bodies = self._body_names()
+        if p.wrench_default_body not in self._bodies and self._bodies:
+            raise ParameterError(f"parameter 'wrench_default_body' = {p.wrench_default_body!r} is not a body "
+                                 f"of the model; bodies: {', '.join(sorted(self._bodies))}")
+        self._init_state()
+        self._make_ros_interfaces()
+
+    # -- parameters ------------------------------------------------------------------------
+    def _read_params(self) -> Params:
+        node = self.node
+        values = {}
+        for prm in self.schema.params:
+            node.declare_parameter(prm.name, _ros_default(prm.default), _descriptor(prm))
+            values[prm.name] = node.get_parameter(prm.name).value
+        overrides = set(getattr(node, "_parameter_overrides", {}))
+        unknown = sorted(n for n in overrides
+                         if n not in self.schema.names and n not in _ROS_RESERVED and not n.startswith("qos_overrides."))
+        if unknown:
+            raise ParameterError(f"unknown parameter(s) {', '.join(map(repr, unknown))} for {NODE_NAME}; "
+                                 f"see '{NODE_NAME} --help'")
+        for k, v in list(values.items()):
+            if v is None:
+                raise ParameterError(f"parameter '{k}' has no value")
+            if isinstance(v, (list, tuple)) or type(v).__name__ == "array":
+                values[k] = list(v)
+        return self.schema.resolve(values, n_joints=7)
+
+    def _body_names(self) -> set[str]:
+        fn = getattr(self.plant, "body_names", None)
+        if callable(fn):
+            return set(fn())
+        if fn is not None:
+            return set(fn)
+        model = getattr(self.plant, "model", None)
+        if model is not None and hasattr(model, "nbody"):
+            import mujoco
+
+            return {mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, i) for i in range(model.nbody)} - {None}
+        return set()
+
+    # -- state -----------------------------------------------------------------------------
+    def _init_state(self) -> None:
+        p = self.params
+        self.k = 0  # index of the latest published state
+        self.states_published = 0  # distinct states
+        self.state_republishes = 0
+        self.commands_received = 0
+        self.commands_used = 0
+        self.commands_stale = 0  # tagged for another step (lockstep) / earlier step (realtime: late)
+        self.commands_wrong_size = 0
+        self.commands_untagged = 0
+        self.misses_timeout = 0
+        self.first_command_step = None
+        self.t_first_command = None
+        self.last_command_step = None
+        self.error_events: list[dict] = []
+        self._last_errors: tuple[str, ...] = ()
+        self.diverged = None
+        # command mailbox: filled by the subscription callback, emptied by the loop
+        self._cmd = np.zeros(self.n)
+        self._cmd_ready = False
+        self._cmd_tag = None
+        self._cmd_t = 0
+        # latency ring [ns]
+        self._lat = np.zeros(p.latency_capacity, dtype=np.int64)
+        self._lat_n = 0
+        self._t_pub = 0  # perf_counter_ns of the latest state publication
+        self._t_pub_prev = 0
+        # realtime timing
+        self.rt_overruns = 0
+        self.rt_resyncs = 0
+        self.rt_late_commands = 0
+        self.rt_max_jitter_ns = 0
+        self.rt_jitter_over_100us = 0
+        self.rt_jitter_over_500us = 0
+        # disturbances
+        self._dist_tau = None
+        self._wrench = None
+        self._warned_bodies: set[str] = set()
+        self._warned_sizes = 0
+        self._rec = None
+        self.wall_start = None
+        self.wall_end = None
+
+    # -- ROS interfaces --------------------------------------------------------------------
+    def _make_ros_interfaces(self) -> None:
+        from diagnostic_msgs.msg import DiagnosticArray
+        from geometry_msgs.msg import WrenchStamped
+        from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+        from rosgraph_msgs.msg import Clock
+        from sensor_msgs.msg import JointState
+        from std_msgs.msg import Float64MultiArray
+        from std_srvs.srv import Trigger
+
+        p = self.params
+        node = self.node
+        reliable1 = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
+        reliable10 = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
+        self.pub_state = node.create_publisher(JointState, p.state_topic, reliable10)
+        self.pub_truth = node.create_publisher(JointState, p.truth_topic, reliable10)
+        self.pub_clock = node.create_publisher(Clock, p.clock_topic, reliable10)
+        self.pub_diag = node.create_publisher(DiagnosticArray, p.diagnostics_topic, reliable10)
+        # reliable depth 1: matches reliable and best-effort publishers; never queues stale torques
+        self.sub_cmd = node.create_subscription(Float64MultiArray, p.command_topic, self._on_command, reliable1)
+        self.sub_dtau = node.create_subscription(Float64MultiArray, p.disturbance_torque_topic,
+                                                 self._on_disturbance_torque, reliable10)
+        self.sub_wrench = node.create_subscription(WrenchStamped, p.disturbance_wrench_topic,
+                                                   self._on_disturbance_wrench, reliable10)
+        self.srv_recovery = node.create_service(Trigger, "~/error_recovery", self._on_error_recovery)
+
+        names = list(p.joint_names)
+        # messages reused every step; numpy views write into their arrays in place
+        self.msg_state = JointState()
+        self.msg_state.name = names
+        self.msg_truth = JointState()
+        self.msg_truth.name = names
+        for msg in (self.msg_state, self.msg_truth):
+            msg.position = array.array("d", [0.0] * self.n)
+            msg.velocity = array.array("d", [0.0] * self.n)
+            msg.effort = array.array("d", [0.0] * self.n)
+        self.v_q = np.frombuffer(self.msg_state.position, dtype=float)
+        self.v_dq = np.frombuffer(self.msg_state.velocity, dtype=float)
+        self.v_tau = np.frombuffer(self.msg_state.effort, dtype=float)
+        self.v_tq = np.frombuffer(self.msg_truth.position, dtype=float)
+        self.v_tdq = np.frombuffer(self.msg_truth.velocity, dtype=float)
+        self.v_text = np.frombuffer(self.msg_truth.effort, dtype=float)
+        self.msg_clock = Clock()
+        self._DiagnosticArray = DiagnosticArray
+
+    def _on_command(self, msg) -> None:
+        t = time.perf_counter_ns()
+        self.commands_received += 1
+        data = msg.data
+        if len(data) != self.n:
+            self.commands_wrong_size += 1
+            if self._warned_sizes < 3:
+                self._warned_sizes += 1
+                self.node.get_logger().warning(
+                    f"command with {len(data)} values ignored (need {self.n}); counted as wrong_size")
+            return
+        dims = msg.layout.dim
+        tag = msg.layout.data_offset if (len(dims) > 0 and dims[0].label == STEP_LABEL) else None
+        k = self.k & _U32
+        if tag is not None:
+            if tag != k:
+                # latency of a late answer to the previous state still says something about the loop
+                if tag == ((self.k - 1) & _U32) and self._t_pub_prev:
+                    self._record_latency(t - self._t_pub_prev)
+                    if self.timing == "realtime":
+                        self.rt_late_commands += 1
+                self.commands_stale += 1
+                return
+        else:
+            self.commands_untagged += 1
+            if self._cmd_ready:  # a second untagged command for the same state: the newest wins
+                pass
+        self._cmd[:] = np.frombuffer(data, dtype=float) if isinstance(data, array.array) else data
+        if not self._cmd_ready:
+            self._record_latency(t - self._t_pub)
+        self._cmd_ready = True
+        self._cmd_tag = tag
+        self._cmd_t = t
+
+    def _record_latency(self, dt_ns: int) -> None:
+        if self.states_published <= 1 and self.timing == "lockstep":
+            return  # state 0 may have been republished: its latency means nothing
+        cap = self._lat.shape[0]
+        self._lat[self._lat_n % cap] = dt_ns
+        self._lat_n += 1
+
+    def _on_disturbance_torque(self, msg) -> None:
+        data = np.asarray(msg.data, dtype=float)
+        if data.size == 0:
+            self._dist_tau = None
+            return
+        if data.size != self.n or not np.all(np.isfinite(data)):
+            self.node.get_logger().warning(
+                f"disturbance torque ignored: need {self.n} finite values, got {data.tolist()}")
+            return
+        self._dist_tau = data.copy()
+
+    def _on_disturbance_wrench(self, msg) -> None:
+        body = msg.header.frame_id or self.params.wrench_default_body
+        if self._bodies and body not in self._bodies:
+            if body not in self._warned_bodies:
+                self._warned_bodies.add(body)
+                self.node.get_logger().warning(
+                    f"disturbance wrench on unknown body {body!r} ignored; bodies: {', '.join(sorted(self._bodies))}")
+            return
+        f, m = msg.wrench.force, msg.wrench.torque
+        w = np.array([f.x, f.y, f.z, m.x, m.y, m.z], dtype=float)
+        if not np.all(np.isfinite(w)):
+            self.node.get_logger().warning("disturbance wrench with non-finite values ignored")
+            return
+        self._wrench = None if not np.any(w) else (body, w[:3].copy(), w[3:].copy())
+
+    def _on_error_recovery(self, request, response):
+        before = tuple(self._errors())
+        try:
+            self.fci.recover()
+        except Exception as exc:  # the FCI layer refuses (e.g. still violating a limit)
+            response.success = False
+            response.message = f"error recovery failed: {exc}"
+            return response
+        response.success = True
+        response.message = ("recovered from " + ", ".join(before)) if before else "no error to recover from"
+        self.node.get_logger().info(response.message)
+        return response
+
+    # -- one step ----------------------------------------------------------------------------
+    def _errors(self) -> tuple[str, ...]:
+        rec = self._rec
+        if rec is None:
+            errs = _field(self.fci, "current_errors", "errors", default=())
+        else:
+            errs = _field(rec, "current_errors", "errors", default=())
+        if callable(errs):
+            errs = errs()
+        return tuple(str(getattr(e, "name", e)) for e in errs)
+
+    def _publish_state(self, republish: bool = False) -> None:
+        plant = self.plant
+        t_ns = self.k * self.dt_ns
+        self.v_q[:] = plant.q
+        self.v_dq[:] = plant.dq
+        self.v_tau[:] = plant.tau_J()
+        _stamp(self.msg_state.header.stamp, t_ns)
+        if not republish:
+            self._t_pub_prev = self._t_pub
+        self._t_pub = time.perf_counter_ns()
+        self.pub_state.publish(self.msg_state)
+        if self.k % self.params.truth_decimation == 0:
+            self.v_tq[:] = self.v_q
+            self.v_tdq[:] = self.v_dq
+            self.v_text[:] = plant.external_torque_truth()
+            _stamp(self.msg_truth.header.stamp, t_ns)
+            self.pub_truth.publish(self.msg_truth)
+        _stamp(self.msg_clock.clock, t_ns)
+        self.pub_clock.publish(self.msg_clock)
+        if republish:
+            self.state_republishes += 1
+        else:
+            self.states_published += 1
+            if self.k % self.diag_every == 0:
+                self._publish_diagnostics(t_ns)
+
+    def _take_command(self):
+        """The command answering state k, or None; empties the mailbox."""
+        if not self._cmd_ready:
+            return None
+        self._cmd_ready = False
+        self.commands_used += 1
+        if self.first_command_step is None:
+            self.first_command_step = self.k
+            self.t_first_command = time.perf_counter()
+        self.last_command_step = self.k
+        return self._cmd
+
+    def _step(self, command) -> None:
+        """FCI cycle with the command answering state k (or None), plant step, k += 1."""
+        plant = self.plant
+        rec = self.fci.cycle(command, plant.q, plant.dq, plant.tau_ext_hat())
+        self._rec = rec
+        errs = self._errors()
+        if errs != self._last_errors:
+            new = [e for e in errs if e not in self._last_errors]
+            for e in new:
+                self.error_events.append({"error": e, "step": self.k, "t": self.k * self.control_dt,
+                                          "last_command_step": self.last_command_step})
+                self.node.get_logger().error(f"FCI error at step {self.k}: {e}; robot stopped")
+            self._last_errors = errs
+        stopped = bool(_field(rec, "stopped", default=False))
+        tau_ext = self._dist_tau
+        wrench = self._wrench
+        if stopped:
+            self._braked_step(tau_ext, wrench)
+        else:
+            tau_d = np.asarray(_field(rec, "tau_d"), dtype=float)
+            plant.step(tau_d + plant.gravity(), tau_ext=tau_ext, wrench=wrench)
+        self.k += 1
+
+    def _braked_step(self, tau_ext, wrench) -> None:
+        plant = self.plant
+        plant.step_braked(tau_ext=tau_ext, wrench=wrench)
+
+    def _publish_diagnostics(self, t_ns: int) -> None:
+        from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+
+        status = DiagnosticStatus()
+        errs = self._errors()
+        mode = self._mode()
+        status.name = f"{NODE_NAME}: FCI"
+        status.hardware_id = "mujoco_panda"
+        status.level = DiagnosticStatus.ERROR if errs else DiagnosticStatus.OK
+        status.message = mode + (": " + ", ".join(errs) if errs else "")
+        values = {"robot_mode": mode, "current_errors": ",".join(errs), "step": self.k,
+                  "sim_time": f"{t_ns * 1e-9:.3f}"}
+        values.update(self._counters())
+        status.values = [KeyValue(key=str(k), value=str(v)) for k, v in values.items()]
+        msg = self._DiagnosticArray()
+        _stamp(msg.header.stamp, t_ns)
+        msg.status = [status]
+        self.pub_diag.publish(msg)
+
+    def _mode(self) -> str:
+        rec = self._rec
+        mode = _field(rec, "mode", "robot_mode") if rec is not None else _field(self.fci, "mode", "robot_mode")
+        if callable(mode):
+            mode = mode()
+        return _mode_name(mode) if mode is not None else "Idle"
+
+    def _success_rate(self) -> float:
+        src = self._rec if self._rec is not None else self.fci
+        v = _field(src, "control_command_success_rate", "success_rate", default=0.0)
+        return float(v() if callable(v) else v)
+
+    def _fci_counters(self) -> dict:
+        src = self._rec if self._rec is not None else self.fci
+        c = _field(src, "counters", default={})
+        if callable(c):
+            c = c()
+        if hasattr(c, "_asdict"):
+            c = c._asdict()
+        elif hasattr(c, "__dataclass_fields__"):
+            from dataclasses import asdict
+
+            c = asdict(c)
+        return {str(k): (v.item() if hasattr(v, "item") else v) for k, v in dict(c).items()}
+
+    def _counters(self) -> dict:
+        out = {
+            "control_command_success_rate": round(self._success_rate(), 4),
+            "states_published": self.states_published,
+            "state_republishes": self.state_republishes,
+            "commands_received": self.commands_received,
+            "commands_used": self.commands_used,
+            "commands_stale": self.commands_stale,
+            "commands_wrong_size": self.commands_wrong_size,
+            "misses_timeout": self.misses_timeout,
+        }
+        out.update({f"fci.{k}": v for k, v in self._fci_counters().items()})
+        if self.timing == "realtime":
+            out.update({
+                "rt.overruns": self.rt_overruns,
+                "rt.resyncs": self.rt_resyncs,
+                "rt.late_commands": self.rt_late_commands,
+                "rt.max_jitter_us": round(self.rt_max_jitter_ns / 1e3, 1),
+                "rt.jitter_over_100us": self.rt_jitter_over_100us,
+                "rt.jitter_over_500us": self.rt_jitter_over_500us,
+            })
+        return out
+
+    # -- main loops --------------------------------------------------------------------------
+    def _spin(self, executor, timeout: float) -> None:
+        if not self._rclpy.ok(context=self.node.context):
+            raise _Stop
+        executor.spin_once(timeout_sec=max(0.0, timeout))
+
+    def _done(self) -> bool:
+        return self.n_steps > 0 and self.k >= self.n_steps
+
+    def run(self, executor) -> None:
+        self.node.get_logger().info(
+            f"ready: timing={self.timing}, control_dt={self.control_dt} s, duration={self.params.duration} s, "
+            f"state {self.params.state_topic}, command {self.params.command_topic}")
+        self.wall_start = time.perf_counter()
+        try:
+            if self.timing == "lockstep":
+                self._run_lockstep(executor)
+            else:
+                self._run_realtime(executor)
+        except _Stop:
+            pass
+        finally:
+            self.wall_end = time.perf_counter()
+
+    def _run_lockstep(self, executor) -> None:
+        p = self.params
+        log = self.node.get_logger()
+        t_start = time.perf_counter()
+        while self.sub_cmd.get_publisher_count() == 0:
+            self._spin(executor, 0.01)
+            if p.start_timeout > 0 and time.perf_counter() - t_start > p.start_timeout:
+                raise TimeoutError(f"no publisher on {p.command_topic} after start_timeout={p.start_timeout} s")
+        log.info("command publisher matched; publishing state 0 until the first command")
+        self._publish_state()
+        next_re = time.perf_counter() + p.state_republish_period
+        while not self._cmd_ready:
+            now = time.perf_counter()
+            if now >= next_re:
+                self._publish_state(republish=True)
+                next_re = now + p.state_republish_period
+            if p.start_timeout > 0 and now - t_start > p.start_timeout:
+                raise TimeoutError(f"no command on {p.command_topic} after start_timeout={p.start_timeout} s")
+            self._spin(executor, min(0.01, next_re - now))
+        log.info("first command received; lockstep running")
+        timeout = p.command_timeout
+        perf = time.perf_counter
+        while True:
+            if not self._cmd_ready:
+                deadline = perf() + timeout
+                while not self._cmd_ready:
+                    remaining = deadline - perf()
+                    if remaining <= 0:
+                        self.misses_timeout += 1
+                        break
+                    self._spin(executor, remaining)
+            self._step(self._take_command())
+            if self._done():
+                return
+            self._publish_state()
+
+    def _run_realtime(self, executor) -> None:
+        p = self.params
+        dt_ns = self.dt_ns
+        clock = time.perf_counter_ns
+        resync_ns = p.realtime_resync_cycles * dt_ns
+        t0 = clock() + 2 * dt_ns
+        k0 = 0  # the schedule: state k is due at t0 + (k - k0) * dt
+        while clock() < t0:
+            pass
+        self._publish_state()
+        while True:
+            deadline = t0 + (self.k + 1 - k0) * dt_ns
+            while True:
+                now = clock()
+                remaining = deadline - now
+                if remaining <= 0:
+                    break
+                # spin_once overshoots by ~0.1 ms here: stop short and busy-wait the rest
+                if remaining > 150_000:
+                    self._spin(executor, (remaining - 150_000) * 1e-9)
+                else:
+                    self._spin(executor, 0.0)
+            self._step(self._take_command())
+            if self._done():
+                return
+            now = clock()
+            due = t0 + (self.k - k0) * dt_ns
+            jitter = now - due
+            if jitter > self.rt_max_jitter_ns:
+                self.rt_max_jitter_ns = jitter
+            if jitter > 100_000:
+                self.rt_jitter_over_100us += 1
+                if jitter > 500_000:
+                    self.rt_jitter_over_500us += 1
+                    if jitter > dt_ns:
+                        self.rt_overruns += 1
+                        if jitter > resync_ns:
+                            self.rt_resyncs += 1
+                            t0, k0 = now, self.k
+            self._publish_state()
+
+    # -- summary -----------------------------------------------------------------------------
+    def latency_stats(self) -> dict:
+        n = min(self._lat_n, self._lat.shape[0])
+        if n == 0:
+            return {"count": 0}
+        lat = self._lat[:n] * 1e-3  # µs
+        return {"count": int(self._lat_n), "p50_us": float(np.percentile(lat, 50)),
+                "p99_us": float(np.percentile(lat, 99)), "max_us": float(lat.max()),
+                "mean_us": float(lat.mean()), "min_us": float(lat.min())}
+
+    def summary(self) -> dict:
+        """Everything a test or benchmark needs, JSON-ready.
+
+        Keys: ``timing``, ``control_dt`` [s], ``steps`` (plant steps done), ``sim_time`` [s],
+        ``wall_time`` [s, from run start incl. discovery], ``steps_per_second`` (steps per wall second
+        from the first command on), ``loop_wall_time`` [s], ``cycles_since_first_command``,
+        ``commands_in_time_fraction`` (commands used / cycles since the first command: the success
+        rate over the whole run), ``states_published`` (distinct states),
+        ``state_republishes``, ``commands_received`` / ``_used`` / ``_stale`` / ``_wrong_size`` /
+        ``_untagged``, ``misses_timeout`` (lockstep), ``first_command_step``, ``last_command_step``,
+        ``robot_mode``, ``current_errors``, ``error_events`` (list of {error, step, t,
+        last_command_step}), ``control_command_success_rate``, ``fci`` (the FCI layer's counters),
+        ``realtime`` (overruns, resyncs, late_commands, max_jitter_us, jitter_over_100us/500us),
+        ``latency`` (state publication → answering command, µs: count, p50, p99, max, mean, min),
+        ``final`` (q, dq, tau_J), ``all_finite``, ``diverged`` (message or null), ``joint_names``.
+        """
+        end = self.wall_end or time.perf_counter()
+        wall = end - (self.wall_start or end)
+        steps = self.k
+        if self.t_first_command is not None and end > self.t_first_command:
+            loop_steps = steps - self.first_command_step
+            loop_wall = end - self.t_first_command
+        else:
+            loop_steps, loop_wall = 0, 0.0
+        in_loop = max(loop_steps, 0)
+        q, dq = np.asarray(self.plant.q, float), np.asarray(self.plant.dq, float)
+        tau = np.asarray(self.plant.tau_J(), float)
+        return {
+            "node": NODE_NAME,
+            "timing": self.timing,
+            "control_dt": self.control_dt,
+            "steps": steps,
+            "sim_time": steps * self.control_dt,
+            "wall_time": wall,
+            "steps_per_second": loop_steps / loop_wall if loop_wall > 0 else None,
+            "loop_wall_time": loop_wall,
+            "cycles_since_first_command": in_loop,
+            "commands_in_time_fraction": (min(self.commands_used, in_loop) / in_loop) if in_loop else None,
+            "states_published": self.states_published,
+            "state_republishes": self.state_republishes,
+            "commands_received": self.commands_received,
+            "commands_used": self.commands_used,
+            "commands_stale": self.commands_stale,
+            "commands_wrong_size": self.commands_wrong_size,
+            "commands_untagged": self.commands_untagged,
+            "misses_timeout": self.misses_timeout,
+            "first_command_step": self.first_command_step,
+            "last_command_step": self.last_command_step,
+            "robot_mode": self._mode(),
+            "current_errors": list(self._errors()),
+            "error_events": self.error_events,
+            "control_command_success_rate": self._success_rate(),
+            "fci": self._fci_counters(),
+            "realtime": {
+                "overruns": self.rt_overruns, "resyncs": self.rt_resyncs,
+                "late_commands": self.rt_late_commands, "max_jitter_us": self.rt_max_jitter_ns / 1e3,
+                "jitter_over_100us": self.rt_jitter_over_100us, "jitter_over_500us": self.rt_jitter_over_500us,
+            } if self.timing == "realtime" else None,
+            "latency": self.latency_stats(),
+            "final": {"q": q.tolist(), "dq": dq.tolist(), "tau_J": tau.tolist()},
+            "all_finite": bool(np.all(np.isfinite(q)) and np.all(np.isfinite(dq)) and np.all(np.isfinite(tau))),
+            "diverged": self.diverged,
+            "joint_names": list(self.params.joint_names),
+        }
+
+    def write_summary(self) -> None:
+        path = self.params.summary_path
+        if not path:
+            return
+        os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+        tmp = path + ".tmp"
+        with open(tmp, "w", encoding="utf-8") as fh:
+            json.dump(self.summary(), fh, indent=1, default=float)
+        os.replace(tmp, path)
+
+
+# -- command line ----------------------------------------------------------------------------
+
+def _help_text() -> str:
+    schema = bridge_schema()
+    doc = (__doc__ or "").split("\n\n")[0]
+    return (f"{doc}\n\nusage: {NODE_NAME} [--help] [--ros-args -p name:=value ... | --params-file FILE]\n\n"
+            f"Parameters:\n\n{schema.describe()}\n")
+
+
+def main(argv=None) -> int:
+    argv = list(sys.argv if argv is None else argv)
+    from rclpy.utilities import remove_ros_args
+
+    non_ros = remove_ros_args(argv)[1:]
+    parser = argparse.ArgumentParser(prog=NODE_NAME, add_help=False)
+    parser.add_argument("-h", "--help", action="store_true")
+    args, rest = parser.parse_known_args(non_ros)
+    if args.help:
+        print(_help_text())
+        return 0
+    if rest:
+        print(f"{NODE_NAME}: unexpected arguments {rest} (ROS parameters go after --ros-args)", file=sys.stderr)
+        return 2
+
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+    from rclpy.experimental import EventsExecutor
+
+    rclpy.init(args=argv)
+    bridge = None
+    code = 0
+    try:
+        bridge = MujocoBridge()
+        executor = EventsExecutor()
+        executor.add_node(bridge.node)
+        try:
+            bridge.run(executor)
+        except (KeyboardInterrupt, ExternalShutdownException):
+            pass
+        except TimeoutError as exc:
+            print(f"{NODE_NAME}: {exc}", file=sys.stderr)
+            code = 1
+        except Exception as exc:
+            if type(exc).__name__ == "SimulationDiverged":
+                bridge.diverged = str(exc)
+                print(f"{NODE_NAME}: simulation diverged at step {bridge.k}: {exc}", file=sys.stderr)
+                code = 3
+            else:
+                raise
+        finally:
+            try:
+                bridge.write_summary()
+            finally:
+                s = bridge.summary()
+                print(f"{NODE_NAME}: done: {s['steps']} steps, {s['states_published']} states, "
+                      f"{s['commands_used']} commands used, mode {s['robot_mode']}, "
+                      f"errors {s['current_errors']}, {s['steps_per_second'] or 0:.0f} steps/s", flush=True)
+    except ParameterError as exc:
+        print(f"{NODE_NAME}: invalid parameter: {exc}", file=sys.stderr)
+        code = 2
+    except KeyboardInterrupt:
+        pass
+    finally:
+        if bridge is not None:
+            bridge.node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

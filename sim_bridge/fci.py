@@ -1,0 +1,359 @@
+"""FCI semantics of the 1 kHz torque loop, as a plain object (no ROS, no MuJoCo).
+
+One call per control cycle::
+
+    out = fci.cycle(command, q, dq, tau_ext_hat)
+    if out.stopped:
+        plant.step_braked(...)                      # brakes hold: q kept, q̇ = 0
+    else:
+        plant.step(out.tau_d + plant.gravity(), ...)  # FCI adds gravity from its own model
+
+``command`` is the 7 desired torques WITHOUT gravity [N·m] that arrived in time for this cycle, or
+``None`` (lost or late packet). Rules (libfranka / FCI, see ``FCI.md``):
+
+* **Idle** until the first valid command; nothing is counted as lost before it (no control loop).
+  In Idle and after an error the robot is ``stopped`` (no torque reaches the arm: brakes hold).
+* **First command**: the initial condition is τ_d = 0, so the first command must satisfy
+  ``max|τ| ≤ first_command_tol`` (default 1 N·m = τ̇_max · control_dt, i.e. exactly the rate bound
+  applied against τ_d = 0); otherwise ``controller_torque_discontinuity`` (libfranka's name for a
+  torque jump); the first command is checked against this tolerance, not the rate rule. With
+  ``rate_limiter`` on, the first command is rate-limited from 0 instead (as
+  franka_ros2's interface would), no error.
+* **Saturation**: |τ| > τ_max is clamped; the cycle is counted in ``clamped``.
+* **Rate**: |τ − τ_prev| > τ̇_max · control_dt on any joint (after clamping) →
+  ``controller_torque_discontinuity`` and stop, unless ``rate_limiter`` (libfranka ``limit_rate``),
+  which clips the step to ±τ̇_max · control_dt (counted in ``rate_limited``).
+* **Non-finite or wrong-size** command: rejected (``rejected``) and treated as a lost packet.
+* **Lost packet**: the last torque is reused; ``max_consecutive_misses`` (20) in a row →
+  ``communication_constraints_violation`` and stop, on exactly the 20th consecutive miss.
+* ``control_command_success_rate``: share of the last ``success_window`` (100) cycles of the
+  running loop answered in time (over the cycles run so far while fewer); 0.0 when no loop runs
+  (Idle or stopped).
+* **Limits** (checked every running cycle on the measured state, before the command): q outside
+  [q_min, q_max] → ``joint_position_limits_violation``; |q̇| > q̇_max →
+  ``joint_velocity_violation``; non-finite q or q̇ count as violations.
+* **Reflex** (``reflex`` on): |τ̂_ext| > upper threshold on any joint → ``joint_reflex``;
+  |τ̂_ext| > lower threshold only sets ``joint_contact`` flags.
+* After any error the mode is **Reflex** (what libfranka reports after a motion is aborted) and
+  the robot is stopped until :meth:`FciLoop.recover` (``automaticErrorRecovery``), which clears the
+  errors and returns to Idle; the next valid command restarts the loop, first-command rule included.
+
+Nothing non-finite ever comes out of :meth:`FciLoop.cycle`.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from enum import Enum
+
+import numpy as np
+
+from adbsmc_ros.core.params import ParameterError, Param, Params, Schema
+
+__all__ = [
+    "FCI_SCHEMA",
+    "FciLoop",
+    "FciOutput",
+    "FciState",
+    "RobotMode",
+    "ERRORS",
+    "COMMUNICATION_CONSTRAINTS_VIOLATION",
+    "CONTROLLER_TORQUE_DISCONTINUITY",
+    "JOINT_POSITION_LIMITS_VIOLATION",
+    "JOINT_VELOCITY_VIOLATION",
+    "JOINT_REFLEX",
+]
+
+N = 7
+
+COMMUNICATION_CONSTRAINTS_VIOLATION = "communication_constraints_violation"
+CONTROLLER_TORQUE_DISCONTINUITY = "controller_torque_discontinuity"
+JOINT_POSITION_LIMITS_VIOLATION = "joint_position_limits_violation"
+JOINT_VELOCITY_VIOLATION = "joint_velocity_violation"
+JOINT_REFLEX = "joint_reflex"
+ERRORS = (
+    COMMUNICATION_CONSTRAINTS_VIOLATION,
+    CONTROLLER_TORQUE_DISCONTINUITY,
+    JOINT_POSITION_LIMITS_VIOLATION,
+    JOINT_VELOCITY_VIOLATION,
+    JOINT_REFLEX,
+)
+
+
+class RobotMode(Enum):
+    """libfranka's ``RobotMode`` (``kOther`` … ``kAutomaticErrorRecovery``)."""
+
+    Other = "Other"
+    Idle = "Idle"
+    Move = "Move"
+    Guiding = "Guiding"
+    Reflex = "Reflex"
+    UserStopped = "UserStopped"
+    AutomaticErrorRecovery = "AutomaticErrorRecovery"
+
+
+FCI_SCHEMA = Schema(
+    "fci",
+    (
+        Param("control_dt", float, 0.001, "s", "control period (FCI: 1 ms)", lo=0.0, hi=0.1, lo_open=True),
+        Param("tau_max", float, [87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0], "N·m", "torque bound (commands clamped)",
+              size=N, lo=0.0, lo_open=True),
+        Param("tau_rate_max", float, 1000.0, "N·m/s", "torque-rate bound per joint", lo=0.0, lo_open=True),
+        Param("rate_limiter", bool, False, "", "clip the torque rate instead of raising controller_torque_discontinuity"),
+        Param("first_command_tol", float, 1.0, "N·m",
+              "max |τ| of the first command (initial condition τ_d = 0; 1 N·m = τ̇_max · 1 ms)", lo=0.0),
+        Param("max_consecutive_misses", int, 20, "", "lost packets in a row that abort the motion", lo=1),
+        Param("success_window", int, 100, "", "cycles over which control_command_success_rate is computed", lo=1),
+        Param("q_min", float, [-2.8973, -1.7628, -2.8973, -3.0718, -2.8973, -0.0175, -2.8973], "rad",
+              "lower joint limits", size=N),
+        Param("q_max", float, [2.8973, 1.7628, 2.8973, -0.0698, 2.8973, 3.7525, 2.8973], "rad",
+              "upper joint limits", size=N),
+        Param("dq_max", float, [2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61], "rad/s", "joint speed limits",
+              size=N, lo=0.0, lo_open=True),
+        Param("reflex", bool, False, "", "stop on |tau_ext_hat| above the upper thresholds (joint_reflex)"),
+        Param("reflex_lower", float, [25.0, 25.0, 22.0, 20.0, 19.0, 17.0, 14.0], "N·m",
+              "contact-detection thresholds (franka_ros2 defaults)", size=N, lo=0.0),
+        Param("reflex_upper", float, [35.0, 35.0, 32.0, 30.0, 29.0, 27.0, 24.0], "N·m",
+              "reflex thresholds (franka_ros2 defaults)", size=N, lo=0.0),
+    ),
+)
+
+
+def resolve_fci_params(params: Params | dict | None) -> Params:
+    """Validate FCI parameters, including the cross-parameter rules."""
+    if isinstance(params, Params):
+        params = dict(params)
+    p = FCI_SCHEMA.resolve(params or {})
+    if np.any(p.q_min >= p.q_max):
+        raise ParameterError(f"parameters 'q_min' must be < 'q_max' per joint; got {p.q_min} and {p.q_max}")
+    if np.any(p.reflex_lower > p.reflex_upper):
+        raise ParameterError(
+            f"parameters 'reflex_lower' must be <= 'reflex_upper' per joint; got {p.reflex_lower} and {p.reflex_upper}"
+        )
+    return p
+
+
+@dataclass
+class FciState:
+    """Everything the loop remembers between cycles (copy with :meth:`copy`)."""
+
+    mode: RobotMode = RobotMode.Idle
+    errors: tuple[str, ...] = ()
+    tau_d: np.ndarray = field(default_factory=lambda: np.zeros(N))  # last torque sent to the arm [N·m]
+    cycles: int = 0                  # cycles since construction
+    commands_received: int = 0       # valid commands accepted (running loop)
+    lost: int = 0                    # lost/late/rejected cycles of a running loop
+    rejected: int = 0                # non-finite or wrong-size commands (any mode)
+    clamped: int = 0                 # cycles with at least one joint clamped to tau_max
+    rate_limited: int = 0            # cycles clipped by the rate limiter
+    consecutive_misses: int = 0
+    window: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))  # ring buffer of success flags
+    window_pos: int = 0
+    window_fill: int = 0
+
+    def copy(self) -> "FciState":
+        return replace(self, tau_d=self.tau_d.copy(), window=self.window.copy())
+
+
+@dataclass(frozen=True)
+class FciOutput:
+    """Result of one cycle."""
+
+    tau_d: np.ndarray                 # torque WITHOUT gravity to apply this cycle [N·m] (zeros if stopped)
+    stopped: bool                     # brakes hold: apply nothing, plant.step_braked()
+    mode: RobotMode
+    errors: tuple[str, ...]           # current errors (libfranka names)
+    new_errors: tuple[str, ...]       # errors raised in this cycle
+    command_ok: bool                  # a valid command was used this cycle
+    joint_contact: np.ndarray         # |tau_ext_hat| > reflex_lower (bool, 7)
+    control_command_success_rate: float
+    commands_received: int
+    lost: int
+    rejected: int
+    clamped: int
+    rate_limited: int
+    consecutive_misses: int
+
+
+class FciLoop:
+    """FCI's torque-loop rules with explicit, copyable state (:class:`FciState`)."""
+
+    n = N
+
+    def __init__(self, params: Params | dict | None = None):
+        p = resolve_fci_params(params)
+        self.params = p
+        self.control_dt = p.control_dt
+        self._tau_max = np.asarray(p.tau_max, float)
+        self._dtau_max = p.tau_rate_max * p.control_dt
+        self._q_min, self._q_max = np.asarray(p.q_min, float), np.asarray(p.q_max, float)
+        self._dq_max = np.asarray(p.dq_max, float)
+        self._lower, self._upper = np.asarray(p.reflex_lower, float), np.asarray(p.reflex_upper, float)
+        self.state = FciState(window=np.zeros(p.success_window, dtype=bool))
+
+    # -- public ---------------------------------------------------------------------------------
+    @property
+    def running(self) -> bool:
+        return self.state.mode is RobotMode.Move and not self.state.errors
+
+    def success_rate(self) -> float:
+        s = self.state
+        if not self.running or s.window_fill == 0:
+            return 0.0
+        return float(np.count_nonzero(s.window[: s.window_fill]) / s.window_fill)
+
+    def recover(self) -> None:
+        """``automaticErrorRecovery()``: clear errors, back to Idle, τ_d = 0, success window cleared."""
+        s = self.state
+        s.mode = RobotMode.Idle
+        s.errors = ()
+        self._start_loop()
+
+    def reset(self) -> None:
+        """Fresh state, as constructed."""
+        self.state = FciState(window=np.zeros(self.params.success_window, dtype=bool))
+
+    def cycle(self, command, q, dq, tau_ext_hat=None) -> FciOutput:
+        """One control cycle; see the module docstring for the rules."""
+        s = self.state
+        s.cycles += 1
+        new: list[str] = []
+        contact = np.zeros(N, dtype=bool)
+        tau_hat = None
+        if tau_ext_hat is not None:
+            tau_hat = np.asarray(tau_ext_hat, dtype=float)
+            if tau_hat.shape == (N,):
+                with np.errstate(invalid="ignore"):
+                    contact = ~(np.abs(tau_hat) <= self._lower)  # non-finite counts as contact
+            else:
+                raise ValueError(f"tau_ext_hat must have shape ({N},), got {tau_hat.shape}")
+        valid, cmd = self._validate(command)
+        first = False
+        if s.errors:
+            if command is not None and not valid:
+                s.rejected += 1
+            return self._output(True, new, False, contact)
+        if s.mode is RobotMode.Idle:
+            if not valid:
+                if command is not None:
+                    s.rejected += 1
+                return self._output(True, new, False, contact)
+            # first command: the loop starts from τ_d = 0
+            self._start_loop()
+            s.mode = RobotMode.Move
+            first = True
+            if not self.params.rate_limiter and np.max(np.abs(cmd)) > self.params.first_command_tol:
+                self._error(new, CONTROLLER_TORQUE_DISCONTINUITY)  # the motion is aborted at once
+                return self._output(True, new, False, contact)
+        elif s.mode is not RobotMode.Move:
+            return self._output(True, new, False, contact)
+        # running: state checks first (measured state of this cycle)
+        self._check_state(q, dq, tau_hat, new)
+        if new:
+            return self._output(True, new, False, contact)
+        if valid:
+            self._apply_command(cmd, new, check_rate=not first or self.params.rate_limiter)
+            if new:
+                return self._output(True, new, False, contact)
+            s.commands_received += 1
+            s.consecutive_misses = 0
+            self._record(True)
+            return self._output(False, new, True, contact)
+        # lost, late or rejected packet: reuse the last torque
+        if command is not None:
+            s.rejected += 1
+        s.lost += 1
+        s.consecutive_misses += 1
+        self._record(False)
+        if s.consecutive_misses >= self.params.max_consecutive_misses:
+            self._error(new, COMMUNICATION_CONSTRAINTS_VIOLATION)
+            return self._output(True, new, False, contact)
+        return self._output(False, new, False, contact)
+
+    # -- internals ------------------------------------------------------------------------------
+    @staticmethod
+    def _validate(command):
+        if command is None:
+            return False, None
+        try:
+            cmd = np.asarray(command, dtype=float)
+        except (TypeError, ValueError):
+            return False, None
+        if cmd.shape != (N,) or not np.isfinite(cmd).all():
+            return False, None
+        return True, cmd
+
+    def _apply_command(self, cmd: np.ndarray, new: list, check_rate: bool = True) -> None:
+        s = self.state
+        tau = np.clip(cmd, -self._tau_max, self._tau_max)
+        if np.any(tau != cmd):
+            s.clamped += 1
+        delta = tau - s.tau_d
+        # tiny slack so that a step of exactly τ̇_max·dt (up to rounding) is allowed
+        limit = self._dtau_max * (1.0 + 1e-9)
+        if check_rate and np.any(np.abs(delta) > limit):
+            if self.params.rate_limiter:
+                tau = s.tau_d + np.clip(delta, -self._dtau_max, self._dtau_max)
+                s.rate_limited += 1
+            else:
+                self._error(new, CONTROLLER_TORQUE_DISCONTINUITY)
+                return
+        s.tau_d[:] = tau
+
+    def _check_state(self, q, dq, tau_hat, new: list) -> None:
+        q = np.asarray(q, dtype=float)
+        dq = np.asarray(dq, dtype=float)
+        if q.shape != (N,) or dq.shape != (N,):
+            raise ValueError(f"q and dq must have shape ({N},), got {q.shape} and {dq.shape}")
+        with np.errstate(invalid="ignore"):
+            if not np.all((q >= self._q_min) & (q <= self._q_max)):
+                self._error(new, JOINT_POSITION_LIMITS_VIOLATION)
+            if not np.all(np.abs(dq) <= self._dq_max):
+                self._error(new, JOINT_VELOCITY_VIOLATION)
+            if self.params.reflex and tau_hat is not None and not np.all(np.abs(tau_hat) <= self._upper):
+                self._error(new, JOINT_REFLEX)
+
+    def _error(self, new: list, name: str) -> None:
+        s = self.state
+        new.append(name)
+        if name not in s.errors:
+            s.errors = s.errors + (name,)
+        s.mode = RobotMode.Reflex
+        s.tau_d[:] = 0.0  # nothing reaches the arm any more
+
+    def _start_loop(self) -> None:
+        s = self.state
+        s.tau_d[:] = 0.0
+        s.consecutive_misses = 0
+        s.window[:] = False
+        s.window_pos = 0
+        s.window_fill = 0
+
+    def _record(self, ok: bool) -> None:
+        s = self.state
+        s.window[s.window_pos] = ok
+        s.window_pos = (s.window_pos + 1) % s.window.size
+        s.window_fill = min(s.window_fill + 1, s.window.size)
+
+    def _output(self, stopped: bool, new: list, ok: bool, contact: np.ndarray) -> FciOutput:
+        s = self.state
+        tau = np.zeros(N) if stopped else s.tau_d.copy()
+        rate = self.success_rate()
+        if not (np.isfinite(tau).all() and math.isfinite(rate)):  # pragma: no cover - guarded by construction
+            raise AssertionError("FciLoop produced a non-finite output")
+        return FciOutput(
+            tau_d=tau,
+            stopped=stopped,
+            mode=s.mode,
+            errors=s.errors,
+            new_errors=tuple(new),
+            command_ok=ok,
+            joint_contact=contact,
+            control_command_success_rate=rate,
+            commands_received=s.commands_received,
+            lost=s.lost,
+            rejected=s.rejected,
+            clamped=s.clamped,
+            rate_limited=s.rate_limited,
+            consecutive_misses=s.consecutive_misses,
+        )

@@ -1,0 +1,492 @@
+"""The MuJoCo Panda plant, stepped like FCI's 1 kHz torque loop.
+
+Equation of the simulated robot (SI units: rad, rad/s, N·m, kg·m²):
+
+.. math::
+    (M(q) + B)\\,\\ddot q + C(q,\\dot q)\\,\\dot q + G(q) = \\tau_{motor} - \\tau_f(\\dot q) + \\tau_{ext}
+      + J_b(q)^T w + \\tau_{contact}
+
+* ``M, C, G`` — rigid-body terms of the example-robot-data URDF (identical to ``PinocchioModel``),
+  plus the optional unmodelled payload on the flange;
+* ``B`` — optional armature (reflected rotor inertia, ``armature_values``);
+* ``τ_f`` — optional Gaz et al. (2019) joint friction, evaluated from q̇ at every physics step:
+  ``τ_f(q̇) = φ1 / (1 + exp(−φ2 (q̇ + φ3))) − φ1 / (1 + exp(−φ2 φ3))`` (so τ_f(0) = 0), computed as
+  ``φ1/2 · (tanh(φ2 (q̇ + φ3)/2) − tanh(φ2 φ3/2))`` (identical, never overflows);
+* ``τ_motor`` — the TOTAL motor torque handed to :meth:`PandaPlant.step` (command + gravity, as
+  FCI adds gravity itself), held constant over the control period (zero-order hold over
+  ``n_substeps`` physics steps); it enters through ``qfrc_applied`` (no actuators, no force limits);
+* ``τ_ext`` — a joint-space disturbance; ``w`` — a world-frame wrench on one body, applied at that
+  body's frame ORIGIN (``mj_applyFT`` at ``xpos``, recomputed every physics step);
+* ``τ_contact`` — MuJoCo contact forces (arm–floor; arm–arm with ``self_collision``).
+
+Physics steps use ``mj_step1``/``mj_step2`` so the friction and wrench torques are computed from the
+state of the very step they act on. Readouts (documented choices):
+
+* :meth:`~PandaPlant.tau_J` — measured link-side torque, as the Panda's joint-torque sensors (they
+  sit after the gearbox: friction and rotor inertia are on the motor side):
+  ``τ_J = τ_motor − mean(τ_f) − B q̈``, q̈ = (q̇_end − q̇_start)/control_dt; hence
+  ``M q̈ + C q̇ + G = τ_J + τ_ext,total`` (link dynamics).
+* :meth:`~PandaPlant.external_torque_truth` — the mean over the last period's physics steps of
+  ``τ_ext + J_b^T w + qfrc_constraint`` (contacts only: joints are unlimited and there are no
+  equality constraints). An unmodelled payload is NOT included (it is part of the plant, not an
+  applied force) although the estimate sees it, as on the real robot.
+* :meth:`~PandaPlant.tau_ext_hat` — model-based estimate like libfranka's ``tau_ext_hat_filtered``:
+  ``τ̂_raw = M₀(q) q̈ + C₀(q, q̇) q̇ + G₀(q) − τ_J`` with the NOMINAL model (URDF: no payload, no
+  armature, no friction) at the end-of-period sample and the finite-difference q̈ of the period,
+  through a first-order low-pass (``tau_ext_filter_hz``). Sign: the torque the environment applies
+  to the robot (same as the truth; libfranka's sign convention may be the opposite — reflexes use
+  the magnitude).
+* :meth:`~PandaPlant.gravity` — ``G₀(q)`` of the nominal, payload-free model (MuJoCo ``mj_rne`` at
+  q̇ = 0 on a separate nominal model): what FCI adds to the command from its own model.
+* :meth:`~PandaPlant.step_braked` — brakes hold (robot Idle or stopped after an error): q kept, q̇ = 0,
+  time advances; τ_J = G_true(q) − τ_ext,applied (static link equilibrium; contacts not computed).
+"""
+from __future__ import annotations
+
+import logging
+import math
+import os
+import sys
+
+import numpy as np
+
+from adbsmc_ros.core.params import ParameterError, Param, Params, Schema
+
+from .panda_mjcf import ARM_JOINTS, ARMATURE_FR3, build_panda_mjcf
+
+__all__ = ["PandaPlant", "PLANT_SCHEMA", "SimulationDiverged", "HOME_Q", "GAZ_PHI1", "GAZ_PHI2", "GAZ_PHI3"]
+
+_log = logging.getLogger(__name__)
+
+HOME_Q = (0.0, -math.pi / 4, 0.0, -3 * math.pi / 4, 0.0, math.pi / 2, math.pi / 4)
+# Gaz et al., IEEE RA-L 4(4), 2019 (PANDA.md table).
+GAZ_PHI1 = (0.54615, 0.87224, 0.64068, 1.2794, 0.83904, 0.30301, 0.56489)
+GAZ_PHI2 = (5.1181, 9.0657, 10.136, 5.5903, 8.3469, 17.133, 10.336)
+GAZ_PHI3 = (0.039533, 0.025882, -0.04607, 0.036194, 0.026226, -0.021047, 0.0035526)
+
+PLANT_SCHEMA = Schema(
+    "panda_plant",
+    (
+        Param("control_dt", float, 0.001, "s", "control period (FCI: 1 ms)", lo=0.0, hi=0.1, lo_open=True),
+        Param("n_substeps", int, 2, "", "physics steps per control period; physics_dt = control_dt / n_substeps",
+              lo=1, hi=1000),
+        Param("physics_dt", float, 0.0, "s", "optional physics step; 0 = derived; must equal control_dt / n_substeps",
+              lo=0.0, hi=0.1),
+        Param("integrator", str, "Euler", "", "MuJoCo integrator (semi-implicit Euler or implicitfast)",
+              choices=("Euler", "implicitfast")),
+        Param("friction", bool, True, "", "Gaz et al. joint friction (not in the nominal model)"),
+        Param("friction_phi1", float, list(GAZ_PHI1), "N·m", "friction φ1", size=7, lo=0.0),
+        Param("friction_phi2", float, list(GAZ_PHI2), "s/rad", "friction φ2", size=7, lo=0.0),
+        Param("friction_phi3", float, list(GAZ_PHI3), "rad/s", "friction φ3", size=7),
+        Param("armature", bool, False, "", "reflected rotor inertia on the joints (off: FCI's inner torque loop "
+              "on the link-side sensors hides most of it)"),
+        Param("armature_values", float, list(ARMATURE_FR3), "kg·m²", "armature per joint (FR3 values via Drake)",
+              size=7, lo=0.0),
+        Param("joint_damping", float, 0.0, "N·m·s/rad", "viscous damping of every arm joint", lo=0.0),
+        Param("payload_mass", float, 0.0, "kg", "unmodelled payload on the flange (0: none)", lo=0.0, hi=20.0),
+        Param("payload_com", float, [0.0, 0.0, 0.05], "m", "payload CoM in the panda_link8 (flange) frame", size=3,
+              lo=-1.0, hi=1.0),
+        Param("floor", bool, True, "", "ground plane at z = 0 (arm-floor contacts)"),
+        Param("self_collision", bool, False, "", "contacts between arm links"),
+        Param("q0", float, list(HOME_Q), "rad", "initial joint positions (default: home)", size=7),
+        Param("tau_ext_filter_hz", float, 100.0, "Hz", "cut-off of the first-order tau_ext_hat filter",
+              lo=0.0, lo_open=True),
+        Param("max_joint_speed", float, 100.0, "rad/s", "|q̇| above this is treated as divergence",
+              lo=0.0, lo_open=True),
+        Param("viewer", bool, False, "", "open a passive MuJoCo viewer when a display exists"),
+    ),
+)
+
+
+class SimulationDiverged(RuntimeError):
+    """The physics produced non-finite or runaway values (the plant must be reset)."""
+
+
+_WARNING_HANDLER_SET = False
+
+
+def _install_warning_handler(mujoco) -> None:
+    """Route MuJoCo's warnings to ``logging`` (default: stdout + MUJOCO_LOG.TXT in the cwd).
+
+    Only installed when no handler is set yet; divergence is detected from ``d.warning`` counters.
+    """
+    global _WARNING_HANDLER_SET
+    if _WARNING_HANDLER_SET:
+        return
+    try:
+        if mujoco.get_mju_user_warning() is None:
+            mujoco.set_mju_user_warning(lambda msg: _log.warning("MuJoCo: %s", msg))
+    except Exception:  # pragma: no cover - older bindings
+        pass
+    _WARNING_HANDLER_SET = True
+
+
+def _resolve(params) -> Params:
+    if isinstance(params, Params):
+        params = dict(params)
+    p = PLANT_SCHEMA.resolve(params or {})
+    derived = p.control_dt / p.n_substeps
+    if p.physics_dt > 0.0 and abs(p.physics_dt - derived) > 1e-12 * max(p.control_dt, 1.0):
+        raise ParameterError(
+            f"parameter 'physics_dt' = {p.physics_dt!r} contradicts control_dt / n_substeps = "
+            f"{p.control_dt!r} / {p.n_substeps} = {derived!r}; set one consistently or leave physics_dt = 0"
+        )
+    return p.replace(physics_dt=derived)
+
+
+class PandaPlant:
+    """MuJoCo Panda, 7 torque-driven joints, stepped one control period at a time.
+
+    See the module docstring for the equation, the readouts and the documented choices.
+    ``params``: a dict or :class:`Params` of :data:`PLANT_SCHEMA` (unknown names are errors).
+    """
+
+    n = 7
+    joint_names = ARM_JOINTS
+
+    def __init__(self, params: Params | dict | None = None):
+        import mujoco
+
+        self._mj = mujoco
+        _install_warning_handler(mujoco)
+        p = _resolve(params)
+        self.params = p
+        self.control_dt = p.control_dt
+        self.n_substeps = p.n_substeps
+        self.physics_dt = p.physics_dt
+        armature = np.asarray(p.armature_values) if p.armature else None
+        common = dict(timestep=self.physics_dt, integrator=p.integrator, floor=p.floor,
+                      self_collision=p.self_collision)
+        self.mjcf_path = build_panda_mjcf(armature=armature, damping=p.joint_damping, payload_mass=p.payload_mass,
+                                          payload_com=tuple(p.payload_com), **common)
+        self.model = mujoco.MjModel.from_xml_path(self.mjcf_path)
+        self.model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_AUTORESET  # NaN stays visible: we raise
+        self.data = mujoco.MjData(self.model)
+        self._scratch = mujoco.MjData(self.model)  # true model at arbitrary q (M, true gravity)
+        # Nominal model (what FCI's own model is): URDF only, no payload, armature, damping or friction.
+        self.nominal_mjcf_path = build_panda_mjcf(armature=None, damping=0.0, payload_mass=0.0, **common)
+        self.nominal_model = mujoco.MjModel.from_xml_path(self.nominal_mjcf_path)
+        self._nom = mujoco.MjData(self.nominal_model)
+        if self.model.nv != 7 or self.nominal_model.nv != 7:
+            raise RuntimeError("the Panda MJCF must have exactly 7 degrees of freedom")
+        names = tuple(self.model.joint(i).name for i in range(self.model.njnt))
+        if names != ARM_JOINTS:
+            raise RuntimeError(f"MJCF joint order {names} != {ARM_JOINTS}")
+        self.body_names = tuple(self.model.body(i).name for i in range(self.model.nbody))
+        self._body_id = {nm: i for i, nm in enumerate(self.body_names)}
+
+        self._friction = bool(p.friction)
+        self._phi1_half = 0.5 * np.asarray(p.friction_phi1, float)
+        self._phi2_half = 0.5 * np.asarray(p.friction_phi2, float)
+        self._phi3 = np.asarray(p.friction_phi3, float)
+        self._fric_offset = self._phi1_half * np.tanh(self._phi2_half * self._phi3)
+        self._B = np.array(self.model.dof_armature)
+        alpha = 1.0 - math.exp(-2.0 * math.pi * p.tau_ext_filter_hz * self.control_dt)
+        self._alpha = alpha
+        self._max_speed = p.max_joint_speed
+        self._warn_ids = (int(mujoco.mjtWarning.mjWARN_BADQACC), int(mujoco.mjtWarning.mjWARN_BADQPOS),
+                          int(mujoco.mjtWarning.mjWARN_BADQVEL))
+        # preallocated work arrays
+        self._base = np.zeros(7)
+        self._qfrc_w = np.zeros(7)
+        self._tau_f = np.zeros(7)
+        self._fric_sum = np.zeros(7)
+        self._truth_sum = np.zeros(7)
+        self._dq_start = np.zeros(7)
+        self._ddq = np.zeros(7)
+        self._rne = np.zeros(7)
+        self._g_nom = np.zeros(7)
+        self._tau_J = np.zeros(7)
+        self._truth = np.zeros(7)
+        self._tau_ext_hat = np.zeros(7)
+        self._tau_ext_raw = np.zeros(7)
+        self._force = np.zeros(3)
+        self._torque = np.zeros(3)
+        self._viewer = None
+        self._viewer_last_sync = -1.0
+        self._diverged = False
+        self.reset()
+        if p.viewer:
+            self.launch_viewer()
+
+    # -- state ----------------------------------------------------------------------------------
+    @property
+    def t(self) -> float:
+        """Simulation time [s]."""
+        return float(self.data.time)
+
+    @property
+    def q(self) -> np.ndarray:
+        """Joint positions [rad] (copy)."""
+        return self.data.qpos.copy()
+
+    @property
+    def dq(self) -> np.ndarray:
+        """Joint velocities [rad/s] (copy)."""
+        return self.data.qvel.copy()
+
+    def reset(self, q0=None, dq0=None) -> None:
+        """Back to time 0 at ``q0`` (default: the ``q0`` parameter) and ``dq0`` (default 0)."""
+        mj = self._mj
+        q0 = self._vec(self.params.q0 if q0 is None else q0, "q0")
+        dq0 = np.zeros(7) if dq0 is None else self._vec(dq0, "dq0")
+        mj.mj_resetData(self.model, self.data)
+        self.data.qpos[:] = q0
+        self.data.qvel[:] = dq0
+        mj.mj_forward(self.model, self.data)
+        self._diverged = False
+        self._warn_base = [self.data.warning[i].number for i in self._warn_ids]
+        self._nominal_gravity(self.data.qpos, self._g_nom)
+        self._tau_J[:] = self._true_gravity(self.data.qpos)  # as if at rest, supported by the joints
+        self._truth[:] = 0.0
+        self._tau_ext_hat[:] = 0.0
+        self._tau_ext_raw[:] = 0.0
+
+    # -- models ---------------------------------------------------------------------------------
+    def gravity(self, q=None) -> np.ndarray:
+        """G₀(q) [N·m] of the nominal, payload-free model (what FCI adds); default: current q."""
+        if q is None:
+            return self._g_nom.copy()
+        out = np.zeros(7)
+        self._nominal_gravity(self._vec(q, "q"), out)
+        return out
+
+    def mass_matrix(self, q=None) -> np.ndarray:
+        """The TRUE plant's M(q) + B [kg·m²] (payload and armature included when on); default: current q."""
+        mj, d = self._mj, self._scratch
+        d.qpos[:] = self.data.qpos if q is None else self._vec(q, "q")
+        mj.mj_kinematics(self.model, d)
+        mj.mj_comPos(self.model, d)
+        mj.mj_makeM(self.model, d)
+        M = np.zeros((7, 7))
+        mj.mj_fullM(self.model, d, M)
+        return M
+
+    def true_gravity(self, q=None) -> np.ndarray:
+        """G(q) [N·m] of the TRUE plant (payload included)."""
+        return self._true_gravity(self.data.qpos if q is None else self._vec(q, "q"))
+
+    def friction_torque(self, dq) -> np.ndarray:
+        """Gaz et al. τ_f(q̇) [N·m] (zero when ``friction`` is off)."""
+        dq = self._vec(dq, "dq")
+        if not self._friction:
+            return np.zeros(7)
+        return self._phi1_half * np.tanh(self._phi2_half * (dq + self._phi3)) - self._fric_offset
+
+    def _nominal_gravity(self, q, out) -> None:
+        mj, m, d = self._mj, self.nominal_model, self._nom
+        d.qpos[:] = q
+        d.qvel[:] = 0.0
+        mj.mj_kinematics(m, d)
+        mj.mj_comPos(m, d)
+        mj.mj_comVel(m, d)
+        mj.mj_rne(m, d, 0, out)
+
+    def _true_gravity(self, q) -> np.ndarray:
+        mj, m, d = self._mj, self.model, self._scratch
+        d.qpos[:] = q
+        d.qvel[:] = 0.0
+        mj.mj_kinematics(m, d)
+        mj.mj_comPos(m, d)
+        mj.mj_comVel(m, d)
+        out = np.zeros(7)
+        mj.mj_rne(m, d, 0, out)
+        return out
+
+    # -- stepping -------------------------------------------------------------------------------
+    def _vec(self, x, name: str, size: int = 7) -> np.ndarray:
+        a = np.asarray(x, dtype=float)
+        if a.shape != (size,):
+            raise ValueError(f"{name} must have shape ({size},), got {a.shape}")
+        if not np.isfinite(a).all():
+            raise ValueError(f"{name} must be finite, got {a}")
+        return a
+
+    def _set_wrench(self, wrench):
+        if wrench is None:
+            return -1
+        try:
+            body, force, torque = wrench
+        except (TypeError, ValueError):
+            raise ValueError("wrench must be (body_name, force[3], torque[3])") from None
+        if body not in self._body_id:
+            raise ValueError(f"wrench body '{body}' not in the model; bodies: {self.body_names}")
+        self._force[:] = self._vec(force, "wrench force", 3)
+        self._torque[:] = self._vec(torque, "wrench torque", 3)
+        return self._body_id[body]
+
+    def step(self, tau, tau_ext=None, wrench=None) -> None:
+        """Advance one control period with ``tau`` held (zero-order hold over ``n_substeps``).
+
+        ``tau`` — total motor torque [N·m] (7; command + gravity); ``tau_ext`` — joint-space
+        disturbance [N·m] (7); ``wrench`` — ``(body_name, force[3] N, torque[3] N·m)`` in the world
+        frame, applied at the body's frame origin. Raises :class:`SimulationDiverged` on
+        non-finite or runaway state (then :meth:`reset` is required), ``ValueError`` on bad input.
+        """
+        if self._diverged:
+            raise SimulationDiverged("the simulation diverged earlier; call reset()")
+        mj, m, d = self._mj, self.model, self.data
+        tau = self._vec(tau, "tau")
+        base = self._base
+        base[:] = tau
+        truth_sum = self._truth_sum
+        if tau_ext is not None:
+            tau_ext = self._vec(tau_ext, "tau_ext")
+            base += tau_ext
+            truth_sum[:] = tau_ext * self.n_substeps
+        else:
+            truth_sum[:] = 0.0
+        bid = self._set_wrench(wrench)
+        fric_sum = self._fric_sum
+        fric_sum[:] = 0.0
+        self._dq_start[:] = d.qvel
+        qfrc_applied, qfrc_w, tau_f = d.qfrc_applied, self._qfrc_w, self._tau_f
+        friction = self._friction
+        for _ in range(self.n_substeps):
+            mj.mj_step1(m, d)
+            qfrc_applied[:] = base
+            if friction:
+                np.tanh(self._phi2_half * (d.qvel + self._phi3), out=tau_f)
+                tau_f *= self._phi1_half
+                tau_f -= self._fric_offset
+                qfrc_applied -= tau_f
+                fric_sum += tau_f
+            if bid >= 0:
+                qfrc_w[:] = 0.0
+                mj.mj_applyFT(m, d, self._force, self._torque, d.xpos[bid], bid, qfrc_w)
+                qfrc_applied += qfrc_w
+                truth_sum += qfrc_w
+            mj.mj_step2(m, d)
+            truth_sum += d.qfrc_constraint
+        self._check_divergence()
+        inv_n = 1.0 / self.n_substeps
+        ddq = self._ddq
+        np.subtract(d.qvel, self._dq_start, out=ddq)
+        ddq /= self.control_dt
+        # τ_J = τ_motor − mean τ_f − B q̈
+        tau_J = self._tau_J
+        tau_J[:] = tau
+        tau_J -= fric_sum * inv_n
+        tau_J -= self._B * ddq
+        np.multiply(truth_sum, inv_n, out=self._truth)
+        # nominal model at the end-of-period sample: G₀ (for gravity()) and M₀ q̈ + C₀ q̇ + G₀
+        nm, nd = self.nominal_model, self._nom
+        nd.qpos[:] = d.qpos
+        nd.qvel[:] = 0.0
+        mj.mj_kinematics(nm, nd)
+        mj.mj_comPos(nm, nd)
+        mj.mj_comVel(nm, nd)
+        mj.mj_rne(nm, nd, 0, self._g_nom)
+        nd.qvel[:] = d.qvel
+        nd.qacc[:] = ddq
+        mj.mj_comVel(nm, nd)
+        mj.mj_rne(nm, nd, 1, self._rne)
+        self._filter(self._rne - tau_J)
+        if self._viewer is not None:
+            self._maybe_sync_viewer()
+
+    def step_braked(self, tau_ext=None, wrench=None) -> None:
+        """One control period with the brakes holding: q kept, q̇ = 0, time advances.
+
+        Use when FCI reports ``stopped`` (Idle or after an error). ``tau_ext``/``wrench`` are
+        recorded as the applied external torque (the brakes absorb them; contacts not computed).
+        """
+        if self._diverged:
+            raise SimulationDiverged("the simulation diverged earlier; call reset()")
+        mj, m, d = self._mj, self.model, self.data
+        truth = np.zeros(7) if tau_ext is None else self._vec(tau_ext, "tau_ext").copy()
+        bid = self._set_wrench(wrench)
+        d.qvel[:] = 0.0
+        d.qacc[:] = 0.0
+        d.qacc_warmstart[:] = 0.0
+        if bid >= 0:
+            mj.mj_kinematics(m, d)
+            mj.mj_comPos(m, d)
+            self._qfrc_w[:] = 0.0
+            mj.mj_applyFT(m, d, self._force, self._torque, d.xpos[bid], bid, self._qfrc_w)
+            truth += self._qfrc_w
+        d.time += self.control_dt
+        self._truth[:] = truth
+        self._tau_J[:] = self._true_gravity(d.qpos) - truth
+        self._nominal_gravity(d.qpos, self._g_nom)
+        self._filter(self._g_nom - self._tau_J)
+        if self._viewer is not None:
+            self._maybe_sync_viewer()
+
+    def _filter(self, raw) -> None:
+        self._tau_ext_raw[:] = raw
+        self._tau_ext_hat += self._alpha * (raw - self._tau_ext_hat)
+
+    def _check_divergence(self) -> None:
+        d = self.data
+        bad = [d.warning[i].number for i in self._warn_ids] != self._warn_base
+        qvel = d.qvel
+        if bad or not (np.isfinite(d.qpos).all() and np.isfinite(qvel).all()) or np.abs(qvel).max() > self._max_speed:
+            self._diverged = True
+            raise SimulationDiverged(
+                f"simulation diverged at t = {d.time:.6f} s (MuJoCo instability warning: {bad}; "
+                f"max |dq| = {np.abs(qvel).max()} rad/s, limit {self._max_speed}); call reset()"
+            )
+
+    # -- readouts -------------------------------------------------------------------------------
+    def tau_J(self) -> np.ndarray:
+        """Measured link-side joint torque [N·m]: τ_motor − τ_f − B q̈ (last period)."""
+        return self._tau_J.copy()
+
+    def external_torque_truth(self) -> np.ndarray:
+        """External joint torque applied during the last period [N·m]: τ_ext + J_bᵀ w + contacts."""
+        return self._truth.copy()
+
+    def tau_ext_hat(self) -> np.ndarray:
+        """Filtered model-based external-torque estimate [N·m] (like ``tau_ext_hat_filtered``)."""
+        return self._tau_ext_hat.copy()
+
+    def tau_ext_hat_raw(self) -> np.ndarray:
+        """The unfiltered estimate of the last period [N·m]."""
+        return self._tau_ext_raw.copy()
+
+    def contacts(self) -> int:
+        """Number of active contacts."""
+        return int(self.data.ncon)
+
+    # -- viewer ---------------------------------------------------------------------------------
+    @staticmethod
+    def display_available() -> bool:
+        if sys.platform == "darwin":
+            return True
+        return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+
+    def launch_viewer(self) -> bool:
+        """Open a passive MuJoCo viewer if a display exists; returns whether one is open. Never raises."""
+        if self._viewer is not None:
+            return True
+        if not self.display_available():
+            return False
+        try:
+            import mujoco.viewer
+
+            self._viewer = mujoco.viewer.launch_passive(self.model, self.data)
+        except Exception as exc:  # headless, no GL, ...
+            _log.warning("MuJoCo viewer not available: %s", exc)
+            self._viewer = None
+        return self._viewer is not None
+
+    def _maybe_sync_viewer(self) -> None:
+        if self.data.time - self._viewer_last_sync < 1.0 / 60.0:
+            return
+        self._viewer_last_sync = self.data.time
+        try:
+            if self._viewer.is_running():
+                self._viewer.sync()
+            else:
+                self._viewer = None
+        except Exception:  # pragma: no cover - viewer closed under us
+            self._viewer = None
+
+    def close_viewer(self) -> None:
+        if self._viewer is not None:
+            try:
+                self._viewer.close()
+            except Exception:  # pragma: no cover
+                pass
+            self._viewer = None
