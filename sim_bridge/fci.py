@@ -48,20 +48,20 @@ from enum import Enum
 
 import numpy as np
 
-from adbsmc_ros.core.params import ParameterError, Param, Params, Schema
+from adbsmc_ros.core.params import Param, ParameterError, Params, Schema
 
 __all__ = [
+    "COMMUNICATION_CONSTRAINTS_VIOLATION",
+    "CONTROLLER_TORQUE_DISCONTINUITY",
+    "ERRORS",
     "FCI_SCHEMA",
+    "JOINT_POSITION_LIMITS_VIOLATION",
+    "JOINT_REFLEX",
+    "JOINT_VELOCITY_VIOLATION",
     "FciLoop",
     "FciOutput",
     "FciState",
     "RobotMode",
-    "ERRORS",
-    "COMMUNICATION_CONSTRAINTS_VIOLATION",
-    "CONTROLLER_TORQUE_DISCONTINUITY",
-    "JOINT_POSITION_LIMITS_VIOLATION",
-    "JOINT_VELOCITY_VIOLATION",
-    "JOINT_REFLEX",
 ]
 
 N = 7
@@ -151,7 +151,7 @@ class FciState:
     window_pos: int = 0
     window_fill: int = 0
 
-    def copy(self) -> "FciState":
+    def copy(self) -> FciState:
         return replace(self, tau_d=self.tau_d.copy(), window=self.window.copy())
 
 

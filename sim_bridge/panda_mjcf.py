@@ -38,13 +38,13 @@ import xml.etree.ElementTree as ET
 import numpy as np
 
 __all__ = [
-    "ARM_JOINTS",
     "ARMATURE_FR3",
+    "ARM_JOINTS",
+    "FLOOR_GEOM",
+    "PAYLOAD_BODY",
     "build_panda_mjcf",
     "load_panda_model",
     "mjcf_cache_dir",
-    "PAYLOAD_BODY",
-    "FLOOR_GEOM",
 ]
 
 _BUILDER_VERSION = "1"
@@ -200,7 +200,7 @@ def _urdf_to_mjcf(
         for k, collision in enumerate(link.findall("collision")):
             geometry = collision.find("geometry")
             gattrs = {"name": f"{name}_collision{k}", **_pose_attrs(collision.find("origin")), **geom_filter}
-            shape = list(geometry)[0]
+            shape = next(iter(geometry))
             if shape.tag == "mesh":
                 fname = os.path.basename(shape.get("filename", ""))
                 if not os.path.exists(os.path.join(meshdir, fname)):
@@ -261,8 +261,8 @@ def build_panda_mjcf(
     payload_mass : unmodelled payload [kg] (0: no payload body).
     payload_com : its centre of mass [m] in the ``panda_link8`` (flange) frame.
     floor : add a ground plane at z = 0 (the robot base stands on it).
-    self_collision : let non-adjacent arm links collide with each other (off by default: the
-        collision meshes are coarse hulls and would create spurious contacts near the home pose).
+    self_collision : let non-adjacent arm links collide with each other (off by default: the real
+        robot avoids self-collision in its controller, and arm–floor pairs keep collision cheap).
     """
     import mujoco
 

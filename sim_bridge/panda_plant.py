@@ -50,11 +50,11 @@ import sys
 
 import numpy as np
 
-from adbsmc_ros.core.params import ParameterError, Param, Params, Schema
+from adbsmc_ros.core.params import Param, ParameterError, Params, Schema
 
 from .panda_mjcf import ARM_JOINTS, ARMATURE_FR3, build_panda_mjcf
 
-__all__ = ["PandaPlant", "PLANT_SCHEMA", "SimulationDiverged", "HOME_Q", "GAZ_PHI1", "GAZ_PHI2", "GAZ_PHI3"]
+__all__ = ["GAZ_PHI1", "GAZ_PHI2", "GAZ_PHI3", "HOME_Q", "PLANT_SCHEMA", "PandaPlant", "SimulationDiverged"]
 
 _log = logging.getLogger(__name__)
 
@@ -116,8 +116,8 @@ def _install_warning_handler(mujoco) -> None:
     try:
         if mujoco.get_mju_user_warning() is None:
             mujoco.set_mju_user_warning(lambda msg: _log.warning("MuJoCo: %s", msg))
-    except Exception:  # pragma: no cover - older bindings
-        pass
+    except (AttributeError, TypeError) as exc:  # pragma: no cover - older bindings
+        _log.debug("cannot install a MuJoCo warning handler: %s", exc)
     _WARNING_HANDLER_SET = True
 
 
@@ -155,8 +155,8 @@ class PandaPlant:
         self.n_substeps = p.n_substeps
         self.physics_dt = p.physics_dt
         armature = np.asarray(p.armature_values) if p.armature else None
-        common = dict(timestep=self.physics_dt, integrator=p.integrator, floor=p.floor,
-                      self_collision=p.self_collision)
+        common = {"timestep": self.physics_dt, "integrator": p.integrator, "floor": p.floor,
+                  "self_collision": p.self_collision}
         self.mjcf_path = build_panda_mjcf(armature=armature, damping=p.joint_damping, payload_mass=p.payload_mass,
                                           payload_com=tuple(p.payload_com), **common)
         self.model = mujoco.MjModel.from_xml_path(self.mjcf_path)
@@ -466,7 +466,7 @@ class PandaPlant:
             import mujoco.viewer
 
             self._viewer = mujoco.viewer.launch_passive(self.model, self.data)
-        except Exception as exc:  # headless, no GL, ...
+        except Exception as exc:  # noqa: BLE001 - any viewer failure (no GL, no display) must not stop the sim
             _log.warning("MuJoCo viewer not available: %s", exc)
             self._viewer = None
         return self._viewer is not None
@@ -480,13 +480,14 @@ class PandaPlant:
                 self._viewer.sync()
             else:
                 self._viewer = None
-        except Exception:  # pragma: no cover - viewer closed under us
+        except Exception as exc:  # noqa: BLE001  # pragma: no cover - viewer closed under us
+            _log.warning("MuJoCo viewer lost: %s", exc)
             self._viewer = None
 
     def close_viewer(self) -> None:
         if self._viewer is not None:
             try:
                 self._viewer.close()
-            except Exception:  # pragma: no cover
-                pass
+            except Exception as exc:  # noqa: BLE001  # pragma: no cover
+                _log.debug("closing the MuJoCo viewer failed: %s", exc)
             self._viewer = None

@@ -53,10 +53,11 @@ class TwoDofPlant:
         tau = np.asarray(tau, dtype=float)
         if tau.shape != (self.n,) or not np.all(np.isfinite(tau)):
             raise ValueError(f"plant torque must be {self.n} finite values, got {tau}")
-        if self.fast:
-            q, dq = self._rk4_fast(tau, w)
-        else:
-            q, dq = self._rk4_general(tau, w)
+        try:
+            with np.errstate(over="raise", invalid="raise", divide="raise"):
+                q, dq = self._rk4_fast(tau, w) if self.fast else self._rk4_general(tau, w)
+        except (ValueError, OverflowError, FloatingPointError, np.linalg.LinAlgError) as exc:
+            raise SimulationDiverged(f"2-DOF plant diverged at t={self.t:.4f} s ({exc})") from None
         if not (np.all(np.isfinite(q)) and np.all(np.isfinite(dq))) or np.max(np.abs(dq)) > self.max_speed:
             raise SimulationDiverged(f"2-DOF plant diverged at t={self.t:.4f} s: q={q}, dq={dq}")
         self.k += 1
@@ -78,6 +79,8 @@ class TwoDofPlant:
             k4q, k4v = f(q + h * k3q, dq + h * k3v)
             q = q + h / 6 * (k1q + 2 * k2q + 2 * k3q + k4q)
             dq = dq + h / 6 * (k1v + 2 * k2v + 2 * k3v + k4v)
+            if np.max(np.abs(dq)) > self.max_speed:
+                raise FloatingPointError(f"|dq| > {self.max_speed} rad/s")
         return q, dq
 
     def _rk4_fast(self, tau, w):
@@ -105,4 +108,6 @@ class TwoDofPlant:
             q2 += h / 6 * (v2 + 2 * vb2 + 2 * vc2 + vd2)
             v1 += h / 6 * (a1 + 2 * b1 + 2 * c1 + d1)
             v2 += h / 6 * (a2 + 2 * b2 + 2 * c2 + d2)
+            if not (abs(v1) <= self.max_speed and abs(v2) <= self.max_speed):
+                raise FloatingPointError(f"|dq| > {self.max_speed} rad/s")
         return np.array([q1, q2]), np.array([v1, v2])

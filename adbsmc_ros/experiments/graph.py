@@ -34,10 +34,11 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Iterable, Mapping, Sequence
+from typing import Any
 
-__all__ = ["Graph", "NodeProcess", "NodeFailed", "GraphError", "ros_param_args", "free_domain_id"]
+__all__ = ["Graph", "GraphError", "NodeFailed", "NodeProcess", "free_domain_id", "ros_param_args"]
 
 #: Default domain ids are drawn from this range (Fast DDS port arithmetic allows ids up to 232).
 DOMAIN_RANGE = (100, 230)
@@ -187,7 +188,7 @@ class Graph:
         self.env = base
 
     # -- context manager -------------------------------------------------------------------
-    def __enter__(self) -> "Graph":
+    def __enter__(self) -> Graph:
         return self
 
     def __exit__(self, exc_type, exc, tb) -> None:

@@ -1,0 +1,76 @@
+"""The 2-DOF RK4 plant: physics checks and the fast path against the general (slow) path."""
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+from adbsmc_ros.core.disturbances import PaperW
+from adbsmc_ros.core.models import ScaledModel, TwoLinkModel
+from sim_bridge.two_dof import SimulationDiverged, TwoDofPlant
+
+
+def kinetic_energy(m, q, dq):
+    return 0.5 * dq @ m.mass_matrix(q) @ dq
+
+
+def test_gravity_compensated_free_motion_conserves_kinetic_energy():
+    """With τ = G(q) held per period the arm moves freely: d/dt(½ q̇ᵀ M q̇) = q̇ᵀ(τ − G) (Property 3).
+    Over 1 s of ZOH the τ − G mismatch within a period is O(dt·|Ġ|), so energy drifts by
+    < 1e-3 relative; RK4's own error is far smaller (h = 0.25 ms)."""
+    m = TwoLinkModel()
+    plant = TwoDofPlant(m, 0.001, 4)
+    plant.reset([0.3, -0.5], [1.0, -2.0])
+    E0 = kinetic_energy(m, plant.q, plant.dq)
+    for _ in range(1000):
+        plant.step(m.gravity(plant.q))
+    assert abs(kinetic_energy(m, plant.q, plant.dq) - E0) / E0 < 1e-3
+
+
+def test_total_energy_conserved_without_torque():
+    """τ = 0: kinetic + potential energy conserved; potential from G = ∂V/∂q of the printed G:
+    V = (m1 l2 + m2 l1) g sin q1 + m2 l2 g sin(q1 + q2)."""
+    m = TwoLinkModel()
+    plant = TwoDofPlant(m, 0.001, 4)
+    plant.reset([0.2, 0.4], [0.0, 0.0])
+
+    def V(q):
+        return (m.m1 * m.l2 + m.m2 * m.l1) * m.g * np.sin(q[0]) + m.m2 * m.l2 * m.g * np.sin(q[0] + q[1])
+
+    E0 = kinetic_energy(m, plant.q, plant.dq) + V(plant.q)
+    for _ in range(2000):
+        plant.step(np.zeros(2))
+    E = kinetic_energy(m, plant.q, plant.dq) + V(plant.q)
+    assert abs(E - E0) < 1e-8  # RK4 at 0.25 ms: local error O(h^5); measured ~1e-12 J
+
+
+def test_fast_path_equals_general_path():
+    m = ScaledModel(TwoLinkModel(), 1.2)
+    w = PaperW()
+    fast, slow = TwoDofPlant(m, 0.001, 4, fast=True), TwoDofPlant(m, 0.001, 4, fast=False)
+    assert fast.fast and not slow.fast
+    for p in (fast, slow):
+        p.reset([1.0, 0.1], [0.0, 0.1])
+    rng = np.random.default_rng(3)
+    for _ in range(300):
+        tau = rng.uniform(-10, 10, 2)
+        fast.step(tau, lambda q, dq: w(0.0, q, dq))
+        slow.step(tau, lambda q, dq: w(0.0, q, dq))
+    assert_allclose(fast.q, slow.q, rtol=0, atol=1e-10)
+    assert_allclose(fast.dq, slow.dq, rtol=0, atol=1e-9)
+
+
+def test_divergence_raises_instead_of_nan():
+    plant = TwoDofPlant(TwoLinkModel(), 0.001, 2)
+    plant.reset([0.0, 0.0], [0.0, 0.0])
+    with pytest.raises(SimulationDiverged):
+        for _ in range(1000):
+            plant.step(np.array([1e9, -1e9]))
+    with pytest.raises(ValueError, match="finite"):
+        plant.step(np.array([np.nan, 0.0]))
+
+
+def test_time_is_exact_multiple_of_control_dt():
+    plant = TwoDofPlant(TwoLinkModel(), 0.001, 3)
+    plant.reset([0.0, 0.0], [0.0, 0.0])
+    for _ in range(1234):
+        plant.step(np.zeros(2))
+    assert plant.t == 1234 * 0.001
