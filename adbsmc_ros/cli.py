@@ -12,6 +12,9 @@ import sys
 # Modules that register subcommands, in the order shown by --help.
 COMMAND_MODULES = (
     "adbsmc_ros.experiments.paper",
+    "adbsmc_ros.experiments.run",
+    "adbsmc_ros.experiments.compare",
+    "adbsmc_ros.experiments.report",
     "adbsmc_ros.experiments.bench",
 )
 
