@@ -48,9 +48,10 @@ Timing modes (``timing``):
 * ``realtime``: a 1 kHz wall-clock loop; the command for state k must arrive before the start of
   cycle k+1 (the deadline), else it is a miss (the last torque is reused; 20 in a row raise
   ``communication_constraints_violation``). Timing counters: cycle overruns (state published more
-  than one period late), late commands (tagged for an earlier step), resynchronisations (fell more
-  than ``realtime_resync_cycles`` behind: the schedule restarts from now) and the jitter of the state
-  publication against its nominal time.
+  than one period late), late commands (received after their deadline, or tagged for an earlier
+  step), resynchronisations (more than ``realtime_resync_cycles`` behind: the schedule restarts from
+  now) and the jitter of the state publication against its nominal time T_k = T_0 + k·dt. The step
+  is computed as soon as the command arrives; the next state is held until its nominal time.
 
 In both modes the robot is Idle (braked, no misses) until the first command; states keep flowing
 while it is stopped or in error. ``duration`` > 0 [s sim] publishes states 0 … N−1 (N =
@@ -64,19 +65,19 @@ from __future__ import annotations
 
 import argparse
 import array
+import gc
 import json
-import math
 import os
 import re
 import sys
 import time
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 
 from adbsmc_ros.core.params import Param, ParameterError, Params, Schema
 
-__all__ = ["BRIDGE_SCHEMA", "bridge_schema", "MujocoBridge", "main", "STEP_LABEL"]
+__all__ = ["BRIDGE_SCHEMA", "STEP_LABEL", "MujocoBridge", "bridge_schema", "main"]
 
 NODE_NAME = "mujoco_bridge"
 STEP_LABEL = "step"  # layout.dim[0].label of a command tagged with the step it answers
@@ -102,6 +103,9 @@ BRIDGE_SCHEMA = Schema(
               "the first command arrives", lo=0.001, hi=10.0),
         Param("realtime_resync_cycles", int, 20, "", "realtime: when this many cycles behind, restart the "
               "schedule from now (counted)", lo=2, hi=100000),
+        Param("realtime_busy_wait", float, 0.0, "s", "realtime: busy-wait this long before publishing a state "
+              "(spin_once overshoots ~0.1 ms; busy-waiting trades CPU for jitter, and starves the DDS "
+              "threads on a 2-core machine)", lo=0.0, hi=0.001),
         Param("diagnostics_period", float, 0.1, "s", "period of /diagnostics (sim time = wall time in realtime)",
               lo=0.001, hi=60.0),
         Param("truth_decimation", int, 1, "", "publish the external-torque truth every this many steps", lo=1),
@@ -117,6 +121,11 @@ BRIDGE_SCHEMA = Schema(
         Param("disturbance_wrench_topic", str, "~/disturbance_wrench",
               description="geometry_msgs/WrenchStamped input (world frame, at body header.frame_id), held"),
         Param("wrench_default_body", str, "panda_hand", description="body for a wrench with empty frame_id"),
+        Param("hold_last_command", bool, False, description="hold the last command when none arrived in time, "
+              "like ros2_control's forward controller in front of FCI (no misses, no "
+              "communication_constraints_violation); false: FCI rules on the topic"),
+        Param("allow_unknown_parameters", bool, False, description="ignore parameters the bridge does not "
+              "know (for a parameter file shared by all nodes under /**); false: they are errors"),
         Param("summary_path", str, "", description="write the run summary as JSON here on exit ('' = none)"),
         Param("latency_capacity", int, 200000, "", "round-trip latencies kept for the summary (ring)", lo=1,
               hi=10_000_000),
@@ -140,8 +149,11 @@ def bridge_schema() -> Schema:
     params: dict[str, Param] = {}
     for schema in parts:
         for p in schema.params:
-            if p.name in params and params[p.name] != p:
-                raise RuntimeError(f"parameter '{p.name}' declared differently by two schemas ({schema.name})")
+            old = params.get(p.name)
+            if old is not None:
+                if (old.kind, old.size, _ros_default(old.default)) != (p.kind, p.size, _ros_default(p.default)):
+                    raise RuntimeError(f"parameter '{p.name}' declared differently by two schemas ({schema.name})")
+                continue  # shared (e.g. control_dt): one value goes to both
             params[p.name] = p
     return Schema("mujoco_bridge", tuple(params.values()))
 
@@ -192,20 +204,6 @@ def _stamp(msg_stamp, t_ns: int) -> None:
     msg_stamp.nanosec = t_ns % 1_000_000_000
 
 
-def _field(rec: Any, *names: str, default: Any = None) -> Any:
-    """Read a field of the FCI record under the first name it has (adapter for the FCI API)."""
-    for n in names:
-        if isinstance(rec, Mapping) and n in rec:
-            return rec[n]
-        if hasattr(rec, n):
-            return getattr(rec, n)
-    return default
-
-
-def _mode_name(mode: Any) -> str:
-    return getattr(mode, "name", str(mode))
-
-
 class _Stop(Exception):
     """Internal: leave the main loop (duration reached or shutdown requested)."""
 
@@ -227,13 +225,16 @@ class MujocoBridge:
         from sim_bridge.fci import FciLoop
         from sim_bridge.panda_plant import PandaPlant
 
-        plant_values = {k: p[k] for k in _schema_names("plant")}
-        fci_values = {k: p[k] for k in _schema_names("fci")}
-        from sim_bridge.fci import FCI_SCHEMA
-        from sim_bridge.panda_plant import PLANT_SCHEMA
-
-        self.plant = PandaPlant(PLANT_SCHEMA.resolve(plant_values, n_joints=7))
-        self.fci = FciLoop(FCI_SCHEMA.resolve(fci_values, n_joints=7))
+        # each object validates its own cross-parameter rules (ParameterError naming the parameters)
+        self.plant = PandaPlant({k: p[k] for k in _schema_names("plant")})
+        self.fci = FciLoop({k: p[k] for k in _schema_names("fci")})
+        q0 = np.asarray(p.q0, float)
+        bad = np.flatnonzero((q0 < p.q_min) | (q0 > p.q_max))
+        if bad.size:
+            raise ParameterError(
+                f"parameter 'q0' = {q0.tolist()} is outside the joint limits at joint(s) "
+                f"{', '.join(str(i + 1) for i in bad)}; allowed: [q_min, q_max] = "
+                f"{list(zip(p.q_min.tolist(), p.q_max.tolist()))}")
         self.n = int(self.plant.n)
         if self.n != 7:
             raise ParameterError(f"the plant has {self.n} joints; the bridge publishes 7 joint_names")
@@ -260,8 +261,11 @@ class MujocoBridge:
         unknown = sorted(n for n in overrides
                          if n not in self.schema.names and n not in _ROS_RESERVED and not n.startswith("qos_overrides."))
         if unknown:
-            raise ParameterError(f"unknown parameter(s) {', '.join(map(repr, unknown))} for {NODE_NAME}; "
-                                 f"see '{NODE_NAME} --help'")
+            if not node.get_parameter("allow_unknown_parameters").value:
+                raise ParameterError(f"unknown parameter(s) {', '.join(map(repr, unknown))} for {NODE_NAME}; "
+                                     f"see '{NODE_NAME} --help' (a shared /** parameter file: set "
+                                     "allow_unknown_parameters:=true)")
+            node.get_logger().info(f"ignoring parameters meant for other nodes: {', '.join(unknown)}")
         for k, v in list(values.items()):
             if v is None:
                 raise ParameterError(f"parameter '{k}' has no value")
@@ -294,6 +298,7 @@ class MujocoBridge:
         self.commands_wrong_size = 0
         self.commands_untagged = 0
         self.misses_timeout = 0
+        self.max_consecutive_misses = 0
         self.first_command_step = None
         self.t_first_command = None
         self.last_command_step = None
@@ -303,11 +308,16 @@ class MujocoBridge:
         # command mailbox: filled by the subscription callback, emptied by the loop
         self._cmd = np.zeros(self.n)
         self._cmd_ready = False
+        self._have_command = False
+        self.commands_held = 0
+        self._tau_total = np.zeros(self.n)
         self._cmd_tag = None
         self._cmd_t = 0
         # latency ring [ns]
         self._lat = np.zeros(p.latency_capacity, dtype=np.int64)
         self._lat_n = 0
+        self._jit = np.zeros(p.latency_capacity, dtype=np.int64)  # realtime publication jitter [ns]
+        self._jit_n = 0
         self._t_pub = 0  # perf_counter_ns of the latest state publication
         self._t_pub_prev = 0
         # realtime timing
@@ -338,14 +348,15 @@ class MujocoBridge:
 
         p = self.params
         node = self.node
-        reliable1 = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
         reliable10 = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
         self.pub_state = node.create_publisher(JointState, p.state_topic, reliable10)
         self.pub_truth = node.create_publisher(JointState, p.truth_topic, reliable10)
         self.pub_clock = node.create_publisher(Clock, p.clock_topic, reliable10)
         self.pub_diag = node.create_publisher(DiagnosticArray, p.diagnostics_topic, reliable10)
-        # reliable depth 1: matches reliable and best-effort publishers; never queues stale torques
-        self.sub_cmd = node.create_subscription(Float64MultiArray, p.command_topic, self._on_command, reliable1)
+        # best effort depth 1: matches reliable and best-effort publishers, never queues stale torques and,
+        # like FCI's UDP, a lost packet is lost (a reliable reader would hold newer samples behind a gap)
+        best_effort1 = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST)
+        self.sub_cmd = node.create_subscription(Float64MultiArray, p.command_topic, self._on_command, best_effort1)
         self.sub_dtau = node.create_subscription(Float64MultiArray, p.disturbance_torque_topic,
                                                  self._on_disturbance_torque, reliable10)
         self.sub_wrench = node.create_subscription(WrenchStamped, p.disturbance_wrench_topic,
@@ -402,6 +413,7 @@ class MujocoBridge:
         if not self._cmd_ready:
             self._record_latency(t - self._t_pub)
         self._cmd_ready = True
+        self._have_command = True
         self._cmd_tag = tag
         self._cmd_t = t
 
@@ -453,14 +465,7 @@ class MujocoBridge:
 
     # -- one step ----------------------------------------------------------------------------
     def _errors(self) -> tuple[str, ...]:
-        rec = self._rec
-        if rec is None:
-            errs = _field(self.fci, "current_errors", "errors", default=())
-        else:
-            errs = _field(rec, "current_errors", "errors", default=())
-        if callable(errs):
-            errs = errs()
-        return tuple(str(getattr(e, "name", e)) for e in errs)
+        return tuple(self.fci.state.errors)
 
     def _publish_state(self, republish: bool = False) -> None:
         plant = self.plant
@@ -503,29 +508,26 @@ class MujocoBridge:
     def _step(self, command) -> None:
         """FCI cycle with the command answering state k (or None), plant step, k += 1."""
         plant = self.plant
+        if command is None and self.params.hold_last_command and self._have_command:
+            command = self._cmd  # ros2_control forward controller: the last command is held
+            self.commands_held += 1
         rec = self.fci.cycle(command, plant.q, plant.dq, plant.tau_ext_hat())
         self._rec = rec
-        errs = self._errors()
-        if errs != self._last_errors:
-            new = [e for e in errs if e not in self._last_errors]
-            for e in new:
+        if rec.consecutive_misses > self.max_consecutive_misses:
+            self.max_consecutive_misses = rec.consecutive_misses
+        if rec.new_errors:
+            for e in rec.new_errors:
                 self.error_events.append({"error": e, "step": self.k, "t": self.k * self.control_dt,
                                           "last_command_step": self.last_command_step})
-                self.node.get_logger().error(f"FCI error at step {self.k}: {e}; robot stopped")
-            self._last_errors = errs
-        stopped = bool(_field(rec, "stopped", default=False))
-        tau_ext = self._dist_tau
-        wrench = self._wrench
-        if stopped:
-            self._braked_step(tau_ext, wrench)
+            self.node.get_logger().error(
+                f"FCI error at step {self.k}: {', '.join(rec.new_errors)}; robot stopped (mode {rec.mode.name})")
+        if rec.stopped:
+            plant.step_braked(tau_ext=self._dist_tau, wrench=self._wrench)
         else:
-            tau_d = np.asarray(_field(rec, "tau_d"), dtype=float)
-            plant.step(tau_d + plant.gravity(), tau_ext=tau_ext, wrench=wrench)
+            self._tau_total[:] = rec.tau_d
+            self._tau_total += plant.gravity()
+            plant.step(self._tau_total, tau_ext=self._dist_tau, wrench=self._wrench)
         self.k += 1
-
-    def _braked_step(self, tau_ext, wrench) -> None:
-        plant = self.plant
-        plant.step_braked(tau_ext=tau_ext, wrench=wrench)
 
     def _publish_diagnostics(self, t_ns: int) -> None:
         from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
@@ -547,29 +549,16 @@ class MujocoBridge:
         self.pub_diag.publish(msg)
 
     def _mode(self) -> str:
-        rec = self._rec
-        mode = _field(rec, "mode", "robot_mode") if rec is not None else _field(self.fci, "mode", "robot_mode")
-        if callable(mode):
-            mode = mode()
-        return _mode_name(mode) if mode is not None else "Idle"
+        return self.fci.state.mode.name
 
     def _success_rate(self) -> float:
-        src = self._rec if self._rec is not None else self.fci
-        v = _field(src, "control_command_success_rate", "success_rate", default=0.0)
-        return float(v() if callable(v) else v)
+        return float(self.fci.success_rate())
 
     def _fci_counters(self) -> dict:
-        src = self._rec if self._rec is not None else self.fci
-        c = _field(src, "counters", default={})
-        if callable(c):
-            c = c()
-        if hasattr(c, "_asdict"):
-            c = c._asdict()
-        elif hasattr(c, "__dataclass_fields__"):
-            from dataclasses import asdict
-
-            c = asdict(c)
-        return {str(k): (v.item() if hasattr(v, "item") else v) for k, v in dict(c).items()}
+        st = self.fci.state
+        return {"cycles": int(st.cycles), "commands_received": int(st.commands_received), "lost": int(st.lost),
+                "rejected": int(st.rejected), "clamped": int(st.clamped), "rate_limited": int(st.rate_limited),
+                "consecutive_misses": int(st.consecutive_misses)}
 
     def _counters(self) -> dict:
         out = {
@@ -581,6 +570,7 @@ class MujocoBridge:
             "commands_stale": self.commands_stale,
             "commands_wrong_size": self.commands_wrong_size,
             "misses_timeout": self.misses_timeout,
+            "commands_held": self.commands_held,
         }
         out.update({f"fci.{k}": v for k, v in self._fci_counters().items()})
         if self.timing == "realtime":
@@ -655,35 +645,34 @@ class MujocoBridge:
             self._publish_state()
 
     def _run_realtime(self, executor) -> None:
+        """1 kHz wall clock: state k is published at T_k = T_0 + k·dt; its command must arrive by T_{k+1}.
+
+        The step is computed as soon as the command for k arrives (or at the deadline without it),
+        then the loop waits for T_{k+1} to publish state k+1 on time: the result of a step does not
+        depend on when it is computed, only on which command it used.
+        """
         p = self.params
         dt_ns = self.dt_ns
         clock = time.perf_counter_ns
         resync_ns = p.realtime_resync_cycles * dt_ns
-        t0 = clock() + 2 * dt_ns
-        k0 = 0  # the schedule: state k is due at t0 + (k - k0) * dt
-        while clock() < t0:
-            pass
-        self._publish_state()
+        busy_ns = round(p.realtime_busy_wait * 1e9)
+        t_due = clock() + 2 * dt_ns
         while True:
-            deadline = t0 + (self.k + 1 - k0) * dt_ns
+            # -- publish state k on time
             while True:
                 now = clock()
-                remaining = deadline - now
+                remaining = t_due - now
                 if remaining <= 0:
                     break
-                # spin_once overshoots by ~0.1 ms here: stop short and busy-wait the rest
-                if remaining > 150_000:
-                    self._spin(executor, (remaining - 150_000) * 1e-9)
-                else:
-                    self._spin(executor, 0.0)
-            self._step(self._take_command())
-            if self._done():
-                return
-            now = clock()
-            due = t0 + (self.k - k0) * dt_ns
-            jitter = now - due
-            if jitter > self.rt_max_jitter_ns:
-                self.rt_max_jitter_ns = jitter
+                if remaining > busy_ns:
+                    self._spin(executor, (remaining - busy_ns) * 1e-9)
+                    if busy_ns == 0:
+                        now = clock()
+                        break
+            jitter = now - t_due
+            self._jit[self._jit_n % self._jit.shape[0]] = jitter
+            self._jit_n += 1
+            self.rt_max_jitter_ns = max(self.rt_max_jitter_ns, jitter)
             if jitter > 100_000:
                 self.rt_jitter_over_100us += 1
                 if jitter > 500_000:
@@ -692,8 +681,22 @@ class MujocoBridge:
                         self.rt_overruns += 1
                         if jitter > resync_ns:
                             self.rt_resyncs += 1
-                            t0, k0 = now, self.k
+                            t_due = now
             self._publish_state()
+            deadline = t_due + dt_ns
+            # -- collect the command answering state k until the deadline
+            while not self._cmd_ready:
+                remaining = deadline - clock()
+                if remaining <= 0:
+                    break
+                self._spin(executor, remaining * 1e-9)
+            if self._cmd_ready and self._cmd_t > deadline:
+                self._cmd_ready = False  # received after the deadline: lost for FCI
+                self.rt_late_commands += 1
+            self._step(self._take_command())
+            if self._done():
+                return
+            t_due = deadline
 
     # -- summary -----------------------------------------------------------------------------
     def latency_stats(self) -> dict:
@@ -705,19 +708,27 @@ class MujocoBridge:
                 "p99_us": float(np.percentile(lat, 99)), "max_us": float(lat.max()),
                 "mean_us": float(lat.mean()), "min_us": float(lat.min())}
 
+    def _jitter_percentiles(self) -> dict:
+        n = min(self._jit_n, self._jit.shape[0])
+        if n == 0:
+            return {"jitter_p50_us": None, "jitter_p99_us": None}
+        jit = self._jit[:n] * 1e-3
+        return {"jitter_p50_us": float(np.percentile(jit, 50)), "jitter_p99_us": float(np.percentile(jit, 99))}
+
     def summary(self) -> dict:
         """Everything a test or benchmark needs, JSON-ready.
 
         Keys: ``timing``, ``control_dt`` [s], ``steps`` (plant steps done), ``sim_time`` [s],
         ``wall_time`` [s, from run start incl. discovery], ``steps_per_second`` (steps per wall second
         from the first command on), ``loop_wall_time`` [s], ``cycles_since_first_command``,
-        ``commands_in_time_fraction`` (commands used / cycles since the first command: the success
-        rate over the whole run), ``states_published`` (distinct states),
+        ``commands_in_time_fraction`` (FCI cycles of a running loop answered in time / all of them:
+        the success rate over the whole run), ``states_published`` (distinct states),
         ``state_republishes``, ``commands_received`` / ``_used`` / ``_stale`` / ``_wrong_size`` /
         ``_untagged``, ``misses_timeout`` (lockstep), ``first_command_step``, ``last_command_step``,
         ``robot_mode``, ``current_errors``, ``error_events`` (list of {error, step, t,
         last_command_step}), ``control_command_success_rate``, ``fci`` (the FCI layer's counters),
-        ``realtime`` (overruns, resyncs, late_commands, max_jitter_us, jitter_over_100us/500us),
+        ``realtime`` (overruns, resyncs, late_commands, max_jitter_us, jitter_p50_us, jitter_p99_us,
+        jitter_over_100us/500us; jitter = state publication − its nominal time T_k),
         ``latency`` (state publication → answering command, µs: count, p50, p99, max, mean, min),
         ``final`` (q, dq, tau_J), ``all_finite``, ``diverged`` (message or null), ``joint_names``.
         """
@@ -730,6 +741,7 @@ class MujocoBridge:
         else:
             loop_steps, loop_wall = 0, 0.0
         in_loop = max(loop_steps, 0)
+        fci = self._fci_counters()
         q, dq = np.asarray(self.plant.q, float), np.asarray(self.plant.dq, float)
         tau = np.asarray(self.plant.tau_J(), float)
         return {
@@ -742,7 +754,8 @@ class MujocoBridge:
             "steps_per_second": loop_steps / loop_wall if loop_wall > 0 else None,
             "loop_wall_time": loop_wall,
             "cycles_since_first_command": in_loop,
-            "commands_in_time_fraction": (min(self.commands_used, in_loop) / in_loop) if in_loop else None,
+            "commands_in_time_fraction": (fci["commands_received"] / (fci["commands_received"] + fci["lost"])
+                                          if fci["commands_received"] + fci["lost"] else None),
             "states_published": self.states_published,
             "state_republishes": self.state_republishes,
             "commands_received": self.commands_received,
@@ -751,16 +764,19 @@ class MujocoBridge:
             "commands_wrong_size": self.commands_wrong_size,
             "commands_untagged": self.commands_untagged,
             "misses_timeout": self.misses_timeout,
+            "commands_held": self.commands_held,
+            "max_consecutive_misses": self.max_consecutive_misses,
             "first_command_step": self.first_command_step,
             "last_command_step": self.last_command_step,
             "robot_mode": self._mode(),
             "current_errors": list(self._errors()),
             "error_events": self.error_events,
             "control_command_success_rate": self._success_rate(),
-            "fci": self._fci_counters(),
+            "fci": fci,
             "realtime": {
                 "overruns": self.rt_overruns, "resyncs": self.rt_resyncs,
                 "late_commands": self.rt_late_commands, "max_jitter_us": self.rt_max_jitter_ns / 1e3,
+                **self._jitter_percentiles(),
                 "jitter_over_100us": self.rt_jitter_over_100us, "jitter_over_500us": self.rt_jitter_over_500us,
             } if self.timing == "realtime" else None,
             "latency": self.latency_stats(),
@@ -783,11 +799,34 @@ class MujocoBridge:
 
 # -- command line ----------------------------------------------------------------------------
 
+def _allowed(p: Param) -> str:
+    if p.kind is bool:
+        return "true / false"
+    if p.kind is str and p.choices is None:
+        return "string" if p.size is None else f"{p.size} strings"
+    return p.range_text()
+
+
+def parameter_table(schema: Schema | None = None) -> str:
+    """Markdown table of the bridge's parameters (own, plant, FCI), as in --help and the docs."""
+    schema = schema or bridge_schema()
+    owner = {n: "bridge" for n in BRIDGE_SCHEMA.names}
+    for part in ("plant", "fci"):
+        for n in _schema_names(part):
+            owner.setdefault(n, part)
+    rows = ["| parameter | from | type | default | allowed | description |", "|---|---|---|---|---|---|"]
+    for p in schema.params:
+        default = _ros_default(p.default)
+        rows.append(f"| `{p.name}` | {owner.get(p.name, '')} | {p.kind.__name__}{'[]' if p.size is not None else ''} "
+                    f"| `{default!r}` | {_allowed(p)} | {p.description} |")
+    return "\n".join(rows)
+
+
 def _help_text() -> str:
-    schema = bridge_schema()
     doc = (__doc__ or "").split("\n\n")[0]
     return (f"{doc}\n\nusage: {NODE_NAME} [--help] [--ros-args -p name:=value ... | --params-file FILE]\n\n"
-            f"Parameters:\n\n{schema.describe()}\n")
+            f"Topics, timing modes and the command-matching convention: docs/ros_graph.md.\n\n"
+            f"Parameters:\n\n{parameter_table()}\n")
 
 
 def main(argv=None) -> int:
@@ -816,6 +855,10 @@ def main(argv=None) -> int:
         bridge = MujocoBridge()
         executor = EventsExecutor()
         executor.add_node(bridge.node)
+        # startup objects (rclpy, numpy, mujoco) to the permanent generation: a full collection in the
+        # 1 kHz loop then walks only what the loop allocated (otherwise ~ms pauses)
+        gc.collect()
+        gc.freeze()
         try:
             bridge.run(executor)
         except (KeyboardInterrupt, ExternalShutdownException):

@@ -1,7 +1,8 @@
 """``test_controller``: a small joint PD hold for graph tests and benchmarks (not a real controller).
 
 Subscribes ``/joint_states``; answers every distinct state (by stamp) once on
-``/effort_controller/commands`` with ``τ = K (q₀ − q) − D q̇`` around the first measured pose q₀,
+``/effort_controller/commands`` with ``τ = K (q_ref − q) − D q̇`` around the first measured pose q₀
+(``q_ref = q₀ + a·sin(2π f t)``, t the state's stamp; a = 0 by default: a pure hold),
 torques WITHOUT gravity (the bridge adds it), the first command exactly 0, each joint's change
 limited to ``max_torque_step`` per answer (below FCI's 1 N·m per 1 ms) and clipped to τ_max.
 Commands are tagged with the step they answer (``layout.dim[0].label = "step"``,
@@ -9,7 +10,8 @@ Commands are tagged with the step they answer (``layout.dim[0].label = "step"``,
 The command publisher is RELIABLE, KEEP_LAST 1 (what ros2_control's forward controllers need).
 
 With ``publish:=false`` it only listens. ``record_path`` (``.npz``) stores every distinct state
-received (stamp [ns], position, velocity, effort) and the commands sent, written on exit (Ctrl-C
+received (stamp [ns], CLOCK_MONOTONIC receive time [ns], position, velocity, effort) and the
+commands sent, written on exit (Ctrl-C
 or ``max_states`` reached)::
 
     python -m sim_bridge.test_controller --ros-args -p record_path:=/tmp/run.npz
@@ -18,7 +20,9 @@ from __future__ import annotations
 
 import argparse
 import array
+import gc
 import os
+import time
 import sys
 
 import numpy as np
@@ -35,6 +39,9 @@ TEST_CONTROLLER_SCHEMA = Schema(
     (
         Param("kp", float, [50.0] * 4 + [10.0] * 3, "N·m/rad", "PD stiffness", lo=0.0, size=7),
         Param("kd", float, [5.0] * 4 + [1.0] * 3, "N·m·s/rad", "PD damping", lo=0.0, size=7),
+        Param("amplitude", float, [0.0] * 7, "rad", "optional sine around the first pose: "
+              "q_ref = q0 + amplitude·sin(2π·frequency·t), t = state stamp", size=7),
+        Param("frequency", float, 0.5, "Hz", "frequency of the optional sine", lo=0.0),
         Param("max_torque_step", float, 0.9, "N·m", "largest change of a joint torque per answer",
               lo=0.0, lo_open=True),
         Param("control_dt", float, 0.001, "s", "the bridge's control period (stamp → step index)",
@@ -52,7 +59,9 @@ TEST_CONTROLLER_SCHEMA = Schema(
 class PdHold:
     """Joint PD hold around the first pose, first output 0, rate-limited. Plain object, no ROS."""
 
-    def __init__(self, kp, kd, max_step: float, tau_max=TAU_MAX):
+    def __init__(self, kp, kd, max_step: float, tau_max=TAU_MAX, amplitude=None, frequency: float = 0.0):
+        self.amplitude = np.zeros(len(kp)) if amplitude is None else np.asarray(amplitude, float)
+        self.omega = 2.0 * np.pi * float(frequency)
         self.kp = np.asarray(kp, float)
         self.kd = np.asarray(kd, float)
         self.max_step = float(max_step)
@@ -60,13 +69,15 @@ class PdHold:
         self.q_hold = None
         self.tau = np.zeros_like(self.kp)
 
-    def step(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
-        """τ [N·m] for the state (q [rad], dq [rad/s]); the first call returns zeros."""
+    def step(self, q: np.ndarray, dq: np.ndarray, t: float = 0.0) -> np.ndarray:
+        """τ [N·m] for the state (q [rad], dq [rad/s]) at time t [s]; the first call returns zeros."""
         if self.q_hold is None:
             self.q_hold = np.array(q, float)
+            self.t0 = float(t)
             self.tau[:] = 0.0
             return self.tau
-        target = self.kp * (self.q_hold - q) - self.kd * dq
+        q_ref = self.q_hold + self.amplitude * np.sin(self.omega * (t - self.t0))
+        target = self.kp * (q_ref - q) - self.kd * dq
         np.clip(target, self.tau - self.max_step, self.tau + self.max_step, out=target)
         np.clip(target, -self.tau_max, self.tau_max, out=self.tau)
         return self.tau
@@ -92,14 +103,14 @@ class TestController:
             values[p.name] = list(v) if isinstance(v, (list, tuple, array.array)) else v
         self.p = TEST_CONTROLLER_SCHEMA.resolve(values, n_joints=7)
         p = self.p
-        self.law = PdHold(p.kp, p.kd, p.max_torque_step)
+        self.law = PdHold(p.kp, p.kd, p.max_torque_step, amplitude=p.amplitude, frequency=p.frequency)
         self.dt_ns = int(round(p.control_dt * 1e9))
         self.last_stamp = None
         self.n_states = 0
         self.n_commands = 0
         self.done = False
         rec = bool(p.record_path)
-        self._rec = {"stamp_ns": [], "position": [], "velocity": [], "effort": [], "command": []} if rec else None
+        self._rec = {"stamp_ns": [], "recv_ns": [], "position": [], "velocity": [], "effort": [], "command": []} if rec else None
         best_effort1 = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST)
         reliable1 = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
         reliable100 = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
@@ -114,6 +125,7 @@ class TestController:
         self.v_cmd = np.frombuffer(self.msg.data, dtype=float)
 
     def _on_state(self, msg) -> None:
+        t_recv = time.monotonic_ns()
         st = msg.header.stamp
         stamp = st.sec * 1_000_000_000 + st.nanosec
         if stamp == self.last_stamp:
@@ -123,13 +135,14 @@ class TestController:
         q = np.frombuffer(msg.position, dtype=float) if isinstance(msg.position, array.array) else np.asarray(msg.position)
         dq = np.frombuffer(msg.velocity, dtype=float) if isinstance(msg.velocity, array.array) else np.asarray(msg.velocity)
         if self.pub is not None:
-            self.v_cmd[:] = self.law.step(q, dq)
+            self.v_cmd[:] = self.law.step(q, dq, stamp * 1e-9)
             if self.p.tag_step:
                 self.msg.layout.data_offset = (int(round(stamp / self.dt_ns))) & 0xFFFFFFFF
             self.pub.publish(self.msg)
             self.n_commands += 1
         if self._rec is not None:
             self._rec["stamp_ns"].append(stamp)
+            self._rec["recv_ns"].append(t_recv)
             self._rec["position"].append(q.copy())
             self._rec["velocity"].append(dq.copy())
             self._rec["effort"].append(np.array(msg.effort, float))
@@ -145,7 +158,7 @@ class TestController:
         r = self._rec
         n = len(r["stamp_ns"])
         tmp = path + ".tmp.npz"
-        np.savez(tmp, stamp_ns=np.array(r["stamp_ns"], dtype=np.int64),
+        np.savez(tmp, stamp_ns=np.array(r["stamp_ns"], dtype=np.int64), recv_ns=np.array(r["recv_ns"], dtype=np.int64),
                  position=np.array(r["position"]).reshape(n, 7), velocity=np.array(r["velocity"]).reshape(n, 7),
                  effort=np.array(r["effort"]).reshape(n, 7), command=np.array(r["command"]).reshape(n, 7),
                  n_commands=self.n_commands)
@@ -169,9 +182,15 @@ def main(argv=None) -> int:
         ctrl = TestController()
         ex = EventsExecutor()
         ex.add_node(ctrl.node)
+        gc.collect()
+        gc.freeze()  # see sim_bridge.bridge_node.main
         ctrl.node.get_logger().info("ready")
+        announced = False
         while rclpy.ok() and not ctrl.done:
             ex.spin_once(timeout_sec=0.1)
+            if not announced and ctrl.n_states:
+                announced = True
+                ctrl.node.get_logger().info("first state received")
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except ParameterError as exc:

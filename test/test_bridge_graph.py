@@ -1,0 +1,270 @@
+"""The bridge in a real rclpy graph: separate processes, private ROS domain, localhost-only discovery.
+
+* lockstep: the test controller closes the loop for 2 s of sim time — exactly 2000 states and 2000
+  commands on both sides — and a second run reproduces the trajectory bit for bit;
+* realtime: SIGKILL of the controller mid-run raises ``communication_constraints_violation``
+  20–25 cycles after the last command used; every published state is finite and the arm is braked;
+* invalid parameters stop the node with a non-zero exit code and a message naming the parameter.
+
+Each test runs its processes inside :class:`adbsmc_ros.experiments.graph.Graph`, which stops them
+all when the test ends, also on failure.
+"""
+from __future__ import annotations
+
+import json
+import re
+import signal
+import time
+
+import numpy as np
+import pytest
+from numpy.testing import assert_array_equal
+
+from adbsmc_ros.experiments.graph import Graph, NodeFailed
+
+pytestmark = pytest.mark.graph
+
+BRIDGE = "sim_bridge.bridge_node"
+CONTROLLER = "sim_bridge.test_controller"
+DT = 0.001
+FCI_MAX_MISSES = 20  # libfranka: 20 lost packets in a row abort the motion
+#: A sine reference so that the trajectory compared between runs is not a rest pose.
+MOVING = {"amplitude": [0.1] * 7, "frequency": 0.5}
+
+
+def _lockstep_run(tmp_path, tag: str) -> tuple[dict, dict]:
+    run = tmp_path / tag
+    with Graph(log_dir=run / "logs") as g:
+        g.start_node("bridge", BRIDGE, params={
+            "timing": "lockstep", "duration": 2.0, "summary_path": str(run / "bridge.json"),
+            "start_timeout": 60.0})
+        g.start_node("controller", CONTROLLER, params={"record_path": str(run / "controller.npz"), **MOVING},
+                     expect_exit=False)
+        g.wait("bridge", timeout=120)
+        g.stop("controller")
+    summary = json.loads((run / "bridge.json").read_text())
+    rec = dict(np.load(run / "controller.npz"))
+    return summary, rec
+
+
+def test_lockstep_exact_counts_and_deterministic(tmp_path):
+    n = 2000  # 2 s at 1 kHz
+    runs = [_lockstep_run(tmp_path, tag) for tag in ("run1", "run2")]
+    for summary, rec in runs:
+        assert summary["timing"] == "lockstep"
+        assert summary["steps"] == n
+        assert summary["states_published"] == n, summary
+        assert summary["commands_used"] == n, summary
+        assert summary["commands_received"] == n, summary  # no duplicate answers
+        assert summary["commands_stale"] == 0 and summary["commands_wrong_size"] == 0
+        assert summary["misses_timeout"] == 0 and summary["fci"]["lost"] == 0
+        assert summary["current_errors"] == [] and summary["robot_mode"] == "Move"
+        assert summary["all_finite"]
+        # the controller saw every state once, in order, and answered each
+        assert_array_equal(rec["stamp_ns"], np.arange(n, dtype=np.int64) * 1_000_000)
+        assert int(rec["n_commands"]) == n
+        assert np.isfinite(rec["position"]).all() and np.isfinite(rec["velocity"]).all()
+    (s1, r1), (s2, r2) = runs
+    moved = np.ptp(r1["position"], axis=0)
+    assert moved.max() > 0.05, f"the reference should move the arm, range {moved}"
+    assert_array_equal(r1["position"], r2["position"], err_msg="lockstep runs differ (positions)")
+    assert_array_equal(r1["velocity"], r2["velocity"], err_msg="lockstep runs differ (velocities)")
+    assert_array_equal(r1["effort"], r2["effort"], err_msg="lockstep runs differ (tau_J)")
+    assert s1["final"] == s2["final"]
+
+
+def _realtime_kill_run(run, duration: float) -> tuple[dict, dict]:
+    with Graph(log_dir=run / "logs") as g:
+        g.start_node("bridge", BRIDGE, params={
+            "timing": "realtime", "duration": duration, "summary_path": str(run / "bridge.json")})
+        g.start_node("listener", CONTROLLER, params={"publish": False, "record_path": str(run / "states.npz")},
+                     expect_exit=False)
+        g.start_node("controller", CONTROLLER, expect_exit=False)
+        g.wait_for_output("controller", "first state received", timeout=30)
+        time.sleep(0.5)  # the loop runs for a while
+        assert g.nodes["bridge"].running(), "the bridge ended before the controller was killed; raise duration"
+        g.forget_failure("controller")
+        g.signal("controller", signal.SIGKILL)
+        g.wait("bridge", timeout=60)
+        g.stop("listener")
+    return json.loads((run / "bridge.json").read_text()), dict(np.load(run / "states.npz"))
+
+
+def test_realtime_controller_killed_raises_communication_violation(tmp_path):
+    """SIGKILL of the controller: the 20th lost packet in a row raises communication_constraints_violation.
+
+    On a loaded 2-core VM the Python loop itself sometimes loses 20 packets in a row before the kill
+    (stalls of 10–30 ms are measured here; the real FCI reacts the same way to a non-real-time PC).
+    Such a run is recognised — commands kept arriving after its violation — and repeated once.
+    """
+    duration = 4.0
+    spurious = []
+    for attempt in range(2):
+        s, rec = _realtime_kill_run(tmp_path / f"attempt{attempt}", duration)
+        events = s["error_events"]
+        assert events, f"no FCI error raised: {s}"
+        first = events[0]
+        if s["last_command_step"] is not None and s["last_command_step"] > first["last_command_step"]:
+            spurious.append(first)  # the controller was still alive after this error
+            continue
+        break
+    else:
+        pytest.fail(f"communication_constraints_violation raised before the kill in both attempts: {spurious}")
+
+    assert s["steps"] == round(duration / DT)
+    assert s["first_command_step"] is not None
+    assert first["error"] == "communication_constraints_violation", events
+    cycles = first["step"] - first["last_command_step"]
+    assert FCI_MAX_MISSES <= cycles <= FCI_MAX_MISSES + 5, f"raised {cycles} cycles after the last command: {first}"
+    assert "communication_constraints_violation" in s["current_errors"]
+    assert s["robot_mode"] == "Reflex"
+    assert s["max_consecutive_misses"] >= FCI_MAX_MISSES
+
+    # every published state finite; states kept flowing after the error; the arm braked
+    for key in ("position", "velocity", "effort"):
+        assert np.isfinite(rec[key]).all(), f"non-finite {key} published"
+    stamps = rec["stamp_ns"]
+    assert np.all(np.diff(stamps) > 0), "states out of order or repeated"
+    after = stamps > first["step"] * 1_000_000
+    n_after = s["steps"] - first["step"] - 1
+    assert after.sum() >= 0.9 * n_after, f"states stopped flowing after the error: {after.sum()} of {n_after}"
+    assert_array_equal(rec["velocity"][after], 0.0, err_msg="arm not braked after the error")
+    assert_array_equal(rec["position"][after], np.broadcast_to(rec["position"][after][0], rec["position"][after].shape))
+    np.testing.assert_allclose(s["final"]["dq"], 0.0, atol=0.0)
+
+
+@pytest.mark.parametrize(
+    "params, needle",
+    [
+        ({"timing": "bogus"}, "timing"),
+        ({"n_substeps": 0}, "n_substeps"),
+        ({"no_such_parameter": 1.0}, "no_such_parameter"),
+        ({"joint_names": ["j1", "j2", "j3", "j4", "j5", "j6", "j6"]}, "joint_names"),
+        ({"q0": [0.0, 0.0, 0.0]}, "q0"),
+    ],
+    ids=["timing", "n_substeps", "unknown", "joint_names", "q0_size"],
+)
+def test_invalid_parameter_exits_nonzero_naming_it(tmp_path, params, needle):
+    with Graph(log_dir=tmp_path / "logs") as g:
+        g.start_node("bridge", BRIDGE, params=params)
+        with pytest.raises(NodeFailed) as info:
+            g.wait("bridge", timeout=60)
+    err = info.value
+    assert err.returncode not in (0, None)
+    assert "invalid parameter" in err.tail and f"'{needle}" in err.tail, err.tail
+    assert "Traceback" not in err.tail, err.tail
+
+
+_PROBE = r'''
+import json, sys, time
+import numpy as np
+import rclpy
+from geometry_msgs.msg import WrenchStamped
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+from std_srvs.srv import Trigger
+
+rclpy.init()
+node = rclpy.create_node("probe")
+seen = []
+node.create_subscription(JointState, "/mujoco_bridge/external_torque_truth", lambda m: seen.append(np.array(m.effort)), 10)
+pub_tau = node.create_publisher(Float64MultiArray, "/mujoco_bridge/disturbance_torque", 10)
+pub_w = node.create_publisher(WrenchStamped, "/mujoco_bridge/disturbance_wrench", 10)
+cli = node.create_client(Trigger, "/mujoco_bridge/error_recovery")
+out = {}
+t_end = time.monotonic() + 30
+while time.monotonic() < t_end and not (pub_tau.get_subscription_count() and pub_w.get_subscription_count() and seen):
+    rclpy.spin_once(node, timeout_sec=0.05)
+tau = Float64MultiArray(data=[1.5, 0.0, 0.0, 0.0, 0.0, 0.0, -0.5])
+pub_tau.publish(tau)
+bad = WrenchStamped(); bad.header.frame_id = "no_such_body"; bad.wrench.force.z = -10.0
+pub_w.publish(bad)
+seen.clear()
+while time.monotonic() < t_end and not (seen and abs(seen[-1][0] - 1.5) < 1e-12):
+    rclpy.spin_once(node, timeout_sec=0.05)
+out["torque_only"] = seen[-1].tolist()
+w = WrenchStamped(); w.header.frame_id = "panda_hand"; w.wrench.force.z = -10.0
+pub_w.publish(w)
+ref = seen[-1].copy()
+while time.monotonic() < t_end and np.allclose(seen[-1], ref):
+    rclpy.spin_once(node, timeout_sec=0.05)
+out["with_wrench"] = seen[-1].tolist()
+cli.wait_for_service(timeout_sec=10)
+fut = cli.call_async(Trigger.Request())
+rclpy.spin_until_future_complete(node, fut, timeout_sec=10)
+out["recovery"] = [fut.result().success, fut.result().message]
+print("PROBE " + json.dumps(out), flush=True)
+node.destroy_node(); rclpy.shutdown()
+'''
+
+
+def test_disturbances_truth_and_error_recovery(tmp_path):
+    """Disturbance torque and wrench reach the plant (truth topic); unknown body warns; recovery answers."""
+    import sys
+
+    with Graph(log_dir=tmp_path / "logs") as g:
+        g.start_node("bridge", BRIDGE, params={"timing": "realtime", "duration": 0.0}, expect_exit=False)
+        g.start("probe", [sys.executable, "-c", _PROBE])
+        g.wait("probe", timeout=60)
+        out = json.loads(re.search(r"^PROBE (.*)$", g.nodes["probe"].output(), re.M).group(1))
+        g.wait_for_output("bridge", "unknown body 'no_such_body'", timeout=10)
+    tau_only = np.array(out["torque_only"])
+    np.testing.assert_allclose(tau_only, [1.5, 0, 0, 0, 0, 0, -0.5], atol=1e-12,
+                               err_msg="joint disturbance not applied as published (the bad wrench must be ignored)")
+    jtf = np.array(out["with_wrench"]) - tau_only
+    assert np.abs(jtf).max() > 0.5, f"wrench on panda_hand did not show in the truth: {jtf}"
+    assert out["recovery"][0] is True, out["recovery"]
+
+
+def test_graph_reports_a_crash_and_stops_the_others(tmp_path):
+    import sys
+
+    with pytest.raises(NodeFailed) as info:
+        with Graph(log_dir=tmp_path) as g:
+            g.start("sleeper", [sys.executable, "-c", "import time; time.sleep(60)"], expect_exit=False)
+            g.start("crasher", [sys.executable, "-c", "print('boom', flush=True); raise SystemExit(7)"])
+            g.wait("sleeper", timeout=30)
+    assert info.value.name == "crasher" and info.value.returncode == 7
+    assert "boom" in info.value.tail
+    assert not g.nodes["sleeper"].running()
+
+
+def test_graph_children_die_with_a_killed_parent(tmp_path):
+    """PR_SET_PDEATHSIG: a parent killed outright (no cleanup) takes its nodes with it."""
+    import os
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, time\n"
+        "from adbsmc_ros.experiments.graph import Graph\n"
+        f"g = Graph(log_dir={str(tmp_path)!r})\n"
+        "n = g.start('sleeper', [sys.executable, '-c', 'import time; time.sleep(60)'])\n"
+        "print(n.pid, flush=True)\n"
+        "time.sleep(60)\n"
+    )
+    parent = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+    try:
+        child = int(parent.stdout.readline())
+        parent.kill()
+        parent.wait(10)
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline:
+            try:
+                os.kill(child, 0)
+            except ProcessLookupError:
+                break
+            # a zombie re-parented to init is reaped soon; check its state
+            try:
+                with open(f"/proc/{child}/stat") as fh:
+                    if fh.read().split(")")[-1].split()[0] == "Z":
+                        break
+            except FileNotFoundError:
+                break
+            time.sleep(0.05)
+        else:
+            os.kill(child, signal.SIGKILL)
+            pytest.fail("node survived its killed parent")
+    finally:
+        if parent.poll() is None:
+            parent.kill()
