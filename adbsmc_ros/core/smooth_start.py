@@ -1,0 +1,104 @@
+"""Smooth start and torque-rate guard on the controller side (no ROS): what reaches FCI is safe.
+
+FCI requires the first commanded torque to be 0 (initial condition τ_d = 0) and every later step to
+stay within the torque-rate bound τ̇_max = 1000 N·m/s (1 N·m per 1 ms cycle); a jump raises
+``controller_torque_discontinuity`` and non-finite torques are rejected (``FCI.md``). On a real
+Franka this guard belongs to the user's controller (libfranka's ``limit_rate`` is off by default
+since 0.10), so it lives here, between the control law and the command publisher — used by the
+offline runner (:mod:`adbsmc_ros.experiments.offline_panda`) and by the controller node alike:
+
+.. math::
+    \\tau_{out,0} = 0,\\qquad
+    \\tau_{out,k} = \\tau_{out,k-1} + \\mathrm{clip}(\\tau_k - \\tau_{out,k-1},
+        -\\dot\\tau_{max} \\Delta t, \\dot\\tau_{max} \\Delta t)
+
+with ``rate_max`` = 0.9 · 1000 N·m/s by default (a 10 % margin) and Δt = ``control_dt`` (the bound
+is per command, as FCI checks it per received packet). A command that is ``None``, of the wrong size
+or not finite never goes out: the last output is held (zeros before the first valid one) and the
+cycle is counted in ``nonfinite``. The filter's state is explicit (:class:`SmoothStartState`).
+"""
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["SmoothStart", "SmoothStartState", "FCI_TAU_RATE_MAX"]
+
+FCI_TAU_RATE_MAX = 1000.0  # N·m/s, FCI's torque-rate bound per joint
+
+
+@dataclass
+class SmoothStartState:
+    """``tau`` is the last output [N·m]; counters of cycles clipped, held (bad input) and emitted."""
+
+    tau: np.ndarray
+    started: bool = False
+    cycles: int = 0
+    clipped: int = 0
+    nonfinite: int = 0
+
+    def copy(self) -> "SmoothStartState":
+        return copy.deepcopy(self)
+
+
+class SmoothStart:
+    """First output exactly zero, then the torque rate clipped to ``rate_max`` [N·m/s] per joint.
+
+    ``filter(tau) -> (tau_out, flags)``: ``flags`` is a dict with ``clipped`` (this cycle's step was
+    rate-limited) and ``held`` (the input was None / wrong size / non-finite and the last output was
+    held). The output is always finite and of shape (n,).
+    """
+
+    def __init__(self, n: int = 7, control_dt: float = 0.001, rate_max: float = 0.9 * FCI_TAU_RATE_MAX):
+        if not (isinstance(n, int) and n > 0):
+            raise ValueError(f"SmoothStart n must be a positive int, got {n!r}")
+        if not (np.isfinite(control_dt) and control_dt > 0.0):
+            raise ValueError(f"SmoothStart control_dt must be finite and > 0, got {control_dt!r}")
+        if not (np.isfinite(rate_max) and rate_max > 0.0):
+            raise ValueError(f"SmoothStart rate_max must be finite and > 0, got {rate_max!r}")
+        self.n = n
+        self.control_dt = float(control_dt)
+        self.rate_max = float(rate_max)
+        self.max_step = self.rate_max * self.control_dt  # N·m per cycle
+        self.state = SmoothStartState(np.zeros(n))
+
+    def reset(self) -> None:
+        """Back to the start: the next output is exactly zero."""
+        self.state = SmoothStartState(np.zeros(self.n))
+
+    def _valid(self, tau):
+        if tau is None:
+            return None
+        try:
+            a = np.asarray(tau, dtype=float)
+        except (TypeError, ValueError):
+            return None
+        if a.shape != (self.n,) or not np.all(np.isfinite(a)):
+            return None
+        return a
+
+    def filter(self, tau) -> tuple[np.ndarray, dict]:
+        st = self.state
+        st.cycles += 1
+        a = self._valid(tau)
+        if a is None:
+            st.nonfinite += 1
+            return st.tau.copy(), {"clipped": False, "held": True}
+        if not st.started:  # the first command is exactly zero (FCI's initial condition)
+            st.started = True
+            st.tau[:] = 0.0
+            clipped = bool(np.any(a != 0.0))
+            if clipped:
+                st.clipped += 1
+            return st.tau.copy(), {"clipped": clipped, "held": False}
+        delta = a - st.tau
+        clipped = bool(np.any(np.abs(delta) > self.max_step))
+        if clipped:
+            st.clipped += 1
+            np.clip(delta, -self.max_step, self.max_step, out=delta)
+        st.tau += delta
+        return st.tau.copy(), {"clipped": clipped, "held": False}
+
+    __call__ = filter

@@ -1,0 +1,228 @@
+"""``adbsmc compare``: every controller on one Panda scenario; Table 3 beside the paper's numbers,
+figures in the manner of Figs. 10-13.
+
+The runner is swappable (``--runner``): ``offline`` (default; :func:`~adbsmc_ros.experiments.
+offline_panda.run_offline`, one process, no ROS) or ``graph`` (``adbsmc_ros.experiments.run.run_graph``,
+the lockstep ROS 2 graph, when that module exists). Runs go to a process pool (``--workers``, default 2);
+each finished run prints a progress line. Writes ``DIR/metrics.json`` (the contract of
+:mod:`adbsmc_ros.core.metrics`, all 7 joints, plus an ``info`` entry with the FCI and SmoothStart
+counters), ``DIR/table.md`` (joints 1-2, as Table 3) and the figures.
+"""
+from __future__ import annotations
+
+import importlib
+import os
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+
+
+from adbsmc_ros.core.controllers import CONTROLLERS, LABELS
+from adbsmc_ros.core.metrics import error_metrics
+from adbsmc_ros.core.params import ParameterError
+from adbsmc_ros.core.results import save_metrics
+
+from . import plots
+from .scenarios import SCENARIOS, load_panda_setup, load_scenario
+
+__all__ = ["register", "run_compare", "get_runner", "PAPER_TABLE3", "format_table3", "RUNNERS"]
+
+RUNNERS = ("offline", "graph")
+TABLE_JOINTS = (0, 1)  # the paper analyses joints 1 and 2
+
+# The paper's Table 3 (RMSE, "MAE" [rad]; "MAE" is far above the RMSE there, so a maximum |e|).
+PAPER_TABLE3 = {
+    "smc": {"random": (0.0274, 0.0283), "impact": (0.0257, 0.7652)},
+    "t2f_sfosmc": {"random": (0.0071, 0.0274), "impact": (0.0064, 0.8169)},
+    "aismc": {"random": (0.0081, 0.0136), "impact": (0.0102, 0.7852)},
+    "adbsmc": {"random": (0.0029, 0.0059), "impact": (0.0007, 0.3926)},
+}
+TITLES = {
+    "random": "random disturbance",
+    "joint_step": "2 N·m joint step at 3.1 s + random",
+    "impact": "10 N impact at 3.1 s + random",
+    "w_q": "state-dependent w(q) + random",
+}
+
+
+def get_runner(name: str):
+    """The run function for ``--runner``: ``run(controller, scenario, duration, config) -> RunResult``."""
+    if name == "offline":
+        from .offline_panda import run_offline
+
+        return run_offline
+    if name == "graph":
+        try:
+            mod = importlib.import_module("adbsmc_ros.experiments.run")
+        except ModuleNotFoundError as exc:
+            if exc.name != "adbsmc_ros.experiments.run":
+                raise
+            mod = None
+        fn = getattr(mod, "run_graph", None) if mod is not None else None
+        if fn is None:
+            raise ParameterError("runner 'graph' is not available: adbsmc_ros.experiments.run.run_graph does not "
+                                 "exist yet; use --runner offline")
+        return fn
+    raise ParameterError(f"unknown runner {name!r}; allowed: {', '.join(RUNNERS)}")
+
+
+def _job(args):
+    runner_name, controller, scenario, duration, config = args
+    run = get_runner(runner_name)
+    t0 = time.perf_counter()
+    result = run(controller, scenario, duration=duration, config=config)
+    return result, time.perf_counter() - t0
+
+
+def _entry(res, settle_from: float) -> dict:
+    m = res.metrics(settle_from)  # all 7 joints
+    keys = ("mode", "errors", "first_error", "clamped", "rate_limited", "lost", "rejected", "smooth_clipped",
+            "smooth_held", "law_failures")
+    m["info"] = {k: res.info[k] for k in keys if k in res.info}
+    return m
+
+
+def _table_metrics(res, settle_from: float) -> dict:
+    """Joints 1-2 metrics of one run (whole and settled) for the table."""
+    e = res.e[:, list(TABLE_JOINTS)]
+    settled = res.t >= settle_from - 1e-12
+    return {"whole": error_metrics(e), "settled": error_metrics(e[settled])}
+
+
+def run_compare(scenario: str, duration=None, out=None, controllers=None, runner="offline", workers=2,
+                config=None, log=print, plots_on=True):
+    """Run the comparison; write metrics.json, table.md and figures into ``out``; return (metrics, table, results)."""
+    if scenario not in SCENARIOS:
+        raise ParameterError(f"unknown scenario {scenario!r}; allowed: {', '.join(SCENARIOS)}")
+    setup = load_panda_setup(config)  # validates every gain before anything runs
+    scen = load_scenario(scenario)
+    controllers = tuple(controllers or setup.controllers)
+    for c in controllers:
+        if c not in CONTROLLERS:
+            raise ParameterError(f"unknown controller {c!r}; allowed: {', '.join(CONTROLLERS)}")
+    get_runner(runner)  # fail early when the runner is not available
+    T = scen.duration if duration is None else float(duration)
+    if not T > scen.settle_from:
+        raise ParameterError(f"--duration {T} s must be longer than settle_from = {scen.settle_from} s")
+    out = out or os.path.join("out", "compare", scenario)
+    os.makedirs(out, exist_ok=True)
+    jobs = [(runner, c, scenario, T, config) for c in controllers]
+    workers = max(1, min(int(workers), len(jobs)))
+    log(f"adbsmc compare: scenario {scenario} ({TITLES[scenario]}), {len(jobs)} controllers, {T:g} s each at "
+        f"{1.0 / setup.control_dt:g} Hz, runner {runner}, {workers} worker(s)")
+    t_start = time.perf_counter()
+    results = {}
+    done = 0
+
+    def _report(job, res, wall):
+        nonlocal done
+        done += 1
+        tm = _table_metrics(res, scen.settle_from)
+        errs = ",".join(res.info.get("errors", [])) or "none"
+        log(f"  [{done}/{len(jobs)}] {LABELS[job[1]]:28s} {wall:5.1f} s: RMSE j1-2 {tm['whole']['rmse_pooled']:.2e} rad, "
+            f"max|e| {tm['whole']['max_abs_pooled']:.2e} rad, FCI errors {errs}, "
+            f"rate-clipped {res.info.get('smooth_clipped', 0)}")
+
+    if workers == 1:
+        for job in jobs:
+            res, wall = _job(job)
+            results[job[1]] = res
+            _report(job, res, wall)
+    else:
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            futs = {pool.submit(_job, job): job for job in jobs}
+            for fut in as_completed(futs):
+                job = futs[fut]
+                res, wall = fut.result()
+                results[job[1]] = res
+                _report(job, res, wall)
+    metrics = [_entry(results[c], scen.settle_from) for c in controllers]
+    save_metrics(os.path.join(out, "metrics.json"), metrics)
+    table = format_table3(results, controllers, scenario, scen.settle_from, T)
+    with open(os.path.join(out, "table.md"), "w", encoding="utf-8") as fh:
+        fh.write(table)
+    if plots_on:
+        figs = _figures(results, controllers, scenario, out)
+        log(f"  figures: {', '.join(os.path.basename(f) for f in figs)}")
+    wall = time.perf_counter() - t_start
+    log(f"adbsmc compare: {len(jobs)} runs in {wall:.1f} s wall; wrote {out}/table.md, metrics.json")
+    return metrics, table, results
+
+
+def _figures(results, controllers, scenario, out):
+    runs = [results[c] for c in controllers]
+    tag = TITLES[scenario]
+    figs = [
+        plots.plot_errors(runs, os.path.join(out, f"{scenario}_errors.png"),
+                          f"Panda, {tag}: tracking error, joints 1-2 (cf. Figs. 10/12)", joints=list(TABLE_JOINTS)),
+        plots.plot_torques(runs, os.path.join(out, f"{scenario}_torques.png"),
+                           f"Panda, {tag}: commanded torque without gravity, joints 1-2 (cf. Figs. 11/13)",
+                           joints=list(TABLE_JOINTS)),
+    ]
+    if "adbsmc" in results:
+        r = results["adbsmc"]
+        figs.append(plots.plot_observer(r, os.path.join(out, f"{scenario}_observer.png"),
+                                        f"Panda, {tag}: ADBSMC observer ξ̂ vs the ground-truth external torque",
+                                        truth_label="ground truth ξ (plant)"))
+        figs.append(plots.plot_h_hat(r, os.path.join(out, f"{scenario}_h_hat.png"), f"Panda, {tag}: ADBSMC ĥ(t)"))
+    return figs
+
+
+def format_table3(results, controllers, scenario, settle_from, duration) -> str:
+    """Table 3's layout: per controller RMSE and "MAE" (paper) beside ours, joints 1-2 pooled [rad]."""
+    lines = [
+        f"# Table 3 reproduction: Panda (MuJoCo + FCI semantics), {TITLES[scenario]}, {duration:g} s",
+        "",
+        "Joints 1-2 pooled, rad. Ours: whole run, and settled = t ≥ "
+        f"{settle_from:g} s. The paper's \"MAE\" is a maximum |e| in Table 3 (it exceeds the RMSE), so it sits "
+        "beside our max |e|. Paper numbers exist only for 'random' and 'impact' (impact + random); SMC, "
+        "T2F-SFOSMC and AISMC are reconstructed forms.",
+        "",
+        "| controller | RMSE paper | RMSE ours | RMSE j1 | RMSE j2 | RMSE settled | \"MAE\" paper | max abs ours "
+        "| mean abs ours | FCI errors | rate-clipped cycles |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---|---:|",
+    ]
+    for c in controllers:
+        res = results[c]
+        tm = _table_metrics(res, settle_from)
+        p = PAPER_TABLE3.get(c, {}).get(scenario)
+        prmse, pmae = (f"{p[0]:.4f}", f"{p[1]:.4f}") if p else ("–", "–")
+        w = tm["whole"]
+        errs = ", ".join(res.info.get("errors", [])) or "none"
+        lines.append(
+            f"| {LABELS[c]} | {prmse} | {w['rmse_pooled']:.2e} | {w['rmse'][0]:.2e} | {w['rmse'][1]:.2e} | "
+            f"{tm['settled']['rmse_pooled']:.2e} | {pmae} | {w['max_abs_pooled']:.2e} | {w['mean_abs_pooled']:.2e} | "
+            f"{errs} | {res.info.get('smooth_clipped', 0)} |")
+    lines += ["", ""]
+    return "\n".join(lines)
+
+
+def _cmd(args) -> int:
+    runner = "offline" if args.offline else args.runner
+    controllers = [c.strip() for c in args.controllers.split(",") if c.strip()] if args.controllers else None
+    try:
+        _, table, _ = run_compare(args.scenario, args.duration, args.out, controllers, runner, args.workers,
+                                  args.config)
+    except ParameterError as exc:
+        print(f"adbsmc compare: {exc}", file=sys.stderr)
+        return 2
+    print()
+    print(table)
+    return 0
+
+
+def register(sub) -> None:
+    p = sub.add_parser("compare", help="every controller on one Panda scenario: Table 3 and Figs. 10-13",
+                       description="Run every controller on a Panda scenario (MuJoCo plant behind FCI semantics); "
+                                   "write metrics.json, table.md (Table 3 layout, joints 1-2) and figures.")
+    p.add_argument("--scenario", required=True, choices=SCENARIOS)
+    p.add_argument("--duration", type=float, default=None, help="seconds per run (default: the scenario's, 8 s)")
+    p.add_argument("--out", default=None, help="output folder (default out/compare/<scenario>)")
+    p.add_argument("--controllers", default=None,
+                   help=f"comma-separated subset (default: config/panda.yaml's list; known: {','.join(CONTROLLERS)})")
+    p.add_argument("--runner", choices=RUNNERS, default="offline",
+                   help="offline (one process, no ROS; default) or graph (the lockstep ROS 2 graph)")
+    p.add_argument("--offline", action="store_true", help="same as --runner offline")
+    p.add_argument("--workers", type=int, default=2, help="parallel processes (default 2)")
+    p.add_argument("--config", default=None, help="ROS 2 parameter file (default config/panda.yaml)")
+    p.set_defaults(func=_cmd)

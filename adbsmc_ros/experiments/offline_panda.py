@@ -1,0 +1,167 @@
+"""The Panda experiment in one process, without ROS: the reference for the lockstep ROS graph.
+
+One control cycle k, exactly as the lockstep graph runs it (bridge → controller → bridge)::
+
+    t_k   = sim_time(k, control_dt)              # the float a ROS stamp (sec, nanosec) gives back
+    q, dq = plant.q, plant.dq                    # state k (published by the bridge with stamp t_k)
+    tau_ext, wrench = scenario.joint_torque(t_k, q, dq), scenario.wrench(t_k)   # held over [t_k, t_k+1)
+    ref   = setup.reference(t_k)
+    tau_c, diag = controller.step(t_k, q, dq, ref)     # the control law (commands exclude gravity)
+    tau_cmd, _  = smooth.filter(tau_c)                 # SmoothStart: first 0, |Δτ| ≤ 0.9 N·m per cycle
+    out   = fci.cycle(tau_cmd, q, dq, plant.tau_ext_hat())
+    if out.stopped: plant.step_braked(tau_ext, wrench)
+    else:           plant.step(out.tau_d + plant.gravity(), tau_ext=tau_ext, wrench=wrench)
+
+Recorded per sample k: q, dq (state k), q_d, dq_d, ``tau`` = tau_cmd (the command as sent, without
+gravity), ``xi`` = ``plant.external_torque_truth()`` read after the step, i.e. the external joint
+torque applied over [t_k, t_k+1) (τ_ext + Jᵀ w + contacts; the bridge publishes it with state k+1),
+and the controller internals (``xi_hat``, ``h_hat``, ``K_hat``, ``s`` …). ``internals["xi_lumped"]``
+is what a model-based observer can see: ``xi`` minus the plant's joint friction over the period
+(τ_motor − τ_J), which the truth does not include. FCI counters, SmoothStart counters and
+the wall time go to ``info``.
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from adbsmc_ros.core.models import PinocchioModel
+from adbsmc_ros.core.params import ParameterError
+from adbsmc_ros.core.results import RunResult
+from adbsmc_ros.core.smooth_start import SmoothStart
+
+from .scenarios import SCENARIOS, Scenario, load_panda_setup, load_scenario
+
+__all__ = ["sim_time", "stamp_to_time", "time_to_stamp", "run_offline", "RATE_MAX"]
+
+RATE_MAX = 0.9 * 1000.0  # N·m/s: SmoothStart's bound, 10 % under FCI's τ̇_max
+
+_NS = 1_000_000_000
+
+
+def time_to_stamp(k: int, control_dt: float) -> tuple[int, int]:
+    """(sec, nanosec) of control step k, as the bridge stamps it: t_ns = k · round(control_dt · 1e9)."""
+    t_ns = int(k) * int(round(control_dt * 1e9))
+    return t_ns // _NS, t_ns % _NS
+
+
+def stamp_to_time(sec: int, nanosec: int) -> float:
+    """The float time [s] of a ROS stamp: ``sec + nanosec * 1e-9`` (the controller node uses this)."""
+    return float(sec) + float(nanosec) * 1e-9
+
+
+def sim_time(k: int, control_dt: float) -> float:
+    """t_k [s] through the (sec, nanosec) split of a ROS stamp, so graph and offline runs agree bit for bit."""
+    return stamp_to_time(*time_to_stamp(k, control_dt))
+
+
+_MODEL = {}
+
+
+def _model():
+    if "m" not in _MODEL:
+        _MODEL["m"] = PinocchioModel()
+    return _MODEL["m"]
+
+
+def run_offline(controller: str, scenario: str | Scenario, duration: float | None = None, config: str | None = None,
+                plant_params: dict | None = None, fci_params: dict | None = None, progress=None,
+                setup=None) -> RunResult:
+    """Run ``controller`` on ``scenario`` for ``duration`` s (default: the scenario's) on the MuJoCo
+    Panda behind FCI semantics; ``progress(fraction)`` is called ~20 times."""
+    from sim_bridge.fci import FciLoop
+    from sim_bridge.panda_plant import PandaPlant
+
+    wall0 = time.perf_counter()
+    setup = setup or load_panda_setup(config)
+    if isinstance(scenario, str):
+        if scenario not in SCENARIOS:
+            raise ParameterError(f"unknown scenario {scenario!r}; allowed: {', '.join(SCENARIOS)}")
+        scenario = load_scenario(scenario)
+    dt = setup.control_dt
+    if abs(scenario.sample_dt - dt) > 1e-15:
+        raise ParameterError(f"scenario parameter 'sample_dt' = {scenario.sample_dt} must equal control_dt = {dt}")
+    plant_params = dict(plant_params or {})
+    fci_params = dict(fci_params or {})
+    for name, d in (("plant_params", plant_params), ("fci_params", fci_params)):
+        if "control_dt" in d and d["control_dt"] != dt:
+            raise ParameterError(f"{name}['control_dt'] = {d['control_dt']} contradicts control_dt = {dt}")
+        d["control_dt"] = dt
+    ref0 = setup.reference(0.0)
+    plant_params.setdefault("q0", ref0.q_d.tolist())
+    model = _model()
+    ctrl = setup.make_controller(controller, model)
+    plant = PandaPlant(plant_params)
+    fci = FciLoop(fci_params)
+    smooth = SmoothStart(model.n, dt, RATE_MAX)
+    scenario.reset()
+    T = scenario.duration if duration is None else float(duration)
+    if not T > 0.0:
+        raise ParameterError(f"duration must be > 0, got {T}")
+    N = int(round(T / dt))
+    n = model.n
+    rec = {k: np.empty((N, n)) for k in ("q", "dq", "q_d", "dq_d", "tau", "xi", "xi_lumped")}
+    t_arr = np.empty(N)
+    internals: dict[str, list] = {}
+    errors_at = None
+    every = max(1, N // 20)
+    q, dq = plant.q, plant.dq
+    ctrl.reset(sim_time(0, dt), q, dq)
+    law_failures = 0
+    tau_total = np.zeros(n)
+    for k in range(N):
+        t = sim_time(k, dt)
+        q, dq = plant.q, plant.dq
+        tau_ext = scenario.joint_torque(t, q, dq)
+        wrench = scenario.wrench(t)
+        ref = setup.reference(t)
+        try:
+            tau_c, diag = ctrl.step(t, q, dq, ref)
+        except FloatingPointError:
+            tau_c, diag = None, {}
+            law_failures += 1
+        tau_cmd, _ = smooth.filter(tau_c)
+        out = fci.cycle(tau_cmd, q, dq, plant.tau_ext_hat())
+        if out.new_errors and errors_at is None:
+            errors_at = {"t": t, "step": k, "errors": list(out.new_errors)}
+        if out.stopped:
+            plant.step_braked(tau_ext, wrench)
+            tau_total[:] = 0.0
+        else:
+            np.add(out.tau_d, plant.gravity(), out=tau_total)
+            plant.step(tau_total, tau_ext=tau_ext, wrench=wrench)
+        t_arr[k] = t
+        rec["q"][k], rec["dq"][k], rec["q_d"][k], rec["dq_d"][k], rec["tau"][k] = q, dq, ref.q_d, ref.dq_d, tau_cmd
+        xi = plant.external_torque_truth()
+        rec["xi"][k] = xi
+        rec["xi_lumped"][k] = xi - (tau_total - plant.tau_J()) if not out.stopped else xi
+        for name, v in diag.items():
+            internals.setdefault(name, []).append(v)
+        if progress is not None and (k + 1) % every == 0:
+            progress((k + 1) / N)
+    lumped = rec.pop("xi_lumped")
+    internals = {name: np.asarray(v) for name, v in internals.items() if len(v) == N}
+    internals["xi_lumped"] = lumped
+    st = fci.state
+    info = {
+        "control_dt": dt,
+        "duration": N * dt,
+        "scenario_params": scenario.params.to_plain(),
+        "robot_adds_gravity": setup.robot_adds_gravity,
+        "observer_rule": setup.observer_rule if controller == "adbsmc" else "",
+        "mode": st.mode.name,
+        "errors": list(st.errors),
+        "first_error": errors_at,
+        "commands_received": int(st.commands_received),
+        "lost": int(st.lost),
+        "rejected": int(st.rejected),
+        "clamped": int(st.clamped),
+        "rate_limited": int(st.rate_limited),
+        "smooth_clipped": int(smooth.state.clipped),
+        "smooth_held": int(smooth.state.nonfinite),
+        "law_failures": law_failures,
+        "wall_s": time.perf_counter() - wall0,
+    }
+    return RunResult(controller, scenario.name, tuple(setup.joint_names), t_arr, rec["q"], rec["dq"], rec["q_d"],
+                     rec["dq_d"], rec["tau"], rec["xi"], internals, info)
