@@ -39,17 +39,21 @@
       lam: [5.0, 5.0]
       c: [10.0, 5.0]
       K: [90.0, 10.0]          # design rule: K_i >= max_q |(M^-1 w(q))_i| (77, 4 rad/s^2) + margin for the random part and the 20 % model error
-      phi: 0.01
+      # Not the shared 0.01: at 1 kHz a boundary layer needs K dt / phi <= 1 or it chatters (with
+      # phi = 0.01, K dt / phi = 9 and the torque jumps by 38 N·m per step on joint 1, measured).
+      # phi = 0.1 >= K_max dt = 0.09 is the smallest layer this K allows (docs/baselines.md).
+      phi: 0.1
     aismc:
       K_D: [10.0, 10.0]
       K_P: [25.0, 25.0]
       c: [10.0, 5.0]
-      phi: 0.01
+      phi: 0.1                 # same rule as SMC: K_max dt / phi <= 1 (with phi = 0.01 and K_max = 500 the
+                               # torque jumped by 83-147 N·m per step, measured)
       gamma: [200.0, 200.0]
       sigma: 0.0
       dead_zone: 0.001
       K0: [1.0, 1.0]
-      K_max: 500.0
+      K_max: 100.0             # = phi / dt: the largest adaptive gain this layer holds without chattering
     t2f_sfosmc:
       lambda1: [5.0, 5.0]
       lambda2: [2.0, 2.0]

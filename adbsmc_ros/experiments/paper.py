@@ -7,6 +7,8 @@ import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
 
+import numpy as np
+
 from adbsmc_ros.core.controllers import LABELS
 from adbsmc_ros.core.params import ParameterError
 from adbsmc_ros.core.results import save_metrics
@@ -64,7 +66,8 @@ def run_paper(cases=CASES, duration=None, config=None, out="out/paper", workers=
             pool.shutdown()
     metrics = [results[(c, case)].metrics(exp.settle_from) for case in cases for c in exp.controllers]
     save_metrics(os.path.join(out, "metrics.json"), metrics)
-    table = format_table2(metrics, exp.controllers, cases, exp.settle_from, T)
+    tv = {key: torque_variation(res, exp.settle_from) for key, res in results.items()}
+    table = format_table2(metrics, exp.controllers, cases, exp.settle_from, T, tv)
     with open(os.path.join(out, "table.md"), "w", encoding="utf-8") as fh:
         fh.write(table)
     if plots_on:
@@ -91,8 +94,16 @@ def _figures(results, exp, cases, out):
     return figs
 
 
-def format_table2(metrics, controllers, cases, settle_from, duration) -> str:
-    """Table 2's layout: per case RMSE and 'MAE', the paper's beside ours (pooled over both joints)."""
+def torque_variation(result, settle_from) -> float:
+    """Mean |τ_k+1 − τ_k| per step over the settled window, averaged over joints [N·m/step]: chattering shows here."""
+    tau = result.tau[result.t >= settle_from]
+    return float(np.abs(np.diff(tau, axis=0)).mean())
+
+
+def format_table2(metrics, controllers, cases, settle_from, duration, tv=None) -> str:
+    """Table 2's layout: per case RMSE and 'MAE', the paper's beside ours (pooled over both joints).
+    ``tv`` maps (controller, case) to the torque variation (a chattering measure)."""
+    tv = tv or {}
     by = {(m["controller"], m["scenario"]): m for m in metrics}
     lines = [
         f"# Table 2 reproduction (2-DOF, {duration:g} s, pooled over joints 1–2, rad)",
@@ -102,14 +113,15 @@ def format_table2(metrics, controllers, cases, settle_from, duration) -> str:
     ]
     for case in cases:
         lines += [f"## {CASE_TITLES[case]}", "",
-                  "| controller | RMSE paper | RMSE ours | RMSE ours settled | MAE paper | mean abs ours | max abs ours | max abs ours settled |",
-                  "|---|---:|---:|---:|---:|---:|---:|---:|"]
+                  "| controller | RMSE paper | RMSE ours | RMSE ours settled | MAE paper | mean abs ours | max abs ours | max abs ours settled | torque variation settled [N·m/step] |",
+                  "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
         for ctrl in controllers:
             m = by[(ctrl, case)]
             p = PAPER_TABLE2.get(ctrl, {}).get(case)
             prmse, pmae = (f"{p[0]:.4f}", f"{p[1]:.4f}") if p else ("–", "–")
             lines.append(f"| {LABELS[ctrl]} | {prmse} | {m['whole']['rmse_pooled']:.4f} | {m['settled']['rmse_pooled']:.5f} | {pmae} | "
-                         f"{m['whole']['mean_abs_pooled']:.4f} | {m['whole']['max_abs_pooled']:.4f} | {m['settled']['max_abs_pooled']:.5f} |")
+                         f"{m['whole']['mean_abs_pooled']:.4f} | {m['whole']['max_abs_pooled']:.4f} | {m['settled']['max_abs_pooled']:.5f} | "
+                         f"{tv.get((ctrl, case), float('nan')):.3f} |")
         lines.append("")
     lines.append("")
     return "\n".join(lines)
