@@ -78,8 +78,8 @@ PLANT_SCHEMA = Schema(
         Param("friction_phi1", float, list(GAZ_PHI1), "N·m", "friction φ1", size=7, lo=0.0),
         Param("friction_phi2", float, list(GAZ_PHI2), "s/rad", "friction φ2", size=7, lo=0.0),
         Param("friction_phi3", float, list(GAZ_PHI3), "rad/s", "friction φ3", size=7),
-        Param("armature", bool, False, "", "reflected rotor inertia on the joints (off: FCI's inner torque loop "
-              "on the link-side sensors hides most of it)"),
+        Param("armature", bool, True, "", "reflected rotor inertia on the joints (a real joint has it, the "
+              "nominal model does not; off, libfranka's joint-7 damping D7/M77 ~ 2200 1/s exceeds 2/dt and limit-cycles)"),
         Param("armature_values", float, list(ARMATURE_FR3), "kg·m²", "armature per joint (FR3 values via Drake)",
               size=7, lo=0.0),
         Param("joint_damping", float, 0.0, "N·m·s/rad", "viscous damping of every arm joint", lo=0.0),
