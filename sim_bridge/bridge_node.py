@@ -45,6 +45,9 @@ Timing modes (``timing``):
   (a subscription matched late by DDS discovery would otherwise miss it). Then: publish state k,
   spin until the command for k arrives, step. A command not received within ``command_timeout``
   [s wall] counts as a miss (FCI reuses the last torque). Deterministic as long as no timeout hits.
+  With ``lockstep_wait_disturbance`` the step also waits for the disturbance answering state k
+  (torque tagged with step k like a command, wrench stamped t_k) while a disturbance publisher is
+  matched (``disturbance_injector``): step k then applies the disturbance computed from state k.
 * ``realtime``: a 1 kHz wall-clock loop; the command for state k must arrive before the start of
   cycle k+1 (the deadline), else it is a miss (the last torque is reused; 20 in a row raise
   ``communication_constraints_violation``). Timing counters: cycle overruns (state published more
@@ -124,6 +127,10 @@ BRIDGE_SCHEMA = Schema(
         Param("hold_last_command", bool, False, description="hold the last command when none arrived in time, "
               "like ros2_control's forward controller in front of FCI (no misses, no "
               "communication_constraints_violation); false: FCI rules on the topic"),
+        Param("lockstep_wait_disturbance", bool, False, description="lockstep: while a disturbance publisher is "
+              "matched, also wait (command_timeout) for the disturbance answering state k — torque tagged like a "
+              "command (step k), wrench stamped t_k — before stepping, so step k applies the disturbance computed "
+              "from state k (deterministic injection); false: apply whatever was received"),
         Param("allow_unknown_parameters", bool, False, description="ignore parameters the bridge does not "
               "know (for a parameter file shared by all nodes under /**); false: they are errors"),
         Param("summary_path", str, "", description="write the run summary as JSON here on exit ('' = none)"),
@@ -330,6 +337,9 @@ class MujocoBridge:
         # disturbances
         self._dist_tau = None
         self._wrench = None
+        self._dist_tag = None  # step tag of the last disturbance torque (None: untagged)
+        self._wrench_ns = None  # stamp of the last disturbance wrench [ns]
+        self.disturbance_timeouts = 0
         self._warned_bodies: set[str] = set()
         self._warned_sizes = 0
         self._rec = None
@@ -425,6 +435,8 @@ class MujocoBridge:
         self._lat_n += 1
 
     def _on_disturbance_torque(self, msg) -> None:
+        dims = msg.layout.dim
+        self._dist_tag = msg.layout.data_offset if (len(dims) > 0 and dims[0].label == STEP_LABEL) else None
         data = np.asarray(msg.data, dtype=float)
         if data.size == 0:
             self._dist_tau = None
@@ -436,6 +448,7 @@ class MujocoBridge:
         self._dist_tau = data.copy()
 
     def _on_disturbance_wrench(self, msg) -> None:
+        self._wrench_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
         body = msg.header.frame_id or self.params.wrench_default_body
         if self._bodies and body not in self._bodies:
             if body not in self._warned_bodies:
@@ -571,6 +584,7 @@ class MujocoBridge:
             "commands_wrong_size": self.commands_wrong_size,
             "misses_timeout": self.misses_timeout,
             "commands_held": self.commands_held,
+            "disturbance_timeouts": self.disturbance_timeouts,
         }
         out.update({f"fci.{k}": v for k, v in self._fci_counters().items()})
         if self.timing == "realtime":
@@ -608,6 +622,18 @@ class MujocoBridge:
         finally:
             self.wall_end = time.perf_counter()
 
+    def _inputs_ready(self) -> bool:
+        """Lockstep: the command for state k is in (and, with lockstep_wait_disturbance, the disturbance)."""
+        if not self._cmd_ready:
+            return False
+        if not self.params.lockstep_wait_disturbance:
+            return True
+        if self.sub_dtau.get_publisher_count() > 0 and self._dist_tag != (self.k & _U32):
+            return False
+        if self.sub_wrench.get_publisher_count() > 0 and self._wrench_ns != self.k * self.dt_ns:
+            return False
+        return True
+
     def _run_lockstep(self, executor) -> None:
         p = self.params
         log = self.node.get_logger()
@@ -619,7 +645,7 @@ class MujocoBridge:
         log.info("command publisher matched; publishing state 0 until the first command")
         self._publish_state()
         next_re = time.perf_counter() + p.state_republish_period
-        while not self._cmd_ready:
+        while not self._inputs_ready():
             now = time.perf_counter()
             if now >= next_re:
                 self._publish_state(republish=True)
@@ -631,12 +657,15 @@ class MujocoBridge:
         timeout = p.command_timeout
         perf = time.perf_counter
         while True:
-            if not self._cmd_ready:
+            if not self._inputs_ready():
                 deadline = perf() + timeout
-                while not self._cmd_ready:
+                while not self._inputs_ready():
                     remaining = deadline - perf()
                     if remaining <= 0:
-                        self.misses_timeout += 1
+                        if self._cmd_ready:
+                            self.disturbance_timeouts += 1
+                        else:
+                            self.misses_timeout += 1
                         break
                     self._spin(executor, remaining)
             self._step(self._take_command())
@@ -765,6 +794,7 @@ class MujocoBridge:
             "commands_untagged": self.commands_untagged,
             "misses_timeout": self.misses_timeout,
             "commands_held": self.commands_held,
+            "disturbance_timeouts": self.disturbance_timeouts,
             "max_consecutive_misses": self.max_consecutive_misses,
             "first_command_step": self.first_command_step,
             "last_command_step": self.last_command_step,

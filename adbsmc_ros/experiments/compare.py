@@ -11,6 +11,7 @@ counters), ``DIR/table.md`` (joints 1-2, as Table 3) and the figures.
 from __future__ import annotations
 
 import importlib
+import multiprocessing
 import os
 import sys
 import time
@@ -129,7 +130,7 @@ def run_compare(scenario: str, duration=None, out=None, controllers=None, runner
             results[job[1]] = res
             _report(job, res, wall)
     else:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
+        with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
             futs = {pool.submit(_job, job): job for job in jobs}
             for fut in as_completed(futs):
                 job = futs[fut]

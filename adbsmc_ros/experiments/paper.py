@@ -2,6 +2,7 @@
 Cases One and Two, Table 2 beside the paper's numbers, figures in the manner of Figs. 3–8."""
 from __future__ import annotations
 
+import multiprocessing
 import os
 import sys
 import time
@@ -53,7 +54,7 @@ def run_paper(cases=CASES, duration=None, config=None, out="out/paper", workers=
     if workers == 1:
         it = map(_job, jobs)
     else:
-        pool = ProcessPoolExecutor(max_workers=workers)
+        pool = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"))
         it = pool.map(_job, jobs)
     try:
         for i, (job, (res, wall)) in enumerate(zip(jobs, it), 1):

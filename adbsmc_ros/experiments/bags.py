@@ -1,0 +1,222 @@
+"""Read a closed-loop bag back into a :class:`~adbsmc_ros.core.results.RunResult`.
+
+Works on bags written by ``bag_recorder`` and on bags of ``ros2 bag record`` (MCAP or sqlite3,
+rosbag2 metadata v8/v9). Topics (all names are arguments):
+
+* required: ``state_topic`` (default ``/joint_states``, sensor_msgs/JointState: q, dq) and
+  ``reference_topic`` (default ``/adbsmc_controller/reference``, sensor_msgs/JointState: q_d, dq_d;
+  its ``name`` gives the joints and their order). Samples are joined on equal header stamps (the
+  controller stamps its reference with the state it answers); when no stamp is shared (e.g. a
+  30 Hz ``/joint_states`` merged by joint_state_publisher on hardware) the reference is linearly
+  interpolated onto the state stamps. Repeated stamps keep their first message.
+* optional: ``internals_topic`` (``/adbsmc_controller/internals``, labelled values, see
+  :mod:`adbsmc_ros.nodes.controller_node`) → ``internals`` and ``tau`` (the command as sent);
+  without it ``tau`` comes from ``command_topic`` (``/effort_controller/commands``, step-tagged
+  Float64MultiArray) when tagged, else it is NaN; ``truth_topic``
+  (``/mujoco_bridge/external_torque_truth``) → ``xi``: the truth published with state k+1 is the
+  external torque applied over [t_k, t_k+1) — the offline runner's ``xi[k]`` (NaN for the last sample).
+
+``t`` is the state stamp relative to the first joined sample, converted as the controller does.
+A CDR buffer rosbags cannot decode (rclpy's padding of empty float64 sequences) is decoded with
+rclpy instead.
+"""
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Iterable
+
+import numpy as np
+
+from adbsmc_ros.core.results import RunResult
+
+__all__ = ["read_run", "read_topics", "DEFAULTS", "BagError"]
+
+DEFAULTS = {
+    "state_topic": "/joint_states",
+    "reference_topic": "/adbsmc_controller/reference",
+    "internals_topic": "/adbsmc_controller/internals",
+    "command_topic": "/effort_controller/commands",
+    "truth_topic": "/mujoco_bridge/external_torque_truth",
+}
+U32 = 0xFFFFFFFF
+
+
+class BagError(ValueError):
+    """The bag lacks a required topic or its data cannot be aligned."""
+
+
+def _stamp(msg) -> int:
+    st = msg.header.stamp
+    return int(st.sec) * 1_000_000_000 + int(st.nanosec)
+
+
+def _rclpy_decode(raw: bytes, msgtype: str):
+    import importlib
+
+    from rclpy.serialization import deserialize_message
+
+    pkg, kind, name = msgtype.split("/")
+    return deserialize_message(bytes(raw), getattr(importlib.import_module(f"{pkg}.{kind}"), name))
+
+
+def read_topics(bag_path: str, topics: Iterable[str]) -> dict[str, list]:
+    """``{topic: [msg, ...]}`` in log-time order for the topics present (rosbags typestore objects,
+    or rclpy messages where rosbags could not decode the buffer)."""
+    from rosbags.rosbag2 import Reader
+    from rosbags.typesys import Stores, get_typestore
+
+    topics = set(topics)
+    if not os.path.isdir(bag_path):
+        raise BagError(f"bag {bag_path!r} is not a rosbag2 directory")
+    ts = get_typestore(Stores.ROS2_JAZZY)
+    out: dict[str, list] = {}
+    with Reader(bag_path) as reader:
+        conns = [c for c in reader.connections if c.topic in topics]
+        for conn in conns:
+            if conn.msgtype not in ts.types:  # a type the Jazzy store lacks: register the bag's definition
+                from rosbags.typesys import get_types_from_msg
+
+                ts.register(get_types_from_msg(conn.msgdef.data, conn.msgtype))
+        for conn, _t, raw in reader.messages(connections=conns):
+            try:
+                msg = ts.deserialize_cdr(raw, conn.msgtype)
+            except Exception:
+                msg = _rclpy_decode(raw, conn.msgtype)
+            out.setdefault(conn.topic, []).append(msg)
+    return out
+
+
+def _by_stamp(msgs) -> dict[int, object]:
+    d: dict[int, object] = {}
+    for m in msgs:
+        d.setdefault(_stamp(m), m)
+    return d
+
+
+def _rows(msgs, names, field):
+    """Stack ``field`` of JointState messages, columns mapped by ``names``."""
+    out = np.full((len(msgs), len(names)), np.nan)
+    cache_key, idx = None, None
+    for i, m in enumerate(msgs):
+        key = tuple(m.name)
+        if key != cache_key:
+            pos = {nm: j for j, nm in enumerate(m.name)}
+            missing = [nm for nm in names if nm not in pos]
+            if missing:
+                raise BagError(f"a message lacks joint(s) {missing} (has {list(m.name)})")
+            cache_key, idx = key, np.array([pos[nm] for nm in names])
+        values = np.asarray(getattr(m, field), dtype=float)
+        if values.size:
+            out[i] = values[idx]
+    return out
+
+
+def _group_internals(labels, values: np.ndarray) -> dict[str, np.ndarray]:
+    """``s[0]..s[6]`` columns → internals['s'] (N, 7); scalar labels → (N,)."""
+    groups: dict[str, list[tuple[int, int]]] = {}
+    for col, lab in enumerate(labels):
+        if lab.endswith("]") and "[" in lab:
+            key, _, i = lab[:-1].partition("[")
+            groups.setdefault(key, []).append((int(i), col))
+        else:
+            groups.setdefault(lab, []).append((-1, col))
+    out = {}
+    for key, cols in groups.items():
+        if len(cols) == 1 and cols[0][0] == -1:
+            out[key] = values[:, cols[0][1]].copy()
+        else:
+            out[key] = values[:, [c for _, c in sorted(cols)]].copy()
+    return out
+
+
+def _run_meta(bag_path: str) -> dict:
+    path = os.path.join(os.path.dirname(os.path.abspath(bag_path)), "run.json")
+    if os.path.isfile(path):
+        with open(path, encoding="utf-8") as fh:
+            return json.load(fh)
+    return {}
+
+
+def read_run(bag_path: str, controller: str | None = None, scenario: str | None = None, *,
+             state_topic: str = DEFAULTS["state_topic"], reference_topic: str = DEFAULTS["reference_topic"],
+             internals_topic: str | None = DEFAULTS["internals_topic"],
+             command_topic: str | None = DEFAULTS["command_topic"],
+             truth_topic: str | None = DEFAULTS["truth_topic"], control_dt: float | None = None) -> RunResult:
+    """The RunResult of a bag (see the module docstring). ``controller``/``scenario`` default to
+    ``run.json`` beside the bag (written by ``adbsmc run``), else ``"unknown"``."""
+    meta = _run_meta(bag_path)
+    controller = controller or meta.get("controller", "unknown")
+    scenario = scenario or meta.get("scenario", "unknown")
+    wanted = [state_topic, reference_topic] + [t for t in (internals_topic, command_topic, truth_topic) if t]
+    data = read_topics(bag_path, wanted)
+    for topic, what in ((state_topic, "states"), (reference_topic, "reference")):
+        if not data.get(topic):
+            raise BagError(f"bag {bag_path} has no messages on {topic} ({what}, required); topics in the bag: "
+                           f"{sorted(data)} — point the reader at others with the topic options")
+    states = _by_stamp(data[state_topic])
+    refs = _by_stamp(data[reference_topic])
+    names = tuple(next(iter(refs.values())).name)
+    common = sorted(set(states) & set(refs))
+    info = {"bag": os.path.abspath(bag_path), "aligned": "stamp"}
+    if common:
+        stamps = np.array(common, dtype=np.int64)
+        smsgs = [states[s] for s in common]
+        rmsgs = [refs[s] for s in common]
+        q_d, dq_d = _rows(rmsgs, names, "position"), _rows(rmsgs, names, "velocity")
+    else:  # no shared stamp: interpolate the reference onto the state stamps within its span
+        r_st = np.array(sorted(refs), dtype=np.int64)
+        s_all = np.array(sorted(states), dtype=np.int64)
+        keep = s_all[(s_all >= r_st[0]) & (s_all <= r_st[-1])]
+        if keep.size == 0:
+            raise BagError(f"the stamps of {state_topic} and {reference_topic} do not overlap")
+        stamps = keep
+        smsgs = [states[int(s)] for s in keep]
+        rm = [refs[int(s)] for s in r_st]
+        rq, rdq = _rows(rm, names, "position"), _rows(rm, names, "velocity")
+        x, xp = (keep - r_st[0]).astype(float), (r_st - r_st[0]).astype(float)
+        q_d = np.column_stack([np.interp(x, xp, rq[:, j]) for j in range(len(names))])
+        dq_d = np.column_stack([np.interp(x, xp, rdq[:, j]) for j in range(len(names))])
+        info["aligned"] = "interpolated"
+    q, dq = _rows(smsgs, names, "position"), _rows(smsgs, names, "velocity")
+    d0 = stamps - stamps[0]
+    t = (d0 // 1_000_000_000).astype(float) + (d0 % 1_000_000_000).astype(float) * 1e-9
+    n_s = len(stamps)
+    dt = control_dt or meta.get("control_dt") or (float(np.median(np.diff(stamps))) * 1e-9 if n_s > 1 else 0.001)
+    info["control_dt"] = dt
+
+    internals: dict[str, np.ndarray] = {}
+    tau = np.full((n_s, len(names)), np.nan)
+    if internals_topic and data.get(internals_topic):
+        ints = _by_stamp(data[internals_topic])
+        labels = list(next(iter(ints.values())).name)
+        vals = np.full((n_s, len(labels)), np.nan)
+        for i, s in enumerate(stamps):
+            m = ints.get(int(s))
+            if m is not None and len(m.position) == len(labels):
+                vals[i] = np.asarray(m.position, dtype=float)
+        internals = _group_internals(labels, vals)
+        if "tau" in internals:
+            tau = internals.pop("tau")
+    elif command_topic and data.get(command_topic):
+        by_tag = {}
+        for m in data[command_topic]:
+            dims = m.layout.dim
+            if len(dims) and dims[0].label == "step":
+                by_tag.setdefault(int(m.layout.data_offset), np.asarray(m.data, dtype=float))
+        dt_ns = int(round(dt * 1e9))
+        for i, s in enumerate(stamps):
+            v = by_tag.get(int(round(int(s) / dt_ns)) & U32)
+            if v is not None and v.size == len(names):
+                tau[i] = v
+    xi = None
+    if truth_topic and data.get(truth_topic):
+        truth = _by_stamp(data[truth_topic])
+        xi = np.full((n_s, len(names)), np.nan)
+        for i in range(n_s - 1):
+            m = truth.get(int(stamps[i + 1]))
+            if m is not None:
+                xi[i] = _rows([m], names, "effort")[0]
+    info.update({"samples": int(n_s), "first_stamp_ns": int(stamps[0]),
+                 "topics": {k: len(v) for k, v in data.items()}})
+    return RunResult(controller, scenario, names, t, q, dq, q_d, dq_d, tau, xi, internals, info)

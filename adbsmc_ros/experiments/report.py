@@ -1,0 +1,141 @@
+"""``adbsmc report BAG``: metrics.json (the :mod:`adbsmc_ros.core.metrics` contract), plots and a table from a bag.
+
+The bag needs two topics (``--state-topic``, ``--reference-topic`` point the reader elsewhere):
+
+* ``/joint_states`` — sensor_msgs/JointState, the measured q, q̇;
+* ``/adbsmc_controller/reference`` — sensor_msgs/JointState published by ``adbsmc_controller``
+  (position = q_d, velocity = q̇_d), stamped with the state it answers.
+
+so a plain ``ros2 bag record /joint_states /adbsmc_controller/reference`` on the robot is enough.
+Optional: ``/adbsmc_controller/internals`` (torques, s, ĥ, K̂, ξ̂ → torque, ĥ and observer plots),
+``/effort_controller/commands`` (torques, when there are no internals),
+``/mujoco_bridge/external_torque_truth`` (the true disturbance, sim). See
+:mod:`adbsmc_ros.experiments.bags`.
+
+``--joints 1,2`` selects joints by their 1-based number (Panda joint 1 = the first of the
+reference's names) for the metrics and plots; default all.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+
+import numpy as np
+
+from adbsmc_ros.core.controllers import LABELS
+from adbsmc_ros.core.results import RunResult, save_metrics
+
+__all__ = ["register", "write_outputs", "format_table", "parse_joints"]
+
+
+def parse_joints(text: str | None, n: int) -> list[int] | None:
+    """'1,2' → [0, 1] (0-based indices); None → None (all)."""
+    if text is None or text == "" or text == "all":
+        return None
+    try:
+        idx = [int(x) - 1 for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise ValueError(f"--joints must be comma-separated joint numbers 1..{n}, got {text!r}") from None
+    bad = [i + 1 for i in idx if not 0 <= i < n]
+    if bad or not idx:
+        raise ValueError(f"--joints {text!r}: joint numbers must be in 1..{n}")
+    return idx
+
+
+def format_table(metrics: list[dict]) -> str:
+    """A Markdown table: pooled and per-joint RMSE, mean |e| and max |e|, whole run and settled [rad]."""
+    lines = ["| controller | scenario | samples from | RMSE | RMSE settled | mean abs settled | max abs | max abs settled |",
+             "|---|---|---:|---:|---:|---:|---:|---:|"]
+    for m in metrics:
+        w, s = m["whole"], m["settled"]
+        lines.append(f"| {LABELS.get(m['controller'], m['controller'])} | {m['scenario']} | {s['from_s']:g} s | "
+                     f"{w['rmse_pooled']:.3e} | {s['rmse_pooled']:.3e} | {s['mean_abs_pooled']:.3e} | "
+                     f"{w['max_abs_pooled']:.3e} | {s['max_abs_pooled']:.3e} |")
+    lines.append("")
+    for m in metrics:
+        lines.append(f"per joint, settled ({m['controller']}, {m['scenario']}):")
+        lines.append("| joint | " + " | ".join(m["joints"]) + " |")
+        lines.append("|---|" + "---:|" * len(m["joints"]))
+        for key in ("rmse", "max_abs"):
+            lines.append(f"| {key} | " + " | ".join(f"{v:.2e}" for v in m["settled"][key]) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def write_outputs(result: RunResult, out: str, settle_from: float, joints=None, plots_on: bool = True,
+                  log=print) -> dict:
+    """metrics.json, table.md and the figures of one run into ``out``; returns the metrics entry."""
+    from . import plots
+
+    os.makedirs(out, exist_ok=True)
+    m = result.metrics(settle_from, joints)
+    save_metrics(os.path.join(out, "metrics.json"), [m])
+    table = format_table([m])
+    with open(os.path.join(out, "table.md"), "w", encoding="utf-8") as fh:
+        fh.write(table)
+    figs = []
+    if plots_on:
+        tag = f"{LABELS.get(result.controller, result.controller)}, {result.scenario}"
+        figs.append(plots.plot_tracking([result], os.path.join(out, "tracking.png"), f"{tag}: tracking", joints=joints))
+        if np.isfinite(result.tau).any():
+            figs.append(plots.plot_torques([result], os.path.join(out, "torques.png"), f"{tag}: commanded torque",
+                                           joints=joints))
+        if "h_hat" in result.internals:
+            figs.append(plots.plot_h_hat(result, os.path.join(out, "h_hat.png"), f"{tag}: ĥ(t), K̂_i(t)"))
+        if "xi_hat" in result.internals:
+            figs.append(plots.plot_observer(result, os.path.join(out, "observer.png"), f"{tag}: observer ξ̂",
+                                            truth_label="applied external torque (truth)"))
+    log(table.rstrip())
+    log(f"wrote {out}/metrics.json, table.md" + (", " + ", ".join(os.path.basename(f) for f in figs) if figs else ""))
+    return m
+
+
+def _cmd(args) -> int:
+    from .bags import BagError, read_run
+
+    try:
+        result = read_run(args.bag, args.controller, args.scenario, state_topic=args.state_topic,
+                          reference_topic=args.reference_topic, internals_topic=args.internals_topic or None,
+                          command_topic=args.command_topic or None, truth_topic=args.truth_topic or None)
+    except (BagError, FileNotFoundError) as exc:
+        print(f"adbsmc report: {exc}", file=sys.stderr)
+        return 2
+    settle = args.settle_from
+    if settle is None:
+        meta = os.path.join(os.path.dirname(os.path.abspath(args.bag)), "run.json")
+        settle = 0.0
+        if os.path.isfile(meta):
+            with open(meta, encoding="utf-8") as fh:
+                settle = float(json.load(fh).get("settle_from", 0.0))
+    try:
+        joints = parse_joints(args.joints, len(result.joint_names))
+        out = args.out or (os.path.abspath(args.bag).rstrip("/") + "_report")
+        print(f"adbsmc report: {args.bag}: {result.t.size} samples over {result.t[-1]:.3f} s, joints "
+              f"{', '.join(result.joint_names)} (aligned by {result.info['aligned']})")
+        write_outputs(result, out, settle, joints, plots_on=not args.no_plots)
+    except ValueError as exc:
+        print(f"adbsmc report: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+def register(subparsers) -> None:
+    from .bags import DEFAULTS
+
+    p = subparsers.add_parser("report", help="metrics, plots and a table from a bag (adbsmc run's or ros2 bag record's)",
+                              description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("bag", metavar="BAG", help="rosbag2 directory (MCAP or sqlite3)")
+    p.add_argument("--out", default=None, help="output folder (default: BAG_report)")
+    p.add_argument("--settle-from", type=float, default=None,
+                   help="start of the settled window [s] (default: run.json's, else 0)")
+    p.add_argument("--joints", default=None, help="1-based joint numbers, e.g. 1,2 (default: all)")
+    p.add_argument("--controller", default=None, help="controller name for the table (default: run.json's)")
+    p.add_argument("--scenario", default=None, help="scenario name for the table (default: run.json's)")
+    p.add_argument("--state-topic", default=DEFAULTS["state_topic"], help="JointState topic of q, dq")
+    p.add_argument("--reference-topic", default=DEFAULTS["reference_topic"], help="JointState topic of q_d, dq_d")
+    p.add_argument("--internals-topic", default=DEFAULTS["internals_topic"], help="'' to ignore")
+    p.add_argument("--command-topic", default=DEFAULTS["command_topic"], help="'' to ignore")
+    p.add_argument("--truth-topic", default=DEFAULTS["truth_topic"], help="'' to ignore")
+    p.add_argument("--no-plots", action="store_true", help="metrics and table only")
+    p.set_defaults(func=_cmd)

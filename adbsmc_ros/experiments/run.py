@@ -1,0 +1,188 @@
+"""``adbsmc run``: the closed loop over ROS 2 — bridge, controller, injector and recorder as processes.
+
+::
+
+    adbsmc run [--controller adbsmc] [--scenario impact] [--timing lockstep|realtime] [--duration S]
+               [--config FILE] [--out DIR]
+
+starts, on a private ROS domain with localhost-only discovery (:class:`~adbsmc_ros.experiments.graph.Graph`):
+
+1. ``bag_recorder`` → ``DIR/bag`` (MCAP), then waits until it sees the bridge's and injector's publishers;
+2. ``mujoco_bridge`` (``timing``, ``duration``, q0 = the reference's start, ``lockstep_wait_disturbance``
+   in lockstep so that step k applies the disturbance computed from state k);
+3. ``disturbance_injector`` (``scenario``, target bridge);
+4. ``adbsmc_controller`` (``controller``, ``config``), which answers states only once the recorder
+   subscribes to its reference and internals (nothing of the run is missing from the bag);
+
+shows the sim-time progress (the recorder logs it from ``/clock``), waits for the bridge to finish,
+stops the other nodes (SIGINT: the recorder drains and closes the bag), and writes ``DIR/bag/``,
+``DIR/run.json``, ``DIR/bridge.json`` (the bridge's summary), ``DIR/metrics.json``, ``DIR/table.md``,
+the plots and ``DIR/logs/<node>.log``. Ctrl-C or a crashing node stops every process (Graph).
+
+In lockstep the trajectory equals :func:`~adbsmc_ros.experiments.offline_panda.run_offline`'s
+(test/test_closed_loop_graph.py asserts max |Δq| ≤ 1e-9 rad).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import shutil
+import sys
+import time
+
+from adbsmc_ros.core.params import ParameterError
+
+__all__ = ["register", "run_graph", "NODE_MODULES"]
+
+NODE_MODULES = {
+    "bridge": "sim_bridge.bridge_node",
+    "controller": "adbsmc_ros.nodes.controller_node",
+    "injector": "adbsmc_ros.nodes.injector_node",
+    "recorder": "adbsmc_ros.nodes.recorder_node",
+}
+#: publishers the recorder must see before the controller starts (the bridge's and the injector's)
+_PRE_TOPICS = ("/joint_states", "/clock", "/diagnostics", "/mujoco_bridge/external_torque_truth",
+               "/mujoco_bridge/disturbance_torque", "/mujoco_bridge/disturbance_wrench")
+_PROGRESS_RX = re.compile(r"progress: sim time ([0-9.]+) s")
+
+
+def _progress(graph, duration: float, t_start: float, log, last: list) -> None:
+    text = graph.nodes["recorder"].output()
+    found = _PROGRESS_RX.findall(text[-4000:])
+    if found and found[-1] != last[0]:
+        last[0] = found[-1]
+        t = float(found[-1])
+        log(f"  sim time {t:6.2f} / {duration:g} s  ({100.0 * t / duration:5.1f} %), wall {time.monotonic() - t_start:5.1f} s")
+
+
+def run_graph(controller: str, scenario: str, duration: float | None, timing: str, out: str, config: str | None = None,
+              log=print, timeout: float | None = None, plots_on: bool = True, settle_from: float | None = None,
+              bridge_params: dict | None = None):
+    """Run the ROS graph once; write the outputs into ``out``; return the RunResult read from the bag.
+
+    ``log`` receives progress lines (``None``: quiet). Raises :class:`ParameterError` before starting
+    anything when an argument is invalid, :class:`~adbsmc_ros.experiments.graph.NodeFailed` when a
+    node fails.
+    """
+    from adbsmc_ros.core.controllers import CONTROLLERS
+
+    from .bags import read_run
+    from .graph import Graph
+    from .report import write_outputs
+    from .scenarios import SCENARIOS, load_panda_setup, load_scenario
+
+    log = log or (lambda *a, **k: None)
+    if controller not in CONTROLLERS:
+        raise ParameterError(f"unknown controller {controller!r}; allowed: {', '.join(CONTROLLERS)}")
+    if scenario not in SCENARIOS:
+        raise ParameterError(f"unknown scenario {scenario!r}; allowed: {', '.join(SCENARIOS)}")
+    if timing not in ("lockstep", "realtime"):
+        raise ParameterError(f"timing must be lockstep or realtime, got {timing!r}")
+    setup = load_panda_setup(config)
+    scen = load_scenario(scenario)
+    T = scen.duration if duration is None else float(duration)
+    if not T > 0:
+        raise ParameterError(f"duration must be > 0, got {T}")
+    settle = scen.settle_from if settle_from is None else float(settle_from)
+    if not T > settle:
+        settle = 0.0
+    out = os.path.abspath(out)
+    bag = os.path.join(out, "bag")
+    if os.path.exists(bag):
+        shutil.rmtree(bag)
+    os.makedirs(out, exist_ok=True)
+    cfg = os.path.abspath(config) if config else ""
+    meta = {"controller": controller, "scenario": scenario, "duration": T, "timing": timing, "config": cfg,
+            "control_dt": setup.control_dt, "settle_from": settle}
+    with open(os.path.join(out, "run.json"), "w", encoding="utf-8") as fh:
+        json.dump(meta, fh, indent=1)
+    q0 = [float(v) for v in setup.reference(0.0).q_d]
+    timeout = timeout or (120.0 + 30.0 * T)
+    t_start = time.monotonic()
+    log(f"adbsmc run: {controller} on {scenario}, {T:g} s, {timing}; output {out}")
+    bparams = {"timing": timing, "duration": T, "q0": q0, "control_dt": setup.control_dt,
+               "joint_names": list(setup.joint_names), "summary_path": os.path.join(out, "bridge.json"),
+               "start_timeout": 120.0}
+    if timing == "lockstep":
+        # a wall-clock timeout is the only way a lockstep run can differ from offline: make it generous
+        bparams.update({"command_timeout": 10.0, "lockstep_wait_disturbance": True})
+    bparams.update(bridge_params or {})
+    with Graph(log_dir=os.path.join(out, "logs")) as g:
+        g.start_node("recorder", NODE_MODULES["recorder"], params={"path": bag}, expect_exit=False)
+        g.wait_for_output("recorder", r"ready: recording", timeout=60)
+        g.start_node("bridge", NODE_MODULES["bridge"], params=bparams)
+        g.start_node("injector", NODE_MODULES["injector"], expect_exit=False, params={
+            "scenario": scenario, "target": "bridge", "use_sim_time": True, "control_dt": setup.control_dt,
+            "joint_names": list(setup.joint_names), "wait_for_subscribers": 2})
+        for topic in _PRE_TOPICS:
+            g.wait_for_output("recorder", f"publisher matched on {re.escape(topic)}\n", timeout=60)
+        cparams = {"controller": controller, "use_sim_time": True, "wait_for_subscribers": 1,
+                   "joint_names": list(setup.joint_names)}
+        if cfg:
+            cparams["config"] = cfg
+        g.start_node("controller", NODE_MODULES["controller"], params=cparams, expect_exit=False)
+        log("  graph up: recorder, bridge, injector, controller (logs in "
+            f"{os.path.relpath(g.log_dir)}); waiting for the bridge")
+        last = [None]
+        deadline = time.monotonic() + timeout
+        while True:
+            try:
+                g.wait("bridge", timeout=0.5)
+                break
+            except Exception as exc:  # GraphError on the short timeout: keep polling; NodeFailed: raise
+                if type(exc).__name__ == "NodeFailed":
+                    raise
+                if time.monotonic() > deadline:
+                    raise
+            _progress(g, T, t_start, log, last)
+        g.stop("controller")
+        g.stop("injector")
+        rc = g.stop("recorder", timeout=15.0)
+        if rc != 0:
+            raise RuntimeError(f"bag_recorder exited with {rc}; log {g.nodes['recorder'].log_path}")
+    wall = time.monotonic() - t_start
+    result = read_run(bag, controller, scenario, control_dt=setup.control_dt)
+    with open(os.path.join(out, "bridge.json"), encoding="utf-8") as fh:
+        summary = json.load(fh)
+    result.info.update({"timing": timing, "wall_s": wall, "bridge": {k: summary.get(k) for k in (
+        "steps", "states_published", "state_republishes", "commands_used", "commands_stale", "misses_timeout",
+        "steps_per_second", "robot_mode", "current_errors", "latency", "control_command_success_rate",
+        "disturbances_waited", "disturbance_timeouts")}})
+    meta.update({"wall_s": wall, "samples": int(result.t.size)})
+    with open(os.path.join(out, "run.json"), "w", encoding="utf-8") as fh:
+        json.dump(meta, fh, indent=1)
+    log(f"  done: {summary['steps']} steps, {summary.get('steps_per_second') or 0:.0f} steps/s, mode "
+        f"{summary['robot_mode']}, errors {summary['current_errors']}, misses {summary['misses_timeout']}; "
+        f"wall {wall:.1f} s")
+    write_outputs(result, out, settle, None, plots_on=plots_on, log=log)
+    return result
+
+
+def _cmd(args) -> int:
+    from .graph import GraphError
+
+    try:
+        run_graph(args.controller, args.scenario, args.duration, args.timing, args.out, args.config,
+                  plots_on=not args.no_plots)
+    except ParameterError as exc:
+        print(f"adbsmc run: {exc}", file=sys.stderr)
+        return 2
+    except GraphError as exc:
+        print(f"adbsmc run: {exc}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("run", help="one closed-loop run over ROS 2 (bridge, controller, injector, recorder)",
+                              description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--controller", default="adbsmc", help="adbsmc, smc, aismc, t2f_sfosmc, impedance, ctpd")
+    p.add_argument("--scenario", default="impact", help="random, joint_step, impact, w_q (config/scenarios.yaml)")
+    p.add_argument("--timing", default="lockstep", choices=("lockstep", "realtime"))
+    p.add_argument("--duration", type=float, default=None, help="sim seconds (default: the scenario's, 8 s)")
+    p.add_argument("--config", default=None, help="panda setup file (default: config/panda.yaml)")
+    p.add_argument("--out", default="out/run", help="output folder (default: out/run)")
+    p.add_argument("--no-plots", action="store_true")
+    p.set_defaults(func=_cmd)

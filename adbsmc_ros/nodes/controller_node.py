@@ -1,0 +1,519 @@
+"""``adbsmc_controller``: any core controller (ADBSMC or a baseline) closing the 1 kHz torque loop over ROS 2.
+
+Per received state (sensor_msgs/JointState, mapped by joint NAME: any order, extra joints ignored)::
+
+    t = (stamp − stamp of the first state) [s]                      ROS time of the state (sim or wall)
+    ref = reference(t)                                               q_d, q̇_d, q̈_d from config/panda.yaml
+    τ_law, internals = controller.step(t, q, q̇, ref)                 without gravity if robot_adds_gravity
+    τ = SmoothStart(τ_law + τ_virtual)                               first 0, |Δτ| ≤ rate·dt, never non-finite
+    publish command(τ), reference, internals                          all stamped / tagged with that state
+
+This is the pipeline of :func:`adbsmc_ros.experiments.offline_panda.run_offline`, so a lockstep graph
+run and an offline run give the same trajectory.
+
+Topics (defaults; every name is a parameter):
+
+* subscribes ``/joint_states`` (sensor_msgs/JointState, best effort depth 1: only the newest state
+  matters) and ``~/virtual_disturbance`` (std_msgs/Float64MultiArray, one torque [N·m] per joint in
+  ``joint_names`` order, RELIABLE depth 10, held until replaced, an empty array clears it): ADDED to
+  the law's output before the smooth start — how the paper's "2 N·m at 3.1 s" is applied on a real
+  robot (``disturbance_injector`` with ``target:=controller``).
+* publishes ``/effort_controller/commands`` (std_msgs/Float64MultiArray, RELIABLE, KEEP_LAST 1, what
+  ros2_control's forward command controller subscribes): torques [N·m] in ``joint_names`` order,
+  tagged ``layout.dim[0].label = "step"``, ``layout.data_offset = round(stamp / control_dt) mod 2³²``
+  (the bridge's convention, see :mod:`sim_bridge.bridge_node`; ignored by ros2_control);
+  ``~/reference`` (sensor_msgs/JointState, RELIABLE depth 100): position = q_d [rad], velocity =
+  q̇_d [rad/s], effort = q̈_d [rad/s²], header.stamp = the state's stamp; ``~/internals``
+  (sensor_msgs/JointState, RELIABLE depth 100, header.stamp = the state's stamp): ``name`` labels one
+  value each, ``position`` holds the values, ``velocity`` and ``effort`` are zeros (kept non-empty so
+  that every CDR reader accepts the message). Labels: ``tau[i]`` (command sent), ``tau_law[i]`` (law
+  output before the smooth start), ``tau_virtual[i]``, then the controller's internals — for ADBSMC
+  ``s[i]`` (sliding variable), ``h_hat`` (ĥ), ``K_hat[0..2]`` (K̂_i), ``xi_hat[i]`` (observer ξ̂ [N·m]);
+  vectors are 0-based, i over ``joint_names``.
+
+A state gets NO command (and a throttled warning) when it is invalid — wrong array sizes, a
+required joint missing from ``name``, non-finite position or velocity — or stale: older than the
+last state answered, or (``max_state_age`` > 0) older than that against the node's clock. A repeat
+of the last stamp (the bridge republishing state 0 while discovery settles) is answered once only.
+Invalid parameters stop the node at start with a message naming them (exit code 2).
+
+On hardware: ``joint_names:=[fer_joint1, …]`` (or fr3_joint*), ``use_sim_time:=false``,
+``robot_adds_gravity:=true``; see docs/hardware.md.
+"""
+from __future__ import annotations
+
+import argparse
+import array
+import sys
+from typing import Any, Callable, Mapping
+
+import numpy as np
+
+from adbsmc_ros.core.params import Param, ParameterError, Params, Schema
+
+__all__ = ["CONTROLLER_NODE_SCHEMA", "ControlLoop", "StateRejected", "main", "internals_labels",
+           "declare_schema", "stamp_ns", "time_of_stamp", "U32", "STEP_LABEL", "node_main"]
+
+NODE_NAME = "adbsmc_controller"
+STEP_LABEL = "step"  # the bridge's tag: layout.dim[0].label of a command answering state k
+U32 = 0xFFFFFFFF
+ROS_RESERVED = ("use_sim_time", "start_type_description_service")
+
+CONTROLLER_NODE_SCHEMA = Schema(
+    NODE_NAME,
+    (
+        Param("controller", str, "adbsmc", description="core controller: adbsmc, smc, aismc, t2f_sfosmc, impedance, ctpd",
+              choices=("adbsmc", "smc", "aismc", "t2f_sfosmc", "impedance", "ctpd")),
+        Param("config", str, "", description="panda setup file (ROS 2 layout; '' = the package's config/panda.yaml); "
+              "gains, reference, joint_names, control_dt; keys given to this node (e.g. with --params-file "
+              "config/panda.yaml, or -p adbsmc.c:=[...]) override it"),
+        Param("joint_names", str, [f"panda_joint{i}" for i in range(1, 8)], size=7,
+              description="names of the controlled joints in model order (fer_joint*/fr3_joint* on franka_ros2); "
+                          "default: the config's"),
+        Param("robot_adds_gravity", bool, True, description="the robot adds G(q) (FCI): commands exclude gravity; "
+              "default: the config's"),
+        Param("control_dt", float, 0.001, "s", "control period (step tag = round(stamp / control_dt), smooth-start "
+              "rate per cycle); default: the config's", lo=1e-5, hi=0.1),
+        Param("smooth_start_rate", float, 900.0, "N·m/s", "torque-rate bound of the smooth start (FCI: 1000)",
+              lo=0.0, lo_open=True, hi=1000.0),
+        Param("max_state_age", float, 0.1, "s", "states older than this against the node clock get no command "
+              "(0: no age check)", lo=0.0),
+        Param("tag_step", bool, True, description="tag commands with the step they answer (the bridge's lockstep)"),
+        Param("wait_for_subscribers", int, 0, "", "answer no state until the reference and internals topics have at "
+              "least this many subscribers (a recorder; 0: don't wait)", lo=0, hi=100),
+        Param("warn_period", float, 1.0, "s", "throttle period of warnings about rejected states", lo=0.0),
+        Param("state_topic", str, "/joint_states", description="sensor_msgs/JointState input"),
+        Param("command_topic", str, "/effort_controller/commands",
+              description="std_msgs/Float64MultiArray output, torques in joint_names order"),
+        Param("reference_topic", str, "~/reference", description="sensor_msgs/JointState output: q_d, dq_d, ddq_d"),
+        Param("internals_topic", str, "~/internals", description="sensor_msgs/JointState output: labelled internals"),
+        Param("virtual_disturbance_topic", str, "~/virtual_disturbance",
+              description="std_msgs/Float64MultiArray input, joint torques added to the output ('' = none)"),
+    ),
+)
+#: parameters whose default comes from the panda setup (config) when not given to the node
+FROM_SETUP = ("joint_names", "robot_adds_gravity", "control_dt")
+
+
+# -- helpers shared by the nodes ---------------------------------------------------------------
+
+def stamp_ns(stamp) -> int:
+    """builtin_interfaces/Time → integer nanoseconds."""
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
+def time_of_stamp(t_ns: int, t0_ns: int) -> float:
+    """Controller time [s] of a state stamped ``t_ns`` when the first state was stamped ``t0_ns``.
+
+    The integer difference is split into (sec, nanosec) and converted as ``sec + nanosec·1e-9``,
+    exactly as :func:`adbsmc_ros.experiments.offline_panda.sim_time` converts k·control_dt: in sim
+    (first stamp 0) both runners feed the controller bit-identical times.
+    """
+    d = int(t_ns) - int(t0_ns)
+    return float(d // 1_000_000_000) + float(d % 1_000_000_000) * 1e-9
+
+
+def _ros_default(value: Any) -> Any:
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, tuple):
+        return list(value)
+    return value
+
+
+def _plain(value: Any) -> Any:
+    if isinstance(value, (list, tuple)) or type(value).__name__ == "array":
+        return list(value)
+    return value
+
+
+def declare_schema(node, schema: Schema, n_joints: int | None = None, defaults: Mapping[str, Any] | None = None,
+                   extra_ok: Callable[[str], bool] = lambda name: False) -> tuple[Params, dict[str, Any]]:
+    """Declare every parameter of ``schema`` on ``node`` (defaults possibly replaced), read and validate them.
+
+    Returns (validated Params, extra overrides): overrides for names outside the schema that
+    ``extra_ok`` accepts. Any other unknown override is a :class:`ParameterError`.
+    """
+    from rcl_interfaces.msg import ParameterDescriptor
+
+    defaults = dict(defaults or {})
+    values = {}
+    for prm in schema.params:
+        text = f"{prm.description} [{prm.range_text()}]" if prm.description else prm.range_text()
+        default = _ros_default(defaults.get(prm.name, prm.default))
+        node.declare_parameter(prm.name, default, ParameterDescriptor(name=prm.name, description=text,
+                                                                      dynamic_typing=True))
+        v = node.get_parameter(prm.name).value
+        if v is None:
+            raise ParameterError(f"parameter '{prm.name}' has no value")
+        values[prm.name] = _plain(v)
+    overrides = getattr(node, "_parameter_overrides", {})
+    extras, unknown = {}, []
+    for name, prm in overrides.items():
+        if name in schema.names or name in ROS_RESERVED or name.startswith("qos_overrides."):
+            continue
+        if extra_ok(name):
+            extras[name] = _plain(prm.value)
+        else:
+            unknown.append(name)
+    if unknown:
+        raise ParameterError(f"unknown parameter(s) {', '.join(map(repr, sorted(unknown)))} for {node.get_name()}; "
+                             f"see '{node.get_name()} --help'")
+    return schema.resolve(values, n_joints=n_joints), extras
+
+
+def help_text(name: str, doc: str, schema: Schema, more: str = "") -> str:
+    first = (doc or "").split("\n\n")[0]
+    return (f"{first}\n\nusage: {name} [--help] [--ros-args -p name:=value ... | --params-file FILE]\n\n"
+            f"Parameters:\n\n{schema.describe()}\n{more}")
+
+
+def node_main(name: str, argv, help_fn: Callable[[], str], make: Callable[[], Any], loop: Callable[[Any, Any], None],
+              finish: Callable[[Any], None] = lambda obj: None, signal_handlers: bool = True) -> int:
+    """Common ``main``: --help, rclpy init, build the node object, run its loop, clean shutdown.
+
+    Exit codes: 0 normal end (also after Ctrl-C / SIGTERM), 2 invalid parameter, 1 other start error.
+    """
+    argv = list(sys.argv if argv is None else argv)
+    from rclpy.utilities import remove_ros_args
+
+    parser = argparse.ArgumentParser(prog=name, add_help=False)
+    parser.add_argument("-h", "--help", action="store_true")
+    args, rest = parser.parse_known_args(remove_ros_args(argv)[1:])
+    if args.help:
+        print(help_fn())
+        return 0
+    if rest:
+        print(f"{name}: unexpected arguments {rest} (ROS parameters go after --ros-args)", file=sys.stderr)
+        return 2
+
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+    from rclpy.experimental import EventsExecutor
+    from rclpy.signals import SignalHandlerOptions
+
+    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.ALL if signal_handlers
+               else SignalHandlerOptions.NO)
+    obj = None
+    code = 0
+    try:
+        obj = make()
+        executor = EventsExecutor()
+        executor.add_node(obj.node)
+        try:
+            loop(obj, executor)
+        except (KeyboardInterrupt, ExternalShutdownException):
+            pass
+    except ParameterError as exc:
+        print(f"{name}: invalid parameter: {exc}", file=sys.stderr, flush=True)
+        code = 2
+    except KeyboardInterrupt:
+        pass
+    finally:
+        if obj is not None:
+            try:
+                finish(obj)
+            finally:
+                obj.node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return code
+
+
+# -- the plain control loop (no rclpy) --------------------------------------------------------------
+
+class StateRejected(Exception):
+    """A state that gets no command; ``kind`` is ``invalid``, ``stale`` or ``duplicate``."""
+
+    def __init__(self, kind: str, why: str):
+        super().__init__(why)
+        self.kind = kind
+
+
+def internals_labels(n: int, diag: Mapping[str, Any]) -> tuple[list[str], list[tuple[str, int | None]]]:
+    """Labels of the internals message and the (key, size or None for a scalar) segments, in order."""
+    segments: list[tuple[str, int | None]] = [("tau", n), ("tau_law", n), ("tau_virtual", n)]
+    for key, v in diag.items():
+        a = np.asarray(v, dtype=float)
+        segments.append((key, None if a.ndim == 0 else int(a.size)))
+    labels = []
+    for key, size in segments:
+        labels += [key] if size is None else [f"{key}[{i}]" for i in range(size)]
+    return labels, segments
+
+
+class ControlLoop:
+    """Everything the node does per state, without ROS: name mapping, checks, time, law, smooth start.
+
+    ``answer(names, t_ns, position, velocity, now_ns=None) -> (tau, ref, internals)`` or raises
+    :class:`StateRejected`. ``tau`` [N·m] is what goes out; ``internals`` a flat float array laid out
+    as :attr:`labels`.
+    """
+
+    def __init__(self, controller, reference: Callable[[float], Any], joint_names, control_dt: float,
+                 smooth_start_rate: float = 900.0, max_state_age: float = 0.0):
+        from adbsmc_ros.core.smooth_start import SmoothStart
+
+        self.controller = controller
+        self.reference = reference
+        self.joint_names = tuple(joint_names)
+        self.n = len(self.joint_names)
+        self.control_dt = float(control_dt)
+        self.max_age_ns = int(round(max_state_age * 1e9))
+        self.smooth = SmoothStart(self.n, self.control_dt, smooth_start_rate)
+        self.tau_virtual = np.zeros(self.n)
+        self.t0_ns: int | None = None
+        self.last_ns: int | None = None
+        self._names: list[str] | None = None
+        self._idx: np.ndarray | None = None
+        self.labels: list[str] | None = None
+        self.segments: list[tuple[str, int | None]] | None = None
+        self.internals: np.ndarray | None = None
+        self.answered = 0
+        self.law_failures = 0
+        self.rejected = {"invalid": 0, "stale": 0, "duplicate": 0}
+
+    def set_virtual_disturbance(self, values) -> None:
+        """Joint torques [N·m] (joint_names order) added to the law's output; empty clears."""
+        a = np.asarray(values, dtype=float).reshape(-1)
+        if a.size == 0:
+            self.tau_virtual[:] = 0.0
+            return
+        if a.size != self.n or not np.all(np.isfinite(a)):
+            raise ValueError(f"virtual disturbance needs {self.n} finite values, got {a.tolist()}")
+        self.tau_virtual[:] = a
+
+    def _index(self, names) -> np.ndarray:
+        if names == self._names and self._idx is not None:
+            return self._idx
+        pos = {nm: i for i, nm in enumerate(names)}
+        missing = [nm for nm in self.joint_names if nm not in pos]
+        if missing:
+            raise StateRejected("invalid", f"state without joint(s) {missing} (has {list(names)}); "
+                                           f"check the joint_names parameter")
+        if len(pos) != len(names):
+            raise StateRejected("invalid", f"state repeats joint names {list(names)}")
+        self._names = list(names)
+        self._idx = np.array([pos[nm] for nm in self.joint_names], dtype=int)
+        return self._idx
+
+    def check(self, names, t_ns: int, position, velocity, now_ns: int | None = None):
+        """(q, dq) of a valid, fresh state, else :class:`StateRejected`."""
+        m = len(names)
+        if len(position) != m or len(velocity) != m:
+            raise StateRejected("invalid", f"state with {m} names, {len(position)} positions and "
+                                           f"{len(velocity)} velocities")
+        idx = self._index(names)
+        q = np.asarray(position, dtype=float)[idx]
+        dq = np.asarray(velocity, dtype=float)[idx]
+        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(dq))):
+            raise StateRejected("invalid", f"non-finite state q={q.tolist()} dq={dq.tolist()}")
+        if self.last_ns is not None:
+            if t_ns == self.last_ns:
+                raise StateRejected("duplicate", "state already answered")
+            if t_ns < self.last_ns:
+                raise StateRejected("stale", f"state stamped {t_ns * 1e-9:.6f} s is older than the last one "
+                                             f"answered ({self.last_ns * 1e-9:.6f} s)")
+        if self.max_age_ns > 0 and now_ns is not None and now_ns - t_ns > self.max_age_ns:
+            raise StateRejected("stale", f"state is {(now_ns - t_ns) * 1e-9:.3f} s old (max_state_age "
+                                         f"{self.max_age_ns * 1e-9:g} s; use_sim_time set right?)")
+        return q, dq
+
+    def answer(self, names, t_ns: int, position, velocity, now_ns: int | None = None):
+        try:
+            q, dq = self.check(names, t_ns, position, velocity, now_ns)
+        except StateRejected as exc:
+            self.rejected[exc.kind] += 1
+            raise
+        first = self.t0_ns is None
+        t = 0.0 if first else time_of_stamp(t_ns, self.t0_ns)
+        if first:
+            self.controller.reset(0.0, q, dq)
+        ref = self.reference(t)
+        try:
+            tau_law, diag = self.controller.step(t, q, dq, ref)
+        except FloatingPointError:  # as offline_panda: the smooth start holds its last output
+            tau_law, diag = None, {}
+            self.law_failures += 1
+        tau, _ = self.smooth.filter(None if tau_law is None else tau_law + self.tau_virtual)
+        if first:
+            self.t0_ns = t_ns
+            self.labels, self.segments = internals_labels(self.n, diag)
+            self.internals = np.zeros(len(self.labels))
+        self.last_ns = t_ns
+        self._fill_internals(tau, tau_law, diag)
+        self.answered += 1
+        return tau, ref, self.internals
+
+    def _fill_internals(self, tau, tau_law, diag) -> None:
+        out, i = self.internals, 0
+        values = {"tau": tau, "tau_law": tau_law, "tau_virtual": self.tau_virtual}
+        for key, size in self.segments:
+            v = values[key] if key in values else diag.get(key)
+            width = 1 if size is None else size
+            if v is None:
+                out[i:i + width] = np.nan
+            else:
+                a = np.asarray(v, dtype=float).reshape(-1)
+                out[i:i + width] = a if a.size == width else np.nan
+            i += width
+
+
+# -- the node --------------------------------------------------------------------------------------
+
+class ControllerNode:
+    """Owns the rclpy node, the ControlLoop and the publishers; converts messages only."""
+
+    def __init__(self):
+        from rclpy.node import Node
+        from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+        from sensor_msgs.msg import JointState
+        from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+
+        from adbsmc_ros.core.params import config_path
+        from adbsmc_ros.experiments.scenarios import load_panda_setup
+
+        node = self.node = Node(NODE_NAME)
+        # pass 1: the panda setup, from the config file plus every override that is not the node's own;
+        # robot_adds_gravity and control_dt given to the node go to the setup too (one value for both)
+        overrides = {k: _plain(v.value) for k, v in getattr(node, "_parameter_overrides", {}).items()}
+        own = set(CONTROLLER_NODE_SCHEMA.names)
+        setup_overrides = {k: v for k, v in overrides.items()
+                           if k not in own and k not in ROS_RESERVED and not k.startswith("qos_overrides.")}
+        for k in ("robot_adds_gravity", "control_dt"):
+            if k in overrides:
+                setup_overrides[k] = overrides[k]
+        cfg = overrides.get("config", "")
+        if not isinstance(cfg, str):
+            raise ParameterError(f"parameter 'config' must be a string (a path), got {cfg!r}")
+        self.setup = load_panda_setup(config_path(cfg) if cfg else None, setup_overrides or None)
+        defaults = {"joint_names": list(self.setup.joint_names), "robot_adds_gravity": bool(self.setup.robot_adds_gravity),
+                    "control_dt": float(self.setup.control_dt)}
+        # pass 2: the node's own parameters, declared and validated (unknown names were rejected by the setup)
+        self.p, _ = declare_schema(node, CONTROLLER_NODE_SCHEMA, n_joints=7, defaults=defaults,
+                                   extra_ok=lambda name: name in setup_overrides)
+        p = self.p
+        names = list(p.joint_names)
+        if len(set(names)) != len(names) or any(not nm for nm in names):
+            raise ParameterError(f"parameter 'joint_names' = {names} must hold 7 distinct, non-empty names")
+        from adbsmc_ros.core.models import PinocchioModel
+
+        # the model keeps its URDF joint names (setup.joint_names); joint_names maps the messages onto it
+        self.ctrl = self.setup.make_controller(p.controller, PinocchioModel())
+        self.loop = ControlLoop(self.ctrl, self.setup.reference, names, p.control_dt, p.smooth_start_rate,
+                                p.max_state_age)
+        self.dt_ns = int(round(p.control_dt * 1e9))
+        self.log = node.get_logger()
+
+        best_effort1 = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST)
+        reliable1 = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
+        reliable10 = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
+        reliable100 = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
+        self.pub_cmd = node.create_publisher(Float64MultiArray, p.command_topic, reliable1)
+        self.pub_ref = node.create_publisher(JointState, p.reference_topic, reliable100)
+        self.pub_int = node.create_publisher(JointState, p.internals_topic, reliable100)
+        self.sub_state = node.create_subscription(JointState, p.state_topic, self._on_state, best_effort1)
+        self.sub_virtual = (node.create_subscription(Float64MultiArray, p.virtual_disturbance_topic,
+                                                     self._on_virtual, reliable10)
+                            if p.virtual_disturbance_topic else None)
+
+        n = len(names)
+        self.msg_cmd = Float64MultiArray()
+        if p.tag_step:
+            self.msg_cmd.layout.dim = [MultiArrayDimension(label=STEP_LABEL, size=n, stride=n)]
+        self.msg_cmd.data = array.array("d", [0.0] * n)
+        self.v_cmd = np.frombuffer(self.msg_cmd.data, dtype=float)
+        self.msg_ref = JointState()
+        self.msg_ref.name = names
+        for f in ("position", "velocity", "effort"):
+            setattr(self.msg_ref, f, array.array("d", [0.0] * n))
+        self.v_ref = [np.frombuffer(getattr(self.msg_ref, f), dtype=float) for f in ("position", "velocity", "effort")]
+        self.msg_int = None  # laid out at the first answer (the controller's internals are known then)
+        self._JointState = JointState
+        self.ready_to_answer = p.wait_for_subscribers == 0
+        self.commands = 0
+        self.log.info(f"ready: controller={p.controller}, joints {names[0]}..{names[-1]}, robot_adds_gravity="
+                      f"{p.robot_adds_gravity}, state {p.state_topic}, command {p.command_topic}")
+
+    def _on_virtual(self, msg) -> None:
+        try:
+            self.loop.set_virtual_disturbance(msg.data)
+        except ValueError as exc:
+            self.log.warning(f"virtual disturbance ignored: {exc}", throttle_duration_sec=self.p.warn_period)
+
+    def _subscribers_ready(self) -> bool:
+        k = self.p.wait_for_subscribers
+        if self.pub_ref.get_subscription_count() >= k and self.pub_int.get_subscription_count() >= k:
+            self.ready_to_answer = True
+            self.log.info(f"reference and internals have {k} subscriber(s): answering states")
+        return self.ready_to_answer
+
+    def _on_state(self, msg) -> None:
+        if not self.ready_to_answer and not self._subscribers_ready():
+            return
+        t_ns = stamp_ns(msg.header.stamp)
+        now_ns = self.node.get_clock().now().nanoseconds if self.loop.max_age_ns > 0 else None
+        try:
+            tau, ref, internals = self.loop.answer(msg.name, t_ns, msg.position, msg.velocity, now_ns)
+        except StateRejected as exc:
+            if exc.kind == "duplicate":
+                if self.loop.answered == 1:
+                    # the bridge republishes state 0 until a command for it arrives: our first answer may
+                    # have gone out before the bridge's subscription matched; send the same answer again
+                    self.pub_cmd.publish(self.msg_cmd)
+                    self.pub_ref.publish(self.msg_ref)
+                    self.pub_int.publish(self.msg_int)
+                return
+            self.log.warning(f"no command: {exc} ({self.loop.rejected[exc.kind]} {exc.kind} so far)",
+                             throttle_duration_sec=self.p.warn_period)
+            return
+        self.v_cmd[:] = tau
+        if self.p.tag_step:
+            self.msg_cmd.layout.data_offset = int(round(t_ns / self.dt_ns)) & U32
+        self.pub_cmd.publish(self.msg_cmd)
+        self.commands += 1
+        self.v_ref[0][:], self.v_ref[1][:], self.v_ref[2][:] = ref.q_d, ref.dq_d, ref.ddq_d
+        self.msg_ref.header.stamp = msg.header.stamp
+        self.pub_ref.publish(self.msg_ref)
+        if self.msg_int is None:
+            self.msg_int = self._JointState()
+            self.msg_int.name = list(self.loop.labels)
+            m = len(self.loop.labels)
+            self.msg_int.position = array.array("d", [0.0] * m)
+            self.msg_int.velocity = array.array("d", [0.0] * m)
+            self.msg_int.effort = array.array("d", [0.0] * m)
+            self.v_int = np.frombuffer(self.msg_int.position, dtype=float)
+        self.v_int[:] = internals
+        self.msg_int.header.stamp = msg.header.stamp
+        self.pub_int.publish(self.msg_int)
+
+
+def _help() -> str:
+    more = ("\nAny key of the panda setup file (config/panda.yaml: e.g. adbsmc.alpha, reference.amplitude, "
+            "observer_bandwidth) may also be given and overrides the file.\n")
+    return help_text(NODE_NAME, __doc__, CONTROLLER_NODE_SCHEMA, more)
+
+
+def _loop(obj: ControllerNode, executor) -> None:
+    import rclpy
+
+    announced = False
+    while rclpy.ok():
+        executor.spin_once(timeout_sec=0.1)
+        if not announced and obj.commands:
+            announced = True
+            obj.log.info("first state answered")
+
+
+def _finish(obj: ControllerNode) -> None:
+    rej = obj.loop.rejected
+    print(f"{NODE_NAME}: {obj.commands} commands, rejected states: {rej['invalid']} invalid, {rej['stale']} stale, "
+          f"{rej['duplicate']} repeats", flush=True)
+
+
+def main(argv=None) -> int:
+    return node_main(NODE_NAME, argv, _help, ControllerNode, _loop, _finish)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

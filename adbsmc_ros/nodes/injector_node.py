@@ -1,0 +1,254 @@
+"""``disturbance_injector``: the Panda experiment's named disturbance scenarios, timed in ROS time.
+
+For every distinct state (sensor_msgs/JointState on ``/joint_states``, mapped by joint name) the
+injector evaluates the scenario of ``config/scenarios.yaml`` (param ``scenario``) at
+``t = stamp − stamp of the first state`` (the controller's time base, = sim time in sim)::
+
+    tau_ext = scenario.joint_torque(t, q, dq)        joint torques [N·m], held over the period
+    wrench  = scenario.wrench(t)                     (body, force [N], torque [N·m]) in the world frame, or None
+
+and publishes, answering that state:
+
+* ``target: bridge`` (sim): ``/mujoco_bridge/disturbance_torque`` (std_msgs/Float64MultiArray, 7
+  values, tagged like a command: ``layout.dim[0].label = "step"``, ``layout.data_offset =
+  round(stamp / control_dt) mod 2³²``) and ``/mujoco_bridge/disturbance_wrench``
+  (geometry_msgs/WrenchStamped, ``header.stamp`` = the state's stamp, ``frame_id`` = the body; zeros
+  when there is no wrench), both RELIABLE depth 10. With the bridge's
+  ``lockstep_wait_disturbance:=true`` the bridge steps only once the disturbance answering state k
+  is in, so step k applies exactly the disturbance computed from state k (what
+  :func:`~adbsmc_ros.experiments.offline_panda.run_offline` does).
+* ``target: controller`` (hardware): one Float64MultiArray on the controller's
+  ``/adbsmc_controller/virtual_disturbance``: ``tau_ext + J(q)ᵀ [force; torque]`` (the wrench mapped
+  to joint torques with the Pinocchio model, world-aligned Jacobian of the body frame), added by the
+  controller to its output.
+
+A repeated stamp (the bridge republishing state 0) gets the same answer again; an invalid state
+(sizes, names, non-finite values) gets none, with a throttled warning. Scenario parameters can be
+overridden with their plain names (``-p duration:=3.0``, ``-p step_torque:=[...]``). Invalid
+parameters stop the node at start with a message naming them (exit code 2).
+"""
+from __future__ import annotations
+
+import array
+import sys
+
+import numpy as np
+
+from adbsmc_ros.core.params import Param, ParameterError, Schema
+from adbsmc_ros.nodes.controller_node import (
+    STEP_LABEL,
+    U32,
+    declare_schema,
+    help_text,
+    node_main,
+    stamp_ns,
+    time_of_stamp,
+)
+
+__all__ = ["INJECTOR_SCHEMA", "Injection", "main"]
+
+NODE_NAME = "disturbance_injector"
+
+INJECTOR_SCHEMA = Schema(
+    NODE_NAME,
+    (
+        Param("scenario", str, "impact", description="scenario of config/scenarios.yaml",
+              choices=("random", "joint_step", "impact", "w_q")),
+        Param("scenarios_file", str, "", description="scenarios file ('' = the package's config/scenarios.yaml)"),
+        Param("target", str, "bridge", description="bridge: the bridge's disturbance inputs (sim); controller: the "
+              "controller's virtual-disturbance input (hardware)", choices=("bridge", "controller")),
+        Param("joint_names", str, [f"panda_joint{i}" for i in range(1, 8)], size=7,
+              description="names of the 7 arm joints in the state, in model order (fer_joint* on franka_ros2)"),
+        Param("control_dt", float, 0.001, "s", "control period (step tag = round(stamp / control_dt))",
+              lo=1e-5, hi=0.1),
+        Param("wait_for_subscribers", int, 0, "", "answer no state until every output topic has at least this "
+              "many subscribers (0: don't wait)", lo=0, hi=100),
+        Param("warn_period", float, 1.0, "s", "throttle period of warnings", lo=0.0),
+        Param("state_topic", str, "/joint_states", description="sensor_msgs/JointState input"),
+        Param("torque_topic", str, "/mujoco_bridge/disturbance_torque",
+              description="target bridge: std_msgs/Float64MultiArray output (7 joint torques)"),
+        Param("wrench_topic", str, "/mujoco_bridge/disturbance_wrench",
+              description="target bridge: geometry_msgs/WrenchStamped output (world frame, at body frame_id)"),
+        Param("virtual_topic", str, "/adbsmc_controller/virtual_disturbance",
+              description="target controller: std_msgs/Float64MultiArray output (joint torques incl. Jᵀ·wrench)"),
+    ),
+)
+
+
+class Injection:
+    """The scenario evaluated per state, without ROS: ``answer(names, t_ns, q_all, dq_all)``.
+
+    Returns ``(tau_ext (7,), wrench or None)``; the node publishes them. Raises ``ValueError`` for an
+    invalid state. ``joint_space(tau_ext, wrench, q)`` is ``tau_ext + Jᵀ w`` (target controller).
+    """
+
+    def __init__(self, scenario, joint_names, model=None):
+        self.scenario = scenario
+        self.joint_names = tuple(joint_names)
+        self.model = model
+        self.t0_ns = None
+        self._names = None
+        self._idx = None
+        scenario.reset()
+
+    def _index(self, names):
+        if names == self._names:
+            return self._idx
+        pos = {nm: i for i, nm in enumerate(names)}
+        missing = [nm for nm in self.joint_names if nm not in pos]
+        if missing:
+            raise ValueError(f"state without joint(s) {missing} (has {list(names)})")
+        self._names, self._idx = list(names), np.array([pos[nm] for nm in self.joint_names])
+        return self._idx
+
+    def answer(self, names, t_ns: int, position, velocity):
+        if len(position) != len(names) or len(velocity) != len(names):
+            raise ValueError(f"state with {len(names)} names, {len(position)} positions, {len(velocity)} velocities")
+        idx = self._index(names)
+        q = np.asarray(position, float)[idx]
+        dq = np.asarray(velocity, float)[idx]
+        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(dq))):
+            raise ValueError("non-finite state")
+        if self.t0_ns is None:
+            self.t0_ns = t_ns
+        t = time_of_stamp(t_ns, self.t0_ns)
+        tau = np.asarray(self.scenario.joint_torque(t, q, dq), dtype=float)
+        return tau, self.scenario.wrench(t), q
+
+    def joint_space(self, tau, wrench, q):
+        if wrench is None:
+            return tau
+        body, force, torque = wrench
+        J = self.model.frame_jacobian(body, q)
+        return tau + J.T @ np.concatenate([np.asarray(force, float), np.asarray(torque, float)])
+
+
+class InjectorNode:
+    def __init__(self):
+        from geometry_msgs.msg import WrenchStamped
+        from rclpy.node import Node
+        from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+        from sensor_msgs.msg import JointState
+        from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+
+        from adbsmc_ros.core.params import config_path
+        from adbsmc_ros.experiments.scenarios import SCENARIO_SCHEMAS, load_scenario
+
+        node = self.node = Node(NODE_NAME)
+        overrides = getattr(node, "_parameter_overrides", {})
+        name = overrides["scenario"].value if "scenario" in overrides else INJECTOR_SCHEMA["scenario"].default
+        INJECTOR_SCHEMA["scenario"].validate(name, None)
+        scen_keys = set(SCENARIO_SCHEMAS[name].names)
+        self.p, extra = declare_schema(node, INJECTOR_SCHEMA, n_joints=7, extra_ok=lambda k: k in scen_keys)
+        p = self.p
+        self.scenario = load_scenario(p.scenario, config_path(p.scenarios_file) if p.scenarios_file else None,
+                                      extra or None)
+        if abs(self.scenario.sample_dt - p.control_dt) > 1e-15:
+            raise ParameterError(f"scenario parameter 'sample_dt' = {self.scenario.sample_dt} must equal "
+                                 f"'control_dt' = {p.control_dt}")
+        model = None
+        if p.target == "controller":
+            from adbsmc_ros.core.models import PinocchioModel
+
+            model = PinocchioModel()
+            body = getattr(self.scenario.params, "impact_body", None)
+            if body is not None and not model.model.existFrame(body):
+                raise ParameterError(f"scenario parameter 'impact_body' = {body!r} is not a frame of the Pinocchio model")
+        self.inj = Injection(self.scenario, p.joint_names, model)
+        self.dt_ns = int(round(p.control_dt * 1e9))
+        self.log = node.get_logger()
+        reliable10 = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
+        best_effort1 = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST)
+        reliable100 = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
+        self.pubs = []
+        self.msg_tau = Float64MultiArray()
+        self.msg_tau.layout.dim = [MultiArrayDimension(label=STEP_LABEL, size=7, stride=7)]
+        self.msg_tau.data = array.array("d", [0.0] * 7)
+        self.v_tau = np.frombuffer(self.msg_tau.data, dtype=float)
+        self.msg_wrench = WrenchStamped()
+        if p.target == "bridge":
+            self.pub_tau = node.create_publisher(Float64MultiArray, p.torque_topic, reliable10)
+            self.pub_wrench = node.create_publisher(WrenchStamped, p.wrench_topic, reliable10)
+            self.pubs = [self.pub_tau, self.pub_wrench]
+        else:
+            self.pub_tau = node.create_publisher(Float64MultiArray, p.virtual_topic, reliable10)
+            self.pub_wrench = None
+            self.pubs = [self.pub_tau]
+        # lockstep: a reliable, deep queue so that no state is skipped (each must be answered)
+        self.sub = node.create_subscription(JointState, p.state_topic, self._on_state,
+                                            reliable100 if p.target == "bridge" else best_effort1)
+        self.ready = p.wait_for_subscribers == 0
+        self.last_ns = None
+        self.answered = 0
+        self.invalid = 0
+        self.log.info(f"ready: scenario {self.scenario.describe()}; target {p.target}")
+
+    def _publish(self) -> None:
+        self.pub_tau.publish(self.msg_tau)
+        if self.pub_wrench is not None:
+            self.pub_wrench.publish(self.msg_wrench)
+
+    def _on_state(self, msg) -> None:
+        if not self.ready:
+            k = self.p.wait_for_subscribers
+            if any(pub.get_subscription_count() < k for pub in self.pubs):
+                return
+            self.ready = True
+            self.log.info(f"every output has {k} subscriber(s): answering states")
+        t_ns = stamp_ns(msg.header.stamp)
+        if t_ns == self.last_ns:
+            self._publish()  # a republished state: the same answer again
+            return
+        if self.last_ns is not None and t_ns < self.last_ns:
+            self.log.warning("state older than the last one answered: ignored", throttle_duration_sec=self.p.warn_period)
+            return
+        try:
+            tau, wrench, q = self.inj.answer(msg.name, t_ns, msg.position, msg.velocity)
+        except ValueError as exc:
+            self.invalid += 1
+            self.log.warning(f"no disturbance for an invalid state: {exc}", throttle_duration_sec=self.p.warn_period)
+            return
+        self.last_ns = t_ns
+        self.msg_tau.layout.data_offset = int(round(t_ns / self.dt_ns)) & U32
+        if self.p.target == "bridge":
+            self.v_tau[:] = tau
+            w = self.msg_wrench
+            w.header.stamp = msg.header.stamp
+            f, m = w.wrench.force, w.wrench.torque
+            if wrench is None:
+                w.header.frame_id = ""
+                f.x = f.y = f.z = m.x = m.y = m.z = 0.0
+            else:
+                body, force, torque = wrench
+                w.header.frame_id = body
+                f.x, f.y, f.z = (float(v) for v in force)
+                m.x, m.y, m.z = (float(v) for v in torque)
+        else:
+            self.v_tau[:] = self.inj.joint_space(tau, wrench, q)
+        self._publish()
+        self.answered += 1
+
+
+def _help() -> str:
+    more = ("\nScenario parameters (config/scenarios.yaml, e.g. duration, seed, random_std, step_torque, impact_force) "
+            "may be given with their plain names and override the file.\n")
+    return help_text(NODE_NAME, __doc__, INJECTOR_SCHEMA, more)
+
+
+def _loop(obj: InjectorNode, executor) -> None:
+    import rclpy
+
+    while rclpy.ok():
+        executor.spin_once(timeout_sec=0.1)
+
+
+def _finish(obj: InjectorNode) -> None:
+    print(f"{NODE_NAME}: {obj.answered} states answered, {obj.invalid} invalid", flush=True)
+
+
+def main(argv=None) -> int:
+    return node_main(NODE_NAME, argv, _help, InjectorNode, _loop, _finish)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

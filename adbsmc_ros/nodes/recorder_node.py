@@ -1,0 +1,307 @@
+"""``bag_recorder``: records the closed loop into a rosbag2 MCAP bag (metadata v9) with ``rosbags``.
+
+Every topic needed to recompute metrics and plots offline, by default::
+
+    /joint_states                                  sensor_msgs/JointState       bridge: q, dq, tau_J
+    /effort_controller/commands                    std_msgs/Float64MultiArray   controller: torque, step-tagged
+    /adbsmc_controller/reference                   sensor_msgs/JointState       q_d, dq_d, ddq_d
+    /adbsmc_controller/internals                   sensor_msgs/JointState       labelled internals
+    /adbsmc_controller/virtual_disturbance         std_msgs/Float64MultiArray   injector (hardware target)
+    /mujoco_bridge/disturbance_torque              std_msgs/Float64MultiArray   injector (sim target), step-tagged
+    /mujoco_bridge/disturbance_wrench              geometry_msgs/WrenchStamped  injector (sim target)
+    /mujoco_bridge/external_torque_truth           sensor_msgs/JointState       bridge: applied external torque
+    /diagnostics                                   diagnostic_msgs/DiagnosticArray
+    /clock                                         rosgraph_msgs/Clock
+
+Other topics: ``topics:=/a,/b=pkg/msg/Type`` (a topic without a type is subscribed once it
+appears in the graph, with the type it has there). Subscriptions are RELIABLE, KEEP_LAST ``depth``
+(default 10000: the DDS layer buffers while Python writes), except the topics listed in
+``best_effort_topics`` (comma-separated; e.g. franka's ``~/measured_joint_states``).
+
+Messages are taken as raw CDR (``raw=True``) and written as received, with the receive wall time
+(ns) as log time. A CDR buffer that ``rosbags`` cannot read — rclpy/Fast-CDR pads an empty float64
+sequence in a way rosbags rejects — is decoded with rclpy and re-serialised with rosbags' typestore
+(counted as ``repaired``), so that every reader (rosbags, ``mcap_ros2``, ``ros2 bag``) reads the bag.
+Buffers of a size already validated on that topic are written without decoding.
+
+The bag is written incrementally: a chunk is closed and flushed to disk every ``flush_period``
+seconds. SIGINT or SIGTERM stops it cleanly: it drains the messages still queued (up to
+``drain_timeout``), writes the MCAP summary and ``metadata.yaml``, prints the per-topic counts and
+exits 0. ``path`` must not exist (rosbags refuses to overwrite a bag).
+"""
+from __future__ import annotations
+
+import os
+import signal
+import struct
+import sys
+import time
+
+import numpy as np
+
+from adbsmc_ros.core.params import Param, ParameterError, Schema
+from adbsmc_ros.nodes.controller_node import declare_schema, help_text, node_main
+
+__all__ = ["RECORDER_SCHEMA", "DEFAULT_TOPICS", "to_rosbags", "main"]
+
+NODE_NAME = "bag_recorder"
+
+#: topic -> message type of the closed loop (the defaults of the four nodes)
+DEFAULT_TOPICS = {
+    "/joint_states": "sensor_msgs/msg/JointState",
+    "/effort_controller/commands": "std_msgs/msg/Float64MultiArray",
+    "/adbsmc_controller/reference": "sensor_msgs/msg/JointState",
+    "/adbsmc_controller/internals": "sensor_msgs/msg/JointState",
+    "/adbsmc_controller/virtual_disturbance": "std_msgs/msg/Float64MultiArray",
+    "/mujoco_bridge/disturbance_torque": "std_msgs/msg/Float64MultiArray",
+    "/mujoco_bridge/disturbance_wrench": "geometry_msgs/msg/WrenchStamped",
+    "/mujoco_bridge/external_torque_truth": "sensor_msgs/msg/JointState",
+    "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
+    "/clock": "rosgraph_msgs/msg/Clock",
+}
+
+RECORDER_SCHEMA = Schema(
+    NODE_NAME,
+    (
+        Param("path", str, "", description="bag directory to create (must not exist)"),
+        Param("topics", str, ",".join(DEFAULT_TOPICS),
+              description="comma-separated topics to record: '/name' (known or discovered type) or "
+                          "'/name=pkg/msg/Type'"),
+        Param("best_effort_topics", str, "", description="comma-separated topics subscribed best effort"),
+        Param("depth", int, 10000, "", "KEEP_LAST depth of every subscription", lo=1, hi=1_000_000),
+        Param("flush_period", float, 1.0, "s", "close the pending chunk and flush to disk this often (wall)",
+              lo=0.05, hi=3600.0),
+        Param("drain_timeout", float, 1.0, "s", "on SIGINT/SIGTERM: keep taking queued messages until none "
+              "came for 0.2 s, at most this long", lo=0.0, hi=60.0),
+        Param("progress_period", float, 1.0, "s", "log 'progress: sim time … s' from /clock this often (wall; "
+              "0: never)", lo=0.0),
+    ),
+)
+_NP_BASE = {
+    "bool": np.bool_, "byte": np.uint8, "char": np.uint8, "int8": np.int8, "uint8": np.uint8,
+    "int16": np.int16, "uint16": np.uint16, "int32": np.int32, "uint32": np.uint32, "int64": np.int64,
+    "uint64": np.uint64, "float32": np.float32, "float64": np.float64,
+}
+
+
+def to_rosbags(typestore, msg, typename: str):
+    """An rclpy message as the equivalent ``rosbags`` message object (for serialize_cdr)."""
+    from rosbags.interfaces import Nodetype
+
+    cls = typestore.types[typename]
+    _, fields = typestore.fielddefs[typename]
+    kwargs = {}
+    for name, (ntype, detail) in fields:
+        value = getattr(msg, name)
+        if ntype == Nodetype.NAME:
+            kwargs[name] = to_rosbags(typestore, value, detail)
+        elif ntype == Nodetype.BASE:
+            base = detail[0]
+            if isinstance(value, (bytes, bytearray)) and base in ("byte", "char", "uint8"):
+                value = value[0] if len(value) else 0
+            kwargs[name] = value
+        else:
+            (sub_type, sub_detail), _ = detail
+            if sub_type == Nodetype.NAME:
+                kwargs[name] = [to_rosbags(typestore, v, sub_detail) for v in value]
+            elif sub_detail[0] in ("string", "wstring"):
+                kwargs[name] = list(value)
+            else:
+                dtype = _NP_BASE[sub_detail[0]]
+                if isinstance(value, (bytes, bytearray)):
+                    kwargs[name] = np.frombuffer(bytes(value), dtype=dtype)
+                else:
+                    kwargs[name] = np.asarray(list(value) if not hasattr(value, "__len__") else value, dtype=dtype)
+    return cls(**kwargs)
+
+
+def _py_type(typename: str):
+    import importlib
+
+    pkg, kind, name = typename.split("/")
+    return getattr(importlib.import_module(f"{pkg}.{kind}"), name)
+
+
+class Recorder:
+    def __init__(self):
+        from rclpy.node import Node
+        from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+        from rosbags.rosbag2 import StoragePlugin, Writer
+        from rosbags.typesys import Stores, get_typestore
+
+        node = self.node = Node(NODE_NAME)
+        self.p, _ = declare_schema(node, RECORDER_SCHEMA)
+        p = self.p
+        if not p.path:
+            raise ParameterError("parameter 'path' (the bag directory to create) is required")
+        if os.path.exists(p.path):
+            raise ParameterError(f"parameter 'path' = {p.path!r} exists; a bag is never overwritten")
+        self.typestore = get_typestore(Stores.ROS2_JAZZY)
+        self.wanted: dict[str, str | None] = {}
+        for entry in (e.strip() for e in p.topics.split(",")):
+            if not entry:
+                continue
+            name, _, typ = entry.partition("=")
+            name = name.strip()
+            if not name.startswith("/") or " " in name:
+                raise ParameterError(f"parameter 'topics' has an invalid entry {entry!r} (absolute topic name, "
+                                     "optionally '=pkg/msg/Type')")
+            typ = typ.strip() or DEFAULT_TOPICS.get(name)
+            if typ is not None:
+                self._check_type(typ, entry)
+            self.wanted[name] = typ
+        self.best_effort = {t.strip() for t in p.best_effort_topics.split(",") if t.strip()}
+        self._qos_rel = QoSProfile(depth=p.depth, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
+        self._qos_be = QoSProfile(depth=p.depth, reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST)
+        parent = os.path.dirname(os.path.abspath(p.path))
+        os.makedirs(parent, exist_ok=True)
+        self.writer = Writer(p.path, version=9, storage_plugin=StoragePlugin.MCAP)
+        self.writer.open()
+        self.conns = {}
+        self.subs = {}
+        self.counts: dict[str, int] = {}
+        self.repaired = 0
+        self.dropped = 0
+        self._valid_sizes: dict[str, set[int]] = {}
+        self.matched: set[str] = set()
+        self.last_clock = None
+        self.last_rx = time.monotonic()
+        self.log = node.get_logger()
+        for name, typ in self.wanted.items():
+            if typ is not None:
+                self._subscribe(name, typ)
+        self.log.info(f"ready: recording {len(self.wanted)} topics into {p.path}")
+
+    def _check_type(self, typ: str, entry: str) -> None:
+        if typ not in self.typestore.types:
+            raise ParameterError(f"parameter 'topics': type {typ!r} of {entry!r} is not a ROS 2 Jazzy message type "
+                                 "known to rosbags")
+        try:
+            _py_type(typ)
+        except Exception:
+            raise ParameterError(f"parameter 'topics': message type {typ!r} of {entry!r} is not installed") from None
+
+    def _subscribe(self, name: str, typ: str) -> None:
+        pytype = _py_type(typ)
+        self.conns[name] = self.writer.add_connection(name, typ, typestore=self.typestore)
+        self.counts[name] = 0
+        self._valid_sizes[name] = set()
+        qos = self._qos_be if name in self.best_effort else self._qos_rel
+        self.subs[name] = (self.node.create_subscription(pytype, name, lambda raw, n=name: self._on_raw(n, raw), qos,
+                                                         raw=True), pytype, typ)
+
+    def discover(self) -> None:
+        """Subscribe to wanted topics without a type once they appear; log first publisher matches."""
+        pending = [n for n, t in self.wanted.items() if n not in self.subs]
+        if pending:
+            graph = dict(self.node.get_topic_names_and_types())
+            for name in pending:
+                types = graph.get(name)
+                if types:
+                    self._check_type(types[0], name)
+                    self.wanted[name] = types[0]
+                    self._subscribe(name, types[0])
+        for name, (sub, _, _) in self.subs.items():
+            if name not in self.matched and sub.get_publisher_count() > 0:
+                self.matched.add(name)
+                self.log.info(f"publisher matched on {name}")
+
+    def _on_raw(self, name: str, raw: bytes) -> None:
+        t = time.time_ns()
+        self.last_rx = time.monotonic()
+        size = len(raw)
+        sizes = self._valid_sizes[name]
+        if size not in sizes:
+            _, pytype, typ = self.subs[name]
+            try:
+                self.typestore.deserialize_cdr(raw, typ)
+                if len(sizes) < 64:
+                    sizes.add(size)
+            except Exception:
+                try:
+                    from rclpy.serialization import deserialize_message
+
+                    msg = deserialize_message(raw, pytype)
+                    raw = self.typestore.serialize_cdr(to_rosbags(self.typestore, msg, typ), typ)
+                    self.repaired += 1
+                except Exception as exc:  # never stop recording for one bad message
+                    self.dropped += 1
+                    self.log.warning(f"message on {name} dropped: {exc}", throttle_duration_sec=1.0)
+                    return
+        self.writer.write(self.conns[name], t, raw)
+        self.counts[name] += 1
+        if name == "/clock":
+            self.last_clock = raw
+
+    def progress(self) -> None:
+        raw = self.last_clock
+        if raw is None or len(raw) < 12:
+            return
+        sec, nsec = struct.unpack_from("<iI" if raw[1] == 1 else ">iI", raw, 4)  # CDR header, then Time
+        self.log.info(f"progress: sim time {sec + nsec * 1e-9:.3f} s, {sum(self.counts.values())} messages")
+
+    def flush(self) -> None:
+        storage = getattr(self.writer, "storage", None)
+        chunk = getattr(storage, "chunk", None)
+        if chunk is not None and hasattr(storage, "close_chunk") and chunk.bio.tell():
+            storage.close_chunk()
+            storage.bio.flush()
+
+    def close(self) -> None:
+        if self.writer is not None:
+            self.writer.close()
+            self.writer = None
+
+
+_STOP = {"flag": False}
+
+
+def _on_signal(signum, frame) -> None:
+    _STOP["flag"] = True
+
+
+def _loop(rec: Recorder, executor) -> None:
+    signal.signal(signal.SIGINT, _on_signal)
+    signal.signal(signal.SIGTERM, _on_signal)
+    flush_every = rec.p.flush_period
+    next_flush = time.monotonic() + flush_every
+    next_discover = 0.0
+    progress_every = rec.p.progress_period
+    next_progress = time.monotonic() + progress_every
+    while not _STOP["flag"]:
+        executor.spin_once(timeout_sec=0.05)
+        now = time.monotonic()
+        if progress_every > 0 and now >= next_progress:
+            rec.progress()
+            next_progress = now + progress_every
+        if now >= next_discover:
+            rec.discover()
+            next_discover = now + 0.1
+        if now >= next_flush:
+            rec.flush()
+            next_flush = now + flush_every
+    # drain what DDS still holds, then close
+    end = time.monotonic() + rec.p.drain_timeout
+    rec.last_rx = time.monotonic()
+    while time.monotonic() < end and time.monotonic() - rec.last_rx < 0.2:
+        executor.spin_once(timeout_sec=0.02)
+
+
+def _finish(rec: Recorder) -> None:
+    rec.close()
+    total = sum(rec.counts.values())
+    per = ", ".join(f"{k} {v}" for k, v in rec.counts.items())
+    print(f"{NODE_NAME}: wrote {total} messages to {rec.p.path} ({per}); repaired {rec.repaired}, dropped "
+          f"{rec.dropped}", flush=True)
+
+
+def _help() -> str:
+    return help_text(NODE_NAME, __doc__, RECORDER_SCHEMA)
+
+
+def main(argv=None) -> int:
+    return node_main(NODE_NAME, argv, _help, Recorder, _loop, _finish, signal_handlers=False)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,282 @@
+"""The closed loop over ROS 2: bridge, adbsmc_controller, disturbance_injector and bag_recorder as processes.
+
+* a lockstep graph run of ``impact`` (4 s, ADBSMC) and :func:`run_offline` of the same scenario give
+  the same trajectory (max |Δq| ≤ 1e-9 rad) — the offline runner is the independent slow path;
+* the bag holds every topic at 1 kHz × duration (message counts against the bridge's summary), reads
+  back with rosbags and with the independent reader (``mcap`` + ``mcap_ros2``) identically, and the
+  metrics recomputed from it equal the run's metrics.json and the offline run's;
+* invalid controller or injector parameters stop the node at start, naming them (exit code != 0);
+* a NaN, wrong-size, wrong-name or stale state gets no command (crafted states from this process);
+* the recorder closes a readable bag on SIGTERM.
+
+Every process runs inside :class:`~adbsmc_ros.experiments.graph.Graph`, which stops it when the test ends,
+also on failure.
+"""
+from __future__ import annotations
+
+import array
+import json
+import os
+import signal
+import time
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+from adbsmc_ros.experiments.graph import Graph, NodeFailed
+
+pytestmark = pytest.mark.graph
+
+DURATION = 4.0
+N = int(round(DURATION / 0.001))
+Q_TOL = 1e-9  # rad: lockstep vs offline (both are the same floating-point pipeline; 0 in practice)
+CONTROLLER = "adbsmc_ros.nodes.controller_node"
+INJECTOR = "adbsmc_ros.nodes.injector_node"
+RECORDER = "adbsmc_ros.nodes.recorder_node"
+PANDA = [f"panda_joint{i}" for i in range(1, 8)]
+
+
+@pytest.fixture(scope="module")
+def graph_run(tmp_path_factory):
+    from adbsmc_ros.experiments.run import run_graph
+
+    out = tmp_path_factory.mktemp("run")
+    result = run_graph("adbsmc", "impact", DURATION, "lockstep", str(out), log=None, plots_on=False)
+    return out, result
+
+
+@pytest.fixture(scope="module")
+def offline_run():
+    from adbsmc_ros.experiments.offline_panda import run_offline
+
+    return run_offline("adbsmc", "impact", duration=DURATION)
+
+
+def test_lockstep_graph_equals_offline(graph_run, offline_run):
+    out, g = graph_run
+    o = offline_run
+    assert g.q.shape == o.q.shape == (N, 7)
+    assert_allclose(g.t, o.t, rtol=0, atol=0, err_msg="sample times differ")
+    dq = np.abs(g.q - o.q).max()
+    assert dq <= Q_TOL, f"lockstep graph vs offline: max |Δq| = {dq:.3e} rad"
+    assert_allclose(g.dq, o.dq, rtol=0, atol=1e-7, err_msg="joint velocities differ")
+    assert_allclose(g.tau, o.tau, rtol=0, atol=1e-7, err_msg="commanded torques differ")
+    assert_allclose(g.internals["xi_hat"], o.internals["xi_hat"], rtol=0, atol=1e-7, err_msg="observer differs")
+    assert_allclose(g.xi[:-1], o.xi[:-1], rtol=0, atol=1e-9, err_msg="applied disturbance (truth) differs")
+    # the impact really happened in both (10 N at 3.1 s on the hand)
+    k = int(3.12 / 0.001)
+    assert np.abs(o.xi[k, :2]).max() > 1.0
+    summary = json.loads((out / "bridge.json").read_text())
+    assert summary["misses_timeout"] == 0 and summary["commands_stale"] == 0, summary
+    assert summary["current_errors"] == [] and summary["all_finite"]
+
+
+def _rosbags_counts(bag):
+    from rosbags.rosbag2 import Reader
+    from rosbags.typesys import Stores, get_typestore
+
+    ts = get_typestore(Stores.ROS2_JAZZY)
+    counts, stamps, tags, first = {}, {}, {}, {}
+    with Reader(bag) as r:
+        for conn, _t, raw in r.messages():
+            msg = ts.deserialize_cdr(raw, conn.msgtype)
+            counts[conn.topic] = counts.get(conn.topic, 0) + 1
+            if hasattr(msg, "header"):
+                st = msg.header.stamp
+                stamps.setdefault(conn.topic, set()).add(st.sec * 1_000_000_000 + st.nanosec)
+            if hasattr(msg, "layout") and len(msg.layout.dim):
+                tags.setdefault(conn.topic, set()).add(int(msg.layout.data_offset))
+            if conn.topic == "/joint_states" and conn.topic not in first:
+                first[conn.topic] = np.asarray(msg.position, dtype=float).copy()
+    return counts, stamps, tags, first
+
+
+def test_bag_topics_counts_and_independent_reader(graph_run):
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    out, _ = graph_run
+    bag = str(out / "bag")
+    summary = json.loads((out / "bridge.json").read_text())
+    rep = summary["state_republishes"]
+    assert summary["states_published"] == N and summary["commands_used"] == N
+    counts, stamps, tags, first = _rosbags_counts(bag)
+    # bridge topics: every published state (N distinct + the republished state 0 copies)
+    for topic in ("/joint_states", "/mujoco_bridge/external_torque_truth", "/clock"):
+        assert counts[topic] == N + rep, f"{topic}: {counts[topic]} messages, expected {N} + {rep} republishes"
+    assert len(stamps["/joint_states"]) == N
+    assert counts["/diagnostics"] == N // 100
+    # answers: one per distinct state (state 0 may be answered again while the bridge republishes it)
+    for topic in ("/effort_controller/commands", "/mujoco_bridge/disturbance_torque"):
+        assert tags[topic] == set(range(N)), f"{topic}: answers missing"
+        assert N <= counts[topic] <= N + rep
+    for topic in ("/adbsmc_controller/reference", "/adbsmc_controller/internals", "/mujoco_bridge/disturbance_wrench"):
+        assert stamps[topic] == stamps["/joint_states"], f"{topic}: stamps differ from the states'"
+        assert N <= counts[topic] <= N + rep
+    # the independent reader sees the same messages
+    mcap_files = [f for f in os.listdir(bag) if f.endswith(".mcap")]
+    assert len(mcap_files) == 1
+    mcounts, mfirst = {}, None
+    with open(os.path.join(bag, mcap_files[0]), "rb") as fh:
+        reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+        for _schema, channel, _message, msg in reader.iter_decoded_messages():
+            mcounts[channel.topic] = mcounts.get(channel.topic, 0) + 1
+            if channel.topic == "/joint_states" and mfirst is None:
+                mfirst = np.asarray(msg.position, dtype=float)
+    assert mcounts == counts, "mcap_ros2 and rosbags disagree on the bag's messages"
+    np.testing.assert_array_equal(mfirst, first["/joint_states"])
+
+
+def test_metrics_from_bag_equal_the_runs(graph_run, offline_run):
+    from adbsmc_ros.experiments.bags import read_run
+    from adbsmc_ros.experiments.scenarios import load_scenario
+
+    out, result = graph_run
+    settle = load_scenario("impact").settle_from
+    written = json.loads((out / "metrics.json").read_text())
+    assert len(written) == 1
+    again = read_run(str(out / "bag")).metrics(settle)
+    assert again == written[0], "metrics recomputed from the bag differ from metrics.json"
+    assert again["controller"] == "adbsmc" and again["scenario"] == "impact"
+    off = offline_run.metrics(settle)
+    for part in ("whole", "settled"):
+        for key in ("rmse", "mean_abs", "max_abs"):
+            assert_allclose(again[part][key], off[part][key], rtol=0, atol=1e-12, err_msg=f"{part}.{key}")
+
+
+# -- start-up validation ---------------------------------------------------------------------------
+
+def _start_fails(tmp_path, module, params, must_name):
+    with Graph(log_dir=tmp_path / "logs") as g:
+        g.start_node("node", module, params=params)
+        with pytest.raises(NodeFailed) as info:
+            g.wait("node", timeout=60)
+    assert info.value.returncode not in (0, None)
+    text = g.nodes["node"].output()
+    assert must_name in text, f"the error does not name {must_name!r}:\n{text}"
+    return text
+
+
+@pytest.mark.parametrize("module,params,name", [
+    (CONTROLLER, {"controller": "pid"}, "controller"),
+    (CONTROLLER, {"adbsmc.alpha": [-1.0] * 7}, "adbsmc.alpha"),
+    (CONTROLLER, {"smooth_start_rate": 5000.0}, "smooth_start_rate"),
+    (CONTROLLER, {"no_such_param": 1.0}, "no_such_param"),
+    (INJECTOR, {"scenario": "earthquake"}, "scenario"),
+    (INJECTOR, {"scenario": "impact", "impact_force": -1.0}, "impact_force"),
+    (INJECTOR, {"target": "robot"}, "target"),
+])
+def test_invalid_parameters_stop_the_node(tmp_path, module, params, name):
+    text = _start_fails(tmp_path, module, params, name)
+    assert "invalid parameter" in text
+
+
+# -- bad states get no command ---------------------------------------------------------------------
+
+def _state(JointState, k, names=PANDA, q=None, n=None):
+    msg = JointState()
+    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(k * 1_000_000, 1_000_000_000)
+    m = len(names) if n is None else n
+    home = [0.0, -0.785398163397, 0.0, -2.356194490192, 0.0, 1.570796326795, 0.785398163397]
+    pos = list(home) + [0.04] * (len(names) - 7) if q is None else list(q)
+    msg.name = list(names)
+    msg.position = array.array("d", pos[:m])
+    msg.velocity = array.array("d", [0.0] * m)
+    msg.effort = array.array("d", [0.0] * m)
+    return msg
+
+
+def test_bad_states_get_no_command_and_recorder_closes_on_sigterm(tmp_path, monkeypatch):
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray
+
+    bag = tmp_path / "bag"
+    with Graph(log_dir=tmp_path / "logs") as g:
+        monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+        monkeypatch.setenv("ROS_STATIC_PEERS", "")
+        monkeypatch.delenv("ROS_LOCALHOST_ONLY", raising=False)
+        g.start_node("controller", CONTROLLER, params={"max_state_age": 0.0, "warn_period": 0.0},
+                     expect_exit=False)
+        g.start_node("recorder", RECORDER, expect_exit=False, params={
+            "path": str(bag), "topics": "/joint_states,/effort_controller/commands"})
+        g.wait_for_output("controller", "ready", timeout=60)
+        g.wait_for_output("recorder", "ready", timeout=60)
+        ctx = Context()
+        rclpy.init(context=ctx, domain_id=g.domain_id)
+        try:
+            node = rclpy.create_node("crafted_states", context=ctx)
+            ex = SingleThreadedExecutor(context=ctx)
+            ex.add_node(node)
+            got = []
+            node.create_subscription(Float64MultiArray, "/effort_controller/commands",
+                                     lambda m: got.append(int(m.layout.data_offset)),
+                                     QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
+            pub = node.create_publisher(JointState, "/joint_states",
+                                        QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+
+            def spin_for(seconds):
+                end = time.monotonic() + seconds
+                while time.monotonic() < end:
+                    ex.spin_once(timeout_sec=0.01)
+
+            deadline = time.monotonic() + 30
+            while not got:  # state 0 until answered (discovery)
+                assert time.monotonic() < deadline, "the controller never answered a valid state"
+                pub.publish(_state(JointState, 0))
+                spin_for(0.1)
+            spin_for(0.3)
+            got.clear()
+            bad = [
+                _state(JointState, 1, q=[float("nan")] + [0.0] * 6),                 # NaN
+                _state(JointState, 2, n=6),                                           # wrong size
+                _state(JointState, 3, names=[f"fer_joint{i}" for i in range(1, 8)]),  # wrong names
+                _state(JointState, 4, names=PANDA[:6]),                               # a joint missing
+            ]
+            for msg in bad:
+                pub.publish(msg)
+                spin_for(0.15)
+            assert got == [], f"commands were sent for invalid states (tags {got})"
+            # valid: shuffled order with extra (finger) joints → answered; then an older stamp → not
+            names = PANDA[::-1] + ["panda_finger_joint1"]
+            home = _state(JointState, 0).position.tolist()
+            pub.publish(_state(JointState, 5, names=names, q=home[::-1] + [0.04]))
+            spin_for(0.3)
+            assert got == [5], f"a valid state (shuffled, extra joint) was not answered once: {got}"
+            pub.publish(_state(JointState, 2))
+            spin_for(0.3)
+            assert got == [5], f"a stale state was answered: {got}"
+        finally:
+            rclpy.shutdown(context=ctx)
+        assert "no command" in g.nodes["controller"].output()
+        g.signal("recorder", signal.SIGTERM)
+        assert g.wait("recorder", timeout=30) == 0
+    counts, _, tags, _ = _rosbags_counts(str(bag))
+    assert tags["/effort_controller/commands"] == {0, 5}
+    assert counts["/joint_states"] >= 6
+
+
+def test_report_on_a_minimal_bag(graph_run, tmp_path):
+    """What `ros2 bag record /joint_states /adbsmc_controller/reference` gives is enough for `adbsmc report`."""
+    from rosbags.rosbag2 import Reader, StoragePlugin, Writer
+
+    from adbsmc_ros.cli import main as adbsmc
+
+    out, result = graph_run
+    small = tmp_path / "small_bag"
+    keep = ("/joint_states", "/adbsmc_controller/reference")
+    with Reader(str(out / "bag")) as r, Writer(str(small), version=9, storage_plugin=StoragePlugin.MCAP) as w:
+        conns = {c.topic: w.add_connection(c.topic, c.msgtype, msgdef=c.msgdef.data, rihs01=c.digest)
+                 for c in r.connections if c.topic in keep}
+        for c, t, raw in r.messages(connections=[c for c in r.connections if c.topic in keep]):
+            w.write(conns[c.topic], t, raw)
+    rep = tmp_path / "report"
+    assert adbsmc(["report", str(small), "--out", str(rep), "--settle-from", "1.0", "--joints", "1,2",
+                   "--controller", "adbsmc", "--scenario", "impact", "--no-plots"]) == 0
+    m = json.loads((rep / "metrics.json").read_text())[0]
+    assert m == result.metrics(1.0, joints=[0, 1])
+    assert m["joints"] == ["panda_joint1", "panda_joint2"]
