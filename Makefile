@@ -8,10 +8,20 @@ STAMP   := $(VENV)/.installed
 PYTEST_ARGS ?=
 RUN_ARGS ?=
 
-.PHONY: run test venv bench lint clean paper
+.PHONY: run test venv bench lint clean paper compare
 
+# The main job: bridge + ADBSMC controller + injector + recorder over ROS 2, impact scenario, lockstep.
 run: $(STAMP)
+	$(VENV)/bin/adbsmc run $(RUN_ARGS)
+
+# The paper's 2-DOF study (Table 2, Figs. 3-8).
+paper: $(STAMP)
 	$(VENV)/bin/adbsmc paper $(RUN_ARGS)
+
+# Every controller on the Panda (Table 3 layout): make compare SCENARIO=impact
+SCENARIO ?= impact
+compare: $(STAMP)
+	$(VENV)/bin/adbsmc compare --scenario $(SCENARIO) $(RUN_ARGS)
 
 test: $(STAMP)
 	$(PY) -m pytest $(PYTEST_ARGS)

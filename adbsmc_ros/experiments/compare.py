@@ -18,6 +18,8 @@ import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 
 
+import numpy as np
+
 from adbsmc_ros.core.controllers import CONTROLLERS, LABELS
 from adbsmc_ros.core.metrics import error_metrics
 from adbsmc_ros.core.params import ParameterError
@@ -59,19 +61,28 @@ def get_runner(name: str):
             if exc.name != "adbsmc_ros.experiments.run":
                 raise
             mod = None
-        fn = getattr(mod, "run_graph", None) if mod is not None else None
-        if fn is None:
+        if getattr(mod, "run_graph", None) is None:
             raise ParameterError("runner 'graph' is not available: adbsmc_ros.experiments.run.run_graph does not "
-                                 "exist yet; use --runner offline")
-        return fn
+                                 "exist; use --runner offline")
+        return _run_graph_lockstep
     raise ParameterError(f"unknown runner {name!r}; allowed: {', '.join(RUNNERS)}")
 
 
+def _run_graph_lockstep(controller, scenario, duration=None, config=None, out=None):
+    """The graph runner behind ``--runner graph``: one lockstep ROS 2 graph run per controller, its bag,
+    logs and plots under ``out/graph_runs/<controller>``."""
+    from .run import run_graph
+
+    run_dir = os.path.join(out or os.path.join("out", "compare", scenario), "graph_runs", controller)
+    return run_graph(controller, scenario, duration, "lockstep", run_dir, config=config, log=None, plots_on=False)
+
+
 def _job(args):
-    runner_name, controller, scenario, duration, config = args
+    runner_name, controller, scenario, duration, config, out = args
     run = get_runner(runner_name)
     t0 = time.perf_counter()
-    result = run(controller, scenario, duration=duration, config=config)
+    kwargs = {"out": out} if runner_name == "graph" else {}
+    result = run(controller, scenario, duration=duration, config=config, **kwargs)
     return result, time.perf_counter() - t0
 
 
@@ -107,8 +118,9 @@ def run_compare(scenario: str, duration=None, out=None, controllers=None, runner
         raise ParameterError(f"--duration {T} s must be longer than settle_from = {scen.settle_from} s")
     out = out or os.path.join("out", "compare", scenario)
     os.makedirs(out, exist_ok=True)
-    jobs = [(runner, c, scenario, T, config) for c in controllers]
-    workers = max(1, min(int(workers), len(jobs)))
+    jobs = [(runner, c, scenario, T, config, out) for c in controllers]
+    # a graph run already uses both cores (four node processes): run those one at a time
+    workers = 1 if runner == "graph" else max(1, min(int(workers), len(jobs)))
     log(f"adbsmc compare: scenario {scenario} ({TITLES[scenario]}), {len(jobs)} controllers, {T:g} s each at "
         f"{1.0 / setup.control_dt:g} Hz, runner {runner}, {workers} worker(s)")
     t_start = time.perf_counter()
@@ -160,6 +172,13 @@ def _figures(results, controllers, scenario, out):
                            f"Panda, {tag}: commanded torque without gravity, joints 1-2 (cf. Figs. 11/13)",
                            joints=list(TABLE_JOINTS)),
     ]
+    paper_four = [results[c] for c in ("smc", "t2f_sfosmc", "aismc", "adbsmc") if c in results]
+    if paper_four:
+        # the paper's four controllers only, zoomed to their largest error on joints 1-2 (after 0.5 s)
+        zoom = 1.2 * max(float(np.abs(r.e[r.t >= 0.5][:, list(TABLE_JOINTS)]).max()) for r in paper_four)
+        figs.append(plots.plot_errors(paper_four, os.path.join(out, f"{scenario}_errors_sliding.png"),
+                                      f"Panda, {tag}: tracking error of the paper's four controllers, joints 1-2",
+                                      joints=list(TABLE_JOINTS), zoom=zoom))
     if "adbsmc" in results:
         r = results["adbsmc"]
         figs.append(plots.plot_observer(r, os.path.join(out, f"{scenario}_observer.png"),
