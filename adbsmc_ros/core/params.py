@@ -67,6 +67,10 @@ class Param:
     def range_text(self) -> str:
         if self.choices is not None:
             return "one of " + ", ".join(repr(c) for c in self.choices)
+        if self.kind is bool:
+            return "true / false"
+        if self.kind is str:
+            return "any string" if self.size is None else ("strings, one per joint" if self.size == PER_JOINT else f"{self.size} strings")
         lo = "-inf" if self.lo is None else repr(self.lo)
         hi = "inf" if self.hi is None else repr(self.hi)
         left = "(" if (self.lo_open or self.lo is None) else "["
