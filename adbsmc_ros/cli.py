@@ -37,10 +37,15 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
+    from adbsmc_ros.core.params import ParameterError
+
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
+    except ParameterError as exc:  # bad input: one clear line, exit 2, for every subcommand
+        print(f"adbsmc {args.cmd}: {exc}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print("adbsmc: interrupted", file=sys.stderr)
         return 130

@@ -13,7 +13,6 @@ from __future__ import annotations
 import importlib
 import multiprocessing
 import os
-import sys
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 
@@ -220,12 +219,7 @@ def format_table3(results, controllers, scenario, settle_from, duration) -> str:
 def _cmd(args) -> int:
     runner = "offline" if args.offline else args.runner
     controllers = [c.strip() for c in args.controllers.split(",") if c.strip()] if args.controllers else None
-    try:
-        _, table, _ = run_compare(args.scenario, args.duration, args.out, controllers, runner, args.workers,
-                                  args.config)
-    except ParameterError as exc:
-        print(f"adbsmc compare: {exc}", file=sys.stderr)
-        return 2
+    _, table, _ = run_compare(args.scenario, args.duration, args.out, controllers, runner, args.workers, args.config)
     print()
     print(table)
     return 0

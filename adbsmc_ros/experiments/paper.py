@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import multiprocessing
 import os
-import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
 
@@ -130,11 +129,7 @@ def format_table2(metrics, controllers, cases, settle_from, duration, tv=None) -
 
 def _cmd(args) -> int:
     cases = CASES if args.case == "both" else ("case_" + args.case,)
-    try:
-        _, table = run_paper(cases, args.duration, args.config, args.out, workers=args.workers)
-    except ParameterError as exc:
-        print(f"adbsmc paper: {exc}", file=sys.stderr)
-        return 2
+    _, table = run_paper(cases, args.duration, args.config, args.out, workers=args.workers)
     print()
     print(table)
     return 0

@@ -54,43 +54,37 @@ def plot_tracking(runs, path, title="", joints=None, zoom_error=None):
     return _save(fig, path)
 
 
-def plot_errors(runs, path, title="", joints=None, zoom=None):
-    """Tracking error only (like the paper's Figs. 10/12)."""
-    joints = list(range(runs[0].q.shape[1])) if joints is None else list(joints)
+def _per_joint(runs, path, title, joints, series, ylabel, limits=None, zero_line=False, lw=1.0):
+    """One axis per joint, one line per run: ``series(run)`` gives the (samples, joints) array, ``limits[j]``
+    a symmetric y-limit (or None)."""
+    joints = list(range(series(runs[0]).shape[1])) if joints is None else list(joints)
     fig, axes = plt.subplots(len(joints), 1, figsize=(9, 2.6 * len(joints)), squeeze=False)
     for row, j in enumerate(joints):
         ax = axes[row][0]
         for r in runs:
-            ax.plot(r.t, r.e[:, j], color=COLORS.get(r.controller), lw=1.0, label=_label(r.controller))
-        ax.set_ylabel(f"e ({runs[0].joint_names[j]}) [rad]")
-        ax.axhline(0.0, color="k", lw=0.5)
-        if zoom is not None:
-            ax.set_ylim(-zoom, zoom)
+            ax.plot(r.t, series(r)[:, j], color=COLORS.get(r.controller), lw=lw, label=_label(r.controller))
+        ax.set_ylabel(ylabel.format(runs[0].joint_names[j]))
+        if zero_line:
+            ax.axhline(0.0, color="k", lw=0.5)
+        if limits is not None and limits[j] is not None:
+            ax.set_ylim(-limits[j], limits[j])
         ax.grid(alpha=0.3)
     axes[-1][0].set_xlabel("t [s]")
     axes[0][0].legend(fontsize=7)
     if title:
         fig.suptitle(title)
     return _save(fig, path)
+
+
+def plot_errors(runs, path, title="", joints=None, zoom=None):
+    """Tracking error only (like the paper's Figs. 10/12)."""
+    limits = None if zoom is None else [zoom] * runs[0].q.shape[1]
+    return _per_joint(runs, path, title, joints, lambda r: r.e, "e ({}) [rad]", limits, zero_line=True)
 
 
 def plot_torques(runs, path, title="", joints=None, clip=None):
     """Like Figs. 4/7 and 11/13: commanded torque per joint for each controller."""
-    joints = list(range(runs[0].tau.shape[1])) if joints is None else list(joints)
-    fig, axes = plt.subplots(len(joints), 1, figsize=(9, 2.6 * len(joints)), squeeze=False)
-    for row, j in enumerate(joints):
-        ax = axes[row][0]
-        for r in runs:
-            ax.plot(r.t, r.tau[:, j], color=COLORS.get(r.controller), lw=0.8, label=_label(r.controller))
-        ax.set_ylabel(f"τ ({runs[0].joint_names[j]}) [N·m]")
-        if clip is not None:
-            ax.set_ylim(-clip[j], clip[j])
-        ax.grid(alpha=0.3)
-    axes[-1][0].set_xlabel("t [s]")
-    axes[0][0].legend(fontsize=7)
-    if title:
-        fig.suptitle(title)
-    return _save(fig, path)
+    return _per_joint(runs, path, title, joints, lambda r: r.tau, "τ ({}) [N·m]", clip, lw=0.8)
 
 
 def plot_h_hat(run, path, title=""):

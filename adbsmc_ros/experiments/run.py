@@ -166,9 +166,6 @@ def _cmd(args) -> int:
     try:
         run_graph(args.controller, args.scenario, args.duration, args.timing, args.out, args.config,
                   plots_on=not args.no_plots)
-    except ParameterError as exc:
-        print(f"adbsmc run: {exc}", file=sys.stderr)
-        return 2
     except GraphError as exc:
         print(f"adbsmc run: {exc}", file=sys.stderr)
         return 1
