@@ -61,7 +61,8 @@ def main(argv=None) -> int:
         shutil.copy(os.path.join(tmp, "metrics.json"), os.path.join(out, "metrics.json"))
         shutil.copy(os.path.join(tmp, "run.json"), os.path.join(out, "run.json"))
     commit = subprocess.run(["git", "-C", REPO, "rev-parse", "HEAD"], capture_output=True, text=True).stdout.strip()
-    dirty = bool(subprocess.run(["git", "-C", REPO, "status", "--porcelain"], capture_output=True, text=True).stdout.strip())
+    dirty = bool(subprocess.run(["git", "-C", REPO, "status", "--porcelain", "--", ".", ":!test/data/golden"],
+                                capture_output=True, text=True).stdout.strip())
     prov = {"command": f"tools/make_golden_bag.py --controller {args.controller} --scenario {args.scenario} "
                        f"--duration {args.duration:g}",
             "commit": commit + (" (with uncommitted changes)" if dirty else ""),
