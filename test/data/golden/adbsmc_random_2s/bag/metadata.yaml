@@ -3,20 +3,20 @@ rosbag2_bagfile_information:
   compression_mode: ''
   custom_data: null
   duration:
-    nanoseconds: 5955611957
+    nanoseconds: 6266455567
   files:
   - duration:
-      nanoseconds: 5955611957
+      nanoseconds: 6266455567
     message_count: 8120
     path: bag.mcap
     starting_time:
-      nanoseconds_since_epoch: 1797168198296799979
+      nanoseconds_since_epoch: 1797168215920724633
   message_count: 8120
   relative_file_paths:
   - bag.mcap
   ros_distro: rosbags
   starting_time:
-    nanoseconds_since_epoch: 1797168198296799979
+    nanoseconds_since_epoch: 1797168215920724633
   storage_identifier: mcap
   topics_with_message_count:
   - message_count: 2060
