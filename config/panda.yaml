@@ -72,6 +72,7 @@
       lambda2: [2.0, 2.0, 2.0, 2.0, 2.0, 2.0, 2.0]
       mu: 0.5
       memory: 300
+      sample_dt: 0.001         # s, h of the Grünwald–Letnikov sum = the control period
       k_s: [10.0, 5.0, 5.0, 5.0, 5.0, 5.0, 5.0]
       phi: 0.01
       K_levels: [1.0, 4.0, 9.0]   # big-|s| level = SMC's K; small/medium levels reduce chattering near s = 0

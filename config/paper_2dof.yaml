@@ -59,6 +59,7 @@
       lambda2: [2.0, 2.0]
       mu: 0.5
       memory: 300
+      sample_dt: 0.001         # s, h of the Grünwald–Letnikov sum = the control period
       k_s: [10.0, 5.0]
       phi: 0.01
       K_levels: [5.0, 30.0, 90.0]   # big-|s| level = the SMC bound-based gain; small/medium levels reduce chattering near s = 0

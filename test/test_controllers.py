@@ -139,3 +139,29 @@ def test_state_copy_and_restore_replays_exactly():
     ctrl.state = saved.copy()
     b, _ = ctrl.step(5e-3, q + 0.01, dq, ref(5e-3))
     assert np.array_equal(a, b)
+
+
+def test_t2f_fractional_memory_starts_without_a_jump():
+    """With the error held constant, the fractional term — and so s — is the same at every step from the
+    first on: the Grünwald–Letnikov memory starts filled with the first sample, not with zeros (a
+    zero history makes D^μ e jump by h^(−μ) e(t0) between the first steps)."""
+    m = TwoLinkModel()
+    ctrl = make_controller("t2f_sfosmc", m)
+    q_d = np.array([0.0, 0.0])
+    q = np.array([0.3, -0.2])
+    ref = Reference(q_d, np.zeros(2), np.zeros(2))
+    ctrl.reset(0.0, q, np.zeros(2))
+    s = [ctrl.step(k * 1e-3, q, np.zeros(2), ref)[1]["s"] for k in range(5)]
+    assert_allclose(s, [s[0]] * 5, rtol=1e-12)
+
+
+def test_observer_starts_at_zero_without_reset():
+    """ξ̂ starts at 0 whether or not reset() got the first velocity (no X⁻¹ q̇(0) kick)."""
+    m = TwoLinkModel()
+    ref = Reference(np.zeros(2), np.zeros(2), np.zeros(2))
+    for how in ("no reset", "reset without state"):
+        ctrl = make_controller("adbsmc", m)
+        if how == "reset without state":
+            ctrl.reset(0.0)
+        _, diag = ctrl.step(0.0, np.zeros(2), np.array([1.0, 1.0]), ref)
+        assert_allclose(diag["xi_hat"], 0.0, atol=1e-12, err_msg=how)

@@ -2,9 +2,10 @@
 import numpy as np
 from numpy.testing import assert_allclose
 
-from adbsmc_ros.core.controllers import Reference, make_controller
+from adbsmc_ros.core.controllers import make_controller
 from adbsmc_ros.core.models import TwoLinkModel
 from adbsmc_ros.core.observer import DisturbanceObserver
+from adbsmc_ros.core.references import PaperSinusoid
 from sim_bridge.two_dof import TwoDofPlant
 
 
@@ -44,19 +45,42 @@ def test_bandwidth_is_the_eigenvalues_of_L():
     assert_allclose(np.prod(lam), np.prod([125.0, 212.77]) / np.linalg.det(M), rtol=1e-12)
 
 
-def test_observer_tracks_constant_disturbance_on_a_moving_arm():
-    """Closed loop on the 2-DOF plant (exact model) with a constant ξ0: ADBSMC's ξ̂ converges to ξ0.
-    Within 1 s (≥ 25 time constants of the slowest observer mode at this pose) to 1 % of |ξ0|;
-    the residual is driven by ξ0's effect through q̈ and the moving L(q)."""
+def run_moving_arm(xi0, torque_limit=None, tell_applied=True, duration=1.5):
+    """ADBSMC on the 2-DOF plant (exact model) following the paper's moving reference, constant ξ0;
+    the plant receives the command clipped to ±torque_limit (a saturation the law does not know of)."""
     m = TwoLinkModel()
-    xi0 = np.array([4.0, 2.0])
     ctrl = make_controller("adbsmc", m, {})
     plant = TwoDofPlant(m, 0.001, 4)
-    q0 = np.array([0.1, 0.2])
+    ref = PaperSinusoid()
+    q0 = ref(0.0).q_d + np.array([0.05, -0.05])
     plant.reset(q0, np.zeros(2))
     ctrl.reset(0.0, q0, np.zeros(2))
-    ref = Reference(q0, np.zeros(2), np.zeros(2))
-    for k in range(1000):
-        tau, diag = ctrl.step(k * 0.001, plant.q, plant.dq, ref)
-        plant.step(tau + xi0)
-    assert_allclose(diag["xi_hat"], xi0, atol=0.01 * np.abs(xi0).max())
+    for k in range(int(duration / 0.001)):
+        t = k * 0.001
+        tau, diag = ctrl.step(t, plant.q, plant.dq, ref(t))
+        sent = tau if torque_limit is None else np.clip(tau, -torque_limit, torque_limit)
+        if tell_applied:
+            ctrl.set_applied_torque(sent)
+        plant.step(sent + xi0)
+    return diag["xi_hat"], plant
+
+
+def test_observer_tracks_constant_disturbance_on_a_moving_arm():
+    """dξ̂/dt = L(q)(ξ − ξ̂) holds on a moving arm too: ξ̂ → ξ0. After 1.5 s (≥ 35 time constants of
+    the slowest observer mode) to 1 % of |ξ0|; the residual is the implicit-Euler lag of a moving L(q)."""
+    xi0 = np.array([4.0, 2.0])
+    xi_hat, plant = run_moving_arm(xi0)
+    assert np.abs(plant.dq).max() > 0.1, "the arm must be moving"
+    assert_allclose(xi_hat, xi0, atol=0.01 * np.abs(xi0).max())
+
+
+def test_observer_uses_the_torque_actually_applied():
+    """With the command clipped before the plant, the observer still converges to ξ0 when told what was
+    applied (set_applied_torque); assuming its own output was applied, it takes the clipped part for a
+    disturbance and winds up. The limit (3 N·m) is below what holding the arm against gravity and
+    ξ0 = [4, 2] N·m takes, so the plant stays saturated (the arm falls away from the reference)."""
+    xi0 = np.array([4.0, 2.0])
+    told, _ = run_moving_arm(xi0, torque_limit=3.0, tell_applied=True)
+    assert_allclose(told, xi0, atol=0.01 * np.abs(xi0).max())
+    untold, _ = run_moving_arm(xi0, torque_limit=3.0, tell_applied=False)
+    assert np.abs(untold - xi0).max() > 0.5, "the check must be able to fail: the clip must matter"

@@ -82,7 +82,8 @@ class ControllerState:
     """Common state: time of the last step and the last command (for the observer)."""
 
     t_last: float | None = None
-    tau_last: np.ndarray | None = None
+    tau_last: np.ndarray | None = None  # torque the plant received over the last period, gravity included
+    G_last: np.ndarray | None = None    # the model's G at the last step (to add back to a sent command)
 
     def copy(self):
         return copy.deepcopy(self)
@@ -142,8 +143,22 @@ class Controller:
         if not np.all(np.isfinite(tau)):
             raise FloatingPointError(f"{self.name}: non-finite torque at t={t}: {tau}")
         st.t_last = float(t)
-        st.tau_last = tau_full.copy()  # the torque the plant receives (gravity included)
+        st.tau_last = tau_full.copy()  # until told otherwise (set_applied_torque): its own output was applied
+        st.G_last = G
         return tau, diag
+
+    def set_applied_torque(self, tau_sent) -> None:
+        """The command that really went out after the last :meth:`step` (after a smooth start, rate clip
+        or clamp), in the convention of ``step``'s output (without G when the robot adds it). The
+        observer then integrates with the torque the plant received instead of the law's output, so a
+        clipped command is not mistaken for a disturbance."""
+        st = self.state
+        tau_sent = np.asarray(tau_sent, dtype=float)
+        if st.G_last is None:
+            raise RuntimeError(f"{self.name}: set_applied_torque() before the first step()")
+        if tau_sent.shape != (self.n,) or not np.all(np.isfinite(tau_sent)):
+            raise ValueError(f"{self.name}: applied torque must be {self.n} finite values, got {tau_sent}")
+        st.tau_last = tau_sent + st.G_last if self.robot_adds_gravity else tau_sent.copy()
 
 
 # -- ADBSMC -------------------------------------------------------------------------------
@@ -238,6 +253,8 @@ class ADBSMC(Controller):
         h_hat = float(st.K_hat[0] + st.K_hat[1] * norm_E + st.K_hat[2] * norm_E**2)  # Eq. 26
         # observer, with the torque the plant received over the last period
         if self.observer is not None:
+            if st.observer is None:  # step() without reset(): the observer starts at this state
+                st.observer = self.observer.state
             if self.observer.state is not st.observer:  # state restored from a copy
                 self.observer.state = st.observer
             tau_applied = st.tau_last if st.tau_last is not None else (G if self.robot_adds_gravity else np.zeros(self.n))
@@ -334,7 +351,7 @@ class AISMC(Controller):
         e, de = q - ref.q_d, dq - ref.dq_d
         if st.s0 is None:
             st.s0 = de + p.K_D * e
-        st.integral = st.integral + e * dt  # rectangle rule: ∫ up to t with the previous e is close enough at 1 kHz
+        st.integral = st.integral + e * dt  # right rectangle rule (the current e over the last period), O(dt)
         s = de + p.K_D * e + p.K_P * st.integral - st.s0
         if dt > 0.0:
             active = np.abs(s) > p.dead_zone
@@ -352,6 +369,8 @@ T2F_SCHEMA = Schema(
         Param("lambda2", float, [2.0, 2.0], "1/s^(1−μ)", "fractional surface gain λ2", lo=0.0, size=PER_JOINT),
         Param("mu", float, 0.5, "", "fractional order μ in (0, 1)", lo=0.0, hi=1.0, lo_open=True, hi_open=True),
         Param("memory", int, 300, "samples", "Grünwald–Letnikov memory length L", lo=1, hi=100000),
+        Param("sample_dt", float, 0.001, "s", "sample period h of the Grünwald–Letnikov sum (the control period)",
+              lo=1e-6, hi=1.0),
         Param("k_s", float, [10.0, 5.0], "1/s", "linear reaching gain (shared with ADBSMC's c)", lo=0.0, size=PER_JOINT),
         Param("phi", float, 0.01, "rad/s", "boundary layer φ (shared with ADBSMC's δ)", lo=0.0, lo_open=True),
         Param("K_levels", float, [2.0, 10.0, 40.0], "rad/s²", "consequents K_S, K_M, K_B of the three rules", lo=0.0, size=3),
@@ -404,8 +423,12 @@ class T2FSFOSMC(Controller):
         s = \\dot e + \\lambda_1 e + \\lambda_2 D^{\\mu} e,\\qquad
         \\tau = M(\\ddot q_d - \\lambda_1 \\dot e - \\lambda_2 D^{\\mu}\\dot e - K(t)\\odot\\mathrm{sat}(s/\\varphi) - k_s s) + C\\dot q + G
 
-    D^μ by Grünwald–Letnikov with memory L at the control period; K(t) from an interval type-2 fuzzy
-    system on |s| (:func:`it2_fuzzy_gain`).
+    D^μ by Grünwald–Letnikov with memory L at the control period. The memory starts filled with the
+    first sample (e and ė held constant before t0): with a zero history, GL at t0 is the
+    Riemann–Liouville derivative of a jump, h^(−μ) e(t0) — a start-up torque spike of hundreds of N·m
+    on the 2-DOF arm. (Subtracting e(t0), the Caputo form, would leave a constant that the finite
+    memory turns into a permanent bias.) K(t) from an interval type-2 fuzzy system on |s|
+    (:func:`it2_fuzzy_gain`).
     """
 
     name = "t2f_sfosmc"
@@ -430,17 +453,14 @@ class T2FSFOSMC(Controller):
     def _law(self, t, dt, q, dq, ref, M, Cdq, G):
         p, st = self.params, self.state
         e, de = q - ref.q_d, dq - ref.dq_d
+        if st.filled == 0:  # prehistory: held at the first sample
+            st.e_hist[:], st.de_hist[:] = e, de
+            st.filled = len(self.w)
         st.e_hist = np.roll(st.e_hist, 1, axis=0)
         st.de_hist = np.roll(st.de_hist, 1, axis=0)
         st.e_hist[0], st.de_hist[0] = e, de
-        st.filled = min(st.filled + 1, len(self.w))
-        h = dt if dt > 0.0 else None
-        if h is None:
-            De = np.zeros(self.n)
-            Dde = np.zeros(self.n)
-        else:
-            De = self._frac(st.e_hist, st.filled, h)
-            Dde = self._frac(st.de_hist, st.filled, h)
+        De = self._frac(st.e_hist, st.filled, p.sample_dt)
+        Dde = self._frac(st.de_hist, st.filled, p.sample_dt)
         s = de + p.lambda1 * e + p.lambda2 * De
         K = it2_fuzzy_gain(np.abs(s), p.s_centers, p.sigma_lower, p.sigma_upper, p.K_levels)
         v = ref.ddq_d - p.lambda1 * de - p.lambda2 * Dde - K * sat(s / p.phi) - p.k_s * s

@@ -50,9 +50,13 @@ class DisturbanceObserver:
         self.state = ObserverState(np.zeros(model.n), np.zeros(model.n), False)
 
     def reset(self, dq0=None) -> None:
-        """Start with ξ̂(0) = 0: z(0) = −p(q̇(0))."""
+        """Start with ξ̂(0) = 0: z(0) = −p(q̇(0)). Without ``dq0`` the observer starts at the first
+        :meth:`update` instead (with that update's q̇), so ξ̂ starts at 0 either way."""
         n = self.model.n
-        dq0 = np.zeros(n) if dq0 is None else np.asarray(dq0, dtype=float)
+        if dq0 is None:
+            self.state = ObserverState(np.zeros(n), np.zeros(n), False)
+            return
+        dq0 = np.asarray(dq0, dtype=float)
         self.state = ObserverState(-self.X_inv * dq0, np.zeros(n), True)
 
     def update(self, dt: float, M, Cdq, G, dq, tau_applied) -> np.ndarray:

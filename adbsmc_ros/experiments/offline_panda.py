@@ -8,6 +8,7 @@ One control cycle k, exactly as the lockstep graph runs it (bridge → controlle
     ref   = setup.reference(t_k)
     tau_c, diag = controller.step(t_k, q, dq, ref)     # the control law (commands exclude gravity)
     tau_cmd, _  = smooth.filter(tau_c)                 # SmoothStart: first 0, |Δτ| ≤ 0.9 N·m per cycle
+    controller.set_applied_torque(tau_cmd)             # the observer integrates with what was sent
     out   = fci.cycle(tau_cmd, q, dq, plant.tau_ext_hat())
     if out.stopped: plant.step_braked(tau_ext, wrench)
     else:           plant.step(out.tau_d + plant.gravity(), tau_ext=tau_ext, wrench=wrench)
@@ -122,6 +123,8 @@ def run_offline(controller: str, scenario: str | Scenario, duration: float | Non
             tau_c, diag = None, {}
             law_failures += 1
         tau_cmd, _ = smooth.filter(tau_c)
+        if ctrl.state.G_last is not None:  # the observer integrates with what was sent, not the law's output
+            ctrl.set_applied_torque(tau_cmd)
         out = fci.cycle(tau_cmd, q, dq, plant.tau_ext_hat())
         if out.new_errors and errors_at is None:
             errors_at = {"t": t, "step": k, "errors": list(out.new_errors)}

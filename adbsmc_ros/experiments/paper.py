@@ -66,7 +66,7 @@ def run_paper(cases=CASES, duration=None, config=None, out="out/paper", workers=
             pool.shutdown()
     metrics = [results[(c, case)].metrics(exp.settle_from) for case in cases for c in exp.controllers]
     save_metrics(os.path.join(out, "metrics.json"), metrics)
-    tv = {key: torque_variation(res, exp.settle_from) for key, res in results.items()}
+    tv = {key: (torque_variation(res, exp.settle_from), max_torque_step(res)) for key, res in results.items()}
     table = format_table2(metrics, exp.controllers, cases, exp.settle_from, T, tv)
     with open(os.path.join(out, "table.md"), "w", encoding="utf-8") as fh:
         fh.write(table)
@@ -100,9 +100,14 @@ def torque_variation(result, settle_from) -> float:
     return float(np.abs(np.diff(tau, axis=0)).mean())
 
 
+def max_torque_step(result) -> float:
+    """Largest |τ_k+1 − τ_k| of any joint over the whole run [N·m/step] (chattering while reaching shows here)."""
+    return float(np.abs(np.diff(result.tau, axis=0)).max())
+
+
 def format_table2(metrics, controllers, cases, settle_from, duration, tv=None) -> str:
     """Table 2's layout: per case RMSE and 'MAE', the paper's beside ours (pooled over both joints).
-    ``tv`` maps (controller, case) to the torque variation (a chattering measure)."""
+    ``tv`` maps (controller, case) to (torque variation settled, max torque step whole run): chattering measures."""
     tv = tv or {}
     by = {(m["controller"], m["scenario"]): m for m in metrics}
     lines = [
@@ -113,15 +118,15 @@ def format_table2(metrics, controllers, cases, settle_from, duration, tv=None) -
     ]
     for case in cases:
         lines += [f"## {CASE_TITLES[case]}", "",
-                  "| controller | RMSE paper | RMSE ours | RMSE ours settled | MAE paper | mean abs ours | max abs ours | max abs ours settled | torque variation settled [N·m/step] |",
-                  "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+                  "| controller | RMSE paper | RMSE ours | RMSE ours settled | MAE paper | mean abs ours | max abs ours | max abs ours settled | torque variation settled [N·m/step] | max torque step whole run [N·m] |",
+                  "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
         for ctrl in controllers:
             m = by[(ctrl, case)]
             p = PAPER_TABLE2.get(ctrl, {}).get(case)
             prmse, pmae = (f"{p[0]:.4f}", f"{p[1]:.4f}") if p else ("–", "–")
             lines.append(f"| {LABELS[ctrl]} | {prmse} | {m['whole']['rmse_pooled']:.4f} | {m['settled']['rmse_pooled']:.5f} | {pmae} | "
                          f"{m['whole']['mean_abs_pooled']:.4f} | {m['whole']['max_abs_pooled']:.4f} | {m['settled']['max_abs_pooled']:.5f} | "
-                         f"{tv.get((ctrl, case), float('nan')):.3f} |")
+                         f"{tv.get((ctrl, case), (float('nan'),) * 2)[0]:.3f} | {tv.get((ctrl, case), (float('nan'),) * 2)[1]:.1f} |")
         lines.append("")
     lines.append("")
     return "\n".join(lines)

@@ -6,6 +6,7 @@ Per received state (sensor_msgs/JointState, mapped by joint NAME: any order, ext
     ref = reference(t)                                               q_d, q̇_d, q̈_d from config/panda.yaml
     τ_law, internals = controller.step(t, q, q̇, ref)                 without gravity if robot_adds_gravity
     τ = SmoothStart(τ_law + τ_virtual)                               first 0, |Δτ| ≤ rate·dt, never non-finite
+    controller.set_applied_torque(τ − τ_virtual)                      the observer sees what was sent
     publish command(τ), reference, internals                          all stamped / tagged with that state
 
 This is the pipeline of :func:`adbsmc_ros.experiments.offline_panda.run_offline`, so a lockstep graph
@@ -336,6 +337,10 @@ class ControlLoop:
             tau_law, diag = None, {}
             self.law_failures += 1
         tau, _ = self.smooth.filter(None if tau_law is None else tau_law + self.tau_virtual)
+        if self.controller.state.G_last is not None:
+            # the observer integrates with the controller's share of what was sent (the virtual
+            # disturbance stays unknown to it, like a real one)
+            self.controller.set_applied_torque(tau - self.tau_virtual)
         if first:
             self.t0_ns = t_ns
             self.labels, self.segments = internals_labels(self.n, diag)
