@@ -56,6 +56,7 @@ def offline_run():
 def test_lockstep_graph_equals_offline(graph_run, offline_run):
     out, g = graph_run
     o = offline_run
+    assert g.info["complete"], g.info["problems"]
     assert g.q.shape == o.q.shape == (N, 7)
     assert_allclose(g.t, o.t, rtol=0, atol=0, err_msg="sample times differ")
     dq = np.abs(g.q - o.q).max()
@@ -200,8 +201,9 @@ def test_bad_states_get_no_command_and_recorder_closes_on_sigterm(tmp_path, monk
         monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
         monkeypatch.setenv("ROS_STATIC_PEERS", "")
         monkeypatch.delenv("ROS_LOCALHOST_ONLY", raising=False)
-        g.start_node("controller", CONTROLLER, params={"max_state_age": 0.0, "warn_period": 0.0},
-                     expect_exit=False)
+        # the wall-clock watchdog (test_controller_safety.py) would ramp between the spaced states here
+        g.start_node("controller", CONTROLLER, params={"max_state_age": 0.0, "warn_period": 0.0,
+                                                       "watchdog_timeout": 0.0}, expect_exit=False)
         g.start_node("recorder", RECORDER, expect_exit=False, params={
             "path": str(bag), "topics": "/joint_states,/effort_controller/commands"})
         g.wait_for_output("controller", "ready", timeout=60)

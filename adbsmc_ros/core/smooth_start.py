@@ -15,7 +15,10 @@ offline runner (:mod:`adbsmc_ros.experiments.offline_panda`) and by the controll
 with ``rate_max`` = 0.9 · 1000 N·m/s by default (a 10 % margin) and Δt = ``control_dt`` (the bound
 is per command, as FCI checks it per received packet). A command that is ``None``, of the wrong size
 or not finite never goes out: the last output is held (zeros before the first valid one) and the
-cycle is counted in ``nonfinite``. The filter's state is explicit (:class:`SmoothStartState`).
+cycle is counted in ``nonfinite``. With ``tau_max`` (per joint, e.g. :data:`PANDA_TAU_MAX`) the
+command is clipped to ±τ_max before the rate limit (FCI only *recommends* that bound; a real robot
+does not clip for you). :meth:`SmoothStart.ramp_down` steps the output towards zero at the rate
+bound. The filter's state is explicit (:class:`SmoothStartState`).
 """
 from __future__ import annotations
 
@@ -24,9 +27,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["SmoothStart", "SmoothStartState", "FCI_TAU_RATE_MAX"]
+__all__ = ["SmoothStart", "SmoothStartState", "FCI_TAU_RATE_MAX", "PANDA_TAU_MAX"]
 
 FCI_TAU_RATE_MAX = 1000.0  # N·m/s, FCI's torque-rate bound per joint
+PANDA_TAU_MAX = (87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0)  # N·m, FCI's recommended torque bound (FCI.md)
 
 
 @dataclass
@@ -38,6 +42,7 @@ class SmoothStartState:
     cycles: int = 0
     clipped: int = 0
     nonfinite: int = 0
+    limited: int = 0  # cycles whose output hit the absolute bound tau_max
 
     def copy(self) -> "SmoothStartState":
         return copy.deepcopy(self)
@@ -51,7 +56,8 @@ class SmoothStart:
     held). The output is always finite and of shape (n,).
     """
 
-    def __init__(self, n: int = 7, control_dt: float = 0.001, rate_max: float = 0.9 * FCI_TAU_RATE_MAX):
+    def __init__(self, n: int = 7, control_dt: float = 0.001, rate_max: float = 0.9 * FCI_TAU_RATE_MAX,
+                 tau_max=None):
         if not (isinstance(n, int) and n > 0):
             raise ValueError(f"SmoothStart n must be a positive int, got {n!r}")
         if not (np.isfinite(control_dt) and control_dt > 0.0):
@@ -62,6 +68,12 @@ class SmoothStart:
         self.control_dt = float(control_dt)
         self.rate_max = float(rate_max)
         self.max_step = self.rate_max * self.control_dt  # N·m per cycle
+        if tau_max is None:
+            self.tau_max = None
+        else:
+            self.tau_max = np.broadcast_to(np.asarray(tau_max, dtype=float), (n,)).copy()
+            if not (np.all(np.isfinite(self.tau_max)) and np.all(self.tau_max > 0.0)):
+                raise ValueError(f"SmoothStart tau_max must be finite and > 0, got {tau_max!r}")
         self.state = SmoothStartState(np.zeros(n))
 
     def reset(self) -> None:
@@ -93,6 +105,11 @@ class SmoothStart:
             if clipped:
                 st.clipped += 1
             return st.tau.copy(), {"clipped": clipped, "held": False}
+        if self.tau_max is not None:  # the absolute bound first: the rate clip then approaches it smoothly
+            limited = bool(np.any(np.abs(a) > self.tau_max))
+            if limited:
+                st.limited += 1
+                a = np.clip(a, -self.tau_max, self.tau_max)
         delta = a - st.tau
         clipped = bool(np.any(np.abs(delta) > self.max_step))
         if clipped:
@@ -102,3 +119,13 @@ class SmoothStart:
         return st.tau.copy(), {"clipped": clipped, "held": False}
 
     __call__ = filter
+
+    def ramp_down(self) -> np.ndarray:
+        """One cycle towards zero at the rate bound (for a failing law, a stalled state stream or
+        shutdown): a ros2_control forward controller holds the last command forever, so "stop" must be
+        an explicit ramp to 0, never a held torque or a jump. Counts as a held cycle."""
+        st = self.state
+        st.cycles += 1
+        st.nonfinite += 1
+        st.tau -= np.clip(st.tau, -self.max_step, self.max_step)
+        return st.tau.copy()

@@ -7,7 +7,8 @@ One control cycle k, exactly as the lockstep graph runs it (bridge → controlle
     tau_ext, wrench = scenario.joint_torque(t_k, q, dq), scenario.wrench(t_k)   # held over [t_k, t_k+1)
     ref   = setup.reference(t_k)
     tau_c, diag = controller.step(t_k, q, dq, ref)     # the control law (commands exclude gravity)
-    tau_cmd, _  = smooth.filter(tau_c)                 # SmoothStart: first 0, |Δτ| ≤ 0.9 N·m per cycle
+    tau_cmd, _  = smooth.filter(tau_c)                 # SmoothStart: |τ| ≤ τ_max, first 0, |Δτ| ≤ 0.9 N·m per cycle
+                                                       # (a failing law: smooth.ramp_down() towards 0 instead)
     controller.set_applied_torque(tau_cmd)             # the observer integrates with what was sent
     out   = fci.cycle(tau_cmd, q, dq, plant.tau_ext_hat())
     if out.stopped: plant.step_braked(tau_ext, wrench)
@@ -17,8 +18,8 @@ Recorded per sample k: q, dq (state k), q_d, dq_d, ``tau`` = tau_cmd (the comman
 gravity), ``xi`` = ``plant.external_torque_truth()`` read after the step, i.e. the external joint
 torque applied over [t_k, t_k+1) (τ_ext + Jᵀ w + contacts; the bridge publishes it with state k+1),
 and the controller internals (``xi_hat``, ``h_hat``, ``K_hat``, ``s`` …). ``internals["xi_lumped"]``
-is what a model-based observer can see: ``xi`` minus the plant's joint friction over the period
-(τ_motor − τ_J), which the truth does not include. FCI counters, SmoothStart counters and
+is what a model-based observer can see: ``xi`` minus the torque the nominal model lacks over the
+period, τ_motor − τ_J = joint friction + rotor inertia B q̈, which the truth does not include. FCI counters, SmoothStart counters and
 the wall time go to ``info``.
 """
 from __future__ import annotations
@@ -30,7 +31,7 @@ import numpy as np
 from adbsmc_ros.core.models import PinocchioModel
 from adbsmc_ros.core.params import ParameterError
 from adbsmc_ros.core.results import RunResult
-from adbsmc_ros.core.smooth_start import SmoothStart
+from adbsmc_ros.core.smooth_start import PANDA_TAU_MAX, SmoothStart
 
 from .scenarios import SCENARIOS, Scenario, load_panda_setup, load_scenario
 
@@ -95,7 +96,7 @@ def run_offline(controller: str, scenario: str | Scenario, duration: float | Non
     ctrl = setup.make_controller(controller, model)
     plant = PandaPlant(plant_params)
     fci = FciLoop(fci_params)
-    smooth = SmoothStart(model.n, dt, RATE_MAX)
+    smooth = SmoothStart(model.n, dt, RATE_MAX, tau_max=PANDA_TAU_MAX)
     scenario.reset()
     T = scenario.duration if duration is None else float(duration)
     if not T > 0.0:
@@ -119,10 +120,10 @@ def run_offline(controller: str, scenario: str | Scenario, duration: float | Non
         ref = setup.reference(t)
         try:
             tau_c, diag = ctrl.step(t, q, dq, ref)
-        except FloatingPointError:
+        except (FloatingPointError, ValueError, np.linalg.LinAlgError):
             tau_c, diag = None, {}
             law_failures += 1
-        tau_cmd, _ = smooth.filter(tau_c)
+        tau_cmd = smooth.filter(tau_c)[0] if tau_c is not None else smooth.ramp_down()
         if ctrl.state.G_last is not None:  # the observer integrates with what was sent, not the law's output
             ctrl.set_applied_torque(tau_cmd)
         out = fci.cycle(tau_cmd, q, dq, plant.tau_ext_hat())
@@ -163,6 +164,7 @@ def run_offline(controller: str, scenario: str | Scenario, duration: float | Non
         "rate_limited": int(st.rate_limited),
         "smooth_clipped": int(smooth.state.clipped),
         "smooth_held": int(smooth.state.nonfinite),
+        "smooth_limited": int(smooth.state.limited),
         "law_failures": law_failures,
         "wall_s": time.perf_counter() - wall0,
     }

@@ -107,7 +107,7 @@ def run_graph(controller: str, scenario: str, duration: float | None, timing: st
                "start_timeout": 120.0}
     if timing == "lockstep":
         # a wall-clock timeout is the only way a lockstep run can differ from offline: make it generous
-        bparams.update({"command_timeout": 10.0, "lockstep_wait_disturbance": True})
+        bparams.update({"command_timeout": 10.0, "lockstep_wait_disturbance": True, "command_reliability": "reliable"})
     bparams.update(bridge_params or {})
     with Graph(log_dir=os.path.join(out, "logs")) as g:
         g.start_node("recorder", NODE_MODULES["recorder"], params={"path": bag}, expect_exit=False)
@@ -120,6 +120,8 @@ def run_graph(controller: str, scenario: str, duration: float | None, timing: st
             g.wait_for_output("recorder", f"publisher matched on {re.escape(topic)}\n", timeout=60)
         cparams = {"controller": controller, "use_sim_time": True, "wait_for_subscribers": 1,
                    "joint_names": list(setup.joint_names)}
+        if timing == "lockstep":
+            cparams["state_reliability"] = "reliable"  # no lost state: lockstep must not depend on luck
         if cfg:
             cparams["config"] = cfg
         g.start_node("controller", NODE_MODULES["controller"], params=cparams, expect_exit=False)
@@ -149,14 +151,27 @@ def run_graph(controller: str, scenario: str, duration: float | None, timing: st
     result.info.update({"timing": timing, "wall_s": wall, "bridge": {k: summary.get(k) for k in (
         "steps", "states_published", "state_republishes", "commands_used", "commands_stale", "misses_timeout",
         "steps_per_second", "robot_mode", "current_errors", "latency", "control_command_success_rate",
-        "disturbances_waited", "disturbance_timeouts")}})
-    meta.update({"wall_s": wall, "samples": int(result.t.size)})
+        "disturbance_timeouts")}})
+    # Integrity: every step must be in the bag, and in lockstep no step may have run on a timeout (a
+    # timed-out step reuses the last torque or disturbance: the run no longer equals the offline one).
+    problems = []
+    if int(result.t.size) != int(summary["steps"]):
+        problems.append(f"the bag holds {result.t.size} aligned samples for {summary['steps']} steps")
+    if timing == "lockstep":
+        for key in ("misses_timeout", "disturbance_timeouts"):
+            if summary.get(key):
+                problems.append(f"{key} = {summary[key]}")
+    result.info["complete"] = not problems
+    result.info["problems"] = problems
+    meta.update({"wall_s": wall, "samples": int(result.t.size), "complete": not problems, "problems": problems})
     with open(os.path.join(out, "run.json"), "w", encoding="utf-8") as fh:
         json.dump(meta, fh, indent=1)
     log(f"  done: {summary['steps']} steps, {summary.get('steps_per_second') or 0:.0f} steps/s, mode "
         f"{summary['robot_mode']}, errors {summary['current_errors']}, misses {summary['misses_timeout']}; "
         f"wall {wall:.1f} s")
     write_outputs(result, out, settle, None, plots_on=plots_on, log=log)
+    if problems:
+        log(f"  WARNING: this run is incomplete ({'; '.join(problems)}): its metrics are flagged in run.json")
     return result
 
 
@@ -164,12 +179,12 @@ def _cmd(args) -> int:
     from .graph import GraphError
 
     try:
-        run_graph(args.controller, args.scenario, args.duration, args.timing, args.out, args.config,
-                  plots_on=not args.no_plots)
+        result = run_graph(args.controller, args.scenario, args.duration, args.timing, args.out, args.config,
+                           plots_on=not args.no_plots)
     except GraphError as exc:
         print(f"adbsmc run: {exc}", file=sys.stderr)
         return 1
-    return 0
+    return 0 if result.info.get("complete", True) else 1
 
 
 def register(subparsers) -> None:

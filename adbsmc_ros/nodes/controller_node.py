@@ -5,7 +5,8 @@ Per received state (sensor_msgs/JointState, mapped by joint NAME: any order, ext
     t = (stamp − stamp of the first state) [s]                      ROS time of the state (sim or wall)
     ref = reference(t)                                               q_d, q̇_d, q̈_d from config/panda.yaml
     τ_law, internals = controller.step(t, q, q̇, ref)                 without gravity if robot_adds_gravity
-    τ = SmoothStart(τ_law + τ_virtual)                               first 0, |Δτ| ≤ rate·dt, never non-finite
+    τ = SmoothStart(τ_law + τ_virtual)                               |τ| ≤ tau_max, first 0, |Δτ| ≤ rate·dt, never non-finite
+                                                                     (a failing law: ramp towards 0 at the rate bound)
     controller.set_applied_torque(τ − τ_virtual)                      the observer sees what was sent
     publish command(τ), reference, internals                          all stamped / tagged with that state
 
@@ -14,8 +15,9 @@ run and an offline run give the same trajectory.
 
 Topics (defaults; every name is a parameter):
 
-* subscribes ``/joint_states`` (sensor_msgs/JointState, best effort depth 1: only the newest state
-  matters) and ``~/virtual_disturbance`` (std_msgs/Float64MultiArray, one torque [N·m] per joint in
+* subscribes ``/joint_states`` (sensor_msgs/JointState, depth 1: only the newest state matters;
+  best effort by default, which matches any publisher; ``state_reliability:=reliable`` for a lossless
+  lockstep graph — ``adbsmc run`` sets it) and ``~/virtual_disturbance`` (std_msgs/Float64MultiArray, one torque [N·m] per joint in
   ``joint_names`` order, RELIABLE depth 10, held until replaced, an empty array clears it): ADDED to
   the law's output before the smooth start — how the paper's "2 N·m at 3.1 s" is applied on a real
   robot (``disturbance_injector`` with ``target:=controller``).
@@ -38,6 +40,14 @@ last state answered, or (``max_state_age`` > 0) older than that against the node
 of the last stamp (the bridge republishing state 0 while discovery settles) is answered once only.
 Invalid parameters stop the node at start with a message naming them (exit code 2).
 
+Safety on hardware: commands are clipped to ``tau_max`` (FCI's recommended 87/12 N·m) and rate
+limited; a law that raises ramps the output to 0 instead of holding it; a watchdog (wall clock,
+``watchdog_timeout``: 10 ms by default without sim time) ramps the command to 0 when no state has been
+answered for that long — ros2_control's forward controller holds the last command forever otherwise.
+When the node process itself ends, nothing can ramp: deactivate the effort controller first
+(docs/hardware.md). A first state farther than ``max_start_error`` from the reference's start is
+warned about.
+
 On hardware: ``joint_names:=[fer_joint1, …]`` (or fr3_joint*), ``use_sim_time:=false``,
 ``robot_adds_gravity:=true``; see docs/hardware.md.
 """
@@ -46,11 +56,13 @@ from __future__ import annotations
 import argparse
 import array
 import sys
+import time
 from typing import Any, Callable, Mapping
 
 import numpy as np
 
 from adbsmc_ros.core.params import Param, ParameterError, Params, Schema
+from adbsmc_ros.core.smooth_start import PANDA_TAU_MAX
 
 __all__ = ["CONTROLLER_NODE_SCHEMA", "ControlLoop", "StateRejected", "main", "internals_labels",
            "declare_schema", "stamp_ns", "time_of_stamp", "U32", "STEP_LABEL", "node_main"]
@@ -79,6 +91,16 @@ CONTROLLER_NODE_SCHEMA = Schema(
               lo=0.0, lo_open=True, hi=1000.0),
         Param("max_state_age", float, 0.1, "s", "states older than this against the node clock get no command "
               "(0: no age check)", lo=0.0),
+        Param("tau_max", float, list(PANDA_TAU_MAX), "N·m", "absolute torque bound per joint, applied before the "
+              "rate limit (FCI's recommended bound; the robot does not clip for you)", lo=0.0, lo_open=True, size=7),
+        Param("watchdog_timeout", float, -1.0, "s", "wall time without an answered state after which the command "
+              "ramps to 0 at the rate bound (a forward controller holds the last torque forever); "
+              "-1: 0.01 s with use_sim_time false, off with sim time; 0: off", lo=-1.0, hi=10.0),
+        Param("max_start_error", float, 0.1, "rad", "warn when the first state is farther than this from the "
+              "reference's start (move the arm there first)", lo=0.0),
+        Param("state_reliability", str, "best_effort", "", "QoS reliability of the state subscription "
+              "(best_effort matches every publisher; reliable: no lost state in a lockstep graph)",
+              choices=("best_effort", "reliable")),
         Param("tag_step", bool, True, description="tag commands with the step they answer (the bridge's lockstep)"),
         Param("wait_for_subscribers", int, 0, "", "answer no state until the reference and internals topics have at "
               "least this many subscribers (a recorder; 0: don't wait)", lo=0, hi=100),
@@ -252,7 +274,7 @@ class ControlLoop:
     """
 
     def __init__(self, controller, reference: Callable[[float], Any], joint_names, control_dt: float,
-                 smooth_start_rate: float = 900.0, max_state_age: float = 0.0):
+                 smooth_start_rate: float = 900.0, max_state_age: float = 0.0, tau_max=PANDA_TAU_MAX):
         from adbsmc_ros.core.smooth_start import SmoothStart
 
         self.controller = controller
@@ -261,7 +283,8 @@ class ControlLoop:
         self.n = len(self.joint_names)
         self.control_dt = float(control_dt)
         self.max_age_ns = int(round(max_state_age * 1e9))
-        self.smooth = SmoothStart(self.n, self.control_dt, smooth_start_rate)
+        self.smooth = SmoothStart(self.n, self.control_dt, smooth_start_rate, tau_max=tau_max)
+        self.start_error = 0.0  # max |q − q_d(0)| of the first state [rad]
         self.tau_virtual = np.zeros(self.n)
         self.t0_ns: int | None = None
         self.last_ns: int | None = None
@@ -331,12 +354,14 @@ class ControlLoop:
         if first:
             self.controller.reset(0.0, q, dq)
         ref = self.reference(t)
+        if first:
+            self.start_error = float(np.abs(q - ref.q_d).max())
         try:
             tau_law, diag = self.controller.step(t, q, dq, ref)
-        except FloatingPointError:  # as offline_panda: the smooth start holds its last output
+        except (FloatingPointError, ValueError, np.linalg.LinAlgError):  # as offline_panda: ramp towards 0
             tau_law, diag = None, {}
             self.law_failures += 1
-        tau, _ = self.smooth.filter(None if tau_law is None else tau_law + self.tau_virtual)
+        tau = self.smooth.ramp_down() if tau_law is None else self.smooth.filter(tau_law + self.tau_virtual)[0]
         if self.controller.state.G_last is not None:
             # the observer integrates with the controller's share of what was sent (the virtual
             # disturbance stays unknown to it, like a real one)
@@ -406,7 +431,7 @@ class ControllerNode:
         # the model keeps its URDF joint names (setup.joint_names); joint_names maps the messages onto it
         self.ctrl = self.setup.make_controller(p.controller, PinocchioModel())
         self.loop = ControlLoop(self.ctrl, self.setup.reference, names, p.control_dt, p.smooth_start_rate,
-                                p.max_state_age)
+                                p.max_state_age, p.tau_max)
         self.dt_ns = int(round(p.control_dt * 1e9))
         self.log = node.get_logger()
 
@@ -417,7 +442,8 @@ class ControllerNode:
         self.pub_cmd = node.create_publisher(Float64MultiArray, p.command_topic, reliable1)
         self.pub_ref = node.create_publisher(JointState, p.reference_topic, reliable100)
         self.pub_int = node.create_publisher(JointState, p.internals_topic, reliable100)
-        self.sub_state = node.create_subscription(JointState, p.state_topic, self._on_state, best_effort1)
+        state_qos = reliable1 if p.state_reliability == "reliable" else best_effort1
+        self.sub_state = node.create_subscription(JointState, p.state_topic, self._on_state, state_qos)
         self.sub_virtual = (node.create_subscription(Float64MultiArray, p.virtual_disturbance_topic,
                                                      self._on_virtual, reliable10)
                             if p.virtual_disturbance_topic else None)
@@ -437,8 +463,29 @@ class ControllerNode:
         self._JointState = JointState
         self.ready_to_answer = p.wait_for_subscribers == 0
         self.commands = 0
+        self.watchdog_cycles = 0
+        self.last_answer_wall = None
+        use_sim_time = bool(node.get_parameter("use_sim_time").value)
+        self.watchdog_timeout = (0.0 if use_sim_time else 0.01) if p.watchdog_timeout < 0 else p.watchdog_timeout
+        if self.watchdog_timeout > 0.0:
+            from rclpy.clock import Clock, ClockType
+
+            # wall (steady) clock: the watchdog must fire when the state stream, and with it ROS time, stalls
+            self.watchdog = node.create_timer(p.control_dt, self._on_watchdog, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.log.info(f"ready: controller={p.controller}, joints {names[0]}..{names[-1]}, robot_adds_gravity="
                       f"{p.robot_adds_gravity}, state {p.state_topic}, command {p.command_topic}")
+
+    def _on_watchdog(self) -> None:
+        """No state answered for watchdog_timeout (wall): ramp the command to 0 at the rate bound."""
+        if self.last_answer_wall is None or time.monotonic() - self.last_answer_wall < self.watchdog_timeout:
+            return
+        if not np.any(self.loop.smooth.state.tau):
+            return  # already at zero: the forward controller holds 0, nothing more to send
+        self.v_cmd[:] = self.loop.smooth.ramp_down()
+        self.pub_cmd.publish(self.msg_cmd)
+        self.watchdog_cycles += 1
+        self.log.warning(f"no state answered for {self.watchdog_timeout * 1e3:.0f} ms: ramping the torque to 0",
+                         throttle_duration_sec=self.p.warn_period)
 
     def _on_virtual(self, msg) -> None:
         try:
@@ -477,6 +524,10 @@ class ControllerNode:
             self.msg_cmd.layout.data_offset = int(round(t_ns / self.dt_ns)) & U32
         self.pub_cmd.publish(self.msg_cmd)
         self.commands += 1
+        self.last_answer_wall = time.monotonic()
+        if self.commands == 1 and self.loop.start_error > self.p.max_start_error:
+            self.log.warning(f"the arm starts {self.loop.start_error:.3f} rad from the reference's start (max_start_error "
+                             f"{self.p.max_start_error:g} rad): expect a large transient; move it to reference.q0 first")
         self.v_ref[0][:], self.v_ref[1][:], self.v_ref[2][:] = ref.q_d, ref.dq_d, ref.ddq_d
         self.msg_ref.header.stamp = msg.header.stamp
         self.pub_ref.publish(self.msg_ref)
@@ -513,7 +564,8 @@ def _loop(obj: ControllerNode, executor) -> None:
 def _finish(obj: ControllerNode) -> None:
     rej = obj.loop.rejected
     print(f"{NODE_NAME}: {obj.commands} commands, rejected states: {rej['invalid']} invalid, {rej['stale']} stale, "
-          f"{rej['duplicate']} repeats", flush=True)
+          f"{rej['duplicate']} repeats; law failures {obj.loop.law_failures}, watchdog ramp cycles {obj.watchdog_cycles}",
+          flush=True)
 
 
 def main(argv=None) -> int:
