@@ -21,7 +21,9 @@ Topics (defaults; every name is a parameter):
   velocity repeat q, dq so that no array is empty).
 * subscribes ``/effort_controller/commands`` (std_msgs/Float64MultiArray, 7 torques [N·m] WITHOUT
   gravity — the bridge adds the plant's gravity as FCI does; wrong sizes are ignored and counted
-  like a ros2_control forward controller), ``/mujoco_bridge/disturbance_torque``
+  like a ros2_control forward controller; QoS ``command_reliability``: best effort depth 1 by default,
+  matching reliable and best-effort publishers; ``reliable`` depth 10 guarantees no loss in lockstep),
+  ``/mujoco_bridge/disturbance_torque``
   (std_msgs/Float64MultiArray, 7 joint torques [N·m] added to the plant, held until replaced; an
   empty array clears it), ``/mujoco_bridge/disturbance_wrench`` (geometry_msgs/WrenchStamped, force
   [N] and torque [N·m] in the world frame, applied at the body named in ``header.frame_id`` —
@@ -42,9 +44,14 @@ Timing modes (``timing``):
 
 * ``lockstep``: before step 0 the bridge waits until a command publisher is matched, then publishes
   state 0 every ``state_republish_period`` [s wall] until the first command answering it arrives
-  (a subscription matched late by DDS discovery would otherwise miss it). Then: publish state k,
-  spin until the command for k arrives, step. A command not received within ``command_timeout``
-  [s wall] counts as a miss (FCI reuses the last torque). Deterministic as long as no timeout hits.
+  (a subscription matched late by DDS discovery would otherwise miss it); while Idle only state 0
+  is ever republished. Then: publish state k, spin until the command for k arrives, step. A command
+  not received within ``command_timeout`` [s wall] counts as a miss (FCI reuses the last torque; one
+  miss per step, so the 20th in a row raises ``communication_constraints_violation`` on exactly the
+  20th step). Once ``max_consecutive_misses`` steps in a row went without a command the controller
+  is taken as gone: the following steps do not wait at all (counted in ``misses_without_wait``)
+  until any command arrives again (even a stale one), so ``duration`` still ends quickly.
+  Deterministic as long as no timeout hits.
   With ``lockstep_wait_disturbance`` the step also waits for the disturbance answering state k
   (torque tagged with step k like a command, wrench stamped t_k) while a disturbance publisher is
   matched (``disturbance_injector``): step k then applies the disturbance computed from state k.
@@ -54,7 +61,9 @@ Timing modes (``timing``):
   than one period late), late commands (received after their deadline, or tagged for an earlier
   step), resynchronisations (more than ``realtime_resync_cycles`` behind: the schedule restarts from
   now) and the jitter of the state publication against its nominal time T_k = T_0 + k·dt. The step
-  is computed as soon as the command arrives; the next state is held until its nominal time.
+  is computed as soon as the command arrives; the next state is held until its nominal time. A
+  command received in that gap (after the step of k, before state k+1 is published) answers state k
+  at the latest: it is late (timed against the publication of k) or a duplicate, never used for k+1.
 
 In both modes the robot is Idle (braked, no misses) until the first command; states keep flowing
 while it is stopped or in error. ``duration`` > 0 [s sim] publishes states 0 … N−1 (N =
@@ -85,6 +94,7 @@ __all__ = ["BRIDGE_SCHEMA", "STEP_LABEL", "MujocoBridge", "bridge_schema", "main
 NODE_NAME = "mujoco_bridge"
 STEP_LABEL = "step"  # layout.dim[0].label of a command tagged with the step it answers
 _U32 = 0xFFFFFFFF
+PUB_DEPTH = 1000  # KEEP_LAST depth of the /joint_states, truth and /clock publishers
 DEFAULT_JOINTS = tuple(f"panda_joint{i}" for i in range(1, 8))
 _ROS_RESERVED = ("use_sim_time", "start_type_description_service")
 _NAME_RX = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
@@ -127,6 +137,11 @@ BRIDGE_SCHEMA = Schema(
         Param("hold_last_command", bool, False, description="hold the last command when none arrived in time, "
               "like ros2_control's forward controller in front of FCI (no misses, no "
               "communication_constraints_violation); false: FCI rules on the topic"),
+        Param("command_reliability", str, "best_effort", description="QoS reliability of the command "
+              "subscription: best_effort (depth 1) matches reliable and best-effort publishers and, like FCI's UDP, "
+              "loses a lost packet; reliable (depth 10) needs a reliable publisher and guarantees no loss "
+              "(lockstep; in realtime a retransmission can hold newer commands back)",
+              choices=("best_effort", "reliable")),
         Param("lockstep_wait_disturbance", bool, False, description="lockstep: while a disturbance publisher is "
               "matched, also wait (command_timeout) for the disturbance answering state k — torque tagged like a "
               "command (step k), wrench stamped t_k — before stepping, so step k applies the disturbance computed "
@@ -304,7 +319,9 @@ class MujocoBridge:
         self.commands_stale = 0  # tagged for another step (lockstep) / earlier step (realtime: late)
         self.commands_wrong_size = 0
         self.commands_untagged = 0
-        self.misses_timeout = 0
+        self.misses_timeout = 0  # lockstep: steps run without their command (waited command_timeout, or not at all)
+        self.misses_without_wait = 0  # lockstep: those of them run at once (controller gone, see _run_lockstep)
+        self._timeouts_in_row = 0  # lockstep: consecutive steps without a command; reset by any received command
         self.max_consecutive_misses = 0
         self.first_command_step = None
         self.t_first_command = None
@@ -326,7 +343,10 @@ class MujocoBridge:
         self._jit = np.zeros(p.latency_capacity, dtype=np.int64)  # realtime publication jitter [ns]
         self._jit_n = 0
         self._t_pub = 0  # perf_counter_ns of the latest state publication
-        self._t_pub_prev = 0
+        self._t_pub_prev = 0  # ... and of the one before (state k-1 while state k is the latest)
+        # between _step (k += 1) and the publication of state k the latest published state is k-1, already stepped
+        self._unpublished = True
+        self._prev_used = False  # the step of the latest stepped state used a command received for it
         # realtime timing
         self.rt_overruns = 0
         self.rt_resyncs = 0
@@ -339,7 +359,9 @@ class MujocoBridge:
         self._wrench = None
         self._dist_tag = None  # step tag of the last disturbance torque (None: untagged)
         self._wrench_ns = None  # stamp of the last disturbance wrench [ns]
-        self.disturbance_timeouts = 0
+        self.disturbance_timeouts = 0  # lockstep_wait_disturbance: steps run without their disturbance (timeout)
+        self.disturbances_waited = 0  # lockstep_wait_disturbance: steps whose disturbance was awaited and received
+        self._dist_gated = False
         self._warned_bodies: set[str] = set()
         self._warned_sizes = 0
         self._rec = None
@@ -359,14 +381,22 @@ class MujocoBridge:
         p = self.params
         node = self.node
         reliable10 = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
-        self.pub_state = node.create_publisher(JointState, p.state_topic, reliable10)
-        self.pub_truth = node.create_publisher(JointState, p.truth_topic, reliable10)
-        self.pub_clock = node.create_publisher(Clock, p.clock_topic, reliable10)
+        # states, truth and clock: a deep writer history (KEEP_LAST, never blocks) so that a reliable reader
+        # starved for a moment (the bag recorder while Python writes) still gets every sample resent
+        reliable_deep = QoSProfile(depth=PUB_DEPTH, reliability=ReliabilityPolicy.RELIABLE,
+                                   history=HistoryPolicy.KEEP_LAST)
+        self.pub_state = node.create_publisher(JointState, p.state_topic, reliable_deep)
+        self.pub_truth = node.create_publisher(JointState, p.truth_topic, reliable_deep)
+        self.pub_clock = node.create_publisher(Clock, p.clock_topic, reliable_deep)
         self.pub_diag = node.create_publisher(DiagnosticArray, p.diagnostics_topic, reliable10)
-        # best effort depth 1: matches reliable and best-effort publishers, never queues stale torques and,
-        # like FCI's UDP, a lost packet is lost (a reliable reader would hold newer samples behind a gap)
-        best_effort1 = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST)
-        self.sub_cmd = node.create_subscription(Float64MultiArray, p.command_topic, self._on_command, best_effort1)
+        if p.command_reliability == "reliable":
+            # no loss (lockstep with a reliable publisher); tagged duplicates are dropped as stale
+            cmd_qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
+        else:
+            # best effort depth 1: matches reliable and best-effort publishers, never queues stale torques and,
+            # like FCI's UDP, a lost packet is lost (a reliable reader would hold newer samples behind a gap)
+            cmd_qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST)
+        self.sub_cmd = node.create_subscription(Float64MultiArray, p.command_topic, self._on_command, cmd_qos)
         self.sub_dtau = node.create_subscription(Float64MultiArray, p.disturbance_torque_topic,
                                                  self._on_disturbance_torque, reliable10)
         self.sub_wrench = node.create_subscription(WrenchStamped, p.disturbance_wrench_topic,
@@ -403,22 +433,24 @@ class MujocoBridge:
                 self.node.get_logger().warning(
                     f"command with {len(data)} values ignored (need {self.n}); counted as wrong_size")
             return
+        self._timeouts_in_row = 0  # the controller is alive: lockstep waits for commands again
         dims = msg.layout.dim
         tag = msg.layout.data_offset if (len(dims) > 0 and dims[0].label == STEP_LABEL) else None
-        k = self.k & _U32
-        if tag is not None:
-            if tag != k:
-                # latency of a late answer to the previous state still says something about the loop
-                if tag == ((self.k - 1) & _U32) and self._t_pub_prev:
-                    self._record_latency(t - self._t_pub_prev)
-                    if self.timing == "realtime":
-                        self.rt_late_commands += 1
-                self.commands_stale += 1
-                return
-        else:
+        if tag is None:
             self.commands_untagged += 1
-            if self._cmd_ready:  # a second untagged command for the same state: the newest wins
-                pass
+        prev = (self.k - 1) & _U32
+        if self._unpublished:
+            # state k is not published yet (realtime: waiting for T_k): the latest published state, k-1, was
+            # already stepped — a command now (tagged k-1 or untagged) is late for it, never one for k
+            if tag is None or tag == prev:
+                self._late(t - self._t_pub)
+            self.commands_stale += 1
+            return
+        if tag is not None and tag != (self.k & _U32):
+            if tag == prev:
+                self._late(t - self._t_pub_prev)
+            self.commands_stale += 1
+            return
         self._cmd[:] = np.frombuffer(data, dtype=float) if isinstance(data, array.array) else data
         if not self._cmd_ready:
             self._record_latency(t - self._t_pub)
@@ -426,6 +458,14 @@ class MujocoBridge:
         self._have_command = True
         self._cmd_tag = tag
         self._cmd_t = t
+
+    def _late(self, latency_ns: int) -> None:
+        """An answer to state k-1 after its step ran: late (realtime) unless that step had its command."""
+        if self._prev_used or self.states_published == 0:
+            return  # a duplicate answer, not a late one
+        self._record_latency(latency_ns)  # the latency of a late answer still says something about the loop
+        if self.timing == "realtime":
+            self.rt_late_commands += 1
 
     def _record_latency(self, dt_ns: int) -> None:
         if self.states_published <= 1 and self.timing == "lockstep":
@@ -490,6 +530,7 @@ class MujocoBridge:
         if not republish:
             self._t_pub_prev = self._t_pub
         self._t_pub = time.perf_counter_ns()
+        self._unpublished = False
         self.pub_state.publish(self.msg_state)
         if self.k % self.params.truth_decimation == 0:
             self.v_tq[:] = self.v_q
@@ -521,6 +562,7 @@ class MujocoBridge:
     def _step(self, command) -> None:
         """FCI cycle with the command answering state k (or None), plant step, k += 1."""
         plant = self.plant
+        self._prev_used = command is not None
         if command is None and self.params.hold_last_command and self._have_command:
             command = self._cmd  # ros2_control forward controller: the last command is held
             self.commands_held += 1
@@ -541,6 +583,7 @@ class MujocoBridge:
             self._tau_total += plant.gravity()
             plant.step(self._tau_total, tau_ext=self._dist_tau, wrench=self._wrench)
         self.k += 1
+        self._unpublished = True
 
     def _publish_diagnostics(self, t_ns: int) -> None:
         from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
@@ -585,6 +628,8 @@ class MujocoBridge:
             "misses_timeout": self.misses_timeout,
             "commands_held": self.commands_held,
             "disturbance_timeouts": self.disturbance_timeouts,
+            "disturbances_waited": self.disturbances_waited,
+            "misses_without_wait": self.misses_without_wait,
         }
         out.update({f"fci.{k}": v for k, v in self._fci_counters().items()})
         if self.timing == "realtime":
@@ -624,13 +669,17 @@ class MujocoBridge:
 
     def _inputs_ready(self) -> bool:
         """Lockstep: the command for state k is in (and, with lockstep_wait_disturbance, the disturbance)."""
+        self._dist_gated = False
         if not self._cmd_ready:
             return False
         if not self.params.lockstep_wait_disturbance:
             return True
-        if self.sub_dtau.get_publisher_count() > 0 and self._dist_tag != (self.k & _U32):
+        tau_gate = self.sub_dtau.get_publisher_count() > 0
+        wrench_gate = self.sub_wrench.get_publisher_count() > 0
+        self._dist_gated = tau_gate or wrench_gate
+        if tau_gate and self._dist_tag != (self.k & _U32):
             return False
-        if self.sub_wrench.get_publisher_count() > 0 and self._wrench_ns != self.k * self.dt_ns:
+        if wrench_gate and self._wrench_ns != self.k * self.dt_ns:
             return False
         return True
 
@@ -655,19 +704,38 @@ class MujocoBridge:
             self._spin(executor, min(0.01, next_re - now))
         log.info("first command received; lockstep running")
         timeout = p.command_timeout
+        gone_after = p.max_consecutive_misses
         perf = time.perf_counter
         while True:
-            if not self._inputs_ready():
+            ready = self._inputs_ready()
+            if not ready and self._timeouts_in_row >= gone_after:
+                # FCI's max_consecutive_misses steps in a row without a command: the controller is gone and
+                # the robot stopped (communication_constraints_violation); run the remaining steps without
+                # waiting, still taking whatever arrived, until any command arrives again
+                self._spin(executor, 0.0)
+                ready = self._inputs_ready()
+                if not ready:
+                    if self._cmd_ready:
+                        self.disturbance_timeouts += 1
+                    else:  # (a stale command reset _timeouts_in_row: the next step waits again)
+                        self.misses_timeout += 1
+                        self.misses_without_wait += 1
+                        self._timeouts_in_row += 1
+            elif not ready:
                 deadline = perf() + timeout
-                while not self._inputs_ready():
+                while not ready:
                     remaining = deadline - perf()
                     if remaining <= 0:
                         if self._cmd_ready:
                             self.disturbance_timeouts += 1
                         else:
                             self.misses_timeout += 1
+                            self._timeouts_in_row += 1
                         break
                     self._spin(executor, remaining)
+                    ready = self._inputs_ready()
+            if ready and self._dist_gated:
+                self.disturbances_waited += 1
             self._step(self._take_command())
             if self._done():
                 return
@@ -753,7 +821,10 @@ class MujocoBridge:
         ``commands_in_time_fraction`` (FCI cycles of a running loop answered in time / all of them:
         the success rate over the whole run), ``states_published`` (distinct states),
         ``state_republishes``, ``commands_received`` / ``_used`` / ``_stale`` / ``_wrong_size`` /
-        ``_untagged``, ``misses_timeout`` (lockstep), ``first_command_step``, ``last_command_step``,
+        ``_untagged``, ``commands_held``, ``misses_timeout`` (lockstep: steps run without their command),
+        ``misses_without_wait`` (lockstep: those run without waiting, the controller being gone),
+        ``disturbance_timeouts`` / ``disturbances_waited`` (lockstep_wait_disturbance: steps run without /
+        with the disturbance answering their state), ``max_consecutive_misses``, ``first_command_step``, ``last_command_step``,
         ``robot_mode``, ``current_errors``, ``error_events`` (list of {error, step, t,
         last_command_step}), ``control_command_success_rate``, ``fci`` (the FCI layer's counters),
         ``realtime`` (overruns, resyncs, late_commands, max_jitter_us, jitter_p50_us, jitter_p99_us,
@@ -794,7 +865,9 @@ class MujocoBridge:
             "commands_untagged": self.commands_untagged,
             "misses_timeout": self.misses_timeout,
             "commands_held": self.commands_held,
+            "misses_without_wait": self.misses_without_wait,
             "disturbance_timeouts": self.disturbance_timeouts,
+            "disturbances_waited": self.disturbances_waited,
             "max_consecutive_misses": self.max_consecutive_misses,
             "first_command_step": self.first_command_step,
             "last_command_step": self.last_command_step,

@@ -1,7 +1,9 @@
 """``test_controller``: a small joint PD hold for graph tests and benchmarks (not a real controller).
 
 Subscribes ``/joint_states``; answers every distinct state (by stamp) once on
-``/effort_controller/commands`` with ``τ = K (q_ref − q) − D q̇`` around the first measured pose q₀
+``/effort_controller/commands`` (a repeat of the first state — the lockstep bridge republishes state 0
+until a command for it arrives, and the first answer may be lost while discovery settles — gets the
+same answer again; counted in ``n_repeats``, not in ``n_commands``) with ``τ = K (q_ref − q) − D q̇`` around the first measured pose q₀
 (``q_ref = q₀ + a·sin(2π f t)``, t the state's stamp; a = 0 by default: a pure hold),
 torques WITHOUT gravity (the bridge adds it), the first command exactly 0, each joint's change
 limited to ``max_torque_step`` per answer (below FCI's 1 N·m per 1 ms) and clipped to τ_max.
@@ -107,7 +109,8 @@ class TestController:
         self.dt_ns = int(round(p.control_dt * 1e9))
         self.last_stamp = None
         self.n_states = 0
-        self.n_commands = 0
+        self.n_commands = 0  # distinct states answered
+        self.n_repeats = 0  # re-answers of a republished first state
         self.done = False
         rec = bool(p.record_path)
         self._rec = {"stamp_ns": [], "recv_ns": [], "position": [], "velocity": [], "effort": [], "command": []} if rec else None
@@ -129,7 +132,13 @@ class TestController:
         st = msg.header.stamp
         stamp = st.sec * 1_000_000_000 + st.nanosec
         if stamp == self.last_stamp:
-            return  # a republished state: answer each state once
+            # a republished state: answer each state once — except the first one, whose answer may have been
+            # lost before the bridge's subscription matched (the bridge republishes only state 0, until it
+            # gets a command for it): send the same answer again
+            if self.pub is not None and self.n_commands == 1:
+                self.pub.publish(self.msg)
+                self.n_repeats += 1
+            return
         self.last_stamp = stamp
         self.n_states += 1
         q = np.frombuffer(msg.position, dtype=float) if isinstance(msg.position, array.array) else np.asarray(msg.position)
@@ -161,7 +170,7 @@ class TestController:
         np.savez(tmp, stamp_ns=np.array(r["stamp_ns"], dtype=np.int64), recv_ns=np.array(r["recv_ns"], dtype=np.int64),
                  position=np.array(r["position"]).reshape(n, 7), velocity=np.array(r["velocity"]).reshape(n, 7),
                  effort=np.array(r["effort"]).reshape(n, 7), command=np.array(r["command"]).reshape(n, 7),
-                 n_commands=self.n_commands)
+                 n_commands=self.n_commands, n_repeats=self.n_repeats)
         os.replace(tmp, path)
 
 
@@ -199,7 +208,8 @@ def main(argv=None) -> int:
     finally:
         if ctrl is not None:
             ctrl.save()
-            print(f"{NODE_NAME}: {ctrl.n_states} states, {ctrl.n_commands} commands", flush=True)
+            print(f"{NODE_NAME}: {ctrl.n_states} states, {ctrl.n_commands} commands, {ctrl.n_repeats} repeated "
+                  "answers to state 0", flush=True)
             ctrl.node.destroy_node()
         if rclpy.ok():
             rclpy.shutdown()

@@ -2,6 +2,8 @@
 
 * lockstep: the test controller closes the loop for 2 s of sim time — exactly 2000 states and 2000
   commands on both sides — and a second run reproduces the trajectory bit for bit;
+* lockstep, controller SIGKILLed mid-run: ``communication_constraints_violation`` exactly at the 20th
+  missed step, then the bridge stops waiting and finishes ``duration`` quickly;
 * realtime: SIGKILL of the controller mid-run raises ``communication_constraints_violation``
   20–25 cycles after the last command used; every published state is finite and the arm is braked;
 * invalid parameters stop the node with a non-zero exit code and a message naming the parameter.
@@ -55,8 +57,11 @@ def test_lockstep_exact_counts_and_deterministic(tmp_path):
         assert summary["steps"] == n
         assert summary["states_published"] == n, summary
         assert summary["commands_used"] == n, summary
-        assert summary["commands_received"] == n, summary  # no duplicate answers
-        assert summary["commands_stale"] == 0 and summary["commands_wrong_size"] == 0
+        # every state answered once; only a repeated answer to a republished state 0 (discovery) can come
+        # in twice, and is then dropped as stale
+        assert summary["commands_received"] == n + summary["commands_stale"], summary
+        assert summary["commands_stale"] <= int(rec["n_repeats"]), summary
+        assert summary["commands_wrong_size"] == 0
         assert summary["misses_timeout"] == 0 and summary["fci"]["lost"] == 0
         assert summary["current_errors"] == [] and summary["robot_mode"] == "Move"
         assert summary["all_finite"]
@@ -71,6 +76,48 @@ def test_lockstep_exact_counts_and_deterministic(tmp_path):
     assert_array_equal(r1["velocity"], r2["velocity"], err_msg="lockstep runs differ (velocities)")
     assert_array_equal(r1["effort"], r2["effort"], err_msg="lockstep runs differ (tau_J)")
     assert s1["final"] == s2["final"]
+
+
+def test_lockstep_controller_killed_stops_waiting(tmp_path):
+    """Lockstep, SIGKILL of the controller: the violation on exactly the 20th missed step, then no waiting.
+
+    The deterministic counterpart of the realtime kill test: lockstep counts one miss per step (each
+    after ``command_timeout``), so the error is raised 20 steps after the last command used; the
+    remaining steps then run without waiting, so the run ends in seconds, not 0.05 s per step.
+    """
+    duration, timeout = 4.0, 0.05
+    n = round(duration / DT)
+    run = tmp_path / "lockstep_kill"
+    with Graph(log_dir=run / "logs") as g:
+        g.start_node("bridge", BRIDGE, params={
+            "timing": "lockstep", "duration": duration, "command_timeout": timeout, "start_timeout": 60.0,
+            "summary_path": str(run / "bridge.json")})
+        g.start_node("controller", CONTROLLER, expect_exit=False)
+        g.wait_for_output("bridge", "lockstep running", timeout=60)
+        time.sleep(0.3)  # ~500 steps at the measured 1.5–2 k steps/s
+        assert g.nodes["bridge"].running(), "the bridge ended before the controller was killed; raise duration"
+        g.forget_failure("controller")
+        g.signal("controller", signal.SIGKILL)
+        t_kill = time.monotonic()
+        g.wait("bridge", timeout=120)
+        after_kill = time.monotonic() - t_kill
+    s = json.loads((run / "bridge.json").read_text())
+    assert s["steps"] == n and s["states_published"] == n, s
+    last = s["last_command_step"]
+    assert last is not None and last < n - 2 * FCI_MAX_MISSES, f"the controller was killed too late: {s}"
+    events = s["error_events"]
+    assert [e["error"] for e in events] == ["communication_constraints_violation"], events
+    assert events[0]["step"] - events[0]["last_command_step"] == FCI_MAX_MISSES, events
+    assert events[0]["last_command_step"] == last
+    missed = n - 1 - last  # every step after the last command
+    assert s["misses_timeout"] == missed, s
+    assert s["misses_without_wait"] == missed - FCI_MAX_MISSES, s
+    assert s["fci"]["consecutive_misses"] >= FCI_MAX_MISSES and s["max_consecutive_misses"] >= FCI_MAX_MISSES
+    assert s["robot_mode"] == "Reflex" and s["current_errors"] == ["communication_constraints_violation"]
+    assert s["all_finite"]
+    assert "disturbance_timeouts" in s and s["disturbance_timeouts"] == 0
+    # without the fix: (n - last) · 0.05 s ≥ 100 s; with it: 20 · 0.05 s plus a few thousand free steps
+    assert after_kill < 30.0, f"the bridge took {after_kill:.1f} s after the kill (waiting for a dead controller?)"
 
 
 def _realtime_kill_run(run, duration: float) -> tuple[dict, dict]:
@@ -268,3 +315,18 @@ def test_graph_children_die_with_a_killed_parent(tmp_path):
     finally:
         if parent.poll() is None:
             parent.kill()
+
+
+def test_docs_parameter_table_is_generated():
+    """docs/ros_graph.md lists exactly the parameters (names, defaults, ranges) of the schemas."""
+    from pathlib import Path
+
+    from sim_bridge.bridge_node import parameter_table
+
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "ros_graph.md").read_text(encoding="utf-8")
+    marker = "<!-- parameter table: generated -->\n"
+    assert marker in doc, "the generated-table marker is missing from docs/ros_graph.md"
+    table = doc.split(marker, 1)[1].split("\n\n", 1)[0].strip()
+    assert table == parameter_table().strip(), (
+        "docs/ros_graph.md parameter table is stale; regenerate it with\n"
+        ".venv/bin/python -c \"from sim_bridge.bridge_node import parameter_table; print(parameter_table())\"")

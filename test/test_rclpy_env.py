@@ -4,15 +4,23 @@ import time
 
 import pytest
 
+from adbsmc_ros.experiments.graph import reserve_domain_id
+
 
 def test_rclpy_node_pub_sub_roundtrip():
     rclpy = pytest.importorskip("rclpy")
     from std_msgs.msg import Float64MultiArray
 
     ctx = rclpy.context.Context()
-    # An isolated domain and localhost-only discovery so that parallel runs don't see each other.
+    # A domain reserved host-wide (the same lock files as Graph) and localhost-only discovery, so that
+    # parallel runs and concurrent graphs don't see each other.
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    rclpy.init(context=ctx, domain_id=200 + os.getpid() % 30)
+    domain_id, lock = reserve_domain_id()
+    try:
+        rclpy.init(context=ctx, domain_id=domain_id)
+    except BaseException:
+        lock.release()
+        raise
     try:
         node = rclpy.create_node("adbsmc_env_check", context=ctx)
         assert node.get_name() == "adbsmc_env_check"
@@ -29,3 +37,4 @@ def test_rclpy_node_pub_sub_roundtrip():
         node.destroy_node()
     finally:
         rclpy.shutdown(context=ctx)
+        lock.release()

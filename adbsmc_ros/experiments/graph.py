@@ -10,7 +10,10 @@ bench``) all go through :class:`Graph`::
         g.wait("bridge", timeout=60)          # raises NodeFailed if any node crashed meanwhile
 
 Isolation: every graph gets its own ``ROS_DOMAIN_ID`` (random in 100–230 unless given) and
-localhost-only discovery. ROS 2 Jazzy honours ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` (Iron
+localhost-only discovery. The id is reserved host-wide for the graph's lifetime with an ``flock``'ed
+lock file (``<tmp>/adbsmc_ros_domain_<id>.lock``, see :func:`reserve_domain_id`), so concurrent graphs
+(parallel test runs, a bench next to an experiment) never share a domain; the kernel drops the lock
+when the process dies, so a crash leaves nothing stale behind. ROS 2 Jazzy honours ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` (Iron
 and later); ``ROS_LOCALHOST_ONLY=1`` is deprecated there but still honoured, and it *overrides*
 the discovery range with a warning on every node start, so it is only set when
 ``legacy_localhost_only=True`` (for Humble).
@@ -25,7 +28,9 @@ raise :class:`NodeFailed` with the tail of its log.
 """
 from __future__ import annotations
 
+import contextlib
 import ctypes
+import fcntl
 import os
 import random
 import re
@@ -38,7 +43,8 @@ from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-__all__ = ["Graph", "GraphError", "NodeFailed", "NodeProcess", "free_domain_id", "ros_param_args"]
+__all__ = ["DomainLock", "Graph", "GraphError", "NodeFailed", "NodeProcess", "domain_id_reserved", "free_domain_id",
+           "reserve_domain_id", "ros_param_args"]
 
 #: Default domain ids are drawn from this range (Fast DDS port arithmetic allows ids up to 232).
 DOMAIN_RANGE = (100, 230)
@@ -66,6 +72,86 @@ def free_domain_id(rng: random.Random | None = None) -> int:
     """A ROS_DOMAIN_ID in :data:`DOMAIN_RANGE`, random per call (seeded by pid and time)."""
     rng = rng or random.Random(os.getpid() * 1_000_003 + time.monotonic_ns())
     return rng.randint(*DOMAIN_RANGE)
+
+
+class DomainLock:
+    """A held reservation of a ROS_DOMAIN_ID (an ``flock``'ed lock file); :meth:`release` frees it."""
+
+    def __init__(self, domain_id: int, path: str, fh):
+        self.domain_id = domain_id
+        self.path = path
+        self._fh = fh
+
+    @property
+    def held(self) -> bool:
+        return self._fh is not None
+
+    def release(self) -> None:
+        fh, self._fh = self._fh, None
+        if fh is not None:
+            try:
+                fcntl.flock(fh, fcntl.LOCK_UN)
+            finally:
+                fh.close()  # the file stays: unlinking it would race with another process locking it
+
+    def __enter__(self) -> DomainLock:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.release()
+
+    def __del__(self):
+        try:
+            self.release()
+        except Exception:
+            pass
+
+
+def _lock_path(domain_id: int) -> str:
+    return os.path.join(tempfile.gettempdir(), f"adbsmc_ros_domain_{int(domain_id)}.lock")
+
+
+def _try_lock(domain_id: int) -> DomainLock | None:
+    path = _lock_path(domain_id)
+    fh = open(path, "a+")  # not inherited by the node processes (O_CLOEXEC, close_fds)
+    try:
+        fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        fh.close()
+        return None
+    return DomainLock(int(domain_id), path, fh)
+
+
+def reserve_domain_id(preferred: int | None = None, rng: random.Random | None = None,
+                      domain_range: tuple[int, int] = DOMAIN_RANGE) -> tuple[int, DomainLock]:
+    """Reserve a ROS_DOMAIN_ID host-wide: ``(id, lock)``; keep ``lock`` while the id is in use.
+
+    The reservation is an exclusive, non-blocking ``flock`` on ``<tmp>/adbsmc_ros_domain_<id>.lock``:
+    ``preferred`` first (if given and free), then the ids of ``domain_range`` in random order; an id
+    another process holds is skipped. ``lock.release()`` (or the process ending) frees it; ``lock`` is
+    also a context manager. Raises :class:`GraphError` when every id is taken. Only processes that
+    reserve through this function are kept apart (a foreign ROS process on the host is not seen).
+    """
+    candidates = list(range(domain_range[0], domain_range[1] + 1))
+    (rng or random.Random(os.getpid() * 1_000_003 + time.monotonic_ns())).shuffle(candidates)
+    if preferred is not None:
+        candidates = [int(preferred)] + [c for c in candidates if c != int(preferred)]
+    for domain_id in candidates:
+        lock = _try_lock(domain_id)
+        if lock is not None:
+            return domain_id, lock
+    raise GraphError(f"every ROS_DOMAIN_ID in {domain_range} is reserved by another process "
+                     f"(lock files {_lock_path(domain_range[0])} …)")
+
+
+@contextlib.contextmanager
+def domain_id_reserved(preferred: int | None = None):
+    """``with domain_id_reserved() as domain_id:`` — :func:`reserve_domain_id`, released on exit."""
+    domain_id, lock = reserve_domain_id(preferred)
+    try:
+        yield domain_id
+    finally:
+        lock.release()
 
 
 def _format_param(value: Any) -> str:
@@ -149,7 +235,9 @@ class Graph:
     Parameters
     ----------
     domain_id:
-        ``ROS_DOMAIN_ID`` for every node; ``None`` draws one with :func:`free_domain_id`.
+        ``ROS_DOMAIN_ID`` for every node; ``None`` reserves a free one with :func:`reserve_domain_id`
+        (held until :meth:`stop_all` / leaving the ``with`` block / :meth:`close`). A given id is used as
+        is, and reserved too when no other graph holds it (so automatic ids avoid it).
     log_dir:
         Folder for ``<name>.log``; ``None`` makes a temporary folder (kept after the run).
     env:
@@ -167,7 +255,11 @@ class Graph:
                  legacy_localhost_only: bool = False, stop_timeout: float = 5.0):
         if domain_id is not None and not (0 <= int(domain_id) <= 232):
             raise GraphError(f"domain_id must be in [0, 232], got {domain_id}")
-        self.domain_id = free_domain_id() if domain_id is None else int(domain_id)
+        if domain_id is None:
+            self.domain_id, self._domain_lock = reserve_domain_id()
+        else:
+            self.domain_id = int(domain_id)
+            self._domain_lock = _try_lock(self.domain_id)  # None: another graph holds it; used anyway
         self.log_dir = os.fspath(log_dir) if log_dir is not None else tempfile.mkdtemp(prefix="adbsmc_graph_")
         os.makedirs(self.log_dir, exist_ok=True)
         self.python = python or sys.executable
@@ -192,13 +284,30 @@ class Graph:
         return self
 
     def __exit__(self, exc_type, exc, tb) -> None:
-        self.stop_all()
+        self.close()
+
+    def close(self) -> None:
+        """Stop every node and release the domain id (what leaving the ``with`` block does)."""
+        try:
+            self.stop_all()
+        finally:
+            self.release_domain()
+
+    def release_domain(self) -> None:
+        """Give the reserved ROS_DOMAIN_ID back (only once no node of this graph runs any more)."""
+        lock, self._domain_lock = getattr(self, "_domain_lock", None), None
+        if lock is not None:
+            lock.release()
 
     def __del__(self):  # last resort: never leave processes behind
         try:
             for node in self.nodes.values():
                 if node.running():
                     os.killpg(node.pid, signal.SIGKILL)
+        except Exception:
+            pass
+        try:
+            self.release_domain()
         except Exception:
             pass
 

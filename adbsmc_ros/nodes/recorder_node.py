@@ -14,7 +14,8 @@ Every topic needed to recompute metrics and plots offline, by default::
     /clock                                         rosgraph_msgs/Clock
 
 Other topics: ``topics:=/a,/b=pkg/msg/Type`` (a topic without a type is subscribed once it
-appears in the graph, with the type it has there). Subscriptions are RELIABLE, KEEP_LAST ``depth``
+appears in the graph, with the type it has there; a discovered type that rosbags or the installed
+Python packages do not know is a warning and that topic is not recorded). Subscriptions are RELIABLE, KEEP_LAST ``depth``
 (default 10000: the DDS layer buffers while Python writes), except the topics listed in
 ``best_effort_topics`` (comma-separated; e.g. franka's ``~/measured_joint_states``).
 
@@ -25,13 +26,16 @@ sequence in a way rosbags rejects — is decoded with rclpy and re-serialised wi
 Buffers of a size already validated on that topic are written without decoding.
 
 The bag is written incrementally: a chunk is closed and flushed to disk every ``flush_period``
-seconds. SIGINT or SIGTERM stops it cleanly: it drains the messages still queued (up to
+seconds. SIGINT or SIGTERM stops it cleanly — also during start-up: the handlers are installed before
+the bag is opened, a signal then ends the recording as soon as it starts, and a start-up that fails
+after opening the bag closes and removes it: it drains the messages still queued (up to
 ``drain_timeout``), writes the MCAP summary and ``metadata.yaml``, prints the per-topic counts and
 exits 0. ``path`` must not exist (rosbags refuses to overwrite a bag).
 """
 from __future__ import annotations
 
 import os
+import shutil
 import signal
 import struct
 import sys
@@ -155,8 +159,22 @@ class Recorder:
         self._qos_be = QoSProfile(depth=p.depth, reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST)
         parent = os.path.dirname(os.path.abspath(p.path))
         os.makedirs(parent, exist_ok=True)
-        self.writer = Writer(p.path, version=9, storage_plugin=StoragePlugin.MCAP)
-        self.writer.open()
+        _install_signal_handlers()  # before the bag exists: a signal from now on only ends the loop
+        self.writer = None
+        writer = Writer(p.path, version=9, storage_plugin=StoragePlugin.MCAP)
+        try:
+            writer.open()
+        except BaseException:
+            shutil.rmtree(p.path, ignore_errors=True)
+            raise
+        self.writer = writer
+        try:
+            self._start(node)
+        except BaseException:
+            self.abort()
+            raise
+
+    def _start(self, node) -> None:
         self.conns = {}
         self.subs = {}
         self.counts: dict[str, int] = {}
@@ -164,13 +182,14 @@ class Recorder:
         self.dropped = 0
         self._valid_sizes: dict[str, set[int]] = {}
         self.matched: set[str] = set()
+        self.skipped: dict[str, str] = {}  # discovered topics whose type cannot be recorded
         self.last_clock = None
         self.last_rx = time.monotonic()
         self.log = node.get_logger()
         for name, typ in self.wanted.items():
             if typ is not None:
                 self._subscribe(name, typ)
-        self.log.info(f"ready: recording {len(self.wanted)} topics into {p.path}")
+        self.log.info(f"ready: recording {len(self.wanted)} topics into {self.p.path}")
 
     def _check_type(self, typ: str, entry: str) -> None:
         if typ not in self.typestore.types:
@@ -192,15 +211,22 @@ class Recorder:
 
     def discover(self) -> None:
         """Subscribe to wanted topics without a type once they appear; log first publisher matches."""
-        pending = [n for n, t in self.wanted.items() if n not in self.subs]
+        pending = [n for n in self.wanted if n not in self.subs and n not in self.skipped]
         if pending:
             graph = dict(self.node.get_topic_names_and_types())
             for name in pending:
                 types = graph.get(name)
-                if types:
+                if not types:
+                    continue
+                try:
                     self._check_type(types[0], name)
-                    self.wanted[name] = types[0]
                     self._subscribe(name, types[0])
+                except Exception as exc:  # never end the recording for one topic
+                    self.skipped[name] = types[0]
+                    self.conns.pop(name, None)
+                    self.log.warning(f"topic {name} ({types[0]}) not recorded: {exc}")
+                    continue
+                self.wanted[name] = types[0]
         for name, (sub, _, _) in self.subs.items():
             if name not in self.matched and sub.get_publisher_count() > 0:
                 self.matched.add(name)
@@ -252,6 +278,16 @@ class Recorder:
             self.writer.close()
             self.writer = None
 
+    def abort(self) -> None:
+        """Start-up failed after the bag was opened: close it and remove the half-written bag."""
+        writer, self.writer = self.writer, None
+        try:
+            if writer is not None:
+                writer.close()
+        except Exception:
+            pass
+        shutil.rmtree(self.p.path, ignore_errors=True)  # it did not exist before (checked above)
+
 
 _STOP = {"flag": False}
 
@@ -260,9 +296,17 @@ def _on_signal(signum, frame) -> None:
     _STOP["flag"] = True
 
 
+def _install_signal_handlers() -> None:
+    """SIGINT/SIGTERM only set the stop flag (the loop then drains and closes the bag)."""
+    import threading
+
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, _on_signal)
+        signal.signal(signal.SIGTERM, _on_signal)
+
+
 def _loop(rec: Recorder, executor) -> None:
-    signal.signal(signal.SIGINT, _on_signal)
-    signal.signal(signal.SIGTERM, _on_signal)
+    _install_signal_handlers()
     flush_every = rec.p.flush_period
     next_flush = time.monotonic() + flush_every
     next_discover = 0.0
@@ -291,8 +335,9 @@ def _finish(rec: Recorder) -> None:
     rec.close()
     total = sum(rec.counts.values())
     per = ", ".join(f"{k} {v}" for k, v in rec.counts.items())
+    skipped = f"; not recorded (type unknown): {', '.join(rec.skipped)}" if rec.skipped else ""
     print(f"{NODE_NAME}: wrote {total} messages to {rec.p.path} ({per}); repaired {rec.repaired}, dropped "
-          f"{rec.dropped}", flush=True)
+          f"{rec.dropped}{skipped}", flush=True)
 
 
 def _help() -> str:
@@ -300,6 +345,7 @@ def _help() -> str:
 
 
 def main(argv=None) -> int:
+    _install_signal_handlers()  # before rclpy and the bag: a signal during start-up still closes the bag
     return node_main(NODE_NAME, argv, _help, Recorder, _loop, _finish, signal_handlers=False)
 
 
