@@ -616,21 +616,25 @@ class MujocoBridge:
                 "rejected": int(st.rejected), "clamped": int(st.clamped), "rate_limited": int(st.rate_limited),
                 "consecutive_misses": int(st.consecutive_misses)}
 
-    def _counters(self) -> dict:
-        out = {
-            "control_command_success_rate": round(self._success_rate(), 4),
+    def _step_counters(self) -> dict:
+        """The bridge's own per-step counters, shared by /diagnostics and the summary."""
+        return {
             "states_published": self.states_published,
             "state_republishes": self.state_republishes,
             "commands_received": self.commands_received,
             "commands_used": self.commands_used,
             "commands_stale": self.commands_stale,
             "commands_wrong_size": self.commands_wrong_size,
+            "commands_untagged": self.commands_untagged,
             "misses_timeout": self.misses_timeout,
             "commands_held": self.commands_held,
+            "misses_without_wait": self.misses_without_wait,
             "disturbance_timeouts": self.disturbance_timeouts,
             "disturbances_waited": self.disturbances_waited,
-            "misses_without_wait": self.misses_without_wait,
         }
+
+    def _counters(self) -> dict:
+        out = {"control_command_success_rate": round(self._success_rate(), 4), **self._step_counters()}
         out.update({f"fci.{k}": v for k, v in self._fci_counters().items()})
         if self.timing == "realtime":
             out.update({
@@ -856,18 +860,7 @@ class MujocoBridge:
             "cycles_since_first_command": in_loop,
             "commands_in_time_fraction": (fci["commands_received"] / (fci["commands_received"] + fci["lost"])
                                           if fci["commands_received"] + fci["lost"] else None),
-            "states_published": self.states_published,
-            "state_republishes": self.state_republishes,
-            "commands_received": self.commands_received,
-            "commands_used": self.commands_used,
-            "commands_stale": self.commands_stale,
-            "commands_wrong_size": self.commands_wrong_size,
-            "commands_untagged": self.commands_untagged,
-            "misses_timeout": self.misses_timeout,
-            "commands_held": self.commands_held,
-            "misses_without_wait": self.misses_without_wait,
-            "disturbance_timeouts": self.disturbance_timeouts,
-            "disturbances_waited": self.disturbances_waited,
+            **self._step_counters(),
             "max_consecutive_misses": self.max_consecutive_misses,
             "first_command_step": self.first_command_step,
             "last_command_step": self.last_command_step,

@@ -15,6 +15,7 @@ also on failure.
 from __future__ import annotations
 
 import array
+import contextlib
 import json
 import os
 import signal
@@ -188,7 +189,10 @@ def _state(JointState, k, names=PANDA, q=None, n=None):
     return msg
 
 
-def test_bad_states_get_no_command_and_recorder_closes_on_sigterm(tmp_path, monkeypatch):
+@contextlib.contextmanager
+def crafted_client(g, monkeypatch, on_command, command_depth=100):
+    """An rclpy participant in this process on the graph's domain, localhost-only like the nodes:
+    yields (publish_state(msg), spin_for(seconds)); ``on_command(msg)`` gets every command received."""
     import rclpy
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
@@ -196,11 +200,48 @@ def test_bad_states_get_no_command_and_recorder_closes_on_sigterm(tmp_path, monk
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
 
+    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    monkeypatch.setenv("ROS_STATIC_PEERS", "")
+    monkeypatch.delenv("ROS_LOCALHOST_ONLY", raising=False)
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=g.domain_id)
+    try:
+        node = rclpy.create_node("crafted_states", context=ctx)
+        ex = SingleThreadedExecutor(context=ctx)
+        ex.add_node(node)
+        node.create_subscription(Float64MultiArray, "/effort_controller/commands", on_command,
+                                 QoSProfile(depth=command_depth, reliability=ReliabilityPolicy.RELIABLE))
+        pub = node.create_publisher(JointState, "/joint_states",
+                                    QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
+
+        def spin_for(seconds):
+            end = time.monotonic() + seconds
+            while True:
+                ex.spin_once(timeout_sec=min(0.01, max(seconds, 0.0)))
+                if time.monotonic() >= end:
+                    return
+
+        yield pub.publish, spin_for
+    finally:
+        rclpy.shutdown(context=ctx)
+
+
+def answer_state0(publish, spin_for, got, timeout=30.0):
+    """Publish state 0 until the controller answers (discovery settles)."""
+    from sensor_msgs.msg import JointState
+
+    deadline = time.monotonic() + timeout
+    while not got:
+        assert time.monotonic() < deadline, "the controller never answered a valid state"
+        publish(_state(JointState, 0))
+        spin_for(0.1)
+
+
+def test_bad_states_get_no_command_and_recorder_closes_on_sigterm(tmp_path, monkeypatch):
+    from sensor_msgs.msg import JointState
+
     bag = tmp_path / "bag"
     with Graph(log_dir=tmp_path / "logs") as g:
-        monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-        monkeypatch.setenv("ROS_STATIC_PEERS", "")
-        monkeypatch.delenv("ROS_LOCALHOST_ONLY", raising=False)
         # the wall-clock watchdog (test_controller_safety.py) would ramp between the spaced states here
         g.start_node("controller", CONTROLLER, params={"max_state_age": 0.0, "warn_period": 0.0,
                                                        "watchdog_timeout": 0.0}, expect_exit=False)
@@ -208,29 +249,9 @@ def test_bad_states_get_no_command_and_recorder_closes_on_sigterm(tmp_path, monk
             "path": str(bag), "topics": "/joint_states,/effort_controller/commands"})
         g.wait_for_output("controller", "ready", timeout=60)
         g.wait_for_output("recorder", "ready", timeout=60)
-        ctx = Context()
-        rclpy.init(context=ctx, domain_id=g.domain_id)
-        try:
-            node = rclpy.create_node("crafted_states", context=ctx)
-            ex = SingleThreadedExecutor(context=ctx)
-            ex.add_node(node)
-            got = []
-            node.create_subscription(Float64MultiArray, "/effort_controller/commands",
-                                     lambda m: got.append(int(m.layout.data_offset)),
-                                     QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
-            pub = node.create_publisher(JointState, "/joint_states",
-                                        QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
-
-            def spin_for(seconds):
-                end = time.monotonic() + seconds
-                while time.monotonic() < end:
-                    ex.spin_once(timeout_sec=0.01)
-
-            deadline = time.monotonic() + 30
-            while not got:  # state 0 until answered (discovery)
-                assert time.monotonic() < deadline, "the controller never answered a valid state"
-                pub.publish(_state(JointState, 0))
-                spin_for(0.1)
+        got = []
+        with crafted_client(g, monkeypatch, lambda m: got.append(int(m.layout.data_offset))) as (publish, spin_for):
+            answer_state0(publish, spin_for, got)
             spin_for(0.3)
             got.clear()
             bad = [
@@ -240,20 +261,18 @@ def test_bad_states_get_no_command_and_recorder_closes_on_sigterm(tmp_path, monk
                 _state(JointState, 4, names=PANDA[:6]),                               # a joint missing
             ]
             for msg in bad:
-                pub.publish(msg)
+                publish(msg)
                 spin_for(0.15)
             assert got == [], f"commands were sent for invalid states (tags {got})"
             # valid: shuffled order with extra (finger) joints → answered; then an older stamp → not
             names = PANDA[::-1] + ["panda_finger_joint1"]
             home = _state(JointState, 0).position.tolist()
-            pub.publish(_state(JointState, 5, names=names, q=home[::-1] + [0.04]))
+            publish(_state(JointState, 5, names=names, q=home[::-1] + [0.04]))
             spin_for(0.3)
             assert got == [5], f"a valid state (shuffled, extra joint) was not answered once: {got}"
-            pub.publish(_state(JointState, 2))
+            publish(_state(JointState, 2))
             spin_for(0.3)
             assert got == [5], f"a stale state was answered: {got}"
-        finally:
-            rclpy.shutdown(context=ctx)
         assert "no command" in g.nodes["controller"].output()
         g.signal("recorder", signal.SIGTERM)
         assert g.wait("recorder", timeout=30) == 0

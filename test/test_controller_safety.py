@@ -2,8 +2,6 @@
 failing law, and the controller node's watchdog (a real node in a subprocess, crafted states)."""
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import pytest
 from numpy.testing import assert_allclose
@@ -40,50 +38,25 @@ def test_watchdog_ramps_the_command_to_zero_when_states_stop(tmp_path, monkeypat
     """Answer a burst of states far from the reference (the output ramps up), then stop: with
     watchdog_timeout = 50 ms the node itself ramps its command to exactly 0 at the rate bound, and then
     stays silent."""
-    import rclpy
-    from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.qos import QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import JointState
-    from std_msgs.msg import Float64MultiArray
 
-    from test_closed_loop_graph import CONTROLLER, _state
+    from test_closed_loop_graph import CONTROLLER, _state, answer_state0, crafted_client
 
     with Graph(log_dir=tmp_path / "logs") as g:
         g.start_node("controller", CONTROLLER, expect_exit=False,
                      params={"max_state_age": 0.0, "warn_period": 0.0, "watchdog_timeout": 0.05})
         g.wait_for_output("controller", "ready", timeout=60)
-        ctx = Context()
-        rclpy.init(context=ctx, domain_id=g.domain_id)
-        try:
-            node = rclpy.create_node("crafted_states", context=ctx)
-            ex = SingleThreadedExecutor(context=ctx)
-            ex.add_node(node)
-            got = []
-            node.create_subscription(Float64MultiArray, "/effort_controller/commands",
-                                     lambda m: got.append((time.monotonic(), np.array(m.data))),
-                                     QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
-            pub = node.create_publisher(JointState, "/joint_states",
-                                        QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
-            deadline = time.monotonic() + 30
-            while not got:  # state 0 until answered (discovery)
-                assert time.monotonic() < deadline, "the controller never answered"
-                pub.publish(_state(JointState, 0))
-                end = time.monotonic() + 0.1
-                while time.monotonic() < end:
-                    ex.spin_once(timeout_sec=0.01)
+        got = []
+        with crafted_client(g, monkeypatch, lambda m: got.append(np.array(m.data)), command_depth=1000) as (
+                publish, spin_for):
+            answer_state0(publish, spin_for, got)
             off = _state(JointState, 0).position.tolist()
             off[0] += 0.3  # 0.3 rad off the reference on joint 1: the law asks for a large torque
             for k in range(1, 21):  # ~1 ms apart (well inside the 50 ms watchdog)
-                pub.publish(_state(JointState, k, q=off))
-                ex.spin_once(timeout_sec=0.001)
-            t_last_state = time.monotonic()
-            end = t_last_state + 1.0
-            while time.monotonic() < end:
-                ex.spin_once(timeout_sec=0.01)
-        finally:
-            rclpy.shutdown(context=ctx)
-    taus = np.array([tau for _, tau in got])
+                publish(_state(JointState, k, q=off))
+                spin_for(0.0)
+            spin_for(1.0)
+    taus = np.array(got)
     peak = np.abs(taus).max()
     assert peak > 2 * STEP, f"the burst must build up a torque to ramp down (peak {peak:.2f} N·m)"
     assert np.all(np.abs(np.diff(taus, axis=0)) <= STEP + 1e-9), "a step above the rate bound"
