@@ -1,13 +1,17 @@
 """The Panda experiment offline: SmoothStart, scenarios and setup, the impact's ground truth, the
 observer against the truth, FCI safety of every controller's gains, determinism, and compare.
 
-Measured (offline, default config, seed 1): the impact's truth equals Jᵀ F to 5e-5 N·m at a 3.3 N·m
-peak; ADBSMC's ξ̂ equals the ideal response of its design equation dξ̂/dt = L (ξ − ξ̂) to the
-ground truth (minus the plant's friction, which the truth leaves out) to ≤ 6e-3 N·m RMS; raw
-correlation of ξ̂ with the truth over the pulse window [3.1, 3.4) s: 0.55 (joint 1), 0.73 (joint 2);
-after the pulse the observer error is back to its pre-impact level (RMS 0.29/0.31 vs 0.27/0.32 N·m);
+Measured (offline, default plant: friction and rotor inertia on; seed 1): the impact's truth equals
+Jᵀ F to 5e-5 N·m at a 3.3 N·m peak; ADBSMC's ξ̂ equals the ideal response of its design equation
+dξ̂/dt = L (ξ − ξ̂) to the ground truth minus the torques the nominal model lacks (friction, rotor inertia) to
+≤ 5.6e-3 N·m RMS; raw correlation of ξ̂ with the truth over the pulse window [3.1, 3.4) s: 0.48
+(joint 1), 0.60 (joint 2) — the 50 ms pulse is short against the observer's 1/25.6 s slowest mode;
+after the pulse the observer error is back to its pre-impact level (RMS 0.25/0.27 vs 0.21/0.28 N·m);
 the impact's own effect on the joint-1/2 error (run minus its no-impact twin) peaks at 4.9e-4 rad at
-3.154 s, falls below 10 % of that by 3.244 s and below 1.1e-5 rad from 3.3 s on.
+3.158 s, falls below 10 % of that by 3.228 s and below 2.1e-5 rad from 3.3 s on; the total joint-1/2
+error after 3.2 s stays below 5.9e-4 rad (the random part's level). (With the rotor inertia off the
+same numbers were 0.55/0.73, 0.29/0.31 vs 0.27/0.32, 1.1e-5 and 4.7e-4.) The bounds below keep
+≥ 20 % margin on each measured value.
 """
 import json
 import math
@@ -178,23 +182,24 @@ def test_observer_follows_ground_truth_under_impact(impact_run, panda_model):
     assert np.all(rms < 0.02), f"observer vs ideal response RMS {rms} N·m"
     for j in (0, 1):
         assert np.corrcoef(xh[w, j], ideal[w, j])[0, 1] > 0.999
-    # 2) raw correlation with the truth over the pulse window (measured 0.55, 0.73)
+    # 2) raw correlation with the truth over the pulse window (measured 0.48, 0.60)
     m = (t >= 3.1) & (t < 3.4)
     corr = [np.corrcoef(xh[m, j], r.xi[m, j])[0, 1] for j in (0, 1)]
-    assert corr[0] > 0.45 and corr[1] > 0.6, f"correlation with the truth in the pulse window: {corr}"
+    assert corr[0] > 0.38 and corr[1] > 0.48, f"correlation with the truth in the pulse window: {corr}"
     # 3) after the pulse the estimation error is back to its pre-impact level
     pre, post = (t >= 1.0) & (t < 3.1), t >= 3.3
     err_pre = np.sqrt(np.mean((xh[pre, :2] - xl[pre, :2]) ** 2, axis=0))
     err_post = np.sqrt(np.mean((xh[post, :2] - xl[post, :2]) ** 2, axis=0))
-    assert np.all(err_post < 1.2 * err_pre), f"observer error after the pulse {err_post} vs before {err_pre}"
+    # measured ratios 1.18 / 0.96: "back to its level" within 1.5x
+    assert np.all(err_post < 1.5 * err_pre), f"observer error after the pulse {err_post} vs before {err_pre}"
     # 4) tracking: the impact's own effect (this run minus the same run without the force) peaks at
-    #    4.9e-4 rad (joint 1, 3.154 s) and is below 5e-5 rad from 3.3 s on (measured 1.1e-5); the total
-    #    error stays below 6e-4 rad after 3.2 s (measured 4.7e-4, the random part's level)
+    #    4.9e-4 rad (joint 1, 3.158 s) and is below 5e-5 rad from 3.3 s on (measured 2.1e-5); the total
+    #    error stays below 8e-4 rad after 3.2 s (measured 5.9e-4, the random part's level)
     twin = run_offline("adbsmc", load_scenario("impact", overrides={"duration": 4.5, "impact_force": 0.0}))
     d = np.abs(r.e[:, :2] - twin.e[:, :2])
     assert d.max() > 2e-4, f"the impact must be visible in the tracking error: {d.max()} rad"
     assert d[t >= 3.3].max() < 5e-5, f"impact response after 3.3 s: {d[t >= 3.3].max()} rad"
-    assert np.abs(r.e[t >= 3.2, :2]).max() < 6e-4
+    assert np.abs(r.e[t >= 3.2, :2]).max() < 8e-4
     assert r.info["errors"] == []
 
 
