@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import functools
 import fcntl
 import os
 import random
@@ -185,13 +186,20 @@ def ros_param_args(params: Mapping[str, Any] | None = None, params_file: str | N
     return ["--ros-args"] + out if out else []
 
 
-def _child_setup() -> None:  # pragma: no cover - runs in the child between fork and exec
-    os.setsid()
-    try:
-        libc = ctypes.CDLL(None, use_errno=True)
-        libc.prctl(_PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
-    except Exception:
-        pass
+try:  # resolved once in the parent: the child between fork and exec must not dlopen (loader locks)
+    _PRCTL = ctypes.CDLL(None, use_errno=True).prctl
+except (OSError, AttributeError):  # pragma: no cover - not Linux
+    _PRCTL = None
+
+
+def _child_setup(parent_pid: int) -> None:  # pragma: no cover - runs in the child between fork and exec
+    """Only async-signal-safe-ish work here (Python warns that preexec_fn may deadlock in a threaded
+    parent): one prctl through a pre-resolved function pointer, then a parent check. The new session
+    comes from Popen's start_new_session."""
+    if _PRCTL is not None:
+        _PRCTL(_PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
+    if os.getppid() != parent_pid:  # the parent died before prctl took effect: do not start an orphan
+        os._exit(1)
 
 
 @dataclass
@@ -333,7 +341,7 @@ class Graph:
         try:
             popen = subprocess.Popen(
                 list(argv), stdin=subprocess.DEVNULL, stdout=fh, stderr=subprocess.STDOUT,
-                env=full_env, cwd=cwd, preexec_fn=_child_setup, close_fds=True,
+                env=full_env, cwd=cwd, preexec_fn=functools.partial(_child_setup, os.getpid()), start_new_session=True, close_fds=True,
             )
         except Exception:
             fh.close()
