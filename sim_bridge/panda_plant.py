@@ -273,8 +273,9 @@ class PandaPlant:
             return np.zeros(7)
         return self._phi1_half * np.tanh(self._phi2_half * (dq + self._phi3)) - self._fric_offset
 
-    def _nominal_gravity(self, q, out) -> None:
-        mj, m, d = self._mj, self.nominal_model, self._nom
+    def _gravity_of(self, m, d, q, out) -> None:
+        """G(q) of MuJoCo model ``m`` (scratch data ``d``) into ``out``: RNE at q̇ = 0, q̈ = 0."""
+        mj = self._mj
         d.qpos[:] = q
         d.qvel[:] = 0.0
         mj.mj_kinematics(m, d)
@@ -282,15 +283,12 @@ class PandaPlant:
         mj.mj_comVel(m, d)
         mj.mj_rne(m, d, 0, out)
 
+    def _nominal_gravity(self, q, out) -> None:
+        self._gravity_of(self.nominal_model, self._nom, q, out)
+
     def _true_gravity(self, q) -> np.ndarray:
-        mj, m, d = self._mj, self.model, self._scratch
-        d.qpos[:] = q
-        d.qvel[:] = 0.0
-        mj.mj_kinematics(m, d)
-        mj.mj_comPos(m, d)
-        mj.mj_comVel(m, d)
         out = np.zeros(7)
-        mj.mj_rne(m, d, 0, out)
+        self._gravity_of(self.model, self._scratch, q, out)
         return out
 
     # -- stepping -------------------------------------------------------------------------------
