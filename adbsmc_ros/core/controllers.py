@@ -223,7 +223,6 @@ class ADBSMC(Controller):
         # reaching_sign = -1 reproduces the paper's printed "- M tau_adp" (for the sensitivity test only)
         self.reaching_sign = float(reaching_sign)
         self.observer = DisturbanceObserver(model, p.X_inv) if p.observer else None
-        self.state = self._initial_state()
 
     def _initial_state(self):
         p = self.params

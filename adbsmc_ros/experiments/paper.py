@@ -124,9 +124,10 @@ def format_table2(metrics, controllers, cases, settle_from, duration, tv=None) -
             m = by[(ctrl, case)]
             p = PAPER_TABLE2.get(ctrl, {}).get(case)
             prmse, pmae = (f"{p[0]:.4f}", f"{p[1]:.4f}") if p else ("–", "–")
+            variation, max_step = tv.get((ctrl, case), (float("nan"), float("nan")))
             lines.append(f"| {LABELS[ctrl]} | {prmse} | {m['whole']['rmse_pooled']:.4f} | {m['settled']['rmse_pooled']:.5f} | {pmae} | "
                          f"{m['whole']['mean_abs_pooled']:.4f} | {m['whole']['max_abs_pooled']:.4f} | {m['settled']['max_abs_pooled']:.5f} | "
-                         f"{tv.get((ctrl, case), (float('nan'),) * 2)[0]:.3f} | {tv.get((ctrl, case), (float('nan'),) * 2)[1]:.1f} |")
+                         f"{variation:.3f} | {max_step:.1f} |")
         lines.append("")
     lines.append("")
     return "\n".join(lines)
