@@ -83,20 +83,17 @@ import os
 import re
 import sys
 import time
-from typing import Any
 
 import numpy as np
 
 from adbsmc_ros.core.params import Param, ParameterError, Params, Schema
+from adbsmc_ros.nodes.ros_common import STEP_LABEL, U32, declare_schema, ros_default, set_stamp
 
 __all__ = ["BRIDGE_SCHEMA", "STEP_LABEL", "MujocoBridge", "bridge_schema", "main"]
 
 NODE_NAME = "mujoco_bridge"
-STEP_LABEL = "step"  # layout.dim[0].label of a command tagged with the step it answers
-_U32 = 0xFFFFFFFF
 PUB_DEPTH = 1000  # KEEP_LAST depth of the /joint_states, truth and /clock publishers
 DEFAULT_JOINTS = tuple(f"panda_joint{i}" for i in range(1, 8))
-_ROS_RESERVED = ("use_sim_time", "start_type_description_service")
 _NAME_RX = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
 _TOPIC_RX = re.compile(r"~?/?[A-Za-z_][A-Za-z0-9_/]*")
 
@@ -173,7 +170,7 @@ def bridge_schema() -> Schema:
         for p in schema.params:
             old = params.get(p.name)
             if old is not None:
-                if (old.kind, old.size, _ros_default(old.default)) != (p.kind, p.size, _ros_default(p.default)):
+                if (old.kind, old.size, ros_default(old.default)) != (p.kind, p.size, ros_default(p.default)):
                     raise RuntimeError(f"parameter '{p.name}' declared differently by two schemas ({schema.name})")
                 continue  # shared (e.g. control_dt): one value goes to both
             params[p.name] = p
@@ -204,26 +201,6 @@ def validate_bridge_params(p: Params) -> None:
                 "disturbance_torque_topic", "disturbance_wrench_topic"):
         if not _TOPIC_RX.fullmatch(p[key]) or "//" in p[key] or p[key].endswith("/"):
             raise ParameterError(f"parameter '{key}' = {p[key]!r} is not a valid ROS topic name")
-
-
-def _descriptor(p: Param):
-    from rcl_interfaces.msg import ParameterDescriptor
-
-    text = f"{p.description} [{p.range_text()}]" if p.description else p.range_text()
-    return ParameterDescriptor(name=p.name, description=text, dynamic_typing=True)
-
-
-def _ros_default(value: Any) -> Any:
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, tuple):
-        return list(value)
-    return value
-
-
-def _stamp(msg_stamp, t_ns: int) -> None:
-    msg_stamp.sec = t_ns // 1_000_000_000
-    msg_stamp.nanosec = t_ns % 1_000_000_000
 
 
 class _Stop(Exception):
@@ -275,25 +252,15 @@ class MujocoBridge:
     # -- parameters ------------------------------------------------------------------------
     def _read_params(self) -> Params:
         node = self.node
-        values = {}
-        for prm in self.schema.params:
-            node.declare_parameter(prm.name, _ros_default(prm.default), _descriptor(prm))
-            values[prm.name] = node.get_parameter(prm.name).value
-        overrides = set(getattr(node, "_parameter_overrides", {}))
-        unknown = sorted(n for n in overrides
-                         if n not in self.schema.names and n not in _ROS_RESERVED and not n.startswith("qos_overrides."))
-        if unknown:
-            if not node.get_parameter("allow_unknown_parameters").value:
-                raise ParameterError(f"unknown parameter(s) {', '.join(map(repr, unknown))} for {NODE_NAME}; "
-                                     f"see '{NODE_NAME} --help' (a shared /** parameter file: set "
-                                     "allow_unknown_parameters:=true)")
-            node.get_logger().info(f"ignoring parameters meant for other nodes: {', '.join(unknown)}")
-        for k, v in list(values.items()):
-            if v is None:
-                raise ParameterError(f"parameter '{k}' has no value")
-            if isinstance(v, (list, tuple)) or type(v).__name__ == "array":
-                values[k] = list(v)
-        return self.schema.resolve(values, n_joints=7)
+
+        def other_nodes(name: str) -> bool:  # asked once every parameter is declared
+            return bool(node.get_parameter("allow_unknown_parameters").value)
+
+        params, ignored = declare_schema(node, self.schema, n_joints=7, extra_ok=other_nodes,
+                                         unknown_hint=" (a shared /** parameter file: set allow_unknown_parameters:=true)")
+        if ignored:
+            node.get_logger().info(f"ignoring parameters meant for other nodes: {', '.join(sorted(ignored))}")
+        return params
 
     def _body_names(self) -> set[str]:
         fn = getattr(self.plant, "body_names", None)
@@ -438,7 +405,7 @@ class MujocoBridge:
         tag = msg.layout.data_offset if (len(dims) > 0 and dims[0].label == STEP_LABEL) else None
         if tag is None:
             self.commands_untagged += 1
-        prev = (self.k - 1) & _U32
+        prev = (self.k - 1) & U32
         if self._unpublished:
             # state k is not published yet (realtime: waiting for T_k): the latest published state, k-1, was
             # already stepped — a command now (tagged k-1 or untagged) is late for it, never one for k
@@ -446,7 +413,7 @@ class MujocoBridge:
                 self._late(t - self._t_pub)
             self.commands_stale += 1
             return
-        if tag is not None and tag != (self.k & _U32):
+        if tag is not None and tag != (self.k & U32):
             if tag == prev:
                 self._late(t - self._t_pub_prev)
             self.commands_stale += 1
@@ -526,7 +493,7 @@ class MujocoBridge:
         self.v_q[:] = plant.q
         self.v_dq[:] = plant.dq
         self.v_tau[:] = plant.tau_J()
-        _stamp(self.msg_state.header.stamp, t_ns)
+        set_stamp(self.msg_state.header.stamp, t_ns)
         if not republish:
             self._t_pub_prev = self._t_pub
         self._t_pub = time.perf_counter_ns()
@@ -536,9 +503,9 @@ class MujocoBridge:
             self.v_tq[:] = self.v_q
             self.v_tdq[:] = self.v_dq
             self.v_text[:] = plant.external_torque_truth()
-            _stamp(self.msg_truth.header.stamp, t_ns)
+            set_stamp(self.msg_truth.header.stamp, t_ns)
             self.pub_truth.publish(self.msg_truth)
-        _stamp(self.msg_clock.clock, t_ns)
+        set_stamp(self.msg_clock.clock, t_ns)
         self.pub_clock.publish(self.msg_clock)
         if republish:
             self.state_republishes += 1
@@ -600,7 +567,7 @@ class MujocoBridge:
         values.update(self._counters())
         status.values = [KeyValue(key=str(k), value=str(v)) for k, v in values.items()]
         msg = self._DiagnosticArray()
-        _stamp(msg.header.stamp, t_ns)
+        set_stamp(msg.header.stamp, t_ns)
         msg.status = [status]
         self.pub_diag.publish(msg)
 
@@ -681,7 +648,7 @@ class MujocoBridge:
         tau_gate = self.sub_dtau.get_publisher_count() > 0
         wrench_gate = self.sub_wrench.get_publisher_count() > 0
         self._dist_gated = tau_gate or wrench_gate
-        if tau_gate and self._dist_tag != (self.k & _U32):
+        if tau_gate and self._dist_tag != (self.k & U32):
             return False
         if wrench_gate and self._wrench_ns != self.k * self.dt_ns:
             return False
@@ -912,7 +879,7 @@ def parameter_table(schema: Schema | None = None) -> str:
             owner.setdefault(n, part)
     rows = ["| parameter | from | type | default | allowed | description |", "|---|---|---|---|---|---|"]
     for p in schema.params:
-        default = _ros_default(p.default)
+        default = ros_default(p.default)
         rows.append(f"| `{p.name}` | {owner.get(p.name, '')} | {p.kind.__name__}{'[]' if p.size is not None else ''} "
                     f"| `{default!r}` | {_allowed(p)} | {p.description} |")
     return "\n".join(rows)

@@ -132,7 +132,7 @@ def test_bag_topics_counts_and_independent_reader(graph_run):
 
 def test_metrics_from_bag_equal_the_runs(graph_run, offline_run):
     from adbsmc_ros.experiments.bags import read_run
-    from adbsmc_ros.experiments.scenarios import load_scenario
+    from adbsmc_ros.core.robot_setup import load_scenario
 
     out, result = graph_run
     settle = load_scenario("impact").settle_from

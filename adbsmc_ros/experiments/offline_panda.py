@@ -33,7 +33,7 @@ from adbsmc_ros.core.params import ParameterError
 from adbsmc_ros.core.results import RunResult
 from adbsmc_ros.core.smooth_start import PANDA_TAU_MAX, SmoothStart
 
-from .scenarios import SCENARIOS, Scenario, load_panda_setup, load_scenario
+from adbsmc_ros.core.robot_setup import SCENARIOS, Scenario, load_panda_setup, load_scenario
 
 __all__ = ["sim_time", "stamp_to_time", "time_to_stamp", "run_offline", "RATE_MAX"]
 

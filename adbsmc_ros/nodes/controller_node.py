@@ -53,7 +53,6 @@ On hardware: ``joint_names:=[fer_joint1, …]`` (or fr3_joint*), ``use_sim_time:
 """
 from __future__ import annotations
 
-import argparse
 import array
 import sys
 import time
@@ -61,16 +60,24 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
-from adbsmc_ros.core.params import Param, ParameterError, Params, Schema
+from adbsmc_ros.core.params import Param, ParameterError, Schema
 from adbsmc_ros.core.smooth_start import PANDA_TAU_MAX
+from adbsmc_ros.nodes.ros_common import (  # noqa: F401  (stamp_ns ... node_main: re-exported for old imports)
+    ROS_RESERVED,
+    STEP_LABEL,
+    U32,
+    declare_schema,
+    help_text,
+    node_main,
+    plain,
+    stamp_ns,
+    time_of_stamp,
+)
 
 __all__ = ["CONTROLLER_NODE_SCHEMA", "ControlLoop", "StateRejected", "main", "internals_labels",
            "declare_schema", "stamp_ns", "time_of_stamp", "U32", "STEP_LABEL", "node_main"]
 
 NODE_NAME = "adbsmc_controller"
-STEP_LABEL = "step"  # the bridge's tag: layout.dim[0].label of a command answering state k
-U32 = 0xFFFFFFFF
-ROS_RESERVED = ("use_sim_time", "start_type_description_service")
 
 CONTROLLER_NODE_SCHEMA = Schema(
     NODE_NAME,
@@ -116,131 +123,6 @@ CONTROLLER_NODE_SCHEMA = Schema(
 )
 #: parameters whose default comes from the panda setup (config) when not given to the node
 FROM_SETUP = ("joint_names", "robot_adds_gravity", "control_dt")
-
-
-# -- helpers shared by the nodes ---------------------------------------------------------------
-
-def stamp_ns(stamp) -> int:
-    """builtin_interfaces/Time → integer nanoseconds."""
-    return stamp.sec * 1_000_000_000 + stamp.nanosec
-
-
-def time_of_stamp(t_ns: int, t0_ns: int) -> float:
-    """Controller time [s] of a state stamped ``t_ns`` when the first state was stamped ``t0_ns``.
-
-    The integer difference is split into (sec, nanosec) and converted as ``sec + nanosec·1e-9``,
-    exactly as :func:`adbsmc_ros.experiments.offline_panda.sim_time` converts k·control_dt: in sim
-    (first stamp 0) both runners feed the controller bit-identical times.
-    """
-    d = int(t_ns) - int(t0_ns)
-    return float(d // 1_000_000_000) + float(d % 1_000_000_000) * 1e-9
-
-
-def _ros_default(value: Any) -> Any:
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, tuple):
-        return list(value)
-    return value
-
-
-def _plain(value: Any) -> Any:
-    if isinstance(value, (list, tuple)) or type(value).__name__ == "array":
-        return list(value)
-    return value
-
-
-def declare_schema(node, schema: Schema, n_joints: int | None = None, defaults: Mapping[str, Any] | None = None,
-                   extra_ok: Callable[[str], bool] = lambda name: False) -> tuple[Params, dict[str, Any]]:
-    """Declare every parameter of ``schema`` on ``node`` (defaults possibly replaced), read and validate them.
-
-    Returns (validated Params, extra overrides): overrides for names outside the schema that
-    ``extra_ok`` accepts. Any other unknown override is a :class:`ParameterError`.
-    """
-    from rcl_interfaces.msg import ParameterDescriptor
-
-    defaults = dict(defaults or {})
-    values = {}
-    for prm in schema.params:
-        text = f"{prm.description} [{prm.range_text()}]" if prm.description else prm.range_text()
-        default = _ros_default(defaults.get(prm.name, prm.default))
-        node.declare_parameter(prm.name, default, ParameterDescriptor(name=prm.name, description=text,
-                                                                      dynamic_typing=True))
-        v = node.get_parameter(prm.name).value
-        if v is None:
-            raise ParameterError(f"parameter '{prm.name}' has no value")
-        values[prm.name] = _plain(v)
-    overrides = getattr(node, "_parameter_overrides", {})
-    extras, unknown = {}, []
-    for name, prm in overrides.items():
-        if name in schema.names or name in ROS_RESERVED or name.startswith("qos_overrides."):
-            continue
-        if extra_ok(name):
-            extras[name] = _plain(prm.value)
-        else:
-            unknown.append(name)
-    if unknown:
-        raise ParameterError(f"unknown parameter(s) {', '.join(map(repr, sorted(unknown)))} for {node.get_name()}; "
-                             f"see '{node.get_name()} --help'")
-    return schema.resolve(values, n_joints=n_joints), extras
-
-
-def help_text(name: str, doc: str, schema: Schema, more: str = "") -> str:
-    first = (doc or "").split("\n\n")[0]
-    return (f"{first}\n\nusage: {name} [--help] [--ros-args -p name:=value ... | --params-file FILE]\n\n"
-            f"Parameters:\n\n{schema.describe()}\n{more}")
-
-
-def node_main(name: str, argv, help_fn: Callable[[], str], make: Callable[[], Any], loop: Callable[[Any, Any], None],
-              finish: Callable[[Any], None] = lambda obj: None, signal_handlers: bool = True) -> int:
-    """Common ``main``: --help, rclpy init, build the node object, run its loop, clean shutdown.
-
-    Exit codes: 0 normal end (also after Ctrl-C / SIGTERM), 2 invalid parameter, 1 other start error.
-    """
-    argv = list(sys.argv if argv is None else argv)
-    from rclpy.utilities import remove_ros_args
-
-    parser = argparse.ArgumentParser(prog=name, add_help=False)
-    parser.add_argument("-h", "--help", action="store_true")
-    args, rest = parser.parse_known_args(remove_ros_args(argv)[1:])
-    if args.help:
-        print(help_fn())
-        return 0
-    if rest:
-        print(f"{name}: unexpected arguments {rest} (ROS parameters go after --ros-args)", file=sys.stderr)
-        return 2
-
-    import rclpy
-    from rclpy.executors import ExternalShutdownException
-    from rclpy.experimental import EventsExecutor
-    from rclpy.signals import SignalHandlerOptions
-
-    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.ALL if signal_handlers
-               else SignalHandlerOptions.NO)
-    obj = None
-    code = 0
-    try:
-        obj = make()
-        executor = EventsExecutor()
-        executor.add_node(obj.node)
-        try:
-            loop(obj, executor)
-        except (KeyboardInterrupt, ExternalShutdownException):
-            pass
-    except ParameterError as exc:
-        print(f"{name}: invalid parameter: {exc}", file=sys.stderr, flush=True)
-        code = 2
-    except KeyboardInterrupt:
-        pass
-    finally:
-        if obj is not None:
-            try:
-                finish(obj)
-            finally:
-                obj.node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
-    return code
 
 
 # -- the plain control loop (no rclpy) --------------------------------------------------------------
@@ -401,12 +283,12 @@ class ControllerNode:
         from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
         from adbsmc_ros.core.params import config_path
-        from adbsmc_ros.experiments.scenarios import load_panda_setup
+        from adbsmc_ros.core.robot_setup import load_panda_setup
 
         node = self.node = Node(NODE_NAME)
         # pass 1: the panda setup, from the config file plus every override that is not the node's own;
         # robot_adds_gravity and control_dt given to the node go to the setup too (one value for both)
-        overrides = {k: _plain(v.value) for k, v in getattr(node, "_parameter_overrides", {}).items()}
+        overrides = {k: plain(v.value) for k, v in getattr(node, "_parameter_overrides", {}).items()}
         own = set(CONTROLLER_NODE_SCHEMA.names)
         setup_overrides = {k: v for k, v in overrides.items()
                            if k not in own and k not in ROS_RESERVED and not k.startswith("qos_overrides.")}

@@ -35,7 +35,7 @@ import sys
 import numpy as np
 
 from adbsmc_ros.core.params import Param, ParameterError, Schema
-from adbsmc_ros.nodes.controller_node import (
+from adbsmc_ros.nodes.ros_common import (
     STEP_LABEL,
     U32,
     declare_schema,
@@ -132,7 +132,7 @@ class InjectorNode:
         from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
         from adbsmc_ros.core.params import config_path
-        from adbsmc_ros.experiments.scenarios import SCENARIO_SCHEMAS, load_scenario
+        from adbsmc_ros.core.robot_setup import SCENARIO_SCHEMAS, load_scenario
 
         node = self.node = Node(NODE_NAME)
         overrides = getattr(node, "_parameter_overrides", {})

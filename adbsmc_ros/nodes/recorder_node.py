@@ -44,7 +44,7 @@ import time
 import numpy as np
 
 from adbsmc_ros.core.params import Param, ParameterError, Schema
-from adbsmc_ros.nodes.controller_node import declare_schema, help_text, node_main
+from adbsmc_ros.nodes.ros_common import declare_schema, help_text, node_main
 
 __all__ = ["RECORDER_SCHEMA", "DEFAULT_TOPICS", "to_rosbags", "main"]
 

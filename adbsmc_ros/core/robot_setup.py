@@ -1,0 +1,263 @@
+"""The robot setup: the Panda's controller configuration and the named disturbance scenarios.
+
+Configuration, not an experiment: the nodes (``adbsmc_controller``, ``disturbance_injector``) and the
+experiments (offline runner, ``adbsmc run`` / ``compare``) both load it from here.
+
+Two ROS 2 parameter files, both validated on load (unknown names, wrong sizes, bad values raise
+:class:`~adbsmc_ros.core.params.ParameterError` naming the parameter and what is allowed):
+
+* ``config/scenarios.yaml`` — one section per scenario (:data:`SCENARIOS`):
+
+  - ``random``: seeded band-limited joint torques (:class:`~adbsmc_ros.core.disturbances.RandomTorque`);
+  - ``joint_step``: + ``step_torque`` (2 N·m on joints 1 and 2) from ``step_t_on`` (3.1 s);
+  - ``impact``: + a half-sine force pulse on ``impact_body`` (10 N peak, 50 ms, at 3.1 s), world frame,
+    applied at the body's frame origin (the bridge's wrench semantics);
+  - ``w_q``: + the paper's w(q) on joints 1-2, scaled by ``w_scale``.
+
+  :class:`Scenario` gives ``joint_torque(t, q, dq)`` [N·m] (7) and ``wrench(t)`` → ``(body, force [N],
+  torque [N·m])`` or ``None``, both meant to be sampled at the control instants t_k and held over the
+  period (time-dependent parts are indexed by k = round(t / sample_dt)); ``reset()`` restarts the
+  seeded generator, so two runs see identical disturbances.
+
+* ``config/panda.yaml`` — joint names, ``robot_adds_gravity``, the reference
+  (:class:`~adbsmc_ros.core.references.JointSinusoid`), per-controller gains and the observer-gain
+  rule (``observer_bandwidth``, :mod:`adbsmc_ros.core.observer_gain`). :func:`load_panda_setup`
+  returns a :class:`PandaSetup` whose ``make_controller(name, model)`` builds a validated controller.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Callable, Mapping
+
+import numpy as np
+
+from adbsmc_ros.core.controllers import CONTROLLERS, Controller, Reference, make_controller
+from adbsmc_ros.core.disturbances import PaperW, RandomTorque
+from adbsmc_ros.core.models import PANDA_ARM_JOINTS, RobotModel
+from adbsmc_ros.core.observer_gain import observer_bandwidths, observer_gain_from_bandwidth
+from adbsmc_ros.core.params import (
+    Param,
+    ParameterError,
+    Params,
+    Schema,
+    config_path,
+    load_param_file,
+    require_keys_known,
+    split_prefix,
+)
+from adbsmc_ros.core.references import JOINT_SINUSOID_SCHEMA, JointSinusoid
+
+__all__ = [
+    "SCENARIOS",
+    "SCENARIO_SCHEMAS",
+    "Scenario",
+    "load_scenario",
+    "PANDA_SCHEMA",
+    "PandaSetup",
+    "load_panda_setup",
+]
+
+N = 7
+SCENARIOS = ("random", "joint_step", "impact", "w_q")
+
+_COMMON = (
+    Param("duration", float, 8.0, "s", "default run length", lo=0.0, hi=3600.0, lo_open=True),
+    Param("settle_from", float, 1.0, "s", "start of the settled-metrics window", lo=0.0),
+    Param("seed", int, 1, "", "seed of the random torque", lo=0, hi=2**31 - 1),
+    Param("random_std", float, [0.5, 0.5, 0.5, 0.5, 0.1, 0.1, 0.1], "N·m", "std of the band-limited random torque",
+          lo=0.0, hi=100.0, size=N),
+    Param("random_bandwidth", float, 5.0, "Hz", "cut-off of the random torque", lo=0.0, hi=500.0, lo_open=True),
+    Param("sample_dt", float, 0.001, "s", "sampling period of the disturbance (= control_dt)", lo=1e-5, hi=0.1),
+)
+SCENARIO_SCHEMAS: dict[str, Schema] = {
+    "random": Schema("scenario.random", _COMMON),
+    "joint_step": Schema("scenario.joint_step", _COMMON + (
+        Param("step_torque", float, [2.0, 2.0, 0.0, 0.0, 0.0, 0.0, 0.0], "N·m", "joint torque step", lo=-87.0, hi=87.0,
+              size=N),
+        Param("step_t_on", float, 3.1, "s", "when the step starts", lo=0.0),
+    )),
+    "impact": Schema("scenario.impact", _COMMON + (
+        Param("impact_body", str, "panda_hand", "", "body the force acts on (at its frame origin)"),
+        Param("impact_force", float, 10.0, "N", "peak force of the half-sine pulse", lo=0.0, hi=1000.0),
+        Param("impact_direction", float, [1.0, 1.0, 0.0], "", "force direction, world frame (normalised)", size=3),
+        Param("impact_t_on", float, 3.1, "s", "start of the pulse", lo=0.0),
+        Param("impact_duration", float, 0.05, "s", "length of the half-sine pulse", lo=0.0, hi=10.0, lo_open=True),
+    )),
+    "w_q": Schema("scenario.w_q", _COMMON + (
+        Param("w_scale", float, 0.1, "", "scale of the paper's w(q) (1 = as printed: 2g per term)", lo=0.0, hi=10.0),
+        Param("w_g", float, 9.81, "m/s²", "g in w(q)", lo=0.0),
+    )),
+}
+
+
+def _check_name(name: str) -> None:
+    if name not in SCENARIOS:
+        raise ParameterError(f"unknown scenario {name!r}; allowed: {', '.join(SCENARIOS)}")
+
+
+class Scenario:
+    """A named disturbance scenario (see the module docstring); build with :func:`load_scenario`."""
+
+    def __init__(self, name: str, params: Params):
+        _check_name(name)
+        self.name = name
+        self.params = params
+        self.duration = float(params.duration)
+        self.settle_from = float(params.settle_from)
+        self.sample_dt = float(params.sample_dt)
+        if name == "impact":
+            d = np.asarray(params.impact_direction, dtype=float)
+            norm = float(np.linalg.norm(d))
+            if not norm > 0.0:
+                raise ParameterError("parameter 'impact.impact_direction' must not be the zero vector")
+            self._force_peak = params.impact_force * d / norm
+            self._k_on = int(round(params.impact_t_on / self.sample_dt))
+            self._pulse_len = params.impact_duration
+        if name == "joint_step":
+            self._step = np.asarray(params.step_torque, dtype=float)
+            self._k_step = int(round(params.step_t_on / self.sample_dt))
+        if name == "w_q":
+            self._w = PaperW(g=params.w_g, scale=params.w_scale)
+        self._zero3 = np.zeros(3)
+        self.reset()
+
+    def reset(self) -> None:
+        """A fresh random generator: the disturbance sequence starts over, identical for every run."""
+        p = self.params
+        self._random = RandomTorque(p.random_std, p.random_bandwidth, p.seed, self.sample_dt)
+
+    def _k(self, t: float) -> int:
+        return int(round(float(t) / self.sample_dt))
+
+    def joint_torque(self, t: float, q=None, dq=None) -> np.ndarray:
+        """Joint-space disturbance [N·m] (7) at the control instant t [s] (held over the period)."""
+        tau = self._random(t)
+        if self.name == "joint_step" and self._k(t) >= self._k_step:
+            tau = tau + self._step
+        elif self.name == "w_q":
+            if q is None:
+                raise ValueError("scenario 'w_q' needs the joint positions q")
+            tau = tau.copy()
+            tau[:2] += self._w(t, q)
+        return tau
+
+    def wrench(self, t: float):
+        """``(body, force[3] N, torque[3] N·m)`` in the world frame at t [s], or ``None`` (no wrench)."""
+        if self.name != "impact":
+            return None
+        x = (self._k(t) - self._k_on) * self.sample_dt / self._pulse_len
+        if not 0.0 <= x < 1.0:
+            return None
+        return (self.params.impact_body, self._force_peak * math.sin(math.pi * x), self._zero3.copy())
+
+    def describe(self) -> str:
+        return f"{self.name}: " + ", ".join(f"{k}={v}" for k, v in self.params.to_plain().items())
+
+    def __repr__(self) -> str:
+        return f"Scenario({self.describe()})"
+
+
+def load_scenario(name: str, path: str | None = None, overrides: dict | None = None) -> Scenario:
+    """Scenario ``name`` from ``path`` (default ``config/scenarios.yaml``), with flat ``overrides``
+    (names without the scenario prefix, e.g. ``{"duration": 3.0}``)."""
+    _check_name(name)
+    flat = load_param_file(config_path(path or "scenarios"))
+    unknown = sorted({k.split(".", 1)[0] for k in flat} - set(SCENARIOS))
+    if unknown:
+        raise ParameterError(f"unknown scenario section(s) {unknown} in {path or 'scenarios.yaml'}; "
+                             f"allowed: {', '.join(SCENARIOS)}")
+    values = split_prefix(flat, name)
+    values.update(dict(overrides or {}))
+    params = SCENARIO_SCHEMAS[name].resolve(values, n_joints=N, prefix=name + ".")
+    return Scenario(name, params)
+
+
+# -- the controller setup ------------------------------------------------------------------------
+
+PANDA_SCHEMA = Schema(
+    "panda_setup",
+    (
+        Param("joint_names", str, list(PANDA_ARM_JOINTS), "", "the 7 arm joints, in order", size=N),
+        Param("robot_adds_gravity", bool, True, "", "the robot adds G(q): commands exclude gravity (FCI)"),
+        Param("control_dt", float, 0.001, "s", "control period", lo=1e-5, hi=0.1),
+        Param("observer_bandwidth", float, 50.0, "rad/s",
+              "ADBSMC observer rule X_inv = bw·diag(M(reference.q0)); 0 = use adbsmc.X_inv as given", lo=0.0, hi=1e4),
+    ),
+)
+
+
+@dataclass
+class PandaSetup:
+    """Validated Panda configuration. ``gains[name]`` are flat (no prefix) and are exactly what
+    :meth:`make_controller` uses (for ADBSMC, ``X_inv`` is the rule's result when it applies)."""
+
+    joint_names: tuple[str, ...]
+    robot_adds_gravity: bool
+    control_dt: float
+    controllers: tuple[str, ...]
+    gains: dict[str, dict[str, Any]]
+    reference_params: Params
+    observer_bandwidth: float
+    observer_rule: str
+    params: Params
+    reference: Callable[[float], Reference] = field(init=False)
+
+    def __post_init__(self):
+        self.reference = JointSinusoid(dict(self.reference_params), n=N)
+
+    def make_controller(self, name: str, model: RobotModel) -> Controller:
+        """A validated controller ``name`` for ``model`` (its joints must be ``joint_names``)."""
+        if name not in CONTROLLERS:
+            raise ParameterError(f"unknown controller '{name}'; allowed: {', '.join(CONTROLLERS)}")
+        if tuple(model.joint_names) != tuple(self.joint_names):
+            raise ParameterError(f"parameter 'joint_names' = {list(self.joint_names)} does not match the model's "
+                                 f"joints {list(model.joint_names)}")
+        return make_controller(name, model, self.gains[name], robot_adds_gravity=self.robot_adds_gravity)
+
+
+_MODEL_CACHE: dict[str, RobotModel] = {}
+
+
+def _default_model() -> RobotModel:
+    if "panda" not in _MODEL_CACHE:
+        from adbsmc_ros.core.models import PinocchioModel
+
+        _MODEL_CACHE["panda"] = PinocchioModel()
+    return _MODEL_CACHE["panda"]
+
+
+def load_panda_setup(config: str | None = None, overrides: Mapping[str, Any] | None = None,
+                     model: RobotModel | None = None) -> PandaSetup:
+    """Read ``config`` (default ``config/panda.yaml``) with flat dotted ``overrides``
+    (e.g. ``{"adbsmc.c": [...], "observer_bandwidth": 40.0}``); validate every listed controller."""
+    where = config or "panda.yaml"
+    flat = load_param_file(config_path(config or "panda"))
+    flat.update(dict(overrides or {}))
+    require_keys_known(flat, tuple(CONTROLLERS) + ("reference",), PANDA_SCHEMA.names + ("controllers",), where)
+    ctrl = flat.pop("controllers", list(CONTROLLERS))
+    if not isinstance(ctrl, (list, tuple)) or not ctrl:
+        raise ParameterError("parameter 'controllers' must be a non-empty list of controller names")
+    for c in ctrl:
+        if c not in CONTROLLERS:
+            raise ParameterError(f"parameter 'controllers' has unknown controller {c!r}; allowed: {', '.join(CONTROLLERS)}")
+    p = PANDA_SCHEMA.resolve({k: v for k, v in flat.items() if "." not in k}, n_joints=N)
+    ref_p = JOINT_SINUSOID_SCHEMA.resolve(split_prefix(flat, "reference"), n_joints=N, prefix="reference.")
+    gains = {name: split_prefix(flat, name) for name in CONTROLLERS}
+    model = model or _default_model()
+    if tuple(model.joint_names) != tuple(p.joint_names):
+        raise ParameterError(f"parameter 'joint_names' = {list(p.joint_names)} does not match the model's "
+                             f"joints {list(model.joint_names)}")
+    if p.observer_bandwidth > 0.0:
+        X_inv = observer_gain_from_bandwidth(model, ref_p.q0, p.observer_bandwidth)
+        lam = observer_bandwidths(model, ref_p.q0, X_inv)
+        gains["adbsmc"]["X_inv"] = X_inv.tolist()
+        rule = (f"X_inv = {p.observer_bandwidth:g} rad/s * diag(M(q0)) = {np.round(X_inv, 4).tolist()}; "
+                f"eig(X_inv M(q0)^-1) = {lam.min():.1f} .. {lam.max():.1f} 1/s")
+    else:
+        rule = "X_inv as given in adbsmc.X_inv"
+    setup = PandaSetup(tuple(p.joint_names), bool(p.robot_adds_gravity), float(p.control_dt), tuple(ctrl), gains,
+                       ref_p, float(p.observer_bandwidth), rule, p)
+    for name in CONTROLLERS:  # validate every controller's gains now: a bad value stops before any run
+        setup.make_controller(name, model)
+    return setup
