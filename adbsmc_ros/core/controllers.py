@@ -8,8 +8,15 @@ Every controller is built as ``make_controller(name, model, params, robot_adds_g
 ``tau`` [N·m] is the command. With ``robot_adds_gravity`` (the Franka Control Interface), the robot
 adds its own gravity torque, so the controller leaves its model's G(q) out of the command — and
 adds it back where it needs the torque the plant really receives (the observer). ``diag`` is a dict of
-named internals (``s``, ``h_hat``, ``K_hat``, ``xi_hat`` … as arrays). The internal state lives in
+named internals (``s``, ``h_hat``, ``K_hat``, ``xi_hat`` … as arrays). ``tau`` is a new array each
+step; ``diag`` and its arrays are the controller's own buffers, rewritten by the next ``step`` (the
+1 kHz path allocates as little as it can): copy what you keep. The internal state lives in
 ``ctrl.state``, a dataclass with ``copy()``; ``ctrl.state = saved`` restores it.
+
+The step is lean — inputs copied once into a preallocated (5, n) block and checked for finiteness in
+one call, Pinocchio's ``crba``, ``nonLinearEffects`` and ``computeGeneralizedGravity`` on one cached
+``Data`` (:meth:`~adbsmc_ros.core.models.RobotModel.dynamics`), in-place numpy — and is tested against
+slow, textbook implementations of the same equations (``test/test_lean_step.py``).
 
 Registry names: ``adbsmc``, ``smc``, ``aismc``, ``t2f_sfosmc``, ``impedance``, ``ctpd``.
 SMC, AISMC and T2F-SFOSMC are *reconstructed* standard forms: the paper's refs [26], [27] could not be
@@ -66,6 +73,12 @@ def sat(x):
     return np.clip(x, -1.0, 1.0)
 
 
+def _sat(x):
+    """:func:`sat` of an array, in place (two ufuncs: faster than ``np.clip`` on a few values)."""
+    np.maximum(x, -1.0, out=x)
+    return np.minimum(x, 1.0, out=x)
+
+
 @dataclass(frozen=True)
 class Reference:
     """Desired joint trajectory sample: q_d [rad], q̇_d [rad/s], q̈_d [rad/s²]."""
@@ -90,7 +103,12 @@ class ControllerState:
 
 
 class Controller:
-    """Base class: validation of inputs and the gravity convention; subclasses implement ``_law``."""
+    """Base class: validation of inputs and the gravity convention; subclasses implement ``_law``.
+
+    ``_law(t, dt, M, nle, G)`` reads the validated inputs from ``self._q, self._dq, self._q_d, self._dq_d,
+    self._ddq_d`` (rows of one preallocated block) and the errors ``self._e = q − q_d``,
+    ``self._de = q̇ − q̇_d``, and returns τ including G (nle = C q̇ + G) and the diagnostics dict.
+    """
 
     name = "base"
     schema: Schema = Schema("controller", ())
@@ -104,13 +122,20 @@ class Controller:
             params = dict(params)
         self.params = self.schema.resolve(params or {}, n_joints=self.n, prefix=self.name + ".")
         self.robot_adds_gravity = bool(robot_adds_gravity)
+        n = self.n
+        self._shape = (n,)
+        self._X = np.zeros((5, n))  # q, dq, q_d, dq_d, ddq_d of the current step
+        self._q, self._dq, self._q_d, self._dq_d, self._ddq_d = self._X
+        self._E = np.zeros((2, n))  # e, de
+        self._e, self._de = self._E
+        self._diag: dict = {}
         self.state = self._initial_state()
 
     # subclasses
     def _initial_state(self):
         return ControllerState()
 
-    def _law(self, t, dt, q, dq, ref, M, Cdq, G):  # pragma: no cover - interface
+    def _law(self, t, dt, M, nle, G):  # pragma: no cover - interface
         """Return (tau_full, diag): tau_full includes G (the gravity convention is applied after)."""
         raise NotImplementedError
 
@@ -123,27 +148,56 @@ class Controller:
     def _on_reset(self, t0, q0, dq0):
         pass
 
-    def step(self, t: float, q, dq, ref: Reference):
-        """One control step at time ``t`` [s]; returns (tau [N·m], diagnostics dict)."""
-        q = np.asarray(q, dtype=float)
-        dq = np.asarray(dq, dtype=float)
+    def _reject(self, q, dq, ref):
+        """The slow check that names the bad input (only reached when the fast one failed)."""
         for nm, v in (("q", q), ("dq", dq), ("q_d", ref.q_d), ("dq_d", ref.dq_d), ("ddq_d", ref.ddq_d)):
-            v = np.asarray(v)
+            v = np.asarray(v, dtype=float)
             if v.shape != (self.n,):
                 raise ValueError(f"{self.name}: {nm} must have shape ({self.n},), got {v.shape}")
             if not np.all(np.isfinite(v)):
                 raise ValueError(f"{self.name}: {nm} is not finite: {v}")
+        raise ValueError(f"{self.name}: invalid input")  # pragma: no cover - the fast check has no other cause
+
+    def _load(self, q, dq, ref) -> None:
+        """Copy the inputs into the (5, n) block: shapes exact, values finite, else ``ValueError``."""
+        shp, nd = self._shape, np.ndarray
+        q_d, dq_d, ddq_d = ref.q_d, ref.dq_d, ref.ddq_d
+        if not (type(q) is nd and q.shape == shp and type(dq) is nd and dq.shape == shp
+                and type(q_d) is nd and q_d.shape == shp and type(dq_d) is nd and dq_d.shape == shp
+                and type(ddq_d) is nd and ddq_d.shape == shp):
+            # lists, tuples, other shapes: the exact shape is required (no broadcasting)
+            for v in (q, dq, q_d, dq_d, ddq_d):
+                if np.shape(v) != shp:
+                    self._reject(q, dq, ref)
+        X = self._X
+        try:
+            X[0], X[1], X[2], X[3], X[4] = q, dq, q_d, dq_d, ddq_d
+        except (TypeError, ValueError):
+            self._reject(q, dq, ref)
+        if not np.isfinite(X).all():
+            self._reject(q, dq, ref)
+
+    def step(self, t: float, q, dq, ref: Reference):
+        """One control step at time ``t`` [s]; returns (tau [N·m], diagnostics dict)."""
+        self._load(q, dq, ref)
         st = self.state
-        dt = 0.0 if st.t_last is None else float(t) - st.t_last
+        t = float(t)
+        dt = 0.0 if st.t_last is None else t - st.t_last
         if dt < 0.0:
             raise ValueError(f"{self.name}: time went backwards ({st.t_last} -> {t})")
-        M, Cdq, G = self.model.terms(q, dq)
-        tau_full, diag = self._law(float(t), dt, q, dq, ref, M, Cdq, G)
-        tau = tau_full - G if self.robot_adds_gravity else tau_full
-        if not np.all(np.isfinite(tau)):
+        X = self._X
+        np.subtract(X[0:2], X[2:4], out=self._E)
+        M, nle, G = self.model.dynamics(self._q, self._dq)
+        tau_full, diag = self._law(t, dt, M, nle, G)
+        tau = np.subtract(tau_full, G) if self.robot_adds_gravity else tau_full.copy()
+        if not np.isfinite(tau).all():
             raise FloatingPointError(f"{self.name}: non-finite torque at t={t}: {tau}")
-        st.t_last = float(t)
-        st.tau_last = tau_full.copy()  # until told otherwise (set_applied_torque): its own output was applied
+        st.t_last = t
+        # until told otherwise (set_applied_torque): its own output was applied
+        if st.tau_last is None:
+            st.tau_last = tau_full.copy()
+        else:
+            st.tau_last[:] = tau_full
         st.G_last = G
         return tau, diag
 
@@ -153,12 +207,15 @@ class Controller:
         observer then integrates with the torque the plant received instead of the law's output, so a
         clipped command is not mistaken for a disturbance."""
         st = self.state
-        tau_sent = np.asarray(tau_sent, dtype=float)
         if st.G_last is None:
             raise RuntimeError(f"{self.name}: set_applied_torque() before the first step()")
-        if tau_sent.shape != (self.n,) or not np.all(np.isfinite(tau_sent)):
+        tau_sent = np.asarray(tau_sent, dtype=float)
+        if tau_sent.shape != self._shape or not np.isfinite(tau_sent).all():
             raise ValueError(f"{self.name}: applied torque must be {self.n} finite values, got {tau_sent}")
-        st.tau_last = tau_sent + st.G_last if self.robot_adds_gravity else tau_sent.copy()
+        if self.robot_adds_gravity:
+            np.add(tau_sent, st.G_last, out=st.tau_last)
+        else:
+            st.tau_last[:] = tau_sent
 
 
 # -- ADBSMC -------------------------------------------------------------------------------
@@ -223,6 +280,28 @@ class ADBSMC(Controller):
         # reaching_sign = -1 reproduces the paper's printed "- M tau_adp" (for the sensitivity test only)
         self.reaching_sign = float(reaching_sign)
         self.observer = DisturbanceObserver(model, p.X_inv) if p.observer else None
+        n = self.n
+        one = np.ones(n)
+        alpha, beta = np.broadcast_to(p.alpha, (n,)), np.broadcast_to(p.beta, (n,))
+        # constants of the lean step (see _law)
+        self._exp_E = np.concatenate([(p.gamma1 - 1.0) * one, (p.gamma2 - 1.0) * one])  # |e|^(γ1−1), |ė|^(γ2−1)
+        self._alpha_beta = np.concatenate([alpha, beta])
+        self._exp_fal = np.concatenate([(1.0 - p.gamma2) * one, (p.a - 1.0) * one])      # fal(ė, 2−γ2), fal(s, a)
+        self._shape0 = 1.0 / (beta * p.gamma2)                                          # (βγ2)⁻¹
+        self._shape1 = alpha * p.gamma1 / (beta * p.gamma2)                             # αγ1 (βγ2)⁻¹
+        self._neg_c = -np.broadcast_to(p.c, (n,)).astype(float)
+        self._B = np.zeros(3 * n)           # [e, ė, s]; [ė, s] is one contiguous view
+        self._s = self._B[2 * n:]
+        self._F = self._B[n:]
+        self._A = np.zeros(2 * n)           # |e|^(γ1−1), |ė|^(γ2−1)
+        self._S = np.zeros(2 * n)           # α sig^γ1(e), β sig^γ2(ė)
+        self._AF = np.zeros(2 * n)
+        self._fal = np.zeros(2 * n)         # fal(ė, 2−γ2, δ), fal(s, a, δ)
+        self._T, self._U, self._V, self._v = np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n)
+        self._tau = np.zeros(n)
+        self._zeros = np.zeros(n)
+        self._dt_decay: tuple | None = None  # (dt, e^(−ε dt) as floats)
+        self._diag = {"s": np.zeros(n), "h_hat": 0.0, "K_hat": np.zeros(3), "xi_hat": np.zeros(n)}
 
     def _initial_state(self):
         p = self.params
@@ -234,38 +313,79 @@ class ADBSMC(Controller):
             self.state.observer = self.observer.state
 
     def surface(self, e, de):
+        """s (Eq. 20), element-wise, for any e, ė."""
         p = self.params
         return e + p.alpha * sig(e, p.gamma1) + p.beta * sig(de, p.gamma2)
 
-    def _law(self, t, dt, q, dq, ref, M, Cdq, G):
-        p, st = self.params, self.state
-        e = q - ref.q_d
-        de = dq - ref.dq_d
-        s = self.surface(e, de)
-        norm_E = math.sqrt(float(e @ e + de @ de))
-        norm_s = math.sqrt(float(s @ s))
-        # Eq. 27, exact for frozen input over dt: K+ = K e^{-eps dt} + (1 - e^{-eps dt}) u / eps
-        if dt > 0.0:
-            u = norm_s * norm_E ** np.arange(3)
-            decay = np.exp(-p.epsilon * dt)
-            st.K_hat = st.K_hat * decay + (1.0 - decay) * u / p.epsilon
-        h_hat = float(st.K_hat[0] + st.K_hat[1] * norm_E + st.K_hat[2] * norm_E**2)  # Eq. 26
+    def _law(self, t, dt, M, nle, G):
+        """Eqs. 20, 25–30 on stacked vectors: sig^γ(x) = x |x|^(γ−1), fal(x, a, δ) = x · max(|x|, δ)^(a−1)
+        (both exact rewritings), so that e and ė, ė and s share each numpy call."""
+        p, st, n = self.params, self.state, self.n
+        B, A, S, s = self._B, self._A, self._S, self._s
+        E = B[:2 * n]
+        E[:n], E[n:] = self._e, self._de
+        np.abs(E, out=A)
+        np.power(A, self._exp_E, out=A)
+        np.multiply(E, A, out=S)
+        S *= self._alpha_beta
+        np.add(B[:n], S[:n], out=s)
+        s += S[n:]                                    # Eq. 20
+        norm_E = math.sqrt(E.dot(E))
+        norm_s = math.sqrt(s.dot(s))
+        K = st.K_hat
+        k0, k1, k2 = K.tolist()
+        if dt > 0.0:  # Eq. 27, exact for frozen input over dt: K+ = K e^{-eps dt} + (1 - e^{-eps dt}) u / eps
+            if self._dt_decay is None or self._dt_decay[0] != dt:
+                self._dt_decay = (dt, *np.exp(-p.epsilon * dt).tolist())
+            _, d0, d1, d2 = self._dt_decay
+            e0, e1, e2 = p.epsilon
+            k0 = k0 * d0 + (1.0 - d0) * norm_s / e0
+            k1 = k1 * d1 + (1.0 - d1) * (norm_s * norm_E) / e1
+            k2 = k2 * d2 + (1.0 - d2) * (norm_s * norm_E ** 2) / e2
+            K[0], K[1], K[2] = k0, k1, k2
+        h_hat = k0 + k1 * norm_E + k2 * norm_E ** 2  # Eq. 26
         # observer, with the torque the plant received over the last period
         if self.observer is not None:
             if st.observer is None:  # step() without reset(): the observer starts at this state
                 st.observer = self.observer.state
             if self.observer.state is not st.observer:  # state restored from a copy
                 self.observer.state = st.observer
-            tau_applied = st.tau_last if st.tau_last is not None else (G if self.robot_adds_gravity else np.zeros(self.n))
-            xi_hat = self.observer.update(dt, M, Cdq, G, dq, tau_applied)
+            tau_applied = st.tau_last if st.tau_last is not None else (G if self.robot_adds_gravity else self._zeros)
+            xi_hat = self.observer.update_nle(dt, M, nle, self._dq, tau_applied, self._q)
             st.observer = self.observer.state
         else:
-            xi_hat = np.zeros(self.n)
-        tau_adp = -p.c * s - (p.k + h_hat) * fal(s, p.a, p.delta)  # Eq. 25 (fal for sig^n)
-        shaping = (1.0 + p.alpha * p.gamma1 * np.abs(e) ** (p.gamma1 - 1.0)) * fal(de, 2.0 - p.gamma2, p.delta) / (p.beta * p.gamma2)
-        tau = M @ ref.ddq_d + Cdq + G - xi_hat - M @ shaping + self.reaching_sign * (M @ tau_adp)
-        st.s, st.h_hat = s, h_hat
-        return tau, {"s": s, "h_hat": h_hat, "K_hat": st.K_hat.copy(), "xi_hat": xi_hat.copy()}
+            xi_hat = self._zeros
+        F, AF, fal_ = self._F, self._AF, self._fal
+        np.abs(F, out=AF)
+        np.maximum(AF, p.delta, out=AF)
+        np.power(AF, self._exp_fal, out=AF)
+        np.multiply(F, AF, out=fal_)                  # fal(ė, 2−γ2, δ), fal(s, a, δ)
+        T, U, V, v = self._T, self._U, self._V, self._v
+        np.multiply(A[:n], self._shape1, out=T)
+        T += self._shape0
+        T *= fal_[:n]                                 # (βγ2)⁻¹ (1 + αγ1 |e|^(γ1−1)) ⊙ fal(ė, 2−γ2, δ)
+        np.multiply(s, self._neg_c, out=U)
+        np.multiply(fal_[n:], p.k + h_hat, out=V)
+        U -= V                                        # τ_adp, Eq. 25 (fal for sig^n)
+        np.subtract(self._ddq_d, T, out=v)
+        if self.reaching_sign == 1.0:
+            v += U
+        else:
+            v += self.reaching_sign * U
+        tau = np.dot(M, v, out=self._tau)             # Eqs. 28-30: M (q̈_d − shaping + τ_adp) + C q̇ + G − ξ̂
+        tau += nle
+        tau -= xi_hat
+        if st.s is None:
+            st.s = s.copy()
+        else:
+            st.s[:] = s
+        st.h_hat = h_hat
+        d = self._diag
+        d["s"][:] = s
+        d["h_hat"] = h_hat
+        d["K_hat"][:] = K
+        d["xi_hat"][:] = xi_hat
+        return tau, d
 
 
 # -- SMC (reconstructed) --------------------------------------------------------------------------
@@ -293,12 +413,20 @@ class SMC(Controller):
     schema = SMC_SCHEMA
     reconstructed = True
 
-    def _law(self, t, dt, q, dq, ref, M, Cdq, G):
+    def __init__(self, model, params=None, robot_adds_gravity=False):
+        super().__init__(model, params, robot_adds_gravity)
+        self._diag = {"s": np.zeros(self.n)}
+
+    def _law(self, t, dt, M, nle, G):
         p = self.params
-        e, de = q - ref.q_d, dq - ref.dq_d
-        s = de + p.lam * e
-        v = ref.ddq_d - p.lam * de - p.c * s - p.K * sat(s / p.phi)
-        return M @ v + Cdq + G, {"s": s}
+        e, de = self._e, self._de
+        s = self._diag["s"]
+        np.multiply(p.lam, e, out=s)
+        s += de
+        v = self._ddq_d - p.lam * de - p.c * s - p.K * _sat(s / p.phi)
+        tau = np.dot(M, v)
+        tau += nle
+        return tau, self._diag
 
 
 # -- AISMC (reconstructed) -------------------------------------------------------------------------
@@ -345,18 +473,30 @@ class AISMC(Controller):
     def _initial_state(self):
         return AISMCState(K_hat=np.array(self.params.K0, float), integral=np.zeros(self.n))
 
-    def _law(self, t, dt, q, dq, ref, M, Cdq, G):
+    def __init__(self, model, params=None, robot_adds_gravity=False):
+        super().__init__(model, params, robot_adds_gravity)
+        self._diag = {"s": np.zeros(self.n), "K_hat": np.zeros(self.n)}
+
+    def _law(self, t, dt, M, nle, G):
         p, st = self.params, self.state
-        e, de = q - ref.q_d, dq - ref.dq_d
+        e, de = self._e, self._de
         if st.s0 is None:
             st.s0 = de + p.K_D * e
         st.integral = st.integral + e * dt  # right rectangle rule (the current e over the last period), O(dt)
         s = de + p.K_D * e + p.K_P * st.integral - st.s0
         if dt > 0.0:
-            active = np.abs(s) > p.dead_zone
-            st.K_hat = np.clip(st.K_hat + dt * (np.where(active, p.gamma * np.abs(s), 0.0) - p.sigma * st.K_hat), 0.0, p.K_max)
-        v = ref.ddq_d - p.K_D * de - p.K_P * e - p.c * s - st.K_hat * sat(s / p.phi)
-        return M @ v + Cdq + G, {"s": s, "K_hat": st.K_hat.copy()}
+            abs_s = np.abs(s)
+            rate = p.gamma * abs_s
+            rate[abs_s <= p.dead_zone] = 0.0  # no adaptation inside the dead zone
+            rate -= p.sigma * st.K_hat
+            st.K_hat = np.minimum(np.maximum(st.K_hat + dt * rate, 0.0), p.K_max)
+        v = self._ddq_d - p.K_D * de - p.K_P * e - p.c * s - st.K_hat * _sat(s / p.phi)
+        tau = np.dot(M, v)
+        tau += nle
+        d = self._diag
+        d["s"][:] = s
+        d["K_hat"][:] = st.K_hat
+        return tau, d
 
 
 # -- T2F-SFOSMC (reconstructed) --------------------------------------------------------------------
@@ -410,8 +550,8 @@ def it2_fuzzy_gain(x, centers, sig_lo, sig_hi, levels):
 
 @dataclass
 class T2FState(ControllerState):
-    e_hist: np.ndarray | None = None   # (L+1, n), newest first
-    de_hist: np.ndarray | None = None
+    hist: np.ndarray | None = None   # (2(L+1), 2n): [e, ė] samples in a ring stored twice (see _law)
+    head: int = 0                    # row of the newest sample
     filled: int = 0
 
 
@@ -440,30 +580,35 @@ class T2FSFOSMC(Controller):
         if not p.sigma_upper >= p.sigma_lower:
             raise ParameterError("parameter 't2f_sfosmc.sigma_upper' must be >= 't2f_sfosmc.sigma_lower'")
         self.w = gl_weights(p.mu, p.memory)
+        self._w_rev = np.ascontiguousarray(self.w[::-1])  # oldest sample first
+        self._h_mu = p.sample_dt ** (-p.mu)
 
     def _initial_state(self):
-        L = self.params.memory
-        return T2FState(e_hist=np.zeros((L + 1, self.n)), de_hist=np.zeros((L + 1, self.n)))
+        return T2FState()
 
-    def _frac(self, hist, filled, h):
-        m = min(filled, len(self.w))
-        return h ** (-self.params.mu) * (self.w[:m] @ hist[:m])
-
-    def _law(self, t, dt, q, dq, ref, M, Cdq, G):
+    def _law(self, t, dt, M, nle, G):
         p, st = self.params, self.state
-        e, de = q - ref.q_d, dq - ref.dq_d
-        if st.filled == 0:  # prehistory: held at the first sample
-            st.e_hist[:], st.de_hist[:] = e, de
-            st.filled = len(self.w)
-        st.e_hist = np.roll(st.e_hist, 1, axis=0)
-        st.de_hist = np.roll(st.de_hist, 1, axis=0)
-        st.e_hist[0], st.de_hist[0] = e, de
-        De = self._frac(st.e_hist, st.filled, p.sample_dt)
-        Dde = self._frac(st.de_hist, st.filled, p.sample_dt)
+        e, de, n = self._e, self._de, self.n
+        L1 = len(self.w)
+        if st.hist is None or st.filled == 0:  # prehistory: held at the first sample
+            st.hist = np.empty((2 * L1, 2 * n))
+            st.hist[:, :n], st.hist[:, n:] = e, de
+            st.filled, st.head = L1, L1 - 1
+        # ring buffer stored twice: rows head+1 .. head+L1 are the last L1 samples, oldest first
+        st.head = (st.head + 1) % L1
+        h = st.hist
+        h[st.head, :n], h[st.head, n:] = e, de
+        h[st.head + L1] = h[st.head]
+        D = np.dot(self._w_rev, h[st.head + 1:st.head + 1 + L1])  # Σ_j w_j [e, ė](t_{k−j})
+        D *= self._h_mu
+        De, Dde = D[:n], D[n:]
         s = de + p.lambda1 * e + p.lambda2 * De
         K = it2_fuzzy_gain(np.abs(s), p.s_centers, p.sigma_lower, p.sigma_upper, p.K_levels)
-        v = ref.ddq_d - p.lambda1 * de - p.lambda2 * Dde - K * sat(s / p.phi) - p.k_s * s
-        return M @ v + Cdq + G, {"s": s, "K_fuzzy": K}
+        v = self._ddq_d - p.lambda1 * de - p.lambda2 * Dde - K * _sat(s / p.phi) - p.k_s * s
+        tau = np.dot(M, v)
+        tau += nle
+        self._diag["s"], self._diag["K_fuzzy"] = s, K
+        return tau, self._diag
 
 
 # -- what a Franka user would pick --------------------------------------------------------------
@@ -487,10 +632,14 @@ class JointImpedance(Controller):
     name = "impedance"
     schema = IMPEDANCE_SCHEMA
 
-    def _law(self, t, dt, q, dq, ref, M, Cdq, G):
+    def _law(self, t, dt, M, nle, G):
         p = self.params
-        dv = dq - ref.dq_d if p.damp_relative else dq
-        return p.K * (ref.q_d - q) - p.D * dv + Cdq + G, {}
+        dv = self._de if p.damp_relative else self._dq
+        tau = p.K * self._e
+        np.negative(tau, out=tau)     # K (q_d − q)
+        tau -= p.D * dv
+        tau += nle
+        return tau, self._diag
 
 
 CTPD_SCHEMA = Schema(
@@ -508,10 +657,11 @@ class ComputedTorquePD(Controller):
     name = "ctpd"
     schema = CTPD_SCHEMA
 
-    def _law(self, t, dt, q, dq, ref, M, Cdq, G):
+    def _law(self, t, dt, M, nle, G):
         p = self.params
-        e, de = q - ref.q_d, dq - ref.dq_d
-        return M @ (ref.ddq_d - p.Kd * de - p.Kp * e) + Cdq + G, {}
+        tau = np.dot(M, self._ddq_d - p.Kd * self._de - p.Kp * self._e)
+        tau += nle
+        return tau, self._diag
 
 
 CONTROLLERS: dict[str, type[Controller]] = {

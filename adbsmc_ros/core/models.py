@@ -16,6 +16,7 @@ import math
 import os
 import site
 import sys
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -60,6 +61,23 @@ class RobotModel:
     def terms(self, q: np.ndarray, dq: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(M, C q̇, G) at one state — one call for a controller step."""
         return self.mass_matrix(q), self.coriolis(q, dq) @ dq, self.gravity(q)
+
+    def dynamics(self, q: np.ndarray, dq: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(M, nle = C q̇ + G, G) at one state: the terms a control step needs, in the fewest calls.
+        The caller must not modify them."""
+        M, Cdq, G = self.terms(q, dq)
+        return M, Cdq + G, G
+
+    def regularized_inverse(self, d) -> Callable[[np.ndarray, float], np.ndarray]:
+        """A function ``W(q, c) = (M(q) + c·diag(d))⁻¹`` [1/(kg·m²)] for a fixed vector ``d`` ≥ 0 and a
+        scalar ``c`` ≥ 0 (the observer's implicit-Euler step with d = X⁻¹, c = dt). Generic: a dense
+        inverse; :class:`PinocchioModel` uses Pinocchio's ``computeMinverse`` on a model copy whose
+        rotor inertia (armature) is c·d."""
+        d = np.array(d, dtype=float)
+
+        def W(q, c):
+            return np.linalg.inv(self.mass_matrix(q) + np.diag(c * d))
+        return W
 
     def forward_dynamics(self, q: np.ndarray, dq: np.ndarray, tau: np.ndarray) -> np.ndarray:
         """q̈ = M⁻¹ (τ − C q̇ − G) [rad/s²]."""
@@ -164,6 +182,15 @@ class ScaledModel(RobotModel):
     def fd2(self, q1, q2, v1, v2, t1, t2, scale=1.0):
         return self.base.fd2(q1, q2, v1, v2, t1, t2, scale * self.factor)
 
+    def regularized_inverse(self, d):
+        """(f M + c D)⁻¹ = (M + (c/f) D)⁻¹ / f, through the base model's routine."""
+        f = self.factor
+        W_base = self.base.regularized_inverse(d)
+
+        def W(q, c):
+            return W_base(q, c / f) / f
+        return W
+
 
 def _erd_roots() -> list[str]:
     roots = []
@@ -237,6 +264,11 @@ class PinocchioModel(RobotModel):
         self.joint_names = tuple(joint_names)
         self.lower = np.array(model.lowerPositionLimit)
         self.upper = np.array(model.upperPositionLimit)
+        # this Pinocchio's crba fills both triangles (its Python binding symmetrises); check once, so the
+        # lean path can skip the symmetrisation the generic mass_matrix does
+        q_test = pin.neutral(model) + 0.3
+        M_test = pin.crba(model, self.data, q_test)
+        self._crba_symmetric = bool(np.array_equal(M_test, M_test.T))
 
     def mass_matrix(self, q):
         M = self._pin.crba(self.model, self.data, np.asarray(q, dtype=float))
@@ -259,6 +291,35 @@ class PinocchioModel(RobotModel):
         G = self.gravity(q)
         nle = self.nonlinear_effects(q, dq)
         return M, nle - G, G
+
+    def dynamics(self, q, dq):
+        """(M, nle, G) from ``crba``, ``nonLinearEffects`` and ``computeGeneralizedGravity`` on the one
+        cached ``Data`` (``q``, ``dq``: float64 arrays of length n; no conversion on this path)."""
+        pin, model, data = self._pin, self.model, self.data
+        M = pin.crba(model, data, q)
+        if not self._crba_symmetric:
+            M = np.triu(M) + np.triu(M, 1).T
+        return M, pin.nonLinearEffects(model, data, q, dq), pin.computeGeneralizedGravity(model, data, q)
+
+    def regularized_inverse(self, d):
+        """``W(q, c) = (M(q) + c·diag(d))⁻¹`` from ``computeMinverse`` on a copy of the model whose
+        armature (rotor inertia, added to M's diagonal by every Pinocchio algorithm) is c·d; the
+        armature is rewritten only when c changes."""
+        pin = self._pin
+        d = np.array(d, dtype=float)
+        if d.shape != (self.n,) or not np.all(np.isfinite(d)) or np.any(d < 0.0):
+            raise ValueError(f"regularized_inverse needs {self.n} finite values >= 0, got {d!r}")
+        model = pin.Model(self.model)
+        base = np.array(model.armature, dtype=float)
+        data = model.createData()
+        last = [None]
+
+        def W(q, c):
+            if c != last[0]:
+                model.armature = base + c * d
+                last[0] = c
+            return pin.computeMinverse(model, data, q)
+        return W
 
     def rnea(self, q, dq, ddq):
         return np.array(self._pin.rnea(self.model, self.data, np.asarray(q, float), np.asarray(dq, float), np.asarray(ddq, float)))

@@ -11,8 +11,16 @@ gives :math:`\\dot{\\hat\\xi} = L(q)(\\xi - \\hat\\xi)` without measuring q̈ (E
 ρ̃ plays the role of X (Table 1: ρ̄ = diag{0.008, 0.0047}); the parameter here is ``X_inv`` = X⁻¹
 [kg·m²/s per joint], so that L ≈ X⁻¹ M⁻¹ has units of 1/s (a bandwidth).
 
-Discretisation: implicit Euler in z, ``z⁺ = (I + dt L)⁻¹ (z + dt L (C q̇ + G − τ − p))``, stable for any
-gain (CONTROL_LAWS.md). ``τ`` is the torque actually applied to the plant over the last period: with
+Discretisation: implicit Euler in z, ``z⁺ = (I + dt L)⁻¹ (z + dt L r)`` with r = C q̇ + G − τ − p,
+stable for any gain (CONTROL_LAWS.md). Computed without M⁻¹ or a linear solve: with D = X⁻¹,
+(I + dt D M⁻¹)⁻¹ = M (M + dt D)⁻¹ =: P, and (I + dt L)⁻¹ dt L = I − P, so
+
+.. math::
+    z^+ = r + M (M + dt D)^{-1} (z - r)
+
+where (M + dt D)⁻¹ is the model's :meth:`~adbsmc_ros.core.models.RobotModel.regularized_inverse`
+(Pinocchio: ``computeMinverse`` with armature dt·D). Same update, to round-off (tested against the
+solve). ``τ`` is the torque actually applied to the plant over the last period: with
 FCI that is the command plus the robot's gravity, which the controller passes in.
 """
 from __future__ import annotations
@@ -48,6 +56,9 @@ class DisturbanceObserver:
         self.model = model
         self.X_inv = X_inv
         self.state = ObserverState(np.zeros(model.n), np.zeros(model.n), False)
+        self._W = model.regularized_inverse(X_inv)  # (q, dt) -> (M(q) + dt X⁻¹)⁻¹
+        n = model.n
+        self._p, self._r, self._d, self._w = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
 
     def reset(self, dq0=None) -> None:
         """Start with ξ̂(0) = 0: z(0) = −p(q̇(0)). Without ``dq0`` the observer starts at the first
@@ -59,19 +70,31 @@ class DisturbanceObserver:
         dq0 = np.asarray(dq0, dtype=float)
         self.state = ObserverState(-self.X_inv * dq0, np.zeros(n), True)
 
-    def update(self, dt: float, M, Cdq, G, dq, tau_applied) -> np.ndarray:
+    def update(self, dt: float, M, Cdq, G, dq, tau_applied, q=None) -> np.ndarray:
         """Advance by ``dt`` [s] with the model terms at the new state and the torque applied over
-        the last period; return ξ̂ [N·m]."""
+        the last period; return ξ̂ [N·m] (the state's own array, overwritten by the next update).
+        With ``q`` (the state's positions) (M + dt X⁻¹)⁻¹ comes from the model's fast routine."""
+        return self.update_nle(dt, M, np.add(Cdq, G), dq, tau_applied, q)
+
+    def update_nle(self, dt: float, M, nle, dq, tau_applied, q=None) -> np.ndarray:
+        """:meth:`update` with ``nle`` = C q̇ + G in one array (what a control step has at hand)."""
         st = self.state
         if not st.started:
             self.reset(dq)
             return self.state.xi_hat
-        p = self.X_inv * dq
+        p = np.multiply(self.X_inv, dq, out=self._p)
         if dt > 0.0:
-            r = Cdq + G - tau_applied - p
-            L = self.X_inv[:, None] * np.linalg.inv(M)  # L = X^-1 M^-1
-            st.z = np.linalg.solve(np.eye(len(p)) + dt * L, st.z + dt * (L @ r))
-        st.xi_hat = st.z + p
+            r = np.subtract(nle, tau_applied, out=self._r)
+            r -= p
+            if q is None:
+                W = np.linalg.inv(M + np.diag(dt * self.X_inv))
+            else:
+                W = self._W(q, dt)
+            d = np.subtract(st.z, r, out=self._d)
+            np.dot(W, d, out=self._w)
+            np.dot(M, self._w, out=d)
+            np.add(r, d, out=st.z)  # z+ = r + M (M + dt D)^-1 (z - r)
+        np.add(st.z, p, out=st.xi_hat)
         return st.xi_hat
 
     def bandwidth(self, M) -> np.ndarray:

@@ -13,7 +13,33 @@ import numpy as np
 
 from .metrics import run_metrics
 
-__all__ = ["RunResult", "save_metrics", "load_metrics"]
+__all__ = ["RunResult", "InternalsRecorder", "save_metrics", "load_metrics"]
+
+
+class InternalsRecorder:
+    """A controller's diagnostics dict, step by step, into preallocated (N, …) arrays.
+
+    ``add(k, diag)`` copies the values of step k (the dict's arrays are the controller's own buffers,
+    rewritten by its next step); :meth:`arrays` returns the names recorded at all N steps (a step whose
+    law failed has no diagnostics, and drops the names it lacks, as a list that came out short would)."""
+
+    def __init__(self, N: int):
+        self.N = int(N)
+        self._arrays: dict[str, np.ndarray] = {}
+        self._counts: dict[str, int] = {}
+
+    def add(self, k: int, diag) -> None:
+        arrays, counts = self._arrays, self._counts
+        for name, v in diag.items():
+            a = arrays.get(name)
+            if a is None:
+                a = arrays[name] = np.empty((self.N, *np.shape(v)))
+                counts[name] = 0
+            a[k] = v
+            counts[name] += 1
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        return {name: a for name, a in self._arrays.items() if self._counts[name] == self.N}
 
 
 @dataclass

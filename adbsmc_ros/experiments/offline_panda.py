@@ -30,7 +30,7 @@ import numpy as np
 
 from adbsmc_ros.core.models import PinocchioModel
 from adbsmc_ros.core.params import ParameterError
-from adbsmc_ros.core.results import RunResult
+from adbsmc_ros.core.results import InternalsRecorder, RunResult
 from adbsmc_ros.core.smooth_start import PANDA_TAU_MAX, SmoothStart
 
 from adbsmc_ros.core.robot_setup import SCENARIOS, Scenario, load_panda_setup, load_scenario
@@ -105,7 +105,7 @@ def run_offline(controller: str, scenario: str | Scenario, duration: float | Non
     n = model.n
     rec = {k: np.empty((N, n)) for k in ("q", "dq", "q_d", "dq_d", "tau", "xi", "xi_lumped")}
     t_arr = np.empty(N)
-    internals: dict[str, list] = {}
+    internals = InternalsRecorder(N)
     errors_at = None
     every = max(1, N // 20)
     q, dq = plant.q, plant.dq
@@ -140,12 +140,11 @@ def run_offline(controller: str, scenario: str | Scenario, duration: float | Non
         xi = plant.external_torque_truth()
         rec["xi"][k] = xi
         rec["xi_lumped"][k] = xi - (tau_total - plant.tau_J()) if not out.stopped else xi
-        for name, v in diag.items():
-            internals.setdefault(name, []).append(v)
+        internals.add(k, diag)
         if progress is not None and (k + 1) % every == 0:
             progress((k + 1) / N)
     lumped = rec.pop("xi_lumped")
-    internals = {name: np.asarray(v) for name, v in internals.items() if len(v) == N}
+    internals = internals.arrays()
     internals["xi_lumped"] = lumped
     st = fci.state
     info = {

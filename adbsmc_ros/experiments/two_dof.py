@@ -23,7 +23,7 @@ from adbsmc_ros.core.params import (
     split_prefix,
 )
 from adbsmc_ros.core.references import PaperSinusoid
-from adbsmc_ros.core.results import RunResult
+from adbsmc_ros.core.results import InternalsRecorder, RunResult
 from sim_bridge.two_dof import TwoDofPlant
 
 __all__ = ["PAPER_SCHEMA", "CASES", "load_paper_config", "run_case"]
@@ -102,7 +102,7 @@ def run_case(controller: str, case: str, exp, gains: dict, duration: float | Non
     ctrl.reset(0.0, q0, dq0)
     rec = {k: np.empty((N, n)) for k in ("q", "dq", "q_d", "dq_d", "tau", "xi")}
     t_arr = np.arange(N) * exp.control_dt
-    internals: dict[str, list] = {}
+    internals = InternalsRecorder(N)
     every = max(1, N // 20)
     for k in range(N):
         t = t_arr[k]
@@ -112,12 +112,11 @@ def run_case(controller: str, case: str, exp, gains: dict, duration: float | Non
         rec["q"][k], rec["dq"][k], rec["q_d"][k], rec["dq_d"][k], rec["tau"][k] = q, dq, r.q_d, r.dq_d, tau
         xi_held = held(t)
         rec["xi"][k] = w(t, q, dq) + xi_held
-        for name, v in diag.items():
-            internals.setdefault(name, []).append(v)
+        internals.add(k, diag)
         plant.step(tau + xi_held, w_state)
         if progress is not None and (k + 1) % every == 0:
             progress((k + 1) / N)
-    internals = {k: np.asarray(v) for k, v in internals.items()}
+    internals = internals.arrays()
     # What the observer estimates with the nominal model: M̂q̈ + Ĉq̇ + Ĝ = (τ + ξ)/s, i.e. τ + ξ_L
     # with the lumped disturbance ξ_L = (ξ − (s − 1) τ) / s.
     sc = exp.plant_scale
