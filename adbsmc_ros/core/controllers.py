@@ -126,10 +126,18 @@ class Controller:
         self._shape = (n,)
         self._X = np.zeros((5, n))  # q, dq, q_d, dq_d, ddq_d of the current step
         self._q, self._dq, self._q_d, self._dq_d, self._ddq_d = self._X
-        self._E = np.zeros((2, n))  # e, de
-        self._e, self._de = self._E
+        self._X01, self._X23 = self._X[0:2], self._X[2:4]
+        self._X_flat = self._X.reshape(-1)
+        self._finite5, self._finite = np.zeros(5 * n, dtype=bool), np.zeros(n, dtype=bool)
+        self._set_error_buffer(np.zeros(2 * n))
         self._diag: dict = {}
         self.state = self._initial_state()
+
+    def _set_error_buffer(self, buf) -> None:
+        """Where the step writes [e, ė] (2n contiguous values; a subclass may pass a view of its own)."""
+        n = self.n
+        self._E = buf.reshape(2, n)
+        self._e, self._de = self._E
 
     # subclasses
     def _initial_state(self):
@@ -174,7 +182,8 @@ class Controller:
             X[0], X[1], X[2], X[3], X[4] = q, dq, q_d, dq_d, ddq_d
         except (TypeError, ValueError):
             self._reject(q, dq, ref)
-        if not np.isfinite(X).all():
+        np.isfinite(self._X_flat, out=self._finite5)
+        if not self._finite5.all():
             self._reject(q, dq, ref)
 
     def step(self, t: float, q, dq, ref: Reference):
@@ -185,12 +194,12 @@ class Controller:
         dt = 0.0 if st.t_last is None else t - st.t_last
         if dt < 0.0:
             raise ValueError(f"{self.name}: time went backwards ({st.t_last} -> {t})")
-        X = self._X
-        np.subtract(X[0:2], X[2:4], out=self._E)
+        np.subtract(self._X01, self._X23, out=self._E)
         M, nle, G = self.model.dynamics(self._q, self._dq)
         tau_full, diag = self._law(t, dt, M, nle, G)
         tau = np.subtract(tau_full, G) if self.robot_adds_gravity else tau_full.copy()
-        if not np.isfinite(tau).all():
+        np.isfinite(tau, out=self._finite)
+        if not self._finite.all():
             raise FloatingPointError(f"{self.name}: non-finite torque at t={t}: {tau}")
         st.t_last = t
         # until told otherwise (set_applied_torque): its own output was applied
@@ -290,16 +299,25 @@ class ADBSMC(Controller):
         self._shape0 = 1.0 / (beta * p.gamma2)                                          # (βγ2)⁻¹
         self._shape1 = alpha * p.gamma1 / (beta * p.gamma2)                             # αγ1 (βγ2)⁻¹
         self._neg_c = -np.broadcast_to(p.c, (n,)).astype(float)
-        self._B = np.zeros(3 * n)           # [e, ė, s]; [ė, s] is one contiguous view
+        self._B = np.zeros(3 * n)           # [e, ė, s]; [e, ė] and [ė, s] are contiguous views
         self._s = self._B[2 * n:]
         self._F = self._B[n:]
+        self._set_error_buffer(self._B[:2 * n])
+        self._E_flat = self._B[:2 * n]
+        self._delta_vec = np.full(2 * n, float(p.delta))
+        self._k = float(p.k)
+        self._kh = np.zeros(())             # k + ĥ, as a 0-d array operand
+        self._eps = tuple(float(x) for x in p.epsilon)
         self._A = np.zeros(2 * n)           # |e|^(γ1−1), |ė|^(γ2−1)
         self._S = np.zeros(2 * n)           # α sig^γ1(e), β sig^γ2(ė)
         self._AF = np.zeros(2 * n)
         self._fal = np.zeros(2 * n)         # fal(ė, 2−γ2, δ), fal(s, a, δ)
         self._T, self._U, self._V, self._v = np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n)
+        self._S_e, self._S_de = self._S[:n], self._S[n:]
+        self._A_e = self._A[:n]
+        self._fal_de, self._fal_s = self._fal[:n], self._fal[n:]
         self._tau = np.zeros(n)
-        self._zeros = np.zeros(n)
+        self._xi_none = np.zeros(n)         # ξ̂ without the observer
         self._dt_decay: tuple | None = None  # (dt, e^(−ε dt) as floats)
         self._diag = {"s": np.zeros(n), "h_hat": 0.0, "K_hat": np.zeros(3), "xi_hat": np.zeros(n)}
 
@@ -319,60 +337,62 @@ class ADBSMC(Controller):
 
     def _law(self, t, dt, M, nle, G):
         """Eqs. 20, 25–30 on stacked vectors: sig^γ(x) = x |x|^(γ−1), fal(x, a, δ) = x · max(|x|, δ)^(a−1)
-        (both exact rewritings), so that e and ė, ė and s share each numpy call."""
-        p, st, n = self.params, self.state, self.n
-        B, A, S, s = self._B, self._A, self._S, self._s
-        E = B[:2 * n]
-        E[:n], E[n:] = self._e, self._de
+        (both exact rewritings), so that e and ė, ė and s share each numpy call; every operand is a
+        preallocated array or view (a Python float in a ufunc costs twice an array)."""
+        st = self.state
+        E, A, S, s = self._E_flat, self._A, self._S, self._s
         np.abs(E, out=A)
-        np.power(A, self._exp_E, out=A)
+        np.power(A, self._exp_E, out=A)               # |e|^(γ1−1), |ė|^(γ2−1)
         np.multiply(E, A, out=S)
-        S *= self._alpha_beta
-        np.add(B[:n], S[:n], out=s)
-        s += S[n:]                                    # Eq. 20
+        S *= self._alpha_beta                         # α sig^γ1(e), β sig^γ2(ė)
+        np.add(self._e, self._S_e, out=s)
+        s += self._S_de                               # Eq. 20
         norm_E = math.sqrt(E.dot(E))
         norm_s = math.sqrt(s.dot(s))
         K = st.K_hat
         k0, k1, k2 = K.tolist()
         if dt > 0.0:  # Eq. 27, exact for frozen input over dt: K+ = K e^{-eps dt} + (1 - e^{-eps dt}) u / eps
             if self._dt_decay is None or self._dt_decay[0] != dt:
-                self._dt_decay = (dt, *np.exp(-p.epsilon * dt).tolist())
+                self._dt_decay = (dt, *np.exp(-self.params.epsilon * dt).tolist())
             _, d0, d1, d2 = self._dt_decay
-            e0, e1, e2 = p.epsilon
+            e0, e1, e2 = self._eps
             k0 = k0 * d0 + (1.0 - d0) * norm_s / e0
             k1 = k1 * d1 + (1.0 - d1) * (norm_s * norm_E) / e1
             k2 = k2 * d2 + (1.0 - d2) * (norm_s * norm_E ** 2) / e2
             K[0], K[1], K[2] = k0, k1, k2
         h_hat = k0 + k1 * norm_E + k2 * norm_E ** 2  # Eq. 26
         # observer, with the torque the plant received over the last period
-        if self.observer is not None:
+        obs = self.observer
+        if obs is not None:
             if st.observer is None:  # step() without reset(): the observer starts at this state
-                st.observer = self.observer.state
-            if self.observer.state is not st.observer:  # state restored from a copy
-                self.observer.state = st.observer
-            tau_applied = st.tau_last if st.tau_last is not None else (G if self.robot_adds_gravity else self._zeros)
-            xi_hat = self.observer.update_nle(dt, M, nle, self._dq, tau_applied, self._q)
-            st.observer = self.observer.state
+                st.observer = obs.state
+            if obs.state is not st.observer:  # state restored from a copy
+                obs.state = st.observer
+            tau_applied = st.tau_last if st.tau_last is not None else (G if self.robot_adds_gravity else self._xi_none)
+            xi_hat = obs.update_nle(dt, M, nle, self._dq, tau_applied, self._q)
+            st.observer = obs.state
         else:
-            xi_hat = self._zeros
+            xi_hat = self._xi_none
         F, AF, fal_ = self._F, self._AF, self._fal
         np.abs(F, out=AF)
-        np.maximum(AF, p.delta, out=AF)
+        np.maximum(AF, self._delta_vec, out=AF)
         np.power(AF, self._exp_fal, out=AF)
         np.multiply(F, AF, out=fal_)                  # fal(ė, 2−γ2, δ), fal(s, a, δ)
         T, U, V, v = self._T, self._U, self._V, self._v
-        np.multiply(A[:n], self._shape1, out=T)
+        np.multiply(self._A_e, self._shape1, out=T)
         T += self._shape0
-        T *= fal_[:n]                                 # (βγ2)⁻¹ (1 + αγ1 |e|^(γ1−1)) ⊙ fal(ė, 2−γ2, δ)
+        T *= self._fal_de                             # (βγ2)⁻¹ (1 + αγ1 |e|^(γ1−1)) ⊙ fal(ė, 2−γ2, δ)
         np.multiply(s, self._neg_c, out=U)
-        np.multiply(fal_[n:], p.k + h_hat, out=V)
+        kh = self._kh
+        kh[()] = self._k + h_hat
+        np.multiply(self._fal_s, kh, out=V)
         U -= V                                        # τ_adp, Eq. 25 (fal for sig^n)
         np.subtract(self._ddq_d, T, out=v)
         if self.reaching_sign == 1.0:
             v += U
         else:
             v += self.reaching_sign * U
-        tau = np.dot(M, v, out=self._tau)             # Eqs. 28-30: M (q̈_d − shaping + τ_adp) + C q̇ + G − ξ̂
+        tau = M.dot(v, out=self._tau)                 # Eqs. 28-30: M (q̈_d − shaping + τ_adp) + C q̇ + G − ξ̂
         tau += nle
         tau -= xi_hat
         if st.s is None:
@@ -380,11 +400,8 @@ class ADBSMC(Controller):
         else:
             st.s[:] = s
         st.h_hat = h_hat
-        d = self._diag
-        d["s"][:] = s
-        d["h_hat"] = h_hat
-        d["K_hat"][:] = K
-        d["xi_hat"][:] = xi_hat
+        d = self._diag  # the state's own arrays (rewritten in place by the next step)
+        d["s"], d["h_hat"], d["K_hat"], d["xi_hat"] = st.s, h_hat, K, xi_hat
         return tau, d
 
 
@@ -424,7 +441,7 @@ class SMC(Controller):
         np.multiply(p.lam, e, out=s)
         s += de
         v = self._ddq_d - p.lam * de - p.c * s - p.K * _sat(s / p.phi)
-        tau = np.dot(M, v)
+        tau = M.dot(v)
         tau += nle
         return tau, self._diag
 
@@ -491,7 +508,7 @@ class AISMC(Controller):
             rate -= p.sigma * st.K_hat
             st.K_hat = np.minimum(np.maximum(st.K_hat + dt * rate, 0.0), p.K_max)
         v = self._ddq_d - p.K_D * de - p.K_P * e - p.c * s - st.K_hat * _sat(s / p.phi)
-        tau = np.dot(M, v)
+        tau = M.dot(v)
         tau += nle
         d = self._diag
         d["s"][:] = s
@@ -599,13 +616,13 @@ class T2FSFOSMC(Controller):
         h = st.hist
         h[st.head, :n], h[st.head, n:] = e, de
         h[st.head + L1] = h[st.head]
-        D = np.dot(self._w_rev, h[st.head + 1:st.head + 1 + L1])  # Σ_j w_j [e, ė](t_{k−j})
+        D = self._w_rev.dot(h[st.head + 1:st.head + 1 + L1])  # Σ_j w_j [e, ė](t_{k−j})
         D *= self._h_mu
         De, Dde = D[:n], D[n:]
         s = de + p.lambda1 * e + p.lambda2 * De
         K = it2_fuzzy_gain(np.abs(s), p.s_centers, p.sigma_lower, p.sigma_upper, p.K_levels)
         v = self._ddq_d - p.lambda1 * de - p.lambda2 * Dde - K * _sat(s / p.phi) - p.k_s * s
-        tau = np.dot(M, v)
+        tau = M.dot(v)
         tau += nle
         self._diag["s"], self._diag["K_fuzzy"] = s, K
         return tau, self._diag
@@ -659,7 +676,7 @@ class ComputedTorquePD(Controller):
 
     def _law(self, t, dt, M, nle, G):
         p = self.params
-        tau = np.dot(M, self._ddq_d - p.Kd * self._de - p.Kp * self._e)
+        tau = M.dot(self._ddq_d - p.Kd * self._de - p.Kp * self._e)
         tau += nle
         return tau, self._diag
 

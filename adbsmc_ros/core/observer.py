@@ -91,8 +91,8 @@ class DisturbanceObserver:
             else:
                 W = self._W(q, dt)
             d = np.subtract(st.z, r, out=self._d)
-            np.dot(W, d, out=self._w)
-            np.dot(M, self._w, out=d)
+            W.dot(d, out=self._w)
+            M.dot(self._w, out=d)
             np.add(r, d, out=st.z)  # z+ = r + M (M + dt D)^-1 (z - r)
         np.add(st.z, p, out=st.xi_hat)
         return st.xi_hat
