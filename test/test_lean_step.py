@@ -290,3 +290,25 @@ def test_rejected_input_changes_no_state(panda_model, panda_setup):
     assert np.array_equal(ta, tb)
     for k in db:
         assert np.array_equal(np.asarray(da[k]), np.asarray(db[k])), k
+
+
+def test_joint_sinusoid_equals_the_general_ramped_formula():
+    """JointSinusoid's scalar-ramp / after-ramp branches against q_d = q0 + r y, q̇_d = ṙ y + r ẏ,
+    q̈_d = r̈ y + 2 ṙ ẏ + r ÿ with the vector smoothstep, bit for bit after the ramp."""
+    from adbsmc_ros.core.references import JointSinusoid, smoothstep5
+
+    ref = JointSinusoid({"phase": [0.3, -1.0, 0.0, 0.5, 0.0, 2.0, 0.0],
+                         "amplitude": [0.2, 0.2, 0.1, 0.0, 0.3, 0.0, 0.05]})
+    for t in np.linspace(0.0, 3.0, 601):
+        arg = ref.omega * t + ref.phi
+        y = ref.A * (np.sin(arg) - np.sin(ref.phi))
+        dy, ddy = ref.A * ref.omega * np.cos(arg), -ref.A * ref.omega * ref.omega * np.sin(arg)
+        r, dr, ddr = smoothstep5(t / ref.ramp)
+        dr, ddr = dr / ref.ramp, ddr / ref.ramp ** 2
+        want = (ref.q0 + r * y, dr * y + r * dy, ddr * y + 2.0 * dr * dy + r * ddy)
+        got = ref(t)
+        for g, w, nm in zip((got.q_d, got.dq_d, got.ddq_d), want, ("q_d", "dq_d", "ddq_d"), strict=True):
+            if t >= ref.ramp:
+                assert np.array_equal(g, w), f"{nm} at t={t}"
+            else:
+                assert_allclose(g, w, rtol=0, atol=1e-15, err_msg=f"{nm} at t={t}")

@@ -61,19 +61,24 @@ class JointSinusoid:
         self.n = n
         self.q0, self.A, self.phi, self.ramp = p.q0, p.amplitude, p.phase, p.ramp
         self.omega = 2.0 * np.pi / p.period
+        self._sin_phi = np.sin(self.phi)
+        self._Aw = self.A * self.omega
+        self._neg_Aw2 = -self.A * self.omega * self.omega
 
     def __call__(self, t: float) -> Reference:
+        """Reference(q_d, q̇_d, q̈_d) at ``t`` [s], three new arrays. The ramp factors are scalars
+        (Python math); after the ramp the result is bit-identical to the general formula with r = 1,
+        ṙ = r̈ = 0, so that branch skips the products."""
         w = self.omega
         arg = w * t + self.phi
-        y = self.A * (np.sin(arg) - np.sin(self.phi))
-        dy = self.A * w * np.cos(arg)
-        ddy = -self.A * w * w * np.sin(arg)
-        if self.ramp > 0.0:
-            r, dr, ddr = smoothstep5(t / self.ramp)
-            dr, ddr = dr / self.ramp, ddr / self.ramp**2
-        else:
-            r, dr, ddr = 1.0, 0.0, 0.0
-        q_d = self.q0 + r * y
-        dq_d = dr * y + r * dy
-        ddq_d = ddr * y + 2.0 * dr * dy + r * ddy
-        return Reference(q_d, dq_d, ddq_d)
+        sin_arg = np.sin(arg)
+        y = self.A * (sin_arg - self._sin_phi)
+        dy = self._Aw * np.cos(arg)
+        ddy = self._neg_Aw2 * sin_arg
+        if self.ramp > 0.0 and t < self.ramp:
+            x = min(max(t / self.ramp, 0.0), 1.0)
+            r = x ** 3 * (10 - 15 * x + 6 * x ** 2)
+            dr = 30 * x ** 2 * (1 - x) ** 2 / self.ramp
+            ddr = 60 * x * (1 - x) * (1 - 2 * x) / self.ramp ** 2
+            return Reference(self.q0 + r * y, dr * y + r * dy, ddr * y + 2.0 * dr * dy + r * ddy)
+        return Reference(self.q0 + y, dy, ddy)

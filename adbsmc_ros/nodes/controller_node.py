@@ -119,6 +119,11 @@ CONTROLLER_NODE_SCHEMA = Schema(
         Param("internals_topic", str, "~/internals", description="sensor_msgs/JointState output: labelled internals"),
         Param("virtual_disturbance_topic", str, "~/virtual_disturbance",
               description="std_msgs/Float64MultiArray input, joint torques added to the output ('' = none)"),
+        Param("rt_priority", int, 0, "", "SCHED_FIFO priority of the node process (0: off; e.g. 80 on a PREEMPT_RT "
+              "machine); where not permitted the node warns once and runs normally (adbsmc_ros/nodes/rt.py)",
+              lo=0, hi=99),
+        Param("cpu_affinity", str, "", "", "CPUs to pin the node process to, taskset syntax ('2', '2-3', '0,2'; "
+              "'' = all); where not permitted the node warns once and runs normally"),
     ),
 )
 #: parameters whose default comes from the panda setup (config) when not given to the node
@@ -178,6 +183,9 @@ class ControlLoop:
         self.answered = 0
         self.law_failures = 0
         self.rejected = {"invalid": 0, "stale": 0, "duplicate": 0}
+        self._qdq = np.zeros((2, self.n))  # q, dq of the current state (the controller copies them)
+        self._finite = np.zeros((2, self.n), dtype=bool)
+        self._plan: list | None = None
 
     def set_virtual_disturbance(self, values) -> None:
         """Joint torques [N·m] (joint_names order) added to the law's output; empty clears."""
@@ -210,9 +218,13 @@ class ControlLoop:
             raise StateRejected("invalid", f"state with {m} names, {len(position)} positions and "
                                            f"{len(velocity)} velocities")
         idx = self._index(names)
-        q = np.asarray(position, dtype=float)[idx]
-        dq = np.asarray(velocity, dtype=float)[idx]
-        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(dq))):
+        q, dq = self._qdq
+        # a message's arrays are array.array('d'): read them in place
+        np.take(np.frombuffer(position, dtype=float) if isinstance(position, array.array)
+                else np.asarray(position, dtype=float), idx, out=q)
+        np.take(np.frombuffer(velocity, dtype=float) if isinstance(velocity, array.array)
+                else np.asarray(velocity, dtype=float), idx, out=dq)
+        if not np.isfinite(self._qdq, out=self._finite).all():
             raise StateRejected("invalid", f"non-finite state q={q.tolist()} dq={dq.tolist()}")
         if self.last_ns is not None:
             if t_ns == self.last_ns:
@@ -258,17 +270,31 @@ class ControlLoop:
         return tau, ref, self.internals
 
     def _fill_internals(self, tau, tau_law, diag) -> None:
-        out, i = self.internals, 0
-        values = {"tau": tau, "tau_law": tau_law, "tau_virtual": self.tau_virtual}
-        for key, size in self.segments:
-            v = values[key] if key in values else diag.get(key)
-            width = 1 if size is None else size
+        """``internals`` laid out as ``segments``: a missing value or one of the wrong size is NaN."""
+        out = self.internals
+        if self._plan is None:  # views into ``internals``, one per segment, built once
+            plan, i = [], 0
+            for key, size in self.segments:
+                width = 1 if size is None else size
+                plan.append((key, width, out[i:i + width]))
+                i += width
+            self._plan = plan
+        for key, width, view in self._plan:
+            if key == "tau":
+                v = tau
+            elif key == "tau_law":
+                v = tau_law
+            elif key == "tau_virtual":
+                v = self.tau_virtual
+            else:
+                v = diag.get(key)
             if v is None:
-                out[i:i + width] = np.nan
+                view[:] = np.nan
+            elif width == 1 and isinstance(v, float):
+                view[0] = v
             else:
                 a = np.asarray(v, dtype=float).reshape(-1)
-                out[i:i + width] = a if a.size == width else np.nan
-            i += width
+                view[:] = a if a.size == width else np.nan
 
 
 # -- the node --------------------------------------------------------------------------------------
@@ -308,6 +334,13 @@ class ControllerNode:
         names = list(p.joint_names)
         if len(set(names)) != len(names) or any(not nm for nm in names):
             raise ParameterError(f"parameter 'joint_names' = {names} must hold 7 distinct, non-empty names")
+        from adbsmc_ros.nodes.rt import apply_realtime, parse_cpus
+
+        try:
+            cpus = parse_cpus(p.cpu_affinity)
+        except ValueError as exc:
+            raise ParameterError(f"parameter 'cpu_affinity': {exc}") from None
+        self.realtime = apply_realtime(p.rt_priority, cpus, node.get_logger())
         from adbsmc_ros.core.models import PinocchioModel
 
         # the model keeps its URDF joint names (setup.joint_names); joint_names maps the messages onto it
@@ -433,14 +466,25 @@ def _help() -> str:
 
 
 def _loop(obj: ControllerNode, executor) -> None:
+    """EventsExecutor, one ``spin_once`` at a time (its ``spin()`` dispatches nothing in these wheels).
+    Start-up objects are moved out of the garbage collector's reach (``gc.freeze``) before the first
+    state and again once the first answer has laid out the internals message, so the cyclic collector
+    only ever scans what the 1 kHz path allocates."""
+    import gc
+
     import rclpy
 
+    gc.collect()
+    gc.freeze()
     announced = False
+    spin_once = executor.spin_once
     while rclpy.ok():
-        executor.spin_once(timeout_sec=0.1)
+        spin_once(timeout_sec=0.1)
         if not announced and obj.commands:
             announced = True
             obj.log.info("first state answered")
+            gc.collect()
+            gc.freeze()
 
 
 def _finish(obj: ControllerNode) -> None:

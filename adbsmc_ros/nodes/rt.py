@@ -1,0 +1,87 @@
+"""Realtime scheduling for a node process: SCHED_FIFO priority and CPU affinity, where permitted.
+
+On a PREEMPT_RT kernel a 1 kHz loop needs the control processes at a realtime priority (libfranka
+asks for SCHED_FIFO at 80 and fails without it, unless told not to) and, on a busy machine, on cores
+of their own. Here both are optional node parameters (``rt_priority``: 0 = leave the scheduler
+alone; ``cpu_affinity``: '' = every CPU), and on a machine that does not permit them (no
+``CAP_SYS_NICE``, no ``rtprio`` limit in ``/etc/security/limits.conf``, a container, CPUs outside the
+allowed set) the node logs ONE warning and runs as an ordinary process — a simulation on a laptop
+must still start.
+
+How to grant it on a PREEMPT_RT machine (as for libfranka): add the user to a group with
+``@realtime - rtprio 99`` and ``@realtime - memlock unlimited`` in ``/etc/security/limits.conf``,
+log in again; then e.g. ``-p rt_priority:=80 -p cpu_affinity:='2,3'``.
+"""
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+
+__all__ = ["apply_realtime", "parse_cpus", "RT_PRIORITY_MAX"]
+
+RT_PRIORITY_MAX = 99  # SCHED_FIFO priorities on Linux are 1..99
+
+
+def parse_cpus(text: str) -> list[int]:
+    """CPU list in taskset's syntax: ``''`` → ``[]``, ``'2'``, ``'0,2'``, ``'2-3'``, ``'0,2-3'``.
+
+    Raises ``ValueError`` naming the bad element."""
+    cpus: list[int] = []
+    for part in (p.strip() for p in str(text).split(",")):
+        if not part:
+            continue
+        lo, sep, hi = part.partition("-")
+        try:
+            a = int(lo)
+            b = int(hi) if sep else a
+        except ValueError:
+            raise ValueError(f"cpu list {text!r}: {part!r} is not a CPU number or range a-b") from None
+        if a < 0 or b < a:
+            raise ValueError(f"cpu list {text!r}: {part!r} is not a valid CPU number or range a-b (a <= b, >= 0)")
+        cpus.extend(range(a, b + 1))
+    return sorted(set(cpus))
+
+
+def apply_realtime(priority: int, cpus: Sequence[int], logger=None) -> dict:
+    """Set SCHED_FIFO at ``priority`` (1..99; 0 = off) and pin to ``cpus`` (empty = off) for the
+    calling process, where the OS permits it; otherwise log ONE warning (``logger.warning``, or
+    stderr without a logger) and continue.
+
+    Returns what holds afterwards: ``{"priority": int (0 if not SCHED_FIFO), "cpus": sorted list of
+    the allowed CPUs, "warning": str or None}``. Invalid arguments (a priority outside 0..99, a
+    negative CPU) raise ``ValueError``: those are configuration errors, not missing permissions.
+    """
+    priority = int(priority)
+    if not 0 <= priority <= RT_PRIORITY_MAX:
+        raise ValueError(f"realtime priority must be in 0..{RT_PRIORITY_MAX} (0 = off), got {priority}")
+    cpus = sorted({int(c) for c in cpus})
+    if any(c < 0 for c in cpus):
+        raise ValueError(f"CPU numbers must be >= 0, got {cpus}")
+    problems = []
+    if cpus:
+        try:
+            os.sched_setaffinity(0, cpus)
+        except (OSError, ValueError) as exc:
+            allowed = sorted(os.sched_getaffinity(0))
+            problems.append(f"CPU affinity {cpus} not applied ({exc}; allowed CPUs: {allowed})")
+    if priority:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+        except (OSError, AttributeError) as exc:
+            problems.append(f"SCHED_FIFO priority {priority} not applied ({exc}; needs CAP_SYS_NICE or an "
+                            f"rtprio limit, see adbsmc_ros/nodes/rt.py)")
+    warning = None
+    if problems:
+        warning = "realtime settings ignored, running as an ordinary process: " + "; ".join(problems)
+        if logger is not None:
+            logger.warning(warning)
+        else:
+            import sys
+
+            print(f"warning: {warning}", file=sys.stderr, flush=True)
+    try:
+        fifo = os.sched_getscheduler(0) == os.SCHED_FIFO
+        prio = os.sched_getparam(0).sched_priority if fifo else 0
+    except (OSError, AttributeError):  # pragma: no cover - non-Linux
+        prio = 0
+    return {"priority": prio, "cpus": sorted(os.sched_getaffinity(0)), "warning": warning}
