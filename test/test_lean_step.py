@@ -312,3 +312,17 @@ def test_joint_sinusoid_equals_the_general_ramped_formula():
                 assert np.array_equal(g, w), f"{nm} at t={t}"
             else:
                 assert_allclose(g, w, rtol=0, atol=1e-15, err_msg=f"{nm} at t={t}")
+
+
+def test_two_link_scalar_dynamics_equal_the_matrix_forms():
+    m = TwoLinkModel()
+    rng = np.random.default_rng(4)
+    W = m.regularized_inverse([125.0, 212.77])
+    for _ in range(50):
+        q, dq = rng.uniform(-3, 3, 2), rng.uniform(-2, 2, 2)
+        M, nle, G = m.dynamics(q, dq)
+        assert_allclose(M, m.mass_matrix(q), rtol=1e-14)
+        assert_allclose(G, m.gravity(q), rtol=1e-14, atol=1e-14)
+        assert_allclose(nle, m.coriolis(q, dq) @ dq + m.gravity(q), rtol=1e-13, atol=1e-13)
+        c = rng.uniform(0.0, 2e-3)
+        assert_allclose(W(q, c), np.linalg.inv(m.mass_matrix(q) + c * np.diag([125.0, 212.77])), rtol=1e-13)

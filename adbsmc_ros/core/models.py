@@ -154,6 +154,38 @@ class TwoLinkModel(RobotModel):
         det = m11 * m22 - m12 * m12
         return (m22 * r1 - m12 * r2) / det, (m11 * r2 - m12 * r1) / det
 
+    def dynamics(self, q, dq):
+        """(M, nle = C q̇ + G, G) in scalar arithmetic (the same formulas as :meth:`mass_matrix`,
+        :meth:`coriolis`, :meth:`gravity`; equal to round-off, tested)."""
+        q1, q2 = float(q[0]), float(q[1])
+        v1, v2 = float(dq[0]), float(dq[1])
+        m1, m2, l1, l2, g = self.m1, self.m2, self.l1, self.l2, self.g
+        c2 = math.cos(q2)
+        m11 = (m1 + m2) * l1**2 + m2 * l2**2 + 2.0 * l1 * l2 * m2 * c2
+        m12 = m2 * l2**2 + m2 * l1 * l2 * c2
+        m22 = m2 * l2**2 + self.J2
+        h = m2 * l1 * l2 * math.sin(q2)
+        c12 = math.cos(q1 + q2)
+        g2 = m2 * l2 * g * c12
+        g1 = (m1 * l2 + m2 * l1) * g * math.cos(q1) + g2
+        return (np.array([[m11, m12], [m12, m22]]),
+                np.array([-h * v2 * v1 - h * (v1 + v2) * v2 + g1, h * v1 * v1 + g2]),
+                np.array([g1, g2]))
+
+    def regularized_inverse(self, d):
+        """(M(q) + c·diag(d))⁻¹ in closed form (2×2)."""
+        d0, d1 = (float(x) for x in np.asarray(d, dtype=float).reshape(2))
+        m1, m2, l1, l2 = self.m1, self.m2, self.l1, self.l2
+
+        def W(q, c):
+            c2 = math.cos(float(q[1]))
+            a = (m1 + m2) * l1**2 + m2 * l2**2 + 2.0 * l1 * l2 * m2 * c2 + c * d0
+            b = m2 * l2**2 + m2 * l1 * l2 * c2
+            e = m2 * l2**2 + self.J2 + c * d1
+            det = a * e - b * b
+            return np.array([[e / det, -b / det], [-b / det, a / det]])
+        return W
+
     def mass_matrix_dot(self, q, dq):
         """Ṁ(q, q̇) (analytic), for the Property 3 test."""
         s2 = np.sin(q[1])
@@ -181,6 +213,11 @@ class ScaledModel(RobotModel):
 
     def fd2(self, q1, q2, v1, v2, t1, t2, scale=1.0):
         return self.base.fd2(q1, q2, v1, v2, t1, t2, scale * self.factor)
+
+    def dynamics(self, q, dq):
+        M, nle, G = self.base.dynamics(q, dq)
+        f = self.factor
+        return f * M, f * nle, f * G
 
     def regularized_inverse(self, d):
         """(f M + c D)⁻¹ = (M + (c/f) D)⁻¹ / f, through the base model's routine."""

@@ -75,21 +75,27 @@ class SmoothStart:
             if not (np.all(np.isfinite(self.tau_max)) and np.all(self.tau_max > 0.0)):
                 raise ValueError(f"SmoothStart tau_max must be finite and > 0, got {tau_max!r}")
         self.state = SmoothStartState(np.zeros(n))
+        self._a, self._abs = np.zeros(n), np.zeros(n)
+        self._mask = np.zeros(n, dtype=bool)
+        self._neg_tau_max = None if self.tau_max is None else -self.tau_max
 
     def reset(self) -> None:
         """Back to the start: the next output is exactly zero."""
         self.state = SmoothStartState(np.zeros(self.n))
 
     def _valid(self, tau):
+        """The command as a float array of shape (n,) in a work buffer, or None (None, wrong size,
+        not numbers, not finite)."""
         if tau is None:
             return None
         try:
             a = np.asarray(tau, dtype=float)
         except (TypeError, ValueError):
             return None
-        if a.shape != (self.n,) or not np.all(np.isfinite(a)):
+        if a.shape != (self.n,) or not np.isfinite(a, out=self._mask).all():
             return None
-        return a
+        self._a[:] = a
+        return self._a
 
     def filter(self, tau) -> tuple[np.ndarray, dict]:
         st = self.state
@@ -101,17 +107,20 @@ class SmoothStart:
         if not st.started:  # the first command is exactly zero (FCI's initial condition)
             st.started = True
             st.tau[:] = 0.0
-            clipped = bool(np.any(a != 0.0))
+            clipped = bool(a.any())
             if clipped:
                 st.clipped += 1
             return st.tau.copy(), {"clipped": clipped, "held": False}
+        b, mask = self._abs, self._mask
         if self.tau_max is not None:  # the absolute bound first: the rate clip then approaches it smoothly
-            limited = bool(np.any(np.abs(a) > self.tau_max))
-            if limited:
+            np.abs(a, out=b)
+            if np.greater(b, self.tau_max, out=mask).any():
                 st.limited += 1
-                a = np.clip(a, -self.tau_max, self.tau_max)
-        delta = a - st.tau
-        clipped = bool(np.any(np.abs(delta) > self.max_step))
+                np.maximum(a, self._neg_tau_max, out=a)
+                np.minimum(a, self.tau_max, out=a)
+        delta = np.subtract(a, st.tau, out=a)
+        np.abs(delta, out=b)
+        clipped = bool(np.greater(b, self.max_step, out=mask).any())
         if clipped:
             st.clipped += 1
             np.clip(delta, -self.max_step, self.max_step, out=delta)

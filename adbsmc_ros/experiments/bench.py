@@ -1,17 +1,25 @@
-"""``adbsmc bench``: named benchmarks, a readable table and a JSON record.
+"""``adbsmc bench``: the machine's floor and ours, measured in one run; a table and a JSON record.
 
-Each benchmark is a :class:`Benchmark` in :data:`BENCHMARKS` (add more with the :func:`benchmark`
-decorator): a name, a group for ``--what``, a default length and a function returning
-``{"metrics": {name: (value, unit)}, "details": {...}}``. Timings on these machines are noisy
-(two cores): the ROS benchmarks report medians and p99, and a single run is a sample, not a spec.
+::
 
-Bridge benchmarks (group ``bridge``) run real processes through :class:`~adbsmc_ros.experiments.graph.Graph`
-on a private ROS domain: ``sim_bridge.bridge_node`` and ``sim_bridge.test_controller`` (joint PD hold).
+    adbsmc bench [--json FILE] [--seconds S] [--out DIR] [--steps N] [--echo-seconds S]
 
-* ``bridge_lockstep`` — lockstep cycles per wall second over ROS 2 (state → command → step).
-* ``bridge_realtime`` — the 1 kHz wall-clock loop: share of cycles answered in time, missed
-  cycles, late commands, overruns, jitter, and the command round trip (state published → its
-  command received, measured in the bridge) p50/p99/max.
+In order (progress lines while it runs; about 3 min plus ``--seconds``):
+
+1. controller steps on the 7-DOF Panda (every controller, ``--steps`` each, default 20 000) interleaved
+   with the dynamics floor (Pinocchio crba + nle + gravity);
+2. the offline runners' real-time factors (Panda impact 8 s, the paper's 2-DOF Case One 20 s);
+3. the echo floor: a bare two-process rclpy ping-pong at 1 kHz with our QoS and executor;
+4. lockstep: bridge + test controller (5 s sim) and the full ``adbsmc run`` graph (8 s sim);
+5. realtime: the full graph with ADBSMC at 1 kHz wall clock for ``--seconds`` (default 60), with the
+   memory of every node after start-up and at the end.
+
+The record (``--json``, default ``DIR/bench.json``) holds every key of
+:data:`~adbsmc_ros.experiments.speed.REQUIRED_KEYS` and ``targets``: the issue's targets as ratios to
+the floor measured in the same run, each with its value, bound and pass/fail. Timings on shared
+machines are noisy: a run is a sample (note the machine's load, recorded as ``host.loadavg``), and
+the ratios are what compare across machines. The measurements live in
+:mod:`adbsmc_ros.experiments.speed`; this is the command.
 """
 from __future__ import annotations
 
@@ -22,188 +30,131 @@ import os
 import platform
 import sys
 import time
-from collections.abc import Callable
-from dataclasses import dataclass
-from typing import Any
+import traceback
 
-__all__ = ["BENCHMARKS", "Benchmark", "benchmark", "register", "run_benchmarks"]
+from . import speed
 
-
-@dataclass(frozen=True)
-class Benchmark:
-    """One named benchmark; ``func(seconds, workdir) -> {"metrics": {...}, "details": {...}}``."""
-
-    name: str
-    group: str
-    description: str
-    default_seconds: float
-    func: Callable[[float, str], dict]
+__all__ = ["run_bench", "register"]
 
 
-BENCHMARKS: list[Benchmark] = []
+def _loadavg():
+    try:
+        return list(os.getloadavg())
+    except OSError:  # pragma: no cover
+        return None
 
 
-def benchmark(name: str, group: str, description: str, default_seconds: float):
-    """Decorator: register ``func(seconds, workdir)`` as a benchmark."""
-    def deco(func):
-        if any(b.name == name for b in BENCHMARKS):
-            raise ValueError(f"benchmark {name!r} registered twice")
-        BENCHMARKS.append(Benchmark(name, group, description, float(default_seconds), func))
-        return func
-    return deco
-
-
-# -- bridge benchmarks ---------------------------------------------------------------------------
-
-def _bridge_run(workdir: str, timing: str, duration: float, timeout: float) -> dict:
-    from .graph import Graph
-
-    summary_path = os.path.join(workdir, "bridge.json")
-    with Graph(log_dir=os.path.join(workdir, "logs")) as g:
-        g.start_node("bridge", "sim_bridge.bridge_node", params={
-            "timing": timing, "duration": duration, "summary_path": summary_path, "start_timeout": 60.0})
-        g.start_node("controller", "sim_bridge.test_controller", expect_exit=False)
-        g.wait("bridge", timeout=timeout)
-        g.stop("controller")
-    with open(summary_path, encoding="utf-8") as fh:
-        return json.load(fh)
-
-
-@benchmark("bridge_lockstep", "bridge", "lockstep bridge + test controller over ROS 2: cycles per second", 5.0)
-def bench_bridge_lockstep(seconds: float, workdir: str) -> dict:
-    s = _bridge_run(workdir, "lockstep", seconds, timeout=120 + 20 * seconds)
-    lat = s["latency"]
-    return {
-        "metrics": {
-            "cycles_per_second": (s["steps_per_second"], "1/s"),
-            "realtime_factor": (s["steps_per_second"] * s["control_dt"], "×"),
-            "round_trip_p50": (lat.get("p50_us"), "µs"),
-            "round_trip_p99": (lat.get("p99_us"), "µs"),
-            "round_trip_max": (lat.get("max_us"), "µs"),
-            "steps": (s["steps"], ""),
-            "commands_used": (s["commands_used"], ""),
-            "misses": (s["fci"]["lost"], ""),
-        },
-        "details": s,
-    }
-
-
-@benchmark("bridge_realtime", "bridge", "realtime 1 kHz bridge + test controller: success rate, misses, latency",
-           10.0)
-def bench_bridge_realtime(seconds: float, workdir: str) -> dict:
-    startup = 2.0  # idle sim time while discovery settles; the statistics start at the first command
-    s = _bridge_run(workdir, "realtime", seconds + startup, timeout=60 + 3 * seconds)
-    lat, rt = s["latency"], s["realtime"]
-    cycles = s["cycles_since_first_command"]
-    return {
-        "metrics": {
-            "cycles_with_controller": (cycles, ""),
-            "success_rate": (s["commands_in_time_fraction"], ""),
-            "missed_cycles": (s["fci"]["lost"], ""),
-            "max_consecutive_misses": (s["max_consecutive_misses"], ""),
-            "late_commands": (rt["late_commands"], ""),
-            "overruns": (rt["overruns"], ""),
-            "jitter_p50": (rt["jitter_p50_us"], "µs"),
-            "jitter_p99": (rt["jitter_p99_us"], "µs"),
-            "max_jitter": (rt["max_jitter_us"], "µs"),
-            "round_trip_p50": (lat.get("p50_us"), "µs"),
-            "round_trip_p99": (lat.get("p99_us"), "µs"),
-            "round_trip_max": (lat.get("max_us"), "µs"),
-            "errors": (",".join(s["current_errors"]) or "none", ""),
-            "first_error_after": ((s["error_events"][0]["step"] - s["first_command_step"]) * s["control_dt"]
-                                  if s["error_events"] else None, "s"),
-        },
-        "details": s,
-    }
-
-
-# -- driver ----------------------------------------------------------------------------------------
-
-def _fmt(value: Any) -> str:
-    if value is None:
-        return "-"
-    if isinstance(value, float):
-        if value != 0 and abs(value) < 1:
-            return f"{value:.4f}"
-        return f"{value:.1f}" if abs(value) < 1e5 else f"{value:.3g}"
-    return str(value)
-
-
-def format_table(results: dict) -> str:
-    rows = [("benchmark", "metric", "value", "unit")]
-    for name, res in results.items():
-        if "error" in res:
-            rows.append((name, "ERROR", res["error"].splitlines()[0][:60], ""))
-            continue
-        for i, (metric, (value, unit)) in enumerate(res["metrics"].items()):
-            rows.append((name if i == 0 else "", metric, _fmt(value), unit))
-    widths = [max(len(r[i]) for r in rows) for i in range(4)]
-    lines = ["  ".join(c.ljust(w) if i != 2 else c.rjust(w) for i, (c, w) in enumerate(zip(r, widths, strict=True)))
-             for r in rows]
-    lines.insert(1, "  ".join("-" * w for w in widths))
-    return "\n".join(lines)
-
-
-def select(what: str) -> list[Benchmark]:
-    if what == "all":
-        return list(BENCHMARKS)
-    chosen = [b for b in BENCHMARKS if what in (b.group, b.name)]
-    if not chosen:
-        known = sorted({b.group for b in BENCHMARKS} | {b.name for b in BENCHMARKS})
-        raise SystemExit(f"adbsmc bench: unknown --what {what!r}; known: all, {', '.join(known)}")
-    return chosen
-
-
-def run_benchmarks(what: str = "all", seconds: float | None = None, out: str = "out/bench",
-                   stream=sys.stdout) -> dict:
-    """Run the selected benchmarks; write ``<out>/bench.json``; return the record."""
+def run_bench(seconds: float = 60.0, out: str = "out/bench", json_path: str | None = None, steps: int = 20000,
+              echo_seconds: float = 10.0, log=print) -> dict:
+    """Run every measurement, write the JSON record, print the table; return the record. A failing
+    measurement is recorded under ``errors`` and leaves its keys None (the others still run)."""
+    out = os.path.abspath(out)
     os.makedirs(out, exist_ok=True)
-    results: dict[str, dict] = {}
-    for b in select(what):
-        secs = b.default_seconds if seconds is None else float(seconds)
-        workdir = os.path.join(out, b.name)
-        os.makedirs(workdir, exist_ok=True)
-        print(f"running {b.name} ({secs:g} s): {b.description}", file=stream, flush=True)
-        t0 = time.perf_counter()
+    t_all = time.monotonic()
+    errors: dict[str, str] = {}
+
+    def stage(name, fn):
+        t0 = time.monotonic()
+        log(f"[{time.monotonic() - t_all:6.1f} s] {name} ...")
         try:
-            res = b.func(secs, workdir)
-        except Exception as exc:  # a failing benchmark is reported, the others still run
-            res = {"error": f"{type(exc).__name__}: {exc}"}
-        res["seconds"] = secs
-        res["wall_time"] = time.perf_counter() - t0
-        results[b.name] = res
-    record = {
+            res = fn()
+        except Exception as exc:  # noqa: BLE001 - every failure is reported, the bench goes on
+            errors[name] = f"{type(exc).__name__}: {exc}"
+            log(f"  {name} FAILED: {errors[name]}")
+            (open(os.path.join(out, f"{name}.error.txt"), "w", encoding="utf-8")
+             .write(traceback.format_exc()))
+            return None
+        log(f"  {name}: {time.monotonic() - t0:.1f} s")
+        return res
+
+    record: dict = {
         "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
-        "host": {"platform": platform.platform(), "python": platform.python_version(), "cpus": os.cpu_count()},
-        "results": {k: {**v, "metrics": {m: {"value": val, "unit": u} for m, (val, u) in v.get("metrics", {}).items()}}
-                    for k, v in results.items()},
+        "host": {"platform": platform.platform(), "python": platform.python_version(), "cpus": os.cpu_count(),
+                 "loadavg_start": _loadavg()},
+        "settings": {"seconds": seconds, "steps": steps, "echo_seconds": echo_seconds},
     }
-    path = os.path.join(out, "bench.json")
+
+    steps_s = stage("controller_steps", lambda: speed.time_controller_steps(
+        steps, progress=lambda m: log("  " + m) if m.endswith(("5/20", "10/20", "15/20", "20/20")) else None))
+    floor = {"dynamics_us": None, "echo_rtt_us": None, "echo_on_time": None}
+    record["controller_step_us"] = {name: {"p50": None, "p99": None, "max": None} for name in speed.CONTROLLER_NAMES}
+    if steps_s is not None:
+        floor["dynamics_us"] = speed.percentiles_us(steps_s.pop("floor"))
+        record["controller_step_us"] = {name: speed.percentiles_us(v) for name, v in steps_s.items()}
+
+    record["offline_rtf"] = {}
+    for which in ("panda", "twolink"):
+        r = stage(f"offline_{which}", lambda which=which: speed.offline_rtf(which))
+        record["offline_rtf"][which] = None if r is None else r["rtf"]
+
+    echo = stage("echo_floor", lambda: speed.echo_floor(echo_seconds, os.path.join(out, "echo"),
+                                                       log=lambda m: log("  " + m)))
+    if echo is not None:
+        floor["echo_rtt_us"], floor["echo_on_time"] = echo["rtt_us"], echo["on_time"]
+        floor["echo_lost"] = echo["lost"]
+    else:
+        floor["echo_rtt_us"] = {"p50": None, "p99": None, "max": None}
+    if floor["dynamics_us"] is None:
+        floor["dynamics_us"] = {"p50": None, "p99": None, "max": None}
+    record["floor"] = floor
+
+    b = stage("bridge_lockstep", lambda: speed.bridge_lockstep(5.0, os.path.join(out, "bridge_lockstep")))
+    g = stage("graph_lockstep", lambda: speed.graph_lockstep(8.0, os.path.join(out, "graph_lockstep"),
+                                                             log=lambda m: log("  " + m)))
+    record["lockstep"] = {
+        "bridge_cycles_per_s": None if b is None else b.get("steps_per_second"),
+        "graph_cycles_per_s": None if g is None else (g.get("bridge") or {}).get("steps_per_second"),
+        "graph_wall_s": None if g is None else g.get("wall_s"),
+    }
+
+    rt = stage("graph_realtime", lambda: speed.graph_realtime(seconds, os.path.join(out, "graph_realtime"),
+                                                              log=lambda m: log("  " + m)))
+    if rt is not None:
+        record["realtime"] = speed.realtime_record(rt, seconds)
+    else:
+        record["realtime"] = {k: None for k in ("duration_s", "success_rate", "missed", "max_consecutive_missed",
+                                                "violations", "bridge_overruns")}
+        record["realtime"]["rtt_us"] = {"p50": None, "p99": None, "max": None}
+        record["realtime"]["rss_mb"] = {n: {"start": None, "end": None}
+                                        for n in ("bridge", "controller", "injector", "recorder")}
+    record["host"]["loadavg_end"] = _loadavg()
+    record["wall_s"] = time.monotonic() - t_all
+    record["errors"] = errors
+    record["targets"] = speed.evaluate_targets(record)
+    missing = speed.missing_keys(record)
+    if missing:
+        record["missing_keys"] = missing
+    path = json_path or os.path.join(out, "bench.json")
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
     with open(path, "w", encoding="utf-8") as fh:
         json.dump(record, fh, indent=1, default=str)
-    print(format_table(results), file=stream)
-    print(f"written {path}", file=stream, flush=True)
+    log("")
+    log(speed.format_table(record))
+    la0, la1 = record["host"]["loadavg_start"], record["host"]["loadavg_end"]
+    if la0 and la1:
+        log(f"\nload average (1 min) at start {la0[0]:.2f}, at end {la1[0]:.2f} on {os.cpu_count()} CPUs")
+    if errors:
+        log(f"failed measurements: {', '.join(errors)} (tracebacks in {out})")
+    log(f"written {path}")
     return record
 
 
 def _cmd(args: argparse.Namespace) -> int:
-    if args.list:
-        for b in BENCHMARKS:
-            print(f"{b.name:<20} group {b.group:<8} {b.default_seconds:>5g} s  {b.description}")
-        return 0
-    record = run_benchmarks(args.what, args.seconds, args.out)
-    return 1 if any("error" in r for r in record["results"].values()) else 0
+    record = run_bench(args.seconds, args.out, args.json, args.steps, args.echo_seconds)
+    return 1 if record["errors"] else 0
 
 
 def register(subparsers) -> None:
-    groups = sorted({b.group for b in BENCHMARKS})
-    p = subparsers.add_parser(
-        "bench", help="measure the bridge and the ROS graph (table + JSON)",
-        description=__doc__.split("\n\n")[0] + " Benchmarks: " + ", ".join(b.name for b in BENCHMARKS) + ".")
-    p.add_argument("--what", default="all", metavar="|".join(["all", *groups]),
-                   help="a group or a benchmark name (default: all)")
-    p.add_argument("--seconds", type=float, default=None,
-                   help="length of each benchmark [s sim]; default per benchmark (lockstep 5, realtime 10)")
-    p.add_argument("--out", default=os.path.join("out", "bench"), help="output folder (default: out/bench)")
-    p.add_argument("--list", action="store_true", help="list the benchmarks and exit")
+    p = subparsers.add_parser("bench", help="measure the machine's floor and ours (table + JSON)",
+                              description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--seconds", type=float, default=60.0,
+                   help="length of the realtime full-graph run [s] (default 60)")
+    p.add_argument("--json", default=None, help="write the record here (default: OUT/bench.json)")
+    p.add_argument("--out", default=os.path.join("out", "bench"), help="working folder (default: out/bench)")
+    p.add_argument("--steps", type=int, default=20000, help="controller steps per controller (default 20000)")
+    p.add_argument("--echo-seconds", type=float, default=10.0, help="length of the echo floor [s] (default 10)")
     p.set_defaults(func=_cmd)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(run_bench())

@@ -59,8 +59,11 @@ def _progress(graph, duration: float, t_start: float, log, last: list) -> None:
 
 def run_graph(controller: str, scenario: str, duration: float | None, timing: str, out: str, config: str | None = None,
               log=print, timeout: float | None = None, plots_on: bool = True, settle_from: float | None = None,
-              bridge_params: dict | None = None):
+              bridge_params: dict | None = None, monitor=None):
     """Run the ROS graph once; write the outputs into ``out``; return the RunResult read from the bag.
+
+    ``monitor(graph, when)``, if given, is called while the bridge runs (``when`` = "poll", about
+    every 0.5 s) and once before the nodes are stopped ("end"); ``adbsmc bench`` samples memory with it.
 
     ``log`` receives progress lines (``None``: quiet). Raises :class:`ParameterError` before starting
     anything when an argument is invalid, :class:`~adbsmc_ros.experiments.graph.NodeFailed` when a
@@ -139,6 +142,10 @@ def run_graph(controller: str, scenario: str, duration: float | None, timing: st
                 if time.monotonic() > deadline:
                     raise
             _progress(g, T, t_start, log, last)
+            if monitor is not None:
+                monitor(g, "poll")
+        if monitor is not None:
+            monitor(g, "end")
         g.stop("controller")
         g.stop("injector")
         rc = g.stop("recorder", timeout=15.0)
