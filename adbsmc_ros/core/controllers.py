@@ -306,13 +306,17 @@ class ADBSMC(Controller):
         self._E_flat = self._B[:2 * n]
         self._delta_vec = np.full(2 * n, float(p.delta))
         self._k = float(p.k)
-        self._kh = np.zeros(())             # k + ĥ, as a 0-d array operand
         self._eps = tuple(float(x) for x in p.epsilon)
         self._A = np.zeros(2 * n)           # |e|^(γ1−1), |ė|^(γ2−1)
         self._S = np.zeros(2 * n)           # α sig^γ1(e), β sig^γ2(ė)
         self._AF = np.zeros(2 * n)
         self._fal = np.zeros(2 * n)         # fal(ė, 2−γ2, δ), fal(s, a, δ)
-        self._T, self._U, self._V, self._v = np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n)
+        self._U, self._v = np.zeros(n), np.zeros(n)
+        self._coef, self._R = np.zeros(2 * n), np.zeros(2 * n)
+        self._coef_de, self._coef_s = self._coef[:n], self._coef[n:]
+        self._R_de, self._R_s = self._R[:n], self._R[n:]
+        self._neg_shape1 = -self._shape1
+        self._neg_sigma_c = self.reaching_sign * self._neg_c
         self._S_e, self._S_de = self._S[:n], self._S[n:]
         self._A_e = self._A[:n]
         self._fal_de, self._fal_s = self._fal[:n], self._fal[n:]
@@ -378,27 +382,22 @@ class ADBSMC(Controller):
         np.maximum(AF, self._delta_vec, out=AF)
         np.power(AF, self._exp_fal, out=AF)
         np.multiply(F, AF, out=fal_)                  # fal(ė, 2−γ2, δ), fal(s, a, δ)
-        T, U, V, v = self._T, self._U, self._V, self._v
-        np.multiply(self._A_e, self._shape1, out=T)
-        T += self._shape0
-        T *= self._fal_de                             # (βγ2)⁻¹ (1 + αγ1 |e|^(γ1−1)) ⊙ fal(ė, 2−γ2, δ)
-        np.multiply(s, self._neg_c, out=U)
-        kh = self._kh
-        kh[()] = self._k + h_hat
-        np.multiply(self._fal_s, kh, out=V)
-        U -= V                                        # τ_adp, Eq. 25 (fal for sig^n)
-        np.subtract(self._ddq_d, T, out=v)
-        if self.reaching_sign == 1.0:
-            v += U
-        else:
-            v += self.reaching_sign * U
+        # v = q̈_d − shaping + σ τ_adp with shaping = (βγ2)⁻¹ (1 + αγ1 |e|^(γ1−1)) ⊙ fal(ė, 2−γ2, δ) and
+        # τ_adp = −c s − (k + ĥ) fal(s, a, δ) (Eq. 25, fal for sig^n), σ = reaching_sign: one product of
+        # the stacked coefficients [−(βγ2)⁻¹(1 + αγ1 |e|^(γ1−1)), −σ(k + ĥ)] with [fal(ė), fal(s)]
+        Cf, R, v, U = self._coef, self._R, self._v, self._U
+        np.multiply(self._A_e, self._neg_shape1, out=self._coef_de)
+        self._coef_de -= self._shape0
+        self._coef_s.fill(-self.reaching_sign * (self._k + h_hat))
+        np.multiply(Cf, fal_, out=R)
+        np.add(self._ddq_d, self._R_de, out=v)
+        v += self._R_s
+        np.multiply(s, self._neg_sigma_c, out=U)
+        v += U
         tau = M.dot(v, out=self._tau)                 # Eqs. 28-30: M (q̈_d − shaping + τ_adp) + C q̇ + G − ξ̂
         tau += nle
         tau -= xi_hat
-        if st.s is None:
-            st.s = s.copy()
-        else:
-            st.s[:] = s
+        st.s = s  # an output, not memory: the state holds the step's own buffer (a copy() copies it)
         st.h_hat = h_hat
         d = self._diag  # the state's own arrays (rewritten in place by the next step)
         d["s"], d["h_hat"], d["K_hat"], d["xi_hat"] = st.s, h_hat, K, xi_hat
