@@ -11,8 +11,11 @@ import pytest
 from adbsmc_ros.nodes.rt import apply_realtime, parse_cpus
 
 CHILD = """
-import json, os, sys
+import json, os, sys, threading
 from adbsmc_ros.nodes.rt import apply_realtime
+stop = threading.Event()
+worker = threading.Thread(target=stop.wait)  # a thread that exists before the call (as DDS's do)
+worker.start()
 class Log:
     def __init__(self): self.warnings = []
     def warning(self, msg): self.warnings.append(msg)
@@ -20,6 +23,10 @@ log = Log()
 out = apply_realtime(int(sys.argv[1]), json.loads(sys.argv[2]), log)
 out["warnings"] = log.warnings
 out["policy_fifo"] = os.sched_getscheduler(0) == os.SCHED_FIFO
+out["worker_fifo"] = os.sched_getscheduler(worker.native_id) == os.SCHED_FIFO
+out["worker_cpus"] = sorted(os.sched_getaffinity(worker.native_id))
+stop.set()
+worker.join()
 print(json.dumps(out))
 """
 
@@ -42,6 +49,7 @@ def test_affinity_to_one_allowed_cpu_is_applied():
     cpu = min(os.sched_getaffinity(0))
     out = child(0, [cpu])
     assert out["cpus"] == [cpu] and out["warnings"] == []
+    assert out["worker_cpus"] == [cpu], "a thread started before the call must be pinned too"
 
 
 def test_fifo_is_applied_or_one_warning_says_why():
@@ -50,6 +58,7 @@ def test_fifo_is_applied_or_one_warning_says_why():
     out = child(10, [])
     if out["policy_fifo"]:
         assert out["priority"] == 10 and out["warnings"] == []
+        assert out["worker_fifo"], "a thread started before the call must be SCHED_FIFO too"
     else:
         assert out["priority"] == 0 and len(out["warnings"]) == 1
         assert "SCHED_FIFO" in out["warnings"][0]

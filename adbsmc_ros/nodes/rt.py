@@ -15,6 +15,7 @@ log in again; then e.g. ``-p rt_priority:=80 -p cpu_affinity:='2,3'``.
 from __future__ import annotations
 
 import os
+import threading
 from collections.abc import Sequence
 
 __all__ = ["apply_realtime", "parse_cpus", "RT_PRIORITY_MAX"]
@@ -42,9 +43,27 @@ def parse_cpus(text: str) -> list[int]:
     return sorted(set(cpus))
 
 
+def _threads() -> list[int]:
+    """Thread ids of this process (the calling thread first), from /proc/self/task."""
+    me = threading.get_native_id()
+    try:
+        others = [int(t) for t in os.listdir("/proc/self/task") if int(t) != me]
+    except OSError:  # pragma: no cover - no procfs
+        others = []
+    return [me, *others]
+
+
+def _ignore_gone(fn, tid, *args) -> None:
+    """``fn(tid, *args)``; a thread that ended meanwhile (ESRCH) is no error."""
+    try:
+        fn(tid, *args)
+    except ProcessLookupError:
+        pass
+
+
 def apply_realtime(priority: int, cpus: Sequence[int], logger=None) -> dict:
-    """Set SCHED_FIFO at ``priority`` (1..99; 0 = off) and pin to ``cpus`` (empty = off) for the
-    calling process, where the OS permits it; otherwise log ONE warning (``logger.warning``, or
+    """Set SCHED_FIFO at ``priority`` (1..99; 0 = off) and pin to ``cpus`` (empty = off) for every
+    thread of the calling process, where the OS permits it; otherwise log ONE warning (``logger.warning``, or
     stderr without a logger) and continue.
 
     Returns what holds afterwards: ``{"priority": int (0 if not SCHED_FIFO), "cpus": sorted list of
@@ -58,15 +77,20 @@ def apply_realtime(priority: int, cpus: Sequence[int], logger=None) -> dict:
     if any(c < 0 for c in cpus):
         raise ValueError(f"CPU numbers must be >= 0, got {cpus}")
     problems = []
+    # every thread of the process (the middleware's threads exist already: rclpy.init started them);
+    # threads started later inherit policy and affinity from the thread that starts them
+    tids = _threads()
     if cpus:
         try:
-            os.sched_setaffinity(0, cpus)
+            for tid in tids:
+                _ignore_gone(os.sched_setaffinity, tid, cpus)
         except (OSError, ValueError) as exc:
             allowed = sorted(os.sched_getaffinity(0))
             problems.append(f"CPU affinity {cpus} not applied ({exc}; allowed CPUs: {allowed})")
     if priority:
         try:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+            for tid in tids:
+                _ignore_gone(os.sched_setscheduler, tid, os.SCHED_FIFO, os.sched_param(priority))
         except (OSError, AttributeError) as exc:
             problems.append(f"SCHED_FIFO priority {priority} not applied ({exc}; needs CAP_SYS_NICE or an "
                             f"rtprio limit, see adbsmc_ros/nodes/rt.py)")
