@@ -9,7 +9,10 @@ One call per control cycle::
         plant.step(out.tau_d + plant.gravity(), ...)  # FCI adds gravity from its own model
 
 ``command`` is the 7 desired torques WITHOUT gravity [N·m] that arrived in time for this cycle, or
-``None`` (lost or late packet). Rules (libfranka / FCI, see ``FCI.md``):
+``None`` (no command this cycle: the last torque is reused). Which cycles count as lost packets,
+the 20-miss abort and ``control_command_success_rate`` are the loop's timing rules:
+:class:`sim_bridge.fci_loop.PacketRules`, which calls :meth:`FciLoop.abort` on the 20th miss.
+Rules of this object (libfranka / FCI, see ``FCI.md``):
 
 * **Idle** until the first valid command; nothing is counted as lost before it (no control loop).
   In Idle and after an error the robot is ``stopped`` (no torque reaches the arm: brakes hold).
@@ -23,12 +26,11 @@ One call per control cycle::
 * **Rate**: |τ − τ_prev| > τ̇_max · control_dt on any joint (after clamping) →
   ``controller_torque_discontinuity`` and stop, unless ``rate_limiter`` (libfranka ``limit_rate``),
   which clips the step to ±τ̇_max · control_dt (counted in ``rate_limited``).
-* **Non-finite or wrong-size** command: rejected (``rejected``) and treated as a lost packet.
-* **Lost packet**: the last torque is reused; ``max_consecutive_misses`` (20) in a row →
-  ``communication_constraints_violation`` and stop, on exactly the 20th consecutive miss.
-* ``control_command_success_rate``: share of the last ``success_window`` (100) cycles of the
-  running loop answered in time (over the cycles run so far while fewer); 0.0 when no loop runs
-  (Idle or stopped).
+* **Non-finite or wrong-size** command: rejected (``rejected``), the last torque is reused (the loop
+  counts it as a lost packet).
+* **No command** (``None``): the last torque is reused.
+* :meth:`FciLoop.abort` raises an error from outside (the loop's
+  ``communication_constraints_violation``) and stops the robot like any other error.
 * **Limits** (checked every running cycle on the measured state, before the command): q outside
   [q_min, q_max] → ``joint_position_limits_violation``; |q̇| > q̇_max →
   ``joint_velocity_violation``; non-finite q or q̇ count as violations.
@@ -42,7 +44,6 @@ Nothing non-finite ever comes out of :meth:`FciLoop.cycle`.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field, replace
 from enum import Enum
 
@@ -102,8 +103,6 @@ FCI_SCHEMA = Schema(
         Param("rate_limiter", bool, False, "", "clip the torque rate instead of raising controller_torque_discontinuity"),
         Param("first_command_tol", float, 1.0, "N·m",
               "max |τ| of the first command (initial condition τ_d = 0; 1 N·m = τ̇_max · 1 ms)", lo=0.0),
-        Param("max_consecutive_misses", int, 20, "", "lost packets in a row that abort the motion", lo=1),
-        Param("success_window", int, 100, "", "cycles over which control_command_success_rate is computed", lo=1),
         Param("q_min", float, [-2.8973, -1.7628, -2.8973, -3.0718, -2.8973, -0.0175, -2.8973], "rad",
               "lower joint limits", size=N),
         Param("q_max", float, [2.8973, 1.7628, 2.8973, -0.0698, 2.8973, 3.7525, 2.8973], "rad",
@@ -142,17 +141,12 @@ class FciState:
     tau_d: np.ndarray = field(default_factory=lambda: np.zeros(N))  # last torque sent to the arm [N·m]
     cycles: int = 0                  # cycles since construction
     commands_received: int = 0       # valid commands accepted (running loop)
-    lost: int = 0                    # lost/late/rejected cycles of a running loop
     rejected: int = 0                # non-finite or wrong-size commands (any mode)
     clamped: int = 0                 # cycles with at least one joint clamped to tau_max
     rate_limited: int = 0            # cycles clipped by the rate limiter
-    consecutive_misses: int = 0
-    window: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))  # ring buffer of success flags
-    window_pos: int = 0
-    window_fill: int = 0
 
     def copy(self) -> FciState:
-        return replace(self, tau_d=self.tau_d.copy(), window=self.window.copy())
+        return replace(self, tau_d=self.tau_d.copy())
 
 
 @dataclass(frozen=True)
@@ -166,13 +160,10 @@ class FciOutput:
     new_errors: tuple[str, ...]       # errors raised in this cycle
     command_ok: bool                  # a valid command was used this cycle
     joint_contact: np.ndarray         # |tau_ext_hat| > reflex_lower (bool, 7)
-    control_command_success_rate: float
     commands_received: int
-    lost: int
     rejected: int
     clamped: int
     rate_limited: int
-    consecutive_misses: int
 
 
 class FciLoop:
@@ -189,21 +180,15 @@ class FciLoop:
         self._q_min, self._q_max = np.asarray(p.q_min, float), np.asarray(p.q_max, float)
         self._dq_max = np.asarray(p.dq_max, float)
         self._lower, self._upper = np.asarray(p.reflex_lower, float), np.asarray(p.reflex_upper, float)
-        self.state = FciState(window=np.zeros(p.success_window, dtype=bool))
+        self.state = FciState()
 
     # -- public ---------------------------------------------------------------------------------
     @property
     def running(self) -> bool:
         return self.state.mode is RobotMode.Move and not self.state.errors
 
-    def success_rate(self) -> float:
-        s = self.state
-        if not self.running or s.window_fill == 0:
-            return 0.0
-        return float(np.count_nonzero(s.window[: s.window_fill]) / s.window_fill)
-
     def recover(self) -> None:
-        """``automaticErrorRecovery()``: clear errors, back to Idle, τ_d = 0, success window cleared."""
+        """``automaticErrorRecovery()``: clear errors, back to Idle, τ_d = 0."""
         s = self.state
         s.mode = RobotMode.Idle
         s.errors = ()
@@ -211,7 +196,14 @@ class FciLoop:
 
     def reset(self) -> None:
         """Fresh state, as constructed."""
-        self.state = FciState(window=np.zeros(self.params.success_window, dtype=bool))
+        self.state = FciState()
+
+    def abort(self, name: str) -> None:
+        """Raise error ``name`` (a libfranka error name, e.g. the loop's 20th lost packet in a row):
+        the motion stops (Reflex) until :meth:`recover`, as after any other error."""
+        if name not in ERRORS:
+            raise ValueError(f"unknown FCI error {name!r}; known: {', '.join(ERRORS)}")
+        self._error([], name)
 
     def cycle(self, command, q, dq, tau_ext_hat=None) -> FciOutput:
         """One control cycle; see the module docstring for the rules."""
@@ -256,18 +248,10 @@ class FciLoop:
             if new:
                 return self._output(True, new, False, contact)
             s.commands_received += 1
-            s.consecutive_misses = 0
-            self._record(True)
             return self._output(False, new, True, contact)
-        # lost, late or rejected packet: reuse the last torque
+        # no command (lost or late: PacketRules counts it) or a rejected one: reuse the last torque
         if command is not None:
             s.rejected += 1
-        s.lost += 1
-        s.consecutive_misses += 1
-        self._record(False)
-        if s.consecutive_misses >= self.params.max_consecutive_misses:
-            self._error(new, COMMUNICATION_CONSTRAINTS_VIOLATION)
-            return self._output(True, new, False, contact)
         return self._output(False, new, False, contact)
 
     # -- internals ------------------------------------------------------------------------------
@@ -322,24 +306,12 @@ class FciLoop:
         s.tau_d[:] = 0.0  # nothing reaches the arm any more
 
     def _start_loop(self) -> None:
-        s = self.state
-        s.tau_d[:] = 0.0
-        s.consecutive_misses = 0
-        s.window[:] = False
-        s.window_pos = 0
-        s.window_fill = 0
-
-    def _record(self, ok: bool) -> None:
-        s = self.state
-        s.window[s.window_pos] = ok
-        s.window_pos = (s.window_pos + 1) % s.window.size
-        s.window_fill = min(s.window_fill + 1, s.window.size)
+        self.state.tau_d[:] = 0.0
 
     def _output(self, stopped: bool, new: list, ok: bool, contact: np.ndarray) -> FciOutput:
         s = self.state
         tau = np.zeros(N) if stopped else s.tau_d.copy()
-        rate = self.success_rate()
-        if not (np.isfinite(tau).all() and math.isfinite(rate)):  # pragma: no cover - guarded by construction
+        if not np.isfinite(tau).all():  # pragma: no cover - guarded by construction
             raise AssertionError("FciLoop produced a non-finite output")
         return FciOutput(
             tau_d=tau,
@@ -349,11 +321,8 @@ class FciLoop:
             new_errors=tuple(new),
             command_ok=ok,
             joint_contact=contact,
-            control_command_success_rate=rate,
             commands_received=s.commands_received,
-            lost=s.lost,
             rejected=s.rejected,
             clamped=s.clamped,
             rate_limited=s.rate_limited,
-            consecutive_misses=s.consecutive_misses,
         )

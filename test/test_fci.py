@@ -1,4 +1,7 @@
-"""FCI torque-loop rules, one test per rule (pure Python: no ROS, no MuJoCo)."""
+"""FCI torque-loop rules, one test per rule (pure Python: no ROS, no MuJoCo).
+
+The lost-packet rules (20 misses in a row, the 100-cycle success rate) are the loop's: test_fci_loop.py.
+"""
 from __future__ import annotations
 
 import numpy as np
@@ -43,16 +46,14 @@ def ramp_to(fci, target, step=STEP):
             return out
 
 
-def test_idle_before_first_command_counts_no_misses():
+def test_idle_until_the_first_command():
     fci = FciLoop()
     for _ in range(50):
         out = fci.cycle(None, Q_HOME, DQ0)
-    assert out.mode is RobotMode.Idle and out.stopped and not out.errors
-    assert out.lost == 0 and out.consecutive_misses == 0
-    assert out.control_command_success_rate == 0.0
+    assert out.mode is RobotMode.Idle and out.stopped and not out.errors and not fci.running
     assert_allclose(out.tau_d, 0.0)
     out = fci.cycle(ZERO, Q_HOME, DQ0)
-    assert out.mode is RobotMode.Move and out.control_command_success_rate == 1.0
+    assert out.mode is RobotMode.Move and out.command_ok and fci.running
 
 
 def test_first_command_must_be_near_zero():
@@ -88,7 +89,7 @@ def test_rate_above_limit_is_a_torque_discontinuity():
     assert out.stopped and out.mode is RobotMode.Reflex
     assert_allclose(out.tau_d, 0.0)
     after = fci.cycle(np.array([4.0, 0, 0, 0, 0, 0, 0]), Q_HOME, DQ0)
-    assert after.stopped and after.control_command_success_rate == 0.0
+    assert after.stopped and not after.command_ok and not fci.running
 
 
 def test_rate_limiter_clips_to_tau_rate_max_dt():
@@ -107,48 +108,32 @@ def test_lost_packet_reuses_the_last_torque():
     out = fci.cycle(None, Q_HOME, DQ0)
     assert not out.stopped and not out.command_ok
     assert_allclose(out.tau_d, [2.0, 0, 0, 0, 0, 0, -1.0])
-    assert out.lost == 1 and out.consecutive_misses == 1
-
-
-def test_twenty_consecutive_misses_abort_on_the_twentieth():
-    fci = started()
-    for k in range(1, 20):
+    # however many: the robot side never aborts on its own (the loop's PacketRules does)
+    for _ in range(100):
         out = fci.cycle(None, Q_HOME, DQ0)
-        assert not out.errors and not out.stopped, f"aborted after {k} misses"
-        assert out.consecutive_misses == k
-    out = fci.cycle(None, Q_HOME, DQ0)
-    assert out.new_errors == (COMMUNICATION_CONSTRAINTS_VIOLATION,)
-    assert out.stopped and out.consecutive_misses == 20 and out.lost == 20
+    assert not out.errors and not out.stopped
 
 
-def test_a_valid_command_resets_the_miss_streak():
+def test_abort_raises_the_named_error_and_stops():
     fci = started()
-    for _ in range(19):
-        fci.cycle(None, Q_HOME, DQ0)
-    fci.cycle(ZERO, Q_HOME, DQ0)
-    for _ in range(19):
-        out = fci.cycle(None, Q_HOME, DQ0)
-    assert not out.errors and out.consecutive_misses == 19 and out.lost == 38
-
-
-def test_success_rate_over_the_last_100_cycles():
-    fci = started()  # cycle 1: ok
-    for k in range(2, 201):  # cycles 2..200; the last 100 hold 10 misses (every 10th)
-        fci.cycle(None if (k > 100 and k % 10 == 0) else ZERO, Q_HOME, DQ0)
-    assert fci.success_rate() == pytest.approx(0.90)
-    # before 100 cycles, the rate is over the cycles run so far
-    fresh = started()
-    fresh.cycle(None, Q_HOME, DQ0)
-    assert fresh.success_rate() == pytest.approx(0.5)
+    ramp_to(fci, [2.0, 0, 0, 0, 0, 0, 0])
+    fci.abort(COMMUNICATION_CONSTRAINTS_VIOLATION)
+    assert fci.state.errors == (COMMUNICATION_CONSTRAINTS_VIOLATION,) and fci.state.mode is RobotMode.Reflex
+    assert not fci.running
+    out = fci.cycle(np.array([2.0, 0, 0, 0, 0, 0, 0]), Q_HOME, DQ0)
+    assert out.stopped and not out.command_ok
+    assert_allclose(out.tau_d, 0.0)
+    with pytest.raises(ValueError, match="unknown FCI error"):
+        fci.abort("no_such_error")
 
 
 @pytest.mark.parametrize("bad", [np.array([0, 0, np.nan, 0, 0, 0, 0]), np.array([0, 0, np.inf, 0, 0, 0, 0]),
                                  np.zeros(6), np.zeros(8), "garbage", [[0.0] * 7]])
-def test_non_finite_or_wrong_size_command_is_rejected_as_lost(bad):
+def test_non_finite_or_wrong_size_command_is_rejected(bad):
     fci = started()
     ramp_to(fci, [1.0, 0, 0, 0, 0, 0, 0])
     out = fci.cycle(bad, Q_HOME, DQ0)
-    assert out.rejected == 1 and out.lost == 1 and out.consecutive_misses == 1 and not out.errors
+    assert out.rejected == 1 and not out.command_ok and not out.errors and not out.stopped
     assert_allclose(out.tau_d, [1.0, 0, 0, 0, 0, 0, 0])
     assert np.isfinite(out.tau_d).all()
 
@@ -191,28 +176,27 @@ def test_reflex_on_external_torque_estimate():
 def test_recovery_returns_to_idle_and_reapplies_the_first_command_rule():
     fci = started()
     ramp_to(fci, [3.0, 0, 0, 0, 0, 0, 0])
-    for _ in range(20):
-        out = fci.cycle(None, Q_HOME, DQ0)
-    assert out.errors == (COMMUNICATION_CONSTRAINTS_VIOLATION,)
+    fci.abort(COMMUNICATION_CONSTRAINTS_VIOLATION)
+    assert fci.cycle(None, Q_HOME, DQ0).errors == (COMMUNICATION_CONSTRAINTS_VIOLATION,)
     fci.recover()
     out = fci.cycle(None, Q_HOME, DQ0)
-    assert out.mode is RobotMode.Idle and not out.errors and out.stopped and out.consecutive_misses == 0
+    assert out.mode is RobotMode.Idle and not out.errors and out.stopped
     # restarting with the old torque (3 N·m) violates the first-command rule
     out = fci.cycle(np.array([3.0, 0, 0, 0, 0, 0, 0]), Q_HOME, DQ0)
     assert out.errors == (CONTROLLER_TORQUE_DISCONTINUITY,)
     fci.recover()
     out = fci.cycle(ZERO, Q_HOME, DQ0)
-    assert out.mode is RobotMode.Move and not out.stopped and out.control_command_success_rate == 1.0
+    assert out.mode is RobotMode.Move and not out.stopped and out.command_ok
 
 
 def test_state_is_explicit_and_copyable():
     fci = started()
     ramp_to(fci, [1.0, 0, 0, 0, 0, 0, 0])
     snapshot = fci.state.copy()
-    fci.cycle(None, Q_HOME, DQ0)
-    assert snapshot.lost == 0 and fci.state.lost == 1
+    fci.cycle(np.full(7, np.nan), Q_HOME, DQ0)
+    assert snapshot.rejected == 0 and fci.state.rejected == 1
     fci.state = snapshot.copy()
-    assert fci.cycle(None, Q_HOME, DQ0).lost == 1
+    assert fci.cycle(np.full(7, np.nan), Q_HOME, DQ0).rejected == 1
 
 
 def test_nothing_non_finite_comes_out():
@@ -233,8 +217,7 @@ def test_nothing_non_finite_comes_out():
             dq = rng.normal(0, 0.5, 7) if rng.random() > 0.01 else np.full(7, np.nan)
             tau_hat = rng.normal(0, 5, 7)
             out = fci.cycle(cmd, q, dq, tau_hat)
-            assert np.isfinite(out.tau_d).all() and np.isfinite(out.control_command_success_rate)
-            assert 0.0 <= out.control_command_success_rate <= 1.0
+            assert np.isfinite(out.tau_d).all()
             assert np.all(np.abs(out.tau_d) <= fci.params.tau_max)
             if out.errors and k % 50 == 0:
                 fci.recover()

@@ -158,7 +158,7 @@ def run_offline(controller: str, scenario: str | Scenario, duration: float | Non
         "errors": list(st.errors),
         "first_error": errors_at,
         "commands_received": int(st.commands_received),
-        "lost": int(st.lost),
+        "lost": 0,  # every cycle has its command offline (lost packets are the graph's: sim_bridge.fci_loop)
         "rejected": int(st.rejected),
         "clamped": int(st.clamped),
         "rate_limited": int(st.rate_limited),

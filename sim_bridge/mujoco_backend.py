@@ -1,0 +1,117 @@
+"""The MuJoCo Panda as a :class:`~sim_bridge.backend.RobotBackend`: :class:`~sim_bridge.panda_plant.PandaPlant`
+behind FCI's torque rules (:class:`sim_bridge.fci.FciLoop`). Loop-paced: ``write`` steps the plant one
+control period, so the loop's clock (wall or lockstep) is the only clock.
+
+One cycle (``write(tau)``), exactly as :func:`adbsmc_ros.experiments.offline_panda.run_offline` runs it::
+
+    out = fci.cycle(tau or None, q, dq, plant.tau_ext_hat())     # clamps, rate, limits, reflex, modes
+    if out.stopped: plant.step_braked(tau_ext, wrench)           # Idle or error: the brakes hold
+    else:           plant.step(out.tau_d + plant.gravity(), tau_ext, wrench)   # FCI adds gravity
+
+Parameters: :data:`~sim_bridge.panda_plant.PLANT_SCHEMA` and :data:`~sim_bridge.fci.FCI_SCHEMA` (one flat
+dict; ``control_dt`` is shared), checked together (``q0`` inside the FCI joint limits).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from adbsmc_ros.core.params import ParameterError
+from sim_bridge.backend import RobotState
+from sim_bridge.fci import FCI_SCHEMA, FciLoop
+from sim_bridge.panda_plant import PLANT_SCHEMA, PandaPlant
+
+__all__ = ["MujocoBackend", "BACKEND_SCHEMAS"]
+
+#: the parameter schemas this backend takes (the bridge declares them as its own)
+BACKEND_SCHEMAS = {"plant": PLANT_SCHEMA, "fci": FCI_SCHEMA}
+
+
+class MujocoBackend:
+    """PandaPlant + FciLoop behind the :class:`~sim_bridge.backend.RobotBackend` interface (and
+    :class:`~sim_bridge.backend.SimInputs`: disturbances, the external-torque truth, bodies)."""
+
+    paced = False
+    hardware_id = "mujoco_panda"
+
+    def __init__(self, params: dict):
+        self.plant = PandaPlant({k: params[k] for k in PLANT_SCHEMA.names if k in params})
+        self.fci = FciLoop({k: params[k] for k in FCI_SCHEMA.names if k in params})
+        fp = self.fci.params
+        q0 = np.asarray(self.plant.params.q0, float)
+        bad = np.flatnonzero((q0 < fp.q_min) | (q0 > fp.q_max))
+        if bad.size:
+            raise ParameterError(
+                f"parameter 'q0' = {q0.tolist()} is outside the joint limits at joint(s) "
+                f"{', '.join(str(i + 1) for i in bad)}; allowed: [q_min, q_max] = "
+                f"{list(zip(fp.q_min.tolist(), fp.q_max.tolist()))}")
+        self.n = int(self.plant.n)
+        self.control_dt = float(self.plant.control_dt)
+        self._dt_ns = int(round(self.control_dt * 1e9))
+        self.k = 0  # cycles run (the state read next is state k)
+        self.state = RobotState(np.zeros(self.n), np.zeros(self.n), np.zeros(self.n), 0)
+        self._tau_total = np.zeros(self.n)
+        self._dist_tau = None
+        self._wrench = None
+        self._bodies = set(self.plant.body_names)
+
+    # -- RobotBackend ----------------------------------------------------------------------------
+    def read(self) -> RobotState:
+        st, d = self.state, self.plant.data
+        st.q[:] = d.qpos
+        st.dq[:] = d.qvel
+        st.tau_J[:] = self.plant._tau_J
+        st.time_ns = self.k * self._dt_ns
+        return st
+
+    def write(self, tau) -> tuple[str, ...]:
+        plant = self.plant
+        d = plant.data
+        rec = self.fci.cycle(tau, d.qpos.copy(), d.qvel.copy(), plant.tau_ext_hat())
+        if rec.stopped:
+            plant.step_braked(tau_ext=self._dist_tau, wrench=self._wrench)
+        else:
+            self._tau_total[:] = rec.tau_d
+            self._tau_total += plant.gravity()
+            plant.step(self._tau_total, tau_ext=self._dist_tau, wrench=self._wrench)
+        self.k += 1
+        return rec.new_errors
+
+    @property
+    def running(self) -> bool:
+        return self.fci.running
+
+    def mode(self) -> str:
+        return self.fci.state.mode.name
+
+    def errors(self) -> tuple[str, ...]:
+        return tuple(self.fci.state.errors)
+
+    def abort(self, error: str) -> None:
+        self.fci.abort(error)
+
+    def recover(self) -> None:
+        self.fci.recover()
+
+    def counters(self) -> dict:
+        st = self.fci.state
+        return {"cycles": int(st.cycles), "commands_received": int(st.commands_received),
+                "rejected": int(st.rejected), "clamped": int(st.clamped), "rate_limited": int(st.rate_limited)}
+
+    # -- SimInputs -------------------------------------------------------------------------------
+    def set_disturbance_torque(self, tau) -> None:
+        self._dist_tau = None if tau is None else np.array(tau, dtype=float)
+
+    def set_disturbance_wrench(self, wrench) -> None:
+        self._wrench = wrench
+
+    def external_torque_truth(self) -> np.ndarray:
+        return self.plant._truth
+
+    def body_names(self) -> set[str]:
+        return self._bodies
+
+    # -- for the summary -------------------------------------------------------------------------
+    def final_state(self) -> dict:
+        q, dq = np.asarray(self.plant.q, float), np.asarray(self.plant.dq, float)
+        tau = np.asarray(self.plant.tau_J(), float)
+        return {"q": q.tolist(), "dq": dq.tolist(), "tau_J": tau.tolist()}

@@ -1,0 +1,415 @@
+"""The bridge's FCI loop on a fake clock: every timing rule deterministic, whatever the machine's load.
+
+No rclpy, no MuJoCo, no wall time: :class:`FakeClock` is an event queue in integer nanoseconds (its
+``wait`` runs the next due callback, as ``spin_once`` does, or advances to the timeout), the backend
+is FCI's real torque rules (:class:`sim_bridge.fci.FciLoop`) over a frozen arm, and the controller is
+a script that answers state k after a chosen latency (or not at all). Expected values follow from the
+rules and the script (cycle arithmetic), not from running the code.
+"""
+from __future__ import annotations
+
+import heapq
+
+import numpy as np
+import pytest
+
+from sim_bridge.backend import RobotBackend, RobotState
+from sim_bridge.fci import COMMUNICATION_CONSTRAINTS_VIOLATION, FciLoop
+from sim_bridge.fci_loop import BridgeLoop, LoopConfig, LoopStop, PacketRules
+
+DT = 1_000_000  # 1 ms in ns
+US = 1_000
+MS = 1_000_000
+Q_HOME = np.array([0.0, -np.pi / 4, 0.0, -3 * np.pi / 4, 0.0, np.pi / 2, np.pi / 4])
+FCI_MAX_MISSES = 20  # libfranka: 20 lost packets in a row abort the motion
+
+
+class FakeClock:
+    """Integer-ns time; ``wait`` runs the next callback due before the timeout (then returns, like
+    ``spin_once``) or advances to the timeout. :meth:`oversleep` makes one wait return late (the bridge's
+    process did not run)."""
+
+    def __init__(self):
+        self.t = 0
+        self._q = []
+        self._seq = 0
+        self.waits = 0
+        self._stall = None
+
+    def oversleep(self, from_t: int, extra: int) -> None:
+        """The first wait that starts at or after ``from_t`` returns ``extra`` ns late."""
+        self._stall = (from_t, extra)
+
+    def now_ns(self) -> int:
+        return self.t
+
+    def at(self, t: int, fn) -> None:
+        heapq.heappush(self._q, (t, self._seq, fn))
+        self._seq += 1
+
+    def sleep_until(self, t_ns: int) -> None:
+        self.t = max(self.t, t_ns)
+
+    def wait(self, timeout_ns: int) -> None:
+        assert timeout_ns >= 0, "negative wait"
+        self.waits += 1
+        if self.waits > 10_000_000:
+            raise LoopStop  # a loop that never ends fails the test instead of hanging it
+        end = self.t + timeout_ns
+        extra = 0
+        if self._stall is not None and self.t >= self._stall[0]:
+            extra, self._stall = self._stall[1], None
+        if self._q and self._q[0][0] <= end:
+            t, _, fn = heapq.heappop(self._q)
+            self.t = max(self.t, t) + extra
+            fn()
+            return
+        self.t = end + extra
+
+
+class FrozenArm:
+    """A :class:`RobotBackend` with FCI's real torque rules over an arm that never moves (loop-paced).
+
+    ``stall[k]`` ns are spent inside write of cycle k (a slow plant step). ``written[k]`` is what cycle k
+    got (None, or a copy of the torque); ``stopped[k]`` whether the brakes held in cycle k."""
+
+    paced = False
+    hardware_id = "frozen"
+
+    def __init__(self, clock: FakeClock, stall: dict[int, int] | None = None):
+        self.n, self.control_dt = 7, DT * 1e-9
+        self.fci = FciLoop()
+        self.clock = clock
+        self.stall = stall or {}
+        self.k = 0
+        self.state = RobotState(Q_HOME.copy(), np.zeros(7), np.zeros(7), 0)
+        self.written: list = []
+        self.stopped: list[bool] = []
+
+    def read(self):
+        self.state.time_ns = self.k * DT
+        return self.state
+
+    def write(self, tau):
+        self.written.append(None if tau is None else np.array(tau, dtype=float))
+        out = self.fci.cycle(tau, self.state.q, self.state.dq)
+        self.stopped.append(out.stopped)
+        self.clock.t += self.stall.get(self.k, 0)
+        self.k += 1
+        return out.new_errors
+
+    @property
+    def running(self):
+        return self.fci.running
+
+    def mode(self):
+        return self.fci.state.mode.name
+
+    def errors(self):
+        return tuple(self.fci.state.errors)
+
+    def abort(self, error):
+        self.fci.abort(error)
+
+    def recover(self):
+        self.fci.recover()
+
+    def counters(self):
+        st = self.fci.state
+        return {"cycles": st.cycles, "commands_received": st.commands_received, "rejected": st.rejected}
+
+
+class ScriptedController:
+    """Hooks of the loop: records publications; answers state k with zeros tagged k after
+    ``latency(k)`` ns (None: no answer), and optionally a second, duplicate answer ``echo`` ns later."""
+
+    def __init__(self, clock: FakeClock, latency=lambda k: 100 * US, echo: int | None = None):
+        self.clock = clock
+        self.latency = latency
+        self.echo = echo
+        self.loop: BridgeLoop | None = None
+        self.pub_t: dict[int, int] = {}
+        self.republished = 0
+
+    def publish(self, k, state, republish):
+        if republish:
+            self.republished += 1
+        else:
+            assert k not in self.pub_t, f"state {k} published twice"
+            self.pub_t[k] = self.clock.t
+        lat = self.latency(k)
+        if lat is None:
+            return
+        cmd = np.zeros(7)
+        self.clock.at(self.clock.t + lat, lambda: self.loop.offer_command(cmd, k))
+        if self.echo is not None:
+            self.clock.at(self.clock.t + lat + self.echo, lambda: self.loop.offer_command(cmd, k))
+
+    def command_matched(self):
+        return True
+
+    def disturbance_ready(self, k):
+        return None
+
+    def on_errors(self, k, errors):
+        pass
+
+
+def make(timing="realtime", n_steps=300, latency=lambda k: 100 * US, stall=None, echo=None, **cfg):
+    clock = FakeClock()
+    arm = FrozenArm(clock, stall)
+    ctrl = ScriptedController(clock, latency, echo)
+    loop = BridgeLoop(arm, clock, LoopConfig(timing=timing, control_dt_ns=DT, n_steps=n_steps, **cfg), ctrl)
+    ctrl.loop = loop
+    return loop, arm, ctrl, clock
+
+
+def test_the_frozen_arm_is_a_robot_backend():
+    clock = FakeClock()
+    assert isinstance(FrozenArm(clock), RobotBackend)
+
+
+# -- lost packets ---------------------------------------------------------------------------------
+
+def test_success_rate_over_the_last_100_cycles():
+    p = PacketRules(20, 100)
+    p.start()
+    p.ok()  # cycle 1: ok
+    for k in range(2, 201):  # cycles 2..200; the last 100 hold 10 misses (every 10th)
+        if k > 100 and k % 10 == 0:
+            p.miss()
+        else:
+            p.ok()
+    assert p.success_rate(running=True) == pytest.approx(0.90)
+    assert p.success_rate(running=False) == 0.0  # no loop runs: 0
+    fresh = PacketRules(20, 100)
+    fresh.ok()
+    fresh.miss()
+    assert fresh.success_rate(True) == pytest.approx(0.5)  # before 100 cycles: over the cycles so far
+
+
+def test_idle_before_the_first_command_counts_no_misses():
+    first = 50  # the controller answers nothing before state 50
+    loop, arm, ctrl, clock = make(n_steps=100, latency=lambda k: None if k < first else 100 * US)
+    loop.run()
+    assert loop.packets.lost == 0 and loop.error_events == []
+    assert all(arm.stopped[:first]) and not any(arm.stopped[first:])  # Idle (braked) until the first command
+    assert loop.first_command_step == first and loop.success_rate() == 1.0
+
+
+# -- realtime: the schedule -----------------------------------------------------------------------
+
+def test_states_are_published_on_schedule_never_early_even_with_callbacks_in_the_gap():
+    """A controller answering twice per state (the second answer lands in the gap between the step of k
+    and T_{k+1}, where the old wait loop published at once): every state still goes out at T_k exactly."""
+    n = 300
+    loop, arm, ctrl, clock = make(n_steps=n, latency=lambda k: 100 * US, echo=50 * US)
+    loop.run()
+    t0 = ctrl.pub_t[0]
+    expected = {k: t0 + k * DT for k in range(n)}
+    assert ctrl.pub_t == expected
+    assert loop.jitter_early == 0 and loop.jitter_min_ns == 0 and loop.jitter_max_ns == 0
+    assert loop.packets.lost == 0 and loop.late_commands == 0 and loop.bridge_overruns == 0
+    # each echo is a duplicate, never used for k+1 (the last one comes after the run)
+    assert loop.commands_used == n and loop.commands_stale == n - 1
+
+
+def test_early_wakeups_are_not_published_early_with_busy_wait():
+    loop, arm, ctrl, clock = make(n_steps=100, latency=lambda k: 100 * US, echo=50 * US, busy_wait_ns=200 * US)
+    loop.run()
+    t0 = ctrl.pub_t[0]
+    assert ctrl.pub_t == {k: t0 + k * DT for k in range(100)}
+    assert loop.jitter_early == 0
+
+
+T0 = 2 * DT  # the realtime loop schedules state 0 two periods after its start (fake time 0)
+
+
+def test_positive_jitter_is_recorded_with_its_size():
+    """The wait towards T_5 overshoots by 300 µs (under the 500 µs overrun margin): jitter, schedule kept."""
+    loop, arm, ctrl, clock = make(n_steps=20, latency=lambda k: 100 * US)
+    clock.oversleep(T0 + 4 * DT + 100 * US, 300 * US)  # starts after the step of 4 (its command at T_4 + 100 µs)
+    loop.run()
+    assert ctrl.pub_t[4] == T0 + 4 * DT
+    assert ctrl.pub_t[5] == T0 + 5 * DT + 300 * US
+    assert ctrl.pub_t[6] == T0 + 6 * DT  # schedule kept
+    assert loop.jitter_max_ns == 300 * US and loop.jitter_over_100us == 1 and loop.jitter_over_500us == 0
+    assert loop.bridge_overruns == 0 and loop.packets.lost == 0
+
+
+# -- realtime: the bridge's own stalls are not the controller's -------------------------------------
+
+def test_bridge_stall_in_the_plant_step_is_an_overrun_not_a_controller_miss():
+    """A 10 ms stall inside the step of cycle 100: state 101 goes out 9+ ms late. The schedule restarts
+    there, the controller keeps a full period: no lost packet, no late command, no error."""
+    n = 300
+    loop, arm, ctrl, clock = make(n_steps=n, latency=lambda k: 100 * US, stall={100: 10 * MS})
+    loop.run()
+    assert loop.packets.lost == 0 and loop.late_commands == 0 and loop.error_events == []
+    assert loop.commands_used == n
+    assert loop.bridge_overruns == 1 and loop.resyncs == 1
+    # state 101 due at T_101 = pub(100) + 1 ms; it went out after the 10 ms step: 100 µs + 10 ms after pub(100)
+    late = ctrl.pub_t[101] - (ctrl.pub_t[100] + DT)
+    assert late == 100 * US + 10 * MS - DT
+    assert loop.slipped_cycles == late // DT == 9
+    assert all(ctrl.pub_t[k + 1] - ctrl.pub_t[k] == DT for k in range(101, n - 1))  # back on a 1 ms grid
+
+
+def test_bridge_oversleeping_its_deadline_is_an_overrun_not_a_controller_miss():
+    """The bridge's wait for the command of state 50 returns 10 ms late (its process did not run): the
+    command that came meanwhile is used, nothing counts against the controller."""
+    loop, arm, ctrl, clock = make(n_steps=200, latency=lambda k: 700 * US)
+    clock.oversleep(T0 + 50 * DT, 10 * MS)  # the wait for the command of state 50 (starts at T_50)
+    loop.run()
+    assert ctrl.pub_t[50] == T0 + 50 * DT
+    assert loop.packets.lost == 0 and loop.late_commands == 0 and loop.error_events == []
+    assert loop.commands_used == 200 and arm.written[50] is not None
+    # two overruns from the one stall: waking 9.7 ms after the deadline of 50, then publishing 51 that late
+    assert loop.bridge_overruns == 2 and loop.resyncs == 1
+
+
+def test_a_long_bridge_stall_never_raises_communication_constraints_violation():
+    loop, arm, ctrl, clock = make(n_steps=200, latency=lambda k: 100 * US, stall={50: 50 * MS, 120: 30 * MS})
+    loop.run()
+    assert loop.error_events == [] and arm.errors() == () and loop.packets.lost == 0
+    assert loop.slipped_cycles == (50 * MS + 100 * US - DT) // DT + (30 * MS + 100 * US - DT) // DT
+
+
+# -- realtime: the controller's misses ------------------------------------------------------------
+
+def _silent(first: int, count: int):
+    return lambda k: None if first <= k < first + count else 100 * US
+
+
+def test_controller_stall_of_19_cycles_is_survived():
+    loop, arm, ctrl, clock = make(n_steps=300, latency=_silent(100, FCI_MAX_MISSES - 1))
+    loop.run()
+    assert loop.error_events == [] and arm.errors() == ()
+    assert loop.packets.lost == FCI_MAX_MISSES - 1 and loop.packets.max_consecutive == FCI_MAX_MISSES - 1
+    assert all(arm.written[k] is None for k in range(100, 119)) and not any(arm.stopped[1:])
+    assert loop.bridge_overruns == 0
+
+
+def test_controller_stall_of_20_cycles_aborts_on_the_20th():
+    loop, arm, ctrl, clock = make(n_steps=300, latency=_silent(100, FCI_MAX_MISSES))
+    loop.run()
+    assert [e["error"] for e in loop.error_events] == [COMMUNICATION_CONSTRAINTS_VIOLATION]
+    ev = loop.error_events[0]
+    assert ev["step"] == 100 + FCI_MAX_MISSES - 1 and ev["last_command_step"] == 99
+    assert not arm.stopped[118] and arm.stopped[119]  # the 20th lost cycle is already braked
+    assert all(arm.stopped[119:])  # and the robot stays stopped although commands come again
+    assert arm.errors() == (COMMUNICATION_CONSTRAINTS_VIOLATION,) and loop.success_rate() == 0.0
+
+
+def test_a_late_command_is_lost_and_never_used_for_the_next_state():
+    """State 50 is answered 1.2 ms after its publication: after its deadline (1 ms)."""
+    loop, arm, ctrl, clock = make(n_steps=100, latency=lambda k: 1200 * US if k == 50 else 100 * US)
+    loop.run()
+    assert loop.late_commands == 1 and loop.packets.lost == 1 and loop.error_events == []
+    assert arm.written[50] is None and arm.written[51] is not None
+    assert loop.commands_used == 99 and loop.bridge_overruns == 0
+
+
+def test_answer_at_the_deadline_is_in_time():
+    loop, arm, ctrl, clock = make(n_steps=50, latency=lambda k: DT)  # exactly T_{k+1}
+    loop.run()
+    assert loop.packets.lost == 0 and loop.late_commands == 0 and loop.commands_used == 50
+
+
+def test_hold_last_command_counts_no_miss():
+    loop, arm, ctrl, clock = make(n_steps=200, latency=_silent(100, 50), hold_last_command=True)
+    loop.run()
+    assert loop.packets.lost == 0 and loop.error_events == [] and loop.commands_held == 50
+
+
+# -- lockstep -------------------------------------------------------------------------------------
+
+def test_lockstep_waits_for_every_command_and_counts_exactly():
+    n = 500
+    loop, arm, ctrl, clock = make("lockstep", n_steps=n, latency=lambda k: 37 * MS if k % 100 == 0 else 300 * US)
+    loop.run()
+    assert loop.commands_used == n and loop.misses_timeout == 0 and loop.packets.lost == 0
+    assert sorted(ctrl.pub_t) == list(range(n)) and all(w is not None for w in arm.written)
+
+
+def test_lockstep_first_state_republished_until_answered():
+    loop, arm, ctrl, clock = make("lockstep", n_steps=10, latency=lambda k: 120 * MS if k == 0 else 100 * US,
+                                  republish_ns=50 * MS)
+    loop.run()
+    assert ctrl.republished == 2  # at 50 and 100 ms; the answer comes at 120 ms
+    assert loop.commands_used == 10
+
+
+def test_lockstep_dead_controller_aborts_on_the_20th_step_then_stops_waiting():
+    timeout = 50 * MS
+    loop, arm, ctrl, clock = make("lockstep", n_steps=1000, latency=lambda k: None if k >= 200 else 100 * US,
+                                  command_timeout_ns=timeout)
+    loop.run()
+    ev = loop.error_events[0]
+    assert ev["step"] - ev["last_command_step"] == FCI_MAX_MISSES
+    assert loop.misses_timeout == 800 and loop.misses_without_wait == 800 - FCI_MAX_MISSES
+    # only the first 20 steps after the kill waited (command_timeout each); fake time, exact
+    t_last = ctrl.pub_t[999]
+    assert t_last - ctrl.pub_t[200] == FCI_MAX_MISSES * timeout
+
+
+def test_lockstep_refuses_a_robot_paced_backend():
+    clock = FakeClock()
+    arm = FrozenArm(clock)
+    arm.paced = True
+    with pytest.raises(ValueError, match="lockstep"):
+        BridgeLoop(arm, clock, LoopConfig(timing="lockstep"))
+
+
+# -- robot-paced (hardware-like) ------------------------------------------------------------------
+
+class PacedArm(FrozenArm):
+    """read() blocks until the robot's next 1 ms cycle (the robot is the clock), ``skip[k]`` extra
+    cycles pass unseen before read k returns (the bridge was late: the robot ran without it)."""
+
+    paced = True
+
+    def __init__(self, clock, skip=None, early=None):
+        super().__init__(clock)
+        self.skip = skip or {}
+        self.early = early or {}
+        self.robot_k = -1
+        self.t0 = 5 * MS
+
+    def read(self):
+        self.robot_k += 1 + self.skip.get(self.k, 0)
+        due = self.t0 + self.robot_k * DT - self.early.get(self.k, 0)
+        self.clock.t = max(self.clock.t, due)
+        self.state.time_ns = self.robot_k * DT
+        return self.state
+
+
+def test_robot_paced_loop_counts_skipped_robot_cycles_as_bridge_overruns():
+    clock = FakeClock()
+    arm = PacedArm(clock, skip={40: 3})
+    ctrl = ScriptedController(clock, lambda k: 100 * US)
+    loop = BridgeLoop(arm, clock, LoopConfig(timing="realtime", n_steps=100), ctrl)
+    ctrl.loop = loop
+    loop.run()
+    assert loop.bridge_overruns == 3 and loop.packets.lost == 0 and loop.commands_used == 100
+
+
+def test_robot_paced_negative_jitter_is_recorded():
+    clock = FakeClock()
+    arm = PacedArm(clock, early={30: 40 * US})
+    ctrl = ScriptedController(clock, lambda k: 100 * US)
+    loop = BridgeLoop(arm, clock, LoopConfig(timing="realtime", n_steps=60), ctrl)
+    ctrl.loop = loop
+    loop.run()
+    assert loop.jitter_min_ns == -40 * US and loop.jitter_early == 1
+    assert loop.jitter_max_ns == 40 * US  # the next cycle comes a full period after the nominal one
+
+
+def test_robot_paced_deadline_leaves_the_write_margin():
+    clock = FakeClock()
+    arm = PacedArm(clock)
+    ctrl = ScriptedController(clock, lambda k: 900 * US if k == 10 else 100 * US)
+    loop = BridgeLoop(arm, clock, LoopConfig(timing="realtime", n_steps=30, write_margin_ns=200 * US), ctrl)
+    ctrl.loop = loop
+    loop.run()
+    assert loop.late_commands == 1 and arm.written[10] is None  # 900 µs > 1 ms − 200 µs
