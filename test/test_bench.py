@@ -100,3 +100,8 @@ def test_controller_step_timing_runs_every_controller():
     assert set(out) == {"floor", *speed.CONTROLLER_NAMES}
     for name, v in out.items():
         assert v.shape == (40,) and np.all(np.isfinite(v)) and np.all(v > 0), name
+
+
+def test_node_cycle_timing_runs_the_control_loop():
+    out = speed.time_node_cycle(30)
+    assert out.shape == (30,) and np.all(np.isfinite(out)) and np.all(out > 0)

@@ -9,7 +9,9 @@ In order (progress lines while it runs; about 3 min plus ``--seconds``):
 1. controller steps on the 7-DOF Panda (every controller, ``--steps`` each, default 20 000) interleaved
    with the dynamics floor (Pinocchio crba + nle + gravity);
 2. the offline runners' real-time factors (Panda impact 8 s, the paper's 2-DOF Case One 20 s);
-3. the echo floor: a bare two-process rclpy ping-pong at 1 kHz with our QoS and executor;
+3. the controller node's cycle without the middleware (``ControlLoop.answer``, ADBSMC);
+   the echo floor: a bare two-process rclpy ping-pong at 1 kHz with our QoS and executor
+   (EventsExecutor), and 5 s of the same with SingleThreadedExecutor for comparison;
 4. lockstep: bridge + test controller (5 s sim) and the full ``adbsmc run`` graph (8 s sim);
 5. realtime: the full graph with ADBSMC at 1 kHz wall clock for ``--seconds`` (default 60), with the
    memory of every node after start-up and at the end.
@@ -82,6 +84,9 @@ def run_bench(seconds: float = 60.0, out: str = "out/bench", json_path: str | No
         floor["dynamics_us"] = speed.percentiles_us(steps_s.pop("floor"))
         record["controller_step_us"] = {name: speed.percentiles_us(v) for name, v in steps_s.items()}
 
+    cyc = stage("node_cycle", lambda: speed.time_node_cycle(min(steps, 10000)))
+    record["node_cycle_us"] = {"adbsmc": None if cyc is None else speed.percentiles_us(cyc[100:])}
+
     record["offline_rtf"] = {}
     for which in ("panda", "twolink"):
         r = stage(f"offline_{which}", lambda which=which: speed.offline_rtf(which))
@@ -94,6 +99,10 @@ def run_bench(seconds: float = 60.0, out: str = "out/bench", json_path: str | No
         floor["echo_lost"] = echo["lost"]
     else:
         floor["echo_rtt_us"] = {"p50": None, "p99": None, "max": None}
+    single = stage("echo_single_threaded", lambda: speed.echo_floor(
+        min(echo_seconds, 5.0), os.path.join(out, "echo"), executor="single"))
+    floor["echo_single_threaded"] = None if single is None else {"rtt_us": single["rtt_us"],
+                                                                  "on_time": single["on_time"]}
     if floor["dynamics_us"] is None:
         floor["dynamics_us"] = {"p50": None, "p99": None, "max": None}
     record["floor"] = floor

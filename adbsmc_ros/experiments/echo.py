@@ -40,9 +40,19 @@ def _qos():
     return reliable, best_effort
 
 
-def _pong() -> int:
-    import rclpy
+def _executor(kind: str):
+    """``events``: rclpy's EventsExecutor (our nodes'); ``single``: SingleThreadedExecutor (to compare)."""
+    if kind == "single":
+        from rclpy.executors import SingleThreadedExecutor
+
+        return SingleThreadedExecutor()
     from rclpy.experimental import EventsExecutor
+
+    return EventsExecutor()
+
+
+def _pong(executor: str = "events") -> int:
+    import rclpy
     from rclpy.node import Node
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
@@ -58,7 +68,7 @@ def _pong() -> int:
         pub.publish(out)
 
     node.create_subscription(JointState, STATE_TOPIC, on_state, best_effort)
-    ex = EventsExecutor()
+    ex = _executor(executor)
     ex.add_node(node)
     print("pong: ready", flush=True)
     try:
@@ -69,8 +79,7 @@ def _pong() -> int:
     return 0
 
 
-def _ping(seconds: float, out_path: str, period: float = 0.001) -> int:
-    from rclpy.experimental import EventsExecutor
+def _ping(seconds: float, out_path: str, period: float = 0.001, executor: str = "events") -> int:
     from rclpy.node import Node
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
@@ -89,7 +98,7 @@ def _ping(seconds: float, out_path: str, period: float = 0.001) -> int:
         got[1] = time.perf_counter_ns()
 
     node.create_subscription(Float64MultiArray, COMMAND_TOPIC, on_answer, best_effort)
-    ex = EventsExecutor()
+    ex = _executor(executor)
     ex.add_node(node)
     spin_once = ex.spin_once
     deadline = time.monotonic() + 60.0
@@ -131,7 +140,7 @@ def _ping(seconds: float, out_path: str, period: float = 0.001) -> int:
     on_time = sum(1 for r in rtt if r < 1_000_000) / pings
     with open(out_path, "w", encoding="utf-8") as fh:
         json.dump({"pings": pings, "answered": len(rtt), "lost": lost, "on_time": on_time,
-                   "period_s": period, "rtt_ns": list(rtt)}, fh)
+                   "period_s": period, "executor": executor, "rtt_ns": list(rtt)}, fh)
     print(f"ping: done, {len(rtt)} answers, {lost} lost, on time {on_time:.4f}", flush=True)
     return 0
 
@@ -145,10 +154,14 @@ def main(argv=None) -> int:
     ap.add_argument("role", choices=("ping", "pong"))
     ap.add_argument("--seconds", type=float, default=10.0)
     ap.add_argument("--out", default="echo.json")
+    ap.add_argument("--executor", choices=("events", "single"), default="events",
+                    help="events: EventsExecutor (our nodes'); single: SingleThreadedExecutor")
     args = ap.parse_args(remove_ros_args(argv)[1:])
     rclpy.init(args=argv)
     try:
-        return _pong() if args.role == "pong" else _ping(args.seconds, args.out)
+        if args.role == "pong":
+            return _pong(args.executor)
+        return _ping(args.seconds, args.out, executor=args.executor)
     finally:
         if rclpy.ok():
             rclpy.shutdown()

@@ -34,7 +34,7 @@ from collections.abc import Callable, Mapping, Sequence
 import numpy as np
 
 __all__ = [
-    "percentiles_us", "time_controller_steps", "offline_rtf", "echo_floor", "bridge_lockstep", "graph_lockstep",
+    "percentiles_us", "time_controller_steps", "time_node_cycle", "offline_rtf", "echo_floor", "bridge_lockstep", "graph_lockstep",
     "graph_realtime", "rss_mb", "evaluate_targets", "format_table", "missing_keys", "REQUIRED_KEYS", "TARGETS",
 ]
 
@@ -202,8 +202,17 @@ def format_table(record: Mapping) -> str:
         rows.append((f"{name} step p50 / p99 / max [µs]", f"{_f(st['p50'])} / {_f(st['p99'])} / {_f(st['max'])}",
                      f"{_f(fd, 2)} / {_f(fd99, 2)}",
                      f"{_f(ratio(st['p50'], fd))}x / {_f(ratio(st['p99'], fd99))}x"))
+    nc = _get(record, "node_cycle_us.adbsmc")
+    if nc:
+        rows.append(("controller node cycle, no middleware (ADBSMC) p50 / p99 [µs]",
+                     f"{_f(nc['p50'])} / {_f(nc['p99'])}", f"{_f(fd, 2)} / {_f(fd99, 2)}",
+                     f"{_f(ratio(nc['p50'], fd))}x / {_f(ratio(nc['p99'], fd99))}x"))
     rows.append(("echo ping-pong round trip p50 / p99 [µs] (floor)", "-",
                  f"{_f(fe)} / {_f(_get(record, 'floor.echo_rtt_us.p99'))}", "1"))
+    st = _get(record, "floor.echo_single_threaded")
+    if st:
+        rows.append(("echo with SingleThreadedExecutor p50 / p99 [µs], on time", "-",
+                     f"{_f(st['rtt_us']['p50'])} / {_f(st['rtt_us']['p99'])}, {_f(st['on_time'])}", ""))
     g = _get(record, "lockstep.graph_cycles_per_s")
     b = _get(record, "lockstep.bridge_cycles_per_s")
     echo_rate = None if not fe else 1e6 / fe
@@ -299,6 +308,40 @@ def time_controller_steps(n_steps: int = 20000, names: Sequence[str] = CONTROLLE
     return out
 
 
+def time_node_cycle(n_steps: int = 10000, name: str = "adbsmc") -> np.ndarray:
+    """Wall time [s] of the controller node's cycle without the middleware:
+    :meth:`~adbsmc_ros.nodes.controller_node.ControlLoop.answer` (name mapping of a JointState-like
+    state with array.array fields, checks, reference, law + observer, smooth start, applied torque,
+    internals) on the Panda, ``n_steps`` consecutive states along the reference."""
+    import array
+
+    from adbsmc_ros.core.models import PinocchioModel
+    from adbsmc_ros.core.robot_setup import load_panda_setup
+    from adbsmc_ros.nodes.controller_node import ControlLoop
+
+    setup = load_panda_setup()
+    ctrl = setup.make_controller(name, PinocchioModel())
+    loop = ControlLoop(ctrl, setup.reference, list(setup.joint_names), setup.control_dt, 900.0, 0.0)
+    dt_ns = int(round(setup.control_dt * 1e9))
+    idx = np.arange(ctrl.n)
+    states = []
+    for k in range(n_steps):
+        r = setup.reference(k * setup.control_dt)
+        states.append((list(setup.joint_names), k * dt_ns, array.array("d", r.q_d + 2e-3 * np.sin(3e-3 * k + idx)),
+                       array.array("d", r.dq_d)))
+    out = np.empty(n_steps)
+    pc = time.perf_counter
+    answer = loop.answer
+    gc.collect()
+    gc.freeze()
+    for k, (names, t_ns, pos, vel) in enumerate(states):
+        t0 = pc()
+        answer(names, t_ns, pos, vel)
+        out[k] = pc() - t0
+    gc.unfreeze()
+    return out
+
+
 def offline_rtf(which: str, duration: float | None = None) -> dict:
     """Simulated seconds per wall second of an offline run of ADBSMC, set-up included: ``panda`` (the
     impact scenario, 8 s) or ``twolink`` (the paper's Case One, 20 s)."""
@@ -334,15 +377,18 @@ def rss_mb(pid: int) -> float | None:
     return None
 
 
-def echo_floor(seconds: float, workdir: str, log: Callable[[str], None] | None = None) -> dict:
-    """The two-process ping-pong (:mod:`adbsmc_ros.experiments.echo`) on a private domain."""
+def echo_floor(seconds: float, workdir: str, log: Callable[[str], None] | None = None,
+               executor: str = "events") -> dict:
+    """The two-process ping-pong (:mod:`adbsmc_ros.experiments.echo`) on a private domain, with our
+    nodes' EventsExecutor (``executor="single"``: SingleThreadedExecutor, for comparison)."""
     from .graph import Graph
 
-    out = os.path.join(os.path.abspath(workdir), "echo.json")
+    out = os.path.join(os.path.abspath(workdir), f"echo_{executor}.json")
     with Graph(log_dir=os.path.join(workdir, "logs")) as g:
-        g.start_node("pong", "adbsmc_ros.experiments.echo", args=["pong"], expect_exit=False)
+        g.start_node("pong", "adbsmc_ros.experiments.echo", args=["pong", "--executor", executor], expect_exit=False)
         g.wait_for_output("pong", r"pong: ready", timeout=60)
-        g.start_node("ping", "adbsmc_ros.experiments.echo", args=["ping", "--seconds", str(seconds), "--out", out])
+        g.start_node("ping", "adbsmc_ros.experiments.echo", args=["ping", "--seconds", str(seconds), "--out", out,
+                                                                  "--executor", executor])
         deadline = time.monotonic() + 90.0 + 3.0 * seconds
         last = ""
         while True:
