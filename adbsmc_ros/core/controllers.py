@@ -54,6 +54,9 @@ __all__ = [
 ]
 
 
+# ufuncs of the hot path, bound once (a module global is cheaper to reach than ``np.<name>``)
+_abs, _power, _multiply, _add, _subtract, _maximum = np.abs, np.power, np.multiply, np.add, np.subtract, np.maximum
+
 # -- helper functions --------------------------------------------------------------------------
 
 def sig(x, gamma):
@@ -345,11 +348,11 @@ class ADBSMC(Controller):
         preallocated array or view (a Python float in a ufunc costs twice an array)."""
         st = self.state
         E, A, S, s = self._E_flat, self._A, self._S, self._s
-        np.abs(E, out=A)
-        np.power(A, self._exp_E, out=A)               # |e|^(γ1−1), |ė|^(γ2−1)
-        np.multiply(E, A, out=S)
+        _abs(E, out=A)
+        _power(A, self._exp_E, out=A)                 # |e|^(γ1−1), |ė|^(γ2−1)
+        _multiply(E, A, out=S)
         S *= self._alpha_beta                         # α sig^γ1(e), β sig^γ2(ė)
-        np.add(self._e, self._S_e, out=s)
+        _add(self._e, self._S_e, out=s)
         s += self._S_de                               # Eq. 20
         norm_E = math.sqrt(E.dot(E))
         norm_s = math.sqrt(s.dot(s))
@@ -378,21 +381,22 @@ class ADBSMC(Controller):
         else:
             xi_hat = self._xi_none
         F, AF, fal_ = self._F, self._AF, self._fal
-        np.abs(F, out=AF)
-        np.maximum(AF, self._delta_vec, out=AF)
-        np.power(AF, self._exp_fal, out=AF)
-        np.multiply(F, AF, out=fal_)                  # fal(ė, 2−γ2, δ), fal(s, a, δ)
+        _abs(F, out=AF)
+        _maximum(AF, self._delta_vec, out=AF)
+        _power(AF, self._exp_fal, out=AF)
+        _multiply(F, AF, out=fal_)                    # fal(ė, 2−γ2, δ), fal(s, a, δ)
         # v = q̈_d − shaping + σ τ_adp with shaping = (βγ2)⁻¹ (1 + αγ1 |e|^(γ1−1)) ⊙ fal(ė, 2−γ2, δ) and
         # τ_adp = −c s − (k + ĥ) fal(s, a, δ) (Eq. 25, fal for sig^n), σ = reaching_sign: one product of
         # the stacked coefficients [−(βγ2)⁻¹(1 + αγ1 |e|^(γ1−1)), −σ(k + ĥ)] with [fal(ė), fal(s)]
         Cf, R, v, U = self._coef, self._R, self._v, self._U
-        np.multiply(self._A_e, self._neg_shape1, out=self._coef_de)
-        self._coef_de -= self._shape0
+        coef_de = self._coef_de
+        _multiply(self._A_e, self._neg_shape1, out=coef_de)
+        coef_de -= self._shape0
         self._coef_s.fill(-self.reaching_sign * (self._k + h_hat))
-        np.multiply(Cf, fal_, out=R)
-        np.add(self._ddq_d, self._R_de, out=v)
+        _multiply(Cf, fal_, out=R)
+        _add(self._ddq_d, self._R_de, out=v)
         v += self._R_s
-        np.multiply(s, self._neg_sigma_c, out=U)
+        _multiply(s, self._neg_sigma_c, out=U)
         v += U
         tau = M.dot(v, out=self._tau)                 # Eqs. 28-30: M (q̈_d − shaping + τ_adp) + C q̇ + G − ξ̂
         tau += nle

@@ -33,6 +33,8 @@ from .models import RobotModel
 
 __all__ = ["ObserverState", "DisturbanceObserver"]
 
+_multiply, _subtract, _add = np.multiply, np.subtract, np.add
+
 
 @dataclass
 class ObserverState:
@@ -82,20 +84,18 @@ class DisturbanceObserver:
         if not st.started:
             self.reset(dq)
             return self.state.xi_hat
-        p = np.multiply(self.X_inv, dq, out=self._p)
+        p = _multiply(self.X_inv, dq, out=self._p)
+        z = st.z
         if dt > 0.0:
-            r = np.subtract(nle, tau_applied, out=self._r)
+            r = _subtract(nle, tau_applied, out=self._r)
             r -= p
-            if q is None:
-                W = np.linalg.inv(M + np.diag(dt * self.X_inv))
-            else:
-                W = self._W(q, dt)
-            d = np.subtract(st.z, r, out=self._d)
-            W.dot(d, out=self._w)
-            M.dot(self._w, out=d)
-            np.add(r, d, out=st.z)  # z+ = r + M (M + dt D)^-1 (z - r)
-        np.add(st.z, p, out=st.xi_hat)
-        return st.xi_hat
+            W = np.linalg.inv(M + np.diag(dt * self.X_inv)) if q is None else self._W(q, dt)
+            d, w = self._d, self._w
+            _subtract(z, r, out=d)
+            W.dot(d, out=w)
+            M.dot(w, out=d)
+            _add(r, d, out=z)  # z+ = r + M (M + dt D)^-1 (z - r)
+        return _add(z, p, out=st.xi_hat)
 
     def bandwidth(self, M) -> np.ndarray:
         """Eigenvalues of L = X⁻¹ M⁻¹ [1/s] at a mass matrix (how fast ξ̂ follows ξ)."""
