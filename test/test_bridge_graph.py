@@ -83,7 +83,7 @@ def test_lockstep_controller_killed_stops_waiting(tmp_path):
 
     The deterministic counterpart of the realtime kill test: lockstep counts one miss per step (each
     after ``command_timeout``), so the error is raised 20 steps after the last command used; the
-    remaining steps then run without waiting, so the run ends in seconds, not 0.05 s per step.
+    remaining steps then run without waiting (counted in misses_without_wait), not 0.05 s per step.
     """
     duration, timeout = 4.0, 0.05
     n = round(duration / DT)
@@ -98,9 +98,7 @@ def test_lockstep_controller_killed_stops_waiting(tmp_path):
         assert g.nodes["bridge"].running(), "the bridge ended before the controller was killed; raise duration"
         g.forget_failure("controller")
         g.signal("controller", signal.SIGKILL)
-        t_kill = time.monotonic()
         g.wait("bridge", timeout=120)
-        after_kill = time.monotonic() - t_kill
     s = json.loads((run / "bridge.json").read_text())
     assert s["steps"] == n and s["states_published"] == n, s
     last = s["last_command_step"]
@@ -116,8 +114,8 @@ def test_lockstep_controller_killed_stops_waiting(tmp_path):
     assert s["robot_mode"] == "Reflex" and s["current_errors"] == ["communication_constraints_violation"]
     assert s["all_finite"]
     assert "disturbance_timeouts" in s and s["disturbance_timeouts"] == 0
-    # without the fix: (n - last) · 0.05 s ≥ 100 s; with it: 20 · 0.05 s plus a few thousand free steps
-    assert after_kill < 30.0, f"the bridge took {after_kill:.1f} s after the kill (waiting for a dead controller?)"
+    # (that the steps after the 20th ran without waiting is misses_without_wait above — counted, not timed;
+    # the exact fake-clock time of it is in test_fci_loop.py)
 
 
 def _realtime_kill_run(run, duration: float) -> tuple[dict, dict]:

@@ -29,7 +29,7 @@ def test_rclpy_node_pub_sub_roundtrip():
         pub = node.create_publisher(Float64MultiArray, "env_check", 10)
         ex = rclpy.executors.SingleThreadedExecutor(context=ctx)
         ex.add_node(node)
-        deadline = time.monotonic() + 10.0  # generous: discovery on a loaded 2-core machine
+        deadline = time.monotonic() + 30.0  # generous: discovery on a loaded 2-core machine
         while not got and time.monotonic() < deadline:
             pub.publish(Float64MultiArray(data=[1.0, 2.0]))
             ex.spin_once(timeout_sec=0.05)

@@ -122,6 +122,7 @@ def run_graph(controller: str, scenario: str, duration: float | None, timing: st
                    "joint_names": list(setup.joint_names)}
         if timing == "lockstep":
             cparams["state_reliability"] = "reliable"  # no lost state: lockstep must not depend on luck
+            cparams["command_depth"] = 1000  # the recorder, lagging on a loaded machine, still gets every command
         if cfg:
             cparams["config"] = cfg
         g.start_node("controller", NODE_MODULES["controller"], params=cparams, expect_exit=False)

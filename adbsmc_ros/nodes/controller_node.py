@@ -22,12 +22,13 @@ Topics (defaults; every name is a parameter):
   the law's output before the smooth start — how the paper's "2 N·m at 3.1 s" is applied on a real
   robot (``disturbance_injector`` with ``target:=controller``).
 * publishes ``/effort_controller/commands`` (std_msgs/Float64MultiArray, RELIABLE, KEEP_LAST 1, what
-  ros2_control's forward command controller subscribes): torques [N·m] in ``joint_names`` order,
+  ros2_control's forward command controller subscribes; ``command_depth`` > 1 only for a recorded
+  lockstep graph): torques [N·m] in ``joint_names`` order,
   tagged ``layout.dim[0].label = "step"``, ``layout.data_offset = round(stamp / control_dt) mod 2³²``
   (the bridge's convention, see :mod:`sim_bridge.bridge_node`; ignored by ros2_control);
-  ``~/reference`` (sensor_msgs/JointState, RELIABLE depth 100): position = q_d [rad], velocity =
+  ``~/reference`` (sensor_msgs/JointState, RELIABLE depth 1000): position = q_d [rad], velocity =
   q̇_d [rad/s], effort = q̈_d [rad/s²], header.stamp = the state's stamp; ``~/internals``
-  (sensor_msgs/JointState, RELIABLE depth 100, header.stamp = the state's stamp): ``name`` labels one
+  (sensor_msgs/JointState, RELIABLE depth 1000, header.stamp = the state's stamp): ``name`` labels one
   value each, ``position`` holds the values, ``velocity`` and ``effort`` are zeros (kept non-empty so
   that every CDR reader accepts the message). Labels: ``tau[i]`` (command sent), ``tau_law[i]`` (law
   output before the smooth start), ``tau_virtual[i]``, then the controller's internals — for ADBSMC
@@ -109,6 +110,9 @@ CONTROLLER_NODE_SCHEMA = Schema(
               "(best_effort matches every publisher; reliable: no lost state in a lockstep graph)",
               choices=("best_effort", "reliable")),
         Param("tag_step", bool, True, description="tag commands with the step they answer (the bridge's lockstep)"),
+        Param("command_depth", int, 1, "", "KEEP_LAST depth of the command publisher (RELIABLE): 1 on hardware (no "
+              "stale torque queued); a lockstep graph with a recorder sets 1000, so that a recorder lagging behind "
+              "still gets every command", lo=1, hi=100000),
         Param("wait_for_subscribers", int, 0, "", "answer no state until the reference and internals topics have at "
               "least this many subscribers (a recorder; 0: don't wait)", lo=0, hi=100),
         Param("warn_period", float, 1.0, "s", "throttle period of warnings about rejected states", lo=0.0),
@@ -320,10 +324,14 @@ class ControllerNode:
         best_effort1 = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST)
         reliable1 = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
         reliable10 = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
-        reliable100 = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
-        self.pub_cmd = node.create_publisher(Float64MultiArray, p.command_topic, reliable1)
-        self.pub_ref = node.create_publisher(JointState, p.reference_topic, reliable100)
-        self.pub_int = node.create_publisher(JointState, p.internals_topic, reliable100)
+        # reference and internals: a deep writer history, so that a reliable reader starved for a moment (the bag
+        # recorder while Python writes) still gets every sample resent
+        reliable_deep = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
+        cmd_qos = QoSProfile(depth=p.command_depth, reliability=ReliabilityPolicy.RELIABLE,
+                             history=HistoryPolicy.KEEP_LAST)
+        self.pub_cmd = node.create_publisher(Float64MultiArray, p.command_topic, cmd_qos)
+        self.pub_ref = node.create_publisher(JointState, p.reference_topic, reliable_deep)
+        self.pub_int = node.create_publisher(JointState, p.internals_topic, reliable_deep)
         state_qos = reliable1 if p.state_reliability == "reliable" else best_effort1
         self.sub_state = node.create_subscription(JointState, p.state_topic, self._on_state, state_qos)
         self.sub_virtual = (node.create_subscription(Float64MultiArray, p.virtual_disturbance_topic,

@@ -13,7 +13,7 @@ and publishes, answering that state:
   values, tagged like a command: ``layout.dim[0].label = "step"``, ``layout.data_offset =
   round(stamp / control_dt) mod 2³²``) and ``/mujoco_bridge/disturbance_wrench``
   (geometry_msgs/WrenchStamped, ``header.stamp`` = the state's stamp, ``frame_id`` = the body; zeros
-  when there is no wrench), both RELIABLE depth 10. With the bridge's
+  when there is no wrench), both RELIABLE (writer history 1000: a recorder lagging behind still gets every sample). With the bridge's
   ``lockstep_wait_disturbance:=true`` the bridge steps only once the disturbance answering state k
   is in, so step k applies exactly the disturbance computed from state k (what
   :func:`~adbsmc_ros.experiments.offline_panda.run_offline` does).
@@ -157,9 +157,11 @@ class InjectorNode:
         self.inj = Injection(self.scenario, p.joint_names, model)
         self.dt_ns = int(round(p.control_dt * 1e9))
         self.log = node.get_logger()
-        reliable10 = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
         best_effort1 = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST)
         reliable100 = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
+        # outputs: a deep writer history, so that a reliable reader starved for a moment (the bag recorder) still
+        # gets every sample resent; readers keep their own depth (the bridge 10, the controller 10)
+        reliable_deep = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
         self.pubs = []
         self.msg_tau = Float64MultiArray()
         self.msg_tau.layout.dim = [MultiArrayDimension(label=STEP_LABEL, size=7, stride=7)]
@@ -167,11 +169,11 @@ class InjectorNode:
         self.v_tau = np.frombuffer(self.msg_tau.data, dtype=float)
         self.msg_wrench = WrenchStamped()
         if p.target == "bridge":
-            self.pub_tau = node.create_publisher(Float64MultiArray, p.torque_topic, reliable10)
-            self.pub_wrench = node.create_publisher(WrenchStamped, p.wrench_topic, reliable10)
+            self.pub_tau = node.create_publisher(Float64MultiArray, p.torque_topic, reliable_deep)
+            self.pub_wrench = node.create_publisher(WrenchStamped, p.wrench_topic, reliable_deep)
             self.pubs = [self.pub_tau, self.pub_wrench]
         else:
-            self.pub_tau = node.create_publisher(Float64MultiArray, p.virtual_topic, reliable10)
+            self.pub_tau = node.create_publisher(Float64MultiArray, p.virtual_topic, reliable_deep)
             self.pub_wrench = None
             self.pubs = [self.pub_tau]
         # lockstep: a reliable, deep queue so that no state is skipped (each must be answered)
