@@ -16,6 +16,8 @@ COMMAND_MODULES = (
     "adbsmc_ros.experiments.compare",
     "adbsmc_ros.experiments.report",
     "adbsmc_ros.experiments.bench",
+    "adbsmc_ros.experiments.observer_gain",
+    "adbsmc_ros.experiments.campaign",
 )
 
 

@@ -6,7 +6,7 @@
     joint_names: [panda_joint1, panda_joint2, panda_joint3, panda_joint4, panda_joint5, panda_joint6, panda_joint7]
     robot_adds_gravity: true   # FCI adds G(q) from its own model: commands exclude gravity
     control_dt: 0.001          # s, FCI's 1 kHz torque loop
-    controllers: [smc, t2f_sfosmc, aismc, adbsmc, impedance, ctpd]  # Table 3's order, then the two Franka-user baselines
+    controllers: [smc, t2f_sfosmc, aismc, adbsmc, impedance, impedance_ed, ctpd]  # Table 3's order, then the Franka-user baselines
 
     # Observer gain rule (ours; Table 1's X_inv = 1/rho_bar does not transfer to the Panda, PAPER_NOTES.md):
     #   X_inv = observer_bandwidth * diag(M(reference.q0)),  so L = X_inv M^-1 ~ observer_bandwidth * I near home.
@@ -14,6 +14,9 @@
     # When observer_bandwidth > 0 the rule is computed at start (PinocchioModel) and REPLACES adbsmc.X_inv;
     # 0 uses adbsmc.X_inv as written below (which is the rule's result at home with 50 rad/s, rounded).
     observer_bandwidth: 50.0   # rad/s
+    # Which gain ADBSMC's observer gets: bandwidth (the rule above; default), lmi (Eq. 18 solved with cvxpy:
+    # `adbsmc observer-gain --robot panda`, docs/observer_gain.md) or table1 (Table 1's 1/rho_bar; diverges here).
+    observer_gain: bandwidth
 
     # Reference (ours: the paper does not give the Panda trajectory). JointSinusoid: joints 1-2 swing
     # +-0.2 rad about the home pose with a 4 s period; the others hold home. A 1 s quintic ramp-in makes
@@ -83,7 +86,11 @@
     impedance:
       K: [600.0, 600.0, 600.0, 600.0, 250.0, 150.0, 50.0]
       D: [50.0, 50.0, 50.0, 50.0, 30.0, 25.0, 15.0]
-      damp_relative: false
+      damp_relative: false   # libfranka's example form: damps q̇ (lags a moving reference)
+    # The same gains damping the error rate q̇ − q̇_d (the stronger form on a moving reference; docs/baselines.md).
+    impedance_ed:
+      K: [600.0, 600.0, 600.0, 600.0, 250.0, 150.0, 50.0]
+      D: [50.0, 50.0, 50.0, 50.0, 30.0, 25.0, 15.0]
     # Computed-torque PD: omega_n = 10 rad/s, zeta = 1 on every joint (textbook choice, ours).
     ctpd:
       Kp: [100.0, 100.0, 100.0, 100.0, 100.0, 100.0, 100.0]

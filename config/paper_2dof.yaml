@@ -16,6 +16,11 @@
     random_seed: 7
     case_two_step: [15.0, 15.0]  # N·m from case_two_t_on on both joints (Case Two: "15 Nm suddenly added at 1.3 s")
     case_two_t_on: 1.3       # s
+    # Which gain ADBSMC's observer gets: table1 (adbsmc.X_inv below, Table 1's; default), lmi (Eq. 18 solved
+    # with cvxpy: `adbsmc observer-gain --robot twolink`, docs/observer_gain.md) or bandwidth
+    # (observer_bandwidth * diag(M(q0)), the Panda's rule).
+    observer_gain: table1
+    observer_bandwidth: 50.0 # rad/s, used by observer_gain: bandwidth
 
     # ADBSMC: Table 1 as printed. K_hat0 is not given (ours).
     adbsmc:

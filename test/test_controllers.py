@@ -11,6 +11,7 @@ from sim_bridge.two_dof import TwoDofPlant
 
 TWO_JOINT_GAINS = {  # gains for controllers whose defaults are the Panda's 7 joints
     "impedance": {"K": [600.0, 600.0], "D": [50.0, 50.0]},
+    "impedance_ed": {"K": [600.0, 600.0], "D": [50.0, 50.0]},
 }
 
 
@@ -37,8 +38,11 @@ def closed_loop(name, duration=6.0, q0=(1.0, 0.1), dq0=(0.0, 0.1), gravity_by_ro
 # what remains is the boundary-layer / discretisation residue: 1 mrad. Joint impedance is not
 # model-based: with τ = K(q_d − q) − D q̇ + C q̇ (+G) the steady lag is e ≈ (D q̇_d + M q̈_d)/K;
 # |q̇_d| <= π/12, |q̈_d| <= (π/12)², M11 <= 0.68 → 50·0.262/600 + 0.68·0.069/600 ≈ 0.022 rad; we
-# allow 1.5× that.
-BOUNDS = {"adbsmc": 1e-3, "smc": 1e-3, "aismc": 1e-3, "t2f_sfosmc": 1e-3, "ctpd": 1e-3, "impedance": 0.033}
+# allow 1.5× that. Damping the error rate instead (impedance_ed) leaves e ≈ M q̈_d / K ≤ 0.68·0.069/600
+# ≈ 8e-5 rad (its slowest error pole, joint 2 with M22 ≈ 5: Re = −D/(2 M22) = −5 1/s, has decayed by e⁻²⁰
+# at 4 s), so it gets the model-based laws' 1 mrad.
+BOUNDS = {"adbsmc": 1e-3, "smc": 1e-3, "aismc": 1e-3, "t2f_sfosmc": 1e-3, "ctpd": 1e-3, "impedance": 0.033,
+          "impedance_ed": 1e-3}
 
 
 @pytest.mark.parametrize("name", sorted(CONTROLLERS))

@@ -11,7 +11,8 @@ adds it back where it needs the torque the plant really receives (the observer).
 named internals (``s``, ``h_hat``, ``K_hat``, ``xi_hat`` … as arrays). The internal state lives in
 ``ctrl.state``, a dataclass with ``copy()``; ``ctrl.state = saved`` restores it.
 
-Registry names: ``adbsmc``, ``smc``, ``aismc``, ``t2f_sfosmc``, ``impedance``, ``ctpd``.
+Registry names: ``adbsmc``, ``smc``, ``aismc``, ``t2f_sfosmc``, ``impedance`` (damps q̇), ``impedance_ed``
+(damps q̇ − q̇_d), ``ctpd``.
 SMC, AISMC and T2F-SFOSMC are *reconstructed* standard forms: the paper's refs [26], [27] could not be
 read (see ``CONTROL_LAWS.md``).
 
@@ -493,6 +494,22 @@ class JointImpedance(Controller):
         return p.K * (ref.q_d - q) - p.D * dv + Cdq + G, {}
 
 
+IMPEDANCE_ED_SCHEMA = Schema("impedance_ed", IMPEDANCE_SCHEMA.params[:2])
+
+
+class JointImpedanceErrorDamping(JointImpedance):
+    """Joint impedance damping the error rate: τ = K (q_d − q) − D (q̇ − q̇_d) + C q̇ (+ G), libfranka's
+    example gains (the same law as ``impedance`` with ``damp_relative``; its own name so that tables
+    and campaigns carry both forms side by side)."""
+
+    name = "impedance_ed"
+    schema = IMPEDANCE_ED_SCHEMA
+
+    def _law(self, t, dt, q, dq, ref, M, Cdq, G):
+        p = self.params
+        return p.K * (ref.q_d - q) - p.D * (dq - ref.dq_d) + Cdq + G, {}
+
+
 CTPD_SCHEMA = Schema(
     "ctpd",
     (
@@ -520,6 +537,7 @@ CONTROLLERS: dict[str, type[Controller]] = {
     "aismc": AISMC,
     "t2f_sfosmc": T2FSFOSMC,
     "impedance": JointImpedance,
+    "impedance_ed": JointImpedanceErrorDamping,
     "ctpd": ComputedTorquePD,
 }
 
@@ -528,7 +546,8 @@ LABELS = {
     "smc": "SMC (reconstructed)",
     "aismc": "AISMC (reconstructed)",
     "t2f_sfosmc": "T2F-SFOSMC (reconstructed)",
-    "impedance": "joint impedance (libfranka)",
+    "impedance": "joint impedance, damps q̇ (libfranka)",
+    "impedance_ed": "joint impedance, damps ė (libfranka gains)",
     "ctpd": "computed-torque PD",
 }
 

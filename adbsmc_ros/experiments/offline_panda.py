@@ -35,7 +35,15 @@ from adbsmc_ros.core.smooth_start import PANDA_TAU_MAX, SmoothStart
 
 from .scenarios import SCENARIOS, Scenario, load_panda_setup, load_scenario
 
-__all__ = ["sim_time", "stamp_to_time", "time_to_stamp", "run_offline", "RATE_MAX"]
+__all__ = ["sim_time", "stamp_to_time", "time_to_stamp", "run_offline", "RATE_MAX", "UNCERTAINTY_KEYS",
+           "apply_link_mass_error"]
+
+#: Model-uncertainty knobs of :func:`run_offline` (the plant carries them; the controllers' model and
+#: FCI's gravity model stay nominal): ``payload`` [kg] on the flange (5 cm out, the plant's
+#: ``payload_mass``), ``friction_scale`` (× the Gaz friction φ1 of every joint), ``link_mass_error``
+#: (7 relative errors, links 1–7: mass and inertia × (1 + err)), ``command_delay`` (control cycles
+#: between computing a command and FCI receiving it).
+UNCERTAINTY_KEYS = ("payload", "friction_scale", "link_mass_error", "command_delay")
 
 RATE_MAX = 0.9 * 1000.0  # N·m/s: SmoothStart's bound, 10 % under FCI's τ̇_max
 
@@ -61,6 +69,28 @@ def sim_time(k: int, control_dt: float) -> float:
 _MODEL = {}
 
 
+def apply_link_mass_error(plant, errors) -> None:
+    """Scale mass and rotational inertia of ``panda_link1`` … ``panda_link7`` in the plant's TRUE MuJoCo
+    model by (1 + errors[i]) (the nominal model, which gives FCI's gravity, is left alone)."""
+    import mujoco
+
+    errors = np.asarray(errors, dtype=float)
+    if errors.shape != (7,) or not np.all(np.isfinite(errors)) or np.any(errors <= -1.0):
+        raise ParameterError(f"link_mass_error must be 7 finite values > -1, got {errors!r}")
+    m = plant.model
+    for i, err in enumerate(errors, start=1):
+        bid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, f"panda_link{i}")
+        if bid < 0:
+            raise ParameterError(f"body panda_link{i} not in the plant model")
+        m.body_mass[bid] *= 1.0 + err
+        m.body_inertia[bid] *= 1.0 + err
+    d = plant.data
+    qpos, qvel = d.qpos.copy(), d.qvel.copy()
+    mujoco.mj_setConst(m, d)  # derived constants (subtree masses); it moves the state to qpos0: put it back
+    d.qpos[:], d.qvel[:] = qpos, qvel
+    mujoco.mj_forward(m, d)
+
+
 def _model():
     if "m" not in _MODEL:
         _MODEL["m"] = PinocchioModel()
@@ -69,9 +99,10 @@ def _model():
 
 def run_offline(controller: str, scenario: str | Scenario, duration: float | None = None, config: str | None = None,
                 plant_params: dict | None = None, fci_params: dict | None = None, progress=None,
-                setup=None) -> RunResult:
+                setup=None, uncertainty: dict | None = None) -> RunResult:
     """Run ``controller`` on ``scenario`` for ``duration`` s (default: the scenario's) on the MuJoCo
-    Panda behind FCI semantics; ``progress(fraction)`` is called ~20 times."""
+    Panda behind FCI semantics; ``progress(fraction)`` is called ~20 times; ``uncertainty`` holds
+    any of :data:`UNCERTAINTY_KEYS` (default: none)."""
     from sim_bridge.fci import FciLoop
     from sim_bridge.panda_plant import PandaPlant
 
@@ -92,9 +123,28 @@ def run_offline(controller: str, scenario: str | Scenario, duration: float | Non
         d["control_dt"] = dt
     ref0 = setup.reference(0.0)
     plant_params.setdefault("q0", ref0.q_d.tolist())
+    unc = dict(uncertainty or {})
+    bad = sorted(set(unc) - set(UNCERTAINTY_KEYS))
+    if bad:
+        raise ParameterError(f"unknown uncertainty key(s) {bad}; allowed: {', '.join(UNCERTAINTY_KEYS)}")
+    if unc.get("payload", 0.0):
+        plant_params["payload_mass"] = float(unc["payload"])
+    if "friction_scale" in unc:
+        from sim_bridge.panda_plant import GAZ_PHI1
+
+        fs = float(unc["friction_scale"])
+        if not (np.isfinite(fs) and fs >= 0.0):
+            raise ParameterError(f"friction_scale must be finite and >= 0, got {fs!r}")
+        plant_params["friction_phi1"] = (fs * np.asarray(GAZ_PHI1, float)).tolist()
+    delay = int(unc.get("command_delay", 0))
+    if not 0 <= delay <= 10:
+        raise ParameterError(f"command_delay must be 0..10 cycles, got {delay}")
     model = _model()
     ctrl = setup.make_controller(controller, model)
     plant = PandaPlant(plant_params)
+    if "link_mass_error" in unc:
+        apply_link_mass_error(plant, unc["link_mass_error"])
+    pending = [np.zeros(model.n) for _ in range(delay)]  # commands on their way (the first ones are 0)
     fci = FciLoop(fci_params)
     smooth = SmoothStart(model.n, dt, RATE_MAX, tau_max=PANDA_TAU_MAX)
     scenario.reset()
@@ -126,7 +176,12 @@ def run_offline(controller: str, scenario: str | Scenario, duration: float | Non
         tau_cmd = smooth.filter(tau_c)[0] if tau_c is not None else smooth.ramp_down()
         if ctrl.state.G_last is not None:  # the observer integrates with what was sent, not the law's output
             ctrl.set_applied_torque(tau_cmd)
-        out = fci.cycle(tau_cmd, q, dq, plant.tau_ext_hat())
+        if delay:
+            pending.append(np.array(tau_cmd, dtype=float))
+            tau_sent = pending.pop(0)
+        else:
+            tau_sent = tau_cmd
+        out = fci.cycle(tau_sent, q, dq, plant.tau_ext_hat())
         if out.new_errors and errors_at is None:
             errors_at = {"t": t, "step": k, "errors": list(out.new_errors)}
         if out.stopped:
@@ -167,6 +222,8 @@ def run_offline(controller: str, scenario: str | Scenario, duration: float | Non
         "smooth_limited": int(smooth.state.limited),
         "law_failures": law_failures,
         "wall_s": time.perf_counter() - wall0,
+        "uncertainty": {k: (np.asarray(v).tolist() if isinstance(v, (list, tuple, np.ndarray)) else v)
+                        for k, v in unc.items()},
     }
     return RunResult(controller, scenario.name, tuple(setup.joint_names), t_arr, rec["q"], rec["dq"], rec["q_d"],
                      rec["dq_d"], rec["tau"], rec["xi"], internals, info)

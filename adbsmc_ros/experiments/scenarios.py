@@ -178,6 +178,9 @@ PANDA_SCHEMA = Schema(
         Param("joint_names", str, list(PANDA_ARM_JOINTS), "", "the 7 arm joints, in order", size=N),
         Param("robot_adds_gravity", bool, True, "", "the robot adds G(q): commands exclude gravity (FCI)"),
         Param("control_dt", float, 0.001, "s", "control period", lo=1e-5, hi=0.1),
+        Param("observer_gain", str, "bandwidth", "", "ADBSMC observer gain: bandwidth (the rule below), lmi (Eq. 18, "
+              "adbsmc observer-gain) or table1 (Table 1's 1/rho_bar, joint 2's value on joints 2-7)",
+              choices=("bandwidth", "lmi", "table1")),
         Param("observer_bandwidth", float, 50.0, "rad/s",
               "ADBSMC observer rule X_inv = bw·diag(M(reference.q0)); 0 = use adbsmc.X_inv as given", lo=0.0, hi=1e4),
     ),
@@ -245,7 +248,22 @@ def load_panda_setup(config: str | None = None, overrides: Mapping[str, Any] | N
     if tuple(model.joint_names) != tuple(p.joint_names):
         raise ParameterError(f"parameter 'joint_names' = {list(p.joint_names)} does not match the model's "
                              f"joints {list(model.joint_names)}")
-    if p.observer_bandwidth > 0.0:
+    if p.observer_gain == "lmi":
+        from adbsmc_ros.core.observer_gain import lmi_gain
+
+        try:
+            X_inv = lmi_gain("panda", model, ref_p.q0)
+        except ValueError as exc:
+            raise ParameterError(f"parameter 'observer_gain' = 'lmi': {exc}") from None
+        lam = observer_bandwidths(model, ref_p.q0, X_inv)
+        gains["adbsmc"]["X_inv"] = X_inv.tolist()
+        rule = (f"X_inv from Eq. 18's LMI (mass-weighted psi, home ± 0.3 rad, cap 300 rad/s) = "
+                f"{np.round(X_inv, 4).tolist()}; eig(X_inv M(q0)^-1) = {lam.min():.1f} .. {lam.max():.1f} 1/s")
+    elif p.observer_gain == "table1":
+        X_inv = np.array([125.0] + [212.77] * (N - 1))
+        gains["adbsmc"]["X_inv"] = X_inv.tolist()
+        rule = "X_inv = Table 1's 1/rho_bar (joint 1: 125, joints 2-7: 212.77); diverges on the Panda (PAPER_NOTES.md)"
+    elif p.observer_bandwidth > 0.0:
         X_inv = observer_gain_from_bandwidth(model, ref_p.q0, p.observer_bandwidth)
         lam = observer_bandwidths(model, ref_p.q0, X_inv)
         gains["adbsmc"]["X_inv"] = X_inv.tolist()

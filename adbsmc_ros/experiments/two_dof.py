@@ -47,6 +47,19 @@ PAPER_SCHEMA = Schema(
         Param("random_seed", int, 7, "", "seed of the random torque", lo=0, hi=2**31 - 1),
         Param("case_two_step", float, [15.0, 15.0], "N·m", "Case Two's added torque", lo=-1000.0, hi=1000.0, size=PER_JOINT),
         Param("case_two_t_on", float, 1.3, "s", "when Case Two's torque is added", lo=0.0),
+        Param("observer_gain", str, "table1", "", "ADBSMC observer gain: table1 (adbsmc.X_inv as written), lmi "
+              "(Eq. 18, adbsmc observer-gain) or bandwidth (observer_bandwidth·diag(M(q0)))",
+              choices=("table1", "lmi", "bandwidth")),
+        Param("observer_bandwidth", float, 50.0, "rad/s", "bandwidth of observer_gain: bandwidth", lo=0.0, hi=1e4,
+              lo_open=True),
+        Param("payload", float, 0.0, "kg", "point mass added at the tip of link 2 (plant only; campaign)", lo=0.0,
+              hi=100.0),
+        Param("mass_error", float, [0.0, 0.0], "", "relative link-mass error of the plant: m_i(1 + err_i) (campaign)",
+              lo=-0.9, hi=10.0, size=PER_JOINT),
+        Param("friction_scale", float, 0.0, "", "plant viscous + Coulomb friction, times 0.1 N·m·s/rad and 0.2 N·m "
+              "(campaign; 0 = none, as the paper)", lo=0.0, hi=100.0),
+        Param("command_delay", int, 0, "", "control periods between computing a torque and applying it (plant)",
+              lo=0, hi=10),
     ),
 )
 
@@ -65,11 +78,40 @@ def load_paper_config(path: str | None = None, overrides: dict | None = None):
     exp = PAPER_SCHEMA.resolve({k: v for k, v in flat.items() if "." not in k}, n_joints=2, strict=True)
     exp = exp.replace(controllers=tuple(ctrl))
     gains = {name: split_prefix(flat, name) for name in CONTROLLERS}
-    # validate every controller's gains now, so a bad value stops before any run
     nominal = TwoLinkModel()
+    if exp.observer_gain == "lmi":
+        from adbsmc_ros.core.observer_gain import lmi_gain
+
+        try:
+            gains["adbsmc"]["X_inv"] = lmi_gain("twolink", nominal).tolist()
+        except ValueError as exc:
+            raise ParameterError(f"parameter 'observer_gain' = 'lmi': {exc}") from None
+    elif exp.observer_gain == "bandwidth":
+        from adbsmc_ros.core.observer_gain import observer_gain_from_bandwidth
+
+        gains["adbsmc"]["X_inv"] = observer_gain_from_bandwidth(nominal, exp.q0, exp.observer_bandwidth).tolist()
+    # validate every controller's gains now, so a bad value stops before any run
     for name in exp.controllers:
         make_controller(name, nominal, gains[name])
     return exp, gains
+
+
+FRICTION_VISCOUS = 0.1   # N·m·s/rad at friction_scale = 1 (campaign; ours, the paper's plant has none)
+FRICTION_COULOMB = 0.2   # N·m at friction_scale = 1
+FRICTION_V0 = 0.01       # rad/s: tanh smoothing of the Coulomb term (keeps RK4 well-posed)
+
+
+def plant_model_for(exp, nominal):
+    """The true plant: link masses × (1 + mass_error), + payload on m2 (the tip point mass of the printed
+    model), all of M, C, G × plant_scale; the controllers keep ``nominal``."""
+    err = np.asarray(exp.mass_error, float)
+    if exp.payload or np.any(err):
+        p = nominal.params
+        base = TwoLinkModel(m1=p.m1 * (1.0 + err[0]), m2=p.m2 * (1.0 + err[1]) + exp.payload, l1=p.l1, l2=p.l2,
+                            J2=p.J2, g=p.g)
+    else:
+        base = nominal
+    return ScaledModel(base, exp.plant_scale) if exp.plant_scale != 1.0 else base
 
 
 def disturbance_for(case: str, exp, g: float):
@@ -87,12 +129,22 @@ def run_case(controller: str, case: str, exp, gains: dict, duration: float | Non
              reaching_sign: float = 1.0, progress=None) -> RunResult:
     """Run one controller on one case; returns the RunResult (``progress(fraction)`` is called ~20×)."""
     nominal = TwoLinkModel()
-    plant_model = ScaledModel(nominal, exp.plant_scale) if exp.plant_scale != 1.0 else nominal
+    plant_model = plant_model_for(exp, nominal)
     kwargs = {"reaching_sign": reaching_sign} if controller == "adbsmc" else {}
     ctrl = make_controller(controller, nominal, gains.get(controller, {}), **kwargs)
     plant = TwoDofPlant(plant_model, exp.control_dt, exp.n_substeps)
     w, held = disturbance_for(case, exp, nominal.g)
-    w_state = lambda q, dq: w(0.0, q, dq)  # noqa: E731  (w depends on q only)
+    fs = exp.friction_scale
+    if fs > 0.0:  # plant-side joint friction (the controllers' model has none)
+        b, fc = fs * FRICTION_VISCOUS, fs * FRICTION_COULOMB
+
+        def w_state(q, dq):
+            dq = np.asarray(dq, dtype=float)
+            return w(0.0, q, dq) - b * dq - fc * np.tanh(dq / FRICTION_V0)
+    else:
+        w_state = lambda q, dq: w(0.0, q, dq)  # noqa: E731  (w depends on q only)
+    delay = exp.command_delay
+    pending = [np.zeros(2) for _ in range(delay)]
     ref = PaperSinusoid()
     T = exp.duration if duration is None else float(duration)
     N = int(round(T / exp.control_dt))
@@ -114,7 +166,12 @@ def run_case(controller: str, case: str, exp, gains: dict, duration: float | Non
         rec["xi"][k] = w(t, q, dq) + xi_held
         for name, v in diag.items():
             internals.setdefault(name, []).append(v)
-        plant.step(tau + xi_held, w_state)
+        if delay:
+            pending.append(np.array(tau, dtype=float))
+            tau_applied = pending.pop(0)
+        else:
+            tau_applied = tau
+        plant.step(tau_applied + xi_held, w_state)
         if progress is not None and (k + 1) % every == 0:
             progress((k + 1) / N)
     internals = {k: np.asarray(v) for k, v in internals.items()}

@@ -75,8 +75,8 @@ ROS_RESERVED = ("use_sim_time", "start_type_description_service")
 CONTROLLER_NODE_SCHEMA = Schema(
     NODE_NAME,
     (
-        Param("controller", str, "adbsmc", description="core controller: adbsmc, smc, aismc, t2f_sfosmc, impedance, ctpd",
-              choices=("adbsmc", "smc", "aismc", "t2f_sfosmc", "impedance", "ctpd")),
+        Param("controller", str, "adbsmc", description="core controller: adbsmc, smc, aismc, t2f_sfosmc, impedance, impedance_ed, ctpd",
+              choices=("adbsmc", "smc", "aismc", "t2f_sfosmc", "impedance", "impedance_ed", "ctpd")),
         Param("config", str, "", description="panda setup file (ROS 2 layout; '' = the package's config/panda.yaml); "
               "gains, reference, joint_names, control_dt; keys given to this node (e.g. with --params-file "
               "config/panda.yaml, or -p adbsmc.c:=[...]) override it"),

@@ -1,0 +1,438 @@
+"""``adbsmc campaign``: Monte Carlo over seeds × model uncertainty × scenarios × controllers on the
+offline runners, with confidence intervals and paired comparisons.
+
+Each seed s draws one plant (``numpy.random.default_rng([CAMPAIGN_TAG, s])``, so the same seed gives
+the same plant for every controller and scenario — the comparisons are paired):
+
+==================  =========================================  ==================================
+knob                Panda (``offline_panda.run_offline``)      2-DOF (``two_dof.run_case``)
+==================  =========================================  ==================================
+payload             U(0, 3) kg on the flange                   U(0, 0.3) kg at the tip (m2 = 1 kg)
+friction scale      U(0.5, 1.5) × the Gaz friction             U(0.5, 1.5) × (0.1 q̇ + 0.2 tanh) N·m
+link-mass error     U(−0.2, 0.2) per link, mass and inertia    U(−0.2, 0.2) on m1, m2
+command delay       0 or 1 control cycle (p = ½)               0 or 1 control cycle (p = ½)
+random disturbance  its generator seeded with s                its generator seeded with s
+==================  =========================================  ==================================
+
+The plant carries the error; every controller keeps its nominal model (and FCI its gravity model).
+The 2-DOF payload is scaled to its 1 kg link (3 kg would quadruple m2; 0.3 kg is 30 %, the Panda's
+3 kg against its ~3.7 kg wrist-and-hand group is comparable).
+
+Per run: whole-run and settled RMSE and max |e| (joints 1–2 pooled, rad), torque variation (mean
+|Δτ| per step, settled, N·m), and — for scenarios with an event (impact, joint_step, case_two) — the
+recovery time: the time from the event until the error stays within 1.5× its largest value over the
+second before the event (s). Per controller × scenario: mean, standard deviation (ddof = 1) and the
+95 % Student-t interval of the mean. Paired by seed against ``--reference`` (default the first
+controller): win fraction (the reference lower), mean difference (other − reference) with its 95 %
+interval, verdict ``reference better`` / ``other better`` / ``not distinguishable`` (interval
+containing 0). A diverged run (non-finite state, or an FCI error) counts with its metrics set to inf
+and is listed; intervals are then over the finite runs only, the failure count beside them.
+
+Executors: local processes (``--workers``, spawn) by default, or a Dask distributed cluster
+(``--scheduler tcp://host:port``); both run the same pure function per job, so the same seed gives
+the same numbers with either (tested with a ``LocalCluster``).
+"""
+from __future__ import annotations
+
+import json
+import math
+import multiprocessing
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+
+import numpy as np
+
+from adbsmc_ros.core.controllers import CONTROLLERS, LABELS
+from adbsmc_ros.core.params import ParameterError
+
+__all__ = ["register", "run_campaign", "sample_uncertainty", "run_job", "summarize", "paired", "mean_ci",
+           "format_tables", "PLANTS", "CAMPAIGN_TAG", "EVENTS"]
+
+PLANTS = ("twolink", "panda")
+CAMPAIGN_TAG = 20261215  # mixed into every seed so campaign draws do not coincide with other seeded streams
+METRICS = ("whole_rmse", "settled_rmse", "max_abs", "settled_max_abs", "torque_variation", "recovery_s")
+# s: onset of the event in each scenario. Not case_two: its step (1.3 s) falls inside the 2-DOF's ~2 s
+# reaching phase from the 1 rad initial error, so "recovery" has no pre-event level to return to there.
+EVENTS = {"impact": 3.1, "joint_step": 3.1}
+RECOVERY_FACTOR = 1.5  # recovered: |e| stays within 1.5× its largest value over the second before the event
+DEFAULTS = {
+    "twolink": {"controllers": ("adbsmc", "smc", "t2f_sfosmc", "aismc"), "scenarios": ("case_one", "case_two"),
+                "duration": 8.0, "settle_from": 5.0},
+    "panda": {"controllers": ("adbsmc", "smc", "t2f_sfosmc", "aismc", "impedance", "impedance_ed", "ctpd"),
+              "scenarios": ("random", "joint_step", "impact"), "duration": 4.0, "settle_from": 1.0},
+}
+
+
+def sample_uncertainty(plant: str, seed: int) -> dict:
+    """The model uncertainty of seed ``seed`` (see the module docstring); deterministic."""
+    rng = np.random.default_rng([CAMPAIGN_TAG, int(seed)])
+    if plant == "panda":
+        return {"payload": float(rng.uniform(0.0, 3.0)), "friction_scale": float(rng.uniform(0.5, 1.5)),
+                "link_mass_error": rng.uniform(-0.2, 0.2, 7).tolist(), "command_delay": int(rng.integers(0, 2))}
+    if plant == "twolink":
+        return {"payload": float(rng.uniform(0.0, 0.3)), "friction_scale": float(rng.uniform(0.5, 1.5)),
+                "mass_error": rng.uniform(-0.2, 0.2, 2).tolist(), "command_delay": int(rng.integers(0, 2))}
+    raise ParameterError(f"unknown plant {plant!r}; allowed: {', '.join(PLANTS)}")
+
+
+def _recovery(t, e, t_on):
+    """Seconds from ``t_on`` until max_j |e_j| stays ≤ RECOVERY_FACTOR × its max over [t_on − 1, t_on)."""
+    a = np.abs(e).max(axis=1)
+    pre = a[(t >= t_on - 1.0) & (t < t_on)]
+    if pre.size == 0 or t[-1] <= t_on:
+        return float("nan")
+    level = RECOVERY_FACTOR * pre.max()
+    after = (t >= t_on)
+    above = np.nonzero(after & (a > level))[0]
+    if above.size == 0:
+        return 0.0
+    last = above[-1]
+    if last == len(t) - 1:
+        return float("inf")  # not recovered by the end of the run
+    return float(t[last + 1] - t_on)
+
+
+def _run_metrics(t, e, tau, settle_from, scenario, failed) -> dict:
+    if failed or not np.all(np.isfinite(e)):
+        return {k: float("inf") for k in METRICS} | {"failed": True}
+    s = t >= settle_from - 1e-12
+    out = {"whole_rmse": float(np.sqrt(np.mean(e**2))), "settled_rmse": float(np.sqrt(np.mean(e[s] ** 2))),
+           "max_abs": float(np.abs(e).max()), "settled_max_abs": float(np.abs(e[s]).max()),
+           "torque_variation": float(np.abs(np.diff(tau[s], axis=0)).mean()),
+           "recovery_s": _recovery(t, e, EVENTS[scenario]) if scenario in EVENTS else float("nan"),
+           "failed": False}
+    return out
+
+
+def run_job(job: tuple) -> dict:
+    """One run: ``(plant, controller, scenario, seed, duration, settle_from)`` → a dict of metrics (pure)."""
+    plant, controller, scenario, seed, duration, settle_from = job
+    unc = sample_uncertainty(plant, seed)
+    t0 = time.perf_counter()
+    failed, info = False, {}
+    if plant == "panda":
+        from .offline_panda import run_offline
+        from .scenarios import load_scenario
+
+        scen = load_scenario(scenario, overrides={"seed": int(seed), "duration": float(duration)})
+        try:
+            r = run_offline(controller, scen, duration=duration, uncertainty=unc)
+            failed = bool(r.info.get("errors"))
+            info = {"errors": list(r.info.get("errors", [])), "law_failures": int(r.info.get("law_failures", 0))}
+        except (RuntimeError, FloatingPointError, ValueError) as exc:
+            if isinstance(exc, ParameterError):
+                raise
+            r, failed, info = None, True, {"exception": repr(exc)}
+    else:
+        from .two_dof import run_case
+
+        exp, gains = _paper_config()
+        exp = exp.replace(random_seed=int(seed), payload=unc["payload"], friction_scale=unc["friction_scale"],
+                          mass_error=np.asarray(unc["mass_error"]), command_delay=unc["command_delay"])
+        try:
+            r = run_case(controller, scenario, exp, gains, duration)
+        except (ArithmeticError, ValueError, np.linalg.LinAlgError) as exc:
+            r, failed, info = None, True, {"exception": repr(exc)}
+    if r is None:
+        m = _run_metrics(None, np.array([[np.inf]]), None, settle_from, scenario, True)
+    else:
+        e = r.e[:, :2]
+        m = _run_metrics(r.t, e, r.tau[:, :2], settle_from, scenario, failed)
+    return {"plant": plant, "controller": controller, "scenario": scenario, "seed": int(seed), "uncertainty": unc,
+            **m, "info": info, "wall_s": time.perf_counter() - t0}
+
+
+_PAPER = {}
+
+
+def _paper_config():
+    if "cfg" not in _PAPER:
+        from .two_dof import load_paper_config
+
+        _PAPER["cfg"] = load_paper_config()
+    return _PAPER["cfg"]
+
+
+# -- statistics ------------------------------------------------------------------------------------
+
+def mean_ci(x, level: float = 0.95) -> dict:
+    """{mean, std (ddof 1), ci95: [lo, hi], n, n_failed} of the finite values of ``x`` (Student t)."""
+    from scipy import stats
+
+    x = np.asarray(x, dtype=float)
+    fin = x[np.isfinite(x)]
+    n = int(fin.size)
+    out = {"n": n, "n_failed": int(np.sum(np.isinf(x)))}
+    if n == 0:
+        return out | {"mean": float("nan"), "std": float("nan"), "ci95": [float("nan"), float("nan")]}
+    mean = float(fin.mean())
+    if n == 1:
+        return out | {"mean": mean, "std": float("nan"), "ci95": [float("nan"), float("nan")]}
+    std = float(fin.std(ddof=1))
+    h = float(stats.t.ppf(0.5 + level / 2.0, n - 1)) * std / math.sqrt(n)
+    return out | {"mean": mean, "std": std, "ci95": [mean - h, mean + h]}
+
+
+def summarize(rows, controllers, scenarios) -> list[dict]:
+    """One entry per controller × scenario: {controller, label, scenario, n, whole_rmse: {mean, std, ci95}, …}."""
+    out = []
+    for sc in scenarios:
+        for c in controllers:
+            rs = [r for r in rows if r["controller"] == c and r["scenario"] == sc]
+            if not rs:
+                continue
+            entry = {"controller": c, "label": LABELS.get(c, c), "scenario": sc, "n": len(rs),
+                     "failed": int(sum(r["failed"] for r in rs))}
+            for k in METRICS:
+                vals = [r[k] for r in rs]
+                if k == "recovery_s" and all(np.isnan(v) for v in vals):
+                    continue
+                entry[k] = mean_ci([v for v in vals if not np.isnan(v)])
+            out.append(entry)
+    return out
+
+
+def paired(rows, reference, controllers, scenarios, metric="settled_rmse") -> list[dict]:
+    """Paired by seed: ``reference`` against every other controller on ``metric``."""
+    out = []
+    for sc in scenarios:
+        ref = {r["seed"]: r[metric] for r in rows if r["controller"] == reference and r["scenario"] == sc}
+        for c in controllers:
+            if c == reference:
+                continue
+            oth = {r["seed"]: r[metric] for r in rows if r["controller"] == c and r["scenario"] == sc}
+            seeds = sorted(set(ref) & set(oth))
+            a = np.array([ref[s] for s in seeds], float)
+            b = np.array([oth[s] for s in seeds], float)
+            ok = np.isfinite(a) & np.isfinite(b) if metric != "recovery_s" else ~np.isnan(a) & ~np.isnan(b)
+            wins = float(np.mean(a[ok] < b[ok])) if ok.any() else float("nan")
+            d = (b - a)[ok & np.isfinite(a) & np.isfinite(b)]
+            ci = mean_ci(d)
+            lo, hi = ci["ci95"]
+            if not (np.isfinite(lo) and np.isfinite(hi)):
+                verdict = "not distinguishable"
+            elif lo > 0:
+                verdict = "reference better"
+            elif hi < 0:
+                verdict = "other better"
+            else:
+                verdict = "not distinguishable"
+            out.append({"scenario": sc, "metric": metric, "reference": reference, "other": c, "n": int(ok.sum()),
+                        "win_fraction": wins, "diff_other_minus_reference": ci, "verdict": verdict,
+                        "ratio_of_means": float(np.mean(b[ok]) / np.mean(a[ok])) if ok.any() else float("nan")})
+    return out
+
+
+# -- tables and plots ------------------------------------------------------------------------------
+
+def _fmt(s, digits=2):
+    if not s or s.get("n", 0) == 0 or not np.isfinite(s.get("mean", np.nan)):
+        return "–"
+    lo, hi = s["ci95"]
+    if not np.isfinite(lo):
+        return f"{s['mean']:.{digits}e}"
+    return f"{s['mean']:.{digits}e} [{lo:.{digits}e}, {hi:.{digits}e}]"
+
+
+def format_tables(summary, pairs, meta) -> str:
+    """Markdown: per scenario a table of mean [95 % CI], then the paired comparisons."""
+    lines = [f"# Campaign: {meta['plant']}, {meta['seeds']} seeds × {len(meta['scenarios'])} scenarios × "
+             f"{len(meta['controllers'])} controllers, {meta['duration']:g} s per run", "",
+             "Model uncertainty per seed (plant only): " + meta["uncertainty_text"] + ". Joints 1–2 pooled, rad; "
+             f"settled = t ≥ {meta['settle_from']:g} s; mean [95 % t-interval of the mean]; torque variation = "
+             "mean |Δτ| per step (settled, N·m); recovery = s from the event until |e| stays within "
+             f"{RECOVERY_FACTOR}× its pre-event level. Gains: config/{'panda' if meta['plant'] == 'panda' else 'paper_2dof'}.yaml "
+             "(joint impedance: libfranka's example gains K = 600,600,600,600,250,150,50, D = 50,50,50,50,30,25,15, "
+             "in the two damping forms labelled).", ""]
+    for sc in meta["scenarios"]:
+        lines += [f"## {sc}", "", "| controller | n | failed | RMSE whole | RMSE settled | max abs | max abs settled | torque variation | recovery [s] |",
+                  "|---|---:|---:|---|---|---|---|---|---|"]
+        for e in (e for e in summary if e["scenario"] == sc):
+            lines.append(f"| {e['label']} | {e['n']} | {e['failed']} | {_fmt(e['whole_rmse'])} | {_fmt(e['settled_rmse'])} | "
+                         f"{_fmt(e['max_abs'])} | {_fmt(e['settled_max_abs'])} | {_fmt(e['torque_variation'])} | {_fmt(e.get('recovery_s'))} |")
+        lines.append("")
+    lines += ["## Paired comparisons (by seed)", "",
+              "| scenario | metric | reference | other | n | reference wins | mean(other − reference) [95 % CI] | other / reference | verdict |",
+              "|---|---|---|---|---:|---:|---|---:|---|"]
+    for p in pairs:
+        lines.append(f"| {p['scenario']} | {p['metric']} | {LABELS.get(p['reference'], p['reference'])} | "
+                     f"{LABELS.get(p['other'], p['other'])} | {p['n']} | {p['win_fraction']:.2f} | "
+                     f"{_fmt(p['diff_other_minus_reference'])} | {p['ratio_of_means']:.2f} | {p['verdict']} |")
+    lines.append("")
+    return "\n".join(lines)
+
+
+def plot_campaign(rows, controllers, scenarios, path, metric="settled_rmse", title=None):
+    """Box plots (log scale) of ``metric`` per controller, one panel per scenario."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(scenarios), figsize=(4.2 * len(scenarios), 3.8), squeeze=False)
+    for ax, sc in zip(axes[0], scenarios):
+        data, names = [], []
+        for c in controllers:
+            v = np.array([r[metric] for r in rows if r["controller"] == c and r["scenario"] == sc], float)
+            v = v[np.isfinite(v)]
+            if v.size:
+                data.append(v)
+                names.append(c)
+        if data:
+            ax.boxplot(data, tick_labels=names, showmeans=True)
+            if all(np.all(d > 0) for d in data):
+                ax.set_yscale("log")
+        ax.set_title(sc, fontsize=10)
+        ax.tick_params(axis="x", rotation=45, labelsize=8)
+        ax.grid(True, which="both", alpha=0.3)
+    axes[0][0].set_ylabel(metric.replace("_", " ") + (" [rad]" if "rmse" in metric or "abs" in metric else ""))
+    fig.suptitle(title or f"{metric} over seeds", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
+# -- executors ---------------------------------------------------------------------------------------
+
+def _progress(total, enabled=True):
+    from tqdm import tqdm
+
+    return tqdm(total=total, disable=not enabled, unit="run", dynamic_ncols=True)
+
+
+def execute(jobs, workers=2, scheduler=None, progress=True) -> list[dict]:
+    """Run every job; local processes, in-process (``workers == 1``), or a Dask scheduler address /
+    ``distributed.Client``. Results come back in the order of ``jobs``."""
+    results: list = [None] * len(jobs)
+    bar = _progress(len(jobs), progress)
+    try:
+        if scheduler is not None:
+            from distributed import Client, as_completed as dask_completed
+
+            own = not hasattr(scheduler, "submit")
+            client = Client(scheduler) if own else scheduler
+            try:
+                futs = client.map(run_job, jobs, pure=False)
+                index = {f.key: i for i, f in enumerate(futs)}
+                for fut in dask_completed(futs):
+                    results[index[fut.key]] = fut.result()
+                    bar.update(1)
+            finally:
+                if own:
+                    client.close()
+        elif workers == 1:
+            for i, job in enumerate(jobs):
+                results[i] = run_job(job)
+                bar.update(1)
+        else:
+            with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+                futs = {pool.submit(run_job, job): i for i, job in enumerate(jobs)}
+                for fut in as_completed(futs):
+                    results[futs[fut]] = fut.result()
+                    bar.update(1)
+    finally:
+        bar.close()
+    return results
+
+
+def run_campaign(plant="panda", controllers=None, scenarios=None, seeds=10, duration=None, workers=2,
+                 scheduler=None, out=None, json_path=None, reference=None, seed0=0, progress=True, plots_on=True,
+                 log=print) -> dict:
+    """Run a campaign; write table.md, runs.json, campaign.json and box plots into ``out``; return the document."""
+    if plant not in PLANTS:
+        raise ParameterError(f"unknown plant {plant!r}; allowed: {', '.join(PLANTS)}")
+    d = DEFAULTS[plant]
+    controllers = tuple(controllers or d["controllers"])
+    scenarios = tuple(scenarios or d["scenarios"])
+    for c in controllers:
+        if c not in CONTROLLERS:
+            raise ParameterError(f"unknown controller {c!r}; allowed: {', '.join(CONTROLLERS)}")
+    allowed = ("case_one", "case_two") if plant == "twolink" else ("random", "joint_step", "impact", "w_q")
+    for s in scenarios:
+        if s not in allowed:
+            raise ParameterError(f"unknown scenario {s!r} for plant {plant}; allowed: {', '.join(allowed)}")
+    if plant == "twolink" and any(c in ("impedance", "impedance_ed") for c in controllers):
+        raise ParameterError("the impedance baselines have Panda gains only (7 joints); not on the 2-DOF plant")
+    if int(seeds) < 2:
+        raise ParameterError(f"--seeds must be >= 2 (a confidence interval needs two samples), got {seeds}")
+    T = float(duration if duration is not None else d["duration"])
+    settle = d["settle_from"]
+    if not T > settle:
+        raise ParameterError(f"--duration {T} s must be longer than the settled window's start {settle} s")
+    reference = reference or controllers[0]
+    if reference not in controllers:
+        raise ParameterError(f"--reference {reference!r} is not among the controllers")
+    seed_list = list(range(int(seed0), int(seed0) + int(seeds)))
+    jobs = [(plant, c, sc, s, T, settle) for sc in scenarios for c in controllers for s in seed_list]
+    where = f"Dask scheduler {scheduler}" if scheduler is not None else f"{workers} local process(es)"
+    log(f"adbsmc campaign: {plant}, {len(controllers)} controllers × {len(scenarios)} scenarios × {len(seed_list)} "
+        f"seeds = {len(jobs)} runs of {T:g} s on {where}")
+    t0 = time.perf_counter()
+    rows = execute(jobs, workers=workers, scheduler=scheduler, progress=progress)
+    wall = time.perf_counter() - t0
+    summary = summarize(rows, controllers, scenarios)
+    pairs = []
+    for metric in ("settled_rmse", "whole_rmse", "max_abs", "settled_max_abs", "torque_variation", "recovery_s"):
+        pr = paired(rows, reference, controllers, scenarios, metric)
+        if metric == "recovery_s":
+            pr = [p for p in pr if p["scenario"] in EVENTS]
+        pairs += pr
+    unc_text = ("payload U(0, 3) kg, friction × U(0.5, 1.5), link masses × (1 + U(−0.2, 0.2)), command delay 0/1 cycle"
+                if plant == "panda" else
+                "payload U(0, 0.3) kg on link 2, friction × U(0.5, 1.5) of (0.1 q̇ + 0.2 tanh(q̇/0.01)) N·m, "
+                "m1, m2 × (1 + U(−0.2, 0.2)), command delay 0/1 cycle, on top of the 1.2× plant")
+    meta = {"plant": plant, "controllers": list(controllers), "scenarios": list(scenarios), "seeds": len(seed_list),
+            "seed0": int(seed0), "duration": T, "settle_from": settle, "reference": reference,
+            "uncertainty_text": unc_text, "executor": "dask" if scheduler is not None else "local",
+            "wall_s": wall, "labels": {c: LABELS[c] for c in controllers}}
+    doc = {"meta": meta, "summary": summary, "paired": pairs}
+    table = format_tables(summary, pairs, meta)
+    if out:
+        os.makedirs(out, exist_ok=True)
+        with open(os.path.join(out, "table.md"), "w", encoding="utf-8") as fh:
+            fh.write(table)
+        with open(os.path.join(out, "runs.json"), "w", encoding="utf-8") as fh:
+            json.dump(rows, fh, indent=0, default=float)
+        with open(os.path.join(out, "campaign.json"), "w", encoding="utf-8") as fh:
+            json.dump(doc, fh, indent=1, default=float)
+        if plots_on:
+            for metric in ("settled_rmse", "max_abs", "torque_variation"):
+                plot_campaign(rows, controllers, scenarios, os.path.join(out, f"{plant}_{metric}.png"), metric,
+                              f"{plant}: {metric.replace('_', ' ')} over {len(seed_list)} seeds × model uncertainty")
+    if json_path:
+        os.makedirs(os.path.dirname(os.path.abspath(json_path)), exist_ok=True)
+        with open(json_path, "w", encoding="utf-8") as fh:
+            json.dump(summary + [{"paired": pairs, "meta": meta}], fh, indent=1, default=float)
+    log(table)
+    log(f"adbsmc campaign: {len(jobs)} runs in {wall:.1f} s wall" + (f"; wrote {out}/" if out else ""))
+    doc["rows"] = rows
+    return doc
+
+
+def _cmd(args) -> int:
+    split = lambda s: [x.strip() for x in s.split(",") if x.strip()] if s else None  # noqa: E731
+    run_campaign(args.plant, split(args.controllers), split(args.scenarios), args.seeds, args.duration, args.workers,
+                 args.scheduler, args.out, args.json, args.reference, args.seed0, progress=not args.no_progress)
+    return 0
+
+
+def register(sub) -> None:
+    p = sub.add_parser("campaign", help="Monte Carlo over seeds x model uncertainty, with confidence intervals",
+                       description="Run controllers × scenarios × seeds (each seed its own plant error) on the "
+                                   "offline runners; means, 95 % intervals, paired comparisons, tables and box plots.")
+    p.add_argument("--plant", choices=PLANTS, default="panda")
+    p.add_argument("--controllers", default=None, help="comma-separated (default: per plant)")
+    p.add_argument("--scenarios", default=None, help="comma-separated (default: panda random,joint_step,impact; "
+                                                      "twolink case_one,case_two)")
+    p.add_argument("--seeds", type=int, default=10)
+    p.add_argument("--seed0", type=int, default=0, help="first seed (default 0)")
+    p.add_argument("--duration", type=float, default=None, help="s per run (default panda 4, twolink 8)")
+    p.add_argument("--workers", type=int, default=2, help="local processes (default 2; 1 = in this process)")
+    p.add_argument("--scheduler", default=None, help="Dask scheduler address tcp://host:port (default: local)")
+    p.add_argument("--reference", default=None, help="controller the others are compared with (default: the first)")
+    p.add_argument("--json", default=None, help="write the summary list (+ paired comparisons) as JSON")
+    p.add_argument("--out", default=None, help="folder for table.md, runs.json, campaign.json and plots")
+    p.add_argument("--no-progress", dest="no_progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd)
