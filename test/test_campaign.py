@@ -177,3 +177,23 @@ def test_bad_campaign_input_is_a_clear_error(capsys):
     assert main(["campaign", "--plant", "panda", "--seeds", "1"]) == 2
     err = capsys.readouterr().err
     assert "impedance" in err and "case_one" in err and "--seeds" in err
+
+
+def test_claim_verdicts_combine_the_pairs():
+    """tools/paper_claims.py: 'holds' only if ADBSMC is better than each of the named controllers."""
+    import importlib.util
+    from pathlib import Path
+
+    spec = importlib.util.spec_from_file_location("paper_claims", Path(__file__).resolve().parents[1] / "tools" / "paper_claims.py")
+    pc = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(pc)
+
+    def doc(verdicts):
+        pairs = [{"scenario": "case_one", "metric": "whole_rmse", "other": o, "verdict": v} for o, v in verdicts.items()]
+        return {"twolink": {"paired": pairs, "meta": {}}}
+
+    first = lambda d: pc.verdicts(d)[0]["verdict"]  # noqa: E731  (claim 5.1a: case_one, whole_rmse)
+    better = "reference better"
+    assert first(doc({"smc": better, "t2f_sfosmc": better, "aismc": better})) == "holds"
+    assert first(doc({"smc": better, "t2f_sfosmc": "not distinguishable", "aismc": better})) == "not distinguishable"
+    assert first(doc({"smc": better, "t2f_sfosmc": "not distinguishable", "aismc": "other better"})) == "does not hold"
