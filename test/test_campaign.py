@@ -197,3 +197,16 @@ def test_claim_verdicts_combine_the_pairs():
     assert first(doc({"smc": better, "t2f_sfosmc": better, "aismc": better})) == "holds"
     assert first(doc({"smc": better, "t2f_sfosmc": "not distinguishable", "aismc": better})) == "not distinguishable"
     assert first(doc({"smc": better, "t2f_sfosmc": "not distinguishable", "aismc": "other better"})) == "does not hold"
+
+
+def test_recovery_pairs_with_infinite_values_use_the_sign_test():
+    """Reference recovers (finite), the other never does (inf) on all 6 seeds: exact two-sided sign test
+    p = 2 · 0.5⁶ = 0.03125 < 0.05 → reference better; 5 seeds: p = 0.0625 → not distinguishable."""
+    def rows(n):
+        return ([{"controller": "a", "scenario": "x", "seed": i, "recovery_s": 0.1 * (i + 1)} for i in range(n)]
+                + [{"controller": "b", "scenario": "x", "seed": i, "recovery_s": float("inf")} for i in range(n)])
+
+    (p6,) = paired(rows(6), "a", ["a", "b"], ["x"], metric="recovery_s")
+    assert p6["verdict"] == "reference better" and "p = 0.0312" in p6["test"] and p6["win_fraction"] == 1.0
+    (p5,) = paired(rows(5), "a", ["a", "b"], ["x"], metric="recovery_s")
+    assert p5["verdict"] == "not distinguishable" and "p = 0.0625" in p5["test"]

@@ -25,6 +25,7 @@ CLAIMS = [
     ("5.2c", "twolink", "case_two", "settled_max_abs", PAPER_FOUR, "Case Two: smallest MAE (max |e|, settled)"),
     ("6.1a", "panda", "random", "whole_rmse", PAPER_FOUR, "Panda, random: smallest RMSE (Table 3)"),
     ("6.1b", "panda", "random", "max_abs", PAPER_FOUR, "Panda, random: smallest MAE (max |e|)"),
+    ("6.1d", "panda", "random", "settled_rmse", PAPER_FOUR, "Panda, random: smallest RMSE after the start (t ≥ 1 s)"),
     ("6.1c", "panda", "random", "torque_variation", PAPER_FOUR, "Panda, random: 'a more damped torque output' (Fig. 11)"),
     ("6.2a", "panda", "impact", "whole_rmse", PAPER_FOUR, "Panda, impact: smallest RMSE (Table 3)"),
     ("6.2b", "panda", "impact", "max_abs", PAPER_FOUR, "Panda, impact: 'error within the narrowest bounds' (max |e|)"),
@@ -32,6 +33,7 @@ CLAIMS = [
     ("6.2d", "panda", "impact", "torque_variation", PAPER_FOUR, "Panda, impact: 'smoother return to the baseline torque'"),
     ("6.3a", "panda", "joint_step", "whole_rmse", PAPER_FOUR, "Panda, 2 N·m step at 3.1 s: ADBSMC best (text, Sec. 6)"),
     ("6.3b", "panda", "joint_step", "recovery_s", PAPER_FOUR, "Panda, 2 N·m step: fastest recovery"),
+    ("6.3c", "panda", "joint_step", "settled_rmse", PAPER_FOUR, "Panda, 2 N·m step: smallest RMSE after the start (t ≥ 1 s)"),
     ("x.1", "panda", "random", "whole_rmse", ("impedance", "impedance_ed", "ctpd"),
      "beyond the paper: ADBSMC beats joint impedance (both forms) and computed-torque PD, random"),
     ("x.2", "panda", "joint_step", "whole_rmse", ("impedance", "impedance_ed", "ctpd"),
@@ -60,6 +62,8 @@ def verdicts(docs: dict) -> list[dict]:
 def _pair_text(p):
     d = p["diff_other_minus_reference"]
     lo, hi = d.get("ci95", [float("nan")] * 2)
+    if p.get("test", "").startswith("sign test"):
+        return f"{p['other']}: {p['test'].removeprefix('sign test: ')} → {p['verdict']}"
     return (f"{p['other']}: ×{p['ratio_of_means']:.2f}, wins {p['win_fraction']:.2f}, "
             f"Δ [{lo:.2e}, {hi:.2e}] → {p['verdict']}")
 

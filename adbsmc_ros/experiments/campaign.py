@@ -25,7 +25,8 @@ second before the event (s). Per controller × scenario: mean, standard deviatio
 95 % Student-t interval of the mean. Paired by seed against ``--reference`` (default the first
 controller): win fraction (the reference lower), mean difference (other − reference) with its 95 %
 interval, verdict ``reference better`` / ``other better`` / ``not distinguishable`` (interval
-containing 0). A diverged run (non-finite state, or an FCI error) counts with its metrics set to inf
+containing 0; for the recovery time, and whenever a run is inf, an exact sign test over the untied
+pairs, p < 0.05). A diverged run (non-finite state, or an FCI error) counts with its metrics set to inf
 and is listed; intervals are then over the finite runs only, the failure count beside them.
 
 Executors: local processes (``--workers``, spawn) by default, or a Dask distributed cluster
@@ -207,10 +208,22 @@ def paired(rows, reference, controllers, scenarios, metric="settled_rmse") -> li
             b = np.array([oth[s] for s in seeds], float)
             ok = np.isfinite(a) & np.isfinite(b) if metric != "recovery_s" else ~np.isnan(a) & ~np.isnan(b)
             wins = float(np.mean(a[ok] < b[ok])) if ok.any() else float("nan")
-            d = (b - a)[ok & np.isfinite(a) & np.isfinite(b)]
+            fin = ok & np.isfinite(a) & np.isfinite(b)
+            d = b[fin] - a[fin]
             ci = mean_ci(d)
             lo, hi = ci["ci95"]
-            if not (np.isfinite(lo) and np.isfinite(hi)):
+            test = "t interval of the paired difference"
+            if metric == "recovery_s" or not np.all(fin == ok):
+                # infinite values (never recovered, diverged) have no difference: an exact two-sided sign test
+                # over the untied pairs instead (p < 0.05)
+                from scipy.stats import binomtest
+
+                k, m = int(np.sum(a[ok] < b[ok])), int(np.sum(a[ok] != b[ok]))
+                p = float(binomtest(k, m, 0.5).pvalue) if m else 1.0
+                test = f"sign test: reference lower in {k} of {m} untied pairs, p = {p:.3g}"
+                verdict = ("reference better" if p < 0.05 and 2 * k > m else
+                           "other better" if p < 0.05 and 2 * k < m else "not distinguishable")
+            elif not (np.isfinite(lo) and np.isfinite(hi)):
                 verdict = "not distinguishable"
             elif lo > 0:
                 verdict = "reference better"
@@ -219,20 +232,25 @@ def paired(rows, reference, controllers, scenarios, metric="settled_rmse") -> li
             else:
                 verdict = "not distinguishable"
             out.append({"scenario": sc, "metric": metric, "reference": reference, "other": c, "n": int(ok.sum()),
-                        "win_fraction": wins, "diff_other_minus_reference": ci, "verdict": verdict,
-                        "ratio_of_means": float(np.mean(b[ok]) / np.mean(a[ok])) if ok.any() else float("nan")})
+                        "win_fraction": wins, "diff_other_minus_reference": ci, "verdict": verdict, "test": test,
+                        "ratio_of_means": float(np.mean(b[fin]) / np.mean(a[fin])) if fin.any() and np.mean(a[fin]) > 0
+                        else float("nan")})
     return out
 
 
 # -- tables and plots ------------------------------------------------------------------------------
 
 def _fmt(s, digits=2):
-    if not s or s.get("n", 0) == 0 or not np.isfinite(s.get("mean", np.nan)):
+    """mean [lo, hi]; runs whose value is inf (diverged, or never recovered) are counted as "k × ∞"."""
+    if not s:
         return "–"
+    inf = f" (+{s['n_failed']} × ∞)" if s.get("n_failed") else ""
+    if s.get("n", 0) == 0 or not np.isfinite(s.get("mean", np.nan)):
+        return f"all ∞ ({s['n_failed']})" if s.get("n_failed") else "–"
     lo, hi = s["ci95"]
     if not np.isfinite(lo):
-        return f"{s['mean']:.{digits}e}"
-    return f"{s['mean']:.{digits}e} [{lo:.{digits}e}, {hi:.{digits}e}]"
+        return f"{s['mean']:.{digits}e}{inf}"
+    return f"{s['mean']:.{digits}e} [{lo:.{digits}e}, {hi:.{digits}e}]{inf}"
 
 
 def format_tables(summary, pairs, meta) -> str:
@@ -339,7 +357,7 @@ def execute(jobs, workers=2, scheduler=None, progress=True) -> list[dict]:
 
 def run_campaign(plant="panda", controllers=None, scenarios=None, seeds=10, duration=None, workers=2,
                  scheduler=None, out=None, json_path=None, reference=None, seed0=0, progress=True, plots_on=True,
-                 log=print) -> dict:
+                 log=print, from_runs=None) -> dict:
     """Run a campaign; write table.md, runs.json, campaign.json and box plots into ``out``; return the document."""
     if plant not in PLANTS:
         raise ParameterError(f"unknown plant {plant!r}; allowed: {', '.join(PLANTS)}")
@@ -370,7 +388,15 @@ def run_campaign(plant="panda", controllers=None, scenarios=None, seeds=10, dura
     log(f"adbsmc campaign: {plant}, {len(controllers)} controllers × {len(scenarios)} scenarios × {len(seed_list)} "
         f"seeds = {len(jobs)} runs of {T:g} s on {where}")
     t0 = time.perf_counter()
-    rows = execute(jobs, workers=workers, scheduler=scheduler, progress=progress)
+    if from_runs:
+        with open(from_runs, encoding="utf-8") as fh:
+            rows = [r for r in json.load(fh) if (r["controller"], r["scenario"], r["seed"]) in
+                    {(j[1], j[2], j[3]) for j in jobs}]
+        if len(rows) != len(jobs):
+            raise ParameterError(f"{from_runs} has {len(rows)} of the {len(jobs)} runs asked for")
+        log(f"  (statistics recomputed from {from_runs}; nothing run)")
+    else:
+        rows = execute(jobs, workers=workers, scheduler=scheduler, progress=progress)
     wall = time.perf_counter() - t0
     summary = summarize(rows, controllers, scenarios)
     pairs = []
@@ -414,7 +440,8 @@ def run_campaign(plant="panda", controllers=None, scenarios=None, seeds=10, dura
 def _cmd(args) -> int:
     split = lambda s: [x.strip() for x in s.split(",") if x.strip()] if s else None  # noqa: E731
     run_campaign(args.plant, split(args.controllers), split(args.scenarios), args.seeds, args.duration, args.workers,
-                 args.scheduler, args.out, args.json, args.reference, args.seed0, progress=not args.no_progress)
+                 args.scheduler, args.out, args.json, args.reference, args.seed0, progress=not args.no_progress,
+                 from_runs=args.from_runs)
     return 0
 
 
@@ -435,4 +462,6 @@ def register(sub) -> None:
     p.add_argument("--json", default=None, help="write the summary list (+ paired comparisons) as JSON")
     p.add_argument("--out", default=None, help="folder for table.md, runs.json, campaign.json and plots")
     p.add_argument("--no-progress", dest="no_progress", action="store_true", help="no progress bar")
+    p.add_argument("--from-runs", dest="from_runs", default=None,
+                   help="recompute statistics, tables and plots from a previous runs.json instead of running")
     p.set_defaults(func=_cmd)
