@@ -143,10 +143,13 @@ def test_same_seed_same_numbers_in_process_and_on_dask():
     assert local == again  # deterministic
     rows = json.loads(local)
     assert rows[0]["uncertainty"] != rows[1]["uncertainty"]  # seeds differ → plants differ
-    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None) as cluster, \
-            Client(cluster) as client:
-        dask_rows = _strip(execute(JOBS, scheduler=client, progress=False))
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None) as cluster:
+        # the --scheduler ADDR path: execute() opens (and closes) its own Client on the address
+        dask_rows = _strip(execute(JOBS, scheduler=cluster.scheduler_address, progress=False))
+        with Client(cluster) as client:  # and a Client handed in
+            dask_rows2 = _strip(execute(JOBS[:1], scheduler=client, progress=False))
     assert dask_rows == local
+    assert dask_rows2 == _strip(json.loads(local)[:1])
 
 
 def test_campaign_command_writes_json_and_table(tmp_path):
