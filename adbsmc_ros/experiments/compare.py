@@ -195,7 +195,8 @@ def format_table3(results, controllers, scenario, settle_from, duration) -> str:
         "Joints 1-2 pooled, rad. Ours: whole run, and settled = t ≥ "
         f"{settle_from:g} s. The paper's \"MAE\" is a maximum |e| in Table 3 (it exceeds the RMSE), so it sits "
         "beside our max |e|. Paper numbers exist only for 'random' and 'impact' (impact + random); SMC, "
-        "T2F-SFOSMC and AISMC are reconstructed forms.",
+        "T2F-SFOSMC and AISMC are reconstructed forms. Joint impedance runs with libfranka's example gains "
+        "(config/panda.yaml) in two forms: 'damps q̇' (libfranka's example) and 'damps ė' (q̇ − q̇_d).",
         "",
         "| controller | RMSE paper | RMSE ours | RMSE j1 | RMSE j2 | RMSE settled | \"MAE\" paper | max abs ours "
         "| mean abs ours | FCI errors | rate-clipped cycles |",
