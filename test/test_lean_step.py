@@ -105,6 +105,8 @@ def slow_baseline(name, model, p, state, t, q, dq, ref):
         return M @ (ref.ddq_d - bc(p.Kd) * de - bc(p.Kp) * e) + C @ dq + G
     if name == "impedance":
         return bc(p.K) * (ref.q_d - q) - bc(p.D) * (de if p.damp_relative else dq) + C @ dq + G
+    if name == "impedance_ed":  # CONTROL_LAWS.md's impedance, damping the error rate
+        return bc(p.K) * (ref.q_d - q) - bc(p.D) * de + C @ dq + G
     if name == "aismc":
         dt = 0.0 if "t" not in state else t - state["t"]
         state["t"] = t

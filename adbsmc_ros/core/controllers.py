@@ -18,7 +18,8 @@ one call, Pinocchio's ``crba``, ``nonLinearEffects`` and ``computeGeneralizedGra
 ``Data`` (:meth:`~adbsmc_ros.core.models.RobotModel.dynamics`), in-place numpy — and is tested against
 slow, textbook implementations of the same equations (``test/test_lean_step.py``).
 
-Registry names: ``adbsmc``, ``smc``, ``aismc``, ``t2f_sfosmc``, ``impedance``, ``ctpd``.
+Registry names: ``adbsmc``, ``smc``, ``aismc``, ``t2f_sfosmc``, ``impedance`` (damps q̇), ``impedance_ed``
+(damps q̇ − q̇_d), ``ctpd``.
 SMC, AISMC and T2F-SFOSMC are *reconstructed* standard forms: the paper's refs [26], [27] could not be
 read (see ``CONTROL_LAWS.md``).
 
@@ -662,6 +663,26 @@ class JointImpedance(Controller):
         return tau, self._diag
 
 
+IMPEDANCE_ED_SCHEMA = Schema("impedance_ed", IMPEDANCE_SCHEMA.params[:2])
+
+
+class JointImpedanceErrorDamping(JointImpedance):
+    """Joint impedance damping the error rate: τ = K (q_d − q) − D (q̇ − q̇_d) + C q̇ (+ G), libfranka's
+    example gains (the same law as ``impedance`` with ``damp_relative``; its own name so that tables
+    and campaigns carry both forms side by side)."""
+
+    name = "impedance_ed"
+    schema = IMPEDANCE_ED_SCHEMA
+
+    def _law(self, t, dt, M, nle, G):
+        p = self.params
+        tau = p.K * self._e
+        np.negative(tau, out=tau)     # K (q_d − q)
+        tau -= p.D * self._de         # − D (q̇ − q̇_d)
+        tau += nle
+        return tau, self._diag
+
+
 CTPD_SCHEMA = Schema(
     "ctpd",
     (
@@ -690,6 +711,7 @@ CONTROLLERS: dict[str, type[Controller]] = {
     "aismc": AISMC,
     "t2f_sfosmc": T2FSFOSMC,
     "impedance": JointImpedance,
+    "impedance_ed": JointImpedanceErrorDamping,
     "ctpd": ComputedTorquePD,
 }
 
@@ -698,7 +720,8 @@ LABELS = {
     "smc": "SMC (reconstructed)",
     "aismc": "AISMC (reconstructed)",
     "t2f_sfosmc": "T2F-SFOSMC (reconstructed)",
-    "impedance": "joint impedance (libfranka)",
+    "impedance": "joint impedance, damps q̇ (libfranka)",
+    "impedance_ed": "joint impedance, damps ė (libfranka gains)",
     "ctpd": "computed-torque PD",
 }
 
