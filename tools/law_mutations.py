@@ -13,19 +13,19 @@ import sys
 import tempfile
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-C, O = "adbsmc_ros/core/controllers.py", "adbsmc_ros/core/observer.py"
+CTRL, OBS = "adbsmc_ros/core/controllers.py", "adbsmc_ros/core/observer.py"
 MUTATIONS = [
-    ("surface without its linear e term", C, "return e + p.alpha * sig(e, p.gamma1)", "return p.alpha * sig(e, p.gamma1)"),
-    ("gamma1/gamma2 swapped", C, "p.alpha * sig(e, p.gamma1) + p.beta * sig(de, p.gamma2)",
+    ("surface without its linear e term", CTRL, "return e + p.alpha * sig(e, p.gamma1)", "return p.alpha * sig(e, p.gamma1)"),
+    ("gamma1/gamma2 swapped", CTRL, "p.alpha * sig(e, p.gamma1) + p.beta * sig(de, p.gamma2)",
      "p.alpha * sig(e, p.gamma2) + p.beta * sig(de, p.gamma1)"),
-    ("beta halved (surface and shaping)", C, "p.beta * sig(de, p.gamma2)", "0.5 * p.beta * sig(de, p.gamma2)",
+    ("beta halved (surface and shaping)", CTRL, "p.beta * sig(de, p.gamma2)", "0.5 * p.beta * sig(de, p.gamma2)",
      "/ (p.beta * p.gamma2)", "/ (0.5 * p.beta * p.gamma2)"),
-    ("beta halved in the surface only", C, "p.beta * sig(de, p.gamma2)", "0.5 * p.beta * sig(de, p.gamma2)"),
-    ("shaping term sign flipped", C, "- M @ shaping", "+ M @ shaping"),
-    ("K_hat frozen (no adaptation)", C, "        if dt > 0.0:\n            u = norm_s", "        if False:\n            u = norm_s"),
-    ("||E||^i -> ||E|| in the adaptive law", C, "norm_E ** np.arange(3)", "norm_E * np.ones(3)"),
-    ("||E||^2 -> ||E|| in h_hat (Eq. 26)", C, "st.K_hat[2] * norm_E**2", "st.K_hat[2] * norm_E"),
-    ("L = M^-1 X^-1 instead of X^-1 M^-1", O, "self.X_inv[:, None] * np.linalg.inv(M)", "np.linalg.inv(M) * self.X_inv[None, :]"),
+    ("beta halved in the surface only", CTRL, "p.beta * sig(de, p.gamma2)", "0.5 * p.beta * sig(de, p.gamma2)"),
+    ("shaping term sign flipped", CTRL, "- M @ shaping", "+ M @ shaping"),
+    ("K_hat frozen (no adaptation)", CTRL, "        if dt > 0.0:\n            u = norm_s", "        if False:\n            u = norm_s"),
+    ("||E||^i -> ||E|| in the adaptive law", CTRL, "norm_E ** np.arange(3)", "norm_E * np.ones(3)"),
+    ("||E||^2 -> ||E|| in h_hat (Eq. 26)", CTRL, "st.K_hat[2] * norm_E**2", "st.K_hat[2] * norm_E"),
+    ("L = M^-1 X^-1 instead of X^-1 M^-1", OBS, "self.X_inv[:, None] * np.linalg.inv(M)", "np.linalg.inv(M) * self.X_inv[None, :]"),
 ]
 
 
