@@ -2,9 +2,11 @@
 
 * a lockstep graph run of ``impact`` (4 s, ADBSMC) and :func:`run_offline` of the same scenario give
   the same trajectory (max |Δq| ≤ 1e-9 rad) — the offline runner is the independent slow path;
-* the bag holds every topic at 1 kHz × duration (message counts against the bridge's summary), reads
-  back with rosbags and with the independent reader (``mcap`` + ``mcap_ros2``) identically, and the
-  metrics recomputed from it equal the run's metrics.json and the offline run's;
+* the bag holds every topic at 1 kHz × duration, each step once (message counts against the bridge's
+  summary; the pre-discovery republishes are skipped and counted), reads back with rosbags and with
+  the independent reader (``mcap`` + ``mcap_ros2``) identically, its log time is sim time and its
+  metadata is rosbag2 v9 as Jazzy writes it; the metrics recomputed from it equal the run's
+  metrics.json and the offline run's;
 * invalid controller or injector parameters stop the node at start, naming them (exit code != 0);
 * a NaN, wrong-size, wrong-name or stale state gets no command (crafted states from this process);
 * the recorder closes a readable bag on SIGTERM.
@@ -79,22 +81,26 @@ def _rosbags_counts(bag):
     from rosbags.typesys import Stores, get_typestore
 
     ts = get_typestore(Stores.ROS2_JAZZY)
-    counts, stamps, tags, first = {}, {}, {}, {}
+    counts, stamps, tags, first, logs = {}, {}, {}, {}, {}
     with Reader(bag) as r:
-        for conn, _t, raw in r.messages():
+        for conn, t_log, raw in r.messages():
             msg = ts.deserialize_cdr(raw, conn.msgtype)
             counts[conn.topic] = counts.get(conn.topic, 0) + 1
             if hasattr(msg, "header"):
                 st = msg.header.stamp
-                stamps.setdefault(conn.topic, set()).add(st.sec * 1_000_000_000 + st.nanosec)
+                stamp = st.sec * 1_000_000_000 + st.nanosec
+                stamps.setdefault(conn.topic, set()).add(stamp)
+                logs.setdefault(conn.topic, []).append((t_log, stamp))
             if hasattr(msg, "layout") and len(msg.layout.dim):
                 tags.setdefault(conn.topic, set()).add(int(msg.layout.data_offset))
             if conn.topic == "/joint_states" and conn.topic not in first:
                 first[conn.topic] = np.asarray(msg.position, dtype=float).copy()
-    return counts, stamps, tags, first
+    return counts, stamps, tags, first, logs
 
 
 def test_bag_topics_counts_and_independent_reader(graph_run):
+    """Every step once (the bridge's pre-discovery republishes of state 0 are skipped by the recorder
+    and counted in the bag's custom_data), every message read by rosbags and by mcap_ros2 alike."""
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
 
@@ -103,19 +109,19 @@ def test_bag_topics_counts_and_independent_reader(graph_run):
     summary = json.loads((out / "bridge.json").read_text())
     rep = summary["state_republishes"]
     assert summary["states_published"] == N and summary["commands_used"] == N
-    counts, stamps, tags, first = _rosbags_counts(bag)
-    # bridge topics: every published state (N distinct + the republished state 0 copies)
+    counts, stamps, tags, first, _ = _rosbags_counts(bag)
     for topic in ("/joint_states", "/mujoco_bridge/external_torque_truth", "/clock"):
-        assert counts[topic] == N + rep, f"{topic}: {counts[topic]} messages, expected {N} + {rep} republishes"
+        assert counts[topic] == N, f"{topic}: {counts[topic]} messages, expected {N} (republishes: {rep})"
     assert len(stamps["/joint_states"]) == N
     assert counts["/diagnostics"] == N // 100
-    # answers: one per distinct state (state 0 may be answered again while the bridge republishes it)
     for topic in ("/effort_controller/commands", "/mujoco_bridge/disturbance_torque"):
-        assert tags[topic] == set(range(N)), f"{topic}: answers missing"
-        assert N <= counts[topic] <= N + rep
+        assert tags[topic] == set(range(N)) and counts[topic] == N, f"{topic}: answers missing or repeated"
     for topic in ("/adbsmc_controller/reference", "/adbsmc_controller/internals", "/mujoco_bridge/disturbance_wrench"):
         assert stamps[topic] == stamps["/joint_states"], f"{topic}: stamps differ from the states'"
-        assert N <= counts[topic] <= N + rep
+        assert counts[topic] == N
+    meta = _metadata(bag)
+    skipped = json.loads(meta["custom_data"]["adbsmc.repeats_skipped"])
+    assert skipped["/joint_states"] == rep and skipped["/clock"] == rep, (skipped, rep)
     # the independent reader sees the same messages
     mcap_files = [f for f in os.listdir(bag) if f.endswith(".mcap")]
     assert len(mcap_files) == 1
@@ -128,6 +134,47 @@ def test_bag_topics_counts_and_independent_reader(graph_run):
                 mfirst = np.asarray(msg.position, dtype=float)
     assert mcounts == counts, "mcap_ros2 and rosbags disagree on the bag's messages"
     np.testing.assert_array_equal(mfirst, first["/joint_states"])
+
+
+def _metadata(bag):
+    import yaml
+
+    with open(os.path.join(bag, "metadata.yaml"), encoding="utf-8") as fh:
+        return yaml.safe_load(fh)["rosbag2_bagfile_information"]
+
+
+def test_bag_log_time_is_sim_time_and_metadata_is_jazzys(graph_run):
+    """``ros2 bag record --use-sim-time`` semantics: a message's log time is the recorder's sim time when
+    it arrived — the state of step k is published just before the clock tick of step k, so its log time
+    is t_k or t_(k−1); an answer to it races the tick of step k+1 (never wall time: the whole bag spans
+    the run's sim duration). Metadata v9 as
+    Jazzy writes it, with the publishers' offered QoS on every recorded topic."""
+    out, _ = graph_run
+    bag = str(out / "bag")
+    _, _, _, _, logs = _rosbags_counts(bag)
+    dt_ns = 1_000_000  # one control step: the tolerance is the arrival order of two topics, no more
+    for topic in ("/joint_states", "/mujoco_bridge/external_torque_truth"):  # published before the tick
+        lag = np.array([stamp - t_log for t_log, stamp in logs[topic]])
+        assert lag.min() >= 0 and lag.max() <= dt_ns, f"{topic}: stamp − log time in [{lag.min()}, {lag.max()}] ns"
+    for topic in ("/adbsmc_controller/reference", "/adbsmc_controller/internals"):  # answers race the next tick
+        lag = np.array([stamp - t_log for t_log, stamp in logs[topic]])
+        assert np.abs(lag).max() <= dt_ns, f"{topic}: stamp − log time in [{lag.min()}, {lag.max()}] ns"
+    meta = _metadata(bag)
+    assert meta["version"] == 9 and meta["ros_distro"] == "jazzy" and meta["storage_identifier"] == "mcap"
+    assert meta["duration"]["nanoseconds"] <= int(DURATION * 1e9), "the bag spans more than the run's sim time"
+    for entry in meta["topics_with_message_count"]:
+        tm = entry["topic_metadata"]
+        if entry["message_count"] == 0:
+            continue
+        profiles = tm["offered_qos_profiles"]
+        assert profiles, f"{tm['name']}: no offered QoS profile"
+        for q in profiles:
+            # DDS discovery does not carry history/depth: rosbag2 records "unknown", 0 from it too
+            assert q["reliability"] in ("reliable", "best_effort") and q["history"] in ("keep_last", "keep_all", "unknown")
+            assert q["durability"] in ("volatile", "transient_local") and q["depth"] >= 0
+        assert tm["type_description_hash"].startswith("RIHS01_")
+    cmd = [e for e in meta["topics_with_message_count"] if e["topic_metadata"]["name"] == "/effort_controller/commands"]
+    assert cmd[0]["topic_metadata"]["offered_qos_profiles"][0]["reliability"] == "reliable"  # what ros2_control needs
 
 
 def test_metrics_from_bag_equal_the_runs(graph_run, offline_run):
@@ -276,7 +323,7 @@ def test_bad_states_get_no_command_and_recorder_closes_on_sigterm(tmp_path, monk
         assert "no command" in g.nodes["controller"].output()
         g.signal("recorder", signal.SIGTERM)
         assert g.wait("recorder", timeout=30) == 0
-    counts, _, tags, _ = _rosbags_counts(str(bag))
+    counts, _, tags, _, _ = _rosbags_counts(str(bag))
     assert tags["/effort_controller/commands"] == {0, 5}
     assert counts["/joint_states"] >= 6
 

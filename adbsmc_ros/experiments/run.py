@@ -110,7 +110,7 @@ def run_graph(controller: str, scenario: str, duration: float | None, timing: st
         bparams.update({"command_timeout": 10.0, "lockstep_wait_disturbance": True, "command_reliability": "reliable"})
     bparams.update(bridge_params or {})
     with Graph(log_dir=os.path.join(out, "logs")) as g:
-        g.start_node("recorder", NODE_MODULES["recorder"], params={"path": bag}, expect_exit=False)
+        g.start_node("recorder", NODE_MODULES["recorder"], params={"path": bag, "use_sim_time": True}, expect_exit=False)
         g.wait_for_output("recorder", r"ready: recording", timeout=60)
         g.start_node("bridge", NODE_MODULES["bridge"], params=bparams)
         g.start_node("injector", NODE_MODULES["injector"], expect_exit=False, params={

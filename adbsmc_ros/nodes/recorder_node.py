@@ -19,8 +19,25 @@ Python packages do not know is a warning and that topic is not recorded). Subscr
 (default 10000: the DDS layer buffers while Python writes), except the topics listed in
 ``best_effort_topics`` (comma-separated; e.g. franka's ``~/measured_joint_states``).
 
-Messages are taken as raw CDR (``raw=True``) and written as received, with the receive wall time
-(ns) as log time. A CDR buffer that ``rosbags`` cannot read — rclpy/Fast-CDR pads an empty float64
+Messages are taken as raw CDR (``raw=True``) and written as received. Log time, as ``ros2 bag
+record`` (``--use-sim-time`` when the node runs with ``use_sim_time:=true``) writes it: the
+recorder's ROS time when the message arrived — wall time, or with sim time the last ``/clock`` it
+received (0 before the first tick, as rosbag2's sim clock reads; a state published just before its
+step's clock tick is logged at the previous tick: readers align on header stamps, never on log
+time). With sim time and ``/clock`` recorded, the recorder's own reliable ``/clock`` subscription is
+that clock (the node's TimeSource subscribes best effort depth 1 and could skip ticks).
+
+Repeats are not recorded twice: a message byte-identical to the previous one on its topic is
+skipped when it carries its own time — a header stamp (the first field is a std_msgs/Header), a
+rosgraph_msgs/Clock, or a step-tagged Float64MultiArray (``layout.dim[0].label == "step"``) — so
+the bridge republishing state 0 until discovery settles leaves one state 0 in the bag. The skipped
+counts are written to the bag's ``custom_data`` (``adbsmc.repeats_skipped``, JSON) and printed.
+Untimed messages (e.g. a constant virtual disturbance) are always recorded.
+
+Metadata: rosbag2 version 9 as Jazzy writes it (``ros_distro: jazzy``), each topic with the QoS
+profiles its publishers offered, read from the graph when the topic's first message arrives (the
+connection is added then; a topic that never got a message is listed with the publishers known at
+the end, possibly none). A CDR buffer that ``rosbags`` cannot read — rclpy/Fast-CDR pads an empty float64
 sequence in a way rosbags rejects — is decoded with rclpy and re-serialised with rosbags' typestore
 (counted as ``repaired``), so that every reader (rosbags, ``mcap_ros2``, ``ros2 bag``) reads the bag.
 Buffers of a size already validated on that topic are written without decoding.
@@ -34,6 +51,7 @@ exits 0. ``path`` must not exist (rosbags refuses to overwrite a bag).
 """
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import signal
@@ -46,7 +64,7 @@ import numpy as np
 from adbsmc_ros.core.params import Param, ParameterError, Schema
 from adbsmc_ros.nodes.ros_common import declare_schema, help_text, node_main
 
-__all__ = ["RECORDER_SCHEMA", "DEFAULT_TOPICS", "to_rosbags", "main"]
+__all__ = ["RECORDER_SCHEMA", "DEFAULT_TOPICS", "to_rosbags", "close_as_jazzy", "main"]
 
 NODE_NAME = "bag_recorder"
 
@@ -119,6 +137,35 @@ def to_rosbags(typestore, msg, typename: str):
     return cls(**kwargs)
 
 
+def _time_kind(typestore, typename: str) -> str | None:
+    """How a message of this type carries its time: "stamped", "clock", "tagged" (a multi-array that may
+    carry a step tag), or None."""
+    if typename == "rosgraph_msgs/msg/Clock":
+        return "clock"
+    if typename == "std_msgs/msg/Float64MultiArray":
+        return "tagged"
+    fields = typestore.fielddefs[typename][1]
+    if fields and fields[0][0] == "header" and fields[0][1][1] == "std_msgs/msg/Header":
+        return "stamped"
+    return None
+
+
+def close_as_jazzy(writer) -> None:
+    """Close a rosbags Writer so that its metadata reads as Jazzy's rosbag2 writes it: ``ros_distro: jazzy``
+    (rosbags writes its own name there) in ``metadata.yaml`` and in the MCAP file's copy of it."""
+    storage = writer.storage
+    path = writer.metapath
+    orig = storage.close
+
+    def close(version, metadata):
+        return orig(version, metadata.replace("ros_distro: rosbags", "ros_distro: jazzy"))
+
+    storage.close = close
+    writer.close()
+    text = path.read_text(encoding="utf-8")
+    path.write_text(text.replace("ros_distro: rosbags", "ros_distro: jazzy"), encoding="utf-8")
+
+
 def _py_type(typename: str):
     import importlib
 
@@ -177,6 +224,11 @@ class Recorder:
     def _start(self, node) -> None:
         self.conns = {}
         self.subs = {}
+        self.repeats: dict[str, int] = {}
+        self._last_raw: dict[str, bytes] = {}
+        self._timed: dict[str, str] = {}  # topic -> "stamped" | "clock" | "tagged" (repeat-skippable)
+        self.use_sim_time = bool(node.get_parameter("use_sim_time").value)
+        self.sim_ns = 0  # last /clock received [ns] (log time with sim time)
         self.counts: dict[str, int] = {}
         self.repaired = 0
         self.dropped = 0
@@ -202,8 +254,10 @@ class Recorder:
 
     def _subscribe(self, name: str, typ: str) -> None:
         pytype = _py_type(typ)
-        self.conns[name] = self.writer.add_connection(name, typ, typestore=self.typestore)
+        self.conns[name] = None  # added at the first message, with the offered QoS of its publishers
         self.counts[name] = 0
+        self.repeats[name] = 0
+        self._timed[name] = _time_kind(self.typestore, typ)
         self._valid_sizes[name] = set()
         qos = self._qos_be if name in self.best_effort else self._qos_rel
         self.subs[name] = (self.node.create_subscription(pytype, name, lambda raw, n=name: self._on_raw(n, raw), qos,
@@ -224,6 +278,7 @@ class Recorder:
                 except Exception as exc:  # never end the recording for one topic
                     self.skipped[name] = types[0]
                     self.conns.pop(name, None)
+                    self.subs.pop(name, None)
                     self.log.warning(f"topic {name} ({types[0]}) not recorded: {exc}")
                     continue
                 self.wanted[name] = types[0]
@@ -232,9 +287,63 @@ class Recorder:
                 self.matched.add(name)
                 self.log.info(f"publisher matched on {name}")
 
+    def _log_time(self) -> int:
+        if not self.use_sim_time:
+            return time.time_ns()
+        if "/clock" in self.subs:
+            return self.sim_ns
+        return self.node.get_clock().now().nanoseconds
+
+    def _offered_qos(self, name: str) -> list:
+        """The QoS profiles the publishers of ``name`` offer, as rosbags Qos (rosbag2's offered_qos_profiles)."""
+        from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
+
+        def dur(d):
+            ns = int(d.nanoseconds)
+            return QosTime(ns // 1_000_000_000, ns % 1_000_000_000)
+
+        out = []
+        try:
+            infos = self.node.get_publishers_info_by_topic(name)
+        except Exception:  # the graph query failed: record without QoS rather than not at all
+            return out
+        for info in infos:
+            q = info.qos_profile
+            out.append(Qos(QosHistory(int(q.history)), int(q.depth), QosReliability(int(q.reliability)),
+                           QosDurability(int(q.durability)), dur(q.deadline), dur(q.lifespan),
+                           QosLiveliness(int(q.liveliness)), dur(q.liveliness_lease_duration),
+                           bool(q.avoid_ros_namespace_conventions)))
+        return out
+
+    def _connection(self, name: str):
+        conn = self.conns.get(name)
+        if conn is None:
+            typ = self.subs[name][2]
+            conn = self.conns[name] = self.writer.add_connection(name, typ, typestore=self.typestore,
+                                                                 offered_qos_profiles=self._offered_qos(name))
+        return conn
+
+    def _is_repeat(self, name: str, raw: bytes) -> bool:
+        """A byte-identical repeat of the last message on a topic whose messages carry their time."""
+        kind = self._timed.get(name)
+        if kind is None or self._last_raw.get(name) != raw:
+            return False
+        if kind == "tagged":
+            msg = self.typestore.deserialize_cdr(raw, self.subs[name][2])
+            dims = msg.layout.dim
+            return bool(len(dims) and dims[0].label == "step")
+        return True
+
     def _on_raw(self, name: str, raw: bytes) -> None:
-        t = time.time_ns()
         self.last_rx = time.monotonic()
+        if name == "/clock" and len(raw) >= 12:
+            sec, nsec = struct.unpack_from("<iI" if raw[1] == 1 else ">iI", raw, 4)  # CDR header, then Time
+            self.sim_ns = max(self.sim_ns, sec * 1_000_000_000 + nsec)
+        t = self._log_time()
+        if self._is_repeat(name, raw):
+            self.repeats[name] += 1
+            return
+        self._last_raw[name] = raw
         size = len(raw)
         sizes = self._valid_sizes[name]
         if size not in sizes:
@@ -254,7 +363,7 @@ class Recorder:
                     self.dropped += 1
                     self.log.warning(f"message on {name} dropped: {exc}", throttle_duration_sec=1.0)
                     return
-        self.writer.write(self.conns[name], t, raw)
+        self.writer.write(self._connection(name), t, raw)
         self.counts[name] += 1
         if name == "/clock":
             self.last_clock = raw
@@ -275,7 +384,10 @@ class Recorder:
 
     def close(self) -> None:
         if self.writer is not None:
-            self.writer.close()
+            for name in self.subs:  # topics that never got a message are listed too (count 0)
+                self._connection(name)
+            self.writer.set_custom_data("adbsmc.repeats_skipped", json.dumps(self.repeats, sort_keys=True))
+            close_as_jazzy(self.writer)
             self.writer = None
 
     def abort(self) -> None:
@@ -335,6 +447,9 @@ def _finish(rec: Recorder) -> None:
     rec.close()
     total = sum(rec.counts.values())
     per = ", ".join(f"{k} {v}" for k, v in rec.counts.items())
+    reps = {k: v for k, v in rec.repeats.items() if v}
+    if reps:
+        per += "; repeats skipped: " + ", ".join(f"{k} {v}" for k, v in reps.items())
     skipped = f"; not recorded (type unknown): {', '.join(rec.skipped)}" if rec.skipped else ""
     print(f"{NODE_NAME}: wrote {total} messages to {rec.p.path} ({per}); repaired {rec.repaired}, dropped "
           f"{rec.dropped}{skipped}", flush=True)
