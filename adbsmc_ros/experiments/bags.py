@@ -5,7 +5,9 @@ rosbag2 metadata v8/v9). Topics (all names are arguments):
 
 * required: ``state_topic`` (default ``/joint_states``, sensor_msgs/JointState: q, dq) and
   ``reference_topic`` (default ``/adbsmc_controller/reference``, sensor_msgs/JointState: q_d, dq_d;
-  its ``name`` gives the joints and their order). Samples are joined on equal header stamps (the
+  its ``name`` gives the joints and their order). Without reference messages and with a ``run.json``
+  beside the bag (``adbsmc run``, the golden set), the reference is recomputed from the config it
+  names, at the state stamps (``info["aligned"]`` says so). Samples are joined on equal header stamps (the
   controller stamps its reference with the state it answers); when no stamp is shared (e.g. a
   30 Hz ``/joint_states`` merged by joint_state_publisher on hardware) the reference is linearly
   interpolated onto the state stamps. Repeated stamps keep their first message.
@@ -150,16 +152,34 @@ def read_run(bag_path: str, controller: str | None = None, scenario: str | None 
     scenario = scenario or meta.get("scenario", "unknown")
     wanted = [state_topic, reference_topic] + [t for t in (internals_topic, command_topic, truth_topic) if t]
     data = read_topics(bag_path, wanted)
-    for topic, what in ((state_topic, "states"), (reference_topic, "reference")):
+    required = [(state_topic, "states")] + ([] if meta.get("config") is not None else [(reference_topic, "reference")])
+    for topic, what in required:
         if not data.get(topic):
             raise BagError(f"bag {bag_path} has no messages on {topic} ({what}, required); topics in the bag: "
                            f"{sorted(data)} — point the reader at others with the topic options")
     states = _by_stamp(data[state_topic])
-    refs = _by_stamp(data[reference_topic])
-    names = tuple(next(iter(refs.values())).name)
-    common = sorted(set(states) & set(refs))
     info = {"bag": os.path.abspath(bag_path), "aligned": "stamp"}
-    if common:
+    if not data.get(reference_topic):  # recompute the reference from the run's config (run.json)
+        from adbsmc_ros.core.robot_setup import load_panda_setup
+
+        setup = load_panda_setup(meta["config"] or None)
+        names = tuple(setup.joint_names)
+        stamps = np.array(sorted(states), dtype=np.int64)
+        smsgs = [states[int(s)] for s in stamps]
+        d0 = stamps - stamps[0]
+        ts_ = (d0 // 1_000_000_000).astype(float) + (d0 % 1_000_000_000).astype(float) * 1e-9
+        refs_ = [setup.reference(float(x)) for x in ts_]
+        q_d = np.array([r.q_d for r in refs_])
+        dq_d = np.array([r.dq_d for r in refs_])
+        info["aligned"] = "reference recomputed from run.json's config (no reference topic)"
+        common = None
+    else:
+        refs = _by_stamp(data[reference_topic])
+        names = tuple(next(iter(refs.values())).name)
+        common = sorted(set(states) & set(refs))
+    if common is None:
+        pass
+    elif common:
         stamps = np.array(common, dtype=np.int64)
         smsgs = [states[s] for s in common]
         rmsgs = [refs[s] for s in common]

@@ -1,0 +1,337 @@
+"""``adbsmc replay BAG``: open-loop replay of a bag through a freshly started controller node.
+
+::
+
+    adbsmc replay BAG [--controller NAME] [--config FILE] [--state-topic /joint_states]
+                      [--command-topic /effort_controller/commands] [--joint-names j1,...,j7]
+                      [--tolerance 1e-7] [-p name:=value ...]
+
+The check a user runs on a bag from a real robot (``ros2 bag record`` of the topics in
+docs/hardware.md: the joint states, the controller's reference, internals and commands) or on any
+bag of ``adbsmc run``:
+
+1. starts ``adbsmc_controller`` (``--controller``, default: the bag's run.json/provenance.json, else
+   adbsmc; ``--config``) as its own process on a private ROS domain with localhost-only discovery
+   (:class:`~adbsmc_ros.experiments.graph.Graph`), on sim time;
+2. feeds it the bag's recorded states one message at a time — each preceded by ``/clock`` (the bag's
+   own clock tick at that stamp when it has one, else the state's stamp: a robot bag has no clock)
+   — and waits for the command answering each (matched by its step tag);
+3. compares each replayed command with the recorded one, message by message: per-joint max |Δτ|.
+   Exit 1 when any exceeds ``--tolerance`` or a recorded command gets no answer.
+
+Which states are fed: from the first state the recorded controller answered (its first command's
+step) on, every state it answered — a state it did not answer (invalid, stale, a repeat) left its
+internal state unchanged, so leaving it out replays the same history. Repeated stamps (a bridge
+republishing state 0) are fed once. Commands must carry the step tag (the node's default
+``tag_step``). The virtual disturbance (``~/virtual_disturbance``, the injector's hardware target) is
+fed too when the bag has it, before the first state logged at or after it.
+
+The default tolerance :data:`TAU_TOL` = 1e-7 N·m: the node computes the same floating-point pipeline
+from the same recorded doubles, so a replay of a bag recorded with the same code and libraries
+deviates by 0; the allowance is for last-bit differences of another CPU or BLAS (~1e-16 relative in
+torques of ~10 N·m, kept across the observer's and K̂'s memory), far below 1e-3 N·m or the command
+change that a 1e-6 rad state change causes (test/test_golden.py shows both fail).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from adbsmc_ros.core.params import ParameterError
+
+__all__ = ["replay_bag", "ReplayResult", "TAU_TOL", "register"]
+
+TAU_TOL = 1e-7  # N·m
+U32 = 0xFFFFFFFF
+VIRTUAL_TOPIC = "/adbsmc_controller/virtual_disturbance"
+
+
+@dataclass
+class ReplayResult:
+    bag: str
+    controller: str
+    states_fed: int = 0
+    compared: int = 0
+    missing: int = 0                       # recorded commands the replay did not answer
+    max_dev: np.ndarray | None = None      # per joint, N·m
+    worst_step: np.ndarray | None = None   # step tag of each joint's max deviation
+    tolerance: float = TAU_TOL
+    wall_s: float = 0.0
+    joint_names: list = field(default_factory=list)
+
+    @property
+    def ok(self) -> bool:
+        return self.missing == 0 and self.compared > 0 and bool(np.all(self.max_dev <= self.tolerance))
+
+    @property
+    def text(self) -> str:
+        head = (f"replay {self.bag}: {self.controller}, {self.states_fed} states fed, {self.compared} commands "
+                f"compared, {self.missing} unanswered, {self.wall_s:.1f} s "
+                f"({self.states_fed / max(self.wall_s, 1e-9):.0f} states/s)")
+        if self.max_dev is None:
+            return head + "\n  nothing compared"
+        row = "  /effort_controller/commands max |Δτ| [N·m] per joint (tol {:.0e}): ".format(self.tolerance)
+        row += " ".join(f"{v:.2e}" for v in self.max_dev)
+        verdict = "  OK" if self.ok else "  REPLAY MISMATCH (worst at steps " + ", ".join(
+            str(int(s)) for s in self.worst_step) + ")"
+        return "\n".join([head, row, verdict])
+
+
+def _bag_meta(bag: str) -> dict:
+    folder = os.path.dirname(os.path.abspath(bag))
+    meta = {}
+    for f in ("run.json", "provenance.json"):
+        p = os.path.join(folder, f)
+        if os.path.isfile(p):
+            with open(p, encoding="utf-8") as fh:
+                meta.update(json.load(fh))
+    return meta
+
+
+def _stamp(m) -> int:
+    return int(m.header.stamp.sec) * 1_000_000_000 + int(m.header.stamp.nanosec)
+
+
+def load_inputs(bag: str, state_topic: str, command_topic: str, control_dt: float, clock_topic: str = "/clock"):
+    """(states to feed [(t_ns, msg)], recorded commands {tag: τ}, clock times [ns] or None, virtual
+    disturbances [(log_ns, values)], states' log times {t_ns: log_ns}, joint names of the reference or None)."""
+    from rosbags.rosbag2 import Reader
+    from rosbags.typesys import Stores, get_typestore
+
+    from .bags import BagError, read_topics
+
+    if not os.path.isdir(bag):
+        raise BagError(f"bag {bag!r} is not a rosbag2 directory")
+    data = read_topics(bag, [state_topic, command_topic, clock_topic, "/adbsmc_controller/reference"])
+    if not data.get(state_topic):
+        raise BagError(f"bag {bag} has no messages on {state_topic} (states); topics: {sorted(data)} — "
+                       "name the state topic with --state-topic")
+    if not data.get(command_topic):
+        raise BagError(f"bag {bag} has no messages on {command_topic} (the commands to compare with); "
+                       f"topics: {sorted(data)} — record it (docs/hardware.md) or name it with --command-topic")
+    recorded = {}
+    for m in data[command_topic]:
+        dims = m.layout.dim
+        if not (len(dims) and dims[0].label == "step"):
+            raise BagError(f"{command_topic}: commands without a step tag; replay matches answers by the tag "
+                           "(the controller's tag_step parameter, on by default)")
+        recorded.setdefault(int(m.layout.data_offset), np.asarray(m.data, dtype=float))
+    dt_ns = int(round(control_dt * 1e9))
+    states = {}
+    for m in data[state_topic]:
+        states.setdefault(_stamp(m), m)
+    ordered = sorted(states)
+    answered = [s for s in ordered if (int(round(s / dt_ns)) & U32) in recorded]
+    if not answered:
+        raise BagError(f"no recorded command answers a state of {state_topic} (tags vs stamps / control_dt "
+                       f"{control_dt} s)")
+    first = answered[0]
+    feed = [(s, states[s]) for s in answered if s >= first]
+    clock = None
+    if data.get(clock_topic):
+        clock = np.array(sorted({int(m.clock.sec) * 1_000_000_000 + int(m.clock.nanosec) for m in data[clock_topic]}),
+                         dtype=np.int64)
+    virtual, log_of = [], {}
+    ts = get_typestore(Stores.ROS2_JAZZY)
+    with Reader(bag) as reader:
+        conns = [c for c in reader.connections if c.topic in (VIRTUAL_TOPIC, state_topic)]
+        if any(c.topic == VIRTUAL_TOPIC for c in conns):
+            for c, t_log, raw in reader.messages(connections=conns):
+                if c.topic == VIRTUAL_TOPIC:
+                    virtual.append((t_log, np.asarray(ts.deserialize_cdr(raw, c.msgtype).data, dtype=float)))
+                else:
+                    try:
+                        log_of.setdefault(_stamp(ts.deserialize_cdr(raw, c.msgtype)), t_log)
+                    except Exception:
+                        pass
+    refs = data.get("/adbsmc_controller/reference")
+    names = list(refs[0].name) if refs else None
+    return feed, recorded, clock, virtual, log_of, names
+
+
+def replay_bag(bag: str, controller: str | None = None, config: str | None = None, *,
+               state_topic: str = "/joint_states", command_topic: str = "/effort_controller/commands",
+               joint_names=None, tolerance: float = TAU_TOL, extra_params: dict | None = None,
+               answer_timeout: float = 10.0, log=print, log_dir: str | None = None) -> ReplayResult:
+    """Replay ``bag`` open loop through a fresh ``adbsmc_controller`` process (module docstring)."""
+    from adbsmc_ros.core.controllers import CONTROLLERS
+    from adbsmc_ros.core.robot_setup import load_panda_setup
+
+    from .graph import Graph
+
+    log = log or (lambda *a, **k: None)
+    meta = _bag_meta(bag)
+    controller = controller or meta.get("controller") or "adbsmc"
+    if controller not in CONTROLLERS:
+        raise ParameterError(f"unknown controller {controller!r}; allowed: {', '.join(CONTROLLERS)}")
+    if not tolerance > 0:
+        raise ParameterError(f"tolerance must be > 0, got {tolerance}")
+    config = config or (meta.get("config") or None)
+    setup = load_panda_setup(config)
+    control_dt = float(setup.control_dt)
+    feed, recorded, clock, virtual, log_of, ref_names = load_inputs(bag, state_topic, command_topic, control_dt)
+    names = list(joint_names) if joint_names else (ref_names or list(setup.joint_names))
+    if len(names) != len(setup.joint_names):
+        raise ParameterError(f"joint names {names}: need {len(setup.joint_names)} (--joint-names)")
+    dt_ns = int(round(control_dt * 1e9))
+    res = ReplayResult(os.path.abspath(bag), controller, tolerance=tolerance, joint_names=names)
+    params = {"controller": controller, "use_sim_time": True, "state_reliability": "reliable",
+              "joint_names": names, "state_topic": "/replay/joint_states", "command_topic": "/replay/commands"}
+    if config:
+        params["config"] = os.path.abspath(config)
+    params.update(extra_params or {})
+    t0 = time.monotonic()
+    replayed: dict[int, np.ndarray] = {}
+    with Graph(log_dir=log_dir) as g:
+        g.start_node("controller", "adbsmc_ros.nodes.controller_node", params=params, expect_exit=False)
+        g.wait_for_output("controller", r"ready: controller=", timeout=120)
+        _feed(g, feed, clock, virtual, log_of, replayed, dt_ns, answer_timeout, log)
+        g.stop("controller")
+    res.wall_s = time.monotonic() - t0
+    res.states_fed = len(feed)
+    n = len(names)
+    dev = np.zeros(n)
+    worst = np.zeros(n, dtype=np.int64)
+    for s, _ in feed:
+        tag = int(round(s / dt_ns)) & U32
+        a, b = replayed.get(tag), recorded[tag]
+        if a is None or a.size != n or b.size != n:
+            res.missing += 1
+            continue
+        d = np.abs(a - b)
+        d = np.where(np.isnan(d), np.inf, d)
+        better = d > dev
+        dev = np.where(better, d, dev)
+        worst = np.where(better, tag, worst)
+        res.compared += 1
+    res.max_dev, res.worst_step = dev, worst
+    log(res.text)
+    return res
+
+
+def _feed(g, feed, clock, virtual, log_of, replayed, dt_ns, answer_timeout, log) -> None:
+    """An rclpy participant in this process, on the graph's domain (localhost only, like the nodes)."""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.experimental import EventsExecutor
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray
+
+    env = {"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_STATIC_PEERS": ""}
+    saved = {k: os.environ.get(k) for k in (*env, "ROS_LOCALHOST_ONLY")}
+    os.environ.update(env)
+    os.environ.pop("ROS_LOCALHOST_ONLY", None)
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=g.domain_id)
+    try:
+        node = rclpy.create_node("adbsmc_replay", context=ctx)
+        ex = EventsExecutor(context=ctx)  # ~2.5x less CPU per message than SingleThreadedExecutor (ROS2.md)
+        ex.add_node(node)
+        got = {}
+
+        def on_cmd(m):
+            dims = m.layout.dim
+            if len(dims) and dims[0].label == "step":
+                got.setdefault(int(m.layout.data_offset), np.array(m.data, dtype=float))
+
+        reliable = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+        node.create_subscription(Float64MultiArray, "/replay/commands", on_cmd, reliable)
+        pub_state = node.create_publisher(JointState, "/replay/joint_states", reliable)
+        pub_clock = node.create_publisher(Clock, "/clock", reliable)
+        pub_virtual = node.create_publisher(Float64MultiArray, "/adbsmc_controller/virtual_disturbance", reliable)
+        v_i = 0
+        every = max(1, len(feed) // 10)
+        for k, (s, m) in enumerate(feed):
+            msg = JointState()
+            msg.header.stamp.sec, msg.header.stamp.nanosec = s // 1_000_000_000, s % 1_000_000_000
+            msg.header.frame_id = str(m.header.frame_id)
+            msg.name = list(m.name)
+            msg.position = [float(x) for x in m.position]
+            msg.velocity = [float(x) for x in m.velocity]
+            msg.effort = [float(x) for x in m.effort]
+            c = Clock()
+            tc = s
+            if clock is not None:
+                i = int(np.searchsorted(clock, s, side="right")) - 1
+                tc = int(clock[i]) if i >= 0 else s
+            c.clock.sec, c.clock.nanosec = tc // 1_000_000_000, tc % 1_000_000_000
+            while v_i < len(virtual) and s in log_of and virtual[v_i][0] <= log_of[s]:
+                vm = Float64MultiArray()
+                vm.data = [float(x) for x in virtual[v_i][1]]
+                pub_virtual.publish(vm)
+                v_i += 1
+            tag = int(round(s / dt_ns)) & U32
+            deadline = time.monotonic() + (60.0 if k == 0 else answer_timeout)
+            next_send = 0.0
+            while tag not in got:
+                now = time.monotonic()
+                if now >= next_send and (k == 0 or next_send == 0.0):
+                    # the first state is re-sent until discovery settles (the node answers a repeat of its
+                    # first state with the same command); later states go once (reliable)
+                    pub_clock.publish(c)
+                    pub_state.publish(msg)
+                    next_send = now + 0.1
+                if now > deadline:
+                    log(f"  no answer to state {k} (step {tag}) within {answer_timeout:g} s: stopping the replay")
+                    replayed.update(got)
+                    return
+                ex.spin_once(timeout_sec=0.002)
+            if log and (k + 1) % every == 0:
+                log(f"  replay: {k + 1}/{len(feed)} states answered")
+        replayed.update(got)
+    finally:
+        rclpy.shutdown(context=ctx)
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
+def _kv(text: str):
+    name, sep, value = text.partition(":=")
+    if not sep or not name:
+        raise argparse.ArgumentTypeError(f"expected name:=value, got {text!r}")
+    import yaml
+
+    return name, yaml.safe_load(value)
+
+
+def _cmd(args) -> int:
+    from .bags import BagError
+    from .graph import GraphError
+
+    names = [n.strip() for n in args.joint_names.split(",")] if args.joint_names else None
+    try:
+        res = replay_bag(args.bag, args.controller, args.config, state_topic=args.state_topic,
+                         command_topic=args.command_topic, joint_names=names, tolerance=args.tolerance,
+                         extra_params=dict(args.param or []))
+    except (BagError, GraphError) as exc:
+        print(f"adbsmc replay: {exc}", file=sys.stderr)
+        return 2 if isinstance(exc, BagError) else 1
+    return 0 if res.ok else 1
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("replay", help="open-loop replay of a bag through a fresh controller node",
+                              description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("bag", metavar="BAG")
+    p.add_argument("--controller", default=None, help="adbsmc, smc, aismc, t2f_sfosmc, impedance, ctpd "
+                   "(default: the bag's run.json, else adbsmc)")
+    p.add_argument("--config", default=None, help="panda setup file (default: the bag's run.json, else config/panda.yaml)")
+    p.add_argument("--state-topic", default="/joint_states", help="the states in the bag (e.g. /franka/joint_states)")
+    p.add_argument("--command-topic", default="/effort_controller/commands")
+    p.add_argument("--joint-names", default=None, help="comma-separated, the controller's joint_names "
+                   "(default: the bag's reference names, else the config's)")
+    p.add_argument("--tolerance", type=float, default=TAU_TOL, help=f"N·m per joint (default {TAU_TOL:g})")
+    p.add_argument("-p", "--param", type=_kv, action="append", metavar="NAME:=VALUE",
+                   help="extra controller node parameter, as on the robot (e.g. robot_adds_gravity:=true)")
+    p.set_defaults(func=_cmd)
