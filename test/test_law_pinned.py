@@ -268,3 +268,29 @@ def test_observer_converges_to_a_constant_disturbance_at_rest():
         ctrl.set_applied_torque(np.array([G_[i] - xi[i] for i in range(2)]))
         _, diag = ctrl.step(0.01 * k, q, dq, REF)
     assert_allclose(diag["xi_hat"], xi, atol=1e-9)
+
+
+# -- bad input: a clear error at the interface (kills the validation mutants of the mutation run) ----------
+
+def test_wrong_shapes_and_non_finite_inputs_are_rejected_by_name():
+    from adbsmc_ros.core.observer import DisturbanceObserver
+    from adbsmc_ros.core.params import ParameterError
+
+    ctrl, _ = make()
+    q, dq = state_of(*OUTER)
+    ctrl.reset(0.0, q, dq)
+    with pytest.raises(ValueError, match="q must have shape"):
+        ctrl.step(0.0, np.zeros(3), dq, REF)
+    with pytest.raises(ValueError, match="dq is not finite"):
+        ctrl.step(0.0, q, np.array([np.nan, 0.0]), REF)
+    with pytest.raises(RuntimeError, match="before the first step"):
+        ctrl.set_applied_torque(np.zeros(2))
+    ctrl.step(0.0, q, dq, REF)
+    for bad in (np.zeros(3), np.array([np.inf, 0.0])):
+        with pytest.raises(ValueError, match="applied torque must be 2 finite values"):
+            ctrl.set_applied_torque(bad)
+    with pytest.raises(ParameterError, match="gamma1"):
+        make({"gamma1": 1.3, "gamma2": 1.3})  # γ1 > γ2 is required (Eq. 20), equality too is rejected
+    for X in ([40.0], [40.0, np.nan], [40.0, 0.0], [40.0, -1.0]):
+        with pytest.raises(ValueError, match="X_inv must be 2 finite values > 0"):
+            DisturbanceObserver(ConstModel(), X)

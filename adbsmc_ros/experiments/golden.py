@@ -68,6 +68,10 @@ TOLERANCES = {
 }
 
 
+class IncompleteRun(RuntimeError):
+    """The graph run behind a golden bag missed a step (flagged by run_graph): it is not recorded."""
+
+
 def _name(controller: str, scenario: str) -> str:
     return f"{controller}_{scenario}"
 
@@ -161,7 +165,7 @@ def record_one(controller: str, scenario: str, root: str = GOLDEN_DIR, duration:
         t0 = time.monotonic()
         result = run_graph(controller, scenario, duration, "lockstep", tmp, log=None, plots_on=False)
         if not result.info.get("complete", False):
-            raise RuntimeError(f"{_name(controller, scenario)}: the graph run is incomplete "
+            raise IncompleteRun(f"{_name(controller, scenario)}: the graph run is incomplete "
                                f"({result.info.get('problems')}); not recorded")
         staging = out + ".new"
         shutil.rmtree(staging, ignore_errors=True)
@@ -209,7 +213,14 @@ def record(update: bool = False, only=None, root: str = GOLDEN_DIR, log=print) -
             log(f"[{i}/{len(todo)}] {_name(c, s)}: exists (use --update to re-record)")
             continue
         log(f"[{i}/{len(todo)}] recording {_name(c, s)} ({DURATION:g} s, lockstep graph)")
-        record_one(c, s, root, log=log)
+        for attempt in (1, 2):  # an incomplete run (a step missing from the bag) is never kept: try once more
+            try:
+                record_one(c, s, root, log=log)
+                break
+            except IncompleteRun as exc:
+                if attempt == 2:
+                    raise
+                log(f"  {exc}; trying again")
         done += 1
     log(f"golden set: {done} recorded, {_dir_size(root) / 1e6:.2f} MB in {os.path.relpath(root)}")
     return 0

@@ -4,7 +4,7 @@
 
     adbsmc replay BAG [--controller NAME] [--config FILE] [--state-topic /joint_states]
                       [--command-topic /effort_controller/commands] [--joint-names j1,...,j7]
-                      [--tolerance 1e-7] [-p name:=value ...]
+                      [--tolerance 1e-7] [--max-states N] [-p name:=value ...]
 
 The check a user runs on a bag from a real robot (``ros2 bag record`` of the topics in
 docs/hardware.md: the joint states, the controller's reference, internals and commands) or on any
@@ -158,6 +158,7 @@ def load_inputs(bag: str, state_topic: str, command_topic: str, control_dt: floa
 def replay_bag(bag: str, controller: str | None = None, config: str | None = None, *,
                state_topic: str = "/joint_states", command_topic: str = "/effort_controller/commands",
                joint_names=None, tolerance: float = TAU_TOL, extra_params: dict | None = None,
+               max_states: int | None = None,
                answer_timeout: float = 10.0, log=print, log_dir: str | None = None) -> ReplayResult:
     """Replay ``bag`` open loop through a fresh ``adbsmc_controller`` process (module docstring)."""
     from adbsmc_ros.core.controllers import CONTROLLERS
@@ -176,6 +177,10 @@ def replay_bag(bag: str, controller: str | None = None, config: str | None = Non
     setup = load_panda_setup(config)
     control_dt = float(setup.control_dt)
     feed, recorded, clock, virtual, log_of, ref_names = load_inputs(bag, state_topic, command_topic, control_dt)
+    if max_states is not None:
+        if max_states < 1:
+            raise ParameterError(f"max_states must be >= 1, got {max_states}")
+        feed = feed[:max_states]  # a prefix: the controller's history from its first state, cut short
     names = list(joint_names) if joint_names else (ref_names or list(setup.joint_names))
     if len(names) != len(setup.joint_names):
         raise ParameterError(f"joint names {names}: need {len(setup.joint_names)} (--joint-names)")
@@ -219,7 +224,7 @@ def _feed(g, feed, clock, virtual, log_of, replayed, dt_ns, answer_timeout, log)
     """An rclpy participant in this process, on the graph's domain (localhost only, like the nodes)."""
     import rclpy
     from rclpy.context import Context
-    from rclpy.experimental import EventsExecutor
+    from rclpy.executors import SingleThreadedExecutor
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import JointState
@@ -233,7 +238,9 @@ def _feed(g, feed, clock, virtual, log_of, replayed, dt_ns, answer_timeout, log)
     rclpy.init(context=ctx, domain_id=g.domain_id)
     try:
         node = rclpy.create_node("adbsmc_replay", context=ctx)
-        ex = EventsExecutor(context=ctx)  # ~2.5x less CPU per message than SingleThreadedExecutor (ROS2.md)
+        # SingleThreadedExecutor: the EventsExecutor calls faulthandler.enable(), which fails where stderr has
+        # no file descriptor (pytest's capture); the round trip is the controller's, either way
+        ex = SingleThreadedExecutor(context=ctx)
         ex.add_node(node)
         got = {}
 
@@ -313,7 +320,7 @@ def _cmd(args) -> int:
     try:
         res = replay_bag(args.bag, args.controller, args.config, state_topic=args.state_topic,
                          command_topic=args.command_topic, joint_names=names, tolerance=args.tolerance,
-                         extra_params=dict(args.param or []))
+                         extra_params=dict(args.param or []), max_states=args.max_states)
     except (BagError, GraphError) as exc:
         print(f"adbsmc replay: {exc}", file=sys.stderr)
         return 2 if isinstance(exc, BagError) else 1
@@ -332,6 +339,7 @@ def register(subparsers) -> None:
     p.add_argument("--joint-names", default=None, help="comma-separated, the controller's joint_names "
                    "(default: the bag's reference names, else the config's)")
     p.add_argument("--tolerance", type=float, default=TAU_TOL, help=f"N·m per joint (default {TAU_TOL:g})")
+    p.add_argument("--max-states", type=int, default=None, help="replay only the first N states (a prefix)")
     p.add_argument("-p", "--param", type=_kv, action="append", metavar="NAME:=VALUE",
                    help="extra controller node parameter, as on the robot (e.g. robot_adds_gravity:=true)")
     p.set_defaults(func=_cmd)

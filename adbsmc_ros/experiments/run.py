@@ -110,7 +110,8 @@ def run_graph(controller: str, scenario: str, duration: float | None, timing: st
         bparams.update({"command_timeout": 10.0, "lockstep_wait_disturbance": True, "command_reliability": "reliable"})
     bparams.update(bridge_params or {})
     with Graph(log_dir=os.path.join(out, "logs")) as g:
-        g.start_node("recorder", NODE_MODULES["recorder"], params={"path": bag, "use_sim_time": True}, expect_exit=False)
+        g.start_node("recorder", NODE_MODULES["recorder"], params={"path": bag, "use_sim_time": True,
+                                                                     "drain_timeout": 30.0}, expect_exit=False)
         g.wait_for_output("recorder", r"ready: recording", timeout=60)
         g.start_node("bridge", NODE_MODULES["bridge"], params=bparams)
         g.start_node("injector", NODE_MODULES["injector"], expect_exit=False, params={
@@ -139,11 +140,14 @@ def run_graph(controller: str, scenario: str, duration: float | None, timing: st
                 if time.monotonic() > deadline:
                     raise
             _progress(g, T, t_start, log, last)
-        g.stop("controller")
-        g.stop("injector")
-        rc = g.stop("recorder", timeout=15.0)
+        # the bridge is done, so nothing new is published: stop the recorder first, while the other
+        # publishers are alive (a reliable writer that exits takes its unsent samples with it); on a loaded
+        # machine it may be seconds behind, so it drains until 0.2 s pass without a message (at most 30 s)
+        rc = g.stop("recorder", timeout=45.0)
         if rc != 0:
             raise RuntimeError(f"bag_recorder exited with {rc}; log {g.nodes['recorder'].log_path}")
+        g.stop("controller")
+        g.stop("injector")
     wall = time.monotonic() - t_start
     result = read_run(bag, controller, scenario, control_dt=setup.control_dt)
     with open(os.path.join(out, "bridge.json"), encoding="utf-8") as fh:

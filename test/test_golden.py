@@ -1,0 +1,185 @@
+"""Bag-based regression: the golden set in test/data/golden/ (``adbsmc golden record``) against today's code.
+
+* the set is complete (6 controllers × joint_step, impact), covers the 3.1 s event, stays under
+  10 MB, carries its provenance, and every message reads with rosbags and with the independent
+  ``mcap`` reader; its metrics recompute from the bag;
+* ``adbsmc golden check`` reproduces every bag closed loop (offline runner = lockstep graph, bit for
+  bit) within :data:`~adbsmc_ros.experiments.golden.TOLERANCES`;
+* ``adbsmc replay`` feeds every golden bag's states to a fresh controller node and gets the recorded
+  commands back (every bag over its first :data:`PREFIX` states — the node path of each controller —
+  and ADBSMC on joint_step in full, through the 3.1 s event; ``adbsmc golden check --replay`` replays
+  all of them in full);
+* sensitivity: one recorded command moved by 1e-3 N·m, one recorded state by 1e-6 rad, or a gain
+  (c, ε) changed: both checks fail.
+
+These are *change detectors*: correctness is tested elsewhere against physics and identities
+(test_law_pinned.py pins the law itself). An intended change re-records the set with
+``adbsmc golden record --update`` (docs/testing.md).
+"""
+from __future__ import annotations
+
+import json
+import os
+import shutil
+
+import numpy as np
+import pytest
+
+from adbsmc_ros.experiments import golden
+from adbsmc_ros.experiments.replay import TAU_TOL, replay_bag
+
+BAGS = golden.golden_bags()
+NAMES = [os.path.basename(os.path.dirname(b)) for b in BAGS]
+PREFIX = 300  # states replayed per bag in make test (0.3 s: smooth start, first answers of each law)
+PERTURB_STEP = 250  # the step whose recorded command / state the sensitivity tests move
+SIZE_LIMIT = 10e6  # bytes, the whole set (issue 9)
+
+
+def test_the_set_is_complete_small_and_documented():
+    assert len(BAGS) == len(golden.SET) == 12, f"golden bags present: {NAMES}; record with `{golden.RECORD_COMMAND}`"
+    size = sum(os.path.getsize(os.path.join(d, f)) for d, _, fs in os.walk(golden.GOLDEN_DIR) for f in fs)
+    assert size < SIZE_LIMIT, f"golden set is {size / 1e6:.2f} MB"
+    for bag in BAGS:
+        prov = json.load(open(os.path.join(os.path.dirname(bag), "provenance.json"), encoding="utf-8"))
+        for key in ("command", "commit", "versions", "tolerances", "messages", "controller", "scenario", "how"):
+            assert prov.get(key), f"{bag}: provenance lacks {key}"
+        assert 3.1 < prov["duration_s"] <= 4.0, "each bag must cover the 3.1 s event and last at most 4 s"
+        assert prov["messages"]["/joint_states"] == round(prov["duration_s"] / 0.001), "one state per step"
+        assert prov["messages"]["/effort_controller/commands"] == prov["messages"]["/joint_states"]
+
+
+@pytest.mark.parametrize("bag", BAGS, ids=NAMES)
+def test_every_message_reads_with_rosbags_and_mcap(bag):
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+    from rosbags.rosbag2 import Reader
+    from rosbags.typesys import Stores, get_typestore
+
+    ts = get_typestore(Stores.ROS2_JAZZY)
+    ours, theirs = {}, {}
+    with Reader(bag) as r:
+        for c, _t, raw in r.messages():
+            m = ts.deserialize_cdr(raw, c.msgtype)
+            ours.setdefault(c.topic, []).append(np.asarray(m.position if c.topic == "/joint_states" else m.data))
+    mcap = [f for f in os.listdir(bag) if f.endswith(".mcap")]
+    with open(os.path.join(bag, mcap[0]), "rb") as fh:
+        for _s, ch, _m, m in make_reader(fh, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
+            theirs.setdefault(ch.topic, []).append(np.asarray(m.position if ch.topic == "/joint_states" else m.data))
+    prov = json.load(open(os.path.join(os.path.dirname(bag), "provenance.json"), encoding="utf-8"))
+    assert {k: len(v) for k, v in ours.items()} == prov["messages"]
+    assert {k: len(v) for k, v in theirs.items()} == prov["messages"]
+    for topic in ours:
+        np.testing.assert_array_equal(np.array(ours[topic]), np.array(theirs[topic]), err_msg=topic)
+        assert np.all(np.isfinite(np.array(ours[topic])))
+
+
+@pytest.mark.parametrize("bag", BAGS[:2], ids=NAMES[:2])
+def test_metrics_recompute_from_the_bag(bag):
+    g = golden.read_golden(bag)
+    stored = json.load(open(os.path.join(os.path.dirname(bag), "metrics.json"), encoding="utf-8"))[0]
+    again = g["run"].metrics(stored["settled"]["from_s"])
+    for part in ("whole", "settled"):
+        np.testing.assert_allclose(again[part]["rmse"], stored[part]["rmse"], rtol=0, atol=1e-15)
+        np.testing.assert_allclose(again[part]["max_abs"], stored[part]["max_abs"], rtol=0, atol=1e-15)
+
+
+def test_golden_check_reproduces_the_whole_set(capsys):
+    assert golden.check(BAGS) == 0, capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "/joint_states position" in out and "/effort_controller/commands data" in out  # per-topic table
+
+
+@pytest.mark.graph
+@pytest.mark.parametrize("bag", BAGS, ids=NAMES)
+def test_replay_prefix_of_every_golden_bag(bag):
+    res = replay_bag(bag, max_states=PREFIX, log=None)
+    assert res.compared == PREFIX and res.missing == 0, res.text
+    assert res.ok, res.text
+
+
+@pytest.mark.graph
+def test_replay_adbsmc_joint_step_in_full():
+    bag = [b for b in BAGS if b.endswith(os.path.join("adbsmc_joint_step", "bag"))][0]
+    res = replay_bag(bag, log=None)
+    assert res.compared == res.states_fed == 3300 and res.ok, res.text
+
+
+# -- sensitivity -------------------------------------------------------------------------------------------
+
+def _copy_with(src_bag: str, dst_root, topic: str, k: int, change) -> str:
+    """A copy of a golden folder whose bag has message k (after repeats) of ``topic`` changed by ``change(msg)``."""
+    from rosbags.rosbag2 import Reader, StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    ts = get_typestore(Stores.ROS2_JAZZY)
+    folder = os.path.join(str(dst_root), os.path.basename(os.path.dirname(src_bag)))
+    os.makedirs(folder)
+    for f in ("provenance.json", "run.json", "metrics.json"):
+        shutil.copy(os.path.join(os.path.dirname(src_bag), f), folder)
+    dst = os.path.join(folder, "bag")
+    seen = 0
+    with Reader(src_bag) as r, Writer(dst, version=9, storage_plugin=StoragePlugin.MCAP) as w:
+        conns = {c.id: w.add_connection(c.topic, c.msgtype, msgdef=c.msgdef.data, rihs01=c.digest,
+                                        offered_qos_profiles=c.ext.offered_qos_profiles) for c in r.connections}
+        for c, t, raw in r.messages():
+            if c.topic == topic:
+                if seen == k:
+                    msg = ts.deserialize_cdr(raw, c.msgtype)
+                    change(msg)
+                    raw = ts.serialize_cdr(msg, c.msgtype)
+                seen += 1
+            w.write(conns[c.id], t, raw)
+    return dst
+
+
+def _bump(field, i, by):
+    def change(msg):
+        a = np.array(getattr(msg, field), dtype=float)
+        a[i] += by
+        setattr(msg, field, a)
+    return change
+
+
+@pytest.fixture(scope="module")
+def adbsmc_bag():
+    return [b for b in BAGS if b.endswith(os.path.join("adbsmc_joint_step", "bag"))][0]
+
+
+@pytest.mark.graph
+def test_a_command_moved_by_1e3_Nm_fails_both_checks(adbsmc_bag, tmp_path, capsys):
+    bag = _copy_with(adbsmc_bag, tmp_path, "/effort_controller/commands", PERTURB_STEP, _bump("data", 0, 1e-3))
+    assert golden.check([bag]) == 1
+    assert "REGRESSION" in capsys.readouterr().out
+    res = replay_bag(bag, max_states=PERTURB_STEP + 1, log=None)
+    assert not res.ok and abs(res.max_dev[0] - 1e-3) < 1e-9 and res.worst_step[0] == PERTURB_STEP, res.text
+
+
+@pytest.mark.graph
+def test_a_state_moved_by_1e6_rad_fails_both_checks(adbsmc_bag, tmp_path):
+    bag = _copy_with(adbsmc_bag, tmp_path, "/joint_states", PERTURB_STEP, _bump("position", 0, 1e-6))
+    assert golden.check([bag]) == 1
+    res = replay_bag(bag, max_states=PERTURB_STEP + 1, log=None)
+    assert not res.ok and res.worst_step[0] == PERTURB_STEP and res.max_dev.max() > 10 * TAU_TOL, res.text
+
+
+def _config_with(tmp_path, old: str, new: str) -> str:
+    from adbsmc_ros.core.params import config_path
+
+    text = open(config_path("panda"), encoding="utf-8").read()
+    assert text.count(old) == 1, old
+    path = tmp_path / "panda_changed.yaml"
+    path.write_text(text.replace(old, new), encoding="utf-8")
+    return str(path)
+
+
+@pytest.mark.graph
+@pytest.mark.parametrize("old,new", [
+    ("      c: [10.0, 5.0, 5.0, 5.0, 5.0, 5.0, 5.0]\n      k: 0.03", "      c: [10.5, 5.0, 5.0, 5.0, 5.0, 5.0, 5.0]\n      k: 0.03"),
+    ("      epsilon: [18.0, 20.0, 22.0]", "      epsilon: [18.0, 20.0, 23.0]"),
+], ids=["c1_10_to_10.5", "eps2_22_to_23"])
+def test_a_gain_change_fails_both_checks(adbsmc_bag, tmp_path, old, new):
+    cfg = _config_with(tmp_path, old, new)
+    assert golden.check([adbsmc_bag], config=cfg) == 1
+    res = replay_bag(adbsmc_bag, config=cfg, max_states=PREFIX, log=None)
+    assert res.compared == PREFIX and res.missing == 0, res.text  # answered, but differently
+    assert res.max_dev.max() > 10 * TAU_TOL, res.text
