@@ -183,3 +183,16 @@ def test_a_gain_change_fails_both_checks(adbsmc_bag, tmp_path, old, new):
     res = replay_bag(adbsmc_bag, config=cfg, max_states=PREFIX, log=None)
     assert res.compared == PREFIX and res.missing == 0, res.text  # answered, but differently
     assert res.max_dev.max() > 10 * TAU_TOL, res.text
+
+
+def test_report_cli_on_a_golden_bag(tmp_path):
+    """`adbsmc report` on a bag without a reference topic: the reference is recomputed from run.json's
+    config, and the metrics equal those of the run that recorded it (which had the reference topic)."""
+    from adbsmc_ros.cli import main as adbsmc
+
+    bag = BAGS[0]
+    assert adbsmc(["report", bag, "--out", str(tmp_path), "--no-plots"]) == 0
+    again = json.loads((tmp_path / "metrics.json").read_text())[0]
+    stored = json.load(open(os.path.join(os.path.dirname(bag), "metrics.json"), encoding="utf-8"))[0]
+    for part in ("whole", "settled"):
+        np.testing.assert_allclose(again[part]["rmse"], stored[part]["rmse"], rtol=0, atol=1e-15)

@@ -171,6 +171,12 @@ def record_one(controller: str, scenario: str, root: str = GOLDEN_DIR, duration:
         shutil.rmtree(staging, ignore_errors=True)
         os.makedirs(staging)
         counts = filter_bag(os.path.join(tmp, "bag"), os.path.join(staging, "bag"), KEEP, DROP_FIELDS)
+        steps = int(round(duration / 0.001))
+        if any(counts.get(t, 0) != steps for t in KEEP):
+            # the command link is KEEP_LAST 1 (what ros2_control needs): a recorder starved of CPU can miss
+            # a command the bridge got; such a bag is not a faithful record
+            shutil.rmtree(staging, ignore_errors=True)
+            raise IncompleteRun(f"{_name(controller, scenario)}: the bag holds {counts} for {steps} steps")
         for f in ("metrics.json", "run.json"):
             shutil.copy(os.path.join(tmp, f), os.path.join(staging, f))
         wall = time.monotonic() - t0
