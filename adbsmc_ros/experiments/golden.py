@@ -68,6 +68,11 @@ TOLERANCES = {
 }
 
 
+#: graph runs tried per bag: on a loaded machine (load ~13 on 2 cores) the recorder missed a step in
+#: ~1 of 6 runs (the command link is KEEP_LAST 1, as ros2_control needs; a starved reader loses samples)
+ATTEMPTS = 4
+
+
 class IncompleteRun(RuntimeError):
     """The graph run behind a golden bag missed a step (flagged by run_graph): it is not recorded."""
 
@@ -219,12 +224,12 @@ def record(update: bool = False, only=None, root: str = GOLDEN_DIR, log=print) -
             log(f"[{i}/{len(todo)}] {_name(c, s)}: exists (use --update to re-record)")
             continue
         log(f"[{i}/{len(todo)}] recording {_name(c, s)} ({DURATION:g} s, lockstep graph)")
-        for attempt in (1, 2):  # an incomplete run (a step missing from the bag) is never kept: try once more
+        for attempt in range(1, ATTEMPTS + 1):  # an incomplete run (a step missing from the bag) is never kept
             try:
                 record_one(c, s, root, log=log)
                 break
             except IncompleteRun as exc:
-                if attempt == 2:
+                if attempt == ATTEMPTS:
                     raise
                 log(f"  {exc}; trying again")
         done += 1
