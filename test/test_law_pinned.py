@@ -283,6 +283,10 @@ def test_wrong_shapes_and_non_finite_inputs_are_rejected_by_name():
         ctrl.step(0.0, np.zeros(3), dq, REF)
     with pytest.raises(ValueError, match="dq is not finite"):
         ctrl.step(0.0, q, np.array([np.nan, 0.0]), REF)
+    ctrl.step(0.6, q, dq, REF)
+    with pytest.raises(ValueError, match="time went backwards"):
+        ctrl.step(0.1, q, dq, REF)
+    ctrl, _ = make()
     with pytest.raises(RuntimeError, match="before the first step"):
         ctrl.set_applied_torque(np.zeros(2))
     ctrl.step(0.0, q, dq, REF)
