@@ -196,3 +196,41 @@ def test_report_cli_on_a_golden_bag(tmp_path):
     stored = json.load(open(os.path.join(os.path.dirname(bag), "metrics.json"), encoding="utf-8"))[0]
     for part in ("whole", "settled"):
         np.testing.assert_allclose(again[part]["rmse"], stored[part]["rmse"], rtol=0, atol=1e-15)
+
+
+@pytest.mark.graph
+def test_replay_a_robot_like_bag(adbsmc_bag, tmp_path):
+    """What `ros2 bag record` gives on the robot (docs/hardware.md): states on /franka/joint_states named
+    fer_joint1..7 and stamped in wall time, no /clock, the controller's reference naming the joints (the
+    replay reads only its names), its
+    commands tagged round(stamp / dt). Built from a golden bag by renaming and shifting the stamps by a
+    wall-clock epoch: the controller's time is stamp − first stamp, so the replay must still answer with
+    the recorded commands, bit for bit."""
+    from rosbags.rosbag2 import Reader, StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    ts = get_typestore(Stores.ROS2_JAZZY)
+    epoch = 1_797_000_000_123_000_000  # ns, a wall time (and a whole number of control periods)
+    fer = [f"fer_joint{i}" for i in range(1, 8)]
+    dst = str(tmp_path / "robot_bag")
+    JS, FA = "sensor_msgs/msg/JointState", "std_msgs/msg/Float64MultiArray"
+    with Reader(adbsmc_bag) as r, Writer(dst, version=9, storage_plugin=StoragePlugin.MCAP) as w:
+        c_state = w.add_connection("/franka/joint_states", JS, typestore=ts)
+        c_ref = w.add_connection("/adbsmc_controller/reference", JS, typestore=ts)
+        c_cmd = w.add_connection("/effort_controller/commands", FA, typestore=ts)
+        for c, t, raw in r.messages():
+            msg = ts.deserialize_cdr(raw, c.msgtype)
+            if c.topic == "/joint_states":
+                stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec + epoch
+                msg.header.stamp.sec, msg.header.stamp.nanosec = stamp // 1_000_000_000, stamp % 1_000_000_000
+                msg.name = fer
+                w.write(c_state, t + epoch, ts.serialize_cdr(msg, JS))
+                ref = ts.types[JS](header=msg.header, name=fer, position=msg.position, velocity=msg.velocity,
+                                   effort=np.zeros(7))
+                w.write(c_ref, t + epoch, ts.serialize_cdr(ref, JS))
+            else:
+                msg.layout.data_offset = (msg.layout.data_offset + epoch // 1_000_000) & 0xFFFFFFFF
+                w.write(c_cmd, t + epoch, ts.serialize_cdr(msg, FA))
+    res = replay_bag(dst, controller="adbsmc", state_topic="/franka/joint_states", max_states=PREFIX, log=None)
+    assert res.joint_names == fer and res.compared == PREFIX and res.missing == 0, res.text
+    assert np.all(res.max_dev == 0.0), res.text
