@@ -286,24 +286,38 @@ def _table(name: str, devs: dict, joints) -> tuple[str, bool]:
     return "\n".join(lines), ok
 
 
-def check(bags=None, config: str | None = None, replay: bool = False, log=print) -> int:
-    """Check each golden bag (default: the whole set) closed loop against today's code; 0 if all pass."""
+def _offline(job):
+    """One closed-loop re-run (in a worker process): (RunResult, wall seconds)."""
     from .offline_panda import run_offline
+
+    controller, scenario, duration, config = job
+    t0 = time.monotonic()
+    return run_offline(controller, scenario, duration=duration, config=config), time.monotonic() - t0
+
+
+def check(bags=None, config: str | None = None, replay: bool = False, log=print, workers: int = 2) -> int:
+    """Check each golden bag (default: the whole set) closed loop against today's code; 0 if all pass.
+    The re-runs go to ``workers`` processes (1: in this process)."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
 
     bags = list(bags) if bags else golden_bags()
     if not bags:
         log(f"no golden bags in {GOLDEN_DIR}: record them with `{RECORD_COMMAND}`")
         return 1
+    bags = [b if os.path.basename(os.path.normpath(b)) == "bag" or not os.path.isdir(os.path.join(b, "bag"))
+            else os.path.join(b, "bag") for b in bags]
+    goldens = [read_golden(b) for b in bags]
+    jobs = [(g["prov"]["controller"], g["prov"]["scenario"], g["prov"]["duration_s"], config) for g in goldens]
+    if workers > 1 and len(jobs) > 1:
+        with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+            runs = list(pool.map(_offline, jobs))
+    else:
+        runs = [_offline(job) for job in jobs]
     failed = []
-    for i, bag in enumerate(bags, 1):
-        bag = bag if os.path.basename(os.path.normpath(bag)) == "bag" or not os.path.isdir(os.path.join(bag, "bag")) \
-            else os.path.join(bag, "bag")
-        g = read_golden(bag)
-        prov = g["prov"]
-        name = _name(prov["controller"], prov["scenario"])
-        t0 = time.monotonic()
-        now = run_offline(prov["controller"], prov["scenario"], duration=prov["duration_s"], config=config)
-        text, ok = _table(f"[{i}/{len(bags)}] {name} (closed loop, offline runner, {time.monotonic() - t0:.1f} s)",
+    for i, (bag, g, (now, wall)) in enumerate(zip(bags, goldens, runs), 1):
+        name = _name(g["prov"]["controller"], g["prov"]["scenario"])
+        text, ok = _table(f"[{i}/{len(bags)}] {name} (closed loop, offline runner, {wall:.1f} s)",
                           compare_run(g, now), g["names"])
         log(text)
         if replay:
@@ -327,7 +341,7 @@ def check(bags=None, config: str | None = None, replay: bool = False, log=print)
 def _cmd(args) -> int:
     if args.action == "record":
         return record(update=args.update, only=args.only)
-    return check(args.bags, config=args.config, replay=args.replay)
+    return check(args.bags, config=args.config, replay=args.replay, workers=args.workers)
 
 
 def register(subparsers) -> None:
@@ -341,4 +355,5 @@ def register(subparsers) -> None:
     c.add_argument("bags", nargs="*", metavar="BAG", help="bag folders (default: the whole set)")
     c.add_argument("--config", default=None, help="panda setup file (default: config/panda.yaml)")
     c.add_argument("--replay", action="store_true", help="also replay each bag open loop through a controller node")
+    c.add_argument("--workers", type=int, default=2, help="processes for the closed-loop re-runs (default 2)")
     p.set_defaults(func=_cmd)
