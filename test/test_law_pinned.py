@@ -279,8 +279,9 @@ def test_wrong_shapes_and_non_finite_inputs_are_rejected_by_name():
     ctrl, _ = make()
     q, dq = state_of(*OUTER)
     ctrl.reset(0.0, q, dq)
-    with pytest.raises(ValueError, match="q must have shape"):
-        ctrl.step(0.0, np.zeros(3), dq, REF)
+    for bad_q in (np.zeros(3), np.zeros(1)):
+        with pytest.raises(ValueError, match="q must have shape"):
+            ctrl.step(0.0, bad_q, dq, REF)
     with pytest.raises(ValueError, match="dq is not finite"):
         ctrl.step(0.0, q, np.array([np.nan, 0.0]), REF)
     ctrl.step(0.6, q, dq, REF)
@@ -290,11 +291,20 @@ def test_wrong_shapes_and_non_finite_inputs_are_rejected_by_name():
     with pytest.raises(RuntimeError, match="before the first step"):
         ctrl.set_applied_torque(np.zeros(2))
     ctrl.step(0.0, q, dq, REF)
-    for bad in (np.zeros(3), np.array([np.inf, 0.0])):
+    for bad in (np.zeros(3), np.zeros(1), np.array([np.inf, 0.0])):
         with pytest.raises(ValueError, match="applied torque must be 2 finite values"):
             ctrl.set_applied_torque(bad)
     with pytest.raises(ParameterError, match="gamma1"):
         make({"gamma1": 1.3, "gamma2": 1.3})  # γ1 > γ2 is required (Eq. 20), equality too is rejected
-    for X in ([40.0], [40.0, np.nan], [40.0, 0.0], [40.0, -1.0]):
+    for X in ([40.0], [40.0, 15.0, 1.0], [40.0, np.nan], [40.0, 0.0], [40.0, -1.0]):
         with pytest.raises(ValueError, match="X_inv must be 2 finite values > 0"):
             DisturbanceObserver(ConstModel(), X)
+    DisturbanceObserver(ConstModel(), [0.5, 1e-3])  # any gain > 0 is accepted
+
+
+def test_sat_clips_to_the_unit_interval():
+    """sat(x) = clip(x, −1, 1), the baselines' boundary layer (used as sat(s/φ))."""
+    from adbsmc_ros.core.controllers import sat
+
+    assert_allclose(sat(np.array([-3.0, -1.0, -0.25, 0.0, 0.5, 1.0, 2.0])), [-1.0, -1.0, -0.25, 0.0, 0.5, 1.0, 1.0],
+                    rtol=0, atol=0)
