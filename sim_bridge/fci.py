@@ -19,10 +19,12 @@ One call per control cycle::
   torque jump); the first command is checked against this tolerance, not the rate rule. With
   ``rate_limiter`` on, the first command is rate-limited from 0 instead (as
   franka_ros2's interface would), no error.
-* **Saturation**: |τ| > τ_max is clamped; the cycle is counted in ``clamped``.
-* **Rate**: |τ − τ_prev| > τ̇_max · control_dt on any joint (after clamping) →
-  ``controller_torque_discontinuity`` and stop, unless ``rate_limiter`` (libfranka ``limit_rate``),
-  which clips the step to ±τ̇_max · control_dt (counted in ``rate_limited``).
+* **Rate**, on the command **as sent** (before the τ_max clamp, as the robot differentiates the
+  commanded τ_d): |τ − τ_prev,sent| > τ̇_max · control_dt on any joint →
+  ``controller_torque_discontinuity`` and stop (a jump 87 → 500 N·m is an error even though both
+  clamp to 87), unless ``rate_limiter`` (libfranka ``limit_rate``), which clips the step to
+  ±τ̇_max · control_dt (counted in ``rate_limited``).
+* **Saturation**: then |τ| > τ_max is clamped; the cycle is counted in ``clamped``.
 * **Non-finite or wrong-size** command: rejected (``rejected``) and treated as a lost packet.
 * **Lost packet**: the last torque is reused; ``max_consecutive_misses`` (20) in a row →
   ``communication_constraints_violation`` and stop, on exactly the 20th consecutive miss.
@@ -32,11 +34,27 @@ One call per control cycle::
 * **Limits** (checked every running cycle on the measured state, before the command): q outside
   [q_min, q_max] → ``joint_position_limits_violation``; |q̇| > q̇_max →
   ``joint_velocity_violation``; non-finite q or q̇ count as violations.
-* **Reflex** (``reflex`` on): |τ̂_ext| > upper threshold on any joint → ``joint_reflex``;
-  |τ̂_ext| > lower threshold only sets ``joint_contact`` flags.
+* **Reflexes** (``reflex`` on by default, as on the robot): |τ̂_ext| > ``reflex_upper`` on any joint
+  → ``joint_reflex``; |F̂_ext,K| > ``cartesian_reflex_upper`` on any of the 6 wrench components
+  (O_F_ext_hat_K: force x, y, z [N], torque x, y, z [N·m], base frame) → ``cartesian_reflex``.
+  Above the lower thresholds only the ``joint_contact`` / ``cartesian_contact`` flags are set. The
+  thresholds are ``setCollisionBehavior``'s nominal ones as franka_ros2 (jazzy) sets them by default
+  (franka_example_controllers' ``default_robot_behavior_utils.hpp``): joint lower
+  25/25/22/20/19/17/14, upper 35/35/32/30/29/27/24 N·m; cartesian lower 30/30/30/25/25/25, upper
+  40/40/40/35/35/35 (N, N·m). libfranka's ``setCollisionBehavior`` itself has no default arguments;
+  its examples' ``setDefaultBehavior`` uses lower = upper = 20/20/18/18/16/14/12 N·m and
+  20/20/20/25/25/25 (N, N·m) — stricter; pass those to compare.
 * After any error the mode is **Reflex** (what libfranka reports after a motion is aborted) and
   the robot is stopped until :meth:`FciLoop.recover` (``automaticErrorRecovery``), which clears the
   errors and returns to Idle; the next valid command restarts the loop, first-command rule included.
+  **Recovery is refused while a control loop runs** (mode Move): :meth:`FciLoop.recover` returns
+  ``(False, reason)`` and changes nothing, as libfranka rejects the command in that mode.
+* **Out of the joint limits** (after ``joint_position_limits_violation`` the brakes hold the arm
+  beyond the limit, and every restart would re-trip): the robot's answer is guiding — the user moves
+  the arm back by hand. Here :meth:`FciLoop.guiding_target` gives that move: each joint outside
+  [q_min + margin, q_max − margin] is brought to that bound (``limit_recovery_margin``, 0.05 rad),
+  the others stay; :meth:`FciLoop.guide` allows it only when no loop runs and puts the robot in mode
+  **Guiding** until :meth:`FciLoop.recover`. The bridge exposes it as ``~/guiding_recovery``.
 
 Nothing non-finite ever comes out of :meth:`FciLoop.cycle`.
 """
@@ -52,6 +70,7 @@ from adbsmc_ros.core.params import Param, ParameterError, Params, Schema
 
 __all__ = [
     "COMMUNICATION_CONSTRAINTS_VIOLATION",
+    "CARTESIAN_REFLEX",
     "CONTROLLER_TORQUE_DISCONTINUITY",
     "ERRORS",
     "FCI_SCHEMA",
@@ -71,13 +90,23 @@ CONTROLLER_TORQUE_DISCONTINUITY = "controller_torque_discontinuity"
 JOINT_POSITION_LIMITS_VIOLATION = "joint_position_limits_violation"
 JOINT_VELOCITY_VIOLATION = "joint_velocity_violation"
 JOINT_REFLEX = "joint_reflex"
+CARTESIAN_REFLEX = "cartesian_reflex"
 ERRORS = (
     COMMUNICATION_CONSTRAINTS_VIOLATION,
     CONTROLLER_TORQUE_DISCONTINUITY,
     JOINT_POSITION_LIMITS_VIOLATION,
     JOINT_VELOCITY_VIOLATION,
     JOINT_REFLEX,
+    CARTESIAN_REFLEX,
 )
+#: franka_ros2 (jazzy) default collision behaviour (nominal thresholds), see the module docstring
+JOINT_REFLEX_LOWER = [25.0, 25.0, 22.0, 20.0, 19.0, 17.0, 14.0]
+JOINT_REFLEX_UPPER = [35.0, 35.0, 32.0, 30.0, 29.0, 27.0, 24.0]
+CARTESIAN_REFLEX_LOWER = [30.0, 30.0, 30.0, 25.0, 25.0, 25.0]
+CARTESIAN_REFLEX_UPPER = [40.0, 40.0, 40.0, 35.0, 35.0, 35.0]
+#: libfranka's examples (examples_common.cpp, setDefaultBehavior): lower = upper
+LIBFRANKA_EXAMPLES_JOINT = [20.0, 20.0, 18.0, 18.0, 16.0, 14.0, 12.0]
+LIBFRANKA_EXAMPLES_CARTESIAN = [20.0, 20.0, 20.0, 25.0, 25.0, 25.0]
 
 
 class RobotMode(Enum):
@@ -110,11 +139,20 @@ FCI_SCHEMA = Schema(
               "upper joint limits", size=N),
         Param("dq_max", float, [2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61], "rad/s", "joint speed limits",
               size=N, lo=0.0, lo_open=True),
-        Param("reflex", bool, False, "", "stop on |tau_ext_hat| above the upper thresholds (joint_reflex)"),
-        Param("reflex_lower", float, [25.0, 25.0, 22.0, 20.0, 19.0, 17.0, 14.0], "N·m",
-              "contact-detection thresholds (franka_ros2 defaults)", size=N, lo=0.0),
-        Param("reflex_upper", float, [35.0, 35.0, 32.0, 30.0, 29.0, 27.0, 24.0], "N·m",
-              "reflex thresholds (franka_ros2 defaults)", size=N, lo=0.0),
+        Param("reflex", bool, True, "", "collision reflexes: stop on |tau_ext_hat| above reflex_upper (joint_reflex) "
+              "or |O_F_ext_hat_K| above cartesian_reflex_upper (cartesian_reflex); on by default, as the robot"),
+        Param("reflex_lower", float, JOINT_REFLEX_LOWER, "N·m",
+              "joint contact-detection thresholds (franka_ros2 defaults)", size=N, lo=0.0),
+        Param("reflex_upper", float, JOINT_REFLEX_UPPER, "N·m",
+              "joint reflex thresholds (franka_ros2 defaults)", size=N, lo=0.0),
+        Param("cartesian_reflex_lower", float, CARTESIAN_REFLEX_LOWER, "N, N·m",
+              "cartesian contact thresholds, force x/y/z [N] then torque x/y/z [N·m] (franka_ros2 defaults)",
+              size=6, lo=0.0),
+        Param("cartesian_reflex_upper", float, CARTESIAN_REFLEX_UPPER, "N, N·m",
+              "cartesian reflex thresholds, force x/y/z [N] then torque x/y/z [N·m] (franka_ros2 defaults)",
+              size=6, lo=0.0),
+        Param("limit_recovery_margin", float, 0.05, "rad",
+              "guiding recovery: how far inside the joint limits the arm is moved back", lo=0.0, hi=0.5),
     ),
 )
 
@@ -130,6 +168,16 @@ def resolve_fci_params(params: Params | dict | None) -> Params:
         raise ParameterError(
             f"parameters 'reflex_lower' must be <= 'reflex_upper' per joint; got {p.reflex_lower} and {p.reflex_upper}"
         )
+    if np.any(p.cartesian_reflex_lower > p.cartesian_reflex_upper):
+        raise ParameterError(
+            "parameters 'cartesian_reflex_lower' must be <= 'cartesian_reflex_upper' per component; got "
+            f"{p.cartesian_reflex_lower} and {p.cartesian_reflex_upper}"
+        )
+    if np.any(p.q_max - p.q_min <= 2.0 * p.limit_recovery_margin):
+        raise ParameterError(
+            f"parameter 'limit_recovery_margin' = {p.limit_recovery_margin} leaves no room inside the joint limits "
+            "(needs q_max - q_min > 2 margin on every joint)"
+        )
     return p
 
 
@@ -140,6 +188,7 @@ class FciState:
     mode: RobotMode = RobotMode.Idle
     errors: tuple[str, ...] = ()
     tau_d: np.ndarray = field(default_factory=lambda: np.zeros(N))  # last torque sent to the arm [N·m]
+    tau_sent: np.ndarray = field(default_factory=lambda: np.zeros(N))  # last command as sent (unclamped) [N·m]
     cycles: int = 0                  # cycles since construction
     commands_received: int = 0       # valid commands accepted (running loop)
     lost: int = 0                    # lost/late/rejected cycles of a running loop
@@ -152,7 +201,7 @@ class FciState:
     window_fill: int = 0
 
     def copy(self) -> FciState:
-        return replace(self, tau_d=self.tau_d.copy(), window=self.window.copy())
+        return replace(self, tau_d=self.tau_d.copy(), tau_sent=self.tau_sent.copy(), window=self.window.copy())
 
 
 @dataclass(frozen=True)
@@ -166,6 +215,7 @@ class FciOutput:
     new_errors: tuple[str, ...]       # errors raised in this cycle
     command_ok: bool                  # a valid command was used this cycle
     joint_contact: np.ndarray         # |tau_ext_hat| > reflex_lower (bool, 7)
+    cartesian_contact: np.ndarray     # |wrench_ext_hat| > cartesian_reflex_lower (bool, 6)
     control_command_success_rate: float
     commands_received: int
     lost: int
@@ -189,6 +239,8 @@ class FciLoop:
         self._q_min, self._q_max = np.asarray(p.q_min, float), np.asarray(p.q_max, float)
         self._dq_max = np.asarray(p.dq_max, float)
         self._lower, self._upper = np.asarray(p.reflex_lower, float), np.asarray(p.reflex_upper, float)
+        self._c_lower = np.asarray(p.cartesian_reflex_lower, float)
+        self._c_upper = np.asarray(p.cartesian_reflex_upper, float)
         self.state = FciState(window=np.zeros(p.success_window, dtype=bool))
 
     # -- public ---------------------------------------------------------------------------------
@@ -202,23 +254,75 @@ class FciLoop:
             return 0.0
         return float(np.count_nonzero(s.window[: s.window_fill]) / s.window_fill)
 
-    def recover(self) -> None:
-        """``automaticErrorRecovery()``: clear errors, back to Idle, τ_d = 0, success window cleared."""
+    def recover(self) -> tuple[bool, str]:
+        """``automaticErrorRecovery()``: clear errors, back to Idle, τ_d = 0, success window cleared.
+
+        Returns ``(success, message)``. Refused — ``(False, reason)``, nothing changed — while a
+        control loop runs (mode Move without error), as libfranka rejects it in that mode.
+        """
         s = self.state
+        if self.running:
+            return False, ("error recovery refused: a control loop is running (robot mode Move); stop sending "
+                           "commands (or let the motion abort) first")
+        before = s.errors
         s.mode = RobotMode.Idle
         s.errors = ()
         self._start_loop()
+        return True, ("recovered from " + ", ".join(before)) if before else "no error to recover from"
+
+    def guiding_target(self, q) -> np.ndarray:
+        """Where guiding moves the arm: each joint clipped to [q_min + m, q_max − m] (m = limit_recovery_margin).
+
+        Joints already inside that band stay where they are. Non-finite q is a ``ValueError``.
+        """
+        q = np.asarray(q, dtype=float)
+        if q.shape != (N,) or not np.isfinite(q).all():
+            raise ValueError(f"q must be {N} finite joint positions, got {q.tolist()}")
+        m = self.params.limit_recovery_margin
+        return np.clip(q, self._q_min + m, self._q_max - m)
+
+    def inside_limits(self, q) -> bool:
+        q = np.asarray(q, dtype=float)
+        with np.errstate(invalid="ignore"):
+            return bool(np.all((q >= self._q_min) & (q <= self._q_max)))
+
+    def guide(self, q) -> tuple[bool, str, np.ndarray | None]:
+        """Start a guiding move back inside the limits: ``(success, message, q_target)``.
+
+        Refused while a control loop runs. On success the mode is **Guiding** (stopped, no command is
+        taken) until :meth:`recover`; the caller moves the arm to ``q_target`` (the bridge moves the
+        simulated arm there kinematically, as a hand would, then keeps it braked).
+        """
+        s = self.state
+        if self.running:
+            return False, "guiding refused: a control loop is running (robot mode Move)", None
+        try:
+            target = self.guiding_target(q)
+        except ValueError as exc:
+            return False, f"guiding refused: {exc}", None
+        s.mode = RobotMode.Guiding
+        s.tau_d[:] = 0.0
+        moved = np.flatnonzero(target != np.asarray(q, float))
+        text = ("moved joint(s) " + ", ".join(str(i + 1) for i in moved) + " back inside the limits") if moved.size \
+            else "already inside the limits"
+        return True, text + "; call error recovery to leave Guiding", target
 
     def reset(self) -> None:
         """Fresh state, as constructed."""
         self.state = FciState(window=np.zeros(self.params.success_window, dtype=bool))
 
-    def cycle(self, command, q, dq, tau_ext_hat=None) -> FciOutput:
-        """One control cycle; see the module docstring for the rules."""
+    def cycle(self, command, q, dq, tau_ext_hat=None, wrench_ext_hat=None) -> FciOutput:
+        """One control cycle; see the module docstring for the rules.
+
+        ``tau_ext_hat``: estimated external joint torque [N·m] (7); ``wrench_ext_hat``: estimated
+        external wrench O_F_ext_hat_K (force [N], torque [N·m], base frame; 6). Either may be None
+        (that reflex is then not checked).
+        """
         s = self.state
         s.cycles += 1
         new: list[str] = []
         contact = np.zeros(N, dtype=bool)
+        c_contact = np.zeros(6, dtype=bool)
         tau_hat = None
         if tau_ext_hat is not None:
             tau_hat = np.asarray(tau_ext_hat, dtype=float)
@@ -227,6 +331,14 @@ class FciLoop:
                     contact = ~(np.abs(tau_hat) <= self._lower)  # non-finite counts as contact
             else:
                 raise ValueError(f"tau_ext_hat must have shape ({N},), got {tau_hat.shape}")
+        w_hat = None
+        if wrench_ext_hat is not None:
+            w_hat = np.asarray(wrench_ext_hat, dtype=float)
+            if w_hat.shape != (6,):
+                raise ValueError(f"wrench_ext_hat must have shape (6,), got {w_hat.shape}")
+            with np.errstate(invalid="ignore"):
+                c_contact = ~(np.abs(w_hat) <= self._c_lower)
+        contact = (contact, c_contact)
         valid, cmd = self._validate(command)
         first = False
         if s.errors:
@@ -248,7 +360,7 @@ class FciLoop:
         elif s.mode is not RobotMode.Move:
             return self._output(True, new, False, contact)
         # running: state checks first (measured state of this cycle)
-        self._check_state(q, dq, tau_hat, new)
+        self._check_state(q, dq, tau_hat, w_hat, new)
         if new:
             return self._output(True, new, False, contact)
         if valid:
@@ -284,23 +396,27 @@ class FciLoop:
         return True, cmd
 
     def _apply_command(self, cmd: np.ndarray, new: list, check_rate: bool = True) -> None:
+        """Rate rule on the command as sent, then the τ_max clamp."""
         s = self.state
-        tau = np.clip(cmd, -self._tau_max, self._tau_max)
-        if np.any(tau != cmd):
-            s.clamped += 1
-        delta = tau - s.tau_d
+        sent = cmd
+        delta = cmd - s.tau_sent
         # tiny slack so that a step of exactly τ̇_max·dt (up to rounding) is allowed
         limit = self._dtau_max * (1.0 + 1e-9)
         if check_rate and np.any(np.abs(delta) > limit):
             if self.params.rate_limiter:
-                tau = s.tau_d + np.clip(delta, -self._dtau_max, self._dtau_max)
+                # libfranka's limit_rate clips the commanded torque against the last commanded one
+                sent = s.tau_sent + np.clip(delta, -self._dtau_max, self._dtau_max)
                 s.rate_limited += 1
             else:
                 self._error(new, CONTROLLER_TORQUE_DISCONTINUITY)
                 return
+        tau = np.clip(sent, -self._tau_max, self._tau_max)
+        if np.any(tau != sent):
+            s.clamped += 1
+        s.tau_sent[:] = sent
         s.tau_d[:] = tau
 
-    def _check_state(self, q, dq, tau_hat, new: list) -> None:
+    def _check_state(self, q, dq, tau_hat, w_hat, new: list) -> None:
         q = np.asarray(q, dtype=float)
         dq = np.asarray(dq, dtype=float)
         if q.shape != (N,) or dq.shape != (N,):
@@ -312,6 +428,8 @@ class FciLoop:
                 self._error(new, JOINT_VELOCITY_VIOLATION)
             if self.params.reflex and tau_hat is not None and not np.all(np.abs(tau_hat) <= self._upper):
                 self._error(new, JOINT_REFLEX)
+            if self.params.reflex and w_hat is not None and not np.all(np.abs(w_hat) <= self._c_upper):
+                self._error(new, CARTESIAN_REFLEX)
 
     def _error(self, new: list, name: str) -> None:
         s = self.state
@@ -320,10 +438,12 @@ class FciLoop:
             s.errors = s.errors + (name,)
         s.mode = RobotMode.Reflex
         s.tau_d[:] = 0.0  # nothing reaches the arm any more
+        s.tau_sent[:] = 0.0
 
     def _start_loop(self) -> None:
         s = self.state
         s.tau_d[:] = 0.0
+        s.tau_sent[:] = 0.0
         s.consecutive_misses = 0
         s.window[:] = False
         s.window_pos = 0
@@ -335,7 +455,7 @@ class FciLoop:
         s.window_pos = (s.window_pos + 1) % s.window.size
         s.window_fill = min(s.window_fill + 1, s.window.size)
 
-    def _output(self, stopped: bool, new: list, ok: bool, contact: np.ndarray) -> FciOutput:
+    def _output(self, stopped: bool, new: list, ok: bool, contact: tuple[np.ndarray, np.ndarray]) -> FciOutput:
         s = self.state
         tau = np.zeros(N) if stopped else s.tau_d.copy()
         rate = self.success_rate()
@@ -348,7 +468,8 @@ class FciLoop:
             errors=s.errors,
             new_errors=tuple(new),
             command_ok=ok,
-            joint_contact=contact,
+            joint_contact=contact[0],
+            cartesian_contact=contact[1],
             control_command_success_rate=rate,
             commands_received=s.commands_received,
             lost=s.lost,

@@ -36,6 +36,11 @@ state of the very step they act on. Readouts (documented choices):
   through a first-order low-pass (``tau_ext_filter_hz``). Sign: the torque the environment applies
   to the robot (same as the truth; libfranka's sign convention may be the opposite — reflexes use
   the magnitude).
+* :meth:`~PandaPlant.wrench_ext_hat` — like libfranka's ``O_F_ext_hat_K``: the external wrench at the
+  hand (``panda_hand`` frame origin, the default K frame here) in the base frame that explains the
+  estimate, ``F̂ = (J Jᵀ)⁻¹ J τ̂_ext`` with J the 6×7 hand Jacobian of the nominal model (linear rows
+  first; exact for a wrench applied there since J has full row rank away from singularities). Used
+  by the cartesian reflex.
 * :meth:`~PandaPlant.gravity` — ``G₀(q)`` of the nominal, payload-free model (MuJoCo ``mj_rne`` at
   q̇ = 0 on a separate nominal model): what FCI adds to the command from its own model.
 * :meth:`~PandaPlant.step_braked` — brakes hold (robot Idle or stopped after an error): q kept, q̇ = 0,
@@ -202,6 +207,10 @@ class PandaPlant:
         self._tau_ext_raw = np.zeros(7)
         self._force = np.zeros(3)
         self._torque = np.zeros(3)
+        self._jac = np.zeros((6, 7))
+        self._hand_id = mujoco.mj_name2id(self.nominal_model, mujoco.mjtObj.mjOBJ_BODY, "panda_hand")
+        if self._hand_id < 0:
+            raise RuntimeError("the nominal Panda MJCF has no body 'panda_hand'")
         self._viewer = None
         self._viewer_last_sync = -1.0
         self._diverged = False
@@ -438,6 +447,25 @@ class PandaPlant:
     def tau_ext_hat(self) -> np.ndarray:
         """Filtered model-based external-torque estimate [N·m] (like ``tau_ext_hat_filtered``)."""
         return self._tau_ext_hat.copy()
+
+    def wrench_ext_hat(self, tau_ext_hat=None) -> np.ndarray:
+        """Estimated external wrench at the hand, base frame [N, N·m] (6), like ``O_F_ext_hat_K``.
+
+        ``F̂ = (J Jᵀ)⁻¹ J τ̂`` — the least-squares wrench at the ``panda_hand`` origin whose Jᵀ F̂ is
+        closest to ``tau_ext_hat`` (default: :meth:`tau_ext_hat`), J the 6×7 Jacobian (nominal
+        model, current q). Near a singularity J Jᵀ is ill-conditioned: a tiny Tikhonov term
+        (1e-12 · trace/6) keeps the solve finite; its bias is ≈ 1e-12 · cond(J Jᵀ) relative.
+        """
+        mj, nm, nd = self._mj, self.nominal_model, self._nom
+        tau = self._tau_ext_hat if tau_ext_hat is None else self._vec(tau_ext_hat, "tau_ext_hat")
+        nd.qpos[:] = self.data.qpos
+        mj.mj_kinematics(nm, nd)
+        mj.mj_comPos(nm, nd)
+        jac = self._jac
+        mj.mj_jac(nm, nd, jac[:3], jac[3:], nd.xpos[self._hand_id], self._hand_id)
+        jjt = jac @ jac.T
+        jjt += np.eye(6) * (1e-12 * np.trace(jjt) / 6.0)
+        return np.linalg.solve(jjt, jac @ tau)
 
     def tau_ext_hat_raw(self) -> np.ndarray:
         """The unfiltered estimate of the last period [N·m]."""

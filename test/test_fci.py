@@ -256,3 +256,113 @@ def test_schema_rejects_inconsistent_parameters():
         FciLoop({"tau_max": [87.0] * 6})
     with pytest.raises(ParameterError, match="unknown"):
         FciLoop({"tau_limit": 1.0})
+
+
+# -- issue 10: FCI fault semantics as libfranka has them ----------------------------------------------
+
+def test_rate_check_sees_the_command_as_sent_before_the_clamp():
+    # at τ = 87 N·m (the bound) a jump to 500 N·m clamps to 87 as well — the robot still sees a
+    # 413 N·m step in the commanded torque and raises controller_torque_discontinuity
+    fci = started()
+    ramp_to(fci, [87.0, 0, 0, 0, 0, 0, 0])  # legal 0.5 N·m steps up to the bound
+    out = fci.cycle(np.array([500.0, 0, 0, 0, 0, 0, 0]), Q_HOME, DQ0)
+    assert out.new_errors == (CONTROLLER_TORQUE_DISCONTINUITY,) and out.stopped
+    # commands just above the bound that change by less than 1 N·m per cycle are legal (and clamped)
+    ok = started()
+    ramp_to(ok, [87.0, 0, 0, 0, 0, 0, 0])
+    for sent in (87.5, 88.0, 88.9):
+        out = ok.cycle(np.array([sent, 0, 0, 0, 0, 0, 0]), Q_HOME, DQ0)
+        assert not out.errors and out.tau_d[0] == 87.0
+    # and coming back from 88.9 (as sent) to 86.5 is a 2.4 N·m step, although the applied torque moves 0.5
+    out = ok.cycle(np.array([86.5, 0, 0, 0, 0, 0, 0]), Q_HOME, DQ0)
+    assert out.new_errors == (CONTROLLER_TORQUE_DISCONTINUITY,)
+
+
+def test_rate_limiter_clips_the_command_as_sent_then_clamps():
+    fci = started({"rate_limiter": True})
+    out = fci.cycle(np.array([500.0, 0, 0, 0, 0, 0, -500.0]), Q_HOME, DQ0)
+    assert not out.errors and out.rate_limited == 1
+    assert_allclose(out.tau_d, [1.0, 0, 0, 0, 0, 0, -1.0], atol=1e-12)
+
+
+def test_recovery_is_refused_while_a_control_loop_runs():
+    fci = started()
+    ramp_to(fci, [2.0, 0, 0, 0, 0, 0, 0])
+    before = fci.state.copy()
+    ok, why = fci.recover()
+    assert not ok and "control loop is running" in why
+    # nothing changed: the loop keeps running with its torque, and the next legal command is taken
+    assert fci.state.mode is RobotMode.Move
+    assert_allclose(fci.state.tau_d, before.tau_d)
+    out = fci.cycle(np.array([2.5, 0, 0, 0, 0, 0, 0]), Q_HOME, DQ0)
+    assert not out.errors and out.command_ok
+    # after an abort it is accepted and names what it cleared
+    for _ in range(20):
+        fci.cycle(None, Q_HOME, DQ0)
+    ok, why = fci.recover()
+    assert ok and COMMUNICATION_CONSTRAINTS_VIOLATION in why and fci.state.mode is RobotMode.Idle
+    assert fci.recover() == (True, "no error to recover from")
+
+
+def test_guiding_moves_the_arm_back_inside_the_limits():
+    fci = started()
+    p = fci.params
+    q = Q_HOME.copy()
+    q[3] = p.q_max[3] + 0.02  # joint 4 beyond its upper limit (-0.0698 rad)
+    q[5] = p.q_min[5] - 0.01  # joint 6 below its lower limit
+    out = fci.cycle(ZERO, q, DQ0)
+    assert out.errors == (JOINT_POSITION_LIMITS_VIOLATION,)
+    # recovering without moving re-trips at the next start: the arm is still outside
+    assert fci.recover()[0]
+    assert fci.cycle(ZERO, q, DQ0).errors == (JOINT_POSITION_LIMITS_VIOLATION,)
+    ok, why, target = fci.guide(q)
+    assert ok and "4, 6" in why and fci.state.mode is RobotMode.Guiding
+    m = p.limit_recovery_margin
+    expect = q.copy()
+    expect[3] = p.q_max[3] - m
+    expect[5] = p.q_min[5] + m
+    assert_allclose(target, expect, rtol=0, atol=0)
+    assert fci.inside_limits(target) and not fci.inside_limits(q)
+    # in Guiding no command is taken
+    assert fci.cycle(ZERO, target, DQ0).stopped
+    assert fci.recover()[0]
+    out = fci.cycle(ZERO, target, DQ0)
+    assert out.mode is RobotMode.Move and not out.errors
+
+
+def test_guiding_is_refused_while_running():
+    fci = started()
+    ok, why, target = fci.guide(Q_HOME)
+    assert not ok and target is None and "running" in why and fci.state.mode is RobotMode.Move
+
+
+def test_reflexes_are_on_by_default_with_franka_ros2_thresholds():
+    p = FCI_SCHEMA.defaults()
+    assert p.reflex is True
+    assert_allclose(p.reflex_upper, [35.0, 35.0, 32.0, 30.0, 29.0, 27.0, 24.0])
+    assert_allclose(p.cartesian_reflex_lower, [30.0, 30.0, 30.0, 25.0, 25.0, 25.0])
+    assert_allclose(p.cartesian_reflex_upper, [40.0, 40.0, 40.0, 35.0, 35.0, 35.0])
+    out = started().cycle(ZERO, Q_HOME, DQ0, np.array([0, 0, 0, 0, 0, 0, -25.0]))
+    assert out.new_errors == (JOINT_REFLEX,)
+
+
+def test_cartesian_reflex_on_the_wrench_estimate():
+    from sim_bridge.fci import CARTESIAN_REFLEX
+
+    fci = started()
+    w = np.array([0.0, 0.0, 35.0, 0.0, 0.0, 0.0])  # above the 30 N contact level, below 40 N
+    out = fci.cycle(ZERO, Q_HOME, DQ0, ZERO, w)
+    assert not out.errors and out.cartesian_contact.tolist() == [False, False, True, False, False, False]
+    out = fci.cycle(ZERO, Q_HOME, DQ0, ZERO, np.array([0.0, 0.0, 0.0, 0.0, -36.0, 0.0]))  # torque y > 35 N·m
+    assert out.new_errors == (CARTESIAN_REFLEX,) and out.stopped and out.mode is RobotMode.Reflex
+    off = started({"reflex": False})
+    assert not off.cycle(ZERO, Q_HOME, DQ0, ZERO, np.full(6, 1e3)).errors
+    with pytest.raises(ValueError, match="wrench_ext_hat"):
+        off.cycle(ZERO, Q_HOME, DQ0, ZERO, np.zeros(7))
+
+
+def test_recovery_margin_must_leave_room():
+    with pytest.raises(ParameterError, match="limit_recovery_margin"):
+        FciLoop({"q_min": [-0.1] * 7, "q_max": [0.1] * 7, "limit_recovery_margin": 0.1})
+    with pytest.raises(ParameterError, match="cartesian_reflex_lower"):
+        FciLoop({"cartesian_reflex_lower": [50.0] * 6})

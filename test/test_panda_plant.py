@@ -297,3 +297,19 @@ def test_viewer_never_fails_headless(monkeypatch, ideal_plant):
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
     assert ideal_plant.launch_viewer() is False
     ideal_plant.close_viewer()
+
+
+def test_wrench_ext_hat_recovers_a_wrench_at_the_hand():
+    """O_F_ext_hat_K: a wrench applied at panda_hand is recovered from τ̂_ext = Jᵀ w (J full row rank)."""
+    plant = PandaPlant(IDEAL)
+    w = np.array([6.0, -4.0, -10.0, 0.5, 0.2, -0.3])
+    for _ in range(200):  # brakes hold, filter (100 Hz, 1 ms) converges: (1 - 0.47)^200 ≈ 0
+        plant.step_braked(wrench=("panda_hand", w[:3], w[3:]))
+    # τ̂ = G0 - τ_J = truth exactly when braked without payload; the 6x6 solve adds rounding only
+    assert_allclose(plant.wrench_ext_hat(), w, rtol=0, atol=1e-8)
+    # independent path: Pinocchio's Jacobian of the hand frame, least squares
+    pin = PinocchioModel()
+    J = pin.frame_jacobian("panda_hand", plant.q)
+    assert_allclose(plant.wrench_ext_hat(J.T @ w), w, rtol=0, atol=1e-8)
+    # a pure joint torque that no hand wrench explains gives the least-squares wrench, finite
+    assert np.isfinite(plant.wrench_ext_hat(np.array([0, 0, 0, 0, 0, 0, 1.0]))).all()

@@ -10,7 +10,7 @@ One control cycle k, exactly as the lockstep graph runs it (bridge → controlle
     tau_cmd, _  = smooth.filter(tau_c)                 # SmoothStart: |τ| ≤ τ_max, first 0, |Δτ| ≤ 0.9 N·m per cycle
                                                        # (a failing law: smooth.ramp_down() towards 0 instead)
     controller.set_applied_torque(tau_cmd)             # the observer integrates with what was sent
-    out   = fci.cycle(tau_cmd, q, dq, plant.tau_ext_hat())
+    out   = fci.cycle(tau_cmd, q, dq, plant.tau_ext_hat(), plant.wrench_ext_hat())
     if out.stopped: plant.step_braked(tau_ext, wrench)
     else:           plant.step(out.tau_d + plant.gravity(), tau_ext=tau_ext, wrench=wrench)
 
@@ -126,7 +126,7 @@ def run_offline(controller: str, scenario: str | Scenario, duration: float | Non
         tau_cmd = smooth.filter(tau_c)[0] if tau_c is not None else smooth.ramp_down()
         if ctrl.state.G_last is not None:  # the observer integrates with what was sent, not the law's output
             ctrl.set_applied_torque(tau_cmd)
-        out = fci.cycle(tau_cmd, q, dq, plant.tau_ext_hat())
+        out = fci.cycle(tau_cmd, q, dq, plant.tau_ext_hat(), plant.wrench_ext_hat())
         if out.new_errors and errors_at is None:
             errors_at = {"t": t, "step": k, "errors": list(out.new_errors)}
         if out.stopped:
