@@ -7,6 +7,9 @@
 
 starts, on a private ROS domain with localhost-only discovery (:class:`~adbsmc_ros.experiments.graph.Graph`):
 
+the nodes of :func:`adbsmc_ros.graph_description.sim_graph` (the description ``launch/sim.launch.py``
+builds from as well, so the two cannot drift):
+
 1. ``bag_recorder`` → ``DIR/bag`` (MCAP), then waits until it sees the bridge's and injector's publishers;
 2. ``mujoco_bridge`` (``timing``, ``duration``, q0 = the reference's start, ``lockstep_wait_disturbance``
    in lockstep so that step k applies the disturbance computed from state k);
@@ -33,18 +36,12 @@ import sys
 import time
 
 from adbsmc_ros.core.params import ParameterError
+from adbsmc_ros.graph_description import EXECUTABLES, SIM_PRE_TOPICS, sim_graph
 
 __all__ = ["register", "run_graph", "NODE_MODULES"]
 
-NODE_MODULES = {
-    "bridge": "sim_bridge.bridge_node",
-    "controller": "adbsmc_ros.nodes.controller_node",
-    "injector": "adbsmc_ros.nodes.injector_node",
-    "recorder": "adbsmc_ros.nodes.recorder_node",
-}
-#: publishers the recorder must see before the controller starts (the bridge's and the injector's)
-_PRE_TOPICS = ("/joint_states", "/clock", "/diagnostics", "/mujoco_bridge/external_torque_truth",
-               "/mujoco_bridge/disturbance_torque", "/mujoco_bridge/disturbance_wrench")
+#: key -> python module of each node (from the one graph description the launch files use too)
+NODE_MODULES = {key: module for key, (_exe, module, _name) in EXECUTABLES.items()}
 _PROGRESS_RX = re.compile(r"progress: sim time ([0-9.]+) s")
 
 
@@ -102,29 +99,23 @@ def run_graph(controller: str, scenario: str, duration: float | None, timing: st
     timeout = timeout or (120.0 + 30.0 * T)
     t_start = time.monotonic()
     log(f"adbsmc run: {controller} on {scenario}, {T:g} s, {timing}; output {out}")
-    bparams = {"timing": timing, "duration": T, "q0": q0, "control_dt": setup.control_dt,
-               "joint_names": list(setup.joint_names), "summary_path": os.path.join(out, "bridge.json"),
-               "start_timeout": 120.0}
-    if timing == "lockstep":
-        # a wall-clock timeout is the only way a lockstep run can differ from offline: make it generous
-        bparams.update({"command_timeout": 10.0, "lockstep_wait_disturbance": True, "command_reliability": "reliable"})
-    bparams.update(bridge_params or {})
+    specs = {spec.key: spec for spec in sim_graph(
+        controller, scenario, T, timing, setup.control_dt, q0, setup.joint_names, bag,
+        summary_path=os.path.join(out, "bridge.json"), config=cfg, bridge_params=bridge_params)}
+
+    def start(key):
+        spec = specs[key]
+        g.start_node(key, spec.module, params=spec.parameters, remap=dict(spec.remappings) or None,
+                     expect_exit=spec.expect_exit)
+
     with Graph(log_dir=os.path.join(out, "logs")) as g:
-        g.start_node("recorder", NODE_MODULES["recorder"], params={"path": bag}, expect_exit=False)
+        start("recorder")
         g.wait_for_output("recorder", r"ready: recording", timeout=60)
-        g.start_node("bridge", NODE_MODULES["bridge"], params=bparams)
-        g.start_node("injector", NODE_MODULES["injector"], expect_exit=False, params={
-            "scenario": scenario, "target": "bridge", "use_sim_time": True, "control_dt": setup.control_dt,
-            "joint_names": list(setup.joint_names), "wait_for_subscribers": 2})
-        for topic in _PRE_TOPICS:
+        start("bridge")
+        start("injector")
+        for topic in SIM_PRE_TOPICS:
             g.wait_for_output("recorder", f"publisher matched on {re.escape(topic)}\n", timeout=60)
-        cparams = {"controller": controller, "use_sim_time": True, "wait_for_subscribers": 1,
-                   "joint_names": list(setup.joint_names)}
-        if timing == "lockstep":
-            cparams["state_reliability"] = "reliable"  # no lost state: lockstep must not depend on luck
-        if cfg:
-            cparams["config"] = cfg
-        g.start_node("controller", NODE_MODULES["controller"], params=cparams, expect_exit=False)
+        start("controller")
         log("  graph up: recorder, bridge, injector, controller (logs in "
             f"{os.path.relpath(g.log_dir)}); waiting for the bridge")
         last = [None]

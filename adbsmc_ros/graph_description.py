@@ -1,0 +1,166 @@
+"""The ROS graphs of this package as plain data: one description for ``adbsmc run`` and the launch files.
+
+``adbsmc run`` (:mod:`adbsmc_ros.experiments.run`) starts the nodes of :func:`sim_graph` as processes;
+``launch/sim.launch.py`` turns the same :func:`sim_graph` into ``launch_ros`` ``Node`` actions and
+``launch/hardware.launch.py`` turns :func:`hardware_graph` into franka_bringup's launch (included),
+the ros2_control spawner of the effort controller, our controller, the injector and a
+``ros2 bag record``. Nothing here imports rclpy or launch: the description is tested without them
+(``test/test_graph_description.py``) and cannot drift from what ``adbsmc run`` starts, because
+``adbsmc run`` starts exactly these :class:`NodeSpec`.
+
+A :class:`NodeSpec` is what a ``launch_ros.actions.Node`` needs — package, executable, node name,
+parameters (a flat dict of ROS 2 dotted names), remappings — plus the python module ``adbsmc run``
+runs with ``python -m`` (the console script of the same entry point) and whether the node is
+expected to exit on its own. A :class:`ProcessSpec` is a plain command (``ros2 bag record``, the
+controller spawner), an :class:`IncludeSpec` a launch file of another package.
+"""
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from typing import Any
+
+from adbsmc_ros.core.params import ParameterError
+
+__all__ = ["NodeSpec", "ProcessSpec", "IncludeSpec", "sim_graph", "hardware_graph", "PACKAGE", "EXECUTABLES",
+           "HARDWARE_BAG_TOPICS", "SIM_PRE_TOPICS"]
+
+PACKAGE = "adbsmc_ros"
+
+#: key -> (console script, python module, node name)
+EXECUTABLES = {
+    "bridge": ("mujoco_bridge", "sim_bridge.bridge_node", "mujoco_bridge"),
+    "controller": ("adbsmc_controller", "adbsmc_ros.nodes.controller_node", "adbsmc_controller"),
+    "injector": ("disturbance_injector", "adbsmc_ros.nodes.injector_node", "disturbance_injector"),
+    "recorder": ("bag_recorder", "adbsmc_ros.nodes.recorder_node", "bag_recorder"),
+}
+
+#: publishers the recorder must see before the controller starts (the bridge's and the injector's)
+SIM_PRE_TOPICS = ("/joint_states", "/clock", "/diagnostics", "/mujoco_bridge/external_torque_truth",
+                  "/mujoco_bridge/disturbance_torque", "/mujoco_bridge/disturbance_wrench")
+
+#: what ``adbsmc report BAG --state-topic /franka/joint_states`` needs from a hardware run
+HARDWARE_BAG_TOPICS = ("/franka/joint_states", "/effort_controller/commands", "/adbsmc_controller/reference",
+                       "/adbsmc_controller/internals", "/adbsmc_controller/virtual_disturbance")
+
+FRANKA_JOINT_PREFIX = {"fer": "fer_joint", "fr3": "fr3_joint"}
+
+
+@dataclass(frozen=True)
+class NodeSpec:
+    """One node of a graph: everything ``launch_ros.actions.Node`` and ``Graph.start_node`` need."""
+
+    key: str
+    executable: str
+    module: str
+    name: str
+    parameters: dict[str, Any] = field(default_factory=dict)
+    remappings: tuple[tuple[str, str], ...] = ()
+    expect_exit: bool = False
+    package: str = PACKAGE
+
+    def launch_kwargs(self) -> dict[str, Any]:
+        """Keyword arguments of ``launch_ros.actions.Node`` (parameters as one dict, remappings as pairs)."""
+        return {"package": self.package, "executable": self.executable, "name": self.name,
+                "parameters": [dict(self.parameters)], "remappings": list(self.remappings), "output": "screen"}
+
+
+@dataclass(frozen=True)
+class ProcessSpec:
+    """A plain command (``launch.actions.ExecuteProcess``)."""
+
+    key: str
+    cmd: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class IncludeSpec:
+    """Another package's launch file (``IncludeLaunchDescription``), with its launch arguments."""
+
+    key: str
+    package: str
+    launch_file: str  # relative to the package's share/<package>/launch
+    arguments: dict[str, str] = field(default_factory=dict)
+
+
+def _choice(name: str, value: str, allowed) -> str:
+    if value not in allowed:
+        raise ParameterError(f"{name} must be one of {', '.join(map(repr, allowed))}, got {value!r}")
+    return value
+
+
+def _node(key: str, parameters: dict, remappings=(), expect_exit: bool = False) -> NodeSpec:
+    exe, module, name = EXECUTABLES[key]
+    return NodeSpec(key, exe, module, name, dict(parameters), tuple(remappings), expect_exit)
+
+
+def sim_graph(controller: str, scenario: str, duration: float, timing: str, control_dt: float, q0, joint_names,
+              bag_path: str, summary_path: str = "", config: str = "", bridge_params: dict | None = None
+              ) -> list[NodeSpec]:
+    """The simulation graph of ``adbsmc run``, in start order: recorder, bridge, injector, controller.
+
+    ``duration`` [s] of sim time, ``control_dt`` [s], ``q0`` [rad] the bridge's initial pose (the
+    reference's start), ``joint_names`` of the plant. In lockstep the links are reliable and the
+    bridge waits for the disturbance of step k (deterministic: equal to the offline run).
+    """
+    _choice("timing", timing, ("lockstep", "realtime"))
+    if not float(duration) > 0.0:
+        raise ParameterError(f"duration must be > 0, got {duration}")
+    names = [str(n) for n in joint_names]
+    bparams = {"timing": timing, "duration": float(duration), "q0": [float(v) for v in q0],
+               "control_dt": float(control_dt), "joint_names": names, "summary_path": summary_path,
+               "start_timeout": 120.0}
+    if timing == "lockstep":
+        # a wall-clock timeout is the only way a lockstep run can differ from offline: make it generous
+        bparams.update({"command_timeout": 10.0, "lockstep_wait_disturbance": True, "command_reliability": "reliable"})
+    bparams.update(bridge_params or {})
+    cparams = {"controller": controller, "use_sim_time": True, "wait_for_subscribers": 1, "joint_names": names}
+    if timing == "lockstep":
+        cparams["state_reliability"] = "reliable"  # no lost state: lockstep must not depend on luck
+    if config:
+        cparams["config"] = config
+    return [
+        _node("recorder", {"path": bag_path}),
+        _node("bridge", bparams, expect_exit=True),
+        _node("injector", {"scenario": scenario, "target": "bridge", "use_sim_time": True,
+                           "control_dt": float(control_dt), "joint_names": names, "wait_for_subscribers": 2}),
+        _node("controller", cparams),
+    ]
+
+
+def hardware_graph(controller: str = "adbsmc", scenario: str = "joint_step", arm_id: str = "fr3",
+                   robot_ip: str = "172.16.0.2", bag_path: str = "adbsmc_bag", config: str = "",
+                   share_dir: str | None = None, franka_launch: str = "franka.launch.py",
+                   franka_arguments: dict | None = None) -> list:
+    """The hardware graph: franka_bringup (included), the effort controller, controller, injector, bag.
+
+    ``arm_id``: ``fer`` (Panda, libfranka 0.9.x stack) or ``fr3`` (libfranka ≥ 0.10; franka_ros2
+    jazzy). Joint names are ``<arm_id>_joint1..7``; states come from ``/franka/joint_states``
+    (franka_ros2's joint_state_broadcaster, remapped). The effort controller is a ros2_control
+    ``forward_command_controller/ForwardCommandController`` named ``effort_controller`` on the
+    effort interface (``config/effort_controller_<arm_id>.yaml``), spawned into franka_bringup's
+    controller_manager. The injector adds the scenario through the controller's virtual-disturbance
+    input (``target: controller``). ``franka_arguments`` override the include's launch arguments
+    (franka_bringup's argument names changed between releases: check yours).
+    """
+    _choice("arm_id", arm_id, tuple(FRANKA_JOINT_PREFIX))
+    names = [f"{FRANKA_JOINT_PREFIX[arm_id]}{i}" for i in range(1, 8)]
+    share = share_dir if share_dir is not None else os.path.join("share", PACKAGE)
+    effort_yaml = os.path.join(share, "config", f"effort_controller_{arm_id}.yaml")
+    states = ("/joint_states", "/franka/joint_states")
+    cparams = {"controller": controller, "use_sim_time": False, "joint_names": names, "robot_adds_gravity": True}
+    if config:
+        cparams["config"] = config
+    fargs = {"robot_ip": robot_ip, "arm_id": arm_id, "load_gripper": "false", "use_fake_hardware": "false",
+             "use_rviz": "false"}
+    fargs.update(franka_arguments or {})
+    return [
+        IncludeSpec("franka", "franka_bringup", franka_launch, fargs),
+        ProcessSpec("effort_controller", ("ros2", "run", "controller_manager", "spawner", "effort_controller",
+                                          "--controller-type", "forward_command_controller/ForwardCommandController",
+                                          "--param-file", effort_yaml)),
+        _node("controller", cparams, remappings=(states,)),
+        _node("injector", {"scenario": scenario, "target": "controller", "use_sim_time": False, "joint_names": names},
+              remappings=(states,)),
+        ProcessSpec("bag", ("ros2", "bag", "record", "-s", "mcap", "-o", bag_path, *HARDWARE_BAG_TOPICS)),
+    ]

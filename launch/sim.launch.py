@@ -1,0 +1,46 @@
+"""``ros2 launch adbsmc_ros sim.launch.py [controller:=adbsmc] [scenario:=impact] [timing:=lockstep] [duration:=8.0]
+[out:=out/launch]``: the graph of ``adbsmc run`` — bag_recorder, mujoco_bridge, disturbance_injector,
+adbsmc_controller — from :func:`adbsmc_ros.graph_description.sim_graph`, the description ``adbsmc run``
+starts too. ``adbsmc report out/launch/bag`` computes the metrics afterwards.
+"""
+from __future__ import annotations
+
+import os
+import sys
+
+
+def _specs(controller="adbsmc", scenario="impact", timing="lockstep", duration=None, out="out/launch", config=""):
+    from adbsmc_ros.experiments.scenarios import load_panda_setup, load_scenario
+    from adbsmc_ros.graph_description import sim_graph
+
+    setup = load_panda_setup(config or None)
+    T = load_scenario(scenario).duration if duration in (None, "") else float(duration)
+    out = os.path.abspath(out)
+    return sim_graph(controller, scenario, T, timing, setup.control_dt, setup.reference(0.0).q_d, setup.joint_names,
+                     os.path.join(out, "bag"), summary_path=os.path.join(out, "bridge.json"),
+                     config=os.path.abspath(config) if config else "")
+
+
+def _launch_setup(context, *args, **kwargs):
+    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+    from _description import to_actions
+
+    get = context.launch_configurations.get
+    return to_actions(_specs(get("controller"), get("scenario"), get("timing"), get("duration"), get("out"),
+                             get("config")))
+
+
+def generate_launch_description():
+    from launch import LaunchDescription
+    from launch.actions import DeclareLaunchArgument, OpaqueFunction
+
+    return LaunchDescription([
+        DeclareLaunchArgument("controller", default_value="adbsmc",
+                              description="adbsmc, smc, aismc, t2f_sfosmc, impedance, ctpd"),
+        DeclareLaunchArgument("scenario", default_value="impact", description="random, joint_step, impact, w_q"),
+        DeclareLaunchArgument("timing", default_value="lockstep", description="lockstep or realtime"),
+        DeclareLaunchArgument("duration", default_value="", description="sim seconds ('' = the scenario's)"),
+        DeclareLaunchArgument("out", default_value="out/launch", description="bag and summary folder"),
+        DeclareLaunchArgument("config", default_value="", description="panda setup file ('' = config/panda.yaml)"),
+        OpaqueFunction(function=_launch_setup),
+    ])
