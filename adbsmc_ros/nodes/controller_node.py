@@ -66,7 +66,10 @@ from adbsmc_ros.nodes.ros_common import (  # noqa: F401  (stamp_ns ... node_main
     ROS_RESERVED,
     STEP_LABEL,
     U32,
+    ParameterGuard,
     declare_schema,
+    declare_value,
+    shared_only_names,
     help_text,
     node_main,
     plain,
@@ -123,6 +126,53 @@ CONTROLLER_NODE_SCHEMA = Schema(
 )
 #: parameters whose default comes from the panda setup (config) when not given to the node
 FROM_SETUP = ("joint_names", "robot_adds_gravity", "control_dt")
+#: parameters a running node applies when changed (``ros2 param set``); every other one is read_only
+DYNAMIC = ("smooth_start_rate", "tau_max", "max_state_age", "max_start_error", "warn_period")
+
+
+def _setup_knows(name: str) -> bool:
+    """A key of the panda setup file (config/panda.yaml)."""
+    from adbsmc_ros.core.controllers import CONTROLLERS
+    from adbsmc_ros.core.robot_setup import PANDA_SCHEMA
+
+    head = name.split(".", 1)[0]
+    return name in PANDA_SCHEMA.names or name == "controllers" or ("." in name and head in CONTROLLERS + ("reference",))
+
+
+def setup_parameters(setup, model, skip=()) -> list[tuple[str, Param, Any]]:
+    """(declared name, Param, value in effect) of every panda-setup parameter the controller node reads.
+
+    Gains come resolved by each controller's own schema (defaults filled in, ADBSMC's X_inv as the
+    observer rule computed it), the reference from its schema, then ``observer_bandwidth`` and
+    ``controllers``. Names in ``skip`` (the node's own) are left out.
+    """
+    from adbsmc_ros.core.controllers import CONTROLLERS
+    from adbsmc_ros.core.references import JOINT_SINUSOID_SCHEMA
+    from adbsmc_ros.core.robot_setup import PANDA_SCHEMA
+
+    out = []
+    for prm in PANDA_SCHEMA.params:
+        if prm.name not in skip:
+            out.append((prm.name, prm, setup.params[prm.name]))
+    out.append(("controllers", Param("controllers", str, list(setup.controllers), "",
+                                     "controllers the setup lists (all are validated at start)",
+                                     size=len(setup.controllers)), list(setup.controllers)))
+    for prm in JOINT_SINUSOID_SCHEMA.params:
+        out.append((f"reference.{prm.name}", prm, setup.reference_params[prm.name]))
+    for name in CONTROLLERS:
+        ctrl = setup.make_controller(name, model)
+        for prm in ctrl.schema.params:
+            out.append((f"{name}.{prm.name}", prm, ctrl.params[prm.name]))
+    return out
+
+
+def declare_setup(node, setup, model, skip=()) -> int:
+    """Declare :func:`setup_parameters` on ``node``, read_only (a gain change needs a restart: the
+    controller's state and observer are built from them); returns how many."""
+    entries = setup_parameters(setup, model, skip)
+    for name, prm, value in entries:
+        declare_value(node, name, prm, value, read_only=True)
+    return len(entries)
 
 
 # -- the plain control loop (no rclpy) --------------------------------------------------------------
@@ -290,8 +340,10 @@ class ControllerNode:
         # robot_adds_gravity and control_dt given to the node go to the setup too (one value for both)
         overrides = {k: plain(v.value) for k, v in getattr(node, "_parameter_overrides", {}).items()}
         own = set(CONTROLLER_NODE_SCHEMA.names)
+        shared = shared_only_names(NODE_NAME)  # /** keys of a graph-wide file: only those the setup knows
         setup_overrides = {k: v for k, v in overrides.items()
-                           if k not in own and k not in ROS_RESERVED and not k.startswith("qos_overrides.")}
+                           if k not in own and k not in ROS_RESERVED and not k.startswith("qos_overrides.")
+                           and (k not in shared or _setup_knows(k))}
         for k in ("robot_adds_gravity", "control_dt"):
             if k in overrides:
                 setup_overrides[k] = overrides[k]
@@ -303,7 +355,7 @@ class ControllerNode:
                     "control_dt": float(self.setup.control_dt)}
         # pass 2: the node's own parameters, declared and validated (unknown names were rejected by the setup)
         self.p, _ = declare_schema(node, CONTROLLER_NODE_SCHEMA, n_joints=7, defaults=defaults,
-                                   extra_ok=lambda name: name in setup_overrides)
+                                   extra_ok=lambda name: name in setup_overrides, dynamic=DYNAMIC)
         p = self.p
         names = list(p.joint_names)
         if len(set(names)) != len(names) or any(not nm for nm in names):
@@ -311,9 +363,14 @@ class ControllerNode:
         from adbsmc_ros.core.models import PinocchioModel
 
         # the model keeps its URDF joint names (setup.joint_names); joint_names maps the messages onto it
-        self.ctrl = self.setup.make_controller(p.controller, PinocchioModel())
+        model = PinocchioModel()
+        self.ctrl = self.setup.make_controller(p.controller, model)
         self.loop = ControlLoop(self.ctrl, self.setup.reference, names, p.control_dt, p.smooth_start_rate,
                                 p.max_state_age, p.tau_max)
+        # pass 3: every setup value in effect (gains of every controller, reference, observer rule), read-only
+        declare_setup(node, self.setup, model, skip=own)
+        self.guard = ParameterGuard({k: (CONTROLLER_NODE_SCHEMA[k], 7) for k in DYNAMIC},
+                                    {k: p[k] for k in DYNAMIC}, self._apply_parameters).install(node)
         self.dt_ns = int(round(p.control_dt * 1e9))
         self.log = node.get_logger()
 
@@ -356,6 +413,19 @@ class ControllerNode:
             self.watchdog = node.create_timer(p.control_dt, self._on_watchdog, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.log.info(f"ready: controller={p.controller}, joints {names[0]}..{names[-1]}, robot_adds_gravity="
                       f"{p.robot_adds_gravity}, state {p.state_topic}, command {p.command_topic}")
+
+    def _apply_parameters(self, changes: dict) -> None:
+        """Runtime changes of the DYNAMIC parameters (validated by the guard): applied from the next state on."""
+        sm = self.loop.smooth
+        if "smooth_start_rate" in changes:
+            sm.rate_max = float(changes["smooth_start_rate"])
+            sm.max_step = sm.rate_max * sm.control_dt
+        if "tau_max" in changes:
+            sm.tau_max = np.array(changes["tau_max"], dtype=float)
+        if "max_state_age" in changes:
+            self.loop.max_age_ns = int(round(float(changes["max_state_age"]) * 1e9))
+        self.p = self.p.replace(**changes)
+        self.log.info("parameters changed: " + ", ".join(f"{k}={np.asarray(v).tolist()}" for k, v in changes.items()))
 
     def _on_watchdog(self) -> None:
         """No state answered for watchdog_timeout (wall): ramp the command to 0 at the rate bound."""

@@ -38,7 +38,9 @@ from adbsmc_ros.core.params import Param, ParameterError, Schema
 from adbsmc_ros.nodes.ros_common import (
     STEP_LABEL,
     U32,
+    ParameterGuard,
     declare_schema,
+    declare_value,
     help_text,
     node_main,
     stamp_ns,
@@ -48,6 +50,8 @@ from adbsmc_ros.nodes.ros_common import (
 __all__ = ["INJECTOR_SCHEMA", "Injection", "main"]
 
 NODE_NAME = "disturbance_injector"
+#: parameters applied at runtime when changed; every other one is read_only
+DYNAMIC = ("warn_period",)
 
 INJECTOR_SCHEMA = Schema(
     NODE_NAME,
@@ -139,10 +143,17 @@ class InjectorNode:
         name = overrides["scenario"].value if "scenario" in overrides else INJECTOR_SCHEMA["scenario"].default
         INJECTOR_SCHEMA["scenario"].validate(name, None)
         scen_keys = set(SCENARIO_SCHEMAS[name].names)
-        self.p, extra = declare_schema(node, INJECTOR_SCHEMA, n_joints=7, extra_ok=lambda k: k in scen_keys)
+        self.p, extra = declare_schema(node, INJECTOR_SCHEMA, n_joints=7, extra_ok=lambda k: k in scen_keys,
+                                       dynamic=DYNAMIC)
         p = self.p
         self.scenario = load_scenario(p.scenario, config_path(p.scenarios_file) if p.scenarios_file else None,
                                       extra or None)
+        # the scenario's parameters in effect (file + overrides), read-only: the disturbance is fixed per run
+        for prm in SCENARIO_SCHEMAS[p.scenario].params:
+            if prm.name not in INJECTOR_SCHEMA.names:
+                declare_value(node, prm.name, prm, self.scenario.params[prm.name], read_only=True)
+        self.guard = ParameterGuard({k: (INJECTOR_SCHEMA[k], 7) for k in DYNAMIC}, {k: p[k] for k in DYNAMIC},
+                                    self._apply_parameters).install(node)
         if abs(self.scenario.sample_dt - p.control_dt) > 1e-15:
             raise ParameterError(f"scenario parameter 'sample_dt' = {self.scenario.sample_dt} must equal "
                                  f"'control_dt' = {p.control_dt}")
@@ -182,6 +193,9 @@ class InjectorNode:
         self.answered = 0
         self.invalid = 0
         self.log.info(f"ready: scenario {self.scenario.describe()}; target {p.target}")
+
+    def _apply_parameters(self, changes: dict) -> None:
+        self.p = self.p.replace(**changes)
 
     def _publish(self) -> None:
         self.pub_tau.publish(self.msg_tau)
