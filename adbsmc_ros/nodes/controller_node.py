@@ -386,6 +386,10 @@ class ControllerNode:
         self.sub_virtual = (node.create_subscription(Float64MultiArray, p.virtual_disturbance_topic,
                                                      self._on_virtual, reliable10)
                             if p.virtual_disturbance_topic else None)
+        from std_srvs.srv import Trigger
+
+        self.restarts = 0
+        self.srv_restart = node.create_service(Trigger, "~/restart", self._on_restart)
 
         n = len(names)
         self.msg_cmd = Float64MultiArray()
@@ -438,6 +442,22 @@ class ControllerNode:
         self.watchdog_cycles += 1
         self.log.warning(f"no state answered for {self.watchdog_timeout * 1e3:.0f} ms: ramping the torque to 0",
                          throttle_duration_sec=self.p.warn_period)
+
+    def _on_restart(self, request, response):
+        """``~/restart`` (std_srvs/Trigger): start a new control loop, as a libfranka user calls
+        ``robot.control()`` again after ``automaticErrorRecovery()``: the next state is t = 0 (the
+        reference starts over, the law and its observer are reset there) and the command starts from
+        exactly 0 (FCI's first-command rule). Meant for a robot that stopped (an FCI error, then
+        error recovery): on a robot still running, the step to 0 is a torque jump the robot rejects
+        (controller_torque_discontinuity), as it would reject a second control loop."""
+        self.loop.t0_ns = None
+        self.loop.last_ns = None
+        self.loop.smooth.reset()
+        self.restarts += 1
+        response.success = True
+        response.message = "control loop restarted: the next state is t = 0, the first command is 0"
+        self.log.info(response.message)
+        return response
 
     def _on_virtual(self, msg) -> None:
         try:
