@@ -235,8 +235,10 @@ class ControlLoop:
         if a.size == 0:
             self.tau_virtual[:] = 0.0
             return
-        if a.size != self.n or not np.all(np.isfinite(a)):
-            raise ValueError(f"virtual disturbance needs {self.n} finite values, got {a.tolist()}")
+        if a.size != self.n:  # the size only: an absurd message must not become an absurd log line
+            raise ValueError(f"virtual disturbance needs {self.n} values, got {a.size}")
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"virtual disturbance needs finite values, got {a.tolist()}")
         self.tau_virtual[:] = a
 
     def _index(self, names) -> np.ndarray:
@@ -389,6 +391,7 @@ class ControllerNode:
         from std_srvs.srv import Trigger
 
         self.restarts = 0
+        self.virtual_rejected = 0
         self.srv_restart = node.create_service(Trigger, "~/restart", self._on_restart)
 
         n = len(names)
@@ -463,7 +466,9 @@ class ControllerNode:
         try:
             self.loop.set_virtual_disturbance(msg.data)
         except ValueError as exc:
-            self.log.warning(f"virtual disturbance ignored: {exc}", throttle_duration_sec=self.p.warn_period)
+            self.virtual_rejected += 1
+            self.log.warning(f"virtual disturbance ignored ({self.virtual_rejected} so far): {exc}",
+                             throttle_duration_sec=self.p.warn_period)
 
     def _subscribers_ready(self) -> bool:
         k = self.p.wait_for_subscribers
@@ -536,7 +541,8 @@ def _loop(obj: ControllerNode, executor) -> None:
 def _finish(obj: ControllerNode) -> None:
     rej = obj.loop.rejected
     print(f"{NODE_NAME}: {obj.commands} commands, rejected states: {rej['invalid']} invalid, {rej['stale']} stale, "
-          f"{rej['duplicate']} repeats; law failures {obj.loop.law_failures}, watchdog ramp cycles {obj.watchdog_cycles}",
+          f"{rej['duplicate']} repeats; law failures {obj.loop.law_failures}, watchdog ramp cycles {obj.watchdog_cycles}, "
+          f"virtual disturbances rejected {obj.virtual_rejected}, restarts {obj.restarts}",
           flush=True)
 
 

@@ -1,0 +1,132 @@
+"""Bad input at every entry has a defined reaction (docs/safety.md): rejected + counted (+ a throttled
+warning in the nodes), or a start-up error naming the parameter (exit 2)."""
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from adbsmc_ros.nodes.controller_node import ControlLoop, StateRejected
+
+HOME = [0.0, -0.785398163397, 0.0, -2.356194490192, 0.0, 1.570796326795, 0.785398163397]
+PANDA = [f"panda_joint{i}" for i in range(1, 8)]
+
+
+@pytest.fixture(scope="module")
+def loop_factory():
+    from adbsmc_ros.core.models import PinocchioModel
+    from adbsmc_ros.core.robot_setup import load_panda_setup
+
+    model = PinocchioModel()
+    setup = load_panda_setup(None, model=model)
+
+    def make():
+        return ControlLoop(setup.make_controller("adbsmc", model), setup.reference, PANDA, 0.001, 900.0, 0.0,
+                           [87.0] * 4 + [12.0] * 3)
+
+    return make
+
+
+def _ms(k):
+    return k * 1_000_000
+
+
+@pytest.mark.parametrize("case, names, q, dq, kind", [
+    ("NaN position", PANDA, [np.nan] + HOME[1:], [0.0] * 7, "invalid"),
+    ("Inf velocity", PANDA, HOME, [0.0] * 6 + [np.inf], "invalid"),
+    ("short arrays", PANDA, HOME[:6], [0.0] * 6, "invalid"),
+    ("wrong names", [f"fr3_joint{i}" for i in range(1, 8)], HOME, [0.0] * 7, "invalid"),
+    ("a joint missing", PANDA[:6], HOME[:6], [0.0] * 6, "invalid"),
+    ("repeated name", PANDA[:6] + ["panda_joint1", "panda_joint7"], HOME + [0.0], [0.0] * 8, "invalid"),
+])
+def test_invalid_states_are_rejected_and_counted(loop_factory, case, names, q, dq, kind):
+    loop = loop_factory()
+    loop.answer(PANDA, _ms(0), HOME, [0.0] * 7)
+    with pytest.raises(StateRejected) as info:
+        loop.answer(names, _ms(1), q, dq)
+    assert info.value.kind == kind
+    assert loop.rejected[kind] == 1 and loop.answered == 1
+
+
+def test_stamps_duplicate_and_backwards(loop_factory):
+    loop = loop_factory()
+    loop.answer(PANDA, _ms(5), HOME, [0.0] * 7)
+    with pytest.raises(StateRejected) as dup:
+        loop.answer(PANDA, _ms(5), HOME, [0.0] * 7)
+    with pytest.raises(StateRejected) as back:
+        loop.answer(PANDA, _ms(4), HOME, [0.0] * 7)
+    assert (dup.value.kind, back.value.kind) == ("duplicate", "stale")
+    assert loop.rejected == {"invalid": 0, "stale": 1, "duplicate": 1}
+
+
+def test_reordered_names_with_extra_joints_are_mapped_by_name(loop_factory):
+    a, b = loop_factory(), loop_factory()
+    tau_a = a.answer(PANDA, _ms(0), HOME, [0.0] * 7)[0]
+    names = PANDA[::-1] + ["panda_finger_joint1"]
+    tau_b = b.answer(names, _ms(0), HOME[::-1] + [0.04], [0.0] * 8)[0]
+    for k in range(1, 20):
+        q = np.array(HOME) + 0.01 * np.sin(k)
+        tau_a = a.answer(PANDA, _ms(k), q, [0.1] * 7)[0]
+        tau_b = b.answer(names, _ms(k), list(q[::-1]) + [0.04], [0.1] * 8)[0]
+    np.testing.assert_array_equal(tau_a, tau_b)  # identical arithmetic after the name mapping
+
+
+@pytest.mark.parametrize("values, words", [
+    ([np.nan] * 7, "finite"), ([1.0] * 6, "7 values, got 6"), (np.zeros(10**6), "got 1000000")])
+def test_bad_virtual_disturbance_is_rejected(loop_factory, values, words):
+    loop = loop_factory()
+    loop.set_virtual_disturbance([1.0] * 7)
+    with pytest.raises(ValueError, match=words) as info:
+        loop.set_virtual_disturbance(values)
+    assert len(str(info.value)) < 200  # an absurd message is not copied into the log
+    assert np.all(loop.tau_virtual == 1.0)  # the last valid one is kept
+
+
+# -- parameter files: a clear start-up error naming the parameter (exit 2) ----------------------------
+
+BRIDGE, CONTROLLER, INJECTOR = "sim_bridge.bridge_node", "adbsmc_ros.nodes.controller_node", \
+    "adbsmc_ros.nodes.injector_node"
+CASES = [
+    ("bridge unknown key", BRIDGE, "mujoco_bridge", {"timing_mode": "lockstep"}, "'timing_mode'"),
+    ("bridge wrong type", BRIDGE, "mujoco_bridge", {"n_substeps": "two"}, "'n_substeps'"),
+    ("bridge out of range", BRIDGE, "mujoco_bridge", {"control_dt": 0.5}, "'control_dt'"),
+    ("bridge wrong length", BRIDGE, "mujoco_bridge", {"q0": [0.0] * 6}, "'q0'"),
+    ("bridge inconsistent limits", BRIDGE, "mujoco_bridge", {"q_min": [3.0] * 7}, "'q_min'"),
+    ("bridge q0 outside limits", BRIDGE, "mujoco_bridge", {"q0": [0.0] * 7}, "'q0'"),
+    ("bridge physics_dt", BRIDGE, "mujoco_bridge", {"physics_dt": 0.0003}, "physics_dt"),
+    ("bridge reflex thresholds", BRIDGE, "mujoco_bridge", {"cartesian_reflex_lower": [50.0] * 6},
+     "cartesian_reflex_lower"),
+    ("bridge unknown body", BRIDGE, "mujoco_bridge", {"wrench_default_body": "gripper"}, "'wrench_default_body'"),
+    ("controller unknown key", CONTROLLER, "adbsmc_controller", {"adbsmc": {"alpah": [1.0] * 7}}, "adbsmc.alpah"),
+    ("controller wrong type", CONTROLLER, "adbsmc_controller", {"tau_max": "87"}, "'tau_max'"),
+    ("controller gain out of range", CONTROLLER, "adbsmc_controller", {"adbsmc": {"gamma2": 2.0}}, "gamma"),
+    ("controller duplicate joints", CONTROLLER, "adbsmc_controller", {"joint_names": ["a"] * 7}, "'joint_names'"),
+    ("injector inconsistent dt", INJECTOR, "disturbance_injector", {"control_dt": 0.002}, "sample_dt"),
+    ("injector unknown scenario key", INJECTOR, "disturbance_injector",
+     {"scenario": "impact", "impact_forse": 1.0}, "'impact_forse'"),
+]
+
+
+@pytest.mark.graph
+def test_bad_parameter_files_stop_each_node_naming_the_parameter(tmp_path):
+    import yaml
+
+    from adbsmc_ros.experiments.graph import Graph
+
+    procs = []
+    with Graph(log_dir=str(tmp_path / "logs")) as g:  # only for its private-domain environment
+        for i, (case, module, node, params, words) in enumerate(CASES):
+            path = tmp_path / f"case{i}.yaml"
+            path.write_text(yaml.safe_dump({node: {"ros__parameters": params}}), encoding="utf-8")
+            procs.append((case, words, subprocess.Popen([sys.executable, "-m", module, "--ros-args", "--params-file",
+                                                         str(path)], env=g.env, stdout=subprocess.PIPE,
+                                                        stderr=subprocess.PIPE, text=True)))
+            if len(procs) % 4 == 0:  # a few at a time: 2 cores
+                for p in procs[-4:]:
+                    p[2].wait(timeout=120)
+        for case, words, p in procs:
+            out, err = p.communicate(timeout=120)
+            assert p.returncode == 2, (case, p.returncode, err[-1500:])
+            assert words in err and "invalid parameter" in err, (case, err[-1500:])
