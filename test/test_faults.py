@@ -100,17 +100,17 @@ RAMP_TOL = 1e-9  # float subtraction
 def test_bridge_killed_controller_ramps_to_zero_and_goes_quiet(tmp_path, monkeypatch):
     """SIGKILL the bridge mid-run: the controller's wall-clock watchdog ramps its command to exactly 0
     at the rate bound, then publishes nothing more (a forward controller would hold a stale torque)."""
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
     from std_msgs.msg import Float64MultiArray
 
     with Graph(log_dir=str(tmp_path)) as g:
-        # joint_step-like load: a 5 N·m payload mismatch is not needed; the reference alone needs torque
         g.start_node("bridge", "sim_bridge.bridge_node", expect_exit=False,
                      params={"timing": "lockstep", "command_reliability": "reliable"})
         g.start_node("controller", "adbsmc_ros.nodes.controller_node", expect_exit=False,
                      params={"use_sim_time": True, "state_reliability": "reliable", "watchdog_timeout": 0.05,
                              "controller": "impedance"})
-        with listener(g, monkeypatch, {"/effort_controller/commands": Float64MultiArray}) as (got, until, spin_for,
-                                                                                              _n, _e):
+        topics = {"/effort_controller/commands": Float64MultiArray, "/diagnostics": DiagnosticArray}
+        with listener(g, monkeypatch, topics) as (got, until, spin_for, _n, _e):
             cmds = got["/effort_controller/commands"]
             # run until the command is clearly non-zero (the reference swings joints 1-2 from t = 0)
             until(lambda: len(cmds) > 50 and np.abs(np.array(cmds[-1][1].data)).max() > 2.0, timeout=120)
@@ -122,6 +122,13 @@ def test_bridge_killed_controller_ramps_to_zero_and_goes_quiet(tmp_path, monkeyp
             spin_for(0.5)  # ≫ watchdog_timeout: nothing more may come
             assert len(cmds) == n_at_zero, "the controller kept publishing after reaching 0"
         assert g.nodes["controller"].running()
+
+    def controller_levels(after):
+        return [st.level for t, m in got["/diagnostics"] if t > after for st in m.status
+                if st.name == "adbsmc_controller: control loop"]
+    before = [lv for lv in controller_levels(0.0)][:3]
+    assert before and all(lv == DiagnosticStatus.OK for lv in before)  # running normally: OK
+    assert DiagnosticStatus.WARN in controller_levels(t_kill)  # the watchdog acted: WARN
     tau = np.array([c[1].data for c in cmds])
     after = [i for i, c in enumerate(cmds) if c[0] > t_kill]
     ramp = tau[after[0] - 1:]

@@ -115,6 +115,9 @@ CONTROLLER_NODE_SCHEMA = Schema(
         Param("wait_for_subscribers", int, 0, "", "answer no state until the reference and internals topics have at "
               "least this many subscribers (a recorder; 0: don't wait)", lo=0, hi=100),
         Param("warn_period", float, 1.0, "s", "throttle period of warnings about rejected states", lo=0.0),
+        Param("diagnostics_period", float, 0.1, "s", "period (wall) of this node's /diagnostics status: WARN while "
+              "the watchdog ramps or the law fails, OK otherwise (0: none)", lo=0.0, hi=60.0),
+        Param("diagnostics_topic", str, "/diagnostics", description="diagnostic_msgs/DiagnosticArray output"),
         Param("state_topic", str, "/joint_states", description="sensor_msgs/JointState input"),
         Param("command_topic", str, "/effort_controller/commands",
               description="std_msgs/Float64MultiArray output, torques in joint_names order"),
@@ -418,6 +421,15 @@ class ControllerNode:
 
             # wall (steady) clock: the watchdog must fire when the state stream, and with it ROS time, stalls
             self.watchdog = node.create_timer(p.control_dt, self._on_watchdog, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self._diag_last = (0, 0)
+        if p.diagnostics_period > 0.0:
+            from diagnostic_msgs.msg import DiagnosticArray
+            from rclpy.clock import Clock as _Clock, ClockType as _ClockType
+
+            self._DiagnosticArray = DiagnosticArray
+            self.pub_diag = node.create_publisher(DiagnosticArray, p.diagnostics_topic, reliable10)
+            self.diag_timer = node.create_timer(p.diagnostics_period, self._publish_diagnostics,
+                                                clock=_Clock(clock_type=_ClockType.STEADY_TIME))
         self.log.info(f"ready: controller={p.controller}, joints {names[0]}..{names[-1]}, robot_adds_gravity="
                       f"{p.robot_adds_gravity}, state {p.state_topic}, command {p.command_topic}")
 
@@ -445,6 +457,33 @@ class ControllerNode:
         self.watchdog_cycles += 1
         self.log.warning(f"no state answered for {self.watchdog_timeout * 1e3:.0f} ms: ramping the torque to 0",
                          throttle_duration_sec=self.p.warn_period)
+
+    def _publish_diagnostics(self) -> None:
+        """/diagnostics: ``adbsmc_controller: control loop`` — WARN when the watchdog ramped the command
+        or the law failed since the last status (what an operator must see), OK otherwise."""
+        from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+
+        now = (self.watchdog_cycles, self.loop.law_failures)
+        ramped, failed = now[0] > self._diag_last[0], now[1] > self._diag_last[1]
+        self._diag_last = now
+        st = DiagnosticStatus(name=f"{NODE_NAME}: control loop", hardware_id=self.p.controller)
+        if ramped or failed:
+            st.level = DiagnosticStatus.WARN
+            st.message = ", ".join(m for m, on in (("watchdog: no state answered, torque ramped towards 0", ramped),
+                                                   ("control law failed: torque ramped towards 0", failed)) if on)
+        else:
+            st.level = DiagnosticStatus.OK
+            st.message = "running" if self.commands else "waiting for states"
+        rej = self.loop.rejected
+        values = {"commands": self.commands, "watchdog_cycles": now[0], "law_failures": now[1],
+                  "states_invalid": rej["invalid"], "states_stale": rej["stale"], "states_repeated": rej["duplicate"],
+                  "virtual_rejected": self.virtual_rejected, "restarts": self.restarts,
+                  "tau_max_abs": f"{float(np.abs(self.loop.smooth.state.tau).max()):.3f}"}
+        st.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
+        msg = self._DiagnosticArray()
+        msg.header.stamp = self.node.get_clock().now().to_msg()
+        msg.status = [st]
+        self.pub_diag.publish(msg)
 
     def _on_restart(self, request, response):
         """``~/restart`` (std_srvs/Trigger): start a new control loop, as a libfranka user calls
