@@ -130,3 +130,43 @@ def test_bad_parameter_files_stop_each_node_naming_the_parameter(tmp_path):
             out, err = p.communicate(timeout=120)
             assert p.returncode == 2, (case, p.returncode, err[-1500:])
             assert words in err and "invalid parameter" in err, (case, err[-1500:])
+
+
+# -- the bridge's disturbance inputs (sim_bridge/inputs.py) -------------------------------------------
+
+def test_disturbance_torque_checks():
+    from sim_bridge.inputs import InputRejected, check_disturbance_torque
+
+    assert check_disturbance_torque([]) is None  # clears
+    np.testing.assert_array_equal(check_disturbance_torque([2.0, 2.0, 0, 0, 0, 0, 0]), [2.0, 2.0, 0, 0, 0, 0, 0])
+    for bad, words in (([1.0] * 6, "7 values, got 6"), (np.zeros(10**6), "got 1000000"),
+                       ([np.nan] + [0.0] * 6, "non-finite"), ([1e4] + [0.0] * 6, "disturbance_torque_max")):
+        with pytest.raises(InputRejected, match=words) as info:
+            check_disturbance_torque(bad)
+        assert len(str(info.value)) < 200
+
+
+def test_wrench_checks():
+    from sim_bridge.inputs import InputRejected, check_wrench
+
+    bodies = {"panda_hand", "panda_link7"}
+    body, f, m = check_wrench("panda_hand", [10.0, 0, 0], [0, 0, 0.5], bodies)
+    assert body == "panda_hand" and f.tolist() == [10.0, 0, 0] and m.tolist() == [0, 0, 0.5]
+    assert check_wrench("panda_hand", [0, 0, 0], [0, 0, 0], bodies) is None  # clears
+    for args, words in ((("gripper", [1.0, 0, 0], [0, 0, 0]), "unknown body"),
+                        (("x" * 10**5, [1.0, 0, 0], [0, 0, 0]), "unknown body"),
+                        (("panda_hand", [np.inf, 0, 0], [0, 0, 0]), "non-finite"),
+                        (("panda_hand", [1e5, 0, 0], [0, 0, 0]), "disturbance_force_max"),
+                        (("panda_hand", [0, 0, 0], [0, 0, 1e4]), "disturbance_moment_max")):
+        with pytest.raises(InputRejected, match=words) as info:
+            check_wrench(*args, bodies)
+        assert len(str(info.value)) < 200
+
+
+def test_warned_body_names_are_bounded():
+    from sim_bridge.inputs import WarnOnce
+
+    w = WarnOnce(capacity=16)
+    firsts = [w.first(f"body{i}") for i in range(1000)]
+    assert sum(firsts) == 16 and len(w) == 16 and w.overflow == 1000 - 16
+    assert not w.first("body0")  # already warned: not again
