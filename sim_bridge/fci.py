@@ -9,7 +9,10 @@ One call per control cycle::
         plant.step(out.tau_d + plant.gravity(), ...)  # FCI adds gravity from its own model
 
 ``command`` is the 7 desired torques WITHOUT gravity [N·m] that arrived in time for this cycle, or
-``None`` (lost or late packet). Rules (libfranka / FCI, see ``FCI.md``):
+``None`` (no command this cycle: the last torque is reused). Which cycles count as lost packets,
+the 20-miss abort and ``control_command_success_rate`` are the loop's timing rules:
+:class:`sim_bridge.fci_loop.PacketRules`, which calls :meth:`FciLoop.abort` on the 20th miss.
+Rules of this object (libfranka / FCI, see ``FCI.md``):
 
 * **Idle** until the first valid command; nothing is counted as lost before it (no control loop).
   In Idle and after an error the robot is ``stopped`` (no torque reaches the arm: brakes hold).
@@ -25,12 +28,14 @@ One call per control cycle::
   clamp to 87), unless ``rate_limiter`` (libfranka ``limit_rate``), which clips the step to
   ±τ̇_max · control_dt (counted in ``rate_limited``).
 * **Saturation**: then |τ| > τ_max is clamped; the cycle is counted in ``clamped``.
-* **Non-finite or wrong-size** command: rejected (``rejected``) and treated as a lost packet.
-* **Lost packet**: the last torque is reused; ``max_consecutive_misses`` (20) in a row →
-  ``communication_constraints_violation`` and stop, on exactly the 20th consecutive miss.
-* ``control_command_success_rate``: share of the last ``success_window`` (100) cycles of the
-  running loop answered in time (over the cycles run so far while fewer); 0.0 when no loop runs
-  (Idle or stopped).
+* **Non-finite** command (7 values, one NaN or ±inf): libfranka's ``checkFinite`` throws
+  ("Commanding value is infinite or NaN.") and the motion ends at once: error ``command_not_finite``,
+  stop, counted in ``rejected`` — not a lost packet.
+* **Wrong-size** command: rejected (``rejected``), the last torque is reused (the loop counts it as
+  a lost packet; ros2_control's forward controller refuses it before FCI sees it).
+* **No command** (``None``): the last torque is reused.
+* :meth:`FciLoop.abort` raises an error from outside (the loop's
+  ``communication_constraints_violation``) and stops the robot like any other error.
 * **Limits** (checked every running cycle on the measured state, before the command): q outside
   [q_min, q_max] → ``joint_position_limits_violation``; |q̇| > q̇_max →
   ``joint_velocity_violation``; non-finite q or q̇ count as violations.
@@ -60,7 +65,6 @@ Nothing non-finite ever comes out of :meth:`FciLoop.cycle`.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field, replace
 from enum import Enum
 
@@ -71,6 +75,7 @@ from adbsmc_ros.core.params import Param, ParameterError, Params, Schema
 __all__ = [
     "COMMUNICATION_CONSTRAINTS_VIOLATION",
     "CARTESIAN_REFLEX",
+    "COMMAND_NOT_FINITE",
     "CONTROLLER_TORQUE_DISCONTINUITY",
     "ERRORS",
     "FCI_SCHEMA",
@@ -91,6 +96,10 @@ JOINT_POSITION_LIMITS_VIOLATION = "joint_position_limits_violation"
 JOINT_VELOCITY_VIOLATION = "joint_velocity_violation"
 JOINT_REFLEX = "joint_reflex"
 CARTESIAN_REFLEX = "cartesian_reflex"
+#: not a bit of libfranka's Errors: its checkFinite throws std::invalid_argument with this message before
+#: anything is sent, which ends the motion; named here so that diagnostics and summaries can show it
+COMMAND_NOT_FINITE = "command_not_finite"
+COMMAND_NOT_FINITE_MESSAGE = "Commanding value is infinite or NaN."
 ERRORS = (
     COMMUNICATION_CONSTRAINTS_VIOLATION,
     CONTROLLER_TORQUE_DISCONTINUITY,
@@ -98,6 +107,7 @@ ERRORS = (
     JOINT_VELOCITY_VIOLATION,
     JOINT_REFLEX,
     CARTESIAN_REFLEX,
+    COMMAND_NOT_FINITE,
 )
 #: franka_ros2 (jazzy) default collision behaviour (nominal thresholds), see the module docstring
 JOINT_REFLEX_LOWER = [25.0, 25.0, 22.0, 20.0, 19.0, 17.0, 14.0]
@@ -131,8 +141,6 @@ FCI_SCHEMA = Schema(
         Param("rate_limiter", bool, False, "", "clip the torque rate instead of raising controller_torque_discontinuity"),
         Param("first_command_tol", float, 1.0, "N·m",
               "max |τ| of the first command (initial condition τ_d = 0; 1 N·m = τ̇_max · 1 ms)", lo=0.0),
-        Param("max_consecutive_misses", int, 20, "", "lost packets in a row that abort the motion", lo=1),
-        Param("success_window", int, 100, "", "cycles over which control_command_success_rate is computed", lo=1),
         Param("q_min", float, [-2.8973, -1.7628, -2.8973, -3.0718, -2.8973, -0.0175, -2.8973], "rad",
               "lower joint limits", size=N),
         Param("q_max", float, [2.8973, 1.7628, 2.8973, -0.0698, 2.8973, 3.7525, 2.8973], "rad",
@@ -191,17 +199,12 @@ class FciState:
     tau_sent: np.ndarray = field(default_factory=lambda: np.zeros(N))  # last command as sent (unclamped) [N·m]
     cycles: int = 0                  # cycles since construction
     commands_received: int = 0       # valid commands accepted (running loop)
-    lost: int = 0                    # lost/late/rejected cycles of a running loop
     rejected: int = 0                # non-finite or wrong-size commands (any mode)
     clamped: int = 0                 # cycles with at least one joint clamped to tau_max
     rate_limited: int = 0            # cycles clipped by the rate limiter
-    consecutive_misses: int = 0
-    window: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))  # ring buffer of success flags
-    window_pos: int = 0
-    window_fill: int = 0
 
     def copy(self) -> FciState:
-        return replace(self, tau_d=self.tau_d.copy(), tau_sent=self.tau_sent.copy(), window=self.window.copy())
+        return replace(self, tau_d=self.tau_d.copy(), tau_sent=self.tau_sent.copy())
 
 
 @dataclass(frozen=True)
@@ -216,13 +219,10 @@ class FciOutput:
     command_ok: bool                  # a valid command was used this cycle
     joint_contact: np.ndarray         # |tau_ext_hat| > reflex_lower (bool, 7)
     cartesian_contact: np.ndarray     # |wrench_ext_hat| > cartesian_reflex_lower (bool, 6)
-    control_command_success_rate: float
     commands_received: int
-    lost: int
     rejected: int
     clamped: int
     rate_limited: int
-    consecutive_misses: int
 
 
 class FciLoop:
@@ -241,21 +241,15 @@ class FciLoop:
         self._lower, self._upper = np.asarray(p.reflex_lower, float), np.asarray(p.reflex_upper, float)
         self._c_lower = np.asarray(p.cartesian_reflex_lower, float)
         self._c_upper = np.asarray(p.cartesian_reflex_upper, float)
-        self.state = FciState(window=np.zeros(p.success_window, dtype=bool))
+        self.state = FciState()
 
     # -- public ---------------------------------------------------------------------------------
     @property
     def running(self) -> bool:
         return self.state.mode is RobotMode.Move and not self.state.errors
 
-    def success_rate(self) -> float:
-        s = self.state
-        if not self.running or s.window_fill == 0:
-            return 0.0
-        return float(np.count_nonzero(s.window[: s.window_fill]) / s.window_fill)
-
     def recover(self) -> tuple[bool, str]:
-        """``automaticErrorRecovery()``: clear errors, back to Idle, τ_d = 0, success window cleared.
+        """``automaticErrorRecovery()``: clear errors, back to Idle, τ_d = 0.
 
         Returns ``(success, message)``. Refused — ``(False, reason)``, nothing changed — while a
         control loop runs (mode Move without error), as libfranka rejects it in that mode.
@@ -309,7 +303,14 @@ class FciLoop:
 
     def reset(self) -> None:
         """Fresh state, as constructed."""
-        self.state = FciState(window=np.zeros(self.params.success_window, dtype=bool))
+        self.state = FciState()
+
+    def abort(self, name: str) -> None:
+        """Raise error ``name`` (a libfranka error name, e.g. the loop's 20th lost packet in a row):
+        the motion stops (Reflex) until :meth:`recover`, as after any other error."""
+        if name not in ERRORS:
+            raise ValueError(f"unknown FCI error {name!r}; known: {', '.join(ERRORS)}")
+        self._error([], name)
 
     def cycle(self, command, q, dq, tau_ext_hat=None, wrench_ext_hat=None) -> FciOutput:
         """One control cycle; see the module docstring for the rules.
@@ -345,6 +346,11 @@ class FciLoop:
             if command is not None and not valid:
                 s.rejected += 1
             return self._output(True, new, False, contact)
+        if cmd is not None and not valid and s.mode in (RobotMode.Idle, RobotMode.Move):
+            # libfranka's checkFinite: a non-finite command ends the motion at once (not a lost packet)
+            s.rejected += 1
+            self._error(new, COMMAND_NOT_FINITE)
+            return self._output(True, new, False, contact)
         if s.mode is RobotMode.Idle:
             if not valid:
                 if command is not None:
@@ -368,32 +374,25 @@ class FciLoop:
             if new:
                 return self._output(True, new, False, contact)
             s.commands_received += 1
-            s.consecutive_misses = 0
-            self._record(True)
             return self._output(False, new, True, contact)
-        # lost, late or rejected packet: reuse the last torque
+        # no command (lost or late: PacketRules counts it) or a rejected one: reuse the last torque
         if command is not None:
             s.rejected += 1
-        s.lost += 1
-        s.consecutive_misses += 1
-        self._record(False)
-        if s.consecutive_misses >= self.params.max_consecutive_misses:
-            self._error(new, COMMUNICATION_CONSTRAINTS_VIOLATION)
-            return self._output(True, new, False, contact)
         return self._output(False, new, False, contact)
 
     # -- internals ------------------------------------------------------------------------------
     @staticmethod
     def _validate(command):
+        """(valid, cmd): cmd is the float array when it has the right shape (finite or not), else None."""
         if command is None:
             return False, None
         try:
             cmd = np.asarray(command, dtype=float)
         except (TypeError, ValueError):
             return False, None
-        if cmd.shape != (N,) or not np.isfinite(cmd).all():
+        if cmd.shape != (N,):
             return False, None
-        return True, cmd
+        return bool(np.isfinite(cmd).all()), cmd
 
     def _apply_command(self, cmd: np.ndarray, new: list, check_rate: bool = True) -> None:
         """Rate rule on the command as sent, then the τ_max clamp."""
@@ -444,22 +443,11 @@ class FciLoop:
         s = self.state
         s.tau_d[:] = 0.0
         s.tau_sent[:] = 0.0
-        s.consecutive_misses = 0
-        s.window[:] = False
-        s.window_pos = 0
-        s.window_fill = 0
-
-    def _record(self, ok: bool) -> None:
-        s = self.state
-        s.window[s.window_pos] = ok
-        s.window_pos = (s.window_pos + 1) % s.window.size
-        s.window_fill = min(s.window_fill + 1, s.window.size)
 
     def _output(self, stopped: bool, new: list, ok: bool, contact: tuple[np.ndarray, np.ndarray]) -> FciOutput:
         s = self.state
         tau = np.zeros(N) if stopped else s.tau_d.copy()
-        rate = self.success_rate()
-        if not (np.isfinite(tau).all() and math.isfinite(rate)):  # pragma: no cover - guarded by construction
+        if not np.isfinite(tau).all():  # pragma: no cover - guarded by construction
             raise AssertionError("FciLoop produced a non-finite output")
         return FciOutput(
             tau_d=tau,
@@ -470,11 +458,8 @@ class FciLoop:
             command_ok=ok,
             joint_contact=contact[0],
             cartesian_contact=contact[1],
-            control_command_success_rate=rate,
             commands_received=s.commands_received,
-            lost=s.lost,
             rejected=s.rejected,
             clamped=s.clamped,
             rate_limited=s.rate_limited,
-            consecutive_misses=s.consecutive_misses,
         )

@@ -252,6 +252,24 @@ class PandaPlant:
         self._tau_ext_raw[:] = 0.0
 
     # -- models ---------------------------------------------------------------------------------
+    def move_to(self, q) -> None:
+        """Move the arm to ``q`` [rad] at rest, keeping the time (guiding by hand while the brakes are
+        released, then held): q̇ = 0, readouts as at rest there (τ_J = G_true(q), τ̂_ext = 0)."""
+        mj = self._mj
+        q = self._vec(q, "q")
+        t = self.data.time
+        self.data.qpos[:] = q
+        self.data.qvel[:] = 0.0
+        self.data.qacc[:] = 0.0
+        self.data.qacc_warmstart[:] = 0.0
+        mj.mj_forward(self.model, self.data)
+        self.data.time = t
+        self._nominal_gravity(self.data.qpos, self._g_nom)
+        self._tau_J[:] = self._true_gravity(self.data.qpos)
+        self._tau_ext_hat[:] = 0.0
+        self._tau_ext_raw[:] = 0.0
+        self._truth[:] = 0.0
+
     def gravity(self, q=None) -> np.ndarray:
         """G₀(q) [N·m] of the nominal, payload-free model (what FCI adds); default: current q."""
         if q is None:
