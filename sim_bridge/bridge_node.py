@@ -400,8 +400,10 @@ class MujocoBridge:
     def _on_error_recovery(self, request, response):
         """``~/error_recovery``: libfranka's automaticErrorRecovery — refused while a loop runs."""
         response.success, response.message = self.loop.recover()
-        log = self.node.get_logger()
-        (log.info if response.success else log.warning)(f"error recovery: {response.message}")
+        if response.success:
+            self.node.get_logger().info(f"error recovery: {response.message}")
+        else:
+            self.node.get_logger().warning(f"error recovery: {response.message}")
         return response
 
     def _on_guiding(self, request, response):

@@ -391,11 +391,12 @@ class ControllerNode:
         self.sub_virtual = (node.create_subscription(Float64MultiArray, p.virtual_disturbance_topic,
                                                      self._on_virtual, reliable10)
                             if p.virtual_disturbance_topic else None)
-        from std_srvs.srv import Trigger
+        from std_srvs.srv import SetBool
 
         self.restarts = 0
         self.virtual_rejected = 0
-        self.srv_restart = node.create_service(Trigger, "~/restart", self._on_restart)
+        self.enabled = True
+        self.srv_enable = node.create_service(SetBool, "~/enable", self._on_enable)
 
         n = len(names)
         self.msg_cmd = Float64MultiArray()
@@ -485,21 +486,39 @@ class ControllerNode:
         msg.status = [st]
         self.pub_diag.publish(msg)
 
-    def _on_restart(self, request, response):
-        """``~/restart`` (std_srvs/Trigger): start a new control loop, as a libfranka user calls
+    def _on_enable(self, request, response):
+        """``~/enable`` (std_srvs/SetBool), as ros2_control's deactivate / activate of a controller.
+
+        ``false``: the law stops; every state is answered with the command ramping to 0 at the rate
+        bound, then exactly 0 (the loop a stopped robot needs before its error recovery: zeros are a
+        legal first command). ``true``: a new control loop, as a libfranka user calls
         ``robot.control()`` again after ``automaticErrorRecovery()``: the next state is t = 0 (the
         reference starts over, the law and its observer are reset there) and the command starts from
-        exactly 0 (FCI's first-command rule). Meant for a robot that stopped (an FCI error, then
-        error recovery): on a robot still running, the step to 0 is a torque jump the robot rejects
-        (controller_torque_discontinuity), as it would reject a second control loop."""
-        self.loop.t0_ns = None
-        self.loop.last_ns = None
-        self.loop.smooth.reset()
-        self.restarts += 1
+        the torque now being sent (0 after a disable) at the rate bound."""
+        if request.data:
+            self.loop.t0_ns = None
+            self.loop.last_ns = None
+            if self.enabled:
+                self.loop.smooth.reset()
+            else:  # continue from what is being sent, never a jump
+                self.loop.smooth.state.started = True
+            self.restarts += 1
+            self.enabled = True
+            response.message = "enabled: a new control loop from the next state (t = 0)"
+        else:
+            self.enabled = False
+            response.message = "disabled: the command ramps to 0 and stays there"
         response.success = True
-        response.message = "control loop restarted: the next state is t = 0, the first command is 0"
         self.log.info(response.message)
         return response
+
+    def _answer_disabled(self, msg) -> None:
+        """Disabled: answer the state with the ramp towards 0 (same tag convention as a command)."""
+        self.v_cmd[:] = self.loop.smooth.ramp_down()
+        if self.p.tag_step:
+            self.msg_cmd.layout.data_offset = int(round(stamp_ns(msg.header.stamp) / self.dt_ns)) & U32
+        self.pub_cmd.publish(self.msg_cmd)
+        self.last_answer_wall = time.monotonic()
 
     def _on_virtual(self, msg) -> None:
         try:
@@ -518,6 +537,9 @@ class ControllerNode:
 
     def _on_state(self, msg) -> None:
         if not self.ready_to_answer and not self._subscribers_ready():
+            return
+        if not self.enabled:
+            self._answer_disabled(msg)
             return
         t_ns = stamp_ns(msg.header.stamp)
         now_ns = self.node.get_clock().now().nanoseconds if self.loop.max_age_ns > 0 else None
