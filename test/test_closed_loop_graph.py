@@ -89,6 +89,10 @@ def _rosbags_counts(bag):
                 stamps.setdefault(conn.topic, set()).add(st.sec * 1_000_000_000 + st.nanosec)
             if hasattr(msg, "layout") and len(msg.layout.dim):
                 tags.setdefault(conn.topic, set()).add(int(msg.layout.data_offset))
+            if conn.topic == "/diagnostics":  # the bridge's and the controller's statuses, by name
+                for status in msg.status:
+                    key = f"/diagnostics:{status.name}"
+                    counts[key] = counts.get(key, 0) + 1
             if conn.topic == "/joint_states" and conn.topic not in first:
                 first[conn.topic] = np.asarray(msg.position, dtype=float).copy()
     return counts, stamps, tags, first
@@ -108,7 +112,7 @@ def test_bag_topics_counts_and_independent_reader(graph_run):
     for topic in ("/joint_states", "/mujoco_bridge/external_torque_truth", "/clock"):
         assert counts[topic] == N + rep, f"{topic}: {counts[topic]} messages, expected {N} + {rep} republishes"
     assert len(stamps["/joint_states"]) == N
-    assert counts["/diagnostics"] == N // 100
+    assert counts["/diagnostics:mujoco_bridge: FCI"] == N // 100  # every 0.1 s of sim time
     # answers: one per distinct state (state 0 may be answered again while the bridge republishes it)
     for topic in ("/effort_controller/commands", "/mujoco_bridge/disturbance_torque"):
         assert tags[topic] == set(range(N)), f"{topic}: answers missing"

@@ -102,6 +102,12 @@ def crafted(g, monkeypatch, policy):
             w.wrench.force.x, w.wrench.force.y, w.wrench.force.z = force
             wpub.publish(w)
 
+        tpub = node.create_publisher(Float64MultiArray, "/mujoco_bridge/disturbance_torque", rel)
+
+        def push_torque(values):
+            tpub.publish(Float64MultiArray(data=array.array("d", values)))
+
+        box["push_torque"] = push_torque
         yield box, until, call, push
     finally:
         rclpy.shutdown(context=ctx)
@@ -246,3 +252,33 @@ def test_controller_frozen_then_resumed_bridge_brakes_and_the_loop_runs_again(tm
         s = _summary(g, tmp_path)
     assert [e["error"] for e in s["error_events"]] == ["communication_constraints_violation"], s["error_events"]
     assert n_err >= 1 and s["all_finite"]
+
+
+def test_bad_disturbances_are_rejected_counted_and_warned_within_bounds(tmp_path, monkeypatch):
+    """200 wrenches on 200 unknown bodies, a 10⁶-value torque, NaN, an absurd force: all ignored and
+    counted; unknown-body warnings stop at 16 (bounded memory); the loop runs on without an error."""
+    with Graph(log_dir=str(tmp_path / "logs")) as g:
+        _bridge(g, tmp_path, command_timeout=2.0)  # our own publishing must not look like a dead controller
+        with crafted(g, monkeypatch, lambda k, q: ZERO) as (box, until, call, push):
+            until(lambda: box["k"] > 20)
+            n_bodies = 200
+            for i in range(n_bodies):  # one per few steps: the bridge's subscription keeps the last 10
+                k = box["k"]
+                push((1.0, 0.0, 0.0), body=f"no_such_body_{i}")
+                until(lambda: box["k"] > k + 2)
+            for send in (lambda: push((1e9, 0.0, 0.0)), lambda: push((float("nan"), 0.0, 0.0)),
+                         lambda: box["push_torque"]([0.0] * 10**6),
+                         lambda: box["push_torque"]([float("inf")] + [0.0] * 6)):
+                k = box["k"]
+                send()
+                until(lambda: box["k"] > k + 2)
+            n = n_bodies + 4
+            until(lambda: box["diag"] and int(box["diag"][-1][2].get("disturbances_rejected", 0)) == n)
+            k = box["k"]
+            until(lambda: box["k"] > k + 50)
+            assert box["diag"][-1][2]["robot_mode"] == "Move" and not _errors(box)
+        s = _summary(g, tmp_path)
+    log = open(g.nodes["bridge"].log_path, encoding="utf-8").read()
+    # exactly 16 first-time warnings (they list the model's bodies); the rest go through the throttled path
+    assert log.count("; bodies: ") == 16
+    assert s["disturbances_rejected"] == n and s["current_errors"] == [] and s["all_finite"]
