@@ -265,13 +265,13 @@ def test_bad_disturbances_are_rejected_counted_and_warned_within_bounds(tmp_path
             for i in range(n_bodies):  # one per few steps: the bridge's subscription keeps the last 10
                 k = box["k"]
                 push((1.0, 0.0, 0.0), body=f"no_such_body_{i}")
-                until(lambda: box["k"] > k + 2)
+                until(lambda k=k: box["k"] > k + 2)
             for send in (lambda: push((1e9, 0.0, 0.0)), lambda: push((float("nan"), 0.0, 0.0)),
                          lambda: box["push_torque"]([0.0] * 10**6),
                          lambda: box["push_torque"]([float("inf")] + [0.0] * 6)):
                 k = box["k"]
                 send()
-                until(lambda: box["k"] > k + 2)
+                until(lambda k=k: box["k"] > k + 2)
             n = n_bodies + 4
             until(lambda: box["diag"] and int(box["diag"][-1][2].get("disturbances_rejected", 0)) == n)
             k = box["k"]
