@@ -74,6 +74,21 @@ def test_lockstep_graph_equals_offline(graph_run, offline_run):
     assert summary["current_errors"] == [] and summary["all_finite"]
 
 
+def _status_counts(bag):
+    """/diagnostics statuses by name (the bridge's and the controller's share the topic)."""
+    from rosbags.rosbag2 import Reader
+    from rosbags.typesys import Stores, get_typestore
+
+    ts = get_typestore(Stores.ROS2_JAZZY)
+    out = {}
+    with Reader(bag) as r:
+        conns = [c for c in r.connections if c.topic == "/diagnostics"]
+        for conn, _t, raw in r.messages(connections=conns):
+            for status in ts.deserialize_cdr(raw, conn.msgtype).status:
+                out[status.name] = out.get(status.name, 0) + 1
+    return out
+
+
 def _rosbags_counts(bag):
     from rosbags.rosbag2 import Reader
     from rosbags.typesys import Stores, get_typestore
@@ -89,10 +104,6 @@ def _rosbags_counts(bag):
                 stamps.setdefault(conn.topic, set()).add(st.sec * 1_000_000_000 + st.nanosec)
             if hasattr(msg, "layout") and len(msg.layout.dim):
                 tags.setdefault(conn.topic, set()).add(int(msg.layout.data_offset))
-            if conn.topic == "/diagnostics":  # the bridge's and the controller's statuses, by name
-                for status in msg.status:
-                    key = f"/diagnostics:{status.name}"
-                    counts[key] = counts.get(key, 0) + 1
             if conn.topic == "/joint_states" and conn.topic not in first:
                 first[conn.topic] = np.asarray(msg.position, dtype=float).copy()
     return counts, stamps, tags, first
@@ -112,7 +123,7 @@ def test_bag_topics_counts_and_independent_reader(graph_run):
     for topic in ("/joint_states", "/mujoco_bridge/external_torque_truth", "/clock"):
         assert counts[topic] == N + rep, f"{topic}: {counts[topic]} messages, expected {N} + {rep} republishes"
     assert len(stamps["/joint_states"]) == N
-    assert counts["/diagnostics:mujoco_bridge: FCI"] == N // 100  # every 0.1 s of sim time
+    assert _status_counts(bag)["mujoco_bridge: FCI"] == N // 100  # every 0.1 s of sim time
     # answers: one per distinct state (state 0 may be answered again while the bridge republishes it)
     for topic in ("/effort_controller/commands", "/mujoco_bridge/disturbance_torque"):
         assert tags[topic] == set(range(N)), f"{topic}: answers missing"
