@@ -117,6 +117,7 @@ def sim_graph(controller: str, scenario: str, duration: float, timing: str, cont
     cparams = {"controller": controller, "use_sim_time": True, "wait_for_subscribers": 1, "joint_names": names}
     if timing == "lockstep":
         cparams["state_reliability"] = "reliable"  # no lost state: lockstep must not depend on luck
+        cparams["command_depth"] = 1000  # the recorder, lagging on a loaded machine, still gets every command
     if config:
         cparams["config"] = config
     return [
