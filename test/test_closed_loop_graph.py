@@ -267,6 +267,8 @@ def test_bad_states_get_no_command_and_recorder_closes_on_sigterm(tmp_path, monk
         g.wait_for_output("recorder", "ready", timeout=60)
         got = []
         with crafted_client(g, monkeypatch, lambda m: got.append(int(m.layout.data_offset))) as (publish, spin_for):
+            # the recorder must see our state publisher before the first state (volatile: no late joiners)
+            g.wait_for_output("recorder", r"publisher matched on /joint_states", timeout=60)
             answer_state0(publish, spin_for, got)
             spin_for(0.3)
             got.clear()
