@@ -110,10 +110,19 @@ def test_bridge_killed_controller_ramps_to_zero_and_goes_quiet(tmp_path, monkeyp
                      params={"use_sim_time": True, "state_reliability": "reliable", "watchdog_timeout": 0.05,
                              "controller": "impedance"})
         topics = {"/effort_controller/commands": Float64MultiArray, "/diagnostics": DiagnosticArray}
-        with listener(g, monkeypatch, topics) as (got, until, spin_for, _n, _e):
+        with listener(g, monkeypatch, topics) as (got, until, spin_for, node, _e):
+            from rclpy.qos import QoSProfile, ReliabilityPolicy
+
             cmds = got["/effort_controller/commands"]
-            # run until the command is clearly non-zero (the reference swings joints 1-2 from t = 0)
-            until(lambda: len(cmds) > 50 and np.abs(np.array(cmds[-1][1].data)).max() > 2.0, timeout=120)
+            # a 5 N·m virtual disturbance on joints 1-2 is added to the law's output: the command is
+            # then clearly non-zero whatever the law does (the impedance law holds the arm against it)
+            vpub = node.create_publisher(Float64MultiArray, "/adbsmc_controller/virtual_disturbance",
+                                         QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+
+            def loaded():
+                vpub.publish(Float64MultiArray(data=[5.0, 5.0, 0.0, 0.0, 0.0, 0.0, 0.0]))
+                return len(cmds) > 50 and np.abs(np.array(cmds[-1][1].data)).max() > 2.0
+            until(loaded, timeout=120)
             g.signal("bridge", signal.SIGKILL)
             g.forget_failure("bridge")
             t_kill = time.monotonic()
