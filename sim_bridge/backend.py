@@ -98,9 +98,10 @@ class RobotBackend(Protocol):
         """Stop the motion with ``error`` raised by the loop (its 20th lost packet in a row:
         ``communication_constraints_violation``); the robot stays stopped until :meth:`recover`."""
 
-    def recover(self) -> None:
+    def recover(self) -> tuple[bool, str]:
         """libfranka's automatic error recovery: clear the errors, back to Idle; the next command starts
-        a new loop (first-command rule included). Raises when the robot refuses."""
+        a new loop (first-command rule included). Returns ``(success, message)``: refused while a
+        control loop runs (as libfranka), with the reason."""
 
     def counters(self) -> dict:
         """The robot side's counters (JSON-ready ints), for /diagnostics and the summary."""

@@ -57,7 +57,15 @@ import time
 import numpy as np
 
 from adbsmc_ros.core.params import Param, ParameterError, Params, Schema
-from adbsmc_ros.nodes.ros_common import STEP_LABEL, U32, declare_schema, node_main, ros_default, set_stamp
+from adbsmc_ros.nodes.ros_common import (
+    STEP_LABEL,
+    U32,
+    ParameterGuard,
+    declare_schema,
+    node_main,
+    ros_default,
+    set_stamp,
+)
 
 __all__ = ["BRIDGE_SCHEMA", "STEP_LABEL", "MujocoBridge", "bridge_schema", "main"]
 
@@ -117,6 +125,16 @@ BRIDGE_SCHEMA = Schema(
               "matched, also wait (command_timeout) for the disturbance answering state k — torque tagged like a "
               "command (step k), wrench stamped t_k — before stepping, so step k applies the disturbance computed "
               "from state k (deterministic injection); false: apply whatever was received"),
+        Param("success_rate_warn", float, 0.95, "", "/diagnostics WARN while a loop runs and "
+              "control_command_success_rate is below this (or a lockstep step timed out since the last status)",
+              lo=0.0, hi=1.0),
+        Param("disturbance_torque_max", float, 1000.0, "N·m", "a joint disturbance with |τ| above this is rejected "
+              "(counted, warned)", lo=0.0, lo_open=True),
+        Param("disturbance_force_max", float, 1.0e4, "N", "a disturbance wrench with |F| above this is rejected",
+              lo=0.0, lo_open=True),
+        Param("disturbance_moment_max", float, 1.0e3, "N·m", "a disturbance wrench with |M| above this is rejected",
+              lo=0.0, lo_open=True),
+        Param("warn_period", float, 1.0, "s", "throttle period of warnings about rejected inputs", lo=0.0),
         Param("allow_unknown_parameters", bool, False, description="ignore parameters the bridge does not "
               "know (for a parameter file shared by all nodes under /**); false: they are errors"),
         Param("summary_path", str, "", description="write the run summary as JSON here on exit ('' = none)"),
@@ -124,6 +142,11 @@ BRIDGE_SCHEMA = Schema(
               hi=10_000_000),
     ),
 )
+
+
+#: parameters the running bridge applies when changed (ros2 param set); every other one is read_only
+DYNAMIC = ("success_rate_warn", "disturbance_torque_max", "disturbance_force_max", "disturbance_moment_max",
+           "warn_period")
 
 
 def _part_schemas() -> dict[str, Schema]:
@@ -239,8 +262,12 @@ class MujocoBridge:
         self.diverged = None
         self._dist_tag = None  # step tag of the last disturbance torque (None: untagged)
         self._wrench_ns = None  # stamp of the last disturbance wrench [ns]
-        self._warned_bodies: set[str] = set()
+        from sim_bridge.inputs import WarnOnce
+
+        self._warned_bodies = WarnOnce(capacity=16)  # names come from the network: bounded
         self._warned_sizes = 0
+        self.disturbances_rejected = 0
+        self._diag_misses = 0
         self._make_ros_interfaces()
 
     # -- parameters ------------------------------------------------------------------------
@@ -250,11 +277,18 @@ class MujocoBridge:
         def other_nodes(name: str) -> bool:  # asked once every parameter is declared
             return bool(node.get_parameter("allow_unknown_parameters").value)
 
-        params, ignored = declare_schema(node, self.schema, n_joints=7, extra_ok=other_nodes,
+        params, ignored = declare_schema(node, self.schema, n_joints=7, extra_ok=other_nodes, dynamic=DYNAMIC,
                                          unknown_hint=" (a shared /** parameter file: set allow_unknown_parameters:=true)")
+        self.guard = ParameterGuard({k: (self.schema[k], 7) for k in DYNAMIC}, {k: params[k] for k in DYNAMIC},
+                                    self._apply_parameters).install(node)
         if ignored:
             node.get_logger().info(f"ignoring parameters meant for other nodes: {', '.join(sorted(ignored))}")
         return params
+
+    def _apply_parameters(self, changes: dict) -> None:
+        """Runtime changes of DYNAMIC parameters (validated by the guard): read at each use."""
+        self.params = self.params.replace(**changes)
+        self.node.get_logger().info("parameters changed: " + ", ".join(f"{k}={v}" for k, v in changes.items()))
 
     # -- ROS interfaces --------------------------------------------------------------------
     def _make_ros_interfaces(self) -> None:
@@ -294,6 +328,8 @@ class MujocoBridge:
             self.sub_wrench = node.create_subscription(WrenchStamped, p.disturbance_wrench_topic,
                                                        self._on_disturbance_wrench, reliable10)
         self.srv_recovery = node.create_service(Trigger, "~/error_recovery", self._on_error_recovery)
+        self.srv_guiding = (node.create_service(Trigger, "~/guiding_recovery", self._on_guiding)
+                            if hasattr(self.backend, "guide") else None)
 
         names = list(p.joint_names)
         # messages reused every step; numpy views write into their arrays in place
@@ -325,46 +361,57 @@ class MujocoBridge:
         tag = msg.layout.data_offset if (len(dims) > 0 and dims[0].label == STEP_LABEL) else None
         self.loop.offer_command(data, tag)
 
+    def _reject_disturbance(self, why: str) -> None:
+        self.disturbances_rejected += 1
+        self.node.get_logger().warning(f"{why}: ignored ({self.disturbances_rejected} rejected so far)",
+                                       throttle_duration_sec=self.params.warn_period)
+
     def _on_disturbance_torque(self, msg) -> None:
+        from sim_bridge.inputs import InputRejected, check_disturbance_torque
+
         dims = msg.layout.dim
         self._dist_tag = msg.layout.data_offset if (len(dims) > 0 and dims[0].label == STEP_LABEL) else None
-        data = np.asarray(msg.data, dtype=float)
-        if data.size == 0:
-            self.sim.set_disturbance_torque(None)
+        try:
+            tau = check_disturbance_torque(msg.data, self.n, self.params.disturbance_torque_max)
+        except InputRejected as exc:
+            self._reject_disturbance(str(exc))
             return
-        if data.size != self.n or not np.all(np.isfinite(data)):
-            self.node.get_logger().warning(
-                f"disturbance torque ignored: need {self.n} finite values, got {data.tolist()}")
-            return
-        self.sim.set_disturbance_torque(data)
+        self.sim.set_disturbance_torque(tau)
 
     def _on_disturbance_wrench(self, msg) -> None:
+        from sim_bridge.inputs import InputRejected, check_wrench
+
         self._wrench_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
         body = msg.header.frame_id or self.params.wrench_default_body
-        if body not in self._bodies:
-            if body not in self._warned_bodies:
-                self._warned_bodies.add(body)
-                self.node.get_logger().warning(
-                    f"disturbance wrench on unknown body {body!r} ignored; bodies: {', '.join(sorted(self._bodies))}")
-            return
         f, m = msg.wrench.force, msg.wrench.torque
-        w = np.array([f.x, f.y, f.z, m.x, m.y, m.z], dtype=float)
-        if not np.all(np.isfinite(w)):
-            self.node.get_logger().warning("disturbance wrench with non-finite values ignored")
+        p = self.params
+        try:
+            wrench = check_wrench(body, (f.x, f.y, f.z), (m.x, m.y, m.z), self._bodies, p.disturbance_force_max,
+                                  p.disturbance_moment_max)
+        except InputRejected as exc:
+            if body not in self._bodies and self._warned_bodies.first(body):
+                self.disturbances_rejected += 1  # once per new name (bounded), with the model's bodies
+                self.node.get_logger().warning(f"{exc}: ignored; bodies: {', '.join(sorted(self._bodies))}")
+            else:
+                self._reject_disturbance(str(exc))
             return
-        self.sim.set_disturbance_wrench(None if not np.any(w) else (body, w[:3].copy(), w[3:].copy()))
+        self.sim.set_disturbance_wrench(wrench)
 
     def _on_error_recovery(self, request, response):
-        before = self.backend.errors()
-        try:
-            self.loop.recover()
-        except Exception as exc:  # the robot refuses (e.g. still violating a limit)
-            response.success = False
-            response.message = f"error recovery failed: {exc}"
-            return response
-        response.success = True
-        response.message = ("recovered from " + ", ".join(before)) if before else "no error to recover from"
-        self.node.get_logger().info(response.message)
+        """``~/error_recovery``: libfranka's automaticErrorRecovery — refused while a loop runs."""
+        response.success, response.message = self.loop.recover()
+        if response.success:
+            self.node.get_logger().info(f"error recovery: {response.message}")
+        else:
+            self.node.get_logger().warning(f"error recovery: {response.message}")
+        return response
+
+    def _on_guiding(self, request, response):
+        """``~/guiding_recovery``: the robot's guiding as a documented recovery move — every joint beyond
+        its limit is moved back to ``limit_recovery_margin`` inside it, the arm at rest; mode Guiding
+        until ``~/error_recovery``. Refused while a loop runs."""
+        response.success, response.message = self.backend.guide()
+        self.node.get_logger().info(f"guiding: {response.message}")
         return response
 
     # -- the loop's hooks ----------------------------------------------------------------------
@@ -415,8 +462,22 @@ class MujocoBridge:
         mode = self.backend.mode()
         status.name = f"{NODE_NAME}: FCI"
         status.hardware_id = self.backend.hardware_id
-        status.level = DiagnosticStatus.ERROR if errs else DiagnosticStatus.OK
-        status.message = mode + (": " + ", ".join(errs) if errs else "")
+        rate = self.loop.success_rate()
+        misses = int(self.loop.step_counters().get("misses_timeout", 0))
+        timed_out = misses > self._diag_misses
+        self._diag_misses = misses
+        low = self.backend.running and rate < self.params.success_rate_warn
+        if errs:
+            status.level = DiagnosticStatus.ERROR
+            status.message = mode + ": " + ", ".join(errs)
+        elif low or timed_out:
+            status.level = DiagnosticStatus.WARN
+            status.message = mode + ": " + "; ".join(
+                m for m, on in ((f"control_command_success_rate {rate:.2f} < {self.params.success_rate_warn:g}", low),
+                                ("lockstep command timeout (the controller did not answer in time)", timed_out)) if on)
+        else:
+            status.level = DiagnosticStatus.OK
+            status.message = mode
         values = {"robot_mode": mode, "current_errors": ",".join(errs), "step": self.loop.k,
                   "sim_time": f"{t_ns * 1e-9:.3f}"}
         values.update(self._counters())
@@ -428,7 +489,8 @@ class MujocoBridge:
 
     def _counters(self) -> dict:
         loop = self.loop
-        out = {"control_command_success_rate": round(loop.success_rate(), 4), **loop.step_counters()}
+        out = {"control_command_success_rate": round(loop.success_rate(), 4), **loop.step_counters(),
+               "disturbances_rejected": self.disturbances_rejected}
         out.update({f"fci.{k}": v for k, v in loop.fci_counters().items()})
         if self.timing == "realtime":
             rt = loop.realtime_counters()
@@ -496,6 +558,7 @@ class MujocoBridge:
             "commands_in_time_fraction": (fci["commands_received"] / (fci["commands_received"] + fci["lost"])
                                           if fci["commands_received"] + fci["lost"] else None),
             **loop.step_counters(),
+            "disturbances_rejected": self.disturbances_rejected,
             "max_consecutive_misses": loop.packets.max_consecutive,
             "first_command_step": loop.first_command_step,
             "last_command_step": loop.last_command_step,

@@ -353,10 +353,14 @@ class BridgeLoop:
         self._lat.add(dt_ns)
 
     # -- recovery (the ROS service) --------------------------------------------------------------
-    def recover(self) -> None:
-        """The backend's error recovery; the next command starts a new loop (fresh success window)."""
-        self.backend.recover()
-        self.packets.start()
+    def recover(self) -> tuple[bool, str]:
+        """The backend's error recovery: ``(success, message)``; refused while a control loop runs (as
+        libfranka). On success the next command starts a new loop (fresh success window)."""
+        res = self.backend.recover()
+        ok, msg = res if isinstance(res, tuple) else (True, "recovered")
+        if ok:
+            self.packets.start()
+        return ok, msg
 
     # -- one cycle ---------------------------------------------------------------------------------
     def _publish(self, republish: bool = False) -> None:
@@ -394,7 +398,9 @@ class BridgeLoop:
             self.commands_held += 1
         ok = command is not None and bool(np.isfinite(command).all())
         new = ()
-        if not ok and not excused and b.running and self.packets.miss():
+        # a lost packet is a missing command; a non-finite one is not lost: the robot refuses it at once
+        # (FciLoop raises command_not_finite), as libfranka's checkFinite ends the motion
+        if command is None and not excused and b.running and self.packets.miss():
             b.abort(COMMUNICATION_CONSTRAINTS_VIOLATION)
             new = (COMMUNICATION_CONSTRAINTS_VIOLATION,)
         was_running = b.running

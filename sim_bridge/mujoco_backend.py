@@ -4,7 +4,7 @@ control period, so the loop's clock (wall or lockstep) is the only clock.
 
 One cycle (``write(tau)``), exactly as :func:`adbsmc_ros.experiments.offline_panda.run_offline` runs it::
 
-    out = fci.cycle(tau or None, q, dq, plant.tau_ext_hat())     # clamps, rate, limits, reflex, modes
+    out = fci.cycle(tau or None, q, dq, plant.tau_ext_hat(), plant.wrench_ext_hat())  # rate, clamp, limits, reflexes, modes
     if out.stopped: plant.step_braked(tau_ext, wrench)           # Idle or error: the brakes hold
     else:           plant.step(out.tau_d + plant.gravity(), tau_ext, wrench)   # FCI adds gravity
 
@@ -66,7 +66,7 @@ class MujocoBackend:
     def write(self, tau) -> tuple[str, ...]:
         plant = self.plant
         d = plant.data
-        rec = self.fci.cycle(tau, d.qpos.copy(), d.qvel.copy(), plant.tau_ext_hat())
+        rec = self.fci.cycle(tau, d.qpos.copy(), d.qvel.copy(), plant.tau_ext_hat(), plant.wrench_ext_hat())
         if rec.stopped:
             plant.step_braked(tau_ext=self._dist_tau, wrench=self._wrench)
         else:
@@ -89,8 +89,17 @@ class MujocoBackend:
     def abort(self, error: str) -> None:
         self.fci.abort(error)
 
-    def recover(self) -> None:
-        self.fci.recover()
+    def recover(self) -> tuple[bool, str]:
+        return self.fci.recover()
+
+    def guide(self) -> tuple[bool, str]:
+        """The robot's guiding, as a recovery move back inside the joint limits: FciLoop decides
+        (refused while a loop runs; mode Guiding until recovery) and the arm is moved there
+        kinematically (at rest, as a hand would leave it; brakes then hold it)."""
+        ok, msg, target = self.fci.guide(self.plant.q)
+        if ok:
+            self.plant.move_to(target)
+        return ok, msg
 
     def counters(self) -> dict:
         st = self.fci.state

@@ -77,6 +77,21 @@ def test_lockstep_graph_equals_offline(graph_run, offline_run):
     assert summary["current_errors"] == [] and summary["all_finite"]
 
 
+def _status_counts(bag):
+    """/diagnostics statuses by name (the bridge's and the controller's share the topic)."""
+    from rosbags.rosbag2 import Reader
+    from rosbags.typesys import Stores, get_typestore
+
+    ts = get_typestore(Stores.ROS2_JAZZY)
+    out = {}
+    with Reader(bag) as r:
+        conns = [c for c in r.connections if c.topic == "/diagnostics"]
+        for conn, _t, raw in r.messages(connections=conns):
+            for status in ts.deserialize_cdr(raw, conn.msgtype).status:
+                out[status.name] = out.get(status.name, 0) + 1
+    return out
+
+
 def _rosbags_counts(bag):
     from rosbags.rosbag2 import Reader
     from rosbags.typesys import Stores, get_typestore
@@ -114,7 +129,7 @@ def test_bag_topics_counts_and_independent_reader(graph_run):
     for topic in ("/joint_states", "/mujoco_bridge/external_torque_truth", "/clock"):
         assert counts[topic] == N, f"{topic}: {counts[topic]} messages, expected {N} (republishes: {rep})"
     assert len(stamps["/joint_states"]) == N
-    assert counts["/diagnostics"] == N // 100
+    assert _status_counts(bag)["mujoco_bridge: FCI"] == N // 100  # every 0.1 s of sim time
     for topic in ("/effort_controller/commands", "/mujoco_bridge/disturbance_torque"):
         assert tags[topic] == set(range(N)) and counts[topic] == N, f"{topic}: answers missing or repeated"
     for topic in ("/adbsmc_controller/reference", "/adbsmc_controller/internals", "/mujoco_bridge/disturbance_wrench"):
@@ -299,6 +314,8 @@ def test_bad_states_get_no_command_and_recorder_closes_on_sigterm(tmp_path, monk
         g.wait_for_output("recorder", "ready", timeout=60)
         got = []
         with crafted_client(g, monkeypatch, lambda m: got.append(int(m.layout.data_offset))) as (publish, spin_for):
+            # the recorder must see our state publisher before the first state (volatile: no late joiners)
+            g.wait_for_output("recorder", r"publisher matched on /joint_states", timeout=60)
             answer_state0(publish, spin_for, got)
             spin_for(0.3)
             got.clear()

@@ -413,3 +413,27 @@ def test_robot_paced_deadline_leaves_the_write_margin():
     ctrl.loop = loop
     loop.run()
     assert loop.late_commands == 1 and arm.written[10] is None  # 900 µs > 1 ms − 200 µs
+
+
+def test_a_non_finite_command_stops_at_once_and_is_not_a_lost_packet():
+    """libfranka refuses a NaN command immediately (checkFinite): the error names it at the step it came,
+    and the packet rules do not count it as lost (no 20-miss grace, no communication error)."""
+    from sim_bridge.fci import COMMAND_NOT_FINITE
+
+    loop, arm, ctrl, clock = make(n_steps=200)
+    nan_at = 50
+
+    def publish(k, state, republish, orig=ctrl.publish):
+        if k == nan_at and not republish:
+            ctrl.pub_t[k] = clock.t
+            cmd = np.zeros(7)
+            cmd[3] = np.nan
+            clock.at(clock.t + 100 * US, lambda: loop.offer_command(cmd, k))
+            return
+        orig(k, state, republish)
+
+    ctrl.publish = publish
+    loop.run()
+    assert [(e["error"], e["step"]) for e in loop.error_events] == [(COMMAND_NOT_FINITE, nan_at)]
+    assert loop.packets.lost == 0 and arm.errors() == (COMMAND_NOT_FINITE,)
+    assert arm.stopped[nan_at] and all(arm.stopped[nan_at:]) and not any(arm.stopped[1:nan_at])

@@ -67,7 +67,10 @@ from adbsmc_ros.nodes.ros_common import (  # noqa: F401  (stamp_ns ... node_main
     ROS_RESERVED,
     STEP_LABEL,
     U32,
+    ParameterGuard,
     declare_schema,
+    declare_value,
+    shared_only_names,
     help_text,
     node_main,
     plain,
@@ -116,6 +119,9 @@ CONTROLLER_NODE_SCHEMA = Schema(
         Param("wait_for_subscribers", int, 0, "", "answer no state until the reference and internals topics have at "
               "least this many subscribers (a recorder; 0: don't wait)", lo=0, hi=100),
         Param("warn_period", float, 1.0, "s", "throttle period of warnings about rejected states", lo=0.0),
+        Param("diagnostics_period", float, 0.1, "s", "period (wall) of this node's /diagnostics status: WARN while "
+              "the watchdog ramps or the law fails, OK otherwise (0: none)", lo=0.0, hi=60.0),
+        Param("diagnostics_topic", str, "/diagnostics", description="diagnostic_msgs/DiagnosticArray output"),
         Param("state_topic", str, "/joint_states", description="sensor_msgs/JointState input"),
         Param("command_topic", str, "/effort_controller/commands",
               description="std_msgs/Float64MultiArray output, torques in joint_names order"),
@@ -132,6 +138,53 @@ CONTROLLER_NODE_SCHEMA = Schema(
 )
 #: parameters whose default comes from the panda setup (config) when not given to the node
 FROM_SETUP = ("joint_names", "robot_adds_gravity", "control_dt")
+#: parameters a running node applies when changed (``ros2 param set``); every other one is read_only
+DYNAMIC = ("smooth_start_rate", "tau_max", "max_state_age", "max_start_error", "warn_period")
+
+
+def _setup_knows(name: str) -> bool:
+    """A key of the panda setup file (config/panda.yaml)."""
+    from adbsmc_ros.core.controllers import CONTROLLERS
+    from adbsmc_ros.core.robot_setup import PANDA_SCHEMA
+
+    head = name.split(".", 1)[0]
+    return name in PANDA_SCHEMA.names or name == "controllers" or ("." in name and head in CONTROLLERS + ("reference",))
+
+
+def setup_parameters(setup, model, skip=()) -> list[tuple[str, Param, Any]]:
+    """(declared name, Param, value in effect) of every panda-setup parameter the controller node reads.
+
+    Gains come resolved by each controller's own schema (defaults filled in, ADBSMC's X_inv as the
+    observer rule computed it), the reference from its schema, then ``observer_bandwidth`` and
+    ``controllers``. Names in ``skip`` (the node's own) are left out.
+    """
+    from adbsmc_ros.core.controllers import CONTROLLERS
+    from adbsmc_ros.core.references import JOINT_SINUSOID_SCHEMA
+    from adbsmc_ros.core.robot_setup import PANDA_SCHEMA
+
+    out = []
+    for prm in PANDA_SCHEMA.params:
+        if prm.name not in skip:
+            out.append((prm.name, prm, setup.params[prm.name]))
+    out.append(("controllers", Param("controllers", str, list(setup.controllers), "",
+                                     "controllers the setup lists (all are validated at start)",
+                                     size=len(setup.controllers)), list(setup.controllers)))
+    for prm in JOINT_SINUSOID_SCHEMA.params:
+        out.append((f"reference.{prm.name}", prm, setup.reference_params[prm.name]))
+    for name in CONTROLLERS:
+        ctrl = setup.make_controller(name, model)
+        for prm in ctrl.schema.params:
+            out.append((f"{name}.{prm.name}", prm, ctrl.params[prm.name]))
+    return out
+
+
+def declare_setup(node, setup, model, skip=()) -> int:
+    """Declare :func:`setup_parameters` on ``node``, read_only (a gain change needs a restart: the
+    controller's state and observer are built from them); returns how many."""
+    entries = setup_parameters(setup, model, skip)
+    for name, prm, value in entries:
+        declare_value(node, name, prm, value, read_only=True)
+    return len(entries)
 
 
 # -- the plain control loop (no rclpy) --------------------------------------------------------------
@@ -197,8 +250,10 @@ class ControlLoop:
         if a.size == 0:
             self.tau_virtual[:] = 0.0
             return
-        if a.size != self.n or not np.all(np.isfinite(a)):
-            raise ValueError(f"virtual disturbance needs {self.n} finite values, got {a.tolist()}")
+        if a.size != self.n:  # the size only: an absurd message must not become an absurd log line
+            raise ValueError(f"virtual disturbance needs {self.n} values, got {a.size}")
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"virtual disturbance needs finite values, got {a.tolist()}")
         self.tau_virtual[:] = a
 
     def _index(self, names) -> np.ndarray:
@@ -320,8 +375,10 @@ class ControllerNode:
         # robot_adds_gravity and control_dt given to the node go to the setup too (one value for both)
         overrides = {k: plain(v.value) for k, v in getattr(node, "_parameter_overrides", {}).items()}
         own = set(CONTROLLER_NODE_SCHEMA.names)
+        shared = shared_only_names(NODE_NAME)  # /** keys of a graph-wide file: only those the setup knows
         setup_overrides = {k: v for k, v in overrides.items()
-                           if k not in own and k not in ROS_RESERVED and not k.startswith("qos_overrides.")}
+                           if k not in own and k not in ROS_RESERVED and not k.startswith("qos_overrides.")
+                           and (k not in shared or _setup_knows(k))}
         for k in ("robot_adds_gravity", "control_dt"):
             if k in overrides:
                 setup_overrides[k] = overrides[k]
@@ -333,7 +390,7 @@ class ControllerNode:
                     "control_dt": float(self.setup.control_dt)}
         # pass 2: the node's own parameters, declared and validated (unknown names were rejected by the setup)
         self.p, _ = declare_schema(node, CONTROLLER_NODE_SCHEMA, n_joints=7, defaults=defaults,
-                                   extra_ok=lambda name: name in setup_overrides)
+                                   extra_ok=lambda name: name in setup_overrides, dynamic=DYNAMIC)
         p = self.p
         names = list(p.joint_names)
         if len(set(names)) != len(names) or any(not nm for nm in names):
@@ -348,9 +405,14 @@ class ControllerNode:
         from adbsmc_ros.core.models import PinocchioModel
 
         # the model keeps its URDF joint names (setup.joint_names); joint_names maps the messages onto it
-        self.ctrl = self.setup.make_controller(p.controller, PinocchioModel())
+        model = PinocchioModel()
+        self.ctrl = self.setup.make_controller(p.controller, model)
         self.loop = ControlLoop(self.ctrl, self.setup.reference, names, p.control_dt, p.smooth_start_rate,
                                 p.max_state_age, p.tau_max)
+        # pass 3: every setup value in effect (gains of every controller, reference, observer rule), read-only
+        declare_setup(node, self.setup, model, skip=own)
+        self.guard = ParameterGuard({k: (CONTROLLER_NODE_SCHEMA[k], 7) for k in DYNAMIC},
+                                    {k: p[k] for k in DYNAMIC}, self._apply_parameters).install(node)
         self.dt_ns = int(round(p.control_dt * 1e9))
         self.log = node.get_logger()
 
@@ -370,6 +432,12 @@ class ControllerNode:
         self.sub_virtual = (node.create_subscription(Float64MultiArray, p.virtual_disturbance_topic,
                                                      self._on_virtual, reliable10)
                             if p.virtual_disturbance_topic else None)
+        from std_srvs.srv import SetBool
+
+        self.restarts = 0
+        self.virtual_rejected = 0
+        self.enabled = True
+        self.srv_enable = node.create_service(SetBool, "~/enable", self._on_enable)
 
         n = len(names)
         self.msg_cmd = Float64MultiArray()
@@ -395,8 +463,30 @@ class ControllerNode:
 
             # wall (steady) clock: the watchdog must fire when the state stream, and with it ROS time, stalls
             self.watchdog = node.create_timer(p.control_dt, self._on_watchdog, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self._diag_last = (0, 0)
+        if p.diagnostics_period > 0.0:
+            from diagnostic_msgs.msg import DiagnosticArray
+            from rclpy.clock import Clock as _Clock, ClockType as _ClockType
+
+            self._DiagnosticArray = DiagnosticArray
+            self.pub_diag = node.create_publisher(DiagnosticArray, p.diagnostics_topic, reliable10)
+            self.diag_timer = node.create_timer(p.diagnostics_period, self._publish_diagnostics,
+                                                clock=_Clock(clock_type=_ClockType.STEADY_TIME))
         self.log.info(f"ready: controller={p.controller}, joints {names[0]}..{names[-1]}, robot_adds_gravity="
                       f"{p.robot_adds_gravity}, state {p.state_topic}, command {p.command_topic}")
+
+    def _apply_parameters(self, changes: dict) -> None:
+        """Runtime changes of the DYNAMIC parameters (validated by the guard): applied from the next state on."""
+        sm = self.loop.smooth
+        if "smooth_start_rate" in changes:
+            sm.rate_max = float(changes["smooth_start_rate"])
+            sm.max_step = sm.rate_max * sm.control_dt
+        if "tau_max" in changes:
+            sm.tau_max = np.array(changes["tau_max"], dtype=float)
+        if "max_state_age" in changes:
+            self.loop.max_age_ns = int(round(float(changes["max_state_age"]) * 1e9))
+        self.p = self.p.replace(**changes)
+        self.log.info("parameters changed: " + ", ".join(f"{k}={np.asarray(v).tolist()}" for k, v in changes.items()))
 
     def _on_watchdog(self) -> None:
         """No state answered for watchdog_timeout (wall): ramp the command to 0 at the rate bound."""
@@ -410,11 +500,74 @@ class ControllerNode:
         self.log.warning(f"no state answered for {self.watchdog_timeout * 1e3:.0f} ms: ramping the torque to 0",
                          throttle_duration_sec=self.p.warn_period)
 
+    def _publish_diagnostics(self) -> None:
+        """/diagnostics: ``adbsmc_controller: control loop`` — WARN when the watchdog ramped the command
+        or the law failed since the last status (what an operator must see), OK otherwise."""
+        from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+
+        now = (self.watchdog_cycles, self.loop.law_failures)
+        ramped, failed = now[0] > self._diag_last[0], now[1] > self._diag_last[1]
+        self._diag_last = now
+        st = DiagnosticStatus(name=f"{NODE_NAME}: control loop", hardware_id=self.p.controller)
+        if ramped or failed:
+            st.level = DiagnosticStatus.WARN
+            st.message = ", ".join(m for m, on in (("watchdog: no state answered, torque ramped towards 0", ramped),
+                                                   ("control law failed: torque ramped towards 0", failed)) if on)
+        else:
+            st.level = DiagnosticStatus.OK
+            st.message = "running" if self.commands else "waiting for states"
+        rej = self.loop.rejected
+        values = {"commands": self.commands, "watchdog_cycles": now[0], "law_failures": now[1],
+                  "states_invalid": rej["invalid"], "states_stale": rej["stale"], "states_repeated": rej["duplicate"],
+                  "virtual_rejected": self.virtual_rejected, "restarts": self.restarts,
+                  "tau_max_abs": f"{float(np.abs(self.loop.smooth.state.tau).max()):.3f}"}
+        st.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
+        msg = self._DiagnosticArray()
+        msg.header.stamp = self.node.get_clock().now().to_msg()
+        msg.status = [st]
+        self.pub_diag.publish(msg)
+
+    def _on_enable(self, request, response):
+        """``~/enable`` (std_srvs/SetBool), as ros2_control's deactivate / activate of a controller.
+
+        ``false``: the law stops; every state is answered with the command ramping to 0 at the rate
+        bound, then exactly 0 (the loop a stopped robot needs before its error recovery: zeros are a
+        legal first command). ``true``: a new control loop, as a libfranka user calls
+        ``robot.control()`` again after ``automaticErrorRecovery()``: the next state is t = 0 (the
+        reference starts over, the law and its observer are reset there) and the command starts from
+        the torque now being sent (0 after a disable) at the rate bound."""
+        if request.data:
+            self.loop.t0_ns = None
+            self.loop.last_ns = None
+            if self.enabled:
+                self.loop.smooth.reset()
+            else:  # continue from what is being sent, never a jump
+                self.loop.smooth.state.started = True
+            self.restarts += 1
+            self.enabled = True
+            response.message = "enabled: a new control loop from the next state (t = 0)"
+        else:
+            self.enabled = False
+            response.message = "disabled: the command ramps to 0 and stays there"
+        response.success = True
+        self.log.info(response.message)
+        return response
+
+    def _answer_disabled(self, msg) -> None:
+        """Disabled: answer the state with the ramp towards 0 (same tag convention as a command)."""
+        self.v_cmd[:] = self.loop.smooth.ramp_down()
+        if self.p.tag_step:
+            self.msg_cmd.layout.data_offset = int(round(stamp_ns(msg.header.stamp) / self.dt_ns)) & U32
+        self.pub_cmd.publish(self.msg_cmd)
+        self.last_answer_wall = time.monotonic()
+
     def _on_virtual(self, msg) -> None:
         try:
             self.loop.set_virtual_disturbance(msg.data)
         except ValueError as exc:
-            self.log.warning(f"virtual disturbance ignored: {exc}", throttle_duration_sec=self.p.warn_period)
+            self.virtual_rejected += 1
+            self.log.warning(f"virtual disturbance ignored ({self.virtual_rejected} so far): {exc}",
+                             throttle_duration_sec=self.p.warn_period)
 
     def _subscribers_ready(self) -> bool:
         k = self.p.wait_for_subscribers
@@ -425,6 +578,9 @@ class ControllerNode:
 
     def _on_state(self, msg) -> None:
         if not self.ready_to_answer and not self._subscribers_ready():
+            return
+        if not self.enabled:
+            self._answer_disabled(msg)
             return
         t_ns = stamp_ns(msg.header.stamp)
         now_ns = self.node.get_clock().now().nanoseconds if self.loop.max_age_ns > 0 else None
@@ -498,7 +654,8 @@ def _loop(obj: ControllerNode, executor) -> None:
 def _finish(obj: ControllerNode) -> None:
     rej = obj.loop.rejected
     print(f"{NODE_NAME}: {obj.commands} commands, rejected states: {rej['invalid']} invalid, {rej['stale']} stale, "
-          f"{rej['duplicate']} repeats; law failures {obj.loop.law_failures}, watchdog ramp cycles {obj.watchdog_cycles}",
+          f"{rej['duplicate']} repeats; law failures {obj.loop.law_failures}, watchdog ramp cycles {obj.watchdog_cycles}, "
+          f"virtual disturbances rejected {obj.virtual_rejected}, restarts {obj.restarts}",
           flush=True)
 
 
