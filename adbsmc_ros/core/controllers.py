@@ -300,7 +300,11 @@ class ADBSMC(Controller):
         self._exp_E = np.concatenate([(p.gamma1 - 1.0) * one, (p.gamma2 - 1.0) * one])  # |e|^(γ1−1), |ė|^(γ2−1)
         self._alpha_beta = np.concatenate([alpha, beta])
         self._exp_fal = np.concatenate([(1.0 - p.gamma2) * one, (p.a - 1.0) * one])      # fal(ė, 2−γ2), fal(s, a)
-        self._shape0 = 1.0 / (beta * p.gamma2)                                          # (βγ2)⁻¹
+        with np.errstate(over="ignore", divide="ignore"):
+            self._shape0 = 1.0 / (beta * p.gamma2)                                      # (βγ2)⁻¹
+        if not np.all(np.isfinite(self._shape0)):  # a β inside (0, ∞) but so small that 1/(βγ2) overflows
+            raise ParameterError(f"parameter 'adbsmc.beta' = {list(beta)}: 1/(beta·gamma2) overflows; "
+                                 f"beta must be a normal positive number")
         self._shape1 = alpha * p.gamma1 / (beta * p.gamma2)                             # αγ1 (βγ2)⁻¹
         self._neg_c = -np.broadcast_to(p.c, (n,)).astype(float)
         self._B = np.zeros(3 * n)           # [e, ė, s]; [e, ė] and [ė, s] are contiguous views
