@@ -5,10 +5,14 @@
 VENV    := .venv
 PY      := $(VENV)/bin/python
 STAMP   := $(VENV)/.installed
+# franka-sim (the libfranka-protocol FR3 peer of the fci_bridge tests) pins other mujoco/numpy
+# versions: its own venv, with the offline FR3 model built into it (tools/franka_sim_server.py).
+FSIM_VENV  := .venv-franka-sim
+FSIM_STAMP := $(FSIM_VENV)/.installed
 PYTEST_ARGS ?=
 RUN_ARGS ?=
 
-.PHONY: run test venv bench lint clean paper compare
+.PHONY: run test venv franka-sim bench lint clean paper compare
 
 # The main job: bridge + ADBSMC controller + injector + recorder over ROS 2, impact scenario, lockstep.
 run: $(STAMP)
@@ -23,10 +27,12 @@ SCENARIO ?= impact
 compare: $(STAMP)
 	$(VENV)/bin/adbsmc compare --scenario $(SCENARIO) $(RUN_ARGS)
 
-test: $(STAMP)
+test: $(STAMP) $(FSIM_STAMP)
 	$(PY) -m pytest $(PYTEST_ARGS)
 
 venv: $(STAMP)
+
+franka-sim: $(FSIM_STAMP)
 
 bench: $(STAMP)
 	$(VENV)/bin/adbsmc bench
@@ -45,5 +51,16 @@ $(STAMP): requirements.txt constraints.txt setup.py
 	$(PY) -m pip install --quiet --no-deps --no-build-isolation -e .
 	@touch $(STAMP)
 
+$(FSIM_STAMP): requirements-franka-sim.txt constraints-franka-sim.txt tools/franka_sim_server.py
+	@if [ ! -x $(FSIM_VENV)/bin/python ]; then \
+	  py312="$$(tools/find_python312.sh)" || exit 1; \
+	  echo "creating $(FSIM_VENV) from $$py312"; \
+	  "$$py312" -m venv $(FSIM_VENV) || exit 1; \
+	fi
+	@echo "installing franka-sim into $(FSIM_VENV) (first time: ~15 s)"
+	$(FSIM_VENV)/bin/python -m pip install --quiet -c constraints-franka-sim.txt -r requirements-franka-sim.txt
+	$(FSIM_VENV)/bin/python tools/franka_sim_server.py build-mjcf $(FSIM_VENV)/fr3.xml
+	@touch $(FSIM_STAMP)
+
 clean:
-	rm -rf $(VENV) build install log out *.egg-info
+	rm -rf $(VENV) $(FSIM_VENV) build install log out *.egg-info

@@ -256,11 +256,15 @@ class Graph:
         Also set ``ROS_LOCALHOST_ONLY=1`` (needed on Humble; deprecated and noisy on Jazzy).
     stop_timeout:
         Seconds to wait after SIGINT and again after SIGTERM before escalating.
+    argv_prefix:
+        Prepended to every started command, e.g. ``nsenter --net=/proc/PID/ns/net --`` to run the
+        nodes in another network namespace (the franka-sim peer's; the prefix must exec in place).
     """
 
     def __init__(self, domain_id: int | None = None, log_dir: str | os.PathLike | None = None,
                  env: Mapping[str, str] | None = None, python: str | None = None,
-                 legacy_localhost_only: bool = False, stop_timeout: float = 5.0):
+                 legacy_localhost_only: bool = False, stop_timeout: float = 5.0,
+                 argv_prefix: Sequence[str] = ()):
         if domain_id is not None and not (0 <= int(domain_id) <= 232):
             raise GraphError(f"domain_id must be in [0, 232], got {domain_id}")
         if domain_id is None:
@@ -272,6 +276,7 @@ class Graph:
         os.makedirs(self.log_dir, exist_ok=True)
         self.python = python or sys.executable
         self.stop_timeout = float(stop_timeout)
+        self.argv_prefix = [os.fspath(a) for a in argv_prefix]
         self.nodes: dict[str, NodeProcess] = {}
         base = dict(os.environ)
         base.pop("ROS_LOCALHOST_ONLY", None)
@@ -332,6 +337,7 @@ class Graph:
         if name in self.nodes and self.nodes[name].running():
             raise GraphError(f"node '{name}' is already running")
         self.check()
+        argv = [*self.argv_prefix, *argv]
         log_path = os.path.join(self.log_dir, f"{name}.log")
         fh = open(log_path, "w", encoding="utf-8")
         fh.write(f"# {' '.join(argv)}\n# ROS_DOMAIN_ID={self.domain_id}\n")

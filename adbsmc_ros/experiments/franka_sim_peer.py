@@ -1,0 +1,156 @@
+"""franka-sim as a test peer of ``fci_bridge``: started and stopped by PID, loopback only.
+
+franka-sim (PyPI, a MuJoCo FR3 speaking the libfranka network protocol) lives in its own virtual
+environment ``.venv-franka-sim`` (``make franka-sim``, a dependency of ``make test``), with the offline
+FR3 model ``.venv-franka-sim/fr3.xml`` built by ``tools/franka_sim_server.py build-mjcf``.
+
+libfranka always talks to TCP port 1337 and cannot be told otherwise, and several worktrees may run
+tests on this machine at the same time. So the server runs in its **own network namespace**
+(``unshare --net``, loopback up, nothing else): every test gets a private 127.0.0.1:1337, and the
+client's UDP socket, which libfranka binds to 0.0.0.0, cannot reach any real network either. Every
+process that talks to the server (``fci_bridge``, the controller node, a recorder — DDS works on
+the namespace's loopback) is started inside it with :attr:`FrankaSimPeer.netns_prefix`
+(``nsenter --net=/proc/<pid>/ns/net --``, which execs in place, so PIDs and signals are the
+program's own). Where namespaces are not allowed (not root), it falls back to the host's loopback
+and an ``flock`` on ``<tmp>/adbsmc_ros_franka_sim_1337.lock`` held while the server runs, so two
+test runs never share one server (the second waits).
+"""
+from __future__ import annotations
+
+import fcntl
+import os
+import signal
+import subprocess
+import tempfile
+import time
+from pathlib import Path
+
+__all__ = ["FrankaSimPeer", "FrankaSimUnavailable", "repo_root", "franka_sim_python", "fr3_mjcf_path"]
+
+PORT = 1337  # libfranka's fixed FCI port
+
+
+class FrankaSimUnavailable(RuntimeError):
+    """The franka-sim venv or model is missing (``make franka-sim`` sets them up)."""
+
+
+def repo_root() -> Path:
+    return Path(__file__).resolve().parents[2]
+
+
+def franka_sim_python() -> Path:
+    return repo_root() / ".venv-franka-sim" / "bin" / "python"
+
+
+def fr3_mjcf_path() -> Path:
+    return Path(os.environ.get("FR3_MJCF") or repo_root() / ".venv-franka-sim" / "fr3.xml")
+
+
+def netns_available() -> bool:
+    """True when ``unshare --net`` works here (root, or user namespaces allowed)."""
+    try:
+        return subprocess.run(["unshare", "--net", "true"], capture_output=True, timeout=10).returncode == 0
+    except (OSError, subprocess.TimeoutExpired):
+        return False
+
+
+class FrankaSimPeer:
+    """One franka-sim server on 127.0.0.1:1337 (in its own network namespace when possible).
+
+    Parameters
+    ----------
+    log_path:
+        File for the server's output.
+    enforce_comm_constraints:
+        Sets ``FRANKA_SIM_ENFORCE_COMM_CONSTRAINTS=1``: 20 lost cycles abort the motion with
+        ``communication_constraints_violation`` (off: lost cycles are only counted).
+    use_netns:
+        ``None``: a namespace when :func:`netns_available`, else the host loopback under a lock.
+    """
+
+    def __init__(self, log_path: str | os.PathLike, enforce_comm_constraints: bool = False,
+                 use_netns: bool | None = None, ready_timeout: float = 30.0):
+        self.log_path = os.fspath(log_path)
+        self.enforce_comm_constraints = bool(enforce_comm_constraints)
+        self.use_netns = netns_available() if use_netns is None else bool(use_netns)
+        self.ready_timeout = float(ready_timeout)
+        self.popen: subprocess.Popen | None = None
+        self._lock_fh = None
+        self._log_fh = None
+
+    # -- the namespace -----------------------------------------------------------------------
+    @property
+    def pid(self) -> int:
+        if self.popen is None:
+            raise RuntimeError("franka-sim is not running")
+        return self.popen.pid
+
+    @property
+    def netns_prefix(self) -> list[str]:
+        """argv prefix that runs a program in the server's network namespace (empty without one)."""
+        if not self.use_netns:
+            return []
+        return ["nsenter", f"--net=/proc/{self.pid}/ns/net", "--"]
+
+    # -- life cycle ---------------------------------------------------------------------------
+    def start(self) -> FrankaSimPeer:
+        py, mjcf = franka_sim_python(), fr3_mjcf_path()
+        if not py.exists() or not mjcf.exists():
+            raise FrankaSimUnavailable(f"franka-sim venv or model missing ({py}, {mjcf}): run `make franka-sim`")
+        server = [os.fspath(py), os.fspath(repo_root() / "tools" / "franka_sim_server.py"), "serve",
+                  "--host", "127.0.0.1", "--port", str(PORT), "--mjcf", os.fspath(mjcf)]
+        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        env.pop("FRANKA_SIM_ENFORCE_COMM_CONSTRAINTS", None)
+        if self.enforce_comm_constraints:
+            env["FRANKA_SIM_ENFORCE_COMM_CONSTRAINTS"] = "1"
+        if self.use_netns:
+            # unshare execs sh in the new namespace, sh brings lo up and execs the server: one PID
+            argv = ["unshare", "--net", "--", "sh", "-c", 'ip link set lo up && exec "$@"', "sh", *server]
+        else:
+            self._lock_fh = open(os.path.join(tempfile.gettempdir(), f"adbsmc_ros_franka_sim_{PORT}.lock"), "a+")
+            fcntl.flock(self._lock_fh, fcntl.LOCK_EX)  # another run holds the port: wait for it
+            argv = server
+        self._log_fh = open(self.log_path, "w", encoding="utf-8")
+        self.popen = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=self._log_fh,
+                                      stderr=subprocess.STDOUT, env=env, start_new_session=True)
+        deadline = time.monotonic() + self.ready_timeout
+        while "READY" not in self.output():
+            if self.popen.poll() is not None or time.monotonic() > deadline:
+                tail = self.output()[-3000:]
+                self.stop()
+                raise RuntimeError(f"franka-sim did not get ready (log {self.log_path}):\n{tail}")
+            time.sleep(0.05)
+        return self
+
+    def output(self) -> str:
+        try:
+            return Path(self.log_path).read_text(errors="replace")
+        except FileNotFoundError:
+            return ""
+
+    def stop(self, timeout: float = 10.0) -> int | None:
+        """SIGTERM by PID (the wrapper shuts the server down cleanly), SIGKILL after ``timeout``."""
+        rc = None
+        if self.popen is not None:
+            if self.popen.poll() is None:
+                self.popen.send_signal(signal.SIGTERM)
+                try:
+                    self.popen.wait(timeout)
+                except subprocess.TimeoutExpired:
+                    self.popen.kill()
+                    self.popen.wait()
+            rc = self.popen.returncode
+        if self._log_fh is not None:
+            self._log_fh.close()
+            self._log_fh = None
+        if self._lock_fh is not None:
+            fcntl.flock(self._lock_fh, fcntl.LOCK_UN)
+            self._lock_fh.close()
+            self._lock_fh = None
+        return rc
+
+    def __enter__(self) -> FrankaSimPeer:
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
