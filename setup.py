@@ -14,6 +14,8 @@ setup(
         ("share/" + package_name, ["package.xml"]),
         ("share/" + package_name + "/config", glob("config/*.yaml")),
     ],
+    package_data={"adbsmc_ros": ["models/*.urdf"]},
+    include_package_data=True,
     install_requires=["setuptools"],
     zip_safe=False,
     maintainer="adbsmc_ros developers",
@@ -25,6 +27,7 @@ setup(
         "console_scripts": [
             "adbsmc = adbsmc_ros.cli:main",
             "mujoco_bridge = sim_bridge.bridge_node:main",
+            "fci_bridge = sim_bridge.fci_bridge:main",
             "adbsmc_controller = adbsmc_ros.nodes.controller_node:main",
             "disturbance_injector = adbsmc_ros.nodes.injector_node:main",
             "bag_recorder = adbsmc_ros.nodes.recorder_node:main",

@@ -207,12 +207,14 @@ class _PinState:
 class PinocchioModel(RobotModel):
     """A Pinocchio model from a URDF, reduced to the listed joints (others locked at zero).
 
-    ``M`` from CRBA (symmetrised), ``C`` from ``computeCoriolisMatrix``, ``G`` from
+    ``armature`` (per joint, kg·m²; default: the URDF's, none) is the reflected rotor inertia added
+    to the diagonal of M. ``M`` from CRBA (symmetrised), ``C`` from ``computeCoriolisMatrix``, ``G`` from
     ``computeGeneralizedGravity``; ``nonlinear_effects`` from ``nonLinearEffects`` (= RNEA(q, q̇, 0)).
     The model and its ``Data`` are built once; the per-cycle path only fills arrays.
     """
 
-    def __init__(self, urdf_path: str | None = None, joint_names=PANDA_ARM_JOINTS, gravity=(0.0, 0.0, -9.81)):
+    def __init__(self, urdf_path: str | None = None, joint_names=PANDA_ARM_JOINTS, gravity=(0.0, 0.0, -9.81),
+                 armature=None):
         import pinocchio as pin
 
         self._pin = pin
@@ -226,6 +228,11 @@ class PinocchioModel(RobotModel):
         q_ref = pin.neutral(full)
         model = pin.buildReducedModel(full, lock, q_ref) if lock else full
         model.gravity.linear = np.asarray(gravity, dtype=float)
+        if armature is not None:  # reflected rotor inertia [kg·m²] on the diagonal of M (CRBA and ABA add it)
+            a = np.asarray(armature, dtype=float).reshape(-1)
+            if a.shape != (model.nv,) or not np.all(np.isfinite(a)) or np.any(a < 0.0):
+                raise ValueError(f"armature must be {model.nv} finite values >= 0, got {a.tolist()}")
+            model.armature = a
         if model.nq != model.nv:
             raise ValueError("PinocchioModel supports revolute/prismatic joints only (nq == nv)")
         order = [model.names[i] for i in range(1, model.njoints)]

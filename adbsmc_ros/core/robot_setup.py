@@ -178,7 +178,12 @@ def load_scenario(name: str, path: str | None = None, overrides: dict | None = N
 PANDA_SCHEMA = Schema(
     "panda_setup",
     (
-        Param("joint_names", str, list(PANDA_ARM_JOINTS), "", "the 7 arm joints, in order", size=N),
+        Param("robot", str, "panda", "", "the arm: panda, fr3 or a path to a 7-joint .urdf (adbsmc_ros.core.robots)"),
+        Param("robot_description", str, "", "", "URDF text of the arm (franka_ros2's robot_description); "
+              "when given it is the model and 'robot' only names it"),
+        Param("joint_names", str, list(PANDA_ARM_JOINTS), "", "the 7 arm joints of the model, in order", size=N),
+        Param("model_armature", float, [0.0] * N, "kg·m²", "reflected rotor inertia added to the model's M(q) "
+              "(the URDFs carry none; 0 = the URDF as is)", lo=0.0, hi=100.0, size=N),
         Param("robot_adds_gravity", bool, True, "", "the robot adds G(q): commands exclude gravity (FCI)"),
         Param("control_dt", float, 0.001, "s", "control period", lo=1e-5, hi=0.1),
         Param("observer_bandwidth", float, 50.0, "rad/s",
@@ -201,6 +206,8 @@ class PandaSetup:
     observer_bandwidth: float
     observer_rule: str
     params: Params
+    robot: Any = None  # the RobotSpec (adbsmc_ros.core.robots): URDF, joint names, limits
+    model: Any = None  # the controller's model of that robot
     reference: Callable[[float], Reference] = field(init=False)
 
     def __post_init__(self):
@@ -216,15 +223,10 @@ class PandaSetup:
         return make_controller(name, model, self.gains[name], robot_adds_gravity=self.robot_adds_gravity)
 
 
-_MODEL_CACHE: dict[str, RobotModel] = {}
+def _default_model(spec, armature) -> RobotModel:
+    from adbsmc_ros.core.robots import robot_model
 
-
-def _default_model() -> RobotModel:
-    if "panda" not in _MODEL_CACHE:
-        from adbsmc_ros.core.models import PinocchioModel
-
-        _MODEL_CACHE["panda"] = PinocchioModel()
-    return _MODEL_CACHE["panda"]
+    return robot_model(spec, armature)
 
 
 def load_panda_setup(config: str | None = None, overrides: Mapping[str, Any] | None = None,
@@ -241,10 +243,15 @@ def load_panda_setup(config: str | None = None, overrides: Mapping[str, Any] | N
     for c in ctrl:
         if c not in CONTROLLERS:
             raise ParameterError(f"parameter 'controllers' has unknown controller {c!r}; allowed: {', '.join(CONTROLLERS)}")
-    p = PANDA_SCHEMA.resolve({k: v for k, v in flat.items() if "." not in k}, n_joints=N)
+    from adbsmc_ros.core.robots import robot_spec
+
+    top = {k: v for k, v in flat.items() if "." not in k}
+    spec = robot_spec(top.get("robot", "panda"), top.get("robot_description", ""))
+    top.setdefault("joint_names", list(spec.joint_names))  # the robot's, unless the file names them
+    p = PANDA_SCHEMA.resolve(top, n_joints=N)
     ref_p = JOINT_SINUSOID_SCHEMA.resolve(split_prefix(flat, "reference"), n_joints=N, prefix="reference.")
     gains = {name: split_prefix(flat, name) for name in CONTROLLERS}
-    model = model or _default_model()
+    model = model or _default_model(spec, p.model_armature)
     if tuple(model.joint_names) != tuple(p.joint_names):
         raise ParameterError(f"parameter 'joint_names' = {list(p.joint_names)} does not match the model's "
                              f"joints {list(model.joint_names)}")
@@ -257,7 +264,7 @@ def load_panda_setup(config: str | None = None, overrides: Mapping[str, Any] | N
     else:
         rule = "X_inv as given in adbsmc.X_inv"
     setup = PandaSetup(tuple(p.joint_names), bool(p.robot_adds_gravity), float(p.control_dt), tuple(ctrl), gains,
-                       ref_p, float(p.observer_bandwidth), rule, p)
+                       ref_p, float(p.observer_bandwidth), rule, p, spec, model)
     for name in CONTROLLERS:  # validate every controller's gains now: a bad value stops before any run
         setup.make_controller(name, model)
     return setup

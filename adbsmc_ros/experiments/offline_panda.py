@@ -92,7 +92,10 @@ def run_offline(controller: str, scenario: str | Scenario, duration: float | Non
         d["control_dt"] = dt
     ref0 = setup.reference(0.0)
     plant_params.setdefault("q0", ref0.q_d.tolist())
-    model = _model()
+    if setup.robot is not None and setup.robot.name != "panda":
+        raise ParameterError(f"the offline runner's plant is the MuJoCo Panda; robot {setup.robot.name!r} runs on "
+                             f"franka-sim through fci_bridge (test/test_fci_bridge_graph.py)")
+    model = setup.model if setup.model is not None else _model()
     ctrl = setup.make_controller(controller, model)
     plant = PandaPlant(plant_params)
     fci = FciLoop(fci_params)

@@ -48,6 +48,10 @@ When the node process itself ends, nothing can ramp: deactivate the effort contr
 (docs/hardware.md). A first state farther than ``max_start_error`` from the reference's start is
 warned about.
 
+Which robot: ``-p config:=fr3`` (config/fr3.yaml: ``robot: fr3``, the FR3 URDF's inertials and limits,
+``fr3_joint1..7``) or ``-p robot:=panda|fr3|/path/arm.urdf`` / ``-p robot_description:="$(cat arm.urdf)"``
+with any setup file; ``tau_max`` defaults to the robot's.
+
 On hardware: ``joint_names:=[fer_joint1, …]`` (or fr3_joint*), ``use_sim_time:=false``,
 ``robot_adds_gravity:=true``; see docs/hardware.md.
 """
@@ -99,7 +103,7 @@ CONTROLLER_NODE_SCHEMA = Schema(
         Param("max_state_age", float, 0.1, "s", "states older than this against the node clock get no command "
               "(0: no age check)", lo=0.0),
         Param("tau_max", float, list(PANDA_TAU_MAX), "N·m", "absolute torque bound per joint, applied before the "
-              "rate limit (FCI's recommended bound; the robot does not clip for you)", lo=0.0, lo_open=True, size=7),
+              "rate limit (FCI's recommended bound; the robot does not clip for you); default: the robot's", lo=0.0, lo_open=True, size=7),
         Param("watchdog_timeout", float, -1.0, "s", "wall time without an answered state after which the command "
               "ramps to 0 at the rate bound (a forward controller holds the last torque forever); "
               "-1: 0.01 s with use_sim_time false, off with sim time; 0: off", lo=-1.0, hi=10.0),
@@ -300,7 +304,7 @@ class ControllerNode:
             raise ParameterError(f"parameter 'config' must be a string (a path), got {cfg!r}")
         self.setup = load_panda_setup(config_path(cfg) if cfg else None, setup_overrides or None)
         defaults = {"joint_names": list(self.setup.joint_names), "robot_adds_gravity": bool(self.setup.robot_adds_gravity),
-                    "control_dt": float(self.setup.control_dt)}
+                    "control_dt": float(self.setup.control_dt), "tau_max": list(self.setup.robot.tau_max)}
         # pass 2: the node's own parameters, declared and validated (unknown names were rejected by the setup)
         self.p, _ = declare_schema(node, CONTROLLER_NODE_SCHEMA, n_joints=7, defaults=defaults,
                                    extra_ok=lambda name: name in setup_overrides)
@@ -308,10 +312,9 @@ class ControllerNode:
         names = list(p.joint_names)
         if len(set(names)) != len(names) or any(not nm for nm in names):
             raise ParameterError(f"parameter 'joint_names' = {names} must hold 7 distinct, non-empty names")
-        from adbsmc_ros.core.models import PinocchioModel
-
-        # the model keeps its URDF joint names (setup.joint_names); joint_names maps the messages onto it
-        self.ctrl = self.setup.make_controller(p.controller, PinocchioModel())
+        # the robot's model (setup.robot: panda, fr3 or a URDF) keeps its URDF joint names
+        # (setup.joint_names); joint_names maps the messages onto it
+        self.ctrl = self.setup.make_controller(p.controller, self.setup.model)
         self.loop = ControlLoop(self.ctrl, self.setup.reference, names, p.control_dt, p.smooth_start_rate,
                                 p.max_state_age, p.tau_max)
         self.dt_ns = int(round(p.control_dt * 1e9))

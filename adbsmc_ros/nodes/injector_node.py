@@ -57,6 +57,8 @@ INJECTOR_SCHEMA = Schema(
         Param("scenarios_file", str, "", description="scenarios file ('' = the package's config/scenarios.yaml)"),
         Param("target", str, "bridge", description="bridge: the bridge's disturbance inputs (sim); controller: the "
               "controller's virtual-disturbance input (hardware)", choices=("bridge", "controller")),
+        Param("robot", str, "panda", description="target controller: the arm whose model maps the impact wrench "
+              "to joint torques (panda, fr3 or a .urdf path; the FR3 URDF has no hand: impact_body:=fr3_link8)"),
         Param("joint_names", str, [f"panda_joint{i}" for i in range(1, 8)], size=7,
               description="names of the 7 arm joints in the state, in model order (fer_joint* on franka_ros2)"),
         Param("control_dt", float, 0.001, "s", "control period (step tag = round(stamp / control_dt))",
@@ -148,9 +150,9 @@ class InjectorNode:
                                  f"'control_dt' = {p.control_dt}")
         model = None
         if p.target == "controller":
-            from adbsmc_ros.core.models import PinocchioModel
+            from adbsmc_ros.core.robots import robot_model, robot_spec
 
-            model = PinocchioModel()
+            model = robot_model(robot_spec(p.robot))
             body = getattr(self.scenario.params, "impact_body", None)
             if body is not None and not model.model.existFrame(body):
                 raise ParameterError(f"scenario parameter 'impact_body' = {body!r} is not a frame of the Pinocchio model")
