@@ -26,6 +26,17 @@ def rng():
     return np.random.default_rng(12345)
 
 
+#: nice value of franka-sim, fci_bridge and the controller in the fci_bridge tests: the 1 kHz loop
+#: runs with real-time priority on a robot PC; on this shared 2-core machine (load often > 5) it
+#: needs a larger CPU share to keep up. Timing is never asserted; robot time is judged.
+LOOP_NICENESS = -10
+#: franka-sim paced at this fraction of real time in the fci_bridge tests: the Python bridge and
+#: controller, a recorder and franka-sim share 2 cores with other jobs (load 10-15 seen), and answering
+#: a state within 1 ms of wall time is what a real-time robot PC is for. Robot time, the dynamics and
+#: FCI's cycle-counted rules are unchanged (tools/franka_sim_server.py slow_down).
+PEER_REAL_TIME_FACTOR = 0.25
+
+
 @pytest.fixture(scope="session")
 def franka_sim(tmp_path_factory):
     """franka-sim on a private 127.0.0.1:1337 (its own network namespace), for the fci_bridge tests.
@@ -34,7 +45,8 @@ def franka_sim(tmp_path_factory):
     stopped by PID (SIGTERM) at the end of the session."""
     from adbsmc_ros.experiments.franka_sim_peer import FrankaSimPeer
 
-    peer = FrankaSimPeer(tmp_path_factory.mktemp("franka_sim") / "server.log")
+    peer = FrankaSimPeer(tmp_path_factory.mktemp("franka_sim") / "server.log", niceness=LOOP_NICENESS,
+                         real_time_factor=PEER_REAL_TIME_FACTOR)
     peer.start()
     try:
         yield peer

@@ -18,7 +18,9 @@ capsule ``fr3_linkN_collision`` each along the segment to the next joint origin 
 simulator's start pose no monitored pair (links >= 3 apart) is within the 50 mm margin and fails
 otherwise (capsules that overlap at start trip the reflex at once, FCI_PEER.md).
 
-``serve`` builds ``FrankaSimServer(host="127.0.0.1", port=1337, enable_gripper=False)``. The stock
+``serve`` builds ``FrankaSimServer(host="127.0.0.1", port=1337, enable_gripper=False)``, steps the
+physics once per state sent (robot time = physics time, see :func:`lockstep_physics`) and can set
+the start pose (``--start-q home``). The stock
 ``run-franka-sim-server`` listens on 0.0.0.0; besides, franka-sim's per-session UDP state socket is
 never bound, so the kernel would bind it to 0.0.0.0 on its first send: this wrapper binds that
 socket to the same loopback host as soon as the server creates it. SIGTERM and SIGINT stop it
@@ -140,15 +142,21 @@ def build_mjcf(out: Path, urdf: Path | None = None) -> Path:
     return out
 
 
-def check_start_clearance(model) -> float:
-    """Smallest distance (m) between monitored capsule pairs at franka-sim's start pose; raise if
-    inside the self-collision margin."""
+#: rad, the FR3/Panda home pose (franka_ros2's), the start pose ``serve --start-q home`` gives
+HOME = (0.0, -0.785398163397, 0.0, -2.356194490192, 0.0, 1.570796326795, 0.785398163397)
+
+
+def check_start_clearance(model, start_q=None) -> float:
+    """Smallest distance (m) between monitored capsule pairs at the start pose (default: franka-sim's
+    and home, both checked by build-mjcf); raise if inside the self-collision margin."""
     import mujoco
     import numpy as np
     from franka_sim.mujoco_franka_sim import ARM_INITIAL_Q
 
+    if start_q is None:
+        return min(check_start_clearance(model, ARM_INITIAL_Q), check_start_clearance(model, HOME))
     data = mujoco.MjData(model)
-    data.qpos[:7] = ARM_INITIAL_Q
+    data.qpos[:7] = start_q
     mujoco.mj_forward(model, data)
     worst = np.inf
     for i in range(8):
@@ -187,7 +195,123 @@ def _loopback_server_class(host: str):
     return LoopbackFrankaSimServer
 
 
-def serve(host: str, port: int, mjcf: str | None) -> int:
+def reset_arm(sim) -> None:
+    """Put the arm back to the start pose, at rest, with the idle hold aimed there (a new session)."""
+    import mujoco
+    import numpy as np
+    import franka_sim.mujoco_franka_sim as mfs
+    from franka_sim.sim_common import PositionFeedforward
+
+    q0 = np.asarray(mfs.ARM_INITIAL_Q, dtype=float)
+    sim.data.qpos[sim.arm_qpos_adr] = q0
+    sim.data.qvel[:] = 0.0
+    sim.data.qacc[:] = 0.0
+    sim.data.qfrc_applied[:] = 0.0
+    sim.latest_torques = np.zeros(7)
+    sim.latest_joint_positions = q0.copy()
+    sim._position_feedforward = PositionFeedforward(q0)
+    sim.prev_dq = np.zeros(7)
+    sim.ddq_filtered = np.zeros(7)
+    mujoco.mj_forward(sim.model, sim.data)
+    sim._read_and_publish_state()
+
+
+def lockstep_physics(reset_each_session: bool = False) -> None:
+    """Step franka-sim's physics once per state cycle, in its state-stream thread.
+
+    franka-sim paces its physics thread to the wall clock and its state stream separately; libfranka's
+    robot time is the count of states received (``message_id`` × 1 ms). On this shared 2-core machine
+    the state stream falls behind (0.45–0.9 of real time) while physics keeps to the wall clock, so
+    physics ran ~1.5 ms per millisecond of robot time (measured: a constant torque accelerated the
+    arm 2.2× faster against robot time than MuJoCo itself does) — a robot whose clock is wrong. On a
+    real robot the state's time *is* the robot's time. So here the physics thread does not step; the
+    state thread steps once (latest command → ``mj_step`` → snapshot) just before each state it
+    sends: robot time = physics time, whatever the load; only the wall-clock rate varies.
+    """
+    import mujoco
+    import franka_sim.mujoco_franka_sim as mfs
+    from franka_sim.server.state_stream import StateStreamMixin
+
+    local = threading.local()
+    cls = mfs.MujocoFrankaSim
+    original_get = cls.get_robot_state
+    original_stream = StateStreamMixin.start_robot_state_transmission
+
+    def run_simulation(self):
+        while self.running:
+            time.sleep(0.02)
+
+    def get_robot_state(self):
+        if getattr(local, "stepper", False) and self.model is not None:
+            self._apply_control()
+            mujoco.mj_step(self.model, self.data)
+            self._read_and_publish_state()
+        return original_get(self)
+
+    def start_robot_state_transmission(self, *args, **kwargs):
+        if reset_each_session and getattr(self.physics_sim, "model", None) is not None:
+            reset_arm(self.physics_sim)
+        local.stepper = True
+        try:
+            return original_stream(self, *args, **kwargs)
+        finally:
+            local.stepper = False
+
+    cls.run_simulation = run_simulation
+    cls.get_robot_state = get_robot_state
+    StateStreamMixin.start_robot_state_transmission = start_robot_state_transmission
+
+
+class _ScaledTime:
+    """The ``time`` module as franka-sim's state stream sees it, running at ``factor`` of real time."""
+
+    def __init__(self, factor: float):
+        self._f = float(factor)
+
+    def perf_counter(self):
+        return time.perf_counter() * self._f
+
+    def monotonic(self):
+        return time.monotonic() * self._f
+
+    def time(self):
+        return time.time() * self._f
+
+    def sleep(self, seconds):
+        time.sleep(max(0.0, seconds) / self._f)
+
+    def __getattr__(self, name):
+        return getattr(time, name)
+
+
+def slow_down(factor: float) -> None:
+    """Pace franka-sim's 1 kHz state stream at ``factor`` × real time (1 ms of robot time every
+    1/factor ms of wall time). With :func:`lockstep_physics` the physics follows the stream, so the
+    robot's dynamics and every FCI rule counted in cycles (success rate, 20 lost cycles) are
+    unchanged; only the wall-clock budget of the client per cycle grows."""
+    import franka_sim.server.state_stream as ss
+
+    if not 0.0 < factor <= 1.0:
+        raise SystemExit(f"serve: --real-time-factor must be in (0, 1], got {factor}")
+    if factor < 1.0:
+        ss.time = _ScaledTime(factor)
+
+
+def serve(host: str, port: int, mjcf: str | None, start_q=None, lockstep: bool = True,
+          real_time_factor: float = 1.0, reset_each_session: bool = False) -> int:
+    if lockstep:
+        lockstep_physics(reset_each_session)
+        slow_down(real_time_factor)
+    elif real_time_factor != 1.0:
+        raise SystemExit("serve: --real-time-factor needs the lockstep physics")
+    if start_q is not None:
+        # franka-sim starts every session at mujoco_franka_sim.ARM_INITIAL_Q ([0, 0, 0, -1.57, 0, 1.57,
+        # 0.785]: joints 1 and 3 coaxial, a strongly coupled M(q)); a robot is moved to its start pose
+        # before an experiment, so this sets that pose instead (looked up at run time by franka-sim)
+        import numpy as np
+        import franka_sim.mujoco_franka_sim as mfs
+
+        mfs.ARM_INITIAL_Q = np.asarray(start_q, dtype=float)
     if mjcf:
         os.environ["FR3_MJCF"] = os.fspath(mjcf)
     if not os.environ.get("FR3_MJCF"):
@@ -235,6 +359,15 @@ def main(argv=None) -> int:
     s.add_argument("--host", default="127.0.0.1")
     s.add_argument("--port", type=int, default=1337)
     s.add_argument("--mjcf", default=None)
+    s.add_argument("--wall-clock-physics", action="store_true",
+                   help="franka-sim's own physics thread paced to the wall clock (default: one physics step "
+                        "per state sent, see lockstep_physics)")
+    s.add_argument("--reset-each-session", action="store_true",
+                   help="every new libfranka connection finds the arm at the start pose, at rest")
+    s.add_argument("--real-time-factor", type=float, default=1.0,
+                   help="pace the 1 kHz state stream (and with it the physics) at this fraction of real time")
+    s.add_argument("--start-q", default=None, help="start pose: 'home' or 7 comma-separated angles [rad] "
+                   "(default: franka-sim's own)")
     args = ap.parse_args(argv)
     if args.cmd == "build-mjcf":
         out = build_mjcf(args.out, args.urdf)
@@ -242,7 +375,13 @@ def main(argv=None) -> int:
         return 0
     if args.host not in ("127.0.0.1", "localhost", "::1"):
         raise SystemExit(f"serve: host {args.host!r} is not loopback; this wrapper is for tests only")
-    return serve(args.host, args.port, args.mjcf)
+    start_q = None
+    if args.start_q:
+        start_q = HOME if args.start_q == "home" else tuple(float(x) for x in args.start_q.split(","))
+        if len(start_q) != 7:
+            raise SystemExit(f"serve: --start-q needs 7 angles, got {args.start_q!r}")
+    return serve(args.host, args.port, args.mjcf, start_q, lockstep=not args.wall_clock_physics,
+                 real_time_factor=args.real_time_factor, reset_each_session=args.reset_each_session)
 
 
 if __name__ == "__main__":

@@ -25,7 +25,7 @@ import tempfile
 import time
 from pathlib import Path
 
-__all__ = ["FrankaSimPeer", "FrankaSimUnavailable", "repo_root", "franka_sim_python", "fr3_mjcf_path"]
+__all__ = ["nice_prefix", "FrankaSimPeer", "FrankaSimUnavailable", "repo_root", "franka_sim_python", "fr3_mjcf_path"]
 
 PORT = 1337  # libfranka's fixed FCI port
 
@@ -54,6 +54,13 @@ def netns_available() -> bool:
         return False
 
 
+def nice_prefix(niceness: int) -> list[str]:
+    """``nice -n N`` for a negative N when we may raise priority (root), else nothing."""
+    if niceness == 0 or (niceness < 0 and os.geteuid() != 0):
+        return []
+    return ["nice", "-n", str(int(niceness))]
+
+
 class FrankaSimPeer:
     """One franka-sim server on 127.0.0.1:1337 (in its own network namespace when possible).
 
@@ -66,14 +73,28 @@ class FrankaSimPeer:
         ``communication_constraints_violation`` (off: lost cycles are only counted).
     use_netns:
         ``None``: a namespace when :func:`netns_available`, else the host loopback under a lock.
+    start_q:
+        the arm's start pose: ``home`` (default, the pose config/fr3.yaml's reference starts from),
+        7 comma-separated angles, or ``""`` for franka-sim's own (joints 1 and 3 coaxial).
+    real_time_factor:
+        pace the simulated robot at this fraction of real time (robot time and dynamics unchanged;
+        the client gets 1/factor ms of wall time per 1 ms cycle).
+    niceness:
+        ``nice`` value of the server (negative: more CPU share; needs root, else ignored). The robot's
+        side of FCI is a real-time system; on a shared 2-core machine the simulated one needs a
+        larger share of the CPU to keep its 1 ms step, as the robot PC's loop gets real-time priority.
     """
 
     def __init__(self, log_path: str | os.PathLike, enforce_comm_constraints: bool = False,
-                 use_netns: bool | None = None, ready_timeout: float = 30.0):
+                 use_netns: bool | None = None, ready_timeout: float = 30.0, niceness: int = 0,
+                 start_q: str = "home", real_time_factor: float = 1.0):
         self.log_path = os.fspath(log_path)
         self.enforce_comm_constraints = bool(enforce_comm_constraints)
         self.use_netns = netns_available() if use_netns is None else bool(use_netns)
         self.ready_timeout = float(ready_timeout)
+        self.niceness = int(niceness)
+        self.start_q = start_q
+        self.real_time_factor = float(real_time_factor)
         self.popen: subprocess.Popen | None = None
         self._lock_fh = None
         self._log_fh = None
@@ -97,8 +118,13 @@ class FrankaSimPeer:
         py, mjcf = franka_sim_python(), fr3_mjcf_path()
         if not py.exists() or not mjcf.exists():
             raise FrankaSimUnavailable(f"franka-sim venv or model missing ({py}, {mjcf}): run `make franka-sim`")
-        server = [os.fspath(py), os.fspath(repo_root() / "tools" / "franka_sim_server.py"), "serve",
+        server = [*nice_prefix(self.niceness), os.fspath(py), os.fspath(repo_root() / "tools" / "franka_sim_server.py"), "serve",
                   "--host", "127.0.0.1", "--port", str(PORT), "--mjcf", os.fspath(mjcf)]
+        if self.start_q:
+            server += ["--start-q", self.start_q]
+        server += ["--reset-each-session"]  # each test's connection starts at the start pose, at rest
+        if self.real_time_factor != 1.0:
+            server += ["--real-time-factor", repr(self.real_time_factor)]
         env = dict(os.environ, PYTHONUNBUFFERED="1")
         env.pop("FRANKA_SIM_ENFORCE_COMM_CONSTRAINTS", None)
         if self.enforce_comm_constraints:
