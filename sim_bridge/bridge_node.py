@@ -212,7 +212,8 @@ class MujocoBridge:
 
         # each object validates its own cross-parameter rules (ParameterError naming the parameters)
         parts = _part_schemas()
-        self.backend = MujocoBackend({k: p[k] for k in parts["plant"].names + parts["fci"].names})
+        self.backend = MujocoBackend({k: p[k] for k in parts["plant"].names + parts["fci"].names
+                                      + parts["delay"].names})
         self.sim = self.backend if isinstance(self.backend, SimInputs) else None
         self.n = int(self.backend.n)
         if self.n != 7:
@@ -537,7 +538,7 @@ def parameter_table(schema: Schema | None = None) -> str:
     """Markdown table of the bridge's parameters (own, plant, FCI rules, loop), as in --help and the docs."""
     schema = schema or bridge_schema()
     owner = {n: "bridge" for n in BRIDGE_SCHEMA.names}
-    for part in ("plant", "fci", "loop"):
+    for part in ("plant", "fci", "delay", "loop"):
         for n in _schema_names(part):
             owner.setdefault(n, part)
     rows = ["| parameter | from | type | default | allowed | description |", "|---|---|---|---|---|---|"]

@@ -193,10 +193,10 @@ class CommandGuard:
         libfranka's own ``limitRate`` does, so that two writes landing in one robot cycle (a client
         catching up) still change the robot's torque by at most one step."""
         c = self.counters
-        if self._fresh:  # the first torque after (re)starting torque control is 0, whatever tau_J_d says
+        if self._fresh:  # the first torque after (re)starting torque control is 0 (FCI's rule)
             self._fresh = False
-            applied = None
             self.tau[:] = 0.0
+            return self.tau
         if applied is not None:
             a = np.asarray(applied, dtype=float)
             if a.shape == (self.n,) and np.all(np.isfinite(a)):

@@ -8,22 +8,59 @@ One cycle (``write(tau)``), exactly as :func:`adbsmc_ros.experiments.offline_pan
     if out.stopped: plant.step_braked(tau_ext, wrench)           # Idle or error: the brakes hold
     else:           plant.step(out.tau_d + plant.gravity(), tau_ext, wrench)   # FCI adds gravity
 
-Parameters: :data:`~sim_bridge.panda_plant.PLANT_SCHEMA` and :data:`~sim_bridge.fci.FCI_SCHEMA` (one flat
+``command_delay_cycles`` (:class:`CommandDelay`) delays every command by that many cycles before the
+FCI rules see it: the extra cycle(s) of franka_ros2's ros2_control chain.
+
+Parameters: :data:`~sim_bridge.panda_plant.PLANT_SCHEMA`, :data:`~sim_bridge.fci.FCI_SCHEMA` and
+:data:`DELAY_SCHEMA` (one flat
 dict; ``control_dt`` is shared), checked together (``q0`` inside the FCI joint limits).
 """
 from __future__ import annotations
 
 import numpy as np
 
-from adbsmc_ros.core.params import ParameterError
+from collections import deque
+
+from adbsmc_ros.core.params import Param, ParameterError, Schema
 from sim_bridge.backend import RobotState
 from sim_bridge.fci import FCI_SCHEMA, FciLoop
 from sim_bridge.panda_plant import PLANT_SCHEMA, PandaPlant
 
-__all__ = ["MujocoBackend", "BACKEND_SCHEMAS"]
+__all__ = ["MujocoBackend", "BACKEND_SCHEMAS", "DELAY_SCHEMA", "CommandDelay"]
+
+DELAY_SCHEMA = Schema(
+    "delay",
+    (
+        Param("command_delay_cycles", int, 0, "", "extra control cycles between a state and the command that "
+              "answers it, as franka_ros2's ros2_control chain adds them (broadcaster → DDS → node → forward "
+              "controller at its next update): the command for state k is applied at cycle k + this", lo=0, hi=50),
+    ),
+)
 
 #: the parameter schemas this backend takes (the bridge declares them as its own)
-BACKEND_SCHEMAS = {"plant": PLANT_SCHEMA, "fci": FCI_SCHEMA}
+BACKEND_SCHEMAS = {"plant": PLANT_SCHEMA, "fci": FCI_SCHEMA, "delay": DELAY_SCHEMA}
+
+
+class CommandDelay:
+    """A delay line of ``cycles`` control periods in front of the robot: ``push(tau)`` returns what the
+    robot gets this cycle — the command pushed ``cycles`` calls ago (``None`` before that: no command
+    yet, the robot stays Idle; a ``None`` pushed — no command in time — comes out ``cycles`` later).
+    ``cycles = 0`` passes everything through unchanged."""
+
+    def __init__(self, cycles: int):
+        self.cycles = int(cycles)
+        if self.cycles < 0:
+            raise ParameterError(f"parameter 'command_delay_cycles' must be >= 0, got {cycles}")
+        self._line: deque = deque([None] * self.cycles)
+
+    def push(self, tau):
+        if self.cycles == 0:
+            return tau
+        self._line.append(None if tau is None else np.array(tau, dtype=float))
+        return self._line.popleft()
+
+    def clear(self) -> None:
+        self._line = deque([None] * self.cycles)
 
 
 class MujocoBackend:
@@ -53,6 +90,7 @@ class MujocoBackend:
         self._dist_tau = None
         self._wrench = None
         self._bodies = set(self.plant.body_names)
+        self.delay = CommandDelay(int(params.get("command_delay_cycles", 0)))
 
     # -- RobotBackend ----------------------------------------------------------------------------
     def read(self) -> RobotState:
@@ -66,7 +104,7 @@ class MujocoBackend:
     def write(self, tau) -> tuple[str, ...]:
         plant = self.plant
         d = plant.data
-        rec = self.fci.cycle(tau, d.qpos.copy(), d.qvel.copy(), plant.tau_ext_hat())
+        rec = self.fci.cycle(self.delay.push(tau), d.qpos.copy(), d.qvel.copy(), plant.tau_ext_hat())
         if rec.stopped:
             plant.step_braked(tau_ext=self._dist_tau, wrench=self._wrench)
         else:
@@ -91,6 +129,7 @@ class MujocoBackend:
 
     def recover(self) -> None:
         self.fci.recover()
+        self.delay.clear()  # commands in flight before the error are not applied after it
 
     def counters(self) -> dict:
         st = self.fci.state

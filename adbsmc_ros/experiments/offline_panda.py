@@ -69,9 +69,11 @@ def _model():
 
 def run_offline(controller: str, scenario: str | Scenario, duration: float | None = None, config: str | None = None,
                 plant_params: dict | None = None, fci_params: dict | None = None, progress=None,
-                setup=None) -> RunResult:
+                setup=None, command_delay_cycles: int = 0) -> RunResult:
     """Run ``controller`` on ``scenario`` for ``duration`` s (default: the scenario's) on the MuJoCo
-    Panda behind FCI semantics; ``progress(fraction)`` is called ~20 times."""
+    Panda behind FCI semantics; ``progress(fraction)`` is called ~20 times. ``command_delay_cycles``:
+    the command computed from state k reaches FCI at cycle k + that (mujoco_bridge's parameter of the
+    same name: the ros2_control chain's extra cycle(s))."""
     from sim_bridge.fci import FciLoop
     from sim_bridge.panda_plant import PandaPlant
 
@@ -99,6 +101,9 @@ def run_offline(controller: str, scenario: str | Scenario, duration: float | Non
     ctrl = setup.make_controller(controller, model)
     plant = PandaPlant(plant_params)
     fci = FciLoop(fci_params)
+    from sim_bridge.mujoco_backend import CommandDelay
+
+    delay = CommandDelay(command_delay_cycles)
     smooth = SmoothStart(model.n, dt, RATE_MAX, tau_max=PANDA_TAU_MAX)
     scenario.reset()
     T = scenario.duration if duration is None else float(duration)
@@ -129,7 +134,7 @@ def run_offline(controller: str, scenario: str | Scenario, duration: float | Non
         tau_cmd = smooth.filter(tau_c)[0] if tau_c is not None else smooth.ramp_down()
         if ctrl.state.G_last is not None:  # the observer integrates with what was sent, not the law's output
             ctrl.set_applied_torque(tau_cmd)
-        out = fci.cycle(tau_cmd, q, dq, plant.tau_ext_hat())
+        out = fci.cycle(delay.push(tau_cmd), q, dq, plant.tau_ext_hat())
         if out.new_errors and errors_at is None:
             errors_at = {"t": t, "step": k, "errors": list(out.new_errors)}
         if out.stopped:
@@ -169,6 +174,7 @@ def run_offline(controller: str, scenario: str | Scenario, duration: float | Non
         "smooth_held": int(smooth.state.nonfinite),
         "smooth_limited": int(smooth.state.limited),
         "law_failures": law_failures,
+        "command_delay_cycles": int(command_delay_cycles),
         "wall_s": time.perf_counter() - wall0,
     }
     return RunResult(controller, scenario.name, tuple(setup.joint_names), t_arr, rec["q"], rec["dq"], rec["q_d"],
