@@ -24,7 +24,7 @@ import time
 import numpy as np
 import pytest
 
-from adbsmc_ros.experiments.franka_sim_peer import FrankaSimPeer, nice_prefix
+from adbsmc_ros.experiments.franka_sim_peer import nice_prefix
 from adbsmc_ros.experiments.graph import Graph, ros_param_args
 from conftest import LOOP_NICENESS
 
@@ -35,6 +35,9 @@ PROBE = os.path.join(HERE, "fci_probe.py")
 FR3_START = [0.0, -0.785398163397, 0.0, -2.356194490192, 0.0, 1.570796326795, 0.785398163397]  # home: the peer starts the arm there (config/fr3.yaml reference.q0)
 DT = 0.001
 RATE_STEP = 0.95  # N·m per 1 ms cycle: fci_bridge's default tau_rate_max (950 N·m/s) × dt
+#: N·m: the bridge bounds each step from the robot's tau_J_d, which the FCI wire carries as float32
+#: (relative precision 6e-8; |τ| ≤ 87 N·m → 5e-6)
+RATE_TOL = 1e-5
 #: rad: tracking bound on joints 1-2 (amplitude 0.2 rad, peak speed 0.31 rad/s) after the 1 s ramp-in.
 #: 5 % of the amplitude: a loop that follows the sinusoid. Judged on robot time; a controller that
 #: does not track (or a bridge that drops commands) leaves errors of the order of the amplitude.
@@ -140,7 +143,7 @@ def test_fci_bridge_closed_loop_tracks_smooth_reference(tmp_path, franka_sim):
     assert np.ptp(q[:, 0]) > 0.3 and np.ptp(q[:, 1]) > 0.3, np.ptp(q, axis=0)
     # every written torque respects the rate bound (per robot cycle; the probe may miss some)
     dtau = np.abs(np.diff(rec["w"], axis=0)) / np.maximum(np.round(np.diff(rec["w_t"]) / DT), 1)[:, None]
-    assert dtau.max() <= RATE_STEP + 1e-9, dtau.max()
+    assert dtau.max() <= RATE_STEP + RATE_TOL, dtau.max()
     print(f"\nFR3 via fci_bridge, ADBSMC, {duration} s robot time: max |e| = {np.round(err_max, 5).tolist()} rad, "
           f"RMSE j1-2 = {np.sqrt(np.mean(e[:, :2] ** 2)):.2e} rad, success rate {summary['control_command_success_rate']}, "
           f"wall {summary['wall_s']:.1f} s")
@@ -218,19 +221,17 @@ def test_fci_bridge_paper_disturbances_through_virtual_input(tmp_path, franka_si
         np.testing.assert_allclose(tau_v[k], expected, atol=0.02 * np.abs(expected).max())
 
 
-def test_fci_bridge_controller_killed_ramp_comm_violation_recovery(tmp_path):
+def test_fci_bridge_controller_killed_ramp_comm_violation_recovery(tmp_path, franka_sim):
     """Controller SIGKILLed → the bridge ramps its torque to 0 at the rate bound and reports the
-    command timeout; the bridge stalled (SIGSTOP 150 ms, franka-sim's communication checks enforced)
-    → ``communication_constraints_violation`` on /diagnostics; ~/error_recovery → torque control again
-    and a new controller tracks."""
-    from conftest import LOOP_NICENESS as nice
+    command timeout; the bridge stalled (SIGSTOP 150 ms, franka-sim's communication checks enforced
+    from just before: the 20-lost-cycle abort) → ``communication_constraints_violation`` on
+    /diagnostics; ~/error_recovery → torque control again and a new controller converges."""
     from conftest import PEER_REAL_TIME_FACTOR as rtf
 
     tmp = tmp_path / "kill"
     tmp.mkdir()
-    with FrankaSimPeer(tmp / "server.log", enforce_comm_constraints=True, niceness=nice,
-                       real_time_factor=rtf) as peer, \
-            _graph(tmp_path, peer, "kill") as g:
+    peer = franka_sim
+    with _graph(tmp_path, peer, "kill") as g:
         _start_probe(g, tmp / "rec.json")
         _start_bridge(g, tmp, command_timeout=0.05)
         _start_controller(g)
@@ -240,10 +241,13 @@ def test_fci_bridge_controller_killed_ramp_comm_violation_recovery(tmp_path):
         g.forget_failure("controller")
         time.sleep(0.5 / rtf)  # the ramp takes milliseconds; leave the bridge holding 0 for a while
         bridge = g.nodes["bridge"]
+        peer.enforce_comm_constraints_now(True)  # this session only (enforcing from the start would let
+        # a load stall of the bridge abort the motion before the kill)
         os.kill(bridge.pid, signal.SIGSTOP)  # the FCI client stalls: 150 cycles without a command
         time.sleep(0.15 / rtf)
         os.kill(bridge.pid, signal.SIGCONT)
         g.wait_for_output("bridge", "torque control aborted", timeout=30)
+        peer.enforce_comm_constraints_now(False)
         time.sleep(0.3)
         out = g.start("call", [*peer.netns_prefix, sys.executable, PROBE, "call", "/fci_bridge/error_recovery"])
         assert g.wait("call", timeout=60) == 0
@@ -271,7 +275,7 @@ def test_fci_bridge_controller_killed_ramp_comm_violation_recovery(tmp_path):
     assert viol[0]["robot_mode"] == "Reflex", viol[0]
     win = (t > t_to - 0.2) & (t < t_viol - 0.05)
     steps = np.maximum(np.round(np.diff(t[win]) / DT), 1)[:, None]
-    assert np.all(np.abs(np.diff(tau[win], axis=0)) <= RATE_STEP * steps + 1e-9), "ramp faster than the rate bound"
+    assert np.all(np.abs(np.diff(tau[win], axis=0)) <= RATE_STEP * steps + RATE_TOL), "ramp faster than the rate bound"
     # at zero at most (timeout + |τ|max / rate) after the last command; then exactly 0 until the stall
     tau_before = np.abs(tau[(t > t_to - 0.2) & (t < t_to - 0.05)]).max()
     zero_by = t_to + tau_before / (RATE_STEP / DT) + 0.01

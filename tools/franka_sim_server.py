@@ -26,7 +26,8 @@ never bound, so the kernel would bind it to 0.0.0.0 on its first send: this wrap
 socket to the same loopback host as soon as the server creates it. SIGTERM and SIGINT stop it
 cleanly (a background job ignores SIGINT, so tests send SIGTERM by PID). It prints ``READY host:port``
 once it accepts connections. ``FRANKA_SIM_ENFORCE_COMM_CONSTRAINTS=1`` in the environment makes 20
-lost cycles abort the motion with ``communication_constraints_violation`` (franka-sim's own switch).
+lost cycles abort the motion with ``communication_constraints_violation`` (franka-sim's own switch);
+SIGUSR1 / SIGUSR2 switch that on / off for the current session only.
 """
 from __future__ import annotations
 
@@ -323,6 +324,18 @@ def serve(host: str, port: int, mjcf: str | None, start_q=None, lockstep: bool =
 
     signal.signal(signal.SIGTERM, _stop)
     signal.signal(signal.SIGINT, _stop)
+
+    def _enforce(on: bool):
+        def handler(signum, frame):
+            comm = getattr(server, "comm", None)
+            if comm is not None:
+                comm.enforce = on  # this session only: a new connection rebuilds it from the setting
+            print(f"communication constraints {'enforced' if on else 'not enforced'} (this session)", flush=True)
+        return handler
+
+    # SIGUSR1 / SIGUSR2: enforce / stop enforcing the 20-lost-cycle abort for the current session
+    signal.signal(signal.SIGUSR1, _enforce(True))
+    signal.signal(signal.SIGUSR2, _enforce(False))
 
     def _announce():
         deadline = time.monotonic() + 30.0

@@ -148,6 +148,18 @@ class FrankaSimPeer:
             time.sleep(0.05)
         return self
 
+    def enforce_comm_constraints_now(self, on: bool = True) -> None:
+        """Switch franka-sim's 20-lost-cycle abort on (off) for the current session (SIGUSR1/SIGUSR2;
+        the next connection goes back to ``enforce_comm_constraints``)."""
+        word = f"constraints {'enforced' if on else 'not enforced'}"
+        before = self.output().count(word)
+        os.kill(self.pid, signal.SIGUSR1 if on else signal.SIGUSR2)
+        deadline = time.monotonic() + 10.0
+        while self.output().count(word) <= before:
+            if time.monotonic() > deadline:
+                raise RuntimeError(f"franka-sim did not confirm '{word}' (log {self.log_path})")
+            time.sleep(0.01)
+
     def output(self) -> str:
         try:
             return Path(self.log_path).read_text(errors="replace")
