@@ -5,6 +5,7 @@
 
     state = readOnce()                               blocks until the robot's next state (1 kHz)
     publish /joint_states (q, q̇, τ_J), /clock         stamped with the robot's time (see stamp_source)
+    wait ≤ command_wait for the command answering it   tagged with its step, as the controller node does
     τ = guard.torque(robot time)                     the latest command, checked (CommandGuard)
     writeOnce(Torques(τ))                            torques WITHOUT gravity: the robot adds G(q)
 
@@ -80,6 +81,9 @@ FCI_BRIDGE_SCHEMA = Schema(
               description="names published in JointState, in robot joint order"),
         Param("command_timeout", float, 0.05, "s", "robot time without a valid command after which the torque "
               "ramps to 0 at the rate bound", lo=0.001, hi=10.0),
+        Param("command_wait", float, 0.0005, "s", "after publishing state k, wait (wall) at most this long for "
+              "the command tagged with step k before writing the latest one (the robot's cycle is 1 ms: "
+              "leave it room; 0: never wait, write the latest at once)", lo=0.0, hi=0.1),
         Param("tau_rate_max", float, DEFAULT_RATE, "N·m/s", "bound on the change of every written torque "
               "(FCI: 1000)", lo=1.0, hi=1000.0),
         Param("stamp_source", str, "robot", description="robot: stamps and /clock from the robot's time (run "
@@ -259,12 +263,22 @@ def resolve_realtime(setting: str) -> str:
 class PylibfrankaBackend:
     """One robot through pylibfranka: read the state, apply a torque for one cycle, errors, recovery.
 
-    ``read()`` → the libfranka RobotState of this cycle (``readOnce`` while torque control runs, else
-    ``read_once``); ``apply(tau)`` → ``writeOnce(Torques(tau))``; a ``ControlException`` from either
-    ends torque control, deletes the control object and is kept in :attr:`last_error` (names);
-    ``recover()`` → ``automatic_error_recovery()`` then ``start_torque_control()``; ``finish()`` ends
-    the motion (``motion_finished``) and stops the robot.
+    ``read_raw()`` → the libfranka RobotState of this cycle (``readOnce`` while torque control runs,
+    else ``read_once``; None when torque control just ended); ``apply(tau)`` → ``writeOnce(Torques(tau))``;
+    a ``ControlException`` from either ends torque control, deletes the control object and is kept in
+    :attr:`last_error` (names); ``recover()`` → ``automatic_error_recovery()`` then
+    ``start_torque_control()``; ``finish()`` ends the motion (``motion_finished``) and stops the robot.
+
+    It is also a robot-paced :class:`sim_bridge.backend.RobotBackend` (``read()`` → a
+    :class:`~sim_bridge.backend.RobotState` filled in place, ``write(tau)`` → the errors that cycle
+    raised, ``running``, ``mode()``, ``errors()``, ``abort()``, ``counters()``), the interface the FCI
+    loop of ``mujoco_bridge`` drives; ``fci_bridge`` runs its own robot-paced loop over ``read_raw`` /
+    ``apply`` because it needs the raw state (``tau_J_d``, the success rate, the mode).
     """
+
+    n = N
+    control_dt = 0.001
+    paced = True
 
     def __init__(self, robot_ip: str, realtime: str = "ignore", pf=None):
         if pf is None:
@@ -277,6 +291,11 @@ class PylibfrankaBackend:
         self.last_exception = ""
         self.exceptions = 0
         self.recoveries = 0
+        self.hardware_id = f"franka@{robot_ip}"
+        self.raw = None
+        from sim_bridge.backend import RobotState
+
+        self.state = RobotState()
 
     @property
     def controlling(self) -> bool:
@@ -298,16 +317,58 @@ class PylibfrankaBackend:
                 names = []
         self.last_error = names or [msg]
 
-    def read(self):
-        """The state of this cycle, or None when torque control just ended with an exception."""
+    def read_raw(self):
+        """The libfranka state of this cycle, or None when torque control just ended with an exception."""
         if self.ctl is None:
-            return self.robot.read_once()
+            self.raw = self.robot.read_once()
+            return self.raw
         try:
             state, _period = self.ctl.readOnce()
-            return state
         except self.pf.ControlException as exc:
             self._lost_control(exc)
             return None
+        self.raw = state
+        return state
+
+    # -- RobotBackend (sim_bridge.backend) ---------------------------------------------------------
+    def read(self):
+        """RobotBackend.read: the state of this cycle as a RobotState (filled in place); after a
+        ControlException the robot's state read with ``read_once``."""
+        raw = self.read_raw()
+        if raw is None:
+            raw = self.read_raw()
+        st = self.state
+        st.q[:], st.dq[:], st.tau_J[:] = raw.q, raw.dq, raw.tau_J
+        st.time_ns = _robot_time_ns(raw)
+        return st
+
+    def write(self, tau) -> tuple[str, ...]:
+        """RobotBackend.write: ``tau`` for this cycle (None: the last torque, as the robot would
+        reuse it); the errors it raised (libfranka names)."""
+        if tau is None:
+            tau = self.raw.tau_J_d if self.raw is not None else np.zeros(N)
+        before = self.exceptions
+        self.apply(tau)
+        return tuple(self.last_error) if self.exceptions > before else ()
+
+    @property
+    def running(self) -> bool:
+        return self.ctl is not None and not self.errors()
+
+    def mode(self) -> str:
+        return "Other" if self.raw is None else str(self.raw.robot_mode).split(".")[-1]
+
+    def errors(self) -> tuple[str, ...]:
+        now = error_names(self.raw.current_errors) if self.raw is not None else []
+        return tuple(sorted(set(now) | (set(self.last_error) if self.ctl is None else set())))
+
+    def abort(self, error: str) -> None:
+        """The loop gives up on this motion: end torque control (the robot's own rules judged the rest)."""
+        self.ctl = None
+        self.last_error = [error]
+
+    def counters(self) -> dict:
+        return {"control_exceptions": self.exceptions, "recoveries": self.recoveries}
 
     def apply(self, tau) -> bool:
         if self.ctl is None:
@@ -425,10 +486,16 @@ class FciBridge:
         self.wall_start = time.perf_counter()
         self.t_start = None      # robot time of the first state under torque control [s]
         self.spin = lambda: None  # set by the main loop: one non-blocking executor turn
+        self.spin_wait = lambda timeout: None  # set by the main loop: one executor turn, at most timeout s
+        self._last_tag = None
+        self.answered_in_cycle = 0  # cycles whose own command (tagged with its step) came within command_wait
 
     # -- callbacks (executor thread) -----------------------------------------------------------
     def _on_command(self, msg) -> None:
-        if not self.guard.offer(msg.data, self.now):
+        if self.guard.offer(msg.data, self.now):
+            dims = msg.layout.dim
+            self._last_tag = msg.layout.data_offset if (len(dims) > 0 and dims[0].label == "step") else None
+        else:
             c = self.guard.counters
             if c.wrong_size + c.nonfinite <= 3:
                 self.log.warning(f"command rejected ({len(msg.data)} values, need {N} finite): "
@@ -503,6 +570,7 @@ class FciBridge:
             "commands_nonfinite": c.nonfinite, "commands_wrong_size": c.wrong_size,
             "command_timeout_active": self.guard.timed_out, "command_timeouts": c.timeouts,
             "timeout_cycles": c.timeout_cycles, "rate_limited": c.rate_limited, "clipped": c.clipped,
+            "answered_in_cycle": self.answered_in_cycle,
             "control_exceptions": self.backend.exceptions, "recoveries": self.recoveries,
             "max_abs_torque_written": round(self.max_abs_written, 4), "nonfinite_written": self.nonfinite_written,
         }
@@ -547,14 +615,14 @@ class FciBridge:
             if not self.backend.controlling:
                 if shutdown_deadline is not None:
                     break
-                state = self.backend.read()
+                state = self.backend.read_raw()
                 self._publish_state(state)
                 t_end = time.monotonic() + self.p.error_read_period
                 while time.monotonic() < t_end and self.backend.controlling is False and not self._stop.is_set():
                     self.spin()
                     time.sleep(0.001)
                 continue
-            state = self.backend.read()
+            state = self.backend.read_raw()
             if state is None:  # ControlException: torque control ended
                 self.error_events.append({"errors": list(self.backend.last_error), "robot_time": self.now})
                 self.log.error(f"torque control aborted: {', '.join(self.backend.last_error)}; "
@@ -563,6 +631,16 @@ class FciBridge:
             self._publish_state(state)
             if t_start is None:
                 t_start = self.t_start = self.now
+            if self.p.command_wait > 0.0:  # the answer to this state, if it comes within command_wait
+                k = int(round(self.t_ns / 1e6)) & 0xFFFFFFFF  # the controller node's step tag
+                deadline = time.perf_counter() + self.p.command_wait
+                while self._last_tag != k:
+                    remaining = deadline - time.perf_counter()
+                    if remaining <= 0.0:
+                        break
+                    self.spin_wait(remaining)
+                if self._last_tag == k:
+                    self.answered_in_cycle += 1
             tau = self.guard.torque(self.now, state.tau_J_d)
             if not np.all(np.isfinite(tau)):  # pragma: no cover - the guard cannot produce one
                 self.nonfinite_written += 1
@@ -603,6 +681,7 @@ def _loop(obj: FciBridge, executor) -> int:
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, obj.request_stop)
     obj.spin = lambda: executor.spin_once(timeout_sec=0.0)
+    obj.spin_wait = lambda timeout: executor.spin_once(timeout_sec=timeout)
     obj.run()
     return 0
 

@@ -155,11 +155,11 @@ def test_fci_bridge_backend_control_exception_deletes_control_and_recovers():
     assert b.robot.cfg == "ignore"
     b.start()
     assert b.apply(np.zeros(7)) and pf.written == [[0.0] * 7]
-    assert b.read() is None  # the ControlException ends torque control
+    assert b.read_raw() is None  # the ControlException ends torque control
     assert not b.controlling and b.ctl is None  # deleted before any recovery
     assert b.last_error == ["communication_constraints_violation"] and b.exceptions == 1
     assert not b.apply(np.ones(7)) and len(pf.written) == 1  # nothing written without control
-    assert b.read() == "state"  # read_once while stopped
+    assert b.read_raw() == "state"  # read_once while stopped
     b.recover()
     assert pf.recovered == 1 and b.controlling
 
@@ -169,3 +169,28 @@ def test_fci_bridge_error_names_and_realtime_setting():
     assert error_names(_FakeErrors([])) == []
     assert resolve_realtime("enforce") == "enforce" and resolve_realtime("ignore") == "ignore"
     assert resolve_realtime("auto") in ("enforce", "ignore")
+
+
+class _FakeState:
+    def __init__(self, t):
+        self.q, self.dq, self.tau_J, self.tau_J_d = [0.1] * 7, [0.0] * 7, [0.2] * 7, [0.3] * 7
+        self.time = t
+        self.robot_mode = "RobotMode.Move"
+        self.current_errors = _FakeErrors([])
+
+
+def test_fci_bridge_backend_is_a_robot_paced_robot_backend():
+    from sim_bridge.backend import RobotBackend
+
+    pf = _FakePf()
+    b = PylibfrankaBackend("10.0.0.2", "ignore", pf=pf)
+    assert isinstance(b, RobotBackend) and b.paced and b.n == 7 and b.hardware_id == "franka@10.0.0.2"
+    b.robot.read_once = lambda: _FakeState(1.234)
+    st = b.read()  # no torque control yet: read_once
+    assert st.time_ns == 1_234_000_000 and np.all(st.q == 0.1) and np.all(st.tau_J == 0.2)
+    assert b.mode() == "Move" and b.errors() == () and not b.running
+    b.start()
+    assert b.write(None) == ()  # None: the robot's last received torque (tau_J_d) again
+    assert pf.written[-1] == [0.3] * 7
+    b.abort("communication_constraints_violation")
+    assert not b.running and b.errors() == ("communication_constraints_violation",)
