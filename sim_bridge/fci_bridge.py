@@ -440,7 +440,10 @@ class FciBridge:
         self.realtime = resolve_realtime(p.realtime_config)
         make = backend_factory or (lambda: PylibfrankaBackend(p.robot_ip, self.realtime))
         self.log.info(f"connecting to {p.robot_ip} (realtime_config {self.realtime})")
-        self.backend = make()
+        try:
+            self.backend = make()
+        except Exception as exc:  # noqa: BLE001 - libfranka's NetworkException/IncompatibleVersion/...
+            raise ParameterError(f"parameter 'robot_ip' = {p.robot_ip!r}: cannot connect to FCI: {exc}") from None
 
         reliable = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
         reliable10 = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)

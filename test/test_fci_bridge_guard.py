@@ -194,3 +194,13 @@ def test_fci_bridge_backend_is_a_robot_paced_robot_backend():
     assert pf.written[-1] == [0.3] * 7
     b.abort("communication_constraints_violation")
     assert not b.running and b.errors() == ("communication_constraints_violation",)
+
+
+def test_fci_bridge_without_robot_ip_exits_2_naming_it():
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-m", "sim_bridge.fci_bridge"], capture_output=True, text=True, timeout=60,
+                         env={**__import__("os").environ, "ROS_DOMAIN_ID": "231", "ROS_AUTOMATIC_DISCOVERY_RANGE": "OFF"})
+    assert out.returncode == 2, out.stderr
+    assert "robot_ip" in out.stderr
