@@ -15,6 +15,8 @@ setup(
         ("share/" + package_name + "/config", glob("config/*.yaml")),
         ("share/" + package_name + "/launch", glob("launch/*.py")),
     ],
+    package_data={"adbsmc_ros": ["models/*.urdf"]},
+    include_package_data=True,
     install_requires=["setuptools"],
     zip_safe=False,
     maintainer="adbsmc_ros developers",
@@ -26,6 +28,7 @@ setup(
         "console_scripts": [
             "adbsmc = adbsmc_ros.cli:main",
             "mujoco_bridge = sim_bridge.bridge_node:main",
+            "fci_bridge = sim_bridge.fci_bridge:main",
             "adbsmc_controller = adbsmc_ros.nodes.controller_node:main",
             "disturbance_injector = adbsmc_ros.nodes.injector_node:main",
             "bag_recorder = adbsmc_ros.nodes.recorder_node:main",
