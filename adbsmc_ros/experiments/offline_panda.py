@@ -99,10 +99,12 @@ def _model():
 
 def run_offline(controller: str, scenario: str | Scenario, duration: float | None = None, config: str | None = None,
                 plant_params: dict | None = None, fci_params: dict | None = None, progress=None,
-                setup=None, uncertainty: dict | None = None) -> RunResult:
+                setup=None, uncertainty: dict | None = None, command_delay_cycles: int = 0) -> RunResult:
     """Run ``controller`` on ``scenario`` for ``duration`` s (default: the scenario's) on the MuJoCo
     Panda behind FCI semantics; ``progress(fraction)`` is called ~20 times; ``uncertainty`` holds
-    any of :data:`UNCERTAINTY_KEYS` (default: none)."""
+    any of :data:`UNCERTAINTY_KEYS` (default: none). ``command_delay_cycles``: the command computed
+    from state k reaches FCI at cycle k + that (mujoco_bridge's parameter of the same name: the
+    ros2_control chain's extra cycle(s)); an uncertainty ``command_delay`` adds to it."""
     from sim_bridge.fci import FciLoop
     from sim_bridge.panda_plant import PandaPlant
 
@@ -136,16 +138,21 @@ def run_offline(controller: str, scenario: str | Scenario, duration: float | Non
         if not (np.isfinite(fs) and fs >= 0.0):
             raise ParameterError(f"friction_scale must be finite and >= 0, got {fs!r}")
         plant_params["friction_phi1"] = (fs * np.asarray(GAZ_PHI1, float)).tolist()
-    delay = int(unc.get("command_delay", 0))
-    if not 0 <= delay <= 10:
-        raise ParameterError(f"command_delay must be 0..10 cycles, got {delay}")
-    model = _model()
+    delay_cycles = int(command_delay_cycles) + int(unc.get("command_delay", 0))
+    if not 0 <= delay_cycles <= 10:
+        raise ParameterError(f"command delay must be 0..10 cycles in all, got {delay_cycles}")
+    if setup.robot is not None and setup.robot.name != "panda":
+        raise ParameterError(f"the offline runner's plant is the MuJoCo Panda; robot {setup.robot.name!r} runs on "
+                             f"franka-sim through fci_bridge (test/test_fci_bridge_graph.py)")
+    model = setup.model if setup.model is not None else _model()
     ctrl = setup.make_controller(controller, model)
     plant = PandaPlant(plant_params)
     if "link_mass_error" in unc:
         apply_link_mass_error(plant, unc["link_mass_error"])
-    pending = [np.zeros(model.n) for _ in range(delay)]  # commands on their way (the first ones are 0)
     fci = FciLoop(fci_params)
+    from sim_bridge.mujoco_backend import CommandDelay
+
+    delay = CommandDelay(delay_cycles)  # commands on their way (the first ones are 0)
     smooth = SmoothStart(model.n, dt, RATE_MAX, tau_max=PANDA_TAU_MAX)
     scenario.reset()
     T = scenario.duration if duration is None else float(duration)
@@ -176,12 +183,7 @@ def run_offline(controller: str, scenario: str | Scenario, duration: float | Non
         tau_cmd = smooth.filter(tau_c)[0] if tau_c is not None else smooth.ramp_down()
         if ctrl.state.G_last is not None:  # the observer integrates with what was sent, not the law's output
             ctrl.set_applied_torque(tau_cmd)
-        if delay:
-            pending.append(np.array(tau_cmd, dtype=float))
-            tau_sent = pending.pop(0)
-        else:
-            tau_sent = tau_cmd
-        out = fci.cycle(tau_sent, q, dq, plant.tau_ext_hat(), plant.wrench_ext_hat())
+        out = fci.cycle(delay.push(tau_cmd), q, dq, plant.tau_ext_hat(), plant.wrench_ext_hat())
         if out.new_errors and errors_at is None:
             errors_at = {"t": t, "step": k, "errors": list(out.new_errors)}
         if out.stopped:
@@ -220,6 +222,7 @@ def run_offline(controller: str, scenario: str | Scenario, duration: float | Non
         "smooth_held": int(smooth.state.nonfinite),
         "smooth_limited": int(smooth.state.limited),
         "law_failures": law_failures,
+        "command_delay_cycles": int(delay_cycles),
         "wall_s": time.perf_counter() - wall0,
         "uncertainty": {k: (np.asarray(v).tolist() if isinstance(v, (list, tuple, np.ndarray)) else v)
                         for k, v in unc.items()},
