@@ -47,7 +47,6 @@ final state; see :meth:`MujocoBridge.summary`.
 """
 from __future__ import annotations
 
-import gc
 import json
 import os
 import re
@@ -115,8 +114,9 @@ BRIDGE_SCHEMA = Schema(
               choices=("best_effort", "reliable")),
         Param("lockstep_wait_disturbance", bool, False, description="lockstep: while a disturbance publisher is "
               "matched, also wait (command_timeout) for the disturbance answering state k — torque tagged like a "
-              "command (step k), wrench stamped t_k — before stepping, so step k applies the disturbance computed "
-              "from state k (deterministic injection); false: apply whatever was received"),
+              "command (step k), wrench stamped t_k (only when that torque announces one, layout.dim[1].label "
+              "'wrench'; always when it does not say) — before stepping, so step k applies the disturbance "
+              "computed from state k (deterministic injection); false: apply whatever was received"),
         Param("allow_unknown_parameters", bool, False, description="ignore parameters the bridge does not "
               "know (for a parameter file shared by all nodes under /**); false: they are errors"),
         Param("summary_path", str, "", description="write the run summary as JSON here on exit ('' = none)"),
@@ -238,6 +238,7 @@ class MujocoBridge:
         self.loop.log_info = self.node.get_logger().info
         self.diverged = None
         self._dist_tag = None  # step tag of the last disturbance torque (None: untagged)
+        self._dist_wrench = None  # that torque message announces a wrench for its step (None: does not say)
         self._wrench_ns = None  # stamp of the last disturbance wrench [ns]
         self._warned_bodies: set[str] = set()
         self._warned_sizes = 0
@@ -328,6 +329,9 @@ class MujocoBridge:
     def _on_disturbance_torque(self, msg) -> None:
         dims = msg.layout.dim
         self._dist_tag = msg.layout.data_offset if (len(dims) > 0 and dims[0].label == STEP_LABEL) else None
+        # the injector says whether a wrench message answers this state too (None: not said — wait for one)
+        self._dist_wrench = (dims[1].label == "wrench") if (len(dims) > 1 and dims[1].label in
+                                                            ("wrench", "no_wrench")) else None
         data = np.asarray(msg.data, dtype=float)
         if data.size == 0:
             self.sim.set_disturbance_torque(None)
@@ -398,8 +402,8 @@ class MujocoBridge:
             return None
         if tau_gate and self._dist_tag != (k & U32):
             return False
-        if wrench_gate and self._wrench_ns != k * self.dt_ns:
-            return False
+        if wrench_gate and (self._dist_wrench is not False or not tau_gate) and self._wrench_ns != k * self.dt_ns:
+            return False  # a wrench answering state k is announced (or, not told, expected)
         return True
 
     def on_errors(self, k: int, errors: tuple[str, ...]) -> None:
@@ -558,11 +562,7 @@ def _help_text() -> str:
 def _loop(bridge: MujocoBridge, executor) -> int:
     from sim_bridge.panda_plant import SimulationDiverged
 
-    bridge.clock.executor = executor
-    # startup objects (rclpy, numpy, mujoco) to the permanent generation: a full collection in the
-    # 1 kHz loop then walks only what the loop allocated (otherwise ~ms pauses)
-    gc.collect()
-    gc.freeze()
+    bridge.clock.executor = executor  # (node_main froze the start-up objects: gc.freeze)
     try:
         bridge.run()
     except TimeoutError as exc:

@@ -66,12 +66,12 @@ class MujocoBackend:
     def write(self, tau) -> tuple[str, ...]:
         plant = self.plant
         d = plant.data
-        rec = self.fci.cycle(tau, d.qpos.copy(), d.qvel.copy(), plant.tau_ext_hat())
+        # the state of this cycle, read in place (the FCI rules only read it; no copies per cycle)
+        rec = self.fci.cycle(tau, d.qpos, d.qvel, plant._tau_ext_hat)
         if rec.stopped:
             plant.step_braked(tau_ext=self._dist_tau, wrench=self._wrench)
         else:
-            self._tau_total[:] = rec.tau_d
-            self._tau_total += plant.gravity()
+            np.add(rec.tau_d, plant._g_nom, out=self._tau_total)  # + G₀(q) of this state (gravity() without a copy)
             plant.step(self._tau_total, tau_ext=self._dist_tau, wrench=self._wrench)
         self.k += 1
         return rec.new_errors

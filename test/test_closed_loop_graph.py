@@ -114,9 +114,22 @@ def test_bag_topics_counts_and_independent_reader(graph_run):
     for topic in ("/effort_controller/commands", "/mujoco_bridge/disturbance_torque"):
         assert tags[topic] == set(range(N)), f"{topic}: answers missing"
         assert N <= counts[topic] <= N + rep
-    for topic in ("/adbsmc_controller/reference", "/adbsmc_controller/internals", "/mujoco_bridge/disturbance_wrench"):
+    for topic in ("/adbsmc_controller/reference", "/adbsmc_controller/internals"):
         assert stamps[topic] == stamps["/joint_states"], f"{topic}: stamps differ from the states'"
         assert N <= counts[topic] <= N + rep
+    # the wrench travels only when it changes (wrench_on_change): exactly at the steps where the scenario's
+    # wrench, evaluated here independently, differs from the step before (an all-zero wrench is none)
+    from adbsmc_ros.core.robot_setup import load_scenario
+
+    scen = load_scenario("impact")
+
+    def applied(k):
+        w = scen.wrench(k * 0.001)
+        return None if w is None or not (np.any(w[1]) or np.any(w[2])) else (w[0], *w[1], *w[2])
+
+    changes = {k * 1_000_000 for k in range(N) if applied(k) != (applied(k - 1) if k else None)}
+    assert len(changes) == 50, "the 50 ms impact pulse: 49 nonzero samples after its zero start, then off"
+    assert stamps["/mujoco_bridge/disturbance_wrench"] == changes
     # the independent reader sees the same messages
     mcap_files = [f for f in os.listdir(bag) if f.endswith(".mcap")]
     assert len(mcap_files) == 1

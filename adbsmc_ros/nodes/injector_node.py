@@ -13,9 +13,13 @@ and publishes, answering that state:
   values, tagged like a command: ``layout.dim[0].label = "step"``, ``layout.data_offset =
   round(stamp / control_dt) mod 2³²``) and ``/mujoco_bridge/disturbance_wrench``
   (geometry_msgs/WrenchStamped, ``header.stamp`` = the state's stamp, ``frame_id`` = the body; zeros
-  when there is no wrench), both RELIABLE (writer history 1000: a recorder lagging behind still gets every sample). With the bridge's
+  when there is no wrench — an all-zero wrench is no wrench), the wrench published (before the torque)
+  only for the states where it changes, with ``wrench_on_change`` (default; the torque message says
+  which: ``layout.dim[1].label`` = ``"wrench"`` or ``"no_wrench"``, size 1: one message fewer per
+  step into the bridge and the recorder), else for every state; both RELIABLE (writer history 1000: a recorder lagging behind still gets every sample). With the bridge's
   ``lockstep_wait_disturbance:=true`` the bridge steps only once the disturbance answering state k
-  is in, so step k applies exactly the disturbance computed from state k (what
+  is in (the wrench only when the torque message announces one), so step k applies exactly the
+  disturbance computed from state k (what
   :func:`~adbsmc_ros.experiments.offline_panda.run_offline` does).
 * ``target: controller`` (hardware): one Float64MultiArray on the controller's
   ``/adbsmc_controller/virtual_disturbance``: ``tau_ext + J(q)ᵀ [force; torque]`` (the wrench mapped
@@ -48,6 +52,7 @@ from adbsmc_ros.nodes.ros_common import (
 __all__ = ["INJECTOR_SCHEMA", "Injection", "main"]
 
 NODE_NAME = "disturbance_injector"
+WRENCH, NO_WRENCH = "wrench", "no_wrench"  # layout.dim[1].label of the torque: a wrench for this state was sent / not
 
 INJECTOR_SCHEMA = Schema(
     NODE_NAME,
@@ -63,6 +68,9 @@ INJECTOR_SCHEMA = Schema(
               lo=1e-5, hi=0.1),
         Param("wait_for_subscribers", int, 0, "", "answer no state until every output topic has at least this "
               "many subscribers (0: don't wait)", lo=0, hi=100),
+        Param("wrench_on_change", bool, True, description="target bridge: publish the wrench only for the states "
+              "where it changes (the torque message says which: layout.dim[1].label 'wrench' / 'no_wrench'); "
+              "false: a wrench message answers every state"),
         Param("warn_period", float, 1.0, "s", "throttle period of warnings", lo=0.0),
         Param("state_topic", str, "/joint_states", description="sensor_msgs/JointState input"),
         Param("torque_topic", str, "/mujoco_bridge/disturbance_torque",
@@ -164,7 +172,9 @@ class InjectorNode:
         reliable_deep = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
         self.pubs = []
         self.msg_tau = Float64MultiArray()
-        self.msg_tau.layout.dim = [MultiArrayDimension(label=STEP_LABEL, size=7, stride=7)]
+        self.msg_tau.layout.dim = [MultiArrayDimension(label=STEP_LABEL, size=7, stride=7),
+                                   MultiArrayDimension(label=NO_WRENCH, size=1, stride=1)]
+        self._dim_wrench = self.msg_tau.layout.dim[1]
         self.msg_tau.data = array.array("d", [0.0] * 7)
         self.v_tau = np.frombuffer(self.msg_tau.data, dtype=float)
         self.msg_wrench = WrenchStamped()
@@ -181,14 +191,18 @@ class InjectorNode:
                                             reliable100 if p.target == "bridge" else best_effort1)
         self.ready = p.wait_for_subscribers == 0
         self.last_ns = None
+        self._last_wrench = None  # the wrench last published, (body, fx, fy, fz, mx, my, mz), None: none / zero
+        self.wrenches_sent = 0
         self.answered = 0
         self.invalid = 0
         self.log.info(f"ready: scenario {self.scenario.describe()}; target {p.target}")
 
     def _publish(self) -> None:
-        self.pub_tau.publish(self.msg_tau)
-        if self.pub_wrench is not None:
+        # the wrench first: the bridge, told by the torque message that a wrench for this state exists, waits for it
+        if self.pub_wrench is not None and self._dim_wrench.label == WRENCH:
             self.pub_wrench.publish(self.msg_wrench)
+            self.wrenches_sent += 1
+        self.pub_tau.publish(self.msg_tau)
 
     def _on_state(self, msg) -> None:
         if not self.ready:
@@ -214,17 +228,27 @@ class InjectorNode:
         self.msg_tau.layout.data_offset = int(round(t_ns / self.dt_ns)) & U32
         if self.p.target == "bridge":
             self.v_tau[:] = tau
-            w = self.msg_wrench
-            w.header.stamp = msg.header.stamp
-            f, m = w.wrench.force, w.wrench.torque
-            if wrench is None:
-                w.header.frame_id = ""
-                f.x = f.y = f.z = m.x = m.y = m.z = 0.0
-            else:
+            key = None
+            if wrench is not None:
                 body, force, torque = wrench
-                w.header.frame_id = body
-                f.x, f.y, f.z = (float(v) for v in force)
-                m.x, m.y, m.z = (float(v) for v in torque)
+                key = (body, float(force[0]), float(force[1]), float(force[2]),
+                       float(torque[0]), float(torque[1]), float(torque[2]))
+                if not any(key[1:]):
+                    key = None  # an all-zero wrench is no wrench (the bridge applies none)
+            if key != self._last_wrench or not self.p.wrench_on_change:
+                w = self.msg_wrench
+                w.header.stamp = msg.header.stamp
+                f, m = w.wrench.force, w.wrench.torque
+                if key is None:
+                    w.header.frame_id = ""
+                    f.x = f.y = f.z = m.x = m.y = m.z = 0.0
+                else:
+                    w.header.frame_id = key[0]
+                    f.x, f.y, f.z, m.x, m.y, m.z = key[1:]
+                self._last_wrench = key
+                self._dim_wrench.label = WRENCH
+            else:
+                self._dim_wrench.label = NO_WRENCH
         else:
             self.v_tau[:] = self.inj.joint_space(tau, wrench, q)
         self._publish()
@@ -245,7 +269,8 @@ def _loop(obj: InjectorNode, executor) -> None:
 
 
 def _finish(obj: InjectorNode) -> None:
-    print(f"{NODE_NAME}: {obj.answered} states answered, {obj.invalid} invalid", flush=True)
+    print(f"{NODE_NAME}: {obj.answered} states answered, {obj.invalid} invalid, {obj.wrenches_sent} wrench messages",
+          flush=True)
 
 
 def main(argv=None) -> int:

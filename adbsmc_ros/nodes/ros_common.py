@@ -8,6 +8,7 @@ rclpy is imported inside the functions only, so that importing this module (e.g.
 from __future__ import annotations
 
 import argparse
+import gc
 import sys
 from typing import Any, Callable, Mapping
 
@@ -123,8 +124,8 @@ def node_main(name: str, argv, help_fn: Callable[[], str], make: Callable[[], An
               finish: Callable[[Any], None] = lambda obj: None, signal_handlers: bool = True) -> int:
     """Common ``main``: --help, rclpy init, build the node object, run its loop, clean shutdown.
 
-    ``make()`` returns an object with a ``.node`` (the rclpy Node); ``loop(obj, executor)`` runs it
-    (an EventsExecutor with the node added) and may return an exit code; ``finish(obj)`` runs last,
+    ``make()`` returns an object with a ``.node`` (the rclpy Node); then ``gc.freeze()``;
+    ``loop(obj, executor)`` runs it (an EventsExecutor with the node added) and may return an exit code; ``finish(obj)`` runs last,
     also after Ctrl-C or an exception.
     Exit codes: 0 normal end (also after Ctrl-C / SIGTERM), 2 invalid parameter, 1 other start error,
     or what ``loop`` returned.
@@ -155,6 +156,10 @@ def node_main(name: str, argv, help_fn: Callable[[], str], make: Callable[[], An
         obj = make()
         executor = EventsExecutor()
         executor.add_node(obj.node)
+        # start-up objects (rclpy, numpy, pinocchio, mujoco, the node) to the permanent generation: a full
+        # collection in the 1 kHz loop then walks only what the loop allocated (otherwise ~ms pauses)
+        gc.collect()
+        gc.freeze()
         try:
             rc = loop(obj, executor)
             if isinstance(rc, int):
