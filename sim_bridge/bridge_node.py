@@ -47,7 +47,6 @@ final state; see :meth:`MujocoBridge.summary`.
 """
 from __future__ import annotations
 
-import gc
 import json
 import os
 import re
@@ -123,8 +122,9 @@ BRIDGE_SCHEMA = Schema(
               choices=("best_effort", "reliable")),
         Param("lockstep_wait_disturbance", bool, False, description="lockstep: while a disturbance publisher is "
               "matched, also wait (command_timeout) for the disturbance answering state k — torque tagged like a "
-              "command (step k), wrench stamped t_k — before stepping, so step k applies the disturbance computed "
-              "from state k (deterministic injection); false: apply whatever was received"),
+              "command (step k), wrench stamped t_k (only when that torque announces one, layout.dim[1].label "
+              "'wrench'; always when it does not say) — before stepping, so step k applies the disturbance "
+              "computed from state k (deterministic injection); false: apply whatever was received"),
         Param("success_rate_warn", float, 0.95, "", "/diagnostics WARN while a loop runs and "
               "control_command_success_rate is below this (or a lockstep step timed out since the last status)",
               lo=0.0, hi=1.0),
@@ -262,6 +262,7 @@ class MujocoBridge:
         self.loop.log_info = self.node.get_logger().info
         self.diverged = None
         self._dist_tag = None  # step tag of the last disturbance torque (None: untagged)
+        self._dist_wrench = None  # that torque message announces a wrench for its step (None: does not say)
         self._wrench_ns = None  # stamp of the last disturbance wrench [ns]
         from sim_bridge.inputs import WarnOnce
 
@@ -372,6 +373,9 @@ class MujocoBridge:
 
         dims = msg.layout.dim
         self._dist_tag = msg.layout.data_offset if (len(dims) > 0 and dims[0].label == STEP_LABEL) else None
+        # the injector says whether a wrench message answers this state too (None: not said — wait for one)
+        self._dist_wrench = (dims[1].label == "wrench") if (len(dims) > 1 and dims[1].label in
+                                                            ("wrench", "no_wrench")) else None
         try:
             tau = check_disturbance_torque(msg.data, self.n, self.params.disturbance_torque_max)
         except InputRejected as exc:
@@ -446,8 +450,8 @@ class MujocoBridge:
             return None
         if tau_gate and self._dist_tag != (k & U32):
             return False
-        if wrench_gate and self._wrench_ns != k * self.dt_ns:
-            return False
+        if wrench_gate and (self._dist_wrench is not False or not tau_gate) and self._wrench_ns != k * self.dt_ns:
+            return False  # a wrench answering state k is announced (or, not told, expected)
         return True
 
     def on_errors(self, k: int, errors: tuple[str, ...]) -> None:
@@ -622,11 +626,7 @@ def _help_text() -> str:
 def _loop(bridge: MujocoBridge, executor) -> int:
     from sim_bridge.panda_plant import SimulationDiverged
 
-    bridge.clock.executor = executor
-    # startup objects (rclpy, numpy, mujoco) to the permanent generation: a full collection in the
-    # 1 kHz loop then walks only what the loop allocated (otherwise ~ms pauses)
-    gc.collect()
-    gc.freeze()
+    bridge.clock.executor = executor  # (node_main froze the start-up objects: gc.freeze)
     try:
         bridge.run()
     except TimeoutError as exc:
