@@ -89,7 +89,8 @@ def _load(path):
         "tau": np.array([s[4] for s in st], dtype=float),
         "ref_t": np.array([r[0] for r in d["reference"]]),
         "ref_q": np.array([r[1] for r in d["reference"]], dtype=float),
-        "diag": d["diagnostics"],
+        # the bridge's own status only (the controller publishes its own status on /diagnostics too)
+        "diag": [s for s in d["diagnostics"] if s.get("name") == "fci_bridge: FCI"],
         "w_t": np.array([w[0] for w in d["written"]]),
         "w": np.array([w[1] for w in d["written"]], dtype=float),
         "internals": d["internals"],
