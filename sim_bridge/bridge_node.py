@@ -65,6 +65,7 @@ from adbsmc_ros.nodes.ros_common import (
     ros_default,
     set_stamp,
 )
+from adbsmc_ros.nodes.rt import RT_PARAMS, apply_realtime_params
 
 __all__ = ["BRIDGE_SCHEMA", "STEP_LABEL", "MujocoBridge", "bridge_schema", "main"]
 
@@ -140,6 +141,7 @@ BRIDGE_SCHEMA = Schema(
         Param("summary_path", str, "", description="write the run summary as JSON here on exit ('' = none)"),
         Param("latency_capacity", int, 200000, "", "round-trip latencies kept for the summary (ring)", lo=1,
               hi=10_000_000),
+        *RT_PARAMS,
     ),
 )
 
@@ -228,6 +230,7 @@ class MujocoBridge:
         self.params = self._read_params()
         validate_bridge_params(self.params)
         p = self.params
+        self.realtime = apply_realtime_params(p, self.node.get_logger())
 
         from sim_bridge.backend import SimInputs
         from sim_bridge.fci_loop import BridgeLoop, LoopConfig

@@ -59,6 +59,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from adbsmc_ros.core.params import Param, ParameterError, Schema
+from adbsmc_ros.nodes.rt import RT_PARAMS
 
 __all__ = ["FCI_BRIDGE_SCHEMA", "CommandGuard", "PylibfrankaBackend", "error_names", "realtime_kernel",
            "resolve_realtime", "main"]
@@ -107,6 +108,7 @@ FCI_BRIDGE_SCHEMA = Schema(
         Param("written_topic", str, "~/commanded_torque", description="sensor_msgs/JointState output: effort = "
               "the torque written in the cycle of that state (stamped like it; '' = none)"),
         Param("summary_path", str, "", description="write the run summary as JSON here on exit ('' = none)"),
+        *RT_PARAMS,
     ),
 )
 
@@ -433,6 +435,9 @@ class FciBridge:
         names = list(p.joint_names)
         if len(set(names)) != N or any(not nm for nm in names):
             raise ParameterError(f"parameter 'joint_names' = {names} must hold {N} distinct, non-empty names")
+        from adbsmc_ros.nodes.rt import apply_realtime_params
+
+        self.rt = apply_realtime_params(p, node.get_logger())  # before connecting: a bad cpu_affinity is exit 2
         self.spec = robot_spec(p.robot)
         self.dt = 0.001
         self.guard = CommandGuard(N, self.dt, p.tau_rate_max, self.spec.tau_max, p.command_timeout)

@@ -81,6 +81,7 @@ from adbsmc_ros.nodes.ros_common import (  # noqa: F401  (stamp_ns ... node_main
     stamp_ns,
     time_of_stamp,
 )
+from adbsmc_ros.nodes.rt import RT_PARAMS, apply_realtime_params
 
 __all__ = ["CONTROLLER_NODE_SCHEMA", "ControlLoop", "StateRejected", "main", "internals_labels",
            "declare_schema", "stamp_ns", "time_of_stamp", "U32", "STEP_LABEL", "node_main"]
@@ -133,11 +134,7 @@ CONTROLLER_NODE_SCHEMA = Schema(
         Param("internals_topic", str, "~/internals", description="sensor_msgs/JointState output: labelled internals"),
         Param("virtual_disturbance_topic", str, "~/virtual_disturbance",
               description="std_msgs/Float64MultiArray input, joint torques added to the output ('' = none)"),
-        Param("rt_priority", int, 0, "", "SCHED_FIFO priority of the node process (0: off; e.g. 80 on a PREEMPT_RT "
-              "machine); where not permitted the node warns once and runs normally (adbsmc_ros/nodes/rt.py)",
-              lo=0, hi=99),
-        Param("cpu_affinity", str, "", "", "CPUs to pin the node process to, taskset syntax ('2', '2-3', '0,2'; "
-              "'' = all); where not permitted the node warns once and runs normally"),
+        *RT_PARAMS,
     ),
 )
 #: parameters whose default comes from the panda setup (config) when not given to the node
@@ -399,13 +396,7 @@ class ControllerNode:
         names = list(p.joint_names)
         if len(set(names)) != len(names) or any(not nm for nm in names):
             raise ParameterError(f"parameter 'joint_names' = {names} must hold 7 distinct, non-empty names")
-        from adbsmc_ros.nodes.rt import apply_realtime, parse_cpus
-
-        try:
-            cpus = parse_cpus(p.cpu_affinity)
-        except ValueError as exc:
-            raise ParameterError(f"parameter 'cpu_affinity': {exc}") from None
-        self.realtime = apply_realtime(p.rt_priority, cpus, node.get_logger())
+        self.realtime = apply_realtime_params(p, node.get_logger())
         # the robot's model (setup.robot: panda, fr3 or a URDF) keeps its URDF joint names
         # (setup.joint_names); joint_names maps the messages onto it
         self.ctrl = self.setup.make_controller(p.controller, self.setup.model)

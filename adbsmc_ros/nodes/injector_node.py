@@ -50,6 +50,7 @@ from adbsmc_ros.nodes.ros_common import (
     stamp_ns,
     time_of_stamp,
 )
+from adbsmc_ros.nodes.rt import RT_PARAMS, apply_realtime_params
 
 __all__ = ["INJECTOR_SCHEMA", "Injection", "main"]
 
@@ -85,6 +86,7 @@ INJECTOR_SCHEMA = Schema(
               description="target bridge: geometry_msgs/WrenchStamped output (world frame, at body frame_id)"),
         Param("virtual_topic", str, "/adbsmc_controller/virtual_disturbance",
               description="target controller: std_msgs/Float64MultiArray output (joint torques incl. Jᵀ·wrench)"),
+        *RT_PARAMS,
     ),
 )
 
@@ -156,6 +158,7 @@ class InjectorNode:
         self.p, extra = declare_schema(node, INJECTOR_SCHEMA, n_joints=7, extra_ok=lambda k: k in scen_keys,
                                        dynamic=DYNAMIC)
         p = self.p
+        self.realtime = apply_realtime_params(p, node.get_logger())
         self.scenario = load_scenario(p.scenario, config_path(p.scenarios_file) if p.scenarios_file else None,
                                       extra or None)
         # the scenario's parameters in effect (file + overrides), read-only: the disturbance is fixed per run

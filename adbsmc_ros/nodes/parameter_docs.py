@@ -82,7 +82,7 @@ _NOTES = {
                          "`<controller>.*`) are the schemas'; the values in effect come from `config/panda.yaml` "
                          "(or `config:=FILE`) and the node's overrides, and are what the node declares. "
                          "`adbsmc.X_inv` is declared as the observer rule computed it when `observer_bandwidth` > 0.",
-    "disturbance_injector": "Scenario parameters (after `warn_period`) are those of `config/scenarios.yaml`; the node "
+    "disturbance_injector": "Scenario parameters (after `cpu_affinity`) are those of `config/scenarios.yaml`; the node "
                             "declares the ones of its `scenario`, with the values in effect.",
 }
 

@@ -63,6 +63,7 @@ import numpy as np
 
 from adbsmc_ros.core.params import Param, ParameterError, Schema
 from adbsmc_ros.nodes.ros_common import declare_schema, help_text, node_main
+from adbsmc_ros.nodes.rt import RT_PARAMS, apply_realtime_params
 
 __all__ = ["RECORDER_SCHEMA", "DEFAULT_TOPICS", "to_rosbags", "close_as_jazzy", "main"]
 
@@ -97,6 +98,7 @@ RECORDER_SCHEMA = Schema(
               "came for 0.2 s, at most this long", lo=0.0, hi=60.0),
         Param("progress_period", float, 1.0, "s", "log 'progress: sim time … s' from /clock this often (wall; "
               "0: never)", lo=0.0),
+        *RT_PARAMS,
     ),
 )
 _NP_BASE = {
@@ -183,6 +185,7 @@ class Recorder:
         node = self.node = Node(NODE_NAME)
         self.p, _ = declare_schema(node, RECORDER_SCHEMA)
         p = self.p
+        self.realtime = apply_realtime_params(p, node.get_logger())
         if not p.path:
             raise ParameterError("parameter 'path' (the bag directory to create) is required")
         if os.path.exists(p.path):

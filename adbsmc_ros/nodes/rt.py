@@ -11,16 +11,33 @@ must still start.
 How to grant it on a PREEMPT_RT machine (as for libfranka): add the user to a group with
 ``@realtime - rtprio 99`` and ``@realtime - memlock unlimited`` in ``/etc/security/limits.conf``,
 log in again; then e.g. ``-p rt_priority:=80 -p cpu_affinity:='2,3'``.
+
+Every node (``mujoco_bridge``, ``fci_bridge``, ``adbsmc_controller``, ``disturbance_injector``,
+``bag_recorder``) declares the same two parameters, :data:`RT_PARAMS` (read_only: applied once at
+start-up), and calls :func:`apply_realtime_params` right after reading its parameters, once its rclpy
+node exists (so the middleware's threads are there to be set).
 """
 from __future__ import annotations
 
 import os
 import threading
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 
-__all__ = ["apply_realtime", "parse_cpus", "RT_PRIORITY_MAX"]
+from adbsmc_ros.core.params import Param, ParameterError
+
+__all__ = ["apply_realtime", "apply_realtime_params", "parse_cpus", "RT_PRIORITY_MAX", "RT_PRIORITY", "CPU_AFFINITY",
+           "RT_PARAMS"]
 
 RT_PRIORITY_MAX = 99  # SCHED_FIFO priorities on Linux are 1..99
+
+#: the two realtime parameters every node declares (the same objects in every node's schema)
+RT_PRIORITY = Param("rt_priority", int, 0, "", "SCHED_FIFO priority of every thread of the node process, set at "
+                    "start-up (0: off; e.g. 80 on a PREEMPT_RT machine); where not permitted the node warns once and "
+                    "runs normally (adbsmc_ros/nodes/rt.py)", lo=0, hi=RT_PRIORITY_MAX)
+CPU_AFFINITY = Param("cpu_affinity", str, "", "", "CPUs to pin every thread of the node process to, set at start-up; "
+                     "taskset syntax ('2', '2-3', '0,2'; '' = all); CPUs the OS does not allow: one warning, runs "
+                     "normally; a malformed list is an error")
+RT_PARAMS = (RT_PRIORITY, CPU_AFFINITY)
 
 
 def parse_cpus(text: str) -> list[int]:
@@ -109,3 +126,22 @@ def apply_realtime(priority: int, cpus: Sequence[int], logger=None) -> dict:
     except (OSError, AttributeError):  # pragma: no cover - non-Linux
         prio = 0
     return {"priority": prio, "cpus": sorted(os.sched_getaffinity(0)), "warning": warning}
+
+
+def apply_realtime_params(params: Mapping, logger=None) -> dict:
+    """A node's :data:`RT_PARAMS` applied: ``params["cpu_affinity"]`` parsed (:func:`parse_cpus`), then
+    :func:`apply_realtime` with ``params["rt_priority"]`` — what the OS refuses is ONE warning on
+    ``logger``, the node goes on. Call it once the rclpy node exists.
+
+    A malformed ``cpu_affinity`` (or a priority outside 0..99) raises :class:`ParameterError` naming the
+    parameter: the node stops with exit 2 (``node_main``)."""
+    text = params[CPU_AFFINITY.name]
+    try:
+        cpus = parse_cpus(text)
+    except ValueError as exc:
+        raise ParameterError(f"parameter '{CPU_AFFINITY.name}' = {text!r}: {exc}") from None
+    priority = params[RT_PRIORITY.name]
+    try:
+        return apply_realtime(priority, cpus, logger)
+    except ValueError as exc:  # the schema's range already holds it; kept for a caller without one
+        raise ParameterError(f"parameter '{RT_PRIORITY.name}' = {priority!r}: {exc}") from None
