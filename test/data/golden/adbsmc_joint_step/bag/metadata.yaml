@@ -3,10 +3,10 @@ rosbag2_bagfile_information:
   compression_mode: ''
   custom_data:
     adbsmc.repeats_skipped: '{"/adbsmc_controller/internals": 0, "/adbsmc_controller/reference":
-      0, "/adbsmc_controller/virtual_disturbance": 0, "/clock": 37, "/diagnostics":
-      0, "/effort_controller/commands": 0, "/joint_states": 37, "/mujoco_bridge/disturbance_torque":
-      37, "/mujoco_bridge/disturbance_wrench": 37, "/mujoco_bridge/external_torque_truth":
-      37}'
+      0, "/adbsmc_controller/virtual_disturbance": 0, "/clock": 43, "/diagnostics":
+      301, "/effort_controller/commands": 0, "/joint_states": 43, "/mujoco_bridge/disturbance_torque":
+      43, "/mujoco_bridge/disturbance_wrench": 0, "/mujoco_bridge/external_torque_truth":
+      43}'
   duration:
     nanoseconds: 3299000000
   files:

@@ -3,10 +3,10 @@ rosbag2_bagfile_information:
   compression_mode: ''
   custom_data:
     adbsmc.repeats_skipped: '{"/adbsmc_controller/internals": 0, "/adbsmc_controller/reference":
-      0, "/adbsmc_controller/virtual_disturbance": 0, "/clock": 6, "/diagnostics":
-      0, "/effort_controller/commands": 0, "/joint_states": 6, "/mujoco_bridge/disturbance_torque":
-      6, "/mujoco_bridge/disturbance_wrench": 6, "/mujoco_bridge/external_torque_truth":
-      6}'
+      0, "/adbsmc_controller/virtual_disturbance": 0, "/clock": 2, "/diagnostics":
+      215, "/effort_controller/commands": 0, "/joint_states": 2, "/mujoco_bridge/disturbance_torque":
+      2, "/mujoco_bridge/disturbance_wrench": 0, "/mujoco_bridge/external_torque_truth":
+      2}'
   duration:
     nanoseconds: 3299000000
   files:

@@ -3,15 +3,15 @@ rosbag2_bagfile_information:
   compression_mode: ''
   custom_data:
     adbsmc.repeats_skipped: '{"/adbsmc_controller/internals": 0, "/adbsmc_controller/reference":
-      0, "/adbsmc_controller/virtual_disturbance": 0, "/clock": 0, "/diagnostics":
-      0, "/effort_controller/commands": 0, "/joint_states": 0, "/mujoco_bridge/disturbance_torque":
-      0, "/mujoco_bridge/disturbance_wrench": 0, "/mujoco_bridge/external_torque_truth":
-      0}'
+      0, "/adbsmc_controller/virtual_disturbance": 0, "/clock": 3, "/diagnostics":
+      88, "/effort_controller/commands": 0, "/joint_states": 3, "/mujoco_bridge/disturbance_torque":
+      3, "/mujoco_bridge/disturbance_wrench": 0, "/mujoco_bridge/external_torque_truth":
+      3}'
   duration:
-    nanoseconds: 3299000000
+    nanoseconds: 3298000000
   files:
   - duration:
-      nanoseconds: 3299000000
+      nanoseconds: 3298000000
     message_count: 6600
     path: bag.mcap
     starting_time:

@@ -3,15 +3,15 @@ rosbag2_bagfile_information:
   compression_mode: ''
   custom_data:
     adbsmc.repeats_skipped: '{"/adbsmc_controller/internals": 0, "/adbsmc_controller/reference":
-      0, "/adbsmc_controller/virtual_disturbance": 0, "/clock": 31, "/diagnostics":
-      0, "/effort_controller/commands": 0, "/joint_states": 31, "/mujoco_bridge/disturbance_torque":
-      31, "/mujoco_bridge/disturbance_wrench": 31, "/mujoco_bridge/external_torque_truth":
-      31}'
+      0, "/adbsmc_controller/virtual_disturbance": 0, "/clock": 39, "/diagnostics":
+      302, "/effort_controller/commands": 0, "/joint_states": 39, "/mujoco_bridge/disturbance_torque":
+      35, "/mujoco_bridge/disturbance_wrench": 0, "/mujoco_bridge/external_torque_truth":
+      39}'
   duration:
-    nanoseconds: 3299000000
+    nanoseconds: 3298000000
   files:
   - duration:
-      nanoseconds: 3299000000
+      nanoseconds: 3298000000
     message_count: 6600
     path: bag.mcap
     starting_time:

@@ -3,10 +3,10 @@ rosbag2_bagfile_information:
   compression_mode: ''
   custom_data:
     adbsmc.repeats_skipped: '{"/adbsmc_controller/internals": 0, "/adbsmc_controller/reference":
-      0, "/adbsmc_controller/virtual_disturbance": 0, "/clock": 27, "/diagnostics":
-      0, "/effort_controller/commands": 0, "/joint_states": 27, "/mujoco_bridge/disturbance_torque":
-      27, "/mujoco_bridge/disturbance_wrench": 27, "/mujoco_bridge/external_torque_truth":
-      27}'
+      0, "/adbsmc_controller/virtual_disturbance": 0, "/clock": 52, "/diagnostics":
+      301, "/effort_controller/commands": 0, "/joint_states": 52, "/mujoco_bridge/disturbance_torque":
+      52, "/mujoco_bridge/disturbance_wrench": 0, "/mujoco_bridge/external_torque_truth":
+      52}'
   duration:
     nanoseconds: 3299000000
   files:

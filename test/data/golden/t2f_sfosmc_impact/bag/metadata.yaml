@@ -3,10 +3,10 @@ rosbag2_bagfile_information:
   compression_mode: ''
   custom_data:
     adbsmc.repeats_skipped: '{"/adbsmc_controller/internals": 0, "/adbsmc_controller/reference":
-      0, "/adbsmc_controller/virtual_disturbance": 0, "/clock": 1, "/diagnostics":
-      0, "/effort_controller/commands": 0, "/joint_states": 1, "/mujoco_bridge/disturbance_torque":
-      1, "/mujoco_bridge/disturbance_wrench": 1, "/mujoco_bridge/external_torque_truth":
-      1}'
+      0, "/adbsmc_controller/virtual_disturbance": 0, "/clock": 3, "/diagnostics":
+      301, "/effort_controller/commands": 0, "/joint_states": 3, "/mujoco_bridge/disturbance_torque":
+      3, "/mujoco_bridge/disturbance_wrench": 0, "/mujoco_bridge/external_torque_truth":
+      3}'
   duration:
     nanoseconds: 3299000000
   files:

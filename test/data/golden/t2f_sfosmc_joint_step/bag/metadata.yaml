@@ -2,11 +2,11 @@ rosbag2_bagfile_information:
   compression_format: ''
   compression_mode: ''
   custom_data:
-    adbsmc.repeats_skipped: '{"/adbsmc_controller/internals": 0, "/adbsmc_controller/reference":
-      0, "/adbsmc_controller/virtual_disturbance": 0, "/clock": 36, "/diagnostics":
-      0, "/effort_controller/commands": 0, "/joint_states": 36, "/mujoco_bridge/disturbance_torque":
-      36, "/mujoco_bridge/disturbance_wrench": 36, "/mujoco_bridge/external_torque_truth":
-      36}'
+    adbsmc.repeats_skipped: '{"/adbsmc_controller/internals": 1, "/adbsmc_controller/reference":
+      1, "/adbsmc_controller/virtual_disturbance": 0, "/clock": 2, "/diagnostics":
+      304, "/effort_controller/commands": 1, "/joint_states": 2, "/mujoco_bridge/disturbance_torque":
+      2, "/mujoco_bridge/disturbance_wrench": 0, "/mujoco_bridge/external_torque_truth":
+      2}'
   duration:
     nanoseconds: 3299000000
   files:
