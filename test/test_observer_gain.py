@@ -105,21 +105,48 @@ def test_infeasible_setup_names_the_binding_constraint():
         lmi_gain("twolink", psi_override=1e4)
 
 
-def test_panda_mass_weighted_solution_satisfies_eq18_at_every_pose():
-    from adbsmc_ros.core.models import PinocchioModel
-    from adbsmc_ros.core.observer_gain import PANDA_HOME
+@pytest.mark.parametrize("robot", ["panda", "fr3"])
+def test_arm_mass_weighted_solution_satisfies_eq18_at_every_pose(robot):
+    """Panda and FR3 (their own models, joint boxes and velocity limits): the solver's Y, W meet Eq. 18
+    with Ψ = μ M(q) and the bandwidth cap at every pose of the grid (numpy eigenvalues)."""
+    from adbsmc_ros.core.observer_gain import PANDA_HOME, ROBOT_LIMITS, robot_model
+    from adbsmc_ros.core.robots import robot_spec
 
-    m = PinocchioModel()
-    r = design_for_robot("panda", m)
-    assert r.feasible and r.psi_mode == "mass" and r.region == 0.3
+    m = robot_model(robot)
+    r = design_for_robot(robot, m)
+    assert r.feasible and r.psi_mode == "mass" and r.region == 0.3 and r.robot == robot
+    spec = robot_spec(robot)
+    assert r.dq_max == list(spec.dq_max)  # the robot's own velocity limits
     Y, W = np.diag(r.X_inv), np.array(r.W)
     home = np.array(PANDA_HOME)
-    lo, hi = np.maximum(m.lower, home - 0.3), np.minimum(m.upper, home + 0.3)
+    box_lo = np.asarray(ROBOT_LIMITS[robot].get("lower", m.lower))
+    box_hi = np.asarray(ROBOT_LIMITS[robot].get("upper", m.upper))
+    lo, hi = np.maximum(box_lo, home - 0.3), np.minimum(box_hi, home + 0.3)
     for q in pose_grid(m, lo, hi, r.n_poses - 1, 0, include=[home]):
         M = m.mass_matrix(q)
         lam = np.linalg.eigvalsh(eq18_matrix(Y, r.psi * M, W))
         assert lam.min() >= -PSD_TOL * np.abs(lam).max()
         assert observer_bandwidths(m, q, r.X_inv).max() <= r.bandwidth_max * (1 + 1e-6)
+
+
+def test_fr3_model_is_the_fr3_controllers_model():
+    """``--robot fr3`` designs for the FR3 URDF with config/fr3.yaml's rotor inertia on M's diagonal, and
+    within Franka's FR3 joint box (not the Panda's, not the URDF's wider ranges)."""
+    import pinocchio as pin
+
+    from adbsmc_ros.core.observer_gain import PANDA_HOME, ROBOT_LIMITS, robot_model
+    from adbsmc_ros.core.params import config_path, load_param_file
+    from adbsmc_ros.core.robots import fr3_urdf_path, robot_spec
+
+    m = robot_model("fr3")
+    assert m.joint_names == robot_spec("fr3").joint_names
+    arm = np.asarray(load_param_file(config_path("fr3"))["model_armature"], float)
+    raw = pin.buildModelFromUrdf(fr3_urdf_path())  # the URDF alone (no gripper joints in this file)
+    M_raw = pin.crba(raw, raw.createData(), np.asarray(PANDA_HOME))
+    M_raw = np.triu(M_raw) + np.triu(M_raw, 1).T
+    assert_allclose(m.mass_matrix(PANDA_HOME), M_raw + np.diag(arm), rtol=0, atol=1e-12)
+    assert ROBOT_LIMITS["fr3"]["lower"] == list(robot_spec("fr3").q_min)
+    assert ROBOT_LIMITS["fr3"]["upper"] == list(robot_spec("fr3").q_max)
 
 
 def test_cli_json_keys(tmp_path):
@@ -132,9 +159,20 @@ def test_cli_json_keys(tmp_path):
     assert doc["reference_gain"]["name"] == "table1"
 
 
-def test_cli_fr3_without_a_model_is_a_clear_error(capsys):
-    assert main(["observer-gain", "--robot", "fr3"]) == 2
-    assert "fr3" in capsys.readouterr().err
+def test_cli_fr3_solves_like_the_panda(tmp_path):
+    """``adbsmc observer-gain --robot fr3``: feasible, 7 gains meeting the cap at home, the reference gain is
+    the bandwidth rule 50·diag(M(home)) of the FR3 model, and the paper's scalar form is reported too."""
+    from adbsmc_ros.core.observer_gain import PANDA_HOME, robot_model
+
+    path = tmp_path / "og_fr3.json"
+    assert main(["observer-gain", "--robot", "fr3", "--json", str(path)]) == 0
+    doc = json.loads(path.read_text())
+    assert doc["robot"] == "fr3" and doc["feasible"] is True and len(doc["X_inv"]) == 7
+    assert max(doc["bandwidth_home"]) <= doc["bandwidth_max"] * (1 + 1e-6)
+    assert doc["reference_gain"]["name"] == "bandwidth"
+    assert_allclose(doc["reference_gain"]["X_inv"], 50.0 * np.diag(robot_model("fr3").mass_matrix(PANDA_HOME)),
+                    rtol=1e-12)
+    assert "paper_form" in doc and isinstance(doc["paper_form"]["feasible"], bool)
 
 
 def test_config_switch_selects_the_gain():
@@ -157,3 +195,13 @@ def test_panda_config_table1_and_lmi():
     assert_allclose(s.gains["adbsmc"]["X_inv"], [125.0] + [212.77] * 6)
     s = load_panda_setup(overrides={"observer_gain": "lmi"})
     assert_allclose(s.gains["adbsmc"]["X_inv"], lmi_gain("panda", q_home=s.reference_params.q0))
+
+
+def test_fr3_config_lmi_is_the_fr3_design():
+    """config/fr3.yaml with ``observer_gain: lmi`` takes the FR3's solution (not the Panda's cached one)."""
+    from adbsmc_ros.experiments.scenarios import load_panda_setup
+
+    s = load_panda_setup("fr3", overrides={"observer_gain": "lmi"})
+    x_fr3 = lmi_gain("fr3", q_home=s.reference_params.q0)
+    assert_allclose(s.gains["adbsmc"]["X_inv"], x_fr3)
+    assert not np.allclose(x_fr3, lmi_gain("panda", q_home=s.reference_params.q0), rtol=0.05)

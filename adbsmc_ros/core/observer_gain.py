@@ -52,6 +52,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from .models import RobotModel
+from .robots import robot_spec
 
 __all__ = [
     "observer_gain_from_bandwidth",
@@ -70,15 +71,17 @@ __all__ = [
     "lmi_gain",
 ]
 
+_FR3 = robot_spec("fr3")
 FD_STEP = 1e-6  # rad: central-difference step for ∂M/∂q_i (M is smooth; truncation error O(h²))
 
 # Joint boxes and velocity limits [rad, rad/s].
 # panda: FCI's q̇_max (FCI.md) and the URDF's position limits (read from the model).
+# fr3: Franka's published FR3 q̇_max and position limits (adbsmc_ros.core.robots, not the URDF's wider ranges).
 # twolink: the paper gives none; ±π on both joints and 3 rad/s (10× the reference's peak speed
 # π/12 = 0.26 rad/s, and above the fastest transient of the 2-DOF runs, measured ≈ 1.5 rad/s).
 ROBOT_LIMITS = {
     "panda": {"dq_max": [2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61]},
-    "fr3": {"dq_max": [2.62, 2.62, 2.62, 2.62, 5.26, 4.18, 5.26]},
+    "fr3": {"dq_max": list(_FR3.dq_max), "lower": list(_FR3.q_min), "upper": list(_FR3.q_max)},
     "twolink": {"dq_max": [3.0, 3.0], "lower": [-np.pi, -np.pi], "upper": [np.pi, np.pi]},
 }
 
@@ -305,8 +308,19 @@ LMI_DEFAULTS = {
 ROBOTS = ("twolink", "panda", "fr3")
 
 
+def fr3_model_armature() -> tuple[float, ...]:
+    """The FR3 controller model's reflected rotor inertia [kg·m²]: ``model_armature`` of config/fr3.yaml
+    (Franka's FR3 rotor inertias; the URDF carries none, and without them the wrist's link-only
+    inertia puts the observer's eig(L) beyond what the 1 kHz loop holds)."""
+    from .params import config_path, load_param_file
+
+    return tuple(float(a) for a in load_param_file(config_path("fr3"))["model_armature"])
+
+
 def robot_model(robot: str) -> RobotModel:
-    """The controller's nominal model of ``robot`` (``fr3`` needs an FR3 model on this branch)."""
+    """The controller's nominal model of ``robot``: the 2-DOF arm, the Panda (example-robot-data, no
+    armature, as config/panda.yaml) or the FR3 (adbsmc_ros/models/fr3.urdf with config/fr3.yaml's
+    ``model_armature``, the model the FR3 controller uses)."""
     if robot == "twolink":
         from .models import TwoLinkModel
 
@@ -316,13 +330,19 @@ def robot_model(robot: str) -> RobotModel:
 
         return PinocchioModel()
     if robot == "fr3":
-        from . import models
+        from . import robots
 
-        make = getattr(models, "fr3_model", None)
-        if make is None:
-            raise ValueError("robot 'fr3': no FR3 model in adbsmc_ros.core.models on this branch (issue i8 adds it)")
-        return make()
+        return robots.robot_model(robots.robot_spec("fr3"), fr3_model_armature())
     raise ValueError(f"unknown robot {robot!r}; allowed: {', '.join(ROBOTS)}")
+
+
+def _model_key(model) -> tuple:
+    """What distinguishes two nominal models of one robot in the design cache (URDF, joints, armature)."""
+    if model is None:
+        return ()
+    pin_model = getattr(model, "model", None)
+    arm = tuple(np.round(np.asarray(pin_model.armature, float), 12)) if hasattr(pin_model, "armature") else ()
+    return (type(model).__name__, getattr(model, "urdf_path", None), tuple(getattr(model, "joint_names", ())), arm)
 
 
 _DESIGNS: dict = {}
@@ -332,15 +352,16 @@ def design_for_robot(robot: str, model: RobotModel | None = None, q_home=None, *
     """Solve Eq. 18 for ``robot`` with its defaults (:data:`LMI_DEFAULTS`), ``overrides`` win.
 
     ``model`` must be the robot's nominal model (default: :func:`robot_model`); results are cached per
-    process by (robot, q_home, overrides), so configs, the command and tests share one solve."""
+    process by (robot, model, q_home, overrides), so configs, the command and tests share one solve."""
     if robot not in ROBOTS:
         raise ValueError(f"unknown robot {robot!r}; allowed: {', '.join(ROBOTS)}")
     if q_home is None:
         q_home = TWOLINK_HOME if robot == "twolink" else PANDA_HOME
-    key = (robot, tuple(np.round(np.asarray(q_home, float), 12)), tuple(sorted(overrides.items())))
+    model = model or robot_model(robot)
+    key = (robot, _model_key(model), tuple(np.round(np.asarray(q_home, float), 12)),
+           tuple(sorted(overrides.items())))
     if key in _DESIGNS:
         return copy.deepcopy(_DESIGNS[key])
-    model = model or robot_model(robot)
     opts = dict(LMI_DEFAULTS[robot])
     opts.update({k: v for k, v in overrides.items()})
     lim = ROBOT_LIMITS[robot]

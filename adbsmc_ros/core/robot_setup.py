@@ -261,8 +261,11 @@ def load_panda_setup(config: str | None = None, overrides: Mapping[str, Any] | N
     if p.observer_gain == "lmi":
         from adbsmc_ros.core.observer_gain import lmi_gain
 
+        if spec.name not in ("panda", "fr3"):
+            raise ParameterError(f"parameter 'observer_gain' = 'lmi': Eq. 18's design (joint box, velocity limits) "
+                                 f"is defined for robot panda and fr3, not {spec.name!r}; use 'bandwidth'")
         try:
-            X_inv = lmi_gain("panda", model, ref_p.q0)
+            X_inv = lmi_gain(spec.name, model, ref_p.q0)
         except ValueError as exc:
             raise ParameterError(f"parameter 'observer_gain' = 'lmi': {exc}") from None
         lam = observer_bandwidths(model, ref_p.q0, X_inv)

@@ -32,7 +32,7 @@ TABLE1_X_INV = (125.0, 212.77)  # 1 / ρ̄, Table 1: ρ̄ = diag{0.008, 0.0047}
 
 
 def reference_gain(robot: str, model) -> tuple[str, np.ndarray]:
-    """The gain used today: Table 1's X⁻¹ (2-DOF) or the bandwidth rule at home, 50 rad/s (Panda)."""
+    """The gain used today: Table 1's X⁻¹ (2-DOF) or the bandwidth rule at home, 50 rad/s (Panda, FR3)."""
     if robot == "twolink":
         return "table1", np.array(TABLE1_X_INV)
     from adbsmc_ros.core.observer_gain import PANDA_HOME
@@ -132,7 +132,8 @@ def _closed_loop(robot, X_lmi, ref_name, X_ref, duration, log) -> list:
         from .scenarios import load_panda_setup
 
         for name, X in ((ref_name, X_ref), ("lmi", X_lmi)):
-            setup = load_panda_setup(overrides={"observer_bandwidth": 0.0, "adbsmc.X_inv": list(map(float, X))})
+            setup = load_panda_setup("fr3" if robot == "fr3" else None,
+                                     overrides={"observer_bandwidth": 0.0, "adbsmc.X_inv": list(map(float, X))})
             for scen in ("random", "joint_step", "impact"):
                 r = run_offline("adbsmc", scen, duration=duration, setup=setup)
                 e = r.e[:, :2]
@@ -140,7 +141,7 @@ def _closed_loop(robot, X_lmi, ref_name, X_ref, duration, log) -> list:
                 rows.append({"gain": name, "scenario": scen, "whole_rmse": float(np.sqrt(np.mean(e**2))),
                              "settled_rmse": float(np.sqrt(np.mean(e[s] ** 2))), "max_abs": float(np.abs(e).max()),
                              "fci_errors": list(r.info.get("errors", []))})
-    log("  closed loop, ADBSMC (joints pooled; Panda: joints 1-2):")
+    log("  closed loop, ADBSMC (joints pooled; Panda, FR3: joints 1-2):")
     log("  | gain | scenario | RMSE whole [rad] | RMSE settled [rad] | max abs [rad] |")
     log("  |---|---|---:|---:|---:|")
     for row in rows:
