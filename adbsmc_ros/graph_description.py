@@ -95,13 +95,14 @@ def _node(key: str, parameters: dict, remappings=(), expect_exit: bool = False) 
 
 
 def sim_graph(controller: str, scenario: str, duration: float, timing: str, control_dt: float, q0, joint_names,
-              bag_path: str, summary_path: str = "", config: str = "", bridge_params: dict | None = None
-              ) -> list[NodeSpec]:
+              bag_path: str, summary_path: str = "", config: str = "", bridge_params: dict | None = None,
+              injector_params: dict | None = None) -> list[NodeSpec]:
     """The simulation graph of ``adbsmc run``, in start order: recorder, bridge, injector, controller.
 
     ``duration`` [s] of sim time, ``control_dt`` [s], ``q0`` [rad] the bridge's initial pose (the
     reference's start), ``joint_names`` of the plant. In lockstep the links are reliable and the
     bridge waits for the disturbance of step k (deterministic: equal to the offline run).
+    ``bridge_params`` / ``injector_params`` are added to (and win over) those nodes' parameters.
     """
     _choice("timing", timing, ("lockstep", "realtime"))
     if not float(duration) > 0.0:
@@ -125,7 +126,8 @@ def sim_graph(controller: str, scenario: str, duration: float, timing: str, cont
         _node("recorder", {"path": bag_path, "use_sim_time": True, "drain_timeout": 30.0}),
         _node("bridge", bparams, expect_exit=True),
         _node("injector", {"scenario": scenario, "target": "bridge", "use_sim_time": True,
-                           "control_dt": float(control_dt), "joint_names": names, "wait_for_subscribers": 2}),
+                           "control_dt": float(control_dt), "joint_names": names, "wait_for_subscribers": 2,
+                           **(injector_params or {})}),
         _node("controller", cparams),
     ]
 

@@ -80,7 +80,8 @@ BRIDGE_SCHEMA = Schema(
         Param("timing", str, "lockstep", description="lockstep (deterministic) or realtime (1 kHz wall clock)",
               choices=("lockstep", "realtime")),
         Param("joint_names", str, list(DEFAULT_JOINTS), size=7,
-              description="names published in JointState, in plant joint order (e.g. fer_joint1..7)"),
+              description="names published in JointState, in plant joint order (e.g. fer_joint1..7); "
+                          "default: the robot's (robot:=fr3: fr3_joint1..7)"),
         Param("duration", float, 0.0, "s", "sim time to run, then exit 0 (0: run until stopped)", lo=0.0),
         Param("command_timeout", float, 0.5, "s", "lockstep: wall time to wait for the command of a step "
               "before it counts as a miss", lo=0.0, lo_open=True, hi=60.0),
@@ -111,7 +112,8 @@ BRIDGE_SCHEMA = Schema(
               description="std_msgs/Float64MultiArray input, 7 joint torques, held"),
         Param("disturbance_wrench_topic", str, "~/disturbance_wrench",
               description="geometry_msgs/WrenchStamped input (world frame, at body header.frame_id), held"),
-        Param("wrench_default_body", str, "panda_hand", description="body for a wrench with empty frame_id"),
+        Param("wrench_default_body", str, "panda_hand", description="body for a wrench with empty frame_id "
+              "(robot:=fr3: fr3_link8, the flange: the FR3 model has no hand)"),
         Param("hold_last_command", bool, False, description="hold the last command when none arrived in time, "
               "like ros2_control's forward controller in front of FCI (no misses, no "
               "communication_constraints_violation); false: FCI rules on the topic"),
@@ -279,8 +281,15 @@ class MujocoBridge:
         def other_nodes(name: str) -> bool:  # asked once every parameter is declared
             return bool(node.get_parameter("allow_unknown_parameters").value)
 
-        params, ignored = declare_schema(node, self.schema, n_joints=7, extra_ok=other_nodes, dynamic=DYNAMIC,
-                                         unknown_hint=" (a shared /** parameter file: set allow_unknown_parameters:=true)")
+        # -p robot:=fr3: joint names, FCI limits and the default wrench body follow the robot unless given
+        from sim_bridge.mujoco_backend import robot_defaults
+        from sim_bridge.panda_mjcf import ROBOT_MJCF
+
+        given = getattr(node, "_parameter_overrides", {}).get("robot")
+        robot = given.value if given is not None else "panda"
+        defaults = robot_defaults(robot) if robot != "panda" and robot in ROBOT_MJCF else {}
+        params, ignored = declare_schema(node, self.schema, n_joints=7, defaults=defaults, extra_ok=other_nodes,
+                                         dynamic=DYNAMIC, unknown_hint=" (a shared /** parameter file: set allow_unknown_parameters:=true)")
         self.guard = ParameterGuard({k: (self.schema[k], 7) for k in DYNAMIC}, {k: params[k] for k in DYNAMIC},
                                     self._apply_parameters).install(node)
         if ignored:

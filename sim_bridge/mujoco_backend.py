@@ -14,6 +14,10 @@ FCI rules see it: the extra cycle(s) of franka_ros2's ros2_control chain.
 Parameters: :data:`~sim_bridge.panda_plant.PLANT_SCHEMA`, :data:`~sim_bridge.fci.FCI_SCHEMA` and
 :data:`DELAY_SCHEMA` (one flat
 dict; ``control_dt`` is shared), checked together (``q0`` inside the FCI joint limits).
+
+``robot`` (plant parameter, ``panda`` | ``fr3``) picks the MuJoCo arm; the FCI limits that are not
+given explicitly default to that robot's (:func:`robot_defaults`, from :mod:`adbsmc_ros.core.robots`:
+libfranka's Panda table, Franka's published FR3 values). ``panda`` is the schema's defaults exactly.
 """
 from __future__ import annotations
 
@@ -26,7 +30,7 @@ from sim_bridge.backend import RobotState
 from sim_bridge.fci import FCI_SCHEMA, FciLoop
 from sim_bridge.panda_plant import PLANT_SCHEMA, PandaPlant
 
-__all__ = ["MujocoBackend", "BACKEND_SCHEMAS", "DELAY_SCHEMA", "CommandDelay"]
+__all__ = ["MujocoBackend", "BACKEND_SCHEMAS", "DELAY_SCHEMA", "CommandDelay", "robot_defaults"]
 
 DELAY_SCHEMA = Schema(
     "delay",
@@ -39,6 +43,21 @@ DELAY_SCHEMA = Schema(
 
 #: the parameter schemas this backend takes (the bridge declares them as its own)
 BACKEND_SCHEMAS = {"plant": PLANT_SCHEMA, "fci": FCI_SCHEMA, "delay": DELAY_SCHEMA}
+
+
+def robot_defaults(robot: str) -> dict:
+    """Defaults that follow the robot: FCI's q_min, q_max, dq_max, tau_max, tau_rate_max (core/robots.py),
+    the published joint names and the default wrench body (the hand / K frame). For ``panda`` these are
+    the schemas' own defaults (checked by the tests)."""
+    from adbsmc_ros.core.robots import ROBOTS, robot_spec
+    from sim_bridge.panda_mjcf import ROBOT_MJCF
+
+    if robot not in ROBOTS or robot not in ROBOT_MJCF:
+        raise ParameterError(f"parameter 'robot' = {robot!r}: the MuJoCo plant exists for {', '.join(ROBOT_MJCF)}")
+    spec = robot_spec(robot)
+    return {"q_min": list(spec.q_min), "q_max": list(spec.q_max), "dq_max": list(spec.dq_max),
+            "tau_max": list(spec.tau_max), "tau_rate_max": float(spec.tau_rate_max),
+            "joint_names": list(spec.joint_names), "wrench_default_body": ROBOT_MJCF[robot]["hand"]}
 
 
 class CommandDelay:
@@ -72,7 +91,13 @@ class MujocoBackend:
 
     def __init__(self, params: dict):
         self.plant = PandaPlant({k: params[k] for k in PLANT_SCHEMA.names if k in params})
-        self.fci = FciLoop({k: params[k] for k in FCI_SCHEMA.names if k in params})
+        robot = self.plant.robot
+        fci_params = {}
+        if robot != "panda":  # (the Panda: the schema's defaults, which are its limits)
+            self.hardware_id = f"mujoco_{robot}"
+            fci_params = {k: v for k, v in robot_defaults(robot).items() if k in FCI_SCHEMA.names}
+        fci_params.update({k: params[k] for k in FCI_SCHEMA.names if k in params})
+        self.fci = FciLoop(fci_params)
         fp = self.fci.params
         q0 = np.asarray(self.plant.params.q0, float)
         bad = np.flatnonzero((q0 < fp.q_min) | (q0 > fp.q_max))

@@ -1,4 +1,7 @@
-"""Build a MuJoCo MJCF of the Franka Panda from example-robot-data's URDF, at run time, cached.
+"""Build a MuJoCo MJCF of the Franka Panda (or the FR3) from its URDF, at run time, cached.
+
+``robot="panda"`` (default): example-robot-data's URDF; ``robot="fr3"``: ``adbsmc_ros/models/fr3.urdf``
+(franka_description's FR3 inertials, no hand, no meshes: :data:`ROBOT_MJCF`). Same translator for both.
 
 The URDF (``panda_urdf_path()``) is the single source of kinematics and inertials, so the simulated
 plant and the controller's Pinocchio model share one description. The URDF tree is translated to
@@ -6,7 +9,9 @@ MJCF here (not by MuJoCo's URDF importer + ``mj_saveLastXML``, which rounds mass
 significant digits: a 4e-5 N·m gravity mismatch against Pinocchio). What the translation does:
 
 * visuals dropped (MuJoCo cannot read the ``.dae`` meshes); collision geometry kept: the STL meshes
-  in ``meshes/collision`` (link0..7, hand) and the fingers' collision boxes;
+  in ``meshes/collision`` (link0..7, hand) and the fingers' collision boxes. The FR3 URDF carries no
+  collision elements (its meshes are not available offline), so the FR3 MJCF has NO arm collision
+  geometry: the FR3 arm cannot touch the floor or itself (no contacts at all);
 * inertials verbatim (``fullinertia`` in the URDF inertial frame, ``inertiafromgeom="false"``);
   ``balanceinertia="false"``: every URDF inertia satisfies the triangle inequality, so no
   rebalancing (which would silently change the dynamics) is needed — compilation fails loudly
@@ -40,6 +45,7 @@ import numpy as np
 __all__ = [
     "ARMATURE_FR3",
     "ARM_JOINTS",
+    "ROBOT_MJCF",
     "FLOOR_GEOM",
     "PAYLOAD_BODY",
     "build_panda_mjcf",
@@ -54,6 +60,14 @@ ARM_JOINTS = tuple(f"panda_joint{i}" for i in range(1, 8))
 ARMATURE_FR3 = (0.6057, 0.6057, 0.4625, 0.4625, 0.2055, 0.2055, 0.2055)
 PAYLOAD_BODY = "payload"
 PAYLOAD_PARENT = "panda_link8"
+#: Per robot: arm joints, the flange body (payload parent), the hand / K-frame body (O_F_ext_hat_K, the
+#: default wrench body) and the MJCF model name. The FR3 URDF has no hand: its K frame is the flange
+#: ``fr3_link8``, whose origin is the Panda's ``panda_hand`` origin (both 0.107 m along link 7's z).
+ROBOT_MJCF = {
+    "panda": {"arm_joints": ARM_JOINTS, "flange": PAYLOAD_PARENT, "hand": "panda_hand", "model": "panda_adbsmc"},
+    "fr3": {"arm_joints": tuple(f"fr3_joint{i}" for i in range(1, 8)), "flange": "fr3_link8", "hand": "fr3_link8",
+            "model": "fr3_adbsmc"},
+}
 FLOOR_GEOM = "floor"
 #: Radius [m] of the solid sphere whose inertia the payload gets (2/5 m r² about each axis).
 PAYLOAD_RADIUS = 0.03
@@ -126,6 +140,7 @@ def _urdf_to_mjcf(
     payload_com,
     floor: bool,
     self_collision: bool,
+    robot: str = "panda",
 ) -> str:
     """Translate the URDF tree to MJCF at full float precision (``repr``), with our edits.
 
@@ -146,12 +161,14 @@ def _urdf_to_mjcf(
     roots = [name for name in links if name not in child_links]
     if len(roots) != 1:
         raise ValueError(f"URDF must have one root link, has {roots}")
-    arm = [j.get("name") for j in joints if j.get("name") in ARM_JOINTS]
-    if sorted(arm) != sorted(ARM_JOINTS):
-        raise ValueError(f"URDF lacks arm joints {sorted(set(ARM_JOINTS) - set(arm))}")
+    rob = ROBOT_MJCF[robot]
+    arm_joints, payload_parent = rob["arm_joints"], rob["flange"]
+    arm = [j.get("name") for j in joints if j.get("name") in arm_joints]
+    if sorted(arm) != sorted(arm_joints):
+        raise ValueError(f"URDF lacks arm joints {sorted(set(arm_joints) - set(arm))}")
     armature = np.zeros(7) if armature is None else np.asarray(armature, float)
 
-    mujoco_el = ET.Element("mujoco", {"model": "panda_adbsmc"})
+    mujoco_el = ET.Element("mujoco", {"model": rob["model"]})
     ET.SubElement(mujoco_el, "compiler", {
         "angle": "radian", "meshdir": meshdir, "inertiafromgeom": "false", "balanceinertia": "false",
         "autolimits": "true",
@@ -182,10 +199,10 @@ def _urdf_to_mjcf(
                 if "quat" in pose:
                     iattrs["quat"] = pose["quat"]
                 ET.SubElement(body, "inertial", iattrs)
-        if joint is not None and joint.get("name") in ARM_JOINTS:
+        if joint is not None and joint.get("name") in arm_joints:
             if joint.get("type") not in ("revolute", "continuous"):
                 raise ValueError(f"arm joint {joint.get('name')} must be revolute")
-            i = ARM_JOINTS.index(joint.get("name"))
+            i = arm_joints.index(joint.get("name"))
             axis = joint.find("axis")
             jattrs = {
                 "name": joint.get("name"), "type": "hinge",
@@ -219,7 +236,7 @@ def _urdf_to_mjcf(
             else:
                 raise ValueError(f"URDF collision shape {shape.tag} not supported")
             ET.SubElement(body, "geom", gattrs)
-        if name == PAYLOAD_PARENT and payload_mass > 0.0:
+        if name == payload_parent and payload_mass > 0.0:
             pbody = ET.SubElement(body, "body", {"name": PAYLOAD_BODY, "pos": _fmt(payload_com)})
             inertia = 0.4 * payload_mass * PAYLOAD_RADIUS**2
             ET.SubElement(pbody, "inertial", {"pos": "0 0 0", "mass": repr(float(payload_mass)),
@@ -231,8 +248,8 @@ def _urdf_to_mjcf(
     if floor:
         ET.SubElement(worldbody, "geom", {"name": FLOOR_GEOM, "type": "plane", "size": "0 0 0.05",
                                           "contype": "0", "conaffinity": "1"})
-    if payload_mass > 0.0 and PAYLOAD_PARENT not in links:
-        raise ValueError(f"payload parent {PAYLOAD_PARENT} not in the URDF")
+    if payload_mass > 0.0 and payload_parent not in links:
+        raise ValueError(f"payload parent {payload_parent} not in the URDF")
     ET.indent(mujoco_el)
     return ET.tostring(mujoco_el, encoding="unicode")
 
@@ -249,8 +266,9 @@ def build_panda_mjcf(
     self_collision: bool = False,
     urdf_path: str | None = None,
     cache_dir: str | None = None,
+    robot: str = "panda",
 ) -> str:
-    """Return the path of a cached MJCF of the Panda built with these options.
+    """Return the path of a cached MJCF of the Panda (``robot="fr3"``: the FR3) built with these options.
 
     Parameters
     ----------
@@ -259,17 +277,25 @@ def build_panda_mjcf(
     armature : 7 reflected rotor inertias [kg·m²], or None for none.
     damping : viscous joint damping [N·m·s/rad] for every arm joint (default 0).
     payload_mass : unmodelled payload [kg] (0: no payload body).
-    payload_com : its centre of mass [m] in the ``panda_link8`` (flange) frame.
+    payload_com : its centre of mass [m] in the flange frame (``panda_link8`` / ``fr3_link8``).
     floor : add a ground plane at z = 0 (the robot base stands on it).
     self_collision : let non-adjacent arm links collide with each other (off by default: the real
         robot avoids self-collision in its controller, and arm–floor pairs keep collision cheap).
+    robot : ``panda`` or ``fr3`` (:data:`ROBOT_MJCF`); picks the default URDF and the joint names.
     """
     import mujoco
 
+    if robot not in ROBOT_MJCF:
+        raise ValueError(f"robot must be one of {', '.join(ROBOT_MJCF)}, got {robot!r}")
     if urdf_path is None:
-        from adbsmc_ros.core.models import panda_urdf_path
+        if robot == "fr3":
+            from adbsmc_ros.core.robots import fr3_urdf_path
 
-        urdf_path = panda_urdf_path()
+            urdf_path = fr3_urdf_path()
+        else:
+            from adbsmc_ros.core.models import panda_urdf_path
+
+            urdf_path = panda_urdf_path()
     with open(urdf_path, encoding="utf-8") as fh:
         urdf_text = fh.read()
     meshdir = os.path.normpath(os.path.join(os.path.dirname(urdf_path), "..", "meshes", "collision"))
@@ -286,13 +312,15 @@ def build_panda_mjcf(
         "mujoco": mujoco.__version__,
         "builder": _BUILDER_VERSION,
     }
+    if robot != "panda":  # (the Panda's key stays what it was)
+        options["robot"] = robot
     if armature is not None and len(options["armature"]) != 7:
         raise ValueError(f"armature needs 7 values, got {len(options['armature'])}")
     if len(options["payload_com"]) != 3:
         raise ValueError("payload_com needs 3 values")
     key = hashlib.sha256((urdf_text + json.dumps(options, sort_keys=True)).encode()).hexdigest()[:20]
     folder = cache_dir or mjcf_cache_dir()
-    path = os.path.join(folder, f"panda_{key}.xml")
+    path = os.path.join(folder, f"{robot}_{key}.xml")
     if os.path.exists(path):
         return path
     os.makedirs(folder, exist_ok=True)
@@ -307,6 +335,7 @@ def build_panda_mjcf(
         payload_com=payload_com,
         floor=floor,
         self_collision=self_collision,
+        robot=robot,
     )
     mujoco.MjModel.from_xml_string(xml)  # validate before caching
     fd, tmp = tempfile.mkstemp(suffix=".xml.tmp", dir=folder)

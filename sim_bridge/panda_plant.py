@@ -1,4 +1,12 @@
-"""The MuJoCo Panda plant, stepped like FCI's 1 kHz torque loop.
+"""The MuJoCo Panda plant (or the FR3: parameter ``robot``), stepped like FCI's 1 kHz torque loop.
+
+``robot: fr3`` builds the plant from ``adbsmc_ros/models/fr3.urdf`` (franka_description's FR3
+inertials) through the same translator (:mod:`sim_bridge.panda_mjcf`); what differs from the Panda:
+joints ``fr3_joint1..7``; no hand (the wrench/K frame is the flange ``fr3_link8``, the point where the
+Panda's ``panda_hand`` origin is); no collision geometry (no contacts). Friction: Gaz et al.'s Panda
+identification is used for the FR3 too (ASSUMPTION: no FR3 friction identification is published;
+the FR3 shares the Panda's joint drive sizes); armature: Franka's FR3 rotor inertias (the default for
+both robots, and config/fr3.yaml's ``model_armature``).
 
 Equation of the simulated robot (SI units: rad, rad/s, N·m, kg·m²):
 
@@ -57,7 +65,7 @@ import numpy as np
 
 from adbsmc_ros.core.params import Param, ParameterError, Params, Schema
 
-from .panda_mjcf import ARM_JOINTS, ARMATURE_FR3, build_panda_mjcf
+from .panda_mjcf import ARMATURE_FR3, ROBOT_MJCF, build_panda_mjcf
 
 __all__ = ["GAZ_PHI1", "GAZ_PHI2", "GAZ_PHI3", "HOME_Q", "PLANT_SCHEMA", "PandaPlant", "SimulationDiverged"]
 
@@ -72,6 +80,8 @@ GAZ_PHI3 = (0.039533, 0.025882, -0.04607, 0.036194, 0.026226, -0.021047, 0.00355
 PLANT_SCHEMA = Schema(
     "panda_plant",
     (
+        Param("robot", str, "panda", "", "the simulated arm: panda (example-robot-data URDF) or fr3 "
+              "(adbsmc_ros/models/fr3.urdf; no hand, no collision geometry)", choices=tuple(ROBOT_MJCF)),
         Param("control_dt", float, 0.001, "s", "control period (FCI: 1 ms)", lo=0.0, hi=0.1, lo_open=True),
         Param("n_substeps", int, 2, "", "physics steps per control period; physics_dt = control_dt / n_substeps",
               lo=1, hi=1000),
@@ -147,7 +157,6 @@ class PandaPlant:
     """
 
     n = 7
-    joint_names = ARM_JOINTS
 
     def __init__(self, params: Params | dict | None = None):
         import mujoco
@@ -161,7 +170,11 @@ class PandaPlant:
         self.physics_dt = p.physics_dt
         armature = np.asarray(p.armature_values) if p.armature else None
         common = {"timestep": self.physics_dt, "integrator": p.integrator, "floor": p.floor,
-                  "self_collision": p.self_collision}
+                  "self_collision": p.self_collision, "robot": p.robot}
+        rob = ROBOT_MJCF[p.robot]
+        self.robot = p.robot
+        self.joint_names = tuple(rob["arm_joints"])
+        self.hand_body = rob["hand"]  # the K frame of wrench_ext_hat
         self.mjcf_path = build_panda_mjcf(armature=armature, damping=p.joint_damping, payload_mass=p.payload_mass,
                                           payload_com=tuple(p.payload_com), **common)
         self.model = mujoco.MjModel.from_xml_path(self.mjcf_path)
@@ -173,10 +186,10 @@ class PandaPlant:
         self.nominal_model = mujoco.MjModel.from_xml_path(self.nominal_mjcf_path)
         self._nom = mujoco.MjData(self.nominal_model)
         if self.model.nv != 7 or self.nominal_model.nv != 7:
-            raise RuntimeError("the Panda MJCF must have exactly 7 degrees of freedom")
+            raise RuntimeError("the arm MJCF must have exactly 7 degrees of freedom")
         names = tuple(self.model.joint(i).name for i in range(self.model.njnt))
-        if names != ARM_JOINTS:
-            raise RuntimeError(f"MJCF joint order {names} != {ARM_JOINTS}")
+        if names != self.joint_names:
+            raise RuntimeError(f"MJCF joint order {names} != {self.joint_names}")
         self.body_names = tuple(self.model.body(i).name for i in range(self.model.nbody))
         self._body_id = {nm: i for i, nm in enumerate(self.body_names)}
 
@@ -208,9 +221,9 @@ class PandaPlant:
         self._force = np.zeros(3)
         self._torque = np.zeros(3)
         self._jac = np.zeros((6, 7))
-        self._hand_id = mujoco.mj_name2id(self.nominal_model, mujoco.mjtObj.mjOBJ_BODY, "panda_hand")
+        self._hand_id = mujoco.mj_name2id(self.nominal_model, mujoco.mjtObj.mjOBJ_BODY, self.hand_body)
         if self._hand_id < 0:
-            raise RuntimeError("the nominal Panda MJCF has no body 'panda_hand'")
+            raise RuntimeError(f"the nominal MJCF has no body {self.hand_body!r}")
         self._viewer = None
         self._viewer_last_sync = -1.0
         self._diverged = False

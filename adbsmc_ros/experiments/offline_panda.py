@@ -1,5 +1,10 @@
 """The Panda experiment in one process, without ROS: the reference for the lockstep ROS graph.
 
+The robot follows the setup (``robot: panda | fr3``, config/panda.yaml, config/fr3.yaml): the MuJoCo
+plant is built from that robot's URDF (plant parameter ``robot``), FCI's limits and SmoothStart's τ_max
+are the robot's (:mod:`adbsmc_ros.core.robots`). The FR3 URDF has no hand: the impact scenario's
+default body ``panda_hand`` becomes ``fr3_link8`` (the flange, the same point).
+
 One control cycle k, exactly as the lockstep graph runs it (bridge → controller → bridge)::
 
     t_k   = sim_time(k, control_dt)              # the float a ROS stamp (sec, nanosec) gives back
@@ -70,8 +75,8 @@ _MODEL = {}
 
 
 def apply_link_mass_error(plant, errors) -> None:
-    """Scale mass and rotational inertia of ``panda_link1`` … ``panda_link7`` in the plant's TRUE MuJoCo
-    model by (1 + errors[i]) (the nominal model, which gives FCI's gravity, is left alone)."""
+    """Scale mass and rotational inertia of ``panda_link1`` … ``panda_link7`` (FR3: ``fr3_link1..7``) in the
+    plant's TRUE MuJoCo model by (1 + errors[i]) (the nominal model, which gives FCI's gravity, is left alone)."""
     import mujoco
 
     errors = np.asarray(errors, dtype=float)
@@ -79,9 +84,10 @@ def apply_link_mass_error(plant, errors) -> None:
         raise ParameterError(f"link_mass_error must be 7 finite values > -1, got {errors!r}")
     m = plant.model
     for i, err in enumerate(errors, start=1):
-        bid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, f"panda_link{i}")
+        body = f"{getattr(plant, 'robot', 'panda')}_link{i}"
+        bid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, body)
         if bid < 0:
-            raise ParameterError(f"body panda_link{i} not in the plant model")
+            raise ParameterError(f"body {body} not in the plant model")
         m.body_mass[bid] *= 1.0 + err
         m.body_inertia[bid] *= 1.0 + err
     d = plant.data
@@ -110,15 +116,26 @@ def run_offline(controller: str, scenario: str | Scenario, duration: float | Non
 
     wall0 = time.perf_counter()
     setup = setup or load_panda_setup(config)
+    robot = setup.robot.name if setup.robot is not None else "panda"
+    if robot not in ("panda", "fr3"):
+        raise ParameterError(f"the offline runner's MuJoCo plant exists for robot panda and fr3, not {robot!r}")
     if isinstance(scenario, str):
         if scenario not in SCENARIOS:
             raise ParameterError(f"unknown scenario {scenario!r}; allowed: {', '.join(SCENARIOS)}")
         scenario = load_scenario(scenario)
+        if robot == "fr3" and getattr(scenario.params, "impact_body", None) == "panda_hand":
+            scenario = load_scenario(scenario.name, overrides={"impact_body": "fr3_link8"})
     dt = setup.control_dt
     if abs(scenario.sample_dt - dt) > 1e-15:
         raise ParameterError(f"scenario parameter 'sample_dt' = {scenario.sample_dt} must equal control_dt = {dt}")
     plant_params = dict(plant_params or {})
     fci_params = dict(fci_params or {})
+    if plant_params.setdefault("robot", robot) != robot:
+        raise ParameterError(f"plant_params['robot'] = {plant_params['robot']!r} contradicts the setup's robot {robot!r}")
+    if robot != "panda":  # FCI's limits follow the robot (the Panda's are FCI_SCHEMA's defaults)
+        for k in ("q_min", "q_max", "dq_max", "tau_max", "tau_rate_max"):
+            v = getattr(setup.robot, k)
+            fci_params.setdefault(k, list(v) if isinstance(v, tuple) else float(v))
     for name, d in (("plant_params", plant_params), ("fci_params", fci_params)):
         if "control_dt" in d and d["control_dt"] != dt:
             raise ParameterError(f"{name}['control_dt'] = {d['control_dt']} contradicts control_dt = {dt}")
@@ -141,9 +158,6 @@ def run_offline(controller: str, scenario: str | Scenario, duration: float | Non
     delay_cycles = int(command_delay_cycles) + int(unc.get("command_delay", 0))
     if not 0 <= delay_cycles <= 10:
         raise ParameterError(f"command delay must be 0..10 cycles in all, got {delay_cycles}")
-    if setup.robot is not None and setup.robot.name != "panda":
-        raise ParameterError(f"the offline runner's plant is the MuJoCo Panda; robot {setup.robot.name!r} runs on "
-                             f"franka-sim through fci_bridge (test/test_fci_bridge_graph.py)")
     model = setup.model if setup.model is not None else _model()
     ctrl = setup.make_controller(controller, model)
     plant = PandaPlant(plant_params)
@@ -153,7 +167,8 @@ def run_offline(controller: str, scenario: str | Scenario, duration: float | Non
     from sim_bridge.mujoco_backend import CommandDelay
 
     delay = CommandDelay(delay_cycles)  # commands on their way (the first ones are 0)
-    smooth = SmoothStart(model.n, dt, RATE_MAX, tau_max=PANDA_TAU_MAX)
+    tau_max = PANDA_TAU_MAX if robot == "panda" else np.asarray(setup.robot.tau_max, float)
+    smooth = SmoothStart(model.n, dt, RATE_MAX, tau_max=tau_max)
     scenario.reset()
     T = scenario.duration if duration is None else float(duration)
     if not T > 0.0:
@@ -205,6 +220,7 @@ def run_offline(controller: str, scenario: str | Scenario, duration: float | Non
     internals["xi_lumped"] = lumped
     st = fci.state
     info = {
+        "robot": robot,
         "control_dt": dt,
         "duration": N * dt,
         "scenario_params": scenario.params.to_plain(),

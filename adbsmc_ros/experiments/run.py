@@ -93,7 +93,14 @@ def run_graph(controller: str, scenario: str, duration: float | None, timing: st
     if os.path.exists(bag):
         shutil.rmtree(bag)
     os.makedirs(out, exist_ok=True)
-    cfg = os.path.abspath(config) if config else ""
+    from adbsmc_ros.core.params import config_path
+
+    cfg = os.path.abspath(config_path(config)) if config else ""  # "fr3" → config/fr3.yaml
+    injector_params = {}
+    if setup.robot is not None and setup.robot.name == "fr3":  # the MuJoCo FR3 (no hand: impacts on the flange)
+        bridge_params = {"robot": "fr3", **(bridge_params or {})}
+        if getattr(scen.params, "impact_body", None) == "panda_hand":
+            injector_params["impact_body"] = "fr3_link8"
     meta = {"controller": controller, "scenario": scenario, "duration": T, "timing": timing, "config": cfg,
             "control_dt": setup.control_dt, "settle_from": settle}
     with open(os.path.join(out, "run.json"), "w", encoding="utf-8") as fh:
@@ -104,7 +111,8 @@ def run_graph(controller: str, scenario: str, duration: float | None, timing: st
     log(f"adbsmc run: {controller} on {scenario}, {T:g} s, {timing}; output {out}")
     specs = {spec.key: spec for spec in sim_graph(
         controller, scenario, T, timing, setup.control_dt, q0, setup.joint_names, bag,
-        summary_path=os.path.join(out, "bridge.json"), config=cfg, bridge_params=bridge_params)}
+        summary_path=os.path.join(out, "bridge.json"), config=cfg, bridge_params=bridge_params,
+        injector_params=injector_params)}
 
     def start(key):
         spec = specs[key]
