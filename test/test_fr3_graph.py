@@ -35,3 +35,31 @@ def test_fr3_lockstep_graph_equals_offline(tmp_path):
     assert_allclose(g.xi[:-1], o.xi[:-1], rtol=0, atol=1e-9)
     k = int(3.12 / 0.001)
     assert np.abs(o.xi[k, :2]).max() > 1.0  # the 10 N pulse on fr3_link8 reached the joints
+
+
+def test_bridge_robot_fr3_defaults_follow_the_robot(monkeypatch):
+    """``mujoco_bridge -p robot:=fr3`` with nothing else: the FR3 plant, its joint names, FCI limits and
+    the flange as the default wrench body (in-process node on a reserved private domain; not spun)."""
+    import rclpy
+    from rclpy.context import Context
+
+    from adbsmc_ros.core.robots import robot_spec
+    from adbsmc_ros.experiments.graph import domain_id_reserved
+    from sim_bridge.bridge_node import MujocoBridge
+
+    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    monkeypatch.delenv("ROS_LOCALHOST_ONLY", raising=False)
+    spec = robot_spec("fr3")
+    with domain_id_reserved() as dom:
+        ctx = Context()
+        rclpy.init(args=["--ros-args", "-p", "robot:=fr3"], context=ctx, domain_id=dom)
+        try:
+            b = MujocoBridge(context=ctx)
+            assert b.backend.plant.robot == "fr3" and b.backend.hardware_id == "mujoco_fr3"
+            assert tuple(b.params.joint_names) == FR3_ARM_JOINTS
+            assert b.params.wrench_default_body == "fr3_link8"
+            assert_allclose(b.backend.fci.params.q_min, spec.q_min, rtol=0, atol=0)
+            assert_allclose(b.backend.fci.params.dq_max, spec.dq_max, rtol=0, atol=0)
+            b.node.destroy_node()
+        finally:
+            rclpy.shutdown(context=ctx)
