@@ -189,7 +189,11 @@ def replay_bag(bag: str, controller: str | None = None, config: str | None = Non
     params = {"controller": controller, "use_sim_time": True, "state_reliability": "reliable",
               "joint_names": names, "state_topic": "/replay/joint_states", "command_topic": "/replay/commands"}
     if config:
-        params["config"] = os.path.abspath(config)
+        # a config name (``--config fr3``: config/fr3.yaml) or a path, resolved here as the setup above
+        # read it: the node runs in another working directory
+        from adbsmc_ros.core.params import config_path
+
+        params["config"] = os.path.abspath(config_path(config))
     params.update(extra_params or {})
     t0 = time.monotonic()
     replayed: dict[int, np.ndarray] = {}
