@@ -170,3 +170,122 @@ def test_warned_body_names_are_bounded():
     firsts = [w.first(f"body{i}") for i in range(1000)]
     assert sum(firsts) == 16 and len(w) == 16 and w.overflow == 1000 - 16
     assert not w.first("body0")  # already warned: not again
+
+
+# -- the injector's state input (an in-process disturbance_injector node, its callback called directly) --
+
+@pytest.fixture
+def injector(monkeypatch):
+    """An ``InjectorNode`` (joint_step, target bridge) on a private domain; its publishing and its logger
+    replaced by recorders: ``(obj, published, warnings)``."""
+    import rclpy
+
+    from adbsmc_ros.experiments.graph import reserve_domain_id
+    from adbsmc_ros.nodes.injector_node import InjectorNode
+
+    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    monkeypatch.setenv("ROS_STATIC_PEERS", "")
+    monkeypatch.delenv("ROS_LOCALHOST_ONLY", raising=False)
+    domain, lock = reserve_domain_id()
+    rclpy.init(args=["disturbance_injector", "--ros-args", "-p", "scenario:=joint_step", "-p", "warn_period:=2.5"],
+               domain_id=domain)
+    obj = None
+    try:
+        obj = InjectorNode()
+        published, warnings = [], []
+
+        class Log:
+            def warning(self, text, throttle_duration_sec=None):
+                warnings.append((text, throttle_duration_sec))
+
+            def info(self, text, **kw):
+                pass
+
+        obj.log = Log()
+        obj._publish = lambda: published.append((obj.msg_tau.layout.data_offset, obj.v_tau.copy()))
+        yield obj, published, warnings
+    finally:
+        if obj is not None:
+            obj.node.destroy_node()
+        rclpy.shutdown()
+        lock.release()
+
+
+def _state(names, t_ns, q, dq):
+    from sensor_msgs.msg import JointState
+
+    m = JointState()
+    m.header.stamp.sec, m.header.stamp.nanosec = t_ns // 1_000_000_000, t_ns % 1_000_000_000
+    m.name, m.position, m.velocity = list(names), [float(x) for x in q], [float(x) for x in dq]
+    return m
+
+
+@pytest.mark.parametrize("case, names, q, dq, words", [
+    ("NaN position", PANDA, [np.nan] + HOME[1:], [0.0] * 7, "non-finite"),
+    ("Inf velocity", PANDA, HOME, [0.0] * 6 + [np.inf], "non-finite"),
+    ("short arrays", PANDA, HOME[:6], [0.0] * 6, "7 names, 6 positions"),
+    ("no velocities", PANDA, HOME, [], "0 velocities"),
+    ("unknown names", [f"fr3_joint{i}" for i in range(1, 8)], HOME, [0.0] * 7, "joint_names"),
+    ("a joint missing", PANDA[:6], HOME[:6], [0.0] * 6, "without joint"),
+    ("repeated name", PANDA[:6] + ["panda_joint1", "panda_joint7"], HOME + [0.0], [0.0] * 8, "repeats"),
+])
+def test_injector_rejects_invalid_states(injector, case, names, q, dq, words):
+    """Rejected, counted (``invalid``), a warning throttled by ``warn_period``, and no disturbance
+    published for it — neither as the first state, nor later, nor as a repeat of an answered stamp."""
+    obj, published, warnings = injector
+    obj._on_state(_state(names, _ms(0), q, dq))  # as the first state: the time base does not start on it
+    assert obj.invalid == 1 and published == [] and obj.inj.t0_ns is None
+    obj._on_state(_state(PANDA, _ms(1), HOME, [0.0] * 7))
+    assert obj.answered == 1 and [tag for tag, _ in published] == [1] and obj.inj.t0_ns == _ms(1)
+    obj._on_state(_state(names, _ms(1), q, dq))  # the answered stamp again, invalid
+    obj._on_state(_state(names, _ms(2), q, dq))  # a later one
+    assert obj.invalid == 3 and obj.answered == 1 and len(published) == 1, (obj.invalid, published)
+    assert len(warnings) == 3 and all(words in w and period == 2.5 for w, period in warnings), warnings
+    # a valid repeat of the answered stamp gets its answer again (the bridge republishing a state)
+    obj._on_state(_state(PANDA, _ms(1), HOME, [0.0] * 7))
+    assert [tag for tag, _ in published] == [1, 1]
+
+
+def test_injector_ignores_and_counts_backwards_stamps(injector):
+    obj, published, warnings = injector
+    obj._on_state(_state(PANDA, _ms(5), HOME, [0.0] * 7))
+    obj._on_state(_state(PANDA, _ms(4), HOME, [0.0] * 7))
+    assert obj.stale == 1 and obj.invalid == 0 and [tag for tag, _ in published] == [5]
+    assert len(warnings) == 1 and "older" in warnings[0][0] and warnings[0][1] == 2.5
+
+
+# -- the controller's max_state_age rule (against the node clock) -------------------------------------
+
+def test_states_older_than_max_state_age_get_no_command():
+    """``max_state_age`` = 0.1 s: a state stamped more than 0.1 s before the node clock's now is
+    rejected as stale (no command, counted); exactly 0.1 s old is still answered (the rule is
+    "older than"); a loop without a clock reading (``now_ns`` None) or with the rule off (0) answers."""
+    from adbsmc_ros.core.models import PinocchioModel
+    from adbsmc_ros.core.robot_setup import load_panda_setup
+
+    model = PinocchioModel()
+    setup = load_panda_setup(None, model=model)
+
+    def make(age):
+        return ControlLoop(setup.make_controller("adbsmc", model), setup.reference, PANDA, 0.001, 900.0, age,
+                           [87.0] * 4 + [12.0] * 3)
+
+    age_ns = 100_000_000
+    loop = make(0.1)
+    now = 50 * 1_000_000_000
+    with pytest.raises(StateRejected, match="max_state_age") as info:  # as the first state: no time base yet
+        loop.answer(PANDA, now - age_ns - 1, HOME, [0.0] * 7, now_ns=now)
+    assert info.value.kind == "stale" and loop.t0_ns is None and loop.answered == 0
+    loop.answer(PANDA, now - age_ns, HOME, [0.0] * 7, now_ns=now)  # exactly max_state_age old: answered
+    assert loop.answered == 1 and loop.t0_ns == now - age_ns
+    with pytest.raises(StateRejected, match="max_state_age") as info:  # later: the clock ran on, the stream lags
+        loop.answer(PANDA, now - age_ns + _ms(1), HOME, [0.0] * 7, now_ns=now + _ms(2))
+    assert info.value.kind == "stale" and loop.rejected == {"invalid": 0, "stale": 2, "duplicate": 0}
+    assert loop.answered == 1
+    # fresh again: answered, and its time is measured from the first answered state
+    _, ref, _ = loop.answer(PANDA, now - age_ns + _ms(3), HOME, [0.0] * 7, now_ns=now + _ms(3))
+    assert loop.answered == 2
+    np.testing.assert_array_equal(ref.q_d, setup.reference(0.003).q_d)
+    # no clock reading or the rule off: an old state is answered
+    make(0.1).answer(PANDA, 0, HOME, [0.0] * 7, now_ns=None)
+    make(0.0).answer(PANDA, 0, HOME, [0.0] * 7, now_ns=now)

@@ -27,7 +27,9 @@ and publishes, answering that state:
   controller to its output.
 
 A repeated stamp (the bridge republishing state 0) gets the same answer again; an invalid state
-(sizes, names, non-finite values) gets none, with a throttled warning. Scenario parameters can be
+(sizes, unknown, missing or repeated names, non-finite values; a repeat too) gets none, counted
+(``invalid``), with a throttled warning; a state older than the last one answered gets none either
+(``stale``). Scenario parameters can be
 overridden with their plain names (``-p duration:=3.0``, ``-p step_torque:=[...]``). Invalid
 parameters stop the node at start with a message naming them (exit code 2).
 """
@@ -111,11 +113,14 @@ class Injection:
         pos = {nm: i for i, nm in enumerate(names)}
         missing = [nm for nm in self.joint_names if nm not in pos]
         if missing:
-            raise ValueError(f"state without joint(s) {missing} (has {list(names)})")
+            raise ValueError(f"state without joint(s) {missing} (has {list(names)}); check the joint_names parameter")
+        if len(pos) != len(names):  # which of the repeated joint's values is meant is unknown
+            raise ValueError(f"state repeats joint names {list(names)}")
         self._names, self._idx = list(names), np.array([pos[nm] for nm in self.joint_names])
         return self._idx
 
-    def answer(self, names, t_ns: int, position, velocity):
+    def check(self, names, position, velocity):
+        """(q, dq) in ``joint_names`` order of a valid state, else ``ValueError`` (sizes, names, non-finite)."""
         if len(position) != len(names) or len(velocity) != len(names):
             raise ValueError(f"state with {len(names)} names, {len(position)} positions, {len(velocity)} velocities")
         idx = self._index(names)
@@ -123,6 +128,10 @@ class Injection:
         dq = np.asarray(velocity, float)[idx]
         if not (np.all(np.isfinite(q)) and np.all(np.isfinite(dq))):
             raise ValueError("non-finite state")
+        return q, dq
+
+    def answer(self, names, t_ns: int, position, velocity):
+        q, dq = self.check(names, position, velocity)
         if self.t0_ns is None:
             self.t0_ns = t_ns
         t = time_of_stamp(t_ns, self.t0_ns)
@@ -208,6 +217,7 @@ class InjectorNode:
         self.wrenches_sent = 0
         self.answered = 0
         self.invalid = 0
+        self.stale = 0  # states older than the last one answered
         self.log.info(f"ready: scenario {self.scenario.describe()}; target {p.target}")
 
     def _apply_parameters(self, changes: dict) -> None:
@@ -228,13 +238,18 @@ class InjectorNode:
             self.ready = True
             self.log.info(f"every output has {k} subscriber(s): answering states")
         t_ns = stamp_ns(msg.header.stamp)
-        if t_ns == self.last_ns:
-            self._publish()  # a republished state: the same answer again
-            return
-        if self.last_ns is not None and t_ns < self.last_ns:
-            self.log.warning("state older than the last one answered: ignored", throttle_duration_sec=self.p.warn_period)
-            return
         try:
+            if t_ns == self.last_ns:
+                # a republished state: the same answer again — if it is valid itself (the scenario is not
+                # evaluated twice: its random part would advance)
+                self.inj.check(msg.name, msg.position, msg.velocity)
+                self._publish()
+                return
+            if self.last_ns is not None and t_ns < self.last_ns:
+                self.stale += 1
+                self.log.warning("state older than the last one answered: ignored",
+                                 throttle_duration_sec=self.p.warn_period)
+                return
             tau, wrench, q = self.inj.answer(msg.name, t_ns, msg.position, msg.velocity)
         except ValueError as exc:
             self.invalid += 1
@@ -285,7 +300,7 @@ def _loop(obj: InjectorNode, executor) -> None:
 
 
 def _finish(obj: InjectorNode) -> None:
-    print(f"{NODE_NAME}: {obj.answered} states answered, {obj.invalid} invalid, {obj.wrenches_sent} wrench messages",
+    print(f"{NODE_NAME}: {obj.answered} states answered, {obj.invalid} invalid, {obj.stale} stale, {obj.wrenches_sent} wrench messages",
           flush=True)
 
 
