@@ -269,7 +269,9 @@ def test_fci_bridge_controller_killed_ramp_comm_violation_recovery(tmp_path, fra
         g.stop("probe")
         summary = json.loads((tmp / "bridge.json").read_text())
     rec = _load(tmp / "rec.json")
-    diag = rec["diag"]
+    # the bridge's statuses (the controllers publish theirs on /diagnostics too, without robot time)
+    diag = [d for d in rec["diag"] if d["name"].startswith("fci_bridge")]
+    assert diag, "no fci_bridge status on /diagnostics"
     t, tau = rec["w_t"], rec["w"]  # the torques fci_bridge wrote, stamped with the state they answer
     # -- the ramp: find the timeout report, then check every step of the written torque around it
     timeouts = [d for d in diag if d.get("command_timeout_active") == "True"]
