@@ -4,6 +4,9 @@
                                      until SIGINT/SIGTERM, then write OUT.json
     fci_probe.py call SERVICE        call a std_srvs/Trigger service, print {"success", "message"}
     fci_probe.py publish TOPIC JSON [COUNT]   publish std_msgs/Float64MultiArray(JSON list) COUNT times
+    fci_probe.py wait_clock SECONDS  exit 0 once /clock (the bridge's robot time) advanced SECONDS past
+                                     the first tick this probe received: a wait in robot time, whatever
+                                     the machine's load (a test bounds it in wall time only as a hang guard)
 
 Values that are not finite are written as null in the JSON (so a NaN that reached a message shows).
 """
@@ -109,6 +112,33 @@ def publish(topic: str, values: str, count: int) -> int:
     return 0
 
 
+def wait_clock(seconds: float) -> int:
+    import rclpy
+    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+    from rosgraph_msgs.msg import Clock
+
+    rclpy.init()
+    node = rclpy.create_node("fci_probe_clock")
+    seen = []
+
+    def on_clock(m):
+        t = m.clock.sec + 1e-9 * m.clock.nanosec
+        if not seen:
+            seen.append(t)
+        if len(seen) == 1 and t >= seen[0] + seconds:
+            seen.append(t)
+
+    node.create_subscription(Clock, "/clock", on_clock, QoSProfile(
+        depth=10, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST))
+    print("waiting", flush=True)
+    while len(seen) < 2:
+        rclpy.spin_once(node, timeout_sec=0.05)
+    print(json.dumps({"from": seen[0], "to": seen[1]}), flush=True)
+    node.destroy_node()
+    rclpy.shutdown()
+    return 0
+
+
 if __name__ == "__main__":
     cmd = sys.argv[1]
     if cmd == "record":
@@ -117,4 +147,6 @@ if __name__ == "__main__":
         sys.exit(call(sys.argv[2]))
     if cmd == "publish":
         sys.exit(publish(sys.argv[2], sys.argv[3], int(sys.argv[4]) if len(sys.argv) > 4 else 1))
+    if cmd == "wait_clock":
+        sys.exit(wait_clock(float(sys.argv[2])))
     sys.exit(f"unknown command {cmd!r}")

@@ -59,6 +59,12 @@ def _start_probe(g, out):
     g.wait_for_output("probe", "recording", timeout=30)
 
 
+def _wait_robot_time(g, peer, seconds, name="clock_wait"):
+    """Block until the bridge's /clock (robot time) advanced ``seconds``; the wall timeout only guards a hang."""
+    g.start(name, [*peer.netns_prefix, sys.executable, PROBE, "wait_clock", repr(float(seconds))])
+    assert g.wait(name, timeout=60 + 40 * seconds) == 0
+
+
 def _start_loop_node(g, name, module, params, **kw):
     """A node of the 1 kHz loop (bridge, controller), with the loop's CPU priority (LOOP_NICENESS)."""
     argv = [*nice_prefix(LOOP_NICENESS), sys.executable, "-m", module, *ros_param_args(params)]
@@ -243,10 +249,10 @@ def test_fci_bridge_controller_killed_ramp_comm_violation_recovery(tmp_path, fra
         _start_bridge(g, tmp, command_timeout=0.05)
         _start_controller(g)
         g.wait_for_output("controller", "first state answered", timeout=60)
-        time.sleep(0.5 / rtf)  # ~0.5 s of robot time: mid ramp-in, the arm still near home
+        _wait_robot_time(g, peer, 0.5, "clock_wait1")  # mid ramp-in, the arm still near home
         g.signal("controller", signal.SIGKILL)
         g.forget_failure("controller")
-        time.sleep(0.5 / rtf)  # the ramp takes milliseconds; leave the bridge holding 0 for a while
+        _wait_robot_time(g, peer, 0.5, "clock_wait2")  # the ramp takes milliseconds; the bridge then holds 0
         bridge = g.nodes["bridge"]
         peer.enforce_comm_constraints_now(True)  # this session only (enforcing from the start would let
         # a load stall of the bridge abort the motion before the kill)
@@ -263,7 +269,7 @@ def test_fci_bridge_controller_killed_ramp_comm_violation_recovery(tmp_path, fra
         assert "communication_constraints_violation" in answer["message"], answer
         _start_controller(g, name="controller2")
         g.wait_for_output("controller2", "first state answered", timeout=60)
-        time.sleep(3.0 / rtf)  # ~3 s of robot time (less under load)
+        _wait_robot_time(g, peer, 3.0, "clock_wait3")  # 3 s of robot time under controller2, whatever the load
         g.stop("controller2")
         g.stop("bridge")
         g.stop("probe")
@@ -297,15 +303,15 @@ def test_fci_bridge_controller_killed_ramp_comm_violation_recovery(tmp_path, fra
     accepted = [int(d["commands_accepted"]) for d in after]
     assert accepted[-1] > accepted[0] + 500, accepted
     # controller2's reference restarts at its first state: judge its last second
-    idx = {round(x, 6): i for i, x in enumerate(t)}
+    idx = {round(x, 6): i for i, x in enumerate(rec["t"])}  # rows of the states (q), by stamp
     ref = [(rt, rq) for rt, rq in zip(rec["ref_t"], rec["ref_q"]) if rt > t_viol]
     t2 = ref[0][0]
     # it starts where the arm coasted to after the ramp (zero torque, little friction: ~0.2 rad off,
     # warned about) and pulls it onto its reference: the error shrinks (judged on joints 1-2, 0.1 s
-    # windows at both ends of its ~1.5 s of robot time)
+    # windows at both ends of its ≥ 3 s of robot time)
     pairs = [(rt - t2, rec["q"][idx[round(rt, 6)]] - rq) for rt, rq in ref if round(rt, 6) in idx]
     t_end = pairs[-1][0]
-    assert t_end > 1.0, t_end
+    assert t_end > 2.5, t_end  # the 3 s waited in robot time (the record probe may miss a few last samples)
     e_start = np.abs(np.array([e for tt, e in pairs if tt < 0.1])).max(axis=0)
     e_end = np.abs(np.array([e for tt, e in pairs if tt > t_end - 0.1])).max(axis=0)
     assert np.all(e_end[:2] < e_start[:2] / 4), f"after recovery |e| {e_start[:2]} -> {e_end[:2]} rad"
