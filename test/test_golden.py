@@ -205,7 +205,7 @@ def test_replay_a_robot_like_bag(adbsmc_bag, tmp_path):
     replay reads only its names), its
     commands tagged round(stamp / dt). Built from a golden bag by renaming and shifting the stamps by a
     wall-clock epoch: the controller's time is stamp − first stamp, so the replay must still answer with
-    the recorded commands, bit for bit."""
+    the recorded commands exactly as a replay of the golden bag itself does, bit for bit."""
     from rosbags.rosbag2 import Reader, StoragePlugin, Writer
     from rosbags.typesys import Stores, get_typestore
 
@@ -233,4 +233,11 @@ def test_replay_a_robot_like_bag(adbsmc_bag, tmp_path):
                 w.write(c_cmd, t + epoch, ts.serialize_cdr(msg, FA))
     res = replay_bag(dst, controller="adbsmc", state_topic="/franka/joint_states", max_states=PREFIX, log=None)
     assert res.joint_names == fer and res.compared == PREFIX and res.missing == 0, res.text
-    assert np.all(res.max_dev == 0.0), res.text
+    # bit for bit the replay of the golden bag itself: renaming, the wall epoch and the missing /clock
+    # change no command (the golden bag's own last-bit deviation from today's code, when the code's
+    # floating-point order changed since it was recorded, is the golden check's business, not this test's)
+    plain = replay_bag(adbsmc_bag, controller="adbsmc", max_states=PREFIX, log=None)
+    assert plain.compared == PREFIX and plain.ok, plain.text
+    np.testing.assert_array_equal(res.max_dev, plain.max_dev, err_msg=res.text)
+    hit = plain.max_dev > 0.0  # (a joint without deviation has no worst step)
+    np.testing.assert_array_equal(res.worst_step[hit], (plain.worst_step[hit] + epoch // 1_000_000) & 0xFFFFFFFF)
