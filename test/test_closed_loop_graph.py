@@ -269,22 +269,11 @@ def _state(JointState, k, names=PANDA, q=None, n=None):
 def crafted_client(g, monkeypatch, on_command, command_depth=100):
     """An rclpy participant in this process on the graph's domain, localhost-only like the nodes:
     yields (publish_state(msg), spin_for(seconds)); ``on_command(msg)`` gets every command received."""
-    import rclpy
-    from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
 
-    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    monkeypatch.setenv("ROS_STATIC_PEERS", "")
-    monkeypatch.delenv("ROS_LOCALHOST_ONLY", raising=False)
-    ctx = Context()
-    rclpy.init(context=ctx, domain_id=g.domain_id)
-    try:
-        node = rclpy.create_node("crafted_states", context=ctx)
-        ex = SingleThreadedExecutor(context=ctx)
-        ex.add_node(node)
+    with g.participant("crafted_states") as (node, ex):
         node.create_subscription(Float64MultiArray, "/effort_controller/commands", on_command,
                                  QoSProfile(depth=command_depth, reliability=ReliabilityPolicy.RELIABLE))
         pub = node.create_publisher(JointState, "/joint_states",
@@ -298,8 +287,6 @@ def crafted_client(g, monkeypatch, on_command, command_depth=100):
                     return
 
         yield pub.publish, spin_for
-    finally:
-        rclpy.shutdown(context=ctx)
 
 
 def answer_state0(publish, spin_for, got, timeout=30.0):

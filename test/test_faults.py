@@ -56,20 +56,9 @@ def test_two_adbsmc_runs_at_once_never_see_each_other(tmp_path):
 @contextlib.contextmanager
 def listener(g, monkeypatch, topics):
     """In-process rclpy participant on the graph's domain recording (wall time, data) per topic."""
-    import rclpy
-    from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
     from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    monkeypatch.setenv("ROS_STATIC_PEERS", "")
-    monkeypatch.delenv("ROS_LOCALHOST_ONLY", raising=False)
-    ctx = Context()
-    rclpy.init(context=ctx, domain_id=g.domain_id)
-    try:
-        node = rclpy.create_node("fault_listener", context=ctx)
-        ex = SingleThreadedExecutor(context=ctx)
-        ex.add_node(node)
+    with g.participant("fault_listener") as (node, ex):
         got = {t: [] for t in topics}
         for topic, typ in topics.items():
             node.create_subscription(typ, topic, lambda m, t=topic: got[t].append((time.monotonic(), m)),
@@ -88,8 +77,6 @@ def listener(g, monkeypatch, topics):
                 ex.spin_once(timeout_sec=0.01)
 
         yield got, spin_until, spin_for, node, ex
-    finally:
-        rclpy.shutdown(context=ctx)
 
 
 RAMP_STEP = 0.9  # N·m per watchdog tick: the smooth start's default rate bound 900 N·m/s · 1 ms

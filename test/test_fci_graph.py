@@ -26,25 +26,14 @@ def crafted(g, monkeypatch, policy):
     """Answer every new state k with ``policy(k, q)`` (7 torques, or None: no answer), tagged k."""
     import array
 
-    import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import WrenchStamped
-    from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray, MultiArrayDimension
     from std_srvs.srv import Trigger
 
-    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    monkeypatch.setenv("ROS_STATIC_PEERS", "")
-    monkeypatch.delenv("ROS_LOCALHOST_ONLY", raising=False)
-    ctx = Context()
-    rclpy.init(context=ctx, domain_id=g.domain_id)
-    try:
-        node = rclpy.create_node("crafted_controller", context=ctx)
-        ex = SingleThreadedExecutor(context=ctx)
-        ex.add_node(node)
+    with g.participant("crafted_controller") as (node, ex):
         rel = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
         pub = node.create_publisher(Float64MultiArray, "/effort_controller/commands", rel)
         wpub = node.create_publisher(WrenchStamped, "/mujoco_bridge/disturbance_wrench", rel)
@@ -109,8 +98,6 @@ def crafted(g, monkeypatch, policy):
 
         box["push_torque"] = push_torque
         yield box, until, call, push
-    finally:
-        rclpy.shutdown(context=ctx)
 
 
 def _bridge(g, tmp_path, **params):

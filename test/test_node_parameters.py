@@ -24,20 +24,9 @@ SERVICE_TIMEOUT = 30.0  # s: discovery of a fresh node on a loaded 2-core machin
 @contextlib.contextmanager
 def param_client(g, monkeypatch):
     """An in-process rclpy participant on the graph's domain; yields call(node, srv, request)."""
-    import rclpy
-    from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
     from rcl_interfaces import srv
 
-    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    monkeypatch.setenv("ROS_STATIC_PEERS", "")
-    monkeypatch.delenv("ROS_LOCALHOST_ONLY", raising=False)
-    ctx = Context()
-    rclpy.init(context=ctx, domain_id=g.domain_id)
-    try:
-        node = rclpy.create_node("param_client", context=ctx)
-        ex = SingleThreadedExecutor(context=ctx)
-        ex.add_node(node)
+    with g.participant("param_client") as (node, ex):
         clients = {}
 
         def call(target, kind, request):
@@ -59,8 +48,6 @@ def param_client(g, monkeypatch):
             return fut.result()
 
         yield call
-    finally:
-        rclpy.shutdown(context=ctx)
 
 
 def _value(v):

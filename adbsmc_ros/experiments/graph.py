@@ -306,6 +306,36 @@ class Graph:
         finally:
             self.release_domain()
 
+    @contextlib.contextmanager
+    def participant(self, name: str):
+        """An rclpy participant in *this* process on the graph's domain, localhost-only like the nodes
+        (a test's listener, ``adbsmc replay``'s feeder): yields ``(node, executor)``. The discovery
+        variables are set for the participant's creation and restored on exit, with its context.
+        SingleThreadedExecutor: the EventsExecutor calls ``faulthandler.enable()``, which fails where
+        stderr has no file descriptor (pytest's capture)."""
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+
+        env = {"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_STATIC_PEERS": ""}
+        saved = {k: os.environ.get(k) for k in (*env, "ROS_LOCALHOST_ONLY")}
+        os.environ.update(env)
+        os.environ.pop("ROS_LOCALHOST_ONLY", None)
+        ctx = Context()
+        rclpy.init(context=ctx, domain_id=self.domain_id)
+        try:
+            node = rclpy.create_node(name, context=ctx)
+            ex = SingleThreadedExecutor(context=ctx)
+            ex.add_node(node)
+            yield node, ex
+        finally:
+            rclpy.shutdown(context=ctx)
+            for k, v in saved.items():
+                if v is None:
+                    os.environ.pop(k, None)
+                else:
+                    os.environ[k] = v
+
     def release_domain(self) -> None:
         """Give the reserved ROS_DOMAIN_ID back (only once no node of this graph runs any more)."""
         lock, self._domain_lock = getattr(self, "_domain_lock", None), None

@@ -226,26 +226,12 @@ def replay_bag(bag: str, controller: str | None = None, config: str | None = Non
 
 def _feed(g, feed, clock, virtual, log_of, replayed, dt_ns, answer_timeout, log) -> None:
     """An rclpy participant in this process, on the graph's domain (localhost only, like the nodes)."""
-    import rclpy
-    from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
 
-    env = {"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_STATIC_PEERS": ""}
-    saved = {k: os.environ.get(k) for k in (*env, "ROS_LOCALHOST_ONLY")}
-    os.environ.update(env)
-    os.environ.pop("ROS_LOCALHOST_ONLY", None)
-    ctx = Context()
-    rclpy.init(context=ctx, domain_id=g.domain_id)
-    try:
-        node = rclpy.create_node("adbsmc_replay", context=ctx)
-        # SingleThreadedExecutor: the EventsExecutor calls faulthandler.enable(), which fails where stderr has
-        # no file descriptor (pytest's capture); the round trip is the controller's, either way
-        ex = SingleThreadedExecutor(context=ctx)
-        ex.add_node(node)
+    with g.participant("adbsmc_replay") as (node, ex):
         got = {}
 
         def on_cmd(m):
@@ -298,13 +284,6 @@ def _feed(g, feed, clock, virtual, log_of, replayed, dt_ns, answer_timeout, log)
             if log and (k + 1) % every == 0:
                 log(f"  replay: {k + 1}/{len(feed)} states answered")
         replayed.update(got)
-    finally:
-        rclpy.shutdown(context=ctx)
-        for k, v in saved.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
 
 
 def _kv(text: str):
