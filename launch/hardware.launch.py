@@ -39,7 +39,7 @@ def generate_launch_description():
         DeclareLaunchArgument("robot_ip", description="hostname or IP of the robot's FCI"),
         DeclareLaunchArgument("arm_id", default_value="fr3", description="fr3 (libfranka >= 0.10) or fer (Panda)"),
         DeclareLaunchArgument("controller", default_value="adbsmc",
-                              description="adbsmc, smc, aismc, t2f_sfosmc, impedance, ctpd"),
+                              description="adbsmc, smc, aismc, t2f_sfosmc, impedance, impedance_ed, ctpd"),
         DeclareLaunchArgument("scenario", default_value="joint_step", description="random, joint_step, impact, w_q"),
         DeclareLaunchArgument("bag", default_value="adbsmc_bag", description="output bag folder (must not exist)"),
         DeclareLaunchArgument("config", default_value="", description="panda setup file ('' = config/panda.yaml)"),

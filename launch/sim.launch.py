@@ -36,7 +36,7 @@ def generate_launch_description():
 
     return LaunchDescription([
         DeclareLaunchArgument("controller", default_value="adbsmc",
-                              description="adbsmc, smc, aismc, t2f_sfosmc, impedance, ctpd"),
+                              description="adbsmc, smc, aismc, t2f_sfosmc, impedance, impedance_ed, ctpd"),
         DeclareLaunchArgument("scenario", default_value="impact", description="random, joint_step, impact, w_q"),
         DeclareLaunchArgument("timing", default_value="lockstep", description="lockstep or realtime"),
         DeclareLaunchArgument("duration", default_value="", description="sim seconds ('' = the scenario's)"),

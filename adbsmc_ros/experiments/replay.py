@@ -314,7 +314,7 @@ def register(subparsers) -> None:
     p = subparsers.add_parser("replay", help="open-loop replay of a bag through a fresh controller node",
                               description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("bag", metavar="BAG")
-    p.add_argument("--controller", default=None, help="adbsmc, smc, aismc, t2f_sfosmc, impedance, ctpd "
+    p.add_argument("--controller", default=None, help="adbsmc, smc, aismc, t2f_sfosmc, impedance, impedance_ed, ctpd "
                    "(default: the bag's run.json, else adbsmc)")
     p.add_argument("--config", default=None, help="panda setup file (default: the bag's run.json, else config/panda.yaml)")
     p.add_argument("--state-topic", default="/joint_states", help="the states in the bag (e.g. /franka/joint_states)")

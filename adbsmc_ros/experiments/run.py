@@ -199,7 +199,7 @@ def _cmd(args) -> int:
 def register(subparsers) -> None:
     p = subparsers.add_parser("run", help="one closed-loop run over ROS 2 (bridge, controller, injector, recorder)",
                               description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--controller", default="adbsmc", help="adbsmc, smc, aismc, t2f_sfosmc, impedance, ctpd")
+    p.add_argument("--controller", default="adbsmc", help="adbsmc, smc, aismc, t2f_sfosmc, impedance, impedance_ed, ctpd")
     p.add_argument("--scenario", default="impact", help="random, joint_step, impact, w_q (config/scenarios.yaml)")
     p.add_argument("--timing", default="lockstep", choices=("lockstep", "realtime"))
     p.add_argument("--duration", type=float, default=None, help="sim seconds (default: the scenario's, 8 s)")
