@@ -15,7 +15,7 @@ import pytest
 
 from sim_bridge.backend import RobotBackend, RobotState
 from sim_bridge.fci import COMMUNICATION_CONSTRAINTS_VIOLATION, FciLoop
-from sim_bridge.fci_loop import BridgeLoop, LoopConfig, LoopStop, PacketRules
+from sim_bridge.fci_loop import BridgeLoop, LoopConfig, LoopStop, NoHooks, PacketRules
 
 DT = 1_000_000  # 1 ms in ns
 US = 1_000
@@ -119,7 +119,7 @@ class FrozenArm:
         return {"cycles": st.cycles, "commands_received": st.commands_received, "rejected": st.rejected}
 
 
-class ScriptedController:
+class ScriptedController(NoHooks):
     """Hooks of the loop: records publications; answers state k with zeros tagged k after
     ``latency(k)`` ns (None: no answer), and optionally a second, duplicate answer ``echo`` ns later."""
 
@@ -144,15 +144,6 @@ class ScriptedController:
         self.clock.at(self.clock.t + lat, lambda: self.loop.offer_command(cmd, k))
         if self.echo is not None:
             self.clock.at(self.clock.t + lat + self.echo, lambda: self.loop.offer_command(cmd, k))
-
-    def command_matched(self):
-        return True
-
-    def disturbance_ready(self, k):
-        return None
-
-    def on_errors(self, k, errors):
-        pass
 
 
 def make(timing="realtime", n_steps=300, latency=lambda k: 100 * US, stall=None, echo=None, **cfg):
