@@ -38,7 +38,8 @@ bench: $(STAMP)
 	$(VENV)/bin/adbsmc bench
 
 lint: $(STAMP)
-	$(VENV)/bin/ruff check adbsmc_ros sim_bridge test
+	$(VENV)/bin/ruff check adbsmc_ros sim_bridge test tools
+	$(VENV)/bin/lint-imports
 
 $(STAMP): requirements.txt constraints.txt setup.py
 	@if [ ! -x $(PY) ]; then \

@@ -27,8 +27,8 @@ setup(
     entry_points={
         "console_scripts": [
             "adbsmc = adbsmc_ros.cli:main",
-            "mujoco_bridge = sim_bridge.bridge_node:main",
-            "fci_bridge = sim_bridge.fci_bridge:main",
+            "mujoco_bridge = sim_bridge.mujoco_bridge:main",
+            "fci_bridge = adbsmc_ros.hardware.fci_bridge:main",
             "adbsmc_controller = adbsmc_ros.nodes.controller_node:main",
             "disturbance_injector = adbsmc_ros.nodes.injector_node:main",
             "bag_recorder = adbsmc_ros.nodes.recorder_node:main",

@@ -29,7 +29,7 @@ PACKAGE = "adbsmc_ros"
 
 #: key -> (console script, python module, node name)
 EXECUTABLES = {
-    "bridge": ("mujoco_bridge", "sim_bridge.bridge_node", "mujoco_bridge"),
+    "bridge": ("mujoco_bridge", "sim_bridge.mujoco_bridge", "mujoco_bridge"),
     "controller": ("adbsmc_controller", "adbsmc_ros.nodes.controller_node", "adbsmc_controller"),
     "injector": ("disturbance_injector", "adbsmc_ros.nodes.injector_node", "disturbance_injector"),
     "recorder": ("bag_recorder", "adbsmc_ros.nodes.recorder_node", "bag_recorder"),

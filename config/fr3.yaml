@@ -1,5 +1,5 @@
 # The Panda experiment's setup for the Franka Research 3 (FR3), in the ROS 2 parameter-file layout.
-# Read by adbsmc_ros.core.robot_setup.load_panda_setup (-p config:=fr3 on the controller node).
+# Read by adbsmc_ros.core.config.load_panda_setup (-p config:=fr3 on the controller node).
 # How the gains were chosen (ours): every controller keeps the Panda's gains (config/panda.yaml). The
 # laws act in acceleration units through the model's M(q) (ADBSMC Eqs. 28-30, SMC, AISMC, T2F-SFOSMC,
 # computed-torque PD), so alpha, beta, c, K, lam, K_P, K_D are closed-loop rates that do not depend on

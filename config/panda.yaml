@@ -1,5 +1,5 @@
 # The paper's Panda experiment (Sec. 6, Table 3, Figs. 10-13), in the ROS 2 parameter-file layout.
-# Read by adbsmc_ros.experiments.scenarios.load_panda_setup (offline runner, compare) and the nodes.
+# Read by adbsmc_ros.core.config.load_panda_setup (offline runner, compare) and the nodes.
 # Every value the paper does not give is marked "ours" with the reason; see docs/panda_experiments.md.
 /**:
   ros__parameters:

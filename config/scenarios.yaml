@@ -1,5 +1,5 @@
 # Disturbance scenarios of the Panda experiment (paper Sec. 6), ROS 2 parameter-file layout.
-# One section per scenario; adbsmc_ros.experiments.scenarios.load_scenario reads it (unknown keys are errors).
+# One section per scenario; adbsmc_ros.core.scenarios.load_scenario reads it (unknown keys are errors).
 # All are ours where the paper is silent (it only says "random disturbance", "2 Nm at the joint positions
 # at 3.1 s" and "a sudden impulse ... at 3.1 s, represented by a 10 N impact"). Sizes: docs/panda_experiments.md.
 # Joint torques [N·m] are sampled at the control instants (zero-order hold over each 1 ms period).

@@ -10,7 +10,8 @@ import sys
 
 
 def _specs(controller="adbsmc", scenario="impact", timing="lockstep", duration=None, out="out/launch", config=""):
-    from adbsmc_ros.experiments.scenarios import load_panda_setup, load_scenario
+    from adbsmc_ros.core.config import load_panda_setup
+    from adbsmc_ros.core.scenarios import load_scenario
     from adbsmc_ros.graph_description import sim_graph
 
     setup = load_panda_setup(config or None)

@@ -1,5 +1,5 @@
-"""The MuJoCo Panda as a :class:`~sim_bridge.backend.RobotBackend`: :class:`~sim_bridge.panda_plant.PandaPlant`
-behind FCI's torque rules (:class:`sim_bridge.fci.FciLoop`). Loop-paced: ``write`` steps the plant one
+"""The MuJoCo Panda as a :class:`~adbsmc_ros.fci.backend.RobotBackend`: :class:`~sim_bridge.panda_plant.PandaPlant`
+behind FCI's torque rules (:class:`adbsmc_ros.fci.rules.FciRules`). Loop-paced: ``write`` steps the plant one
 control period, so the loop's clock (wall or lockstep) is the only clock.
 
 One cycle (``write(tau)``), exactly as :func:`adbsmc_ros.experiments.offline_panda.run_offline` runs it::
@@ -11,7 +11,7 @@ One cycle (``write(tau)``), exactly as :func:`adbsmc_ros.experiments.offline_pan
 ``command_delay_cycles`` (:class:`CommandDelay`) delays every command by that many cycles before the
 FCI rules see it: the extra cycle(s) of franka_ros2's ros2_control chain.
 
-Parameters: :data:`~sim_bridge.panda_plant.PLANT_SCHEMA`, :data:`~sim_bridge.fci.FCI_SCHEMA` and
+Parameters: :data:`~sim_bridge.panda_plant.PLANT_SCHEMA`, :data:`~adbsmc_ros.fci.rules.FCI_SCHEMA` and
 :data:`DELAY_SCHEMA` (one flat
 dict; ``control_dt`` is shared), checked together (``q0`` inside the FCI joint limits).
 
@@ -26,8 +26,8 @@ import numpy as np
 from collections import deque
 
 from adbsmc_ros.core.params import Param, ParameterError, Schema
-from sim_bridge.backend import RobotState
-from sim_bridge.fci import FCI_SCHEMA, FciLoop
+from adbsmc_ros.fci.backend import RobotState
+from adbsmc_ros.fci.rules import FCI_SCHEMA, FciRules
 from sim_bridge.panda_plant import PLANT_SCHEMA, PandaPlant
 
 __all__ = ["MujocoBackend", "BACKEND_SCHEMAS", "DELAY_SCHEMA", "CommandDelay", "robot_defaults"]
@@ -83,8 +83,8 @@ class CommandDelay:
 
 
 class MujocoBackend:
-    """PandaPlant + FciLoop behind the :class:`~sim_bridge.backend.RobotBackend` interface (and
-    :class:`~sim_bridge.backend.SimInputs`: disturbances, the external-torque truth, bodies)."""
+    """PandaPlant + FciRules behind the :class:`~adbsmc_ros.fci.backend.RobotBackend` interface (and
+    :class:`~adbsmc_ros.fci.backend.SimInputs`: disturbances, the external-torque truth, bodies)."""
 
     paced = False
     hardware_id = "mujoco_panda"
@@ -97,7 +97,7 @@ class MujocoBackend:
             self.hardware_id = f"mujoco_{robot}"
             fci_params = {k: v for k, v in robot_defaults(robot).items() if k in FCI_SCHEMA.names}
         fci_params.update({k: params[k] for k in FCI_SCHEMA.names if k in params})
-        self.fci = FciLoop(fci_params)
+        self.fci = FciRules(fci_params)
         fp = self.fci.params
         q0 = np.asarray(self.plant.params.q0, float)
         bad = np.flatnonzero((q0 < fp.q_min) | (q0 > fp.q_max))
@@ -159,7 +159,7 @@ class MujocoBackend:
         return ok, msg
 
     def guide(self) -> tuple[bool, str]:
-        """The robot's guiding, as a recovery move back inside the joint limits: FciLoop decides
+        """The robot's guiding, as a recovery move back inside the joint limits: FciRules decides
         (refused while a loop runs; mode Guiding until recovery) and the arm is moved there
         kinematically (at rest, as a hand would leave it; brakes then hold it)."""
         ok, msg, target = self.fci.guide(self.plant.q)

@@ -65,7 +65,7 @@ import numpy as np
 
 from adbsmc_ros.core.params import Param, ParameterError, Params, Schema
 
-from .panda_mjcf import ARMATURE_FR3, ROBOT_MJCF, build_panda_mjcf
+from sim_bridge.panda_mjcf import ARMATURE_FR3, ROBOT_MJCF, build_panda_mjcf
 
 __all__ = ["GAZ_PHI1", "GAZ_PHI2", "GAZ_PHI3", "HOME_Q", "PLANT_SCHEMA", "PandaPlant", "SimulationDiverged"]
 

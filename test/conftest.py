@@ -16,7 +16,7 @@ def panda_model():
 
 @pytest.fixture(scope="session")
 def paper_config():
-    from adbsmc_ros.experiments.two_dof import load_paper_config
+    from adbsmc_ros.experiments.offline_two_dof import load_paper_config
 
     return load_paper_config()
 

@@ -8,7 +8,7 @@ import sys
 import numpy as np
 import pytest
 
-from adbsmc_ros.nodes.controller_node import ControlLoop, StateRejected
+from adbsmc_ros.core.control_loop import ControlLoop, StateRejected
 
 HOME = [0.0, -0.785398163397, 0.0, -2.356194490192, 0.0, 1.570796326795, 0.785398163397]
 PANDA = [f"panda_joint{i}" for i in range(1, 8)]
@@ -17,7 +17,7 @@ PANDA = [f"panda_joint{i}" for i in range(1, 8)]
 @pytest.fixture(scope="module")
 def loop_factory():
     from adbsmc_ros.core.models import PinocchioModel
-    from adbsmc_ros.core.robot_setup import load_panda_setup
+    from adbsmc_ros.core.config import load_panda_setup
 
     model = PinocchioModel()
     setup = load_panda_setup(None, model=model)
@@ -86,7 +86,7 @@ def test_bad_virtual_disturbance_is_rejected(loop_factory, values, words):
 
 # -- parameter files: a clear start-up error naming the parameter (exit 2) ----------------------------
 
-BRIDGE, CONTROLLER, INJECTOR = "sim_bridge.bridge_node", "adbsmc_ros.nodes.controller_node", \
+BRIDGE, CONTROLLER, INJECTOR = "sim_bridge.mujoco_bridge", "adbsmc_ros.nodes.controller_node", \
     "adbsmc_ros.nodes.injector_node"
 CASES = [
     ("bridge unknown key", BRIDGE, "mujoco_bridge", {"timing_mode": "lockstep"}, "'timing_mode'"),
@@ -261,7 +261,7 @@ def test_states_older_than_max_state_age_get_no_command():
     rejected as stale (no command, counted); exactly 0.1 s old is still answered (the rule is
     "older than"); a loop without a clock reading (``now_ns`` None) or with the rule off (0) answers."""
     from adbsmc_ros.core.models import PinocchioModel
-    from adbsmc_ros.core.robot_setup import load_panda_setup
+    from adbsmc_ros.core.config import load_panda_setup
 
     model = PinocchioModel()
     setup = load_panda_setup(None, model=model)

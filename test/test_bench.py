@@ -3,7 +3,7 @@ table. No timing is asserted (those figures belong to the bench itself, not to a
 import numpy as np
 import pytest
 
-from adbsmc_ros.experiments import speed
+from adbsmc_ros.experiments import measures as speed
 
 
 def synthetic_record(step_p50=20.0, floor_p50=3.0, echo_p50=300.0, graph_rate=2500.0, success=0.99,

@@ -13,6 +13,7 @@ all when the test ends, also on failure.
 """
 from __future__ import annotations
 
+import os
 import json
 import re
 import signal
@@ -26,8 +27,9 @@ from adbsmc_ros.experiments.graph import Graph, NodeFailed
 
 pytestmark = pytest.mark.graph
 
-BRIDGE = "sim_bridge.bridge_node"
-CONTROLLER = "sim_bridge.test_controller"
+BRIDGE = "sim_bridge.mujoco_bridge"
+CONTROLLER = "pd_hold_node"  # test/pd_hold_node.py, a joint PD hold (a test helper, not shipped)
+PD_HOLD = {"env": {"PYTHONPATH": os.path.dirname(os.path.abspath(__file__))}}
 DT = 0.001
 FCI_MAX_MISSES = 20  # libfranka: 20 lost packets in a row abort the motion
 #: A sine reference so that the trajectory compared between runs is not a rest pose.
@@ -40,7 +42,7 @@ def _lockstep_run(tmp_path, tag: str) -> tuple[dict, dict]:
         g.start_node("bridge", BRIDGE, params={
             "timing": "lockstep", "duration": 2.0, "summary_path": str(run / "bridge.json"),
             "start_timeout": 60.0})
-        g.start_node("controller", CONTROLLER, params={"record_path": str(run / "controller.npz"), **MOVING},
+        g.start_node("controller", CONTROLLER, **PD_HOLD, params={"record_path": str(run / "controller.npz"), **MOVING},
                      expect_exit=False)
         g.wait("bridge", timeout=120)
         g.stop("controller")
@@ -92,7 +94,7 @@ def test_lockstep_controller_killed_stops_waiting(tmp_path):
         g.start_node("bridge", BRIDGE, params={
             "timing": "lockstep", "duration": duration, "command_timeout": timeout, "start_timeout": 60.0,
             "summary_path": str(run / "bridge.json")})
-        g.start_node("controller", CONTROLLER, expect_exit=False)
+        g.start_node("controller", CONTROLLER, **PD_HOLD, expect_exit=False)
         g.wait_for_output("bridge", "lockstep running", timeout=60)
         time.sleep(0.3)  # ~500 steps at the measured 1.5–2 k steps/s
         assert g.nodes["bridge"].running(), "the bridge ended before the controller was killed; raise duration"
@@ -122,9 +124,9 @@ def _realtime_kill_run(run, duration: float) -> tuple[dict, dict]:
     with Graph(log_dir=run / "logs") as g:
         g.start_node("bridge", BRIDGE, params={
             "timing": "realtime", "duration": duration, "summary_path": str(run / "bridge.json")})
-        g.start_node("listener", CONTROLLER, params={"publish": False, "record_path": str(run / "states.npz")},
+        g.start_node("listener", CONTROLLER, **PD_HOLD, params={"publish": False, "record_path": str(run / "states.npz")},
                      expect_exit=False)
-        g.start_node("controller", CONTROLLER, expect_exit=False)
+        g.start_node("controller", CONTROLLER, **PD_HOLD, expect_exit=False)
         g.wait_for_output("controller", "first state received", timeout=30)
         time.sleep(0.5)  # the loop runs for a while
         assert g.nodes["bridge"].running(), "the bridge ended before the controller was killed; raise duration"
@@ -309,7 +311,7 @@ def test_docs_parameter_table_is_generated():
     """docs/ros_graph.md lists exactly the parameters (names, defaults, ranges) of the schemas."""
     from pathlib import Path
 
-    from sim_bridge.bridge_node import parameter_table
+    from sim_bridge.mujoco_bridge import parameter_table
 
     doc = (Path(__file__).resolve().parents[1] / "docs" / "ros_graph.md").read_text(encoding="utf-8")
     marker = "<!-- parameter table: generated -->\n"
@@ -317,4 +319,4 @@ def test_docs_parameter_table_is_generated():
     table = doc.split(marker, 1)[1].split("\n\n", 1)[0].strip()
     assert table == parameter_table().strip(), (
         "docs/ros_graph.md parameter table is stale; regenerate it with\n"
-        ".venv/bin/python -c \"from sim_bridge.bridge_node import parameter_table; print(parameter_table())\"")
+        ".venv/bin/python -c \"from sim_bridge.mujoco_bridge import parameter_table; print(parameter_table())\"")

@@ -112,8 +112,8 @@ def test_command_delay_holds_the_first_command_back():
     a free step of the same plant (zero torque, the same held disturbance)."""
     from adbsmc_ros.core.disturbances import PaperW
     from adbsmc_ros.core.models import ScaledModel, TwoLinkModel
-    from adbsmc_ros.experiments.two_dof import disturbance_for, load_paper_config, run_case
-    from sim_bridge.two_dof import TwoDofPlant
+    from adbsmc_ros.experiments.offline_two_dof import disturbance_for, load_paper_config, run_case
+    from sim_bridge.two_link_plant import TwoDofPlant
 
     exp, gains = load_paper_config()
     exp = exp.replace(command_delay=1, duration=0.01)

@@ -140,7 +140,7 @@ def test_bag_topics_counts_and_independent_reader(graph_run):
     assert skipped["/joint_states"] == rep and skipped["/clock"] == rep, (skipped, rep)
     # the wrench travels only when it changes (wrench_on_change): exactly at the steps where the scenario's
     # wrench, evaluated here independently, differs from the step before (an all-zero wrench is none)
-    from adbsmc_ros.core.robot_setup import load_scenario
+    from adbsmc_ros.core.scenarios import load_scenario
 
     scen = load_scenario("impact")
 
@@ -208,7 +208,7 @@ def test_bag_log_time_is_sim_time_and_metadata_is_jazzys(graph_run):
 
 def test_metrics_from_bag_equal_the_runs(graph_run, offline_run):
     from adbsmc_ros.experiments.bags import read_run
-    from adbsmc_ros.core.robot_setup import load_scenario
+    from adbsmc_ros.core.scenarios import load_scenario
 
     out, result = graph_run
     settle = load_scenario("impact").settle_from

@@ -23,7 +23,7 @@ REPO = Path(__file__).resolve().parent.parent
 VENV_BIN = Path(sys.executable).parent
 #: executable -> module that provides its main() (setup.py console_scripts)
 EXECUTABLES = {
-    "mujoco_bridge": "sim_bridge.bridge_node",
+    "mujoco_bridge": "sim_bridge.mujoco_bridge",
     "adbsmc": "adbsmc_ros.cli",
     "adbsmc_controller": "adbsmc_ros.nodes.controller_node",
     "disturbance_injector": "adbsmc_ros.nodes.injector_node",
@@ -93,7 +93,7 @@ def test_ament_index_and_share(workspace):
 
 def test_installed_modules_are_used(workspace):
     """With the install's site-packages first, the installed copy is imported (not the source tree)."""
-    proc = subprocess.run([sys.executable, "-c", "import sim_bridge.bridge_node as m; print(m.__file__)"],
+    proc = subprocess.run([sys.executable, "-c", "import sim_bridge.mujoco_bridge as m; print(m.__file__)"],
                           env=workspace["env"], cwd=workspace["ws"], capture_output=True, text=True, timeout=60)
     assert proc.returncode == 0, proc.stderr
     assert Path(proc.stdout.strip()).is_relative_to(workspace["site"]), proc.stdout

@@ -7,7 +7,7 @@ from adbsmc_ros.core.controllers import CONTROLLERS, Reference, fal, it2_fuzzy_g
 from adbsmc_ros.core.models import TwoLinkModel
 from adbsmc_ros.core.params import ParameterError
 from adbsmc_ros.core.references import PaperSinusoid
-from sim_bridge.two_dof import TwoDofPlant
+from sim_bridge.two_link_plant import TwoDofPlant
 
 TWO_JOINT_GAINS = {  # gains for controllers whose defaults are the Panda's 7 joints
     "impedance": {"K": [600.0, 600.0], "D": [50.0, 50.0]},

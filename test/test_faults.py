@@ -91,7 +91,7 @@ def test_bridge_killed_controller_ramps_to_zero_and_goes_quiet(tmp_path, monkeyp
     from std_msgs.msg import Float64MultiArray
 
     with Graph(log_dir=str(tmp_path)) as g:
-        g.start_node("bridge", "sim_bridge.bridge_node", expect_exit=False,
+        g.start_node("bridge", "sim_bridge.mujoco_bridge", expect_exit=False,
                      params={"timing": "lockstep", "command_reliability": "reliable"})
         g.start_node("controller", "adbsmc_ros.nodes.controller_node", expect_exit=False,
                      params={"use_sim_time": True, "state_reliability": "reliable", "watchdog_timeout": 0.05,
@@ -144,7 +144,7 @@ def test_injector_killed_has_no_effect_on_safety(tmp_path, monkeypatch):
     """Kill the injector mid-run (lockstep, waiting for its disturbance): the bridge runs to the end
     with no FCI error, finite state and the arm still on the reference."""
     with Graph(log_dir=str(tmp_path)) as g:
-        g.start_node("bridge", "sim_bridge.bridge_node", params={
+        g.start_node("bridge", "sim_bridge.mujoco_bridge", params={
             "timing": "lockstep", "duration": 1.0, "command_reliability": "reliable", "command_timeout": 0.5,
             "lockstep_wait_disturbance": True, "summary_path": str(tmp_path / "bridge.json")})
         g.start_node("injector", "adbsmc_ros.nodes.injector_node", expect_exit=False,
@@ -162,7 +162,7 @@ def test_injector_killed_has_no_effect_on_safety(tmp_path, monkeypatch):
     assert s["all_finite"] and not s["diverged"] and s["steps"] == 1000
     assert s["misses_timeout"] == 0  # the controller answered every step
     assert 0 < s["disturbances_waited"] < s["steps"], s["disturbances_waited"]  # killed mid-run
-    from adbsmc_ros.core.robot_setup import load_panda_setup
+    from adbsmc_ros.core.config import load_panda_setup
 
     q_d = load_panda_setup(None).reference(1.0).q_d
     # tracking after 1 s without the disturbance: well inside 0.05 rad (errors are ~1e-3 rad in every run)

@@ -9,14 +9,14 @@ import pytest
 from numpy.testing import assert_allclose
 
 from adbsmc_ros.core.params import ParameterError
-from sim_bridge.fci import (
+from adbsmc_ros.fci.rules import (
     COMMUNICATION_CONSTRAINTS_VIOLATION,
     CONTROLLER_TORQUE_DISCONTINUITY,
     FCI_SCHEMA,
     JOINT_POSITION_LIMITS_VIOLATION,
     JOINT_REFLEX,
     JOINT_VELOCITY_VIOLATION,
-    FciLoop,
+    FciRules,
     RobotMode,
 )
 
@@ -28,7 +28,7 @@ STEP = 0.5
 
 
 def started(params=None):
-    fci = FciLoop(params)
+    fci = FciRules(params)
     out = fci.cycle(ZERO, Q_HOME, DQ0)
     assert out.mode is RobotMode.Move and not out.stopped
     return fci
@@ -47,7 +47,7 @@ def ramp_to(fci, target, step=STEP):
 
 
 def test_idle_until_the_first_command():
-    fci = FciLoop()
+    fci = FciRules()
     for _ in range(50):
         out = fci.cycle(None, Q_HOME, DQ0)
     assert out.mode is RobotMode.Idle and out.stopped and not out.errors and not fci.running
@@ -58,13 +58,13 @@ def test_idle_until_the_first_command():
 
 def test_first_command_must_be_near_zero():
     tol = FCI_SCHEMA.defaults()["first_command_tol"]
-    ok = FciLoop().cycle(np.full(7, 0.9 * tol), Q_HOME, DQ0)
+    ok = FciRules().cycle(np.full(7, 0.9 * tol), Q_HOME, DQ0)
     assert not ok.errors and not ok.stopped
-    bad = FciLoop().cycle(np.array([0, 0, 0, 5.0, 0, 0, 0]), Q_HOME, DQ0)
+    bad = FciRules().cycle(np.array([0, 0, 0, 5.0, 0, 0, 0]), Q_HOME, DQ0)
     assert bad.errors == (CONTROLLER_TORQUE_DISCONTINUITY,) and bad.stopped and bad.mode is RobotMode.Reflex
     assert_allclose(bad.tau_d, 0.0)
     # with the rate limiter the first command is ramped from τ_d = 0 instead
-    limited = FciLoop({"rate_limiter": True}).cycle(np.array([0, 0, 0, 5.0, 0, 0, 0]), Q_HOME, DQ0)
+    limited = FciRules({"rate_limiter": True}).cycle(np.array([0, 0, 0, 5.0, 0, 0, 0]), Q_HOME, DQ0)
     assert not limited.errors
     assert_allclose(limited.tau_d, [0, 0, 0, 1.0, 0, 0, 0], atol=1e-12)
 
@@ -141,7 +141,7 @@ def test_wrong_size_command_is_rejected(bad):
 def test_non_finite_command_stops_the_motion_at_once(value):
     """libfranka's checkFinite throws ("Commanding value is infinite or NaN.") before sending: the
     motion ends with that error on the first such command — no 20-miss grace."""
-    from sim_bridge.fci import COMMAND_NOT_FINITE
+    from adbsmc_ros.fci.rules import COMMAND_NOT_FINITE
 
     fci = started()
     ramp_to(fci, [1.0, 0, 0, 0, 0, 0, 0])
@@ -150,7 +150,7 @@ def test_non_finite_command_stops_the_motion_at_once(value):
     assert out.new_errors == (COMMAND_NOT_FINITE,) and out.stopped and out.mode is RobotMode.Reflex
     assert out.rejected == 1 and np.all(out.tau_d == 0.0)
     # also as the first command of a loop
-    idle = FciLoop()
+    idle = FciRules()
     assert idle.cycle(bad, Q_HOME, DQ0).new_errors == (COMMAND_NOT_FINITE,)
     # recovery clears it, like any error
     assert fci.recover()[0] and fci.cycle(ZERO, Q_HOME, DQ0).mode is RobotMode.Move
@@ -220,7 +220,7 @@ def test_state_is_explicit_and_copyable():
 def test_nothing_non_finite_comes_out():
     rng = np.random.default_rng(0)
     for limiter in (False, True):
-        fci = FciLoop({"rate_limiter": limiter, "reflex": True})
+        fci = FciRules({"rate_limiter": limiter, "reflex": True})
         for k in range(3000):
             r = rng.random()
             if r < 0.1:
@@ -250,13 +250,13 @@ def test_non_finite_state_counts_as_limit_violation():
 
 def test_schema_rejects_inconsistent_parameters():
     with pytest.raises(ParameterError, match="reflex_lower"):
-        FciLoop({"reflex_lower": [40.0] * 7})
+        FciRules({"reflex_lower": [40.0] * 7})
     with pytest.raises(ParameterError, match="q_min"):
-        FciLoop({"q_min": [3.0] * 7})
+        FciRules({"q_min": [3.0] * 7})
     with pytest.raises(ParameterError, match="tau_max"):
-        FciLoop({"tau_max": [87.0] * 6})
+        FciRules({"tau_max": [87.0] * 6})
     with pytest.raises(ParameterError, match="unknown"):
-        FciLoop({"tau_limit": 1.0})
+        FciRules({"tau_limit": 1.0})
 
 
 # -- issue 10: FCI fault semantics as libfranka has them ----------------------------------------------
@@ -347,7 +347,7 @@ def test_reflexes_are_on_by_default_with_franka_ros2_thresholds():
 
 
 def test_cartesian_reflex_on_the_wrench_estimate():
-    from sim_bridge.fci import CARTESIAN_REFLEX
+    from adbsmc_ros.fci.rules import CARTESIAN_REFLEX
 
     fci = started()
     w = np.array([0.0, 0.0, 35.0, 0.0, 0.0, 0.0])  # above the 30 N contact level, below 40 N
@@ -363,6 +363,6 @@ def test_cartesian_reflex_on_the_wrench_estimate():
 
 def test_recovery_margin_must_leave_room():
     with pytest.raises(ParameterError, match="limit_recovery_margin"):
-        FciLoop({"q_min": [-0.1] * 7, "q_max": [0.1] * 7, "limit_recovery_margin": 0.1})
+        FciRules({"q_min": [-0.1] * 7, "q_max": [0.1] * 7, "limit_recovery_margin": 0.1})
     with pytest.raises(ParameterError, match="cartesian_reflex_lower"):
-        FciLoop({"cartesian_reflex_lower": [50.0] * 6})
+        FciRules({"cartesian_reflex_lower": [50.0] * 6})

@@ -77,7 +77,7 @@ def _start_bridge(g, tmp, name="bridge", **params):
     # wait for the answer to each state up to 3/4 of the (slowed) cycle, as FCI leaves a client its cycle
     p = {"robot_ip": "127.0.0.1", "summary_path": os.fspath(tmp / f"{name}.json"),
          "command_wait": 0.75 * DT / rtf, **params}
-    _start_loop_node(g, name, "sim_bridge.fci_bridge", p)
+    _start_loop_node(g, name, "adbsmc_ros.hardware.fci_bridge", p)
     g.wait_for_output(name, "ready: torque control", timeout=60)
 
 

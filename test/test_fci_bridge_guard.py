@@ -3,7 +3,8 @@ import numpy as np
 import pytest
 from numpy.testing import assert_array_equal
 
-from sim_bridge.fci_bridge import CommandGuard, PylibfrankaBackend, error_names, resolve_realtime
+from adbsmc_ros.hardware.command_guard import CommandGuard
+from adbsmc_ros.hardware.pylibfranka_backend import error_names, PylibfrankaBackend, resolve_realtime
 
 DT = 0.001
 RATE = 950.0  # N·m/s → 0.95 N·m per cycle
@@ -180,7 +181,7 @@ class _FakeState:
 
 
 def test_fci_bridge_backend_is_a_robot_paced_robot_backend():
-    from sim_bridge.backend import RobotBackend
+    from adbsmc_ros.fci.backend import RobotBackend
 
     pf = _FakePf()
     b = PylibfrankaBackend("10.0.0.2", "ignore", pf=pf)
@@ -200,7 +201,7 @@ def test_fci_bridge_without_robot_ip_exits_2_naming_it():
     import subprocess
     import sys
 
-    out = subprocess.run([sys.executable, "-m", "sim_bridge.fci_bridge"], capture_output=True, text=True, timeout=60,
+    out = subprocess.run([sys.executable, "-m", "adbsmc_ros.hardware.fci_bridge"], capture_output=True, text=True, timeout=60,
                          env={**__import__("os").environ, "ROS_DOMAIN_ID": "231", "ROS_AUTOMATIC_DISCOVERY_RANGE": "OFF"})
     assert out.returncode == 2, out.stderr
     assert "robot_ip" in out.stderr

@@ -104,7 +104,7 @@ def _bridge(g, tmp_path, **params):
     base = {"timing": "lockstep", "command_reliability": "reliable", "command_timeout": 0.05,
             "diagnostics_period": 0.01, "summary_path": str(tmp_path / "bridge.json")}
     base.update(params)
-    g.start_node("bridge", "sim_bridge.bridge_node", params=base, expect_exit=False)
+    g.start_node("bridge", "sim_bridge.mujoco_bridge", params=base, expect_exit=False)
 
 
 def _errors(box):
@@ -171,7 +171,7 @@ def test_guiding_brings_the_arm_back_from_a_position_limit_stop(tmp_path, monkey
     """Joint 1's window tightened to ±0.05 rad: +2 N·m drives it out → joint_position_limits_violation,
     braked outside; a recovery alone re-trips at the next start; ~/guiding_recovery moves it back to
     the margin inside, then recovery and a new loop run."""
-    from sim_bridge.fci import FCI_SCHEMA
+    from adbsmc_ros.fci.rules import FCI_SCHEMA
 
     q_min = FCI_SCHEMA.defaults().q_min.tolist()
     q_max = FCI_SCHEMA.defaults().q_max.tolist()

@@ -2,7 +2,7 @@
 
 No rclpy, no MuJoCo, no wall time: :class:`FakeClock` is an event queue in integer nanoseconds (its
 ``wait`` runs the next due callback, as ``spin_once`` does, or advances to the timeout), the backend
-is FCI's real torque rules (:class:`sim_bridge.fci.FciLoop`) over a frozen arm, and the controller is
+is FCI's real torque rules (:class:`adbsmc_ros.fci.rules.FciRules`) over a frozen arm, and the controller is
 a script that answers state k after a chosen latency (or not at all). Expected values follow from the
 rules and the script (cycle arithmetic), not from running the code.
 """
@@ -13,9 +13,9 @@ import heapq
 import numpy as np
 import pytest
 
-from sim_bridge.backend import RobotBackend, RobotState
-from sim_bridge.fci import COMMUNICATION_CONSTRAINTS_VIOLATION, FciLoop
-from sim_bridge.fci_loop import BridgeLoop, LoopConfig, LoopStop, NoHooks, PacketRules
+from adbsmc_ros.fci.backend import RobotBackend, RobotState
+from adbsmc_ros.fci.rules import COMMUNICATION_CONSTRAINTS_VIOLATION, FciRules
+from adbsmc_ros.fci.bridge_loop import BridgeLoop, LoopConfig, LoopStop, NoHooks, PacketRules
 
 DT = 1_000_000  # 1 ms in ns
 US = 1_000
@@ -78,7 +78,7 @@ class FrozenArm:
 
     def __init__(self, clock: FakeClock, stall: dict[int, int] | None = None):
         self.n, self.control_dt = 7, DT * 1e-9
-        self.fci = FciLoop()
+        self.fci = FciRules()
         self.clock = clock
         self.stall = stall or {}
         self.k = 0
@@ -409,7 +409,7 @@ def test_robot_paced_deadline_leaves_the_write_margin():
 def test_a_non_finite_command_stops_at_once_and_is_not_a_lost_packet():
     """libfranka refuses a NaN command immediately (checkFinite): the error names it at the step it came,
     and the packet rules do not count it as lost (no 20-miss grace, no communication error)."""
-    from sim_bridge.fci import COMMAND_NOT_FINITE
+    from adbsmc_ros.fci.rules import COMMAND_NOT_FINITE
 
     loop, arm, ctrl, clock = make(n_steps=200)
     nan_at = 50

@@ -45,7 +45,7 @@ def test_bridge_robot_fr3_defaults_follow_the_robot(monkeypatch):
 
     from adbsmc_ros.core.robots import robot_spec
     from adbsmc_ros.experiments.graph import domain_id_reserved
-    from sim_bridge.bridge_node import MujocoBridge
+    from sim_bridge.mujoco_bridge import MujocoBridge
 
     monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     monkeypatch.delenv("ROS_LOCALHOST_ONLY", raising=False)

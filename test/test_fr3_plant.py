@@ -8,7 +8,7 @@ from numpy.testing import assert_allclose
 
 from adbsmc_ros.core.params import config_path, load_param_file
 from adbsmc_ros.core.robots import FR3_ARM_JOINTS, robot_model, robot_spec
-from sim_bridge.fci import FCI_SCHEMA
+from adbsmc_ros.fci.rules import FCI_SCHEMA
 from sim_bridge.mujoco_backend import MujocoBackend, robot_defaults
 from sim_bridge.panda_plant import HOME_Q, PandaPlant
 

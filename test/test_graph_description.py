@@ -61,7 +61,7 @@ class _RecordingGraph:
 def test_adbsmc_run_starts_exactly_the_description(monkeypatch, tmp_path):
     from adbsmc_ros.experiments import graph as graph_mod
     from adbsmc_ros.experiments.run import run_graph
-    from adbsmc_ros.experiments.scenarios import load_panda_setup
+    from adbsmc_ros.core.config import load_panda_setup
 
     _RecordingGraph.started = []
     monkeypatch.setattr(graph_mod, "Graph", _RecordingGraph)
@@ -84,7 +84,7 @@ def test_adbsmc_run_starts_exactly_the_description(monkeypatch, tmp_path):
 
 def _schema_names(key: str) -> set[str]:
     if key == "bridge":
-        from sim_bridge.bridge_node import bridge_schema
+        from sim_bridge.mujoco_bridge import bridge_schema
 
         return set(bridge_schema().names)
     if key == "controller":

@@ -23,7 +23,7 @@ from numpy.testing import assert_allclose
 from adbsmc_ros.core.controllers import CONTROLLERS, Reference, make_controller
 from adbsmc_ros.core.models import ScaledModel, TwoLinkModel
 from adbsmc_ros.core.observer import DisturbanceObserver
-from adbsmc_ros.core.robot_setup import load_panda_setup
+from adbsmc_ros.core.config import load_panda_setup
 
 REL = 1e-12   # relative to each quantity's largest |value| over the run: round-off only
 N_STEPS = 300

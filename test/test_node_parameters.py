@@ -128,7 +128,7 @@ def test_one_graph_file_for_every_node(tmp_path, monkeypatch):
     doc = yaml.safe_load(open(GRAPH_YAML, encoding="utf-8"))
     with Graph(log_dir=str(tmp_path)) as g:
         common = {"params_file": GRAPH_YAML}
-        g.start_node("bridge", "sim_bridge.bridge_node", params={"duration": 0.3}, **common)
+        g.start_node("bridge", "sim_bridge.mujoco_bridge", params={"duration": 0.3}, **common)
         g.start_node("injector", "adbsmc_ros.nodes.injector_node", expect_exit=False, **common)
         g.start_node("controller", "adbsmc_ros.nodes.controller_node", expect_exit=False, **common)
         with param_client(g, monkeypatch) as call:
@@ -153,7 +153,7 @@ def test_shared_file_keys_for_other_nodes_are_ignored_own_mistakes_are_errors(tm
                    "disturbance_injector:\n  ros__parameters:\n    control_dt: fast\n"
                    "adbsmc_controller:\n  ros__parameters:\n    smooth_start_rate: 5000.0\n", encoding="utf-8")
     with Graph(log_dir=str(tmp_path / "logs")) as g:
-        g.start_node("bridge", "sim_bridge.bridge_node", params_file=panda, expect_exit=False)
+        g.start_node("bridge", "sim_bridge.mujoco_bridge", params_file=panda, expect_exit=False)
         g.start_node("injector", "adbsmc_ros.nodes.injector_node", params_file=panda, expect_exit=False)
         g.start_node("recorder", "adbsmc_ros.nodes.recorder_node", params={"path": str(tmp_path / "bag")},
                      params_file=panda, expect_exit=False)
@@ -163,7 +163,7 @@ def test_shared_file_keys_for_other_nodes_are_ignored_own_mistakes_are_errors(tm
         assert "adbsmc.alpha" in g.nodes["bridge"].output()
         g.stop("bridge"), g.stop("injector"), g.stop("recorder")
         for name, module, words in (
-                ("bad_bridge", "sim_bridge.bridge_node", "unknown parameter(s) 'smoth_start_rate'"),
+                ("bad_bridge", "sim_bridge.mujoco_bridge", "unknown parameter(s) 'smoth_start_rate'"),
                 ("bad_injector", "adbsmc_ros.nodes.injector_node", "parameter 'control_dt' must be a number"),
                 ("bad_controller", "adbsmc_ros.nodes.controller_node", "'smooth_start_rate' = 5000.0 is out of range")):
             proc = subprocess.run([g.python, "-m", module, "--ros-args", "--params-file", str(bad)], env=g.env,

@@ -1,4 +1,4 @@
-"""Every node's realtime parameters (``rt_priority``, ``cpu_affinity``; adbsmc_ros/nodes/rt.py).
+"""Every node's realtime parameters (``rt_priority``, ``cpu_affinity``; adbsmc_ros/ros/rt.py).
 
 For mujoco_bridge, fci_bridge, adbsmc_controller, disturbance_injector and bag_recorder: the same two
 parameters (one shared pair of Param objects), declared with a descriptor and read_only (applied once at
@@ -20,7 +20,7 @@ import sys
 import pytest
 
 from adbsmc_ros.core.params import ParameterError, Schema
-from adbsmc_ros.nodes.rt import CPU_AFFINITY, RT_PARAMS, RT_PRIORITY, apply_realtime_params
+from adbsmc_ros.ros.rt import CPU_AFFINITY, RT_PARAMS, RT_PRIORITY, apply_realtime_params
 
 WARNING = "realtime settings ignored"  # the start of apply_realtime's one warning
 START_TIMEOUT = 120.0  # s: five node processes starting at once on a loaded 2-core machine
@@ -29,7 +29,8 @@ START_TIMEOUT = 120.0  # s: five node processes starting at once on a loaded 2-c
 def _schemas():
     """node name → (its declared schema, its runtime-settable names, joint count for declare_schema)."""
     from adbsmc_ros.nodes import controller_node, injector_node, recorder_node
-    from sim_bridge import bridge_node, fci_bridge
+    from sim_bridge import mujoco_bridge as bridge_node
+    from adbsmc_ros.hardware import fci_bridge
 
     return {
         "mujoco_bridge": (bridge_node.bridge_schema(), bridge_node.DYNAMIC, 7),
@@ -40,7 +41,7 @@ def _schemas():
     }
 
 
-MODULES = {"mujoco_bridge": "sim_bridge.bridge_node", "fci_bridge": "sim_bridge.fci_bridge",
+MODULES = {"mujoco_bridge": "sim_bridge.mujoco_bridge", "fci_bridge": "adbsmc_ros.hardware.fci_bridge",
            "adbsmc_controller": "adbsmc_ros.nodes.controller_node",
            "disturbance_injector": "adbsmc_ros.nodes.injector_node", "bag_recorder": "adbsmc_ros.nodes.recorder_node"}
 
@@ -64,7 +65,7 @@ def test_every_node_declares_the_shared_pair_read_only_with_descriptors(monkeypa
     from rclpy.context import Context
     from rclpy.parameter import Parameter
 
-    from adbsmc_ros.nodes.ros_common import declare_schema
+    from adbsmc_ros.ros.params import declare_schema
 
     monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "OFF")  # a participant that talks to nobody
     schemas = _schemas()
@@ -91,7 +92,7 @@ def test_every_node_declares_the_shared_pair_read_only_with_descriptors(monkeypa
     finally:
         rclpy.shutdown(context=ctx)
     # one schema of each node as the docs list it: the pair appears in every node's table
-    from adbsmc_ros.nodes.parameter_docs import NODES, node_table
+    from test_parameter_docs import NODES, node_table
 
     for name in NODES:
         table = node_table(name)

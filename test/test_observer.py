@@ -6,7 +6,7 @@ from adbsmc_ros.core.controllers import make_controller
 from adbsmc_ros.core.models import TwoLinkModel
 from adbsmc_ros.core.observer import DisturbanceObserver
 from adbsmc_ros.core.references import PaperSinusoid
-from sim_bridge.two_dof import TwoDofPlant
+from sim_bridge.two_link_plant import TwoDofPlant
 
 
 def test_constant_disturbance_on_a_resting_arm_follows_first_order_response():

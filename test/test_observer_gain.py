@@ -176,7 +176,7 @@ def test_cli_fr3_solves_like_the_panda(tmp_path):
 
 
 def test_config_switch_selects_the_gain():
-    from adbsmc_ros.experiments.two_dof import load_paper_config
+    from adbsmc_ros.experiments.offline_two_dof import load_paper_config
 
     _, g_table = load_paper_config()
     assert_allclose(g_table["adbsmc"]["X_inv"], [125.0, 212.77])
@@ -189,7 +189,7 @@ def test_config_switch_selects_the_gain():
 
 
 def test_panda_config_table1_and_lmi():
-    from adbsmc_ros.experiments.scenarios import load_panda_setup
+    from adbsmc_ros.core.config import load_panda_setup
 
     s = load_panda_setup(overrides={"observer_gain": "table1"})
     assert_allclose(s.gains["adbsmc"]["X_inv"], [125.0] + [212.77] * 6)
@@ -199,7 +199,7 @@ def test_panda_config_table1_and_lmi():
 
 def test_fr3_config_lmi_is_the_fr3_design():
     """config/fr3.yaml with ``observer_gain: lmi`` takes the FR3's solution (not the Panda's cached one)."""
-    from adbsmc_ros.experiments.scenarios import load_panda_setup
+    from adbsmc_ros.core.config import load_panda_setup
 
     s = load_panda_setup("fr3", overrides={"observer_gain": "lmi"})
     x_fr3 = lmi_gain("fr3", q_home=s.reference_params.q0)

@@ -24,8 +24,10 @@ from adbsmc_ros.core.controllers import CONTROLLERS
 from adbsmc_ros.core.observer_gain import observer_gain_from_bandwidth
 from adbsmc_ros.core.params import ParameterError
 from adbsmc_ros.core.smooth_start import SmoothStart
-from adbsmc_ros.experiments.offline_panda import run_offline, sim_time, stamp_to_time, time_to_stamp
-from adbsmc_ros.core.robot_setup import SCENARIOS, load_panda_setup, load_scenario
+from adbsmc_ros.experiments.offline_panda import run_offline
+from adbsmc_ros.core.timebase import sim_time, stamp_to_time, time_to_stamp
+from adbsmc_ros.core.scenarios import SCENARIOS, load_scenario
+from adbsmc_ros.core.config import load_panda_setup
 
 DT = 0.001
 STEP = 0.9 * 1000.0 * DT  # SmoothStart's bound per cycle [N·m]

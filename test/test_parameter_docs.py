@@ -5,7 +5,13 @@ import os
 
 import pytest
 
-from adbsmc_ros.nodes.parameter_docs import NODES, node_table, render
+import importlib.util
+
+_spec = importlib.util.spec_from_file_location("parameter_docs", os.path.join(
+    os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "tools", "parameter_docs.py"))
+parameter_docs = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(parameter_docs)
+NODES, node_table, render = parameter_docs.NODES, parameter_docs.node_table, parameter_docs.render
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -13,7 +19,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 def test_docs_parameters_page_is_up_to_date():
     page = open(os.path.join(ROOT, "docs", "parameters.md"), encoding="utf-8").read()
     assert page == render(), ("docs/parameters.md is stale; regenerate with "
-                              ".venv/bin/python -m adbsmc_ros.nodes.parameter_docs > docs/parameters.md")
+                              ".venv/bin/python tools/parameter_docs.py > docs/parameters.md")
 
 
 @pytest.mark.parametrize("node, module", [("adbsmc_controller", "adbsmc_ros.nodes.controller_node"),

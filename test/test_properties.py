@@ -8,7 +8,7 @@ out-of-bound torque on the arm.
   |τ| ≤ τ_max and |Δτ| ≤ rate·dt;
 * random gains inside their schema ranges build a controller (or a ParameterError naming the
   parameter) whose command through the pipeline obeys the same bounds;
-* FciLoop never hands MuJoCo a non-finite or out-of-bound torque, whatever it is sent, and the plant
+* FciRules never hands MuJoCo a non-finite or out-of-bound torque, whatever it is sent, and the plant
   refuses a non-finite torque with ValueError instead of integrating it.
 """
 from __future__ import annotations
@@ -45,7 +45,7 @@ def model():
 
 @pytest.fixture(scope="module")
 def setup(model):
-    from adbsmc_ros.core.robot_setup import load_panda_setup
+    from adbsmc_ros.core.config import load_panda_setup
 
     return load_panda_setup(None, model=model)
 
@@ -95,7 +95,7 @@ def test_every_law_is_finite_or_raises_a_caught_error(name, model, setup):
 
 
 def _loop(ctrl, setup, tau_max=PANDA_TAU_MAX):
-    from adbsmc_ros.nodes.controller_node import ControlLoop
+    from adbsmc_ros.core.control_loop import ControlLoop
 
     return ControlLoop(ctrl, setup.reference, list(setup.joint_names), DT, RATE, 0.0, tau_max)
 
@@ -116,7 +116,7 @@ def raw_states(draw, model):
 
 @pytest.mark.parametrize("name", list(CONTROLLERS))
 def test_the_node_pipeline_only_emits_bounded_finite_commands(name, model, setup):
-    from adbsmc_ros.nodes.controller_node import StateRejected
+    from adbsmc_ros.core.control_loop import StateRejected
 
     @PROFILE
     @given(seq=st.lists(raw_states(model), min_size=1, max_size=15))
@@ -159,7 +159,7 @@ def _gain_strategy(prm, n=N):
 @pytest.mark.parametrize("name", list(CONTROLLERS))
 def test_random_gains_build_a_valid_controller_or_a_named_error(name, model, setup):
     from adbsmc_ros.core.controllers import make_controller
-    from adbsmc_ros.nodes.controller_node import StateRejected
+    from adbsmc_ros.core.control_loop import StateRejected
 
     schema = CONTROLLERS[name].schema
     numeric = [p for p in schema.params if _gain_strategy(p) is not None]
@@ -201,9 +201,9 @@ def test_random_gains_build_a_valid_controller_or_a_named_error(name, model, set
                                st.just("garbage")), min_size=1, max_size=60),
        tau_hat=vec(st.floats(-50.0, 50.0)), limiter=st.booleans())
 def test_fci_never_passes_a_non_finite_or_unbounded_torque(cmds, tau_hat, limiter):
-    from sim_bridge.fci import FciLoop
+    from adbsmc_ros.fci.rules import FciRules
 
-    fci = FciLoop({"rate_limiter": limiter})
+    fci = FciRules({"rate_limiter": limiter})
     q = np.array([0.0, -np.pi / 4, 0.0, -3 * np.pi / 4, 0.0, np.pi / 2, np.pi / 4])
     prev = np.zeros(N)
     for cmd in cmds:

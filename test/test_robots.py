@@ -6,7 +6,7 @@ import pytest
 from numpy.testing import assert_allclose
 
 from adbsmc_ros.core.params import ParameterError
-from adbsmc_ros.core.robot_setup import load_panda_setup
+from adbsmc_ros.core.config import load_panda_setup
 from adbsmc_ros.core.robots import FR3_ARM_JOINTS, HOME, fr3_urdf_path, robot_model, robot_spec
 
 FR3_START = [0.0, 0.0, 0.0, -1.57, 0.0, 1.57, 0.785]  # franka-sim's start pose

@@ -8,11 +8,11 @@ import sys
 
 import pytest
 
-from adbsmc_ros.nodes.rt import apply_realtime, parse_cpus
+from adbsmc_ros.ros.rt import apply_realtime, parse_cpus
 
 CHILD = """
 import json, os, sys, threading
-from adbsmc_ros.nodes.rt import apply_realtime
+from adbsmc_ros.ros.rt import apply_realtime
 stop = threading.Event()
 worker = threading.Thread(target=stop.wait)  # a thread that exists before the call (as DDS's do)
 worker.start()

@@ -5,7 +5,7 @@ from numpy.testing import assert_allclose
 
 from adbsmc_ros.core.disturbances import PaperW
 from adbsmc_ros.core.models import ScaledModel, TwoLinkModel
-from sim_bridge.two_dof import SimulationDiverged, TwoDofPlant
+from sim_bridge.two_link_plant import SimulationDiverged, TwoDofPlant
 
 
 def kinetic_energy(m, q, dq):

@@ -23,7 +23,7 @@ def measure(name: str, duration: float) -> dict:
     import numpy as np
     import pylibfranka as pf
 
-    from adbsmc_ros.core.robot_setup import load_panda_setup
+    from adbsmc_ros.core.config import load_panda_setup
     from adbsmc_ros.core.smooth_start import SmoothStart
 
     setup = load_panda_setup("fr3")

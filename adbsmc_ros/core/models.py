@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .params import Param, Schema
+from adbsmc_ros.core.params import Param, Schema
 
 __all__ = [
     "RobotModel",

@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .models import RobotModel
+from adbsmc_ros.core.models import RobotModel
 
 __all__ = ["ObserverState", "DisturbanceObserver"]
 

@@ -51,8 +51,8 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from .models import RobotModel
-from .robots import robot_spec
+from adbsmc_ros.core.models import RobotModel
+from adbsmc_ros.core.robots import robot_spec
 
 __all__ = [
     "observer_gain_from_bandwidth",
@@ -312,7 +312,7 @@ def fr3_model_armature() -> tuple[float, ...]:
     """The FR3 controller model's reflected rotor inertia [kg·m²]: ``model_armature`` of config/fr3.yaml
     (Franka's FR3 rotor inertias; the URDF carries none, and without them the wrist's link-only
     inertia puts the observer's eig(L) beyond what the 1 kHz loop holds)."""
-    from .params import config_path, load_param_file
+    from adbsmc_ros.core.params import config_path, load_param_file
 
     return tuple(float(a) for a in load_param_file(config_path("fr3"))["model_armature"])
 
@@ -322,15 +322,15 @@ def robot_model(robot: str) -> RobotModel:
     armature, as config/panda.yaml) or the FR3 (adbsmc_ros/models/fr3.urdf with config/fr3.yaml's
     ``model_armature``, the model the FR3 controller uses)."""
     if robot == "twolink":
-        from .models import TwoLinkModel
+        from adbsmc_ros.core.models import TwoLinkModel
 
         return TwoLinkModel()
     if robot == "panda":
-        from .models import PinocchioModel
+        from adbsmc_ros.core.models import PinocchioModel
 
         return PinocchioModel()
     if robot == "fr3":
-        from . import robots
+        from adbsmc_ros.core import robots
 
         return robots.robot_model(robots.robot_spec("fr3"), fr3_model_armature())
     raise ValueError(f"unknown robot {robot!r}; allowed: {', '.join(ROBOTS)}")

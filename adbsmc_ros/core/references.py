@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .controllers import Reference
-from .params import PER_JOINT, Param, Schema
+from adbsmc_ros.core.controllers import Reference
+from adbsmc_ros.core.params import PER_JOINT, Param, Schema
 
 __all__ = ["PaperSinusoid", "JointSinusoid", "JOINT_SINUSOID_SCHEMA", "smoothstep5"]
 

@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .metrics import run_metrics
+from adbsmc_ros.core.metrics import run_metrics
 
 __all__ = ["RunResult", "InternalsRecorder", "save_metrics", "load_metrics"]
 

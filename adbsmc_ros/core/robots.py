@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .params import ParameterError
+from adbsmc_ros.core.params import ParameterError
 
 __all__ = ["RobotSpec", "ROBOTS", "robot_spec", "robot_model", "fr3_urdf_path", "FR3_ARM_JOINTS", "HOME"]
 
@@ -57,7 +57,7 @@ def fr3_urdf_path() -> str:
 
 
 def _panda() -> RobotSpec:
-    from .models import PANDA_ARM_JOINTS, panda_urdf_path
+    from adbsmc_ros.core.models import PANDA_ARM_JOINTS, panda_urdf_path
 
     return RobotSpec(
         "panda", panda_urdf_path(), PANDA_ARM_JOINTS,
@@ -145,7 +145,7 @@ _MODELS: dict[tuple, object] = {}
 def robot_model(spec: RobotSpec, armature=None):
     """The :class:`~adbsmc_ros.core.models.PinocchioModel` of ``spec`` (built once per process), with
     ``armature`` [kg·m²] (reflected rotor inertia) added to M when given and not all zero."""
-    from .models import PinocchioModel
+    from adbsmc_ros.core.models import PinocchioModel
 
     arm = None if armature is None or not np.any(np.asarray(armature, float)) else tuple(float(a) for a in armature)
     key = (spec.urdf_path, spec.joint_names, arm)

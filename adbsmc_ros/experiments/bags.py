@@ -31,6 +31,8 @@ from collections.abc import Iterable
 import numpy as np
 
 from adbsmc_ros.core.results import RunResult
+from adbsmc_ros.fci.step_tag import U32
+from adbsmc_ros.fci.step_tag import read_tag
 
 __all__ = ["read_run", "read_topics", "DEFAULTS", "BagError"]
 
@@ -41,7 +43,6 @@ DEFAULTS = {
     "command_topic": "/effort_controller/commands",
     "truth_topic": "/mujoco_bridge/external_torque_truth",
 }
-U32 = 0xFFFFFFFF
 
 
 class BagError(ValueError):
@@ -160,7 +161,7 @@ def read_run(bag_path: str, controller: str | None = None, scenario: str | None 
     states = _by_stamp(data[state_topic])
     info = {"bag": os.path.abspath(bag_path), "aligned": "stamp"}
     if not data.get(reference_topic):  # recompute the reference from the run's config (run.json)
-        from adbsmc_ros.core.robot_setup import load_panda_setup
+        from adbsmc_ros.core.config import load_panda_setup
 
         setup = load_panda_setup(meta["config"] or None)
         names = tuple(setup.joint_names)
@@ -221,8 +222,7 @@ def read_run(bag_path: str, controller: str | None = None, scenario: str | None 
     elif command_topic and data.get(command_topic):
         by_tag = {}
         for m in data[command_topic]:
-            dims = m.layout.dim
-            if len(dims) and dims[0].label == "step":
+            if read_tag(m.layout) is not None:
                 by_tag.setdefault(int(m.layout.data_offset), np.asarray(m.data, dtype=float))
         dt_ns = int(round(dt * 1e9))
         for i, s in enumerate(stamps):

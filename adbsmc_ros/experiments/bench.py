@@ -17,11 +17,11 @@ In order (progress lines while it runs; about 3 min plus ``--seconds``):
    memory of every node after start-up and at the end.
 
 The record (``--json``, default ``DIR/bench.json``) holds every key of
-:data:`~adbsmc_ros.experiments.speed.REQUIRED_KEYS` and ``targets``: the issue's targets as ratios to
+:data:`~adbsmc_ros.experiments.measures.REQUIRED_KEYS` and ``targets``: the issue's targets as ratios to
 the floor measured in the same run, each with its value, bound and pass/fail. Timings on shared
 machines are noisy: a run is a sample (note the machine's load, recorded as ``host.loadavg``), and
 the ratios are what compare across machines. The measurements live in
-:mod:`adbsmc_ros.experiments.speed`; this is the command.
+:mod:`adbsmc_ros.experiments.measures`; this is the command.
 """
 from __future__ import annotations
 
@@ -34,7 +34,7 @@ import sys
 import time
 import traceback
 
-from . import speed
+from adbsmc_ros.experiments import measures
 
 __all__ = ["run_bench", "register"]
 
@@ -76,30 +76,30 @@ def run_bench(seconds: float = 60.0, out: str = "out/bench", json_path: str | No
         "settings": {"seconds": seconds, "steps": steps, "echo_seconds": echo_seconds},
     }
 
-    steps_s = stage("controller_steps", lambda: speed.time_controller_steps(
+    steps_s = stage("controller_steps", lambda: measures.time_controller_steps(
         steps, progress=lambda m: log("  " + m) if m.endswith(("5/20", "10/20", "15/20", "20/20")) else None))
     floor = {"dynamics_us": None, "echo_rtt_us": None, "echo_on_time": None}
-    record["controller_step_us"] = {name: {"p50": None, "p99": None, "max": None} for name in speed.CONTROLLER_NAMES}
+    record["controller_step_us"] = {name: {"p50": None, "p99": None, "max": None} for name in measures.CONTROLLER_NAMES}
     if steps_s is not None:
-        floor["dynamics_us"] = speed.percentiles_us(steps_s.pop("floor"))
-        record["controller_step_us"] = {name: speed.percentiles_us(v) for name, v in steps_s.items()}
+        floor["dynamics_us"] = measures.percentiles_us(steps_s.pop("floor"))
+        record["controller_step_us"] = {name: measures.percentiles_us(v) for name, v in steps_s.items()}
 
-    cyc = stage("node_cycle", lambda: speed.time_node_cycle(min(steps, 10000)))
-    record["node_cycle_us"] = {"adbsmc": None if cyc is None else speed.percentiles_us(cyc[100:])}
+    cyc = stage("node_cycle", lambda: measures.time_node_cycle(min(steps, 10000)))
+    record["node_cycle_us"] = {"adbsmc": None if cyc is None else measures.percentiles_us(cyc[100:])}
 
     record["offline_rtf"] = {}
     for which in ("panda", "twolink"):
-        r = stage(f"offline_{which}", lambda which=which: speed.offline_rtf(which))
+        r = stage(f"offline_{which}", lambda which=which: measures.offline_rtf(which))
         record["offline_rtf"][which] = None if r is None else r["rtf"]
 
-    echo = stage("echo_floor", lambda: speed.echo_floor(echo_seconds, os.path.join(out, "echo"),
+    echo = stage("echo_floor", lambda: measures.echo_floor(echo_seconds, os.path.join(out, "echo"),
                                                        log=lambda m: log("  " + m)))
     if echo is not None:
         floor["echo_rtt_us"], floor["echo_on_time"] = echo["rtt_us"], echo["on_time"]
         floor["echo_lost"] = echo["lost"]
     else:
         floor["echo_rtt_us"] = {"p50": None, "p99": None, "max": None}
-    single = stage("echo_single_threaded", lambda: speed.echo_floor(
+    single = stage("echo_single_threaded", lambda: measures.echo_floor(
         min(echo_seconds, 5.0), os.path.join(out, "echo"), executor="single"))
     floor["echo_single_threaded"] = None if single is None else {"rtt_us": single["rtt_us"],
                                                                   "on_time": single["on_time"]}
@@ -107,8 +107,8 @@ def run_bench(seconds: float = 60.0, out: str = "out/bench", json_path: str | No
         floor["dynamics_us"] = {"p50": None, "p99": None, "max": None}
     record["floor"] = floor
 
-    b = stage("bridge_lockstep", lambda: speed.bridge_lockstep(5.0, os.path.join(out, "bridge_lockstep")))
-    g = stage("graph_lockstep", lambda: speed.graph_lockstep(8.0, os.path.join(out, "graph_lockstep"),
+    b = stage("bridge_lockstep", lambda: measures.bridge_lockstep(5.0, os.path.join(out, "bridge_lockstep")))
+    g = stage("graph_lockstep", lambda: measures.graph_lockstep(8.0, os.path.join(out, "graph_lockstep"),
                                                              log=lambda m: log("  " + m)))
     record["lockstep"] = {
         "bridge_cycles_per_s": None if b is None else b.get("steps_per_second"),
@@ -116,10 +116,10 @@ def run_bench(seconds: float = 60.0, out: str = "out/bench", json_path: str | No
         "graph_wall_s": None if g is None else g.get("wall_s"),
     }
 
-    rt = stage("graph_realtime", lambda: speed.graph_realtime(seconds, os.path.join(out, "graph_realtime"),
+    rt = stage("graph_realtime", lambda: measures.graph_realtime(seconds, os.path.join(out, "graph_realtime"),
                                                               log=lambda m: log("  " + m)))
     if rt is not None:
-        record["realtime"] = speed.realtime_record(rt, seconds)
+        record["realtime"] = measures.realtime_record(rt, seconds)
     else:
         record["realtime"] = {k: None for k in ("duration_s", "success_rate", "missed", "max_consecutive_missed",
                                                 "violations", "bridge_overruns")}
@@ -129,8 +129,8 @@ def run_bench(seconds: float = 60.0, out: str = "out/bench", json_path: str | No
     record["host"]["loadavg_end"] = _loadavg()
     record["wall_s"] = time.monotonic() - t_all
     record["errors"] = errors
-    record["targets"] = speed.evaluate_targets(record)
-    missing = speed.missing_keys(record)
+    record["targets"] = measures.evaluate_targets(record)
+    missing = measures.missing_keys(record)
     if missing:
         record["missing_keys"] = missing
     path = json_path or os.path.join(out, "bench.json")
@@ -138,7 +138,7 @@ def run_bench(seconds: float = 60.0, out: str = "out/bench", json_path: str | No
     with open(path, "w", encoding="utf-8") as fh:
         json.dump(record, fh, indent=1, default=str)
     log("")
-    log(speed.format_table(record))
+    log(measures.format_table(record))
     la0, la1 = record["host"]["loadavg_start"], record["host"]["loadavg_end"]
     if la0 and la1:
         log(f"\nload average (1 min) at start {la0[0]:.2f}, at end {la1[0]:.2f} on {os.cpu_count()} CPUs")

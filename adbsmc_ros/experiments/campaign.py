@@ -114,7 +114,7 @@ def run_job(job: tuple) -> dict:
     failed, info = False, {}
     if plant == "panda":
         from .offline_panda import run_offline
-        from .scenarios import load_scenario
+        from adbsmc_ros.core.scenarios import load_scenario
 
         scen = load_scenario(scenario, overrides={"seed": int(seed), "duration": float(duration)})
         try:
@@ -126,7 +126,7 @@ def run_job(job: tuple) -> dict:
                 raise
             r, failed, info = None, True, {"exception": repr(exc)}
     else:
-        from .two_dof import run_case
+        from adbsmc_ros.experiments.offline_two_dof import run_case
 
         exp, gains = _paper_config()
         exp = exp.replace(random_seed=int(seed), payload=unc["payload"], friction_scale=unc["friction_scale"],
@@ -149,7 +149,7 @@ _PAPER = {}
 
 def _paper_config():
     if "cfg" not in _PAPER:
-        from .two_dof import load_paper_config
+        from adbsmc_ros.experiments.offline_two_dof import load_paper_config
 
         _PAPER["cfg"] = load_paper_config()
     return _PAPER["cfg"]

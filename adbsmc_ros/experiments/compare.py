@@ -25,7 +25,8 @@ from adbsmc_ros.core.params import ParameterError
 from adbsmc_ros.core.results import save_metrics
 
 from . import plots
-from adbsmc_ros.core.robot_setup import SCENARIOS, load_panda_setup, load_scenario
+from adbsmc_ros.core.scenarios import SCENARIOS, load_scenario
+from adbsmc_ros.core.config import load_panda_setup
 
 __all__ = ["register", "run_compare", "get_runner", "PAPER_TABLE3", "format_table3", "RUNNERS"]
 

@@ -103,7 +103,7 @@ def filter_bag(src: str, dst: str, topics=KEEP, drop_fields=None) -> dict:
     drop_fields = drop_fields or {}
     from rosbags.rosbag2 import CompressionFormat, CompressionMode, Reader, StoragePlugin, Writer
 
-    from adbsmc_ros.nodes.recorder_node import close_as_jazzy
+    from adbsmc_ros.ros.bag_io import close_as_jazzy
 
     counts = {}
     writer = Writer(dst, version=9, storage_plugin=StoragePlugin.MCAP)

@@ -4,8 +4,8 @@ The project's graph runs (bridge + controller + injector + recorder, the graph t
 bench``) all go through :class:`Graph`::
 
     with Graph(log_dir="out/run1") as g:
-        g.start_node("bridge", "sim_bridge.bridge_node", params={"timing": "lockstep", "duration": 2.0})
-        g.start_node("ctrl", "sim_bridge.test_controller")
+        g.start_node("bridge", "sim_bridge.mujoco_bridge", params={"timing": "lockstep", "duration": 2.0})
+        g.start_node("ctrl", "adbsmc_ros.nodes.controller_node")
         g.wait_for_output("bridge", "ready", timeout=20)
         g.wait("bridge", timeout=60)          # raises NodeFailed if any node crashed meanwhile
 

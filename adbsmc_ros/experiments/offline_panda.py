@@ -38,10 +38,11 @@ from adbsmc_ros.core.params import ParameterError
 from adbsmc_ros.core.results import InternalsRecorder, RunResult
 from adbsmc_ros.core.smooth_start import PANDA_TAU_MAX, SmoothStart
 
-from adbsmc_ros.core.robot_setup import SCENARIOS, Scenario, load_panda_setup, load_scenario
+from adbsmc_ros.core.scenarios import SCENARIOS, load_scenario, Scenario
+from adbsmc_ros.core.config import load_panda_setup
+from adbsmc_ros.core.timebase import sim_time
 
-__all__ = ["sim_time", "stamp_to_time", "time_to_stamp", "run_offline", "RATE_MAX", "UNCERTAINTY_KEYS",
-           "apply_link_mass_error"]
+__all__ = ["sim_time", "run_offline", "RATE_MAX", "UNCERTAINTY_KEYS", "apply_link_mass_error"]
 
 #: Model-uncertainty knobs of :func:`run_offline` (the plant carries them; the controllers' model and
 #: FCI's gravity model stay nominal): ``payload`` [kg] on the flange (5 cm out, the plant's
@@ -51,24 +52,6 @@ __all__ = ["sim_time", "stamp_to_time", "time_to_stamp", "run_offline", "RATE_MA
 UNCERTAINTY_KEYS = ("payload", "friction_scale", "link_mass_error", "command_delay")
 
 RATE_MAX = 0.9 * 1000.0  # N·m/s: SmoothStart's bound, 10 % under FCI's τ̇_max
-
-_NS = 1_000_000_000
-
-
-def time_to_stamp(k: int, control_dt: float) -> tuple[int, int]:
-    """(sec, nanosec) of control step k, as the bridge stamps it: t_ns = k · round(control_dt · 1e9)."""
-    t_ns = int(k) * int(round(control_dt * 1e9))
-    return t_ns // _NS, t_ns % _NS
-
-
-def stamp_to_time(sec: int, nanosec: int) -> float:
-    """The float time [s] of a ROS stamp: ``sec + nanosec * 1e-9`` (the controller node uses this)."""
-    return float(sec) + float(nanosec) * 1e-9
-
-
-def sim_time(k: int, control_dt: float) -> float:
-    """t_k [s] through the (sec, nanosec) split of a ROS stamp, so graph and offline runs agree bit for bit."""
-    return stamp_to_time(*time_to_stamp(k, control_dt))
 
 
 _MODEL = {}
@@ -111,7 +94,7 @@ def run_offline(controller: str, scenario: str | Scenario, duration: float | Non
     any of :data:`UNCERTAINTY_KEYS` (default: none). ``command_delay_cycles``: the command computed
     from state k reaches FCI at cycle k + that (mujoco_bridge's parameter of the same name: the
     ros2_control chain's extra cycle(s)); an uncertainty ``command_delay`` adds to it."""
-    from sim_bridge.fci import FciLoop
+    from adbsmc_ros.fci.rules import FciRules
     from sim_bridge.panda_plant import PandaPlant
 
     wall0 = time.perf_counter()
@@ -163,7 +146,7 @@ def run_offline(controller: str, scenario: str | Scenario, duration: float | Non
     plant = PandaPlant(plant_params)
     if "link_mass_error" in unc:
         apply_link_mass_error(plant, unc["link_mass_error"])
-    fci = FciLoop(fci_params)
+    fci = FciRules(fci_params)
     from sim_bridge.mujoco_backend import CommandDelay
 
     delay = CommandDelay(delay_cycles)  # commands on their way (the first ones are 0)
@@ -230,7 +213,7 @@ def run_offline(controller: str, scenario: str | Scenario, duration: float | Non
         "errors": list(st.errors),
         "first_error": errors_at,
         "commands_received": int(st.commands_received),
-        "lost": 0,  # every cycle has its command offline (lost packets are the graph's: sim_bridge.fci_loop)
+        "lost": 0,  # every cycle has its command offline (lost packets are the graph's: adbsmc_ros.fci.bridge_loop)
         "rejected": int(st.rejected),
         "clamped": int(st.clamped),
         "rate_limited": int(st.rate_limited),

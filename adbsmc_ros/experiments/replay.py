@@ -44,11 +44,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from adbsmc_ros.core.params import ParameterError
+from adbsmc_ros.fci.step_tag import U32
+from adbsmc_ros.fci.step_tag import read_tag
 
 __all__ = ["replay_bag", "ReplayResult", "TAU_TOL", "register"]
 
 TAU_TOL = 1e-7  # N·m
-U32 = 0xFFFFFFFF
 VIRTUAL_TOPIC = "/adbsmc_controller/virtual_disturbance"
 
 
@@ -117,8 +118,7 @@ def load_inputs(bag: str, state_topic: str, command_topic: str, control_dt: floa
                        f"topics: {sorted(data)} — record it (docs/hardware.md) or name it with --command-topic")
     recorded = {}
     for m in data[command_topic]:
-        dims = m.layout.dim
-        if not (len(dims) and dims[0].label == "step"):
+        if read_tag(m.layout) is None:
             raise BagError(f"{command_topic}: commands without a step tag; replay matches answers by the tag "
                            "(the controller's tag_step parameter, on by default)")
         recorded.setdefault(int(m.layout.data_offset), np.asarray(m.data, dtype=float))
@@ -162,7 +162,7 @@ def replay_bag(bag: str, controller: str | None = None, config: str | None = Non
                answer_timeout: float = 10.0, log=print, log_dir: str | None = None) -> ReplayResult:
     """Replay ``bag`` open loop through a fresh ``adbsmc_controller`` process (module docstring)."""
     from adbsmc_ros.core.controllers import CONTROLLERS
-    from adbsmc_ros.core.robot_setup import load_panda_setup
+    from adbsmc_ros.core.config import load_panda_setup
 
     from .graph import Graph
 
@@ -235,8 +235,7 @@ def _feed(g, feed, clock, virtual, log_of, replayed, dt_ns, answer_timeout, log)
         got = {}
 
         def on_cmd(m):
-            dims = m.layout.dim
-            if len(dims) and dims[0].label == "step":
+            if read_tag(m.layout) is not None:
                 got.setdefault(int(m.layout.data_offset), np.array(m.data, dtype=float))
 
         reliable = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)

@@ -71,7 +71,8 @@ def run_graph(controller: str, scenario: str, duration: float | None, timing: st
     from .bags import read_run
     from .graph import Graph
     from .report import write_outputs
-    from adbsmc_ros.core.robot_setup import SCENARIOS, load_panda_setup, load_scenario
+    from adbsmc_ros.core.scenarios import SCENARIOS, load_scenario
+    from adbsmc_ros.core.config import load_panda_setup
 
     log = log or (lambda *a, **k: None)
     if controller not in CONTROLLERS:

@@ -25,7 +25,7 @@ Topics (defaults; every name is a parameter):
   ros2_control's forward command controller subscribes; ``command_depth`` > 1 only for a recorded
   lockstep graph): torques [N·m] in ``joint_names`` order,
   tagged ``layout.dim[0].label = "step"``, ``layout.data_offset = round(stamp / control_dt) mod 2³²``
-  (the bridge's convention, see :mod:`sim_bridge.bridge_node`; ignored by ros2_control);
+  (the bridge's convention, see :mod:`sim_bridge.mujoco_bridge`; ignored by ros2_control);
   ``~/reference`` (sensor_msgs/JointState, RELIABLE depth 1000): position = q_d [rad], velocity =
   q̇_d [rad/s], effort = q̈_d [rad/s²], header.stamp = the state's stamp; ``~/internals``
   (sensor_msgs/JointState, RELIABLE depth 1000, header.stamp = the state's stamp): ``name`` labels one
@@ -61,38 +61,39 @@ from __future__ import annotations
 import array
 import sys
 import time
-from typing import Any, Callable, Mapping
+from typing import Any
 
 import numpy as np
 
+from adbsmc_ros.core.controllers import CONTROLLERS
 from adbsmc_ros.core.params import Param, ParameterError, Schema
 from adbsmc_ros.core.smooth_start import PANDA_TAU_MAX
-from adbsmc_ros.nodes.ros_common import (  # noqa: F401  (stamp_ns ... node_main: re-exported for old imports)
+from adbsmc_ros.ros.params import (
     ROS_RESERVED,
-    STEP_LABEL,
-    U32,
-    ParameterGuard,
     declare_schema,
     declare_value,
-    shared_only_names,
-    help_text,
-    node_main,
+    ParameterGuard,
     plain,
-    stamp_ns,
-    time_of_stamp,
+    shared_only_names,
 )
-from adbsmc_ros.nodes.rt import RT_PARAMS, apply_realtime_params
+from adbsmc_ros.fci.step_tag import STEP_LABEL, U32
+from adbsmc_ros.ros.node_main import help_text, node_main
+from adbsmc_ros.ros.stamps import stamp_ns
+from adbsmc_ros.core.timebase import time_of_stamp
+from adbsmc_ros.ros.rt import RT_PARAMS, apply_realtime_params
+from adbsmc_ros.core.control_loop import ControlLoop, StateRejected
+from adbsmc_ros.fci.step_tag import step_of_stamp, write_tag
 
-__all__ = ["CONTROLLER_NODE_SCHEMA", "ControlLoop", "StateRejected", "main", "internals_labels",
-           "declare_schema", "stamp_ns", "time_of_stamp", "U32", "STEP_LABEL", "node_main"]
+__all__ = ["CONTROLLER_NODE_SCHEMA", "ControlLoop", "StateRejected", "main", "declare_schema", "stamp_ns",
+    "time_of_stamp", "U32", "STEP_LABEL", "node_main"]
 
 NODE_NAME = "adbsmc_controller"
 
 CONTROLLER_NODE_SCHEMA = Schema(
     NODE_NAME,
     (
-        Param("controller", str, "adbsmc", description="core controller: adbsmc, smc, aismc, t2f_sfosmc, impedance, impedance_ed, ctpd",
-              choices=("adbsmc", "smc", "aismc", "t2f_sfosmc", "impedance", "impedance_ed", "ctpd")),
+        Param("controller", str, "adbsmc", description="core controller: " + ", ".join(CONTROLLERS),
+              choices=tuple(CONTROLLERS)),
         Param("config", str, "", description="panda setup file (ROS 2 layout; '' = the package's config/panda.yaml); "
               "gains, reference, joint_names, control_dt; keys given to this node (e.g. with --params-file "
               "config/panda.yaml, or -p adbsmc.c:=[...]) override it"),
@@ -146,7 +147,7 @@ DYNAMIC = ("smooth_start_rate", "tau_max", "max_state_age", "max_start_error", "
 def _setup_knows(name: str) -> bool:
     """A key of the panda setup file (config/panda.yaml)."""
     from adbsmc_ros.core.controllers import CONTROLLERS
-    from adbsmc_ros.core.robot_setup import PANDA_SCHEMA
+    from adbsmc_ros.core.config import PANDA_SCHEMA
 
     head = name.split(".", 1)[0]
     return name in PANDA_SCHEMA.names or name == "controllers" or ("." in name and head in CONTROLLERS + ("reference",))
@@ -161,7 +162,7 @@ def setup_parameters(setup, model, skip=()) -> list[tuple[str, Param, Any]]:
     """
     from adbsmc_ros.core.controllers import CONTROLLERS
     from adbsmc_ros.core.references import JOINT_SINUSOID_SCHEMA
-    from adbsmc_ros.core.robot_setup import PANDA_SCHEMA
+    from adbsmc_ros.core.config import PANDA_SCHEMA
 
     out = []
     for prm in PANDA_SCHEMA.params:
@@ -190,172 +191,6 @@ def declare_setup(node, setup, model, skip=()) -> int:
 
 # -- the plain control loop (no rclpy) --------------------------------------------------------------
 
-class StateRejected(Exception):
-    """A state that gets no command; ``kind`` is ``invalid``, ``stale`` or ``duplicate``."""
-
-    def __init__(self, kind: str, why: str):
-        super().__init__(why)
-        self.kind = kind
-
-
-def internals_labels(n: int, diag: Mapping[str, Any]) -> tuple[list[str], list[tuple[str, int | None]]]:
-    """Labels of the internals message and the (key, size or None for a scalar) segments, in order."""
-    segments: list[tuple[str, int | None]] = [("tau", n), ("tau_law", n), ("tau_virtual", n)]
-    for key, v in diag.items():
-        a = np.asarray(v, dtype=float)
-        segments.append((key, None if a.ndim == 0 else int(a.size)))
-    labels = []
-    for key, size in segments:
-        labels += [key] if size is None else [f"{key}[{i}]" for i in range(size)]
-    return labels, segments
-
-
-class ControlLoop:
-    """Everything the node does per state, without ROS: name mapping, checks, time, law, smooth start.
-
-    ``answer(names, t_ns, position, velocity, now_ns=None) -> (tau, ref, internals)`` or raises
-    :class:`StateRejected`. ``tau`` [N·m] is what goes out; ``internals`` a flat float array laid out
-    as :attr:`labels`.
-    """
-
-    def __init__(self, controller, reference: Callable[[float], Any], joint_names, control_dt: float,
-                 smooth_start_rate: float = 900.0, max_state_age: float = 0.0, tau_max=PANDA_TAU_MAX):
-        from adbsmc_ros.core.smooth_start import SmoothStart
-
-        self.controller = controller
-        self.reference = reference
-        self.joint_names = tuple(joint_names)
-        self.n = len(self.joint_names)
-        self.control_dt = float(control_dt)
-        self.max_age_ns = int(round(max_state_age * 1e9))
-        self.smooth = SmoothStart(self.n, self.control_dt, smooth_start_rate, tau_max=tau_max)
-        self.start_error = 0.0  # max |q − q_d(0)| of the first state [rad]
-        self.tau_virtual = np.zeros(self.n)
-        self.t0_ns: int | None = None
-        self.last_ns: int | None = None
-        self._names: list[str] | None = None
-        self._idx: np.ndarray | None = None
-        self.labels: list[str] | None = None
-        self.segments: list[tuple[str, int | None]] | None = None
-        self.internals: np.ndarray | None = None
-        self.answered = 0
-        self.law_failures = 0
-        self.rejected = {"invalid": 0, "stale": 0, "duplicate": 0}
-        self._qdq = np.zeros((2, self.n))  # q, dq of the current state (the controller copies them)
-        self._finite = np.zeros((2, self.n), dtype=bool)
-        self._plan: list | None = None
-
-    def set_virtual_disturbance(self, values) -> None:
-        """Joint torques [N·m] (joint_names order) added to the law's output; empty clears."""
-        a = np.asarray(values, dtype=float).reshape(-1)
-        if a.size == 0:
-            self.tau_virtual[:] = 0.0
-            return
-        if a.size != self.n:  # the size only: an absurd message must not become an absurd log line
-            raise ValueError(f"virtual disturbance needs {self.n} values, got {a.size}")
-        if not np.all(np.isfinite(a)):
-            raise ValueError(f"virtual disturbance needs finite values, got {a.tolist()}")
-        self.tau_virtual[:] = a
-
-    def _index(self, names) -> np.ndarray:
-        if names == self._names and self._idx is not None:
-            return self._idx
-        pos = {nm: i for i, nm in enumerate(names)}
-        missing = [nm for nm in self.joint_names if nm not in pos]
-        if missing:
-            raise StateRejected("invalid", f"state without joint(s) {missing} (has {list(names)}); "
-                                           f"check the joint_names parameter")
-        if len(pos) != len(names):
-            raise StateRejected("invalid", f"state repeats joint names {list(names)}")
-        self._names = list(names)
-        self._idx = np.array([pos[nm] for nm in self.joint_names], dtype=int)
-        return self._idx
-
-    def check(self, names, t_ns: int, position, velocity, now_ns: int | None = None):
-        """(q, dq) of a valid, fresh state, else :class:`StateRejected`."""
-        m = len(names)
-        if len(position) != m or len(velocity) != m:
-            raise StateRejected("invalid", f"state with {m} names, {len(position)} positions and "
-                                           f"{len(velocity)} velocities")
-        idx = self._index(names)
-        q, dq = self._qdq
-        # a message's arrays are array.array('d'): read them in place
-        np.take(np.frombuffer(position, dtype=float) if isinstance(position, array.array)
-                else np.asarray(position, dtype=float), idx, out=q)
-        np.take(np.frombuffer(velocity, dtype=float) if isinstance(velocity, array.array)
-                else np.asarray(velocity, dtype=float), idx, out=dq)
-        if not np.isfinite(self._qdq, out=self._finite).all():
-            raise StateRejected("invalid", f"non-finite state q={q.tolist()} dq={dq.tolist()}")
-        if self.last_ns is not None:
-            if t_ns == self.last_ns:
-                raise StateRejected("duplicate", "state already answered")
-            if t_ns < self.last_ns:
-                raise StateRejected("stale", f"state stamped {t_ns * 1e-9:.6f} s is older than the last one "
-                                             f"answered ({self.last_ns * 1e-9:.6f} s)")
-        if self.max_age_ns > 0 and now_ns is not None and now_ns - t_ns > self.max_age_ns:
-            raise StateRejected("stale", f"state is {(now_ns - t_ns) * 1e-9:.3f} s old (max_state_age "
-                                         f"{self.max_age_ns * 1e-9:g} s; use_sim_time set right?)")
-        return q, dq
-
-    def answer(self, names, t_ns: int, position, velocity, now_ns: int | None = None):
-        try:
-            q, dq = self.check(names, t_ns, position, velocity, now_ns)
-        except StateRejected as exc:
-            self.rejected[exc.kind] += 1
-            raise
-        first = self.t0_ns is None
-        t = 0.0 if first else time_of_stamp(t_ns, self.t0_ns)
-        if first:
-            self.controller.reset(0.0, q, dq)
-        ref = self.reference(t)
-        if first:
-            self.start_error = float(np.abs(q - ref.q_d).max())
-        try:
-            tau_law, diag = self.controller.step(t, q, dq, ref)
-        except (FloatingPointError, ValueError, np.linalg.LinAlgError):  # as offline_panda: ramp towards 0
-            tau_law, diag = None, {}
-            self.law_failures += 1
-        tau = self.smooth.ramp_down() if tau_law is None else self.smooth.filter(tau_law + self.tau_virtual)[0]
-        if self.controller.state.G_last is not None:
-            # the observer integrates with the controller's share of what was sent (the virtual
-            # disturbance stays unknown to it, like a real one)
-            self.controller.set_applied_torque(tau - self.tau_virtual)
-        if first:
-            self.t0_ns = t_ns
-            self.labels, self.segments = internals_labels(self.n, diag)
-            self.internals = np.zeros(len(self.labels))
-        self.last_ns = t_ns
-        self._fill_internals(tau, tau_law, diag)
-        self.answered += 1
-        return tau, ref, self.internals
-
-    def _fill_internals(self, tau, tau_law, diag) -> None:
-        """``internals`` laid out as ``segments``: a missing value or one of the wrong size is NaN."""
-        out = self.internals
-        if self._plan is None:  # views into ``internals``, one per segment, built once
-            plan, i = [], 0
-            for key, size in self.segments:
-                width = 1 if size is None else size
-                plan.append((key, width, out[i:i + width]))
-                i += width
-            self._plan = plan
-        for key, width, view in self._plan:
-            if key == "tau":
-                v = tau
-            elif key == "tau_law":
-                v = tau_law
-            elif key == "tau_virtual":
-                v = self.tau_virtual
-            else:
-                v = diag.get(key)
-            if v is None:
-                view[:] = np.nan
-            elif width == 1 and isinstance(v, float):
-                view[0] = v
-            else:
-                a = np.asarray(v, dtype=float).reshape(-1)
-                view[:] = a if a.size == width else np.nan
-
 
 # -- the node --------------------------------------------------------------------------------------
 
@@ -369,7 +204,7 @@ class ControllerNode:
         from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
         from adbsmc_ros.core.params import config_path
-        from adbsmc_ros.core.robot_setup import load_panda_setup
+        from adbsmc_ros.core.config import load_panda_setup
 
         node = self.node = Node(NODE_NAME)
         # pass 1: the panda setup, from the config file plus every override that is not the node's own;
@@ -551,7 +386,7 @@ class ControllerNode:
         """Disabled: answer the state with the ramp towards 0 (same tag convention as a command)."""
         self.v_cmd[:] = self.loop.smooth.ramp_down()
         if self.p.tag_step:
-            self.msg_cmd.layout.data_offset = int(round(stamp_ns(msg.header.stamp) / self.dt_ns)) & U32
+            write_tag(self.msg_cmd.layout, step_of_stamp(stamp_ns(msg.header.stamp), self.dt_ns))
         self.pub_cmd.publish(self.msg_cmd)
         self.last_answer_wall = time.monotonic()
 
@@ -594,7 +429,7 @@ class ControllerNode:
             return
         self.v_cmd[:] = tau
         if self.p.tag_step:
-            self.msg_cmd.layout.data_offset = int(round(t_ns / self.dt_ns)) & U32
+            write_tag(self.msg_cmd.layout, step_of_stamp(t_ns, self.dt_ns))
         self.pub_cmd.publish(self.msg_cmd)
         self.commands += 1
         self.last_answer_wall = time.monotonic()
@@ -617,10 +452,28 @@ class ControllerNode:
         self.pub_int.publish(self.msg_int)
 
 
+def parameter_rows() -> list[tuple[str, Param, bool]]:
+    """(declared name, Param, settable at runtime) of every parameter the node declares: its own, the
+    setup file's (config/panda.yaml), the reference's and every controller's gains."""
+    from adbsmc_ros.core.config import PANDA_SCHEMA
+    from adbsmc_ros.core.controllers import CONTROLLERS
+    from adbsmc_ros.core.references import JOINT_SINUSOID_SCHEMA
+
+    own = CONTROLLER_NODE_SCHEMA
+    rows = [(p.name, p, p.name in DYNAMIC) for p in own.params]
+    rows += [(p.name, p, False) for p in PANDA_SCHEMA.params if p.name not in own.names]
+    rows.append(("controllers", Param("controllers", str, list(CONTROLLERS), "",
+                                      "controllers the setup lists (all are validated at start)", size="n"), False))
+    rows += [(f"reference.{p.name}", p, False) for p in JOINT_SINUSOID_SCHEMA.params]
+    for name, cls in CONTROLLERS.items():
+        rows += [(f"{name}.{p.name}", p, False) for p in cls.schema.params]
+    return rows
+
+
 def _help() -> str:
     more = ("\nAny key of the panda setup file (config/panda.yaml: e.g. adbsmc.alpha, reference.amplitude, "
             "observer_bandwidth) may also be given and overrides the file.\n")
-    return help_text(NODE_NAME, __doc__, CONTROLLER_NODE_SCHEMA, more)
+    return help_text(NODE_NAME, __doc__, parameter_rows(), more)
 
 
 def _loop(obj: ControllerNode, executor) -> None:

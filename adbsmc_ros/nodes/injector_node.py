@@ -41,18 +41,13 @@ import sys
 import numpy as np
 
 from adbsmc_ros.core.params import Param, ParameterError, Schema
-from adbsmc_ros.nodes.ros_common import (
-    STEP_LABEL,
-    U32,
-    ParameterGuard,
-    declare_schema,
-    declare_value,
-    help_text,
-    node_main,
-    stamp_ns,
-    time_of_stamp,
-)
-from adbsmc_ros.nodes.rt import RT_PARAMS, apply_realtime_params
+from adbsmc_ros.fci.step_tag import STEP_LABEL
+from adbsmc_ros.ros.params import declare_schema, declare_value, ParameterGuard
+from adbsmc_ros.ros.node_main import help_text, node_main
+from adbsmc_ros.ros.stamps import stamp_ns
+from adbsmc_ros.ros.rt import RT_PARAMS, apply_realtime_params
+from adbsmc_ros.core.injection import Injection
+from adbsmc_ros.fci.step_tag import step_of_stamp, write_tag
 
 __all__ = ["INJECTOR_SCHEMA", "Injection", "main"]
 
@@ -93,61 +88,6 @@ INJECTOR_SCHEMA = Schema(
 )
 
 
-class Injection:
-    """The scenario evaluated per state, without ROS: ``answer(names, t_ns, q_all, dq_all)``.
-
-    Returns ``(tau_ext (7,), wrench or None)``; the node publishes them. Raises ``ValueError`` for an
-    invalid state. ``joint_space(tau_ext, wrench, q)`` is ``tau_ext + Jᵀ w`` (target controller).
-    """
-
-    def __init__(self, scenario, joint_names, model=None):
-        self.scenario = scenario
-        self.joint_names = tuple(joint_names)
-        self.model = model
-        self.t0_ns = None
-        self._names = None
-        self._idx = None
-        scenario.reset()
-
-    def _index(self, names):
-        if names == self._names:
-            return self._idx
-        pos = {nm: i for i, nm in enumerate(names)}
-        missing = [nm for nm in self.joint_names if nm not in pos]
-        if missing:
-            raise ValueError(f"state without joint(s) {missing} (has {list(names)}); check the joint_names parameter")
-        if len(pos) != len(names):  # which of the repeated joint's values is meant is unknown
-            raise ValueError(f"state repeats joint names {list(names)}")
-        self._names, self._idx = list(names), np.array([pos[nm] for nm in self.joint_names])
-        return self._idx
-
-    def check(self, names, position, velocity):
-        """(q, dq) in ``joint_names`` order of a valid state, else ``ValueError`` (sizes, names, non-finite)."""
-        if len(position) != len(names) or len(velocity) != len(names):
-            raise ValueError(f"state with {len(names)} names, {len(position)} positions, {len(velocity)} velocities")
-        idx = self._index(names)
-        q = np.asarray(position, float)[idx]
-        dq = np.asarray(velocity, float)[idx]
-        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(dq))):
-            raise ValueError("non-finite state")
-        return q, dq
-
-    def answer(self, names, t_ns: int, position, velocity):
-        q, dq = self.check(names, position, velocity)
-        if self.t0_ns is None:
-            self.t0_ns = t_ns
-        t = time_of_stamp(t_ns, self.t0_ns)
-        tau = np.asarray(self.scenario.joint_torque(t, q, dq), dtype=float)
-        return tau, self.scenario.wrench(t), q
-
-    def joint_space(self, tau, wrench, q):
-        if wrench is None:
-            return tau
-        body, force, torque = wrench
-        J = self.model.frame_jacobian(body, q)
-        return tau + J.T @ np.concatenate([np.asarray(force, float), np.asarray(torque, float)])
-
-
 class InjectorNode:
     def __init__(self):
         from geometry_msgs.msg import WrenchStamped
@@ -157,7 +97,7 @@ class InjectorNode:
         from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
         from adbsmc_ros.core.params import config_path
-        from adbsmc_ros.core.robot_setup import SCENARIO_SCHEMAS, load_scenario
+        from adbsmc_ros.core.scenarios import SCENARIO_SCHEMAS, load_scenario
 
         node = self.node = Node(NODE_NAME)
         overrides = getattr(node, "_parameter_overrides", {})
@@ -259,7 +199,7 @@ class InjectorNode:
             self.log.warning(f"no disturbance for an invalid state: {exc}", throttle_duration_sec=self.p.warn_period)
             return
         self.last_ns = t_ns
-        self.msg_tau.layout.data_offset = int(round(t_ns / self.dt_ns)) & U32
+        write_tag(self.msg_tau.layout, step_of_stamp(t_ns, self.dt_ns))
         if self.p.target == "bridge":
             self.v_tau[:] = tau
             key = None
@@ -289,10 +229,25 @@ class InjectorNode:
         self.answered += 1
 
 
+def parameter_rows() -> list[tuple[str, Param, bool]]:
+    """(declared name, Param, settable at runtime): the node's own, then every scenario's parameters
+    (the node declares those of its ``scenario``)."""
+    from adbsmc_ros.core.scenarios import SCENARIO_SCHEMAS
+
+    rows = [(p.name, p, p.name in DYNAMIC) for p in INJECTOR_SCHEMA.params]
+    seen = set(INJECTOR_SCHEMA.names)
+    for schema in SCENARIO_SCHEMAS.values():
+        for p in schema.params:
+            if p.name not in seen:
+                seen.add(p.name)
+                rows.append((p.name, p, False))
+    return rows
+
+
 def _help() -> str:
     more = ("\nScenario parameters (config/scenarios.yaml, e.g. duration, seed, random_std, step_torque, impact_force) "
             "may be given with their plain names and override the file.\n")
-    return help_text(NODE_NAME, __doc__, INJECTOR_SCHEMA, more)
+    return help_text(NODE_NAME, __doc__, parameter_rows(), more)
 
 
 def _loop(obj: InjectorNode, executor) -> None:

@@ -59,11 +59,13 @@ import struct
 import sys
 import time
 
-import numpy as np
 
 from adbsmc_ros.core.params import Param, ParameterError, Schema
-from adbsmc_ros.nodes.ros_common import declare_schema, help_text, node_main
-from adbsmc_ros.nodes.rt import RT_PARAMS, apply_realtime_params
+from adbsmc_ros.ros.params import declare_schema
+from adbsmc_ros.ros.node_main import help_text, node_main
+from adbsmc_ros.ros.rt import RT_PARAMS, apply_realtime_params
+from adbsmc_ros.fci.step_tag import read_tag
+from adbsmc_ros.ros.bag_io import close_as_jazzy, to_rosbags
 
 __all__ = ["RECORDER_SCHEMA", "DEFAULT_TOPICS", "to_rosbags", "close_as_jazzy", "main"]
 
@@ -101,42 +103,6 @@ RECORDER_SCHEMA = Schema(
         *RT_PARAMS,
     ),
 )
-_NP_BASE = {
-    "bool": np.bool_, "byte": np.uint8, "char": np.uint8, "int8": np.int8, "uint8": np.uint8,
-    "int16": np.int16, "uint16": np.uint16, "int32": np.int32, "uint32": np.uint32, "int64": np.int64,
-    "uint64": np.uint64, "float32": np.float32, "float64": np.float64,
-}
-
-
-def to_rosbags(typestore, msg, typename: str):
-    """An rclpy message as the equivalent ``rosbags`` message object (for serialize_cdr)."""
-    from rosbags.interfaces import Nodetype
-
-    cls = typestore.types[typename]
-    _, fields = typestore.fielddefs[typename]
-    kwargs = {}
-    for name, (ntype, detail) in fields:
-        value = getattr(msg, name)
-        if ntype == Nodetype.NAME:
-            kwargs[name] = to_rosbags(typestore, value, detail)
-        elif ntype == Nodetype.BASE:
-            base = detail[0]
-            if isinstance(value, (bytes, bytearray)) and base in ("byte", "char", "uint8"):
-                value = value[0] if len(value) else 0
-            kwargs[name] = value
-        else:
-            (sub_type, sub_detail), _ = detail
-            if sub_type == Nodetype.NAME:
-                kwargs[name] = [to_rosbags(typestore, v, sub_detail) for v in value]
-            elif sub_detail[0] in ("string", "wstring"):
-                kwargs[name] = list(value)
-            else:
-                dtype = _NP_BASE[sub_detail[0]]
-                if isinstance(value, (bytes, bytearray)):
-                    kwargs[name] = np.frombuffer(bytes(value), dtype=dtype)
-                else:
-                    kwargs[name] = np.asarray(list(value) if not hasattr(value, "__len__") else value, dtype=dtype)
-    return cls(**kwargs)
 
 
 def _time_kind(typestore, typename: str) -> str | None:
@@ -150,22 +116,6 @@ def _time_kind(typestore, typename: str) -> str | None:
     if fields and fields[0][0] == "header" and fields[0][1][1] == "std_msgs/msg/Header":
         return "stamped"
     return None
-
-
-def close_as_jazzy(writer) -> None:
-    """Close a rosbags Writer so that its metadata reads as Jazzy's rosbag2 writes it: ``ros_distro: jazzy``
-    (rosbags writes its own name there) in ``metadata.yaml`` and in the MCAP file's copy of it."""
-    storage = writer.storage
-    path = writer.metapath
-    orig = storage.close
-
-    def close(version, metadata):
-        return orig(version, metadata.replace("ros_distro: rosbags", "ros_distro: jazzy"))
-
-    storage.close = close
-    writer.close()
-    text = path.read_text(encoding="utf-8")
-    path.write_text(text.replace("ros_distro: rosbags", "ros_distro: jazzy"), encoding="utf-8")
 
 
 def _py_type(typename: str):
@@ -333,8 +283,7 @@ class Recorder:
             return False
         if kind == "tagged":
             msg = self.typestore.deserialize_cdr(raw, self.subs[name][2])
-            dims = msg.layout.dim
-            return bool(len(dims) and dims[0].label == "step")
+            return read_tag(msg.layout) is not None
         return True
 
     def _on_raw(self, name: str, raw: bytes) -> None:
@@ -458,8 +407,13 @@ def _finish(rec: Recorder) -> None:
           f"{rec.dropped}{skipped}", flush=True)
 
 
+def parameter_rows() -> list[tuple[str, Param, bool]]:
+    """(declared name, Param, settable at runtime) of every parameter the node declares (none at runtime)."""
+    return [(p.name, p, False) for p in RECORDER_SCHEMA.params]
+
+
 def _help() -> str:
-    return help_text(NODE_NAME, __doc__, RECORDER_SCHEMA)
+    return help_text(NODE_NAME, __doc__, parameter_rows())
 
 
 def main(argv=None) -> int:

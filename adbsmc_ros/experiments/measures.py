@@ -12,7 +12,7 @@ judged against, measured in the same run, and the targets (issue 7, item 6) are 
   the reference (the law's own cost; nothing else in the timed call);
 * ``offline_rtf.{panda,twolink}`` — simulated seconds per wall second of the offline runners
   (:func:`~adbsmc_ros.experiments.offline_panda.run_offline`, the paper's
-  :func:`~adbsmc_ros.experiments.two_dof.run_case`), set-up included;
+  :func:`~adbsmc_ros.experiments.offline_two_dof.run_case`), set-up included;
 * ``lockstep`` — cycles per wall second of the full ``adbsmc run`` graph and of bridge + test
   controller, from the bridge's summary;
 * ``realtime`` — the full graph with ADBSMC at 1 kHz wall clock: success rate, misses, FCI errors,
@@ -33,12 +33,14 @@ from collections.abc import Callable, Mapping, Sequence
 
 import numpy as np
 
+from adbsmc_ros.core.controllers import CONTROLLERS
+
 __all__ = [
     "percentiles_us", "time_controller_steps", "time_node_cycle", "offline_rtf", "echo_floor", "bridge_lockstep", "graph_lockstep",
     "graph_realtime", "rss_mb", "evaluate_targets", "format_table", "missing_keys", "REQUIRED_KEYS", "TARGETS",
 ]
 
-CONTROLLER_NAMES = ("adbsmc", "smc", "aismc", "t2f_sfosmc", "impedance", "ctpd")
+CONTROLLER_NAMES = tuple(CONTROLLERS)
 
 #: keys every bench record must hold (dotted paths; ``{name}`` expands to every controller and node)
 REQUIRED_KEYS = (
@@ -259,7 +261,7 @@ def time_controller_steps(n_steps: int = 20000, names: Sequence[str] = CONTROLLE
     import pinocchio as pin
 
     from adbsmc_ros.core.models import PinocchioModel
-    from adbsmc_ros.core.robot_setup import load_panda_setup
+    from adbsmc_ros.core.config import load_panda_setup
 
     setup = load_panda_setup()
     model = PinocchioModel()
@@ -316,8 +318,8 @@ def time_node_cycle(n_steps: int = 10000, name: str = "adbsmc") -> np.ndarray:
     import array
 
     from adbsmc_ros.core.models import PinocchioModel
-    from adbsmc_ros.core.robot_setup import load_panda_setup
-    from adbsmc_ros.nodes.controller_node import ControlLoop
+    from adbsmc_ros.core.config import load_panda_setup
+    from adbsmc_ros.core.control_loop import ControlLoop
 
     setup = load_panda_setup()
     ctrl = setup.make_controller(name, PinocchioModel())
@@ -352,7 +354,7 @@ def offline_rtf(which: str, duration: float | None = None) -> dict:
         T = 8.0 if duration is None else float(duration)
         run_offline("adbsmc", "impact", duration=T)
     elif which == "twolink":
-        from .two_dof import load_paper_config, run_case
+        from adbsmc_ros.experiments.offline_two_dof import load_paper_config, run_case
 
         T = 20.0 if duration is None else float(duration)
         exp, gains = load_paper_config()
@@ -410,14 +412,16 @@ def echo_floor(seconds: float, workdir: str, log: Callable[[str], None] | None =
 
 
 def bridge_lockstep(seconds: float, workdir: str) -> dict:
-    """Bridge + ``sim_bridge.test_controller`` (joint PD hold) in lockstep: the bridge's summary."""
+    """Bridge + the controller node running the lightest law (joint impedance) in lockstep: the bridge's
+    summary (the two-process loop without injector and recorder)."""
     from .graph import Graph
 
     summary_path = os.path.join(os.path.abspath(workdir), "bridge.json")
     with Graph(log_dir=os.path.join(workdir, "logs")) as g:
-        g.start_node("bridge", "sim_bridge.bridge_node", params={
+        g.start_node("bridge", "sim_bridge.mujoco_bridge", params={
             "timing": "lockstep", "duration": seconds, "summary_path": summary_path, "start_timeout": 60.0})
-        g.start_node("controller", "sim_bridge.test_controller", expect_exit=False)
+        g.start_node("controller", "adbsmc_ros.nodes.controller_node", expect_exit=False,
+                     params={"use_sim_time": True, "controller": "impedance"})
         g.wait("bridge", timeout=120.0 + 20.0 * seconds)
         g.stop("controller")
     with open(summary_path, encoding="utf-8") as fh:

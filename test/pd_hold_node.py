@@ -8,7 +8,7 @@ same answer again; counted in ``n_repeats``, not in ``n_commands``) with ``τ = 
 torques WITHOUT gravity (the bridge adds it), the first command exactly 0, each joint's change
 limited to ``max_torque_step`` per answer (below FCI's 1 N·m per 1 ms) and clipped to τ_max.
 Commands are tagged with the step they answer (``layout.dim[0].label = "step"``,
-``layout.data_offset = round(stamp / control_dt)``; see :mod:`sim_bridge.bridge_node`).
+``layout.data_offset = round(stamp / control_dt)``; see :mod:`sim_bridge.mujoco_bridge`).
 The command publisher is RELIABLE, KEEP_LAST 1 (what ros2_control's forward controllers need).
 
 With ``publish:=false`` it only listens. ``record_path`` (``.npz``) stores every distinct state
@@ -16,7 +16,7 @@ received (stamp [ns], CLOCK_MONOTONIC receive time [ns], position, velocity, eff
 commands sent, written on exit (Ctrl-C
 or ``max_states`` reached)::
 
-    python -m sim_bridge.test_controller --ros-args -p record_path:=/tmp/run.npz
+    PYTHONPATH=test python -m pd_hold_node --ros-args -p record_path:=/tmp/run.npz
 """
 from __future__ import annotations
 
@@ -192,7 +192,7 @@ def main(argv=None) -> int:
         ex = EventsExecutor()
         ex.add_node(ctrl.node)
         gc.collect()
-        gc.freeze()  # see sim_bridge.bridge_node.main
+        gc.freeze()  # see sim_bridge.mujoco_bridge.main
         ctrl.node.get_logger().info("ready")
         announced = False
         while rclpy.ok() and not ctrl.done:

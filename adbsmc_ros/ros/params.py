@@ -7,8 +7,6 @@ rclpy is imported inside the functions only, so that importing this module (e.g.
 """
 from __future__ import annotations
 
-import argparse
-import gc
 import sys
 from typing import Any, Callable, Mapping
 
@@ -16,41 +14,14 @@ import numpy as np
 
 from adbsmc_ros.core.params import Param, ParameterError, Params, Schema
 
-__all__ = ["ROS_RESERVED", "STEP_LABEL", "U32", "stamp_ns", "set_stamp", "time_of_stamp", "ros_default", "plain",
-           "param_descriptor", "declare_schema", "declare_value", "ParameterGuard", "shared_only_names", "help_text",
-           "node_main"]
+__all__ = ["ROS_RESERVED", "ros_default", "plain", "param_descriptor", "parameter_table", "declare_schema", "declare_value",
+    "ParameterGuard", "shared_only_names"]
 
-#: layout.dim[0].label of a Float64MultiArray tagged with the step k of the state it answers
-#: (the bridge's command / disturbance convention, ignored by ros2_control)
-STEP_LABEL = "step"
-#: the step tag lives in layout.data_offset (uint32): k mod 2³²
-U32 = 0xFFFFFFFF
 #: parameters every rclpy node has (or may be given) besides its own schema
 ROS_RESERVED = ("use_sim_time", "start_type_description_service")
 
 
 # -- stamps ------------------------------------------------------------------------------------
-
-def stamp_ns(stamp) -> int:
-    """builtin_interfaces/Time → integer nanoseconds."""
-    return stamp.sec * 1_000_000_000 + stamp.nanosec
-
-
-def set_stamp(stamp, t_ns: int) -> None:
-    """Write integer nanoseconds ``t_ns`` ≥ 0 into a builtin_interfaces/Time in place."""
-    stamp.sec = t_ns // 1_000_000_000
-    stamp.nanosec = t_ns % 1_000_000_000
-
-
-def time_of_stamp(t_ns: int, t0_ns: int) -> float:
-    """Controller time [s] of a state stamped ``t_ns`` when the first state was stamped ``t0_ns``.
-
-    The integer difference is split into (sec, nanosec) and converted as ``sec + nanosec·1e-9``,
-    exactly as :func:`adbsmc_ros.experiments.offline_panda.sim_time` converts k·control_dt: in sim
-    (first stamp 0) both runners feed the controller bit-identical times.
-    """
-    d = int(t_ns) - int(t0_ns)
-    return float(d // 1_000_000_000) + float(d % 1_000_000_000) * 1e-9
 
 
 # -- parameters --------------------------------------------------------------------------------
@@ -257,81 +228,20 @@ class ParameterGuard:
 
 # -- command line ------------------------------------------------------------------------------
 
-def help_text(name: str, doc: str, schema: Schema, more: str = "") -> str:
-    """``--help``: the first paragraph of the node's docstring, usage, the parameter table, ``more``.
 
-    The table is :func:`adbsmc_ros.nodes.parameter_docs.node_table` (the one in docs/parameters.md:
-    every declared parameter, with its runtime column) for the package's nodes, else the schema's.
-    """
-    first = (doc or "").split("\n\n")[0]
-    try:
-        from adbsmc_ros.nodes.parameter_docs import NODES, node_table
+# -- the parameter table of --help and docs/parameters.md ------------------------------------------
 
-        table = node_table(name) if name in NODES else schema.describe()
-    except ImportError:  # pragma: no cover - a partial install
-        table = schema.describe()
-    return (f"{first}\n\nusage: {name} [--help] [--ros-args -p name:=value ... | --params-file FILE]\n\n"
-            f"Parameters (docs/parameters.md):\n\n{table}\n{more}")
+PARAMETER_TABLE_HEAD = ("| parameter | type | default | allowed | runtime | description |", "|---|---|---|---|---|---|")
 
 
-def node_main(name: str, argv, help_fn: Callable[[], str], make: Callable[[], Any], loop: Callable[[Any, Any], Any],
-              finish: Callable[[Any], None] = lambda obj: None, signal_handlers: bool = True) -> int:
-    """Common ``main``: --help, rclpy init, build the node object, run its loop, clean shutdown.
-
-    ``make()`` returns an object with a ``.node`` (the rclpy Node); then ``gc.freeze()``;
-    ``loop(obj, executor)`` runs it (an EventsExecutor with the node added) and may return an exit code; ``finish(obj)`` runs last,
-    also after Ctrl-C or an exception.
-    Exit codes: 0 normal end (also after Ctrl-C / SIGTERM), 2 invalid parameter, 1 other start error,
-    or what ``loop`` returned.
-    """
-    argv = list(sys.argv if argv is None else argv)
-    _ARGV[:] = argv
-    from rclpy.utilities import remove_ros_args
-
-    parser = argparse.ArgumentParser(prog=name, add_help=False)
-    parser.add_argument("-h", "--help", action="store_true")
-    args, rest = parser.parse_known_args(remove_ros_args(argv)[1:])
-    if args.help:
-        print(help_fn())
-        return 0
-    if rest:
-        print(f"{name}: unexpected arguments {rest} (ROS parameters go after --ros-args)", file=sys.stderr)
-        return 2
-
-    import rclpy
-    from rclpy.executors import ExternalShutdownException
-    from rclpy.experimental import EventsExecutor
-    from rclpy.signals import SignalHandlerOptions
-
-    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.ALL if signal_handlers
-               else SignalHandlerOptions.NO)
-    obj = None
-    code = 0
-    try:
-        obj = make()
-        executor = EventsExecutor()
-        executor.add_node(obj.node)
-        # start-up objects (rclpy, numpy, pinocchio, mujoco, the node) to the permanent generation: a full
-        # collection in the 1 kHz loop then walks only what the loop allocated (otherwise ~ms pauses)
-        gc.collect()
-        gc.freeze()
-        try:
-            rc = loop(obj, executor)
-            if isinstance(rc, int):
-                code = rc
-        except (KeyboardInterrupt, ExternalShutdownException):
-            pass
-    except ParameterError as exc:
-        print(f"{name}: invalid parameter: {exc}", file=sys.stderr, flush=True)
-        code = 2
-    except KeyboardInterrupt:
-        pass
-    finally:
-        if obj is not None:
-            try:
-                finish(obj)
-            finally:
-                obj.node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
-    return code
+def parameter_table(rows) -> str:
+    """The Markdown table of a node's parameters; ``rows``: (declared name, Param, settable at runtime,
+    default in effect or None for the Param's). The same table is ``--help``'s and docs/parameters.md's."""
+    out = list(PARAMETER_TABLE_HEAD)
+    for row in rows:
+        name, prm, runtime = row[:3]
+        default = row[3] if len(row) > 3 and row[3] is not None else prm.default
+        kind = prm.kind.__name__ + ("[]" if prm.size is not None else "")
+        out.append(f"| `{name}` | {kind} | `{ros_default(default)!r}` | {prm.range_text()} | "
+                   f"{'**set at runtime**' if runtime else 'read-only'} | {prm.description} |")
+    return "\n".join(out)

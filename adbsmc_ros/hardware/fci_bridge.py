@@ -54,21 +54,20 @@ import signal
 import sys
 import threading
 import time
-from dataclasses import dataclass
 
 import numpy as np
 
 from adbsmc_ros.core.params import Param, ParameterError, Schema
-from adbsmc_ros.nodes.rt import RT_PARAMS
+from adbsmc_ros.ros.rt import RT_PARAMS
+from adbsmc_ros.hardware.command_guard import CommandGuard, DEFAULT_RATE
+from adbsmc_ros.hardware.pylibfranka_backend import PylibfrankaBackend, _robot_time_ns, error_names, resolve_realtime
+from adbsmc_ros.fci.step_tag import read_tag, step_of_stamp
 
-__all__ = ["FCI_BRIDGE_SCHEMA", "CommandGuard", "PylibfrankaBackend", "error_names", "realtime_kernel",
-           "resolve_realtime", "main"]
+__all__ = ["FCI_BRIDGE_SCHEMA", "CommandGuard", "PylibfrankaBackend", "error_names", "resolve_realtime", "main"]
 
 NODE_NAME = "fci_bridge"
 N = 7
 FR3_JOINTS = tuple(f"fr3_joint{i}" for i in range(1, 8))
-#: N·m/s: 95 % of FCI's τ̇ bound (1000 N·m/s) — the guard's rate limit on every written torque
-DEFAULT_RATE = 950.0
 
 FCI_BRIDGE_SCHEMA = Schema(
     NODE_NAME,
@@ -115,301 +114,11 @@ FCI_BRIDGE_SCHEMA = Schema(
 
 # -- the command guard (no robot, no ROS) --------------------------------------------------------
 
-@dataclass
-class GuardCounters:
-    received: int = 0
-    accepted: int = 0
-    nonfinite: int = 0
-    wrong_size: int = 0
-    timeouts: int = 0          # times the command timeout started a ramp
-    timeout_cycles: int = 0    # cycles written while timed out (ramping or holding 0)
-    rate_limited: int = 0      # cycles where the rate bound changed the torque
-    clipped: int = 0           # cycles where τ_max changed the torque
-    shutdown_cycles: int = 0
-
-
-class CommandGuard:
-    """What may be written to the robot this cycle: the latest valid command, made safe.
-
-    ``offer(values, now)`` takes a command (a sequence of floats) received at robot time ``now`` [s]:
-    accepted when it has ``n`` finite values, else rejected and counted. ``torque(now)`` returns the
-    torque to write in the cycle at ``now``: the target is the latest accepted command, or 0 when none
-    came for ``command_timeout`` (or none since :meth:`restart`, or during :meth:`shutdown`), clipped
-    to ``tau_max`` and moved towards the target by at most ``rate_max · dt`` per call (|Δτ| ≤ 1 N·m per
-    1 ms cycle at FCI's 1000 N·m/s). The clock is injected (``now``), so timing rules are unit tests.
-    """
-
-    def __init__(self, n: int, dt: float, rate_max: float, tau_max, command_timeout: float):
-        self.n = int(n)
-        self.dt = float(dt)
-        self.rate_max = float(rate_max)
-        self.step_max = self.rate_max * self.dt
-        self.tau_max = np.asarray(tau_max, dtype=float)
-        if self.tau_max.shape != (self.n,) or not np.all(self.tau_max > 0):
-            raise ParameterError(f"tau_max must be {self.n} values > 0, got {self.tau_max.tolist()}")
-        self.command_timeout = float(command_timeout)
-        self.counters = GuardCounters()
-        self._cmd = np.zeros(self.n)
-        self._have_cmd = False
-        self._t_cmd = -np.inf
-        self.tau = np.zeros(self.n)  # last torque returned
-        self.timed_out = False
-        self.shutting_down = False
-        self._fresh = True
-        self._lock = threading.Lock()
-
-    def offer(self, values, now: float) -> bool:
-        """A command received at robot time ``now``; True when accepted."""
-        c = self.counters
-        c.received += 1
-        a = np.asarray(values, dtype=float).reshape(-1) if len(values) else np.zeros(0)
-        if a.size != self.n:
-            c.wrong_size += 1
-            return False
-        if not np.all(np.isfinite(a)):
-            c.nonfinite += 1
-            return False
-        with self._lock:
-            self._cmd[:] = a
-            self._have_cmd = True
-            self._t_cmd = float(now)
-        c.accepted += 1
-        return True
-
-    def restart(self) -> None:
-        """Torque control (re)started: the first torque is 0 and only a new command counts."""
-        with self._lock:
-            self._have_cmd = False
-            self._t_cmd = -np.inf
-        self.tau[:] = 0.0
-        self.timed_out = False
-        self._fresh = True
-
-    def shutdown(self) -> None:
-        """From now on the target is 0 (the loop ends once :attr:`at_zero`)."""
-        self.shutting_down = True
-
-    @property
-    def at_zero(self) -> bool:
-        return not np.any(self.tau)
-
-    def torque(self, now: float, applied=None) -> np.ndarray:
-        """The torque for the cycle at robot time ``now``. ``applied``: the last torque the robot
-        reports having received (libfranka's ``tau_J_d``); the rate bound is taken from it, as
-        libfranka's own ``limitRate`` does, so that two writes landing in one robot cycle (a client
-        catching up) still change the robot's torque by at most one step."""
-        c = self.counters
-        if self._fresh:  # the first torque after (re)starting torque control is 0 (FCI's rule)
-            self._fresh = False
-            self.tau[:] = 0.0
-            return self.tau
-        if applied is not None:
-            a = np.asarray(applied, dtype=float)
-            if a.shape == (self.n,) and np.all(np.isfinite(a)):
-                self.tau = a.copy()
-        with self._lock:
-            have, t_cmd = self._have_cmd, self._t_cmd
-            target = self._cmd.copy()
-        stale = have and (now - t_cmd) > self.command_timeout
-        if stale and not self.timed_out:
-            c.timeouts += 1
-        self.timed_out = bool(stale)
-        if self.shutting_down or not have or stale:
-            target[:] = 0.0
-            if self.shutting_down:
-                c.shutdown_cycles += 1
-            elif stale:
-                c.timeout_cycles += 1
-        clipped = np.clip(target, -self.tau_max, self.tau_max)
-        if np.any(clipped != target):
-            c.clipped += 1
-        delta = clipped - self.tau
-        limited = np.clip(delta, -self.step_max, self.step_max)
-        if np.any(limited != delta):
-            c.rate_limited += 1
-        self.tau = self.tau + limited
-        # a value that would be non-finite cannot arise (finite inputs only); checked anyway
-        if not np.all(np.isfinite(self.tau)):  # pragma: no cover - defensive
-            self.tau[:] = 0.0
-        return self.tau
-
 
 # -- the pylibfranka backend ---------------------------------------------------------------------
 
-def error_names(errors) -> list[str]:
-    """libfranka's ``Errors`` as a list of names (its string form is a JSON list)."""
-    try:
-        names = json.loads(str(errors))
-        return [str(x) for x in names] if isinstance(names, list) else []
-    except (ValueError, TypeError):
-        return [str(errors)] if str(errors) not in ("", "[]") else []
-
-
-def realtime_kernel() -> bool:
-    """True on a PREEMPT_RT kernel (``/sys/kernel/realtime`` = 1, or PREEMPT_RT in ``uname -v``)."""
-    try:
-        with open("/sys/kernel/realtime", encoding="ascii") as fh:
-            if fh.read().strip() == "1":
-                return True
-    except OSError:
-        pass
-    return "PREEMPT_RT" in os.uname().version
-
-
-def resolve_realtime(setting: str) -> str:
-    if setting == "auto":
-        return "enforce" if realtime_kernel() else "ignore"
-    return setting
-
-
-class PylibfrankaBackend:
-    """One robot through pylibfranka: read the state, apply a torque for one cycle, errors, recovery.
-
-    ``read_raw()`` → the libfranka RobotState of this cycle (``readOnce`` while torque control runs,
-    else ``read_once``; None when torque control just ended); ``apply(tau)`` → ``writeOnce(Torques(tau))``;
-    a ``ControlException`` from either ends torque control, deletes the control object and is kept in
-    :attr:`last_error` (names); ``recover()`` → ``automatic_error_recovery()`` then
-    ``start_torque_control()``; ``finish()`` ends the motion (``motion_finished``) and stops the robot.
-
-    It is also a robot-paced :class:`sim_bridge.backend.RobotBackend` (``read()`` → a
-    :class:`~sim_bridge.backend.RobotState` filled in place, ``write(tau)`` → the errors that cycle
-    raised, ``running``, ``mode()``, ``errors()``, ``abort()``, ``counters()``), the interface the FCI
-    loop of ``mujoco_bridge`` drives; ``fci_bridge`` runs its own robot-paced loop over ``read_raw`` /
-    ``apply`` because it needs the raw state (``tau_J_d``, the success rate, the mode).
-    """
-
-    n = N
-    control_dt = 0.001
-    paced = True
-
-    def __init__(self, robot_ip: str, realtime: str = "ignore", pf=None):
-        if pf is None:
-            import pylibfranka as pf
-        self.pf = pf
-        cfg = pf.RealtimeConfig.kEnforce if realtime == "enforce" else pf.RealtimeConfig.kIgnore
-        self.robot = pf.Robot(robot_ip, cfg)
-        self.ctl = None
-        self.last_error: list[str] = []
-        self.last_exception = ""
-        self.exceptions = 0
-        self.recoveries = 0
-        self.hardware_id = f"franka@{robot_ip}"
-        self.raw = None
-        from sim_bridge.backend import RobotState
-
-        self.state = RobotState()
-
-    @property
-    def controlling(self) -> bool:
-        return self.ctl is not None
-
-    def start(self) -> None:
-        self.ctl = self.robot.start_torque_control()
-
-    def _lost_control(self, exc) -> None:
-        self.ctl = None  # libfranka: delete the control object before recovery
-        self.exceptions += 1
-        self.last_exception = str(exc)
-        msg = str(exc)
-        names = []
-        if "[" in msg:
-            try:
-                names = [str(x) for x in json.loads(msg[msg.rindex("["):])]
-            except ValueError:
-                names = []
-        self.last_error = names or [msg]
-
-    def read_raw(self):
-        """The libfranka state of this cycle, or None when torque control just ended with an exception."""
-        if self.ctl is None:
-            self.raw = self.robot.read_once()
-            return self.raw
-        try:
-            state, _period = self.ctl.readOnce()
-        except self.pf.ControlException as exc:
-            self._lost_control(exc)
-            return None
-        self.raw = state
-        return state
-
-    # -- RobotBackend (sim_bridge.backend) ---------------------------------------------------------
-    def read(self):
-        """RobotBackend.read: the state of this cycle as a RobotState (filled in place); after a
-        ControlException the robot's state read with ``read_once``."""
-        raw = self.read_raw()
-        if raw is None:
-            raw = self.read_raw()
-        st = self.state
-        st.q[:], st.dq[:], st.tau_J[:] = raw.q, raw.dq, raw.tau_J
-        st.time_ns = _robot_time_ns(raw)
-        return st
-
-    def write(self, tau) -> tuple[str, ...]:
-        """RobotBackend.write: ``tau`` for this cycle (None: the last torque, as the robot would
-        reuse it); the errors it raised (libfranka names)."""
-        if tau is None:
-            tau = self.raw.tau_J_d if self.raw is not None else np.zeros(N)
-        before = self.exceptions
-        self.apply(tau)
-        return tuple(self.last_error) if self.exceptions > before else ()
-
-    @property
-    def running(self) -> bool:
-        return self.ctl is not None and not self.errors()
-
-    def mode(self) -> str:
-        return "Other" if self.raw is None else str(self.raw.robot_mode).split(".")[-1]
-
-    def errors(self) -> tuple[str, ...]:
-        now = error_names(self.raw.current_errors) if self.raw is not None else []
-        return tuple(sorted(set(now) | (set(self.last_error) if self.ctl is None else set())))
-
-    def abort(self, error: str) -> None:
-        """The loop gives up on this motion: end torque control (the robot's own rules judged the rest)."""
-        self.ctl = None
-        self.last_error = [error]
-
-    def counters(self) -> dict:
-        return {"control_exceptions": self.exceptions, "recoveries": self.recoveries}
-
-    def apply(self, tau) -> bool:
-        if self.ctl is None:
-            return False
-        try:
-            self.ctl.writeOnce(self.pf.Torques([float(x) for x in tau]))
-            return True
-        except self.pf.ControlException as exc:
-            self._lost_control(exc)
-            return False
-
-    def recover(self) -> None:
-        self.ctl = None
-        self.robot.automatic_error_recovery()
-        self.recoveries += 1
-        self.start()
-
-    def finish(self) -> None:
-        """End the motion cleanly (last command 0 with motion_finished), then stop."""
-        if self.ctl is not None:
-            try:
-                self.ctl.readOnce()
-                tq = self.pf.Torques([0.0] * N)
-                tq.motion_finished = True
-                self.ctl.writeOnce(tq)
-            except self.pf.ControlException as exc:
-                self._lost_control(exc)
-            self.ctl = None
-        try:
-            self.robot.stop()
-        except Exception:  # noqa: BLE001 - stopping an already stopped robot
-            pass
-
 
 # -- the node ------------------------------------------------------------------------------------
-
-def _robot_time_ns(state) -> int:
-    t = state.time
-    return int(round((t.to_sec() if hasattr(t, "to_sec") else float(t)) * 1e9))
 
 
 class FciBridge:
@@ -425,7 +134,7 @@ class FciBridge:
         from std_srvs.srv import Trigger
 
         from adbsmc_ros.core.robots import robot_spec
-        from adbsmc_ros.nodes.ros_common import declare_schema
+        from adbsmc_ros.ros.params import declare_schema
 
         node = self.node = Node(NODE_NAME)
         self.p, _ = declare_schema(node, FCI_BRIDGE_SCHEMA, n_joints=N)
@@ -435,7 +144,7 @@ class FciBridge:
         names = list(p.joint_names)
         if len(set(names)) != N or any(not nm for nm in names):
             raise ParameterError(f"parameter 'joint_names' = {names} must hold {N} distinct, non-empty names")
-        from adbsmc_ros.nodes.rt import apply_realtime_params
+        from adbsmc_ros.ros.rt import apply_realtime_params
 
         self.rt = apply_realtime_params(p, node.get_logger())  # before connecting: a bad cpu_affinity is exit 2
         self.spec = robot_spec(p.robot)
@@ -501,8 +210,7 @@ class FciBridge:
     # -- callbacks (executor thread) -----------------------------------------------------------
     def _on_command(self, msg) -> None:
         if self.guard.offer(msg.data, self.now):
-            dims = msg.layout.dim
-            self._last_tag = msg.layout.data_offset if (len(dims) > 0 and dims[0].label == "step") else None
+            self._last_tag = read_tag(msg.layout)
         else:
             c = self.guard.counters
             if c.wrong_size + c.nonfinite <= 3:
@@ -531,7 +239,7 @@ class FciBridge:
         self.mode = str(state.robot_mode).split(".")[-1]
         self.success_rate = float(state.control_command_success_rate)
         self.current_errors = error_names(state.current_errors)
-        from adbsmc_ros.nodes.ros_common import set_stamp
+        from adbsmc_ros.ros.stamps import set_stamp
 
         if self.pub_clock is not None:
             set_stamp(self.msg_state.header.stamp, t_ns)
@@ -549,7 +257,7 @@ class FciBridge:
     def _publish_diagnostics(self, t_ns: int) -> None:
         from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 
-        from adbsmc_ros.nodes.ros_common import set_stamp
+        from adbsmc_ros.ros.stamps import set_stamp
 
         errs = sorted(set(self.current_errors) | (set(self.backend.last_error) if not self.backend.controlling else set()))
         status = DiagnosticStatus()
@@ -640,7 +348,7 @@ class FciBridge:
             if t_start is None:
                 t_start = self.t_start = self.now
             if self.p.command_wait > 0.0:  # the answer to this state, if it comes within command_wait
-                k = int(round(self.t_ns / 1e6)) & 0xFFFFFFFF  # the controller node's step tag
+                k = step_of_stamp(self.t_ns, 1_000_000)  # the controller node's step tag
                 deadline = time.perf_counter() + self.p.command_wait
                 while self._last_tag != k:
                     remaining = deadline - time.perf_counter()
@@ -673,10 +381,15 @@ class FciBridge:
                 "robot_time": self.now, "robot_time_start": self.t_start, "wall_s": time.perf_counter() - self.wall_start}
 
 
-def _help() -> str:
-    from adbsmc_ros.nodes.ros_common import help_text
+def parameter_rows() -> list[tuple[str, Param, bool]]:
+    """(declared name, Param, settable at runtime) of every parameter the node declares (none at runtime)."""
+    return [(p.name, p, False) for p in FCI_BRIDGE_SCHEMA.params]
 
-    return help_text(NODE_NAME, __doc__, FCI_BRIDGE_SCHEMA)
+
+def _help() -> str:
+    from adbsmc_ros.ros.node_main import help_text
+
+    return help_text(NODE_NAME, __doc__, parameter_rows())
 
 
 def _make() -> FciBridge:
@@ -708,7 +421,7 @@ def _finish(obj: FciBridge) -> None:
 
 
 def main(argv=None) -> int:
-    from adbsmc_ros.nodes.ros_common import node_main
+    from adbsmc_ros.ros.node_main import node_main
 
     return node_main(NODE_NAME, argv, _help, _make, _loop, _finish, signal_handlers=False)
 

@@ -118,7 +118,7 @@ def _print(doc, log):
 def _closed_loop(robot, X_lmi, ref_name, X_ref, duration, log) -> list:
     rows = []
     if robot == "twolink":
-        from .two_dof import CASES, load_paper_config, run_case
+        from adbsmc_ros.experiments.offline_two_dof import CASES, load_paper_config, run_case
 
         for name, X in ((ref_name, X_ref), ("lmi", X_lmi)):
             exp, gains = load_paper_config(overrides={"adbsmc.X_inv": list(map(float, X))})
@@ -129,7 +129,7 @@ def _closed_loop(robot, X_lmi, ref_name, X_ref, duration, log) -> list:
                              "settled_rmse": m["settled"]["rmse_pooled"], "max_abs": m["whole"]["max_abs_pooled"]})
     else:
         from .offline_panda import run_offline
-        from .scenarios import load_panda_setup
+        from adbsmc_ros.core.config import load_panda_setup
 
         for name, X in ((ref_name, X_ref), ("lmi", X_lmi)):
             setup = load_panda_setup("fr3" if robot == "fr3" else None,

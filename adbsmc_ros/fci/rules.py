@@ -11,7 +11,7 @@ One call per control cycle::
 ``command`` is the 7 desired torques WITHOUT gravity [N·m] that arrived in time for this cycle, or
 ``None`` (no command this cycle: the last torque is reused). Which cycles count as lost packets,
 the 20-miss abort and ``control_command_success_rate`` are the loop's timing rules:
-:class:`sim_bridge.fci_loop.PacketRules`, which calls :meth:`FciLoop.abort` on the 20th miss.
+:class:`adbsmc_ros.fci.bridge_loop.PacketRules`, which calls :meth:`FciRules.abort` on the 20th miss.
 Rules of this object (libfranka / FCI, see ``FCI.md``):
 
 * **Idle** until the first valid command; nothing is counted as lost before it (no control loop).
@@ -34,7 +34,7 @@ Rules of this object (libfranka / FCI, see ``FCI.md``):
 * **Wrong-size** command: rejected (``rejected``), the last torque is reused (the loop counts it as
   a lost packet; ros2_control's forward controller refuses it before FCI sees it).
 * **No command** (``None``): the last torque is reused.
-* :meth:`FciLoop.abort` raises an error from outside (the loop's
+* :meth:`FciRules.abort` raises an error from outside (the loop's
   ``communication_constraints_violation``) and stops the robot like any other error.
 * **Limits** (checked every running cycle on the measured state, before the command): q outside
   [q_min, q_max] → ``joint_position_limits_violation``; |q̇| > q̇_max →
@@ -50,18 +50,18 @@ Rules of this object (libfranka / FCI, see ``FCI.md``):
   its examples' ``setDefaultBehavior`` uses lower = upper = 20/20/18/18/16/14/12 N·m and
   20/20/20/25/25/25 (N, N·m) — stricter; pass those to compare.
 * After any error the mode is **Reflex** (what libfranka reports after a motion is aborted) and
-  the robot is stopped until :meth:`FciLoop.recover` (``automaticErrorRecovery``), which clears the
+  the robot is stopped until :meth:`FciRules.recover` (``automaticErrorRecovery``), which clears the
   errors and returns to Idle; the next valid command restarts the loop, first-command rule included.
-  **Recovery is refused while a control loop runs** (mode Move): :meth:`FciLoop.recover` returns
+  **Recovery is refused while a control loop runs** (mode Move): :meth:`FciRules.recover` returns
   ``(False, reason)`` and changes nothing, as libfranka rejects the command in that mode.
 * **Out of the joint limits** (after ``joint_position_limits_violation`` the brakes hold the arm
   beyond the limit, and every restart would re-trip): the robot's answer is guiding — the user moves
-  the arm back by hand. Here :meth:`FciLoop.guiding_target` gives that move: each joint outside
+  the arm back by hand. Here :meth:`FciRules.guiding_target` gives that move: each joint outside
   [q_min + margin, q_max − margin] is brought to that bound (``limit_recovery_margin``, 0.05 rad),
-  the others stay; :meth:`FciLoop.guide` allows it only when no loop runs and puts the robot in mode
-  **Guiding** until :meth:`FciLoop.recover`. The bridge exposes it as ``~/guiding_recovery``.
+  the others stay; :meth:`FciRules.guide` allows it only when no loop runs and puts the robot in mode
+  **Guiding** until :meth:`FciRules.recover`. The bridge exposes it as ``~/guiding_recovery``.
 
-Nothing non-finite ever comes out of :meth:`FciLoop.cycle`.
+Nothing non-finite ever comes out of :meth:`FciRules.cycle`.
 """
 from __future__ import annotations
 
@@ -82,7 +82,7 @@ __all__ = [
     "JOINT_POSITION_LIMITS_VIOLATION",
     "JOINT_REFLEX",
     "JOINT_VELOCITY_VIOLATION",
-    "FciLoop",
+    "FciRules",
     "FciOutput",
     "FciState",
     "RobotMode",
@@ -225,7 +225,7 @@ class FciOutput:
     rate_limited: int
 
 
-class FciLoop:
+class FciRules:
     """FCI's torque-loop rules with explicit, copyable state (:class:`FciState`)."""
 
     n = N
@@ -448,7 +448,7 @@ class FciLoop:
         s = self.state
         tau = np.zeros(N) if stopped else s.tau_d.copy()
         if not np.isfinite(tau).all():  # pragma: no cover - guarded by construction
-            raise AssertionError("FciLoop produced a non-finite output")
+            raise AssertionError("FciRules produced a non-finite output")
         return FciOutput(
             tau_d=tau,
             stopped=stopped,

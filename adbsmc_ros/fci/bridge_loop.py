@@ -2,7 +2,7 @@
 
 No rclpy and no wall time of its own: :class:`BridgeLoop` runs over an injectable :class:`Clock`
 (``now_ns()``, ``wait(timeout_ns)`` — the ROS face's ``wait`` spins the executor, so callbacks
-run inside it), a :class:`~sim_bridge.backend.RobotBackend` and a few :class:`LoopHooks` (publish a
+run inside it), a :class:`~adbsmc_ros.fci.backend.RobotBackend` and a few :class:`LoopHooks` (publish a
 state, is a command publisher matched, is the disturbance for state k in). Commands reach it through
 :meth:`BridgeLoop.offer_command`, called by the ROS face's subscription callback. A test drives it
 with a fake clock and a fake backend: every rule below is a unit test that never reads wall time
@@ -76,12 +76,12 @@ from typing import Protocol
 import numpy as np
 
 from adbsmc_ros.core.params import Param, Schema
-from sim_bridge.backend import RobotBackend
-from sim_bridge.fci import COMMUNICATION_CONSTRAINTS_VIOLATION
+from adbsmc_ros.fci.backend import RobotBackend
+from adbsmc_ros.fci.step_tag import U32
+from adbsmc_ros.fci.rules import COMMUNICATION_CONSTRAINTS_VIOLATION
 
 __all__ = ["LOOP_SCHEMA", "Clock", "WallClock", "LoopHooks", "LoopConfig", "LoopStop", "PacketRules", "BridgeLoop"]
 
-U32 = 0xFFFFFFFF
 _USED_RING = 256  # late answers are recognised up to this many steps back
 
 LOOP_SCHEMA = Schema(
@@ -399,7 +399,7 @@ class BridgeLoop:
         ok = command is not None and bool(np.isfinite(command).all())
         new = ()
         # a lost packet is a missing command; a non-finite one is not lost: the robot refuses it at once
-        # (FciLoop raises command_not_finite), as libfranka's checkFinite ends the motion
+        # (FciRules raises command_not_finite), as libfranka's checkFinite ends the motion
         if command is None and not excused and b.running and self.packets.miss():
             b.abort(COMMUNICATION_CONSTRAINTS_VIOLATION)
             new = (COMMUNICATION_CONSTRAINTS_VIOLATION,)

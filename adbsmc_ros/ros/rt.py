@@ -33,7 +33,7 @@ RT_PRIORITY_MAX = 99  # SCHED_FIFO priorities on Linux are 1..99
 #: the two realtime parameters every node declares (the same objects in every node's schema)
 RT_PRIORITY = Param("rt_priority", int, 0, "", "SCHED_FIFO priority of every thread of the node process, set at "
                     "start-up (0: off; e.g. 80 on a PREEMPT_RT machine); where not permitted the node warns once and "
-                    "runs normally (adbsmc_ros/nodes/rt.py)", lo=0, hi=RT_PRIORITY_MAX)
+                    "runs normally (adbsmc_ros/ros/rt.py)", lo=0, hi=RT_PRIORITY_MAX)
 CPU_AFFINITY = Param("cpu_affinity", str, "", "", "CPUs to pin every thread of the node process to, set at start-up; "
                      "taskset syntax ('2', '2-3', '0,2'; '' = all); CPUs the OS does not allow: one warning, runs "
                      "normally; a malformed list is an error")
@@ -110,7 +110,7 @@ def apply_realtime(priority: int, cpus: Sequence[int], logger=None) -> dict:
                 _ignore_gone(os.sched_setscheduler, tid, os.SCHED_FIFO, os.sched_param(priority))
         except (OSError, AttributeError) as exc:
             problems.append(f"SCHED_FIFO priority {priority} not applied ({exc}; needs CAP_SYS_NICE or an "
-                            f"rtprio limit, see adbsmc_ros/nodes/rt.py)")
+                            f"rtprio limit, see adbsmc_ros/ros/rt.py)")
     warning = None
     if problems:
         warning = "realtime settings ignored, running as an ordinary process: " + "; ".join(problems)

@@ -24,7 +24,7 @@ from adbsmc_ros.core.params import (
 )
 from adbsmc_ros.core.references import PaperSinusoid
 from adbsmc_ros.core.results import InternalsRecorder, RunResult
-from sim_bridge.two_dof import TwoDofPlant
+from sim_bridge.two_link_plant import TwoDofPlant
 
 __all__ = ["PAPER_SCHEMA", "CASES", "load_paper_config", "run_case"]
 

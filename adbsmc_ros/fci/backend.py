@@ -1,5 +1,5 @@
 """The robot behind a bridge: one small interface, :class:`RobotBackend`, that the FCI loop
-(:mod:`sim_bridge.fci_loop`) drives once per 1 ms cycle and the ROS face (:mod:`sim_bridge.bridge_node`)
+(:mod:`adbsmc_ros.fci.bridge_loop`) drives once per 1 ms cycle and the ROS face (:mod:`sim_bridge.mujoco_bridge`)
 reports from.
 
 One cycle, as the loop runs it::
@@ -18,7 +18,7 @@ Two kinds of backend:
 * **loop-paced** (``paced = False``, the simulator): ``read()`` returns at once, ``write()`` advances the
   robot by exactly one control period (the MuJoCo plant steps); the loop owns the clock — a wall-clock
   1 kHz schedule (realtime) or none at all (lockstep: the next cycle starts when the command is in).
-  :class:`sim_bridge.mujoco_backend.MujocoBackend` is the MuJoCo Panda behind :mod:`sim_bridge.fci`.
+  :class:`sim_bridge.mujoco_backend.MujocoBackend` is the MuJoCo Panda behind :mod:`adbsmc_ros.fci.rules`.
 * **robot-paced** (``paced = True``, hardware): ``read()`` BLOCKS until the robot's next 1 ms cycle and the
   robot is the clock; ``write()`` sends the torque of that cycle and returns. On pylibfranka::
 

@@ -1,9 +1,9 @@
 """``mujoco_bridge``: a robot behind FCI semantics as a ROS 2 node (lockstep or realtime) — the ROS face.
 
 Three parts (docs/sim_bridge.md): this thin rclpy adapter (topics, QoS, /clock, /diagnostics, the
-recovery service, parameters); the FCI loop :class:`sim_bridge.fci_loop.BridgeLoop` (schedule,
+recovery service, parameters); the FCI loop :class:`adbsmc_ros.fci.bridge_loop.BridgeLoop` (schedule,
 lockstep handshake, deadlines, lost packets, the 20-miss rule, jitter — over an injectable clock,
-here the executor); and a robot backend (:class:`sim_bridge.backend.RobotBackend`), here
+here the executor); and a robot backend (:class:`adbsmc_ros.fci.backend.RobotBackend`), here
 :class:`sim_bridge.mujoco_backend.MujocoBackend`: the MuJoCo Panda behind FCI's torque rules. Per
 control step k (``t_k = k · control_dt``, sim time)::
 
@@ -35,7 +35,7 @@ Topics (defaults; every name is a parameter):
 Command matching (a command tagged ``layout.dim[0].label == "step"``, ``layout.data_offset == k mod
 2³²`` answers state k; untagged answers the latest published state), the timing modes and the
 realtime rules (never publish early, the controller's deadline, the bridge's own overruns) are the
-loop's: see :mod:`sim_bridge.fci_loop` and docs/ros_graph.md.
+loop's: see :mod:`adbsmc_ros.fci.bridge_loop` and docs/ros_graph.md.
 
 In both modes the robot is Idle (braked, no misses) until the first command; states keep flowing
 while it is stopped or in error. ``duration`` > 0 [s sim] publishes states 0 … N−1 (N =
@@ -56,16 +56,12 @@ import time
 import numpy as np
 
 from adbsmc_ros.core.params import Param, ParameterError, Params, Schema
-from adbsmc_ros.nodes.ros_common import (
-    STEP_LABEL,
-    U32,
-    ParameterGuard,
-    declare_schema,
-    node_main,
-    ros_default,
-    set_stamp,
-)
-from adbsmc_ros.nodes.rt import RT_PARAMS, apply_realtime_params
+from adbsmc_ros.fci.step_tag import STEP_LABEL, U32
+from adbsmc_ros.ros.params import declare_schema, ParameterGuard, ros_default
+from adbsmc_ros.ros.node_main import node_main
+from adbsmc_ros.ros.stamps import set_stamp
+from adbsmc_ros.ros.rt import RT_PARAMS, apply_realtime_params
+from adbsmc_ros.fci.step_tag import read_tag
 
 __all__ = ["BRIDGE_SCHEMA", "STEP_LABEL", "MujocoBridge", "bridge_schema", "main"]
 
@@ -155,7 +151,7 @@ DYNAMIC = ("success_rate_warn", "disturbance_torque_max", "disturbance_force_max
 
 def _part_schemas() -> dict[str, Schema]:
     """The schemas besides the bridge's own: the backend's (plant, FCI rules) and the loop's."""
-    from sim_bridge.fci_loop import LOOP_SCHEMA
+    from adbsmc_ros.fci.bridge_loop import LOOP_SCHEMA
     from sim_bridge.mujoco_backend import BACKEND_SCHEMAS
 
     return {**BACKEND_SCHEMAS, "loop": LOOP_SCHEMA}
@@ -196,7 +192,7 @@ def validate_bridge_params(p: Params) -> None:
 
 
 class RosClock:
-    """The loop's :class:`~sim_bridge.fci_loop.Clock` on rclpy: wall time, and waits that spin the executor
+    """The loop's :class:`~adbsmc_ros.fci.bridge_loop.Clock` on rclpy: wall time, and waits that spin the executor
     (so the subscription callbacks run inside ``wait``)."""
 
     now_ns = staticmethod(time.perf_counter_ns)
@@ -209,7 +205,7 @@ class RosClock:
         self.executor = None  # set by main once the executor exists
 
     def wait(self, timeout_ns: int) -> None:
-        from sim_bridge.fci_loop import LoopStop
+        from adbsmc_ros.fci.bridge_loop import LoopStop
 
         if not self._ok(context=self._context):
             raise LoopStop
@@ -234,8 +230,8 @@ class MujocoBridge:
         p = self.params
         self.realtime = apply_realtime_params(p, self.node.get_logger())
 
-        from sim_bridge.backend import SimInputs
-        from sim_bridge.fci_loop import BridgeLoop, LoopConfig
+        from adbsmc_ros.fci.backend import SimInputs
+        from adbsmc_ros.fci.bridge_loop import BridgeLoop, LoopConfig
         from sim_bridge.mujoco_backend import MujocoBackend
 
         # each object validates its own cross-parameter rules (ParameterError naming the parameters)
@@ -371,8 +367,7 @@ class MujocoBridge:
             self._warned_sizes += 1
             self.node.get_logger().warning(
                 f"command with {len(data)} values ignored (need {self.n}); counted as wrong_size")
-        dims = msg.layout.dim
-        tag = msg.layout.data_offset if (len(dims) > 0 and dims[0].label == STEP_LABEL) else None
+        tag = read_tag(msg.layout)
         self.loop.offer_command(data, tag)
 
     def _reject_disturbance(self, why: str) -> None:
@@ -384,7 +379,7 @@ class MujocoBridge:
         from sim_bridge.inputs import InputRejected, check_disturbance_torque
 
         dims = msg.layout.dim
-        self._dist_tag = msg.layout.data_offset if (len(dims) > 0 and dims[0].label == STEP_LABEL) else None
+        self._dist_tag = read_tag(msg.layout)
         # the injector says whether a wrench message answers this state too (None: not said — wait for one)
         self._dist_wrench = (dims[1].label == "wrench") if (len(dims) > 1 and dims[1].label in
                                                             ("wrench", "no_wrench")) else None
@@ -626,6 +621,12 @@ def parameter_table(schema: Schema | None = None) -> str:
         rows.append(f"| `{p.name}` | {owner.get(p.name, '')} | {p.kind.__name__}{'[]' if p.size is not None else ''} "
                     f"| `{default!r}` | {_allowed(p)} | {p.description} |")
     return "\n".join(rows)
+
+
+def parameter_rows() -> list[tuple[str, Param, bool]]:
+    """(declared name, Param, settable at runtime) of every parameter the bridge declares (its own, the
+    plant's, the FCI rules', the loop's)."""
+    return [(p.name, p, p.name in DYNAMIC) for p in bridge_schema().params]
 
 
 def _help_text() -> str:
