@@ -1,36 +1,12 @@
-"""Build a MuJoCo MJCF of the Franka Panda (or the FR3) from its URDF, at run time, cached.
+"""A MuJoCo MJCF of the Franka Panda (or the FR3) built from its URDF at run time, cached.
 
-``robot="panda"`` (default): example-robot-data's URDF; ``robot="fr3"``: ``adbsmc_ros/models/fr3.urdf``
-(franka_description's FR3 inertials, no hand, no meshes: :data:`ROBOT_MJCF`). Same translator for both.
-
-The URDF (``panda_urdf_path()``) is the single source of kinematics and inertials, so the simulated
-plant and the controller's Pinocchio model share one description. The URDF tree is translated to
-MJCF here (not by MuJoCo's URDF importer + ``mj_saveLastXML``, which rounds masses and inertias to 6
-significant digits: a 4e-5 N·m gravity mismatch against Pinocchio). What the translation does:
-
-* visuals dropped (MuJoCo cannot read the ``.dae`` meshes); collision geometry kept: the STL meshes
-  in ``meshes/collision`` (link0..7, hand) and the fingers' collision boxes. The FR3 URDF carries no
-  collision elements (its meshes are not available offline), so the FR3 MJCF has NO arm collision
-  geometry: the FR3 arm cannot touch the floor or itself (no contacts at all);
-* inertials verbatim (``fullinertia`` in the URDF inertial frame, ``inertiafromgeom="false"``);
-  ``balanceinertia="false"``: every URDF inertia satisfies the triangle inequality, so no
-  rebalancing (which would silently change the dynamics) is needed — compilation fails loudly
-  otherwise; massless frames (``panda_link8``, ``panda_hand_tcp``) become massless welded bodies,
-  kept as bodies so wrenches can be applied there;
-* the 7 arm joints ``panda_joint1..7`` are hinges with ``limited="false"`` (the FCI layer checks
-  position limits and stops the robot; the URDF range is kept as information), joint damping
-  (default 0), optional armature; no actuators at all (torque enters through ``qfrc_applied``, so
-  there are no actuator force limits);
-* the finger joints are welded at q = 0 (``PinocchioModel`` locks them at the neutral q = 0 too);
-  URDF ``dynamics`` tags ignored (they are not a friction identification, PANDA.md);
-* collision filter: arm geoms collide with the floor only, unless ``self_collision``;
-* optional floor plane at z = 0 and optional payload body (point-like mass, a solid sphere of
-  radius ``PAYLOAD_RADIUS`` for its inertia) on ``panda_link8`` (the flange) at a CoM offset
-  expressed in the flange frame.
-
-The MJCF is written to a cache folder (``$ADBSMC_CACHE_DIR/mjcf``, else ``~/.cache/adbsmc_ros/mjcf``,
-else the system temp dir) under a name keyed by a SHA-256 of the URDF text, the options, the mujoco
-version and this builder's version; the write is atomic (temp file + rename).
+``build_panda_mjcf(...)`` translates the URDF tree itself (MuJoCo's own import rounds inertials), so the
+plant and the controller's Pinocchio model share one description: M(q) and G(q) agree to 1e-14.
+Inertials verbatim, visuals dropped, STL collision meshes kept (the FR3 has none offline: no contacts),
+unlimited hinges (FCI checks limits), fingers welded, no actuators (torque via ``qfrc_applied``),
+optional floor and payload. Cached under ``$ADBSMC_CACHE_DIR/mjcf`` (else ``~/.cache/adbsmc_ros/mjcf``),
+keyed by a hash of the URDF, the options and the mujoco version; written atomically.
+:data:`ROBOT_MJCF` names each robot's URDF, hand and joints. docs/sim_bridge.md.
 """
 from __future__ import annotations
 

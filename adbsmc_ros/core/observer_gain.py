@@ -1,48 +1,15 @@
-"""The observer gain X⁻¹ (= the paper's ρ̃⁻¹): a bandwidth rule, or the LMI of Eq. 18.
+"""The observer gain X⁻¹ (the paper's ρ̃⁻¹, ``X_inv`` =: Y, diagonal, kg·m²/s): a bandwidth rule or the
+LMI of Eq. 18.
 
-Notation (paper Sec. 3, Chen et al. 2000): the observer of :mod:`.observer` has
-p(q̇) = X⁻¹ q̇ and L(q) = X⁻¹ M(q)⁻¹. The paper's ρ̃ is X, so its ρ̃⁻¹ is our ``X_inv`` =: Y
-[kg·m²/s], a diagonal positive matrix (one value per joint).
+* :func:`observer_gain_from_bandwidth` — X⁻¹ = ω_o · diag(M(q_ref)), so L = X⁻¹M⁻¹ ≈ ω_o I near q_ref.
+* :func:`solve_observer_lmi` — Eq. 18 in (Y, W = ω⁻¹) with a bound Ṁ ⪯ Ψ (``psi_mode`` ``scalar``: the
+  paper's ψI; ``mass``: μM(q)), jointly with the sampled-data cap Y ⪯ ω_max M(q) at every pose of a
+  grid (ω_max = ``bandwidth_dt`` / control_dt); objective: the slowest observer mode as fast as
+  possible, then the largest guaranteed dissipation. An infeasible set-up is diagnosed (which
+  family binds, per joint).
+* :func:`design_for_robot`, :func:`lmi_gain` — the design for the Panda, the FR3 or the 2-DOF arm.
 
-**Bandwidth rule** (:func:`observer_gain_from_bandwidth`, "diagonal-mass bandwidth"):
-X⁻¹ = ω_o · diag(M(q_ref)), so that L = X⁻¹ M⁻¹ ≈ ω_o I near q_ref (exact for a diagonal M). At
-the Panda's home pose and ω_o = 50 rad/s the eigenvalues of L are 25.6 … 195 rad/s.
-
-**Eq. 18** (:func:`solve_observer_lmi`). With V = zᵀXᵀMXz, V̇ = −zᵀ(X + Xᵀ − XᵀṀX)z (Eq. 14);
-asking X + Xᵀ − XᵀṀX ⪰ ω (Eq. 15) and multiplying by Y = X⁻¹ on both sides gives
-Y + Yᵀ − Yᵀ ω Y ⪰ Ṁ (Eq. 16). With a bound Ṁ ⪯ Ψ it suffices that Y + Yᵀ − Ψ − Yᵀ ω Y ⪰ 0, whose
-Schur complement is the LMI in (Y, W = ω⁻¹)::
-
-    [ Y + Yᵀ − Ψ   Yᵀ ]
-    [ Y            W  ]  ⪰ 0                                               (Eq. 18)
-
-(the paper prints Eq. 17 without ψ; Eq. 18 carries it, as here). Two bounds Ψ are offered:
-
-* ``psi_mode="scalar"`` — the paper's Ψ = ψ I with ψ ≥ ‖Ṁ(q, q̇)‖₂ over the joint box at the
-  velocity limits. Bound: Ṁ = Σ_i (∂M/∂q_i) q̇_i, so ‖Ṁ‖₂ ≤ Σ_i ‖∂M/∂q_i‖₂ |q̇_i|_max (triangle
-  inequality); ∂M/∂q_i by central differences (h = 1e-6 rad; M is smooth, the error is O(h²) ≈ 1e-12
-  relative); the maximum over a seeded sample of poses times ``(1 + margin)``, ``margin`` = 0.25
-  by default, which covers the peak between sampled poses (the report gives the ratio of a second,
-  independent sample's maximum to the first's, ``psi_check_ratio``, so the margin can be judged).
-* ``psi_mode="mass"`` — Ψ(q) = μ M(q) with μ ≥ λ_max(M^{-½} Ṁ M^{-½}) (the relative rate of
-  change of the inertia), bounded as above with M^{-½}(∂M/∂q_i)M^{-½}; Eq. 18 is then imposed at
-  every pose of the grid. Same derivation (Ṁ ⪯ μ M(q) is a valid Ψ at each q); it scales with the
-  arm's inertia, which the scalar ψ cannot: on the Panda the wrist's M is ~300× smaller than the
-  shoulder's, and Y ⪰ ψ/2 I then forces wrist bandwidths of ~10⁴ rad/s.
-
-**Sampled-data constraint.** The fastest mode of L(q) = Y M(q)⁻¹ must stay within what the 1 kHz
-loop holds: λ_max(Y M(q)⁻¹) ≤ ω_max ⟺ Y ⪯ ω_max M(q) (an LMI in Y for each pose of the grid),
-ω_max = ``bandwidth_dt`` / control_dt, ``bandwidth_dt`` = 0.3 for every robot (:data:`LMI_DEFAULTS`):
-the zero-order hold and the one-cycle computation delay lag the loop by ≈ 1.5 dt, i.e. 0.45 rad (26°)
-at ω_max, leaving phase margin for the controller; the bandwidth rule has max eig(L)·dt = 0.19 at
-home, and the Panda stays stable up to ≈ 1 in simulation (docs/panda_experiments.md). With 0.2 the
-Panda's mass-weighted LMI is infeasible (the cap binds), with 0.3 it is feasible.
-
-**Objective.** Among the feasible Y, the largest t with t M(q) ⪯ Y at every pose (the slowest
-observer mode over the grid as fast as possible); a second solve then minimises λ_max(W) at that t
-(the largest guaranteed dissipation ω = 1/λ_max(W)). An infeasible set-up is diagnosed: each
-constraint family is dropped in turn, and per joint the LMI's lower bound on Y_ii is set against the
-cap's upper bound ω_max / max_q (M(q)⁻¹)_ii.
+The derivation, the ψ bounds and their margins, and the results: docs/observer_gain.md.
 """
 from __future__ import annotations
 

@@ -1,20 +1,10 @@
-"""Which robot: the Panda (FER) or the FR3 (or any 7-joint URDF) — model, joint names and limits.
+"""Which robot: the Panda (FER), the FR3 or any 7-joint URDF — model, joint names and limits.
 
-``robot: panda | fr3 | /path/to/robot.urdf`` in the setup file (``config/panda.yaml``,
-``config/fr3.yaml``) or ``-p robot:=...`` on a node; ``robot_description`` (the URDF text franka_ros2's
-robot_state_publisher holds) takes precedence when given. :func:`robot_spec` returns a
-:class:`RobotSpec`; :func:`robot_model` the (cached) :class:`~adbsmc_ros.core.models.PinocchioModel`.
-
-* **panda** — example-robot-data's ``panda.urdf`` (the Gaz et al. inertials franka_ros carries),
-  joints ``panda_joint1..7``; limits: FCI.md (libfranka's Panda/FER table).
-* **fr3** — ``adbsmc_ros/models/fr3.urdf``: franka_description's FR3 with its real inertials (as
-  shipped by franka-sim 1.1.7, meshes removed), joints ``fr3_joint1..7`` as franka_ros2 names them;
-  limits: Franka's published FR3 values (docs "Robot and interface specifications" for FR3,
-  franka_description ``robots/fr3/joint_limits.yaml``), not the URDF's slightly wider ranges.
-* **a URDF path** (or ``robot_description``) — the first 7 revolute joints of the file's longest
-  chain from the root; limits from their ``<limit>`` tags; torque rate FCI's 1000 N·m/s.
-
-Units: rad, rad/s, N·m, N·m/s.
+``robot: panda | fr3 | /path/to/robot.urdf`` in the setup file or ``-p robot:=...`` on a node
+(``robot_description`` takes precedence when given). :func:`robot_spec` returns a :class:`RobotSpec`
+(URDF, joint names, q/q̇/τ limits, τ̇ bound; rad, rad/s, N·m, N·m/s); :func:`robot_model` the cached
+:class:`~adbsmc_ros.core.models.PinocchioModel`. Panda limits: libfranka's table (FCI.md); FR3:
+Franka's published values; a URDF: its ``<limit>`` tags. Where each comes from: docs/hardware.md.
 """
 from __future__ import annotations
 

@@ -1,28 +1,11 @@
-"""The robot setup: the Panda's controller configuration and the named disturbance scenarios.
+"""The named disturbance scenarios of ``config/scenarios.yaml``: ``random``, ``joint_step``, ``impact``, ``w_q``.
 
-Configuration, not an experiment: the nodes (``adbsmc_controller``, ``disturbance_injector``) and the
-experiments (offline runner, ``adbsmc run`` / ``compare``) both load it from here.
-
-Two ROS 2 parameter files, both validated on load (unknown names, wrong sizes, bad values raise
-:class:`~adbsmc_ros.core.params.ParameterError` naming the parameter and what is allowed):
-
-* ``config/scenarios.yaml`` — one section per scenario (:data:`SCENARIOS`):
-
-  - ``random``: seeded band-limited joint torques (:class:`~adbsmc_ros.core.disturbances.RandomTorque`);
-  - ``joint_step``: + ``step_torque`` (2 N·m on joints 1 and 2) from ``step_t_on`` (3.1 s);
-  - ``impact``: + a half-sine force pulse on ``impact_body`` (10 N peak, 50 ms, at 3.1 s), world frame,
-    applied at the body's frame origin (the bridge's wrench semantics);
-  - ``w_q``: + the paper's w(q) on joints 1-2, scaled by ``w_scale``.
-
-  :class:`Scenario` gives ``joint_torque(t, q, dq)`` [N·m] (7) and ``wrench(t)`` → ``(body, force [N],
-  torque [N·m])`` or ``None``, both meant to be sampled at the control instants t_k and held over the
-  period (time-dependent parts are indexed by k = round(t / sample_dt)); ``reset()`` restarts the
-  seeded generator, so two runs see identical disturbances.
-
-* ``config/panda.yaml`` — joint names, ``robot_adds_gravity``, the reference
-  (:class:`~adbsmc_ros.core.references.JointSinusoid`), per-controller gains and the observer-gain
-  rule (``observer_bandwidth``, :mod:`adbsmc_ros.core.observer_gain`). :func:`load_panda_setup`
-  returns a :class:`PandaSetup` whose ``make_controller(name, model)`` builds a validated controller.
+:func:`load_scenario` validates a section (unknown names, sizes, values raise
+:class:`~adbsmc_ros.core.params.ParameterError` naming them) and returns a :class:`Scenario`:
+``joint_torque(t, q, dq)`` [N·m] and ``wrench(t)`` → ``(body, force [N], torque [N·m])`` or None,
+sampled at the control instants and held over the period; ``reset()`` restarts the seeded generator,
+so two runs see identical disturbances. The injector node and the offline runner both use it
+(through :class:`~adbsmc_ros.core.injection.Injection`). The scenarios: docs/panda_experiments.md.
 """
 from __future__ import annotations
 

@@ -1,21 +1,11 @@
 """Realtime scheduling for a node process: SCHED_FIFO priority and CPU affinity, where permitted.
 
-On a PREEMPT_RT kernel a 1 kHz loop needs the control processes at a realtime priority (libfranka
-asks for SCHED_FIFO at 80 and fails without it, unless told not to) and, on a busy machine, on cores
-of their own. Here both are optional node parameters (``rt_priority``: 0 = leave the scheduler
-alone; ``cpu_affinity``: '' = every CPU), and on a machine that does not permit them (no
-``CAP_SYS_NICE``, no ``rtprio`` limit in ``/etc/security/limits.conf``, a container, CPUs outside the
-allowed set) the node logs ONE warning and runs as an ordinary process — a simulation on a laptop
-must still start.
-
-How to grant it on a PREEMPT_RT machine (as for libfranka): add the user to a group with
-``@realtime - rtprio 99`` and ``@realtime - memlock unlimited`` in ``/etc/security/limits.conf``,
-log in again; then e.g. ``-p rt_priority:=80 -p cpu_affinity:='2,3'``.
-
-Every node (``mujoco_bridge``, ``fci_bridge``, ``adbsmc_controller``, ``disturbance_injector``,
-``bag_recorder``) declares the same two parameters, :data:`RT_PARAMS` (read_only: applied once at
-start-up), and calls :func:`apply_realtime_params` right after reading its parameters, once its rclpy
-node exists (so the middleware's threads are there to be set).
+Every node declares :data:`RT_PARAMS` (``rt_priority``: 0 = off; ``cpu_affinity``: taskset syntax, '' =
+all; read-only) and calls :func:`apply_realtime_params` once its rclpy node exists (so the middleware's
+threads are set too). Where the OS refuses (no ``CAP_SYS_NICE``/``rtprio`` limit, a container, CPUs
+outside the allowed set) the node logs ONE warning and runs normally; a malformed CPU list is a
+:class:`~adbsmc_ros.core.params.ParameterError`. Granting it on a PREEMPT_RT machine (as for libfranka:
+``@realtime - rtprio 99`` in ``/etc/security/limits.conf``): docs/hardware.md.
 """
 from __future__ import annotations
 
