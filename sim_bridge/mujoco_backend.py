@@ -1,23 +1,15 @@
 """The MuJoCo Panda as a :class:`~adbsmc_ros.fci.backend.RobotBackend`: :class:`~sim_bridge.panda_plant.PandaPlant`
-behind FCI's torque rules (:class:`adbsmc_ros.fci.rules.FciRules`). Loop-paced: ``write`` steps the plant one
-control period, so the loop's clock (wall or lockstep) is the only clock.
+behind FCI's torque rules (:class:`adbsmc_ros.fci.rules.FciRules`) and a :class:`CommandDelay`, plus
+:class:`~adbsmc_ros.fci.backend.SimInputs` (disturbances, the external-torque truth, bodies). Loop-paced:
+``write(tau)`` is one control cycle — delay line, FCI rules on state k, gravity added, the plant stepped
+one period (braked when FCI stops) — so the loop's clock (wall or lockstep) is the only clock.
 
-One cycle (``write(tau)``), exactly as :func:`adbsmc_ros.experiments.offline_panda.run_offline` runs it::
-
-    out = fci.cycle(tau or None, q, dq, plant.tau_ext_hat(), plant.wrench_ext_hat())  # rate, clamp, limits, reflexes, modes
-    if out.stopped: plant.step_braked(tau_ext, wrench)           # Idle or error: the brakes hold
-    else:           plant.step(out.tau_d + plant.gravity(), tau_ext, wrench)   # FCI adds gravity
-
-``command_delay_cycles`` (:class:`CommandDelay`) delays every command by that many cycles before the
-FCI rules see it: the extra cycle(s) of franka_ros2's ros2_control chain.
-
-Parameters: :data:`~sim_bridge.panda_plant.PLANT_SCHEMA`, :data:`~adbsmc_ros.fci.rules.FCI_SCHEMA` and
-:data:`DELAY_SCHEMA` (one flat
-dict; ``control_dt`` is shared), checked together (``q0`` inside the FCI joint limits).
-
-``robot`` (plant parameter, ``panda`` | ``fr3``) picks the MuJoCo arm; the FCI limits that are not
-given explicitly default to that robot's (:func:`robot_defaults`, from :mod:`adbsmc_ros.core.robots`:
-libfranka's Panda table, Franka's published FR3 values). ``panda`` is the schema's defaults exactly.
+The bridge's loop and the offline runner (:func:`adbsmc_ros.experiments.offline_panda.run_offline`)
+drive this one object. :meth:`MujocoBackend.reset` starts a new run on the same MuJoCo model (state,
+FCI rules, delay line, disturbances; friction φ1 and the delay may change), equal bit for bit to a
+fresh backend. Parameters: :data:`~sim_bridge.panda_plant.PLANT_SCHEMA`, :data:`~adbsmc_ros.fci.rules.FCI_SCHEMA`
+and :data:`DELAY_SCHEMA` in one flat dict (``control_dt`` shared; ``q0`` inside the FCI joint limits);
+the FCI limits not given default to the robot's (:func:`robot_defaults`). docs/sim_bridge.md.
 """
 from __future__ import annotations
 
@@ -88,6 +80,8 @@ class MujocoBackend:
 
     paced = False
     hardware_id = "mujoco_panda"
+    #: the parameters :meth:`reset` may change (none is part of the MuJoCo model); any other needs a new backend
+    RESETTABLE = ("q0", "friction_phi1", "command_delay_cycles")
 
     def __init__(self, params: dict):
         self.plant = PandaPlant({k: params[k] for k in PLANT_SCHEMA.names if k in params})
@@ -98,24 +92,51 @@ class MujocoBackend:
             fci_params = {k: v for k, v in robot_defaults(robot).items() if k in FCI_SCHEMA.names}
         fci_params.update({k: params[k] for k in FCI_SCHEMA.names if k in params})
         self.fci = FciRules(fci_params)
-        fp = self.fci.params
-        q0 = np.asarray(self.plant.params.q0, float)
-        bad = np.flatnonzero((q0 < fp.q_min) | (q0 > fp.q_max))
-        if bad.size:
-            raise ParameterError(
-                f"parameter 'q0' = {q0.tolist()} is outside the joint limits at joint(s) "
-                f"{', '.join(str(i + 1) for i in bad)}; allowed: [q_min, q_max] = "
-                f"{list(zip(fp.q_min.tolist(), fp.q_max.tolist()))}")
+        self._check_q0(self.plant.params.q0)
         self.n = int(self.plant.n)
         self.control_dt = float(self.plant.control_dt)
         self._dt_ns = int(round(self.control_dt * 1e9))
         self.k = 0  # cycles run (the state read next is state k)
         self.state = RobotState(np.zeros(self.n), np.zeros(self.n), np.zeros(self.n), 0)
         self._tau_total = np.zeros(self.n)
+        self._stopped = True  # the last cycle braked (no write yet: the robot is Idle)
         self._dist_tau = None
         self._wrench = None
         self._bodies = set(self.plant.body_names)
         self.delay = CommandDelay(int(params.get("command_delay_cycles", 0)))
+
+    def reset(self, q0=None, friction_phi1=None, command_delay_cycles=None) -> None:
+        """A new run on the same model, exactly as a freshly built backend would start it: the plant at
+        rest at ``q0`` (default: its ``q0`` parameter) at time 0, the FCI rules as constructed (Idle, no
+        error, counters 0), an empty delay line, no disturbance, cycle 0. ``friction_phi1`` and
+        ``command_delay_cycles``, when given, replace those parameters (neither is part of the MuJoCo
+        model); what is (payload, masses, armature, the robot) needs a new backend."""
+        plant = self.plant
+        q0 = plant.params.q0 if q0 is None else PLANT_SCHEMA["q0"].validate(q0, 7)
+        self._check_q0(q0)
+        if command_delay_cycles is not None:
+            cycles = DELAY_SCHEMA["command_delay_cycles"].validate(command_delay_cycles, None)
+        if friction_phi1 is not None:
+            plant.set_friction_phi1(friction_phi1)
+        if command_delay_cycles is not None:
+            self.delay = CommandDelay(cycles)
+        plant.reset(q0)
+        self.fci.reset()
+        self.delay.clear()
+        self._dist_tau = self._wrench = None
+        self._tau_total[:] = 0.0
+        self._stopped = True
+        self.k = 0
+
+    def _check_q0(self, q0) -> None:
+        fp = self.fci.params
+        q0 = np.asarray(q0, float)
+        bad = np.flatnonzero((q0 < fp.q_min) | (q0 > fp.q_max))
+        if bad.size:
+            raise ParameterError(
+                f"parameter 'q0' = {q0.tolist()} is outside the joint limits at joint(s) "
+                f"{', '.join(str(i + 1) for i in bad)}; allowed: [q_min, q_max] = "
+                f"{list(zip(fp.q_min.tolist(), fp.q_max.tolist()))}")
 
     # -- RobotBackend ----------------------------------------------------------------------------
     def read(self) -> RobotState:
@@ -131,6 +152,7 @@ class MujocoBackend:
         d = plant.data
         # the state of this cycle, read in place (the FCI rules only read it; no copies per cycle)
         rec = self.fci.cycle(self.delay.push(tau), d.qpos, d.qvel, plant._tau_ext_hat, plant.wrench_ext_hat())
+        self._stopped = rec.stopped
         if rec.stopped:
             plant.step_braked(tau_ext=self._dist_tau, wrench=self._wrench)
         else:
@@ -171,6 +193,11 @@ class MujocoBackend:
         st = self.fci.state
         return {"cycles": int(st.cycles), "commands_received": int(st.commands_received),
                 "rejected": int(st.rejected), "clamped": int(st.clamped), "rate_limited": int(st.rate_limited)}
+
+    def applied_torque(self) -> np.ndarray | None:
+        """The motor torque τ_d + G₀(q) [N·m] the last :meth:`write` held over its period (the backend's
+        own buffer: copy it to keep it), or None when the brakes held (Idle, error; before any write)."""
+        return None if self._stopped else self._tau_total
 
     # -- SimInputs -------------------------------------------------------------------------------
     def set_disturbance_torque(self, tau) -> None:

@@ -193,11 +193,7 @@ class PandaPlant:
         self.body_names = tuple(self.model.body(i).name for i in range(self.model.nbody))
         self._body_id = {nm: i for i, nm in enumerate(self.body_names)}
 
-        self._friction = bool(p.friction)
-        self._phi1_half = 0.5 * np.asarray(p.friction_phi1, float)
-        self._phi2_half = 0.5 * np.asarray(p.friction_phi2, float)
-        self._phi3 = np.asarray(p.friction_phi3, float)
-        self._fric_offset = self._phi1_half * np.tanh(self._phi2_half * self._phi3)
+        self._set_friction(p)
         self._B = np.array(self.model.dof_armature)
         alpha = 1.0 - math.exp(-2.0 * math.pi * p.tau_ext_filter_hz * self.control_dt)
         self._alpha = alpha
@@ -230,6 +226,19 @@ class PandaPlant:
         self.reset()
         if p.viewer:
             self.launch_viewer()
+
+    def _set_friction(self, p: Params) -> None:
+        self._friction = bool(p.friction)
+        self._phi1_half = 0.5 * np.asarray(p.friction_phi1, float)
+        self._phi2_half = 0.5 * np.asarray(p.friction_phi2, float)
+        self._phi3 = np.asarray(p.friction_phi3, float)
+        self._fric_offset = self._phi1_half * np.tanh(self._phi2_half * self._phi3)
+
+    def set_friction_phi1(self, phi1) -> None:
+        """Set the Gaz friction φ1 [N·m] (7) of the true plant, exactly as a plant built with it (friction
+        is a torque applied per physics step, not part of the MuJoCo model: nothing is rebuilt)."""
+        self.params = _resolve(self.params.replace(friction_phi1=phi1))
+        self._set_friction(self.params)
 
     # -- state ----------------------------------------------------------------------------------
     @property

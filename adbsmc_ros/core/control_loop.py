@@ -36,7 +36,9 @@ class ControlLoop:
 
     ``answer(names, t_ns, position, velocity, now_ns=None) -> (tau, ref, internals)`` or raises
     :class:`StateRejected`. ``tau`` [N·m] is what goes out; ``internals`` a flat float array laid out
-    as :attr:`labels`.
+    as :attr:`labels`; :attr:`diag` the law's diagnostics dict of that answer (the controller's own
+    buffers, ``{}`` when the law failed). Counters: ``answered``, ``law_failures``, ``rejected``,
+    ``smooth.state``.
     """
 
     def __init__(self, controller, reference: Callable[[float], Any], joint_names, control_dt: float,
@@ -59,6 +61,7 @@ class ControlLoop:
         self.labels: list[str] | None = None
         self.segments: list[tuple[str, int | None]] | None = None
         self.internals: np.ndarray | None = None
+        self.diag: Mapping[str, Any] = {}
         self.answered = 0
         self.law_failures = 0
         self.rejected = {"invalid": 0, "stale": 0, "duplicate": 0}
@@ -133,7 +136,7 @@ class ControlLoop:
             self.start_error = float(np.abs(q - ref.q_d).max())
         try:
             tau_law, diag = self.controller.step(t, q, dq, ref)
-        except (FloatingPointError, ValueError, np.linalg.LinAlgError):  # as offline_panda: ramp towards 0
+        except (FloatingPointError, ValueError, np.linalg.LinAlgError):  # a failing law: ramp towards 0
             tau_law, diag = None, {}
             self.law_failures += 1
         tau = self.smooth.ramp_down() if tau_law is None else self.smooth.filter(tau_law + self.tau_virtual)[0]
@@ -146,6 +149,7 @@ class ControlLoop:
             self.labels, self.segments = internals_labels(self.n, diag)
             self.internals = np.zeros(len(self.labels))
         self.last_ns = t_ns
+        self.diag = diag
         self._fill_internals(tau, tau_law, diag)
         self.answered += 1
         return tau, ref, self.internals

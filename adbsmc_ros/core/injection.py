@@ -10,7 +10,8 @@ from adbsmc_ros.core.timebase import time_of_stamp
 class Injection:
     """The scenario evaluated per state, without ROS: ``answer(names, t_ns, q_all, dq_all)``.
 
-    Returns ``(tau_ext (7,), wrench or None)``; the node publishes them. Raises ``ValueError`` for an
+    Returns ``(tau_ext (7,), wrench or None, q)`` (q: the state's positions in ``joint_names`` order);
+    the node publishes the first two. Raises ``ValueError`` for an
     invalid state. ``joint_space(tau_ext, wrench, q)`` is ``tau_ext + Jᵀ w`` (target controller).
     """
 
