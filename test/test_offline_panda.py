@@ -234,6 +234,73 @@ def test_two_offline_runs_are_bit_identical():
         assert_array_equal(a.internals[name], b.internals[name], err_msg=name)
 
 
+TIMING = ("setup_s", "loop_s", "wall_s")  # wall-clock info: the only keys two equal runs may differ in
+
+
+def _assert_runs_equal(a, b, what):
+    for name in ("t", "q", "dq", "q_d", "dq_d", "tau", "xi"):
+        assert_array_equal(getattr(a, name), getattr(b, name), err_msg=f"{what}: {name}")
+    assert set(a.internals) == set(b.internals), what
+    for name in a.internals:
+        assert_array_equal(a.internals[name], b.internals[name], err_msg=f"{what}: internals {name}")
+    assert {k: v for k, v in a.info.items() if k not in TIMING} == {k: v for k, v in b.info.items() if k not in TIMING}
+
+
+def test_a_reset_plant_runs_bit_for_bit_like_a_fresh_one():
+    """PlantCache: a run on a reset backend (after a run that ended in an FCI reflex, with another friction
+    and command delay) equals the same run on a freshly built backend, bit for bit; a payload or link-mass
+    change builds a new backend, a friction or delay change does not."""
+    from adbsmc_ros.experiments.offline_panda import PlantCache
+
+    lme = [0.1, -0.1, 0.05, 0.0, 0.15, -0.2, 0.1]
+    cache = PlantCache()
+    knock = load_scenario("impact", overrides={"impact_t_on": 0.2, "impact_force": 300.0})
+    first = run_offline("adbsmc", knock, duration=0.4, plants=cache,
+                        uncertainty={"payload": 1.0, "friction_scale": 1.3, "link_mass_error": lme})
+    assert first.info["errors"] == ["cartesian_reflex"], first.info["errors"]  # the kept backend ends stopped
+    unc = {"payload": 1.0, "friction_scale": 0.6, "link_mass_error": lme, "command_delay": 1}
+    step = lambda: load_scenario("joint_step", overrides={"random_std": [0.3] * 7})  # noqa: E731
+    reused = run_offline("smc", step(), duration=0.5, plants=cache, uncertainty=unc)
+    assert (cache.built, cache.reused) == (1, 1)
+    _assert_runs_equal(reused, run_offline("smc", step(), duration=0.5, uncertainty=unc), "reset vs fresh")
+    # knobs of the MuJoCo model rebuild; the others reset
+    run_offline("smc", step(), duration=0.01, plants=cache, uncertainty=unc | {"payload": 1.5})
+    assert (cache.built, cache.reused) == (2, 1)
+    run_offline("smc", step(), duration=0.01, plants=cache, uncertainty=unc | {"payload": 1.5, "link_mass_error": [0.0] * 7})
+    assert (cache.built, cache.reused) == (3, 1)
+    run_offline("smc", step(), duration=0.01, plants=cache, uncertainty={"payload": 1.5, "link_mass_error": [0.0] * 7})
+    assert (cache.built, cache.reused) == (3, 2)
+
+
+def test_the_record_is_what_the_nodes_objects_give():
+    """The offline record against the graph's objects driven by hand (no offline code): a ControlLoop fed
+    the recorded states answers the recorded commands, and a MujocoBackend fed those commands with the
+    Injection's disturbances (through the bridge's input checks) reaches the recorded states."""
+    from adbsmc_ros.core.control_loop import ControlLoop
+    from adbsmc_ros.core.injection import Injection
+    from sim_bridge.inputs import check_disturbance_torque, check_wrench
+    from sim_bridge.mujoco_backend import MujocoBackend
+
+    sc = load_scenario("impact", overrides={"impact_t_on": 0.05, "impact_force": 20.0})
+    r = run_offline("adbsmc", sc, duration=0.2)
+    setup = load_panda_setup()
+    names = setup.joint_names
+    loop = ControlLoop(setup.make_controller("adbsmc", setup.model), setup.reference, names, DT, 900.0, 0.0)
+    inj = Injection(load_scenario("impact", overrides={"impact_t_on": 0.05, "impact_force": 20.0}), names)
+    backend = MujocoBackend({"q0": setup.reference(0.0).q_d.tolist()})
+    for k in range(r.t.size):
+        st = backend.read()
+        assert_array_equal(st.q, r.q[k], err_msg=f"state {k}")
+        tau_ext, wrench, _ = inj.answer(names, k * 1_000_000, st.q, st.dq)
+        backend.set_disturbance_torque(check_disturbance_torque(tau_ext))
+        backend.set_disturbance_wrench(None if wrench is None else check_wrench(*wrench, backend.body_names()))
+        tau, _, _ = loop.answer(names, k * 1_000_000, st.q, st.dq)
+        assert_array_equal(tau, r.tau[k], err_msg=f"command {k}")
+        backend.write(tau)
+        assert_array_equal(backend.external_torque_truth(), r.xi[k], err_msg=f"truth {k}")
+    assert np.abs(r.xi[60, :2]).max() > 1.0  # the knock reached the joints
+
+
 def test_compare_writes_metrics_and_table(tmp_path):
     from adbsmc_ros.experiments.compare import get_runner, run_compare
 

@@ -1,48 +1,37 @@
-"""The Panda experiment in one process, without ROS: the reference for the lockstep ROS graph.
+"""The Panda experiment in one process: the lockstep ROS graph with the middleware taken out.
 
-The robot follows the setup (``robot: panda | fr3``, config/panda.yaml, config/fr3.yaml): the MuJoCo
-plant is built from that robot's URDF (plant parameter ``robot``), FCI's limits and SmoothStart's τ_max
-are the robot's (:mod:`adbsmc_ros.core.robots`). The FR3 URDF has no hand: the impact scenario's
-default body ``panda_hand`` becomes ``fr3_link8`` (the flange, the same point).
-
-One control cycle k, exactly as the lockstep graph runs it (bridge → controller → bridge)::
-
-    t_k   = sim_time(k, control_dt)              # the float a ROS stamp (sec, nanosec) gives back
-    q, dq = plant.q, plant.dq                    # state k (published by the bridge with stamp t_k)
-    tau_ext, wrench = scenario.joint_torque(t_k, q, dq), scenario.wrench(t_k)   # held over [t_k, t_k+1)
-    ref   = setup.reference(t_k)
-    tau_c, diag = controller.step(t_k, q, dq, ref)     # the control law (commands exclude gravity)
-    tau_cmd, _  = smooth.filter(tau_c)                 # SmoothStart: |τ| ≤ τ_max, first 0, |Δτ| ≤ 0.9 N·m per cycle
-                                                       # (a failing law: smooth.ramp_down() towards 0 instead)
-    controller.set_applied_torque(tau_cmd)             # the observer integrates with what was sent
-    out   = fci.cycle(tau_cmd, q, dq, plant.tau_ext_hat(), plant.wrench_ext_hat())
-    if out.stopped: plant.step_braked(tau_ext, wrench)
-    else:           plant.step(out.tau_d + plant.gravity(), tau_ext=tau_ext, wrench=wrench)
-
-Recorded per sample k: q, dq (state k), q_d, dq_d, ``tau`` = tau_cmd (the command as sent, without
-gravity), ``xi`` = ``plant.external_torque_truth()`` read after the step, i.e. the external joint
-torque applied over [t_k, t_k+1) (τ_ext + Jᵀ w + contacts; the bridge publishes it with state k+1),
-and the controller internals (``xi_hat``, ``h_hat``, ``K_hat``, ``s`` …). ``internals["xi_lumped"]``
-is what a model-based observer can see: ``xi`` minus the torque the nominal model lacks over the
-period, τ_motor − τ_J = joint friction + rotor inertia B q̈, which the truth does not include. FCI counters, SmoothStart counters and
-the wall time go to ``info``.
+:func:`run_offline` builds what the graph's processes build — :class:`~adbsmc_ros.core.injection.Injection`
+(the injector node), :class:`~adbsmc_ros.core.control_loop.ControlLoop` (the controller node) and
+:class:`~sim_bridge.mujoco_backend.MujocoBackend` (the bridge's robot: plant, FCI rules, delay line) —
+and drives them per control cycle k in the lockstep order: ``read`` state k; the disturbance answering
+it, through the bridge's input checks, into ``set_disturbance_torque/wrench``; the command answering
+it; ``write`` (FCI rules, gravity, one plant period). No step of either pipeline is repeated here, so
+a lockstep graph run equals an offline run by construction (tested bit for bit). Returns a
+:class:`~adbsmc_ros.core.results.RunResult`: q, q̇ of state k, q_d, q̇_d, ``tau`` as sent, ``xi`` the
+external-torque truth over [t_k, t_k+1), the law's internals and ``xi_lumped``; FCI, smooth-start and
+law counters and the wall times (``setup_s``, ``loop_s``, ``wall_s``) in ``info``. A
+:class:`PlantCache` keeps one backend between runs whose MuJoCo model is the same (a campaign
+worker); a reset run equals a fresh one bit for bit. docs/panda_experiments.md.
 """
 from __future__ import annotations
 
+import json
+import threading
 import time
 
 import numpy as np
 
+from adbsmc_ros.core.config import load_panda_setup
+from adbsmc_ros.core.control_loop import ControlLoop
+from adbsmc_ros.core.injection import Injection
 from adbsmc_ros.core.models import PinocchioModel
 from adbsmc_ros.core.params import ParameterError
 from adbsmc_ros.core.results import InternalsRecorder, RunResult
-from adbsmc_ros.core.smooth_start import PANDA_TAU_MAX, SmoothStart
-
-from adbsmc_ros.core.scenarios import SCENARIOS, load_scenario, Scenario
-from adbsmc_ros.core.config import load_panda_setup
+from adbsmc_ros.core.scenarios import SCENARIOS, Scenario, load_scenario
 from adbsmc_ros.core.timebase import sim_time
 
-__all__ = ["sim_time", "run_offline", "RATE_MAX", "UNCERTAINTY_KEYS", "apply_link_mass_error"]
+__all__ = ["sim_time", "run_offline", "RATE_MAX", "UNCERTAINTY_KEYS", "apply_link_mass_error", "build_backend",
+           "PlantCache"]
 
 #: Model-uncertainty knobs of :func:`run_offline` (the plant carries them; the controllers' model and
 #: FCI's gravity model stay nominal): ``payload`` [kg] on the flange (5 cm out, the plant's
@@ -80,6 +69,63 @@ def apply_link_mass_error(plant, errors) -> None:
     mujoco.mj_forward(m, d)
 
 
+def build_backend(params: dict, link_mass_error=None):
+    """A new :class:`~sim_bridge.mujoco_backend.MujocoBackend` of ``params`` (plant, FCI and delay
+    parameters in one dict), its true model carrying ``link_mass_error`` (None: none)."""
+    from sim_bridge.mujoco_backend import MujocoBackend
+
+    backend = MujocoBackend(params)
+    if link_mass_error is not None:
+        apply_link_mass_error(backend.plant, link_mass_error)
+    return backend
+
+
+class PlantCache:
+    """One backend kept between offline runs in a process (a campaign worker builds its plant once).
+
+    :meth:`backend` resets the kept one (:meth:`~sim_bridge.mujoco_backend.MujocoBackend.reset`) when the
+    run's MuJoCo model is the kept one's — the same parameters apart from ``MujocoBackend.RESETTABLE``
+    (q0, friction φ1, command delay) and the same link-mass error — and builds a new one otherwise
+    (payload, link masses, armature, robot, FCI limits …). ``built`` and ``reused`` count the two.
+    """
+
+    def __init__(self):
+        self._key: str | None = None
+        self._backend = None
+        self.built = 0
+        self.reused = 0
+
+    def backend(self, params: dict, link_mass_error=None):
+        from sim_bridge.mujoco_backend import MujocoBackend
+        from sim_bridge.panda_plant import PLANT_SCHEMA
+
+        plain = lambda v: np.asarray(v).tolist() if isinstance(v, (list, tuple, np.ndarray)) else v  # noqa: E731
+        key = json.dumps({"params": {k: plain(v) for k, v in params.items() if k not in MujocoBackend.RESETTABLE},
+                          "link_mass_error": None if link_mass_error is None else plain(link_mass_error)},
+                         sort_keys=True)
+        if key == self._key:
+            self._backend.reset(q0=params.get("q0", PLANT_SCHEMA["q0"].default),
+                                friction_phi1=params.get("friction_phi1", PLANT_SCHEMA["friction_phi1"].default),
+                                command_delay_cycles=params.get("command_delay_cycles", 0))
+            self.reused += 1
+            return self._backend
+        self._key, self._backend = None, None  # a failing build leaves nothing half-made behind
+        self._backend = build_backend(params, link_mass_error)
+        self._key = key
+        self.built += 1
+        return self._backend
+
+
+_LOCAL = threading.local()
+
+
+def worker_plants() -> PlantCache:
+    """This thread's :class:`PlantCache` (a campaign worker process or a Dask worker thread)."""
+    if not hasattr(_LOCAL, "plants"):
+        _LOCAL.plants = PlantCache()
+    return _LOCAL.plants
+
+
 def _model():
     if "m" not in _MODEL:
         _MODEL["m"] = PinocchioModel()
@@ -88,14 +134,16 @@ def _model():
 
 def run_offline(controller: str, scenario: str | Scenario, duration: float | None = None, config: str | None = None,
                 plant_params: dict | None = None, fci_params: dict | None = None, progress=None,
-                setup=None, uncertainty: dict | None = None, command_delay_cycles: int = 0) -> RunResult:
+                setup=None, uncertainty: dict | None = None, command_delay_cycles: int = 0,
+                plants: PlantCache | None = None) -> RunResult:
     """Run ``controller`` on ``scenario`` for ``duration`` s (default: the scenario's) on the MuJoCo
     Panda behind FCI semantics; ``progress(fraction)`` is called ~20 times; ``uncertainty`` holds
     any of :data:`UNCERTAINTY_KEYS` (default: none). ``command_delay_cycles``: the command computed
     from state k reaches FCI at cycle k + that (mujoco_bridge's parameter of the same name: the
-    ros2_control chain's extra cycle(s)); an uncertainty ``command_delay`` adds to it."""
-    from adbsmc_ros.fci.rules import FciRules
-    from sim_bridge.panda_plant import PandaPlant
+    ros2_control chain's extra cycle(s)); an uncertainty ``command_delay`` adds to it. ``plants``: a
+    :class:`PlantCache` to take the backend from (default: a new one)."""
+    from sim_bridge.inputs import InputRejected, check_disturbance_torque, check_wrench
+    from sim_bridge.mujoco_backend import BACKEND_SCHEMAS
 
     wall0 = time.perf_counter()
     setup = setup or load_panda_setup(config)
@@ -113,16 +161,16 @@ def run_offline(controller: str, scenario: str | Scenario, duration: float | Non
         raise ParameterError(f"scenario parameter 'sample_dt' = {scenario.sample_dt} must equal control_dt = {dt}")
     plant_params = dict(plant_params or {})
     fci_params = dict(fci_params or {})
-    if plant_params.setdefault("robot", robot) != robot:
-        raise ParameterError(f"plant_params['robot'] = {plant_params['robot']!r} contradicts the setup's robot {robot!r}")
-    if robot != "panda":  # FCI's limits follow the robot (the Panda's are FCI_SCHEMA's defaults)
-        for k in ("q_min", "q_max", "dq_max", "tau_max", "tau_rate_max"):
-            v = getattr(setup.robot, k)
-            fci_params.setdefault(k, list(v) if isinstance(v, tuple) else float(v))
-    for name, d in (("plant_params", plant_params), ("fci_params", fci_params)):
+    for name, d, schema in (("plant_params", plant_params, BACKEND_SCHEMAS["plant"]),
+                            ("fci_params", fci_params, BACKEND_SCHEMAS["fci"])):
+        unknown = sorted(set(d) - set(schema.names))
+        if unknown:
+            raise ParameterError(f"unknown {name} key(s) {unknown}; allowed: {', '.join(schema.names)}")
         if "control_dt" in d and d["control_dt"] != dt:
             raise ParameterError(f"{name}['control_dt'] = {d['control_dt']} contradicts control_dt = {dt}")
         d["control_dt"] = dt
+    if plant_params.setdefault("robot", robot) != robot:
+        raise ParameterError(f"plant_params['robot'] = {plant_params['robot']!r} contradicts the setup's robot {robot!r}")
     ref0 = setup.reference(0.0)
     plant_params.setdefault("q0", ref0.q_d.tolist())
     unc = dict(uncertainty or {})
@@ -141,67 +189,63 @@ def run_offline(controller: str, scenario: str | Scenario, duration: float | Non
     delay_cycles = int(command_delay_cycles) + int(unc.get("command_delay", 0))
     if not 0 <= delay_cycles <= 10:
         raise ParameterError(f"command delay must be 0..10 cycles in all, got {delay_cycles}")
-    model = setup.model if setup.model is not None else _model()
-    ctrl = setup.make_controller(controller, model)
-    plant = PandaPlant(plant_params)
-    if "link_mass_error" in unc:
-        apply_link_mass_error(plant, unc["link_mass_error"])
-    fci = FciRules(fci_params)
-    from sim_bridge.mujoco_backend import CommandDelay
-
-    delay = CommandDelay(delay_cycles)  # commands on their way (the first ones are 0)
-    tau_max = PANDA_TAU_MAX if robot == "panda" else np.asarray(setup.robot.tau_max, float)
-    smooth = SmoothStart(model.n, dt, RATE_MAX, tau_max=tau_max)
-    scenario.reset()
     T = scenario.duration if duration is None else float(duration)
     if not T > 0.0:
         raise ParameterError(f"duration must be > 0, got {T}")
+    # the graph's objects: the bridge's robot (FCI's limits follow the robot: MujocoBackend's defaults),
+    # the controller node's loop, the injector's cycle
+    params = {**fci_params, **plant_params, "command_delay_cycles": delay_cycles}
+    lme = unc.get("link_mass_error")
+    backend = plants.backend(params, lme) if plants is not None else build_backend(params, lme)
+    model = setup.model if setup.model is not None else _model()
+    names = tuple(setup.joint_names)  # the state's names: the bridge publishes the controller's joint_names
+    loop = ControlLoop(setup.make_controller(controller, model), setup.reference, names, dt, RATE_MAX, 0.0,
+                       np.asarray(setup.robot.tau_max, float))
+    inj = Injection(scenario, names)  # (resets the scenario)
+    bodies = backend.body_names()
     N = int(round(T / dt))
-    n = model.n
+    dt_ns = int(round(dt * 1e9))
+    n = len(names)
     rec = {k: np.empty((N, n)) for k in ("q", "dq", "q_d", "dq_d", "tau", "xi", "xi_lumped")}
     t_arr = np.empty(N)
     internals = InternalsRecorder(N)
     errors_at = None
     every = max(1, N // 20)
-    q, dq = plant.q, plant.dq
-    ctrl.reset(sim_time(0, dt), q, dq)
-    law_failures = 0
-    tau_total = np.zeros(n)
+    wall1 = time.perf_counter()
+    st = backend.read()  # state 0
     for k in range(N):
+        t_ns = k * dt_ns
         t = sim_time(k, dt)
-        q, dq = plant.q, plant.dq
-        tau_ext = scenario.joint_torque(t, q, dq)
-        wrench = scenario.wrench(t)
-        ref = setup.reference(t)
+        rec["q"][k], rec["dq"][k] = st.q, st.dq
+        # the injector answers state k; the bridge checks and holds what it gets
+        tau_ext, wrench, _ = inj.answer(names, t_ns, st.q, st.dq)
         try:
-            tau_c, diag = ctrl.step(t, q, dq, ref)
-        except (FloatingPointError, ValueError, np.linalg.LinAlgError):
-            tau_c, diag = None, {}
-            law_failures += 1
-        tau_cmd = smooth.filter(tau_c)[0] if tau_c is not None else smooth.ramp_down()
-        if ctrl.state.G_last is not None:  # the observer integrates with what was sent, not the law's output
-            ctrl.set_applied_torque(tau_cmd)
-        out = fci.cycle(delay.push(tau_cmd), q, dq, plant.tau_ext_hat(), plant.wrench_ext_hat())
-        if out.new_errors and errors_at is None:
-            errors_at = {"t": t, "step": k, "errors": list(out.new_errors)}
-        if out.stopped:
-            plant.step_braked(tau_ext, wrench)
-            tau_total[:] = 0.0
-        else:
-            np.add(out.tau_d, plant.gravity(), out=tau_total)
-            plant.step(tau_total, tau_ext=tau_ext, wrench=wrench)
+            backend.set_disturbance_torque(check_disturbance_torque(tau_ext, n))
+            backend.set_disturbance_wrench(None if wrench is None else check_wrench(*wrench, bodies))
+        except InputRejected as exc:
+            raise ParameterError(f"scenario {scenario.name!r} at t = {t:.3f} s: {exc} (the bridge ignores such "
+                                 f"input; change the scenario)") from None
+        # the controller node answers state k; the bridge's loop writes the command: one cycle
+        tau, ref, _ = loop.answer(names, t_ns, st.q, st.dq)
+        new_errors = backend.write(tau)
+        if new_errors and errors_at is None:
+            errors_at = {"t": t, "step": k, "errors": list(new_errors)}
+        st = backend.read()  # state k + 1, published with the truth of period k
         t_arr[k] = t
-        rec["q"][k], rec["dq"][k], rec["q_d"][k], rec["dq_d"][k], rec["tau"][k] = q, dq, ref.q_d, ref.dq_d, tau_cmd
-        xi = plant.external_torque_truth()
+        rec["q_d"][k], rec["dq_d"][k], rec["tau"][k] = ref.q_d, ref.dq_d, tau
+        xi = backend.external_torque_truth()
         rec["xi"][k] = xi
-        rec["xi_lumped"][k] = xi - (tau_total - plant.tau_J()) if not out.stopped else xi
-        internals.add(k, diag)
+        tau_motor = backend.applied_torque()  # None: the brakes held
+        rec["xi_lumped"][k] = xi if tau_motor is None else xi - (tau_motor - st.tau_J)
+        internals.add(k, loop.diag)
         if progress is not None and (k + 1) % every == 0:
             progress((k + 1) / N)
+    wall2 = time.perf_counter()
     lumped = rec.pop("xi_lumped")
     internals = internals.arrays()
     internals["xi_lumped"] = lumped
-    st = fci.state
+    counters = backend.counters()
+    sm = loop.smooth.state
     info = {
         "robot": robot,
         "control_dt": dt,
@@ -209,22 +253,24 @@ def run_offline(controller: str, scenario: str | Scenario, duration: float | Non
         "scenario_params": scenario.params.to_plain(),
         "robot_adds_gravity": setup.robot_adds_gravity,
         "observer_rule": setup.observer_rule if controller == "adbsmc" else "",
-        "mode": st.mode.name,
-        "errors": list(st.errors),
+        "mode": backend.mode(),
+        "errors": list(backend.errors()),
         "first_error": errors_at,
-        "commands_received": int(st.commands_received),
+        "commands_received": counters["commands_received"],
         "lost": 0,  # every cycle has its command offline (lost packets are the graph's: adbsmc_ros.fci.bridge_loop)
-        "rejected": int(st.rejected),
-        "clamped": int(st.clamped),
-        "rate_limited": int(st.rate_limited),
-        "smooth_clipped": int(smooth.state.clipped),
-        "smooth_held": int(smooth.state.nonfinite),
-        "smooth_limited": int(smooth.state.limited),
-        "law_failures": law_failures,
+        "rejected": counters["rejected"],
+        "clamped": counters["clamped"],
+        "rate_limited": counters["rate_limited"],
+        "smooth_clipped": int(sm.clipped),
+        "smooth_held": int(sm.nonfinite),
+        "smooth_limited": int(sm.limited),
+        "law_failures": int(loop.law_failures),
         "command_delay_cycles": int(delay_cycles),
+        "setup_s": wall1 - wall0,
+        "loop_s": wall2 - wall1,
         "wall_s": time.perf_counter() - wall0,
         "uncertainty": {k: (np.asarray(v).tolist() if isinstance(v, (list, tuple, np.ndarray)) else v)
                         for k, v in unc.items()},
     }
-    return RunResult(controller, scenario.name, tuple(setup.joint_names), t_arr, rec["q"], rec["dq"], rec["q_d"],
+    return RunResult(controller, scenario.name, names, t_arr, rec["q"], rec["dq"], rec["q_d"],
                      rec["dq_d"], rec["tau"], rec["xi"], internals, info)
