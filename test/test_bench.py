@@ -14,6 +14,7 @@ def synthetic_record(step_p50=20.0, floor_p50=3.0, echo_p50=300.0, graph_rate=25
                   "echo_rtt_us": {"p50": echo_p50, "p99": 900.0, "max": 5000.0}},
         "controller_step_us": {c: {"p50": step_p50, "p99": 60.0, "max": 300.0} for c in speed.CONTROLLER_NAMES},
         "offline_rtf": {"panda": 25.0, "twolink": 80.0},
+        "offline_setup_s": {"panda": 0.9, "twolink": 0.05},
         "lockstep": {"graph_cycles_per_s": graph_rate, "bridge_cycles_per_s": 2800.0},
         "realtime": {"duration_s": 60.0, "success_rate": success, "missed": 600, "max_consecutive_missed": 3,
                      "violations": 0, "bridge_overruns": None, "rtt_us": {"p50": 400.0, "p99": 1200.0, "max": 9000.0},
@@ -65,8 +66,9 @@ def test_schema_names_every_required_key():
     assert speed.missing_keys(r) == []
     del r["realtime"]["rss_mb"]["injector"]
     del r["floor"]["echo_on_time"]
+    del r["offline_setup_s"]["panda"]
     missing = speed.missing_keys(r)
-    assert "floor.echo_on_time" in missing
+    assert "floor.echo_on_time" in missing and "offline_setup_s.panda" in missing
     assert "realtime.rss_mb.injector.start" in missing and "realtime.rss_mb.injector.end" in missing
 
 
@@ -76,6 +78,7 @@ def test_table_shows_floor_ratios_and_verdicts():
     text = speed.format_table(r)
     assert "adbsmc step" in text and "6.7x" in text  # 20 / 3
     assert "PASS" in text and "FAIL" in text
+    assert "offline Panda: loop [x real time] / set-up [s]" in text and "25.0 / 0.90" in text
 
 
 def test_realtime_record_reads_a_bridge_summary():
@@ -100,6 +103,15 @@ def test_controller_step_timing_runs_every_controller():
     assert set(out) == {"floor", *speed.CONTROLLER_NAMES}
     for name, v in out.items():
         assert v.shape == (40,) and np.all(np.isfinite(v)) and np.all(v > 0), name
+
+
+@pytest.mark.parametrize("which", ["panda", "twolink"])
+def test_offline_rtf_times_the_loop_apart_from_the_set_up(which):
+    """A 50 ms run: the loop's and the set-up's wall times are separate parts of the whole (no value asserted)."""
+    r = speed.offline_rtf(which, duration=0.05)
+    assert r["sim_s"] == 0.05 and r["setup_s"] > 0 and r["loop_s"] > 0
+    assert r["setup_s"] + r["loop_s"] <= r["wall_s"]
+    assert r["rtf"] == r["sim_s"] / r["loop_s"]
 
 
 def test_node_cycle_timing_runs_the_control_loop():

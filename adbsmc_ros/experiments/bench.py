@@ -8,7 +8,8 @@ In order (progress lines while it runs; about 3 min plus ``--seconds``):
 
 1. controller steps on the 7-DOF Panda (every controller, ``--steps`` each, default 20 000) interleaved
    with the dynamics floor (Pinocchio crba + nle + gravity);
-2. the offline runners' real-time factors (Panda impact 8 s, the paper's 2-DOF Case One 20 s);
+2. the offline runners' real-time factors of the stepping loop, and their set-up times apart (Panda
+   impact 8 s, the paper's 2-DOF Case One 20 s);
 3. the controller node's cycle without the middleware (``ControlLoop.answer``, ADBSMC);
    the echo floor: a bare two-process rclpy ping-pong at 1 kHz with our QoS and executor
    (EventsExecutor), and 5 s of the same with SingleThreadedExecutor for comparison;
@@ -87,10 +88,11 @@ def run_bench(seconds: float = 60.0, out: str = "out/bench", json_path: str | No
     cyc = stage("node_cycle", lambda: measures.time_node_cycle(min(steps, 10000)))
     record["node_cycle_us"] = {"adbsmc": None if cyc is None else measures.percentiles_us(cyc[100:])}
 
-    record["offline_rtf"] = {}
+    record["offline_rtf"], record["offline_setup_s"] = {}, {}
     for which in ("panda", "twolink"):
         r = stage(f"offline_{which}", lambda which=which: measures.offline_rtf(which))
         record["offline_rtf"][which] = None if r is None else r["rtf"]
+        record["offline_setup_s"][which] = None if r is None else r["setup_s"]
 
     echo = stage("echo_floor", lambda: measures.echo_floor(echo_seconds, os.path.join(out, "echo"),
                                                        log=lambda m: log("  " + m)))

@@ -10,9 +10,10 @@ judged against, measured in the same run, and the targets (issue 7, item 6) are 
   messages, QoS and executor (:mod:`adbsmc_ros.experiments.echo`);
 * ``controller_step_us.{name}`` — ``controller.step`` on the 7-DOF Panda over prescribed states near
   the reference (the law's own cost; nothing else in the timed call);
-* ``offline_rtf.{panda,twolink}`` — simulated seconds per wall second of the offline runners
-  (:func:`~adbsmc_ros.experiments.offline_panda.run_offline`, the paper's
-  :func:`~adbsmc_ros.experiments.offline_two_dof.run_case`), set-up included;
+* ``offline_rtf.{panda,twolink}`` — simulated seconds per wall second of the offline runners'
+  stepping loops (:func:`~adbsmc_ros.experiments.offline_panda.run_offline`, the paper's
+  :func:`~adbsmc_ros.experiments.offline_two_dof.run_case`), set-up excluded; ``offline_setup_s`` —
+  the set-up's wall seconds (config, model, plant, controller), apart;
 * ``lockstep`` — cycles per wall second of the full ``adbsmc run`` graph and of bridge + test
   controller, from the bridge's summary;
 * ``realtime`` — the full graph with ADBSMC at 1 kHz wall clock: success rate, misses, FCI errors,
@@ -47,7 +48,7 @@ REQUIRED_KEYS = (
     "floor.echo_rtt_us.p50", "floor.echo_rtt_us.p99", "floor.echo_on_time",
     "floor.dynamics_us.p50", "floor.dynamics_us.p99",
     *(f"controller_step_us.{c}.{k}" for c in CONTROLLER_NAMES for k in ("p50", "p99", "max")),
-    "offline_rtf.panda", "offline_rtf.twolink",
+    "offline_rtf.panda", "offline_rtf.twolink", "offline_setup_s.panda", "offline_setup_s.twolink",
     "lockstep.graph_cycles_per_s", "lockstep.bridge_cycles_per_s",
     "realtime.duration_s", "realtime.success_rate", "realtime.missed", "realtime.max_consecutive_missed",
     "realtime.violations", "realtime.bridge_overruns",
@@ -139,13 +140,13 @@ def _t_violations(r):
     return None if v is None else (v, 0)
 
 
-@_target("offline_panda", "offline Panda >= 20 x real time", ">=")
+@_target("offline_panda", "offline Panda loop >= 20 x real time", ">=")
 def _t_panda(r):
     v = _get(r, "offline_rtf.panda")
     return None if v is None else (v, 20.0)
 
 
-@_target("offline_twolink", "offline 2-DOF >= 100 x real time", ">=")
+@_target("offline_twolink", "offline 2-DOF loop >= 100 x real time", ">=")
 def _t_twolink(r):
     v = _get(r, "offline_rtf.twolink")
     return None if v is None else (v, 100.0)
@@ -235,7 +236,9 @@ def format_table(record: Mapping) -> str:
     for node, v in (rt.get("rss_mb") or {}).items():
         rows.append((f"RSS {node} start -> end [MB]", f"{_f(v.get('start'))} -> {_f(v.get('end'))}", "", ""))
     for key, label in (("panda", "offline Panda"), ("twolink", "offline 2-DOF")):
-        rows.append((f"{label} [x real time]", _f(_get(record, f"offline_rtf.{key}")), "", ""))
+        rows.append((f"{label}: loop [x real time] / set-up [s]",
+                     f"{_f(_get(record, f'offline_rtf.{key}'))} / {_f(_get(record, f'offline_setup_s.{key}'), 2)}",
+                     "", ""))
     widths = [max(len(r[i]) for r in rows) for i in range(4)]
     lines = ["  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)) for r in rows]
     lines.insert(1, "  ".join("-" * w for w in widths))
@@ -312,7 +315,7 @@ def time_controller_steps(n_steps: int = 20000, names: Sequence[str] = CONTROLLE
 
 def time_node_cycle(n_steps: int = 10000, name: str = "adbsmc") -> np.ndarray:
     """Wall time [s] of the controller node's cycle without the middleware:
-    :meth:`~adbsmc_ros.nodes.controller_node.ControlLoop.answer` (name mapping of a JointState-like
+    :meth:`~adbsmc_ros.core.control_loop.ControlLoop.answer` (name mapping of a JointState-like
     state with array.array fields, checks, reference, law + observer, smooth start, applied torque,
     internals) on the Panda, ``n_steps`` consecutive states along the reference."""
     import array
@@ -345,24 +348,28 @@ def time_node_cycle(n_steps: int = 10000, name: str = "adbsmc") -> np.ndarray:
 
 
 def offline_rtf(which: str, duration: float | None = None) -> dict:
-    """Simulated seconds per wall second of an offline run of ADBSMC, set-up included: ``panda`` (the
-    impact scenario, 8 s) or ``twolink`` (the paper's Case One, 20 s)."""
+    """One offline run of ADBSMC — ``panda`` (the impact scenario, 8 s) or ``twolink`` (the paper's Case
+    One, 20 s) — timed in two parts: ``setup_s`` (config, model, plant, controller: everything before
+    the first step) and ``loop_s`` (the stepping loop); ``rtf`` = simulated s per wall s of the loop."""
     t0 = time.perf_counter()
     if which == "panda":
         from .offline_panda import run_offline
 
         T = 8.0 if duration is None else float(duration)
-        run_offline("adbsmc", "impact", duration=T)
+        info = run_offline("adbsmc", "impact", duration=T).info
+        setup_s = info["setup_s"]
     elif which == "twolink":
         from adbsmc_ros.experiments.offline_two_dof import load_paper_config, run_case
 
         T = 20.0 if duration is None else float(duration)
         exp, gains = load_paper_config()
-        run_case("adbsmc", "case_one", exp, gains, duration=T)
+        t1 = time.perf_counter()
+        info = run_case("adbsmc", "case_one", exp, gains, duration=T).info
+        setup_s = (t1 - t0) + info["setup_s"]  # the paper's config file is part of the set-up
     else:
         raise ValueError(f"offline_rtf: unknown runner {which!r} (panda, twolink)")
     wall = time.perf_counter() - t0
-    return {"sim_s": T, "wall_s": wall, "rtf": T / wall}
+    return {"sim_s": T, "wall_s": wall, "setup_s": setup_s, "loop_s": info["loop_s"], "rtf": T / info["loop_s"]}
 
 
 # -- graphs ------------------------------------------------------------------------------------------

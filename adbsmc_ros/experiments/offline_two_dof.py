@@ -7,6 +7,8 @@ controller internals.
 """
 from __future__ import annotations
 
+import time
+
 import numpy as np
 
 from adbsmc_ros.core.controllers import CONTROLLERS, make_controller
@@ -127,7 +129,9 @@ def disturbance_for(case: str, exp, g: float):
 
 def run_case(controller: str, case: str, exp, gains: dict, duration: float | None = None,
              reaching_sign: float = 1.0, progress=None) -> RunResult:
-    """Run one controller on one case; returns the RunResult (``progress(fraction)`` is called ~20×)."""
+    """Run one controller on one case; returns the RunResult (``progress(fraction)`` is called ~20×;
+    ``info`` holds the wall times of the set-up and of the stepping loop, ``setup_s`` and ``loop_s``)."""
+    wall0 = time.perf_counter()
     nominal = TwoLinkModel()
     plant_model = plant_model_for(exp, nominal)
     kwargs = {"reaching_sign": reaching_sign} if controller == "adbsmc" else {}
@@ -156,6 +160,7 @@ def run_case(controller: str, case: str, exp, gains: dict, duration: float | Non
     t_arr = np.arange(N) * exp.control_dt
     internals = InternalsRecorder(N)
     every = max(1, N // 20)
+    wall1 = time.perf_counter()
     for k in range(N):
         t = t_arr[k]
         q, dq = plant.q, plant.dq
@@ -173,6 +178,7 @@ def run_case(controller: str, case: str, exp, gains: dict, duration: float | Non
         plant.step(tau_applied + xi_held, w_state)
         if progress is not None and (k + 1) % every == 0:
             progress((k + 1) / N)
+    wall2 = time.perf_counter()
     internals = internals.arrays()
     # What the observer estimates with the nominal model: M̂q̈ + Ĉq̇ + Ĝ = (τ + ξ)/s, i.e. τ + ξ_L
     # with the lumped disturbance ξ_L = (ξ − (s − 1) τ) / s.
@@ -180,4 +186,5 @@ def run_case(controller: str, case: str, exp, gains: dict, duration: float | Non
     internals["xi_lumped"] = (rec["xi"] - (sc - 1.0) * rec["tau"]) / sc
     return RunResult(controller, case, nominal.joint_names, t_arr, rec["q"], rec["dq"], rec["q_d"], rec["dq_d"],
                      rec["tau"], rec["xi"], internals,
-                     {"plant_scale": exp.plant_scale, "control_dt": exp.control_dt})
+                     {"plant_scale": exp.plant_scale, "control_dt": exp.control_dt, "setup_s": wall1 - wall0,
+                      "loop_s": wall2 - wall1})
