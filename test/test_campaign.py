@@ -152,6 +152,22 @@ def test_same_seed_same_numbers_in_process_and_on_dask():
     assert dask_rows2 == _strip(json.loads(local)[:1])
 
 
+def test_a_panda_worker_keeps_its_plant_across_a_seed(monkeypatch):
+    """Two Panda jobs of one seed in one worker: the second resets the first's plant (no rebuild) and gives
+    the numbers of a worker that builds it afresh; the next seed (another payload) builds a new one. Jobs
+    run seed by seed, results come back in the order of the jobs."""
+    from adbsmc_ros.experiments import offline_panda
+
+    cache = offline_panda.PlantCache()
+    monkeypatch.setattr(offline_panda, "worker_plants", lambda: cache)
+    jobs = [("panda", c, "joint_step", s, 0.3, 0.1) for s in (7, 8) for c in ("smc", "impedance")]
+    rows = execute(jobs[::-1][1:] + [jobs[-1]], workers=1, progress=False)  # seeds interleaved in the list
+    assert [(r["controller"], r["seed"]) for r in rows] == [("smc", 8), ("impedance", 7), ("smc", 7), ("impedance", 8)]
+    assert (cache.built, cache.reused) == (2, 2)
+    monkeypatch.setattr(offline_panda, "worker_plants", offline_panda.PlantCache)  # a fresh plant for every job
+    assert _strip(rows) == _strip(execute(jobs[::-1][1:] + [jobs[-1]], workers=1, progress=False))
+
+
 def test_campaign_command_writes_json_and_table(tmp_path):
     from adbsmc_ros.cli import main
 

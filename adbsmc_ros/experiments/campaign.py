@@ -113,12 +113,13 @@ def run_job(job: tuple) -> dict:
     t0 = time.perf_counter()
     failed, info = False, {}
     if plant == "panda":
-        from .offline_panda import run_offline
+        from .offline_panda import run_offline, worker_plants
         from adbsmc_ros.core.scenarios import load_scenario
 
         scen = load_scenario(scenario, overrides={"seed": int(seed), "duration": float(duration)})
         try:
-            r = run_offline(controller, scen, duration=duration, uncertainty=unc)
+            # the worker's plant is reset, not rebuilt, while the seed's model (payload, link masses) is the same
+            r = run_offline(controller, scen, duration=duration, uncertainty=unc, plants=worker_plants())
             failed = bool(r.info.get("errors"))
             info = {"errors": list(r.info.get("errors", [])), "law_failures": int(r.info.get("law_failures", 0))}
         except (RuntimeError, FloatingPointError, ValueError) as exc:
@@ -322,8 +323,11 @@ def _progress(total, enabled=True):
 
 def execute(jobs, workers=2, scheduler=None, progress=True) -> list[dict]:
     """Run every job; local processes, in-process (``workers == 1``), or a Dask scheduler address /
-    ``distributed.Client``. Results come back in the order of ``jobs``."""
+    ``distributed.Client``. Jobs are started seed by seed (a worker keeps its plant while the seed's
+    model stays: :class:`~adbsmc_ros.experiments.offline_panda.PlantCache`); results come back in the
+    order of ``jobs``."""
     results: list = [None] * len(jobs)
+    order = sorted(range(len(jobs)), key=lambda i: (jobs[i][0], jobs[i][3]))  # (plant, seed), stable
     bar = _progress(len(jobs), progress)
     try:
         if scheduler is not None:
@@ -332,8 +336,8 @@ def execute(jobs, workers=2, scheduler=None, progress=True) -> list[dict]:
             own = not hasattr(scheduler, "submit")
             client = Client(scheduler) if own else scheduler
             try:
-                futs = client.map(run_job, jobs, pure=False)
-                index = {f.key: i for i, f in enumerate(futs)}
+                futs = client.map(run_job, [jobs[i] for i in order], pure=False)
+                index = {f.key: i for i, f in zip(order, futs)}
                 for fut in dask_completed(futs):
                     results[index[fut.key]] = fut.result()
                     bar.update(1)
@@ -341,12 +345,12 @@ def execute(jobs, workers=2, scheduler=None, progress=True) -> list[dict]:
                 if own:
                     client.close()
         elif workers == 1:
-            for i, job in enumerate(jobs):
-                results[i] = run_job(job)
+            for i in order:
+                results[i] = run_job(jobs[i])
                 bar.update(1)
         else:
             with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-                futs = {pool.submit(run_job, job): i for i, job in enumerate(jobs)}
+                futs = {pool.submit(run_job, jobs[i]): i for i in order}
                 for fut in as_completed(futs):
                     results[futs[fut]] = fut.result()
                     bar.update(1)
