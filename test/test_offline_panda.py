@@ -301,6 +301,17 @@ def test_the_record_is_what_the_nodes_objects_give():
     assert np.abs(r.xi[60, :2]).max() > 1.0  # the knock reached the joints
 
 
+def test_a_disturbance_the_bridge_rejects_stops_the_offline_run():
+    """The bridge's input checks apply offline: a joint disturbance over disturbance_torque_max (1000 N·m)
+    is a clear error naming the time, not a silently different run (no schema-valid scenario gets there:
+    this one is patched)."""
+    sc = load_scenario("random")
+    own = sc.joint_torque
+    sc.joint_torque = lambda t, q=None, dq=None: own(t, q, dq) + (2000.0 if t >= 0.005 else 0.0)
+    with pytest.raises(ParameterError, match=r"t = 0\.005 s: .*exceeds disturbance_torque_max"):
+        run_offline("smc", sc, duration=0.02)
+
+
 def test_compare_writes_metrics_and_table(tmp_path):
     from adbsmc_ros.experiments.compare import get_runner, run_compare
 

@@ -31,7 +31,9 @@ and is listed; intervals are then over the finite runs only, the failure count b
 
 Executors: local processes (``--workers``, spawn) by default, or a Dask distributed cluster
 (``--scheduler tcp://host:port``); both run the same pure function per job, so the same seed gives
-the same numbers with either (tested with a ``LocalCluster``).
+the same numbers with either (tested with a ``LocalCluster``). Jobs start seed by seed; a Panda worker
+keeps its plant while the seed's MuJoCo model stays and resets it between runs
+(:class:`~adbsmc_ros.experiments.offline_panda.PlantCache`; a reset run equals a fresh one bit for bit).
 """
 from __future__ import annotations
 
