@@ -31,7 +31,7 @@ from adbsmc_ros.core.scenarios import SCENARIOS, Scenario, load_scenario
 from adbsmc_ros.core.timebase import sim_time
 
 __all__ = ["sim_time", "run_offline", "RATE_MAX", "UNCERTAINTY_KEYS", "apply_link_mass_error", "build_backend",
-           "PlantCache"]
+           "PlantCache", "worker_plants"]
 
 #: Model-uncertainty knobs of :func:`run_offline` (the plant carries them; the controllers' model and
 #: FCI's gravity model stay nominal): ``payload`` [kg] on the flange (5 cm out, the plant's
