@@ -12,7 +12,7 @@ FSIM_STAMP := $(FSIM_VENV)/.installed
 PYTEST_ARGS ?=
 RUN_ARGS ?=
 
-.PHONY: run test venv franka-sim bench lint clean paper compare
+.PHONY: run test venv franka-sim bench lint clean paper compare rt-tests
 
 # The main job: bridge + ADBSMC controller + injector + recorder over ROS 2, impact scenario, lockstep.
 run: $(STAMP)
@@ -34,8 +34,15 @@ venv: $(STAMP)
 
 franka-sim: $(FSIM_STAMP)
 
-bench: $(STAMP)
+bench: $(STAMP) $(FSIM_STAMP) rt-tests
 	$(VENV)/bin/adbsmc bench
+
+# cyclictest (Debian's rt-tests): the machine's own wake-up latency in `adbsmc bench` (floor.wakeup_latency_us);
+# installed with apt when missing and we are root, else the bench falls back to its own probe
+rt-tests:
+	@command -v cyclictest >/dev/null 2>&1 || { [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1 && \
+	  { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq rt-tests; }; } || \
+	  echo "cyclictest not installed (not root / no apt): adbsmc bench uses its own wake-up probe"
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check adbsmc_ros sim_bridge test tools

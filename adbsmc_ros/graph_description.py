@@ -96,13 +96,14 @@ def _node(key: str, parameters: dict, remappings=(), expect_exit: bool = False) 
 
 def sim_graph(controller: str, scenario: str, duration: float, timing: str, control_dt: float, q0, joint_names,
               bag_path: str, summary_path: str = "", config: str = "", bridge_params: dict | None = None,
-              injector_params: dict | None = None) -> list[NodeSpec]:
+              injector_params: dict | None = None, controller_params: dict | None = None) -> list[NodeSpec]:
     """The simulation graph of ``adbsmc run``, in start order: recorder, bridge, injector, controller.
 
     ``duration`` [s] of sim time, ``control_dt`` [s], ``q0`` [rad] the bridge's initial pose (the
     reference's start), ``joint_names`` of the plant. In lockstep the links are reliable and the
     bridge waits for the disturbance of step k (deterministic: equal to the offline run).
-    ``bridge_params`` / ``injector_params`` are added to (and win over) those nodes' parameters.
+    ``bridge_params`` / ``injector_params`` / ``controller_params`` are added to (and win over) those
+    nodes' parameters.
     """
     _choice("timing", timing, ("lockstep", "realtime"))
     if not float(duration) > 0.0:
@@ -121,6 +122,7 @@ def sim_graph(controller: str, scenario: str, duration: float, timing: str, cont
         cparams["command_depth"] = 1000  # the recorder, lagging on a loaded machine, still gets every command
     if config:
         cparams["config"] = config
+    cparams.update(controller_params or {})
     return [
         # log time = sim time (as `ros2 bag record --use-sim-time`); a lagging recorder drains before it stops
         _node("recorder", {"path": bag_path, "use_sim_time": True, "drain_timeout": 30.0}),

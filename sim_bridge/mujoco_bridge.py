@@ -542,7 +542,10 @@ class MujocoBridge:
         min_jitter_us, max_jitter_us, jitter_p50_us, jitter_p99_us, jitter_early (published before T_k:
         must stay 0), jitter_over_100us/500us; jitter = state publication − its nominal time T_k),
         ``latency`` (state publication → answering command, µs: count, p50, p99, max, mean, min),
-        ``final`` (q, dq, tau_J), ``all_finite``, ``diverged`` (message or null), ``joint_names``.
+        ``final`` (q, dq, tau_J), ``all_finite``, ``diverged`` (message or null), ``joint_names``,
+        ``t_first_command_ns`` / ``t_end_ns`` (when the first command was taken and the loop ended,
+        ``time.perf_counter_ns`` = CLOCK_MONOTONIC, comparable across the processes of one machine:
+        ``adbsmc bench`` cuts the nodes' CPU over this window out of ``/proc``).
         """
         loop = self.loop
         now = time.perf_counter_ns()
@@ -585,6 +588,8 @@ class MujocoBridge:
             "all_finite": finite,
             "diverged": self.diverged,
             "joint_names": list(self.params.joint_names),
+            "t_first_command_ns": loop.t_first_command_ns,
+            "t_end_ns": loop.wall_end_ns,
         }
 
     def write_summary(self) -> None:

@@ -82,3 +82,24 @@ def test_fci_bridge_peer_model_and_sigterm(tmp_path):
     assert peer.stop() == 0, peer.output()[-2000:]
     assert "stopped" in peer.output()
     assert not os.path.exists(f"/proc/{peer.popen.pid}")
+
+
+def test_fci_bridge_peer_counts_the_robot_side_of_a_session(tmp_path):
+    """``serve --stats``: after a 500-cycle torque loop the server's own accounting is consistent —
+    every command it received is counted, cycles answered in time never exceed the fresh commands,
+    each round trip is matched to its state, the pace is a positive rate (not judged: load)."""
+    peer = FrankaSimPeer(tmp_path / "server.log", stats_path=tmp_path / "stats.json")
+    if not peer.use_netns:
+        pytest.skip("without network namespaces a second server would wait for the session fixture's lock")
+    peer.start()
+    try:
+        out = subprocess.run([*peer.netns_prefix, sys.executable, "-c", CLIENT], capture_output=True, text=True,
+                             timeout=60)
+        assert out.returncode == 0, out.stderr[-3000:]
+    finally:
+        assert peer.stop() == 0, peer.output()[-2000:]
+    st = json.loads((tmp_path / "stats.json").read_text())
+    assert st["commands_received"] >= 500  # the loop's 500 writes (and the finishing command)
+    assert 0 <= st["active_cycles"] - st["lost_cycles"] <= st["commands_fresh"] <= st["commands_received"]
+    assert 0 < st["rtt_us"]["count"] <= st["commands_received"] and st["rtt_us"]["p50"] > 0
+    assert st["pace"] > 0 and st["real_time_factor"] == 1.0 and st["violations"] == 0

@@ -27,7 +27,9 @@ socket to the same loopback host as soon as the server creates it. SIGTERM and S
 cleanly (a background job ignores SIGINT, so tests send SIGTERM by PID). It prints ``READY host:port``
 once it accepts connections. ``FRANKA_SIM_ENFORCE_COMM_CONSTRAINTS=1`` in the environment makes 20
 lost cycles abort the motion with ``communication_constraints_violation`` (franka-sim's own switch);
-SIGUSR1 / SIGUSR2 switch that on / off for the current session only.
+SIGUSR1 / SIGUSR2 switch that on / off for the current session only. ``--stats PATH`` writes, when
+the server stops, what the robot's side saw (:class:`PeerStats`: cycles, lost cycles, violations, the
+round trip state → its answer, the achieved pace), for ``adbsmc bench``'s ``fci_peer`` stage.
 """
 from __future__ import annotations
 
@@ -173,11 +175,111 @@ def check_start_clearance(model, start_q=None) -> float:
     return float(worst)
 
 
-def _loopback_server_class(host: str):
+class PeerStats:
+    """The robot's side of every control session, counted in franka-sim's own cycle accounting.
+
+    Hooks (installed by :meth:`install`): ``CommConstraintTracker.tick`` (once per state, just before it
+    is packed and sent: closes the previous cycle — active once the client answers, lost when no answer
+    echoed it in time, a violation when the 20-lost rule fired — and stamps the new state's
+    ``message_id``), the server's post-``sendto`` hook (how long packing and sending took) and
+    ``CommConstraintTracker.command_received`` (each command's receipt, after decoding, in the UDP
+    thread). The stamp is taken before the send because the client's answer may be received (in the
+    other thread) before the sending thread runs again. Written by :meth:`write` as JSON:
+
+    * ``active_cycles``, ``lost_cycles``, ``violations``, ``commands_received``, ``commands_fresh``;
+    * ``pace`` — robot seconds (1 ms per cycle) per wall second between consecutive states of active
+      cycles, and the ``real_time_factor`` asked for: the server held its pace when they agree;
+    * ``rtt_us`` {p50, p99, max, count} — state about to be packed and sent → the command echoing its
+      ``message_id`` received; ``send_us`` {p50, p99, max} — packing and sending, which ``rtt_us`` includes;
+    * ``state_gap_us`` {p50, p99, max} — wall time between consecutive states of active cycles.
+    """
+
+    def __init__(self):
+        import array
+
+        self.active = self.lost = self.violations = 0
+        self.received = self.fresh = 0
+        self.t_prev = None
+        self.gaps = array.array("q")
+        self.rtt = array.array("q")
+        self.send = array.array("q")
+        self.sent: dict[int, int] = {}
+
+    def install(self) -> PeerStats:
+        from franka_sim.comm_constraints import CommConstraintTracker
+
+        stats, now = self, time.perf_counter_ns
+        tick, received = CommConstraintTracker.tick, CommConstraintTracker.command_received
+
+        def tick_counted(tracker, published_id):
+            t = now()
+            stats.sent[published_id] = t
+            stats.sent.pop(published_id - 64, None)  # a command older than 64 cycles answers nothing here
+            out = tick(tracker, published_id)
+            if out.active:
+                stats.active += 1
+                stats.lost += bool(out.lost)
+                stats.violations += bool(out.violation_triggered)
+                if stats.t_prev is not None:
+                    stats.gaps.append(t - stats.t_prev)
+                stats.t_prev = t
+            else:
+                stats.t_prev = None  # no motion: the next active cycle starts a new run of gaps
+            return out
+
+        def received_counted(tracker, message_id):
+            t = now()
+            fresh = received(tracker, message_id)
+            stats.received += 1
+            stats.fresh += bool(fresh)
+            t_sent = stats.sent.get(message_id)
+            if t_sent is not None:
+                stats.rtt.append(t - t_sent)
+            return fresh
+
+        CommConstraintTracker.tick = tick_counted
+        CommConstraintTracker.command_received = received_counted
+        return self
+
+    def state_sent(self, message_id: int) -> None:
+        t_tick = self.sent.get(message_id)
+        if t_tick is not None:
+            self.send.append(time.perf_counter_ns() - t_tick)
+
+    def write(self, path: str, real_time_factor: float) -> None:
+        import json
+
+        import numpy as np
+
+        def pct(a):
+            if not len(a):
+                return {"p50": None, "p99": None, "max": None, "count": 0}
+            x = np.frombuffer(a, dtype=np.int64) * 1e-3
+            p50, p99 = np.percentile(x, [50.0, 99.0])
+            return {"p50": float(p50), "p99": float(p99), "max": float(x.max()), "count": int(x.size)}
+
+        span = sum(self.gaps) * 1e-9  # wall time between consecutive states of active cycles
+        out = {"active_cycles": self.active, "lost_cycles": self.lost, "violations": self.violations,
+               "commands_received": self.received, "commands_fresh": self.fresh,
+               "pace": (len(self.gaps) * 1e-3 / span) if span > 0 else None, "real_time_factor": real_time_factor,
+               "wall_s": span, "rtt_us": pct(self.rtt), "send_us": pct(self.send), "state_gap_us": pct(self.gaps)}
+        tmp = f"{path}.tmp"
+        with open(tmp, "w", encoding="utf-8") as fh:
+            json.dump(out, fh, indent=1)
+        os.replace(tmp, path)
+
+
+def _loopback_server_class(host: str, stats: PeerStats | None = None):
     from franka_sim.franka_sim_server import FrankaSimServer
 
     class LoopbackFrankaSimServer(FrankaSimServer):
         """FrankaSimServer whose per-session UDP state socket is bound to ``host`` on creation."""
+
+        def _flush_pending_move_response(self, *args, **kwargs):
+            # called by the publish loop straight after each sendto (and with force=True at teardown)
+            if stats is not None and not kwargs.get("force"):
+                stats.state_sent(self._last_published_message_id)
+            return super()._flush_pending_move_response(*args, **kwargs)
 
         @property
         def udp_socket(self):
@@ -299,7 +401,7 @@ def slow_down(factor: float) -> None:
 
 
 def serve(host: str, port: int, mjcf: str | None, start_q=None, lockstep: bool = True,
-          real_time_factor: float = 1.0, reset_each_session: bool = False) -> int:
+          real_time_factor: float = 1.0, reset_each_session: bool = False, stats_path: str | None = None) -> int:
     if lockstep:
         lockstep_physics(reset_each_session)
         slow_down(real_time_factor)
@@ -317,7 +419,8 @@ def serve(host: str, port: int, mjcf: str | None, start_q=None, lockstep: bool =
         os.environ["FR3_MJCF"] = os.fspath(mjcf)
     if not os.environ.get("FR3_MJCF"):
         raise SystemExit("serve: no model: give --mjcf or set $FR3_MJCF (franka-sim would try a download)")
-    server = _loopback_server_class(host)(host=host, port=port, enable_gripper=False)
+    stats = PeerStats().install() if stats_path else None
+    server = _loopback_server_class(host, stats)(host=host, port=port, enable_gripper=False)
 
     def _stop(signum, frame):
         raise KeyboardInterrupt
@@ -358,6 +461,8 @@ def serve(host: str, port: int, mjcf: str | None, start_q=None, lockstep: bool =
         pass
     finally:
         server.stop()
+        if stats is not None:
+            stats.write(stats_path, real_time_factor)
     print("stopped", flush=True)
     return 0
 
@@ -381,6 +486,8 @@ def main(argv=None) -> int:
                    help="pace the 1 kHz state stream (and with it the physics) at this fraction of real time")
     s.add_argument("--start-q", default=None, help="start pose: 'home' or 7 comma-separated angles [rad] "
                    "(default: franka-sim's own)")
+    s.add_argument("--stats", default=None, help="write the robot side's cycle statistics (PeerStats) here as "
+                   "JSON when the server stops")
     args = ap.parse_args(argv)
     if args.cmd == "build-mjcf":
         out = build_mjcf(args.out, args.urdf)
@@ -394,7 +501,8 @@ def main(argv=None) -> int:
         if len(start_q) != 7:
             raise SystemExit(f"serve: --start-q needs 7 angles, got {args.start_q!r}")
     return serve(args.host, args.port, args.mjcf, start_q, lockstep=not args.wall_clock_physics,
-                 real_time_factor=args.real_time_factor, reset_each_session=args.reset_each_session)
+                 real_time_factor=args.real_time_factor, reset_each_session=args.reset_each_session,
+                 stats_path=args.stats)
 
 
 if __name__ == "__main__":

@@ -3,8 +3,9 @@
 ::
 
     adbsmc bench [--json FILE] [--seconds S] [--out DIR] [--steps N] [--echo-seconds S]
+                 [--what STAGE[,STAGE...]] [--fci-seconds S] [--profile-seconds S]
 
-In order (progress lines while it runs; about 3 min plus ``--seconds``):
+In order (progress lines while it runs; about 6 min plus twice ``--seconds`` on a quiet machine):
 
 1. controller steps on the 7-DOF Panda (every controller, ``--steps`` each, default 20 000) interleaved
    with the dynamics floor (Pinocchio crba + nle + gravity);
@@ -12,9 +13,26 @@ In order (progress lines while it runs; about 3 min plus ``--seconds``):
 3. the controller node's cycle without the middleware (``ControlLoop.answer``, ADBSMC);
    the echo floor: a bare two-process rclpy ping-pong at 1 kHz with our QoS and executor
    (EventsExecutor), and 5 s of the same with SingleThreadedExecutor for comparison;
-4. lockstep: bridge + test controller (5 s sim) and the full ``adbsmc run`` graph (8 s sim);
-5. realtime: the full graph with ADBSMC at 1 kHz wall clock for ``--seconds`` (default 60), with the
-   memory of every node after start-up and at the end.
+   (with both processes' CPU per round trip);
+4. lockstep: bridge + test controller (5 s sim) and the full ``adbsmc run`` graph (8 s sim), with
+   every node's CPU and wake-ups per step over the stepping interval;
+5. realtime: the full graph with ADBSMC at 1 kHz wall clock for ``--seconds`` (default 60), bridge
+   and controller at SCHED_FIFO 80 / 70 where the OS permits (``rt_priority``), with the memory of
+   every node, CPU per step, and the machine's own wake-up latency over the same window (a SCHED_FIFO
+   1 kHz sleeper: ``cyclictest``, or our probe); then the same at default scheduling
+   (``realtime_default``, skipped when the first run had it already);
+6. ``fci_peer``: ``fci_bridge`` + ADBSMC against franka-sim at the robot's pace for ``--fci-seconds``
+   (default 30; skipped with the reason where franka-sim is not installed);
+7. ``make_run``: ``adbsmc run`` as ``make run`` runs it, timed to its exit;
+8. ``profile`` (only when asked: ``--what profile`` or ``all``): the lockstep graph under py-spy, the
+   top items of every node's cycle per step (``DIR/profile/profile.md``).
+
+``--what`` runs only the named stages (comma-separated): ``controller_steps``, ``node_cycle``,
+``offline_panda``, ``offline_twolink``, ``echo_floor``, ``echo_single_threaded``, ``bridge_lockstep``,
+``graph_lockstep``, ``graph_realtime``, ``realtime_default``, ``fci_peer``, ``make_run``, ``profile``,
+or the groups ``steps``, ``offline``, ``echo``, ``lockstep``, ``realtime``, ``default`` (all but
+``profile``; the default) and ``all``. Keys of stages not run are None; the targets that need them
+are not judged.
 
 The record (``--json``, default ``DIR/bench.json``) holds every key of
 :data:`~adbsmc_ros.experiments.measures.REQUIRED_KEYS` and ``targets``: the issue's targets as ratios to
@@ -36,7 +54,36 @@ import traceback
 
 from adbsmc_ros.experiments import measures
 
-__all__ = ["run_bench", "register"]
+__all__ = ["run_bench", "register", "STAGES", "parse_what"]
+
+#: every stage, in the order they run
+STAGES = ("controller_steps", "node_cycle", "offline_panda", "offline_twolink", "echo_floor", "echo_single_threaded",
+          "bridge_lockstep", "graph_lockstep", "graph_realtime", "realtime_default", "fci_peer", "make_run", "profile")
+GROUPS = {
+    "steps": ("controller_steps", "node_cycle"),
+    "offline": ("offline_panda", "offline_twolink"),
+    "echo": ("echo_floor", "echo_single_threaded"),
+    "lockstep": ("bridge_lockstep", "graph_lockstep"),
+    "realtime": ("graph_realtime", "realtime_default"),
+    "default": tuple(st for st in STAGES if st != "profile"),
+    "all": STAGES,
+}
+
+
+def parse_what(text: str | None) -> tuple[str, ...]:
+    """The stages ``--what`` names (comma-separated stages or groups), in run order; ValueError on an
+    unknown name."""
+    names: set[str] = set()
+    for part in (p.strip() for p in (text or "default").split(",")):
+        if not part:
+            continue
+        if part in GROUPS:
+            names.update(GROUPS[part])
+        elif part in STAGES:
+            names.add(part)
+        else:
+            raise ValueError(f"--what: unknown stage {part!r}; stages: {', '.join(STAGES)}; groups: {', '.join(GROUPS)}")
+    return tuple(st for st in STAGES if st in names)
 
 
 def _loadavg():
@@ -47,15 +94,22 @@ def _loadavg():
 
 
 def run_bench(seconds: float = 60.0, out: str = "out/bench", json_path: str | None = None, steps: int = 20000,
-              echo_seconds: float = 10.0, log=print) -> dict:
-    """Run every measurement, write the JSON record, print the table; return the record. A failing
-    measurement is recorded under ``errors`` and leaves its keys None (the others still run)."""
+              echo_seconds: float = 10.0, log=print, what: str | None = None,
+              fci_seconds: float = measures.FCI_PEER_SECONDS, profile_seconds: float = 4.0) -> dict:
+    """Run the measurements ``what`` names (:func:`parse_what`; default: all but the profile), write the
+    JSON record, print the table; return the record. A failing measurement is recorded under
+    ``errors`` and leaves its keys None (the others still run); a stage that cannot run here says why
+    under ``skipped``."""
+    wanted = parse_what(what)
     out = os.path.abspath(out)
     os.makedirs(out, exist_ok=True)
     t_all = time.monotonic()
     errors: dict[str, str] = {}
+    skipped: dict[str, str] = {}
 
     def stage(name, fn):
+        if name not in wanted:
+            return None
         t0 = time.monotonic()
         log(f"[{time.monotonic() - t_all:6.1f} s] {name} ...")
         try:
@@ -73,7 +127,8 @@ def run_bench(seconds: float = 60.0, out: str = "out/bench", json_path: str | No
         "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
         "host": {"platform": platform.platform(), "python": platform.python_version(), "cpus": os.cpu_count(),
                  "loadavg_start": _loadavg()},
-        "settings": {"seconds": seconds, "steps": steps, "echo_seconds": echo_seconds},
+        "settings": {"seconds": seconds, "steps": steps, "echo_seconds": echo_seconds, "fci_seconds": fci_seconds,
+                     "what": list(wanted)},
     }
 
     steps_s = stage("controller_steps", lambda: measures.time_controller_steps(
@@ -94,9 +149,13 @@ def run_bench(seconds: float = 60.0, out: str = "out/bench", json_path: str | No
 
     echo = stage("echo_floor", lambda: measures.echo_floor(echo_seconds, os.path.join(out, "echo"),
                                                        log=lambda m: log("  " + m)))
+    floor["echo_cpu_us_per_round_trip"] = None
     if echo is not None:
         floor["echo_rtt_us"], floor["echo_on_time"] = echo["rtt_us"], echo["on_time"]
         floor["echo_lost"] = echo["lost"]
+        cpu = echo.get("cpu_us_per_round_trip") or {}
+        floor["echo_cpu_us_per_round_trip"] = cpu.get("total")
+        floor["echo_cpu_us"] = {k: cpu.get(k) for k in ("ping", "pong")}
     else:
         floor["echo_rtt_us"] = {"p50": None, "p99": None, "max": None}
     single = stage("echo_single_threaded", lambda: measures.echo_floor(
@@ -110,25 +169,55 @@ def run_bench(seconds: float = 60.0, out: str = "out/bench", json_path: str | No
     b = stage("bridge_lockstep", lambda: measures.bridge_lockstep(5.0, os.path.join(out, "bridge_lockstep")))
     g = stage("graph_lockstep", lambda: measures.graph_lockstep(8.0, os.path.join(out, "graph_lockstep"),
                                                              log=lambda m: log("  " + m)))
+    acc = (g or {}).get("accounting") or {}
     record["lockstep"] = {
         "bridge_cycles_per_s": None if b is None else b.get("steps_per_second"),
         "graph_cycles_per_s": None if g is None else (g.get("bridge") or {}).get("steps_per_second"),
         "graph_wall_s": None if g is None else g.get("wall_s"),
+        "cpu_us_per_step": acc.get("cpu_us_per_step") or {**{n: None for n in measures.GRAPH_NODES}, "total": None},
+        "wakeups_per_step": acc.get("wakeups_per_step"),
+        "cpu_s_after_last_step": acc.get("cpu_s_after_last_step"),
+        "threads": acc.get("threads"),
+        "accounting_window_s": acc.get("window_s"),
     }
 
+    def quiet(m):
+        log("  " + m)
+
     rt = stage("graph_realtime", lambda: measures.graph_realtime(seconds, os.path.join(out, "graph_realtime"),
-                                                              log=lambda m: log("  " + m)))
-    if rt is not None:
-        record["realtime"] = measures.realtime_record(rt, seconds)
-    else:
-        record["realtime"] = {k: None for k in ("duration_s", "success_rate", "missed", "max_consecutive_missed",
-                                                "violations", "bridge_overruns")}
-        record["realtime"]["rtt_us"] = {"p50": None, "p99": None, "max": None}
-        record["realtime"]["rss_mb"] = {n: {"start": None, "end": None}
-                                        for n in ("bridge", "controller", "injector", "recorder")}
+                                                              log=quiet))
+    record["realtime"] = _realtime_block(rt, seconds)
+    wake = (record["realtime"].get("wakeup") or {}) if rt is not None else {}
+    floor["wakeup_latency_us"] = {k: wake.get(k) for k in ("p50", "p99", "max")}
+    floor["stalls_over_20ms"] = wake.get("stalls_over_20ms")
+    floor["wakeup_probe"] = {k: wake.get(k) for k in ("tool", "policy", "priority", "count", "window_s", "note")}
+    if rt is not None and record["realtime"].get("under_fifo") is False and "realtime_default" in wanted:
+        skipped["realtime_default"] = "the realtime run had default scheduling already (SCHED_FIFO not permitted)"
+        wanted = tuple(st for st in wanted if st != "realtime_default")
+    rd = stage("realtime_default", lambda: measures.graph_realtime(
+        seconds, os.path.join(out, "realtime_default"), log=quiet, rt_priorities=None))
+    record["realtime_default"] = ({"skipped": skipped["realtime_default"]} if "realtime_default" in skipped
+                                  else _realtime_block(rd, seconds))
+
+    fp = stage("fci_peer", lambda: measures.fci_peer(fci_seconds, os.path.join(out, "fci_peer"), log=quiet))
+    if fp is not None and fp.get("skipped"):
+        skipped["fci_peer"] = fp["skipped"]
+        log(f"  fci_peer skipped: {fp['skipped']}")
+    record["fci_peer"] = measures.fci_peer_record(fp if fp is not None else {"skipped": "not run"})
+
+    mr = stage("make_run", lambda: measures.make_run(os.path.join(out, "make_run"), log=quiet))
+    record["make_run"] = mr or {"wall_s": None, "after_last_step_s": None}
+
+    prof = stage("profile", lambda: measures.profile_graph(profile_seconds, os.path.join(out, "profile"), log=quiet,
+                                                           reference=acc or None))
+    if prof is not None:
+        if prof.get("skipped"):
+            skipped["profile"] = prof["skipped"]
+        record["profile"] = prof
     record["host"]["loadavg_end"] = _loadavg()
     record["wall_s"] = time.monotonic() - t_all
     record["errors"] = errors
+    record["skipped"] = skipped
     record["targets"] = measures.evaluate_targets(record)
     missing = measures.missing_keys(record)
     if missing:
@@ -144,12 +233,33 @@ def run_bench(seconds: float = 60.0, out: str = "out/bench", json_path: str | No
         log(f"\nload average (1 min) at start {la0[0]:.2f}, at end {la1[0]:.2f} on {os.cpu_count()} CPUs")
     if errors:
         log(f"failed measurements: {', '.join(errors)} (tracebacks in {out})")
+    if record.get("profile") and not record["profile"].get("skipped"):
+        log(f"profile of every node's cycle: {os.path.join(out, 'profile', 'profile.md')}")
     log(f"written {path}")
     return record
 
 
+def _realtime_block(rt, seconds: float) -> dict:
+    """The ``realtime`` (or ``realtime_default``) block: :func:`measures.realtime_record`, or every key
+    None when the run failed or was not asked for."""
+    if rt is not None:
+        return measures.realtime_record(rt, seconds)
+    block = {k: None for k in ("duration_s", "success_rate", "missed", "max_consecutive_missed", "violations",
+                               "bridge_overruns", "scheduling", "under_fifo", "wakeup", "wakeups_per_step")}
+    block["rtt_us"] = {"p50": None, "p99": None, "max": None}
+    block["rss_mb"] = {n: {"start": None, "end": None} for n in measures.GRAPH_NODES}
+    block["cpu_us_per_step"] = {**{n: None for n in measures.GRAPH_NODES}, "total": None}
+    return block
+
+
 def _cmd(args: argparse.Namespace) -> int:
-    record = run_bench(args.seconds, args.out, args.json, args.steps, args.echo_seconds)
+    try:
+        parse_what(args.what)
+    except ValueError as exc:
+        print(f"adbsmc bench: {exc}", file=sys.stderr)
+        return 2
+    record = run_bench(args.seconds, args.out, args.json, args.steps, args.echo_seconds, what=args.what,
+                       fci_seconds=args.fci_seconds, profile_seconds=args.profile_seconds)
     return 1 if record["errors"] else 0
 
 
@@ -162,6 +272,12 @@ def register(subparsers) -> None:
     p.add_argument("--out", default=os.path.join("out", "bench"), help="working folder (default: out/bench)")
     p.add_argument("--steps", type=int, default=20000, help="controller steps per controller (default 20000)")
     p.add_argument("--echo-seconds", type=float, default=10.0, help="length of the echo floor [s] (default 10)")
+    p.add_argument("--what", default="default",
+                   help="stages to run, comma-separated (stage names or groups; default: all but profile)")
+    p.add_argument("--fci-seconds", type=float, default=measures.FCI_PEER_SECONDS,
+                   help="robot time of the fci_peer stage [s] (default 30)")
+    p.add_argument("--profile-seconds", type=float, default=4.0,
+                   help="sim time of the profile stage [s] (default 4; py-spy slows the graph several fold)")
     p.set_defaults(func=_cmd)
 
 

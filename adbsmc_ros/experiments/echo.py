@@ -12,8 +12,10 @@ state with a std_msgs/Float64MultiArray of 7 values (RELIABLE depth 1, as the co
 ping reads it BEST_EFFORT depth 1, as the bridge). Both spin an ``EventsExecutor`` with ``spin_once``
 (the executor of every node here). The round trip (publish → answer received, ``time.perf_counter_ns``
 in ping) of each ping after a warm-up goes to the JSON: percentiles, and the fraction under 1 ms
-(``on_time``; a ping without an answer within 20 ms counts as late). Nothing of our code runs in the
-loop: what this measures is what ROS 2, Python and this machine allow.
+(``on_time``; a ping without an answer within 20 ms counts as late), with the measured window
+(``t_first_ns`` / ``t_last_ns``, ``time.perf_counter_ns``: ``adbsmc bench`` reads both processes'
+CPU over it from ``/proc``). Nothing of our code runs in the loop: what this measures is what
+ROS 2, Python and this machine allow.
 """
 from __future__ import annotations
 
@@ -111,6 +113,7 @@ def _ping(seconds: float, out_path: str, period: float = 0.001, executor: str = 
     rtt = array.array("q")
     lost = 0
     t0 = time.perf_counter()
+    t_first = t_last = None  # the measured window: from the first ping after the warm-up to the last answer
     for k in range(n):
         target = t0 + k * period
         while True:  # wait for the 1 kHz tick, serving callbacks meanwhile
@@ -121,6 +124,8 @@ def _ping(seconds: float, out_path: str, period: float = 0.001, executor: str = 
         seq = float(k)
         msg.position[0] = seq
         t_pub = time.perf_counter_ns()
+        if k == WARMUP:
+            t_first = t_pub
         pub.publish(msg)
         t_end = t_pub + int(ANSWER_TIMEOUT * 1e9)
         while got[0] != seq:
@@ -130,6 +135,7 @@ def _ping(seconds: float, out_path: str, period: float = 0.001, executor: str = 
             spin_once(timeout_sec=left)
         if k < WARMUP:
             continue
+        t_last = time.perf_counter_ns()
         if got[0] == seq:
             rtt.append(got[1] - t_pub)
         else:
@@ -140,7 +146,8 @@ def _ping(seconds: float, out_path: str, period: float = 0.001, executor: str = 
     on_time = sum(1 for r in rtt if r < 1_000_000) / pings
     with open(out_path, "w", encoding="utf-8") as fh:
         json.dump({"pings": pings, "answered": len(rtt), "lost": lost, "on_time": on_time,
-                   "period_s": period, "executor": executor, "rtt_ns": list(rtt)}, fh)
+                   "period_s": period, "executor": executor, "t_first_ns": t_first, "t_last_ns": t_last,
+                   "rtt_ns": list(rtt)}, fh)
     print(f"ping: done, {len(rtt)} answers, {lost} lost, on time {on_time:.4f}", flush=True)
     return 0
 

@@ -83,11 +83,18 @@ class FrankaSimPeer:
         ``nice`` value of the server (negative: more CPU share; needs root, else ignored). The robot's
         side of FCI is a real-time system; on a shared 2-core machine the simulated one needs a
         larger share of the CPU to keep its 1 ms step, as the robot PC's loop gets real-time priority.
+    rt_priority:
+        SCHED_FIFO priority of the server (``chrt --fifo``; 0: off; root only, else ignored): the
+        robot's side of FCI is a real-time system.
+    stats_path:
+        the server writes the robot side's cycle statistics here when it stops (``serve --stats``:
+        cycles, lost, violations, round trip, achieved pace; ``tools/franka_sim_server.py`` PeerStats).
     """
 
     def __init__(self, log_path: str | os.PathLike, enforce_comm_constraints: bool = False,
                  use_netns: bool | None = None, ready_timeout: float = 30.0, niceness: int = 0,
-                 start_q: str = "home", real_time_factor: float = 1.0):
+                 start_q: str = "home", real_time_factor: float = 1.0, stats_path: str | os.PathLike | None = None,
+                 rt_priority: int = 0):
         self.log_path = os.fspath(log_path)
         self.enforce_comm_constraints = bool(enforce_comm_constraints)
         self.use_netns = netns_available() if use_netns is None else bool(use_netns)
@@ -95,6 +102,8 @@ class FrankaSimPeer:
         self.niceness = int(niceness)
         self.start_q = start_q
         self.real_time_factor = float(real_time_factor)
+        self.stats_path = None if stats_path is None else os.fspath(stats_path)
+        self.rt_priority = int(rt_priority)
         self.popen: subprocess.Popen | None = None
         self._lock_fh = None
         self._log_fh = None
@@ -118,13 +127,16 @@ class FrankaSimPeer:
         py, mjcf = franka_sim_python(), fr3_mjcf_path()
         if not py.exists() or not mjcf.exists():
             raise FrankaSimUnavailable(f"franka-sim venv or model missing ({py}, {mjcf}): run `make franka-sim`")
-        server = [*nice_prefix(self.niceness), os.fspath(py), os.fspath(repo_root() / "tools" / "franka_sim_server.py"), "serve",
+        fifo = ["chrt", "--fifo", str(self.rt_priority)] if self.rt_priority > 0 and os.geteuid() == 0 else []
+        server = [*fifo, *nice_prefix(self.niceness), os.fspath(py), os.fspath(repo_root() / "tools" / "franka_sim_server.py"), "serve",
                   "--host", "127.0.0.1", "--port", str(PORT), "--mjcf", os.fspath(mjcf)]
         if self.start_q:
             server += ["--start-q", self.start_q]
         server += ["--reset-each-session"]  # each test's connection starts at the start pose, at rest
         if self.real_time_factor != 1.0:
             server += ["--real-time-factor", repr(self.real_time_factor)]
+        if self.stats_path:
+            server += ["--stats", self.stats_path]
         env = dict(os.environ, PYTHONUNBUFFERED="1")
         env.pop("FRANKA_SIM_ENFORCE_COMM_CONSTRAINTS", None)
         if self.enforce_comm_constraints:

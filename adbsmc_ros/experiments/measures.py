@@ -41,6 +41,8 @@ __all__ = [
 ]
 
 CONTROLLER_NAMES = tuple(CONTROLLERS)
+#: the four node processes of the ``adbsmc run`` graph (run_graph's keys)
+GRAPH_NODES = ("bridge", "controller", "injector", "recorder")
 
 #: keys every bench record must hold (dotted paths; ``{name}`` expands to every controller and node)
 REQUIRED_KEYS = (
@@ -54,6 +56,15 @@ REQUIRED_KEYS = (
     "realtime.rtt_us.p50", "realtime.rtt_us.p99", "realtime.rtt_us.max",
     *(f"realtime.rss_mb.{node}.{k}" for node in ("bridge", "controller", "injector", "recorder")
       for k in ("start", "end")),
+    # issue 15: the accounting, the machine's wake-up latency, the hardware path, `make run`
+    "floor.echo_cpu_us_per_round_trip", "floor.wakeup_latency_us.p99", "floor.wakeup_latency_us.max",
+    "floor.stalls_over_20ms",
+    *(f"{run}.cpu_us_per_step.{node}" for run in ("lockstep", "realtime")
+      for node in ("bridge", "controller", "injector", "recorder", "total")),
+    "realtime.scheduling",
+    "fci_peer.answered_in_cycle", "fci_peer.success_rate", "fci_peer.lost", "fci_peer.violations",
+    "fci_peer.rtt_us.p50", "fci_peer.rtt_us.p99", "fci_peer.rtt_us.max", "fci_peer.server_pace",
+    "make_run.wall_s",
     "targets",
 )
 
@@ -109,16 +120,28 @@ def _both(*vals):
     return None if any(v is None for v in vals) else vals
 
 
-@_target("adbsmc_step_p50", "ADBSMC step p50 <= 8 x floor.dynamics_us.p50", "<=")
+@_target("adbsmc_step_p50", "ADBSMC step p50 <= 4 x floor.dynamics_us.p50", "<=")
 def _t_p50(r):
     v = _both(_get(r, "controller_step_us.adbsmc.p50"), _get(r, "floor.dynamics_us.p50"))
+    return v and (v[0], 4.0 * v[1])
+
+
+@_target("adbsmc_step_p99", "ADBSMC step p99 <= 10 x floor.dynamics_us.p99", "<=")
+def _t_p99(r):
+    v = _both(_get(r, "controller_step_us.adbsmc.p99"), _get(r, "floor.dynamics_us.p99"))
+    return v and (v[0], 10.0 * v[1])
+
+
+@_target("node_cycle_p50", "controller node cycle (no middleware) p50 <= 8 x floor.dynamics_us.p50", "<=")
+def _t_node_cycle(r):
+    v = _both(_get(r, "node_cycle_us.adbsmc.p50"), _get(r, "floor.dynamics_us.p50"))
     return v and (v[0], 8.0 * v[1])
 
 
-@_target("adbsmc_step_p99", "ADBSMC step p99 <= 20 x floor.dynamics_us.p99", "<=")
-def _t_p99(r):
-    v = _both(_get(r, "controller_step_us.adbsmc.p99"), _get(r, "floor.dynamics_us.p99"))
-    return v and (v[0], 20.0 * v[1])
+@_target("cpu_per_step", "lockstep.cpu_us_per_step.total <= 2 x floor.echo_cpu_us_per_round_trip", "<=")
+def _t_cpu(r):
+    v = _both(_get(r, "lockstep.cpu_us_per_step.total"), _get(r, "floor.echo_cpu_us_per_round_trip"))
+    return v and (v[0], 2.0 * v[1])
 
 
 @_target("graph_lockstep", "full-graph lockstep >= 0.6 x 1e6 / floor.echo_rtt_us.p50 cycles/s", ">=")
@@ -127,31 +150,39 @@ def _t_lockstep(r):
     return v and (v[0], 0.6 * 1e6 / v[1])
 
 
-@_target("realtime_success", "realtime success rate >= floor.echo_on_time - 0.005", ">=")
+def _fifo_note(r) -> str | None:
+    """Why the realtime run is not the one the targets speak of (bridge and controller not at
+    SCHED_FIFO), or None."""
+    fifo = _get(r, "realtime.under_fifo")
+    if fifo is None:
+        fifo = under_fifo(_get(r, "realtime.scheduling"))
+    if fifo is False:
+        return "not judged: the realtime run did not get SCHED_FIFO for bridge and controller (realtime.scheduling)"
+    return None
+
+
+@_target("realtime_success", "realtime (bridge, controller at SCHED_FIFO) success rate >= floor.echo_on_time - 0.005",
+         ">=")
 def _t_success(r):
     v = _both(_get(r, "realtime.success_rate"), _get(r, "floor.echo_on_time"))
-    return v and (v[0], v[1] - 0.005)
+    return v and (v[0], v[1] - 0.005, _fifo_note(r))
 
 
-@_target("realtime_violations", "realtime FCI errors (communication_constraints_violation ...) == 0", "<=")
+@_target("realtime_violations", "realtime (SCHED_FIFO) FCI errors == 0, unless the wake-up probe saw a stall >= 20 ms "
+         "in that window", "<=")
 def _t_violations(r):
     v = _get(r, "realtime.violations")
-    return None if v is None else (v, 0)
+    if v is None:
+        return None
+    note = _fifo_note(r)
+    stalls = _get(r, "floor.stalls_over_20ms")
+    if note is None and v > 0 and stalls:
+        note = (f"not judged: the machine stalled (the wake-up probe saw {stalls} stall(s) >= 20 ms, max "
+                f"{_f(_get(r, 'floor.wakeup_latency_us.max'))} µs, in the same window)")
+    return (v, 0, note)
 
 
-@_target("offline_panda", "offline Panda >= 20 x real time", ">=")
-def _t_panda(r):
-    v = _get(r, "offline_rtf.panda")
-    return None if v is None else (v, 20.0)
-
-
-@_target("offline_twolink", "offline 2-DOF >= 100 x real time", ">=")
-def _t_twolink(r):
-    v = _get(r, "offline_rtf.twolink")
-    return None if v is None else (v, 100.0)
-
-
-@_target("memory", "RSS growth of every node after start-up <= 1 MB", "<=")
+@_target("memory", "RSS growth of every node after start-up <= 1 MB over the realtime run", "<=")
 def _t_memory(r):
     rss = _get(r, "realtime.rss_mb")
     if not isinstance(rss, Mapping) or not rss:
@@ -161,18 +192,69 @@ def _t_memory(r):
     return (max(growth), 1.0) if growth else None
 
 
+@_target("offline_panda", "offline Panda loop >= 25 x real time", ">=")
+def _t_panda(r):
+    v = _get(r, "offline_rtf.panda")
+    return None if v is None else (v, 25.0)
+
+
+@_target("offline_twolink", "offline 2-DOF loop >= 200 x real time", ">=")
+def _t_twolink(r):
+    v = _get(r, "offline_rtf.twolink")
+    return None if v is None else (v, 200.0)
+
+
+@_target("offline_setup", "offline set-up (the slowest of offline_setup_s) <= 1 s", "<=")
+def _t_setup(r):
+    v = _get(r, "offline_setup_s")
+    if isinstance(v, Mapping):
+        vals = [x for x in v.values() if isinstance(x, (int, float))]
+        v = max(vals) if vals else None
+    return None if v is None else (v, 1.0)
+
+
+def _pace_note(r) -> str | None:
+    held = _get(r, "fci_peer.server_held_pace")
+    if held is False:
+        return (f"not judged: franka-sim did not hold its pace ({_f(_get(r, 'fci_peer.server_pace'), 3)} of "
+                f"{_f(_get(r, 'fci_peer.server_pace_asked'), 2)} x real time)")
+    return None
+
+
+@_target("fci_peer_answered", "fci_peer answered in cycle >= floor.echo_on_time - 0.005, where franka-sim held "
+         "its pace", ">=")
+def _t_fci_answered(r):
+    v = _both(_get(r, "fci_peer.answered_in_cycle"), _get(r, "floor.echo_on_time"))
+    return v and (v[0], v[1] - 0.005, _pace_note(r))
+
+
+@_target("fci_peer_violations", "fci_peer FCI errors == 0, where franka-sim held its pace", "<=")
+def _t_fci_violations(r):
+    v = _get(r, "fci_peer.violations")
+    return None if v is None else (v, 0, _pace_note(r))
+
+
+@_target("make_run", "make run (8 s lockstep, adbsmc run from start to exit) <= 15 s wall", "<=")
+def _t_make_run(r):
+    v = _get(r, "make_run.wall_s")
+    return None if v is None else (v, 15.0)
+
+
 def evaluate_targets(record: Mapping) -> dict:
-    """{name: {rule, value, bound, pass}} for every target of :data:`TARGETS`; ``pass`` is None (and
-    value/bound None) when an input was not measured."""
+    """{name: {rule, value, bound, pass, note}} for every target of :data:`TARGETS`; ``pass`` is None
+    (and value/bound None) when an input was not measured, and None with value, bound and a ``note``
+    when the target's condition does not hold (a realtime run without SCHED_FIFO, a machine stall in
+    the window, a franka-sim that lost its pace). Each is a pure function of the record."""
     out = {}
     for name, (text, fn, cmp) in TARGETS.items():
         vb = fn(record)
         if not vb:
-            out[name] = {"rule": text, "value": None, "bound": None, "pass": None}
+            out[name] = {"rule": text, "value": None, "bound": None, "pass": None, "note": None}
             continue
         value, bound = float(vb[0]), float(vb[1])
+        note = vb[2] if len(vb) > 2 else None
         ok = value <= bound if cmp == "<=" else value >= bound
-        out[name] = {"rule": text, "value": value, "bound": bound, "pass": bool(ok)}
+        out[name] = {"rule": text, "value": value, "bound": bound, "pass": None if note else bool(ok), "note": note}
     return out
 
 
@@ -223,8 +305,8 @@ def format_table(record: Mapping) -> str:
     rows.append(("lockstep bridge + test controller [cycles/s]", _f(b), f"{_f(echo_rate)} (1e6/echo p50)",
                  f"{_f(ratio(b, echo_rate), 2)}x"))
     rt = _get(record, "realtime") or {}
-    rows.append((f"realtime full graph, {_f(rt.get('duration_s'))} s: success rate", _f(rt.get("success_rate")),
-                 f"{_f(_get(record, 'floor.echo_on_time'))} (echo on time)", ""))
+    rows.append((f"realtime full graph, {_f(rt.get('duration_s'))} s: success rate", _f(rt.get("success_rate"), 4),
+                 f"{_f(_get(record, 'floor.echo_on_time'), 4)} (echo on time)", ""))
     rows.append(("realtime: missed / max consecutive / FCI errors / bridge overruns",
                  f"{rt.get('missed')} / {rt.get('max_consecutive_missed')} / {rt.get('violations')} / "
                  f"{rt.get('bridge_overruns', '-')}", "", ""))
@@ -234,17 +316,77 @@ def format_table(record: Mapping) -> str:
                  f"{_f(fe)} / {_f(_get(record, 'floor.echo_rtt_us.p99'))}", f"{_f(ratio(rtt.get('p50'), fe))}x"))
     for node, v in (rt.get("rss_mb") or {}).items():
         rows.append((f"RSS {node} start -> end [MB]", f"{_f(v.get('start'))} -> {_f(v.get('end'))}", "", ""))
+    rows.extend(_accounting_rows(record))
     for key, label in (("panda", "offline Panda"), ("twolink", "offline 2-DOF")):
         rows.append((f"{label} [x real time]", _f(_get(record, f"offline_rtf.{key}")), "", ""))
     widths = [max(len(r[i]) for r in rows) for i in range(4)]
     lines = ["  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)) for r in rows]
     lines.insert(1, "  ".join("-" * w for w in widths))
     lines.append("")
-    lines.append("targets (issue 7, ratios to the floor measured in this run):")
+    lines.append("targets (issue 15, ratios to the floor measured in this run):")
     for name, t in (record.get("targets") or {}).items():
         verdict = {True: "PASS", False: "FAIL", None: "n/a "}[t["pass"]]
         lines.append(f"  {verdict}  {name:<20} {_f(t['value'], 3):>10} vs {_f(t['bound'], 3):>10}   {t['rule']}")
+        if t.get("note"):
+            lines.append(f"        {t['note']}")
     return "\n".join(lines)
+
+
+def _nodes_text(d: Mapping | None, digits: int = 0, nodes: Sequence[str] = GRAPH_NODES) -> str:
+    if not isinstance(d, Mapping):
+        return "-"
+    return " / ".join(_f(d.get(n), digits) for n in nodes)
+
+
+def _accounting_rows(record: Mapping) -> list[tuple[str, str, str, str]]:
+    """Table rows of issue 15's keys: CPU and wake-ups per step, the wake-up probe, the scheduling,
+    the default-scheduling realtime run, the hardware path, ``make run``."""
+    rows = []
+    echo_cpu = _get(record, "floor.echo_cpu_us_per_round_trip")
+    echo_parts = _get(record, "floor.echo_cpu_us") or {}
+    floor_txt = f"echo {_f(echo_parts.get('ping'), 0)} + {_f(echo_parts.get('pong'), 0)} = {_f(echo_cpu, 0)}"
+    for run in ("lockstep", "realtime"):
+        cpu = _get(record, f"{run}.cpu_us_per_step")
+        total = None if not isinstance(cpu, Mapping) else cpu.get("total")
+        rows.append((f"{run} CPU per step, bridge / controller / injector / recorder = total [µs]",
+                     f"{_nodes_text(cpu)} = {_f(total, 0)}", floor_txt + " per round trip",
+                     f"{_f(None if not echo_cpu or total is None else total / echo_cpu, 2)}x"))
+        rows.append((f"{run} wake-ups per step (voluntary context switches, all threads)",
+                     _nodes_text(_get(record, f"{run}.wakeups_per_step"), 1), "", ""))
+    after = _get(record, "lockstep.cpu_s_after_last_step")
+    if isinstance(after, Mapping):
+        rows.append(("lockstep CPU after the last step (drain, shutdown) [s]", _nodes_text(after, 2), "", ""))
+    sch = _get(record, "realtime.scheduling")
+    if isinstance(sch, Mapping):
+        txt = ", ".join(f"{n} {v['policy'].replace('SCHED_', '')} {v['priority']}" for n in GRAPH_NODES
+                        if isinstance((v := sch.get(n)), Mapping))
+        rows.append(("realtime scheduling (main thread)", txt or "-", "", ""))
+    probe = _get(record, "floor.wakeup_probe") or {}
+    rows.append((f"machine wake-up latency p99 / max [µs], stalls >= 20 ms ({probe.get('tool') or '-'}, "
+                 f"{probe.get('policy') or '-'} {probe.get('priority') or ''})", "-",
+                 f"{_f(_get(record, 'floor.wakeup_latency_us.p99'))} / {_f(_get(record, 'floor.wakeup_latency_us.max'))}"
+                 f", {_get(record, 'floor.stalls_over_20ms')}", ""))
+    rd = _get(record, "realtime_default")
+    if isinstance(rd, Mapping) and not rd.get("skipped"):
+        rows.append((f"realtime, default scheduling, {_f(rd.get('duration_s'))} s: success / FCI errors",
+                     f"{_f(rd.get('success_rate'), 4)} / {rd.get('violations')}",
+                     f"{_f(_get(record, 'floor.echo_on_time'), 4)} (echo on time)", ""))
+    fp = _get(record, "fci_peer")
+    if isinstance(fp, Mapping) and not fp.get("skipped"):
+        rtt = fp.get("rtt_us") or {}
+        rows.append((f"fci_peer {_f(fp.get('duration_s'))} s: answered in cycle / success / lost / FCI errors",
+                     f"{_f(fp.get('answered_in_cycle'), 4)} / {_f(fp.get('success_rate'), 4)} / {fp.get('lost')} / "
+                     f"{fp.get('violations')}", f"{_f(_get(record, 'floor.echo_on_time'), 4)} (echo on time)", ""))
+        rows.append(("fci_peer round trip p50 / p99 / max [µs], franka-sim pace",
+                     f"{_f(rtt.get('p50'))} / {_f(rtt.get('p99'))} / {_f(rtt.get('max'))}, "
+                     f"{_f(fp.get('server_pace'), 3)} of {_f(fp.get('server_pace_asked'), 2)}", "", ""))
+    elif isinstance(fp, Mapping):
+        rows.append(("fci_peer", f"skipped: {fp.get('skipped')}", "", ""))
+    mr = _get(record, "make_run")
+    if isinstance(mr, Mapping):
+        rows.append(("make run: wall / after the last step [s]",
+                     f"{_f(mr.get('wall_s'))} / {_f(mr.get('after_last_step_s'))}", "", ""))
+    return rows
 
 
 # -- in-process measurements ---------------------------------------------------------------------------
@@ -383,14 +525,19 @@ def echo_floor(seconds: float, workdir: str, log: Callable[[str], None] | None =
                executor: str = "events") -> dict:
     """The two-process ping-pong (:mod:`adbsmc_ros.experiments.echo`) on a private domain, with our
     nodes' EventsExecutor (``executor="single"``: SingleThreadedExecutor, for comparison)."""
+    from .accounting import ProcSampler
     from .graph import Graph
 
     out = os.path.join(os.path.abspath(workdir), f"echo_{executor}.json")
+    sampler = ProcSampler(period=SAMPLE_PERIOD).start()
     with Graph(log_dir=os.path.join(workdir, "logs")) as g:
-        g.start_node("pong", "adbsmc_ros.experiments.echo", args=["pong", "--executor", executor], expect_exit=False)
+        node = g.start_node("pong", "adbsmc_ros.experiments.echo", args=["pong", "--executor", executor],
+                            expect_exit=False)
+        sampler.add("pong", node.pid)
         g.wait_for_output("pong", r"pong: ready", timeout=60)
-        g.start_node("ping", "adbsmc_ros.experiments.echo", args=["ping", "--seconds", str(seconds), "--out", out,
-                                                                  "--executor", executor])
+        node = g.start_node("ping", "adbsmc_ros.experiments.echo", args=["ping", "--seconds", str(seconds), "--out",
+                                                                         out, "--executor", executor])
+        sampler.add("ping", node.pid)
         deadline = time.monotonic() + 90.0 + 3.0 * seconds
         last = ""
         while True:
@@ -405,10 +552,30 @@ def echo_floor(seconds: float, workdir: str, log: Callable[[str], None] | None =
                 last = found[-1]
                 log(f"echo floor: {last[0]} / {last[1]} round trips")
         g.stop("pong")
+    sampler.stop()
     with open(out, encoding="utf-8") as fh:
         e = json.load(fh)
+    cpu = None
+    if e.get("t_first_ns") and e.get("t_last_ns"):
+        cpu = echo_cpu(sampler.samples, e["t_first_ns"], e["t_last_ns"], e["pings"])
     return {"rtt_us": percentiles_us(e["rtt_ns"], 1e-9), "on_time": e["on_time"], "pings": e["pings"],
-            "lost": e["lost"]}
+            "lost": e["lost"], "cpu_us_per_round_trip": cpu}
+
+
+#: s between two CPU samples of a node process (/proc/<pid>/stat; its own resolution is 10 ms)
+SAMPLE_PERIOD = 0.02
+#: ns a window's edge may lie beyond a process's last (or before its first) CPU sample: the bridge
+#: exits a few ms after its last step, possibly before the next sample; what it spent in between
+#: (< SAMPLE_PERIOD of CPU) is then missing from the window
+WINDOW_SLACK_NS = int(3 * SAMPLE_PERIOD * 1e9)
+
+
+def echo_cpu(samples: Mapping, t0_ns: int, t1_ns: int, round_trips: int) -> dict:
+    """{ping, pong, total}: CPU µs per round trip of the two echo processes over the measured window."""
+    from .accounting import per_step
+
+    return per_step({k: samples.get(k, []) for k in ("ping", "pong")}, t0_ns, t1_ns, round_trips,
+                    slack=WINDOW_SLACK_NS)
 
 
 def bridge_lockstep(seconds: float, workdir: str) -> dict:
@@ -470,12 +637,129 @@ class _RssMonitor:
                 r["max"] = v if r["max"] is None else max(r["max"], v)
 
 
+def _threads_fifo(pid: int) -> tuple[int, int]:
+    """(threads at SCHED_FIFO, threads) of a process."""
+    try:
+        tids = [int(t) for t in os.listdir(f"/proc/{pid}/task")]
+    except OSError:
+        return 0, 0
+    fifo = 0
+    for tid in tids:
+        try:
+            fifo += os.sched_getscheduler(tid) == os.SCHED_FIFO
+        except OSError:
+            pass
+    return fifo, len(tids)
+
+
+class _GraphMonitor:
+    """What the bench watches while a graph runs (``run_graph``'s ``monitor``): every node's CPU and
+    threads from its start (:class:`~adbsmc_ros.experiments.accounting.ProcSampler`), its memory
+    (:class:`_RssMonitor`, optional), each node's scheduling once the controller has answered its
+    first state, and — with ``probe_path`` — the wake-up probe from then to the bridge's end."""
+
+    def __init__(self, rss: _RssMonitor | None = None, probe_path: str | None = None, log=None):
+        from .accounting import ProcSampler
+
+        self.sampler = ProcSampler(period=SAMPLE_PERIOD).start()
+        self.rss = rss
+        self.probe_path = probe_path
+        self.probe = None
+        self.probe_window_ns: list[int | None] = [None, None]
+        self.scheduling: dict = {}
+        self.answered = False
+        self.log = log
+
+    def __call__(self, graph, when: str) -> None:
+        from .accounting import WakeupProbe, scheduling_of
+
+        for name, node in graph.nodes.items():
+            self.sampler.add(name, node.pid)
+        if self.rss is not None:
+            self.rss(graph, when)
+        if not self.answered and "controller" in graph.nodes and \
+                "first state answered" in graph.nodes["controller"].output()[-20000:]:
+            self.answered = True
+            for name, node in graph.nodes.items():
+                sch = scheduling_of(node.pid)
+                if sch is not None:
+                    sch["threads_fifo"], sch["threads"] = _threads_fifo(node.pid)
+                self.scheduling[name] = sch
+            if self.probe_path:
+                self.probe = WakeupProbe(self.probe_path).start()
+                self.probe_window_ns[0] = time.perf_counter_ns()
+                if self.log:
+                    self.log(f"wake-up probe: {self.probe.used} at SCHED_FIFO {self.probe.priority}, every "
+                             f"{self.probe.interval_us} µs")
+        if when == "end":
+            self.stop_probe()
+
+    def stop_probe(self) -> None:
+        if self.probe is not None and self.probe_window_ns[1] is None:
+            self.probe_window_ns[1] = time.perf_counter_ns()
+            self.probe.stop()
+
+    def close(self) -> None:
+        self.stop_probe()
+        self.sampler.stop()
+
+    def wakeup(self) -> dict | None:
+        if self.probe is None:
+            return None
+        w = self.probe_window_ns
+        return {**self.probe.result(), "window_s": (w[1] - w[0]) * 1e-9 if None not in w else None}
+
+
+def graph_accounting(samples: Mapping, thread_samples: Mapping, summary: Mapping,
+                     nodes: Sequence[str] = GRAPH_NODES) -> dict:
+    """Per-step accounting of a graph run from the bridge summary's window (``t_first_command_ns``,
+    ``t_end_ns``: the stepping interval) and the samplers' series:
+
+    * ``cpu_us_per_step.{node,total}`` — utime + stime over the window / steps in it
+      (``cycles_since_first_command``);
+    * ``wakeups_per_step.{node}`` — voluntary context switches of all the node's threads / steps;
+    * ``threads.{node}.{thread name}`` — the same per thread name (``cpu_us``, ``wakeups``, ``threads``);
+    * ``cpu_s_after_last_step.{node}`` — CPU from the last step to the process's end: what the steps
+      left behind (a recorder's backlog drained after the bridge stopped) and the shutdown.
+
+    Keys are None when the summary has no window (a bridge that does not report it)."""
+    from .accounting import CLK_TCK, per_step, threads_per_step, value_at
+
+    t0, t1 = summary.get("t_first_command_ns"), summary.get("t_end_ns")
+    steps = summary.get("cycles_since_first_command") or 0
+    empty = {"cpu_us_per_step": {**{n: None for n in nodes}, "total": None},
+             "wakeups_per_step": {n: None for n in nodes}, "threads": {}, "cpu_s_after_last_step": {},
+             "steps": steps, "window_s": None}
+    if not (t0 and t1 and steps and t1 > t0):
+        return {**empty, "note": "the bridge summary holds no stepping window (t_first_command_ns, t_end_ns)"}
+    cpu = per_step({n: samples.get(n, []) for n in nodes}, t0, t1, steps, slack=WINDOW_SLACK_NS)
+    tslack = WINDOW_SLACK_NS * 5
+    threads = {n: threads_per_step(thread_samples.get(n, []), t0, t1, steps, slack=tslack) for n in nodes}
+    after = {}
+    for n in nodes:
+        series = samples.get(n, [])
+        v = value_at(series, t1, WINDOW_SLACK_NS)
+        after[n] = None if v is None else (series[-1][1] - v) / CLK_TCK
+    return {"cpu_us_per_step": cpu,
+            "wakeups_per_step": {n: (threads[n].get("_all") or {}).get("wakeups") for n in nodes},
+            "threads": threads, "cpu_s_after_last_step": after, "steps": steps, "window_s": (t1 - t0) * 1e-9}
+
+
 def graph_lockstep(seconds: float, workdir: str, log=None) -> dict:
-    """The full ``adbsmc run`` graph (bridge, ADBSMC, injector, recorder) in lockstep, impact scenario."""
+    """The full ``adbsmc run`` graph (bridge, ADBSMC, injector, recorder) in lockstep, impact scenario;
+    ``info["accounting"]``: :func:`graph_accounting` of the run."""
     from .run import run_graph
 
-    res = run_graph("adbsmc", "impact", seconds, "lockstep", workdir, log=log, plots_on=False)
-    return res.info
+    mon = _GraphMonitor(log=log)
+    try:
+        res = run_graph("adbsmc", "impact", seconds, "lockstep", workdir, log=log, plots_on=False, monitor=mon)
+    finally:
+        mon.close()
+    with open(os.path.join(workdir, "bridge.json"), encoding="utf-8") as fh:
+        summary = json.load(fh)
+    info = dict(res.info)
+    info["accounting"] = graph_accounting(mon.sampler.samples, mon.sampler.thread_samples, summary)
+    return info
 
 
 #: s of realtime bridge time added for the controller's start-up (it answers from its first state on;
@@ -483,17 +767,42 @@ def graph_lockstep(seconds: float, workdir: str, log=None) -> dict:
 REALTIME_STARTUP = 10.0
 
 
-def graph_realtime(seconds: float, workdir: str, log=None) -> dict:
+#: SCHED_FIFO priorities of the realtime run where the OS permits them (libfranka's 80 for the FCI
+#: loop, the controller just below it); the wake-up probe runs above both (accounting.WakeupProbe)
+RT_PRIORITIES = {"bridge": 80, "controller": 70}
+#: RLIMIT_RTTIME [s] of every process the realtime stages start (soft: SIGXCPU, hard: SIGKILL): a
+#: FIFO thread that runs this long without blocking is spinning (the 1 kHz loops block every cycle;
+#: a node's start-up, FIFO from its parameters on, stays well below it)
+RT_TIME_LIMIT_S = (2.0, 3.0)
+
+
+def graph_realtime(seconds: float, workdir: str, log=None, rt_priorities: Mapping[str, int] | None = RT_PRIORITIES,
+                   probe: bool = True) -> dict:
     """The full graph with ADBSMC in realtime (1 kHz wall clock): the bridge runs ``seconds`` +
-    :data:`REALTIME_STARTUP`; the bridge's summary plus the RSS of every node."""
+    :data:`REALTIME_STARTUP`; bridge and controller at ``rt_priorities`` (``rt_priority``; None or {}:
+    default scheduling), every process bounded by :data:`RT_TIME_LIMIT_S`; with ``probe`` the
+    machine's wake-up latency over the same window. Returns the bridge's summary, the RSS of every
+    node, the per-step accounting, what scheduling each node got and the probe's result."""
+    from .accounting import rt_time_limit
     from .run import run_graph
 
-    mon = _RssMonitor(log=log)
-    res = run_graph("adbsmc", "impact", seconds + REALTIME_STARTUP, "realtime", workdir, log=log, plots_on=False,
-                    monitor=mon)
+    rtp = dict(rt_priorities or {})
+    mon = _GraphMonitor(rss=_RssMonitor(log=log), probe_path=os.path.join(workdir, "wakeup.txt") if probe else None,
+                        log=log)
+    bp = {"rt_priority": rtp["bridge"]} if rtp.get("bridge") else None
+    cp = {"rt_priority": rtp["controller"]} if rtp.get("controller") else None
+    os.makedirs(workdir, exist_ok=True)
+    try:
+        with rt_time_limit(*RT_TIME_LIMIT_S):
+            res = run_graph("adbsmc", "impact", seconds + REALTIME_STARTUP, "realtime", workdir, log=log,
+                            plots_on=False, monitor=mon, bridge_params=bp, controller_params=cp)
+    finally:
+        mon.close()
     with open(os.path.join(workdir, "bridge.json"), encoding="utf-8") as fh:
         summary = json.load(fh)
-    return {"summary": summary, "rss_mb": mon.rss, "info": res.info}
+    return {"summary": summary, "rss_mb": mon.rss.rss, "info": res.info,
+            "accounting": graph_accounting(mon.sampler.samples, mon.sampler.thread_samples, summary),
+            "scheduling": {"requested": rtp, **mon.scheduling}, "wakeup": mon.wakeup()}
 
 
 def _first(d: Mapping, *paths, default=None):
@@ -525,4 +834,317 @@ def realtime_record(rt: Mapping, seconds: float) -> dict:
         "rtt_us": {"p50": lat.get("p50_us"), "p99": lat.get("p99_us"), "max": lat.get("max_us")},
         "rss_mb": {k: {"start": v.get("start"), "end": v.get("end"), "max": v.get("max")}
                    for k, v in rt["rss_mb"].items()},
+        "cpu_us_per_step": (rt.get("accounting") or {}).get("cpu_us_per_step"),
+        "wakeups_per_step": (rt.get("accounting") or {}).get("wakeups_per_step"),
+        "scheduling": rt.get("scheduling"),
+        "under_fifo": under_fifo(rt.get("scheduling")),
+        "wakeup": rt.get("wakeup"),
     }
+
+
+def under_fifo(scheduling: Mapping | None, nodes: Sequence[str] = ("bridge", "controller")) -> bool | None:
+    """True when every one of ``nodes`` ran at SCHED_FIFO (main thread), False when one did not, None
+    when not recorded."""
+    if not isinstance(scheduling, Mapping):
+        return None
+    got = [scheduling.get(n) for n in nodes]
+    if any(not isinstance(g, Mapping) for g in got):
+        return None
+    return all(g.get("policy") == "SCHED_FIFO" for g in got)
+
+
+# -- the hardware path: fci_bridge + controller against franka-sim -------------------------------------
+
+#: s of robot time of the fci_peer stage (issue 15: 30 s at the robot's pace)
+FCI_PEER_SECONDS = 30.0
+#: nice value of franka-sim in the fci_peer stage (where permitted): it plays the robot, whose side of
+#: FCI is a real-time system; as in the fci_bridge tests (test/conftest.py LOOP_NICENESS)
+FCI_PEER_SERVER_NICENESS = -10
+#: SCHED_FIFO priority of franka-sim in the fci_peer stage where permitted (the robot's side of FCI is
+#: a real-time system on its own computer; here it shares the cores with bridge and controller): below
+#: them (bridge 80, controller 70), so that it takes what they leave and never preempts their answer.
+#: At load ~10 on this 2-core VM, 10 s runs: nice -10 alone kept 0.46 of real time (answered 0.74),
+#: FIFO 60 0.976 (answered 0.95), FIFO 85 above them 0.964 (answered 0.67)
+FCI_PEER_SERVER_PRIORITY = 60
+#: franka-sim held its pace when its achieved pace is at least this fraction of the pace asked for:
+#: 1 % of 30 s is 300 ms of lost wall time — more than a few 20 ms stalls of a Python server
+SERVER_PACE_HELD = 0.99
+
+
+def fci_peer(seconds: float, workdir: str, log=None, real_time_factor: float = 1.0,
+             rt_priorities: Mapping[str, int] | None = RT_PRIORITIES,
+             server_rt_priority: int = FCI_PEER_SERVER_PRIORITY) -> dict:
+    """``fci_bridge`` + the ADBSMC controller (config/fr3.yaml) against franka-sim for ``seconds`` of robot
+    time at ``real_time_factor`` (1.0: the robot's pace), franka-sim enforcing FCI's 20-lost-cycle rule,
+    bridge and controller at ``rt_priorities`` where permitted, franka-sim at SCHED_FIFO
+    ``server_rt_priority`` (:data:`FCI_PEER_SERVER_PRIORITY`; where not permitted nice
+    :data:`FCI_PEER_SERVER_NICENESS`); every process in franka-sim's network namespace
+    (:class:`~adbsmc_ros.experiments.franka_sim_peer.FrankaSimPeer`). Returns the bridge's summary, the
+    server's statistics (``serve --stats``) and the scheduling each got, or ``{"skipped": reason}``
+    where franka-sim is not installed."""
+    from .accounting import rt_time_limit, scheduling_of
+    from .franka_sim_peer import FrankaSimPeer, fr3_mjcf_path, franka_sim_python
+    from .graph import Graph
+
+    if not (franka_sim_python().exists() and fr3_mjcf_path().exists()):
+        return {"skipped": f"franka-sim is not installed ({franka_sim_python()}, {fr3_mjcf_path()}): make franka-sim"}
+    workdir = os.path.abspath(workdir)
+    os.makedirs(workdir, exist_ok=True)
+    stats_path, summary_path = os.path.join(workdir, "server_stats.json"), os.path.join(workdir, "fci_bridge.json")
+    for p in (stats_path, summary_path):
+        if os.path.exists(p):
+            os.remove(p)
+    rtp = dict(rt_priorities or {})
+    peer = FrankaSimPeer(os.path.join(workdir, "franka_sim.log"), enforce_comm_constraints=True,
+                         niceness=FCI_PEER_SERVER_NICENESS, real_time_factor=real_time_factor, stats_path=stats_path,
+                         rt_priority=server_rt_priority)
+    sched: dict = {"requested": rtp}
+    with rt_time_limit(*RT_TIME_LIMIT_S):
+        peer.start()
+        try:
+            sched["franka_sim"] = scheduling_of(peer.pid)
+            with Graph(log_dir=os.path.join(workdir, "logs"), argv_prefix=peer.netns_prefix) as g:
+                cp = {"config": "fr3", "use_sim_time": True, "controller": "adbsmc"}
+                if rtp.get("controller"):
+                    cp["rt_priority"] = rtp["controller"]
+                g.start_node("controller", "adbsmc_ros.nodes.controller_node", params=cp, expect_exit=False)
+                g.wait_for_output("controller", "ready:", timeout=120)
+                bp = {"robot_ip": "127.0.0.1", "duration": float(seconds), "summary_path": summary_path,
+                      "wait_for_subscribers": 1}
+                if rtp.get("bridge"):
+                    bp["rt_priority"] = rtp["bridge"]
+                g.start_node("bridge", "adbsmc_ros.hardware.fci_bridge", params=bp)
+                g.wait_for_output("bridge", "ready: torque control", timeout=120)
+                for name in ("bridge", "controller"):
+                    sched[name] = scheduling_of(g.nodes[name].pid)
+                if log:
+                    log(f"fci_peer: torque control on franka-sim at {real_time_factor:g} x real time, {seconds:g} s")
+                g.wait("bridge", timeout=120.0 + 5.0 * seconds)
+                g.stop("controller")
+        finally:
+            peer.stop()
+    with open(summary_path, encoding="utf-8") as fh:
+        summary = json.load(fh)
+    server = None
+    if os.path.exists(stats_path):
+        with open(stats_path, encoding="utf-8") as fh:
+            server = json.load(fh)
+    return {"summary": summary, "server": server, "scheduling": sched, "real_time_factor": real_time_factor}
+
+
+def fci_peer_record(res: Mapping) -> dict:
+    """The ``fci_peer`` block of the record from :func:`fci_peer`'s result (tolerant of the bridge
+    summary's layout; a key the summary or the server does not give is None):
+
+    ``answered_in_cycle`` (the bridge's cycles whose own tagged command came within ``command_wait``,
+    / its cycles), ``success_rate`` (franka-sim's active cycles answered in time / all of them: FCI's
+    success rate over the run), ``lost`` (franka-sim's lost cycles), ``violations`` (the bridge's
+    control exceptions: ``communication_constraints_violation``, reflexes), ``rtt_us`` (franka-sim:
+    state about to be sent → the command echoing it received, the robot's view, franka-sim's own
+    delays — its GIL — included; ``bridge_rtt_us`` is the bridge's own when its summary has
+    ``latency``), ``server_pace`` (franka-sim's robot s per wall s) and whether it ``held`` the pace
+    asked for (:data:`SERVER_PACE_HELD`)."""
+    if res.get("skipped"):
+        return {"skipped": res["skipped"], **{k: None for k in ("answered_in_cycle", "success_rate", "lost",
+                                                                 "violations", "server_pace", "server_held_pace")},
+                "rtt_us": {"p50": None, "p99": None, "max": None}}
+    s = res.get("summary") or {}
+    st = res.get("server") or {}
+    cycles = _first(s, "cycles", "fci.cycles")
+    answered = _first(s, "answered_in_cycle", "fci.answered_in_cycle")
+    events = s.get("error_events") or []
+    names = set()
+    for e in events:
+        names.update(e.get("errors") or ([e["error"]] if e.get("error") else ["?"]))
+    active, lost = st.get("active_cycles"), st.get("lost_cycles")
+    pace, asked = st.get("pace"), float(res.get("real_time_factor") or 1.0)
+    t0, t1 = s.get("robot_time_start"), s.get("robot_time")
+    rtt = st.get("rtt_us") or {}
+    return {
+        "duration_s": (t1 - t0) if t0 is not None and t1 is not None else None,
+        "cycles": cycles,
+        "answered_in_cycle": (answered / cycles) if answered is not None and cycles else None,
+        "success_rate": ((active - lost) / active) if active and lost is not None else None,
+        "lost": lost,
+        "violations": len(events) if "error_events" in s else None,
+        "violation_names": sorted(names),
+        "server_violations": st.get("violations"),
+        "rtt_us": {"p50": rtt.get("p50"), "p99": rtt.get("p99"), "max": rtt.get("max")},
+        "server_send_us": st.get("send_us"),
+        "bridge_rtt_us": ({k: (s.get("latency") or {}).get(f"{k}_us") for k in ("p50", "p99", "max")}
+                          if isinstance(s.get("latency"), Mapping) else None),
+        "server_pace": pace,
+        "server_pace_asked": asked,
+        "server_held_pace": None if pace is None else bool(pace >= SERVER_PACE_HELD * asked),
+        "state_gap_us": st.get("state_gap_us"),
+        "bridge": {k: s.get(k) for k in ("missed_cycles", "command_timeouts", "control_exceptions",
+                                         "control_command_success_rate", "commands_accepted")},
+        "scheduling": res.get("scheduling"),
+    }
+
+
+# -- `make run` as a user runs it ---------------------------------------------------------------------
+
+def make_run(workdir: str, log=None) -> dict:
+    """What ``make run`` runs — ``adbsmc run`` (ADBSMC, impact, 8 s, lockstep, plots) in a fresh
+    process — timed from start to exit: ``wall_s``, and ``after_last_step_s`` (from the bridge's last
+    step to the exit: the recorder's drain, the bag read, metrics and plots)."""
+    import subprocess
+    import sys
+
+    out = os.path.join(os.path.abspath(workdir), "run")
+    exe = os.path.join(os.path.dirname(sys.executable), "adbsmc")
+    argv = [exe] if os.path.exists(exe) else [sys.executable, "-c", "import sys; from adbsmc_ros.cli import main; "
+                                                                    "sys.exit(main())"]
+    argv += ["run", "--out", out]
+    os.makedirs(workdir, exist_ok=True)
+    t0 = time.perf_counter_ns()
+    with open(os.path.join(workdir, "make_run.log"), "w", encoding="utf-8") as fh:
+        rc = subprocess.run(argv, stdout=fh, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL).returncode
+    t1 = time.perf_counter_ns()
+    after = sps = None
+    try:
+        with open(os.path.join(out, "bridge.json"), encoding="utf-8") as fh:
+            s = json.load(fh)
+        if s.get("t_end_ns"):
+            after = (t1 - s["t_end_ns"]) * 1e-9
+        sps = s.get("steps_per_second")
+    except (OSError, ValueError):
+        pass
+    if rc != 0:
+        raise RuntimeError(f"adbsmc run exited with {rc} (log {os.path.join(workdir, 'make_run.log')})")
+    return {"wall_s": (t1 - t0) * 1e-9, "after_last_step_s": after, "steps_per_second": sps, "returncode": rc}
+
+
+# -- a profile of every node's cycle ------------------------------------------------------------------
+
+def _pyspy() -> str | None:
+    import shutil
+    import sys
+
+    exe = os.path.join(os.path.dirname(sys.executable), "py-spy")
+    return exe if os.path.exists(exe) else shutil.which("py-spy")
+
+
+class _Profiler(_GraphMonitor):
+    """:class:`_GraphMonitor` that also attaches ``py-spy record --native --format raw`` to every node
+    once the controller has answered its first state, and stops it (SIGINT: it writes) when the
+    bridge is done."""
+
+    def __init__(self, workdir: str, rate: int = 100, log=None):
+        super().__init__(log=log)
+        self.workdir, self.rate = workdir, int(rate)
+        self.spies: dict = {}
+
+    def __call__(self, graph, when: str) -> None:
+        import subprocess
+
+        was = self.answered
+        super().__call__(graph, when)
+        if self.answered and not was:
+            for name, node in graph.nodes.items():
+                path = os.path.join(self.workdir, f"pyspy_{name}.txt")
+                fh = open(os.path.join(self.workdir, f"pyspy_{name}.log"), "w", encoding="utf-8")
+                self.spies[name] = (subprocess.Popen(
+                    [_pyspy(), "record", "--pid", str(node.pid), "--rate", str(self.rate), "--native",
+                     "--threads", "--format", "raw", "--output", path], stdout=fh, stderr=subprocess.STDOUT,
+                    stdin=subprocess.DEVNULL, start_new_session=True), fh, path)
+        if when == "end":
+            self.stop_spies()
+
+    def stop_spies(self) -> None:
+        import signal
+        import subprocess
+
+        for p, _fh, _ in self.spies.values():
+            if p.poll() is None:
+                p.send_signal(signal.SIGINT)
+        for p, fh, _ in self.spies.values():
+            try:
+                p.wait(30.0)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
+            fh.close()
+
+    def close(self) -> None:
+        self.stop_spies()
+        super().close()
+
+
+def profile_graph(seconds: float, workdir: str, log=None, rate: int = 100, top: int = 12,
+                  reference: Mapping | None = None) -> dict:
+    """The lockstep ``adbsmc run`` graph with py-spy on every node: for each node the top items of its
+    main thread (rclpy's executor, every callback) — where it was (``self``) and what was on its stack
+    (``inclusive``) — as fractions of its active samples and as µs per step (fraction × the main
+    thread's CPU per step), with the node's CPU and wake-ups per step by thread.
+
+    py-spy ``--native`` stops every thread of a node at each sample (ptrace), which slows the graph
+    and adds wake-ups: the per-step figures come from ``reference`` (:func:`graph_accounting` of an
+    unprofiled run, e.g. the bench's lockstep stage) when given, else from this run (then inflated).
+    Also writes ``DIR/profile.md``. ``{"skipped": reason}`` without py-spy."""
+    from .accounting import pyspy_top
+    from .run import run_graph
+
+    if _pyspy() is None:
+        return {"skipped": "py-spy is not installed (pip install -c constraints.txt py-spy)"}
+    workdir = os.path.abspath(workdir)
+    os.makedirs(workdir, exist_ok=True)
+    mon = _Profiler(workdir, rate=rate, log=log)
+    try:
+        run_graph("adbsmc", "impact", seconds, "lockstep", workdir, log=log, plots_on=False, monitor=mon)
+    finally:
+        mon.close()
+    with open(os.path.join(workdir, "bridge.json"), encoding="utf-8") as fh:
+        summary = json.load(fh)
+    own = graph_accounting(mon.sampler.samples, mon.sampler.thread_samples, summary)
+    ref = reference if reference and (reference.get("cpu_us_per_step") or {}).get("total") else None
+    acc = ref or own
+    nodes = {}
+    for name in GRAPH_NODES:
+        th = acc["threads"].get(name) or {}
+        main_us = (th.get("main") or {}).get("cpu_us")
+        raw = ""
+        if name in mon.spies and os.path.exists(mon.spies[name][2]):
+            with open(mon.spies[name][2], encoding="utf-8", errors="replace") as fh:
+                raw = fh.read()
+        t = pyspy_top(raw, n=top, thread="MainThread") if raw else {"samples": 0, "active": 0, "self": [],
+                                                                     "inclusive": [], "idle_fraction": None}
+        nodes[name] = {
+            "cpu_us_per_step": acc["cpu_us_per_step"].get(name), "wakeups_per_step": acc["wakeups_per_step"].get(name),
+            "threads": th, "samples": t["samples"], "active_samples": t["active"], "idle_fraction": t["idle_fraction"],
+            "self": [(k, f, None if main_us is None else f * main_us) for k, f in t["self"]],
+            "inclusive": [(k, f, None if main_us is None else f * main_us) for k, f in t["inclusive"]],
+        }
+    out = {"steps_per_second": summary.get("steps_per_second"), "steps": own["steps"], "nodes": nodes,
+           "cpu_us_per_step": acc["cpu_us_per_step"], "per_step_from": "reference run" if ref else "profiled run",
+           "profiled_cpu_us_per_step": own["cpu_us_per_step"], "rate_hz": rate}
+    with open(os.path.join(workdir, "profile.md"), "w", encoding="utf-8") as fh:
+        fh.write(format_profile(out))
+    return out
+
+
+def format_profile(prof: Mapping) -> str:
+    """The profile as Markdown: per node, CPU and wake-ups per step by thread, then the top items."""
+    lines = [f"lockstep graph under py-spy ({prof.get('rate_hz')} Hz, --native): {_f(prof.get('steps_per_second'))} "
+             f"steps/s, {prof.get('steps')} steps; per-step figures from the {prof.get('per_step_from')}", ""]
+    for name, n in (prof.get("nodes") or {}).items():
+        idle = n.get("idle_fraction")
+        lines.append(f"### {name}: {_f(n.get('cpu_us_per_step'))} µs CPU and {_f(n.get('wakeups_per_step'), 2)} "
+                     f"wake-ups per step ({n.get('active_samples')} active of {n.get('samples')} py-spy samples of the "
+                     f"main thread{'' if idle is None else f', {100 * idle:.0f} % waiting'})")
+        lines.append("")
+        lines.append("| thread | CPU µs / step | wake-ups / step | threads |")
+        lines.append("|---|---:|---:|---:|")
+        for tname, v in sorted((n.get("threads") or {}).items(), key=lambda kv: -kv[1]["cpu_us"]):
+            if tname != "_all" and (v["cpu_us"] > 0 or v["wakeups"] >= 0.01):
+                lines.append(f"| {tname} | {_f(v['cpu_us'])} | {_f(v['wakeups'], 2)} | {v['threads']} |")
+        for kind, title in (("self", "where the thread was (leaf frame)"), ("inclusive", "on the stack")):
+            lines.append("")
+            lines.append(f"| {title} | share of samples | ≈ µs / step (of the main thread's CPU) |")
+            lines.append("|---|---:|---:|")
+            for label, frac, us in n.get(kind) or []:
+                short = label if len(label) <= 100 else label[:60] + "…" + label[-39:]  # C++ templates
+                lines.append(f"| `{short}` | {100 * frac:.1f} % | {_f(us)} |")
+        lines.append("")
+    return "\n".join(lines) + "\n"

@@ -56,11 +56,13 @@ def _progress(graph, duration: float, t_start: float, log, last: list) -> None:
 
 def run_graph(controller: str, scenario: str, duration: float | None, timing: str, out: str, config: str | None = None,
               log=print, timeout: float | None = None, plots_on: bool = True, settle_from: float | None = None,
-              bridge_params: dict | None = None, monitor=None):
+              bridge_params: dict | None = None, monitor=None, controller_params: dict | None = None):
     """Run the ROS graph once; write the outputs into ``out``; return the RunResult read from the bag.
 
-    ``monitor(graph, when)``, if given, is called while the bridge runs (``when`` = "poll", about
-    every 0.5 s) and once before the nodes are stopped ("end"); ``adbsmc bench`` samples memory with it.
+    ``monitor(graph, when)``, if given, is called once every node has been started (``when`` =
+    "started"), while the bridge runs ("poll", about every 0.5 s) and once before the nodes are
+    stopped ("end"); ``adbsmc bench`` samples memory and CPU with it. ``controller_params`` are added
+    to the controller's (``bridge_params`` to the bridge's), e.g. ``rt_priority``.
 
     ``log`` receives progress lines (``None``: quiet). Raises :class:`ParameterError` before starting
     anything when an argument is invalid, :class:`~adbsmc_ros.experiments.graph.NodeFailed` when a
@@ -113,7 +115,7 @@ def run_graph(controller: str, scenario: str, duration: float | None, timing: st
     specs = {spec.key: spec for spec in sim_graph(
         controller, scenario, T, timing, setup.control_dt, q0, setup.joint_names, bag,
         summary_path=os.path.join(out, "bridge.json"), config=cfg, bridge_params=bridge_params,
-        injector_params=injector_params)}
+        injector_params=injector_params, controller_params=controller_params)}
 
     def start(key):
         spec = specs[key]
@@ -128,6 +130,8 @@ def run_graph(controller: str, scenario: str, duration: float | None, timing: st
         for topic in SIM_PRE_TOPICS:
             g.wait_for_output("recorder", f"publisher matched on {re.escape(topic)}\n", timeout=60)
         start("controller")
+        if monitor is not None:
+            monitor(g, "started")
         log("  graph up: recorder, bridge, injector, controller (logs in "
             f"{os.path.relpath(g.log_dir)}); waiting for the bridge")
         last = [None]
