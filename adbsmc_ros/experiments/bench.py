@@ -203,7 +203,9 @@ def run_bench(seconds: float = 60.0, out: str = "out/bench", json_path: str | No
     if fp is not None and fp.get("skipped"):
         skipped["fci_peer"] = fp["skipped"]
         log(f"  fci_peer skipped: {fp['skipped']}")
-    record["fci_peer"] = measures.fci_peer_record(fp if fp is not None else {"skipped": "not run"})
+    if fp is None:
+        fp = {"skipped": "failed (errors.fci_peer)" if "fci_peer" in errors else "not asked (--what)"}
+    record["fci_peer"] = measures.fci_peer_record(fp)
 
     mr = stage("make_run", lambda: measures.make_run(os.path.join(out, "make_run"), log=quiet))
     record["make_run"] = mr or {"wall_s": None, "after_last_step_s": None}

@@ -1,7 +1,7 @@
 """Speed measurements behind ``adbsmc bench``: the machine's floor and ours, measured in one run.
 
 An absolute time is not stable on shared 2-core machines, so every figure comes with the floor it is
-judged against, measured in the same run, and the targets (issue 7, item 6) are ratios:
+judged against, measured in the same run, and the targets (issue 15; :data:`TARGETS`) are ratios:
 
 * ``floor.dynamics_us`` — Pinocchio ``crba`` + ``nonLinearEffects`` + ``computeGeneralizedGravity`` on
   the Panda (the model terms any model-based law needs), timed in blocks interleaved with the
@@ -15,9 +15,14 @@ judged against, measured in the same run, and the targets (issue 7, item 6) are 
   :func:`~adbsmc_ros.experiments.offline_two_dof.run_case`), set-up included;
 * ``lockstep`` — cycles per wall second of the full ``adbsmc run`` graph and of bridge + test
   controller, from the bridge's summary;
-* ``realtime`` — the full graph with ADBSMC at 1 kHz wall clock: success rate, misses, FCI errors,
-  the bridge's own overruns, the command round trip, and the resident memory (``/proc/<pid>/status``
-  VmRSS) of every node process after start-up and at the end.
+* ``realtime`` — the full graph with ADBSMC at 1 kHz wall clock (bridge and controller at SCHED_FIFO
+  where permitted, :func:`graph_realtime`): success rate, misses, FCI errors, the bridge's own
+  overruns, the command round trip, the resident memory (``/proc/<pid>/status`` VmRSS) of every node
+  process after start-up and at the end, and the machine's wake-up latency in the same window;
+* ``{lockstep,realtime}.cpu_us_per_step``, ``floor.echo_cpu_us_per_round_trip`` — CPU per step of
+  every node and per echo round trip (:func:`graph_accounting`, :mod:`~adbsmc_ros.experiments.accounting`);
+* ``fci_peer`` — ``fci_bridge`` + ADBSMC against franka-sim at the robot's pace (:func:`fci_peer`);
+  ``make_run`` — ``adbsmc run`` timed to its exit; ``profile`` — py-spy on every node (:func:`profile_graph`).
 
 Pure parts (percentiles, targets, the table, the record's schema) are functions of plain data and
 unit-tested; the timing itself is never asserted by a test.
