@@ -16,6 +16,7 @@ import pytest
 from adbsmc_ros.fci.backend import RobotBackend, RobotState
 from adbsmc_ros.fci.rules import COMMUNICATION_CONSTRAINTS_VIOLATION, FciRules
 from adbsmc_ros.fci.bridge_loop import BridgeLoop, LoopConfig, LoopStop, NoHooks, PacketRules
+from adbsmc_ros.fci.step_tag import step_of_stamp
 
 DT = 1_000_000  # 1 ms in ns
 US = 1_000
@@ -120,8 +121,9 @@ class FrozenArm:
 
 
 class ScriptedController(NoHooks):
-    """Hooks of the loop: records publications; answers state k with zeros tagged k after
-    ``latency(k)`` ns (None: no answer), and optionally a second, duplicate answer ``echo`` ns later."""
+    """Hooks of the loop: records publications; answers state k with zeros tagged as the controller node
+    tags (``step_of_stamp`` of the state's time: k for a simulator, whose time is k·dt) after ``latency(k)``
+    ns (None: no answer), and optionally a second, duplicate answer ``echo`` ns later."""
 
     def __init__(self, clock: FakeClock, latency=lambda k: 100 * US, echo: int | None = None):
         self.clock = clock
@@ -141,9 +143,10 @@ class ScriptedController(NoHooks):
         if lat is None:
             return
         cmd = np.zeros(7)
-        self.clock.at(self.clock.t + lat, lambda: self.loop.offer_command(cmd, k))
+        tag = step_of_stamp(state.time_ns, DT)
+        self.clock.at(self.clock.t + lat, lambda: self.loop.offer_command(cmd, tag))
         if self.echo is not None:
-            self.clock.at(self.clock.t + lat + self.echo, lambda: self.loop.offer_command(cmd, k))
+            self.clock.at(self.clock.t + lat + self.echo, lambda: self.loop.offer_command(cmd, tag))
 
 
 def make(timing="realtime", n_steps=300, latency=lambda k: 100 * US, stall=None, echo=None, **cfg):

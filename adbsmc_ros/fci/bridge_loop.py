@@ -1,70 +1,14 @@
-"""The FCI torque loop's timing as a plain object: schedule, lockstep handshake, deadlines, lost packets.
+"""The FCI torque loop's timing as a plain object, :class:`BridgeLoop` — the one loop of both bridges.
 
-No rclpy and no wall time of its own: :class:`BridgeLoop` runs over an injectable :class:`Clock`
-(``now_ns()``, ``wait(timeout_ns)`` — the ROS face's ``wait`` spins the executor, so callbacks
-run inside it), a :class:`~adbsmc_ros.fci.backend.RobotBackend` and a few :class:`LoopHooks` (publish a
-state, is a command publisher matched, is the disturbance for state k in). Commands reach it through
-:meth:`BridgeLoop.offer_command`, called by the ROS face's subscription callback. A test drives it
-with a fake clock and a fake backend: every rule below is a unit test that never reads wall time
-(``test/test_fci_loop.py``).
-
-One cycle k (both modes)::
-
-    state = backend.read()                   # robot-paced backend: blocks until the robot's cycle k
-    publish state k                          # hooks.publish(k, state)
-    wait for the command answering state k   # lockstep: until it comes (command_timeout);
-                                             # realtime: until the deadline T_k + control_dt
-    packets: in time → ok; none → lost packet (20 in a row: backend.abort(communication_constraints_violation))
-    backend.write(command or None)           # the robot applies it for one cycle (None: the last torque)
-
-**Lost packets** (:class:`PacketRules`): only while the backend runs a torque loop (``running``: Move, no
-error); a cycle without a valid command in time is lost (a command of the right size with a non-finite
-value is a lost packet too; the robot rejects it); ``max_consecutive_misses`` (20) in a row abort the
-motion on exactly the 20th (before that cycle's write, so that cycle is already braked);
-``control_command_success_rate`` is the share of the last ``success_window`` (100) cycles of the
-running loop answered in time (over the cycles so far while fewer; 0 when no loop runs). A new loop
-(first command after Idle or recovery) starts a fresh window.
-
-**Lockstep**: before step 0, wait until a command publisher is matched, then publish state 0 every
-``state_republish_period`` until the first command answering it arrives (DDS discovery may match
-the controller's subscription after the first sample). Then per step: publish state k, wait for the
-command for k (and, with ``wait_disturbance``, for the disturbance for k while a disturbance
-publisher is matched), at most ``command_timeout``: a timeout is a lost packet. After
-``max_consecutive_misses`` timeouts in a row the controller is taken as gone: steps no longer wait
-(``misses_without_wait``) until any command arrives again.
-
-**Realtime**, loop-paced (the simulator; the loop's clock is the schedule): state k is due at
-T_k = T_0 + k·dt and is published at T_k — **never earlier** (a callback waking the wait early does
-not publish; ``busy_wait_ns`` spins the last stretch without the executor). Its command must
-arrive by the deadline T_k + dt (the next cycle's start), else the cycle is lost; the step runs as
-soon as the command is in. The bridge's own lateness is never the controller's fault:
-
-* a state published ``overrun_margin_ns`` or more after T_k is a **bridge overrun**: the schedule
-  restarts there (T_k := now, the simulated robot pauses while the bridge stalls — sim time does
-  not jump), so the controller still gets a full period; counted in ``bridge_overruns``, the cycles
-  slipped in ``slipped_cycles``;
-* a wait that woke up ``overrun_margin_ns`` or more after the deadline (the bridge, not the
-  controller, was not running) makes the cycle a bridge overrun too: a command seen then is used,
-  none is held without counting a lost packet.
-
-Neither ever counts as a controller miss or towards the 20-miss rule. A command that arrives after
-its deadline while the bridge was on time is **late** (counted, lost). Jitter = publication −
-T_k is recorded with its sign (a negative value would be an early publication) in a ring; min, max,
-p50, p99 and threshold counts go to :meth:`BridgeLoop.summary` and the diagnostics counters.
-
-**Realtime, robot-paced** (``backend.paced``, hardware): ``read()`` blocks until the robot's next
-cycle and the robot is the clock: T_k is when ``read()`` returned, jitter = T_k − (T_{k−1} + dt)
-(either sign); the deadline for the command is T_k + dt − ``write_margin_ns`` (the write must
-reach the robot within its cycle). A gap of more than one period in the robot's own ``time_ns``
-between two reads counts the cycles in between as ``bridge_overruns`` (the robot saw them without
-a packet from us: its own 20-packet rule, not ours, judges those).
-
-**Command matching** (:meth:`BridgeLoop.offer_command`): a command tagged with step k
-(``layout.dim[0].label == "step"``, ``data_offset == k mod 2³²``) answers state k; tagged for
-another step: stale (dropped; tagged k−1 while k−1 ran without a command: a late answer). An untagged
-command answers the latest published state. Between the step of k and the publication of state k+1
-the latest published state is k, already stepped: any command then is stale (a late answer to k if
-k had none) and is never used for k+1. Wrong sizes are dropped and counted.
+Holds: the schedule (lockstep, or realtime: loop-paced by its :class:`Clock` for the simulator,
+robot-paced by ``backend.read()`` for hardware), the lockstep handshake, the command deadline, the step
+tag matching (the tag a state expects comes from its own time: ``step_of_stamp(state.time_ns, dt)``,
+as the controller tags), FCI's lost-packet rules (:class:`PacketRules`; the 20-in-a-row abort is
+``LoopConfig.lost_packet_abort``), an optional :class:`WriteFilter` between the matched command and
+``backend.write`` (hardware: the command guard), a stop that lets the filter ramp to rest, and the
+counters, jitter and latency of the summary. Promises: no rclpy, no wall time of its own (every rule
+is a fake-clock test in ``test/test_fci_loop.py``).
+docs/sim_bridge.md ("The bridge in three parts") and docs/ros_graph.md ("Timing modes") tell the rules.
 """
 from __future__ import annotations
 
@@ -77,10 +21,11 @@ import numpy as np
 
 from adbsmc_ros.core.params import Param, Schema
 from adbsmc_ros.fci.backend import RobotBackend
-from adbsmc_ros.fci.step_tag import U32
+from adbsmc_ros.fci.step_tag import U32, step_of_stamp
 from adbsmc_ros.fci.rules import COMMUNICATION_CONSTRAINTS_VIOLATION
 
-__all__ = ["LOOP_SCHEMA", "Clock", "WallClock", "LoopHooks", "LoopConfig", "LoopStop", "PacketRules", "BridgeLoop"]
+__all__ = ["LOOP_SCHEMA", "Clock", "WallClock", "LoopHooks", "NoHooks", "WriteFilter", "LoopConfig", "LoopStop",
+           "PacketRules", "BridgeLoop"]
 
 _USED_RING = 256  # late answers are recognised up to this many steps back
 
@@ -143,6 +88,34 @@ class LoopHooks(Protocol):
     def on_errors(self, k: int, errors: tuple[str, ...]) -> None:
         """Errors raised in cycle k (for the log)."""
 
+    # optional: ``on_written(k, state, tau)`` — called after ``backend.write(tau)`` in every cycle that wrote a
+    # torque to a running robot (``tau`` is the loop's array: copy what must outlive the call)
+
+
+class WriteFilter(Protocol):
+    """What may be written to the robot, decided per cycle (hardware: ``CommandGuard``). With a filter the
+    loop hands every command of the right size to :meth:`receive` as it arrives (whatever its tag), and
+    writes what :meth:`filter` returns while the robot runs a torque loop: a cycle without its command is
+    then held by the filter (``commands_held``), never a lost packet."""
+
+    def receive(self, command: np.ndarray, t_ns: int) -> bool:
+        """A command received while the latest state was the robot's ``t_ns``; False: rejected (counted by
+        the filter; the loop drops it)."""
+
+    def filter(self, command: np.ndarray | None, state) -> np.ndarray:
+        """The torque to write in the cycle of ``state`` (a RobotState); ``command``: the one answering that
+        state, None when none came in time."""
+
+    def restart(self) -> None:
+        """Torque control (re)started (after a successful :meth:`BridgeLoop.recover`)."""
+
+    def shutdown(self) -> None:
+        """The loop is stopping (:meth:`BridgeLoop.request_stop`): ramp to rest."""
+
+    @property
+    def at_zero(self) -> bool:
+        """At rest: the stopping loop may end."""
+
 
 class NoHooks:
     """Hooks of a loop without a ROS face (tests): publishes nothing, a command publisher is always
@@ -165,7 +138,11 @@ class NoHooks:
 class LoopConfig:
     """The loop's settings (the bridge's parameters of the same names; times in ns).
 
-    ``n_steps`` 0: run until stopped. ``timing``: ``lockstep`` or ``realtime``.
+    ``n_steps`` 0: run until stopped. ``timing``: ``lockstep`` or ``realtime``. ``lost_packet_abort``:
+    the 20th lost packet in a row aborts the motion (the simulated robot's rule; false where the robot
+    enforces its own: libfranka). ``command_wait_ns`` (robot-paced only): the command deadline after a
+    state's read, None = ``control_dt_ns − write_margin_ns``. ``stop_timeout_ns``: after
+    :meth:`BridgeLoop.request_stop`, the longest the write filter may take to reach rest.
     """
 
     timing: str = "lockstep"
@@ -181,6 +158,9 @@ class LoopConfig:
     wait_disturbance: bool = False
     max_consecutive_misses: int = 20
     success_window: int = 100
+    lost_packet_abort: bool = True
+    command_wait_ns: int | None = None
+    stop_timeout_ns: int = 2_000_000_000
     ring_capacity: int = 200_000
     command_source: str = "the command topic"  # for messages
 
@@ -244,9 +224,10 @@ class _Ring:
 
 
 class BridgeLoop:
-    """The FCI loop of a bridge; :meth:`run` until ``n_steps`` (or :class:`LoopStop`)."""
+    """The FCI loop of a bridge; :meth:`run` until ``n_steps``, :meth:`request_stop` or :class:`LoopStop`."""
 
-    def __init__(self, backend: RobotBackend, clock: Clock, cfg: LoopConfig, hooks: LoopHooks | None = None):
+    def __init__(self, backend: RobotBackend, clock: Clock, cfg: LoopConfig, hooks: LoopHooks | None = None,
+                 write_filter: WriteFilter | None = None):
         if cfg.timing not in ("lockstep", "realtime"):
             raise ValueError(f"timing must be 'lockstep' or 'realtime', got {cfg.timing!r}")
         if cfg.timing == "lockstep" and backend.paced:
@@ -255,12 +236,15 @@ class BridgeLoop:
         self.clock = clock
         self.cfg = cfg
         self.hooks = hooks or NoHooks()
+        self._on_written = getattr(self.hooks, "on_written", None)
+        self.filter = write_filter
         self.n = int(backend.n)
         self.dt_ns = int(cfg.control_dt_ns)
         self.packets = PacketRules(cfg.max_consecutive_misses, cfg.success_window)
         self.log_info = lambda text: None  # the ROS face sets its logger here
         self.k = 0  # index of the latest published (or next to publish) state
         self.state = None  # the backend's RobotState of cycle k
+        self.tag = U32  # step tag of the latest published state: step_of_stamp(its time_ns); none yet: -1
         # counters
         self.states_published = 0
         self.state_republishes = 0
@@ -302,6 +286,8 @@ class BridgeLoop:
         self._dist_gated = False
         self._lat = _Ring(cfg.ring_capacity)
         self._jit = _Ring(cfg.ring_capacity)
+        self._stop_requested = False
+        self._stop_t = None  # clock when the filter was told to shut down
 
     # -- input (called from the ROS callbacks, inside clock.wait) -----------------------------------
     def offer_command(self, data, tag: int | None) -> None:
@@ -313,19 +299,21 @@ class BridgeLoop:
             self.commands_wrong_size += 1
             return
         self._timeouts_in_row = 0  # the controller is alive: lockstep waits for commands again
+        if self.filter is not None and not self.filter.receive(data, self.state.time_ns if self.state else 0):
+            return  # rejected by the filter (non-finite), counted there; the last valid command stays
         if tag is None:
             self.commands_untagged += 1
             if self._unpublished:
                 # state k is not published yet: the latest published state, k-1, was already stepped — an
                 # untagged command now answers it, late; never one for k
-                self._late(1, t - self._t_pub)
+                self._late(self.tag, 1, t - self._t_pub)
                 self.commands_stale += 1
                 return
-        elif self._unpublished or tag != (self.k & U32):
-            # tagged for a state already stepped (age 1 = k-1), or for one not published yet
-            age = (self.k - tag) & U32
+        elif self._unpublished or tag != self.tag:
+            # tagged for a state already stepped (age 1 = the one stepped last), or for one not published yet
+            age = ((self.tag - tag) & U32) + self._unpublished
             if 0 < age < _USED_RING:
-                self._late(age, (t - self._t_pub) if (age == 1 and self._unpublished)
+                self._late(tag, age, (t - self._t_pub) if (age == 1 and self._unpublished)
                            else (t - self._t_pub_prev) if age == 1 else None)
             self.commands_stale += 1
             return
@@ -336,9 +324,10 @@ class BridgeLoop:
         self._have_command = True
         self._cmd_t = t
 
-    def _late(self, age: int, latency_ns: int | None) -> None:
-        """An answer to state k-age after its step ran: late (realtime) unless that step had its command."""
-        j = (self.k - age) % _USED_RING
+    def _late(self, tag: int, age: int, latency_ns: int | None) -> None:
+        """An answer to the state tagged ``tag``, stepped ``age`` cycles ago: late (realtime) unless that step
+        had its command."""
+        j = tag % _USED_RING
         if self._used[j] or self.states_published < age:
             return  # a duplicate answer (or one for a state never published), not a late one
         self._used[j] = True  # counted once
@@ -360,13 +349,31 @@ class BridgeLoop:
         ok, msg = res if isinstance(res, tuple) else (True, "recovered")
         if ok:
             self.packets.start()
+            if self.filter is not None:
+                self.filter.restart()
         return ok, msg
+
+    def request_stop(self) -> None:
+        """End the loop at the end of a cycle (safe from a signal handler: sets a flag). With a write filter
+        on a running robot the loop first lets it ramp to rest (:meth:`WriteFilter.shutdown`, until
+        ``at_zero`` or ``stop_timeout_ns``)."""
+        self._stop_requested = True
+
+    def _stopped(self) -> bool:
+        """A stop was requested and may take effect now."""
+        f = self.filter
+        if f is None or not self.backend.running:
+            return True
+        if self._stop_t is None:
+            return False  # the filter is told in the next cycle, before its write
+        return f.at_zero or self.clock.now_ns() - self._stop_t >= self.cfg.stop_timeout_ns
 
     # -- one cycle ---------------------------------------------------------------------------------
     def _publish(self, republish: bool = False) -> None:
         if not republish:
             self.state = self.backend.read() if not self.backend.paced else self.state
             self._t_pub_prev = self._t_pub
+            self.tag = step_of_stamp(self.state.time_ns, self.dt_ns)  # what the controller tags its answer with
         self._t_pub = self.clock.now_ns()
         self._unpublished = False
         self.hooks.publish(self.k, self.state, republish)
@@ -392,19 +399,30 @@ class BridgeLoop:
 
         ``excused``: the bridge itself overran this cycle — a missing command is held, not lost."""
         b = self.backend
-        self._used[self.k % _USED_RING] = command is not None
-        if command is None and self.cfg.hold_last_command and self._have_command:
+        self._used[self.tag % _USED_RING] = command is not None
+        was_running = b.running
+        f = self.filter
+        if f is not None and was_running:
+            if self._stop_requested and self._stop_t is None:
+                self._stop_t = self.clock.now_ns()
+                f.shutdown()
+            if command is None:
+                self.commands_held += 1  # the filter holds (or ramps) what the robot gets
+            command = f.filter(command, self.state)
+        elif command is None and self.cfg.hold_last_command and self._have_command:
             command = self._cmd  # ros2_control's forward controller: the last command is held
             self.commands_held += 1
         ok = command is not None and bool(np.isfinite(command).all())
         new = ()
         # a lost packet is a missing command; a non-finite one is not lost: the robot refuses it at once
         # (FciRules raises command_not_finite), as libfranka's checkFinite ends the motion
-        if command is None and not excused and b.running and self.packets.miss():
+        if command is None and not excused and was_running and self.packets.miss() and self.cfg.lost_packet_abort:
             b.abort(COMMUNICATION_CONSTRAINTS_VIOLATION)
             new = (COMMUNICATION_CONSTRAINTS_VIOLATION,)
-        was_running = b.running
+            was_running = False
         raised = b.write(command)
+        if was_running and command is not None and self._on_written is not None:
+            self._on_written(self.k, self.state, command)
         if ok and b.running:
             if not was_running:
                 self.packets.start()  # first command of a new loop
@@ -413,14 +431,14 @@ class BridgeLoop:
             new = new + tuple(raised)
         if new:
             for e in new:
-                self.error_events.append({"error": e, "step": self.k, "t": self.k * self.dt_ns * 1e-9,
+                self.error_events.append({"error": e, "step": self.k, "t": self.state.time_ns * 1e-9,
                                           "last_command_step": self.last_command_step})
             self.hooks.on_errors(self.k, new)
         self.k += 1
         self._unpublished = True
 
     def _done(self) -> bool:
-        return self.cfg.n_steps > 0 and self.k >= self.cfg.n_steps
+        return (self.cfg.n_steps > 0 and self.k >= self.cfg.n_steps) or (self._stop_requested and self._stopped())
 
     # -- main loops --------------------------------------------------------------------------------
     def run(self) -> None:
@@ -526,7 +544,9 @@ class BridgeLoop:
         busy = cfg.busy_wait_ns
         margin = cfg.overrun_margin_ns
         paced = self.backend.paced
-        write_margin = cfg.write_margin_ns if paced else 0
+        # how long after T_k the command answering state k may come: the next cycle's start (the simulator);
+        # robot-paced, the write must reach the robot within its cycle (or the face's command_wait)
+        span = dt if not paced else cfg.command_wait_ns if cfg.command_wait_ns is not None else dt - cfg.write_margin_ns
         t_due = now_ns() + 2 * dt
         last_robot_ns = None
         while True:
@@ -561,7 +581,7 @@ class BridgeLoop:
                     self.resyncs += 1
                     t_due = now
             self._publish()
-            deadline = t_due + dt - write_margin
+            deadline = t_due + span
             # -- collect the command answering state k until the deadline
             while not self._cmd_ready:
                 remaining = deadline - now_ns()
@@ -571,9 +591,11 @@ class BridgeLoop:
             excused = False
             t_end = now_ns()
             if t_end - deadline >= margin:
-                # woke up well after the deadline: the bridge did not run, not the controller; take what came
+                # woke up well after the deadline: the bridge did not run, not the controller; take what came.
+                # (Robot-paced, the robot's clock counts the cycles it ran without us, at the next read.)
                 excused = True
-                self.bridge_overruns += 1
+                if not paced:
+                    self.bridge_overruns += 1
                 if not self._cmd_ready:
                     wait(0)
             elif self._cmd_ready and self._cmd_t > deadline:
@@ -582,6 +604,8 @@ class BridgeLoop:
             self._cycle(self._take_command(), excused=excused)
             if self._done():
                 return
+            if paced:
+                wait(0)  # what came in after the deadline (a late answer, a service call), before read() blocks
             t_due += dt
 
     # -- summary -----------------------------------------------------------------------------------
