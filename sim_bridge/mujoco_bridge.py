@@ -1,62 +1,23 @@
-"""``mujoco_bridge``: a robot behind FCI semantics as a ROS 2 node (lockstep or realtime) — the ROS face.
+"""``mujoco_bridge``: the simulated robot (MuJoCo Panda or FR3 behind FCI's torque rules) as a ROS 2 node.
 
-Three parts (docs/sim_bridge.md): this thin rclpy adapter (topics, QoS, /clock, /diagnostics, the
-recovery service, parameters); the FCI loop :class:`adbsmc_ros.fci.bridge_loop.BridgeLoop` (schedule,
-lockstep handshake, deadlines, lost packets, the 20-miss rule, jitter — over an injectable clock,
-here the executor); and a robot backend (:class:`adbsmc_ros.fci.backend.RobotBackend`), here
-:class:`sim_bridge.mujoco_backend.MujocoBackend`: the MuJoCo Panda behind FCI's torque rules. Per
-control step k (``t_k = k · control_dt``, sim time)::
-
-    publish /joint_states(k), truth(k), then /clock(t_k)       state first, clock second
-    wait for the command answering state k                     lockstep: until it comes (or timeout)
-                                                               realtime: until the cycle deadline
-    backend.write(command or None)                             FCI rules, gravity added, plant steps
-
-Topics (defaults; every name is a parameter):
-
-* publishes ``/joint_states`` (sensor_msgs/JointState, every step: position [rad], velocity
-  [rad/s], effort = measured link-side torque τ_J [N·m]), ``/clock`` (rosgraph_msgs/Clock, after
-  the state of the same step), ``/diagnostics`` (diagnostic_msgs/DiagnosticArray every
-  ``diagnostics_period``), ``/mujoco_bridge/external_torque_truth`` (sensor_msgs/JointState, effort =
-  joint-space external torque actually applied to the plant [N·m], incl. Jᵀ·wrench; position and
-  velocity repeat q, dq so that no array is empty).
-* subscribes ``/effort_controller/commands`` (std_msgs/Float64MultiArray, 7 torques [N·m] WITHOUT
-  gravity — the bridge adds the plant's gravity as FCI does; wrong sizes are ignored and counted
-  like a ros2_control forward controller; QoS ``command_reliability``: best effort depth 1 by default,
-  matching reliable and best-effort publishers; ``reliable`` depth 10 guarantees no loss in lockstep),
-  ``/mujoco_bridge/disturbance_torque``
-  (std_msgs/Float64MultiArray, 7 joint torques [N·m] added to the plant, held until replaced; an
-  empty array clears it), ``/mujoco_bridge/disturbance_wrench`` (geometry_msgs/WrenchStamped, force
-  [N] and torque [N·m] in the world frame, applied at the body named in ``header.frame_id`` —
-  empty: ``wrench_default_body``; unknown body: warning, ignored; held until replaced).
-* service ``~/error_recovery`` (std_srvs/Trigger): clears the errors (FCI automatic error recovery);
-  the robot then waits, idle, for a new first command.
-
-Command matching (a command tagged ``layout.dim[0].label == "step"``, ``layout.data_offset == k mod
-2³²`` answers state k; untagged answers the latest published state), the timing modes and the
-realtime rules (never publish early, the controller's deadline, the bridge's own overruns) are the
-loop's: see :mod:`adbsmc_ros.fci.bridge_loop` and docs/ros_graph.md.
-
-In both modes the robot is Idle (braked, no misses) until the first command; states keep flowing
-while it is stopped or in error. ``duration`` > 0 [s sim] publishes states 0 … N−1 (N =
-duration / control_dt), consumes N commands, steps N times, writes the summary and exits 0.
-
-Summary (``summary_path``, JSON, written on exit also after Ctrl-C): counters, FCI state, the error
-events with their step, the step of the last command used, round-trip latency statistics and the
-final state; see :meth:`MujocoBridge.summary`.
+:class:`MujocoBridge` is the shared bridge face (:class:`adbsmc_ros.nodes.bridge_face.BridgeFace`:
+``/joint_states``, ``/clock``, ``/diagnostics``, the command topic, ``~/error_recovery``, the summary,
+over :class:`~adbsmc_ros.fci.bridge_loop.BridgeLoop`, lockstep or realtime) over
+:class:`sim_bridge.mujoco_backend.MujocoBackend`, plus what only a simulator has: the disturbance
+inputs, the external-torque truth topic, ``~/guiding_recovery``, the lockstep disturbance gate, and its
+parameter schema (its own, the plant's, the FCI rules', the loop's). States are stamped t_k = k ·
+control_dt (the backend's time). docs/ros_graph.md (topics, timing modes, summary), docs/sim_bridge.md.
 """
 from __future__ import annotations
 
-import json
-import os
 import re
 import sys
-import time
 
 import numpy as np
 
 from adbsmc_ros.core.params import Param, ParameterError, Params, Schema
 from adbsmc_ros.fci.step_tag import STEP_LABEL, U32
+from adbsmc_ros.nodes.bridge_face import PUB_DEPTH, BridgeFace, joint_state_message, qos
 from adbsmc_ros.ros.params import declare_schema, ParameterGuard, ros_default
 from adbsmc_ros.ros.node_main import node_main
 from adbsmc_ros.ros.stamps import set_stamp
@@ -66,7 +27,6 @@ from adbsmc_ros.fci.step_tag import read_tag
 __all__ = ["BRIDGE_SCHEMA", "STEP_LABEL", "MujocoBridge", "bridge_schema", "main"]
 
 NODE_NAME = "mujoco_bridge"
-PUB_DEPTH = 1000  # KEEP_LAST depth of the /joint_states, truth and /clock publishers
 DEFAULT_JOINTS = tuple(f"panda_joint{i}" for i in range(1, 8))
 _NAME_RX = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
 _TOPIC_RX = re.compile(r"~?/?[A-Za-z_][A-Za-z0-9_/]*")
@@ -191,34 +151,11 @@ def validate_bridge_params(p: Params) -> None:
             raise ParameterError(f"parameter '{key}' = {p[key]!r} is not a valid ROS topic name")
 
 
-class RosClock:
-    """The loop's :class:`~adbsmc_ros.fci.bridge_loop.Clock` on rclpy: wall time, and waits that spin the executor
-    (so the subscription callbacks run inside ``wait``)."""
+class MujocoBridge(BridgeFace):
+    """The simulator's face: the shared :class:`BridgeFace` over the MuJoCo backend, plus the disturbance
+    inputs, the truth topic and the guiding service; :meth:`run`."""
 
-    now_ns = staticmethod(time.perf_counter_ns)
-
-    def __init__(self, context):
-        import rclpy
-
-        self._ok = rclpy.ok
-        self._context = context
-        self.executor = None  # set by main once the executor exists
-
-    def wait(self, timeout_ns: int) -> None:
-        from adbsmc_ros.fci.bridge_loop import LoopStop
-
-        if not self._ok(context=self._context):
-            raise LoopStop
-        self.executor.spin_once(timeout_sec=max(0, timeout_ns) * 1e-9)
-
-    @staticmethod
-    def sleep_until(t_ns: int) -> None:
-        while time.perf_counter_ns() < t_ns:
-            pass
-
-
-class MujocoBridge:
-    """The ROS face: owns the rclpy node, the backend (MuJoCo Panda + FCI rules) and the loop; :meth:`run`."""
+    node_name = NODE_NAME
 
     def __init__(self, context=None):
         from rclpy.node import Node
@@ -231,7 +168,7 @@ class MujocoBridge:
         self.realtime = apply_realtime_params(p, self.node.get_logger())
 
         from adbsmc_ros.fci.backend import SimInputs
-        from adbsmc_ros.fci.bridge_loop import BridgeLoop, LoopConfig
+        from adbsmc_ros.fci.bridge_loop import LoopConfig
         from sim_bridge.mujoco_backend import MujocoBackend
 
         # each object validates its own cross-parameter rules (ParameterError naming the parameters)
@@ -258,9 +195,11 @@ class MujocoBridge:
             overrun_margin_ns=round(p.realtime_overrun_margin * 1e9), hold_last_command=p.hold_last_command,
             wait_disturbance=p.lockstep_wait_disturbance, max_consecutive_misses=p.max_consecutive_misses,
             success_window=p.success_window, ring_capacity=p.latency_capacity, command_source=p.command_topic)
-        self.clock = RosClock(self.node.context)
-        self.loop = BridgeLoop(self.backend, self.clock, cfg, hooks=self)
-        self.loop.log_info = self.node.get_logger().info
+        # the shared face: clock, loop, /joint_states, /clock, /diagnostics, commands, ~/error_recovery
+        self.open_face(self.backend, cfg, joint_names=p.joint_names, state_topic=p.state_topic,
+                       command_topic=p.command_topic, clock_topic=p.clock_topic, diagnostics_topic=p.diagnostics_topic,
+                       diagnostics_period_ns=self.diag_every * self.dt_ns,
+                       command_reliable=p.command_reliability == "reliable")
         self.diverged = None
         self._dist_tag = None  # step tag of the last disturbance torque (None: untagged)
         self._dist_wrench = None  # that torque message announces a wrench for its step (None: does not say)
@@ -268,10 +207,9 @@ class MujocoBridge:
         from sim_bridge.inputs import WarnOnce
 
         self._warned_bodies = WarnOnce(capacity=16)  # names come from the network: bounded
-        self._warned_sizes = 0
         self.disturbances_rejected = 0
         self._diag_misses = 0
-        self._make_ros_interfaces()
+        self._make_sim_interfaces()
 
     # -- parameters ------------------------------------------------------------------------
     def _read_params(self) -> Params:
@@ -300,76 +238,30 @@ class MujocoBridge:
         self.params = self.params.replace(**changes)
         self.node.get_logger().info("parameters changed: " + ", ".join(f"{k}={v}" for k, v in changes.items()))
 
-    # -- ROS interfaces --------------------------------------------------------------------
-    def _make_ros_interfaces(self) -> None:
-        import array
-
-        from diagnostic_msgs.msg import DiagnosticArray
+    # -- the simulator's ROS interfaces (the shared ones: BridgeFace.open_face) --------------------
+    def _make_sim_interfaces(self) -> None:
         from geometry_msgs.msg import WrenchStamped
-        from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
-        from rosgraph_msgs.msg import Clock
         from sensor_msgs.msg import JointState
         from std_msgs.msg import Float64MultiArray
         from std_srvs.srv import Trigger
 
         p = self.params
         node = self.node
-        reliable10 = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
-        # states, truth and clock: a deep writer history (KEEP_LAST, never blocks) so that a reliable reader
-        # starved for a moment (the bag recorder while Python writes) still gets every sample resent
-        reliable_deep = QoSProfile(depth=PUB_DEPTH, reliability=ReliabilityPolicy.RELIABLE,
-                                   history=HistoryPolicy.KEEP_LAST)
-        self.pub_state = node.create_publisher(JointState, p.state_topic, reliable_deep)
+        reliable10 = qos(10)
+        reliable_deep = qos(PUB_DEPTH)  # the truth as the states (BridgeFace): a deep writer history
         self.pub_truth = node.create_publisher(JointState, p.truth_topic, reliable_deep) if self.sim else None
-        self.pub_clock = node.create_publisher(Clock, p.clock_topic, reliable_deep)
-        self.pub_diag = node.create_publisher(DiagnosticArray, p.diagnostics_topic, reliable10)
-        if p.command_reliability == "reliable":
-            # no loss (lockstep with a reliable publisher); tagged duplicates are dropped as stale
-            cmd_qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
-        else:
-            # best effort depth 1: matches reliable and best-effort publishers, never queues stale torques and,
-            # like FCI's UDP, a lost packet is lost (a reliable reader would hold newer samples behind a gap)
-            cmd_qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST)
-        self.sub_cmd = node.create_subscription(Float64MultiArray, p.command_topic, self._on_command, cmd_qos)
         self.sub_dtau = self.sub_wrench = None
         if self.sim is not None:
             self.sub_dtau = node.create_subscription(Float64MultiArray, p.disturbance_torque_topic,
                                                      self._on_disturbance_torque, reliable10)
             self.sub_wrench = node.create_subscription(WrenchStamped, p.disturbance_wrench_topic,
                                                        self._on_disturbance_wrench, reliable10)
-        self.srv_recovery = node.create_service(Trigger, "~/error_recovery", self._on_error_recovery)
         self.srv_guiding = (node.create_service(Trigger, "~/guiding_recovery", self._on_guiding)
                             if hasattr(self.backend, "guide") else None)
-
-        names = list(p.joint_names)
-        # messages reused every step; numpy views write into their arrays in place
-        self.msg_state = JointState()
-        self.msg_state.name = names
-        self.msg_truth = JointState()
-        self.msg_truth.name = names
-        for msg in (self.msg_state, self.msg_truth):
-            msg.position = array.array("d", [0.0] * self.n)
-            msg.velocity = array.array("d", [0.0] * self.n)
-            msg.effort = array.array("d", [0.0] * self.n)
-        self.v_q = np.frombuffer(self.msg_state.position, dtype=float)
-        self.v_dq = np.frombuffer(self.msg_state.velocity, dtype=float)
-        self.v_tau = np.frombuffer(self.msg_state.effort, dtype=float)
-        self.v_tq = np.frombuffer(self.msg_truth.position, dtype=float)
-        self.v_tdq = np.frombuffer(self.msg_truth.velocity, dtype=float)
-        self.v_text = np.frombuffer(self.msg_truth.effort, dtype=float)
-        self.msg_clock = Clock()
-        self._DiagnosticArray = DiagnosticArray
+        # the truth message is reused every step; numpy views write into its arrays in place
+        self.msg_truth, (self.v_tq, self.v_tdq, self.v_text) = joint_state_message(p.joint_names)
 
     # -- callbacks (run inside the loop's clock.wait) ---------------------------------------
-    def _on_command(self, msg) -> None:
-        data = msg.data
-        if len(data) != self.n and self._warned_sizes < 3:
-            self._warned_sizes += 1
-            self.node.get_logger().warning(
-                f"command with {len(data)} values ignored (need {self.n}); counted as wrong_size")
-        tag = read_tag(msg.layout)
-        self.loop.offer_command(data, tag)
-
     def _reject_disturbance(self, why: str) -> None:
         self.disturbances_rejected += 1
         self.node.get_logger().warning(f"{why}: ignored ({self.disturbances_rejected} rejected so far)",
@@ -409,15 +301,6 @@ class MujocoBridge:
             return
         self.sim.set_disturbance_wrench(wrench)
 
-    def _on_error_recovery(self, request, response):
-        """``~/error_recovery``: libfranka's automaticErrorRecovery — refused while a loop runs."""
-        response.success, response.message = self.loop.recover()
-        if response.success:
-            self.node.get_logger().info(f"error recovery: {response.message}")
-        else:
-            self.node.get_logger().warning(f"error recovery: {response.message}")
-        return response
-
     def _on_guiding(self, request, response):
         """``~/guiding_recovery``: the robot's guiding as a documented recovery move — every joint beyond
         its limit is moved back to ``limit_recovery_margin`` inside it, the arm at rest; mode Guiding
@@ -426,27 +309,14 @@ class MujocoBridge:
         self.node.get_logger().info(f"guiding: {response.message}")
         return response
 
-    # -- the loop's hooks ----------------------------------------------------------------------
-    def publish(self, k: int, state, republish: bool) -> None:
-        t_ns = k * self.dt_ns
-        self.v_q[:] = state.q
-        self.v_dq[:] = state.dq
-        self.v_tau[:] = state.tau_J
-        set_stamp(self.msg_state.header.stamp, t_ns)
-        self.pub_state.publish(self.msg_state)
+    # -- the loop's hooks (the shared ones: BridgeFace) ------------------------------------------
+    def after_state(self, k: int, state, t_ns: int) -> None:
         if self.pub_truth is not None and k % self.params.truth_decimation == 0:
             self.v_tq[:] = state.q
             self.v_tdq[:] = state.dq
             self.v_text[:] = self.sim.external_torque_truth()
             set_stamp(self.msg_truth.header.stamp, t_ns)
             self.pub_truth.publish(self.msg_truth)
-        set_stamp(self.msg_clock.clock, t_ns)
-        self.pub_clock.publish(self.msg_clock)
-        if not republish and k % self.diag_every == 0:
-            self._publish_diagnostics(t_ns)
-
-    def command_matched(self) -> bool:
-        return self.sub_cmd.get_publisher_count() > 0
 
     def disturbance_ready(self, k: int):
         if self.sub_dtau is None:
@@ -461,54 +331,18 @@ class MujocoBridge:
             return False  # a wrench answering state k is announced (or, not told, expected)
         return True
 
-    def on_errors(self, k: int, errors: tuple[str, ...]) -> None:
-        self.node.get_logger().error(
-            f"FCI error at step {k}: {', '.join(errors)}; robot stopped (mode {self.backend.mode()})")
-
-    # -- diagnostics -----------------------------------------------------------------------
-    def _publish_diagnostics(self, t_ns: int) -> None:
-        from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
-
-        status = DiagnosticStatus()
-        errs = self.backend.errors()
-        mode = self.backend.mode()
-        status.name = f"{NODE_NAME}: FCI"
-        status.hardware_id = self.backend.hardware_id
+    # -- diagnostics and summary: the face's own parts ---------------------------------------------
+    def warnings(self) -> list[str]:
         rate = self.loop.success_rate()
-        misses = int(self.loop.step_counters().get("misses_timeout", 0))
+        misses = int(self.loop.misses_timeout)
         timed_out = misses > self._diag_misses
         self._diag_misses = misses
         low = self.backend.running and rate < self.params.success_rate_warn
-        if errs:
-            status.level = DiagnosticStatus.ERROR
-            status.message = mode + ": " + ", ".join(errs)
-        elif low or timed_out:
-            status.level = DiagnosticStatus.WARN
-            status.message = mode + ": " + "; ".join(
-                m for m, on in ((f"control_command_success_rate {rate:.2f} < {self.params.success_rate_warn:g}", low),
-                                ("lockstep command timeout (the controller did not answer in time)", timed_out)) if on)
-        else:
-            status.level = DiagnosticStatus.OK
-            status.message = mode
-        values = {"robot_mode": mode, "current_errors": ",".join(errs), "step": self.loop.k,
-                  "sim_time": f"{t_ns * 1e-9:.3f}"}
-        values.update(self._counters())
-        status.values = [KeyValue(key=str(k), value=str(v)) for k, v in values.items()]
-        msg = self._DiagnosticArray()
-        set_stamp(msg.header.stamp, t_ns)
-        msg.status = [status]
-        self.pub_diag.publish(msg)
+        return [m for m, on in ((f"control_command_success_rate {rate:.2f} < {self.params.success_rate_warn:g}", low),
+                                ("lockstep command timeout (the controller did not answer in time)", timed_out)) if on]
 
-    def _counters(self) -> dict:
-        loop = self.loop
-        out = {"control_command_success_rate": round(loop.success_rate(), 4), **loop.step_counters(),
-               "disturbances_rejected": self.disturbances_rejected}
-        out.update({f"fci.{k}": v for k, v in loop.fci_counters().items()})
-        if self.timing == "realtime":
-            rt = loop.realtime_counters()
-            out.update({f"rt.{k}": (round(v, 1) if isinstance(v, float) else v) for k, v in rt.items()
-                        if k not in ("jitter_p50_us", "jitter_p99_us")})
-        return out
+    def face_counters(self) -> dict:
+        return {"disturbances_rejected": self.disturbances_rejected}
 
     # -- main ------------------------------------------------------------------------------
     def run(self) -> None:
@@ -517,85 +351,22 @@ class MujocoBridge:
             f"state {self.params.state_topic}, command {self.params.command_topic}")
         self.loop.run()
 
-    # -- summary -----------------------------------------------------------------------------
-    def latency_stats(self) -> dict:
-        return self.loop.latency_stats()
-
-    def summary(self) -> dict:
-        """Everything a test or benchmark needs, JSON-ready.
-
-        Keys: ``timing``, ``control_dt`` [s], ``steps`` (plant steps done), ``sim_time`` [s],
-        ``wall_time`` [s, from run start incl. discovery], ``steps_per_second`` (steps per wall second
-        from the first command on), ``loop_wall_time`` [s], ``cycles_since_first_command``,
-        ``commands_in_time_fraction`` (FCI cycles of a running loop answered in time / all of them:
-        the success rate over the whole run), ``states_published`` (distinct states),
-        ``state_republishes``, ``commands_received`` / ``_used`` / ``_stale`` / ``_wrong_size`` /
-        ``_untagged``, ``commands_held``, ``misses_timeout`` (lockstep: steps run without their command),
-        ``misses_without_wait`` (lockstep: those run without waiting, the controller being gone),
-        ``disturbance_timeouts`` / ``disturbances_waited`` (lockstep_wait_disturbance: steps run without /
-        with the disturbance answering their state), ``bridge_overruns`` (realtime: cycles the bridge
-        itself was late in — never controller misses), ``max_consecutive_misses``, ``first_command_step``,
-        ``last_command_step``, ``robot_mode``, ``current_errors``, ``error_events`` (list of {error, step, t,
-        last_command_step}), ``control_command_success_rate``, ``fci`` (the robot's counters and the packet
-        rules': cycles, commands_received, lost, rejected, clamped, rate_limited, consecutive_misses),
-        ``realtime`` (bridge_overruns (= overruns), slipped_cycles, resyncs, late_commands,
-        min_jitter_us, max_jitter_us, jitter_p50_us, jitter_p99_us, jitter_early (published before T_k:
-        must stay 0), jitter_over_100us/500us; jitter = state publication − its nominal time T_k),
-        ``latency`` (state publication → answering command, µs: count, p50, p99, max, mean, min),
-        ``final`` (q, dq, tau_J), ``all_finite``, ``diverged`` (message or null), ``joint_names``.
-        """
-        loop = self.loop
-        now = time.perf_counter_ns()
-        end = loop.wall_end_ns or now
-        wall = (end - (loop.wall_start_ns or end)) * 1e-9
-        steps = loop.k
-        if loop.t_first_command_ns is not None and end > loop.t_first_command_ns:
-            loop_steps = steps - loop.first_command_step
-            loop_wall = (end - loop.t_first_command_ns) * 1e-9
-        else:
-            loop_steps, loop_wall = 0, 0.0
-        fci = loop.fci_counters()
+    # -- summary ---------------------------------------------------------------------------
+    def summary_extra(self) -> dict:
+        """The simulator's summary keys besides the common ones (docs/ros_graph.md "Summary file"): ``sim_time``,
+        ``commands_in_time_fraction`` (FCI cycles of a running loop answered in time / all of them),
+        ``final`` (q, dq, tau_J), ``all_finite``, ``diverged`` (message or null)."""
+        fci = self.loop.fci_counters()
         final = self.backend.final_state()
         finite = all(bool(np.all(np.isfinite(final[key]))) for key in ("q", "dq", "tau_J"))
         return {
-            "node": NODE_NAME,
-            "timing": self.timing,
-            "control_dt": self.control_dt,
-            "steps": steps,
-            "sim_time": steps * self.control_dt,
-            "wall_time": wall,
-            "steps_per_second": loop_steps / loop_wall if loop_wall > 0 else None,
-            "loop_wall_time": loop_wall,
-            "cycles_since_first_command": max(loop_steps, 0),
+            "sim_time": self.loop.k * self.control_dt,
             "commands_in_time_fraction": (fci["commands_received"] / (fci["commands_received"] + fci["lost"])
                                           if fci["commands_received"] + fci["lost"] else None),
-            **loop.step_counters(),
-            "disturbances_rejected": self.disturbances_rejected,
-            "max_consecutive_misses": loop.packets.max_consecutive,
-            "first_command_step": loop.first_command_step,
-            "last_command_step": loop.last_command_step,
-            "robot_mode": self.backend.mode(),
-            "current_errors": list(self.backend.errors()),
-            "error_events": loop.error_events,
-            "control_command_success_rate": loop.success_rate(),
-            "fci": fci,
-            "realtime": loop.realtime_counters() if self.timing == "realtime" else None,
-            "latency": loop.latency_stats(),
             "final": final,
             "all_finite": finite,
             "diverged": self.diverged,
-            "joint_names": list(self.params.joint_names),
         }
-
-    def write_summary(self) -> None:
-        path = self.params.summary_path
-        if not path:
-            return
-        os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-        tmp = path + ".tmp"
-        with open(tmp, "w", encoding="utf-8") as fh:
-            json.dump(self.summary(), fh, indent=1, default=float)
-        os.replace(tmp, path)
 
 
 # -- command line ----------------------------------------------------------------------------
@@ -654,7 +425,7 @@ def _loop(bridge: MujocoBridge, executor) -> int:
 
 def _finish(bridge: MujocoBridge) -> None:
     try:
-        bridge.write_summary()
+        bridge.write_summary(bridge.params.summary_path)
     finally:
         s = bridge.summary()
         print(f"{NODE_NAME}: done: {s['steps']} steps, {s['states_published']} states, "

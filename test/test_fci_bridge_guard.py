@@ -103,9 +103,22 @@ class _FakeErrors:
     def __str__(self):
         return "[" + ", ".join(f'"{n}"' for n in self.names) + "]"
 
+    def __bool__(self):  # as pylibfranka's Errors: true when any error is set
+        return bool(self.names)
+
+
+class _FakeState:
+    def __init__(self, t, mode="RobotMode.Move", errors=()):
+        self.q, self.dq, self.tau_J, self.tau_J_d = [0.1] * 7, [0.0] * 7, [0.2] * 7, [0.3] * 7
+        self.time = t
+        self.robot_mode = mode
+        self.control_command_success_rate = 0.97
+        self.current_errors = _FakeErrors(list(errors))
+
 
 class _FakePf:
-    """A stand-in for pylibfranka: enough to run the backend's exception path."""
+    """A stand-in for pylibfranka: a robot whose state time advances 1 ms per read, and whose active
+    control's ``readOnce`` raises a ControlException while ``fail`` is set (enough for the backend's paths)."""
 
     class ControlException(Exception):
         pass
@@ -122,11 +135,20 @@ class _FakePf:
         pf = self
         self.written = []
         self.recovered = 0
+        self.fail = False
+        self.t = 1.0
+        self.read_once_mode = "RobotMode.Idle"
+
+        def next_state(mode):
+            pf.t += 0.001
+            return _FakeState(pf.t, mode)
 
         class Control:
             def readOnce(self):
-                raise pf.ControlException('libfranka: Move command aborted: motion aborted by reflex! '
-                                          '["communication_constraints_violation"]')
+                if pf.fail:
+                    raise pf.ControlException('libfranka: Move command aborted: motion aborted by reflex! '
+                                              '["communication_constraints_violation"]')
+                return next_state("RobotMode.Move"), 0.001
 
             def writeOnce(self, t):
                 pf.written.append(t.tau_J)
@@ -142,7 +164,7 @@ class _FakePf:
                 pf.recovered += 1
 
             def read_once(self):
-                return "state"
+                return next_state(pf.read_once_mode)
 
             def stop(self):
                 pass
@@ -155,14 +177,36 @@ def test_fci_bridge_backend_control_exception_deletes_control_and_recovers():
     b = PylibfrankaBackend("127.0.0.1", "ignore", pf=pf)
     assert b.robot.cfg == "ignore"
     b.start()
-    assert b.apply(np.zeros(7)) and pf.written == [[0.0] * 7]
-    assert b.read_raw() is None  # the ControlException ends torque control
+    b.read()
+    assert b.running and b.write(np.zeros(7)) == () and pf.written == [[0.0] * 7]
+    pf.fail = True
+    pf.read_once_mode = "RobotMode.Reflex"
+    st = b.read()  # the ControlException ends torque control; the cycle's state comes from read_once
     assert not b.controlling and b.ctl is None  # deleted before any recovery
     assert b.last_error == ["communication_constraints_violation"] and b.exceptions == 1
-    assert not b.apply(np.ones(7)) and len(pf.written) == 1  # nothing written without control
-    assert b.read_raw() == "state"  # read_once while stopped
-    b.recover()
-    assert pf.recovered == 1 and b.controlling
+    assert st.mode == "Reflex" and not b.running
+    # the cycle's write reports the errors (once) and writes nothing without control
+    assert b.write(np.ones(7)) == ("communication_constraints_violation",) and len(pf.written) == 1
+    assert b.write(np.ones(7)) == () and len(pf.written) == 1
+    assert b.errors() == ("communication_constraints_violation",)
+    b.read()  # read_once while stopped
+    pf.fail = False
+    ok, msg = b.recover()
+    assert ok and "communication_constraints_violation" in msg and pf.recovered == 1 and b.controlling
+    # recovered inside a cycle whose state came from read_once: nothing is written for that state
+    assert not b.running and b.write(np.zeros(7)) == () and len(pf.written) == 1
+    b.read()  # the first readOnce of the new control session
+    assert b.running and b.errors() == () and b.last_error == []
+    assert b.write(np.zeros(7)) == () and len(pf.written) == 2
+
+
+def test_fci_bridge_backend_refuses_recovery_while_torque_control_runs():
+    pf = _FakePf()
+    b = PylibfrankaBackend("127.0.0.1", "ignore", pf=pf)
+    b.start()
+    b.read()
+    ok, msg = b.recover()
+    assert not ok and "running" in msg and pf.recovered == 0 and b.running
 
 
 def test_fci_bridge_error_names_and_realtime_setting():
@@ -172,25 +216,19 @@ def test_fci_bridge_error_names_and_realtime_setting():
     assert resolve_realtime("auto") in ("enforce", "ignore")
 
 
-class _FakeState:
-    def __init__(self, t):
-        self.q, self.dq, self.tau_J, self.tau_J_d = [0.1] * 7, [0.0] * 7, [0.2] * 7, [0.3] * 7
-        self.time = t
-        self.robot_mode = "RobotMode.Move"
-        self.current_errors = _FakeErrors([])
-
-
 def test_fci_bridge_backend_is_a_robot_paced_robot_backend():
     from adbsmc_ros.fci.backend import RobotBackend
 
     pf = _FakePf()
     b = PylibfrankaBackend("10.0.0.2", "ignore", pf=pf)
     assert isinstance(b, RobotBackend) and b.paced and b.n == 7 and b.hardware_id == "franka@10.0.0.2"
-    b.robot.read_once = lambda: _FakeState(1.234)
     st = b.read()  # no torque control yet: read_once
-    assert st.time_ns == 1_234_000_000 and np.all(st.q == 0.1) and np.all(st.tau_J == 0.2)
-    assert b.mode() == "Move" and b.errors() == () and not b.running
+    assert st is b.state  # one RobotState, filled in place
+    assert st.time_ns == 1_001_000_000 and np.all(st.q == 0.1) and np.all(st.tau_J == 0.2)
+    assert np.all(st.tau_J_d == 0.3) and st.success_rate == 0.97 and st.errors == ()
+    assert b.mode() == "Idle" and b.errors() == () and not b.running
     b.start()
+    assert b.read() is st and st.time_ns == 1_002_000_000 and b.mode() == "Move" and b.running
     assert b.write(None) == ()  # None: the robot's last received torque (tau_J_d) again
     assert pf.written[-1] == [0.3] * 7
     b.abort("communication_constraints_violation")

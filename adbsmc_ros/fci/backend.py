@@ -1,41 +1,13 @@
-"""The robot behind a bridge: one small interface, :class:`RobotBackend`, that the FCI loop
-(:mod:`adbsmc_ros.fci.bridge_loop`) drives once per 1 ms cycle and the ROS face (:mod:`sim_bridge.mujoco_bridge`)
-reports from.
+"""The robot behind a bridge: :class:`RobotBackend`, the one small interface the FCI loop
+(:class:`~adbsmc_ros.fci.bridge_loop.BridgeLoop`) drives once per 1 ms cycle — ``read()`` the state,
+``write(tau or None)`` one cycle's torque, mode, errors, abort, recovery, counters — and
+:class:`RobotState`, the state a backend fills in place every read (no allocation per cycle).
 
-One cycle, as the loop runs it::
-
-    state = backend.read()               # the robot's state of cycle k (q, dq, tau_J, time)
-    ... publish state k, wait for the command answering it (the loop's schedule and deadlines) ...
-    new_errors = backend.write(tau)      # apply tau [N·m, without gravity] for this one cycle;
-                                         # tau None: no command in time, the robot reuses the last torque
-
-Everything about *when* is the loop's (schedule, deadlines, which cycle is a lost packet, the 20-miss
-rule, the success rate); everything about *what the robot does with a torque* is the backend's
-(gravity, clamps, rate and limit checks, reflexes, modes, errors, recovery).
-
-Two kinds of backend:
-
-* **loop-paced** (``paced = False``, the simulator): ``read()`` returns at once, ``write()`` advances the
-  robot by exactly one control period (the MuJoCo plant steps); the loop owns the clock — a wall-clock
-  1 kHz schedule (realtime) or none at all (lockstep: the next cycle starts when the command is in).
-  :class:`sim_bridge.mujoco_backend.MujocoBackend` is the MuJoCo Panda behind :mod:`adbsmc_ros.fci.rules`.
-* **robot-paced** (``paced = True``, hardware): ``read()`` BLOCKS until the robot's next 1 ms cycle and the
-  robot is the clock; ``write()`` sends the torque of that cycle and returns. On pylibfranka::
-
-      robot = Robot(ip, RealtimeConfig.kEnforce)           # construction; __init__ of the backend
-      control = robot.start_torque_control()               # on the loop's first command (start())
-      read():  state, period = control.readOnce()          # blocks until the next cycle
-               q, dq, tau_J, time  <- state.q, state.dq, state.tau_J, state.time
-      write(tau): control.writeOnce(Torques(tau or the last torque))
-      errors():   state.current_errors / a ControlException caught in read/write
-      recover():  del control; robot.automatic_error_recovery()
-
-  The robot enforces its own rules (its 20 lost packets, rate and limit checks); the backend reports
-  them through ``errors()`` and the ``new_errors`` of ``write()``. Realtime only: lockstep needs a
-  robot that waits, which a real one does not.
-
-The loop asks nothing else. What only a simulator has (disturbance inputs, the external-torque truth,
-the body names) is :class:`SimInputs`, used by the ROS face when the backend provides it.
+Two kinds: loop-paced (``paced = False``: the simulator, ``write`` advances it one period; the loop owns
+the clock) and robot-paced (``paced = True``: hardware, ``read`` blocks until the robot's next cycle;
+the robot is the clock and enforces its own rules). What only a simulator has is :class:`SimInputs`.
+When is the loop's, what the robot does with a torque is the backend's. docs/sim_bridge.md ("The bridge
+in three parts"), docs/hardware.md (the pylibfranka backend).
 """
 from __future__ import annotations
 
@@ -53,19 +25,29 @@ class RobotState:
     (no allocation per cycle); copy what must outlive the cycle.
 
     ``q`` [rad], ``dq`` [rad/s], ``tau_J`` measured link-side torque [N·m] (7 each); ``time_ns`` the
-    robot's time of this state [ns] (simulator: k·control_dt; libfranka: ``RobotState.time``) —
-    robot-paced loops detect their own missed cycles from it.
+    robot's time of this state [ns] (simulator: k·control_dt; libfranka: ``RobotState.time``) — the
+    states' stamps, the step tag a state expects and a robot-paced loop's missed cycles come from it.
+
+    What a real robot reports besides (libfranka's ``RobotState``; a backend that has no such report
+    leaves the defaults): ``tau_J_d`` the last torque the robot received [N·m] (what the command guard
+    rate-limits against), ``mode`` libfranka's ``RobotMode`` name ('' = not reported), ``success_rate``
+    its ``control_command_success_rate`` (NaN = not reported: the loop's own packet rules give it),
+    ``errors`` its current error names.
     """
 
     q: np.ndarray = field(default_factory=lambda: np.zeros(7))
     dq: np.ndarray = field(default_factory=lambda: np.zeros(7))
     tau_J: np.ndarray = field(default_factory=lambda: np.zeros(7))
     time_ns: int = 0
+    tau_J_d: np.ndarray = field(default_factory=lambda: np.zeros(7))
+    mode: str = ""
+    success_rate: float = float("nan")
+    errors: tuple[str, ...] = ()
 
 
 @runtime_checkable
 class RobotBackend(Protocol):
-    """What the FCI loop needs from a robot; see the module docstring for the cycle.
+    """What the FCI loop needs from a robot (one cycle: ``read()``, the loop's wait for the command, ``write()``).
 
     Attributes: ``n`` (joints, 7), ``control_dt`` [s], ``paced`` (``read`` blocks until the robot's
     next cycle), ``hardware_id`` (for /diagnostics).

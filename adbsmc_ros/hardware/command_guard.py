@@ -1,6 +1,11 @@
 """What may be written to a real robot this cycle (:class:`CommandGuard`): the latest valid command,
 clipped to τ_max, rate limited against τ_J_d, ramped to 0 after ``command_timeout`` or on shutdown.
-No robot, no ROS: its rules are unit tests. docs/hardware.md.
+
+It is the :class:`~adbsmc_ros.fci.bridge_loop.WriteFilter` that ``fci_bridge``'s loop applies
+(``receive`` every command as it arrives, ``filter`` the cycle's torque from the matched command or the
+held one); a missing command is held or ramped here, never a lost packet. No robot, no ROS: its rules
+are unit tests (test_fci_bridge_guard.py, and with the loop on a fake clock in test_fci_loop.py).
+docs/hardware.md ("Safety").
 """
 from __future__ import annotations
 
@@ -74,6 +79,19 @@ class CommandGuard:
             self._t_cmd = float(now)
         c.accepted += 1
         return True
+
+    # -- the loop's WriteFilter (adbsmc_ros.fci.bridge_loop) ----------------------------------------
+    def receive(self, command, t_ns: int) -> bool:
+        """WriteFilter.receive: :meth:`offer` at robot time ``t_ns`` [ns] (the latest state's)."""
+        return self.offer(command, t_ns * 1e-9)
+
+    def filter(self, command, state) -> np.ndarray:
+        """WriteFilter.filter: the torque for the cycle of ``state`` (its robot time and ``tau_J_d``); a
+        ``command`` answering that state (already received) becomes the target, None keeps the held one."""
+        if command is not None:
+            with self._lock:
+                self._cmd[:] = command
+        return self.torque(state.time_ns * 1e-9, state.tau_J_d)
 
     def restart(self) -> None:
         """Torque control (re)started: the first torque is 0 and only a new command counts."""

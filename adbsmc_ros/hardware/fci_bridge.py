@@ -1,69 +1,29 @@
-"""``fci_bridge``: a Franka robot (FR3) through pylibfranka, with the ROS face of ``mujoco_bridge``.
+"""``fci_bridge``: a Franka robot (FR3) through pylibfranka as a ROS 2 node, with the face of ``mujoco_bridge``.
 
-``ros2 run adbsmc_ros fci_bridge --ros-args -p robot_ip:=172.16.0.2`` connects with
-``pylibfranka.Robot(robot_ip, RealtimeConfig)``, starts torque control and runs FCI's loop::
-
-    state = readOnce()                               blocks until the robot's next state (1 kHz)
-    publish /joint_states (q, q̇, τ_J), /clock         stamped with the robot's time (see stamp_source)
-    wait ≤ command_wait for the command answering it   tagged with its step, as the controller node does
-    τ = guard.torque(robot time)                     the latest command, checked (CommandGuard)
-    writeOnce(Torques(τ))                            torques WITHOUT gravity: the robot adds G(q)
-
-Same topics and messages as ``mujoco_bridge`` (every name is a parameter): publishes ``/joint_states``
-(sensor_msgs/JointState: position [rad], velocity [rad/s], effort = measured τ_J [N·m]; names
-``joint_names``, default fr3_joint1..7), ``/clock`` (rosgraph_msgs/Clock, after the state, with
-``stamp_source:=robot``), ``/diagnostics`` (diagnostic_msgs/DiagnosticArray every
-``diagnostics_period`` of robot time: ``robot_mode``, ``current_errors`` — libfranka's error names —,
-``control_command_success_rate``, counters), ``~/commanded_torque`` (sensor_msgs/JointState, effort =
-the torque written answering that state, same stamp); subscribes ``/effort_controller/commands``
-(std_msgs/Float64MultiArray, 7 torques [N·m] without gravity, best effort depth 1 like a UDP link:
-the latest command counts); service ``~/error_recovery`` (std_srvs/Trigger): libfranka's automatic
-error recovery, then torque control is started again (the first torque after it is 0 and the
-command is rate-limited up from there).
-
-Safety (:class:`CommandGuard`; all checked in unit tests without a robot):
-
-* nothing non-finite is ever written: a command with NaN/inf is rejected and counted
-  (``commands_nonfinite``), the last valid one stays; a wrong-size command likewise
-  (``commands_wrong_size``, what a ros2_control forward controller would refuse);
-* every written torque is clipped to the robot's τ_max and differs by at most ``tau_rate_max`` ·
-  dt from the last torque the robot reports having received (``tau_J_d``, as libfranka's
-  ``limitRate``) (FCI's 1000 N·m/s ``controller_torque_discontinuity`` bound, with margin); the first
-  torque after (re)starting torque control is 0;
-* no valid command for ``command_timeout`` [s of robot time] → the torque ramps to 0 at the rate
-  bound and stays there until a command arrives (``command_timeout_active`` on /diagnostics,
-  ``command_timeouts`` counts the events) — where ros2_control's forward controller would hold the
-  last torque forever;
-* SIGINT/SIGTERM (Ctrl-C): the loop keeps running until the torque has ramped to 0, then ends the
-  motion (``motion_finished``) and stops; the robot is left Idle.
-
-A ``ControlException`` (a reflex, ``communication_constraints_violation`` when this loop stalls, …)
-ends torque control: the control object is deleted (libfranka refuses recovery while it exists),
-the error names go to /diagnostics (``current_errors``, ``last_error``), states keep being read
-and published with ``read_once`` until ``~/error_recovery`` is called.
-
-``realtime_config``: ``enforce`` (libfranka refuses to run without real-time scheduling), ``ignore``,
-or ``auto`` (default: ``enforce`` on a PREEMPT_RT kernel, ``ignore`` elsewhere).
+:class:`FciBridge` is the shared bridge face (:class:`adbsmc_ros.nodes.bridge_face.BridgeFace`:
+``/joint_states``, ``/clock``, ``/diagnostics``, the command topic, ``~/error_recovery``, the summary)
+over :class:`~adbsmc_ros.hardware.pylibfranka_backend.PylibfrankaBackend`, run by the robot-paced
+:class:`~adbsmc_ros.fci.bridge_loop.BridgeLoop` with :class:`~adbsmc_ros.hardware.command_guard.CommandGuard`
+as its write filter (the robot enforces its own lost-packet rule). Only the robot's here: the
+connection (``robot_ip``, ``realtime_config``), ``wait_for_subscribers``, ``stamp_source``, the guard's
+parameters, ``~/commanded_torque`` (what was written, stamped like its state), and the end: Ctrl-C,
+SIGTERM or ``duration`` ramp the torque to 0 through the guard, then the motion is finished.
+docs/hardware.md (route B: topics, safety, what is tested).
 """
 from __future__ import annotations
 
-import array
-import json
-import os
 import signal
 import sys
-import threading
-import time
 
 import numpy as np
 
 from adbsmc_ros.core.params import Param, ParameterError, Schema
-from adbsmc_ros.ros.rt import RT_PARAMS
 from adbsmc_ros.hardware.command_guard import CommandGuard, DEFAULT_RATE
-from adbsmc_ros.hardware.pylibfranka_backend import PylibfrankaBackend, _robot_time_ns, error_names, resolve_realtime
-from adbsmc_ros.fci.step_tag import read_tag, step_of_stamp
+from adbsmc_ros.hardware.pylibfranka_backend import PylibfrankaBackend, resolve_realtime
+from adbsmc_ros.nodes.bridge_face import PUB_DEPTH, BridgeFace, joint_state_message, qos
+from adbsmc_ros.ros.rt import RT_PARAMS
 
-__all__ = ["FCI_BRIDGE_SCHEMA", "CommandGuard", "PylibfrankaBackend", "error_names", "resolve_realtime", "main"]
+__all__ = ["FCI_BRIDGE_SCHEMA", "FciBridge", "main"]
 
 NODE_NAME = "fci_bridge"
 N = 7
@@ -81,9 +41,10 @@ FCI_BRIDGE_SCHEMA = Schema(
               description="names published in JointState, in robot joint order"),
         Param("command_timeout", float, 0.05, "s", "robot time without a valid command after which the torque "
               "ramps to 0 at the rate bound", lo=0.001, hi=10.0),
-        Param("command_wait", float, 0.0005, "s", "after publishing state k, wait (wall) at most this long for "
-              "the command tagged with step k before writing the latest one (the robot's cycle is 1 ms: "
-              "leave it room; 0: never wait, write the latest at once)", lo=0.0, hi=0.1),
+        Param("command_wait", float, 0.0005, "s", "the loop's command deadline: after publishing state k, wait "
+              "(wall) at most this long for the command tagged with its step (round(t_k / dt) of the robot's "
+              "time) before writing what the guard holds (the robot's cycle is 1 ms: leave it room; 0: never "
+              "wait, write the latest at once)", lo=0.0, hi=0.1),
         Param("tau_rate_max", float, DEFAULT_RATE, "N·m/s", "bound on the change of every written torque "
               "(FCI: 1000)", lo=1.0, hi=1000.0),
         Param("stamp_source", str, "robot", description="robot: stamps and /clock from the robot's time (run "
@@ -92,8 +53,9 @@ FCI_BRIDGE_SCHEMA = Schema(
         Param("duration", float, 0.0, "s", "robot time to run, then ramp to 0, stop and exit 0 (0: until "
               "SIGINT/SIGTERM)", lo=0.0),
         Param("diagnostics_period", float, 0.1, "s", "period of /diagnostics (robot time)", lo=0.001, hi=60.0),
-        Param("error_read_period", float, 0.01, "s", "after an error: read and publish the state this often "
-              "(wall) until recovery", lo=0.001, hi=1.0),
+        Param("error_read_period", float, 0.01, "s", "no effect (kept so that parameter files stay valid): "
+              "after an error the states keep coming at the robot's rate (read_once) until recovery",
+              lo=0.001, hi=1.0),
         Param("shutdown_timeout", float, 2.0, "s", "on SIGINT/SIGTERM: at most this long (wall) to ramp to 0",
               lo=0.0, hi=60.0),
         Param("wait_for_subscribers", int, 0, "", "start torque control only once /joint_states has this many "
@@ -112,29 +74,20 @@ FCI_BRIDGE_SCHEMA = Schema(
 )
 
 
-# -- the command guard (no robot, no ROS) --------------------------------------------------------
+class FciBridge(BridgeFace):
+    """The robot's face: the shared :class:`BridgeFace` over :class:`PylibfrankaBackend`, the guard as the
+    loop's write filter; :meth:`run` connects nothing (the constructor did), starts torque control, runs."""
 
-
-# -- the pylibfranka backend ---------------------------------------------------------------------
-
-
-# -- the node ------------------------------------------------------------------------------------
-
-
-class FciBridge:
-    """The rclpy face around :class:`PylibfrankaBackend` and :class:`CommandGuard`."""
+    node_name = NODE_NAME
+    time_key = "robot_time"
 
     def __init__(self, backend_factory=None):
-        from diagnostic_msgs.msg import DiagnosticArray
         from rclpy.node import Node
-        from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
-        from rosgraph_msgs.msg import Clock
-        from sensor_msgs.msg import JointState
-        from std_msgs.msg import Float64MultiArray
-        from std_srvs.srv import Trigger
 
         from adbsmc_ros.core.robots import robot_spec
+        from adbsmc_ros.fci.bridge_loop import LoopConfig
         from adbsmc_ros.ros.params import declare_schema
+        from adbsmc_ros.ros.rt import apply_realtime_params
 
         node = self.node = Node(NODE_NAME)
         self.p, _ = declare_schema(node, FCI_BRIDGE_SCHEMA, n_joints=N)
@@ -144,241 +97,126 @@ class FciBridge:
         names = list(p.joint_names)
         if len(set(names)) != N or any(not nm for nm in names):
             raise ParameterError(f"parameter 'joint_names' = {names} must hold {N} distinct, non-empty names")
-        from adbsmc_ros.ros.rt import apply_realtime_params
-
-        self.rt = apply_realtime_params(p, node.get_logger())  # before connecting: a bad cpu_affinity is exit 2
-        self.spec = robot_spec(p.robot)
-        self.dt = 0.001
-        self.guard = CommandGuard(N, self.dt, p.tau_rate_max, self.spec.tau_max, p.command_timeout)
         self.log = node.get_logger()
+        self.rt = apply_realtime_params(p, self.log)  # before connecting: a bad cpu_affinity is exit 2
+        self.spec = robot_spec(p.robot)
         self.realtime = resolve_realtime(p.realtime_config)
         make = backend_factory or (lambda: PylibfrankaBackend(p.robot_ip, self.realtime))
         self.log.info(f"connecting to {p.robot_ip} (realtime_config {self.realtime})")
         try:
-            self.backend = make()
+            backend = make()
         except Exception as exc:  # noqa: BLE001 - libfranka's NetworkException/IncompatibleVersion/...
             raise ParameterError(f"parameter 'robot_ip' = {p.robot_ip!r}: cannot connect to FCI: {exc}") from None
+        self.guard = CommandGuard(N, backend.control_dt, p.tau_rate_max, self.spec.tau_max, p.command_timeout)
+        cfg = LoopConfig(timing="realtime", control_dt_ns=round(backend.control_dt * 1e9),
+                         command_wait_ns=round(p.command_wait * 1e9), stop_timeout_ns=round(p.shutdown_timeout * 1e9),
+                         lost_packet_abort=False,  # libfranka enforces the robot's own 20-packet rule
+                         command_source=p.command_topic)
+        robot_stamps = p.stamp_source == "robot"
+        self.open_face(backend, cfg, joint_names=names, state_topic=p.state_topic, command_topic=p.command_topic,
+                       clock_topic=p.clock_topic if robot_stamps else None, diagnostics_topic=p.diagnostics_topic,
+                       diagnostics_period_ns=round(p.diagnostics_period * 1e9), write_filter=self.guard,
+                       wall_stamps=not robot_stamps)
+        self.pub_written = None
+        if p.written_topic:
+            from sensor_msgs.msg import JointState
 
-        reliable = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
-        reliable10 = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
-        best_effort1 = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST)
-        self.pub_state = node.create_publisher(JointState, p.state_topic, reliable)
-        self.pub_clock = node.create_publisher(Clock, p.clock_topic, reliable) if p.stamp_source == "robot" else None
-        self.pub_diag = node.create_publisher(DiagnosticArray, p.diagnostics_topic, reliable10)
-        self.pub_written = node.create_publisher(JointState, p.written_topic, reliable) if p.written_topic else None
-        self.sub_cmd = node.create_subscription(Float64MultiArray, p.command_topic, self._on_command, best_effort1)
-        self.srv_recovery = node.create_service(Trigger, "~/error_recovery", self._on_error_recovery)
-        self._DiagnosticArray = DiagnosticArray
-
-        self.msg_state = JointState()
-        self.msg_state.name = names
-        for f in ("position", "velocity", "effort"):
-            setattr(self.msg_state, f, array.array("d", [0.0] * N))
-        self.v_q = np.frombuffer(self.msg_state.position, dtype=float)
-        self.v_dq = np.frombuffer(self.msg_state.velocity, dtype=float)
-        self.v_tau = np.frombuffer(self.msg_state.effort, dtype=float)
-        self.msg_clock = Clock()
-        self.msg_written = JointState()
-        self.msg_written.name = names
-        for f in ("position", "velocity", "effort"):
-            setattr(self.msg_written, f, array.array("d", [0.0] * N))
-        self.v_written = np.frombuffer(self.msg_written.effort, dtype=float)
-
-        self.now = 0.0           # robot time of the latest state [s]
-        self.t_ns = 0
-        self.cycles = 0
-        self.states_published = 0
-        self.missed_cycles = 0   # robot-time gaps of more than one period between two readOnce
-        self.mode = "Other"
-        self.success_rate = 0.0
-        self.current_errors: list[str] = []
-        self.error_events: list[dict] = []
-        self.recoveries = 0
+            self.pub_written = node.create_publisher(JointState, p.written_topic, qos(PUB_DEPTH))
+            self.msg_written, (_, _, self.v_written) = joint_state_message(names)
+        self._duration_ns = round(p.duration * 1e9)
+        self.t_start_ns = None   # robot time of the first state under torque control
+        self.cycles = 0          # cycles that wrote a torque
         self.max_abs_written = 0.0
         self.nonfinite_written = 0
-        self._recover_result = (False, "")
-        self._stop = threading.Event()
-        self._next_diag_ns = 0
-        self._diag_period_ns = int(round(p.diagnostics_period * 1e9))
-        self.wall_start = time.perf_counter()
-        self.t_start = None      # robot time of the first state under torque control [s]
-        self.spin = lambda: None  # set by the main loop: one non-blocking executor turn
-        self.spin_wait = lambda timeout: None  # set by the main loop: one executor turn, at most timeout s
-        self._last_tag = None
-        self.answered_in_cycle = 0  # cycles whose own command (tagged with its step) came within command_wait
+        self._stop = False
+        self._stop_logged = False
 
-    # -- callbacks (executor thread) -----------------------------------------------------------
-    def _on_command(self, msg) -> None:
-        if self.guard.offer(msg.data, self.now):
-            self._last_tag = read_tag(msg.layout)
-        else:
-            c = self.guard.counters
-            if c.wrong_size + c.nonfinite <= 3:
-                self.log.warning(f"command rejected ({len(msg.data)} values, need {N} finite): "
-                                 f"{c.wrong_size} wrong size, {c.nonfinite} non-finite so far")
-
-    def _on_error_recovery(self, request, response):
-        # runs inside self.spin(), i.e. in the control loop's thread between two cycles
-        self._serve_recovery()
-        response.success, response.message = self._recover_result
-        return response
-
-    # -- the loop (main thread) ---------------------------------------------------------------
+    # -- stop (signal handlers, duration) ------------------------------------------------------
     def request_stop(self, *_args) -> None:
-        self._stop.set()
+        """SIGINT/SIGTERM: the loop ramps the torque to 0 through the guard, then ends (see :meth:`run`)."""
+        self._stop = True
+        self.loop.request_stop()
 
-    def _publish_state(self, state) -> None:
-        t_ns = _robot_time_ns(state)
-        if self.states_published and t_ns - self.t_ns > int(1.5e6):
-            self.missed_cycles += int(round((t_ns - self.t_ns) / 1e6)) - 1
-        self.t_ns = t_ns
-        self.now = t_ns * 1e-9
-        self.v_q[:] = state.q
-        self.v_dq[:] = state.dq
-        self.v_tau[:] = state.tau_J
-        self.mode = str(state.robot_mode).split(".")[-1]
-        self.success_rate = float(state.control_command_success_rate)
-        self.current_errors = error_names(state.current_errors)
-        from adbsmc_ros.ros.stamps import set_stamp
+    # -- the loop's hooks (the shared ones: BridgeFace) --------------------------------------------
+    def after_state(self, k: int, state, t_ns: int) -> None:
+        if self.t_start_ns is None and self.backend.running:
+            self.t_start_ns = state.time_ns
+        if (self._duration_ns and not self._stop and self.t_start_ns is not None
+                and state.time_ns - self.t_start_ns >= self._duration_ns):
+            self.log.info(f"duration {self.p.duration:g} s of robot time reached")
+            self.request_stop()
+        if self._stop and not self._stop_logged:
+            self._stop_logged = True
+            self.log.info("stop requested: ramping the torque to 0")
 
-        if self.pub_clock is not None:
-            set_stamp(self.msg_state.header.stamp, t_ns)
+    def on_written(self, k: int, state, tau) -> None:
+        """After each write under torque control: what was written, observed (finite, largest |τ|) and published."""
+        self.cycles += 1
+        if not np.all(np.isfinite(tau)):  # pragma: no cover - the guard cannot produce one
+            self.nonfinite_written += 1
         else:
-            self.msg_state.header.stamp = self.node.get_clock().now().to_msg()
-        self.pub_state.publish(self.msg_state)
-        if self.pub_clock is not None:
-            set_stamp(self.msg_clock.clock, t_ns)
-            self.pub_clock.publish(self.msg_clock)
-        self.states_published += 1
-        if t_ns >= self._next_diag_ns:
-            self._next_diag_ns = t_ns + self._diag_period_ns
-            self._publish_diagnostics(t_ns)
+            self.max_abs_written = max(self.max_abs_written, float(np.abs(tau).max()))
+        if self.pub_written is not None:
+            self.v_written[:] = tau
+            self.msg_written.header.stamp = self.msg_state.header.stamp
+            self.pub_written.publish(self.msg_written)
 
-    def _publish_diagnostics(self, t_ns: int) -> None:
-        from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+    def on_errors(self, k: int, errors: tuple[str, ...]) -> None:
+        self.log.error(f"torque control aborted: {', '.join(errors)}; call ~/error_recovery to resume")
 
-        from adbsmc_ros.ros.stamps import set_stamp
-
-        errs = sorted(set(self.current_errors) | (set(self.backend.last_error) if not self.backend.controlling else set()))
-        status = DiagnosticStatus()
-        status.name = f"{NODE_NAME}: FCI"
-        status.hardware_id = f"franka@{self.p.robot_ip}"
-        status.level = DiagnosticStatus.ERROR if errs else (DiagnosticStatus.WARN if self.guard.timed_out
-                                                            else DiagnosticStatus.OK)
-        status.message = self.mode + (": " + ", ".join(errs) if errs else "") + \
-            (" (command timeout: ramping to 0)" if self.guard.timed_out else "")
-        values = {"robot_mode": self.mode, "current_errors": ",".join(errs),
-                  "last_error": ",".join(self.backend.last_error), "robot_time": f"{t_ns * 1e-9:.3f}"}
-        values.update(self.counters())
-        status.values = [KeyValue(key=str(k), value=str(v)) for k, v in values.items()]
-        msg = self._DiagnosticArray()
-        set_stamp(msg.header.stamp, t_ns) if self.pub_clock is not None else None
-        msg.status = [status]
-        self.pub_diag.publish(msg)
-
-    def counters(self) -> dict:
+    def _on_command(self, msg) -> None:
         c = self.guard.counters
+        before = c.nonfinite
+        super()._on_command(msg)
+        if c.nonfinite > before and c.nonfinite <= 3:
+            self.log.warning(f"command rejected (non-finite values): {c.nonfinite} so far")
+
+    # -- diagnostics and summary: the robot's own parts --------------------------------------------
+    def warnings(self) -> list[str]:
+        return ["command timeout: ramping to 0"] if self.guard.timed_out else []
+
+    def face_counters(self) -> dict:
+        c, b = self.guard.counters, self.backend
         return {
-            "control_command_success_rate": round(self.success_rate, 4),
-            "torque_control": self.backend.controlling,
-            "cycles": self.cycles, "states_published": self.states_published, "missed_cycles": self.missed_cycles,
-            "commands_received": c.received, "commands_accepted": c.accepted,
-            "commands_nonfinite": c.nonfinite, "commands_wrong_size": c.wrong_size,
+            "torque_control": b.controlling, "cycles": self.cycles, "missed_cycles": self.loop.bridge_overruns,
+            "commands_accepted": c.accepted, "commands_nonfinite": c.nonfinite,
             "command_timeout_active": self.guard.timed_out, "command_timeouts": c.timeouts,
             "timeout_cycles": c.timeout_cycles, "rate_limited": c.rate_limited, "clipped": c.clipped,
-            "answered_in_cycle": self.answered_in_cycle,
-            "control_exceptions": self.backend.exceptions, "recoveries": self.recoveries,
+            "answered_in_cycle": self.loop.commands_used,
+            "control_exceptions": b.exceptions, "recoveries": b.recoveries, "last_error": ",".join(b.last_error),
             "max_abs_torque_written": round(self.max_abs_written, 4), "nonfinite_written": self.nonfinite_written,
         }
 
-    def _serve_recovery(self) -> None:
-        before = sorted(set(self.current_errors) | set(self.backend.last_error))
-        try:
-            self.backend.recover()
-        except Exception as exc:  # noqa: BLE001 - libfranka refuses (still in a reflex, no connection)
-            self._recover_result = (False, f"error recovery failed: {exc}")
-        else:
-            self.guard.restart()
-            self.recoveries += 1
-            self.backend.last_error = []
-            self._recover_result = (True, ("recovered from " + ", ".join(before)) if before
-                                    else "no error to recover from; torque control restarted")
-            self.log.info(self._recover_result[1])
+    def summary_extra(self) -> dict:
+        st = self.loop.state
+        return {"robot_ip": self.p.robot_ip, "realtime_config": self.realtime, "final_torque": self.guard.tau.tolist(),
+                "robot_time": st.time_ns * 1e-9 if st is not None else None,
+                "robot_time_start": self.t_start_ns * 1e-9 if self.t_start_ns is not None else None,
+                "wall_s": self.wall_time()}
 
+    # -- main ------------------------------------------------------------------------------------
     def run(self) -> None:
-        if self.p.wait_for_subscribers:
-            while self.pub_state.get_subscription_count() < self.p.wait_for_subscribers:
-                if self._stop.is_set():
-                    self.backend.finish()
-                    return
-                self.spin()
-                time.sleep(0.01)
-        self.backend.start()
-        self.guard.restart()
-        self.log.info(f"ready: torque control on {self.p.robot_ip}, state {self.p.state_topic}, "
-                      f"command {self.p.command_topic}, command_timeout {self.p.command_timeout} s")
-        shutdown_deadline = None
-        t_start = None
-        while True:
-            if (self.p.duration > 0 and t_start is not None and self.now - t_start >= self.p.duration
-                    and not self._stop.is_set()):
-                self.log.info(f"duration {self.p.duration:g} s of robot time reached")
-                self._stop.set()
-            if self._stop.is_set() and shutdown_deadline is None:
-                shutdown_deadline = time.monotonic() + self.p.shutdown_timeout
-                self.guard.shutdown()
-                self.log.info("stop requested: ramping the torque to 0")
-            if not self.backend.controlling:
-                if shutdown_deadline is not None:
-                    break
-                state = self.backend.read_raw()
-                self._publish_state(state)
-                t_end = time.monotonic() + self.p.error_read_period
-                while time.monotonic() < t_end and self.backend.controlling is False and not self._stop.is_set():
-                    self.spin()
-                    time.sleep(0.001)
-                continue
-            state = self.backend.read_raw()
-            if state is None:  # ControlException: torque control ended
-                self.error_events.append({"errors": list(self.backend.last_error), "robot_time": self.now})
-                self.log.error(f"torque control aborted: {', '.join(self.backend.last_error)}; "
-                               f"call ~/error_recovery to resume")
-                continue
-            self._publish_state(state)
-            if t_start is None:
-                t_start = self.t_start = self.now
-            if self.p.command_wait > 0.0:  # the answer to this state, if it comes within command_wait
-                k = step_of_stamp(self.t_ns, 1_000_000)  # the controller node's step tag
-                deadline = time.perf_counter() + self.p.command_wait
-                while self._last_tag != k:
-                    remaining = deadline - time.perf_counter()
-                    if remaining <= 0.0:
-                        break
-                    self.spin_wait(remaining)
-                if self._last_tag == k:
-                    self.answered_in_cycle += 1
-            tau = self.guard.torque(self.now, state.tau_J_d)
-            if not np.all(np.isfinite(tau)):  # pragma: no cover - the guard cannot produce one
-                self.nonfinite_written += 1
-                tau = np.zeros(N)
-            self.max_abs_written = max(self.max_abs_written, float(np.abs(tau).max()))
-            self.backend.apply(tau)
-            if self.pub_written is not None:
-                self.v_written[:] = tau
-                self.msg_written.header.stamp = self.msg_state.header.stamp
-                self.pub_written.publish(self.msg_written)
-            self.cycles += 1
-            self.spin()
-            if shutdown_deadline is not None and (self.guard.at_zero or time.monotonic() > shutdown_deadline):
-                break
-        self.backend.finish()
-        self.log.info(f"torque control stopped (torque at 0: {self.guard.at_zero})")
+        """Wait for ``wait_for_subscribers``, start torque control, run the loop until stopped (the guard
+        ramps to 0 first), end the motion (``motion_finished``)."""
+        from adbsmc_ros.fci.bridge_loop import LoopStop
 
-    def summary(self) -> dict:
-        return {"robot_ip": self.p.robot_ip, "realtime_config": self.realtime, **self.counters(),
-                "robot_mode": self.mode, "current_errors": self.current_errors,
-                "error_events": self.error_events, "final_torque": self.guard.tau.tolist(),
-                "robot_time": self.now, "robot_time_start": self.t_start, "wall_s": time.perf_counter() - self.wall_start}
+        p = self.p
+        try:
+            while self.pub_state.get_subscription_count() < p.wait_for_subscribers:
+                if self._stop:
+                    return
+                try:
+                    self.clock.wait(10_000_000)  # 10 ms of the executor
+                except LoopStop:
+                    return
+            self.backend.start()
+            self.guard.restart()
+            self.log.info(f"ready: torque control on {p.robot_ip}, state {p.state_topic}, "
+                          f"command {p.command_topic}, command_timeout {p.command_timeout} s")
+            self.loop.run()
+        finally:
+            self.backend.finish()
+        self.log.info(f"torque control stopped (torque at 0: {self.guard.at_zero})")
 
 
 def parameter_rows() -> list[tuple[str, Param, bool]]:
@@ -397,27 +235,23 @@ def _make() -> FciBridge:
 
 
 def _loop(obj: FciBridge, executor) -> int:
-    """The FCI loop owns the main thread and spins the executor once per cycle (no wait: commands and
-    the recovery service are taken between writeOnce and the next readOnce)."""
+    """The loop owns the main thread; the executor runs inside its waits (commands, the recovery service)."""
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, obj.request_stop)
-    obj.spin = lambda: executor.spin_once(timeout_sec=0.0)
-    obj.spin_wait = lambda timeout: executor.spin_once(timeout_sec=timeout)
+    obj.clock.executor = executor
     obj.run()
     return 0
 
 
 def _finish(obj: FciBridge) -> None:
-    s = obj.summary()
-    if obj.p.summary_path:
-        tmp = obj.p.summary_path + ".tmp"
-        with open(tmp, "w", encoding="utf-8") as fh:
-            json.dump(s, fh, indent=1)
-        os.replace(tmp, obj.p.summary_path)
-    print(f"{NODE_NAME}: {s['cycles']} cycles, commands {s['commands_accepted']} accepted, "
-          f"{s['commands_wrong_size']} wrong size, {s['commands_nonfinite']} non-finite; "
-          f"command timeouts {s['command_timeouts']}, control exceptions {s['control_exceptions']}, "
-          f"recoveries {s['recoveries']}", flush=True)
+    try:
+        obj.write_summary(obj.p.summary_path)
+    finally:
+        s = obj.summary()
+        print(f"{NODE_NAME}: {s['cycles']} cycles, commands {s['commands_accepted']} accepted, "
+              f"{s['commands_wrong_size']} wrong size, {s['commands_nonfinite']} non-finite; "
+              f"command timeouts {s['command_timeouts']}, control exceptions {s['control_exceptions']}, "
+              f"recoveries {s['recoveries']}", flush=True)
 
 
 def main(argv=None) -> int:

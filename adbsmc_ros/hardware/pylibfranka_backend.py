@@ -1,12 +1,20 @@
-"""A Franka robot (FR3) through pylibfranka as a robot-paced
-:class:`~adbsmc_ros.fci.backend.RobotBackend`: read the state (blocks until the robot's cycle), write
-one cycle's torque, errors, recovery. docs/hardware.md.
+"""A Franka robot (FR3) through pylibfranka as a robot-paced :class:`~adbsmc_ros.fci.backend.RobotBackend`
+(:class:`PylibfrankaBackend`): ``read()`` blocks until the robot's next state and fills one
+:class:`~adbsmc_ros.fci.backend.RobotState` in place (with libfranka's τ_J_d, mode, success rate and
+errors), ``write(tau)`` sends one cycle's torque, errors, recovery, ``finish()`` ends the motion. A
+``ControlException`` ends torque control (the control object is deleted; the next ``write`` reports the
+errors); states then come from ``read_once`` until ``recover()``. It holds no loop: ``fci_bridge`` drives
+it with :class:`~adbsmc_ros.fci.bridge_loop.BridgeLoop`. docs/hardware.md (route B).
 """
 from __future__ import annotations
 
 import json
 import os
-import numpy as np
+
+from adbsmc_ros.fci.backend import RobotState
+
+__all__ = ["PylibfrankaBackend", "error_names", "realtime_kernel", "resolve_realtime"]
+
 N = 7
 
 
@@ -36,20 +44,26 @@ def resolve_realtime(setting: str) -> str:
     return setting
 
 
+def _exception_errors(exc) -> list[str]:
+    """The error names a ControlException carries (its message ends with a JSON list), else the message."""
+    msg = str(exc)
+    if "[" in msg:
+        try:
+            names = [str(x) for x in json.loads(msg[msg.rindex("["):])]
+            if names:
+                return names
+        except ValueError:
+            pass
+    return [msg]
+
+
 class PylibfrankaBackend:
-    """One robot through pylibfranka: read the state, apply a torque for one cycle, errors, recovery.
+    """One robot through pylibfranka, robot-paced: the robot is the loop's clock.
 
-    ``read_raw()`` → the libfranka RobotState of this cycle (``readOnce`` while torque control runs,
-    else ``read_once``; None when torque control just ended); ``apply(tau)`` → ``writeOnce(Torques(tau))``;
-    a ``ControlException`` from either ends torque control, deletes the control object and is kept in
-    :attr:`last_error` (names); ``recover()`` → ``automatic_error_recovery()`` then
-    ``start_torque_control()``; ``finish()`` ends the motion (``motion_finished``) and stops the robot.
-
-    It is also a robot-paced :class:`sim_bridge.backend.RobotBackend` (``read()`` → a
-    :class:`~sim_bridge.backend.RobotState` filled in place, ``write(tau)`` → the errors that cycle
-    raised, ``running``, ``mode()``, ``errors()``, ``abort()``, ``counters()``), the interface the FCI
-    loop of ``mujoco_bridge`` drives; ``fci_bridge`` runs its own robot-paced loop over ``read_raw`` /
-    ``apply`` because it needs the raw state (``tau_J_d``, the success rate, the mode).
+    ``start()`` starts torque control; a cycle is ``read()`` (``readOnce`` while torque control runs, else
+    ``read_once``) then ``write(tau)`` (``writeOnce(Torques(tau))``, only for a state read from the current
+    control session: after a recovery inside a cycle the first write waits for the next ``readOnce``).
+    ``running``: torque control runs and this cycle's state came from it, without errors.
     """
 
     n = N
@@ -62,17 +76,18 @@ class PylibfrankaBackend:
         self.pf = pf
         cfg = pf.RealtimeConfig.kEnforce if realtime == "enforce" else pf.RealtimeConfig.kIgnore
         self.robot = pf.Robot(robot_ip, cfg)
-        self.ctl = None
-        self.last_error: list[str] = []
+        self.ctl = None            # the active control object while torque control runs
+        self._read_ctl = None      # the control object this cycle's state was read from (None: read_once)
+        self.last_error: list[str] = []  # errors that ended torque control (kept until recovery)
         self.last_exception = ""
+        self._new_errors: tuple[str, ...] = ()  # raised in read(), reported by the next write()
         self.exceptions = 0
         self.recoveries = 0
         self.hardware_id = f"franka@{robot_ip}"
-        self.raw = None
-        from adbsmc_ros.fci.backend import RobotState
-
         self.state = RobotState()
+        self._modes: dict = {}     # RobotMode → name (no string work per cycle)
 
+    # -- torque control -----------------------------------------------------------------------------
     @property
     def controlling(self) -> bool:
         return self.ctl is not None
@@ -84,83 +99,7 @@ class PylibfrankaBackend:
         self.ctl = None  # libfranka: delete the control object before recovery
         self.exceptions += 1
         self.last_exception = str(exc)
-        msg = str(exc)
-        names = []
-        if "[" in msg:
-            try:
-                names = [str(x) for x in json.loads(msg[msg.rindex("["):])]
-            except ValueError:
-                names = []
-        self.last_error = names or [msg]
-
-    def read_raw(self):
-        """The libfranka state of this cycle, or None when torque control just ended with an exception."""
-        if self.ctl is None:
-            self.raw = self.robot.read_once()
-            return self.raw
-        try:
-            state, _period = self.ctl.readOnce()
-        except self.pf.ControlException as exc:
-            self._lost_control(exc)
-            return None
-        self.raw = state
-        return state
-
-    # -- RobotBackend (sim_bridge.backend) ---------------------------------------------------------
-    def read(self):
-        """RobotBackend.read: the state of this cycle as a RobotState (filled in place); after a
-        ControlException the robot's state read with ``read_once``."""
-        raw = self.read_raw()
-        if raw is None:
-            raw = self.read_raw()
-        st = self.state
-        st.q[:], st.dq[:], st.tau_J[:] = raw.q, raw.dq, raw.tau_J
-        st.time_ns = _robot_time_ns(raw)
-        return st
-
-    def write(self, tau) -> tuple[str, ...]:
-        """RobotBackend.write: ``tau`` for this cycle (None: the last torque, as the robot would
-        reuse it); the errors it raised (libfranka names)."""
-        if tau is None:
-            tau = self.raw.tau_J_d if self.raw is not None else np.zeros(N)
-        before = self.exceptions
-        self.apply(tau)
-        return tuple(self.last_error) if self.exceptions > before else ()
-
-    @property
-    def running(self) -> bool:
-        return self.ctl is not None and not self.errors()
-
-    def mode(self) -> str:
-        return "Other" if self.raw is None else str(self.raw.robot_mode).split(".")[-1]
-
-    def errors(self) -> tuple[str, ...]:
-        now = error_names(self.raw.current_errors) if self.raw is not None else []
-        return tuple(sorted(set(now) | (set(self.last_error) if self.ctl is None else set())))
-
-    def abort(self, error: str) -> None:
-        """The loop gives up on this motion: end torque control (the robot's own rules judged the rest)."""
-        self.ctl = None
-        self.last_error = [error]
-
-    def counters(self) -> dict:
-        return {"control_exceptions": self.exceptions, "recoveries": self.recoveries}
-
-    def apply(self, tau) -> bool:
-        if self.ctl is None:
-            return False
-        try:
-            self.ctl.writeOnce(self.pf.Torques([float(x) for x in tau]))
-            return True
-        except self.pf.ControlException as exc:
-            self._lost_control(exc)
-            return False
-
-    def recover(self) -> None:
-        self.ctl = None
-        self.robot.automatic_error_recovery()
-        self.recoveries += 1
-        self.start()
+        self.last_error = _exception_errors(exc)
 
     def finish(self) -> None:
         """End the motion cleanly (last command 0 with motion_finished), then stop."""
@@ -177,6 +116,88 @@ class PylibfrankaBackend:
             self.robot.stop()
         except Exception:  # noqa: BLE001 - stopping an already stopped robot
             pass
+
+    # -- RobotBackend ---------------------------------------------------------------------------------
+    def read(self) -> RobotState:
+        """The state of this cycle, filled in place: blocks until it comes (``readOnce`` under torque control;
+        after a ControlException there, and while stopped, ``read_once``)."""
+        raw = None
+        self._read_ctl = None
+        if self.ctl is not None:
+            try:
+                raw, _period = self.ctl.readOnce()
+                self._read_ctl = self.ctl
+            except self.pf.ControlException as exc:
+                self._lost_control(exc)
+                self._new_errors = tuple(self.last_error)
+        if raw is None:
+            raw = self.robot.read_once()
+        st = self.state
+        st.q[:], st.dq[:], st.tau_J[:], st.tau_J_d[:] = raw.q, raw.dq, raw.tau_J, raw.tau_J_d
+        st.time_ns = _robot_time_ns(raw)
+        mode = raw.robot_mode
+        name = self._modes.get(mode)
+        if name is None:
+            name = self._modes[mode] = str(mode).split(".")[-1]
+        st.mode = name
+        st.success_rate = float(raw.control_command_success_rate)
+        errs = raw.current_errors
+        st.errors = tuple(error_names(errs)) if errs else ()
+        return st
+
+    def write(self, tau) -> tuple[str, ...]:
+        """``tau`` for this cycle (None: the robot's last received torque, τ_J_d, again); the errors this
+        cycle raised (libfranka names, also those of a ControlException in this cycle's read)."""
+        new, self._new_errors = self._new_errors, ()
+        if self.ctl is None or self._read_ctl is not self.ctl:
+            return new  # stopped, or torque control (re)started after this cycle's read: nothing to answer
+        if tau is None:
+            tau = self.state.tau_J_d
+        try:
+            self.ctl.writeOnce(self.pf.Torques([float(x) for x in tau]))
+        except self.pf.ControlException as exc:
+            self._lost_control(exc)
+            new = new + tuple(self.last_error)
+        return new
+
+    @property
+    def running(self) -> bool:
+        return self.ctl is not None and self._read_ctl is self.ctl and not self.state.errors
+
+    def mode(self) -> str:
+        return self.state.mode or "Other"
+
+    def errors(self) -> tuple[str, ...]:
+        now = self.state.errors
+        if self.ctl is None and self.last_error:
+            return tuple(sorted(set(now) | set(self.last_error)))
+        return now
+
+    def abort(self, error: str) -> None:
+        """The loop gives up on this motion: end torque control (only with ``lost_packet_abort``; fci_bridge
+        leaves the lost-packet rule to the robot)."""
+        self.ctl = None
+        self.last_error = [error]
+
+    def recover(self) -> tuple[bool, str]:
+        """libfranka's automatic error recovery, then torque control again (the loop's filter restarts: the
+        first torque is 0). Refused while torque control runs without an error, as libfranka refuses it."""
+        if self.running:
+            return False, "refused: torque control is running (no error to recover from)"
+        before = sorted(set(self.state.errors) | set(self.last_error))
+        self.ctl = None
+        try:
+            self.robot.automatic_error_recovery()
+            self.start()
+        except Exception as exc:  # noqa: BLE001 - libfranka refuses (still in a reflex, no connection)
+            return False, f"error recovery failed: {exc}"
+        self.recoveries += 1
+        self.last_error = []
+        return True, ("recovered from " + ", ".join(before)) if before else \
+            "no error to recover from; torque control restarted"
+
+    def counters(self) -> dict:
+        return {"control_exceptions": self.exceptions, "recoveries": self.recoveries}
 
 
 def _robot_time_ns(state) -> int:
