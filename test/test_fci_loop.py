@@ -2,9 +2,10 @@
 
 No rclpy, no MuJoCo, no wall time: :class:`FakeClock` is an event queue in integer nanoseconds (its
 ``wait`` runs the next due callback, as ``spin_once`` does, or advances to the timeout), the backend
-is FCI's real torque rules (:class:`adbsmc_ros.fci.rules.FciRules`) over a frozen arm, and the controller is
-a script that answers state k after a chosen latency (or not at all). Expected values follow from the
-rules and the script (cycle arithmetic), not from running the code.
+is FCI's real torque rules (:class:`adbsmc_ros.fci.rules.FciRules`) over a frozen arm, or (robot-paced, as
+fci_bridge runs) a fake libfranka-like robot with the real command guard as the loop's write filter, and
+the controller is a script that answers state k after a chosen latency (or not at all). Expected values
+follow from the rules and the script (cycle arithmetic), not from running the code.
 """
 from __future__ import annotations
 
@@ -431,3 +432,227 @@ def test_a_non_finite_command_stops_at_once_and_is_not_a_lost_packet():
     assert [(e["error"], e["step"]) for e in loop.error_events] == [(COMMAND_NOT_FINITE, nan_at)]
     assert loop.packets.lost == 0 and arm.errors() == (COMMAND_NOT_FINITE,)
     assert arm.stopped[nan_at] and all(arm.stopped[nan_at:]) and not any(arm.stopped[1:nan_at])
+
+
+# -- robot-paced with the command guard as the write filter (fci_bridge's loop) ---------------------
+
+GUARD_RATE = 950.0  # N·m/s: fci_bridge's default tau_rate_max → 0.95 N·m per 1 ms cycle
+GUARD_STEP = GUARD_RATE * DT * 1e-9
+#: s of robot time: 50.5 ms, so that "more than the timeout since the last command" falls half a cycle
+#: away from any cycle (no float tie at exactly 50 cycles)
+GUARD_TIMEOUT = 0.0505
+TAU_MAX = np.array([87.0] * 4 + [12.0] * 3)
+T_ROBOT0 = 7_123 * MS  # the robot's clock at the first state: not 0 (libfranka's time runs since its start)
+
+
+class PacedRobot:
+    """A robot-paced backend as libfranka's torque control behaves (a fake: no robot here; franka-sim runs
+    the real protocol in test_fci_bridge_*): ``read()`` blocks until the robot's next 1 ms cycle (robot
+    time ``T_ROBOT0 + i·dt``; ``skip[k]`` robot cycles pass unseen before read k — the bridge was late),
+    torque control runs from the start (until :meth:`abort`), ``tau_J_d`` is the last torque it received;
+    ``written[k]`` is what cycle k got."""
+
+    paced = True
+    hardware_id = "paced"
+
+    def __init__(self, clock: FakeClock, skip: dict[int, int] | None = None):
+        self.n, self.control_dt = 7, DT * 1e-9
+        self.clock = clock
+        self.skip = skip or {}
+        self.k = 0
+        self.robot_i = -1
+        self.state = RobotState(Q_HOME.copy(), np.zeros(7), np.zeros(7), 0)
+        self.written: list = []
+        self.err: tuple[str, ...] = ()
+
+    def read(self):
+        self.robot_i += 1 + self.skip.get(self.k, 0)
+        self.clock.t = max(self.clock.t, 5 * MS + self.robot_i * DT)
+        self.state.time_ns = T_ROBOT0 + self.robot_i * DT
+        return self.state
+
+    def write(self, tau):
+        self.written.append(None if tau is None else np.array(tau, dtype=float))
+        if tau is not None and not self.err:
+            self.state.tau_J_d[:] = tau
+        self.k += 1
+        return ()
+
+    @property
+    def running(self):
+        return not self.err
+
+    def mode(self):
+        return "Reflex" if self.err else "Move"
+
+    def errors(self):
+        return self.err
+
+    def abort(self, error):
+        self.err = (error,)
+
+    def recover(self):
+        self.err = ()
+        return True, "recovered"
+
+    def counters(self):
+        return {}
+
+
+class TorqueController(ScriptedController):
+    """Answers state k with ``tau`` (tagged from the state's time) for k < ``until``, then nothing; records
+    what the loop reports as written (``on_written``)."""
+
+    def __init__(self, clock, tau, until=None, stop_at=None):
+        super().__init__(clock, lambda k: None if until is not None and k >= until else 100 * US)
+        self.tau = np.asarray(tau, dtype=float)
+        self.stop_at = stop_at
+        self.on_written_log: list = []
+
+    def publish(self, k, state, republish):
+        self.pub_t[k] = self.clock.t
+        if self.stop_at is not None and k == self.stop_at:
+            self.loop.request_stop()
+        if self.latency(k) is None:
+            return
+        tag = step_of_stamp(state.time_ns, DT)
+        self.clock.at(self.clock.t + self.latency(k), lambda: self.loop.offer_command(self.tau.copy(), tag))
+
+    def on_written(self, k, state, tau):
+        self.on_written_log.append((k, np.array(tau)))
+
+
+def guarded(n_steps=400, tau=(3.0, 0, 0, 0, -2.0, 0, 0), until=None, skip=None, stop_at=None, **cfg):
+    from adbsmc_ros.hardware.command_guard import CommandGuard
+
+    clock = FakeClock()
+    robot = PacedRobot(clock, skip)
+    guard = CommandGuard(7, DT * 1e-9, GUARD_RATE, TAU_MAX, GUARD_TIMEOUT)
+    ctrl = TorqueController(clock, tau, until, stop_at)
+    loop = BridgeLoop(robot, clock, LoopConfig(timing="realtime", n_steps=n_steps, lost_packet_abort=False, **cfg),
+                      ctrl, write_filter=guard)
+    ctrl.loop = loop
+    return loop, robot, guard, ctrl
+
+
+def _ramp_up(k, target):
+    """The guard's torque k cycles after torque control started: 0 first, then one rate step per cycle."""
+    return np.sign(target) * np.minimum(np.maximum(k, 0) * GUARD_STEP, abs(target))
+
+
+def test_robot_paced_tag_comes_from_the_robots_time_not_a_cycle_count():
+    """The robot's clock starts at 7.123 s and skips 3 cycles at read 40: the controller's tags
+    (round(stamp / dt) of the published stamp, the state's time) match every state; tags counted from 0,
+    as a loop counter would expect them, match none."""
+    loop, robot, guard, ctrl = guarded(n_steps=100, skip={40: 3})
+    loop.run()
+    assert loop.commands_used == 100 and loop.commands_stale == 0 and loop.late_commands == 0
+    assert loop.tag == step_of_stamp(T_ROBOT0 + 102 * DT, DT)  # the last state: robot cycle 99 + 3
+    assert loop.bridge_overruns == 3 and loop.slipped_cycles == 3  # the robot ran 3 cycles without us
+
+    class CountingTags(ScriptedController):  # tags its k-th answer with k, whatever the state's time
+        def publish(self, k, state, republish):
+            self.clock.at(self.clock.t + 100 * US, lambda: self.loop.offer_command(np.zeros(7), k))
+
+    clock = FakeClock()
+    other = CountingTags(clock)
+    loop2 = BridgeLoop(PacedRobot(clock), clock, LoopConfig(timing="realtime", n_steps=100), other)
+    other.loop = loop2
+    loop2.run()
+    assert loop2.commands_used == 0 and loop2.commands_stale == 100
+
+
+def test_guard_as_write_filter_ramps_up_holds_then_ramps_to_zero_after_the_timeout():
+    """The controller answers states 0..199 with (3, 0, 0, 0, -2, 0, 0) N·m and then dies. Written: 0 first,
+    then up one rate step per cycle (from the robot's tau_J_d); held while the last command is at most
+    command_timeout old (robot time; it came with state 199); then down to exactly 0 at the rate bound.
+    No cycle is a lost packet (the guard holds), none aborts."""
+    n, last = 400, 199
+    tau = np.array([3.0, 0, 0, 0, -2.0, 0, 0])
+    loop, robot, guard, ctrl = guarded(n_steps=n, tau=tau, until=last + 1)
+    loop.run()
+    w = np.array(robot.written)
+    assert w.shape == (n, 7)
+    k = np.arange(n)
+    first_stale = last + int(np.floor(GUARD_TIMEOUT / (DT * 1e-9))) + 1  # 50.5 cycles after state 199: 250
+    up = k <= last
+    np.testing.assert_allclose(w[up], _ramp_up(k[up, None], tau), rtol=0, atol=1e-12)
+    held = (k > last) & (k < first_stale)
+    np.testing.assert_allclose(w[held], np.broadcast_to(tau, w[held].shape), rtol=0, atol=1e-12)
+    down = k >= first_stale
+    expect_down = np.sign(tau) * np.maximum(np.abs(tau) - (k[down, None] - first_stale + 1) * GUARD_STEP, 0.0)
+    np.testing.assert_allclose(w[down], expect_down, rtol=0, atol=1e-12)
+    assert np.all(w[first_stale + int(np.ceil(3.0 / GUARD_STEP)) - 1:] == 0.0)  # exactly 0, and stays
+    assert np.all(np.abs(np.diff(w, axis=0)) <= GUARD_STEP + 1e-12)
+    assert loop.commands_held == n - (last + 1) and loop.commands_used == last + 1
+    assert loop.packets.lost == 0 and loop.error_events == [] and robot.errors() == ()
+    assert guard.timed_out and guard.counters.timeouts == 1 and guard.counters.timeout_cycles == n - first_stale
+    # on_written saw every write, with what was written
+    assert [kk for kk, _ in ctrl.on_written_log] == list(range(n))
+    np.testing.assert_array_equal(np.array([t for _, t in ctrl.on_written_log]), w)
+
+
+def test_guard_timeout_runs_on_the_robots_clock_gaps_included():
+    """Same controller death at state 199, but the bridge misses 40 robot cycles before read 210: the
+    command is then 11 + 40 robot cycles old at state 210 (> 50.5 ms), so the ramp starts there, 40
+    cycles earlier than without the gap; the gap counts as 40 bridge overruns."""
+    last, gap_at, gap = 199, 210, 40
+    loop, robot, guard, ctrl = guarded(n_steps=300, until=last + 1, skip={gap_at: gap})
+    loop.run()
+    w = np.array(robot.written)
+    assert np.all(w[last + 1:gap_at, 0] == 3.0)  # held before the gap
+    assert w[gap_at, 0] == pytest.approx(3.0 - GUARD_STEP, abs=1e-12)  # the first ramp step right after it
+    assert loop.bridge_overruns == gap and loop.packets.lost == 0 and guard.counters.timeouts == 1
+
+
+def test_guard_stop_ramps_to_zero_then_the_loop_ends():
+    """request_stop (SIGINT/SIGTERM or duration in fci_bridge) at state 100, the controller still answering:
+    the guard ramps the torque to 0 at the rate bound and the loop ends in the cycle that wrote 0."""
+    loop, robot, guard, ctrl = guarded(n_steps=0, stop_at=100)
+    loop.run()
+    w = np.array(robot.written)
+    n_down = int(np.ceil(3.0 / GUARD_STEP))  # 3 N·m down in 0.95 N·m steps: 4 cycles
+    assert len(w) == 100 + n_down and loop.k == 100 + n_down
+    assert w[99, 0] == 3.0 and np.all(w[-1] == 0.0) and np.any(w[-2] != 0.0)
+    assert np.all(np.abs(np.diff(w, axis=0)) <= GUARD_STEP + 1e-12)
+    assert guard.at_zero and guard.counters.shutdown_cycles == n_down
+
+
+def test_guard_stop_is_bounded_by_stop_timeout():
+    """A stop whose ramp would take longer than stop_timeout_ns (87 N·m would need 92 cycles) ends after it."""
+    loop, robot, guard, ctrl = guarded(n_steps=0, tau=(87.0, 0, 0, 0, 0, 0, 0), stop_at=150,
+                                       stop_timeout_ns=10 * MS)
+    loop.run()
+    w = np.array(robot.written)
+    assert w[149, 0] == 87.0 and 0.0 < w[-1, 0] < 87.0 and not guard.at_zero
+    assert len(w) - 150 == 11  # the cycle that started the ramp plus 10 ms of robot cycles (1 per ms)
+
+
+def test_lost_packet_abort_is_a_setting_the_robot_paced_face_turns_off():
+    """Without a filter a silent controller's cycles are lost packets either way; the 20th in a row aborts
+    only with lost_packet_abort (the simulated robot's rule; libfranka enforces its own)."""
+    for abort in (True, False):
+        clock = FakeClock()
+        robot = PacedRobot(clock)
+        ctrl = ScriptedController(clock, _silent(50, 25))
+        loop = BridgeLoop(robot, clock, LoopConfig(timing="realtime", n_steps=200, lost_packet_abort=abort), ctrl)
+        ctrl.loop = loop
+        loop.run()
+        if abort:
+            assert [e["step"] for e in loop.error_events] == [50 + FCI_MAX_MISSES - 1]
+            assert robot.errors() == (COMMUNICATION_CONSTRAINTS_VIOLATION,)
+        else:
+            assert loop.error_events == [] and robot.errors() == ()
+            assert loop.packets.lost == 25 and loop.packets.max_consecutive == 25
+
+
+def test_robot_paced_command_wait_is_the_deadline():
+    """command_wait_ns (fci_bridge's command_wait) replaces dt − write_margin as the deadline after a read."""
+    for wait_ns, late in ((300 * US, 1), (700 * US, 0)):
+        clock = FakeClock()
+        robot = PacedRobot(clock)
+        ctrl = ScriptedController(clock, lambda k: 500 * US if k == 10 else 100 * US)
+        loop = BridgeLoop(robot, clock, LoopConfig(timing="realtime", n_steps=30, command_wait_ns=wait_ns), ctrl)
+        ctrl.loop = loop
+        loop.run()
+        assert loop.late_commands == late and (robot.written[10] is None) == bool(late)

@@ -287,7 +287,8 @@ class BridgeLoop:
         self._lat = _Ring(cfg.ring_capacity)
         self._jit = _Ring(cfg.ring_capacity)
         self._stop_requested = False
-        self._stop_t = None  # clock when the filter was told to shut down
+        self._filter_told = False  # the write filter was told to shut down
+        self._stop_t = None  # clock when the stop started to take effect
 
     # -- input (called from the ROS callbacks, inside clock.wait) -----------------------------------
     def offer_command(self, data, tag: int | None) -> None:
@@ -364,9 +365,10 @@ class BridgeLoop:
         f = self.filter
         if f is None or not self.backend.running:
             return True
+        now = self.clock.now_ns()
         if self._stop_t is None:
-            return False  # the filter is told in the next cycle, before its write
-        return f.at_zero or self.clock.now_ns() - self._stop_t >= self.cfg.stop_timeout_ns
+            self._stop_t = now
+        return f.at_zero or now - self._stop_t >= self.cfg.stop_timeout_ns
 
     # -- one cycle ---------------------------------------------------------------------------------
     def _publish(self, republish: bool = False) -> None:
@@ -403,7 +405,8 @@ class BridgeLoop:
         was_running = b.running
         f = self.filter
         if f is not None and was_running:
-            if self._stop_requested and self._stop_t is None:
+            if self._stop_requested and not self._filter_told:
+                self._filter_told = True
                 self._stop_t = self.clock.now_ns()
                 f.shutdown()
             if command is None:
