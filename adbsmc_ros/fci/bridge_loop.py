@@ -300,7 +300,7 @@ class BridgeLoop:
             self.commands_wrong_size += 1
             return
         self._timeouts_in_row = 0  # the controller is alive: lockstep waits for commands again
-        if self.filter is not None and not self.filter.receive(data, self.state.time_ns if self.state else 0):
+        if self.filter is not None and not self.filter.receive(data, 0 if self.state is None else self.state.time_ns):
             return  # rejected by the filter (non-finite), counted there; the last valid command stays
         if tag is None:
             self.commands_untagged += 1
