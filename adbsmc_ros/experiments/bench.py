@@ -5,42 +5,12 @@
     adbsmc bench [--json FILE] [--seconds S] [--out DIR] [--steps N] [--echo-seconds S]
                  [--what STAGE[,STAGE...]] [--fci-seconds S] [--profile-seconds S]
 
-In order (progress lines while it runs; about 6 min plus twice ``--seconds`` on a quiet machine):
-
-1. controller steps on the 7-DOF Panda (every controller, ``--steps`` each, default 20 000) interleaved
-   with the dynamics floor (Pinocchio crba + nle + gravity);
-2. the offline runners' real-time factors of the stepping loop, and their set-up times apart (Panda
-   impact 8 s, the paper's 2-DOF Case One 20 s);
-3. the controller node's cycle without the middleware (``ControlLoop.answer``, ADBSMC);
-   the echo floor: a bare two-process rclpy ping-pong at 1 kHz with our QoS and executor
-   (EventsExecutor), and 5 s of the same with SingleThreadedExecutor for comparison;
-   (with both processes' CPU per round trip);
-4. lockstep: bridge + test controller (5 s sim) and the full ``adbsmc run`` graph (8 s sim), with
-   every node's CPU and wake-ups per step over the stepping interval;
-5. realtime: the full graph with ADBSMC at 1 kHz wall clock for ``--seconds`` (default 60), bridge
-   and controller at SCHED_FIFO 80 / 70 where the OS permits (``rt_priority``), with the memory of
-   every node, CPU per step, and the machine's own wake-up latency over the same window (a SCHED_FIFO
-   1 kHz sleeper: ``cyclictest``, or our probe); then the same at default scheduling
-   (``realtime_default``, skipped when the first run had it already);
-6. ``fci_peer``: ``fci_bridge`` + ADBSMC against franka-sim at the robot's pace for ``--fci-seconds``
-   (default 30; skipped with the reason where franka-sim is not installed);
-7. ``make_run``: ``adbsmc run`` as ``make run`` runs it, timed to its exit;
-8. ``profile`` (only when asked: ``--what profile`` or ``all``): the lockstep graph under py-spy, the
-   top items of every node's cycle per step (``DIR/profile/profile.md``).
-
-``--what`` runs only the named stages (comma-separated): ``controller_steps``, ``node_cycle``,
-``offline_panda``, ``offline_twolink``, ``echo_floor``, ``echo_single_threaded``, ``bridge_lockstep``,
-``graph_lockstep``, ``graph_realtime``, ``realtime_default``, ``fci_peer``, ``make_run``, ``profile``,
-or the groups ``steps``, ``offline``, ``echo``, ``lockstep``, ``realtime``, ``default`` (all but
-``profile``; the default) and ``all``. Keys of stages not run are None; the targets that need them
-are not judged.
-
-The record (``--json``, default ``DIR/bench.json``) holds every key of
-:data:`~adbsmc_ros.experiments.measures.REQUIRED_KEYS` and ``targets``: the issue's targets as ratios to
-the floor measured in the same run, each with its value, bound and pass/fail. Timings on shared
-machines are noisy: a run is a sample (note the machine's load, recorded as ``host.loadavg``), and
-the ratios are what compare across machines. The measurements live in
-:mod:`adbsmc_ros.experiments.measures`; this is the command.
+Runs the stages of :mod:`adbsmc_ros.experiments.measures` in order with progress lines (controller
+steps and the dynamics floor, the offline runners, the node cycle, the echo floor, lockstep, realtime
+as deployed with the wake-up probe, ``fci_peer``, ``make_run``; ``profile`` only when asked) and writes
+a record holding every key of :data:`~adbsmc_ros.experiments.measures.REQUIRED_KEYS` and ``targets``
+(the issue's targets as ratios to the floor of the same run). Keys of stages not run are None; the
+targets that need them are not judged. The stages, the keys and the targets: docs/speed.md.
 """
 from __future__ import annotations
 

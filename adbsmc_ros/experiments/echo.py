@@ -5,17 +5,11 @@
     python -m adbsmc_ros.experiments.echo pong
     python -m adbsmc_ros.experiments.echo ping --seconds 10 --out echo.json
 
-``ping`` plays the bridge: every 1 ms (wall clock) it publishes a sensor_msgs/JointState of 7 joints
-(RELIABLE publisher, as the bridge's) and waits for the answer; ``pong`` plays the controller with
-nothing to compute: it subscribes BEST_EFFORT depth 1 (the controller's default) and answers each
-state with a std_msgs/Float64MultiArray of 7 values (RELIABLE depth 1, as the controller's command;
-ping reads it BEST_EFFORT depth 1, as the bridge). Both spin an ``EventsExecutor`` with ``spin_once``
-(the executor of every node here). The round trip (publish → answer received, ``time.perf_counter_ns``
-in ping) of each ping after a warm-up goes to the JSON: percentiles, and the fraction under 1 ms
-(``on_time``; a ping without an answer within 20 ms counts as late), with the measured window
-(``t_first_ns`` / ``t_last_ns``, ``time.perf_counter_ns``: ``adbsmc bench`` reads both processes'
-CPU over it from ``/proc``). Nothing of our code runs in the loop: what this measures is what
-ROS 2, Python and this machine allow.
+``ping`` plays the bridge (a 7-joint JointState every 1 ms, reliable writer), ``pong`` the controller
+with nothing to compute (best-effort depth-1 reader, a Float64MultiArray answer); both spin an
+EventsExecutor. The JSON holds the round trips' percentiles, the fraction under 1 ms (``on_time``) and
+the measured window (for the CPU accounting). Nothing of our code runs in the loop: this is what ROS 2,
+Python and the machine allow. docs/speed.md.
 """
 from __future__ import annotations
 

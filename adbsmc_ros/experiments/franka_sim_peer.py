@@ -1,19 +1,12 @@
 """franka-sim as a test peer of ``fci_bridge``: started and stopped by PID, loopback only.
 
-franka-sim (PyPI, a MuJoCo FR3 speaking the libfranka network protocol) lives in its own virtual
-environment ``.venv-franka-sim`` (``make franka-sim``, a dependency of ``make test``), with the offline
-FR3 model ``.venv-franka-sim/fr3.xml`` built by ``tools/franka_sim_server.py build-mjcf``.
-
-libfranka always talks to TCP port 1337 and cannot be told otherwise, and several worktrees may run
-tests on this machine at the same time. So the server runs in its **own network namespace**
-(``unshare --net``, loopback up, nothing else): every test gets a private 127.0.0.1:1337, and the
-client's UDP socket, which libfranka binds to 0.0.0.0, cannot reach any real network either. Every
-process that talks to the server (``fci_bridge``, the controller node, a recorder — DDS works on
-the namespace's loopback) is started inside it with :attr:`FrankaSimPeer.netns_prefix`
-(``nsenter --net=/proc/<pid>/ns/net --``, which execs in place, so PIDs and signals are the
-program's own). Where namespaces are not allowed (not root), it falls back to the host's loopback
-and an ``flock`` on ``<tmp>/adbsmc_ros_franka_sim_1337.lock`` held while the server runs, so two
-test runs never share one server (the second waits).
+franka-sim (a MuJoCo FR3 behind the libfranka network protocol) lives in ``.venv-franka-sim`` (``make
+franka-sim``) with the offline FR3 model built by ``tools/franka_sim_server.py``. libfranka always uses
+TCP port 1337, so the server runs in its own network namespace (``unshare --net``, loopback only): every
+test gets a private 127.0.0.1:1337, and every process that talks to it is started inside with
+:attr:`FrankaSimPeer.netns_prefix` (``nsenter``, which execs in place). Without namespaces (not root)
+it falls back to the host's loopback under an ``flock``, so two test runs never share a server.
+docs/hardware.md, ../shared/reference/FCI_PEER.md.
 """
 from __future__ import annotations
 

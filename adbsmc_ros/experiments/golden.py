@@ -5,23 +5,12 @@
     adbsmc golden record [--update] [--only NAME ...]    record the missing bags (--update: re-record all)
     adbsmc golden check [BAG ...] [--config FILE] [--replay]   closed-loop check (exit 1 on a regression)
 
-**The set.** ADBSMC and every baseline (``smc``, ``aismc``, ``t2f_sfosmc``, ``impedance``, ``ctpd``) on
-``joint_step`` (2 N·m on joints 1–2 from 3.1 s) and ``impact`` (10 N on the hand at 3.1 s, 50 ms),
-:data:`DURATION` = 3.5 s each (0.4 s after the event). Each is a lockstep ROS 2 graph run
-(:func:`~adbsmc_ros.experiments.run.run_graph`, i.e. ``adbsmc run``: bridge, controller, injector and
-recorder as processes), of which the bag keeps :data:`KEEP` — the states the controller read and the
-commands it answered, as a robot user records them (without /clock), zstd-compressed MCAP — next to the run's
-``metrics.json``, ``run.json`` and a ``provenance.json`` (command, commit, versions, tolerances,
-message counts).
-
-**The check.** ``golden check`` re-runs each scenario closed loop with today's code and compares it
-with the bag, per topic and per joint: ``/joint_states`` q and q̇, ``/effort_controller/commands`` τ.
-It uses the offline runner
-(:func:`~adbsmc_ros.experiments.offline_panda.run_offline`): a lockstep graph run equals it bit for bit
-(test/test_closed_loop_graph.py), so re-running through the graph would test the same numbers 10×
-slower. ``--replay`` also replays each bag open loop through a fresh controller node
-(:mod:`adbsmc_ros.experiments.replay`). A deviation over :data:`TOLERANCES` is a regression: exit 1,
-naming the command that re-records the set (when the change is intended).
+The set: ADBSMC and every baseline on ``joint_step`` and ``impact``, lockstep graph runs (``adbsmc
+run``) of :data:`DURATION` s, of which the bag keeps :data:`KEEP` (states and commands, as a robot user
+records them) beside metrics, run and provenance files. The check re-runs each scenario closed loop
+with the offline runner (the lockstep graph equals it bit for bit) and compares q, q̇ and τ per joint
+against :data:`TOLERANCES`; ``--replay`` also replays each bag open loop through a fresh controller
+node. When and how to re-record: docs/testing.md.
 """
 from __future__ import annotations
 

@@ -1,32 +1,14 @@
-"""Speed measurements behind ``adbsmc bench``: the machine's floor and ours, measured in one run.
+"""What ``adbsmc bench`` times, and its targets: every figure beside the floor it is judged against,
+measured in the same run (absolute times on shared 2-core machines are not stable; ratios compare).
 
-An absolute time is not stable on shared 2-core machines, so every figure comes with the floor it is
-judged against, measured in the same run, and the targets (issue 15; :data:`TARGETS`) are ratios:
-
-* ``floor.dynamics_us`` — Pinocchio ``crba`` + ``nonLinearEffects`` + ``computeGeneralizedGravity`` on
-  the Panda (the model terms any model-based law needs), timed in blocks interleaved with the
-  controllers' steps so that load hits both alike (:func:`time_controller_steps`);
-* ``floor.echo_rtt_us``, ``floor.echo_on_time`` — a bare two-process rclpy ping-pong at 1 kHz with our
-  messages, QoS and executor (:mod:`adbsmc_ros.experiments.echo`);
-* ``controller_step_us.{name}`` — ``controller.step`` on the 7-DOF Panda over prescribed states near
-  the reference (the law's own cost; nothing else in the timed call);
-* ``offline_rtf.{panda,twolink}`` — simulated seconds per wall second of the offline runners'
-  stepping loops (:func:`~adbsmc_ros.experiments.offline_panda.run_offline`, the paper's
-  :func:`~adbsmc_ros.experiments.offline_two_dof.run_case`), set-up excluded; ``offline_setup_s`` —
-  the set-up's wall seconds (config, model, plant, controller), apart;
-* ``lockstep`` — cycles per wall second of the full ``adbsmc run`` graph and of bridge + test
-  controller, from the bridge's summary;
-* ``realtime`` — the full graph with ADBSMC at 1 kHz wall clock (bridge and controller at SCHED_FIFO
-  where permitted, :func:`graph_realtime`): success rate, misses, FCI errors, the bridge's own
-  overruns, the command round trip, the resident memory (``/proc/<pid>/status`` VmRSS) of every node
-  process after start-up and at the end, and the machine's wake-up latency in the same window;
-* ``{lockstep,realtime}.cpu_us_per_step``, ``floor.echo_cpu_us_per_round_trip`` — CPU per step of
-  every node and per echo round trip (:func:`graph_accounting`, :mod:`~adbsmc_ros.experiments.accounting`);
-* ``fci_peer`` — ``fci_bridge`` + ADBSMC against franka-sim at the robot's pace (:func:`fci_peer`);
-  ``make_run`` — ``adbsmc run`` timed to its exit; ``profile`` — py-spy on every node (:func:`profile_graph`).
-
-Pure parts (percentiles, targets, the table, the record's schema) are functions of plain data and
-unit-tested; the timing itself is never asserted by a test.
+Floors: ``floor.dynamics_us`` (Pinocchio crba + nle + gravity, interleaved with the controllers'
+steps), ``floor.echo_*`` (a bare two-process rclpy ping-pong, :mod:`~adbsmc_ros.experiments.echo`),
+``floor.wakeup_latency_us`` (a SCHED_FIFO 1 kHz sleeper). Ours: ``controller_step_us``,
+``node_cycle_us``, ``offline_rtf`` / ``offline_setup_s``, ``lockstep`` and ``realtime`` (rates, CPU and
+wake-ups per step per node, success, violations, memory), ``fci_peer``, ``make_run``, ``profile``.
+:data:`TARGETS` and :func:`evaluate_targets` judge a record; the pure parts (percentiles, targets, the
+table, the record's schema) are unit-tested on constructed records; no test asserts a timing.
+Every key and target: docs/speed.md.
 """
 from __future__ import annotations
 
