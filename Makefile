@@ -41,7 +41,10 @@ lint: $(STAMP)
 	$(VENV)/bin/ruff check adbsmc_ros sim_bridge test tools
 	$(VENV)/bin/lint-imports
 
-$(STAMP): requirements.txt constraints.txt setup.py
+# the C kernels (docs/speed.md, the compiled path) are built by the editable install: rebuild when they change
+KERNEL_SRC := $(wildcard adbsmc_ros/core/*.c adbsmc_ros/core/*.h adbsmc_ros/fci/*.c sim_bridge/*.c)
+
+$(STAMP): requirements.txt constraints.txt setup.py $(KERNEL_SRC)
 	@if [ ! -x $(PY) ]; then \
 	  py312="$$(tools/find_python312.sh)" || exit 1; \
 	  echo "creating $(VENV) from $$py312"; \

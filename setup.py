@@ -1,14 +1,37 @@
-"""ament_python package adbsmc_ros: the controller side (adbsmc_ros) and the plant side (sim_bridge)."""
+"""ament_python package adbsmc_ros: the controller side (adbsmc_ros) and the plant side (sim_bridge).
+
+Three small C extensions (the compiled path, docs/speed.md) are built against the installed numpy's
+headers; they are optional: without a compiler the package installs and runs on its numpy path.
+"""
 from glob import glob
 
-from setuptools import find_packages, setup
+from setuptools import Extension, find_packages, setup
 
 package_name = "adbsmc_ros"
+
+
+def _kernel_extensions():
+    try:
+        import numpy
+    except ImportError:  # no numpy at build time: the numpy path only
+        return []
+    common = {
+        "include_dirs": [numpy.get_include(), "adbsmc_ros/core"],
+        "depends": ["adbsmc_ros/core/_kernels_common.h"],
+        # IEEE arithmetic as numpy's: no fused multiply-add, no fast-math
+        "extra_compile_args": ["-O2", "-ffp-contract=off", "-fno-fast-math", "-std=c11"],
+        "optional": True,
+    }
+    return [
+        Extension("adbsmc_ros.core._kernels", ["adbsmc_ros/core/_kernels.c"], **common),
+    ]
+
 
 setup(
     name=package_name,
     version="0.1.0",
     packages=find_packages(include=["adbsmc_ros", "adbsmc_ros.*", "sim_bridge", "sim_bridge.*"]),
+    ext_modules=_kernel_extensions(),
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),

@@ -110,6 +110,7 @@ class ADBSMC(Controller):
         self._xi_none = np.zeros(n)         # ξ̂ without the observer
         self._dt_decay: tuple | None = None  # (dt, e^(−ε dt) as floats)
         self._diag = {"s": np.zeros(n), "h_hat": 0.0, "K_hat": np.zeros(3), "xi_hat": np.zeros(n)}
+        self._init_compiled()
 
     def _initial_state(self):
         p = self.params
@@ -119,6 +120,51 @@ class ADBSMC(Controller):
         if self.observer is not None:
             self.observer.reset(dq0)
             self.state.observer = self.observer.state
+
+    def _compiled_setup(self):
+        """C = [|E| exponents, α β (2n each), fal exponents (2n), −αγ1(βγ2)⁻¹, (βγ2)⁻¹, −σc (n each), δ (2n),
+        k, σ, ε0, ε1, ε2, X⁻¹ (n)] (the layout the ``adbsmc_law`` kernel reads)."""
+        p = self.params
+        self._C = np.concatenate([self._exp_E, self._alpha_beta, self._exp_fal, self._neg_shape1, self._shape0,
+                                  self._neg_sigma_c, self._delta_vec, [self._k, self.reaching_sign], self._eps,
+                                  np.broadcast_to(np.asarray(p.X_inv, dtype=float), (self.n,))]).astype(float)
+        self._W6 = np.zeros(6 * self.n)
+
+    def _law_compiled(self, t, dt, M, nle, G, out, tau_last):
+        """:meth:`_law` through the ``adbsmc_law`` kernel (the observer in the kernel: (M + dt X⁻¹) w = z − r
+        by Cholesky instead of the model's (M + dt X⁻¹)⁻¹)."""
+        st = self.state
+        if dt > 0.0:
+            if self._dt_decay is None or self._dt_decay[0] != dt:
+                self._dt_decay = (dt, *np.exp(-self.params.epsilon * dt).tolist())
+            _, d0, d1, d2 = self._dt_decay
+        else:
+            d0 = d1 = d2 = 0.0
+        obs = self.observer
+        if obs is not None:
+            if st.observer is None:  # step() without reset(): the observer starts at this state
+                st.observer = obs.state
+            if obs.state is not st.observer:  # state restored from a copy
+                obs.state = st.observer
+            if not obs.state.started:
+                obs.reset(self._dq)
+                st.observer = obs.state
+                mode = 2
+            else:
+                mode = 1
+            ost = obs.state
+            z, xi = ost.z, ost.xi_hat
+        else:
+            mode, z, xi = 0, self._xi_none, self._xi_none
+        tau_applied = st.tau_last if st.tau_last is not None else (G if self.robot_adds_gravity else self._xi_none)
+        h_hat, ok = self._kern.adbsmc_law(self._X, self._B, self._W6, M, nle, G, self._C, st.K_hat, z, xi,
+                                          tau_applied, self._tau, out, tau_last, dt, mode, self.robot_adds_gravity,
+                                          d0, d1, d2)
+        st.s = self._s
+        st.h_hat = h_hat
+        d = self._diag
+        d["s"], d["h_hat"], d["K_hat"], d["xi_hat"] = st.s, h_hat, st.K_hat, xi
+        return ok
 
     def surface(self, e, de):
         """s (Eq. 20), element-wise, for any e, ė."""

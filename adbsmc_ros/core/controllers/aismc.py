@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 import numpy as np
 from adbsmc_ros.core.params import PER_JOINT, Param, Schema
-from adbsmc_ros.core.controllers.base import Controller, ControllerState, _sat
+from adbsmc_ros.core.controllers.base import Controller, ControllerState, _sat, per_joint
 
 
 AISMC_SCHEMA = Schema(
@@ -53,6 +53,24 @@ class AISMC(Controller):
     def __init__(self, model, params=None, robot_adds_gravity=False):
         super().__init__(model, params, robot_adds_gravity)
         self._diag = {"s": np.zeros(self.n), "K_hat": np.zeros(self.n)}
+        self._init_compiled()
+
+    def _compiled_setup(self):
+        p, n = self.params, self.n
+        self._C = np.concatenate([per_joint(p.K_D, n), per_joint(p.K_P, n), per_joint(p.c, n), per_joint(p.gamma, n),
+                                  [float(p.phi), float(p.sigma), float(p.dead_zone), float(p.K_max)]])
+        self._tau_full = np.zeros(n)
+
+    def _law_compiled(self, t, dt, M, nle, G, out, tau_last):
+        st = self.state
+        first = st.s0 is None
+        if first:
+            st.s0 = np.zeros(self.n)
+        if st.K_hat.dtype != np.float64 or st.integral.dtype != np.float64:  # pragma: no cover - set by hand
+            st.K_hat, st.integral = np.asarray(st.K_hat, float), np.asarray(st.integral, float)
+        d = self._diag
+        return self._kern.aismc_law(self._X, self._E_flat, M, nle, G, self._C, st.integral, st.s0, st.K_hat, d["s"],
+                                    d["K_hat"], self._tau_full, out, tau_last, dt, first, self.robot_adds_gravity)
 
     def _law(self, t, dt, M, nle, G):
         p, st = self.params, self.state

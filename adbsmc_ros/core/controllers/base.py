@@ -1,18 +1,25 @@
 """The controller interface every law implements: :class:`Controller` (validation, the gravity
 convention and the lean input block, once), its state, :class:`Reference`, and the element-wise
-helpers sig, fal, sat. docs/baselines.md.
+helpers sig, fal, sat. docs/baselines.md; the compiled step (``compiled``): docs/speed.md.
 """
 from __future__ import annotations
 
 import copy
 from dataclasses import dataclass
 import numpy as np
+from adbsmc_ros.core import compiled
 from adbsmc_ros.core.models import RobotModel
 from adbsmc_ros.core.params import Params, Schema
 
 
 # ufuncs of the hot path, bound once (a module global is cheaper to reach than ``np.<name>``)
 _abs, _power, _multiply, _add, _subtract, _maximum = np.abs, np.power, np.multiply, np.add, np.subtract, np.maximum
+MAX_COMPILED_JOINTS = 64  # the kernels' stack buffers (KMAXN in _kernels_common.h)
+
+
+def per_joint(v, n: int) -> np.ndarray:
+    """A parameter (scalar or n values) as n float64 values (a kernel's constant)."""
+    return np.array(np.broadcast_to(np.asarray(v, dtype=float), (n,)), dtype=float)
 
 
 def sig(x, gamma):
@@ -65,6 +72,11 @@ class Controller:
     ``_law(t, dt, M, nle, G)`` reads the validated inputs from ``self._q, self._dq, self._q_d, self._dq_d,
     self._ddq_d`` (rows of one preallocated block) and the errors ``self._e = q − q_d``,
     ``self._de = q̇ − q̇_d``, and returns τ including G (nle = C q̇ + G) and the diagnostics dict.
+
+    The compiled path (``compiled``: :func:`adbsmc_ros.core.compiled.enabled` when the law was built): a
+    subclass implements ``_law_compiled`` (a C kernel of ``adbsmc_ros/core/_kernels.c`` on the same
+    buffers, τ − G, the finite check and the applied torque included) and calls :meth:`_init_compiled`
+    at the end of its ``__init__``; ``_law`` stays the reference it is tested against.
     """
 
     name = "base"
@@ -88,13 +100,34 @@ class Controller:
         self._finite5, self._finite = np.zeros(5 * n, dtype=bool), np.zeros(n, dtype=bool)
         self._set_error_buffer(np.zeros(2 * n))
         self._diag: dict = {}
+        self.compiled = False
         self.state = self._initial_state()
 
     def _set_error_buffer(self, buf) -> None:
         """Where the step writes [e, ė] (2n contiguous values; a subclass may pass a view of its own)."""
         n = self.n
+        self._E_flat = buf
         self._E = buf.reshape(2, n)
         self._e, self._de = self._E
+
+    def _init_compiled(self) -> None:
+        """Take the compiled path if :func:`~adbsmc_ros.core.compiled.enabled` (and the kernels handle
+        this many joints): the kernel's constants and buffers."""
+        kern = compiled.load("adbsmc_ros.core._kernels")
+        if kern is None or self.n > MAX_COMPILED_JOINTS:
+            return
+        self._kern = kern
+        self._compiled_setup()
+        self.compiled = True
+
+    def _compiled_setup(self) -> None:  # pragma: no cover - interface
+        """Constants and buffers of the kernel."""
+        raise NotImplementedError
+
+    def _law_compiled(self, t, dt, M, nle, G, out, tau_last) -> bool:  # pragma: no cover - interface
+        """The law, τ − G (when the robot adds it) into ``out`` and τ into ``tau_last`` (only when finite);
+        returns whether ``out`` is finite."""
+        raise NotImplementedError
 
     # subclasses
     def _initial_state(self):
@@ -145,6 +178,8 @@ class Controller:
 
     def step(self, t: float, q, dq, ref: Reference):
         """One control step at time ``t`` [s]; returns (tau [N·m], diagnostics dict)."""
+        if self.compiled:
+            return self._step_compiled(t, q, dq, ref)
         self._load(q, dq, ref)
         st = self.state
         t = float(t)
@@ -167,6 +202,33 @@ class Controller:
         st.G_last = G
         return tau, diag
 
+    def _step_compiled(self, t, q, dq, ref):
+        """:meth:`step` through the kernels: the same checks, errors and state, the law compiled."""
+        loaded = self._kern.load5(q, dq, ref.q_d, ref.dq_d, ref.ddq_d, self._X, self._E_flat)
+        if loaded == 0:  # not finite
+            self._reject(q, dq, ref)
+        elif loaded < 0:  # not five float64 vectors of n values: converted (or rejected) by the numpy path
+            self._load(q, dq, ref)
+            np.subtract(self._X01, self._X23, out=self._E)
+        st = self.state
+        t = float(t)
+        dt = 0.0 if st.t_last is None else t - st.t_last
+        if dt < 0.0:
+            raise ValueError(f"{self.name}: time went backwards ({st.t_last} -> {t})")
+        M, nle, G = self.model.dynamics(self._q, self._dq)
+        out = np.empty(self.n)
+        tau_last = st.tau_last
+        if tau_last is None:  # the first step: kept only if finite, as by the numpy path
+            tau_last = np.empty(self.n)
+            if not self._law_compiled(t, dt, M, nle, G, out, tau_last):
+                raise FloatingPointError(f"{self.name}: non-finite torque at t={t}: {out}")
+            st.tau_last = tau_last
+        elif not self._law_compiled(t, dt, M, nle, G, out, tau_last):
+            raise FloatingPointError(f"{self.name}: non-finite torque at t={t}: {out}")
+        st.t_last = t
+        st.G_last = G
+        return out, self._diag
+
     def set_applied_torque(self, tau_sent) -> None:
         """The command that really went out after the last :meth:`step` (after a smooth start, rate clip
         or clamp), in the convention of ``step``'s output (without G when the robot adds it). The
@@ -175,6 +237,8 @@ class Controller:
         st = self.state
         if st.G_last is None:
             raise RuntimeError(f"{self.name}: set_applied_torque() before the first step()")
+        if self.compiled and self._kern.applied(tau_sent, st.G_last, self.robot_adds_gravity, st.tau_last):
+            return
         tau_sent = np.asarray(tau_sent, dtype=float)
         if tau_sent.shape != self._shape or not np.isfinite(tau_sent).all():
             raise ValueError(f"{self.name}: applied torque must be {self.n} finite values, got {tau_sent}")

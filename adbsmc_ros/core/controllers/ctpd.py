@@ -2,8 +2,10 @@
 """
 from __future__ import annotations
 
+import numpy as np
+
 from adbsmc_ros.core.params import PER_JOINT, Param, Schema
-from adbsmc_ros.core.controllers.base import Controller
+from adbsmc_ros.core.controllers.base import Controller, per_joint
 
 
 CTPD_SCHEMA = Schema(
@@ -20,6 +22,19 @@ class ComputedTorquePD(Controller):
 
     name = "ctpd"
     schema = CTPD_SCHEMA
+
+    def __init__(self, model, params=None, robot_adds_gravity=False):
+        super().__init__(model, params, robot_adds_gravity)
+        self._init_compiled()
+
+    def _compiled_setup(self):
+        p, n = self.params, self.n
+        self._C = np.concatenate([per_joint(p.Kp, n), per_joint(p.Kd, n)])
+        self._tau_full = np.zeros(n)
+
+    def _law_compiled(self, t, dt, M, nle, G, out, tau_last):
+        return self._kern.ctpd_law(self._X, self._E_flat, M, nle, G, self._C, self._tau_full, out, tau_last,
+                                   self.robot_adds_gravity)
 
     def _law(self, t, dt, M, nle, G):
         p = self.params

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 from adbsmc_ros.core.params import PER_JOINT, Param, Schema
-from adbsmc_ros.core.controllers.base import Controller
+from adbsmc_ros.core.controllers.base import Controller, per_joint
 
 
 IMPEDANCE_SCHEMA = Schema(
@@ -26,6 +26,22 @@ class JointImpedance(Controller):
 
     name = "impedance"
     schema = IMPEDANCE_SCHEMA
+    _damp_error = None  # the error rate ė instead of q̇ (None: the damp_relative parameter)
+
+    def __init__(self, model, params=None, robot_adds_gravity=False):
+        super().__init__(model, params, robot_adds_gravity)
+        self._init_compiled()
+
+    def _compiled_setup(self):
+        p, n = self.params, self.n
+        self._C = np.concatenate([per_joint(p.K, n), per_joint(p.D, n)])
+        self._tau_full = np.zeros(n)
+        damp_error = bool(p.damp_relative) if self._damp_error is None else self._damp_error
+        self._dv_row = 2 if damp_error else 1
+
+    def _law_compiled(self, t, dt, M, nle, G, out, tau_last):
+        return self._kern.impedance_law(self._X, self._E_flat, self._dv_row, nle, G, self._C, self._tau_full, out,
+                                        tau_last, self.robot_adds_gravity)
 
     def _law(self, t, dt, M, nle, G):
         p = self.params
@@ -47,6 +63,7 @@ class JointImpedanceErrorDamping(JointImpedance):
 
     name = "impedance_ed"
     schema = IMPEDANCE_ED_SCHEMA
+    _damp_error = True
 
     def _law(self, t, dt, M, nle, G):
         p = self.params

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 from adbsmc_ros.core.params import PER_JOINT, Param, Schema
-from adbsmc_ros.core.controllers.base import Controller, _sat
+from adbsmc_ros.core.controllers.base import Controller, _sat, per_joint
 
 
 SMC_SCHEMA = Schema(
@@ -33,6 +33,16 @@ class SMC(Controller):
     def __init__(self, model, params=None, robot_adds_gravity=False):
         super().__init__(model, params, robot_adds_gravity)
         self._diag = {"s": np.zeros(self.n)}
+        self._init_compiled()
+
+    def _compiled_setup(self):
+        p, n = self.params, self.n
+        self._C = np.concatenate([per_joint(p.lam, n), per_joint(p.c, n), per_joint(p.K, n), [float(p.phi)]])
+        self._tau_full = np.zeros(n)
+
+    def _law_compiled(self, t, dt, M, nle, G, out, tau_last):
+        return self._kern.smc_law(self._X, self._E_flat, M, nle, G, self._C, self._diag["s"], self._tau_full, out,
+                                  tau_last, self.robot_adds_gravity)
 
     def _law(self, t, dt, M, nle, G):
         p = self.params

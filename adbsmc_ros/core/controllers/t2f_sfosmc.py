@@ -6,7 +6,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 import numpy as np
 from adbsmc_ros.core.params import ParameterError
-from adbsmc_ros.core.controllers.base import Controller, ControllerState, _sat
+from adbsmc_ros.core.controllers.base import Controller, ControllerState, _sat, per_joint
 from adbsmc_ros.core.params import PER_JOINT, Param, Schema
 
 
@@ -91,6 +91,28 @@ class T2FSFOSMC(Controller):
         self.w = gl_weights(p.mu, p.memory)
         self._w_rev = np.ascontiguousarray(self.w[::-1])  # oldest sample first
         self._h_mu = p.sample_dt ** (-p.mu)
+        self._init_compiled()
+
+    def _compiled_setup(self):
+        p, n = self.params, self.n
+        self._C = np.concatenate([per_joint(p.lambda1, n), per_joint(p.lambda2, n), per_joint(p.k_s, n),
+                                  [float(p.phi), float(self._h_mu)], np.asarray(p.s_centers, dtype=float),
+                                  [float(p.sigma_lower), float(p.sigma_upper)], np.asarray(p.K_levels, dtype=float)])
+        self._tau_full = np.zeros(n)
+        self._s_buf, self._K_buf = np.zeros(n), np.zeros(n)
+
+    def _law_compiled(self, t, dt, M, nle, G, out, tau_last):
+        st, n = self.state, self.n
+        L1 = len(self.w)
+        if st.hist is None or st.filled == 0:  # prehistory: held at the first sample
+            st.hist = np.empty((2 * L1, 2 * n))
+            st.hist[:, :n], st.hist[:, n:] = self._e, self._de
+            st.filled, st.head = L1, L1 - 1
+        st.head = (st.head + 1) % L1
+        ok = self._kern.t2f_law(self._X, self._E_flat, M, nle, G, self._C, self._w_rev, st.hist, st.head, self._s_buf,
+                                self._K_buf, self._tau_full, out, tau_last, self.robot_adds_gravity)
+        self._diag["s"], self._diag["K_fuzzy"] = self._s_buf, self._K_buf
+        return ok
 
     def _initial_state(self):
         return T2FState()

@@ -1,0 +1,474 @@
+/* adbsmc_ros.core._kernels: the compiled control step (docs/speed.md, "The compiled path").
+ *
+ * Each kernel is the numpy code of its class (the reference: ADBSMC._law, SMC._law, ...) written as
+ * loops over the same preallocated buffers, in the same order of operations; sums and matrix-vector
+ * products are plain left-to-right loops (numpy's BLAS orders and fuses them its own way), and the
+ * observer's (M + dt X^-1)^-1 (z - r) is a Cholesky solve instead of Pinocchio's computeMinverse
+ * followed by a product. Built with -ffp-contract=off: no fused multiply-add, IEEE as numpy.
+ * test/test_compiled.py holds every kernel to its reference (1e-12 relative, 300 steps). */
+#include "_kernels_common.h"
+
+/* out = tau_full - G (robot adds gravity) or tau_full; tau_last = tau_full only when out is finite */
+static int finish(int n, const double *tau_full, const double *G, int rag, double *out, double *tau_last)
+{
+    int ok = 1;
+    for (int i = 0; i < n; i++) {
+        double v = rag ? tau_full[i] - G[i] : tau_full[i];
+        out[i] = v;
+        if (!isfinite(v))
+            ok = 0;
+    }
+    if (ok)
+        for (int i = 0; i < n; i++)
+            tau_last[i] = tau_full[i];
+    return ok;
+}
+
+static inline double sat(double x) { return k_clip(x, -1.0, 1.0); }
+
+static void matvec_add(int n, kmat M, const double *v, const double *add, double *out)
+{
+    for (int i = 0; i < n; i++) {
+        double acc = 0.0;
+        for (int j = 0; j < n; j++)
+            acc += KM(M, i, j) * v[j];
+        out[i] = acc + add[i];
+    }
+}
+
+/* load5(q, dq, q_d, dq_d, ddq_d, X, E) -> 1 loaded, 0 loaded but not finite, -1 not five float64
+ * C-contiguous vectors of size n (nothing written: the caller converts them the slow way) */
+static PyObject *load5(PyObject *self, PyObject *const *a, Py_ssize_t nargs)
+{
+    if (k_nargs(nargs, 7, "load5"))
+        return NULL;
+    npy_intp n = k_size(a[5]) / 5;
+    if (n <= 0)
+        return PyErr_Format(PyExc_TypeError, "load5: X must be a (5, n) float64 array");
+    const double *in[5];
+    for (int k = 0; k < 5; k++) {
+        if (k_size1(a[k]) != n)
+            return PyLong_FromLong(-1);
+        in[k] = (const double *)PyArray_DATA((PyArrayObject *)a[k]);
+    }
+    double *X = k_vec(a[5], 5 * n, 1, "X"), *E = k_vec(a[6], 2 * n, 1, "E");
+    if (!X || !E)
+        return NULL;
+    int ok = 1;
+    for (npy_intp i = 0; i < n; i++) {
+        for (int k = 0; k < 5; k++) {
+            double v = in[k][i];
+            X[k * n + i] = v;
+            if (!isfinite(v))
+                ok = 0;
+        }
+        E[i] = in[0][i] - in[2][i];
+        E[n + i] = in[1][i] - in[3][i];
+    }
+    return PyLong_FromLong(ok);
+}
+
+/* applied(tau_sent, G, rag, tau_last) -> True, or False when tau_sent is not n finite float64 values
+ * (nothing written): tau_last = tau_sent + G (robot adds gravity) or tau_sent */
+static PyObject *applied(PyObject *self, PyObject *const *a, Py_ssize_t nargs)
+{
+    if (k_nargs(nargs, 4, "applied"))
+        return NULL;
+    npy_intp n = k_size(a[3]);
+    if (n <= 0)
+        return PyErr_Format(PyExc_TypeError, "applied: tau_last must be a float64 vector");
+    if (k_size1(a[0]) != n)
+        Py_RETURN_FALSE;
+    const double *s = (const double *)PyArray_DATA((PyArrayObject *)a[0]);
+    double *G = k_vec(a[1], n, 0, "G"), *tl = k_vec(a[3], n, 1, "tau_last");
+    int rag = PyObject_IsTrue(a[2]);
+    if (!G || !tl || rag < 0)
+        return NULL;
+    for (npy_intp i = 0; i < n; i++)
+        if (!isfinite(s[i]))
+            Py_RETURN_FALSE;
+    for (npy_intp i = 0; i < n; i++)
+        tl[i] = rag ? s[i] + G[i] : s[i];
+    Py_RETURN_TRUE;
+}
+
+/* adbsmc_law(X, B, W6, M, nle, G, C, K, z, xi, tau_applied, tau_full, out, tau_last,
+ *            dt, obs_mode, rag, d0, d1, d2) -> (h_hat, out finite)
+ * B = [e, ė, s] (3n; e, ė loaded), W6 = work (6n), C = ADBSMC._compiled_setup's constants:
+ * [|E| exponents, α β, fal exponents (2n each), −αγ1/(βγ2), 1/(βγ2), −σ c (n each), δ (2n), k, σ,
+ * ε0, ε1, ε2, X⁻¹ (n)], K = K̂ (3, updated), z, xi = observer z, ξ̂ (updated);
+ * obs_mode 0: no observer (ξ̂ = 0), 1: observer, 2: observer just started (ξ̂ as is). */
+static PyObject *adbsmc_law(PyObject *self, PyObject *const *a, Py_ssize_t nargs)
+{
+    if (k_nargs(nargs, 20, "adbsmc_law"))
+        return NULL;
+    npy_intp n = k_size(a[4]);
+    if (n <= 0 || n > KMAXN)
+        return PyErr_Format(PyExc_TypeError, "adbsmc_law: nle must be a float64 vector of 1..%d values", KMAXN);
+    const npy_intp n2 = 2 * n, o = 11 * n;
+    kmat M;
+    double dt, d0, d1, d2;
+    long mode;
+    double *X = k_vec(a[0], 5 * n, 0, "X"), *B = k_vec(a[1], 3 * n, 1, "B"), *W6 = k_vec(a[2], 6 * n, 1, "W6");
+    double *nle = k_vec(a[4], n, 0, "nle"), *G = k_vec(a[5], n, 0, "G"), *C = k_vec(a[6], 12 * n + 5, 0, "C");
+    double *K = k_vec(a[7], 3, 1, "K"), *z = k_vec(a[8], n, 1, "z"), *xi = k_vec(a[9], n, 1, "xi");
+    double *ta = k_vec(a[10], n, 0, "tau_applied"), *tau = k_vec(a[11], n, 1, "tau_full");
+    double *out = k_vec(a[12], n, 1, "out"), *tl = k_vec(a[13], n, 1, "tau_last");
+    if (!X || !B || !W6 || !nle || !G || !C || !K || !z || !xi || !ta || !tau || !out || !tl
+        || k_mat(a[3], n, &M, "M") || k_double(a[14], &dt) || k_long(a[15], &mode) || k_double(a[17], &d0)
+        || k_double(a[18], &d1) || k_double(a[19], &d2))
+        return NULL;
+    int rag = PyObject_IsTrue(a[16]);
+    if (rag < 0)
+        return NULL;
+    const double *dq = X + n, *ddq_d = X + 4 * n;
+    /* |E|^(γ−1) and α sig^γ1(e), β sig^γ2(ė) (W6[0:2n], W6[2n:4n]); ‖E‖ */
+    double ss = 0.0;
+    for (npy_intp i = 0; i < n2; i++) {
+        double Ei = B[i];
+        double A = pow(fabs(Ei), C[i]);
+        W6[i] = A;
+        W6[n2 + i] = (Ei * A) * C[n2 + i];
+        ss += Ei * Ei;
+    }
+    const double norm_E = sqrt(ss);
+    ss = 0.0;
+    for (npy_intp i = 0; i < n; i++) { /* Eq. 20 */
+        double s = (B[i] + W6[n2 + i]) + W6[n2 + n + i];
+        B[n2 + i] = s;
+        ss += s * s;
+    }
+    const double norm_s = sqrt(ss);
+    double k0 = K[0], k1 = K[1], k2 = K[2];
+    if (dt > 0.0) { /* Eq. 27, exact for a frozen input over dt */
+        k0 = k0 * d0 + (1.0 - d0) * norm_s / C[o + 2];
+        k1 = k1 * d1 + (1.0 - d1) * (norm_s * norm_E) / C[o + 3];
+        k2 = k2 * d2 + (1.0 - d2) * (norm_s * pow(norm_E, 2.0)) / C[o + 4];
+        K[0] = k0, K[1] = k1, K[2] = k2;
+    }
+    const double h_hat = k0 + k1 * norm_E + k2 * pow(norm_E, 2.0); /* Eq. 26 */
+    /* observer: r = nle − τ − p, z+ = r + M (M + dt X⁻¹)⁻¹ (z − r), ξ̂ = z + p, p = X⁻¹ q̇ */
+    const double *Xinv = C + o + 5;
+    int solved = 1;
+    if (mode == 1) {
+        if (dt > 0.0) {
+            double r[KMAXN], w[KMAXN], L[KMAXN * KMAXN];
+            for (npy_intp i = 0; i < n; i++) {
+                r[i] = (nle[i] - ta[i]) - Xinv[i] * dq[i];
+                w[i] = z[i] - r[i];
+            }
+            /* Cholesky of A = M + dt X⁻¹ (lower triangle of the symmetric M), then A w = (z − r) */
+            for (npy_intp j = 0; j < n && solved; j++) {
+                double d = KM(M, j, j) + dt * Xinv[j];
+                for (npy_intp k = 0; k < j; k++)
+                    d -= L[j * n + k] * L[j * n + k];
+                if (!(d > 0.0)) {
+                    solved = 0;
+                    break;
+                }
+                d = sqrt(d);
+                L[j * n + j] = d;
+                for (npy_intp i = j + 1; i < n; i++) {
+                    double v = KM(M, i, j);
+                    for (npy_intp k = 0; k < j; k++)
+                        v -= L[i * n + k] * L[j * n + k];
+                    L[i * n + j] = v / d;
+                }
+            }
+            if (solved) {
+                for (npy_intp i = 0; i < n; i++) {
+                    double v = w[i];
+                    for (npy_intp k = 0; k < i; k++)
+                        v -= L[i * n + k] * w[k];
+                    w[i] = v / L[i * n + i];
+                }
+                for (npy_intp i = n - 1; i >= 0; i--) {
+                    double v = w[i];
+                    for (npy_intp k = i + 1; k < n; k++)
+                        v -= L[k * n + i] * w[k];
+                    w[i] = v / L[i * n + i];
+                }
+                for (npy_intp i = 0; i < n; i++) {
+                    double acc = 0.0;
+                    for (npy_intp j = 0; j < n; j++)
+                        acc += KM(M, i, j) * w[j];
+                    z[i] = r[i] + acc;
+                }
+            } else { /* M + dt X⁻¹ not positive definite (a broken model): no estimate, no torque */
+                for (npy_intp i = 0; i < n; i++)
+                    z[i] = NAN;
+            }
+        }
+        for (npy_intp i = 0; i < n; i++)
+            xi[i] = z[i] + Xinv[i] * dq[i];
+    } else if (mode == 0) {
+        for (npy_intp i = 0; i < n; i++)
+            xi[i] = 0.0;
+    }
+    /* fal(ė, 2−γ2, δ), fal(s, a, δ) on F = [ė, s] (W6[4n:6n]) */
+    for (npy_intp i = 0; i < n2; i++) {
+        double F = B[n + i], af = fabs(F), dl = C[9 * n + i];
+        if (af < dl)
+            af = dl;
+        W6[2 * n2 + i] = F * pow(af, C[2 * n2 + i]);
+    }
+    const double coef_s = -C[o + 1] * (C[o] + h_hat);
+    double v[KMAXN];
+    for (npy_intp i = 0; i < n; i++) {
+        double coef_de = W6[i] * C[3 * n2 + i] - C[7 * n + i];
+        v[i] = ((ddq_d[i] + coef_de * W6[2 * n2 + i]) + coef_s * W6[2 * n2 + n + i]) + B[n2 + i] * C[8 * n + i];
+    }
+    for (npy_intp i = 0; i < n; i++) { /* Eqs. 28-30: M (q̈_d − shaping + τ_adp) + C q̇ + G − ξ̂ */
+        double acc = 0.0;
+        for (npy_intp j = 0; j < n; j++)
+            acc += KM(M, i, j) * v[j];
+        tau[i] = (acc + nle[i]) - xi[i];
+    }
+    int ok = finish((int)n, tau, G, rag, out, tl);
+    return Py_BuildValue("(dN)", h_hat, PyBool_FromLong(ok));
+}
+
+/* smc_law(X, E, M, nle, G, C, s, tau_full, out, tau_last, rag) -> finite; C = [Λ, c, K (n each), φ] */
+static PyObject *smc_law(PyObject *self, PyObject *const *a, Py_ssize_t nargs)
+{
+    if (k_nargs(nargs, 11, "smc_law"))
+        return NULL;
+    npy_intp n = k_size(a[3]);
+    if (n <= 0 || n > KMAXN)
+        return PyErr_Format(PyExc_TypeError, "smc_law: nle must be a float64 vector of 1..%d values", KMAXN);
+    kmat M;
+    double *X = k_vec(a[0], 5 * n, 0, "X"), *E = k_vec(a[1], 2 * n, 0, "E"), *nle = k_vec(a[3], n, 0, "nle");
+    double *G = k_vec(a[4], n, 0, "G"), *C = k_vec(a[5], 3 * n + 1, 0, "C"), *s = k_vec(a[6], n, 1, "s");
+    double *tau = k_vec(a[7], n, 1, "tau_full"), *out = k_vec(a[8], n, 1, "out"), *tl = k_vec(a[9], n, 1, "tau_last");
+    if (!X || !E || !nle || !G || !C || !s || !tau || !out || !tl || k_mat(a[2], n, &M, "M"))
+        return NULL;
+    int rag = PyObject_IsTrue(a[10]);
+    if (rag < 0)
+        return NULL;
+    const double phi = C[3 * n];
+    double v[KMAXN];
+    for (npy_intp i = 0; i < n; i++) {
+        double e = E[i], de = E[n + i];
+        double si = C[i] * e + de;
+        s[i] = si;
+        v[i] = ((X[4 * n + i] - C[i] * de) - C[n + i] * si) - C[2 * n + i] * sat(si / phi);
+    }
+    matvec_add((int)n, M, v, nle, tau);
+    return PyBool_FromLong(finish((int)n, tau, G, rag, out, tl));
+}
+
+/* aismc_law(X, E, M, nle, G, C, integral, s0, K_hat, s_out, K_out, tau_full, out, tau_last, dt, first, rag)
+ * -> finite; C = [K_D, K_P, c, γ (n each), φ, σ, dead zone, K_max] */
+static PyObject *aismc_law(PyObject *self, PyObject *const *a, Py_ssize_t nargs)
+{
+    if (k_nargs(nargs, 17, "aismc_law"))
+        return NULL;
+    npy_intp n = k_size(a[3]);
+    if (n <= 0 || n > KMAXN)
+        return PyErr_Format(PyExc_TypeError, "aismc_law: nle must be a float64 vector of 1..%d values", KMAXN);
+    kmat M;
+    double dt;
+    double *X = k_vec(a[0], 5 * n, 0, "X"), *E = k_vec(a[1], 2 * n, 0, "E"), *nle = k_vec(a[3], n, 0, "nle");
+    double *G = k_vec(a[4], n, 0, "G"), *C = k_vec(a[5], 4 * n + 4, 0, "C");
+    double *Ig = k_vec(a[6], n, 1, "integral"), *s0 = k_vec(a[7], n, 1, "s0"), *Kh = k_vec(a[8], n, 1, "K_hat");
+    double *so = k_vec(a[9], n, 1, "s_out"), *Ko = k_vec(a[10], n, 1, "K_out");
+    double *tau = k_vec(a[11], n, 1, "tau_full"), *out = k_vec(a[12], n, 1, "out"), *tl = k_vec(a[13], n, 1, "tau_last");
+    if (!X || !E || !nle || !G || !C || !Ig || !s0 || !Kh || !so || !Ko || !tau || !out || !tl
+        || k_mat(a[2], n, &M, "M") || k_double(a[14], &dt))
+        return NULL;
+    int first = PyObject_IsTrue(a[15]), rag = PyObject_IsTrue(a[16]);
+    if (first < 0 || rag < 0)
+        return NULL;
+    const npy_intp o = 4 * n;
+    const double phi = C[o], sigma = C[o + 1], dead = C[o + 2], kmax = C[o + 3];
+    double v[KMAXN];
+    for (npy_intp i = 0; i < n; i++) {
+        double e = E[i], de = E[n + i], KD = C[i], KP = C[n + i];
+        if (first)
+            s0[i] = de + KD * e;
+        Ig[i] = Ig[i] + e * dt; /* right rectangle rule */
+        double si = ((de + KD * e) + KP * Ig[i]) - s0[i];
+        if (dt > 0.0) {
+            double as = fabs(si);
+            double rate = (as <= dead) ? 0.0 : C[3 * n + i] * as;
+            rate = rate - sigma * Kh[i];
+            Kh[i] = k_clip(Kh[i] + dt * rate, 0.0, kmax);
+        }
+        so[i] = si;
+        Ko[i] = Kh[i];
+        v[i] = (((X[4 * n + i] - KD * de) - KP * e) - C[2 * n + i] * si) - Kh[i] * sat(si / phi);
+    }
+    matvec_add((int)n, M, v, nle, tau);
+    return PyBool_FromLong(finish((int)n, tau, G, rag, out, tl));
+}
+
+/* t2f_law(X, E, M, nle, G, C, w_rev, hist, head, s, Kf, tau_full, out, tau_last, rag) -> finite:
+ * [e, ė] into rows head and head + L + 1 of the doubled ring hist (2(L+1), 2n), the Grünwald–Letnikov
+ * sums, the interval type-2 fuzzy gain and the law; C = [λ1, λ2, k_s (n each), φ, h^−μ, centres (3),
+ * σ_lo, σ_hi, levels (3)] */
+static PyObject *t2f_law(PyObject *self, PyObject *const *a, Py_ssize_t nargs)
+{
+    if (k_nargs(nargs, 15, "t2f_law"))
+        return NULL;
+    npy_intp n = k_size(a[3]), L1 = k_size(a[6]);
+    if (n <= 0 || n > KMAXN || L1 <= 0)
+        return PyErr_Format(PyExc_TypeError, "t2f_law: nle (1..%d values) and w_rev must be float64 vectors", KMAXN);
+    kmat M;
+    long head;
+    double *X = k_vec(a[0], 5 * n, 0, "X"), *E = k_vec(a[1], 2 * n, 0, "E"), *nle = k_vec(a[3], n, 0, "nle");
+    double *G = k_vec(a[4], n, 0, "G"), *C = k_vec(a[5], 3 * n + 10, 0, "C"), *w = k_vec(a[6], L1, 0, "w_rev");
+    double *h = k_vec(a[7], 2 * L1 * 2 * n, 1, "hist"), *s = k_vec(a[9], n, 1, "s"), *Kf = k_vec(a[10], n, 1, "Kf");
+    double *tau = k_vec(a[11], n, 1, "tau_full"), *out = k_vec(a[12], n, 1, "out"), *tl = k_vec(a[13], n, 1, "tau_last");
+    if (!X || !E || !nle || !G || !C || !w || !h || !s || !Kf || !tau || !out || !tl || k_mat(a[2], n, &M, "M")
+        || k_long(a[8], &head))
+        return NULL;
+    if (head < 0 || head >= L1)
+        return PyErr_Format(PyExc_ValueError, "t2f_law: head %ld outside 0..%zd", head, (Py_ssize_t)(L1 - 1));
+    int rag = PyObject_IsTrue(a[14]);
+    if (rag < 0)
+        return NULL;
+    const npy_intp m = 2 * n, o = 3 * n;
+    for (npy_intp j = 0; j < m; j++) {
+        h[head * m + j] = E[j];
+        h[(head + L1) * m + j] = E[j];
+    }
+    double D[2 * KMAXN];
+    for (npy_intp j = 0; j < m; j++)
+        D[j] = 0.0;
+    for (npy_intp k = 0; k < L1; k++) { /* Σ_j w_j [e, ė](t_{k−j}), oldest first */
+        const double wk = w[k], *row = h + (head + 1 + k) * m;
+        for (npy_intp j = 0; j < m; j++)
+            D[j] += wk * row[j];
+    }
+    const double phi = C[o], h_mu = C[o + 1], c0 = C[o + 2], c1 = C[o + 3], c2 = C[o + 4];
+    const double two_lo = 2.0 * pow(C[o + 5], 2.0), two_hi = 2.0 * pow(C[o + 6], 2.0);
+    const double l0 = C[o + 7], l1 = C[o + 8], l2 = C[o + 9];
+    double v[KMAXN];
+    for (npy_intp i = 0; i < n; i++) {
+        double e = E[i], de = E[n + i], De = D[i] * h_mu, Dde = D[n + i] * h_mu;
+        double si = (de + C[i] * e) + C[n + i] * De;
+        s[i] = si;
+        double x = fabs(si), d;
+        d = (x - c0) * (x - c0); /* numpy's power(·, 2) is a square */
+        double f0 = exp(-d / two_lo) + exp(-d / two_hi);
+        d = (x - c1) * (x - c1);
+        double f1 = exp(-d / two_lo) + exp(-d / two_hi);
+        double f2;
+        if (x >= c2) { /* the big set is a right shoulder */
+            f2 = 2.0;
+        } else {
+            d = (x - c2) * (x - c2);
+            f2 = exp(-d / two_lo) + exp(-d / two_hi);
+        }
+        double Ki = ((f0 * l0 + f1 * l1) + f2 * l2) / ((f0 + f1) + f2);
+        Kf[i] = Ki;
+        v[i] = (((X[4 * n + i] - C[i] * de) - C[n + i] * Dde) - Ki * sat(si / phi)) - C[2 * n + i] * si;
+    }
+    matvec_add((int)n, M, v, nle, tau);
+    return PyBool_FromLong(finish((int)n, tau, G, rag, out, tl));
+}
+
+/* impedance_law(X, E, dv_row, nle, G, C, tau_full, out, tau_last, rag) -> finite:
+ * τ = −K e − D v + nle with v = q̇ (dv_row 1) or ė (2); C = [K, D (n each)] */
+static PyObject *impedance_law(PyObject *self, PyObject *const *a, Py_ssize_t nargs)
+{
+    if (k_nargs(nargs, 10, "impedance_law"))
+        return NULL;
+    npy_intp n = k_size(a[3]);
+    if (n <= 0)
+        return PyErr_Format(PyExc_TypeError, "impedance_law: nle must be a float64 vector");
+    long row;
+    double *X = k_vec(a[0], 5 * n, 0, "X"), *E = k_vec(a[1], 2 * n, 0, "E"), *nle = k_vec(a[3], n, 0, "nle");
+    double *G = k_vec(a[4], n, 0, "G"), *C = k_vec(a[5], 2 * n, 0, "C");
+    double *tau = k_vec(a[6], n, 1, "tau_full"), *out = k_vec(a[7], n, 1, "out"), *tl = k_vec(a[8], n, 1, "tau_last");
+    if (!X || !E || !nle || !G || !C || !tau || !out || !tl || k_long(a[2], &row))
+        return NULL;
+    int rag = PyObject_IsTrue(a[9]);
+    if (rag < 0)
+        return NULL;
+    const double *dv = (row == 1) ? X + n : E + n;
+    for (npy_intp i = 0; i < n; i++)
+        tau[i] = (-(C[i] * E[i]) - C[n + i] * dv[i]) + nle[i];
+    return PyBool_FromLong(finish((int)n, tau, G, rag, out, tl));
+}
+
+/* ctpd_law(X, E, M, nle, G, C, tau_full, out, tau_last, rag) -> finite; C = [K_p, K_d (n each)] */
+static PyObject *ctpd_law(PyObject *self, PyObject *const *a, Py_ssize_t nargs)
+{
+    if (k_nargs(nargs, 10, "ctpd_law"))
+        return NULL;
+    npy_intp n = k_size(a[3]);
+    if (n <= 0 || n > KMAXN)
+        return PyErr_Format(PyExc_TypeError, "ctpd_law: nle must be a float64 vector of 1..%d values", KMAXN);
+    kmat M;
+    double *X = k_vec(a[0], 5 * n, 0, "X"), *E = k_vec(a[1], 2 * n, 0, "E"), *nle = k_vec(a[3], n, 0, "nle");
+    double *G = k_vec(a[4], n, 0, "G"), *C = k_vec(a[5], 2 * n, 0, "C");
+    double *tau = k_vec(a[6], n, 1, "tau_full"), *out = k_vec(a[7], n, 1, "out"), *tl = k_vec(a[8], n, 1, "tau_last");
+    if (!X || !E || !nle || !G || !C || !tau || !out || !tl || k_mat(a[2], n, &M, "M"))
+        return NULL;
+    int rag = PyObject_IsTrue(a[9]);
+    if (rag < 0)
+        return NULL;
+    double v[KMAXN];
+    for (npy_intp i = 0; i < n; i++)
+        v[i] = (X[4 * n + i] - C[n + i] * E[n + i]) - C[i] * E[i];
+    matvec_add((int)n, M, v, nle, tau);
+    return PyBool_FromLong(finish((int)n, tau, G, rag, out, tl));
+}
+
+/* smooth_filter(a, tau, tau_max or None, max_step) -> limited | clipped << 1: one running cycle of
+ * SmoothStart.filter on a valid command a (overwritten): the τ_max clip, then the rate clip; tau (the
+ * last output) updated */
+static PyObject *smooth_filter(PyObject *self, PyObject *const *a, Py_ssize_t nargs)
+{
+    if (k_nargs(nargs, 4, "smooth_filter"))
+        return NULL;
+    npy_intp n = k_size(a[1]);
+    if (n <= 0)
+        return PyErr_Format(PyExc_TypeError, "smooth_filter: tau must be a float64 vector");
+    double ms;
+    double *x = k_vec(a[0], n, 1, "a"), *tau = k_vec(a[1], n, 1, "tau"), *tm = NULL;
+    if (!x || !tau || k_double(a[3], &ms))
+        return NULL;
+    if (a[2] != Py_None && !(tm = k_vec(a[2], n, 0, "tau_max")))
+        return NULL;
+    int limited = 0, clipped = 0;
+    if (tm) {
+        for (npy_intp i = 0; i < n; i++)
+            if (fabs(x[i]) > tm[i])
+                limited = 1;
+        if (limited)
+            for (npy_intp i = 0; i < n; i++)
+                x[i] = k_clip(x[i], -tm[i], tm[i]);
+    }
+    for (npy_intp i = 0; i < n; i++) {
+        x[i] = x[i] - tau[i];
+        if (fabs(x[i]) > ms)
+            clipped = 1;
+    }
+    for (npy_intp i = 0; i < n; i++)
+        tau[i] = tau[i] + (clipped ? k_clip(x[i], -ms, ms) : x[i]);
+    return PyLong_FromLong(limited | (clipped << 1));
+}
+
+static PyMethodDef methods[] = {
+    {"load5", (PyCFunction)(void (*)(void))load5, METH_FASTCALL, "the five inputs into the block, [e, ė]"},
+    {"applied", (PyCFunction)(void (*)(void))applied, METH_FASTCALL, "set_applied_torque's update"},
+    {"adbsmc_law", (PyCFunction)(void (*)(void))adbsmc_law, METH_FASTCALL, "ADBSMC with its observer"},
+    {"smc_law", (PyCFunction)(void (*)(void))smc_law, METH_FASTCALL, "SMC"},
+    {"aismc_law", (PyCFunction)(void (*)(void))aismc_law, METH_FASTCALL, "AISMC"},
+    {"t2f_law", (PyCFunction)(void (*)(void))t2f_law, METH_FASTCALL, "T2F-SFOSMC"},
+    {"impedance_law", (PyCFunction)(void (*)(void))impedance_law, METH_FASTCALL, "joint impedance"},
+    {"ctpd_law", (PyCFunction)(void (*)(void))ctpd_law, METH_FASTCALL, "computed-torque PD"},
+    {"smooth_filter", (PyCFunction)(void (*)(void))smooth_filter, METH_FASTCALL, "SmoothStart's running cycle"},
+    {NULL, NULL, 0, NULL},
+};
+
+static struct PyModuleDef moddef = {PyModuleDef_HEAD_INIT, "_kernels", "compiled control-step kernels (docs/speed.md)",
+                                    -1, methods};
+
+PyMODINIT_FUNC PyInit__kernels(void)
+{
+    import_array();
+    return PyModule_Create(&moddef);
+}

@@ -1,0 +1,261 @@
+"""The compiled path (C kernels, docs/speed.md) against the numpy code it replaces, which stays the reference.
+
+Every object that has a compiled path is built twice — with the kernels and with
+``compiled.set_enabled(False)`` — and both are driven with the same inputs; every output and every
+piece of state is compared. Tolerance ``REL`` = 1e-12 relative to each quantity's largest magnitude
+over the run (as test_lean_step): the kernels do the numpy code's operations in its order, except that
+sums and matrix-vector products run left to right (numpy's BLAS blocks and fuses them its own way)
+and the observer solves (M + dt X⁻¹) w = z − r by Cholesky instead of multiplying by Pinocchio's
+computeMinverse — double round-off of a few dozen operations, amplified at most by cond(M) ≈ 1e3.
+Decisions (branches, counters, errors) must be identical.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+from adbsmc_ros.core import compiled
+from adbsmc_ros.core.config import load_panda_setup
+from adbsmc_ros.core.controllers import CONTROLLERS, Reference, make_controller
+from adbsmc_ros.core.models import ScaledModel, TwoLinkModel
+
+REL = 1e-12
+N_STEPS = 300
+
+KERNELS = ("adbsmc_ros.core._kernels",)
+
+
+def test_the_kernels_are_built():
+    """make venv builds them (setup.py, optional extensions): a missing one means a failed build, which
+    would silently leave the package on its numpy path."""
+    import os
+
+    if os.environ.get(compiled.ENV, "1").strip() == "0":
+        pytest.skip(f"{compiled.ENV}=0")
+    for mod in KERNELS:
+        assert compiled.enabled(mod), compiled.why_not(mod)
+
+
+compiled_only = pytest.mark.skipif(not compiled.enabled(), reason=f"compiled path off: {compiled.why_not()}")
+
+
+def both(build):
+    """(compiled, numpy) instances from ``build()``."""
+    fast = build()
+    before = compiled.set_enabled(False)
+    try:
+        ref = build()
+    finally:
+        compiled.set_enabled(before)
+    return fast, ref
+
+
+class Worst:
+    """Collects got/want series per quantity; ``check`` compares them at REL of each one's scale."""
+
+    def __init__(self, name):
+        self.name, self.got, self.want = name, {}, {}
+
+    def add(self, key, got, want):
+        self.got.setdefault(key, []).append(np.array(got, dtype=float))
+        self.want.setdefault(key, []).append(np.array(want, dtype=float))
+
+    def check(self, nonzero=()):
+        for k in self.want:
+            g, w = np.array(self.got[k]), np.array(self.want[k])
+            scale = np.abs(w).max()
+            if k in nonzero:
+                assert scale > 0.0, f"{self.name}: {k} is identically zero: the comparison would prove nothing"
+            assert_allclose(g, w, rtol=0, atol=REL * max(scale, 1e-300), err_msg=f"{self.name}: {k} (scale {scale:.3g})")
+
+
+def trajectory(reference, n, steps, seed, variable_dt):
+    """States off the reference (|e| on both sides of the boundary layers, ė of both signs), a constant
+    or jittered period."""
+    rng = np.random.default_rng(seed)
+    dts = 1e-3 * (1.0 + (0.3 * rng.uniform(-1, 1, steps) if variable_dt else np.zeros(steps)))
+    t = np.concatenate([[0.0], np.cumsum(dts[:-1])])
+    out = []
+    for k in range(steps):
+        ref = reference(t[k])
+        q = ref.q_d + 0.02 * np.sin(7.0 * t[k] + np.arange(n)) + 1e-3 * rng.standard_normal(n)
+        dq = ref.dq_d + 0.3 * np.cos(5.0 * t[k] + 2.0 * np.arange(n)) + 1e-2 * rng.standard_normal(n)
+        out.append((float(t[k]), q, dq, ref))
+    return out
+
+
+def drive(name, fast, ref, traj, clip):
+    w = Worst(name)
+    _, q0, dq0, _ = traj[0]
+    fast.reset(0.0, q0, dq0)
+    ref.reset(0.0, q0, dq0)
+    for t, q, dq, r in traj:
+        a, da = fast.step(t, q, dq, r)
+        b, db = ref.step(t, q, dq, r)
+        w.add("tau", a, b)
+        assert set(da) == set(db), name
+        for k in db:
+            w.add(k, da[k], db[k])
+        sent = np.clip(b, -clip, clip)  # a clamp the law does not know of
+        fast.set_applied_torque(sent)
+        ref.set_applied_torque(sent)
+        w.add("tau_last", fast.state.tau_last, ref.state.tau_last)
+    for key in ("K_hat", "integral", "s0", "hist"):
+        if getattr(ref.state, key, None) is not None:
+            w.add("state." + key, getattr(fast.state, key), getattr(ref.state, key))
+    if getattr(ref, "observer", None) is not None:
+        w.add("observer.z", fast.observer.state.z, ref.observer.state.z)
+    w.check(nonzero=("tau",))
+    return w
+
+
+@pytest.fixture(scope="module")
+def panda_setup():
+    return load_panda_setup()
+
+
+@compiled_only
+@pytest.mark.parametrize("robot_adds_gravity", [True, False])
+@pytest.mark.parametrize("name", list(CONTROLLERS))
+def test_every_controller_compiled_equals_numpy_on_the_panda(panda_model, panda_setup, name, robot_adds_gravity):
+    fast, ref = both(lambda: make_controller(name, panda_model, panda_setup.gains[name],
+                                             robot_adds_gravity=robot_adds_gravity))
+    assert fast.compiled and not ref.compiled
+    traj = trajectory(panda_setup.reference, 7, N_STEPS, seed=7, variable_dt=(name in ("adbsmc", "aismc")))
+    w = drive(name, fast, ref, traj, clip=20.0)
+    if name == "adbsmc":  # the run must exercise the observer and both fal branches
+        assert np.abs(np.array(w.want["xi_hat"])).max() > 1e-3
+        s = np.abs(np.array(w.want["s"]))
+        assert (s < fast.params.delta).any() and (s > fast.params.delta).any()
+
+
+@compiled_only
+@pytest.mark.parametrize("name", list(CONTROLLERS))
+def test_every_controller_compiled_equals_numpy_on_the_2dof_and_a_scaled_model(paper_config, name):
+    _, gains = paper_config
+    from adbsmc_ros.core.references import PaperSinusoid
+
+    g = gains.get(name) or ({"K": [50.0, 20.0], "D": [5.0, 2.0]} if "impedance" in name else {})  # none in the paper
+    for model in (TwoLinkModel(), ScaledModel(TwoLinkModel(), 1.2)):
+        fast, ref = both(lambda m=model: make_controller(name, m, g))
+        assert fast.compiled
+        traj = trajectory(PaperSinusoid(), 2, N_STEPS, seed=5, variable_dt=True)
+        drive(f"{name} on {type(model).__name__}", fast, ref, traj, clip=50.0)
+
+
+@compiled_only
+def test_adbsmc_without_observer_and_with_the_printed_sign(panda_model, panda_setup):
+    gains = {**panda_setup.gains["adbsmc"], "observer": False}
+    for sign in (1.0, -1.0):
+        fast, ref = both(lambda s=sign: make_controller("adbsmc", panda_model, gains, reaching_sign=s))
+        drive(f"adbsmc observer off, sign {sign}", fast, ref,
+              trajectory(panda_setup.reference, 7, 100, seed=2, variable_dt=False), clip=20.0)
+
+
+@compiled_only
+def test_bad_input_errors_and_state_are_those_of_the_numpy_path(panda_model, panda_setup):
+    """NaN, a wrong shape, a (1,)-array that would broadcast, time going backwards: the same ValueError
+    text from both paths, no state changed; lists and int arrays are converted as by the numpy path."""
+    fast, ref = both(lambda: panda_setup.make_controller("adbsmc", panda_model))
+    traj = trajectory(panda_setup.reference, 7, 6, seed=2, variable_dt=False)
+    for c in (fast, ref):
+        c.reset(0.0, traj[0][1], traj[0][2])
+        for t, q, dq, r in traj[:3]:
+            c.step(t, q, dq, r)
+    t, q, dq, r = traj[3]
+    bad_q = q.copy()
+    bad_q[2] = math.nan
+    cases = [(t, bad_q, dq, r), (t, q, dq[:1], r), (t, q, dq, Reference(r.q_d, r.dq_d, np.full(7, np.inf))),
+             (t, q, dq, Reference(r.q_d[:1], r.dq_d, r.ddq_d)), (t, q[None, :], dq, r), (traj[1][0], q, dq, r)]
+    for args in cases:
+        msgs = []
+        for c in (fast, ref):
+            with pytest.raises(ValueError) as exc:
+                c.step(*args)
+            msgs.append(str(exc.value))
+        assert msgs[0] == msgs[1]
+    a, da = fast.step(t, list(q), tuple(dq), r)
+    b, db = ref.step(t, list(q), tuple(dq), r)
+    assert_allclose(a, b, rtol=0, atol=REL * np.abs(b).max())
+    t, q, dq, r = traj[4]
+    a, _ = fast.step(t, np.round(q * 0).astype(int), dq, r)
+    b, _ = ref.step(t, np.round(q * 0).astype(int), dq, r)
+    assert_allclose(a, b, rtol=0, atol=REL * np.abs(b).max())
+
+
+@compiled_only
+def test_non_finite_torque_raises_and_keeps_the_applied_torque(panda_model, panda_setup):
+    """A law whose torque overflows: FloatingPointError from both paths; the first step's applied torque
+    stays unset, as by the numpy path."""
+    gains = {**panda_setup.gains["ctpd"], "Kp": [1e308] * 7}
+    fast, ref = both(lambda: make_controller("ctpd", panda_model, gains))
+    z = np.zeros(7)
+    r = Reference(z + 10.0, z, z)  # K_p e overflows
+    for c in (fast, ref):
+        c.reset(0.0, z, z)
+        with pytest.raises(FloatingPointError, match="non-finite torque"), np.errstate(over="ignore", invalid="ignore"):
+            c.step(0.0, z, z, r)  # (numpy warns of the overflow on the way, the kernel does not)
+        assert c.state.tau_last is None and c.state.t_last is None
+
+
+@compiled_only
+def test_set_applied_torque_checks_as_the_numpy_path(panda_model, panda_setup):
+    fast, ref = both(lambda: panda_setup.make_controller("adbsmc", panda_model))
+    traj = trajectory(panda_setup.reference, 7, 2, seed=1, variable_dt=False)
+    for c in (fast, ref):
+        with pytest.raises(RuntimeError, match="before the first step"):
+            c.set_applied_torque(np.zeros(7))
+        c.reset(0.0, traj[0][1], traj[0][2])
+        c.step(*traj[0])
+        for bad in (np.full(7, np.nan), np.zeros(6), np.zeros((1, 7))):
+            with pytest.raises(ValueError, match="applied torque"):
+                c.set_applied_torque(bad)
+        c.set_applied_torque([1.0] * 7)
+    assert_allclose(fast.state.tau_last, ref.state.tau_last, rtol=0, atol=0)
+
+
+@compiled_only
+def test_the_switch_builds_the_numpy_path():
+    before = compiled.set_enabled(False)
+    try:
+        assert not compiled.enabled() and compiled.why_not() == "set_enabled(False)"
+        assert not make_controller("smc", TwoLinkModel()).compiled
+    finally:
+        compiled.set_enabled(before)
+    assert make_controller("smc", TwoLinkModel()).compiled
+
+
+def test_the_environment_variable_turns_it_off():
+    import os
+    import subprocess
+    import sys
+
+    code = ("from adbsmc_ros.core import compiled; from adbsmc_ros.core.controllers import make_controller; "
+            "from adbsmc_ros.core.models import TwoLinkModel; "
+            "print(compiled.enabled(), make_controller('adbsmc', TwoLinkModel()).compiled, compiled.why_not())")
+    out = subprocess.run([sys.executable, "-c", code], env={**os.environ, compiled.ENV: "0"},
+                         capture_output=True, text=True, timeout=60, check=True).stdout.split()
+    assert out == ["False", "False", f"{compiled.ENV}=0"]
+
+
+@compiled_only
+def test_kernels_refuse_wrong_buffers():
+    """A kernel never writes outside a buffer: a wrong size, dtype or a read-only array is a TypeError."""
+    k = compiled.load("adbsmc_ros.core._kernels")
+    n = 2
+    X, E, nle, G, C = np.zeros((5, n)), np.zeros(2 * n), np.zeros(n), np.zeros(n), np.zeros(2 * n)
+    ok = k.impedance_law(X, E, 1, nle, G, C, np.zeros(n), np.zeros(n), np.zeros(n), False)
+    assert ok is True
+    with pytest.raises(TypeError, match="out"):
+        k.impedance_law(X, E, 1, nle, G, C, np.zeros(n), np.zeros(n + 1), np.zeros(n), False)
+    ro = np.zeros(n)
+    ro.flags.writeable = False
+    with pytest.raises(TypeError, match="tau_last"):
+        k.impedance_law(X, E, 1, nle, G, C, np.zeros(n), np.zeros(n), ro, False)
+    with pytest.raises(TypeError, match="C"):
+        k.impedance_law(X, E, 1, nle, G, np.zeros(2 * n, dtype=np.float32), np.zeros(n), np.zeros(n), np.zeros(n), False)
+    with pytest.raises(TypeError, match="arguments"):
+        k.impedance_law(X, E)
