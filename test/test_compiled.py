@@ -259,3 +259,38 @@ def test_kernels_refuse_wrong_buffers():
         k.impedance_law(X, E, 1, nle, G, np.zeros(2 * n, dtype=np.float32), np.zeros(n), np.zeros(n), np.zeros(n), False)
     with pytest.raises(TypeError, match="arguments"):
         k.impedance_law(X, E)
+
+
+@compiled_only
+@pytest.mark.parametrize("tau_max", [None, (87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0)])
+def test_smooth_start_compiled_equals_numpy(tau_max):
+    """Commands that jump, exceed τ_max, are NaN, of the wrong size, lists; ramp-downs in between: the
+    same outputs, flags and counters."""
+    from adbsmc_ros.core.smooth_start import SmoothStart
+
+    fast, ref = both(lambda: SmoothStart(7, 0.001, 900.0, tau_max=tau_max))
+    assert fast.compiled and not ref.compiled
+    rng = np.random.default_rng(3)
+    w = Worst("smooth start")
+    for k in range(N_STEPS):
+        u = rng.uniform()
+        cmd = 30.0 * rng.standard_normal(7) * (1.0 if u < 0.5 else 0.01)
+        if u > 0.97:
+            cmd[rng.integers(7)] = np.nan
+        elif u > 0.95:
+            cmd = cmd[:6]
+        elif u > 0.93:
+            cmd = list(cmd)
+        elif u > 0.91:
+            cmd = None
+        if 0.88 < u <= 0.91:
+            a, b = fast.ramp_down(), ref.ramp_down()
+            fa = fb = None
+        else:
+            (a, fa), (b, fb) = fast.filter(cmd), ref.filter(cmd)
+        assert fa == fb, k
+        w.add("tau", a, b)
+    w.check(nonzero=("tau",))
+    sa, sb = fast.state, ref.state
+    assert (sa.cycles, sa.clipped, sa.nonfinite, sa.limited) == (sb.cycles, sb.clipped, sb.nonfinite, sb.limited)
+    assert sb.clipped > 10 and sb.nonfinite > 10 and (tau_max is None or sb.limited > 10)

@@ -416,22 +416,31 @@ static PyObject *ctpd_law(PyObject *self, PyObject *const *a, Py_ssize_t nargs)
     return PyBool_FromLong(finish((int)n, tau, G, rag, out, tl));
 }
 
-/* smooth_filter(a, tau, tau_max or None, max_step) -> limited | clipped << 1: one running cycle of
- * SmoothStart.filter on a valid command a (overwritten): the τ_max clip, then the rate clip; tau (the
- * last output) updated */
+/* smooth_filter(cmd, a, tau, tau_max or None, max_step) -> limited | clipped << 1 for one running cycle of
+ * SmoothStart.filter: cmd copied into the work buffer a, the τ_max clip, then the rate clip, tau (the
+ * last output) updated; -2 when cmd is n float64 values not all finite, -1 when it is not n float64
+ * values at all (nothing written: the caller's numpy path converts or holds) */
 static PyObject *smooth_filter(PyObject *self, PyObject *const *a, Py_ssize_t nargs)
 {
-    if (k_nargs(nargs, 4, "smooth_filter"))
+    if (k_nargs(nargs, 5, "smooth_filter"))
         return NULL;
-    npy_intp n = k_size(a[1]);
+    npy_intp n = k_size(a[2]);
     if (n <= 0)
         return PyErr_Format(PyExc_TypeError, "smooth_filter: tau must be a float64 vector");
     double ms;
-    double *x = k_vec(a[0], n, 1, "a"), *tau = k_vec(a[1], n, 1, "tau"), *tm = NULL;
-    if (!x || !tau || k_double(a[3], &ms))
+    double *x = k_vec(a[1], n, 1, "a"), *tau = k_vec(a[2], n, 1, "tau"), *tm = NULL;
+    if (!x || !tau || k_double(a[4], &ms))
         return NULL;
-    if (a[2] != Py_None && !(tm = k_vec(a[2], n, 0, "tau_max")))
+    if (a[3] != Py_None && !(tm = k_vec(a[3], n, 0, "tau_max")))
         return NULL;
+    if (k_size1(a[0]) != n)
+        return PyLong_FromLong(-1);
+    const double *cmd = (const double *)PyArray_DATA((PyArrayObject *)a[0]);
+    for (npy_intp i = 0; i < n; i++)
+        if (!isfinite(cmd[i]))
+            return PyLong_FromLong(-2);
+    for (npy_intp i = 0; i < n; i++)
+        x[i] = cmd[i];
     int limited = 0, clipped = 0;
     if (tm) {
         for (npy_intp i = 0; i < n; i++)

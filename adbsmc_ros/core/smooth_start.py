@@ -18,7 +18,8 @@ or not finite never goes out: the last output is held (zeros before the first va
 cycle is counted in ``nonfinite``. With ``tau_max`` (per joint, e.g. :data:`PANDA_TAU_MAX`) the
 command is clipped to ±τ_max before the rate limit (FCI only *recommends* that bound; a real robot
 does not clip for you). :meth:`SmoothStart.ramp_down` steps the output towards zero at the rate
-bound. The filter's state is explicit (:class:`SmoothStartState`).
+bound. The filter's state is explicit (:class:`SmoothStartState`). The running cycle has a compiled
+path (``compiled``; docs/speed.md) held to this numpy code by test/test_compiled.py.
 """
 from __future__ import annotations
 
@@ -26,6 +27,8 @@ import copy
 from dataclasses import dataclass
 
 import numpy as np
+
+from adbsmc_ros.core import compiled as _compiled
 
 __all__ = ["SmoothStart", "SmoothStartState", "FCI_TAU_RATE_MAX", "PANDA_TAU_MAX"]
 
@@ -78,6 +81,8 @@ class SmoothStart:
         self._a, self._abs = np.zeros(n), np.zeros(n)
         self._mask = np.zeros(n, dtype=bool)
         self._neg_tau_max = None if self.tau_max is None else -self.tau_max
+        self._kern = _compiled.load("adbsmc_ros.core._kernels")
+        self.compiled = self._kern is not None
 
     def reset(self) -> None:
         """Back to the start: the next output is exactly zero."""
@@ -99,6 +104,21 @@ class SmoothStart:
 
     def filter(self, tau) -> tuple[np.ndarray, dict]:
         st = self.state
+        if self.compiled and st.started:
+            code = self._kern.smooth_filter(tau, self._a, st.tau, self.tau_max, self.max_step)
+            if code >= 0:
+                st.cycles += 1
+                if code & 1:
+                    st.limited += 1
+                clipped = code >= 2
+                if clipped:
+                    st.clipped += 1
+                return st.tau.copy(), {"clipped": clipped, "held": False}
+            if code == -2:  # n values, not all finite: held
+                st.cycles += 1
+                st.nonfinite += 1
+                return st.tau.copy(), {"clipped": False, "held": True}
+            # not n float64 values: the numpy path converts it or holds
         st.cycles += 1
         a = self._valid(tau)
         if a is None:
