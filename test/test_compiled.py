@@ -25,7 +25,7 @@ from adbsmc_ros.core.models import ScaledModel, TwoLinkModel
 REL = 1e-12
 N_STEPS = 300
 
-KERNELS = ("adbsmc_ros.core._kernels",)
+KERNELS = ("adbsmc_ros.core._kernels", "adbsmc_ros.fci._fci_kernels")
 
 
 def test_the_kernels_are_built():
@@ -294,3 +294,118 @@ def test_smooth_start_compiled_equals_numpy(tau_max):
     sa, sb = fast.state, ref.state
     assert (sa.cycles, sa.clipped, sa.nonfinite, sa.limited) == (sb.cycles, sb.clipped, sb.nonfinite, sb.limited)
     assert sb.clipped > 10 and sb.nonfinite > 10 and (tau_max is None or sb.limited > 10)
+
+
+def _fci_outputs_equal(a, b, k):
+    for f in ("stopped", "mode", "errors", "new_errors", "command_ok", "commands_received", "rejected", "clamped",
+              "rate_limited"):
+        assert getattr(a, f) == getattr(b, f), (k, f, getattr(a, f), getattr(b, f))
+    for f in ("tau_d", "joint_contact", "cartesian_contact"):
+        np.testing.assert_array_equal(getattr(a, f), getattr(b, f), err_msg=f"cycle {k}: {f}")
+
+
+@compiled_only
+@pytest.mark.parametrize("rate_limiter", [False, True])
+@pytest.mark.parametrize("reflex", [True, False])
+def test_fci_rules_compiled_equal_numpy(rate_limiter, reflex):
+    """Random cycles through every rule: small steps, jumps over τ̇_max·dt, commands over τ_max, NaN,
+    wrong sizes, lists, no command; states over the limits and speeds, estimates over the reflex and
+    contact thresholds, NaN states; recovery after each error. Every output field (bit for bit: the
+    kernel does numpy's element-wise operations) and the final state equal."""
+    from adbsmc_ros.fci.rules import FciRules
+
+    params = {"rate_limiter": rate_limiter, "reflex": reflex}
+    fast, ref = both(lambda: FciRules(params))
+    assert fast.compiled and not ref.compiled
+    taken = [0]
+    kernel_cycle = fast._cycle_compiled
+
+    def counted(*args):
+        out = kernel_cycle(*args)
+        taken[0] += out is not None
+        return out
+
+    fast._cycle_compiled = counted
+    rng = np.random.default_rng(11)
+    q0 = np.array([0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785])
+    cmd = np.zeros(7)
+    seen = set()
+    contacts = [0, 0]
+    for k in range(3000):
+        u = rng.uniform()
+        if k % 400 < 100:
+            cmd = cmd + 0.95                                # up to τ_max within the rate bound
+        elif u < 0.6:
+            cmd = cmd + rng.uniform(-0.9, 0.9, 7)           # within the rate bound
+        elif u < 0.65:
+            cmd = cmd + rng.uniform(-3.0, 3.0, 7)           # over it
+        elif u < 0.67:
+            cmd = np.sign(cmd) * 100.0                      # over τ_max at once
+        command = cmd.copy()
+        v = rng.uniform()
+        if v < 0.02:
+            command[3] = np.nan
+        elif v < 0.04:
+            command = command[:5]
+        elif v < 0.06:
+            command = list(command)
+        elif v < 0.09:
+            command = None
+        q = q0 + 0.01 * rng.standard_normal(7)
+        dq = 0.3 * rng.standard_normal(7)
+        w = rng.uniform()
+        if w < 0.005:
+            q[1] = 3.0
+        elif w < 0.01:
+            dq[4] = 5.0
+        elif w < 0.012:
+            q[0] = np.nan
+        x = rng.uniform()
+        tau_hat = rng.uniform(-40.0, 40.0, 7) if x < 0.01 else rng.uniform(-20.0, 20.0, 7) if x < 0.3 \
+            else rng.uniform(-1.0, 1.0, 7)                  # over the reflex, the contact thresholds, quiet
+        x = rng.uniform()
+        wrench = rng.uniform(-45.0, 45.0, 6) if x < 0.01 else rng.uniform(-32.0, 32.0, 6) if x < 0.3 \
+            else rng.uniform(-1.0, 1.0, 6)
+        if rng.uniform() < 0.1:
+            tau_hat, wrench = None, None
+        a = fast.cycle(command, q, dq, tau_hat, wrench)
+        b = ref.cycle(command, q, dq, tau_hat, wrench)
+        _fci_outputs_equal(a, b, k)
+        seen.update(b.new_errors)
+        contacts[0] += int(b.joint_contact.any())
+        contacts[1] += int(b.cartesian_contact.any())
+        if b.errors:
+            cmd = np.zeros(7)
+            ra, rb = fast.recover(), ref.recover()
+            assert ra == rb
+    sa, sb = fast.state, ref.state
+    assert (sa.mode, sa.errors, sa.cycles, sa.commands_received, sa.rejected, sa.clamped, sa.rate_limited) == \
+        (sb.mode, sb.errors, sb.cycles, sb.commands_received, sb.rejected, sb.clamped, sb.rate_limited)
+    np.testing.assert_array_equal(sa.tau_sent, sb.tau_sent)
+    np.testing.assert_array_equal(sa.tau_d, sb.tau_d)
+    # the run went through the rules it claims to
+    want = {"joint_position_limits_violation", "joint_velocity_violation", "command_not_finite"}
+    want |= {"joint_reflex", "cartesian_reflex"} if reflex else set()
+    want |= set() if rate_limiter else {"controller_torque_discontinuity"}
+    assert want <= seen, seen
+    assert sb.clamped > 10 and sb.commands_received > 100 and (not rate_limiter or sb.rate_limited > 10)
+    assert contacts[0] > 100 and contacts[1] > 100
+    assert taken[0] > 1000, f"the kernel ran only {taken[0]} of 3000 cycles"
+
+
+@compiled_only
+def test_fci_rules_bad_estimates_raise_as_the_numpy_path():
+    from adbsmc_ros.fci.rules import FciRules
+
+    fast, ref = both(FciRules)
+    z = np.zeros(7)
+    q = np.array([0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785])
+    for c in (fast, ref):
+        c.cycle(z, q, z)  # running
+        with pytest.raises(ValueError, match="tau_ext_hat"):
+            c.cycle(z, q, z, np.zeros(6))
+        with pytest.raises(ValueError, match="wrench_ext_hat"):
+            c.cycle(z, q, z, np.zeros(7), np.zeros(7))
+        with pytest.raises(ValueError, match="q and dq"):
+            c.cycle(z, q[:6], z)
+    assert fast.state.cycles == ref.state.cycles

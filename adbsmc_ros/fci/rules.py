@@ -61,7 +61,8 @@ Rules of this object (libfranka / FCI, see ``FCI.md``):
   the others stay; :meth:`FciRules.guide` allows it only when no loop runs and puts the robot in mode
   **Guiding** until :meth:`FciRules.recover`. The bridge exposes it as ``~/guiding_recovery``.
 
-Nothing non-finite ever comes out of :meth:`FciRules.cycle`.
+Nothing non-finite ever comes out of :meth:`FciRules.cycle`. A running cycle with a valid command has
+a compiled path (``compiled``; docs/speed.md) held to this numpy code by test/test_compiled.py.
 """
 from __future__ import annotations
 
@@ -70,6 +71,7 @@ from enum import Enum
 
 import numpy as np
 
+from adbsmc_ros.core import compiled as _compiled
 from adbsmc_ros.core.params import Param, ParameterError, Params, Schema
 
 __all__ = [
@@ -242,6 +244,12 @@ class FciRules:
         self._c_lower = np.asarray(p.cartesian_reflex_lower, float)
         self._c_upper = np.asarray(p.cartesian_reflex_upper, float)
         self.state = FciState()
+        self._kern = _compiled.load("adbsmc_ros.fci._fci_kernels")
+        self.compiled = self._kern is not None
+        # the kernel's constants (adbsmc_ros/fci/_fci_kernels.c), the rate limit as _apply_command widens it
+        self._K = np.concatenate([self._tau_max, self._q_min, self._q_max, self._dq_max, self._lower, self._upper,
+                                  self._c_lower, self._c_upper,
+                                  [self._dtau_max, self._dtau_max * (1.0 + 1e-9)]]).astype(float)
 
     # -- public ---------------------------------------------------------------------------------
     @property
@@ -320,6 +328,10 @@ class FciRules:
         (that reflex is then not checked).
         """
         s = self.state
+        if self.compiled and s.mode is RobotMode.Move and not s.errors:
+            out = self._cycle_compiled(command, q, dq, tau_ext_hat, wrench_ext_hat)
+            if out is not None:
+                return out
         s.cycles += 1
         new: list[str] = []
         contact = np.zeros(N, dtype=bool)
@@ -381,6 +393,36 @@ class FciRules:
         return self._output(False, new, False, contact)
 
     # -- internals ------------------------------------------------------------------------------
+    _STATE_ERRORS = ((1, JOINT_POSITION_LIMITS_VIOLATION), (2, JOINT_VELOCITY_VIOLATION), (4, JOINT_REFLEX),
+                     (8, CARTESIAN_REFLEX))
+
+    def _cycle_compiled(self, command, q, dq, tau_hat, w_hat) -> FciOutput | None:
+        """:meth:`cycle` of a running loop through the kernel, or None (nothing changed) when the cycle is
+        not a running one with 7 finite float64 values as the command (the numpy path takes it)."""
+        s = self.state
+        contact, c_contact = np.empty(N, dtype=bool), np.empty(6, dtype=bool)
+        code = self._kern.move(command, q, dq, tau_hat, w_hat, s.tau_sent, s.tau_d, contact, c_contact, self._K,
+                               self.params.reflex, self.params.rate_limiter)
+        if code < 0:
+            return None
+        s.cycles += 1
+        if code & 31:
+            new: list[str] = []
+            if code & 15:  # the state checks, in _check_state's order
+                for bit, name in self._STATE_ERRORS:
+                    if code & bit:
+                        self._error(new, name)
+            else:
+                self._error(new, CONTROLLER_TORQUE_DISCONTINUITY)
+            return self._output(True, new, False, (contact, c_contact))
+        if code & 32:
+            s.rate_limited += 1
+        if code & 64:
+            s.clamped += 1
+        s.commands_received += 1
+        return FciOutput(s.tau_d.copy(), False, s.mode, s.errors, (), True, contact, c_contact, s.commands_received,
+                         s.rejected, s.clamped, s.rate_limited)
+
     @staticmethod
     def _validate(command):
         """(valid, cmd): cmd is the float array when it has the right shape (finite or not), else None."""
