@@ -25,6 +25,7 @@ def _kernel_extensions():
     return [
         Extension("adbsmc_ros.core._kernels", ["adbsmc_ros/core/_kernels.c"], **common),
         Extension("adbsmc_ros.fci._fci_kernels", ["adbsmc_ros/fci/_fci_kernels.c"], **common),
+        Extension("sim_bridge._plant_kernels", ["sim_bridge/_plant_kernels.c"], **common),
     ]
 
 

@@ -53,6 +53,10 @@ state of the very step they act on. Readouts (documented choices):
   q̇ = 0 on a separate nominal model): what FCI adds to the command from its own model.
 * :meth:`~PandaPlant.step_braked` — brakes hold (robot Idle or stopped after an error): q kept, q̇ = 0,
   time advances; τ_J = G_true(q) − τ_ext,applied (static link equilibrium; contacts not computed).
+
+The arithmetic around MuJoCo's calls in :meth:`~PandaPlant.step` and :meth:`~PandaPlant.wrench_ext_hat`
+has a compiled path (``compiled``; ``sim_bridge/_plant_kernels.c``, docs/speed.md) held to this numpy
+code by test/test_compiled.py.
 """
 from __future__ import annotations
 
@@ -63,6 +67,7 @@ import sys
 
 import numpy as np
 
+from adbsmc_ros.core import compiled as _compiled
 from adbsmc_ros.core.params import Param, ParameterError, Params, Schema
 
 from sim_bridge.panda_mjcf import ARMATURE_FR3, ROBOT_MJCF, build_panda_mjcf
@@ -111,6 +116,11 @@ PLANT_SCHEMA = Schema(
         Param("viewer", bool, False, "", "open a passive MuJoCo viewer when a display exists"),
     ),
 )
+
+
+def k_size_ok(a) -> bool:
+    """A float64 array of 7 values (what the wrench kernel takes)."""
+    return type(a) is np.ndarray and a.dtype == np.float64 and a.shape == (7,)
 
 
 class SimulationDiverged(RuntimeError):
@@ -227,6 +237,10 @@ class PandaPlant:
         self._viewer = None
         self._viewer_last_sync = -1.0
         self._diverged = False
+        self._kern = _compiled.load("sim_bridge._plant_kernels")
+        self.compiled = self._kern is not None
+        self._F = np.concatenate([self._phi2_half, self._phi3, self._phi1_half, self._fric_offset])
+        self._wrench_out = np.zeros(6)
         self.reset()
         if p.viewer:
             self.launch_viewer()
@@ -363,6 +377,8 @@ class PandaPlant:
         """
         if self._diverged:
             raise SimulationDiverged("the simulation diverged earlier; call reset()")
+        if self.compiled:
+            return self._step_compiled(tau, tau_ext, wrench)
         mj, m, d = self._mj, self.model, self.data
         tau = self._vec(tau, "tau")
         base = self._base
@@ -420,6 +436,50 @@ class PandaPlant:
         mj.mj_comVel(nm, nd)
         mj.mj_rne(nm, nd, 1, self._rne)
         self._filter(self._rne - tau_J)
+        if self._viewer is not None:
+            self._maybe_sync_viewer()
+
+    def _step_compiled(self, tau, tau_ext, wrench) -> None:
+        """:meth:`step` with its arithmetic in the kernels (MuJoCo's calls as they are)."""
+        mj, m, d, k = self._mj, self.model, self.data, self._kern
+        ok = k.begin(tau, tau_ext, self._base, self._truth_sum, self.n_substeps, d.qvel, self._dq_start, self._fric_sum)
+        if ok <= 0:  # not 7 finite values: converted, or a ValueError naming it
+            tau = self._vec(tau, "tau")
+            if tau_ext is not None:
+                tau_ext = self._vec(tau_ext, "tau_ext")
+            k.begin(tau, tau_ext, self._base, self._truth_sum, self.n_substeps, d.qvel, self._dq_start,
+                    self._fric_sum)
+        bid = self._set_wrench(wrench)
+        base, qfrc_applied, qfrc_w, tau_f, fric_sum, F = (self._base, d.qfrc_applied, self._qfrc_w, self._tau_f,
+                                                          self._fric_sum, self._F)
+        truth_sum, friction, substep = self._truth_sum, self._friction, k.substep
+        for _ in range(self.n_substeps):
+            mj.mj_step1(m, d)
+            substep(d.qvel, base, qfrc_applied, F, tau_f, fric_sum, friction)
+            if bid >= 0:
+                qfrc_w[:] = 0.0
+                mj.mj_applyFT(m, d, self._force, self._torque, d.xpos[bid], bid, qfrc_w)
+                qfrc_applied += qfrc_w
+                truth_sum += qfrc_w
+            mj.mj_step2(m, d)
+            truth_sum += d.qfrc_constraint
+        bad = [d.warning[i].number for i in self._warn_ids] != self._warn_base
+        if bad or not k.after(d.qpos, d.qvel, self._dq_start, self._ddq, tau, fric_sum, self._B, self._tau_J,
+                              truth_sum, self._truth, 1.0 / self.n_substeps, self.control_dt, self._max_speed):
+            self._check_divergence()  # raises, with the numpy path's message
+            raise SimulationDiverged(f"simulation diverged at t = {d.time:.6f} s")  # pragma: no cover
+        nm, nd = self.nominal_model, self._nom
+        nd.qpos[:] = d.qpos
+        nd.qvel[:] = 0.0
+        mj.mj_kinematics(nm, nd)
+        mj.mj_comPos(nm, nd)
+        mj.mj_comVel(nm, nd)
+        mj.mj_rne(nm, nd, 0, self._g_nom)
+        nd.qvel[:] = d.qvel
+        nd.qacc[:] = self._ddq
+        mj.mj_comVel(nm, nd)
+        mj.mj_rne(nm, nd, 1, self._rne)
+        k.estimate(self._rne, self._tau_J, self._tau_ext_raw, self._tau_ext_hat, self._alpha)
         if self._viewer is not None:
             self._maybe_sync_viewer()
 
@@ -494,6 +554,8 @@ class PandaPlant:
         mj.mj_comPos(nm, nd)
         jac = self._jac
         mj.mj_jac(nm, nd, jac[:3], jac[3:], nd.xpos[self._hand_id], self._hand_id)
+        if self.compiled and k_size_ok(tau) and self._kern.wrench(jac, tau, self._wrench_out):
+            return self._wrench_out.copy()
         jjt = jac @ jac.T
         jjt += np.eye(6) * (1e-12 * np.trace(jjt) / 6.0)
         return np.linalg.solve(jjt, jac @ tau)

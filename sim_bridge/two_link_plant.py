@@ -8,15 +8,47 @@ paper's w(q)) is evaluated at every RK4 stage, so it acts continuously. ``n_subs
 make one period.
 
 Two code paths give the same numbers (tested): a scalar fast path for 2-DOF models that provide
-``fd2`` and a general numpy path through ``model.forward_dynamics``.
+``fd2`` and a general numpy path through ``model.forward_dynamics``. The scalar path has a compiled
+twin (``compiled``; ``sim_bridge/_plant_kernels.c``, docs/speed.md) for the paper's arm (a
+:class:`TwoLinkModel`, possibly scaled) with no disturbance or a :class:`PaperStateDisturbance`; the
+scalar Python stays its reference (test/test_compiled.py).
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
-from adbsmc_ros.core.models import RobotModel
+from adbsmc_ros.core import compiled as _compiled
+from adbsmc_ros.core.models import RobotModel, ScaledModel, TwoLinkModel
 
-__all__ = ["TwoDofPlant", "SimulationDiverged"]
+__all__ = ["TwoDofPlant", "SimulationDiverged", "PaperStateDisturbance"]
+
+
+class PaperStateDisturbance:
+    """The state-dependent torque of the paper's Case One with optional joint friction:
+    ``w(q, q̇) = [k cos q1 + k cos(q1+q2), k cos(q1+q2)] − b q̇ − f_c tanh(q̇ / v0)`` [N·m], k = 2 g · scale
+    (:class:`adbsmc_ros.core.disturbances.PaperW`); a plain callable that the compiled plant can also
+    read (``friction`` False: the first term only)."""
+
+    def __init__(self, k: float, b: float = 0.0, fc: float = 0.0, v0: float = 1.0, friction: bool = False):
+        self.k, self.b, self.fc, self.v0, self.friction = float(k), float(b), float(fc), float(v0), bool(friction)
+        if self.friction and not self.v0 > 0.0:
+            raise ValueError(f"friction smoothing v0 must be > 0, got {v0}")
+        self._terms = np.array([1.0, float(self.friction), self.k, self.b, self.fc, self.v0])
+
+    def __call__(self, q, dq):
+        c1, c12 = math.cos(q[0]), math.cos(q[0] + q[1])
+        k = self.k
+        w = np.array([k * c1 + k * c12, k * c12])
+        if not self.friction:
+            return w
+        dq = np.asarray(dq, dtype=float)
+        return w - self.b * dq - self.fc * np.tanh(dq / self.v0)
+
+    def kernel_terms(self) -> np.ndarray:
+        """[1, friction, k, b, f_c, v0]: what the rk4 kernel reads."""
+        return self._terms
 
 
 class SimulationDiverged(RuntimeError):
@@ -39,7 +71,22 @@ class TwoDofPlant:
         self.physics_dt = self.control_dt / self.n_substeps
         self.max_speed = float(max_speed)
         self.fast = bool(fast) and self.n == 2 and hasattr(model, "fd2")
+        self._P = self._two_link_terms(model) if self.fast else None
+        self._kern = _compiled.load("sim_bridge._plant_kernels") if self._P is not None else None
+        self.compiled = self._kern is not None
+        self._no_w = np.zeros(6)
         self.reset(np.zeros(self.n), np.zeros(self.n))
+
+    @staticmethod
+    def _two_link_terms(model):
+        """[m1, m2, l1, l2, J2, g, scale] when ``model`` is a TwoLinkModel scaled 0 or more times, else None."""
+        scale = 1.0
+        while isinstance(model, ScaledModel):
+            scale *= model.factor
+            model = model.base
+        if type(model) is not TwoLinkModel:
+            return None
+        return np.array([model.m1, model.m2, model.l1, model.l2, model.J2, model.g, scale], dtype=float)
 
     def reset(self, q0, dq0, t0: float = 0.0) -> None:
         self.q = np.array(q0, dtype=float)
@@ -53,6 +100,16 @@ class TwoDofPlant:
         tau = np.asarray(tau, dtype=float)
         if tau.shape != (self.n,) or not np.all(np.isfinite(tau)):
             raise ValueError(f"plant torque must be {self.n} finite values, got {tau}")
+        if self.compiled and (w is None or type(w) is PaperStateDisturbance):
+            q, dq = np.empty(2), np.empty(2)
+            if not self._kern.rk4(self.q, self.dq, tau, self._P, self._no_w if w is None else w.kernel_terms(),
+                                  self.physics_dt, self.n_substeps, self.max_speed, q, dq):
+                raise SimulationDiverged(f"2-DOF plant diverged at t={self.t:.4f} s (|dq| > {self.max_speed} rad/s "
+                                         f"or not finite)")
+            self.k += 1
+            self.q, self.dq = q, dq
+            self.t = self.t0 + self.k * self.control_dt
+            return
         try:
             with np.errstate(over="raise", invalid="raise", divide="raise"):
                 q, dq = self._rk4_fast(tau, w) if self.fast else self._rk4_general(tau, w)

@@ -25,7 +25,7 @@ from adbsmc_ros.core.models import ScaledModel, TwoLinkModel
 REL = 1e-12
 N_STEPS = 300
 
-KERNELS = ("adbsmc_ros.core._kernels", "adbsmc_ros.fci._fci_kernels")
+KERNELS = ("adbsmc_ros.core._kernels", "adbsmc_ros.fci._fci_kernels", "sim_bridge._plant_kernels")
 
 
 def test_the_kernels_are_built():
@@ -409,3 +409,93 @@ def test_fci_rules_bad_estimates_raise_as_the_numpy_path():
         with pytest.raises(ValueError, match="q and dq"):
             c.cycle(z, q[:6], z)
     assert fast.state.cycles == ref.state.cycles
+
+
+@compiled_only
+@pytest.mark.parametrize("friction", [True, False])
+def test_panda_plant_compiled_equals_numpy(friction):
+    """300 periods with varying torques (gravity plus a swing), a joint-space disturbance on some, a hand
+    wrench on others, braked periods between: state and every readout equal."""
+    from sim_bridge.panda_plant import PandaPlant
+
+    fast, ref = both(lambda: PandaPlant({"friction": friction}))
+    assert fast.compiled and not ref.compiled
+    rng = np.random.default_rng(5)
+    w = Worst(f"panda plant friction={friction}")
+    for k in range(N_STEPS):
+        tau = ref.gravity() + 5.0 * np.sin(0.02 * k + np.arange(7))
+        tau_ext = 2.0 * rng.standard_normal(7) if k % 3 == 0 else None
+        wrench = ("panda_hand", rng.uniform(-10, 10, 3), rng.uniform(-1, 1, 3)) if k % 5 == 1 else None
+        for p in (fast, ref):
+            if k % 50 == 49:
+                p.step_braked(tau_ext, wrench)
+            else:
+                p.step(tau if k % 7 else list(tau), tau_ext=tau_ext, wrench=wrench)
+        for name in ("q", "dq"):
+            w.add(name, getattr(fast, name), getattr(ref, name))
+        for name in ("tau_J", "external_torque_truth", "tau_ext_hat", "tau_ext_hat_raw", "wrench_ext_hat", "gravity"):
+            w.add(name, getattr(fast, name)(), getattr(ref, name)())
+    w.check(nonzero=("dq", "tau_J", "external_torque_truth", "tau_ext_hat", "wrench_ext_hat"))
+    assert fast.t == ref.t
+
+
+@compiled_only
+def test_panda_plant_bad_input_and_divergence_as_the_numpy_path():
+    from sim_bridge.panda_plant import PandaPlant, SimulationDiverged
+
+    fast, ref = both(lambda: PandaPlant({"max_joint_speed": 5.0}))
+    for p in (fast, ref):
+        with pytest.raises(ValueError, match="tau must be finite"):
+            p.step(np.full(7, np.nan))
+        with pytest.raises(ValueError, match=r"tau must have shape \(7,\)"):
+            p.step(np.zeros(6))
+        with pytest.raises(ValueError, match="tau_ext must be finite"):
+            p.step(p.gravity(), tau_ext=np.full(7, np.inf))
+        with pytest.raises(SimulationDiverged, match="max \\|dq\\|"):
+            for _ in range(200):
+                p.step(p.gravity() + 80.0)
+        with pytest.raises(SimulationDiverged, match="diverged earlier"):
+            p.step(p.gravity())
+    np.testing.assert_array_equal(fast.q, ref.q)
+
+
+@compiled_only
+@pytest.mark.parametrize("case", ["none", "paper_w", "paper_w_friction", "scaled"])
+def test_two_dof_plant_compiled_equals_the_scalar_path(case):
+    from sim_bridge.two_link_plant import PaperStateDisturbance, TwoDofPlant
+
+    model = ScaledModel(ScaledModel(TwoLinkModel(), 1.2), 0.9) if case == "scaled" else TwoLinkModel()
+    w = None if case in ("none", "scaled") else PaperStateDisturbance(2.0 * 9.8, 0.1, 0.2, 0.01,
+                                                                       friction=case.endswith("friction"))
+    fast, ref = both(lambda: TwoDofPlant(model, 0.001, 4))
+    assert fast.compiled and not ref.compiled and ref.fast
+    q0, dq0 = np.array([0.3, -0.2]), np.array([0.5, -1.0])
+    fast.reset(q0, dq0)
+    ref.reset(q0, dq0)
+    out = Worst(f"2-DOF plant {case}")
+    for k in range(N_STEPS):
+        tau = np.array([20.0 * math.sin(0.01 * k), 5.0 * math.cos(0.013 * k)])
+        fast.step(tau, w)
+        ref.step(tau, w)
+        out.add("q", fast.q, ref.q)
+        out.add("dq", fast.dq, ref.dq)
+    out.check(nonzero=("q", "dq"))
+    assert fast.t == ref.t
+
+
+@compiled_only
+def test_two_dof_plant_divergence_and_other_disturbances():
+    """A runaway torque: SimulationDiverged from both; a plain callable w keeps the scalar path."""
+    from sim_bridge.two_link_plant import SimulationDiverged, TwoDofPlant
+
+    fast, ref = both(lambda: TwoDofPlant(TwoLinkModel(), 0.001, 4, max_speed=50.0))
+    for p in (fast, ref):
+        with pytest.raises(SimulationDiverged, match="diverged"):
+            for _ in range(2000):
+                p.step(np.array([500.0, 500.0]))
+    fast, ref = both(lambda: TwoDofPlant(TwoLinkModel(), 0.001, 4))
+    w = lambda q, dq: np.array([0.3 * q[0], -0.1 * dq[1]])  # noqa: E731
+    for _ in range(50):
+        fast.step(np.array([1.0, 2.0]), w)
+        ref.step(np.array([1.0, 2.0]), w)
+    np.testing.assert_array_equal(fast.q, ref.q)

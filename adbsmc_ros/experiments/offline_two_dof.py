@@ -24,7 +24,7 @@ from adbsmc_ros.core.params import (
 )
 from adbsmc_ros.core.references import PaperSinusoid
 from adbsmc_ros.core.results import InternalsRecorder, RunResult
-from sim_bridge.two_link_plant import TwoDofPlant
+from sim_bridge.two_link_plant import PaperStateDisturbance, TwoDofPlant
 
 __all__ = ["PAPER_SCHEMA", "CASES", "load_paper_config", "run_case"]
 
@@ -135,14 +135,10 @@ def run_case(controller: str, case: str, exp, gains: dict, duration: float | Non
     plant = TwoDofPlant(plant_model, exp.control_dt, exp.n_substeps)
     w, held = disturbance_for(case, exp, nominal.g)
     fs = exp.friction_scale
-    if fs > 0.0:  # plant-side joint friction (the controllers' model has none)
-        b, fc = fs * FRICTION_VISCOUS, fs * FRICTION_COULOMB
-
-        def w_state(q, dq):
-            dq = np.asarray(dq, dtype=float)
-            return w(0.0, q, dq) - b * dq - fc * np.tanh(dq / FRICTION_V0)
-    else:
-        w_state = lambda q, dq: w(0.0, q, dq)  # noqa: E731  (w depends on q only)
+    # w(q) acting continuously, with the plant-side joint friction (the controllers' model has none);
+    # a PaperStateDisturbance, which the compiled plant evaluates itself
+    w_state = PaperStateDisturbance(2.0 * w.g * w.scale, fs * FRICTION_VISCOUS, fs * FRICTION_COULOMB, FRICTION_V0,
+                                    friction=fs > 0.0)
     delay = exp.command_delay
     pending = [np.zeros(2) for _ in range(delay)]
     ref = PaperSinusoid()

@@ -1,0 +1,269 @@
+/* sim_bridge._plant_kernels: the plants' per-cycle arithmetic compiled (docs/speed.md, "The compiled path").
+ *
+ * PandaPlant (around MuJoCo's mj_step1 / mj_step2, which stay MuJoCo's): begin (the torque checks and
+ * sums of a period), substep (Gaz friction from q̇ into qfrc_applied), after (divergence, q̈, τ_J, the
+ * truth's mean), estimate (τ̂_ext's raw value and low-pass), wrench (F̂ = (J Jᵀ + εI)⁻¹ J τ̂ by
+ * Cholesky). TwoDofPlant: rk4 (one control period of RK4 sub-steps on the paper's 2-DOF arm, the
+ * state disturbance w(q, q̇) of the paper's Case One with the campaign's joint friction).
+ * Each is the numpy / scalar Python code of its class (the reference) in the same order of operations;
+ * test/test_compiled.py holds them to it. Built with -ffp-contract=off. */
+#include "_kernels_common.h"
+
+#define NJ 7
+
+static inline const double *in_vec(PyObject *o, npy_intp size)
+{
+    return k_size1(o) == size ? (const double *)PyArray_DATA((PyArrayObject *)o) : NULL;
+}
+
+/* begin(tau, tau_ext or None, base, truth_sum, n_substeps, qvel, dq_start, fric_sum) -> 1 (base = τ
+ * (+ τ_ext), truth_sum = τ_ext · n or 0, dq_start = q̇, fric_sum = 0), 0 when τ or τ_ext is 7 float64
+ * values not all finite, -1 when either is not 7 float64 values (nothing written either way) */
+static PyObject *begin(PyObject *self, PyObject *const *a, Py_ssize_t nargs)
+{
+    if (k_nargs(nargs, 8, "begin"))
+        return NULL;
+    long nsub;
+    double *base = k_vec(a[2], NJ, 1, "base"), *ts = k_vec(a[3], NJ, 1, "truth_sum");
+    double *qvel = k_vec(a[5], NJ, 0, "qvel"), *dq0 = k_vec(a[6], NJ, 1, "dq_start"), *fs = k_vec(a[7], NJ, 1, "fric_sum");
+    if (!base || !ts || !qvel || !dq0 || !fs || k_long(a[4], &nsub))
+        return NULL;
+    const double *tau = in_vec(a[0], NJ), *te = NULL;
+    if (!tau || (a[1] != Py_None && !(te = in_vec(a[1], NJ))))
+        return PyLong_FromLong(-1);
+    for (int i = 0; i < NJ; i++)
+        if (!isfinite(tau[i]) || (te && !isfinite(te[i])))
+            return PyLong_FromLong(0);
+    for (int i = 0; i < NJ; i++) {
+        base[i] = te ? tau[i] + te[i] : tau[i];
+        ts[i] = te ? te[i] * (double)nsub : 0.0;
+        dq0[i] = qvel[i];
+        fs[i] = 0.0;
+    }
+    return PyLong_FromLong(1);
+}
+
+/* substep(qvel, base, qfrc_applied, F, tau_f, fric_sum, friction): qfrc_applied = base − τ_f(q̇) with
+ * τ_f = φ1/2 tanh(φ2/2 (q̇ + φ3)) − offset, fric_sum += τ_f; F = [φ2/2, φ3, φ1/2, offset] (7 each) */
+static PyObject *substep(PyObject *self, PyObject *const *a, Py_ssize_t nargs)
+{
+    if (k_nargs(nargs, 7, "substep"))
+        return NULL;
+    double *qvel = k_vec(a[0], NJ, 0, "qvel"), *base = k_vec(a[1], NJ, 0, "base");
+    double *qa = k_vec(a[2], NJ, 1, "qfrc_applied"), *F = k_vec(a[3], 4 * NJ, 0, "F");
+    double *tf = k_vec(a[4], NJ, 1, "tau_f"), *fs = k_vec(a[5], NJ, 1, "fric_sum");
+    int friction = PyObject_IsTrue(a[6]);
+    if (!qvel || !base || !qa || !F || !tf || !fs || friction < 0)
+        return NULL;
+    for (int i = 0; i < NJ; i++) {
+        if (friction) {
+            double t = tanh(F[i] * (qvel[i] + F[NJ + i]));
+            t = t * F[2 * NJ + i];
+            t = t - F[3 * NJ + i];
+            tf[i] = t;
+            qa[i] = base[i] - t;
+            fs[i] = fs[i] + t;
+        } else {
+            qa[i] = base[i];
+        }
+    }
+    Py_RETURN_NONE;
+}
+
+/* after(qpos, qvel, dq_start, ddq, tau, fric_sum, B, tau_J, truth_sum, truth, inv_n, control_dt, max_speed)
+ * -> False when q or q̇ is not finite or |q̇| > max_speed (nothing else written), else True with
+ * q̈ = (q̇ − q̇_start)/dt, τ_J = τ − fric_sum/n − B q̈, truth = truth_sum / n */
+static PyObject *after(PyObject *self, PyObject *const *a, Py_ssize_t nargs)
+{
+    if (k_nargs(nargs, 13, "after"))
+        return NULL;
+    double inv_n, dt, vmax;
+    double *qpos = k_vec(a[0], NJ, 0, "qpos"), *qvel = k_vec(a[1], NJ, 0, "qvel"), *dq0 = k_vec(a[2], NJ, 0, "dq_start");
+    double *ddq = k_vec(a[3], NJ, 1, "ddq"), *tau = k_vec(a[4], NJ, 0, "tau"), *fs = k_vec(a[5], NJ, 0, "fric_sum");
+    double *B = k_vec(a[6], NJ, 0, "B"), *tJ = k_vec(a[7], NJ, 1, "tau_J"), *ts = k_vec(a[8], NJ, 0, "truth_sum");
+    double *tr = k_vec(a[9], NJ, 1, "truth");
+    if (!qpos || !qvel || !dq0 || !ddq || !tau || !fs || !B || !tJ || !ts || !tr || k_double(a[10], &inv_n)
+        || k_double(a[11], &dt) || k_double(a[12], &vmax))
+        return NULL;
+    for (int i = 0; i < NJ; i++)
+        if (!isfinite(qpos[i]) || !isfinite(qvel[i]) || fabs(qvel[i]) > vmax)
+            Py_RETURN_FALSE;
+    for (int i = 0; i < NJ; i++) {
+        double d = (qvel[i] - dq0[i]) / dt;
+        ddq[i] = d;
+        tJ[i] = (tau[i] - fs[i] * inv_n) - B[i] * d;
+        tr[i] = ts[i] * inv_n;
+    }
+    Py_RETURN_TRUE;
+}
+
+/* estimate(model_torque, tau_J, raw, hat, alpha): raw = model_torque − τ_J, hat += α (raw − hat) */
+static PyObject *estimate(PyObject *self, PyObject *const *a, Py_ssize_t nargs)
+{
+    if (k_nargs(nargs, 5, "estimate"))
+        return NULL;
+    double alpha;
+    double *m = k_vec(a[0], NJ, 0, "model_torque"), *tJ = k_vec(a[1], NJ, 0, "tau_J");
+    double *raw = k_vec(a[2], NJ, 1, "raw"), *hat = k_vec(a[3], NJ, 1, "hat");
+    if (!m || !tJ || !raw || !hat || k_double(a[4], &alpha))
+        return NULL;
+    for (int i = 0; i < NJ; i++) {
+        raw[i] = m[i] - tJ[i];
+        hat[i] = hat[i] + alpha * (raw[i] - hat[i]);
+    }
+    Py_RETURN_NONE;
+}
+
+/* wrench(jac (6, 7), tau (7), out (6)) -> False if J Jᵀ + εI is not positive definite: F̂ = (J Jᵀ + εI)⁻¹ J τ,
+ * ε = 1e-12 trace(J Jᵀ)/6, by Cholesky (PandaPlant.wrench_ext_hat's numpy code uses LU: same to round-off) */
+static PyObject *wrench(PyObject *self, PyObject *const *a, Py_ssize_t nargs)
+{
+    if (k_nargs(nargs, 3, "wrench"))
+        return NULL;
+    double *J = k_vec(a[0], 6 * NJ, 0, "jac"), *tau = k_vec(a[1], NJ, 0, "tau"), *out = k_vec(a[2], 6, 1, "out");
+    if (!J || !tau || !out)
+        return NULL;
+    double A[36], b[6], L[36];
+    double tr = 0.0;
+    for (int i = 0; i < 6; i++) {
+        for (int j = 0; j < 6; j++) {
+            double acc = 0.0;
+            for (int k = 0; k < NJ; k++)
+                acc += J[i * NJ + k] * J[j * NJ + k];
+            A[i * 6 + j] = acc;
+        }
+        tr += A[i * 6 + i];
+        double acc = 0.0;
+        for (int k = 0; k < NJ; k++)
+            acc += J[i * NJ + k] * tau[k];
+        b[i] = acc;
+    }
+    const double eps = 1e-12 * tr / 6.0;
+    for (int i = 0; i < 6; i++)
+        A[i * 6 + i] += eps;
+    for (int j = 0; j < 6; j++) {
+        double d = A[j * 6 + j];
+        for (int k = 0; k < j; k++)
+            d -= L[j * 6 + k] * L[j * 6 + k];
+        if (!(d > 0.0))
+            Py_RETURN_FALSE;
+        d = sqrt(d);
+        L[j * 6 + j] = d;
+        for (int i = j + 1; i < 6; i++) {
+            double v = A[i * 6 + j];
+            for (int k = 0; k < j; k++)
+                v -= L[i * 6 + k] * L[j * 6 + k];
+            L[i * 6 + j] = v / d;
+        }
+    }
+    for (int i = 0; i < 6; i++) {
+        double v = b[i];
+        for (int k = 0; k < i; k++)
+            v -= L[i * 6 + k] * b[k];
+        b[i] = v / L[i * 6 + i];
+    }
+    for (int i = 5; i >= 0; i--) {
+        double v = b[i];
+        for (int k = i + 1; k < 6; k++)
+            v -= L[k * 6 + i] * b[k];
+        b[i] = v / L[i * 6 + i];
+    }
+    for (int i = 0; i < 6; i++)
+        out[i] = b[i];
+    Py_RETURN_TRUE;
+}
+
+/* -- the 2-DOF plant ------------------------------------------------------------------------------ */
+
+typedef struct {
+    double m1, m2, l1, l2, J2, g, scale; /* TwoLinkModel.fd2 of a plant scale × the model */
+    int has_w, friction;
+    double kw, b, fc, v0; /* w(q) = [k cos q1 + k cos(q1+q2), k cos(q1+q2)] − b q̇ − fc tanh(q̇/v0) */
+} twolink;
+
+/* TwoLinkModel.fd2 with the torque plus w(q, q̇), operation for operation */
+static inline void fd2(const twolink *P, double q1, double q2, double v1, double v2, double t1, double t2, double *a1,
+                       double *a2)
+{
+    if (P->has_w) {
+        double c1 = cos(q1), c12 = cos(q1 + q2), k = P->kw;
+        double x1 = k * c1 + k * c12, x2 = k * c12;
+        if (P->friction) {
+            x1 = (x1 - P->b * v1) - P->fc * tanh(v1 / P->v0);
+            x2 = (x2 - P->b * v2) - P->fc * tanh(v2 / P->v0);
+        }
+        t1 = t1 + x1;
+        t2 = t2 + x2;
+    }
+    const double m1 = P->m1, m2 = P->m2, l1 = P->l1, l2 = P->l2, g = P->g, scale = P->scale;
+    double c2 = cos(q2), s2 = sin(q2);
+    double m11 = (m1 + m2) * l1 * l1 + m2 * l2 * l2 + 2.0 * l1 * l2 * m2 * c2;
+    double m12 = m2 * l2 * l2 + m2 * l1 * l2 * c2;
+    double m22 = m2 * l2 * l2 + P->J2;
+    double h = m2 * l1 * l2 * s2;
+    double c12 = cos(q1 + q2);
+    double g2 = m2 * l2 * g * c12;
+    double g1 = (m1 * l2 + m2 * l1) * g * cos(q1) + g2;
+    double r1 = t1 / scale - (-h * v2 * v1 - h * (v1 + v2) * v2) - g1;
+    double r2 = t2 / scale - (h * v1 * v1) - g2;
+    double det = m11 * m22 - m12 * m12;
+    *a1 = (m22 * r1 - m12 * r2) / det;
+    *a2 = (m11 * r2 - m12 * r1) / det;
+}
+
+/* rk4(q, dq, tau, P, W, h, n_substeps, max_speed, q_out, dq_out) -> 1, or 0 when |q̇| left max_speed
+ * (or became NaN) in a sub-step; P = [m1, m2, l1, l2, J2, g, scale], W = [has_w, friction, k, b, fc, v0];
+ * TwoDofPlant._rk4_fast's arithmetic */
+static PyObject *rk4(PyObject *self, PyObject *const *a, Py_ssize_t nargs)
+{
+    if (k_nargs(nargs, 10, "rk4"))
+        return NULL;
+    double h, vmax;
+    long nsub;
+    double *q = k_vec(a[0], 2, 0, "q"), *dq = k_vec(a[1], 2, 0, "dq"), *tau = k_vec(a[2], 2, 0, "tau");
+    double *Pv = k_vec(a[3], 7, 0, "P"), *Wv = k_vec(a[4], 6, 0, "W");
+    double *qo = k_vec(a[8], 2, 1, "q_out"), *dqo = k_vec(a[9], 2, 1, "dq_out");
+    if (!q || !dq || !tau || !Pv || !Wv || !qo || !dqo || k_double(a[5], &h) || k_long(a[6], &nsub)
+        || k_double(a[7], &vmax))
+        return NULL;
+    twolink P = {Pv[0], Pv[1], Pv[2], Pv[3], Pv[4], Pv[5], Pv[6], Wv[0] != 0.0, Wv[1] != 0.0, Wv[2], Wv[3], Wv[4], Wv[5]};
+    const double t1 = tau[0], t2 = tau[1];
+    double q1 = q[0], q2 = q[1], v1 = dq[0], v2 = dq[1];
+    for (long s = 0; s < nsub; s++) {
+        double a1, a2, b1, b2, c1, c2, d1, d2;
+        fd2(&P, q1, q2, v1, v2, t1, t2, &a1, &a2);
+        fd2(&P, q1 + h / 2 * v1, q2 + h / 2 * v2, v1 + h / 2 * a1, v2 + h / 2 * a2, t1, t2, &b1, &b2);
+        double vb1 = v1 + h / 2 * a1, vb2 = v2 + h / 2 * a2;
+        fd2(&P, q1 + h / 2 * vb1, q2 + h / 2 * vb2, v1 + h / 2 * b1, v2 + h / 2 * b2, t1, t2, &c1, &c2);
+        double vc1 = v1 + h / 2 * b1, vc2 = v2 + h / 2 * b2;
+        double vd1 = v1 + h * c1, vd2 = v2 + h * c2;
+        fd2(&P, q1 + h * vc1, q2 + h * vc2, vd1, vd2, t1, t2, &d1, &d2);
+        q1 += h / 6 * (v1 + 2 * vb1 + 2 * vc1 + vd1);
+        q2 += h / 6 * (v2 + 2 * vb2 + 2 * vc2 + vd2);
+        v1 += h / 6 * (a1 + 2 * b1 + 2 * c1 + d1);
+        v2 += h / 6 * (a2 + 2 * b2 + 2 * c2 + d2);
+        if (!(fabs(v1) <= vmax && fabs(v2) <= vmax))
+            return PyLong_FromLong(0);
+    }
+    qo[0] = q1, qo[1] = q2, dqo[0] = v1, dqo[1] = v2;
+    return PyLong_FromLong(1);
+}
+
+static PyMethodDef methods[] = {
+    {"begin", (PyCFunction)(void (*)(void))begin, METH_FASTCALL, "PandaPlant.step: the period's torque"},
+    {"substep", (PyCFunction)(void (*)(void))substep, METH_FASTCALL, "PandaPlant.step: friction into qfrc_applied"},
+    {"after", (PyCFunction)(void (*)(void))after, METH_FASTCALL, "PandaPlant.step: divergence, q̈, τ_J, truth"},
+    {"estimate", (PyCFunction)(void (*)(void))estimate, METH_FASTCALL, "PandaPlant: τ̂_ext raw and filtered"},
+    {"wrench", (PyCFunction)(void (*)(void))wrench, METH_FASTCALL, "PandaPlant.wrench_ext_hat's solve"},
+    {"rk4", (PyCFunction)(void (*)(void))rk4, METH_FASTCALL, "TwoDofPlant: one control period of RK4"},
+    {NULL, NULL, 0, NULL},
+};
+
+static struct PyModuleDef moddef = {PyModuleDef_HEAD_INIT, "_plant_kernels", "the plants' compiled kernels (docs/speed.md)",
+                                    -1, methods};
+
+PyMODINIT_FUNC PyInit__plant_kernels(void)
+{
+    import_array();
+    return PyModule_Create(&moddef);
+}
