@@ -499,3 +499,22 @@ def test_two_dof_plant_divergence_and_other_disturbances():
         fast.step(np.array([1.0, 2.0]), w)
         ref.step(np.array([1.0, 2.0]), w)
     np.testing.assert_array_equal(fast.q, ref.q)
+
+
+@compiled_only
+@pytest.mark.parametrize("ramp", [1.0, 0.0])
+def test_joint_sinusoid_compiled_is_bit_for_bit(ramp):
+    """The reference the controllers follow (libm's sin and cos are numpy's): identical arrays, in the
+    ramp and after it, at the configured amplitudes and at random ones."""
+    from adbsmc_ros.core.references import JointSinusoid
+
+    params = {"amplitude": [0.2, 0.2, 0.1, 0.0, 0.3, 0.0, 0.05], "phase": [0.3, -1.0, 0.0, 0.5, 0.0, 2.0, 0.0],
+              "ramp": ramp, "period": 3.0}
+    fast, ref = both(lambda: JointSinusoid(params))
+    assert fast.compiled and not ref.compiled
+    for t in np.concatenate([np.linspace(0.0, 3.0, 3001), [1e-9, 0.5 + 1e-12, 1234.5678]]):
+        a, b = fast(t), ref(t)
+        for g, w, nm in zip((a.q_d, a.dq_d, a.ddq_d), (b.q_d, b.dq_d, b.ddq_d), ("q_d", "dq_d", "ddq_d"), strict=True):
+            assert g.dtype == w.dtype and g.shape == w.shape
+            np.testing.assert_array_equal(g, w, err_msg=f"{nm} at t={t}")
+    assert fast(1).q_d.tolist() == ref(1).q_d.tolist()  # an int time

@@ -460,7 +460,51 @@ static PyObject *smooth_filter(PyObject *self, PyObject *const *a, Py_ssize_t na
     return PyLong_FromLong(limited | (clipped << 1));
 }
 
+/* sinusoid(t, C, ramping, r, dr, ddr) -> (q_d, q̇_d, q̈_d), three new arrays: JointSinusoid.__call__ with
+ * C = [ω, q0, A, φ, sin φ, A ω, −A ω² (n each)] and the ramp factors r, ṙ, r̈ computed by the caller */
+static PyObject *sinusoid(PyObject *self, PyObject *const *a, Py_ssize_t nargs)
+{
+    if (k_nargs(nargs, 6, "sinusoid"))
+        return NULL;
+    npy_intp m = k_size(a[1]);
+    if (m < 7 || (m - 1) % 6)
+        return PyErr_Format(PyExc_TypeError, "sinusoid: C must be a float64 vector of 1 + 6n values");
+    const npy_intp n = (m - 1) / 6;
+    double t, r, dr, ddr;
+    const double *C = (const double *)PyArray_DATA((PyArrayObject *)a[1]);
+    int ramping = PyObject_IsTrue(a[2]);
+    if (k_double(a[0], &t) || ramping < 0 || k_double(a[3], &r) || k_double(a[4], &dr) || k_double(a[5], &ddr))
+        return NULL;
+    PyObject *oq = PyArray_SimpleNew(1, (npy_intp[]){n}, NPY_DOUBLE);
+    PyObject *odq = PyArray_SimpleNew(1, (npy_intp[]){n}, NPY_DOUBLE);
+    PyObject *oddq = PyArray_SimpleNew(1, (npy_intp[]){n}, NPY_DOUBLE);
+    if (!oq || !odq || !oddq) {
+        Py_XDECREF(oq), Py_XDECREF(odq), Py_XDECREF(oddq);
+        return NULL;
+    }
+    double *q = (double *)PyArray_DATA((PyArrayObject *)oq), *dq = (double *)PyArray_DATA((PyArrayObject *)odq),
+           *ddq = (double *)PyArray_DATA((PyArrayObject *)oddq);
+    const double w = C[0], *q0 = C + 1, *A = C + 1 + n, *phi = C + 1 + 2 * n, *sphi = C + 1 + 3 * n,
+                 *Aw = C + 1 + 4 * n, *nAw2 = C + 1 + 5 * n;
+    const double wt = w * t;
+    for (npy_intp i = 0; i < n; i++) {
+        double arg = wt + phi[i], sa = sin(arg);
+        double y = A[i] * (sa - sphi[i]), dy = Aw[i] * cos(arg), ddy = nAw2[i] * sa;
+        if (ramping) {
+            q[i] = q0[i] + r * y;
+            dq[i] = dr * y + r * dy;
+            ddq[i] = (ddr * y + (2.0 * dr) * dy) + r * ddy;
+        } else {
+            q[i] = q0[i] + y;
+            dq[i] = dy;
+            ddq[i] = ddy;
+        }
+    }
+    return Py_BuildValue("(NNN)", oq, odq, oddq);
+}
+
 static PyMethodDef methods[] = {
+    {"sinusoid", (PyCFunction)(void (*)(void))sinusoid, METH_FASTCALL, "JointSinusoid's three arrays"},
     {"load5", (PyCFunction)(void (*)(void))load5, METH_FASTCALL, "the five inputs into the block, [e, ė]"},
     {"applied", (PyCFunction)(void (*)(void))applied, METH_FASTCALL, "set_applied_torque's update"},
     {"adbsmc_law", (PyCFunction)(void (*)(void))adbsmc_law, METH_FASTCALL, "ADBSMC with its observer"},

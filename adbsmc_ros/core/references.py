@@ -5,11 +5,14 @@
 * :class:`JointSinusoid` — smooth joint-space reference for the Panda: q_d = q0 + A ⊙ sin(ω t + φ)
   · r(t), with a C² ramp r(t) (quintic smoothstep over ``ramp`` seconds) so that q_d, q̇_d and q̈_d
   start at q0, 0, 0: the arm starts on the reference at rest and the first torque can be zero.
+  Its evaluation has a compiled path (``compiled``; docs/speed.md), bit for bit this numpy code
+  (test/test_compiled.py).
 """
 from __future__ import annotations
 
 import numpy as np
 
+from adbsmc_ros.core import compiled as _compiled
 from adbsmc_ros.core.controllers import Reference
 from adbsmc_ros.core.params import PER_JOINT, Param, Schema
 
@@ -64,11 +67,25 @@ class JointSinusoid:
         self._sin_phi = np.sin(self.phi)
         self._Aw = self.A * self.omega
         self._neg_Aw2 = -self.A * self.omega * self.omega
+        self._kern = _compiled.load("adbsmc_ros.core._kernels")
+        self.compiled = self._kern is not None
+        bc = [np.broadcast_to(np.asarray(v, dtype=float), (n,)) for v in
+              (self.q0, self.A, self.phi, self._sin_phi, self._Aw, self._neg_Aw2)]
+        self._C = np.concatenate([[float(self.omega)], *bc])
 
     def __call__(self, t: float) -> Reference:
         """Reference(q_d, q̇_d, q̈_d) at ``t`` [s], three new arrays. The ramp factors are scalars
         (Python math); after the ramp the result is bit-identical to the general formula with r = 1,
         ṙ = r̈ = 0, so that branch skips the products."""
+        if self.compiled:
+            t = float(t)
+            if self.ramp > 0.0 and t < self.ramp:
+                x = min(max(t / self.ramp, 0.0), 1.0)
+                r = x ** 3 * (10 - 15 * x + 6 * x ** 2)
+                dr = 30 * x ** 2 * (1 - x) ** 2 / self.ramp
+                ddr = 60 * x * (1 - x) * (1 - 2 * x) / self.ramp ** 2
+                return Reference(*self._kern.sinusoid(t, self._C, True, r, dr, ddr))
+            return Reference(*self._kern.sinusoid(t, self._C, False, 0.0, 0.0, 0.0))
         w = self.omega
         arg = w * t + self.phi
         sin_arg = np.sin(arg)
