@@ -118,11 +118,6 @@ PLANT_SCHEMA = Schema(
 )
 
 
-def k_size_ok(a) -> bool:
-    """A float64 array of 7 values (what the wrench kernel takes)."""
-    return type(a) is np.ndarray and a.dtype == np.float64 and a.shape == (7,)
-
-
 class SimulationDiverged(RuntimeError):
     """The physics produced non-finite or runaway values (the plant must be reset)."""
 
@@ -231,6 +226,7 @@ class PandaPlant:
         self._force = np.zeros(3)
         self._torque = np.zeros(3)
         self._jac = np.zeros((6, 7))
+        self._jac_lin, self._jac_ang = self._jac[:3], self._jac[3:]
         self._hand_id = mujoco.mj_name2id(self.nominal_model, mujoco.mjtObj.mjOBJ_BODY, self.hand_body)
         if self._hand_id < 0:
             raise RuntimeError(f"the nominal MJCF has no body {self.hand_body!r}")
@@ -241,6 +237,11 @@ class PandaPlant:
         self.compiled = self._kern is not None
         self._F = np.concatenate([self._phi2_half, self._phi3, self._phi1_half, self._fric_offset])
         self._wrench_out = np.zeros(6)
+        # views of MjData's arrays, taken once (each attribute access makes a new view, ~1 µs; the warning
+        # counters' list ~25 µs): MjData's buffers live as long as it does, mj_resetData keeps them
+        d, nd = self.data, self._nom
+        self._v = (d.qpos, d.qvel, d.qfrc_applied, d.qfrc_constraint, d.xpos, nd.qpos, nd.qvel, nd.qacc, nd.xpos)
+        self._warn_counts = d.warning.number
         self.reset()
         if p.viewer:
             self.launch_viewer()
@@ -254,12 +255,12 @@ class PandaPlant:
     @property
     def q(self) -> np.ndarray:
         """Joint positions [rad] (copy)."""
-        return self.data.qpos.copy()
+        return self._v[0].copy()
 
     @property
     def dq(self) -> np.ndarray:
         """Joint velocities [rad/s] (copy)."""
-        return self.data.qvel.copy()
+        return self._v[1].copy()
 
     def reset(self, q0=None, dq0=None) -> None:
         """Back to time 0 at ``q0`` (default: the ``q0`` parameter) and ``dq0`` (default 0)."""
@@ -442,41 +443,42 @@ class PandaPlant:
     def _step_compiled(self, tau, tau_ext, wrench) -> None:
         """:meth:`step` with its arithmetic in the kernels (MuJoCo's calls as they are)."""
         mj, m, d, k = self._mj, self.model, self.data, self._kern
-        ok = k.begin(tau, tau_ext, self._base, self._truth_sum, self.n_substeps, d.qvel, self._dq_start, self._fric_sum)
+        qpos, qvel, qfrc_applied, qfrc_constraint, xpos, nqpos, nqvel, nqacc, _ = self._v
+        ok = k.begin(tau, tau_ext, self._base, self._truth_sum, self.n_substeps, qvel, self._dq_start, self._fric_sum)
         if ok <= 0:  # not 7 finite values: converted, or a ValueError naming it
             tau = self._vec(tau, "tau")
             if tau_ext is not None:
                 tau_ext = self._vec(tau_ext, "tau_ext")
-            k.begin(tau, tau_ext, self._base, self._truth_sum, self.n_substeps, d.qvel, self._dq_start,
+            k.begin(tau, tau_ext, self._base, self._truth_sum, self.n_substeps, qvel, self._dq_start,
                     self._fric_sum)
         bid = self._set_wrench(wrench)
-        base, qfrc_applied, qfrc_w, tau_f, fric_sum, F = (self._base, d.qfrc_applied, self._qfrc_w, self._tau_f,
-                                                          self._fric_sum, self._F)
-        truth_sum, friction, substep = self._truth_sum, self._friction, k.substep
+        base, qfrc_w, tau_f, fric_sum, F = self._base, self._qfrc_w, self._tau_f, self._fric_sum, self._F
+        truth_sum, friction, substep, step1, step2 = self._truth_sum, self._friction, k.substep, mj.mj_step1, mj.mj_step2
         for _ in range(self.n_substeps):
-            mj.mj_step1(m, d)
-            substep(d.qvel, base, qfrc_applied, F, tau_f, fric_sum, friction)
+            step1(m, d)
+            substep(qvel, base, qfrc_applied, F, tau_f, fric_sum, friction)
             if bid >= 0:
                 qfrc_w[:] = 0.0
-                mj.mj_applyFT(m, d, self._force, self._torque, d.xpos[bid], bid, qfrc_w)
+                mj.mj_applyFT(m, d, self._force, self._torque, xpos[bid], bid, qfrc_w)
                 qfrc_applied += qfrc_w
                 truth_sum += qfrc_w
-            mj.mj_step2(m, d)
-            truth_sum += d.qfrc_constraint
-        bad = [d.warning[i].number for i in self._warn_ids] != self._warn_base
-        if bad or not k.after(d.qpos, d.qvel, self._dq_start, self._ddq, tau, fric_sum, self._B, self._tau_J,
+            step2(m, d)
+            truth_sum += qfrc_constraint
+        wc, (i0, i1, i2), (b0, b1, b2) = self._warn_counts, self._warn_ids, self._warn_base
+        bad = wc[i0] != b0 or wc[i1] != b1 or wc[i2] != b2
+        if bad or not k.after(qpos, qvel, self._dq_start, self._ddq, tau, fric_sum, self._B, self._tau_J,
                               truth_sum, self._truth, 1.0 / self.n_substeps, self.control_dt, self._max_speed):
             self._check_divergence()  # raises, with the numpy path's message
             raise SimulationDiverged(f"simulation diverged at t = {d.time:.6f} s")  # pragma: no cover
         nm, nd = self.nominal_model, self._nom
-        nd.qpos[:] = d.qpos
-        nd.qvel[:] = 0.0
+        nqpos[:] = qpos
+        nqvel[:] = 0.0
         mj.mj_kinematics(nm, nd)
         mj.mj_comPos(nm, nd)
         mj.mj_comVel(nm, nd)
         mj.mj_rne(nm, nd, 0, self._g_nom)
-        nd.qvel[:] = d.qvel
-        nd.qacc[:] = self._ddq
+        nqvel[:] = qvel
+        nqacc[:] = self._ddq
         mj.mj_comVel(nm, nd)
         mj.mj_rne(nm, nd, 1, self._rne)
         k.estimate(self._rne, self._tau_J, self._tau_ext_raw, self._tau_ext_hat, self._alpha)
@@ -549,13 +551,20 @@ class PandaPlant:
         """
         mj, nm, nd = self._mj, self.nominal_model, self._nom
         tau = self._tau_ext_hat if tau_ext_hat is None else self._vec(tau_ext_hat, "tau_ext_hat")
+        if self.compiled:  # the same calls on the cached views, the solve in the kernel
+            v = self._v
+            v[5][:] = v[0]
+            mj.mj_kinematics(nm, nd)
+            mj.mj_comPos(nm, nd)
+            jac = self._jac
+            mj.mj_jac(nm, nd, self._jac_lin, self._jac_ang, v[8][self._hand_id], self._hand_id)
+            if self._kern.wrench(jac, np.ascontiguousarray(tau), self._wrench_out):
+                return self._wrench_out.copy()
         nd.qpos[:] = self.data.qpos
         mj.mj_kinematics(nm, nd)
         mj.mj_comPos(nm, nd)
         jac = self._jac
         mj.mj_jac(nm, nd, jac[:3], jac[3:], nd.xpos[self._hand_id], self._hand_id)
-        if self.compiled and k_size_ok(tau) and self._kern.wrench(jac, tau, self._wrench_out):
-            return self._wrench_out.copy()
         jjt = jac @ jac.T
         jjt += np.eye(6) * (1e-12 * np.trace(jjt) / 6.0)
         return np.linalg.solve(jjt, jac @ tau)
