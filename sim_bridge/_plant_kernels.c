@@ -211,9 +211,9 @@ static inline void fd2(const twolink *P, double q1, double q2, double v1, double
     *a2 = (m11 * r2 - m12 * r1) / det;
 }
 
-/* rk4(q, dq, tau, P, W, h, n_substeps, max_speed, q_out, dq_out) -> 1, or 0 when |q̇| left max_speed
- * (or became NaN) in a sub-step; P = [m1, m2, l1, l2, J2, g, scale], W = [has_w, friction, k, b, fc, v0];
- * TwoDofPlant._rk4_fast's arithmetic */
+/* rk4(q, dq, tau, P, W, h, n_substeps, max_speed, q_out, dq_out) -> 1, 0 when |q̇| left max_speed
+ * (or became NaN) in a sub-step, -1 when τ is not finite (nothing written); P = [m1, m2, l1, l2, J2, g,
+ * scale], W = [has_w, friction, k, b, fc, v0]; TwoDofPlant._rk4_fast's arithmetic */
 static PyObject *rk4(PyObject *self, PyObject *const *a, Py_ssize_t nargs)
 {
     if (k_nargs(nargs, 10, "rk4"))
@@ -228,6 +228,8 @@ static PyObject *rk4(PyObject *self, PyObject *const *a, Py_ssize_t nargs)
         return NULL;
     twolink P = {Pv[0], Pv[1], Pv[2], Pv[3], Pv[4], Pv[5], Pv[6], Wv[0] != 0.0, Wv[1] != 0.0, Wv[2], Wv[3], Wv[4], Wv[5]};
     const double t1 = tau[0], t2 = tau[1];
+    if (!isfinite(t1) || !isfinite(t2))
+        return PyLong_FromLong(-1);
     double q1 = q[0], q2 = q[1], v1 = dq[0], v2 = dq[1];
     for (long s = 0; s < nsub; s++) {
         double a1, a2, b1, b2, c1, c2, d1, d2;

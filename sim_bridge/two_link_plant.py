@@ -98,18 +98,21 @@ class TwoDofPlant:
     def step(self, tau, w=None) -> None:
         """Advance one control period with ``tau`` [N·m] held; ``w(q, dq) -> ξ`` evaluated per stage, or None."""
         tau = np.asarray(tau, dtype=float)
-        if tau.shape != (self.n,) or not np.all(np.isfinite(tau)):
-            raise ValueError(f"plant torque must be {self.n} finite values, got {tau}")
-        if self.compiled and (w is None or type(w) is PaperStateDisturbance):
+        if self.compiled and (w is None or type(w) is PaperStateDisturbance) and tau.shape == (2,):
             q, dq = np.empty(2), np.empty(2)
-            if not self._kern.rk4(self.q, self.dq, tau, self._P, self._no_w if w is None else w.kernel_terms(),
-                                  self.physics_dt, self.n_substeps, self.max_speed, q, dq):
+            code = self._kern.rk4(self.q, self.dq, np.ascontiguousarray(tau), self._P,
+                                  self._no_w if w is None else w.kernel_terms(), self.physics_dt, self.n_substeps,
+                                  self.max_speed, q, dq)
+            if code == 1:
+                self.k += 1
+                self.q, self.dq = q, dq
+                self.t = self.t0 + self.k * self.control_dt
+                return
+            if code == 0:
                 raise SimulationDiverged(f"2-DOF plant diverged at t={self.t:.4f} s (|dq| > {self.max_speed} rad/s "
                                          f"or not finite)")
-            self.k += 1
-            self.q, self.dq = q, dq
-            self.t = self.t0 + self.k * self.control_dt
-            return
+        if tau.shape != (self.n,) or not np.all(np.isfinite(tau)):
+            raise ValueError(f"plant torque must be {self.n} finite values, got {tau}")
         try:
             with np.errstate(over="raise", invalid="raise", divide="raise"):
                 q, dq = self._rk4_fast(tau, w) if self.fast else self._rk4_general(tau, w)

@@ -518,3 +518,18 @@ def test_joint_sinusoid_compiled_is_bit_for_bit(ramp):
             assert g.dtype == w.dtype and g.shape == w.shape
             np.testing.assert_array_equal(g, w, err_msg=f"{nm} at t={t}")
     assert fast(1).q_d.tolist() == ref(1).q_d.tolist()  # an int time
+
+
+@compiled_only
+def test_two_link_dynamics_compiled_is_bit_for_bit():
+    """TwoLinkModel.dynamics through the kernel equals its scalar Python, and a list input keeps Python."""
+    fast, ref = both(lambda: TwoLinkModel(m1=1.3, l2=0.25, J2=4.0))
+    assert fast._kern is not None and ref._kern is None
+    rng = np.random.default_rng(9)
+    for _ in range(500):
+        q, dq = rng.uniform(-4, 4, 2), rng.uniform(-3, 3, 2)
+        for a, b in zip(fast.dynamics(q, dq), ref.dynamics(q, dq), strict=True):
+            assert a.shape == b.shape and a.dtype == b.dtype
+            np.testing.assert_array_equal(a, b)
+    for a, b in zip(fast.dynamics([0.1, 0.2], [0.3, 0.4]), ref.dynamics([0.1, 0.2], [0.3, 0.4]), strict=True):
+        np.testing.assert_array_equal(a, b)

@@ -475,9 +475,10 @@ static PyObject *sinusoid(PyObject *self, PyObject *const *a, Py_ssize_t nargs)
     int ramping = PyObject_IsTrue(a[2]);
     if (k_double(a[0], &t) || ramping < 0 || k_double(a[3], &r) || k_double(a[4], &dr) || k_double(a[5], &ddr))
         return NULL;
-    PyObject *oq = PyArray_SimpleNew(1, (npy_intp[]){n}, NPY_DOUBLE);
-    PyObject *odq = PyArray_SimpleNew(1, (npy_intp[]){n}, NPY_DOUBLE);
-    PyObject *oddq = PyArray_SimpleNew(1, (npy_intp[]){n}, NPY_DOUBLE);
+    npy_intp dims[1] = {n};
+    PyObject *oq = PyArray_SimpleNew(1, dims, NPY_DOUBLE);
+    PyObject *odq = PyArray_SimpleNew(1, dims, NPY_DOUBLE);
+    PyObject *oddq = PyArray_SimpleNew(1, dims, NPY_DOUBLE);
     if (!oq || !odq || !oddq) {
         Py_XDECREF(oq), Py_XDECREF(odq), Py_XDECREF(oddq);
         return NULL;
@@ -503,7 +504,49 @@ static PyObject *sinusoid(PyObject *self, PyObject *const *a, Py_ssize_t nargs)
     return Py_BuildValue("(NNN)", oq, odq, oddq);
 }
 
+/* two_link(q, dq, P) -> (M, nle, G), new arrays, TwoLinkModel.dynamics's formulas operation for operation
+ * (P = [m1, m2, l1, l2, J2, g, l1², l2²], the squares as Python computed them), or None when q, dq are not
+ * two float64 values each (the caller's Python path) */
+static PyObject *two_link(PyObject *self, PyObject *const *a, Py_ssize_t nargs)
+{
+    if (k_nargs(nargs, 3, "two_link"))
+        return NULL;
+    double *P = k_vec(a[2], 8, 0, "P");
+    if (!P)
+        return NULL;
+    if (k_size1(a[0]) != 2 || k_size1(a[1]) != 2)
+        Py_RETURN_NONE;
+    const double *q = (const double *)PyArray_DATA((PyArrayObject *)a[0]);
+    const double *dq = (const double *)PyArray_DATA((PyArrayObject *)a[1]);
+    const double q1 = q[0], q2 = q[1], v1 = dq[0], v2 = dq[1];
+    const double m1 = P[0], m2 = P[1], l1 = P[2], l2 = P[3], J2 = P[4], g = P[5], l1s = P[6], l2s = P[7];
+    double c2 = cos(q2);
+    double m11 = (m1 + m2) * l1s + m2 * l2s + 2.0 * l1 * l2 * m2 * c2;
+    double m12 = m2 * l2s + m2 * l1 * l2 * c2;
+    double m22 = m2 * l2s + J2;
+    double h = m2 * l1 * l2 * sin(q2);
+    double c12 = cos(q1 + q2);
+    double g2 = m2 * l2 * g * c12;
+    double g1 = (m1 * l2 + m2 * l1) * g * cos(q1) + g2;
+    npy_intp d22[2] = {2, 2}, d2[1] = {2};
+    PyObject *oM = PyArray_SimpleNew(2, d22, NPY_DOUBLE);
+    PyObject *on = PyArray_SimpleNew(1, d2, NPY_DOUBLE);
+    PyObject *oG = PyArray_SimpleNew(1, d2, NPY_DOUBLE);
+    if (!oM || !on || !oG) {
+        Py_XDECREF(oM), Py_XDECREF(on), Py_XDECREF(oG);
+        return NULL;
+    }
+    double *M = (double *)PyArray_DATA((PyArrayObject *)oM), *nle = (double *)PyArray_DATA((PyArrayObject *)on),
+           *G = (double *)PyArray_DATA((PyArrayObject *)oG);
+    M[0] = m11, M[1] = m12, M[2] = m12, M[3] = m22;
+    nle[0] = -h * v2 * v1 - h * (v1 + v2) * v2 + g1;
+    nle[1] = h * v1 * v1 + g2;
+    G[0] = g1, G[1] = g2;
+    return Py_BuildValue("(NNN)", oM, on, oG);
+}
+
 static PyMethodDef methods[] = {
+    {"two_link", (PyCFunction)(void (*)(void))two_link, METH_FASTCALL, "TwoLinkModel.dynamics"},
     {"sinusoid", (PyCFunction)(void (*)(void))sinusoid, METH_FASTCALL, "JointSinusoid's three arrays"},
     {"load5", (PyCFunction)(void (*)(void))load5, METH_FASTCALL, "the five inputs into the block, [e, ė]"},
     {"applied", (PyCFunction)(void (*)(void))applied, METH_FASTCALL, "set_applied_torque's update"},

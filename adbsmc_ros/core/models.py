@@ -119,6 +119,10 @@ class TwoLinkModel(RobotModel):
         p = TWO_LINK_SCHEMA.resolve({**dict(params or {}), **overrides})
         self.params = p
         self.m1, self.m2, self.l1, self.l2, self.J2, self.g = p.m1, p.m2, p.l1, p.l2, p.J2, p.g
+        from adbsmc_ros.core import compiled  # (docs/speed.md: dynamics' compiled twin, bit for bit)
+
+        self._kern = compiled.load("adbsmc_ros.core._kernels")
+        self._P = np.array([p.m1, p.m2, p.l1, p.l2, p.J2, p.g, p.l1**2, p.l2**2], dtype=float)
 
     def mass_matrix(self, q):
         c2 = np.cos(q[1])
@@ -156,7 +160,12 @@ class TwoLinkModel(RobotModel):
 
     def dynamics(self, q, dq):
         """(M, nle = C q̇ + G, G) in scalar arithmetic (the same formulas as :meth:`mass_matrix`,
-        :meth:`coriolis`, :meth:`gravity`; equal to round-off, tested)."""
+        :meth:`coriolis`, :meth:`gravity`; equal to round-off, tested). Compiled when the kernels are
+        built (the same operations, bit for bit: test/test_compiled.py)."""
+        if self._kern is not None:
+            out = self._kern.two_link(q, dq, self._P)
+            if out is not None:
+                return out
         q1, q2 = float(q[0]), float(q[1])
         v1, v2 = float(dq[0]), float(dq[1])
         m1, m2, l1, l2, g = self.m1, self.m2, self.l1, self.l2, self.g
