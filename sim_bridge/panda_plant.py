@@ -231,7 +231,6 @@ class PandaPlant:
         self._diverged = False
         self._kern = _compiled.load("sim_bridge._plant_kernels")
         self.compiled = self._kern is not None
-        self._F = np.concatenate([self._phi2_half, self._phi3, self._phi1_half, self._fric_offset])
         self._wrench_out = np.zeros(6)
         # views of MjData's arrays, taken once (each attribute access makes a new view, ~1 µs; the warning
         # counters' list ~25 µs): MjData's buffers live as long as it does, mj_resetData keeps them
@@ -248,6 +247,8 @@ class PandaPlant:
         self._phi2_half = 0.5 * np.asarray(p.friction_phi2, float)
         self._phi3 = np.asarray(p.friction_phi3, float)
         self._fric_offset = self._phi1_half * np.tanh(self._phi2_half * self._phi3)
+        # the compiled step's packed friction parameters, rebuilt with every change (set_friction_phi1)
+        self._F = np.concatenate([self._phi2_half, self._phi3, self._phi1_half, self._fric_offset])
 
     def set_friction_phi1(self, phi1) -> None:
         """Set the Gaz friction φ1 [N·m] (7) of the true plant, exactly as a plant built with it (friction
