@@ -103,6 +103,9 @@ def run_graph(controller: str, scenario: str, duration: float | None, timing: st
             injector_params["impact_body"] = "fr3_link8"
     meta = {"controller": controller, "scenario": scenario, "duration": T, "timing": timing, "config": cfg,
             "control_dt": setup.control_dt, "settle_from": settle}
+    from .html_report import run_provenance
+
+    meta.update(run_provenance(setup, scen, controller))  # the report page's provenance (issue 17)
     with open(os.path.join(out, "run.json"), "w", encoding="utf-8") as fh:
         json.dump(meta, fh, indent=1)
     q0 = [float(v) for v in setup.reference(0.0).q_d]
