@@ -194,20 +194,24 @@ def _scenario(name: str, meta: dict):
 
 
 def _events(scen, force, t) -> list:
-    """The scenario's events, and the wrench's span as the bag shows it."""
+    """The scenario's events (its parameters give the start); an impact's band is the span over which
+    the bag's wrench is non-zero when the bag has it, else the scenario's pulse."""
     ev = []
+    span = None
     if force is not None and np.any(force != 0.0):
         on = np.nonzero(np.any(force != 0.0, axis=1))[0]
-        ev.append({"t": float(t[on[0]]), "t_end": float(t[on[-1]] + (t[1] - t[0] if t.size > 1 else 0.0)),
-                   "label": f"impact ({np.linalg.norm(force, axis=1).max():.3g} N peak)"})
-    if scen is not None:
-        p = scen.params
-        if scen.name == "joint_step":
-            ev.append({"t": float(p.step_t_on), "t_end": None,
-                       "label": f"joint step {', '.join(f'{v:g}' for v in p.step_torque if v)} N·m"})
-        elif scen.name == "impact" and not ev:
-            ev.append({"t": float(p.impact_t_on), "t_end": float(p.impact_t_on + p.impact_duration),
-                       "label": f"impact {p.impact_force:g} N, {1000 * p.impact_duration:g} ms"})
+        dt = float(t[1] - t[0]) if t.size > 1 else 0.0
+        span = (float(t[on[0]]), float(t[on[-1]] + dt), float(np.linalg.norm(force, axis=1).max()))
+    p = scen.params if scen is not None else None
+    if scen is not None and scen.name == "joint_step":
+        ev.append({"t": float(p.step_t_on), "t_end": None,
+                   "label": f"joint step {', '.join(f'{v:g}' for v in p.step_torque if v)} N·m"})
+    elif scen is not None and scen.name == "impact":
+        t_end = span[1] if span else float(p.impact_t_on + p.impact_duration)
+        peak = span[2] if span else p.impact_force
+        ev.append({"t": float(p.impact_t_on), "t_end": t_end, "label": f"impact {peak:.3g} N"})
+    elif span:
+        ev.append({"t": span[0], "t_end": span[1], "label": f"force {span[2]:.3g} N"})
     return [e for e in ev if t.size and t[0] <= e["t"] <= t[-1]]
 
 
@@ -369,20 +373,22 @@ def _mark_events(layout, views, rows):
                                           "font": {"size": 10, "color": "#c00"}, "bgcolor": "rgba(255,255,255,0.7)"})
 
 
-def _bounds(layout, rows, values, color="#d62728", label=None):
-    """Horizontal ±bound lines per row (values[i] or None)."""
+def _bounds(layout, rows, values, peaks, label="bound", unit=""):
+    """±bound lines in the rows whose data reach 30 % of the bound; elsewhere the bound and the peak
+    are written in the row (so the lines do not squash a small signal)."""
     for i in range(rows):
         b = values[i]
         if b is None or not np.isfinite(b):
             continue
         ax = "" if i == 0 else str(i + 1)
-        for s in (-1.0, 1.0):
-            layout["shapes"].append({"type": "line", "xref": "x" + ax + " domain", "x0": 0, "x1": 1, "yref": "y" + ax,
-                                     "y0": s * b, "y1": s * b, "line": {"color": color, "width": 1, "dash": "dash"}})
-    if label:
-        layout["annotations"].append({"x": 1.0, "xref": "x domain", "y": 1.0, "yref": "y domain", "text": label,
-                                      "showarrow": False, "xanchor": "right", "yanchor": "top",
-                                      "font": {"size": 10, "color": color}})
+        if peaks[i] >= 0.3 * b:
+            for s in (-1.0, 1.0):
+                layout["shapes"].append({"type": "line", "xref": "x" + ax + " domain", "x0": 0, "x1": 1, "yref": "y" + ax,
+                                         "y0": s * b, "y1": s * b, "line": {"color": "#d62728", "width": 1, "dash": "dash"}})
+        layout["annotations"].append({"x": 1.0, "xref": "x" + ax + " domain", "y": 1.0, "yref": "y" + ax + " domain",
+                                      "text": f"{label} {b:g} {unit}, peak {peaks[i]:.3g}", "showarrow": False,
+                                      "xanchor": "right", "yanchor": "top", "font": {"size": 10, "color": "#d62728"},
+                                      "bgcolor": "rgba(255,255,255,0.7)"})
 
 
 def _joint_fig(views, joints, series, ylabel, keep, bounds=None, bound_label=None, reference=None, buckets=BUCKETS,
@@ -410,7 +416,11 @@ def _joint_fig(views, joints, series, ylabel, keep, bounds=None, bound_label=Non
         return None
     lay = _stack_layout(len(joints), [f"{ylabel} {names[j]}" for j in joints])
     if bounds is not None:
-        _bounds(lay, len(joints), [bounds[j] for j in joints], label=bound_label)
+        peaks = []
+        for j in joints:
+            ys = [np.abs(series(v)[:, j]) for v in views if series(v) is not None]
+            peaks.append(max((float(np.nanmax(a)) for a in ys if np.isfinite(a).any()), default=0.0))
+        _bounds(lay, len(joints), [bounds[j] for j in joints], peaks, label=bound_label, unit=unit)
     _mark_events(lay, views, len(joints))
     return {"data": data, "layout": lay}
 
@@ -640,7 +650,7 @@ def _provenance(v: RunView) -> str:
                                                              "misses_timeout", "control_command_success_rate",
                                                              "latency") if k in b})))
     if v.golden:
-        rows.append(("golden provenance", _code({k: v.golden.get(k) for k in ("command", "commit", "recorded_utc",
+        rows.append(("provenance.json beside the bag", _code({k: v.golden.get(k) for k in ("command", "commit", "recorded_utc",
                                                                                "versions") if k in v.golden})))
     if v.disturbance.get("source"):
         rows.append(("disturbance shown", _code(v.disturbance["source"])))
@@ -803,10 +813,10 @@ def write_html(views: list[RunView], out_html: str, joints=None, title: str | No
          _joint_fig(views, joints, lambda v: v.result.e, "e [rad]", keep, buckets=buckets, unit="rad")),
         ("torque", "Commanded torque τ [N·m] (without gravity) and the robot's τ bound",
          _joint_fig(views, joints, lambda v: v.result.tau if np.isfinite(v.result.tau).any() else None, "τ [N·m]", keep,
-                    bounds=views[0].tau_max, bound_label="±τ_max", buckets=buckets, unit="N·m")),
+                    bounds=views[0].tau_max, bound_label="|τ| ≤", buckets=buckets, unit="N·m")),
         ("torque-rate", "Torque rate dτ/dt [N·m/s] and FCI's rate bound",
          _joint_fig(views, joints, _rate, "τ̇", keep, bounds=[views[0].tau_rate_max] * n,
-                    bound_label=f"±{views[0].tau_rate_max:g} N·m/s", buckets=buckets, unit="N·m/s")),
+                    bound_label="FCI |τ̇| ≤", buckets=buckets, unit="N·m/s")),
         ("adaptive", "ADBSMC's adaptive gains ĥ(t), K̂_i(t)", _adaptive_fig(views, keep, buckets)),
         ("observer", "Observer ξ̂ against the applied external torque ξ (truth) [N·m]; ξ̂ also sees the model error",
          _observer_fig(views, joints, keep, buckets)),
