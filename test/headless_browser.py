@@ -51,7 +51,8 @@ class Browser:
             port = self._port()
             from websockets.sync.client import connect
 
-            self.ws = connect(f"ws://127.0.0.1:{port}{self._browser_path}", max_size=2**30, open_timeout=timeout)
+            self.ws = connect(f"ws://127.0.0.1:{port}{self._browser_path}", max_size=2**30,
+                              open_timeout=timeout).__enter__()
             target = self._call("Target.createTarget", {"url": "about:blank"})["targetId"]
             self.session = self._call("Target.attachToTarget", {"targetId": target, "flatten": True})["sessionId"]
             for method in ("Runtime.enable", "Log.enable", "Page.enable"):

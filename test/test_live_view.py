@@ -1,0 +1,158 @@
+"""The live view (adbsmc_ros/experiments/live.py) over the Foxglove WebSocket protocol, loopback only.
+
+A protocol client (test/foxglove_client.py, the ``websockets`` package) subscribes like Foxglove does
+and decodes what it receives with rosbags; the expected values are the bag's, read with the
+independent ``mcap`` reader. Two paths: a bag served by ``adbsmc live`` and the rclpy relay node that
+``adbsmc run --foxglove`` starts (real process on a private ROS domain, fed the bag's messages).
+"""
+from __future__ import annotations
+
+import functools
+import os
+import re
+import struct
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, os.path.dirname(__file__))
+import foxglove_client  # noqa: E402
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+BAG = os.path.join(HERE, "data", "report", "adbsmc_impact", "bag")
+GOLDEN = os.path.join(HERE, "data", "golden", "adbsmc_joint_step", "bag")
+
+
+def _bag_states(bag):
+    """{stamp_ns: (name, position, velocity)} and the raw CDR of /joint_states, via the mcap library."""
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    values, raw = {}, []
+    path = os.path.join(bag, next(f for f in os.listdir(bag) if f.endswith(".mcap")))
+    with open(path, "rb") as fh:
+        for _s, _ch, msg, m in make_reader(fh, decoder_factories=[DecoderFactory()]).iter_decoded_messages(
+                topics=["/joint_states"]):
+            st = m.header.stamp.sec * 10**9 + m.header.stamp.nanosec
+            if st not in values:
+                values[st] = (tuple(m.name), np.array(m.position), np.array(m.velocity))
+                raw.append((st, bytes(msg.data)))
+    return values, raw
+
+
+@functools.lru_cache(maxsize=1)
+def _typestore():
+    from rosbags.typesys import Stores, get_typestore
+
+    return get_typestore(Stores.ROS2_JAZZY)
+
+
+def _decode(payload):
+    return _typestore().deserialize_cdr(payload, "sensor_msgs/msg/JointState")
+
+
+def _check_equal(received, expected):
+    for log_time, payload in received:
+        m = _decode(payload)
+        st = m.header.stamp.sec * 10**9 + m.header.stamp.nanosec
+        assert st in expected, f"a state with a stamp the bag does not have: {st}"
+        name, q, dq = expected[st]
+        assert tuple(m.name) == name
+        np.testing.assert_array_equal(m.position, q, err_msg=f"q at {st} ns")
+        np.testing.assert_array_equal(m.velocity, dq, err_msg=f"dq at {st} ns")
+        assert log_time == st, "logged at the header stamp"
+
+
+def test_bag_served_over_foxglove_websocket_equals_the_bag():
+    from adbsmc_ros.experiments.live import HOST, serve_bag
+
+    expected, _raw = _bag_states(BAG)
+    ready, stop, port = threading.Event(), threading.Event(), {}
+    result = {}
+
+    def serve():
+        result["sent"] = serve_bag(BAG, port=0, rate=4.0, wait_client=True, topics=["/joint_states", "/diagnostics"],
+                                   log=lambda *a: None, stop=stop,
+                                   ready=lambda s: (port.update(port=s.port), ready.set()))
+
+    th = threading.Thread(target=serve, daemon=True)
+    th.start()
+    try:
+        assert ready.wait(30), "the server did not start"
+        assert HOST == "127.0.0.1"
+        got, chans = foxglove_client.collect(f"ws://{HOST}:{port['port']}", ["/joint_states"],
+                                             lambda g: len(g["/joint_states"]) >= len(expected), timeout=60)
+    finally:
+        stop.set()
+        th.join(30)
+    js = [c for c in chans.values() if c["topic"] == "/joint_states"]
+    assert js and js[0]["encoding"] == "cdr" and js[0]["schemaEncoding"] == "ros2msg"
+    assert js[0]["schemaName"] == "sensor_msgs/msg/JointState" and "float64[] position" in js[0]["schema"]
+    assert {c["topic"] for c in chans.values()} == {"/joint_states", "/diagnostics"}
+    assert len(got["/joint_states"]) == len(expected) == 3300, "every state of the bag arrives"
+    _check_equal(got["/joint_states"], expected)
+
+
+def test_bag_server_rejects_bad_input(tmp_path):
+    from adbsmc_ros.experiments.live import serve_bag
+
+    with pytest.raises(FileNotFoundError):
+        serve_bag(str(tmp_path / "missing"), port=0, log=lambda *a: None)
+    with pytest.raises(ValueError, match="rate"):
+        serve_bag(BAG, port=0, rate=-1.0, log=lambda *a: None)
+
+
+@pytest.mark.graph
+def test_relay_node_forwards_joint_states_from_the_graph(tmp_path):
+    """The relay process subscribes on a private domain; a participant here publishes the golden bag's
+    /joint_states (raw CDR, as recorded); the Foxglove client receives exactly those values."""
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import JointState
+
+    from adbsmc_ros.experiments.graph import Graph
+
+    expected, raw = _bag_states(GOLDEN)
+    raw = raw[:300]
+    want = {st for st, _ in raw}
+    with Graph(log_dir=str(tmp_path / "logs")) as g:
+        g.start_node("foxglove", "adbsmc_ros.experiments.live", args=["relay", "--port", "0", "--topics", "/joint_states"],
+                     expect_exit=False)
+        line = g.wait_for_output("foxglove", r"ready: foxglove relay on ws://127\.0\.0\.1:(\d+)", timeout=60)
+        port = int(line.group(1))
+        got, done, seen = {}, threading.Event(), set()
+
+        def until(r):  # cheap (the client must keep up): the stamp from the CDR header of the new messages only
+            new = r["/joint_states"][len(got.setdefault("n", [])):]
+            got["n"].extend(new)
+            for _t, p in new:
+                sec, nsec = struct.unpack_from("<iI", p, 4)
+                seen.add(sec * 10**9 + nsec)
+            return want <= seen or done.is_set()
+
+        def client():
+            got["r"], got["c"] = foxglove_client.collect(f"ws://127.0.0.1:{port}", ["/joint_states"], until, timeout=90)
+
+        th = threading.Thread(target=client, daemon=True)
+        th.start()
+        with g.participant("feeder") as (node, ex):
+            pub = node.create_publisher(JointState, "/joint_states", QoSProfile(depth=1000,
+                                                                                reliability=ReliabilityPolicy.RELIABLE))
+            deadline = time.monotonic() + 90
+            while th.is_alive() and time.monotonic() < deadline:  # until the client has every state (discovery)
+                for _st, payload in raw:
+                    pub.publish(payload)
+                    time.sleep(0.001)
+                    if not th.is_alive():
+                        break
+                ex.spin_once(timeout_sec=0.01)
+        done.set()
+        th.join(30)
+        log = open(g.nodes["foxglove"].log_path, encoding="utf-8").read()
+        assert re.search(r"ready: foxglove relay on ws://127\.0\.0\.1:", log), "the relay binds to loopback only"
+    received = got["r"]["/joint_states"]
+    stamps = {_decode(p).header.stamp.sec * 10**9 + _decode(p).header.stamp.nanosec for _t, p in received}
+    assert want <= stamps, f"{len(want - stamps)} of the bag's states never arrived"
+    _check_equal(received, expected)
