@@ -12,7 +12,7 @@ FSIM_STAMP := $(FSIM_VENV)/.installed
 PYTEST_ARGS ?=
 RUN_ARGS ?=
 
-.PHONY: run test venv franka-sim bench lint clean paper compare
+.PHONY: run test venv franka-sim bench lint clean paper compare viz-deps
 
 # The main job: bridge + ADBSMC controller + injector + recorder over ROS 2, impact scenario, lockstep.
 run: $(STAMP)
@@ -33,6 +33,11 @@ test: $(STAMP) $(FSIM_STAMP)
 venv: $(STAMP)
 
 franka-sim: $(FSIM_STAMP)
+
+# Debian packages of the report page, the video and their tests: chromium (headless), EGL and OSMesa
+# (MuJoCo offscreen). Installed only when missing; root only (CI), others are told the apt-get command.
+viz-deps:
+	tools/install_viz_deps.sh
 
 bench: $(STAMP)
 	$(VENV)/bin/adbsmc bench

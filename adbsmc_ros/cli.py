@@ -15,6 +15,8 @@ COMMAND_MODULES = (
     "adbsmc_ros.experiments.run",
     "adbsmc_ros.experiments.compare",
     "adbsmc_ros.experiments.report",
+    "adbsmc_ros.experiments.render",
+    "adbsmc_ros.experiments.live",
     "adbsmc_ros.experiments.golden",
     "adbsmc_ros.experiments.replay",
     "adbsmc_ros.experiments.bench",

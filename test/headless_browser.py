@@ -4,7 +4,7 @@ console errors and exceptions, evaluate JavaScript in it, take a screenshot.
 Used by the report-page tests (test/test_report_page.py) and to make the README's screenshot
 (``python test/headless_browser.py PAGE.html PNG``). Nothing here reaches the network: the browser
 runs with a fresh profile and every background service off, and loads ``file://`` pages.
-Install the browser with ``make browser`` (``apt-get install chromium`` when /usr/bin/chromium is missing).
+Install the browser with ``make viz-deps`` (tools/install_viz_deps.sh: ``apt-get install chromium`` when it is missing).
 """
 from __future__ import annotations
 

@@ -156,3 +156,39 @@ def test_relay_node_forwards_joint_states_from_the_graph(tmp_path):
     stamps = {_decode(p).header.stamp.sec * 10**9 + _decode(p).header.stamp.nanosec for _t, p in received}
     assert want <= stamps, f"{len(want - stamps)} of the bag's states never arrived"
     _check_equal(received, expected)
+
+
+def test_foxglove_layout_names_topics_and_fields_that_exist():
+    """docs/foxglove_layout.json: valid JSON, every panel of the tree configured, every path on a topic the
+    recorder writes, and every internals index the label the plot claims (checked on the full-topic bag)."""
+    import json
+
+    from adbsmc_ros.experiments.bags import read_topics
+    from adbsmc_ros.nodes.recorder_node import DEFAULT_TOPICS
+
+    layout = json.load(open(os.path.join(HERE, "..", "docs", "foxglove_layout.json"), encoding="utf-8"))
+    cfg = layout["configById"]
+
+    def leaves(node):
+        return [node] if isinstance(node, str) else leaves(node["first"]) + leaves(node["second"])
+
+    assert sorted(leaves(layout["layout"])) == sorted(cfg), "panels in the tree = panels configured"
+    paths = [p["value"] for c in cfg.values() for p in c.get("paths", [])]
+    paths += [c[k] for c in cfg.values() for k in ("topicPath", "topicToRender") if k in c]
+    for p in paths:
+        topic = "/" + p.lstrip("/").split(".")[0]
+        assert topic in DEFAULT_TOPICS, f"{p}: {topic} is not recorded"
+    labels = list(read_topics(BAG, ["/adbsmc_controller/internals"])["/adbsmc_controller/internals"][0].name)
+    claims = {"s": "s[{}]", "h_hat": "h_hat", "K_hat": "K_hat[{}]", "xi_hat": "xi_hat[{}]"}
+    for c in cfg.values():
+        for p in c.get("paths", []):
+            m = re.fullmatch(r"/adbsmc_controller/internals\.position\[(\d+)\]", p["value"])
+            if not m:
+                continue
+            label = labels[int(m.group(1))]
+            key = re.match(r"[A-Za-z_]+", p["label"]).group(0)
+            want = claims[key]
+            if "{}" in want:
+                digits = re.search(r"\d+$", p["label"]).group(0)
+                want = want.format(int(digits) - (0 if key == "K_hat" else 1))
+            assert label == want, f"{p['value']} is {label!r}, the plot calls it {p['label']!r}"

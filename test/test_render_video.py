@@ -129,3 +129,20 @@ def test_impact_arrow_drawn_only_while_the_force_acts(video):
 def test_bad_fps_is_a_clear_error():
     with pytest.raises(ValueError, match="fps"):
         render.render_video(BAG, "/nonexistent/x.mp4", fps=0, log=None)
+
+
+def test_osmesa_is_the_fall_back_when_egl_fails_and_renders_the_same(tmp_path, monkeypatch):
+    """EGL made to fail (libglvnd finds no EGL vendor) → the worker reports no GL context and the
+    parent renders with OSMesa; the still equals the EGL one."""
+    from PIL import Image
+
+    _t, q = _bag_q()
+    monkeypatch.delenv("MUJOCO_GL", raising=False)
+    egl = render.render_still(q[500], str(tmp_path / "egl.png"))
+    assert egl["gl"] == "egl"
+    monkeypatch.setenv("__EGL_VENDOR_LIBRARY_FILENAMES", str(tmp_path / "no_such_vendor.json"))
+    fb = render.render_still(q[500], str(tmp_path / "osmesa.png"))
+    assert fb["gl"] == "osmesa"
+    a = np.asarray(Image.open(tmp_path / "egl.png"), dtype=float)
+    b = np.asarray(Image.open(tmp_path / "osmesa.png"), dtype=float)
+    assert _differs(a, b) < SAME_FRACTION

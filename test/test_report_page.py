@@ -3,7 +3,7 @@
 Inputs: test/data/report/adbsmc_impact (a full-topic 3.3 s lockstep graph run: internals, truth,
 injector topics, /diagnostics) and two golden bags (test/data/golden: states and commands only).
 Expected values come from the bags read with the independent ``mcap`` reader, not from the page's
-own code. The browser is Debian's ``chromium`` (``make browser`` installs it; .ci/run does).
+own code. The browser is Debian's ``chromium`` (``make viz-deps`` installs it; .ci/run does).
 """
 from __future__ import annotations
 
@@ -34,7 +34,7 @@ MIN_PIXEL_VARIANCE = 200.0
 MAX_PAGE_BYTES = 5_000_000
 
 needs_browser = pytest.mark.skipif(not headless_browser.available(),
-                                   reason="headless Chromium missing: run `make browser` (apt-get install chromium)")
+                                   reason="headless Chromium missing: run `make viz-deps` (apt-get install chromium)")
 
 
 def _mcap_states(bag):
@@ -102,7 +102,7 @@ def test_decimation_rejects_bad_input():
 @pytest.fixture(scope="module")
 def browser():
     if not headless_browser.available():
-        pytest.skip("headless Chromium missing: run `make browser` (apt-get install chromium)")
+        pytest.skip("headless Chromium missing: run `make viz-deps` (apt-get install chromium)")
     with headless_browser.Browser(1400, 900, timeout=120.0) as b:
         yield b
 
@@ -259,3 +259,19 @@ def test_campaign_page_in_chromium(browser, tmp_path):
     assert n == len(rows[4]["trace"]["e"])
     png = browser.screenshot(str(tmp_path / "campaign.png"), full_page=False)
     assert _variance(png) > MIN_PIXEL_VARIANCE
+
+
+def test_campaign_rerun_reproduces_its_row_and_writes_a_page(tmp_path):
+    """Each seed's run is reachable: --rerun C,S,SEED gives that row's numbers again (same plant error,
+    same seed) and its report page."""
+    from adbsmc_ros.experiments.campaign import rerun, run_campaign
+
+    doc = run_campaign("panda", ["smc"], ["joint_step"], seeds=2, duration=1.2, workers=1, out=str(tmp_path / "c"),
+                       progress=False, log=lambda *a: None)
+    page = (tmp_path / "c" / "campaign.html").read_text(encoding="utf-8")
+    assert "--rerun {controller},{scenario},{seed}" in page and "fig-settled_rmse" in page
+    row = next(r for r in doc["rows"] if r["seed"] == 1)
+    again = rerun("panda", "smc", "joint_step", 1, 1.2, str(tmp_path / "r"), log=lambda *a: None)
+    assert again["settled_rmse"] == row["settled_rmse"] and again["uncertainty"] == row["uncertainty"]
+    assert again["trace"] == row["trace"]
+    assert (tmp_path / "r" / "report.html").stat().st_size > 1_000_000  # Plotly inlined

@@ -106,8 +106,9 @@ def _run_metrics(t, e, tau, settle_from, scenario, failed) -> dict:
     return out
 
 
-def run_job(job: tuple) -> dict:
-    """One run: ``(plant, controller, scenario, seed, duration, settle_from)`` → a dict of metrics (pure)."""
+def run_job(job: tuple, keep_result: bool = False) -> dict:
+    """One run: ``(plant, controller, scenario, seed, duration, settle_from)`` → a dict of metrics (pure)
+    and the run's error trace (campaign.html); ``keep_result`` adds the RunResult (``--rerun``)."""
     plant, controller, scenario, seed, duration, settle_from = job
     unc = sample_uncertainty(plant, seed)
     t0 = time.perf_counter()
@@ -140,8 +141,21 @@ def run_job(job: tuple) -> dict:
     else:
         e = r.e[:, :2]
         m = _run_metrics(r.t, e, r.tau[:, :2], settle_from, scenario, failed)
-    return {"plant": plant, "controller": controller, "scenario": scenario, "seed": int(seed), "uncertainty": unc,
-            **m, "info": info, "wall_s": time.perf_counter() - t0}
+    out = {"plant": plant, "controller": controller, "scenario": scenario, "seed": int(seed), "uncertainty": unc,
+           **m, "info": info, "wall_s": time.perf_counter() - t0}
+    if r is not None:
+        out["trace"] = _trace(r.t, r.e[:, :2])
+    if keep_result:
+        out["result"] = r
+    return out
+
+
+def _trace(t, e, buckets: int = 200) -> dict:
+    """max_j |e_j| of joints 1–2 reduced to its maximum per bucket (campaign.html's per-run view; no peak hidden)."""
+    a = np.abs(e).max(axis=1)
+    edges = np.linspace(0, a.size, min(buckets, a.size) + 1).astype(int)
+    peak = np.maximum.reduceat(np.nan_to_num(a, nan=np.inf), edges[:-1])
+    return {"t": [round(float(x), 4) for x in t[edges[:-1]]], "e": [float(f"{x:.4g}") for x in peak]}
 
 
 _PAPER = {}
@@ -424,6 +438,9 @@ def run_campaign(plant="panda", controllers=None, scenarios=None, seeds=10, dura
         with open(os.path.join(out, "campaign.json"), "w", encoding="utf-8") as fh:
             json.dump(doc, fh, indent=1, default=float)
         if plots_on:
+            from .html_report import write_campaign_html
+
+            write_campaign_html(doc, rows, os.path.join(out, "campaign.html"), log=log)
             for metric in ("settled_rmse", "max_abs", "torque_variation"):
                 plot_campaign(rows, controllers, scenarios, os.path.join(out, f"{plant}_{metric}.png"), metric,
                               f"{plant}: {metric.replace('_', ' ')} over {len(seed_list)} seeds × model uncertainty")
@@ -437,8 +454,46 @@ def run_campaign(plant="panda", controllers=None, scenarios=None, seeds=10, dura
     return doc
 
 
+def rerun(plant: str, controller: str, scenario: str, seed: int, duration: float | None = None, out: str = "out/campaign_run",
+          log=print) -> dict:
+    """Run one campaign job again (same plant error, same numbers) and write its report page ``out/report.html``."""
+    from .html_report import RunView, write_html
+
+    d = DEFAULTS[plant]
+    T = float(duration if duration is not None else d["duration"])
+    row = run_job((plant, controller, scenario, int(seed), T, d["settle_from"]), keep_result=True)
+    r = row.pop("result")
+    if r is None:
+        raise ParameterError(f"the run failed: {row['info']}")
+    os.makedirs(out, exist_ok=True)
+    r.info.setdefault("bag", f"(none: offline {plant} run of the campaign, seed {seed})")
+    meta = {"seed": int(seed), "uncertainty": row["uncertainty"], "duration": T, "campaign": True}
+    view = RunView(result=r, label=f"{LABELS.get(controller, controller)}, {scenario}, seed {seed}",
+                   settle_from=d["settle_from"], meta=meta)
+    if plant == "panda":
+        from .html_report import _robot_limits, _scenario, _events, _disturbance
+
+        view.tau_max, view.tau_rate_max, _ = _robot_limits(r.joint_names)
+        scen = _scenario(scenario, {"seed": seed})
+        view.disturbance = _disturbance({}, r, scen, {"disturbance_torque": "", "disturbance_wrench": ""})
+        view.events = _events(scen, None, r.t)
+    else:
+        view.tau_max = (float("inf"),) * r.q.shape[1]
+    path = write_html([view], os.path.join(out, "report.html"), log=log)
+    with open(os.path.join(out, "run.json"), "w", encoding="utf-8") as fh:
+        json.dump({k: v for k, v in row.items() if k != "trace"}, fh, indent=1, default=float)
+    log(f"adbsmc campaign --rerun: {controller} on {scenario}, seed {seed}: settled RMSE {row['settled_rmse']:.3e}; {path}")
+    return row
+
+
 def _cmd(args) -> int:
     split = lambda s: [x.strip() for x in s.split(",") if x.strip()] if s else None  # noqa: E731
+    if args.rerun:
+        parts = split(args.rerun)
+        if len(parts) != 3 or not parts[2].isdigit():
+            raise ParameterError(f"--rerun needs CONTROLLER,SCENARIO,SEED, got {args.rerun!r}")
+        rerun(args.plant, parts[0], parts[1], int(parts[2]), args.duration, args.out or "out/campaign_run")
+        return 0
     run_campaign(args.plant, split(args.controllers), split(args.scenarios), args.seeds, args.duration, args.workers,
                  args.scheduler, args.out, args.json, args.reference, args.seed0, progress=not args.no_progress,
                  from_runs=args.from_runs)
@@ -464,4 +519,6 @@ def register(sub) -> None:
     p.add_argument("--no-progress", dest="no_progress", action="store_true", help="no progress bar")
     p.add_argument("--from-runs", dest="from_runs", default=None,
                    help="recompute statistics, tables and plots from a previous runs.json instead of running")
+    p.add_argument("--rerun", default=None, metavar="CONTROLLER,SCENARIO,SEED",
+                   help="run one job of the campaign again and write its report page into --out (campaign.html names it)")
     p.set_defaults(func=_cmd)

@@ -12,6 +12,9 @@ Optional: ``/adbsmc_controller/internals`` (torques, s, ĥ, K̂, ξ̂ → torque
 ``/mujoco_bridge/external_torque_truth`` (the true disturbance, sim). See
 :mod:`adbsmc_ros.experiments.bags`.
 
+``--html OUT.html`` writes the report page (:mod:`adbsmc_ros.experiments.html_report`, docs/report.md):
+one bag, or several overlaid (one colour per run, metrics side by side).
+
 ``--joints 1,2`` selects joints by their 1-based number (Panda joint 1 = the first of the
 reference's names) for the metrics and plots; default all.
 """
@@ -91,9 +94,44 @@ def write_outputs(result: RunResult, out: str, settle_from: float, joints=None, 
     return m
 
 
+def _html_cmd(args) -> int:
+    """``--html``: the report page of one bag, or of several overlaid (issue 17)."""
+    from .bags import BagError
+    from .html_report import load_run_view, write_html
+
+    topics = {"state_topic": args.state_topic, "reference_topic": args.reference_topic,
+              "internals_topic": args.internals_topic or None, "command_topic": args.command_topic or None,
+              "truth_topic": args.truth_topic or None}
+    try:
+        views = [load_run_view(b, settle_from=args.settle_from, controller=args.controller, scenario=args.scenario,
+                               **topics) for b in args.bag]
+        labels = [v.label for v in views]
+        for v in views:  # the same controller and scenario twice: tell them apart by their folders
+            if labels.count(v.label) > 1:
+                folder = os.path.dirname(os.path.abspath(v.result.info["bag"]).rstrip("/"))
+                v.label += f" ({os.path.basename(os.path.dirname(folder))}/{os.path.basename(folder)})"
+        joints = parse_joints(args.joints, len(views[0].result.joint_names))
+        if len(views) == 1 and not args.no_plots:
+            out = args.out or (os.path.abspath(args.bag[0]).rstrip("/") + "_report")
+            write_outputs(views[0].result, out, views[0].settle_from, joints)
+        elif len(views) > 1:
+            print(format_table([v.result.metrics(v.settle_from, joints) for v in views]).rstrip())
+        write_html(views, args.html, joints, log=print)
+    except (BagError, FileNotFoundError, ValueError) as exc:
+        print(f"adbsmc report: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
 def _cmd(args) -> int:
     from .bags import BagError, read_run
 
+    if args.html:
+        return _html_cmd(args)
+    if len(args.bag) > 1:
+        print("adbsmc report: several bags are shown together on one page: add --html OUT.html", file=sys.stderr)
+        return 2
+    args.bag = args.bag[0]
     try:
         result = read_run(args.bag, args.controller, args.scenario, state_topic=args.state_topic,
                           reference_topic=args.reference_topic, internals_topic=args.internals_topic or None,
@@ -125,7 +163,9 @@ def register(subparsers) -> None:
 
     p = subparsers.add_parser("report", help="metrics, plots and a table from a bag (adbsmc run's or ros2 bag record's)",
                               description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("bag", metavar="BAG", help="rosbag2 directory (MCAP or sqlite3)")
+    p.add_argument("bag", metavar="BAG", nargs="+", help="rosbag2 directory (MCAP or sqlite3); several with --html")
+    p.add_argument("--html", default=None, metavar="OUT.html",
+                   help="also write the report page (one self-contained HTML file; several bags overlaid)")
     p.add_argument("--out", default=None, help="output folder (default: BAG_report)")
     p.add_argument("--settle-from", type=float, default=None,
                    help="start of the settled window [s] (default: run.json's, else 0)")

@@ -20,7 +20,8 @@ builds from as well, so the two cannot drift):
 shows the sim-time progress (the recorder logs it from ``/clock``), waits for the bridge to finish,
 stops the other nodes (SIGINT: the recorder drains and closes the bag), and writes ``DIR/bag/``,
 ``DIR/run.json``, ``DIR/bridge.json`` (the bridge's summary), ``DIR/metrics.json``, ``DIR/table.md``,
-the plots and ``DIR/logs/<node>.log``. Ctrl-C or a crashing node stops every process (Graph).
+the plots, ``DIR/report.html`` (the report page), with ``--video`` ``DIR/video.mp4``, and
+``DIR/logs/<node>.log``; ``--foxglove`` serves the topics live to Foxglove while the run goes. Ctrl-C or a crashing node stops every process (Graph).
 
 In lockstep the trajectory equals :func:`~adbsmc_ros.experiments.offline_panda.run_offline`'s
 (test/test_closed_loop_graph.py asserts max |Δq| ≤ 1e-9 rad).
@@ -56,11 +57,15 @@ def _progress(graph, duration: float, t_start: float, log, last: list) -> None:
 
 def run_graph(controller: str, scenario: str, duration: float | None, timing: str, out: str, config: str | None = None,
               log=print, timeout: float | None = None, plots_on: bool = True, settle_from: float | None = None,
-              bridge_params: dict | None = None, monitor=None):
+              bridge_params: dict | None = None, monitor=None, video: bool = False, foxglove_port: int | None = None):
     """Run the ROS graph once; write the outputs into ``out``; return the RunResult read from the bag.
 
     ``monitor(graph, when)``, if given, is called while the bridge runs (``when`` = "poll", about
     every 0.5 s) and once before the nodes are stopped ("end"); ``adbsmc bench`` samples memory with it.
+
+    ``video`` renders ``out/video.mp4`` (:mod:`~adbsmc_ros.experiments.render`); ``foxglove_port`` starts
+    the Foxglove relay (:mod:`~adbsmc_ros.experiments.live`) on 127.0.0.1 beside the graph. With
+    ``plots_on`` the report page ``out/report.html`` is written (:mod:`~adbsmc_ros.experiments.html_report`).
 
     ``log`` receives progress lines (``None``: quiet). Raises :class:`ParameterError` before starting
     anything when an argument is invalid, :class:`~adbsmc_ros.experiments.graph.NodeFailed` when a
@@ -129,6 +134,10 @@ def run_graph(controller: str, scenario: str, duration: float | None, timing: st
         start("injector")
         for topic in SIM_PRE_TOPICS:
             g.wait_for_output("recorder", f"publisher matched on {re.escape(topic)}\n", timeout=60)
+        if foxglove_port is not None:  # the live view: a relay to the Foxglove WebSocket protocol (issue 17)
+            g.start_node("foxglove", "adbsmc_ros.experiments.live", args=["relay", "--port", str(int(foxglove_port))],
+                         expect_exit=False)
+            log("  " + g.wait_for_output("foxglove", r"ready: foxglove relay on \S+", timeout=60).group(0))
         start("controller")
         log("  graph up: recorder, bridge, injector, controller (logs in "
             f"{os.path.relpath(g.log_dir)}); waiting for the bridge")
@@ -156,6 +165,8 @@ def run_graph(controller: str, scenario: str, duration: float | None, timing: st
             raise RuntimeError(f"bag_recorder exited with {rc}; log {g.nodes['recorder'].log_path}")
         g.stop("controller")
         g.stop("injector")
+        if foxglove_port is not None:
+            g.stop("foxglove")
     wall = time.monotonic() - t_start
     result = read_run(bag, controller, scenario, control_dt=setup.control_dt)
     with open(os.path.join(out, "bridge.json"), encoding="utf-8") as fh:
@@ -182,6 +193,14 @@ def run_graph(controller: str, scenario: str, duration: float | None, timing: st
         f"{summary['robot_mode']}, errors {summary['current_errors']}, misses {summary['misses_timeout']}; "
         f"wall {wall:.1f} s")
     write_outputs(result, out, settle, None, plots_on=plots_on, log=log)
+    if video:
+        from .render import render_video
+
+        render_video(bag, os.path.join(out, "video.mp4"), result=result, log=log)
+    if plots_on:
+        from .html_report import load_run_view, write_html
+
+        write_html([load_run_view(bag, settle_from=settle, result=result)], os.path.join(out, "report.html"), log=log)
     if problems:
         log(f"  WARNING: this run is incomplete ({'; '.join(problems)}): its metrics are flagged in run.json")
     return result
@@ -192,7 +211,8 @@ def _cmd(args) -> int:
 
     try:
         result = run_graph(args.controller, args.scenario, args.duration, args.timing, args.out, args.config,
-                           plots_on=not args.no_plots)
+                           plots_on=not args.no_plots, video=args.video,
+                           foxglove_port=args.foxglove_port if args.foxglove else None)
     except GraphError as exc:
         print(f"adbsmc run: {exc}", file=sys.stderr)
         return 1
@@ -208,5 +228,9 @@ def register(subparsers) -> None:
     p.add_argument("--duration", type=float, default=None, help="sim seconds (default: the scenario's, 8 s)")
     p.add_argument("--config", default=None, help="panda setup file (default: config/panda.yaml)")
     p.add_argument("--out", default="out/run", help="output folder (default: out/run)")
-    p.add_argument("--no-plots", action="store_true")
+    p.add_argument("--no-plots", action="store_true", help="no PNG plots and no report.html")
+    p.add_argument("--video", action="store_true", help="render DIR/video.mp4 (MuJoCo offscreen; shown in report.html)")
+    p.add_argument("--foxglove", action="store_true",
+                   help="serve the graph's topics live over the Foxglove WebSocket protocol on 127.0.0.1")
+    p.add_argument("--foxglove-port", type=int, default=8765, help="port of --foxglove (default 8765)")
     p.set_defaults(func=_cmd)
