@@ -213,19 +213,34 @@ PLOTS_JS = r"""
 """
 
 
-def screenshot_page(page: str, png: str, width: int = 1400, height: int = 900, full_page: bool = False) -> list[str]:
-    """Load ``page``, wait for its plots, write a screenshot; return the page's errors."""
+def screenshot_page(page: str, png: str, width: int = 1400, height: int = 900, full_page: bool = False,
+                    scroll_to: str | None = None, zoom: tuple[float, float] | None = None) -> list[str]:
+    """Load ``page``, wait for its plots, optionally zoom every plot to ``zoom`` [s] and scroll to the
+    element ``scroll_to``, write a screenshot; return the page's errors."""
     with Browser(width, height) as b:
         b.load(page)
         b.wait_for("window.__report && (window.__report.ready || window.__report.error)")
+        if zoom:
+            b.evaluate(f"(async () => {{ await Plotly.relayout(document.querySelector('.js-plotly-plot'), "
+                       f"{{'xaxis.range': [{zoom[0]}, {zoom[1]}]}}); await new Promise(r => setTimeout(r, 500)); }})()")
+        if scroll_to:
+            b.evaluate(f"document.getElementById({json.dumps(scroll_to)}).scrollIntoView()")
         b._pump(0.5)
         b.screenshot(png, full_page=full_page)
         return list(b.errors)
 
 
 if __name__ == "__main__":
-    if len(sys.argv) < 3:
-        sys.exit("usage: python test/headless_browser.py PAGE.html OUT.png [WIDTH HEIGHT]")
-    w, h = (int(sys.argv[3]), int(sys.argv[4])) if len(sys.argv) >= 5 else (1400, 900)
-    errs = screenshot_page(sys.argv[1], sys.argv[2], w, h)
+    import argparse
+
+    ap = argparse.ArgumentParser(description="screenshot of a report page in headless Chromium")
+    ap.add_argument("page")
+    ap.add_argument("png")
+    ap.add_argument("--size", default="1400x900", help="WIDTHxHEIGHT")
+    ap.add_argument("--scroll-to", default=None, help="id of the element at the top (e.g. error)")
+    ap.add_argument("--zoom", default=None, help="t0,t1 [s]: every plot zoomed to this window")
+    a = ap.parse_args()
+    w, h = (int(x) for x in a.size.split("x"))
+    errs = screenshot_page(a.page, a.png, w, h, scroll_to=a.scroll_to,
+                           zoom=tuple(float(x) for x in a.zoom.split(",")) if a.zoom else None)
     print("\n".join(errs) or "no errors")

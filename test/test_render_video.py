@@ -146,3 +146,26 @@ def test_osmesa_is_the_fall_back_when_egl_fails_and_renders_the_same(tmp_path, m
     a = np.asarray(Image.open(tmp_path / "egl.png"), dtype=float)
     b = np.asarray(Image.open(tmp_path / "osmesa.png"), dtype=float)
     assert _differs(a, b) < SAME_FRACTION
+
+
+def test_report_page_embeds_the_video_and_chromium_plays_it(video, tmp_path):
+    import sys
+
+    sys.path.insert(0, HERE)
+    import headless_browser
+
+    if not headless_browser.available():
+        pytest.skip("headless Chromium missing: run `make viz-deps`")
+    from adbsmc_ros.experiments import html_report
+
+    path, summary = video
+    view = html_report.load_run_view(BAG)
+    view.video = path
+    page = html_report.write_html([view], str(tmp_path / "report.html"))
+    with headless_browser.Browser(1400, 900, timeout=120.0) as b:
+        b.load(page)
+        b.wait_for("window.__report && window.__report.ready")
+        duration = b.wait_for("(() => { const v = document.getElementById('run-video'); "
+                              "return v && v.readyState >= 1 ? v.duration : 0; })()", timeout=60)
+        assert b.errors == [], b.errors
+    assert duration == pytest.approx(summary["duration_s"], abs=1.0 / FPS), "the embedded video decodes in the browser"

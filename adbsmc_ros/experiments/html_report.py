@@ -679,6 +679,7 @@ th{background:#f4f4f4} table.kv th{text-align:left;vertical-align:top;width:22em
 td:first-child{text-align:left} td.best{font-weight:bold;background:#eef8ee} code{font-size:12px;word-break:break-all}
 .note{color:#555;font-size:13px} .plot{width:100%} nav a{margin-right:1em} .zoom button{margin:2px 4px 2px 0}
 #status{color:#a00;font-weight:bold} video{max-width:100%;border:1px solid #ccc}
+.row{display:flex;flex-wrap:wrap;gap:24px;align-items:flex-start} .row h2{margin-top:0}
 """
 
 JS = r"""
@@ -785,7 +786,7 @@ def _video_section(video: str | None, embed_limit: int, out_dir: str) -> str:
     else:
         src = html.escape(os.path.relpath(video, out_dir))
         where = f"linked, {size / 1e6:.1f} MB is over the {embed_limit / 1e6:g} MB embedding limit"
-    return (f"<h2 id='video'>Video</h2><p class='note'>MuJoCo render of the bag's joint states; the red arrow is the "
+    return (f"<h3 id='video'>Video</h3><p class='note' style='max-width:640px'>MuJoCo render of the bag's joint states; the red arrow is the "
             f"impact force while it acts; the trace below is the tracking error ({where}).</p>"
             f"<video id='run-video' controls muted playsinline src='{src}'></video>")
 
@@ -846,9 +847,9 @@ def write_html(views: list[RunView], out_html: str, joints=None, title: str | No
             f"by adbsmc at {git_revision()[:12]}.")
     sections.append("<nav>" + " ".join(["<a href='#metrics'>metrics</a>", *nav, "<a href='#provenance'>provenance</a>"])
                     + "</nav>")
-    sections.append("<h2 id='metrics'>Metrics</h2>" + _metrics_table(views, metrics))
-    for v in views:
-        sections.append(_video_section(v.video, embed_video_limit, out_dir))
+    videos = "".join(f"<div>{_video_section(v.video, embed_video_limit, out_dir)}</div>" for v in views if v.video)
+    sections.append("<h2 id='metrics'>Metrics</h2><div class='row'><div>" + _metrics_table(views, metrics) + "</div>"
+                    + videos + "</div>")
     sections.append("<div id='zoom' class='zoom'></div>")
     sections += plot_sections
     sections.append("<h2 id='provenance'>Provenance</h2>" + "".join(_provenance(v) for v in views))
