@@ -118,7 +118,7 @@ def test_relay_node_forwards_joint_states_from_the_graph(tmp_path):
     raw = raw[:300]
     want = {st for st, _ in raw}
     with Graph(log_dir=str(tmp_path / "logs")) as g:
-        g.start_node("foxglove", "adbsmc_ros.experiments.live", args=["relay", "--port", "0", "--topics", "/joint_states"],
+        g.start_node("foxglove", "adbsmc_ros.nodes.foxglove_relay", args=["--port", "0", "--topics", "/joint_states"],
                      expect_exit=False)
         line = g.wait_for_output("foxglove", r"ready: foxglove relay on ws://127\.0\.0\.1:(\d+)", timeout=60)
         port = int(line.group(1))

@@ -239,14 +239,15 @@ def _campaign_rows():
 
 @needs_browser
 def test_campaign_page_in_chromium(browser, tmp_path):
-    from adbsmc_ros.experiments.campaign import paired, summarize
+    from adbsmc_ros.experiments.campaign import format_tables, paired, summarize
 
     rows = _campaign_rows()
     ctrl, scen = ("adbsmc", "smc"), ("impact",)
     meta = {"plant": "panda", "controllers": list(ctrl), "scenarios": list(scen), "seeds": 3, "seed0": 0, "duration": 2.0,
             "settle_from": 1.0, "reference": "adbsmc", "uncertainty_text": "synthetic", "labels": {}}
     doc = {"meta": meta, "summary": summarize(rows, ctrl, scen), "paired": paired(rows, "adbsmc", ctrl, scen)}
-    page = html_report.write_campaign_html(doc, rows, str(tmp_path / "campaign.html"))
+    page = html_report.write_campaign_html(doc, rows, str(tmp_path / "campaign.html"),
+                                           tables_md=format_tables(doc["summary"], doc["paired"], meta))
     plots = _load(browser, page)
     assert browser.errors == [], f"console errors: {browser.errors}"
     boxes = [p for p in plots if p["id"] == "fig-settled_rmse"]

@@ -115,7 +115,7 @@ def run_job(job: tuple, keep_result: bool = False) -> dict:
     failed, info = False, {}
     if plant == "panda":
         from .offline_panda import run_offline
-        from .scenarios import load_scenario
+        from adbsmc_ros.core.scenarios import load_scenario
 
         scen = load_scenario(scenario, overrides={"seed": int(seed), "duration": float(duration)})
         try:
@@ -127,7 +127,7 @@ def run_job(job: tuple, keep_result: bool = False) -> dict:
                 raise
             r, failed, info = None, True, {"exception": repr(exc)}
     else:
-        from .two_dof import run_case
+        from adbsmc_ros.experiments.offline_two_dof import run_case
 
         exp, gains = _paper_config()
         exp = exp.replace(random_seed=int(seed), payload=unc["payload"], friction_scale=unc["friction_scale"],
@@ -163,7 +163,7 @@ _PAPER = {}
 
 def _paper_config():
     if "cfg" not in _PAPER:
-        from .two_dof import load_paper_config
+        from adbsmc_ros.experiments.offline_two_dof import load_paper_config
 
         _PAPER["cfg"] = load_paper_config()
     return _PAPER["cfg"]
@@ -440,7 +440,7 @@ def run_campaign(plant="panda", controllers=None, scenarios=None, seeds=10, dura
         if plots_on:
             from .html_report import write_campaign_html
 
-            write_campaign_html(doc, rows, os.path.join(out, "campaign.html"), log=log)
+            write_campaign_html(doc, rows, os.path.join(out, "campaign.html"), tables_md=table, log=log)
             for metric in ("settled_rmse", "max_abs", "torque_variation"):
                 plot_campaign(rows, controllers, scenarios, os.path.join(out, f"{plant}_{metric}.png"), metric,
                               f"{plant}: {metric.replace('_', ' ')} over {len(seed_list)} seeds × model uncertainty")

@@ -179,7 +179,7 @@ def _robot_limits(joint_names):
 
 
 def _scenario(name: str, meta: dict):
-    from adbsmc_ros.core.robot_setup import SCENARIOS, load_scenario
+    from adbsmc_ros.core.scenarios import SCENARIOS, load_scenario
 
     if name not in SCENARIOS:
         return None
@@ -634,7 +634,7 @@ def _provenance(v: RunView) -> str:
             rows.append(("observer gain", _code(meta["observer_rule"])))
     else:
         try:
-            from adbsmc_ros.core.robot_setup import load_panda_setup
+            from adbsmc_ros.core.config import load_panda_setup
 
             setup = load_panda_setup(meta.get("config") or None)
             if r.controller in setup.gains:
@@ -865,9 +865,9 @@ def write_html(views: list[RunView], out_html: str, joints=None, title: str | No
 
 # -- the campaign page ----------------------------------------------------------------------------------
 
-def write_campaign_html(doc: dict, rows: list[dict], out_html: str, log=None) -> str:
+def write_campaign_html(doc: dict, rows: list[dict], out_html: str, tables_md: str = "", log=None) -> str:
     """``campaign.html``: box plots per controller and scenario (every seed a point: hover for its plant,
-    click for its row and its error trace), the summary and paired tables, and every run's row."""
+    click for its row and its error trace), ``tables_md`` (the campaign's Markdown tables), every run's row."""
     meta = doc["meta"]
     controllers, scenarios = meta["controllers"], meta["scenarios"]
     figs = []
@@ -915,8 +915,9 @@ def write_campaign_html(doc: dict, rows: list[dict], out_html: str, log=None) ->
                     "seed's run: its plant, its metrics, its error trace (joints 1–2, max |e| per bucket) and the command "
                     "that re-runs it with a full report page.</p><div id='run-detail' class='note'>no run selected</div>"
                     "<div id='fig-run' class='plot' data-time='0' style='height:320px'></div>")
-    sections.append("<h2 id='tables'>Summary and paired comparisons</h2><pre style='font-size:12px;white-space:pre-wrap'>"
-                    + html.escape(_campaign_tables(doc)) + "</pre>")
+    if tables_md:
+        sections.append("<h2 id='tables'>Summary and paired comparisons</h2><pre style='font-size:12px;"
+                        "white-space:pre-wrap'>" + html.escape(tables_md) + "</pre>")
     hdr = "".join(f"<th>{h}</th>" for h in ("#", "controller", "scenario", "seed", "payload [kg]", "friction ×",
                                               "delay", "RMSE settled", "max |e|", "torque var.", "recovery [s]", "failed"))
     body = []
@@ -949,12 +950,6 @@ def write_campaign_html(doc: dict, rows: list[dict], out_html: str, log=None) ->
     if log:
         log(f"wrote {out_html} ({os.path.getsize(out_html) / 1e6:.2f} MB)")
     return out_html
-
-
-def _campaign_tables(doc) -> str:
-    from .campaign import format_tables
-
-    return format_tables(doc["summary"], doc["paired"], doc["meta"])
 
 
 CAMPAIGN_JS = r"""

@@ -1,12 +1,7 @@
 """The live view: the graph's topics, or a bag's, over the Foxglove WebSocket protocol (foxglove-sdk).
 
-* ``adbsmc run --foxglove [--foxglove-port 8765]`` starts a relay node beside the graph
-  (``python -m adbsmc_ros.experiments.live relay``): an rclpy node that subscribes to the bag
-  recorder's topics (:data:`~adbsmc_ros.nodes.recorder_node.DEFAULT_TOPICS`) best effort — it never
-  slows the graph down; a sample the relay misses is missing in the view only — and forwards every
-  message as it came (CDR, schema ``ros2msg``: what foxglove_bridge sends, so Foxglove decodes it
-  natively), logged at its header stamp (sim time) where it has one, else at the last ``/clock``
-  (as a bag recorded on sim time logs it).
+* ``adbsmc run --foxglove [--foxglove-port 8765]`` starts the relay node beside the graph
+  (:mod:`adbsmc_ros.nodes.foxglove_relay`: the recorder's topics, best effort, forwarded as they came).
 * ``adbsmc live BAG [--rate 1] [--loop] [--wait-client]`` serves a recorded bag the same way, paced by
   the messages' log times (``--rate 0``: as fast as possible).
 
@@ -23,34 +18,9 @@ import sys
 import threading
 import time
 
-__all__ = ["register", "serve_bag", "channel_for", "HOST", "PORT", "ros2msg_schema"]
+from adbsmc_ros.ros.foxglove_io import HEADER_TYPES, HOST, PORT, channel_for, header_stamp_ns, start_server
 
-HOST = "127.0.0.1"  # loopback only, never 0.0.0.0
-PORT = 8765
-
-
-def ros2msg_schema(msgtype: str, msgdef: str | None = None) -> bytes:
-    """The concatenated ros2msg definition of ``msgtype`` (``pkg/msg/Name``), as MCAP and foxglove_bridge carry it."""
-    if msgdef:
-        return msgdef.encode("utf-8")
-    from rosbags.typesys import Stores, get_typestore
-
-    text, _ = get_typestore(Stores.ROS2_JAZZY).generate_msgdef(msgtype, ros_version=2)
-    return text.encode("utf-8")
-
-
-def channel_for(topic: str, msgtype: str, context, msgdef: str | None = None):
-    import foxglove
-
-    schema = foxglove.Schema(name=msgtype, encoding="ros2msg", data=ros2msg_schema(msgtype, msgdef))
-    return foxglove.Channel(topic, schema=schema, message_encoding="cdr", context=context)
-
-
-def _start_server(port: int, name: str, context, listener=None):
-    import foxglove
-
-    server = foxglove.start_server(name=name, host=HOST, port=int(port), context=context, server_listener=listener)
-    return server
+__all__ = ["register", "serve_bag", "HOST", "PORT"]
 
 
 def _listener():
@@ -66,20 +36,6 @@ def _listener():
             self.subscribed.set()
 
     return _FirstSubscriber()
-
-
-def _header_stamp_ns(raw: bytes) -> int | None:
-    """The header stamp of a CDR message whose first field is a std_msgs/Header (little-endian CDR):
-    bytes 4..12 after the encapsulation header are sec (int32) and nanosec (uint32)."""
-    if len(raw) >= 12 and raw[1] == 1:  # CDR_LE
-        sec = int.from_bytes(raw[4:8], "little", signed=True)
-        nsec = int.from_bytes(raw[8:12], "little")
-        if 0 <= nsec < 1_000_000_000:
-            return sec * 1_000_000_000 + nsec
-    return None
-
-
-HEADER_TYPES = ("sensor_msgs/msg/JointState", "geometry_msgs/msg/WrenchStamped", "diagnostic_msgs/msg/DiagnosticArray")
 
 
 def serve_bag(bag: str, port: int = PORT, rate: float = 1.0, loop: bool = False, wait_client: bool = False,
@@ -101,7 +57,7 @@ def serve_bag(bag: str, port: int = PORT, rate: float = 1.0, loop: bool = False,
         conns = [c for c in reader.connections if topics is None or c.topic in topics]
         chans = {c.id: channel_for(c.topic, c.msgtype, ctx, c.msgdef.data if c.msgdef and c.msgdef.data else None)
                  for c in conns}
-        server = _start_server(port, f"adbsmc bag {os.path.basename(os.path.abspath(bag))}", ctx, listener)
+        server = start_server(port, f"adbsmc bag {os.path.basename(os.path.abspath(bag))}", ctx, listener)
         try:
             log(f"adbsmc live: serving {bag} on ws://{HOST}:{server.port} ({len(chans)} topics); in Foxglove: "
                 f"Open connection → Foxglove WebSocket → ws://{HOST}:{server.port}; layout docs/foxglove_layout.json")
@@ -125,7 +81,7 @@ def serve_bag(bag: str, port: int = PORT, rate: float = 1.0, loop: bool = False,
                         delay = due - time.monotonic()
                         if delay > 0:
                             time.sleep(delay)
-                    stamp = _header_stamp_ns(raw) if conn.msgtype in HEADER_TYPES else None
+                    stamp = header_stamp_ns(raw) if conn.msgtype in HEADER_TYPES else None
                     chans[conn.id].log(bytes(raw), log_time=stamp if stamp is not None else int(t_log))
                     sent += 1
                 if not loop:
@@ -135,79 +91,6 @@ def serve_bag(bag: str, port: int = PORT, rate: float = 1.0, loop: bool = False,
             server.stop()
     log(f"adbsmc live: {sent} messages served")
     return sent
-
-
-# -- the relay node (adbsmc run --foxglove) --------------------------------------------------------------
-
-def relay_main(argv=None) -> int:
-    """``python -m adbsmc_ros.experiments.live relay [--port P] [--topics /a,/b] [--ros-args ...]``."""
-    import foxglove
-    import rclpy
-    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
-    from rclpy.utilities import remove_ros_args
-
-    from adbsmc_ros.nodes.recorder_node import DEFAULT_TOPICS
-
-    args_in = remove_ros_args(args=list(sys.argv if argv is None else argv))[1:]
-    ap = argparse.ArgumentParser(prog="adbsmc live relay")
-    ap.add_argument("--port", type=int, default=PORT)
-    ap.add_argument("--topics", default="", help="comma-separated subset of the recorder's topics (default: all)")
-    ns = ap.parse_args(args_in)
-    wanted = [t for t in ns.topics.split(",") if t] or list(DEFAULT_TOPICS)
-    unknown = [t for t in wanted if t not in DEFAULT_TOPICS]
-    if unknown:
-        print(f"adbsmc live relay: unknown topics {unknown}; known: {', '.join(DEFAULT_TOPICS)}", file=sys.stderr)
-        return 2
-    rclpy.init(args=sys.argv if argv is None else argv)
-    node = rclpy.create_node("foxglove_relay")
-    ctx = foxglove.Context()
-    qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.BEST_EFFORT)
-    counts = {t: 0 for t in wanted}
-    try:
-        server = _start_server(ns.port, "adbsmc live", ctx)
-    except Exception as exc:  # noqa: BLE001 - a port in use: say so and stop
-        print(f"adbsmc live relay: cannot serve on {HOST}:{ns.port}: {exc}", file=sys.stderr)
-        node.destroy_node()
-        rclpy.shutdown()
-        return 1
-
-    clock = [None]  # the last /clock (sim time): the log time of messages without a header, as rosbag2 does
-
-    def make_cb(topic, chan, has_header):
-        is_clock = topic == "/clock"
-
-        def cb(raw: bytes) -> None:
-            stamp = _header_stamp_ns(raw) if has_header or is_clock else None
-            if is_clock and stamp is not None:
-                clock[0] = stamp
-            if stamp is None:
-                stamp = clock[0] if clock[0] is not None else time.time_ns()
-            chan.log(bytes(raw), log_time=stamp)
-            counts[topic] += 1
-        return cb
-
-    import importlib
-
-    subs = []
-    for topic in wanted:
-        msgtype = DEFAULT_TOPICS[topic]
-        pkg, kind, name = msgtype.split("/")
-        cls = getattr(importlib.import_module(f"{pkg}.{kind}"), name)
-        chan = channel_for(topic, msgtype, ctx)
-        subs.append(node.create_subscription(cls, topic, make_cb(topic, chan, msgtype in HEADER_TYPES), qos, raw=True))
-    print(f"ready: foxglove relay on ws://{HOST}:{server.port}, {len(wanted)} topics; in Foxglove: Open connection → "
-          f"Foxglove WebSocket → ws://{HOST}:{server.port} (layout: docs/foxglove_layout.json)", flush=True)
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
-        pass
-    finally:
-        server.stop()
-        print("foxglove relay: forwarded " + ", ".join(f"{t} {n}" for t, n in counts.items()), flush=True)
-        node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
-    return 0
 
 
 # -- CLI ----------------------------------------------------------------------------------------------------
@@ -235,8 +118,3 @@ def register(subparsers) -> None:
     p.add_argument("--topics", default="", help="comma-separated topics (default: all in the bag)")
     p.set_defaults(func=_cmd)
 
-
-if __name__ == "__main__":
-    if len(sys.argv) >= 2 and sys.argv[1] == "relay":
-        sys.exit(relay_main([sys.argv[0], *sys.argv[2:]]))
-    sys.exit("usage: python -m adbsmc_ros.experiments.live relay [--port P] [--topics ...] [--ros-args ...]")

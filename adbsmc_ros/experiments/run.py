@@ -64,7 +64,7 @@ def run_graph(controller: str, scenario: str, duration: float | None, timing: st
     every 0.5 s) and once before the nodes are stopped ("end"); ``adbsmc bench`` samples memory with it.
 
     ``video`` renders ``out/video.mp4`` (:mod:`~adbsmc_ros.experiments.render`); ``foxglove_port`` starts
-    the Foxglove relay (:mod:`~adbsmc_ros.experiments.live`) on 127.0.0.1 beside the graph. With
+    the Foxglove relay node (:mod:`~adbsmc_ros.nodes.foxglove_relay`) on 127.0.0.1 beside the graph. With
     ``plots_on`` the report page ``out/report.html`` is written (:mod:`~adbsmc_ros.experiments.html_report`).
 
     ``log`` receives progress lines (``None``: quiet). Raises :class:`ParameterError` before starting
@@ -76,7 +76,8 @@ def run_graph(controller: str, scenario: str, duration: float | None, timing: st
     from .bags import read_run
     from .graph import Graph
     from .report import write_outputs
-    from adbsmc_ros.core.robot_setup import SCENARIOS, load_panda_setup, load_scenario
+    from adbsmc_ros.core.scenarios import SCENARIOS, load_scenario
+    from adbsmc_ros.core.config import load_panda_setup
 
     log = log or (lambda *a, **k: None)
     if controller not in CONTROLLERS:
@@ -135,7 +136,7 @@ def run_graph(controller: str, scenario: str, duration: float | None, timing: st
         for topic in SIM_PRE_TOPICS:
             g.wait_for_output("recorder", f"publisher matched on {re.escape(topic)}\n", timeout=60)
         if foxglove_port is not None:  # the live view: a relay to the Foxglove WebSocket protocol (issue 17)
-            g.start_node("foxglove", "adbsmc_ros.experiments.live", args=["relay", "--port", str(int(foxglove_port))],
+            g.start_node("foxglove", "adbsmc_ros.nodes.foxglove_relay", args=["--port", str(int(foxglove_port))],
                          expect_exit=False)
             log("  " + g.wait_for_output("foxglove", r"ready: foxglove relay on \S+", timeout=60).group(0))
         start("controller")
