@@ -32,6 +32,7 @@ setup(
             "adbsmc_controller = adbsmc_ros.nodes.controller_node:main",
             "disturbance_injector = adbsmc_ros.nodes.injector_node:main",
             "bag_recorder = adbsmc_ros.nodes.recorder_node:main",
+            "foxglove_relay = adbsmc_ros.nodes.foxglove_relay:main",
         ],
     },
 )

@@ -192,3 +192,45 @@ def test_foxglove_layout_names_topics_and_fields_that_exist():
                 digits = re.search(r"\d+$", p["label"]).group(0)
                 want = want.format(int(digits) - (0 if key == "K_hat" else 1))
             assert label == want, f"{p['value']} is {label!r}, the plot calls it {p['label']!r}"
+
+
+@pytest.mark.graph
+@pytest.mark.slow
+def test_adbsmc_run_with_foxglove_and_video(tmp_path):
+    """`adbsmc run --foxglove --video` end to end (1 s lockstep): a client connected during the run gets
+    /joint_states equal to what the run's bag holds; the run writes report.html and a 30-frame video."""
+    from adbsmc_ros.experiments.run import run_graph
+
+    port, ready, got = {}, threading.Event(), {}
+
+    def log(line, *a, **k):
+        m = re.search(r"ready: foxglove relay on ws://127\.0\.0\.1:(\d+)", str(line))
+        if m:
+            port["p"] = int(m.group(1))
+            ready.set()
+
+    def client():
+        if ready.wait(120):
+            got["r"], _ = foxglove_client.collect(f"ws://127.0.0.1:{port['p']}", ["/joint_states"], lambda r: False,
+                                                  timeout=180)
+
+    th = threading.Thread(target=client, daemon=True)
+    th.start()
+    out = tmp_path / "run"
+    run_graph("adbsmc", "impact", 1.0, "lockstep", str(out), log=log, video=True, foxglove_port=0)
+    th.join(60)
+    expected, _raw = _bag_states(str(out / "bag"))
+    received = got["r"]["/joint_states"]
+    assert received, "the client received no state"
+    _check_equal(received, expected)
+    assert (out / "report.html").stat().st_size > 1_000_000
+    # the controller waited for the recorder as well as the relay (wait_for_subscribers + 1): its first
+    # answer, to state 0, is in the bag (with the relay counted as "the" subscriber it was not: 41 ms lost)
+    from adbsmc_ros.experiments.bags import read_topics
+
+    refs = read_topics(str(out / "bag"), ["/adbsmc_controller/reference"])["/adbsmc_controller/reference"]
+    assert min(m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in refs) == 0
+    import imageio_ffmpeg
+
+    samples = len(expected)  # states in the bag (1000 unless the recorder lost one under load)
+    assert imageio_ffmpeg.count_frames_and_secs(str(out / "video.mp4"))[0] == round(samples * 0.001 * 30)

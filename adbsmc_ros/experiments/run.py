@@ -122,6 +122,8 @@ def run_graph(controller: str, scenario: str, duration: float | None, timing: st
         controller, scenario, T, timing, setup.control_dt, q0, setup.joint_names, bag,
         summary_path=os.path.join(out, "bridge.json"), config=cfg, bridge_params=bridge_params,
         injector_params=injector_params)}
+    if foxglove_port is not None:  # the relay subscribes to the controller's topics too: wait for it and the recorder
+        specs["controller"].parameters["wait_for_subscribers"] += 1
 
     def start(key):
         spec = specs[key]

@@ -1,7 +1,8 @@
 """``foxglove_relay``: the graph's topics, live, over the Foxglove WebSocket protocol (127.0.0.1 only).
 
-Started by ``adbsmc run --foxglove`` beside the graph (``python -m adbsmc_ros.nodes.foxglove_relay
-[--port 8765] [--topics /a,/b] [--ros-args …]``). Subscribes to the bag recorder's topics
+Started by ``adbsmc run --foxglove`` beside the graph (``python -m adbsmc_ros.nodes.foxglove_relay``),
+or ``ros2 run adbsmc_ros foxglove_relay [--port 8765] [--topics /a,/b=pkg/msg/Type] [--ros-args …]``
+beside any graph (on the robot: ``--topics /franka/joint_states=sensor_msgs/msg/JointState,…``). Subscribes to the bag recorder's topics
 (:data:`~adbsmc_ros.nodes.recorder_node.DEFAULT_TOPICS`) **best effort** — it never slows the graph;
 a sample it misses is missing in the view only — and forwards every message as it came (raw CDR,
 schema ``ros2msg``), logged at its header stamp (sim time), or for a message without a header at the
@@ -31,13 +32,19 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="foxglove_relay", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--port", type=int, default=PORT, help=f"TCP port on {HOST} (0: any free port)")
-    ap.add_argument("--topics", default="", help="comma-separated subset of the recorder's topics (default: all)")
+    ap.add_argument("--topics", default="", help="comma-separated: recorder topics by name, others as "
+                    "/topic=pkg/msg/Type (e.g. /franka/joint_states=sensor_msgs/msg/JointState); default: the recorder's")
     ns = ap.parse_args(remove_ros_args(args=argv)[1:])
-    wanted = [t for t in ns.topics.split(",") if t] or list(DEFAULT_TOPICS)
-    unknown = [t for t in wanted if t not in DEFAULT_TOPICS]
-    if unknown:
-        print(f"foxglove_relay: unknown topics {unknown}; known: {', '.join(DEFAULT_TOPICS)}", file=sys.stderr)
-        return 2
+    types = {}
+    for item in [t.strip() for t in ns.topics.split(",") if t.strip()] or list(DEFAULT_TOPICS):
+        topic, _, msgtype = item.partition("=")
+        msgtype = msgtype or DEFAULT_TOPICS.get(topic, "")
+        if not msgtype or msgtype.count("/") != 2:
+            print(f"foxglove_relay: topic {topic!r} needs a type (/topic=pkg/msg/Type); the recorder's topics: "
+                  f"{', '.join(DEFAULT_TOPICS)}", file=sys.stderr)
+            return 2
+        types[topic] = msgtype
+    wanted = list(types)
     rclpy.init(args=argv)
     node = rclpy.create_node("foxglove_relay")
     ctx = foxglove.Context()
@@ -67,9 +74,14 @@ def main(argv=None) -> int:
 
     subs = []
     for topic in wanted:
-        msgtype = DEFAULT_TOPICS[topic]
+        msgtype = types[topic]
         pkg, kind, name = msgtype.split("/")
-        cls = getattr(importlib.import_module(f"{pkg}.{kind}"), name)
+        try:
+            cls = getattr(importlib.import_module(f"{pkg}.{kind}"), name)
+        except (ImportError, AttributeError):
+            print(f"foxglove_relay: message type {msgtype} is not installed", file=sys.stderr)
+            server.stop()
+            return 2
         chan = channel_for(topic, msgtype, ctx)
         subs.append(node.create_subscription(cls, topic, make_cb(topic, chan, msgtype in HEADER_TYPES), qos, raw=True))
     print(f"ready: foxglove relay on ws://{HOST}:{server.port}, {len(wanted)} topics; in Foxglove: Open connection → "
