@@ -916,8 +916,7 @@ def write_campaign_html(doc: dict, rows: list[dict], out_html: str, tables_md: s
                     "that re-runs it with a full report page.</p><div id='run-detail' class='note'>no run selected</div>"
                     "<div id='fig-run' class='plot' data-time='0' style='height:320px'></div>")
     if tables_md:
-        sections.append("<h2 id='tables'>Summary and paired comparisons</h2><pre style='font-size:12px;"
-                        "white-space:pre-wrap'>" + html.escape(tables_md) + "</pre>")
+        sections.append("<h2 id='tables'>Summary and paired comparisons</h2>" + _markdown_tables(tables_md))
     hdr = "".join(f"<th>{h}</th>" for h in ("#", "controller", "scenario", "seed", "payload [kg]", "friction ×",
                                               "delay", "RMSE settled", "max |e|", "torque var.", "recovery [s]", "failed"))
     body = []
@@ -950,6 +949,35 @@ def write_campaign_html(doc: dict, rows: list[dict], out_html: str, tables_md: s
     if log:
         log(f"wrote {out_html} ({os.path.getsize(out_html) / 1e6:.2f} MB)")
     return out_html
+
+
+def _markdown_tables(md: str) -> str:
+    """The campaign's Markdown (headings, paragraphs, pipe tables) as HTML."""
+    out, rows = [], []
+
+    def flush():
+        if rows:
+            head, body = rows[0], rows[1:]
+            out.append("<table class='metrics'><tr>" + "".join(f"<th>{html.escape(c)}</th>" for c in head) + "</tr>"
+                       + "".join("<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in r) + "</tr>" for r in body)
+                       + "</table>")
+            rows.clear()
+
+    for line in md.splitlines():
+        line = line.strip()
+        if line.startswith("|"):
+            cells = [c.strip() for c in line.strip("|").split("|")]
+            if not all(set(c) <= set("-: ") for c in cells):
+                rows.append(cells)
+            continue
+        flush()
+        if line.startswith("#"):
+            level = min(len(line) - len(line.lstrip("#")) + 2, 4)
+            out.append(f"<h{level}>{html.escape(line.lstrip('#').strip())}</h{level}>")
+        elif line:
+            out.append(f"<p class='note'>{html.escape(line)}</p>")
+    flush()
+    return "\n".join(out)
 
 
 CAMPAIGN_JS = r"""
