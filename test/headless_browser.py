@@ -38,6 +38,8 @@ class Browser:
 
     def __init__(self, width: int = 1400, height: int = 900, timeout: float = 60.0):
         self.width, self.height, self.timeout = width, height, timeout
+        if not available():
+            raise RuntimeError(f"no chromium at {CHROMIUM}: run `make viz-deps` (apt-get install chromium)")
         self.profile = tempfile.mkdtemp(prefix="adbsmc_chromium_")
         self.proc = subprocess.Popen(
             [CHROMIUM, *FLAGS, f"--user-data-dir={self.profile}", "--remote-debugging-port=0",

@@ -154,7 +154,7 @@ def test_report_page_embeds_the_video_and_chromium_plays_it(video, tmp_path):
     sys.path.insert(0, HERE)
     import headless_browser
 
-    if not headless_browser.available():
+    if not headless_browser.available() and os.environ.get("CI") != "true":  # CI installs it: fail there
         pytest.skip("headless Chromium missing: run `make viz-deps`")
     from adbsmc_ros.experiments import html_report
 

@@ -33,7 +33,9 @@ MIN_PIXEL_VARIANCE = 200.0
 #: the issue's size budget for an 8 s run's page; decimation makes the size nearly independent of the duration
 MAX_PAGE_BYTES = 5_000_000
 
-needs_browser = pytest.mark.skipif(not headless_browser.available(),
+#: skipped only outside CI: CI installs the browser (`make viz-deps` in .ci/run), so there a missing one fails
+SKIP_NO_BROWSER = not headless_browser.available() and os.environ.get("CI") != "true"
+needs_browser = pytest.mark.skipif(SKIP_NO_BROWSER,
                                    reason="headless Chromium missing: run `make viz-deps` (apt-get install chromium)")
 
 
@@ -101,7 +103,7 @@ def test_decimation_rejects_bad_input():
 
 @pytest.fixture(scope="module")
 def browser():
-    if not headless_browser.available():
+    if SKIP_NO_BROWSER:
         pytest.skip("headless Chromium missing: run `make viz-deps` (apt-get install chromium)")
     with headless_browser.Browser(1400, 900, timeout=120.0) as b:
         yield b
