@@ -1,19 +1,12 @@
 """franka-sim as a test peer of ``fci_bridge``: started and stopped by PID, loopback only.
 
-franka-sim (PyPI, a MuJoCo FR3 speaking the libfranka network protocol) lives in its own virtual
-environment ``.venv-franka-sim`` (``make franka-sim``, a dependency of ``make test``), with the offline
-FR3 model ``.venv-franka-sim/fr3.xml`` built by ``tools/franka_sim_server.py build-mjcf``.
-
-libfranka always talks to TCP port 1337 and cannot be told otherwise, and several worktrees may run
-tests on this machine at the same time. So the server runs in its **own network namespace**
-(``unshare --net``, loopback up, nothing else): every test gets a private 127.0.0.1:1337, and the
-client's UDP socket, which libfranka binds to 0.0.0.0, cannot reach any real network either. Every
-process that talks to the server (``fci_bridge``, the controller node, a recorder — DDS works on
-the namespace's loopback) is started inside it with :attr:`FrankaSimPeer.netns_prefix`
-(``nsenter --net=/proc/<pid>/ns/net --``, which execs in place, so PIDs and signals are the
-program's own). Where namespaces are not allowed (not root), it falls back to the host's loopback
-and an ``flock`` on ``<tmp>/adbsmc_ros_franka_sim_1337.lock`` held while the server runs, so two
-test runs never share one server (the second waits).
+franka-sim (a MuJoCo FR3 behind the libfranka network protocol) lives in ``.venv-franka-sim`` (``make
+franka-sim``) with the offline FR3 model built by ``tools/franka_sim_server.py``. libfranka always uses
+TCP port 1337, so the server runs in its own network namespace (``unshare --net``, loopback only): every
+test gets a private 127.0.0.1:1337, and every process that talks to it is started inside with
+:attr:`FrankaSimPeer.netns_prefix` (``nsenter``, which execs in place). Without namespaces (not root)
+it falls back to the host's loopback under an ``flock``, so two test runs never share a server.
+docs/hardware.md, ../shared/reference/FCI_PEER.md.
 """
 from __future__ import annotations
 
@@ -83,11 +76,18 @@ class FrankaSimPeer:
         ``nice`` value of the server (negative: more CPU share; needs root, else ignored). The robot's
         side of FCI is a real-time system; on a shared 2-core machine the simulated one needs a
         larger share of the CPU to keep its 1 ms step, as the robot PC's loop gets real-time priority.
+    rt_priority:
+        SCHED_FIFO priority of the server (``chrt --fifo``; 0: off; root only, else ignored): the
+        robot's side of FCI is a real-time system.
+    stats_path:
+        the server writes the robot side's cycle statistics here when it stops (``serve --stats``:
+        cycles, lost, violations, round trip, achieved pace; ``tools/franka_sim_server.py`` PeerStats).
     """
 
     def __init__(self, log_path: str | os.PathLike, enforce_comm_constraints: bool = False,
                  use_netns: bool | None = None, ready_timeout: float = 30.0, niceness: int = 0,
-                 start_q: str = "home", real_time_factor: float = 1.0):
+                 start_q: str = "home", real_time_factor: float = 1.0, stats_path: str | os.PathLike | None = None,
+                 rt_priority: int = 0):
         self.log_path = os.fspath(log_path)
         self.enforce_comm_constraints = bool(enforce_comm_constraints)
         self.use_netns = netns_available() if use_netns is None else bool(use_netns)
@@ -95,6 +95,8 @@ class FrankaSimPeer:
         self.niceness = int(niceness)
         self.start_q = start_q
         self.real_time_factor = float(real_time_factor)
+        self.stats_path = None if stats_path is None else os.fspath(stats_path)
+        self.rt_priority = int(rt_priority)
         self.popen: subprocess.Popen | None = None
         self._lock_fh = None
         self._log_fh = None
@@ -118,13 +120,16 @@ class FrankaSimPeer:
         py, mjcf = franka_sim_python(), fr3_mjcf_path()
         if not py.exists() or not mjcf.exists():
             raise FrankaSimUnavailable(f"franka-sim venv or model missing ({py}, {mjcf}): run `make franka-sim`")
-        server = [*nice_prefix(self.niceness), os.fspath(py), os.fspath(repo_root() / "tools" / "franka_sim_server.py"), "serve",
+        fifo = ["chrt", "--fifo", str(self.rt_priority)] if self.rt_priority > 0 and os.geteuid() == 0 else []
+        server = [*fifo, *nice_prefix(self.niceness), os.fspath(py), os.fspath(repo_root() / "tools" / "franka_sim_server.py"), "serve",
                   "--host", "127.0.0.1", "--port", str(PORT), "--mjcf", os.fspath(mjcf)]
         if self.start_q:
             server += ["--start-q", self.start_q]
         server += ["--reset-each-session"]  # each test's connection starts at the start pose, at rest
         if self.real_time_factor != 1.0:
             server += ["--real-time-factor", repr(self.real_time_factor)]
+        if self.stats_path:
+            server += ["--stats", self.stats_path]
         env = dict(os.environ, PYTHONUNBUFFERED="1")
         env.pop("FRANKA_SIM_ENFORCE_COMM_CONSTRAINTS", None)
         if self.enforce_comm_constraints:

@@ -57,11 +57,14 @@ def _progress(graph, duration: float, t_start: float, log, last: list) -> None:
 
 def run_graph(controller: str, scenario: str, duration: float | None, timing: str, out: str, config: str | None = None,
               log=print, timeout: float | None = None, plots_on: bool = True, settle_from: float | None = None,
-              bridge_params: dict | None = None, monitor=None, video: bool = False, foxglove_port: int | None = None):
+              bridge_params: dict | None = None, monitor=None, controller_params: dict | None = None,
+              video: bool = False, foxglove_port: int | None = None):
     """Run the ROS graph once; write the outputs into ``out``; return the RunResult read from the bag.
 
-    ``monitor(graph, when)``, if given, is called while the bridge runs (``when`` = "poll", about
-    every 0.5 s) and once before the nodes are stopped ("end"); ``adbsmc bench`` samples memory with it.
+    ``monitor(graph, when)``, if given, is called once every node has been started (``when`` =
+    "started"), while the bridge runs ("poll", about every 0.5 s) and once before the nodes are
+    stopped ("end"); ``adbsmc bench`` samples memory and CPU with it. ``controller_params`` are added
+    to the controller's (``bridge_params`` to the bridge's), e.g. ``rt_priority``.
 
     ``video`` renders ``out/video.mp4`` (:mod:`~adbsmc_ros.experiments.render`); ``foxglove_port`` starts
     the Foxglove relay node (:mod:`~adbsmc_ros.nodes.foxglove_relay`) on 127.0.0.1 beside the graph. With
@@ -121,7 +124,7 @@ def run_graph(controller: str, scenario: str, duration: float | None, timing: st
     specs = {spec.key: spec for spec in sim_graph(
         controller, scenario, T, timing, setup.control_dt, q0, setup.joint_names, bag,
         summary_path=os.path.join(out, "bridge.json"), config=cfg, bridge_params=bridge_params,
-        injector_params=injector_params)}
+        injector_params=injector_params, controller_params=controller_params)}
     if foxglove_port is not None:  # the relay subscribes to the controller's topics too: wait for it and the recorder
         specs["controller"].parameters["wait_for_subscribers"] += 1
 
@@ -140,8 +143,10 @@ def run_graph(controller: str, scenario: str, duration: float | None, timing: st
         if foxglove_port is not None:  # the live view: a relay to the Foxglove WebSocket protocol (issue 17)
             g.start_node("foxglove", "adbsmc_ros.nodes.foxglove_relay", args=["--port", str(int(foxglove_port))],
                          expect_exit=False)
-            log("  " + g.wait_for_output("foxglove", r"ready: foxglove relay on \S+", timeout=60).group(0))
+            log("  " + g.wait_for_output("foxglove", r"ready: foxglove relay on ws://[0-9.:]+", timeout=60).group(0))
         start("controller")
+        if monitor is not None:
+            monitor(g, "started")
         log("  graph up: recorder, bridge, injector, controller (logs in "
             f"{os.path.relpath(g.log_dir)}); waiting for the bridge")
         last = [None]
