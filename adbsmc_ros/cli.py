@@ -20,6 +20,7 @@ COMMAND_MODULES = (
     "adbsmc_ros.experiments.bench",
     "adbsmc_ros.experiments.observer_gain",
     "adbsmc_ros.experiments.campaign",
+    "adbsmc_ros.experiments.tune",
 )
 
 

@@ -1,0 +1,788 @@
+"""``adbsmc tune``: a gain search (Optuna TPE) per controller on training seeds, judged on held-out seeds.
+
+The search space of a controller is :data:`TUNED` (its gains; structural settings stay as configured);
+each knob's range comes from its :class:`~adbsmc_ros.core.params.Param` bounds intersected with
+``initial × [1/SPAN, SPAN]`` (log scale: every tuned knob is a positive gain); a vector gain gets one
+scale factor (its per-joint shape kept). The objective of a trial is a campaign on the training seeds
+(the campaign's plant error per seed): mean settled RMSE + ``weight`` × mean torque variation; a trial
+with any FCI error, a diverged run or |τ| at the bound for longer than :data:`SATURATION_LIMIT_S` is
+infeasible (an Optuna constraint; never the best). Trials are asked in batches of a fixed size
+(independent of the worker count), every sampler seeded by (seed, trial number), told in trial order:
+the same seed gives the same trials with 1, 2 or a Dask cluster of workers, and a resumed study file
+(sqlite) continues where it stopped. The best gains are written as a config file the nodes and the
+offline runners load as they are, then judged against the initial gains on held-out seeds (the
+campaign's intervals and paired comparisons). Several controllers in one call: the fair race (same
+budget, same training set, same held-out set). See docs/tuning.md.
+"""
+from __future__ import annotations
+
+import copy
+import json
+import math
+import multiprocessing
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+
+import numpy as np
+import yaml
+
+from adbsmc_ros.core.controllers import LABELS, controller_schema
+from adbsmc_ros.core.params import ParameterError, config_path
+
+from . import campaign
+
+__all__ = ["TUNED", "SPAN", "SATURATION_LIMIT_S", "TWOLINK_TAU_BOUND", "TORQUE_WEIGHT", "Knob", "knobs_for",
+           "run_tune_job", "objective_of", "tune", "search", "best_trial", "write_config", "register"]
+
+PLANTS = ("panda", "fr3", "twolink")
+
+#: The gains searched per controller (dotted under the controller's name, except ``observer_bandwidth``,
+#: a setup key). Not searched (structure, not gains): exponents (γ1, γ2, a, μ), the GL memory and sample
+#: period, the fuzzy sets' centres and widths, initial adaptive gains, dead zone, leakage σ, switches.
+TUNED = {
+    "adbsmc": ("alpha", "beta", "c", "k", "delta", "epsilon", "X_inv"),
+    "smc": ("lam", "c", "K", "phi"),
+    "aismc": ("K_D", "K_P", "c", "phi", "gamma", "K_max"),
+    "t2f_sfosmc": ("lambda1", "lambda2", "k_s", "phi", "K_levels"),
+    "impedance": ("K", "D"),
+    "impedance_ed": ("K", "D"),
+    "ctpd": ("Kp", "Kd"),
+}
+SPAN = 10.0                 # search range: initial × [1/SPAN, SPAN] (log), cut to the Param's bounds
+SATURATION_LIMIT_S = 0.1    # s: a run with some |τ_i| ≥ SATURATION_LEVEL × bound for longer (in all) is infeasible
+SATURATION_LEVEL = 0.99
+TWOLINK_TAU_BOUND = 200.0   # N·m per joint, ours (the paper's arm has no actuator limit): ~4× the largest
+                            # torque of the untuned controllers after the first second (46 N·m)
+TORQUE_WEIGHT = 1e-3        # rad per (N·m per step): 1 N·m/step of torque variation weighs as 1 mrad RMSE
+BATCH = 4                   # trials asked (and run in parallel) together; fixed, independent of --workers
+STARTUP = 8                 # TPE's random start: trials (the initial gains included) before it models anything
+TEST_SEED0 = 1000           # first held-out seed (training seeds start at 0)
+
+
+@dataclass(frozen=True)
+class Knob:
+    """One searched quantity: ``key`` (flat config name), the initial value (a scalar, or the vector the
+    scale multiplies), and the range of the suggested number (the value, or the vector's scale)."""
+
+    key: str
+    initial: float | tuple
+    lo: float
+    hi: float
+    log: bool = True
+
+    @property
+    def vector(self) -> bool:
+        return isinstance(self.initial, tuple)
+
+    @property
+    def name(self) -> str:
+        """The Optuna parameter name: the key, ``.scale`` appended for a vector's scale factor."""
+        return self.key + (".scale" if self.vector else "")
+
+    def value(self, x: float):
+        return [float(x) * v for v in self.initial] if self.vector else float(x)
+
+    @property
+    def start(self) -> float:
+        return 1.0 if self.vector else float(self.initial)
+
+
+def _range(param, initial) -> tuple[float, float]:
+    """initial × [1/SPAN, SPAN] ∩ the Param's bounds, for a scalar value or a vector's scale factor."""
+    vals = np.atleast_1d(np.asarray(initial, float))
+    pos = vals[vals != 0.0]
+    if pos.size == 0 or np.any(pos < 0.0):
+        raise ParameterError(f"parameter '{param.name}' = {list(vals)}: a searched gain must be positive "
+                             f"(its range is a factor {SPAN:g} either side of it)")
+    scalar = not isinstance(initial, (list, tuple, np.ndarray))
+    ref = float(pos[0]) if scalar else 1.0
+    lo, hi = ref / SPAN, ref * SPAN
+    shrink = 1e-9  # an open bound is kept out of the range by a relative hair
+    if param.lo is not None and param.lo > 0.0:
+        lo = max(lo, (param.lo * (1 + shrink if param.lo_open else 1)) / (1.0 if scalar else pos.min()))
+    if param.hi is not None:
+        hi = min(hi, (param.hi * (1 - shrink if param.hi_open else 1)) / (1.0 if scalar else pos.max()))
+    if not lo < hi:
+        raise ParameterError(f"parameter '{param.name}': empty search range [{lo}, {hi}]")
+    return float(lo), float(hi)
+
+
+def knobs_for(controller: str, plant: str, config: str | None = None) -> tuple[list[Knob], dict]:
+    """(knobs, fixed overrides) of ``controller`` on ``plant`` with the config's gains as the initial point.
+    ADBSMC's observer gain: where the config's rule computes X_inv (Panda/FR3 bandwidth rule), the rule's
+    ``observer_bandwidth`` is searched; where another rule replaces X_inv (lmi, or the 2-DOF's bandwidth),
+    X_inv is searched and the tuned config switches the rule off (X_inv as written)."""
+    if controller not in TUNED:
+        raise ParameterError(f"unknown controller {controller!r}; allowed: {', '.join(TUNED)}")
+    schema = controller_schema(controller)
+    fixed: dict = {}
+    if plant == "twolink":
+        from .two_dof import load_paper_config
+
+        exp, gains = load_paper_config(config)
+        n = 2
+        rule_bw = None
+        if controller == "adbsmc" and exp.observer_gain != "table1":
+            fixed["observer_gain"] = "table1"  # the 2-DOF's "X_inv as written"
+    else:
+        from adbsmc_ros.core.robot_setup import load_panda_setup
+
+        setup = load_panda_setup(config or plant)
+        gains, n = setup.gains, 7
+        p = setup.params
+        rule_bw = p.observer_bandwidth if (p.observer_gain == "bandwidth" and p.observer_bandwidth > 0) else None
+        if controller == "adbsmc" and rule_bw is None and p.observer_gain != "bandwidth":
+            fixed.update({"observer_gain": "bandwidth", "observer_bandwidth": 0.0})
+    if controller in ("impedance", "impedance_ed") and plant == "twolink" and not gains.get(controller):
+        raise ParameterError(f"{controller} has Panda gains only (7 joints); give 2-DOF gains in the config to tune it "
+                             "on the 2-DOF plant")
+    resolved = schema.resolve(gains.get(controller, {}), n_joints=n, prefix=controller + ".")
+    knobs = []
+    for name in TUNED[controller]:
+        if controller == "adbsmc" and name == "X_inv" and rule_bw is not None:
+            from adbsmc_ros.core.robot_setup import PANDA_SCHEMA
+
+            lo, hi = _range(PANDA_SCHEMA["observer_bandwidth"], float(rule_bw))
+            knobs.append(Knob("observer_bandwidth", float(rule_bw), lo, hi))
+            continue
+        param = schema[name]
+        v = resolved[name]
+        initial = tuple(float(x) for x in v) if isinstance(v, np.ndarray) else float(v)
+        lo, hi = _range(param, list(initial) if isinstance(initial, tuple) else initial)
+        knobs.append(Knob(f"{controller}.{name}", initial, lo, hi))
+    return knobs, fixed
+
+
+def overrides_of(knobs, values: dict, fixed: dict) -> dict:
+    """Flat config overrides for the suggested ``values`` ({knob name: number})."""
+    out = dict(fixed)
+    for k in knobs:
+        out[k.key] = k.value(values[k.name])
+    return out
+
+
+# -- one run ---------------------------------------------------------------------------------------
+
+def run_tune_job(job: tuple) -> dict:
+    """One run: ``(plant, config, controller, overrides, scenario, seed, duration, settle_from)`` → the
+    campaign's metrics + ``saturated_s`` (time with some |τ_i| at the bound) (pure)."""
+    plant, config, controller, overrides, scenario, seed, duration, settle_from = job
+    overrides = dict(overrides)
+    unc = campaign.sample_uncertainty("twolink" if plant == "twolink" else "panda", seed)
+    t0 = time.perf_counter()
+    failed, info, r, dt = False, {}, None, 0.001
+    try:
+        if plant == "twolink":
+            from .two_dof import load_paper_config, run_case
+
+            exp, gains = load_paper_config(config, overrides)
+            exp = exp.replace(random_seed=int(seed), payload=unc["payload"], friction_scale=unc["friction_scale"],
+                              mass_error=np.asarray(unc["mass_error"]), command_delay=unc["command_delay"])
+            bound, dt = np.full(2, TWOLINK_TAU_BOUND), exp.control_dt
+            try:
+                r = run_case(controller, scenario, exp, gains, duration)
+            except (ArithmeticError, ValueError, RuntimeError, np.linalg.LinAlgError) as exc:  # + SimulationDiverged
+                if isinstance(exc, ParameterError):
+                    raise
+                failed, info = True, {"exception": repr(exc)}
+        else:
+            from adbsmc_ros.core.robot_setup import load_panda_setup, load_scenario
+            from adbsmc_ros.core.smooth_start import PANDA_TAU_MAX
+
+            from .offline_panda import run_offline
+
+            setup = load_panda_setup(config or plant, overrides)
+            robot = setup.robot.name if setup.robot is not None else "panda"
+            bound = PANDA_TAU_MAX if robot == "panda" else np.asarray(setup.robot.tau_max, float)
+            dt = setup.control_dt
+            ov = {"seed": int(seed), "duration": float(duration)}
+            if robot == "fr3" and scenario == "impact":
+                ov["impact_body"] = "fr3_link8"
+            scen = load_scenario(scenario, overrides=ov)
+            try:
+                r = run_offline(controller, scen, duration=duration, setup=setup, uncertainty=unc)
+                failed = bool(r.info.get("errors"))
+                info = {"errors": list(r.info.get("errors", [])), "law_failures": int(r.info.get("law_failures", 0))}
+            except (RuntimeError, FloatingPointError, ValueError) as exc:
+                if isinstance(exc, ParameterError):
+                    raise
+                failed, info = True, {"exception": repr(exc)}
+    except ParameterError as exc:  # a suggested value the loader refuses: infeasible, said why
+        failed, info, r = True, {"parameter_error": str(exc)}, None
+    if r is None:
+        m = campaign._run_metrics(None, np.array([[np.inf]]), None, settle_from, scenario, True)
+        sat = float("inf")
+    else:
+        m = campaign._run_metrics(r.t, r.e[:, :2], r.tau[:, :2], settle_from, scenario, failed)
+        at = np.abs(r.tau) >= SATURATION_LEVEL * np.asarray(bound, float)
+        sat = float(np.count_nonzero(at.any(axis=1)) * dt)
+    return {"plant": plant, "controller": controller, "scenario": scenario, "seed": int(seed), **m,
+            "saturated_s": sat, "info": info, "wall_s": time.perf_counter() - t0}
+
+
+def objective_of(rows, weight: float) -> dict:
+    """Mean settled RMSE + weight × mean torque variation over ``rows``; feasibility and its violation
+    (> 0 infeasible: failed runs count 1 each, plus the seconds at the bound beyond the limit)."""
+    failed = sum(bool(r["failed"]) for r in rows)
+    over = sum(max(0.0, r["saturated_s"] - SATURATION_LIMIT_S) for r in rows if math.isfinite(r["saturated_s"]))
+    sat_bad = sum(r["saturated_s"] > SATURATION_LIMIT_S for r in rows)
+    fin = [r for r in rows if not r["failed"]]
+    if fin:
+        rmse = float(np.mean([r["settled_rmse"] for r in fin]))
+        tv = float(np.mean([r["torque_variation"] for r in fin]))
+        value = rmse + weight * tv
+    else:
+        rmse = tv = value = float("inf")
+    feasible = failed == 0 and sat_bad == 0
+    violation = float(failed + over) if not feasible else -1.0
+    if not feasible and violation <= 0.0:
+        violation = 1e-6
+    return {"value": value, "settled_rmse": rmse, "torque_variation": tv, "feasible": feasible,
+            "violation": violation, "failed_runs": failed, "saturated_runs": int(sat_bad)}
+
+
+# -- executors -------------------------------------------------------------------------------------
+
+class Runner:
+    """Runs jobs in order-preserving batches: in this process (1 worker), a spawn pool kept for the
+    whole search, or a Dask scheduler (address or ``distributed.Client``)."""
+
+    def __init__(self, workers: int = 2, scheduler=None):
+        self.workers, self.scheduler = int(workers), scheduler
+        self._pool = self._client = None
+        self._own_client = False
+        if scheduler is not None:
+            from distributed import Client
+
+            self._own_client = not hasattr(scheduler, "submit")
+            self._client = Client(scheduler) if self._own_client else scheduler
+        elif self.workers > 1:
+            self._pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=multiprocessing.get_context("spawn"))
+
+    def map(self, jobs, bar=None) -> list:
+        if self._client is not None:
+            from distributed import as_completed as dask_completed
+
+            futs = self._client.map(run_tune_job, jobs, pure=False)
+            index = {f.key: i for i, f in enumerate(futs)}
+            out = [None] * len(jobs)
+            for fut in dask_completed(futs):
+                out[index[fut.key]] = fut.result()
+                bar and bar.update(1)
+            return out
+        if self._pool is not None:
+            futs = [self._pool.submit(run_tune_job, j) for j in jobs]
+            out = []
+            for f in futs:
+                out.append(f.result())
+                bar and bar.update(1)
+            return out
+        out = []
+        for j in jobs:
+            out.append(run_tune_job(j))
+            bar and bar.update(1)
+        return out
+
+    def close(self):
+        if self._pool is not None:
+            self._pool.shutdown()
+        if self._client is not None and self._own_client:
+            self._client.close()
+
+
+# -- the search ------------------------------------------------------------------------------------
+
+def _sampler(seed: int, number: int, n_startup: int):
+    import optuna
+
+    # a sampler per trial, seeded by (seed, trial number): the suggestion of trial i depends only on the
+    # seed, i and the trials before it, so a resumed study continues exactly as an uninterrupted one
+    return optuna.samplers.TPESampler(seed=int(np.random.SeedSequence([int(seed), int(number)]).generate_state(1)[0]),
+                                      n_startup_trials=n_startup, multivariate=True, constant_liar=True)
+
+
+def _study(path, name, settings, seed, n_startup):
+    import optuna
+
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    storage = f"sqlite:///{os.path.abspath(path)}"
+    study = optuna.create_study(study_name=name, storage=storage, direction="minimize", load_if_exists=True,
+                                sampler=_sampler(seed, 0, n_startup))
+    stored = study.user_attrs.get("settings")
+    if stored is None:
+        study.set_user_attr("settings", settings)
+    elif stored != json.loads(json.dumps(settings)):
+        diff = sorted(k for k in set(stored) | set(settings) if stored.get(k) != json.loads(json.dumps(settings)).get(k))
+        raise ParameterError(f"study file {path} holds a search with other settings ({', '.join(diff)}); "
+                             f"use another --out, or the same settings to resume")
+    return study
+
+
+def _evaluate_batch(runner, numbers, params_of, knobs, fixed, spec, bar):
+    """Run every training job of the trials ``numbers``; return {number: (objective dict, rows)}."""
+    jobs, owner = [], []
+    for num in numbers:
+        ov = tuple(sorted(overrides_of(knobs, params_of[num], fixed).items()))
+        for sc in spec["scenarios"]:
+            for s in spec["train_seeds"]:
+                jobs.append((spec["plant"], spec["config"], spec["controller"], ov, sc, s, spec["duration"],
+                             spec["settle_from"]))
+                owner.append(num)
+    rows = runner.map(jobs, bar)
+    out = {}
+    for num in numbers:
+        rs = [r for r, o in zip(rows, owner) if o == num]
+        out[num] = (objective_of(rs, spec["weight"]), rs)
+    return out
+
+
+def search(spec: dict, trials: int, runner, out: str, seed: int = 0, batch: int = BATCH, startup: int = 8,
+           log=print, progress=True) -> "optuna.Study":  # noqa: F821
+    """Run (or resume) the search of ``spec`` until the study holds ``trials`` finished trials."""
+    import optuna
+    from optuna.trial import TrialState
+
+    knobs, fixed = spec["knobs"], spec["fixed"]
+    n_startup = int(startup)
+    settings = {k: spec[k] for k in ("plant", "controller", "scenarios", "train_seeds", "duration", "settle_from",
+                                     "weight")} | {"config": spec["config_name"], "seed": int(seed), "batch": int(batch),
+                                                   "n_startup": n_startup,
+                                                   "knobs": [[k.name, k.lo, k.hi] for k in knobs]}
+    study = _study(os.path.join(out, "study.db"), f"tune-{spec['controller']}-{spec['plant']}", settings, seed,
+                   n_startup)
+    runs_path = os.path.join(out, "search_runs.jsonl")
+    if not study.trials:  # trial 0 is the initial (untuned) point
+        study.enqueue_trial({k.name: k.start for k in knobs})
+    done = sum(t.state == TrialState.COMPLETE for t in study.trials)
+    if done:
+        log(f"  resuming {os.path.join(out, 'study.db')}: {done} of {trials} trials done")
+    bar = campaign._progress(max(0, trials - done) * len(spec["scenarios"]) * len(spec["train_seeds"]), progress)
+    try:
+        while True:
+            all_t = study.get_trials(deepcopy=False)
+            asked = [t for t in all_t if t.state != TrialState.WAITING]  # WAITING: enqueued, not yet asked
+            untold = [t for t in asked if t.state == TrialState.RUNNING]  # an interrupted batch's
+            if len(asked) - len(untold) >= trials:
+                break
+            # batch k holds the trial numbers k·batch … (k+1)·batch − 1: finish asking it, then run it
+            k = (min(t.number for t in untold) if untold else len(asked)) // batch
+            end = min(trials, (k + 1) * batch)
+            pending = {t.number: t for t in untold}
+            n_asked = len(asked)
+            while n_asked < end:
+                study.sampler = _sampler(seed, n_asked, n_startup)
+                t = study.ask({k_.name: optuna.distributions.FloatDistribution(k_.lo, k_.hi, log=k_.log)
+                               for k_ in knobs})
+                pending[t.number] = t
+                n_asked += 1
+            numbers = sorted(pending)
+            frozen = {t.number: t for t in study.get_trials(deepcopy=False) if t.number in pending}
+            params_of = {num: frozen[num].params for num in numbers}
+            results = _evaluate_batch(runner, numbers, params_of, knobs, fixed, spec, bar)
+            with open(runs_path, "a", encoding="utf-8") as fh:
+                for num in numbers:
+                    for r in results[num][1]:
+                        fh.write(json.dumps({"trial": num, **{k: r[k] for k in ("scenario", "seed", "settled_rmse",
+                                                                              "torque_variation", "failed",
+                                                                              "saturated_s")}}, default=float) + "\n")
+            for num in numbers:  # told in trial order
+                obj, _ = results[num]
+                trial = optuna.trial.Trial(study, frozen[num]._trial_id)
+                for key in ("feasible", "violation", "settled_rmse", "torque_variation", "failed_runs",
+                            "saturated_runs"):
+                    trial.set_user_attr(key, obj[key])
+                trial.set_constraint("violation", obj["violation"])  # > 0: infeasible (TPE models it apart)
+                study.tell(trial, obj["value"] if math.isfinite(obj["value"]) else float("inf"))
+            best = best_trial(study)
+            if best is not None:
+                bar.set_postfix_str(f"best {best.value:.3e} (trial {best.number})")
+    finally:
+        bar.close()
+    return study
+
+
+def best_trial(study):
+    """The feasible finished trial with the lowest objective (ties: the earlier); None if none is feasible."""
+    from optuna.trial import TrialState
+
+    ok = [t for t in study.get_trials(deepcopy=False) if t.state == TrialState.COMPLETE and t.user_attrs.get("feasible")
+          and t.value is not None and math.isfinite(t.value)]
+    return min(ok, key=lambda t: (t.value, t.number)) if ok else None
+
+
+# -- the config file -------------------------------------------------------------------------------
+
+def write_config(path: str, plant: str, base: str | None, overrides: dict, header: str = "") -> str:
+    """The base config (``config/panda.yaml``, ``fr3.yaml`` or ``paper_2dof.yaml`` unless given) with the
+    flat ``overrides`` set in its ``/**`` section; checked by loading it back with the same loader."""
+    base_path = config_path(base or ("paper_2dof" if plant == "twolink" else plant))
+    with open(base_path, encoding="utf-8") as fh:
+        doc = yaml.safe_load(fh) or {}
+    doc = copy.deepcopy(doc)
+    section = doc.setdefault("/**", {}).setdefault("ros__parameters", {})
+    for key, value in overrides.items():
+        parts = key.split(".")
+        node = section
+        for p in parts[:-1]:
+            node = node.setdefault(p, {})
+        node[parts[-1]] = value
+        for name, other in doc.items():  # a node's own section would win over /**: drop the key there
+            if name != "/**":
+                n2 = (other or {}).get("ros__parameters") or {}
+                for p in parts[:-1]:
+                    n2 = n2.get(p, {}) if isinstance(n2, dict) else {}
+                if isinstance(n2, dict):
+                    n2.pop(parts[-1], None)
+    with open(path, "w", encoding="utf-8") as fh:
+        fh.write(header)
+        yaml.safe_dump(doc, fh, sort_keys=False, default_flow_style=None, allow_unicode=True, width=120)
+    _check_config(path, plant, overrides)
+    return path
+
+
+def _check_config(path, plant, overrides):
+    if plant == "twolink":
+        from .two_dof import load_paper_config
+
+        exp, gains = load_paper_config(path)
+        got = {k: (getattr(exp, k) if "." not in k else gains[k.split(".")[0]][k.split(".", 1)[1]]) for k in overrides}
+    else:
+        from adbsmc_ros.core.robot_setup import load_panda_setup
+
+        setup = load_panda_setup(path)
+        got = {k: (setup.params[k] if "." not in k else setup.gains[k.split(".")[0]][k.split(".", 1)[1]])
+               for k in overrides}
+    for k, v in overrides.items():
+        a, b = np.asarray(got[k]), np.asarray(v)
+        if a.shape != b.shape or (a.dtype.kind in "fi" and not np.array_equal(a.astype(float), b.astype(float))) or \
+                (a.dtype.kind not in "fi" and not np.array_equal(a, b)):
+            raise RuntimeError(f"{path}: {k} loads as {got[k]!r}, written {v!r}")
+
+
+# -- judging on held-out seeds -----------------------------------------------------------------------
+
+def evaluate(runner, plant, config, entries, scenarios, seeds, duration, settle_from, bar=None) -> list[dict]:
+    """Rows for each ``(label, controller, overrides)`` of ``entries`` × scenarios × seeds."""
+    jobs, labels = [], []
+    for label, ctrl, ov in entries:
+        for sc in scenarios:
+            for s in seeds:
+                jobs.append((plant, config, ctrl, tuple(sorted(ov.items())), sc, s, duration, settle_from))
+                labels.append(label)
+    rows = runner.map(jobs, bar)
+    for r, lab in zip(rows, labels):
+        r["controller"] = lab
+    return rows
+
+
+def _judge_doc(rows, names, scenarios, reference, meta):
+    summary = campaign.summarize(rows, names, scenarios)
+    pairs = []
+    for metric in ("settled_rmse", "whole_rmse", "max_abs", "settled_max_abs", "torque_variation", "recovery_s"):
+        pr = campaign.paired(rows, reference, names, scenarios, metric)
+        if metric == "recovery_s":
+            pr = [p for p in pr if p["scenario"] in campaign.EVENTS]
+        pairs += pr
+    return {"meta": meta, "summary": summary, "paired": pairs}
+
+
+def _label(name):
+    if name.endswith("@tuned"):
+        return LABELS.get(name[:-6], name[:-6]) + ", tuned"
+    if name.endswith("@initial"):
+        return LABELS.get(name[:-8], name[:-8]) + ", initial"
+    return LABELS.get(name, name)
+
+
+def judge_table(doc, title) -> str:
+    lines = [f"## {title}", "", "| controller | scenario | n | failed | RMSE settled | RMSE whole | max abs | torque variation |",
+             "|---|---|---:|---:|---|---|---|---|"]
+    for e in doc["summary"]:
+        lines.append(f"| {_label(e['controller'])} | {e['scenario']} | {e['n']} | {e['failed']} | "
+                     f"{campaign._fmt(e['settled_rmse'])} | {campaign._fmt(e['whole_rmse'])} | "
+                     f"{campaign._fmt(e['max_abs'])} | {campaign._fmt(e['torque_variation'])} |")
+    lines += ["", "Paired by seed (reference: " + _label(doc["meta"]["reference"]) + "; verdict on other − reference):", "",
+              "| scenario | metric | other | n | reference wins | mean(other − reference) [95 % CI] | other / reference | verdict |",
+              "|---|---|---|---:|---:|---|---:|---|"]
+    for p in doc["paired"]:
+        lines.append(f"| {p['scenario']} | {p['metric']} | {_label(p['other'])} | {p['n']} | {p['win_fraction']:.2f} | "
+                     f"{campaign._fmt(p['diff_other_minus_reference'])} | {p['ratio_of_means']:.2f} | {p['verdict']} |")
+    return "\n".join(lines) + "\n"
+
+
+# -- plots -----------------------------------------------------------------------------------------
+
+def plot_history(study, knobs, path, title):
+    """Objective per trial (feasible dots, infeasible crosses, running best) and parameter importances
+    (PED-ANOVA over the feasible trials)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import optuna
+    from optuna.trial import TrialState
+
+    done = [t for t in study.get_trials(deepcopy=False) if t.state == TrialState.COMPLETE]
+    feas = [t for t in done if t.user_attrs.get("feasible") and t.value is not None and math.isfinite(t.value)]
+    infeas = [t for t in done if t not in feas]
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 3.8), gridspec_kw={"width_ratios": [1.6, 1]})
+    if feas:
+        a1.semilogy([t.number for t in feas], [t.value for t in feas], "o", ms=4, label="feasible")
+        best, xs, ys = math.inf, [], []
+        for t in sorted(feas, key=lambda t: t.number):
+            best = min(best, t.value)
+            xs.append(t.number)
+            ys.append(best)
+        a1.step(xs, ys, where="post", color="k", lw=1.2, label="best so far")
+        t0 = next((t for t in feas if t.number == 0), None)
+        if t0 is not None:
+            a1.axhline(t0.value, color="tab:red", ls="--", lw=1, label="initial gains (trial 0)")
+    if infeas:
+        y = max([t.value for t in feas], default=1.0)
+        a1.plot([t.number for t in infeas], [y] * len(infeas), "x", color="tab:gray", label="infeasible (at top)")
+    a1.set_xlabel("trial")
+    a1.set_ylabel("objective (training seeds)")
+    a1.grid(True, which="both", alpha=0.3)
+    a1.legend(fontsize=7)
+    a1.set_title(title, fontsize=9)
+    imp = {}
+    if len(feas) >= 3:
+        sub = optuna.create_study(direction="minimize")
+        sub.add_trials(feas)
+        try:
+            imp = optuna.importance.get_param_importances(
+                sub, evaluator=optuna.importance.PedAnovaImportanceEvaluator())
+        except (RuntimeError, ValueError):
+            imp = {}
+    if imp:
+        names = list(imp)[::-1]
+        a2.barh(names, [imp[n] for n in names])
+        a2.set_xlabel("importance (PED-ANOVA, feasible trials)")
+        a2.tick_params(axis="y", labelsize=8)
+    else:
+        a2.text(0.5, 0.5, "fewer than 3 feasible trials:\nno importances", ha="center", va="center")
+        a2.set_axis_off()
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return imp
+
+
+# -- the command -----------------------------------------------------------------------------------
+
+def _spec(plant, controller, scenarios, train_seeds, duration, settle_from, weight, config):
+    knobs, fixed = knobs_for(controller, plant, config)
+    cfg = os.path.abspath(config_path(config)) if config else None
+    return {"plant": plant, "controller": controller, "scenarios": list(scenarios), "train_seeds": list(train_seeds),
+            "duration": float(duration), "settle_from": float(settle_from), "weight": float(weight), "config": cfg,
+            "config_name": config or "", "knobs": knobs, "fixed": fixed}
+
+
+def _check_args(plant, controllers, scenarios, train, test, trials, duration, settle_from, weight, batch, workers,
+                startup):
+    if plant not in PLANTS:
+        raise ParameterError(f"unknown plant {plant!r}; allowed: {', '.join(PLANTS)}")
+    for c in controllers:
+        if c not in TUNED:
+            raise ParameterError(f"unknown controller {c!r}; allowed: {', '.join(TUNED)}")
+    allowed = ("case_one", "case_two") if plant == "twolink" else ("random", "joint_step", "impact", "w_q")
+    for s in scenarios:
+        if s not in allowed:
+            raise ParameterError(f"unknown scenario {s!r} for plant {plant}; allowed: {', '.join(allowed)}")
+    if int(train) < 1:
+        raise ParameterError(f"--train-seeds must be >= 1, got {train}")
+    if int(test) < 2:
+        raise ParameterError(f"--test-seeds must be >= 2 (a confidence interval needs two samples), got {test}")
+    if int(trials) < 2:
+        raise ParameterError(f"--trials must be >= 2 (the initial gains and one search trial), got {trials}")
+    if not (math.isfinite(duration) and duration > settle_from >= 0.0):
+        raise ParameterError(f"--duration {duration} s must be longer than --settle-from {settle_from} s (>= 0)")
+    if not (math.isfinite(weight) and weight >= 0.0):
+        raise ParameterError(f"--torque-weight must be finite and >= 0, got {weight}")
+    if int(batch) < 1 or int(workers) < 1 or int(startup) < 1:
+        raise ParameterError(f"--batch, --workers and --startup must be >= 1, got {batch}, {workers}, {startup}")
+
+
+def tune(plant="twolink", controllers=("adbsmc",), scenarios=None, train_seeds=3, test_seeds=10, trials=20, workers=2,
+         scheduler=None, out="out/tune", duration=None, settle_from=None, weight=TORQUE_WEIGHT, seed=0, batch=BATCH,
+         config=None, train_seed0=0, test_seed0=TEST_SEED0, startup=STARTUP, progress=True, log=print) -> dict:
+    """Tune each of ``controllers`` (same budget, same training set), write DIR/<name>/{study.db,
+    tuned.yaml, heldout.md, heldout.json, history.png, trials.json}; with several controllers also the
+    race (DIR/race.md, DIR/race_campaign.json). Returns {controller: result dict, 'race': doc}."""
+    controllers = list(controllers)
+    d = campaign.DEFAULTS["twolink" if plant == "twolink" else "panda"]
+    scenarios = list(scenarios or d["scenarios"])
+    T = float(duration if duration is not None else d["duration"])
+    settle = float(settle_from if settle_from is not None else d["settle_from"])
+    _check_args(plant, controllers, scenarios, train_seeds, test_seeds, trials, T, settle, weight, batch, workers,
+                startup)
+    train = list(range(int(train_seed0), int(train_seed0) + int(train_seeds)))
+    test = list(range(int(test_seed0), int(test_seed0) + int(test_seeds)))
+    if set(train) & set(test):
+        raise ParameterError(f"training seeds {train[0]}..{train[-1]} and held-out seeds {test[0]}..{test[-1]} overlap")
+    specs = {c: _spec(plant, c, scenarios, train, T, settle, weight, config) for c in controllers}  # validate first
+    where = f"Dask scheduler {scheduler}" if scheduler is not None else f"{workers} local process(es)"
+    log(f"adbsmc tune: {plant}, {', '.join(controllers)}; {trials} trials each (batches of {batch}) × "
+        f"{len(scenarios)} scenario(s) × {len(train)} training seeds × {T:g} s; held-out seeds {test[0]}..{test[-1]}; "
+        f"on {where}")
+    os.makedirs(out, exist_ok=True)
+    runner = Runner(workers, scheduler)
+    results = {}
+    t0 = time.perf_counter()
+    try:
+        for c in controllers:
+            sub = os.path.join(out, c) if len(controllers) > 1 else out
+            os.makedirs(sub, exist_ok=True)
+            spec = specs[c]
+            log(f"[{c}] search: " + ", ".join(f"{k.name} in [{k.lo:.3g}, {k.hi:.3g}]" for k in spec["knobs"]))
+            tc = time.perf_counter()
+            study = search(spec, trials, runner, sub, seed=seed, batch=batch, startup=startup, log=log,
+                           progress=progress)
+            results[c] = _finish(study, spec, runner, sub, test, progress, log) | {"search_wall_s": time.perf_counter() - tc}
+        if len(controllers) > 1:
+            results["race"] = _race(results, plant, config, controllers, scenarios, test, T, settle, runner, out,
+                                    trials, train, weight, progress, log)
+    finally:
+        runner.close()
+    log(f"adbsmc tune: done in {time.perf_counter() - t0:.0f} s wall; wrote {out}/")
+    return results
+
+
+def _finish(study, spec, runner, sub, test, progress, log) -> dict:
+    from optuna.trial import TrialState
+
+    c, plant, knobs = spec["controller"], spec["plant"], spec["knobs"]
+    done = [t for t in study.get_trials(deepcopy=False) if t.state == TrialState.COMPLETE]
+    initial = next(t for t in done if t.number == 0)
+    best = best_trial(study)
+    trials_doc = [{"number": t.number, "params": t.params, "value": t.value, **t.user_attrs} for t in done]
+    with open(os.path.join(sub, "trials.json"), "w", encoding="utf-8") as fh:
+        json.dump(trials_doc, fh, indent=1, default=float)
+    imp = plot_history(study, knobs, os.path.join(sub, "history.png"),
+                       f"{LABELS.get(c, c)} on {plant}: {len(done)} trials")
+    n_inf = sum(not t.user_attrs.get("feasible") for t in done)
+    if best is None:
+        log(f"[{c}] no feasible trial: nothing written (infeasible: {n_inf})")
+        return {"best": None, "initial_value": initial.value, "infeasible": n_inf, "importances": imp}
+    best_ov = overrides_of(knobs, best.params, spec["fixed"])
+    header = (f"# adbsmc tune: {LABELS.get(c, c)} on {plant}, best of {len(done)} trials (trial {best.number}; "
+              f"objective {best.value:.4e} vs {initial.value:.4e} for the initial gains)\n"
+              f"# on training seeds {spec['train_seeds'][0]}..{spec['train_seeds'][-1]}, scenarios "
+              f"{', '.join(spec['scenarios'])}, {spec['duration']:g} s. Base: "
+              f"{spec['config_name'] or ('paper_2dof' if plant == 'twolink' else plant)}.yaml; only "
+              f"{', '.join(best_ov)} changed.\n")
+    write_config(os.path.join(sub, "tuned.yaml"), plant, spec["config"], best_ov, header)
+    init_ov = overrides_of(knobs, initial.params, spec["fixed"])
+    bar = campaign._progress(2 * len(spec["scenarios"]) * len(test), progress)
+    try:
+        rows = evaluate(runner, plant, spec["config"], [(c + "@initial", c, init_ov), (c + "@tuned", c, best_ov)],
+                        spec["scenarios"], test, spec["duration"], spec["settle_from"], bar)
+    finally:
+        bar.close()
+    meta = {"plant": plant, "controller": c, "reference": c + "@initial", "seeds": len(test), "seed0": test[0],
+            "scenarios": spec["scenarios"], "duration": spec["duration"], "settle_from": spec["settle_from"],
+            "train_seeds": spec["train_seeds"], "trials": len(done), "best_trial": best.number,
+            "objective_best": best.value, "objective_initial": initial.value, "infeasible_trials": n_inf,
+            "weight": spec["weight"], "tuned": {k: (v if not isinstance(v, np.ndarray) else v.tolist())
+                                               for k, v in best_ov.items()}, "importances": imp}
+    doc = _judge_doc(rows, [c + "@initial", c + "@tuned"], spec["scenarios"], c + "@initial", meta)
+    text = (f"# adbsmc tune: {LABELS.get(c, c)} on {plant}\n\n"
+            f"Training objective (mean settled RMSE + {spec['weight']:g} × mean torque variation, seeds "
+            f"{spec['train_seeds'][0]}..{spec['train_seeds'][-1]}): initial {initial.value:.4e}, tuned {best.value:.4e} "
+            f"(trial {best.number} of {len(done)}; {n_inf} infeasible).\n\nTuned: "
+            + ", ".join(f"`{k}` = {np.round(np.asarray(v, float), 4).tolist() if isinstance(v, list) else v}"
+                        for k, v in best_ov.items()) + "\n\n"
+            + judge_table(doc, f"Held-out seeds {test[0]}..{test[-1]} ({len(test)}), initial vs tuned"))
+    with open(os.path.join(sub, "heldout.md"), "w", encoding="utf-8") as fh:
+        fh.write(text)
+    with open(os.path.join(sub, "heldout.json"), "w", encoding="utf-8") as fh:
+        json.dump(doc | {"rows": rows}, fh, indent=1, default=float)
+    log(text)
+    return {"best": best.number, "objective_best": best.value, "objective_initial": initial.value,
+            "overrides": best_ov, "initial_overrides": init_ov, "infeasible": n_inf, "importances": imp,
+            "heldout": doc, "rows": rows, "config": os.path.join(sub, "tuned.yaml")}
+
+
+def _race(results, plant, config, controllers, scenarios, test, T, settle, runner, out, trials, train, weight,
+          progress, log) -> dict:
+    """The fair race: every tuned controller on the same held-out rows (re-used from each one's judgement),
+    paired against ADBSMC tuned (or the first); written as a campaign document (tools/paper_claims.py)."""
+    rows = []
+    for c in controllers:
+        r = results[c]
+        if r.get("best") is None:
+            continue
+        rows += [dict(x, controller=c) for x in r["rows"] if x["controller"] == c + "@tuned"]
+    names = [c for c in controllers if results[c].get("best") is not None]
+    ref = "adbsmc" if "adbsmc" in names else names[0]
+    meta = {"plant": "twolink" if plant == "twolink" else "panda", "robot": plant, "controllers": names,
+            "scenarios": list(scenarios), "seeds": len(test), "seed0": test[0], "duration": T, "settle_from": settle,
+            "reference": ref, "tuned": True, "trials": trials, "train_seeds": train, "weight": weight,
+            "labels": {c: LABELS[c] for c in names}}
+    doc = _judge_doc(rows, names, scenarios, ref, meta)
+    with open(os.path.join(out, "race_campaign.json"), "w", encoding="utf-8") as fh:
+        json.dump(doc, fh, indent=1, default=float)
+    lines = [f"# The fair race on {plant}: {len(names)} controllers, each tuned with {trials} trials", "",
+             f"Same training set (seeds {train[0]}..{train[-1]} × {', '.join(scenarios)}, {T:g} s), same objective "
+             f"(settled RMSE + {weight:g} × torque variation), same held-out seeds {test[0]}..{test[-1]}.", "",
+             "| controller | training objective: initial → tuned | infeasible trials | tuned |", "|---|---|---:|---|"]
+    for c in controllers:
+        r = results[c]
+        tuned = ", ".join(f"{k.split('.', 1)[-1]} = {np.round(np.asarray(v, float), 3).tolist()}"
+                          for k, v in (r.get("overrides") or {}).items())
+        lines.append(f"| {LABELS.get(c, c)} | {r['objective_initial']:.3e} → "
+                     f"{r.get('objective_best', float('nan')):.3e} | {r['infeasible']} | {tuned} |")
+    lines.append("")
+    lines.append(judge_table(doc, "Held-out, every controller tuned"))
+    text = "\n".join(lines)
+    with open(os.path.join(out, "race.md"), "w", encoding="utf-8") as fh:
+        fh.write(text)
+    log(text)
+    return doc
+
+
+def _cmd(args) -> int:
+    split = lambda s: [x.strip() for x in s.split(",") if x.strip()] if s else None  # noqa: E731
+    ctrls = split(args.controller) or []
+    if ctrls == ["all"]:
+        ctrls = list(campaign.DEFAULTS["twolink" if args.plant == "twolink" else "panda"]["controllers"])
+        if args.plant == "twolink":
+            ctrls.append("ctpd")
+    tune(args.plant, ctrls, split(args.scenarios), args.train_seeds, args.test_seeds, args.trials, args.workers,
+         args.scheduler, args.out, args.duration, args.settle_from, args.torque_weight, args.seed, args.batch,
+         args.config, args.train_seed0, args.test_seed0, args.startup, progress=not args.no_progress)
+    return 0
+
+
+def register(sub) -> None:
+    p = sub.add_parser("tune", help="search a controller's gains on training seeds, judge them on held-out seeds",
+                       description="Optuna TPE over the controller's gains (ranges from the parameter bounds), the "
+                                   "objective a campaign on the training seeds; writes the best gains as a config "
+                                   "file (tuned.yaml) and judges them against the initial gains on held-out seeds. "
+                                   "Several controllers (comma-separated, or 'all'): the fair race. docs/tuning.md")
+    p.add_argument("--controller", required=True, help="controller name, comma-separated names, or 'all'")
+    p.add_argument("--plant", choices=PLANTS, default="twolink")
+    p.add_argument("--config", default=None, help="base config (default: config/paper_2dof.yaml, panda.yaml, fr3.yaml)")
+    p.add_argument("--scenarios", default=None, help="comma-separated (default: the campaign's per plant)")
+    p.add_argument("--train-seeds", dest="train_seeds", type=int, default=3, help="training seeds 0..N-1 (default 3)")
+    p.add_argument("--test-seeds", dest="test_seeds", type=int, default=10,
+                   help=f"held-out seeds {TEST_SEED0}..{TEST_SEED0}+M-1 (default 10)")
+    p.add_argument("--train-seed0", dest="train_seed0", type=int, default=0)
+    p.add_argument("--test-seed0", dest="test_seed0", type=int, default=TEST_SEED0)
+    p.add_argument("--trials", type=int, default=20, help="trials per controller, the initial gains included (default 20)")
+    p.add_argument("--batch", type=int, default=BATCH, help=f"trials asked and run together (default {BATCH}; "
+                                                             "the trials do not depend on --workers)")
+    p.add_argument("--seed", type=int, default=0, help="sampler seed (default 0)")
+    p.add_argument("--startup", type=int, default=STARTUP, help=f"random trials before TPE models (default {STARTUP})")
+    p.add_argument("--duration", type=float, default=None, help="s per run (default panda 4, twolink 8)")
+    p.add_argument("--settle-from", dest="settle_from", type=float, default=None,
+                   help="start of the settled window, s (default panda 1, twolink 5)")
+    p.add_argument("--torque-weight", dest="torque_weight", type=float, default=TORQUE_WEIGHT,
+                   help=f"weight of the torque variation in the objective, rad per N·m (default {TORQUE_WEIGHT:g})")
+    p.add_argument("--workers", type=int, default=2, help="local processes (default 2; 1 = in this process)")
+    p.add_argument("--scheduler", default=None, help="Dask scheduler address tcp://host:port (default: local)")
+    p.add_argument("--out", default="out/tune", help="folder: study.db (resumable), tuned.yaml, heldout.md, plots")
+    p.add_argument("--no-progress", dest="no_progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd)
