@@ -607,16 +607,18 @@ def _check_args(plant, controllers, scenarios, train, test, trials, duration, se
 
 def tune(plant="twolink", controllers=("adbsmc",), scenarios=None, train_seeds=3, test_seeds=10, trials=20, workers=2,
          scheduler=None, out="out/tune", duration=None, settle_from=None, weight=TORQUE_WEIGHT, seed=0, batch=BATCH,
-         config=None, train_seed0=0, test_seed0=TEST_SEED0, startup=STARTUP, progress=True, log=print) -> dict:
+         config=None, train_seed0=0, test_seed0=TEST_SEED0, startup=STARTUP, test_scenarios=None, progress=True,
+         log=print) -> dict:
     """Tune each of ``controllers`` (same budget, same training set), write DIR/<name>/{study.db,
     tuned.yaml, heldout.md, heldout.json, history.png, trials.json}; with several controllers also the
     race (DIR/race.md, DIR/race_campaign.json). Returns {controller: result dict, 'race': doc}."""
     controllers = list(controllers)
     d = campaign.DEFAULTS["twolink" if plant == "twolink" else "panda"]
     scenarios = list(scenarios or d["scenarios"])
+    test_scenarios = list(test_scenarios or scenarios)
     T = float(duration if duration is not None else d["duration"])
     settle = float(settle_from if settle_from is not None else d["settle_from"])
-    _check_args(plant, controllers, scenarios, train_seeds, test_seeds, trials, T, settle, weight, batch, workers,
+    _check_args(plant, controllers, list(dict.fromkeys(scenarios + test_scenarios)), train_seeds, test_seeds, trials, T, settle, weight, batch, workers,
                 startup)
     train = list(range(int(train_seed0), int(train_seed0) + int(train_seeds)))
     test = list(range(int(test_seed0), int(test_seed0) + int(test_seeds)))
@@ -625,7 +627,8 @@ def tune(plant="twolink", controllers=("adbsmc",), scenarios=None, train_seeds=3
     specs = {c: _spec(plant, c, scenarios, train, T, settle, weight, config) for c in controllers}  # validate first
     where = f"Dask scheduler {scheduler}" if scheduler is not None else f"{workers} local process(es)"
     log(f"adbsmc tune: {plant}, {', '.join(controllers)}; {trials} trials each (batches of {batch}) × "
-        f"{len(scenarios)} scenario(s) × {len(train)} training seeds × {T:g} s; held-out seeds {test[0]}..{test[-1]}; "
+        f"{len(scenarios)} scenario(s) × {len(train)} training seeds × {T:g} s; held-out seeds {test[0]}..{test[-1]} × "
+        f"{', '.join(test_scenarios)}; "
         f"on {where}")
     os.makedirs(out, exist_ok=True)
     runner = Runner(workers, scheduler)
@@ -640,17 +643,17 @@ def tune(plant="twolink", controllers=("adbsmc",), scenarios=None, train_seeds=3
             tc = time.perf_counter()
             study = search(spec, trials, runner, sub, seed=seed, batch=batch, startup=startup, log=log,
                            progress=progress)
-            results[c] = _finish(study, spec, runner, sub, test, progress, log) | {"search_wall_s": time.perf_counter() - tc}
+            results[c] = _finish(study, spec, runner, sub, test, test_scenarios, progress, log) | {"search_wall_s": time.perf_counter() - tc}
         if len(controllers) > 1:
-            results["race"] = _race(results, plant, config, controllers, scenarios, test, T, settle, runner, out,
-                                    trials, train, weight, progress, log)
+            results["race"] = _race(results, plant, controllers, scenarios, test_scenarios, test, T, settle, out,
+                                    trials, train, weight, log)
     finally:
         runner.close()
     log(f"adbsmc tune: done in {time.perf_counter() - t0:.0f} s wall; wrote {out}/")
     return results
 
 
-def _finish(study, spec, runner, sub, test, progress, log) -> dict:
+def _finish(study, spec, runner, sub, test, test_scenarios, progress, log) -> dict:
     from optuna.trial import TrialState
 
     c, plant, knobs = spec["controller"], spec["plant"], spec["knobs"]
@@ -675,26 +678,27 @@ def _finish(study, spec, runner, sub, test, progress, log) -> dict:
               f"{', '.join(best_ov)} changed.\n")
     write_config(os.path.join(sub, "tuned.yaml"), plant, spec["config"], best_ov, header)
     init_ov = overrides_of(knobs, initial.params, spec["fixed"])
-    bar = campaign._progress(2 * len(spec["scenarios"]) * len(test), progress)
+    bar = campaign._progress(2 * len(test_scenarios) * len(test), progress)
     try:
         rows = evaluate(runner, plant, spec["config"], [(c + "@initial", c, init_ov), (c + "@tuned", c, best_ov)],
-                        spec["scenarios"], test, spec["duration"], spec["settle_from"], bar)
+                        test_scenarios, test, spec["duration"], spec["settle_from"], bar)
     finally:
         bar.close()
     meta = {"plant": plant, "controller": c, "reference": c + "@initial", "seeds": len(test), "seed0": test[0],
-            "scenarios": spec["scenarios"], "duration": spec["duration"], "settle_from": spec["settle_from"],
+            "scenarios": test_scenarios, "train_scenarios": spec["scenarios"], "duration": spec["duration"], "settle_from": spec["settle_from"],
             "train_seeds": spec["train_seeds"], "trials": len(done), "best_trial": best.number,
             "objective_best": best.value, "objective_initial": initial.value, "infeasible_trials": n_inf,
             "weight": spec["weight"], "tuned": {k: (v if not isinstance(v, np.ndarray) else v.tolist())
                                                for k, v in best_ov.items()}, "importances": imp}
-    doc = _judge_doc(rows, [c + "@initial", c + "@tuned"], spec["scenarios"], c + "@initial", meta)
+    doc = _judge_doc(rows, [c + "@initial", c + "@tuned"], test_scenarios, c + "@initial", meta)
     text = (f"# adbsmc tune: {LABELS.get(c, c)} on {plant}\n\n"
             f"Training objective (mean settled RMSE + {spec['weight']:g} × mean torque variation, seeds "
             f"{spec['train_seeds'][0]}..{spec['train_seeds'][-1]}): initial {initial.value:.4e}, tuned {best.value:.4e} "
             f"(trial {best.number} of {len(done)}; {n_inf} infeasible).\n\nTuned: "
             + ", ".join(f"`{k}` = {np.round(np.asarray(v, float), 4).tolist() if isinstance(v, list) else v}"
                         for k, v in best_ov.items()) + "\n\n"
-            + judge_table(doc, f"Held-out seeds {test[0]}..{test[-1]} ({len(test)}), initial vs tuned"))
+            + judge_table(doc, f"Held-out seeds {test[0]}..{test[-1]} ({len(test)}) × {', '.join(test_scenarios)}, "
+                               "initial vs tuned"))
     with open(os.path.join(sub, "heldout.md"), "w", encoding="utf-8") as fh:
         fh.write(text)
     with open(os.path.join(sub, "heldout.json"), "w", encoding="utf-8") as fh:
@@ -705,8 +709,8 @@ def _finish(study, spec, runner, sub, test, progress, log) -> dict:
             "heldout": doc, "rows": rows, "config": os.path.join(sub, "tuned.yaml")}
 
 
-def _race(results, plant, config, controllers, scenarios, test, T, settle, runner, out, trials, train, weight,
-          progress, log) -> dict:
+def _race(results, plant, controllers, scenarios, test_scenarios, test, T, settle, out, trials, train, weight,
+          log) -> dict:
     """The fair race: every tuned controller on the same held-out rows (re-used from each one's judgement),
     paired against ADBSMC tuned (or the first); written as a campaign document (tools/paper_claims.py)."""
     rows = []
@@ -718,15 +722,17 @@ def _race(results, plant, config, controllers, scenarios, test, T, settle, runne
     names = [c for c in controllers if results[c].get("best") is not None]
     ref = "adbsmc" if "adbsmc" in names else names[0]
     meta = {"plant": "twolink" if plant == "twolink" else "panda", "robot": plant, "controllers": names,
-            "scenarios": list(scenarios), "seeds": len(test), "seed0": test[0], "duration": T, "settle_from": settle,
+            "scenarios": list(test_scenarios), "train_scenarios": list(scenarios), "seeds": len(test), "seed0": test[0],
+            "duration": T, "settle_from": settle,
             "reference": ref, "tuned": True, "trials": trials, "train_seeds": train, "weight": weight,
             "labels": {c: LABELS[c] for c in names}}
-    doc = _judge_doc(rows, names, scenarios, ref, meta)
+    doc = _judge_doc(rows, names, test_scenarios, ref, meta)
     with open(os.path.join(out, "race_campaign.json"), "w", encoding="utf-8") as fh:
         json.dump(doc, fh, indent=1, default=float)
     lines = [f"# The fair race on {plant}: {len(names)} controllers, each tuned with {trials} trials", "",
              f"Same training set (seeds {train[0]}..{train[-1]} × {', '.join(scenarios)}, {T:g} s), same objective "
-             f"(settled RMSE + {weight:g} × torque variation), same held-out seeds {test[0]}..{test[-1]}.", "",
+             f"(settled RMSE + {weight:g} × torque variation), same held-out seeds {test[0]}..{test[-1]} × "
+             f"{', '.join(test_scenarios)}.", "",
              "| controller | training objective: initial → tuned | infeasible trials | tuned |", "|---|---|---:|---|"]
     for c in controllers:
         r = results[c]
@@ -752,7 +758,8 @@ def _cmd(args) -> int:
             ctrls.append("ctpd")
     tune(args.plant, ctrls, split(args.scenarios), args.train_seeds, args.test_seeds, args.trials, args.workers,
          args.scheduler, args.out, args.duration, args.settle_from, args.torque_weight, args.seed, args.batch,
-         args.config, args.train_seed0, args.test_seed0, args.startup, progress=not args.no_progress)
+         args.config, args.train_seed0, args.test_seed0, args.startup, split(args.test_scenarios),
+         progress=not args.no_progress)
     return 0
 
 
@@ -766,6 +773,8 @@ def register(sub) -> None:
     p.add_argument("--plant", choices=PLANTS, default="twolink")
     p.add_argument("--config", default=None, help="base config (default: config/paper_2dof.yaml, panda.yaml, fr3.yaml)")
     p.add_argument("--scenarios", default=None, help="comma-separated (default: the campaign's per plant)")
+    p.add_argument("--test-scenarios", dest="test_scenarios", default=None,
+                   help="scenarios of the held-out judgement (default: --scenarios)")
     p.add_argument("--train-seeds", dest="train_seeds", type=int, default=3, help="training seeds 0..N-1 (default 3)")
     p.add_argument("--test-seeds", dest="test_seeds", type=int, default=10,
                    help=f"held-out seeds {TEST_SEED0}..{TEST_SEED0}+M-1 (default 10)")
