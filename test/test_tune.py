@@ -257,3 +257,26 @@ def test_bad_tune_input_is_a_clear_error(capsys):
     err = capsys.readouterr().err
     assert "nope" in err and "--test-seeds" in err and "overlap" in err and "Panda gains only" in err
     assert "case_one" in err
+
+
+def test_paper_claims_prints_the_tuned_verdict_beside_todays(tmp_path, capsys):
+    """tools/paper_claims.py A.json --tuned B.json: one row per claim with both verdicts (constructed docs)."""
+    import importlib.util
+    from pathlib import Path
+
+    spec = importlib.util.spec_from_file_location("paper_claims", Path(__file__).resolve().parents[1] / "tools" / "paper_claims.py")
+    pc = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(pc)
+
+    def doc(verdict, path):
+        pairs = [{"scenario": "case_one", "metric": "whole_rmse", "other": o, "verdict": verdict, "ratio_of_means": 2.0,
+                  "win_fraction": 1.0, "diff_other_minus_reference": {"ci95": [1.0, 2.0]}, "test": "t"}
+                 for o in ("smc", "t2f_sfosmc", "aismc")]
+        path.write_text(json.dumps({"meta": {"plant": "twolink", "seeds": 3, "duration": 8.0}, "paired": pairs}))
+        return str(path)
+
+    today, tuned = doc("reference better", tmp_path / "a.json"), doc("other better", tmp_path / "b.json")
+    assert pc.main([today, "--tuned", tuned]) == 0
+    row = next(line for line in capsys.readouterr().out.splitlines() if line.startswith("| 5.1a"))
+    assert row.count("**holds**") == 1 and row.count("**does not hold**") == 1
+    assert row.index("**holds**") < row.index("**does not hold**")  # today's first, then the tuned one

@@ -1,6 +1,7 @@
 """Verdicts on the paper's claims from campaign results (``adbsmc campaign --out DIR`` → DIR/campaign.json).
 
-    .venv/bin/python tools/paper_claims.py out/campaigns/twolink/campaign.json out/campaigns/panda/campaign.json
+    .venv/bin/python tools/paper_claims.py out/campaigns/twolink/campaign.json out/campaigns/panda/campaign.json \
+        [--tuned out/tune/twolink_race/race_campaign.json out/tune/panda_race/race_campaign.json]
 
 Prints one Markdown row per claim: the paired comparisons of ADBSMC (the campaign's reference) against
 the named controllers on one scenario and metric, and the verdict — ``holds`` when ADBSMC is better
@@ -68,19 +69,36 @@ def _pair_text(p):
             f"Δ [{lo:.2e}, {hi:.2e}] → {p['verdict']}")
 
 
-def main(paths) -> int:
+def _load(paths) -> dict:
     docs = {}
     for path in paths:
         with open(path, encoding="utf-8") as fh:
             doc = json.load(fh)
         docs[doc["meta"]["plant"]] = doc
-    print("| # | claim | campaign | metric | ADBSMC vs each (other/ADBSMC mean, ADBSMC win fraction, 95 % CI of other − ADBSMC) | verdict |")
-    print("|---|---|---|---|---|---|")
+    return docs
+
+
+def main(argv) -> int:
+    """``paper_claims.py CAMPAIGN.json … [--tuned RACE.json …]``: with ``--tuned`` (``adbsmc tune``'s
+    race_campaign.json, every controller tuned) a second verdict column, the same claims on tuned gains."""
+    argv = list(argv)
+    tuned_paths = argv[argv.index("--tuned") + 1:] if "--tuned" in argv else []
+    docs = _load(argv[:argv.index("--tuned")] if "--tuned" in argv else argv)
+    tuned = {v["id"]: v for v in verdicts(_load(tuned_paths))}
+    extra = " tuned: ADBSMC vs each, every controller tuned (`adbsmc tune`) | tuned |" if tuned_paths else ""
+    print("| # | claim | campaign | metric | ADBSMC vs each (other/ADBSMC mean, ADBSMC win fraction, 95 % CI of other − ADBSMC) | verdict |"
+          + extra)
+    print("|---|---|---|---|---|---|" + ("---|---|" if tuned_paths else ""))
     for v in verdicts(docs):
         m = v["meta"]
         camp = f"{v['plant']} {v['scenario']}, {m['seeds']} seeds × {m['duration']:g} s"
-        print(f"| {v['id']} | {v['claim']} | {camp} | {v['metric']} | " + "<br>".join(_pair_text(p) for p in v["pairs"])
-              + f" | **{v['verdict']}** |")
+        row = (f"| {v['id']} | {v['claim']} | {camp} | {v['metric']} | " + "<br>".join(_pair_text(p) for p in v["pairs"])
+               + f" | **{v['verdict']}** |")
+        if tuned_paths:
+            t = tuned.get(v["id"])
+            row += (" " + "<br>".join(_pair_text(p) for p in t["pairs"]) + f" | **{t['verdict']}** |" if t
+                    else " not run | – |")
+        print(row)
     return 0
 
 

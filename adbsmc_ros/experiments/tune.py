@@ -34,7 +34,8 @@ from adbsmc_ros.core.params import ParameterError, config_path
 from . import campaign
 
 __all__ = ["TUNED", "SPAN", "SATURATION_LIMIT_S", "TWOLINK_TAU_BOUND", "TORQUE_WEIGHT", "Knob", "knobs_for",
-           "run_tune_job", "objective_of", "tune", "search", "best_trial", "write_config", "register"]
+           "run_tune_job", "objective_of", "tune", "search", "best_trial", "write_config", "rebuild_race",
+           "register"]
 
 PLANTS = ("panda", "fr3", "twolink")
 
@@ -729,6 +730,11 @@ def _race(results, plant, controllers, scenarios, test_scenarios, test, T, settl
     doc = _judge_doc(rows, names, test_scenarios, ref, meta)
     with open(os.path.join(out, "race_campaign.json"), "w", encoding="utf-8") as fh:
         json.dump(doc, fh, indent=1, default=float)
+    # the initial gains on the same held-out seeds (no new runs): today's verdicts on the race's seeds
+    rows0 = [dict(x, controller=c) for c in names for x in results[c]["rows"] if x["controller"] == c + "@initial"]
+    doc0 = _judge_doc(rows0, names, test_scenarios, ref, meta | {"tuned": False})
+    with open(os.path.join(out, "race_initial_campaign.json"), "w", encoding="utf-8") as fh:
+        json.dump(doc0, fh, indent=1, default=float)
     lines = [f"# The fair race on {plant}: {len(names)} controllers, each tuned with {trials} trials", "",
              f"Same training set (seeds {train[0]}..{train[-1]} × {', '.join(scenarios)}, {T:g} s), same objective "
              f"(settled RMSE + {weight:g} × torque variation), same held-out seeds {test[0]}..{test[-1]} × "
@@ -740,13 +746,49 @@ def _race(results, plant, controllers, scenarios, test_scenarios, test, T, settl
                           for k, v in (r.get("overrides") or {}).items())
         lines.append(f"| {LABELS.get(c, c)} | {r['objective_initial']:.3e} → "
                      f"{r.get('objective_best', float('nan')):.3e} | {r['infeasible']} | {tuned} |")
+    lines += ["", "## Held-out: each controller's initial → tuned gains (paired by seed; mean [95 % CI])", "",
+              "| controller | scenario | settled RMSE initial | settled RMSE tuned | tuned / initial | verdict | "
+              "torque variation initial → tuned |", "|---|---|---|---|---:|---|---|"]
+    for c in names:
+        h = results[c]["heldout"]
+        summ = {(e["controller"], e["scenario"]): e for e in h["summary"]}
+        for sc in test_scenarios:
+            p = next(x for x in h["paired"] if x["scenario"] == sc and x["metric"] == "settled_rmse")
+            i0, i1 = summ[(c + "@initial", sc)], summ[(c + "@tuned", sc)]
+            verdict = {"other better": "tuned better", "reference better": "initial better"}.get(p["verdict"], p["verdict"])
+            lines.append(f"| {LABELS.get(c, c)} | {sc} | {campaign._fmt(i0['settled_rmse'])} | "
+                         f"{campaign._fmt(i1['settled_rmse'])} | {p['ratio_of_means']:.2f} | {verdict} | "
+                         f"{i0['torque_variation']['mean']:.3g} → {i1['torque_variation']['mean']:.3g} |")
     lines.append("")
     lines.append(judge_table(doc, "Held-out, every controller tuned"))
+    lines.append(judge_table(doc0, "Held-out, every controller at its initial gains (the same seeds)"))
     text = "\n".join(lines)
     with open(os.path.join(out, "race.md"), "w", encoding="utf-8") as fh:
         fh.write(text)
     log(text)
     return doc
+
+
+def rebuild_race(out: str, log=print) -> dict:
+    """Rewrite DIR/race.md and the race documents from each controller's DIR/<c>/heldout.json (no runs)."""
+    results, meta = {}, None
+    for c in TUNED:
+        path = os.path.join(out, c, "heldout.json")
+        if not os.path.exists(path):
+            continue
+        with open(path, encoding="utf-8") as fh:
+            h = json.load(fh)
+        m = h["meta"]
+        meta = meta or m
+        results[c] = {"best": m["best_trial"], "objective_best": m["objective_best"],
+                      "objective_initial": m["objective_initial"], "infeasible": m["infeasible_trials"],
+                      "overrides": m["tuned"], "rows": h["rows"], "heldout": h}
+    if not results:
+        raise ParameterError(f"no DIR/<controller>/heldout.json under {out}")
+    test = list(range(meta["seed0"], meta["seed0"] + meta["seeds"]))
+    return _race(results, meta["plant"], list(results), meta.get("train_scenarios", meta["scenarios"]),
+                 meta["scenarios"], test, meta["duration"], meta["settle_from"], out, meta["trials"],
+                 meta["train_seeds"], meta["weight"], log)
 
 
 def _cmd(args) -> int:
