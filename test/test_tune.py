@@ -280,3 +280,24 @@ def test_paper_claims_prints_the_tuned_verdict_beside_todays(tmp_path, capsys):
     row = next(line for line in capsys.readouterr().out.splitlines() if line.startswith("| 5.1a"))
     assert row.count("**holds**") == 1 and row.count("**does not hold**") == 1
     assert row.index("**holds**") < row.index("**does not hold**")  # today's first, then the tuned one
+
+
+def test_the_race_pairs_every_tuned_controller_on_the_same_held_out_runs(tmp_path):
+    """Two controllers, the same budget and seeds: the race document holds each one's tuned held-out rows
+    (the very rows of its own judgement), paired against the first; the initial gains' document beside it."""
+    res = tune_mod.tune(plant="twolink", controllers=["smc", "ctpd"], scenarios=["case_one"], train_seeds=1,
+                        test_seeds=2, trials=2, batch=2, startup=1, duration=0.6, settle_from=0.3, workers=1,
+                        out=str(tmp_path), progress=False, log=lambda *a, **k: None)
+    race = json.loads((tmp_path / "race_campaign.json").read_text())
+    init = json.loads((tmp_path / "race_initial_campaign.json").read_text())
+    assert race["meta"]["reference"] == "smc" and race["meta"]["trials"] == 2
+    (pair,) = [p for p in race["paired"] if p["metric"] == "settled_rmse"]
+    own = {c: {r["seed"]: r["settled_rmse"] for r in res[c]["rows"] if r["controller"] == c + "@tuned"}
+           for c in ("smc", "ctpd")}
+    assert set(own["smc"]) == set(own["ctpd"]) == set(TEST)
+    diff = np.mean([own["ctpd"][s] - own["smc"][s] for s in TEST])
+    assert pair["other"] == "ctpd" and pair["diff_other_minus_reference"]["mean"] == pytest.approx(diff, rel=1e-12)
+    assert {e["controller"] for e in init["summary"]} == {"smc", "ctpd"}
+    assert (tmp_path / "smc" / "tuned.yaml").exists() and (tmp_path / "ctpd" / "tuned.yaml").exists()
+    assert "initial → tuned" in (tmp_path / "race.md").read_text()
+    assert tune_mod.rebuild_race(str(tmp_path), log=lambda *a: None)["paired"] == race["paired"]
