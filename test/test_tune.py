@@ -52,7 +52,7 @@ def _objective_from_config(path, seeds):
     """The training objective by hand: the campaign's plant per seed, run_case, settled RMSE of joints 1–2
     (t ≥ settle_from) and mean |Δτ| per step, averaged over the seeds."""
     from adbsmc_ros.experiments.campaign import sample_uncertainty
-    from adbsmc_ros.experiments.two_dof import load_paper_config, run_case
+    from adbsmc_ros.experiments.offline_two_dof import load_paper_config, run_case
 
     exp, gains = load_paper_config(path)
     rmse, tv = [], []
@@ -70,7 +70,7 @@ def _objective_from_config(path, seeds):
 
 @pytest.mark.slow  # a few short searches: ~10-35 s on two busy cores
 def test_short_search_improves_the_training_objective_and_writes_a_config_that_loads(two_workers, base):
-    from adbsmc_ros.experiments.two_dof import load_paper_config
+    from adbsmc_ros.experiments.offline_two_dof import load_paper_config
 
     out, res = two_workers
     cfg = out / "tuned.yaml"
@@ -195,7 +195,7 @@ def test_torque_at_the_bound_for_long_is_measured_on_the_run():
     """CT-PD at 8.84 × Kp meets the 1 rad initial error with ~900 N·m: |τ| stays at or above 0.99 × the
     2-DOF bound for longer than the limit; the count is checked against the run's own torques."""
     from adbsmc_ros.experiments.campaign import sample_uncertainty
-    from adbsmc_ros.experiments.two_dof import load_paper_config, run_case
+    from adbsmc_ros.experiments.offline_two_dof import load_paper_config, run_case
 
     ov = {"ctpd.Kp": [884.0, 884.0]}
     row = tune_mod.run_tune_job(("twolink", None, "ctpd", tuple(ov.items()), "case_one", 0, 1.0, 0.5))
@@ -233,7 +233,7 @@ def test_search_ranges_follow_the_param_bounds():
 def test_a_panda_config_written_by_tune_loads_in_the_setup_and_runs(tmp_path):
     """The file the nodes take (-p config:=…/tuned.yaml): load_panda_setup gives the tuned gains, every
     other value as in config/panda.yaml, and the offline runner runs on it."""
-    from adbsmc_ros.core.robot_setup import load_panda_setup
+    from adbsmc_ros.core.config import load_panda_setup
     from adbsmc_ros.experiments.offline_panda import run_offline
 
     knobs, fixed = tune_mod.knobs_for("smc", "panda")

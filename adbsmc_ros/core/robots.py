@@ -1,20 +1,10 @@
-"""Which robot: the Panda (FER) or the FR3 (or any 7-joint URDF) — model, joint names and limits.
+"""Which robot: the Panda (FER), the FR3 or any 7-joint URDF — model, joint names and limits.
 
-``robot: panda | fr3 | /path/to/robot.urdf`` in the setup file (``config/panda.yaml``,
-``config/fr3.yaml``) or ``-p robot:=...`` on a node; ``robot_description`` (the URDF text franka_ros2's
-robot_state_publisher holds) takes precedence when given. :func:`robot_spec` returns a
-:class:`RobotSpec`; :func:`robot_model` the (cached) :class:`~adbsmc_ros.core.models.PinocchioModel`.
-
-* **panda** — example-robot-data's ``panda.urdf`` (the Gaz et al. inertials franka_ros carries),
-  joints ``panda_joint1..7``; limits: FCI.md (libfranka's Panda/FER table).
-* **fr3** — ``adbsmc_ros/models/fr3.urdf``: franka_description's FR3 with its real inertials (as
-  shipped by franka-sim 1.1.7, meshes removed), joints ``fr3_joint1..7`` as franka_ros2 names them;
-  limits: Franka's published FR3 values (docs "Robot and interface specifications" for FR3,
-  franka_description ``robots/fr3/joint_limits.yaml``), not the URDF's slightly wider ranges.
-* **a URDF path** (or ``robot_description``) — the first 7 revolute joints of the file's longest
-  chain from the root; limits from their ``<limit>`` tags; torque rate FCI's 1000 N·m/s.
-
-Units: rad, rad/s, N·m, N·m/s.
+``robot: panda | fr3 | /path/to/robot.urdf`` in the setup file or ``-p robot:=...`` on a node
+(``robot_description`` takes precedence when given). :func:`robot_spec` returns a :class:`RobotSpec`
+(URDF, joint names, q/q̇/τ limits, τ̇ bound; rad, rad/s, N·m, N·m/s); :func:`robot_model` the cached
+:class:`~adbsmc_ros.core.models.PinocchioModel`. Panda limits: libfranka's table (FCI.md); FR3:
+Franka's published values; a URDF: its ``<limit>`` tags. Where each comes from: docs/hardware.md.
 """
 from __future__ import annotations
 
@@ -26,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .params import ParameterError
+from adbsmc_ros.core.params import ParameterError
 
 __all__ = ["RobotSpec", "ROBOTS", "robot_spec", "robot_model", "fr3_urdf_path", "FR3_ARM_JOINTS", "HOME"]
 
@@ -57,7 +47,7 @@ def fr3_urdf_path() -> str:
 
 
 def _panda() -> RobotSpec:
-    from .models import PANDA_ARM_JOINTS, panda_urdf_path
+    from adbsmc_ros.core.models import PANDA_ARM_JOINTS, panda_urdf_path
 
     return RobotSpec(
         "panda", panda_urdf_path(), PANDA_ARM_JOINTS,
@@ -145,7 +135,7 @@ _MODELS: dict[tuple, object] = {}
 def robot_model(spec: RobotSpec, armature=None):
     """The :class:`~adbsmc_ros.core.models.PinocchioModel` of ``spec`` (built once per process), with
     ``armature`` [kg·m²] (reflected rotor inertia) added to M when given and not all zero."""
-    from .models import PinocchioModel
+    from adbsmc_ros.core.models import PinocchioModel
 
     arm = None if armature is None or not np.any(np.asarray(armature, float)) else tuple(float(a) for a in armature)
     key = (spec.urdf_path, spec.joint_names, arm)

@@ -120,7 +120,7 @@ def knobs_for(controller: str, plant: str, config: str | None = None) -> tuple[l
     schema = controller_schema(controller)
     fixed: dict = {}
     if plant == "twolink":
-        from .two_dof import load_paper_config
+        from .offline_two_dof import load_paper_config
 
         exp, gains = load_paper_config(config)
         n = 2
@@ -128,7 +128,7 @@ def knobs_for(controller: str, plant: str, config: str | None = None) -> tuple[l
         if controller == "adbsmc" and exp.observer_gain != "table1":
             fixed["observer_gain"] = "table1"  # the 2-DOF's "X_inv as written"
     else:
-        from adbsmc_ros.core.robot_setup import load_panda_setup
+        from adbsmc_ros.core.config import load_panda_setup
 
         setup = load_panda_setup(config or plant)
         gains, n = setup.gains, 7
@@ -143,7 +143,7 @@ def knobs_for(controller: str, plant: str, config: str | None = None) -> tuple[l
     knobs = []
     for name in TUNED[controller]:
         if controller == "adbsmc" and name == "X_inv" and rule_bw is not None:
-            from adbsmc_ros.core.robot_setup import PANDA_SCHEMA
+            from adbsmc_ros.core.config import PANDA_SCHEMA
 
             lo, hi = _range(PANDA_SCHEMA["observer_bandwidth"], float(rule_bw))
             knobs.append(Knob("observer_bandwidth", float(rule_bw), lo, hi))
@@ -176,7 +176,7 @@ def run_tune_job(job: tuple) -> dict:
     failed, info, r, dt = False, {}, None, 0.001
     try:
         if plant == "twolink":
-            from .two_dof import load_paper_config, run_case
+            from .offline_two_dof import load_paper_config, run_case
 
             exp, gains = load_paper_config(config, overrides)
             exp = exp.replace(random_seed=int(seed), payload=unc["payload"], friction_scale=unc["friction_scale"],
@@ -189,7 +189,8 @@ def run_tune_job(job: tuple) -> dict:
                     raise
                 failed, info = True, {"exception": repr(exc)}
         else:
-            from adbsmc_ros.core.robot_setup import load_panda_setup, load_scenario
+            from adbsmc_ros.core.config import load_panda_setup
+            from adbsmc_ros.core.scenarios import load_scenario
             from adbsmc_ros.core.smooth_start import PANDA_TAU_MAX
 
             from .offline_panda import run_offline
@@ -445,12 +446,12 @@ def write_config(path: str, plant: str, base: str | None, overrides: dict, heade
 
 def _check_config(path, plant, overrides):
     if plant == "twolink":
-        from .two_dof import load_paper_config
+        from .offline_two_dof import load_paper_config
 
         exp, gains = load_paper_config(path)
         got = {k: (getattr(exp, k) if "." not in k else gains[k.split(".")[0]][k.split(".", 1)[1]]) for k in overrides}
     else:
-        from adbsmc_ros.core.robot_setup import load_panda_setup
+        from adbsmc_ros.core.config import load_panda_setup
 
         setup = load_panda_setup(path)
         got = {k: (setup.params[k] if "." not in k else setup.gains[k.split(".")[0]][k.split(".", 1)[1]])

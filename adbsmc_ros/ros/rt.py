@@ -1,21 +1,11 @@
 """Realtime scheduling for a node process: SCHED_FIFO priority and CPU affinity, where permitted.
 
-On a PREEMPT_RT kernel a 1 kHz loop needs the control processes at a realtime priority (libfranka
-asks for SCHED_FIFO at 80 and fails without it, unless told not to) and, on a busy machine, on cores
-of their own. Here both are optional node parameters (``rt_priority``: 0 = leave the scheduler
-alone; ``cpu_affinity``: '' = every CPU), and on a machine that does not permit them (no
-``CAP_SYS_NICE``, no ``rtprio`` limit in ``/etc/security/limits.conf``, a container, CPUs outside the
-allowed set) the node logs ONE warning and runs as an ordinary process — a simulation on a laptop
-must still start.
-
-How to grant it on a PREEMPT_RT machine (as for libfranka): add the user to a group with
-``@realtime - rtprio 99`` and ``@realtime - memlock unlimited`` in ``/etc/security/limits.conf``,
-log in again; then e.g. ``-p rt_priority:=80 -p cpu_affinity:='2,3'``.
-
-Every node (``mujoco_bridge``, ``fci_bridge``, ``adbsmc_controller``, ``disturbance_injector``,
-``bag_recorder``) declares the same two parameters, :data:`RT_PARAMS` (read_only: applied once at
-start-up), and calls :func:`apply_realtime_params` right after reading its parameters, once its rclpy
-node exists (so the middleware's threads are there to be set).
+Every node declares :data:`RT_PARAMS` (``rt_priority``: 0 = off; ``cpu_affinity``: taskset syntax, '' =
+all; read-only) and calls :func:`apply_realtime_params` once its rclpy node exists (so the middleware's
+threads are set too). Where the OS refuses (no ``CAP_SYS_NICE``/``rtprio`` limit, a container, CPUs
+outside the allowed set) the node logs ONE warning and runs normally; a malformed CPU list is a
+:class:`~adbsmc_ros.core.params.ParameterError`. Granting it on a PREEMPT_RT machine (as for libfranka:
+``@realtime - rtprio 99`` in ``/etc/security/limits.conf``): docs/hardware.md.
 """
 from __future__ import annotations
 
@@ -33,7 +23,7 @@ RT_PRIORITY_MAX = 99  # SCHED_FIFO priorities on Linux are 1..99
 #: the two realtime parameters every node declares (the same objects in every node's schema)
 RT_PRIORITY = Param("rt_priority", int, 0, "", "SCHED_FIFO priority of every thread of the node process, set at "
                     "start-up (0: off; e.g. 80 on a PREEMPT_RT machine); where not permitted the node warns once and "
-                    "runs normally (adbsmc_ros/nodes/rt.py)", lo=0, hi=RT_PRIORITY_MAX)
+                    "runs normally (adbsmc_ros/ros/rt.py)", lo=0, hi=RT_PRIORITY_MAX)
 CPU_AFFINITY = Param("cpu_affinity", str, "", "", "CPUs to pin every thread of the node process to, set at start-up; "
                      "taskset syntax ('2', '2-3', '0,2'; '' = all); CPUs the OS does not allow: one warning, runs "
                      "normally; a malformed list is an error")
@@ -110,7 +100,7 @@ def apply_realtime(priority: int, cpus: Sequence[int], logger=None) -> dict:
                 _ignore_gone(os.sched_setscheduler, tid, os.SCHED_FIFO, os.sched_param(priority))
         except (OSError, AttributeError) as exc:
             problems.append(f"SCHED_FIFO priority {priority} not applied ({exc}; needs CAP_SYS_NICE or an "
-                            f"rtprio limit, see adbsmc_ros/nodes/rt.py)")
+                            f"rtprio limit, see adbsmc_ros/ros/rt.py)")
     warning = None
     if problems:
         warning = "realtime settings ignored, running as an ordinary process: " + "; ".join(problems)
