@@ -22,6 +22,7 @@ COMMAND_MODULES = (
     "adbsmc_ros.experiments.bench",
     "adbsmc_ros.experiments.observer_gain_study",
     "adbsmc_ros.experiments.campaign",
+    "adbsmc_ros.experiments.tune",
 )
 
 
