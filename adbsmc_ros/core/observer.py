@@ -1,27 +1,16 @@
-"""Nonlinear disturbance observer (paper Sec. 3; Chen, Ballance, Gawthrop, O'Reilly, IEEE TIE 47(4), 2000).
+r"""Nonlinear disturbance observer (paper Sec. 3, Eqs. 4–13; Chen et al., IEEE TIE 47(4), 2000).
 
-For the plant ``M(q) q̈ + C(q, q̇) q̇ + G(q) = τ + ξ`` the observer
-
-.. math::
-    \\hat\\xi = z + p(\\dot q),\\qquad p(\\dot q) = X^{-1} \\dot q,\\qquad L(q) = X^{-1} M(q)^{-1}
-
-    \\dot z = -L z + L\\,(C \\dot q + G - \\tau - p)
-
-gives :math:`\\dot{\\hat\\xi} = L(q)(\\xi - \\hat\\xi)` without measuring q̈ (Eqs. 4–11). The paper's
-ρ̃ plays the role of X (Table 1: ρ̄ = diag{0.008, 0.0047}); the parameter here is ``X_inv`` = X⁻¹
-[kg·m²/s per joint], so that L ≈ X⁻¹ M⁻¹ has units of 1/s (a bandwidth).
-
-Discretisation: implicit Euler in z, ``z⁺ = (I + dt L)⁻¹ (z + dt L r)`` with r = C q̇ + G − τ − p,
-stable for any gain (CONTROL_LAWS.md). Computed without M⁻¹ or a linear solve: with D = X⁻¹,
-(I + dt D M⁻¹)⁻¹ = M (M + dt D)⁻¹ =: P, and (I + dt L)⁻¹ dt L = I − P, so
+For the plant ``M(q) q̈ + C(q, q̇) q̇ + G(q) = τ + ξ``:
 
 .. math::
-    z^+ = r + M (M + dt D)^{-1} (z - r)
+    \hat\xi = z + X^{-1} \dot q,\qquad L(q) = X^{-1} M(q)^{-1},\qquad
+    \dot z = -L z + L\,(C \dot q + G - \tau - X^{-1}\dot q)
 
-where (M + dt D)⁻¹ is the model's :meth:`~adbsmc_ros.core.models.RobotModel.regularized_inverse`
-(Pinocchio: ``computeMinverse`` with armature dt·D). Same update, to round-off (tested against the
-solve). ``τ`` is the torque actually applied to the plant over the last period: with
-FCI that is the command plus the robot's gravity, which the controller passes in.
+so that :math:`\dot{\hat\xi} = L(q)(\xi - \hat\xi)` without q̈. ``X_inv`` = X⁻¹ [kg·m²/s per joint]
+(the paper's ρ̃⁻¹; L is a bandwidth [1/s]). Implicit Euler in z, stable for any gain, computed as
+:math:`z^+ = r + M (M + dt\,X^{-1})^{-1} (z - r)`, r = C q̇ + G − τ − X⁻¹q̇ (no M⁻¹, no solve; tested
+against the solve). ``τ`` is the torque actually applied (with FCI: the command plus the robot's
+gravity). The derivation: docs/speed.md (the observer's implicit Euler step), CONTROL_LAWS.md, docs/paper_gaps.md.
 """
 from __future__ import annotations
 

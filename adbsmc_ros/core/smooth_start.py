@@ -1,25 +1,17 @@
-"""Smooth start and torque-rate guard on the controller side (no ROS): what reaches FCI is safe.
-
-FCI requires the first commanded torque to be 0 (initial condition τ_d = 0) and every later step to
-stay within the torque-rate bound τ̇_max = 1000 N·m/s (1 N·m per 1 ms cycle); a jump raises
-``controller_torque_discontinuity`` and non-finite torques are rejected (``FCI.md``). On a real
-Franka this guard belongs to the user's controller (libfranka's ``limit_rate`` is off by default
-since 0.10), so it lives here, between the control law and the command publisher — used by the
-offline runner (:mod:`adbsmc_ros.experiments.offline_panda`) and by the controller node alike:
+r"""Smooth start and torque-rate guard on the controller side (no ROS): what reaches FCI is safe.
 
 .. math::
-    \\tau_{out,0} = 0,\\qquad
-    \\tau_{out,k} = \\tau_{out,k-1} + \\mathrm{clip}(\\tau_k - \\tau_{out,k-1},
-        -\\dot\\tau_{max} \\Delta t, \\dot\\tau_{max} \\Delta t)
+    \tau_{out,0} = 0,\qquad
+    \tau_{out,k} = \tau_{out,k-1} + \mathrm{clip}(\mathrm{clip}(\tau_k, \pm\tau_{max}) - \tau_{out,k-1},
+        \pm\dot\tau_{max} \Delta t)
 
-with ``rate_max`` = 0.9 · 1000 N·m/s by default (a 10 % margin) and Δt = ``control_dt`` (the bound
-is per command, as FCI checks it per received packet). A command that is ``None``, of the wrong size
-or not finite never goes out: the last output is held (zeros before the first valid one) and the
-cycle is counted in ``nonfinite``. With ``tau_max`` (per joint, e.g. :data:`PANDA_TAU_MAX`) the
-command is clipped to ±τ_max before the rate limit (FCI only *recommends* that bound; a real robot
-does not clip for you). :meth:`SmoothStart.ramp_down` steps the output towards zero at the rate
-bound. The filter's state is explicit (:class:`SmoothStartState`). The running cycle has a compiled
-path (``compiled``; docs/speed.md) held to this numpy code by test/test_compiled.py.
+FCI wants the first torque 0 and every step within τ̇_max = 1000 N·m/s; on a real Franka this guard is
+the user's (libfranka's ``limit_rate`` is off since 0.10), so it sits between the law and the command
+(``rate_max`` 900 N·m/s by default, Δt = ``control_dt``, ``tau_max`` per joint). A command that is
+None, of the wrong size or not finite never goes out: the last output is held (counted in
+``nonfinite``); :meth:`SmoothStart.ramp_down` steps towards zero at the rate bound. State in
+:class:`SmoothStartState`; a compiled running cycle held to this code by test/test_compiled.py.
+docs/safety.md.
 """
 from __future__ import annotations
 

@@ -1,39 +1,14 @@
 """``adbsmc campaign``: Monte Carlo over seeds × model uncertainty × scenarios × controllers on the
 offline runners, with confidence intervals and paired comparisons.
 
-Each seed s draws one plant (``numpy.random.default_rng([CAMPAIGN_TAG, s])``, so the same seed gives
-the same plant for every controller and scenario — the comparisons are paired):
-
-==================  =========================================  ==================================
-knob                Panda (``offline_panda.run_offline``)      2-DOF (``two_dof.run_case``)
-==================  =========================================  ==================================
-payload             U(0, 3) kg on the flange                   U(0, 0.3) kg at the tip (m2 = 1 kg)
-friction scale      U(0.5, 1.5) × the Gaz friction             U(0.5, 1.5) × (0.1 q̇ + 0.2 tanh) N·m
-link-mass error     U(−0.2, 0.2) per link, mass and inertia    U(−0.2, 0.2) on m1, m2
-command delay       0 or 1 control cycle (p = ½)               0 or 1 control cycle (p = ½)
-random disturbance  its generator seeded with s                its generator seeded with s
-==================  =========================================  ==================================
-
-The plant carries the error; every controller keeps its nominal model (and FCI its gravity model).
-The 2-DOF payload is scaled to its 1 kg link (3 kg would quadruple m2; 0.3 kg is 30 %, the Panda's
-3 kg against its ~3.7 kg wrist-and-hand group is comparable).
-
-Per run: whole-run and settled RMSE and max |e| (joints 1–2 pooled, rad), torque variation (mean
-|Δτ| per step, settled, N·m), and — for scenarios with an event (impact, joint_step, case_two) — the
-recovery time: the time from the event until the error stays within 1.5× its largest value over the
-second before the event (s). Per controller × scenario: mean, standard deviation (ddof = 1) and the
-95 % Student-t interval of the mean. Paired by seed against ``--reference`` (default the first
-controller): win fraction (the reference lower), mean difference (other − reference) with its 95 %
-interval, verdict ``reference better`` / ``other better`` / ``not distinguishable`` (interval
-containing 0; for the recovery time, and whenever a run is inf, an exact sign test over the untied
-pairs, p < 0.05). A diverged run (non-finite state, or an FCI error) counts with its metrics set to inf
-and is listed; intervals are then over the finite runs only, the failure count beside them.
-
-Executors: local processes (``--workers``, spawn) by default, or a Dask distributed cluster
-(``--scheduler tcp://host:port``); both run the same pure function per job, so the same seed gives
-the same numbers with either (tested with a ``LocalCluster``). Jobs start seed by seed; a Panda worker
-keeps its plant while the seed's MuJoCo model stays and resets it between runs
-(:class:`~adbsmc_ros.experiments.offline_panda.PlantCache`; a reset run equals a fresh one bit for bit).
+Each seed draws one plant (payload, friction scale, link-mass error, command delay, the random
+disturbance's seed), the same for every controller and scenario, so comparisons are paired; every
+controller keeps its nominal model. Per run: whole-run and settled RMSE and max |e|, torque variation,
+the recovery time after an event; per controller × scenario: mean, std and the 95 % Student-t
+interval; paired against ``--reference``: win fraction, mean difference with its interval, a verdict
+(a sign test where intervals cannot speak). Local processes or a Dask cluster (``--scheduler``) run
+the same pure function per job: the same seed gives the same numbers with either.
+The knobs, metrics and verdict rules: docs/paper_claims.md ("How a campaign works").
 """
 from __future__ import annotations
 

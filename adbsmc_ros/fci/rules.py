@@ -1,68 +1,19 @@
-"""FCI semantics of the 1 kHz torque loop, as a plain object (no ROS, no MuJoCo).
+"""FCI's per-cycle torque rules as a plain object (no ROS, no MuJoCo): :class:`FciRules`.
 
 One call per control cycle::
 
-    out = fci.cycle(command, q, dq, tau_ext_hat)
-    if out.stopped:
-        plant.step_braked(...)                      # brakes hold: q kept, q̇ = 0
-    else:
-        plant.step(out.tau_d + plant.gravity(), ...)  # FCI adds gravity from its own model
+    out = fci.cycle(command, q, dq, tau_ext_hat)   # command: 7 torques WITHOUT gravity [N·m], or None
+    if out.stopped: plant.step_braked(...)         # Idle or error: brakes hold
+    else:           plant.step(out.tau_d + G(q))   # FCI adds gravity from its own model
 
-``command`` is the 7 desired torques WITHOUT gravity [N·m] that arrived in time for this cycle, or
-``None`` (no command this cycle: the last torque is reused). Which cycles count as lost packets,
-the 20-miss abort and ``control_command_success_rate`` are the loop's timing rules:
-:class:`adbsmc_ros.fci.bridge_loop.PacketRules`, which calls :meth:`FciRules.abort` on the 20th miss.
-Rules of this object (libfranka / FCI, see ``FCI.md``):
-
-* **Idle** until the first valid command; nothing is counted as lost before it (no control loop).
-  In Idle and after an error the robot is ``stopped`` (no torque reaches the arm: brakes hold).
-* **First command**: the initial condition is τ_d = 0, so the first command must satisfy
-  ``max|τ| ≤ first_command_tol`` (default 1 N·m = τ̇_max · control_dt, i.e. exactly the rate bound
-  applied against τ_d = 0); otherwise ``controller_torque_discontinuity`` (libfranka's name for a
-  torque jump); the first command is checked against this tolerance, not the rate rule. With
-  ``rate_limiter`` on, the first command is rate-limited from 0 instead (as
-  franka_ros2's interface would), no error.
-* **Rate**, on the command **as sent** (before the τ_max clamp, as the robot differentiates the
-  commanded τ_d): |τ − τ_prev,sent| > τ̇_max · control_dt on any joint →
-  ``controller_torque_discontinuity`` and stop (a jump 87 → 500 N·m is an error even though both
-  clamp to 87), unless ``rate_limiter`` (libfranka ``limit_rate``), which clips the step to
-  ±τ̇_max · control_dt (counted in ``rate_limited``).
-* **Saturation**: then |τ| > τ_max is clamped; the cycle is counted in ``clamped``.
-* **Non-finite** command (7 values, one NaN or ±inf): libfranka's ``checkFinite`` throws
-  ("Commanding value is infinite or NaN.") and the motion ends at once: error ``command_not_finite``,
-  stop, counted in ``rejected`` — not a lost packet.
-* **Wrong-size** command: rejected (``rejected``), the last torque is reused (the loop counts it as
-  a lost packet; ros2_control's forward controller refuses it before FCI sees it).
-* **No command** (``None``): the last torque is reused.
-* :meth:`FciRules.abort` raises an error from outside (the loop's
-  ``communication_constraints_violation``) and stops the robot like any other error.
-* **Limits** (checked every running cycle on the measured state, before the command): q outside
-  [q_min, q_max] → ``joint_position_limits_violation``; |q̇| > q̇_max →
-  ``joint_velocity_violation``; non-finite q or q̇ count as violations.
-* **Reflexes** (``reflex`` on by default, as on the robot): |τ̂_ext| > ``reflex_upper`` on any joint
-  → ``joint_reflex``; |F̂_ext,K| > ``cartesian_reflex_upper`` on any of the 6 wrench components
-  (O_F_ext_hat_K: force x, y, z [N], torque x, y, z [N·m], base frame) → ``cartesian_reflex``.
-  Above the lower thresholds only the ``joint_contact`` / ``cartesian_contact`` flags are set. The
-  thresholds are ``setCollisionBehavior``'s nominal ones as franka_ros2 (jazzy) sets them by default
-  (franka_example_controllers' ``default_robot_behavior_utils.hpp``): joint lower
-  25/25/22/20/19/17/14, upper 35/35/32/30/29/27/24 N·m; cartesian lower 30/30/30/25/25/25, upper
-  40/40/40/35/35/35 (N, N·m). libfranka's ``setCollisionBehavior`` itself has no default arguments;
-  its examples' ``setDefaultBehavior`` uses lower = upper = 20/20/18/18/16/14/12 N·m and
-  20/20/20/25/25/25 (N, N·m) — stricter; pass those to compare.
-* After any error the mode is **Reflex** (what libfranka reports after a motion is aborted) and
-  the robot is stopped until :meth:`FciRules.recover` (``automaticErrorRecovery``), which clears the
-  errors and returns to Idle; the next valid command restarts the loop, first-command rule included.
-  **Recovery is refused while a control loop runs** (mode Move): :meth:`FciRules.recover` returns
-  ``(False, reason)`` and changes nothing, as libfranka rejects the command in that mode.
-* **Out of the joint limits** (after ``joint_position_limits_violation`` the brakes hold the arm
-  beyond the limit, and every restart would re-trip): the robot's answer is guiding — the user moves
-  the arm back by hand. Here :meth:`FciRules.guiding_target` gives that move: each joint outside
-  [q_min + margin, q_max − margin] is brought to that bound (``limit_recovery_margin``, 0.05 rad),
-  the others stay; :meth:`FciRules.guide` allows it only when no loop runs and puts the robot in mode
-  **Guiding** until :meth:`FciRules.recover`. The bridge exposes it as ``~/guiding_recovery``.
-
-Nothing non-finite ever comes out of :meth:`FciRules.cycle`. A running cycle with a valid command has
-a compiled path (``compiled``; docs/speed.md) held to this numpy code by test/test_compiled.py.
+The rules (libfranka / FCI.md): Idle until the first valid command (≤ ``first_command_tol``); the
+rate rule on the command as sent (``controller_torque_discontinuity``, or clipped with
+``rate_limiter``); the τ_max clamp; non-finite → ``command_not_finite``; wrong size rejected; joint
+position and velocity limits; joint and cartesian reflexes (franka_ros2's default thresholds); after
+any error Reflex until :meth:`FciRules.recover` (refused while a loop runs); guiding back inside the
+limits. Lost packets and the success rate are the loop's (:class:`~adbsmc_ros.fci.bridge_loop.PacketRules`,
+which calls :meth:`FciRules.abort`). Nothing non-finite comes out. A running cycle with a valid command
+has a compiled path held to this code by test/test_compiled.py. Every rule: docs/sim_bridge.md.
 """
 from __future__ import annotations
 
