@@ -60,6 +60,7 @@ from adbsmc_ros.fci.step_tag import STEP_LABEL, U32
 from adbsmc_ros.ros.params import declare_schema, ParameterGuard, ros_default
 from adbsmc_ros.ros.node_main import node_main
 from adbsmc_ros.ros.stamps import set_stamp
+from adbsmc_ros.ros.cdr import ClockCodec, Float64MultiArrayReader, JointStateCodec
 from adbsmc_ros.ros.rt import RT_PARAMS, apply_realtime_params
 from adbsmc_ros.fci.step_tag import read_tag
 
@@ -302,8 +303,6 @@ class MujocoBridge:
 
     # -- ROS interfaces --------------------------------------------------------------------
     def _make_ros_interfaces(self) -> None:
-        import array
-
         from diagnostic_msgs.msg import DiagnosticArray
         from geometry_msgs.msg import WrenchStamped
         from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -330,11 +329,18 @@ class MujocoBridge:
             # best effort depth 1: matches reliable and best-effort publishers, never queues stale torques and,
             # like FCI's UDP, a lost packet is lost (a reliable reader would hold newer samples behind a gap)
             cmd_qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST)
-        self.sub_cmd = node.create_subscription(Float64MultiArray, p.command_topic, self._on_command, cmd_qos)
+        # commands and joint disturbances as raw CDR, read in place at the layouts adbsmc_controller and
+        # disturbance_injector send (or one learned from the publisher), any other decoded (adbsmc_ros/ros/cdr.py)
+        n = self.n
+        self.cmd_reader = Float64MultiArrayReader([([(STEP_LABEL, n, n)], n)])
+        self.dtau_reader = Float64MultiArrayReader([([(STEP_LABEL, n, n), (label, 1, 1)], n)
+                                                    for label in ("wrench", "no_wrench")])
+        self.sub_cmd = node.create_subscription(Float64MultiArray, p.command_topic, self._on_raw_command, cmd_qos,
+                                                raw=True)
         self.sub_dtau = self.sub_wrench = None
         if self.sim is not None:
             self.sub_dtau = node.create_subscription(Float64MultiArray, p.disturbance_torque_topic,
-                                                     self._on_disturbance_torque, reliable10)
+                                                     self._on_raw_disturbance_torque, reliable10, raw=True)
             self.sub_wrench = node.create_subscription(WrenchStamped, p.disturbance_wrench_topic,
                                                        self._on_disturbance_wrench, reliable10)
         self.srv_recovery = node.create_service(Trigger, "~/error_recovery", self._on_error_recovery)
@@ -342,25 +348,32 @@ class MujocoBridge:
                             if hasattr(self.backend, "guide") else None)
 
         names = list(p.joint_names)
-        # messages reused every step; numpy views write into their arrays in place
-        self.msg_state = JointState()
-        self.msg_state.name = names
-        self.msg_truth = JointState()
-        self.msg_truth.name = names
-        for msg in (self.msg_state, self.msg_truth):
-            msg.position = array.array("d", [0.0] * self.n)
-            msg.velocity = array.array("d", [0.0] * self.n)
-            msg.effort = array.array("d", [0.0] * self.n)
-        self.v_q = np.frombuffer(self.msg_state.position, dtype=float)
-        self.v_dq = np.frombuffer(self.msg_state.velocity, dtype=float)
-        self.v_tau = np.frombuffer(self.msg_state.effort, dtype=float)
-        self.v_tq = np.frombuffer(self.msg_truth.position, dtype=float)
-        self.v_tdq = np.frombuffer(self.msg_truth.velocity, dtype=float)
-        self.v_text = np.frombuffer(self.msg_truth.effort, dtype=float)
-        self.msg_clock = Clock()
+        # state, truth and clock as prepared CDR buffers, reused every step: numpy views write the values in
+        # place, the stamp is patched, the bytes are published
+        self.msg_state = JointStateCodec(names)
+        self.msg_truth = JointStateCodec(names)
+        self.v_q, self.v_dq, self.v_tau = self.msg_state.position, self.msg_state.velocity, self.msg_state.effort
+        self.v_tq, self.v_tdq, self.v_text = self.msg_truth.position, self.msg_truth.velocity, self.msg_truth.effort
+        self.msg_clock = ClockCodec()
         self._DiagnosticArray = DiagnosticArray
 
     # -- callbacks (run inside the loop's clock.wait) ---------------------------------------
+    def _on_raw_command(self, raw: bytes) -> None:
+        msg = self.cmd_reader.read(raw)
+        if msg is None:  # not even rclpy decodes it: a command without usable values (counted wrong_size)
+            self.node.get_logger().warning("a command rclpy cannot decode: ignored, counted as wrong_size",
+                                           throttle_duration_sec=self.params.warn_period)
+            self.loop.offer_command((), None)
+            return
+        self._on_command(msg)
+
+    def _on_raw_disturbance_torque(self, raw: bytes) -> None:
+        msg = self.dtau_reader.read(raw)
+        if msg is None:
+            self._reject_disturbance("a disturbance torque rclpy cannot decode")
+            return
+        self._on_disturbance_torque(msg)
+
     def _on_command(self, msg) -> None:
         data = msg.data
         if len(data) != self.n and self._warned_sizes < 3:
@@ -432,16 +445,16 @@ class MujocoBridge:
         self.v_q[:] = state.q
         self.v_dq[:] = state.dq
         self.v_tau[:] = state.tau_J
-        set_stamp(self.msg_state.header.stamp, t_ns)
-        self.pub_state.publish(self.msg_state)
+        self.msg_state.set_stamp(t_ns)
+        self.pub_state.publish(self.msg_state.to_bytes())
         if self.pub_truth is not None and k % self.params.truth_decimation == 0:
             self.v_tq[:] = state.q
             self.v_tdq[:] = state.dq
             self.v_text[:] = self.sim.external_torque_truth()
-            set_stamp(self.msg_truth.header.stamp, t_ns)
-            self.pub_truth.publish(self.msg_truth)
-        set_stamp(self.msg_clock.clock, t_ns)
-        self.pub_clock.publish(self.msg_clock)
+            self.msg_truth.set_stamp(t_ns)
+            self.pub_truth.publish(self.msg_truth.to_bytes())
+        self.msg_clock.set(t_ns)
+        self.pub_clock.publish(self.msg_clock.to_bytes())
         if not republish and k % self.diag_every == 0:
             self._publish_diagnostics(t_ns)
 

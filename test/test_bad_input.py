@@ -202,7 +202,7 @@ def injector(monkeypatch):
                 pass
 
         obj.log = Log()
-        obj._publish = lambda: published.append((obj.msg_tau.layout.data_offset, obj.v_tau.copy()))
+        obj._publish = lambda: published.append((obj.tag, obj.v_tau.copy()))
         yield obj, published, warnings
     finally:
         if obj is not None:
@@ -229,21 +229,34 @@ def _state(names, t_ns, q, dq):
     ("a joint missing", PANDA[:6], HOME[:6], [0.0] * 6, "without joint"),
     ("repeated name", PANDA[:6] + ["panda_joint1", "panda_joint7"], HOME + [0.0], [0.0] * 8, "repeats"),
 ])
-def test_injector_rejects_invalid_states(injector, case, names, q, dq, words):
+@pytest.mark.parametrize("entry", ["message", "raw CDR"])
+def test_injector_rejects_invalid_states(injector, case, names, q, dq, words, entry):
     """Rejected, counted (``invalid``), a warning throttled by ``warn_period``, and no disturbance
-    published for it — neither as the first state, nor later, nor as a repeat of an answered stamp."""
+    published for it — neither as the first state, nor later, nor as a repeat of an answered stamp.
+    Given as a message or as the CDR bytes its raw subscription takes (PANDA in order is read in place,
+    any other layout decoded in full by rclpy: the same rejections)."""
     obj, published, warnings = injector
-    obj._on_state(_state(names, _ms(0), q, dq))  # as the first state: the time base does not start on it
+    if entry == "raw CDR":
+        from rclpy.serialization import serialize_message
+
+        def give(msg):
+            obj._on_raw_state(serialize_message(msg))
+    else:
+        give = obj._on_state
+    give(_state(names, _ms(0), q, dq))  # as the first state: the time base does not start on it
     assert obj.invalid == 1 and published == [] and obj.inj.t0_ns is None
-    obj._on_state(_state(PANDA, _ms(1), HOME, [0.0] * 7))
+    give(_state(PANDA, _ms(1), HOME, [0.0] * 7))
     assert obj.answered == 1 and [tag for tag, _ in published] == [1] and obj.inj.t0_ns == _ms(1)
-    obj._on_state(_state(names, _ms(1), q, dq))  # the answered stamp again, invalid
-    obj._on_state(_state(names, _ms(2), q, dq))  # a later one
+    give(_state(names, _ms(1), q, dq))  # the answered stamp again, invalid
+    give(_state(names, _ms(2), q, dq))  # a later one
     assert obj.invalid == 3 and obj.answered == 1 and len(published) == 1, (obj.invalid, published)
     assert len(warnings) == 3 and all(words in w and period == 2.5 for w, period in warnings), warnings
     # a valid repeat of the answered stamp gets its answer again (the bridge republishing a state)
-    obj._on_state(_state(PANDA, _ms(1), HOME, [0.0] * 7))
+    give(_state(PANDA, _ms(1), HOME, [0.0] * 7))
     assert [tag for tag, _ in published] == [1, 1]
+    if entry == "raw CDR":  # the valid states were read in place, the others (but the NaN/Inf ones) decoded
+        fast = obj.state_reader.fast
+        assert fast >= 2 and obj.state_reader.fast + obj.state_reader.decoded == 5
 
 
 def test_injector_ignores_and_counts_backwards_stamps(injector):
@@ -252,6 +265,22 @@ def test_injector_ignores_and_counts_backwards_stamps(injector):
     obj._on_state(_state(PANDA, _ms(4), HOME, [0.0] * 7))
     assert obj.stale == 1 and obj.invalid == 0 and [tag for tag, _ in published] == [5]
     assert len(warnings) == 1 and "older" in warnings[0][0] and warnings[0][1] == 2.5
+
+
+def test_injector_counts_an_undecodable_state_buffer_as_invalid(injector):
+    """Bytes that are no JointState (cut, damaged) reach the raw subscription: counted invalid, warned,
+    nothing published, and the next good state is answered."""
+    from rclpy.serialization import serialize_message
+
+    obj, published, warnings = injector
+    msg = _state(PANDA, _ms(3), HOME, [0.0] * 7)
+    msg.effort = [0.0] * 7  # the bridge's layout: read in place
+    good = serialize_message(msg)
+    obj._on_raw_state(good[:40])
+    obj._on_raw_state(b"\x00\x01\x00\x00" + b"\xff" * 60)
+    assert obj.invalid == 2 and published == [] and len(warnings) == 2 and "cannot decode" in warnings[0][0]
+    obj._on_raw_state(good)
+    assert [tag for tag, _ in published] == [3] and obj.state_reader.fast == 1
 
 
 # -- the controller's max_state_age rule (against the node clock) -------------------------------------

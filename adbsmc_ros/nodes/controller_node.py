@@ -58,7 +58,6 @@ On hardware: ``joint_names:=[fer_joint1, …]`` (or fr3_joint*), ``use_sim_time:
 """
 from __future__ import annotations
 
-import array
 import sys
 import time
 from typing import Any
@@ -79,6 +78,7 @@ from adbsmc_ros.ros.params import (
 from adbsmc_ros.fci.step_tag import STEP_LABEL, U32
 from adbsmc_ros.ros.node_main import help_text, node_main
 from adbsmc_ros.ros.stamps import stamp_ns
+from adbsmc_ros.ros.cdr import Float64MultiArrayCodec, Float64MultiArrayReader, JointStateCodec, JointStateReader
 from adbsmc_ros.core.timebase import time_of_stamp
 from adbsmc_ros.ros.rt import RT_PARAMS, apply_realtime_params
 from adbsmc_ros.core.control_loop import ControlLoop, StateRejected
@@ -201,7 +201,7 @@ class ControllerNode:
         from rclpy.node import Node
         from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
         from sensor_msgs.msg import JointState
-        from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+        from std_msgs.msg import Float64MultiArray
 
         from adbsmc_ros.core.params import config_path
         from adbsmc_ros.core.config import load_panda_setup
@@ -257,9 +257,16 @@ class ControllerNode:
         self.pub_ref = node.create_publisher(JointState, p.reference_topic, reliable_deep)
         self.pub_int = node.create_publisher(JointState, p.internals_topic, reliable_deep)
         state_qos = reliable1 if p.state_reliability == "reliable" else best_effort1
-        self.sub_state = node.create_subscription(JointState, p.state_topic, self._on_state, state_qos)
+        # states as raw CDR, read in place at the layout of our joint_names (or one learned from the publisher);
+        # another layout goes to rclpy's decoder (adbsmc_ros/ros/cdr.py)
+        self.state_reader = JointStateReader(names)
+        self.states_undecodable = 0
+        self.sub_state = node.create_subscription(JointState, p.state_topic, self._on_raw_state, state_qos, raw=True)
+        # the injector's (target controller) layout is read in place; any other is decoded
+        nj = len(names)
+        self.virtual_reader = Float64MultiArrayReader([([(STEP_LABEL, nj, nj), ("no_wrench", 1, 1)], nj)])
         self.sub_virtual = (node.create_subscription(Float64MultiArray, p.virtual_disturbance_topic,
-                                                     self._on_virtual, reliable10)
+                                                     self._on_raw_virtual, reliable10, raw=True)
                             if p.virtual_disturbance_topic else None)
         from std_srvs.srv import SetBool
 
@@ -269,18 +276,12 @@ class ControllerNode:
         self.srv_enable = node.create_service(SetBool, "~/enable", self._on_enable)
 
         n = len(names)
-        self.msg_cmd = Float64MultiArray()
-        if p.tag_step:
-            self.msg_cmd.layout.dim = [MultiArrayDimension(label=STEP_LABEL, size=n, stride=n)]
-        self.msg_cmd.data = array.array("d", [0.0] * n)
-        self.v_cmd = np.frombuffer(self.msg_cmd.data, dtype=float)
-        self.msg_ref = JointState()
-        self.msg_ref.name = names
-        for f in ("position", "velocity", "effort"):
-            setattr(self.msg_ref, f, array.array("d", [0.0] * n))
-        self.v_ref = [np.frombuffer(getattr(self.msg_ref, f), dtype=float) for f in ("position", "velocity", "effort")]
+        # the outputs as prepared CDR buffers: values patched in place, published as bytes
+        self.msg_cmd = Float64MultiArrayCodec([(STEP_LABEL, n, n)] if p.tag_step else [], n)
+        self.v_cmd = self.msg_cmd.data
+        self.msg_ref = JointStateCodec(names)
+        self.v_ref = [self.msg_ref.position, self.msg_ref.velocity, self.msg_ref.effort]
         self.msg_int = None  # laid out at the first answer (the controller's internals are known then)
-        self._JointState = JointState
         self.ready_to_answer = p.wait_for_subscribers == 0
         self.commands = 0
         self.watchdog_cycles = 0
@@ -324,7 +325,7 @@ class ControllerNode:
         if not np.any(self.loop.smooth.state.tau):
             return  # already at zero: the forward controller holds 0, nothing more to send
         self.v_cmd[:] = self.loop.smooth.ramp_down()
-        self.pub_cmd.publish(self.msg_cmd)
+        self.pub_cmd.publish(self.msg_cmd.to_bytes())
         self.watchdog_cycles += 1
         self.log.warning(f"no state answered for {self.watchdog_timeout * 1e3:.0f} ms: ramping the torque to 0",
                          throttle_duration_sec=self.p.warn_period)
@@ -386,9 +387,18 @@ class ControllerNode:
         """Disabled: answer the state with the ramp towards 0 (same tag convention as a command)."""
         self.v_cmd[:] = self.loop.smooth.ramp_down()
         if self.p.tag_step:
-            write_tag(self.msg_cmd.layout, step_of_stamp(stamp_ns(msg.header.stamp), self.dt_ns))
-        self.pub_cmd.publish(self.msg_cmd)
+            write_tag(self.msg_cmd, step_of_stamp(stamp_ns(msg.header.stamp), self.dt_ns))
+        self.pub_cmd.publish(self.msg_cmd.to_bytes())
         self.last_answer_wall = time.monotonic()
+
+    def _on_raw_virtual(self, raw: bytes) -> None:
+        msg = self.virtual_reader.read(raw)
+        if msg is None:
+            self.virtual_rejected += 1
+            self.log.warning(f"virtual disturbance ignored ({self.virtual_rejected} so far): rclpy cannot decode it",
+                             throttle_duration_sec=self.p.warn_period)
+            return
+        self._on_virtual(msg)
 
     def _on_virtual(self, msg) -> None:
         try:
@@ -405,7 +415,18 @@ class ControllerNode:
             self.log.info(f"reference and internals have {k} subscriber(s): answering states")
         return self.ready_to_answer
 
+    def _on_raw_state(self, raw: bytes) -> None:
+        msg = self.state_reader.read(raw)
+        if msg is None:
+            self.states_undecodable += 1
+            self.loop.rejected["invalid"] += 1
+            self.log.warning(f"no command: a state rclpy cannot decode ({self.states_undecodable} so far)",
+                             throttle_duration_sec=self.p.warn_period)
+            return
+        self._on_state(msg)
+
     def _on_state(self, msg) -> None:
+        """A state: a sensor_msgs/JointState or its in-place view (cdr.JointStateView)."""
         if not self.ready_to_answer and not self._subscribers_ready():
             return
         if not self.enabled:
@@ -420,36 +441,31 @@ class ControllerNode:
                 if self.loop.answered == 1:
                     # the bridge republishes state 0 until a command for it arrives: our first answer may
                     # have gone out before the bridge's subscription matched; send the same answer again
-                    self.pub_cmd.publish(self.msg_cmd)
-                    self.pub_ref.publish(self.msg_ref)
-                    self.pub_int.publish(self.msg_int)
+                    self.pub_cmd.publish(self.msg_cmd.to_bytes())
+                    self.pub_ref.publish(self.msg_ref.to_bytes())
+                    self.pub_int.publish(self.msg_int.to_bytes())
                 return
             self.log.warning(f"no command: {exc} ({self.loop.rejected[exc.kind]} {exc.kind} so far)",
                              throttle_duration_sec=self.p.warn_period)
             return
         self.v_cmd[:] = tau
         if self.p.tag_step:
-            write_tag(self.msg_cmd.layout, step_of_stamp(t_ns, self.dt_ns))
-        self.pub_cmd.publish(self.msg_cmd)
+            write_tag(self.msg_cmd, step_of_stamp(t_ns, self.dt_ns))
+        self.pub_cmd.publish(self.msg_cmd.to_bytes())
         self.commands += 1
         self.last_answer_wall = time.monotonic()
         if self.commands == 1 and self.loop.start_error > self.p.max_start_error:
             self.log.warning(f"the arm starts {self.loop.start_error:.3f} rad from the reference's start (max_start_error "
                              f"{self.p.max_start_error:g} rad): expect a large transient; move it to reference.q0 first")
         self.v_ref[0][:], self.v_ref[1][:], self.v_ref[2][:] = ref.q_d, ref.dq_d, ref.ddq_d
-        self.msg_ref.header.stamp = msg.header.stamp
-        self.pub_ref.publish(self.msg_ref)
-        if self.msg_int is None:
-            self.msg_int = self._JointState()
-            self.msg_int.name = list(self.loop.labels)
-            m = len(self.loop.labels)
-            self.msg_int.position = array.array("d", [0.0] * m)
-            self.msg_int.velocity = array.array("d", [0.0] * m)
-            self.msg_int.effort = array.array("d", [0.0] * m)
-            self.v_int = np.frombuffer(self.msg_int.position, dtype=float)
+        self.msg_ref.set_stamp(t_ns)
+        self.pub_ref.publish(self.msg_ref.to_bytes())
+        if self.msg_int is None:  # velocity and effort stay zero (non-empty: every CDR reader accepts them)
+            self.msg_int = JointStateCodec(self.loop.labels)
+            self.v_int = self.msg_int.position
         self.v_int[:] = internals
-        self.msg_int.header.stamp = msg.header.stamp
-        self.pub_int.publish(self.msg_int)
+        self.msg_int.set_stamp(t_ns)
+        self.pub_int.publish(self.msg_int.to_bytes())
 
 
 def parameter_rows() -> list[tuple[str, Param, bool]]:
@@ -502,7 +518,8 @@ def _finish(obj: ControllerNode) -> None:
     rej = obj.loop.rejected
     print(f"{NODE_NAME}: {obj.commands} commands, rejected states: {rej['invalid']} invalid, {rej['stale']} stale, "
           f"{rej['duplicate']} repeats; law failures {obj.loop.law_failures}, watchdog ramp cycles {obj.watchdog_cycles}, "
-          f"virtual disturbances rejected {obj.virtual_rejected}, restarts {obj.restarts}",
+          f"virtual disturbances rejected {obj.virtual_rejected}, restarts {obj.restarts}; states read in place "
+          f"{obj.state_reader.fast}, decoded {obj.state_reader.decoded}, undecodable {obj.states_undecodable}",
           flush=True)
 
 

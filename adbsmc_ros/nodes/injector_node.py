@@ -35,7 +35,6 @@ parameters stop the node at start with a message naming them (exit code 2).
 """
 from __future__ import annotations
 
-import array
 import sys
 
 import numpy as np
@@ -45,6 +44,7 @@ from adbsmc_ros.fci.step_tag import STEP_LABEL
 from adbsmc_ros.ros.params import declare_schema, declare_value, ParameterGuard
 from adbsmc_ros.ros.node_main import help_text, node_main
 from adbsmc_ros.ros.stamps import stamp_ns
+from adbsmc_ros.ros.cdr import Float64MultiArrayCodec, JointStateReader
 from adbsmc_ros.ros.rt import RT_PARAMS, apply_realtime_params
 from adbsmc_ros.core.injection import Injection
 from adbsmc_ros.fci.step_tag import step_of_stamp, write_tag
@@ -94,7 +94,7 @@ class InjectorNode:
         from rclpy.node import Node
         from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
         from sensor_msgs.msg import JointState
-        from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+        from std_msgs.msg import Float64MultiArray
 
         from adbsmc_ros.core.params import config_path
         from adbsmc_ros.core.scenarios import SCENARIO_SCHEMAS, load_scenario
@@ -136,12 +136,12 @@ class InjectorNode:
         # gets every sample resent; readers keep their own depth (the bridge 10, the controller 10)
         reliable_deep = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
         self.pubs = []
-        self.msg_tau = Float64MultiArray()
-        self.msg_tau.layout.dim = [MultiArrayDimension(label=STEP_LABEL, size=7, stride=7),
-                                   MultiArrayDimension(label=NO_WRENCH, size=1, stride=1)]
-        self._dim_wrench = self.msg_tau.layout.dim[1]
-        self.msg_tau.data = array.array("d", [0.0] * 7)
-        self.v_tau = np.frombuffer(self.msg_tau.data, dtype=float)
+        # the torque as prepared CDR buffers, one per layout.dim[1] label (wrench / no_wrench: two sizes)
+        self._tau_codecs = {label: Float64MultiArrayCodec([(STEP_LABEL, 7, 7), (label, 1, 1)], 7)
+                            for label in (WRENCH, NO_WRENCH)}
+        self.wrench_label = NO_WRENCH  # layout.dim[1].label of the torque message being answered
+        self.tag = 0  # its step tag
+        self.v_tau = np.zeros(7)
         self.msg_wrench = WrenchStamped()
         if p.target == "bridge":
             self.pub_tau = node.create_publisher(Float64MultiArray, p.torque_topic, reliable_deep)
@@ -151,9 +151,11 @@ class InjectorNode:
             self.pub_tau = node.create_publisher(Float64MultiArray, p.virtual_topic, reliable_deep)
             self.pub_wrench = None
             self.pubs = [self.pub_tau]
-        # lockstep: a reliable, deep queue so that no state is skipped (each must be answered)
-        self.sub = node.create_subscription(JointState, p.state_topic, self._on_state,
-                                            reliable100 if p.target == "bridge" else best_effort1)
+        # lockstep: a reliable, deep queue so that no state is skipped (each must be answered); raw CDR, read in
+        # place at the layout of joint_names (or one learned from the publisher), else decoded (ros/cdr.py)
+        self.state_reader = JointStateReader(p.joint_names)
+        self.sub = node.create_subscription(JointState, p.state_topic, self._on_raw_state,
+                                            reliable100 if p.target == "bridge" else best_effort1, raw=True)
         self.ready = p.wait_for_subscribers == 0
         self.last_ns = None
         self._last_wrench = None  # the wrench last published, (body, fx, fy, fz, mx, my, mz), None: none / zero
@@ -168,12 +170,24 @@ class InjectorNode:
 
     def _publish(self) -> None:
         # the wrench first: the bridge, told by the torque message that a wrench for this state exists, waits for it
-        if self.pub_wrench is not None and self._dim_wrench.label == WRENCH:
+        if self.pub_wrench is not None and self.wrench_label == WRENCH:
             self.pub_wrench.publish(self.msg_wrench)
             self.wrenches_sent += 1
-        self.pub_tau.publish(self.msg_tau)
+        codec = self._tau_codecs[self.wrench_label]
+        codec.data[:] = self.v_tau
+        write_tag(codec, self.tag)
+        self.pub_tau.publish(codec.to_bytes())
+
+    def _on_raw_state(self, raw: bytes) -> None:
+        msg = self.state_reader.read(raw)
+        if msg is None:
+            self.invalid += 1
+            self.log.warning("no disturbance for a state rclpy cannot decode", throttle_duration_sec=self.p.warn_period)
+            return
+        self._on_state(msg)
 
     def _on_state(self, msg) -> None:
+        """A state: a sensor_msgs/JointState or its in-place view (cdr.JointStateView)."""
         if not self.ready:
             k = self.p.wait_for_subscribers
             if any(pub.get_subscription_count() < k for pub in self.pubs):
@@ -199,7 +213,7 @@ class InjectorNode:
             self.log.warning(f"no disturbance for an invalid state: {exc}", throttle_duration_sec=self.p.warn_period)
             return
         self.last_ns = t_ns
-        write_tag(self.msg_tau.layout, step_of_stamp(t_ns, self.dt_ns))
+        self.tag = step_of_stamp(t_ns, self.dt_ns)
         if self.p.target == "bridge":
             self.v_tau[:] = tau
             key = None
@@ -220,9 +234,9 @@ class InjectorNode:
                     w.header.frame_id = key[0]
                     f.x, f.y, f.z, m.x, m.y, m.z = key[1:]
                 self._last_wrench = key
-                self._dim_wrench.label = WRENCH
+                self.wrench_label = WRENCH
             else:
-                self._dim_wrench.label = NO_WRENCH
+                self.wrench_label = NO_WRENCH
         else:
             self.v_tau[:] = self.inj.joint_space(tau, wrench, q)
         self._publish()
@@ -258,8 +272,8 @@ def _loop(obj: InjectorNode, executor) -> None:
 
 
 def _finish(obj: InjectorNode) -> None:
-    print(f"{NODE_NAME}: {obj.answered} states answered, {obj.invalid} invalid, {obj.stale} stale, {obj.wrenches_sent} wrench messages",
-          flush=True)
+    print(f"{NODE_NAME}: {obj.answered} states answered, {obj.invalid} invalid, {obj.stale} stale, {obj.wrenches_sent} wrench "
+          f"messages; states read in place {obj.state_reader.fast}, decoded {obj.state_reader.decoded}", flush=True)
 
 
 def main(argv=None) -> int:
