@@ -115,7 +115,12 @@ def sim_graph(controller: str, scenario: str, duration: float, timing: str, cont
         # a wall-clock timeout is the only way a lockstep run can differ from offline: make it generous
         bparams.update({"command_timeout": 10.0, "lockstep_wait_disturbance": True, "command_reliability": "reliable"})
     bparams.update(bridge_params or {})
-    cparams = {"controller": controller, "use_sim_time": True, "wait_for_subscribers": 1, "joint_names": names}
+    # the controller and the injector take their time from the state's stamp: no /clock stream for them
+    # (one delivery fewer per step each). What the controller read of its node clock is off here as it is
+    # with sim time: the watchdog (off with sim time by default) and the age check against /clock (the
+    # bridge's own states, never older than a step or two in this graph)
+    cparams = {"controller": controller, "use_sim_time": False, "watchdog_timeout": 0.0, "max_state_age": 0.0,
+               "wait_for_subscribers": 1, "joint_names": names}
     if timing == "lockstep":
         cparams["state_reliability"] = "reliable"  # no lost state: lockstep must not depend on luck
         cparams["command_depth"] = 1000  # the recorder, lagging on a loaded machine, still gets every command
@@ -125,7 +130,7 @@ def sim_graph(controller: str, scenario: str, duration: float, timing: str, cont
         # log time = sim time (as `ros2 bag record --use-sim-time`); a lagging recorder drains before it stops
         _node("recorder", {"path": bag_path, "use_sim_time": True, "drain_timeout": 30.0}),
         _node("bridge", bparams, expect_exit=True),
-        _node("injector", {"scenario": scenario, "target": "bridge", "use_sim_time": True,
+        _node("injector", {"scenario": scenario, "target": "bridge", "use_sim_time": False,
                            "control_dt": float(control_dt), "joint_names": names, "wait_for_subscribers": 2,
                            **(injector_params or {})}),
         _node("controller", cparams),

@@ -80,6 +80,10 @@ def test_adbsmc_run_starts_exactly_the_description(monkeypatch, tmp_path):
     assert by["controller"].parameters["state_reliability"] == "reliable"
     assert by["injector"].parameters["target"] == "bridge"
     assert by["bridge"].expect_exit and not by["controller"].expect_exit
+    # time from the states' stamps: no /clock for the controller and the injector (the recorder logs sim time)
+    assert by["controller"].parameters["use_sim_time"] is False and by["injector"].parameters["use_sim_time"] is False
+    assert by["controller"].parameters["watchdog_timeout"] == 0.0 and by["controller"].parameters["max_state_age"] == 0.0
+    assert by["recorder"].parameters["use_sim_time"] is True
 
 
 def _schema_names(key: str) -> set[str]:

@@ -25,7 +25,9 @@ recorder's ROS time when the message arrived — wall time, or with sim time the
 received (0 before the first tick, as rosbag2's sim clock reads; a state published just before its
 step's clock tick is logged at the previous tick: readers align on header stamps, never on log
 time). With sim time and ``/clock`` recorded, the recorder's own reliable ``/clock`` subscription is
-that clock (the node's TimeSource subscribes best effort depth 1 and could skip ticks).
+that clock (the node's TimeSource subscribes best effort depth 1 and could skip ticks), and the
+TimeSource is switched off once that subscription exists (``use_sim_time`` reads false from then on),
+so that a tick is delivered once, not twice.
 
 Repeats are not recorded twice: a message byte-identical to the previous one on its topic is
 skipped when it carries its own time — a header stamp (the first field is a std_msgs/Header), a
@@ -194,6 +196,12 @@ class Recorder:
         for name, typ in self.wanted.items():
             if typ is not None:
                 self._subscribe(name, typ)
+        if self.use_sim_time and "/clock" in self.subs:
+            # our reliable /clock subscription is the log clock (_log_time): the node's TimeSource would take
+            # every tick a second time (best effort) for nothing — switching it off drops that subscription
+            from rclpy.parameter import Parameter
+
+            node.set_parameters([Parameter("use_sim_time", Parameter.Type.BOOL, False)])
         self.log.info(f"ready: recording {len(self.wanted)} topics into {self.p.path}")
 
     def _check_type(self, typ: str, entry: str) -> None:
