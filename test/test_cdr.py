@@ -86,20 +86,21 @@ def same_multi_array(got, want: Float64MultiArray) -> None:
 
 def check_against_rclpy(codec, ours: bytes, msg, msg_type, same, rng_bytes: bytes) -> None:
     """Ours and rclpy's buffer of ``msg``: equal outside the codec's padding (zero in ours); garbage in
-    that padding is ignored by rclpy's decoder and by the codec's parser."""
+    that padding — and in the slack serialize_message reserves after an empty float64 array — is
+    ignored by rclpy's decoder and by the codec's parser."""
     theirs = serialize_message(msg)
-    assert len(ours) == len(theirs) == codec.size
+    assert len(ours) == codec.size and len(theirs) == codec.reserved_size >= codec.size
     differ = [i for i in range(len(ours)) if ours[i] != theirs[i]]
     assert set(differ) <= set(codec.padding), f"bytes differ outside the padding at {differ}"
     assert all(ours[i] == 0 for i in codec.padding)
-    same(deserialize_message(ours, msg_type), msg)
+    same(deserialize_message(ours, msg_type), msg)  # the written length is enough (DDS carries no more)
     garbled = bytearray(theirs)
-    for j, i in enumerate(codec.padding):
+    for j, i in enumerate(list(codec.padding) + list(range(codec.size, codec.reserved_size))):
         garbled[i] = rng_bytes[j % len(rng_bytes)] if rng_bytes else 0xA5
     garbled = bytes(garbled)
-    same(deserialize_message(garbled, msg_type), msg)  # rclpy's word: those bytes are padding
-    same(codec.parse(theirs), msg)
-    same(codec.parse(garbled), msg)
+    same(deserialize_message(garbled, msg_type), msg)  # rclpy's word: those bytes are padding and slack
+    for raw in (ours, theirs, garbled, garbled[:codec.size]):
+        same(codec.parse(raw), msg)
 
 
 # -- JointState -------------------------------------------------------------------------------------------
@@ -302,6 +303,27 @@ def test_publish_bytes_and_raw_subscriptions_through_rclpy(monkeypatch):
             same_joint_state(m, joint_state(PANDA, "", k * 1_000_000, np.arange(7) + k, [-0.0] * 7, SPECIAL[6:7] * 7))
         with pytest.raises(TypeError):
             pub.publish(bytearray(sent[0]))  # rclpy takes bytes, not other buffers: to_bytes() it is
+        # what an ordinary rclpy publisher puts on the wire: a codec's layout, of the written length (no
+        # slack after empty float64 arrays), read in place by a reader that learned it from the first one
+        reader = cdr.JointStateReader(PANDA)
+        layouts = [(PANDA, "", (7, 7, 7)), (["a", "bc"], "base", (2, 0, 0)), (["x"], "", (0, 1, 0)), ([], "", (0, 0, 0))]
+        raw_got.clear()
+        for names, frame_id, sizes in layouts:
+            for k in range(2):
+                pub.publish(joint_state(names, frame_id, k, *([float(k)] * s for s in sizes)))
+        while len(raw_got) < 2 * len(layouts):
+            assert time.monotonic() < deadline, f"got {len(raw_got)} of {2 * len(layouts)}"
+            ex.spin_once(timeout_sec=0.05)
+        for j, (names, frame_id, sizes) in enumerate(layouts):
+            codec = cdr.JointStateCodec(names, frame_id, sizes)
+            for k in range(2):
+                raw = raw_got[2 * j + k]
+                assert len(raw) == codec.size, (names, sizes, len(raw), codec.size, codec.reserved_size)
+                msg = joint_state(names, frame_id, k, *([float(k)] * s for s in sizes))
+                same_joint_state(codec.parse(raw), msg)  # parse: None (a failure here) unless the layout bytes match
+                got_msg = reader.read(raw)
+                same_joint_state(got_msg, msg)
+                assert isinstance(got_msg, cdr.JointStateView) is (k == 1 or j == 0)
         ex.shutdown()
         node.destroy_node()
     finally:

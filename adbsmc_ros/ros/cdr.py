@@ -40,8 +40,8 @@ class _Builder:
     the layout and which are padding.
 
     Fast-CDR aligns a sequence<float64>'s values to 8 only when it has some, while the size rclpy
-    reserves for the buffer (``serialize_message``'s length) aligns after every such count: a message
-    with an empty float64 array ends in slack bytes, which rclpy leaves unwritten like its padding.
+    reserves for the buffer aligns after every such count: ``serialize_message`` returns a message with
+    an empty float64 array with unwritten slack bytes at its end; DDS carries the written length only.
     """
 
     def __init__(self):
@@ -49,7 +49,7 @@ class _Builder:
         # [start, end) ranges of the bytes that identify the layout (everything but values and padding),
         # grouped in blocks between two values
         self.blocks: list[list[list[int]]] = [[[0, 4]]]
-        self.padding: list[int] = []  # offsets of the alignment and slack bytes (zero here, anything in rclpy's)
+        self.padding: list[int] = []  # offsets of the alignment bytes (zero here, anything in rclpy's)
         self.reserved = 0  # the payload size rclpy reserves (its estimate), laid out alongside
 
     def _pos(self) -> int:
@@ -98,20 +98,17 @@ class _Builder:
         self.reserved += -self.reserved % 8  # reserved as if aligned, not written
         return len(self.buf)
 
-    def finish(self) -> bytes:
-        """The buffer, with the slack up to the reserved size."""
-        slack = self.reserved - self._pos()
-        self.padding.extend(range(len(self.buf), len(self.buf) + slack))
-        self.buf += bytes(slack)
-        return bytes(self.buf)
+    def finish(self) -> tuple[bytes, int]:
+        """The buffer as written (what DDS carries) and the size rclpy reserves for it (serialize_message's)."""
+        return bytes(self.buf), 4 + self.reserved
 
 
 class _Codec:
     """A prepared buffer (8-byte aligned values) and the layout check of received buffers."""
 
     def _finish(self, b: _Builder) -> None:
-        self.template = b.finish()
-        self.size = len(self.template)
+        self.template, self.reserved_size = b.finish()
+        self.size = len(self.template)  # as written and sent; serialize_message's buffer is reserved_size long
         # the message starts 4 bytes into an aligned numpy buffer, so that its doubles (payload offsets 8k) are aligned
         self._mem = np.zeros(self.size + 4, dtype=np.uint8)
         self._mem[4:] = np.frombuffer(self.template, dtype=np.uint8)
@@ -128,8 +125,10 @@ class _Codec:
         return self._msg.tobytes()
 
     def matches(self, raw) -> bool:
-        """``raw`` has this layout: same size, and equal outside the values, stamps, tags and padding."""
-        if len(raw) != self.size:
+        """``raw`` has this layout: its size (as sent, or as serialize_message reserves it), and equal
+        outside the values, stamps, tags and padding."""
+        n = len(raw)
+        if n != self.size and n != self.reserved_size:
             return False
         t = self.template
         for start, end, ranges in self._blocks:
@@ -315,11 +314,13 @@ class _Reader:
 
     def add(self, codec) -> None:
         """Read buffers of ``codec``'s layout in place from now on (the oldest learned one goes beyond MAX_LAYOUTS)."""
-        self._by_size.setdefault(codec.size, []).insert(0, codec)
+        for size in {codec.size, codec.reserved_size}:
+            self._by_size.setdefault(size, []).insert(0, codec)
         self._order.append(codec)
         if len(self._order) > MAX_LAYOUTS:
             old = self._order.pop(0)
-            self._by_size[old.size].remove(old)
+            for size in {old.size, old.reserved_size}:
+                self._by_size[size].remove(old)
 
     @property
     def layouts(self) -> int:
@@ -341,7 +342,7 @@ class _Reader:
                 codec = self.codec_type.like(msg)
             except (ValueError, UnicodeError):  # cannot be laid out here: stays on the decoder
                 codec = None
-            if codec is not None and codec.size == len(raw) and codec.matches(raw):
+            if codec is not None and codec.matches(raw):
                 self.add(codec)
         return msg
 
