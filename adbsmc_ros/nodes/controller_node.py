@@ -11,7 +11,9 @@ Per received state (sensor_msgs/JointState, mapped by joint NAME: any order, ext
     publish command(τ), reference, internals                          all stamped / tagged with that state
 
 This is the pipeline of :func:`adbsmc_ros.experiments.offline_panda.run_offline`, so a lockstep graph
-run and an offline run give the same trajectory.
+run and an offline run give the same trajectory. States (and the virtual disturbance) arrive as raw CDR,
+read in place at the expected layout or decoded by rclpy; the outputs go out as prepared CDR bytes
+(:mod:`adbsmc_ros.ros.cdr`, docs/ros_graph.md "The message path in bytes").
 
 Topics (defaults; every name is a parameter):
 

@@ -26,7 +26,9 @@ and publishes, answering that state:
   to joint torques with the Pinocchio model, world-aligned Jacobian of the body frame), added by the
   controller to its output.
 
-A repeated stamp (the bridge republishing state 0) gets the same answer again; an invalid state
+States arrive as raw CDR (read in place at the ``joint_names`` layout, any other decoded by rclpy), the
+torque goes out as prepared CDR bytes (:mod:`adbsmc_ros.ros.cdr`, docs/ros_graph.md). A repeated stamp
+(the bridge republishing state 0) gets the same answer again; an invalid state
 (sizes, unknown, missing or repeated names, non-finite values; a repeat too) gets none, counted
 (``invalid``), with a throttled warning; a state older than the last one answered gets none either
 (``stale``). Scenario parameters can be
