@@ -17,10 +17,10 @@ import numpy as np
 
 from adbsmc_ros.core.params import Param, ParameterError, Params, Schema
 from adbsmc_ros.fci.step_tag import STEP_LABEL, U32
-from adbsmc_ros.nodes.bridge_face import PUB_DEPTH, BridgeFace, joint_state_message, qos
+from adbsmc_ros.nodes.bridge_face import PUB_DEPTH, BridgeFace, qos
 from adbsmc_ros.ros.params import declare_schema, ParameterGuard, ros_default
 from adbsmc_ros.ros.node_main import node_main
-from adbsmc_ros.ros.stamps import set_stamp
+from adbsmc_ros.ros.cdr import Float64MultiArrayReader, JointStateCodec
 from adbsmc_ros.ros.rt import RT_PARAMS, apply_realtime_params
 from adbsmc_ros.fci.step_tag import read_tag
 
@@ -253,19 +253,32 @@ class MujocoBridge(BridgeFace):
         self.sub_dtau = self.sub_wrench = None
         if self.sim is not None:
             self.sub_dtau = node.create_subscription(Float64MultiArray, p.disturbance_torque_topic,
-                                                     self._on_disturbance_torque, reliable10)
+                                                     self._on_raw_disturbance_torque, reliable10, raw=True)
             self.sub_wrench = node.create_subscription(WrenchStamped, p.disturbance_wrench_topic,
                                                        self._on_disturbance_wrench, reliable10)
         self.srv_guiding = (node.create_service(Trigger, "~/guiding_recovery", self._on_guiding)
                             if hasattr(self.backend, "guide") else None)
         # the truth message is reused every step; numpy views write into its arrays in place
-        self.msg_truth, (self.v_tq, self.v_tdq, self.v_text) = joint_state_message(p.joint_names)
+        # joint disturbances as raw CDR at the injector's layouts (or a learned one); the truth as a prepared
+        # CDR buffer reused every step (adbsmc_ros/ros/cdr.py)
+        n = self.n
+        self.dtau_reader = Float64MultiArrayReader([([(STEP_LABEL, n, n), (label, 1, 1)], n)
+                                                    for label in ("wrench", "no_wrench")])
+        self.msg_truth = JointStateCodec(list(p.joint_names))
+        self.v_tq, self.v_tdq, self.v_text = self.msg_truth.position, self.msg_truth.velocity, self.msg_truth.effort
 
     # -- callbacks (run inside the loop's clock.wait) ---------------------------------------
     def _reject_disturbance(self, why: str) -> None:
         self.disturbances_rejected += 1
         self.node.get_logger().warning(f"{why}: ignored ({self.disturbances_rejected} rejected so far)",
                                        throttle_duration_sec=self.params.warn_period)
+
+    def _on_raw_disturbance_torque(self, raw: bytes) -> None:
+        msg = self.dtau_reader.read(raw)
+        if msg is None:
+            self._reject_disturbance("a disturbance torque rclpy cannot decode")
+            return
+        self._on_disturbance_torque(msg)
 
     def _on_disturbance_torque(self, msg) -> None:
         from sim_bridge.inputs import InputRejected, check_disturbance_torque
@@ -315,8 +328,8 @@ class MujocoBridge(BridgeFace):
             self.v_tq[:] = state.q
             self.v_tdq[:] = state.dq
             self.v_text[:] = self.sim.external_torque_truth()
-            set_stamp(self.msg_truth.header.stamp, t_ns)
-            self.pub_truth.publish(self.msg_truth)
+            self.msg_truth.set_stamp(t_ns)
+            self.pub_truth.publish(self.msg_truth.to_bytes())
 
     def disturbance_ready(self, k: int):
         if self.sub_dtau is None:

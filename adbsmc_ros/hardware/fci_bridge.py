@@ -22,6 +22,7 @@ from adbsmc_ros.hardware.command_guard import CommandGuard, DEFAULT_RATE
 from adbsmc_ros.hardware.pylibfranka_backend import PylibfrankaBackend, resolve_realtime
 from adbsmc_ros.nodes.bridge_face import PUB_DEPTH, BridgeFace, joint_state_message, qos
 from adbsmc_ros.ros.rt import RT_PARAMS
+from adbsmc_ros.ros.stamps import set_stamp
 
 __all__ = ["FCI_BRIDGE_SCHEMA", "FciBridge", "main"]
 
@@ -158,7 +159,7 @@ class FciBridge(BridgeFace):
             self.max_abs_written = max(self.max_abs_written, float(np.abs(tau).max()))
         if self.pub_written is not None:
             self.v_written[:] = tau
-            self.msg_written.header.stamp = self.msg_state.header.stamp
+            set_stamp(self.msg_written.header.stamp, self.last_stamp_ns)
             self.pub_written.publish(self.msg_written)
 
     def on_errors(self, k: int, errors: tuple[str, ...]) -> None:

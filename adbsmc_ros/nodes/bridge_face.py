@@ -20,7 +20,8 @@ import time
 
 import numpy as np
 
-from adbsmc_ros.fci.step_tag import read_tag
+from adbsmc_ros.fci.step_tag import STEP_LABEL, read_tag
+from adbsmc_ros.ros.cdr import ClockCodec, Float64MultiArrayReader, JointStateCodec
 from adbsmc_ros.ros.stamps import set_stamp
 
 __all__ = ["BridgeFace", "RosClock", "PUB_DEPTH", "joint_state_message", "qos"]
@@ -122,13 +123,30 @@ class BridgeFace:
         # reliable and best-effort publishers, never queues stale torques and, like FCI's UDP, a lost packet is
         # lost (a reliable reader would hold newer samples behind a gap)
         cmd_qos = qos(10) if command_reliable else qos(1, reliable=False)
-        self.sub_cmd = node.create_subscription(Float64MultiArray, command_topic, self._on_command, cmd_qos)
+        # commands as raw CDR, read in place at the layout adbsmc_controller sends (or one learned from the
+        # publisher), any other decoded by rclpy (adbsmc_ros/ros/cdr.py)
+        self.cmd_reader = Float64MultiArrayReader([([(STEP_LABEL, self.n, self.n)], self.n)])
+        self.sub_cmd = node.create_subscription(Float64MultiArray, command_topic, self._on_raw_command, cmd_qos,
+                                                raw=True)
         self.srv_recovery = node.create_service(Trigger, "~/error_recovery", self._on_error_recovery)
-        self.msg_state, (self.v_q, self.v_dq, self.v_tau) = joint_state_message(self.joint_names)
-        self.msg_clock = Clock()
+        # state and clock as prepared CDR buffers, reused every cycle: numpy views write the values in place,
+        # the stamp is patched, the bytes are published
+        self.msg_state = JointStateCodec(self.joint_names)
+        self.v_q, self.v_dq, self.v_tau = self.msg_state.position, self.msg_state.velocity, self.msg_state.effort
+        self.msg_clock = ClockCodec()
+        self.last_stamp_ns = 0  # the stamp of the state published last
         self._DiagnosticArray = DiagnosticArray
 
     # -- callbacks (run inside the loop's clock.wait) ---------------------------------------------
+    def _on_raw_command(self, raw: bytes) -> None:
+        msg = self.cmd_reader.read(raw)
+        if msg is None:  # not even rclpy decodes it: a command without usable values (counted wrong_size)
+            self.node.get_logger().warning("a command rclpy cannot decode: ignored, counted as wrong_size",
+                                           throttle_duration_sec=1.0)
+            self.loop.offer_command((), None)
+            return
+        self._on_command(msg)
+
     def _on_command(self, msg) -> None:
         data = msg.data
         if len(data) != self.n and self._warned_sizes < 3:
@@ -152,12 +170,13 @@ class BridgeFace:
         self.v_q[:] = state.q
         self.v_dq[:] = state.dq
         self.v_tau[:] = state.tau_J
-        set_stamp(self.msg_state.header.stamp, t_ns)
-        self.pub_state.publish(self.msg_state)
+        self.msg_state.set_stamp(t_ns)
+        self.last_stamp_ns = t_ns
+        self.pub_state.publish(self.msg_state.to_bytes())
         self.after_state(k, state, t_ns)
         if self.pub_clock is not None:
-            set_stamp(self.msg_clock.clock, t_ns)
-            self.pub_clock.publish(self.msg_clock)
+            self.msg_clock.set(t_ns)
+            self.pub_clock.publish(self.msg_clock.to_bytes())
         if not republish and state.time_ns >= self._next_diag_ns:
             self._next_diag_ns = state.time_ns + self._diag_period_ns
             self._publish_diagnostics(state.time_ns, t_ns)
