@@ -23,7 +23,7 @@ from typing import Any
 from adbsmc_ros.core.params import ParameterError
 
 __all__ = ["NodeSpec", "ProcessSpec", "IncludeSpec", "sim_graph", "hardware_graph", "PACKAGE", "EXECUTABLES",
-           "HARDWARE_BAG_TOPICS", "SIM_PRE_TOPICS"]
+           "HARDWARE_BAG_TOPICS", "SIM_PRE_TOPICS", "REALTIME_LOOP_TOPICS"]
 
 PACKAGE = "adbsmc_ros"
 
@@ -38,6 +38,9 @@ EXECUTABLES = {
 #: publishers the recorder must see before the controller starts (the bridge's and the injector's)
 SIM_PRE_TOPICS = ("/joint_states", "/clock", "/diagnostics", "/mujoco_bridge/external_torque_truth",
                   "/mujoco_bridge/disturbance_torque", "/mujoco_bridge/disturbance_wrench")
+
+#: what the bridge's loop publishes: best effort in realtime (adbsmc_ros/ros/qos.py), so readers subscribe best effort
+REALTIME_LOOP_TOPICS = ("/joint_states", "/clock", "/diagnostics", "/mujoco_bridge/external_torque_truth")
 
 #: what ``adbsmc report BAG --state-topic /franka/joint_states`` needs from a hardware run
 HARDWARE_BAG_TOPICS = ("/franka/joint_states", "/effort_controller/commands", "/adbsmc_controller/reference",
@@ -121,9 +124,13 @@ def sim_graph(controller: str, scenario: str, duration: float, timing: str, cont
         cparams["command_depth"] = 1000  # the recorder, lagging on a loaded machine, still gets every command
     if config:
         cparams["config"] = config
+    rparams = {"path": bag_path, "use_sim_time": True, "drain_timeout": 30.0}
+    if timing == "realtime":
+        # the realtime loop publishes best effort (adbsmc_ros/ros/qos.py): a reliable reader would not match
+        rparams["best_effort_topics"] = ",".join(REALTIME_LOOP_TOPICS)
     return [
         # log time = sim time (as `ros2 bag record --use-sim-time`); a lagging recorder drains before it stops
-        _node("recorder", {"path": bag_path, "use_sim_time": True, "drain_timeout": 30.0}),
+        _node("recorder", rparams),
         _node("bridge", bparams, expect_exit=True),
         _node("injector", {"scenario": scenario, "target": "bridge", "use_sim_time": True,
                            "control_dt": float(control_dt), "joint_names": names, "wait_for_subscribers": 2,

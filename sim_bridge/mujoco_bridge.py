@@ -59,6 +59,7 @@ from adbsmc_ros.core.params import Param, ParameterError, Params, Schema
 from adbsmc_ros.fci.step_tag import STEP_LABEL, U32
 from adbsmc_ros.ros.params import declare_schema, ParameterGuard, ros_default
 from adbsmc_ros.ros.node_main import node_main
+from adbsmc_ros.ros.qos import LOOP_DEPTH_LOCKSTEP, loop_publication_qos
 from adbsmc_ros.ros.stamps import set_stamp
 from adbsmc_ros.ros.rt import RT_PARAMS, apply_realtime_params
 from adbsmc_ros.fci.step_tag import read_tag
@@ -66,7 +67,7 @@ from adbsmc_ros.fci.step_tag import read_tag
 __all__ = ["BRIDGE_SCHEMA", "STEP_LABEL", "MujocoBridge", "bridge_schema", "main"]
 
 NODE_NAME = "mujoco_bridge"
-PUB_DEPTH = 1000  # KEEP_LAST depth of the /joint_states, truth and /clock publishers
+PUB_DEPTH = LOOP_DEPTH_LOCKSTEP  # lockstep: KEEP_LAST depth of the /joint_states, truth and /clock publishers
 DEFAULT_JOINTS = tuple(f"panda_joint{i}" for i in range(1, 8))
 _NAME_RX = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
 _TOPIC_RX = re.compile(r"~?/?[A-Za-z_][A-Za-z0-9_/]*")
@@ -315,14 +316,14 @@ class MujocoBridge:
         p = self.params
         node = self.node
         reliable10 = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
-        # states, truth and clock: a deep writer history (KEEP_LAST, never blocks) so that a reliable reader
-        # starved for a moment (the bag recorder while Python writes) still gets every sample resent
-        reliable_deep = QoSProfile(depth=PUB_DEPTH, reliability=ReliabilityPolicy.RELIABLE,
-                                   history=HistoryPolicy.KEEP_LAST)
-        self.pub_state = node.create_publisher(JointState, p.state_topic, reliable_deep)
-        self.pub_truth = node.create_publisher(JointState, p.truth_topic, reliable_deep) if self.sim else None
-        self.pub_clock = node.create_publisher(Clock, p.clock_topic, reliable_deep)
-        self.pub_diag = node.create_publisher(DiagnosticArray, p.diagnostics_topic, reliable10)
+        # what the loop publishes (adbsmc_ros/ros/qos.py, docs/ros_graph.md): realtime best effort (a lagging
+        # reader loses samples, the loop never waits), lockstep reliable with a deep history (complete bags)
+        loop_qos = loop_publication_qos(p.timing)
+        self.pub_state = node.create_publisher(JointState, p.state_topic, loop_qos)
+        self.pub_truth = node.create_publisher(JointState, p.truth_topic, loop_qos) if self.sim else None
+        self.pub_clock = node.create_publisher(Clock, p.clock_topic, loop_qos)
+        self.pub_diag = node.create_publisher(DiagnosticArray, p.diagnostics_topic,
+                                              reliable10 if p.timing == "lockstep" else loop_qos)
         if p.command_reliability == "reliable":
             # no loss (lockstep with a reliable publisher); tagged duplicates are dropped as stale
             cmd_qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)

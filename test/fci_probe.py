@@ -32,6 +32,8 @@ def record(out: str) -> int:
     rclpy.init(signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
     node = rclpy.create_node("fci_probe")
     deep = QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
+    # what fci_bridge's loop publishes is best effort (adbsmc_ros/ros/qos.py): a reliable reader would not match
+    loop = QoSProfile(depth=10000, reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST)
     data = {"state": [], "reference": [], "diagnostics": [], "internals": [], "written": []}
 
     def stamp(msg):
@@ -39,16 +41,16 @@ def record(out: str) -> int:
 
     node.create_subscription(JointState, "/joint_states", lambda m: data["state"].append(
         [stamp(m), list(m.name), _finite_or_none(m.position), _finite_or_none(m.velocity),
-         _finite_or_none(m.effort)]), deep)
+         _finite_or_none(m.effort)]), loop)
     node.create_subscription(JointState, "/adbsmc_controller/reference", lambda m: data["reference"].append(
         [stamp(m), _finite_or_none(m.position)]), deep)
     node.create_subscription(JointState, "/fci_bridge/commanded_torque", lambda m: data["written"].append(
-        [stamp(m), _finite_or_none(m.effort)]), deep)
+        [stamp(m), _finite_or_none(m.effort)]), loop)
     node.create_subscription(JointState, "/adbsmc_controller/internals", lambda m: data["internals"].append(
         [stamp(m), list(m.name), _finite_or_none(m.position)]), deep)
     node.create_subscription(DiagnosticArray, "/diagnostics", lambda m: data["diagnostics"].extend(
         [{"stamp": stamp(m), "name": s.name, "message": s.message, **{kv.key: kv.value for kv in s.values}}
-         for s in m.status]), deep)
+         for s in m.status]), loop)
     stop = []
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *a: stop.append(1))
@@ -128,8 +130,8 @@ def wait_clock(seconds: float) -> int:
         if len(seen) == 1 and t >= seen[0] + seconds:
             seen.append(t)
 
-    node.create_subscription(Clock, "/clock", on_clock, QoSProfile(
-        depth=10, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST))
+    node.create_subscription(Clock, "/clock", on_clock, QoSProfile(  # fci_bridge's /clock is best effort
+        depth=10, reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST))
     print("waiting", flush=True)
     while len(seen) < 2:
         rclpy.spin_once(node, timeout_sec=0.05)

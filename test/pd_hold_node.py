@@ -54,6 +54,10 @@ TEST_CONTROLLER_SCHEMA = Schema(
         Param("tag_step", bool, True, description="tag commands with the step they answer"),
         Param("record_path", str, "", description="write received states to this .npz on exit ('' = none)"),
         Param("max_states", int, 0, "", "exit after this many distinct states (0: never)", lo=0),
+        Param("listen_reliability", str, "reliable", description="QoS reliability of a listener's (publish:=false, "
+              "record_path set) state subscription: reliable (every state of a lockstep bridge) or best_effort (a "
+              "realtime bridge publishes best effort: a reliable reader does not match)",
+              choices=("reliable", "best_effort")),
     ),
 )
 
@@ -116,10 +120,11 @@ class TestController:
         self._rec = {"stamp_ns": [], "recv_ns": [], "position": [], "velocity": [], "effort": [], "command": []} if rec else None
         best_effort1 = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST)
         reliable1 = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
-        reliable100 = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
+        listen = QoSProfile(depth=100, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE
+                            if p.listen_reliability == "reliable" else ReliabilityPolicy.BEST_EFFORT)
         # a recorder wants every state; a controller only the newest
         self.sub = self.node.create_subscription(JointState, p.state_topic, self._on_state,
-                                                 reliable100 if (rec and not p.publish) else best_effort1)
+                                                 listen if (rec and not p.publish) else best_effort1)
         self.pub = self.node.create_publisher(Float64MultiArray, p.command_topic, reliable1) if p.publish else None
         self.msg = Float64MultiArray()
         if p.tag_step:

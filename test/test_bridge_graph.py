@@ -124,7 +124,8 @@ def _realtime_kill_run(run, duration: float) -> tuple[dict, dict]:
     with Graph(log_dir=run / "logs") as g:
         g.start_node("bridge", BRIDGE, params={
             "timing": "realtime", "duration": duration, "summary_path": str(run / "bridge.json")})
-        g.start_node("listener", CONTROLLER, **PD_HOLD, params={"publish": False, "record_path": str(run / "states.npz")},
+        g.start_node("listener", CONTROLLER, **PD_HOLD, params={"publish": False, "record_path": str(run / "states.npz"),
+                                                              "listen_reliability": "best_effort"},  # realtime: best effort
                      expect_exit=False)
         g.start_node("controller", CONTROLLER, **PD_HOLD, expect_exit=False)
         g.wait_for_output("controller", "first state received", timeout=30)
@@ -204,7 +205,9 @@ from std_srvs.srv import Trigger
 rclpy.init()
 node = rclpy.create_node("probe")
 seen = []
-node.create_subscription(JointState, "/mujoco_bridge/external_torque_truth", lambda m: seen.append(np.array(m.effort)), 10)
+from rclpy.qos import qos_profile_sensor_data  # the realtime bridge publishes best effort
+node.create_subscription(JointState, "/mujoco_bridge/external_torque_truth", lambda m: seen.append(np.array(m.effort)),
+                         qos_profile_sensor_data)
 pub_tau = node.create_publisher(Float64MultiArray, "/mujoco_bridge/disturbance_torque", 10)
 pub_w = node.create_publisher(WrenchStamped, "/mujoco_bridge/disturbance_wrench", 10)
 cli = node.create_client(Trigger, "/mujoco_bridge/error_recovery")

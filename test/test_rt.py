@@ -16,6 +16,15 @@ from adbsmc_ros.ros.rt import apply_realtime
 stop = threading.Event()
 worker = threading.Thread(target=stop.wait)  # a thread that exists before the call (as DDS's do)
 worker.start()
+named = threading.Event()
+def sender():  # a thread named like Fast DDS's asynchronous sender (prctl PR_SET_NAME = 15)
+    import ctypes
+    ctypes.CDLL(None).prctl(15, b"dds.asyn.0.0", 0, 0, 0)
+    named.set()
+    stop.wait()
+asyn = threading.Thread(target=sender)
+asyn.start()
+named.wait()
 class Log:
     def __init__(self): self.warnings = []
     def warning(self, msg): self.warnings.append(msg)
@@ -25,8 +34,11 @@ out["warnings"] = log.warnings
 out["policy_fifo"] = os.sched_getscheduler(0) == os.SCHED_FIFO
 out["worker_fifo"] = os.sched_getscheduler(worker.native_id) == os.SCHED_FIFO
 out["worker_cpus"] = sorted(os.sched_getaffinity(worker.native_id))
+out["asyn_fifo"] = os.sched_getscheduler(asyn.native_id) == os.SCHED_FIFO
+out["asyn_cpus"] = sorted(os.sched_getaffinity(asyn.native_id))
 stop.set()
 worker.join()
+asyn.join()
 print(json.dumps(out))
 """
 
@@ -50,6 +62,7 @@ def test_affinity_to_one_allowed_cpu_is_applied():
     out = child(0, [cpu])
     assert out["cpus"] == [cpu] and out["warnings"] == []
     assert out["worker_cpus"] == [cpu], "a thread started before the call must be pinned too"
+    assert out["asyn_cpus"] == [cpu], "the middleware's sender is pinned like every other thread"
 
 
 def test_fifo_is_applied_or_one_warning_says_why():
@@ -59,6 +72,8 @@ def test_fifo_is_applied_or_one_warning_says_why():
     if out["policy_fifo"]:
         assert out["priority"] == 10 and out["warnings"] == []
         assert out["worker_fifo"], "a thread started before the call must be SCHED_FIFO too"
+        # Fast DDS's busy-retrying sender stays ordinary: at SCHED_FIFO it starved the loop (issue 16)
+        assert not out["asyn_fifo"], "dds.asyn.* must not be SCHED_FIFO"
     else:
         assert out["priority"] == 0 and len(out["warnings"]) == 1
         assert "SCHED_FIFO" in out["warnings"][0]

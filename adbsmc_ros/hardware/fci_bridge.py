@@ -159,13 +159,16 @@ class FciBridge:
         except Exception as exc:  # noqa: BLE001 - libfranka's NetworkException/IncompatibleVersion/...
             raise ParameterError(f"parameter 'robot_ip' = {p.robot_ip!r}: cannot connect to FCI: {exc}") from None
 
-        reliable = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
-        reliable10 = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
+        from adbsmc_ros.ros.qos import loop_publication_qos
+
+        # what the robot-paced loop publishes: best effort (adbsmc_ros/ros/qos.py) — a lagging reader loses
+        # samples, the loop never waits for one (the robot would count the missed cycles)
+        loop_qos = loop_publication_qos("realtime")
         best_effort1 = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST)
-        self.pub_state = node.create_publisher(JointState, p.state_topic, reliable)
-        self.pub_clock = node.create_publisher(Clock, p.clock_topic, reliable) if p.stamp_source == "robot" else None
-        self.pub_diag = node.create_publisher(DiagnosticArray, p.diagnostics_topic, reliable10)
-        self.pub_written = node.create_publisher(JointState, p.written_topic, reliable) if p.written_topic else None
+        self.pub_state = node.create_publisher(JointState, p.state_topic, loop_qos)
+        self.pub_clock = node.create_publisher(Clock, p.clock_topic, loop_qos) if p.stamp_source == "robot" else None
+        self.pub_diag = node.create_publisher(DiagnosticArray, p.diagnostics_topic, loop_qos)
+        self.pub_written = node.create_publisher(JointState, p.written_topic, loop_qos) if p.written_topic else None
         self.sub_cmd = node.create_subscription(Float64MultiArray, p.command_topic, self._on_command, best_effort1)
         self.srv_recovery = node.create_service(Trigger, "~/error_recovery", self._on_error_recovery)
         self._DiagnosticArray = DiagnosticArray

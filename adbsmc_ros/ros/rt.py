@@ -12,6 +12,12 @@ How to grant it on a PREEMPT_RT machine (as for libfranka): add the user to a gr
 ``@realtime - rtprio 99`` and ``@realtime - memlock unlimited`` in ``/etc/security/limits.conf``,
 log in again; then e.g. ``-p rt_priority:=80 -p cpu_affinity:='2,3'``.
 
+One thread is left at the ordinary policy (pinned like the others): Fast DDS's asynchronous sender
+(``dds.asyn.*``), which only carries what a RELIABLE writer could not deliver at once (retransmissions,
+a reader's full queue) and retries that in a loop that never sleeps — at SCHED_FIFO on the loop's CPU
+it starved the loop thread for good (docs/ros_graph.md, "QoS of the loop"). Left ordinary, it only
+ever runs when no realtime thread wants the CPU.
+
 Every node (``mujoco_bridge``, ``fci_bridge``, ``adbsmc_controller``, ``disturbance_injector``,
 ``bag_recorder``) declares the same two parameters, :data:`RT_PARAMS` (read_only: applied once at
 start-up), and calls :func:`apply_realtime_params` right after reading its parameters, once its rclpy
@@ -26,14 +32,14 @@ from collections.abc import Mapping, Sequence
 from adbsmc_ros.core.params import Param, ParameterError
 
 __all__ = ["apply_realtime", "apply_realtime_params", "parse_cpus", "RT_PRIORITY_MAX", "RT_PRIORITY", "CPU_AFFINITY",
-           "RT_PARAMS"]
+           "RT_PARAMS", "ORDINARY_THREADS"]
 
 RT_PRIORITY_MAX = 99  # SCHED_FIFO priorities on Linux are 1..99
 
 #: the two realtime parameters every node declares (the same objects in every node's schema)
-RT_PRIORITY = Param("rt_priority", int, 0, "", "SCHED_FIFO priority of every thread of the node process, set at "
-                    "start-up (0: off; e.g. 80 on a PREEMPT_RT machine); where not permitted the node warns once and "
-                    "runs normally (adbsmc_ros/ros/rt.py)", lo=0, hi=RT_PRIORITY_MAX)
+RT_PRIORITY = Param("rt_priority", int, 0, "", "SCHED_FIFO priority of every thread of the node process but the "
+                    "middleware's asynchronous sender, set at start-up (0: off; e.g. 80 on a PREEMPT_RT machine); where "
+                    "not permitted the node warns once and runs normally (adbsmc_ros/ros/rt.py)", lo=0, hi=RT_PRIORITY_MAX)
 CPU_AFFINITY = Param("cpu_affinity", str, "", "", "CPUs to pin every thread of the node process to, set at start-up; "
                      "taskset syntax ('2', '2-3', '0,2'; '' = all); CPUs the OS does not allow: one warning, runs "
                      "normally; a malformed list is an error")
@@ -68,6 +74,18 @@ def _threads() -> list[int]:
     except OSError:  # pragma: no cover - no procfs
         others = []
     return [me, *others]
+
+
+#: thread-name prefixes (``/proc/self/task/<tid>/comm``) that never get SCHED_FIFO (see the module docstring)
+ORDINARY_THREADS = ("dds.asyn",)
+
+
+def _thread_name(tid: int) -> str:
+    try:
+        with open(f"/proc/self/task/{tid}/comm", encoding="utf-8", errors="replace") as fh:
+            return fh.read().strip()
+    except OSError:
+        return ""
 
 
 def _ignore_gone(fn, tid, *args) -> None:
@@ -107,6 +125,8 @@ def apply_realtime(priority: int, cpus: Sequence[int], logger=None) -> dict:
     if priority:
         try:
             for tid in tids:
+                if _thread_name(tid).startswith(ORDINARY_THREADS):
+                    continue  # the middleware's busy-retrying sender stays below every realtime thread
                 _ignore_gone(os.sched_setscheduler, tid, os.SCHED_FIFO, os.sched_param(priority))
         except (OSError, AttributeError) as exc:
             problems.append(f"SCHED_FIFO priority {priority} not applied ({exc}; needs CAP_SYS_NICE or an "
