@@ -18,8 +18,14 @@ and later); ``ROS_LOCALHOST_ONLY=1`` is deprecated there but still honoured, and
 the discovery range with a warning on every node start, so it is only set when
 ``legacy_localhost_only=True`` (for Humble).
 
-Processes: each node is its own process group (``setsid``) with ``PR_SET_PDEATHSIG`` = SIGTERM
-(Linux), so a parent killed outright takes its nodes with it. stdout and stderr of each node go
+Processes die with their parent, whatever kills it (SIGKILL included): each node is its own process
+group (``setsid``), and a small reaper process per graph holds the read end of a pipe whose write end
+only this process holds — when the process is gone (every thread: the kernel closes its descriptors)
+the reaper reads EOF, sends SIGTERM to every node group still listed, and SIGKILL after
+``reap_grace`` seconds to what ignored it (a node stuck in a system call, or spinning at SCHED_FIFO,
+never runs its SIGTERM handler). Nodes started from the main thread also get ``PR_SET_PDEATHSIG`` =
+SIGTERM (Linux), the kernel's immediate notice; not from other threads, because the kernel sends it
+when the *thread* that forked exits, not the process. stdout and stderr of each node go
 to ``<log_dir>/<name>.log``. Stopping sends SIGINT (rclpy's clean shutdown), then SIGTERM, then
 SIGKILL to the whole group. Leaving the ``with`` block — normally, on an exception, or on Ctrl-C
 (KeyboardInterrupt) — stops every node still running. A node that exits non-zero on its own is a
@@ -39,6 +45,7 @@ import signal
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -51,6 +58,43 @@ __all__ = ["DomainLock", "Graph", "GraphError", "NodeFailed", "NodeProcess", "do
 DOMAIN_RANGE = (100, 230)
 
 _PR_SET_PDEATHSIG = 1
+
+#: the reaper (``python -I -S -c``): reads "+PGID" / "-PGID" lines from the graph; at EOF (the graph's
+#: process is gone, or the graph closed normally) SIGTERM to each group left, SIGKILL after the grace
+_REAPER = r'''
+import os, signal, sys, time
+grace = float(sys.argv[1])
+groups = set()
+for line in sys.stdin:
+    line = line.strip()
+    if line[:1] in "+-" and line[1:].isdigit():
+        (groups.add if line[0] == "+" else groups.discard)(int(line[1:]))
+
+def alive(pgid):
+    try:
+        os.killpg(pgid, 0)
+    except (ProcessLookupError, PermissionError):
+        return False
+    try:  # a zombie leader whose group is otherwise empty is dead (init reaps it)
+        with open(f"/proc/{pgid}/stat") as fh:
+            zombie = fh.read().rsplit(")", 1)[-1].split()[0] == "Z"
+        with open(f"/proc/{pgid}/task/{pgid}/children") as fh:
+            return not (zombie and not fh.read().strip())
+    except OSError:
+        return True
+
+for sig in (signal.SIGTERM, signal.SIGKILL):
+    groups = {g for g in groups if alive(g)}
+    for g in groups:
+        try:
+            os.killpg(g, sig)
+        except (ProcessLookupError, PermissionError):
+            pass
+    end = time.monotonic() + (grace if sig == signal.SIGTERM else 5.0)
+    while groups and time.monotonic() < end:
+        time.sleep(0.05)
+        groups = {g for g in groups if alive(g)}
+'''
 
 
 class GraphError(RuntimeError):
@@ -192,11 +236,11 @@ except (OSError, AttributeError):  # pragma: no cover - not Linux
     _PRCTL = None
 
 
-def _child_setup(parent_pid: int) -> None:  # pragma: no cover - runs in the child between fork and exec
-    """Only async-signal-safe-ish work here (Python warns that preexec_fn may deadlock in a threaded
-    parent): one prctl through a pre-resolved function pointer, then a parent check. The new session
-    comes from Popen's start_new_session."""
-    if _PRCTL is not None:
+def _child_setup(parent_pid: int, pdeathsig: bool = True) -> None:  # pragma: no cover - runs in the child
+    """Between fork and exec, only async-signal-safe-ish work (Python warns that preexec_fn may deadlock in
+    a threaded parent): one prctl through a pre-resolved function pointer, then a parent check. The new
+    session comes from Popen's start_new_session."""
+    if _PRCTL is not None and pdeathsig:
         _PRCTL(_PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
     if os.getppid() != parent_pid:  # the parent died before prctl took effect: do not start an orphan
         os._exit(1)
@@ -259,12 +303,15 @@ class Graph:
     argv_prefix:
         Prepended to every started command, e.g. ``nsenter --net=/proc/PID/ns/net --`` to run the
         nodes in another network namespace (the franka-sim peer's; the prefix must exec in place).
+    reap_grace:
+        Seconds the reaper waits after SIGTERM before SIGKILL, when this process died without stopping
+        its nodes (the recorder closes its bag in that time).
     """
 
     def __init__(self, domain_id: int | None = None, log_dir: str | os.PathLike | None = None,
                  env: Mapping[str, str] | None = None, python: str | None = None,
                  legacy_localhost_only: bool = False, stop_timeout: float = 5.0,
-                 argv_prefix: Sequence[str] = ()):
+                 argv_prefix: Sequence[str] = (), reap_grace: float = 5.0):
         if domain_id is not None and not (0 <= int(domain_id) <= 232):
             raise GraphError(f"domain_id must be in [0, 232], got {domain_id}")
         if domain_id is None:
@@ -278,6 +325,8 @@ class Graph:
         self.stop_timeout = float(stop_timeout)
         self.argv_prefix = [os.fspath(a) for a in argv_prefix]
         self.nodes: dict[str, NodeProcess] = {}
+        self.reap_grace = float(reap_grace)
+        self._reaper = None  # (Popen, write end of its pipe), started with the first node
         base = dict(os.environ)
         base.pop("ROS_LOCALHOST_ONLY", None)
         base.update({
@@ -304,7 +353,37 @@ class Graph:
         try:
             self.stop_all()
         finally:
+            self._close_reaper()
             self.release_domain()
+
+    # -- the reaper (the nodes die with this process) -----------------------------------------
+    def _tell_reaper(self, line: str) -> None:
+        if self._reaper is None:
+            r, w = os.pipe()  # both ends close-on-exec: no node inherits the write end
+            try:
+                proc = subprocess.Popen([sys.executable, "-I", "-S", "-c", _REAPER, repr(self.reap_grace)], stdin=r,
+                                        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True,
+                                        close_fds=True)
+            finally:
+                os.close(r)
+            self._reaper = (proc, os.fdopen(w, "w", buffering=1))
+        try:
+            self._reaper[1].write(line + "\n")
+        except (OSError, ValueError):  # the reaper is gone (killed): PDEATHSIG and stop() still hold
+            pass
+
+    def _close_reaper(self) -> None:
+        reaper, self._reaper = self._reaper, None
+        if reaper is not None:
+            proc, fh = reaper
+            try:
+                fh.close()  # EOF: it kills what is still listed (nothing, after stop_all) and exits
+            except OSError:
+                pass
+            try:
+                proc.wait(timeout=30)
+            except subprocess.TimeoutExpired:  # pragma: no cover - it only sleeps and signals
+                proc.kill()
 
     @contextlib.contextmanager
     def participant(self, name: str):
@@ -374,14 +453,19 @@ class Graph:
         fh.flush()
         full_env = dict(self.env)
         full_env.update(env or {})
+        self._tell_reaper("")  # the reaper runs before any node does
+        # PR_SET_PDEATHSIG follows the forking *thread*: only from the main thread (the reaper covers the rest)
+        pdeathsig = threading.current_thread() is threading.main_thread()
         try:
             popen = subprocess.Popen(
                 list(argv), stdin=subprocess.DEVNULL, stdout=fh, stderr=subprocess.STDOUT,
-                env=full_env, cwd=cwd, preexec_fn=functools.partial(_child_setup, os.getpid()), start_new_session=True, close_fds=True,
+                env=full_env, cwd=cwd, preexec_fn=functools.partial(_child_setup, os.getpid(), pdeathsig),
+                start_new_session=True, close_fds=True,
             )
         except Exception:
             fh.close()
             raise
+        self._tell_reaper(f"+{popen.pid}")
         node = NodeProcess(name, list(argv), popen, log_path, time.monotonic(), expect_exit=expect_exit,
                            _log_fh=fh)
         self.nodes[name] = node
@@ -504,6 +588,7 @@ class Graph:
             os.killpg(node.pid, signal.SIGKILL)
         except (ProcessLookupError, PermissionError):
             pass
+        self._tell_reaper(f"-{node.pid}")
         if node._log_fh is not None:
             node._log_fh.close()
             node._log_fh = None
