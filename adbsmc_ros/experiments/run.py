@@ -148,7 +148,9 @@ def run_graph(controller: str, scenario: str, duration: float | None, timing: st
             monitor(g, "end")
         # the bridge is done, so nothing new is published: stop the recorder first, while the other
         # publishers are alive (a reliable writer that exits takes its unsent samples with it); on a loaded
-        # machine it may be seconds behind, so it drains until 0.2 s pass without a message (at most 30 s)
+        # machine it may be seconds behind: it drains until the run's topics are quiet (the bridge's, whose
+        # publisher is gone, after 0.5 s; the controller's and injector's after drain_quiet, one DDS heartbeat
+        # period: what they still have for it is announced within one), ignoring /diagnostics (at most 30 s)
         rc = g.stop("recorder", timeout=45.0)
         if rc != 0:
             raise RuntimeError(f"bag_recorder exited with {rc}; log {g.nodes['recorder'].log_path}")

@@ -45,9 +45,12 @@ Buffers of a size already validated on that topic are written without decoding.
 The bag is written incrementally: a chunk is closed and flushed to disk every ``flush_period``
 seconds. SIGINT or SIGTERM stops it cleanly — also during start-up: the handlers are installed before
 the bag is opened, a signal then ends the recording as soon as it starts, and a start-up that fails
-after opening the bag closes and removes it: it drains the messages still queued (up to
-``drain_timeout``), writes the MCAP summary and ``metadata.yaml``, prints the per-topic counts and
-exits 0. ``path`` must not exist (rosbags refuses to overwrite a bag).
+after opening the bag closes and removes it: it drains what DDS still holds for the run's topics
+(:func:`drain`: until every recorded topic but ``drain_ignore`` — ``/diagnostics``, the status nodes
+keep publishing after a run — has been quiet for ``drain_quiet`` while it has a publisher, 0.5 s once
+its publishers are gone; at most ``drain_timeout``; what it took is logged and kept in the bag's
+custom data ``adbsmc.drain``), writes the MCAP summary and ``metadata.yaml``, prints the per-topic
+counts and exits 0. ``path`` must not exist (rosbags refuses to overwrite a bag).
 """
 from __future__ import annotations
 
@@ -96,8 +99,13 @@ RECORDER_SCHEMA = Schema(
         Param("depth", int, 10000, "", "KEEP_LAST depth of every subscription", lo=1, hi=1_000_000),
         Param("flush_period", float, 1.0, "s", "close the pending chunk and flush to disk this often (wall)",
               lo=0.05, hi=3600.0),
-        Param("drain_timeout", float, 1.0, "s", "on SIGINT/SIGTERM: keep taking queued messages until none "
-              "came for 0.2 s, at most this long", lo=0.0, hi=60.0),
+        Param("drain_timeout", float, 1.0, "s", "on SIGINT/SIGTERM: keep taking queued messages until every "
+              "recorded topic (but drain_ignore) has gone quiet, at most this long", lo=0.0, hi=60.0),
+        Param("drain_quiet", float, 3.5, "s", "drain: a topic with a publisher left is done after this long without a "
+              "message (> Fast DDS's 3 s heartbeat period: what a reliable writer still has for us is announced "
+              "within one; a topic whose publishers are gone: after 0.5 s)", lo=0.05, hi=30.0),
+        Param("drain_ignore", str, "/diagnostics", description="drain: comma-separated topics not waited for "
+              "(status heartbeats their nodes keep publishing after the run; still recorded meanwhile)"),
         Param("progress_period", float, 1.0, "s", "log 'progress: sim time … s' from /clock this often (wall; "
               "0: never)", lo=0.0),
         *RT_PARAMS,
@@ -189,7 +197,8 @@ class Recorder:
         self.matched: set[str] = set()
         self.skipped: dict[str, str] = {}  # discovered topics whose type cannot be recorded
         self.last_clock = None
-        self.last_rx = time.monotonic()
+        self.last_rx: dict[str, float] = {}  # topic -> monotonic time of its last message (the drain reads it)
+        self.drain_report: dict | None = None
         self.log = node.get_logger()
         for name, typ in self.wanted.items():
             if typ is not None:
@@ -287,7 +296,7 @@ class Recorder:
         return True
 
     def _on_raw(self, name: str, raw: bytes) -> None:
-        self.last_rx = time.monotonic()
+        self.last_rx[name] = time.monotonic()
         if name == "/clock" and len(raw) >= 12:
             sec, nsec = struct.unpack_from("<iI" if raw[1] == 1 else ">iI", raw, 4)  # CDR header, then Time
             self.sim_ns = max(self.sim_ns, sec * 1_000_000_000 + nsec)
@@ -339,6 +348,8 @@ class Recorder:
             for name in self.subs:  # topics that never got a message are listed too (count 0)
                 self._connection(name)
             self.writer.set_custom_data("adbsmc.repeats_skipped", json.dumps(self.repeats, sort_keys=True))
+            if self.drain_report is not None:
+                self.writer.set_custom_data("adbsmc.drain", json.dumps(self.drain_report, sort_keys=True))
             close_as_jazzy(self.writer)
             self.writer = None
 
@@ -388,11 +399,59 @@ def _loop(rec: Recorder, executor) -> None:
         if now >= next_flush:
             rec.flush()
             next_flush = now + flush_every
-    # drain what DDS still holds, then close
-    end = time.monotonic() + rec.p.drain_timeout
-    rec.last_rx = time.monotonic()
-    while time.monotonic() < end and time.monotonic() - rec.last_rx < 0.2:
+    drain(rec, executor)
+
+
+#: drain: a topic whose publishers are gone is done after this long without a message (its queue is empty)
+GONE_QUIET = 0.5  # s
+
+
+def drain(rec: Recorder, executor) -> dict:
+    """Take what DDS still holds for the run's topics, then return (the bag is closed after).
+
+    Every recorded topic but ``drain_ignore`` must settle: no message for ``drain_quiet`` while a
+    publisher is left (a reliable writer may still be sending), for :data:`GONE_QUIET` once its publishers
+    are gone; at most ``drain_timeout``. Topics in ``drain_ignore`` (``/diagnostics``: status the nodes
+    keep publishing after the run) are recorded meanwhile but never waited for. The report — messages
+    taken per topic, how long, why it ended, what was still arriving — is logged and written to the
+    bag's custom data (``adbsmc.drain``).
+    """
+    p = rec.p
+    ignore = {t.strip() for t in p.drain_ignore.split(",") if t.strip()}
+    start = time.monotonic()
+    end = start + p.drain_timeout
+    before = dict(rec.counts)
+    waited = [n for n in rec.subs if n not in ignore]
+    gone: dict[str, bool] = {}
+    next_graph = 0.0
+    reason = "timeout"
+    while True:
+        now = time.monotonic()
+        if now >= next_graph:  # publisher counts are a graph query: not on every turn
+            gone = {n: rec.subs[n][0].get_publisher_count() == 0 for n in waited if n in rec.subs}
+            next_graph = now + 0.05
+        pending = [n for n in waited if n in rec.subs and now - max(rec.last_rx.get(n, start), start)
+                   < (GONE_QUIET if gone.get(n) else p.drain_quiet)]
+        if not pending:
+            reason = "quiet"
+            break
+        if now >= end:
+            break
         executor.spin_once(timeout_sec=0.02)
+    now = time.monotonic()
+    taken = {n: rec.counts.get(n, 0) - before.get(n, 0) for n in rec.counts}
+    rec.drain_report = {
+        "reason": reason, "before": before, "seconds": round(now - start, 3), "taken": taken, "taken_total": sum(taken.values()),
+        "last_message_s": {n: round(rec.last_rx[n] - start, 3) for n in rec.subs if rec.last_rx.get(n, start) > start},
+        "publishers_gone": sorted(n for n, g in gone.items() if g),
+        "still_arriving": sorted(n for n in rec.subs if now - rec.last_rx.get(n, -1e9) < p.drain_quiet),
+        "pending_at_timeout": [] if reason == "quiet" else sorted(pending), "ignored": sorted(ignore)}
+    r = rec.drain_report
+    rec.log.info(f"drain: took {r['taken_total']} messages in {r['seconds']:.2f} s; ended: "
+                 + ("every run topic quiet or without publishers" if reason == "quiet" else
+                    f"drain_timeout {p.drain_timeout:g} s with {', '.join(r['pending_at_timeout'])} still arriving")
+                 + (f"; still arriving (not waited for): {', '.join(r['still_arriving'])}" if r["still_arriving"] else ""))
+    return rec.drain_report
 
 
 def _finish(rec: Recorder) -> None:
