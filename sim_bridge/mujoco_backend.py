@@ -60,6 +60,28 @@ def robot_defaults(robot: str) -> dict:
             "joint_names": list(spec.joint_names), "wrench_default_body": ROBOT_MJCF[robot]["hand"]}
 
 
+def _check_within_robot(robot: str, fp, control_dt: float) -> None:
+    """The simulated robot's FCI limits may be tighter than the real one's, never looser (ParameterError naming
+    the parameter, the joint and the bound): τ_max ≤ rated, τ̇_max ≤ FCI's 1000 N·m/s, q̇_max ≤ rated, joint
+    limits inside the robot's; the first command's tolerance ≤ τ̇_max · control_dt (the initial condition
+    τ_d = 0 plus one cycle of the rate bound). Sources: adbsmc_ros/core/robots.py."""
+    from adbsmc_ros.core.robots import check_per_joint_bound, robot_spec
+
+    spec = robot_spec(robot)
+    src = f"the {robot} robot's %s ({spec.limits_source})"
+    check_per_joint_bound("tau_max", fp.tau_max, spec.tau_max, "N·m", src % "rated torque", spec.joint_names)
+    check_per_joint_bound("dq_max", fp.dq_max, spec.dq_max, "rad/s", src % "rated joint speed", spec.joint_names)
+    check_per_joint_bound("q_max", fp.q_max, spec.q_max, "rad", src % "upper joint limit", spec.joint_names)
+    check_per_joint_bound("q_min", fp.q_min, spec.q_min, "rad", src % "lower joint limit", spec.joint_names, lower=True)
+    if fp.tau_rate_max > spec.tau_rate_max:
+        raise ParameterError(f"parameter 'tau_rate_max' = {fp.tau_rate_max:g} N·m/s is above FCI's torque-rate bound; "
+                             f"allowed: (0, {spec.tau_rate_max:g}] N·m/s")
+    if fp.first_command_tol > fp.tau_rate_max * control_dt * (1.0 + 1e-12):
+        raise ParameterError(f"parameter 'first_command_tol' = {fp.first_command_tol:g} N·m is more than one cycle of "
+                             f"the rate bound from τ_d = 0; allowed: [0, tau_rate_max · control_dt] = "
+                             f"[0, {fp.tau_rate_max * control_dt:g}] N·m")
+
+
 class CommandDelay:
     """A delay line of ``cycles`` control periods in front of the robot: ``push(tau)`` returns what the
     robot gets this cycle — the command pushed ``cycles`` calls ago (``None`` before that: no command
@@ -99,6 +121,7 @@ class MujocoBackend:
         fci_params.update({k: params[k] for k in FCI_SCHEMA.names if k in params})
         self.fci = FciRules(fci_params)
         fp = self.fci.params
+        _check_within_robot(robot, fp, float(self.plant.control_dt))
         q0 = np.asarray(self.plant.params.q0, float)
         bad = np.flatnonzero((q0 < fp.q_min) | (q0 > fp.q_max))
         if bad.size:

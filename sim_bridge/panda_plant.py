@@ -104,7 +104,8 @@ PLANT_SCHEMA = Schema(
         Param("floor", bool, True, "", "ground plane at z = 0 (arm-floor contacts)"),
         Param("self_collision", bool, False, "", "contacts between arm links"),
         Param("q0", float, list(HOME_Q), "rad", "initial joint positions (default: home)", size=7),
-        Param("tau_ext_filter_hz", float, 100.0, "Hz", "cut-off of the first-order tau_ext_hat filter",
+        Param("tau_ext_filter_hz", float, 100.0, "Hz", "cut-off of the first-order tau_ext_hat filter (at most "
+              "the Nyquist frequency 0.5 / control_dt)",
               lo=0.0, lo_open=True),
         Param("max_joint_speed", float, 100.0, "rad/s", "|q̇| above this is treated as divergence",
               lo=0.0, lo_open=True),
@@ -141,6 +142,10 @@ def _resolve(params) -> Params:
         params = dict(params)
     p = PLANT_SCHEMA.resolve(params or {})
     derived = p.control_dt / p.n_substeps
+    nyquist = 0.5 / p.control_dt
+    if p.tau_ext_filter_hz > nyquist:
+        raise ParameterError(f"parameter 'tau_ext_filter_hz' = {p.tau_ext_filter_hz:g} Hz is above the Nyquist frequency "
+                             f"of control_dt = {p.control_dt:g} s; allowed: (0, {nyquist:g}] Hz")
     if p.physics_dt > 0.0 and abs(p.physics_dt - derived) > 1e-12 * max(p.control_dt, 1.0):
         raise ParameterError(
             f"parameter 'physics_dt' = {p.physics_dt!r} contradicts control_dt / n_substeps = "

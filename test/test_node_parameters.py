@@ -109,6 +109,21 @@ def test_controller_parameters_declared_validated_and_applied(tmp_path, monkeypa
             assert not r.successful and "read-only" in r.reason
             r = _set(call, "adbsmc_controller", "tau_max", [87.0] * 6)
             assert not r.successful and "7 values" in r.reason
+            # tau_max above the robot's rated torque per joint (Panda: 87 / 12 N·m; issue 16): refused with the bound,
+            # also on one wrist joint only; at the rating and below it: taken
+            r = _set(call, "adbsmc_controller", "tau_max", [500.0] * 7)
+            assert not r.successful and "'tau_max'" in r.reason and "rated torque of the robot 'panda'" in r.reason
+            assert "panda_joint1 500 N·m" in r.reason and "87.0" in r.reason, r.reason
+            r = _set(call, "adbsmc_controller", "tau_max", [87.0] * 4 + [12.0, 12.0, 12.5])
+            assert not r.successful and "panda_joint7 12.5 N·m" in r.reason and "panda_joint1" not in r.reason, r.reason
+            assert list(_get(call, "adbsmc_controller", "tau_max")) == [87.0] * 4 + [12.0] * 3  # nothing changed
+            r = _set(call, "adbsmc_controller", "tau_max", [50.0] * 4 + [10.0] * 3)
+            assert r.successful, r.reason
+            assert list(_get(call, "adbsmc_controller", "tau_max")) == [50.0] * 4 + [10.0] * 3
+            r = _set(call, "adbsmc_controller", "tau_max", [87.0] * 4 + [12.0] * 3)
+            assert r.successful, r.reason  # exactly the rating
+            r = _set(call, "adbsmc_controller", "max_state_age", 5.0)  # at most 1 s (a range ROS expresses)
+            assert not r.successful and "out of range" in r.reason
             assert _get(call, "adbsmc_controller", "smooth_start_rate") == 900.0
             # a valid change is taken
             r = _set(call, "adbsmc_controller", "smooth_start_rate", 500.0)

@@ -28,7 +28,8 @@ import numpy as np
 
 from adbsmc_ros.core.params import ParameterError
 
-__all__ = ["RobotSpec", "ROBOTS", "robot_spec", "robot_model", "fr3_urdf_path", "FR3_ARM_JOINTS", "HOME"]
+__all__ = ["RobotSpec", "ROBOTS", "robot_spec", "robot_model", "fr3_urdf_path", "FR3_ARM_JOINTS", "HOME",
+           "check_per_joint_bound"]
 
 FR3_ARM_JOINTS = tuple(f"fr3_joint{i}" for i in range(1, 8))
 #: rad, the usual home pose of both arms (franka_ros / franka_ros2)
@@ -152,6 +153,22 @@ def robot_model(spec: RobotSpec, armature=None):
     if key not in _MODELS:
         _MODELS[key] = PinocchioModel(spec.urdf_path, spec.joint_names, armature=arm)
     return _MODELS[key]
+
+
+def check_per_joint_bound(name: str, values, bound, unit: str, source: str, joint_names=None,
+                          lower: bool = False) -> None:
+    """Raise :class:`ParameterError` naming ``name``, the joint(s) and ``bound`` when a value of ``values`` is
+    above its joint's ``bound`` (below it with ``lower``): a robot's rating that a ROS range cannot say
+    (the bound differs per joint and per robot). ``source``: where the bound comes from, for the message."""
+    v = np.asarray(values, dtype=float)
+    b = np.asarray(bound, dtype=float)
+    bad = np.flatnonzero(v < b) if lower else np.flatnonzero(v > b)
+    if bad.size:
+        names = list(joint_names) if joint_names is not None else [f"joint {i + 1}" for i in range(v.size)]
+        which = ", ".join(f"{names[i]} {v[i]:g} {unit}" for i in bad)
+        word = "below" if lower else "above"
+        raise ParameterError(f"parameter '{name}' = {v.tolist()} is {word} {source} at {which}; allowed: each "
+                             f"{'≥' if lower else '≤'} {b.tolist()} {unit}")
 
 
 def within_limits(spec: RobotSpec, q) -> bool:

@@ -88,7 +88,7 @@ LOOP_SCHEMA = Schema(
     "loop",
     (
         Param("max_consecutive_misses", int, 20, "", "lost packets in a row that abort the motion "
-              "(communication_constraints_violation)", lo=1),
+              "(communication_constraints_violation); at most the robot's 20 (FCI.md)", lo=1, hi=20),
         Param("success_window", int, 100, "", "cycles over which control_command_success_rate is computed", lo=1),
     ),
 )

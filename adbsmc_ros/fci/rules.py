@@ -135,18 +135,21 @@ FCI_SCHEMA = Schema(
     "fci",
     (
         Param("control_dt", float, 0.001, "s", "control period (FCI: 1 ms)", lo=0.0, hi=0.1, lo_open=True),
-        Param("tau_max", float, [87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0], "N·m", "torque bound (commands clamped)",
+        Param("tau_max", float, [87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0], "N·m", "torque bound (commands clamped); the simulated "
+              "robot's at most its rated torque per joint (refused above)",
               size=N, lo=0.0, lo_open=True),
-        Param("tau_rate_max", float, 1000.0, "N·m/s", "torque-rate bound per joint", lo=0.0, lo_open=True),
+        Param("tau_rate_max", float, 1000.0, "N·m/s", "torque-rate bound per joint (the simulated robot's: "
+              "at most FCI's 1000)", lo=0.0, lo_open=True),
         Param("rate_limiter", bool, False, "", "clip the torque rate instead of raising controller_torque_discontinuity"),
         Param("first_command_tol", float, 1.0, "N·m",
-              "max |τ| of the first command (initial condition τ_d = 0; 1 N·m = τ̇_max · 1 ms)", lo=0.0),
+              "max |τ| of the first command (initial condition τ_d = 0; 1 N·m = τ̇_max · 1 ms; at most "
+              "tau_rate_max · control_dt)", lo=0.0),
         Param("q_min", float, [-2.8973, -1.7628, -2.8973, -3.0718, -2.8973, -0.0175, -2.8973], "rad",
-              "lower joint limits", size=N),
+              "lower joint limits (the simulated robot's: inside its own)", size=N),
         Param("q_max", float, [2.8973, 1.7628, 2.8973, -0.0698, 2.8973, 3.7525, 2.8973], "rad",
-              "upper joint limits", size=N),
-        Param("dq_max", float, [2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61], "rad/s", "joint speed limits",
-              size=N, lo=0.0, lo_open=True),
+              "upper joint limits (the simulated robot's: inside its own)", size=N),
+        Param("dq_max", float, [2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61], "rad/s", "joint speed limits (the simulated "
+              "robot's: at most its rated)", size=N, lo=0.0, lo_open=True),
         Param("reflex", bool, True, "", "collision reflexes: stop on |tau_ext_hat| above reflex_upper (joint_reflex) "
               "or |O_F_ext_hat_K| above cartesian_reflex_upper (cartesian_reflex); on by default, as the robot"),
         Param("reflex_lower", float, JOINT_REFLEX_LOWER, "N·m",

@@ -107,9 +107,12 @@ CONTROLLER_NODE_SCHEMA = Schema(
         Param("smooth_start_rate", float, 900.0, "N·m/s", "torque-rate bound of the smooth start (FCI: 1000)",
               lo=0.0, lo_open=True, hi=1000.0),
         Param("max_state_age", float, 0.1, "s", "states older than this against the node clock get no command "
-              "(0: no age check)", lo=0.0),
+              "(0: no age check; at most 1 s: FCI stops after 20 lost cycles, a state 1000 cycles old answers "
+              "nothing)", lo=0.0, hi=1.0),
         Param("tau_max", float, list(PANDA_TAU_MAX), "N·m", "absolute torque bound per joint, applied before the "
-              "rate limit (FCI's recommended bound; the robot does not clip for you); default: the robot's", lo=0.0, lo_open=True, size=7),
+              "rate limit (FCI's recommended bound; the robot does not clip for you); default and upper bound per "
+              "joint: the robot's rated torque (Panda, FR3: 87, 87, 87, 87, 12, 12, 12; refused above, also at "
+              "runtime)", lo=0.0, lo_open=True, size=7),
         Param("watchdog_timeout", float, -1.0, "s", "wall time without an answered state after which the command "
               "ramps to 0 at the rate bound (a forward controller holds the last torque forever); "
               "-1: 0.01 s with use_sim_time false, off with sim time; 0: off", lo=-1.0, hi=10.0),
@@ -231,6 +234,7 @@ class ControllerNode:
         names = list(p.joint_names)
         if len(set(names)) != len(names) or any(not nm for nm in names):
             raise ParameterError(f"parameter 'joint_names' = {names} must hold 7 distinct, non-empty names")
+        self._check_rated(dict(p))  # tau_max ≤ the robot's rating per joint (a ROS range cannot say it)
         self.realtime = apply_realtime_params(p, node.get_logger())
         # the robot's model (setup.robot: panda, fr3 or a URDF) keeps its URDF joint names
         # (setup.joint_names); joint_names maps the messages onto it
@@ -241,7 +245,7 @@ class ControllerNode:
         # pass 3: every setup value in effect (gains of every controller, reference, observer rule), read-only
         declare_setup(node, self.setup, model, skip=own)
         self.guard = ParameterGuard({k: (CONTROLLER_NODE_SCHEMA[k], 7) for k in DYNAMIC},
-                                    {k: p[k] for k in DYNAMIC}, self._apply_parameters).install(node)
+                                    {k: p[k] for k in DYNAMIC}, self._apply_parameters, check=self._check_rated).install(node)
         self.dt_ns = int(round(p.control_dt * 1e9))
         self.log = node.get_logger()
 
@@ -303,6 +307,14 @@ class ControllerNode:
                                                 clock=_Clock(clock_type=_ClockType.STEADY_TIME))
         self.log.info(f"ready: controller={p.controller}, joints {names[0]}..{names[-1]}, robot_adds_gravity="
                       f"{p.robot_adds_gravity}, state {p.state_topic}, command {p.command_topic}")
+
+    def _check_rated(self, values: dict) -> None:
+        """At start-up and for every ``ros2 param set``: ``tau_max`` within the robot's rated torque per joint."""
+        from adbsmc_ros.core.robots import check_per_joint_bound
+
+        spec = self.setup.robot
+        check_per_joint_bound("tau_max", values["tau_max"], spec.tau_max, "N·m",
+                              f"the rated torque of the robot '{spec.name}' ({spec.limits_source})", self.p.joint_names)
 
     def _apply_parameters(self, changes: dict) -> None:
         """Runtime changes of the DYNAMIC parameters (validated by the guard): applied from the next state on."""

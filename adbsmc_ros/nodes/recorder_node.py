@@ -97,8 +97,8 @@ RECORDER_SCHEMA = Schema(
                           "'/name=pkg/msg/Type'"),
         Param("best_effort_topics", str, "", description="comma-separated topics subscribed best effort"),
         Param("depth", int, 10000, "", "KEEP_LAST depth of every subscription", lo=1, hi=1_000_000),
-        Param("flush_period", float, 1.0, "s", "close the pending chunk and flush to disk this often (wall)",
-              lo=0.05, hi=3600.0),
+        Param("flush_period", float, 1.0, "s", "close the pending chunk and flush to disk this often (wall): what a "
+              "killed recorder loses (at most 1 s, docs/safety.md)", lo=0.05, hi=1.0),
         Param("drain_timeout", float, 1.0, "s", "on SIGINT/SIGTERM: keep taking queued messages until every "
               "recorded topic (but drain_ignore) has gone quiet, at most this long", lo=0.0, hi=60.0),
         Param("drain_quiet", float, 3.5, "s", "drain: a topic with a publisher left is done after this long without a "
