@@ -16,14 +16,19 @@ controller spawner), an :class:`IncludeSpec` a launch file of another package.
 """
 from __future__ import annotations
 
+import functools
 import os
+import re
+import subprocess
+import sys
 from dataclasses import dataclass, field
 from typing import Any
 
 from adbsmc_ros.core.params import ParameterError
 
 __all__ = ["NodeSpec", "ProcessSpec", "IncludeSpec", "sim_graph", "hardware_graph", "PACKAGE", "EXECUTABLES",
-           "HARDWARE_BAG_TOPICS", "SIM_PRE_TOPICS", "REALTIME_LOOP_TOPICS"]
+           "HARDWARE_BAG_TOPICS", "SIM_PRE_TOPICS", "REALTIME_LOOP_TOPICS",
+           "check_params_file", "declared_parameters"]
 
 PACKAGE = "adbsmc_ros"
 
@@ -61,11 +66,14 @@ class NodeSpec:
     remappings: tuple[tuple[str, str], ...] = ()
     expect_exit: bool = False
     package: str = PACKAGE
+    params_files: tuple[str, ...] = ()  # ROS 2 parameter files, read before ``parameters`` (which win)
 
     def launch_kwargs(self) -> dict[str, Any]:
-        """Keyword arguments of ``launch_ros.actions.Node`` (parameters as one dict, remappings as pairs)."""
+        """Keyword arguments of ``launch_ros.actions.Node`` (parameter files first, then the parameters as one
+        dict — later entries win, as on the command line; remappings as pairs)."""
         return {"package": self.package, "executable": self.executable, "name": self.name,
-                "parameters": [dict(self.parameters)], "remappings": list(self.remappings), "output": "screen"}
+                "parameters": [*self.params_files, dict(self.parameters)], "remappings": list(self.remappings),
+                "output": "screen"}
 
 
 @dataclass(frozen=True)
@@ -92,20 +100,85 @@ def _choice(name: str, value: str, allowed) -> str:
     return value
 
 
-def _node(key: str, parameters: dict, remappings=(), expect_exit: bool = False) -> NodeSpec:
+def _node(key: str, parameters: dict, remappings=(), expect_exit: bool = False, params_file: str = "") -> NodeSpec:
     exe, module, name = EXECUTABLES[key]
-    return NodeSpec(key, exe, module, name, dict(parameters), tuple(remappings), expect_exit)
+    return NodeSpec(key, exe, module, name, dict(parameters), tuple(remappings), expect_exit,
+                    params_files=(params_file,) if params_file else ())
+
+
+#: parameters every rclpy node takes besides its own (adbsmc_ros.ros.params.ROS_RESERVED) and their prefix
+_ROS_NAMES = ("use_sim_time", "start_type_description_service")
+_HELP_ROW = re.compile(r"^\| `([^`]+)` \|", re.M)
+
+
+@functools.lru_cache(maxsize=None)
+def declared_parameters(module: str, python: str = sys.executable) -> frozenset[str]:
+    """The parameter names the node ``module`` declares: the first column of its ``--help`` table (the one
+    docs/parameters.md is generated from), read from a child process — the description imports no node."""
+    out = subprocess.run([python, "-m", module, "--help"], capture_output=True, text=True, timeout=300)
+    names = frozenset(_HELP_ROW.findall(out.stdout))
+    if out.returncode != 0 or not names:
+        raise RuntimeError(f"'{module} --help' gave no parameter table (exit {out.returncode}): {out.stderr[-500:]}")
+    return names
+
+
+def check_params_file(path: str, specs, python: str = sys.executable) -> None:
+    """A graph-wide parameter file against the nodes of ``specs``: a key of the shared ``/**`` section that
+    no node declares, or a section named after no node of the graph, raises :class:`ParameterError` with
+    the key and the nearest declared name (a node ignores shared keys it does not know — so a typo there
+    would otherwise only be logged). Node-named sections are each node's own business (exit 2 there)."""
+    import difflib
+
+    import yaml
+
+    from adbsmc_ros.core.params import flatten
+
+    try:
+        with open(path, encoding="utf-8") as fh:
+            doc = yaml.safe_load(fh) or {}
+    except (OSError, yaml.YAMLError) as exc:
+        raise ParameterError(f"parameter file {path!r} cannot be read: {exc}") from None
+    if not isinstance(doc, dict):
+        raise ParameterError(f"parameter file {path!r}: not a ROS 2 parameter file (sections of ros__parameters)")
+    nodes = [s for s in specs if isinstance(s, NodeSpec)]
+    sections = {"/**"} | {s.name for s in nodes} | {"/" + s.name for s in nodes}
+    for section, body in doc.items():
+        if section not in sections:
+            near = difflib.get_close_matches(str(section), sorted(sections), n=1, cutoff=0.6)
+            raise ParameterError(f"parameter file {path}: section '{section}' names no node of the graph"
+                                 + (f" (nearest: '{near[0]}')" if near else "")
+                                 + f"; nodes: {', '.join(s.name for s in nodes)}, or '/**' for all")
+        if not isinstance(body, dict) or not isinstance(body.get("ros__parameters"), dict):
+            raise ParameterError(f"parameter file {path}: section '{section}' has no 'ros__parameters' mapping")
+    shared = sorted(flatten(doc["/**"]["ros__parameters"])) if "/**" in doc else []
+    if not shared:
+        return
+    import concurrent.futures
+
+    with concurrent.futures.ThreadPoolExecutor(max_workers=len(nodes)) as pool:
+        declared = set().union(*pool.map(lambda s: declared_parameters(s.module, python), nodes))
+    unknown = [k for k in shared if k not in declared and k not in _ROS_NAMES and not k.startswith("qos_overrides.")]
+    if unknown:
+        parts = []
+        for k in unknown:
+            near = difflib.get_close_matches(k, sorted(declared), n=1, cutoff=0.6)
+            parts.append(f"'{k}'" + (f" (nearest declared: '{near[0]}')" if near else ""))
+        raise ParameterError(f"parameter file {path}: shared ('/**') key(s) {', '.join(parts)} declared by no node of "
+                             f"the graph ({', '.join(s.name for s in nodes)}); see docs/parameters.md")
 
 
 def sim_graph(controller: str, scenario: str, duration: float, timing: str, control_dt: float, q0, joint_names,
               bag_path: str, summary_path: str = "", config: str = "", bridge_params: dict | None = None,
-              injector_params: dict | None = None) -> list[NodeSpec]:
+              injector_params: dict | None = None, params_file: str = "") -> list[NodeSpec]:
     """The simulation graph of ``adbsmc run``, in start order: recorder, bridge, injector, controller.
 
     ``duration`` [s] of sim time, ``control_dt`` [s], ``q0`` [rad] the bridge's initial pose (the
     reference's start), ``joint_names`` of the plant. In lockstep the links are reliable and the
     bridge waits for the disturbance of step k (deterministic: equal to the offline run).
     ``bridge_params`` / ``injector_params`` are added to (and win over) those nodes' parameters.
+    ``params_file``: a graph-wide ROS 2 parameter file given to every node, checked first
+    (:func:`check_params_file`: a typo in ``/**`` stops here, naming the key and the nearest declared
+    name); the description's own parameters win over it.
     """
     _choice("timing", timing, ("lockstep", "realtime"))
     if not float(duration) > 0.0:
@@ -128,15 +201,19 @@ def sim_graph(controller: str, scenario: str, duration: float, timing: str, cont
     if timing == "realtime":
         # the realtime loop publishes best effort (adbsmc_ros/ros/qos.py): a reliable reader would not match
         rparams["best_effort_topics"] = ",".join(REALTIME_LOOP_TOPICS)
-    return [
+    pf = os.path.abspath(params_file) if params_file else ""
+    specs = [
         # log time = sim time (as `ros2 bag record --use-sim-time`); a lagging recorder drains before it stops
-        _node("recorder", rparams),
-        _node("bridge", bparams, expect_exit=True),
+        _node("recorder", rparams, params_file=pf),
+        _node("bridge", bparams, expect_exit=True, params_file=pf),
         _node("injector", {"scenario": scenario, "target": "bridge", "use_sim_time": True,
                            "control_dt": float(control_dt), "joint_names": names, "wait_for_subscribers": 2,
-                           **(injector_params or {})}),
-        _node("controller", cparams),
+                           **(injector_params or {})}, params_file=pf),
+        _node("controller", cparams, params_file=pf),
     ]
+    if pf:
+        check_params_file(pf, specs)
+    return specs
 
 
 def hardware_graph(controller: str = "adbsmc", scenario: str = "joint_step", arm_id: str = "fr3",

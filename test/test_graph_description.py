@@ -233,3 +233,75 @@ def test_hardware_launch_builds_include_spawner_nodes_and_bag(monkeypatch):
     nodes = [a[2] for a in actions if a[0] == "Node"]
     assert nodes[0]["parameters"][0]["joint_names"][0] == "fer_joint1"
     assert nodes[0]["remappings"] == [("/joint_states", "/franka/joint_states")]
+
+
+# -- one parameter file for the whole graph: a typo in /** stops adbsmc run and the launch (issue 16, item 6) --
+
+GRAPH_YAML = os.path.join(ROOT, "config", "graph.yaml")
+
+
+def _sim_specs(params_file=""):
+    return sim_graph("adbsmc", "impact", 1.0, "lockstep", 0.001, [0.0] * 7, [f"panda_joint{i}" for i in range(1, 8)],
+                     "/tmp/x", params_file=params_file)
+
+
+def test_the_graph_file_reaches_every_node_and_the_descriptions_parameters_win():
+    specs = _sim_specs(GRAPH_YAML)  # config/graph.yaml: every /** key is declared by some node
+    for s in specs:
+        assert s.params_files == (GRAPH_YAML,)
+        assert s.launch_kwargs()["parameters"] == [GRAPH_YAML, s.parameters]  # launch_ros: later entries win
+    from adbsmc_ros.experiments.graph import ros_param_args
+
+    # what adbsmc run passes: the file, then the node's own -p rules, which beat its section of the file
+    args = ros_param_args({"duration": 0.3}, GRAPH_YAML, node="mujoco_bridge")
+    assert args.index("--params-file") < args.index("-p")
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.node import Node
+
+    ctx = Context()
+    rclpy.init(args=["x", *args], context=ctx)
+    try:
+        node = Node("mujoco_bridge", context=ctx)
+        assert node._parameter_overrides["duration"].value == 0.3  # graph.yaml says 8.0 for mujoco_bridge
+        node.destroy_node()
+    finally:
+        rclpy.shutdown(context=ctx)
+
+
+@pytest.mark.parametrize("shared, words", [
+    ({"contrl_dt": 0.001}, ["'contrl_dt'", "nearest declared: 'control_dt'"]),
+    ({"adbsmc": {"alpah": [1.0] * 7}}, ["'adbsmc.alpah'", "nearest declared: 'adbsmc.alpha'"]),
+    ({"smoth_start_rate": 500.0, "joint_names": [f"panda_joint{i}" for i in range(1, 8)]},
+     ["'smoth_start_rate'", "nearest declared: 'smooth_start_rate'"]),
+])
+def test_a_shared_key_no_node_declares_stops_the_run_and_the_launch(tmp_path, monkeypatch, shared, words):
+    path = tmp_path / "graph.yaml"
+    path.write_text(yaml.safe_dump({"/**": {"ros__parameters": shared}}), encoding="utf-8")
+    with pytest.raises(ParameterError) as info:
+        _sim_specs(str(path))
+    for w in words:
+        assert w in str(info.value), str(info.value)
+    assert "joint_names" not in str(info.value)  # a declared shared key is no error
+    # adbsmc run stops before it starts anything
+    from adbsmc_ros.experiments import graph as graph_mod
+    from adbsmc_ros.experiments.run import run_graph
+
+    _RecordingGraph.started = []
+    monkeypatch.setattr(graph_mod, "Graph", _RecordingGraph)
+    with pytest.raises(ParameterError, match=words[0]):
+        run_graph("adbsmc", "impact", 0.5, "lockstep", str(tmp_path / "run"), log=None, params_file=str(path))
+    assert _RecordingGraph.started == []
+    # and so does the launch file (its description is the same)
+    _fake_launch(monkeypatch, ROOT)
+    mod = _load("sim.launch.py")
+    with pytest.raises(ParameterError, match=words[0]):
+        mod._launch_setup(_Ctx({"controller": "adbsmc", "scenario": "impact", "timing": "lockstep", "duration": "1.0",
+                                "out": str(tmp_path / "o"), "config": "", "params_file": str(path)}))
+
+
+def test_a_section_named_after_no_node_is_an_error_too(tmp_path):
+    path = tmp_path / "graph.yaml"
+    path.write_text(yaml.safe_dump({"mujoco_brige": {"ros__parameters": {"duration": 1.0}}}), encoding="utf-8")
+    with pytest.raises(ParameterError, match="'mujoco_brige' names no node of the graph \\(nearest: 'mujoco_bridge'\\)"):
+        _sim_specs(str(path))

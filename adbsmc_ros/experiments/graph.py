@@ -218,13 +218,18 @@ def _format_param(value: Any) -> str:
 
 
 def ros_param_args(params: Mapping[str, Any] | None = None, params_file: str | None = None,
-                   remap: Mapping[str, str] | None = None) -> list[str]:
-    """``--ros-args -p k:=v ... [--params-file F] [-r a:=b]`` (empty list when nothing is given)."""
+                   remap: Mapping[str, str] | None = None, node: str | None = None) -> list[str]:
+    """``--ros-args [--params-file F] -p k:=v ... [-r a:=b]`` (empty list when nothing is given).
+
+    rcl lets the later of two rules of the same scope win, and a node's own section of a file beats
+    ``/**`` and plain ``-p`` (which are ``/**`` rules): the file comes first, and with ``node`` the
+    parameters are written ``-p node:k:=v`` — then they override the file's section of that node too."""
     out: list[str] = []
-    for k, v in (params or {}).items():
-        out += ["-p", f"{k}:={_format_param(v)}"]
     if params_file:
         out += ["--params-file", os.fspath(params_file)]
+    prefix = f"{node}:" if node else ""
+    for k, v in (params or {}).items():
+        out += ["-p", f"{prefix}{k}:={_format_param(v)}"]
     for a, b in (remap or {}).items():
         out += ["-r", f"{a}:={b}"]
     return ["--ros-args"] + out if out else []
@@ -473,9 +478,10 @@ class Graph:
 
     def start_node(self, name: str, module: str, params: Mapping[str, Any] | None = None,
                    params_file: str | None = None, remap: Mapping[str, str] | None = None,
-                   args: Iterable[str] = (), **kwargs) -> NodeProcess:
-        """Start ``python -m module [args] --ros-args -p k:=v ...`` as node ``name``."""
-        argv = [self.python, "-m", module, *args, *ros_param_args(params, params_file, remap)]
+                   args: Iterable[str] = (), node_name: str | None = None, **kwargs) -> NodeProcess:
+        """Start ``python -m module [args] --ros-args -p k:=v ...`` as node ``name``; ``node_name`` (the ROS
+        node's name) makes ``params`` win over that node's section of ``params_file`` (:func:`ros_param_args`)."""
+        argv = [self.python, "-m", module, *args, *ros_param_args(params, params_file, remap, node_name)]
         return self.start(name, argv, **kwargs)
 
     # -- watching --------------------------------------------------------------------------

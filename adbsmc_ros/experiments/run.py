@@ -3,7 +3,7 @@
 ::
 
     adbsmc run [--controller adbsmc] [--scenario impact] [--timing lockstep|realtime] [--duration S]
-               [--config FILE] [--out DIR]
+               [--config FILE] [--params-file FILE] [--out DIR]
 
 starts, on a private ROS domain with localhost-only discovery (:class:`~adbsmc_ros.experiments.graph.Graph`):
 
@@ -56,11 +56,14 @@ def _progress(graph, duration: float, t_start: float, log, last: list) -> None:
 
 def run_graph(controller: str, scenario: str, duration: float | None, timing: str, out: str, config: str | None = None,
               log=print, timeout: float | None = None, plots_on: bool = True, settle_from: float | None = None,
-              bridge_params: dict | None = None, monitor=None):
+              bridge_params: dict | None = None, monitor=None, params_file: str | None = None):
     """Run the ROS graph once; write the outputs into ``out``; return the RunResult read from the bag.
 
     ``monitor(graph, when)``, if given, is called while the bridge runs (``when`` = "poll", about
     every 0.5 s) and once before the nodes are stopped ("end"); ``adbsmc bench`` samples memory with it.
+
+    ``params_file``: a graph-wide ROS 2 parameter file for every node (node-named sections and ``/**``; the
+    run's own parameters win over it); a ``/**`` key no node declares stops the run before anything starts.
 
     ``log`` receives progress lines (``None``: quiet). Raises :class:`ParameterError` before starting
     anything when an argument is invalid, :class:`~adbsmc_ros.experiments.graph.NodeFailed` when a
@@ -113,12 +116,13 @@ def run_graph(controller: str, scenario: str, duration: float | None, timing: st
     specs = {spec.key: spec for spec in sim_graph(
         controller, scenario, T, timing, setup.control_dt, q0, setup.joint_names, bag,
         summary_path=os.path.join(out, "bridge.json"), config=cfg, bridge_params=bridge_params,
-        injector_params=injector_params)}
+        injector_params=injector_params, params_file=params_file or "")}
 
     def start(key):
         spec = specs[key]
+        extra = {"params_file": spec.params_files[0], "node_name": spec.name} if spec.params_files else {}
         g.start_node(key, spec.module, params=spec.parameters, remap=dict(spec.remappings) or None,
-                     expect_exit=spec.expect_exit)
+                     expect_exit=spec.expect_exit, **extra)
 
     with Graph(log_dir=os.path.join(out, "logs")) as g:
         start("recorder")
@@ -192,7 +196,7 @@ def _cmd(args) -> int:
 
     try:
         result = run_graph(args.controller, args.scenario, args.duration, args.timing, args.out, args.config,
-                           plots_on=not args.no_plots)
+                           plots_on=not args.no_plots, params_file=args.params_file)
     except GraphError as exc:
         print(f"adbsmc run: {exc}", file=sys.stderr)
         return 1
@@ -208,5 +212,7 @@ def register(subparsers) -> None:
     p.add_argument("--duration", type=float, default=None, help="sim seconds (default: the scenario's, 8 s)")
     p.add_argument("--config", default=None, help="panda setup file (default: config/panda.yaml)")
     p.add_argument("--out", default="out/run", help="output folder (default: out/run)")
+    p.add_argument("--params-file", default=None, help="a ROS 2 parameter file for every node (node-named sections "
+                   "and /**, e.g. config/graph.yaml); the run's own options win; a /** key no node declares stops the run")
     p.add_argument("--no-plots", action="store_true")
     p.set_defaults(func=_cmd)

@@ -80,13 +80,18 @@ def _param_files(argv) -> list[str]:
     return [f for f in files if f]
 
 
-def _cli_names(argv) -> set[str]:
+def _cli_names(argv, node_name: str = "") -> set[str]:
+    """Names given with ``-p name:=v`` or, for this node, ``-p node:name:=v``."""
     names, it = set(), iter(argv)
     for a in it:
         if a in ("-p", "--param"):
             kv = next(it, "")
             if ":=" in kv:
-                names.add(kv.split(":=", 1)[0])
+                name = kv.split(":=", 1)[0]
+                node, sep, rest = name.partition(":")
+                if sep and node.lstrip("/") == node_name.lstrip("/"):
+                    name = rest
+                names.add(name)
     return names
 
 
@@ -102,7 +107,7 @@ def shared_only_names(node_name: str, argv=None) -> set[str]:
     import yaml
 
     argv = (_ARGV or sys.argv) if argv is None else argv
-    shared, own = set(), set(_cli_names(argv))
+    shared, own = set(), set(_cli_names(argv, node_name))
     own_keys = {node_name, "/" + node_name.lstrip("/")}
     for path in _param_files(argv):
         try:
