@@ -21,6 +21,11 @@ rosbag2 metadata v8/v9). Topics (all names are arguments):
 ``t`` is the state stamp relative to the first joined sample, converted as the controller does.
 A CDR buffer rosbags cannot decode (rclpy's padding of empty float64 sequences) is decoded with
 rclpy instead.
+
+A bag that was never closed — its recorder killed, its disk full: no ``metadata.yaml``, an MCAP
+without summary — is read too (:func:`open_bag`): every message of the MCAP's complete chunks, in
+file order, with a logged warning (``info["bag_unclosed"]`` of the RunResult says so). The bag is
+not modified. docs/safety.md, "Faults".
 """
 from __future__ import annotations
 
@@ -34,7 +39,7 @@ from adbsmc_ros.core.results import RunResult
 from adbsmc_ros.fci.step_tag import U32
 from adbsmc_ros.fci.step_tag import read_tag
 
-__all__ = ["read_run", "read_topics", "DEFAULTS", "BagError"]
+__all__ = ["read_run", "read_topics", "open_bag", "UnclosedBag", "DEFAULTS", "BagError"]
 
 DEFAULTS = {
     "state_topic": "/joint_states",
@@ -63,18 +68,103 @@ def _rclpy_decode(raw: bytes, msgtype: str):
     return deserialize_message(bytes(raw), getattr(importlib.import_module(f"{pkg}.{kind}"), name))
 
 
-def read_topics(bag_path: str, topics: Iterable[str]) -> dict[str, list]:
+class UnclosedBag:
+    """A rosbag2 MCAP directory that was never closed, read like a ``rosbags`` Reader (``connections``,
+    ``messages(connections=...)``): the MCAP records of every complete chunk, streamed in file order
+    (``mcap``'s StreamReader, which needs no summary); reading stops at the first incomplete record.
+    ``recovered`` says what was read and where it stopped."""
+
+    def __init__(self, path: str):
+        import glob
+
+        from mcap.exceptions import McapError
+        from mcap.records import Channel, Message, Schema
+        from mcap.stream_reader import StreamReader
+        from rosbags.interfaces import Connection, ConnectionExtRosbag2, MessageDefinition, MessageDefinitionFormat
+
+        files = sorted(glob.glob(os.path.join(path, "*.mcap")))
+        if not files:
+            raise BagError(f"bag {path!r} has neither metadata.yaml nor an .mcap file")
+        schemas, self.connections, self._messages = {}, [], []
+        by_channel: dict[tuple[int, int], object] = {}
+        stops = []
+        for i, name in enumerate(files):
+            with open(name, "rb") as fh:
+                try:
+                    for rec in StreamReader(fh, skip_magic=False, emit_chunks=False, validate_crcs=True).records:
+                        if isinstance(rec, Schema):
+                            schemas[(i, rec.id)] = rec
+                        elif isinstance(rec, Channel):
+                            sch = schemas.get((i, rec.schema_id))
+                            if sch is None:
+                                continue
+                            conn = Connection(
+                                len(self.connections) + 1, rec.topic, sch.name,
+                                MessageDefinition(MessageDefinitionFormat.MSG, sch.data.decode()), "", 0,
+                                ConnectionExtRosbag2(rec.message_encoding, []), None)
+                            by_channel[(i, rec.id)] = conn
+                            self.connections.append(conn)
+                        elif isinstance(rec, Message):
+                            conn = by_channel.get((i, rec.channel_id))
+                            if conn is not None:
+                                self._messages.append((conn, rec.log_time, rec.data))
+                except (McapError, EOFError, ValueError, OSError) as exc:  # the tail no chunk was closed for
+                    stops.append(f"{os.path.basename(name)}: {type(exc).__name__} after byte {fh.tell()}")
+        last = max((t for _, t, _ in self._messages), default=None)
+        self.recovered = {"files": [os.path.basename(f) for f in files], "messages": len(self._messages),
+                          "last_log_time_ns": last, "stopped": stops}
+
+    def messages(self, connections=None):
+        wanted = None if connections is None else {c.id for c in connections}
+        for conn, t, raw in self._messages:
+            if wanted is None or conn.id in wanted:
+                yield conn, t, raw
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False
+
+
+def open_bag(bag_path: str):
+    """A reader of ``bag_path``: ``rosbags``' Reader for a closed bag, :class:`UnclosedBag` for one that was
+    never closed (no ``metadata.yaml``, or one rosbags cannot open, beside an MCAP file) — with a warning."""
+    import glob
+    import logging
+
+    from rosbags.rosbag2 import Reader, ReaderError
+
+    if not os.path.isdir(bag_path):
+        raise BagError(f"bag {bag_path!r} is not a rosbag2 directory")
+    try:
+        reader = Reader(bag_path)  # reads and checks metadata.yaml; opening the storage is the with block's
+        with reader:
+            pass  # the storage opens (an MCAP without its summary fails here)
+        return Reader(bag_path)
+    except (ReaderError, FileNotFoundError, ValueError, KeyError) as exc:
+        if not glob.glob(os.path.join(bag_path, "*.mcap")):
+            raise BagError(f"bag {bag_path!r} cannot be read: {exc}") from None
+        bag = UnclosedBag(bag_path)
+        r = bag.recovered
+        logging.getLogger(__name__).warning(
+            "bag %s was never closed (its recorder killed, or its disk full: %s): read %d messages from its complete "
+            "chunks%s", bag_path, exc, r["messages"], f"; {'; '.join(r['stopped'])}" if r["stopped"] else "")
+        return bag
+
+
+def read_topics(bag_path: str, topics: Iterable[str], info: dict | None = None) -> dict[str, list]:
     """``{topic: [msg, ...]}`` in log-time order for the topics present (rosbags typestore objects,
-    or rclpy messages where rosbags could not decode the buffer)."""
-    from rosbags.rosbag2 import Reader
+    or rclpy messages where rosbags could not decode the buffer). An unclosed bag (:func:`open_bag`) is read
+    too; ``info`` (if given) then gets ``bag_unclosed`` = what was recovered."""
     from rosbags.typesys import Stores, get_typestore
 
     topics = set(topics)
-    if not os.path.isdir(bag_path):
-        raise BagError(f"bag {bag_path!r} is not a rosbag2 directory")
     ts = get_typestore(Stores.ROS2_JAZZY)
     out: dict[str, list] = {}
-    with Reader(bag_path) as reader:
+    with open_bag(bag_path) as reader:
+        if info is not None and isinstance(reader, UnclosedBag):
+            info["bag_unclosed"] = reader.recovered
         conns = [c for c in reader.connections if c.topic in topics]
         for conn in conns:
             if conn.msgtype not in ts.types:  # a type the Jazzy store lacks: register the bag's definition
@@ -152,14 +242,15 @@ def read_run(bag_path: str, controller: str | None = None, scenario: str | None 
     controller = controller or meta.get("controller", "unknown")
     scenario = scenario or meta.get("scenario", "unknown")
     wanted = [state_topic, reference_topic] + [t for t in (internals_topic, command_topic, truth_topic) if t]
-    data = read_topics(bag_path, wanted)
+    opened: dict = {}
+    data = read_topics(bag_path, wanted, opened)
     required = [(state_topic, "states")] + ([] if meta.get("config") is not None else [(reference_topic, "reference")])
     for topic, what in required:
         if not data.get(topic):
             raise BagError(f"bag {bag_path} has no messages on {topic} ({what}, required); topics in the bag: "
                            f"{sorted(data)} — point the reader at others with the topic options")
     states = _by_stamp(data[state_topic])
-    info = {"bag": os.path.abspath(bag_path), "aligned": "stamp"}
+    info = {"bag": os.path.abspath(bag_path), "aligned": "stamp", **opened}
     if not data.get(reference_topic):  # recompute the reference from the run's config (run.json)
         from adbsmc_ros.core.config import load_panda_setup
 

@@ -102,10 +102,9 @@ def _stamp(m) -> int:
 def load_inputs(bag: str, state_topic: str, command_topic: str, control_dt: float, clock_topic: str = "/clock"):
     """(states to feed [(t_ns, msg)], recorded commands {tag: τ}, clock times [ns] or None, virtual
     disturbances [(log_ns, values)], states' log times {t_ns: log_ns}, joint names of the reference or None)."""
-    from rosbags.rosbag2 import Reader
     from rosbags.typesys import Stores, get_typestore
 
-    from .bags import BagError, read_topics
+    from .bags import BagError, open_bag, read_topics
 
     if not os.path.isdir(bag):
         raise BagError(f"bag {bag!r} is not a rosbag2 directory")
@@ -139,7 +138,7 @@ def load_inputs(bag: str, state_topic: str, command_topic: str, control_dt: floa
                          dtype=np.int64)
     virtual, log_of = [], {}
     ts = get_typestore(Stores.ROS2_JAZZY)
-    with Reader(bag) as reader:
+    with open_bag(bag) as reader:  # (a bag never closed too: its complete chunks)
         conns = [c for c in reader.connections if c.topic in (VIRTUAL_TOPIC, state_topic)]
         if any(c.topic == VIRTUAL_TOPIC for c in conns):
             for c, t_log, raw in reader.messages(connections=conns):

@@ -54,13 +54,27 @@ def _progress(graph, duration: float, t_start: float, log, last: list) -> None:
         log(f"  sim time {t:6.2f} / {duration:g} s  ({100.0 * t / duration:5.1f} %), wall {time.monotonic() - t_start:5.1f} s")
 
 
+def _last_error(tail: str) -> str:
+    """The node's own last error line from its log tail (``<node>: error: …`` / ``invalid parameter``), or ''."""
+    for line in reversed(tail.splitlines()):
+        if ": error: " in line or "invalid parameter" in line or "Error" in line:
+            return line.strip()[:300]
+    return ""
+
+
 def run_graph(controller: str, scenario: str, duration: float | None, timing: str, out: str, config: str | None = None,
               log=print, timeout: float | None = None, plots_on: bool = True, settle_from: float | None = None,
-              bridge_params: dict | None = None, monitor=None, params_file: str | None = None):
+              bridge_params: dict | None = None, monitor=None, params_file: str | None = None,
+              bag_path: str | None = None):
     """Run the ROS graph once; write the outputs into ``out``; return the RunResult read from the bag.
 
     ``monitor(graph, when)``, if given, is called while the bridge runs (``when`` = "poll", about
     every 0.5 s) and once before the nodes are stopped ("end"); ``adbsmc bench`` samples memory with it.
+
+    ``bag_path``: where the recorder writes the bag (default ``out/bag``; must not exist). A node that fails
+    mid-run (crashes, is killed, the recorder's disk fills) stops the run: the others are stopped cleanly,
+    what the bag holds is read (a bag never closed too), and the run is flagged incomplete with the reason
+    (``info["problems"]``, run.json); docs/safety.md, "Faults".
 
     ``params_file``: a graph-wide ROS 2 parameter file for every node (node-named sections and ``/**``; the
     run's own parameters win over it); a ``/**`` key no node declares stops the run before anything starts.
@@ -71,8 +85,8 @@ def run_graph(controller: str, scenario: str, duration: float | None, timing: st
     """
     from adbsmc_ros.core.controllers import CONTROLLERS
 
-    from .bags import read_run
-    from .graph import Graph
+    from .bags import BagError, read_run
+    from .graph import Graph, GraphError, NodeFailed
     from .report import write_outputs
     from adbsmc_ros.core.scenarios import SCENARIOS, load_scenario
     from adbsmc_ros.core.config import load_panda_setup
@@ -93,9 +107,14 @@ def run_graph(controller: str, scenario: str, duration: float | None, timing: st
     if not T > settle:
         settle = 0.0
     out = os.path.abspath(out)
-    bag = os.path.join(out, "bag")
-    if os.path.exists(bag):
-        shutil.rmtree(bag)
+    if bag_path:  # elsewhere (another disk): never removed, as the recorder never overwrites a bag
+        bag = os.path.abspath(bag_path)
+        if os.path.exists(bag):
+            raise ParameterError(f"bag path {bag!r} exists; a bag is never overwritten")
+    else:
+        bag = os.path.join(out, "bag")
+        if os.path.exists(bag):
+            shutil.rmtree(bag)
     os.makedirs(out, exist_ok=True)
     from adbsmc_ros.core.params import config_path
 
@@ -136,13 +155,15 @@ def run_graph(controller: str, scenario: str, duration: float | None, timing: st
             f"{os.path.relpath(g.log_dir)}); waiting for the bridge")
         last = [None]
         deadline = time.monotonic() + timeout
+        failed = None  # the NodeFailed of a node that crashed or was killed mid-run
         while True:
             try:
                 g.wait("bridge", timeout=0.5)
                 break
-            except Exception as exc:  # GraphError on the short timeout: keep polling; NodeFailed: raise
-                if type(exc).__name__ == "NodeFailed":
-                    raise
+            except NodeFailed as exc:  # any node: the run stops here, flagged (docs/safety.md, "Faults")
+                failed = exc
+                break
+            except GraphError:  # the short timeout: keep polling
                 if time.monotonic() > deadline:
                     raise
             _progress(g, T, t_start, log, last)
@@ -150,28 +171,56 @@ def run_graph(controller: str, scenario: str, duration: float | None, timing: st
                 monitor(g, "poll")
         if monitor is not None:
             monitor(g, "end")
-        # the bridge is done, so nothing new is published: stop the recorder first, while the other
-        # publishers are alive (a reliable writer that exits takes its unsent samples with it); on a loaded
-        # machine it may be seconds behind: it drains until the run's topics are quiet (the bridge's, whose
-        # publisher is gone, after 0.5 s; the controller's and injector's after drain_quiet, one DDS heartbeat
-        # period: what they still have for it is announced within one), ignoring /diagnostics (at most 30 s)
+        problems = []
+        if failed is not None:
+            why = _last_error(failed.tail)
+            problems.append(f"{failed.name} exited with {failed.returncode} mid-run{': ' + why if why else ''} "
+                            f"(log {failed.log_path})")
+            log(f"  {failed.name} failed (exit code {failed.returncode}): stopping the run; {problems[-1]}")
+            g.forget_failure(failed.name)
+            g.stop("bridge")  # first: the source of the steps (its summary is written), so the run's topics go quiet
+        # the bridge is done (or the run stopped), so nothing new is published: stop the recorder first, while
+        # the other publishers are alive (a reliable writer that exits takes its unsent samples with it); on a
+        # loaded machine it may be seconds behind: it drains until the run's topics are quiet (the bridge's,
+        # whose publisher is gone, after 0.5 s; the controller's and injector's after drain_quiet, one DDS
+        # heartbeat period: what they still have for it is announced within one), ignoring /diagnostics
         rc = g.stop("recorder", timeout=45.0)
-        if rc != 0:
-            raise RuntimeError(f"bag_recorder exited with {rc}; log {g.nodes['recorder'].log_path}")
-        g.stop("controller")
-        g.stop("injector")
+        if rc != 0 and (failed is None or failed.name != "recorder"):
+            why = _last_error(g.nodes["recorder"].tail())
+            problems.append(f"bag_recorder exited with {rc}{': ' + why if why else ''} (log {g.nodes['recorder'].log_path})")
+        for key in ("bridge", "controller", "injector"):  # (the bridge only if the run stopped early)
+            g.stop(key)
     wall = time.monotonic() - t_start
-    result = read_run(bag, controller, scenario, control_dt=setup.control_dt)
-    with open(os.path.join(out, "bridge.json"), encoding="utf-8") as fh:
-        summary = json.load(fh)
+    summary = {}
+    try:
+        with open(os.path.join(out, "bridge.json"), encoding="utf-8") as fh:
+            summary = json.load(fh)
+    except (OSError, ValueError):
+        problems.append("the bridge wrote no summary (bridge.json): it was killed")
+    try:
+        result = read_run(bag, controller, scenario, control_dt=setup.control_dt)
+    except BagError as exc:
+        problems.append(f"the bag cannot be read: {exc}")
+        meta.update({"wall_s": wall, "samples": 0, "complete": False, "problems": problems})
+        with open(os.path.join(out, "run.json"), "w", encoding="utf-8") as fh:
+            json.dump(meta, fh, indent=1)
+        raise GraphError("adbsmc run failed: " + "; ".join(problems)) from None
+    if result.t.size and settle > 0.0 and not result.t[-1] > settle:  # a run stopped early: metrics over all of it
+        log(f"  the run ends at {result.t[-1]:.3f} s, before settle_from = {settle:g} s: metrics from t = 0")
+        settle = 0.0
+    if result.info.get("bag_unclosed"):
+        problems.append(f"the bag was never closed: read {result.info['bag_unclosed']['messages']} messages from its "
+                        "complete chunks")
     result.info.update({"timing": timing, "wall_s": wall, "bridge": {k: summary.get(k) for k in (
         "steps", "states_published", "state_republishes", "commands_used", "commands_stale", "misses_timeout",
         "steps_per_second", "robot_mode", "current_errors", "latency", "control_command_success_rate",
         "disturbance_timeouts")}})
+    n_steps = int(round(T / setup.control_dt))
+    if summary and int(summary["steps"]) < n_steps:
+        problems.append(f"the bridge ran {summary['steps']} of {n_steps} steps")
     # Integrity: every step must be in the bag, and in lockstep no step may have run on a timeout (a
     # timed-out step reuses the last torque or disturbance: the run no longer equals the offline one).
-    problems = []
-    if int(result.t.size) != int(summary["steps"]):
+    if summary and int(result.t.size) != int(summary["steps"]):
         problems.append(f"the bag holds {result.t.size} aligned samples for {summary['steps']} steps")
     if timing == "lockstep":
         for key in ("misses_timeout", "disturbance_timeouts"):
@@ -182,8 +231,8 @@ def run_graph(controller: str, scenario: str, duration: float | None, timing: st
     meta.update({"wall_s": wall, "samples": int(result.t.size), "complete": not problems, "problems": problems})
     with open(os.path.join(out, "run.json"), "w", encoding="utf-8") as fh:
         json.dump(meta, fh, indent=1)
-    log(f"  done: {summary['steps']} steps, {summary.get('steps_per_second') or 0:.0f} steps/s, mode "
-        f"{summary['robot_mode']}, errors {summary['current_errors']}, misses {summary['misses_timeout']}; "
+    log(f"  done: {summary.get('steps')} steps, {summary.get('steps_per_second') or 0:.0f} steps/s, mode "
+        f"{summary.get('robot_mode')}, errors {summary.get('current_errors')}, misses {summary.get('misses_timeout')}; "
         f"wall {wall:.1f} s")
     write_outputs(result, out, settle, None, plots_on=plots_on, log=log)
     if problems:

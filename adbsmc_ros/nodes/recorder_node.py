@@ -172,6 +172,9 @@ class Recorder:
         writer = Writer(p.path, version=9, storage_plugin=StoragePlugin.MCAP)
         try:
             writer.open()
+        except OSError as exc:  # a full or read-only disk: a clear start-up error naming the path (exit 2)
+            shutil.rmtree(p.path, ignore_errors=True)
+            raise ParameterError(f"parameter 'path' = {p.path!r}: the bag cannot be created: {exc}") from None
         except BaseException:
             shutil.rmtree(p.path, ignore_errors=True)
             raise
@@ -199,6 +202,7 @@ class Recorder:
         self.last_clock = None
         self.last_rx: dict[str, float] = {}  # topic -> monotonic time of its last message (the drain reads it)
         self.drain_report: dict | None = None
+        self.write_error: str | None = None  # set when the bag could not be written (write_failed)
         self.log = node.get_logger()
         for name, typ in self.wanted.items():
             if typ is not None:
@@ -380,26 +384,48 @@ def _install_signal_handlers() -> None:
         signal.signal(signal.SIGTERM, _on_signal)
 
 
-def _loop(rec: Recorder, executor) -> None:
+#: exit code when the bag could not be written (a full disk, a read-only file system, a removed directory)
+EXIT_WRITE_FAILED = 4
+
+
+def _loop(rec: Recorder, executor) -> int:
     _install_signal_handlers()
     flush_every = rec.p.flush_period
     next_flush = time.monotonic() + flush_every
     next_discover = 0.0
     progress_every = rec.p.progress_period
     next_progress = time.monotonic() + progress_every
-    while not _STOP["flag"]:
-        executor.spin_once(timeout_sec=0.05)
-        now = time.monotonic()
-        if progress_every > 0 and now >= next_progress:
-            rec.progress()
-            next_progress = now + progress_every
-        if now >= next_discover:
-            rec.discover()
-            next_discover = now + 0.1
-        if now >= next_flush:
-            rec.flush()
-            next_flush = now + flush_every
-    drain(rec, executor)
+    try:
+        while not _STOP["flag"]:
+            executor.spin_once(timeout_sec=0.05)
+            now = time.monotonic()
+            if progress_every > 0 and now >= next_progress:
+                rec.progress()
+                next_progress = now + progress_every
+            if now >= next_discover:
+                rec.discover()
+                next_discover = now + 0.1
+            if now >= next_flush:
+                rec.flush()
+                next_flush = now + flush_every
+        drain(rec, executor)
+    except OSError as exc:  # the bag cannot be written: say so once, keep what reached the disk, exit 4
+        return write_failed(rec, exc)
+    return 0
+
+
+def write_failed(rec: Recorder, exc: OSError) -> int:
+    """The bag cannot be written (``exc``): one clear error naming the path, no more writing (what was flushed
+    stays readable: an unclosed bag, adbsmc_ros/experiments/bags.py), exit :data:`EXIT_WRITE_FAILED`."""
+    rec.write_error = f"cannot write the bag {rec.p.path}: {exc.strerror or exc} (errno {exc.errno})"
+    clock = rec.last_clock
+    t = ""
+    if clock is not None and len(clock) >= 12:
+        sec, nsec = struct.unpack_from("<iI" if clock[1] == 1 else ">iI", clock, 4)
+        t = f" (sim time {sec + nsec * 1e-9:.3f} s received)"
+    print(f"{NODE_NAME}: error: {rec.write_error}{t}; recording stopped — the bag holds what was flushed before, "
+          "readable as an unclosed bag", file=sys.stderr, flush=True)
+    return EXIT_WRITE_FAILED
 
 
 #: drain: a topic whose publishers are gone is done after this long without a message (its queue is empty)
@@ -455,7 +481,16 @@ def drain(rec: Recorder, executor) -> dict:
 
 
 def _finish(rec: Recorder) -> None:
-    rec.close()
+    if rec.write_error is not None:  # the disk refused: closing would only fail again
+        rec.writer = None
+        print(f"{NODE_NAME}: the bag {rec.p.path} was not closed ({rec.write_error})", flush=True)
+        return
+    try:
+        rec.close()
+    except OSError as exc:  # the summary or metadata.yaml did not fit: the bag stays readable, unclosed
+        write_failed(rec, exc)
+        rec.writer = None
+        return
     total = sum(rec.counts.values())
     per = ", ".join(f"{k} {v}" for k, v in rec.counts.items())
     reps = {k: v for k, v in rec.repeats.items() if v}
