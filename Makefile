@@ -12,7 +12,7 @@ FSIM_STAMP := $(FSIM_VENV)/.installed
 PYTEST_ARGS ?=
 RUN_ARGS ?=
 
-.PHONY: run test venv franka-sim bench lint clean paper compare
+.PHONY: run test venv franka-sim bench soak lint clean paper compare
 
 # The main job: bridge + ADBSMC controller + injector + recorder over ROS 2, impact scenario, lockstep.
 run: $(STAMP)
@@ -36,6 +36,12 @@ franka-sim: $(FSIM_STAMP)
 
 bench: $(STAMP)
 	$(VENV)/bin/adbsmc bench
+
+# Long runs (not part of make test): 10 min realtime (SCHED_FIFO where permitted) + 30 min lockstep;
+# make soak SOAK_MINUTES=2 runs both phases 2 min (docs/safety.md, "Soak").
+SOAK_MINUTES ?=
+soak: $(STAMP)
+	$(VENV)/bin/adbsmc soak $(if $(SOAK_MINUTES),--minutes $(SOAK_MINUTES),)
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check adbsmc_ros sim_bridge test tools

@@ -18,6 +18,7 @@ COMMAND_MODULES = (
     "adbsmc_ros.experiments.golden",
     "adbsmc_ros.experiments.replay",
     "adbsmc_ros.experiments.bench",
+    "adbsmc_ros.experiments.soak",
     "adbsmc_ros.experiments.observer_gain_study",
     "adbsmc_ros.experiments.campaign",
 )

@@ -7,8 +7,10 @@ for both bridges, chosen so that a subscriber's lag can never block or stall the
   the participant's asynchronous sender thread (``dds.asyn``), no lock shared with it. A reader that
   lags loses samples, like a logger behind FCI's UDP. Readers must subscribe best effort (a reliable
   reader does not match); ``adbsmc run`` tells the recorder so (``best_effort_topics``).
-* ``lockstep``: RELIABLE, KEEP_LAST 1000 — the loop waits for its controller by design, and the bag of a
-  lockstep run must be complete (a recorder starved for up to 1000 steps still gets every sample).
+* ``lockstep``: RELIABLE, KEEP_LAST 10000 — the loop waits for its controller by design, and the bag of a
+  lockstep run must be complete: a sample a lagging recorder missed is repaired only after the writer's
+  next heartbeat (Fast DDS: every 3 s), so the history must outlast that at the fastest lockstep rate
+  (~2000 steps/s: 6000 samples; 1000 lost a burst of 94 states in a 2 min soak at ~330 steps/s).
 
 Why (measured, docs/ros_graph.md "QoS of the loop"): a RELIABLE writer hands samples it cannot deliver
 at once (a reader's full transport queue, a retransmission a reader asked for) to ``dds.asyn``, whose
@@ -19,8 +21,8 @@ from __future__ import annotations
 __all__ = ["LOOP_TIMINGS", "LOOP_DEPTH_LOCKSTEP", "loop_publication_qos", "loop_qos_text"]
 
 LOOP_TIMINGS = ("lockstep", "realtime")
-#: KEEP_LAST depth of the loop's RELIABLE writers in lockstep (1 s of states at 1 kHz)
-LOOP_DEPTH_LOCKSTEP = 1000
+#: KEEP_LAST depth of the loop's RELIABLE writers in lockstep (10 s at 1 kHz; > one 3 s heartbeat at 2 kHz)
+LOOP_DEPTH_LOCKSTEP = 10000
 
 
 def loop_publication_qos(timing: str):
