@@ -32,7 +32,9 @@ def test_fci_bridge_bag_replays_and_reports(tmp_path, franka_sim):
     bag = tmp / "bag"
     with _graph(tmp_path, franka_sim, "rec") as g:
         g.start_node("recorder", "adbsmc_ros.nodes.recorder_node", expect_exit=False,
-                     params={"path": os.fspath(bag), "topics": ",".join(TOPICS), "use_sim_time": True})
+                     params={"path": os.fspath(bag), "topics": ",".join(TOPICS), "use_sim_time": True,
+                             # fci_bridge's loop publishes best effort (adbsmc_ros/ros/qos.py)
+                             "best_effort_topics": "/joint_states,/clock,/diagnostics"})
         g.wait_for_output("recorder", "ready:", timeout=60)
         _start_controller(g)
         g.wait_for_output("controller", "ready:", timeout=60)
