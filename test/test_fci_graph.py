@@ -131,19 +131,20 @@ def test_nan_command_stops_at_once_named_and_not_a_lost_packet(tmp_path, monkeyp
 
 
 def test_jump_as_sent_is_a_discontinuity_even_beyond_tau_max(tmp_path, monkeypatch):
-    """Ramp joint 1 to 87 N·m legally (0.9 N·m per step) against a tightened joint-1 window, then send
-    500: both clamp to 87, the robot still sees the jump."""
-    jump_at = 110
+    """Ramp joint 1 legally (0.9 N·m per step) to its τ_max — tightened to 10 N·m, so that the arm hardly
+    moves before the jump — then send 500: both clamp to 10, the robot still sees the jump. (The robot's
+    87 N·m would swing joint 1 past its speed limit first, and the simulated robot's limits may not be
+    looser than the real one's: docs/safety.md, "Bounds".)"""
+    jump_at = 20
+    tau1 = 10.0  # N·m, joint 1's τ_max here
 
     def policy(k, q):
         if k >= jump_at:
             return [500.0] + [0.0] * 6
-        return [min(0.9 * k, 87.0)] + [0.0] * 6
+        return [min(0.9 * k, tau1)] + [0.0] * 6
 
     with Graph(log_dir=str(tmp_path / "logs")) as g:
-        # joint 1 is free to swing at 87 N·m for 0.1 s (limits and reflexes would otherwise speak first)
-        _bridge(g, tmp_path, reflex=False, q_min=[-6.0, -1.7628, -2.8973, -3.0718, -2.8973, -0.0175, -2.8973],
-                q_max=[6.0, 1.7628, 2.8973, -0.0698, 2.8973, 3.7525, 2.8973], dq_max=[100.0] + [2.175] * 3 + [2.61] * 3)
+        _bridge(g, tmp_path, reflex=False, tau_max=[tau1, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0])
         with crafted(g, monkeypatch, policy) as (box, until, *_):
             until(lambda: "controller_torque_discontinuity" in _errors(box))
         s = _summary(g, tmp_path)
