@@ -12,7 +12,7 @@ FSIM_STAMP := $(FSIM_VENV)/.installed
 PYTEST_ARGS ?=
 RUN_ARGS ?=
 
-.PHONY: run test venv franka-sim bench lint clean paper compare rt-tests viz-deps
+.PHONY: run test venv franka-sim bench soak lint clean paper compare rt-tests viz-deps
 
 # The main job: bridge + ADBSMC controller + injector + recorder over ROS 2, impact scenario, lockstep.
 run: $(STAMP)
@@ -48,6 +48,12 @@ rt-tests:
 	@command -v cyclictest >/dev/null 2>&1 || { [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1 && \
 	  { apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq rt-tests; }; } || \
 	  echo "cyclictest not installed (not root / no apt): adbsmc bench uses its own wake-up probe"
+
+# Long runs (not part of make test): 10 min realtime (SCHED_FIFO where permitted) + 30 min lockstep;
+# make soak SOAK_MINUTES=2 runs both phases 2 min (docs/safety.md, "Soak").
+SOAK_MINUTES ?=
+soak: $(STAMP)
+	$(VENV)/bin/adbsmc soak $(if $(SOAK_MINUTES),--minutes $(SOAK_MINUTES),)
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check adbsmc_ros sim_bridge test tools

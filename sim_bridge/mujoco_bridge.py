@@ -17,10 +17,11 @@ import numpy as np
 
 from adbsmc_ros.core.params import Param, ParameterError, Params, Schema
 from adbsmc_ros.fci.step_tag import STEP_LABEL, U32
-from adbsmc_ros.nodes.bridge_face import PUB_DEPTH, BridgeFace, qos
+from adbsmc_ros.nodes.bridge_face import BridgeFace, qos
 from adbsmc_ros.ros.params import declare_schema, ParameterGuard, ros_default
 from adbsmc_ros.ros.node_main import node_main
 from adbsmc_ros.ros.cdr import Float64MultiArrayReader, JointStateCodec
+from adbsmc_ros.ros.qos import loop_publication_qos
 from adbsmc_ros.ros.rt import RT_PARAMS, apply_realtime_params
 from adbsmc_ros.fci.step_tag import read_tag
 
@@ -248,8 +249,9 @@ class MujocoBridge(BridgeFace):
         p = self.params
         node = self.node
         reliable10 = qos(10)
-        reliable_deep = qos(PUB_DEPTH)  # the truth as the states (BridgeFace): a deep writer history
-        self.pub_truth = node.create_publisher(JointState, p.truth_topic, reliable_deep) if self.sim else None
+        # the truth as the states (BridgeFace; adbsmc_ros/ros/qos.py): realtime best effort, lockstep reliable deep
+        self.pub_truth = (node.create_publisher(JointState, p.truth_topic, loop_publication_qos(p.timing))
+                          if self.sim else None)
         self.sub_dtau = self.sub_wrench = None
         if self.sim is not None:
             self.sub_dtau = node.create_subscription(Float64MultiArray, p.disturbance_torque_topic,

@@ -20,7 +20,8 @@ import numpy as np
 from adbsmc_ros.core.params import Param, ParameterError, Schema
 from adbsmc_ros.hardware.command_guard import CommandGuard, DEFAULT_RATE
 from adbsmc_ros.hardware.pylibfranka_backend import PylibfrankaBackend, resolve_realtime
-from adbsmc_ros.nodes.bridge_face import PUB_DEPTH, BridgeFace, joint_state_message, qos
+from adbsmc_ros.nodes.bridge_face import BridgeFace, joint_state_message
+from adbsmc_ros.ros.qos import loop_publication_qos
 from adbsmc_ros.ros.rt import RT_PARAMS
 from adbsmc_ros.ros.stamps import set_stamp
 
@@ -122,7 +123,9 @@ class FciBridge(BridgeFace):
         if p.written_topic:
             from sensor_msgs.msg import JointState
 
-            self.pub_written = node.create_publisher(JointState, p.written_topic, qos(PUB_DEPTH))
+            # what the robot-paced loop publishes: best effort (adbsmc_ros/ros/qos.py) — a lagging reader loses
+            # samples, the loop never waits for one (the robot would count the missed cycles)
+            self.pub_written = node.create_publisher(JointState, p.written_topic, loop_publication_qos("realtime"))
             self.msg_written, (_, _, self.v_written) = joint_state_message(names)
         self._duration_ns = round(p.duration * 1e9)
         self.t_start_ns = None   # robot time of the first state under torque control

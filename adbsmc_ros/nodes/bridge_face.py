@@ -21,12 +21,13 @@ import time
 import numpy as np
 
 from adbsmc_ros.fci.step_tag import STEP_LABEL, read_tag
+from adbsmc_ros.ros.qos import LOOP_DEPTH_LOCKSTEP, loop_publication_qos
 from adbsmc_ros.ros.cdr import ClockCodec, Float64MultiArrayReader, JointStateCodec
 from adbsmc_ros.ros.stamps import set_stamp
 
 __all__ = ["BridgeFace", "RosClock", "PUB_DEPTH", "joint_state_message", "qos"]
 
-PUB_DEPTH = 1000  # KEEP_LAST depth of the /joint_states, /clock (and truth, written-torque) publishers
+PUB_DEPTH = LOOP_DEPTH_LOCKSTEP  # lockstep: KEEP_LAST depth of the loop's reliable publishers (ros/qos.py)
 
 
 class RosClock:
@@ -114,11 +115,14 @@ class BridgeFace:
         self._diag_period_ns = int(diagnostics_period_ns)
         self._next_diag_ns = 0
         self._warned_sizes = 0
-        # states and clock: a deep writer history (KEEP_LAST, never blocks) so that a reliable reader starved
-        # for a moment (the bag recorder while Python writes) still gets every sample resent
-        self.pub_state = node.create_publisher(JointState, state_topic, qos(PUB_DEPTH))
-        self.pub_clock = node.create_publisher(Clock, clock_topic, qos(PUB_DEPTH)) if clock_topic else None
-        self.pub_diag = node.create_publisher(DiagnosticArray, diagnostics_topic, qos(10))
+        # what the loop publishes (adbsmc_ros/ros/qos.py, docs/ros_graph.md "QoS of the loop"): realtime (both
+        # bridges) best effort KEEP_LAST 1 — a lagging reader loses samples, the loop never waits or spins on
+        # one; lockstep reliable with a deep history (complete bags)
+        loop_qos = loop_publication_qos(cfg.timing)
+        self.pub_state = node.create_publisher(JointState, state_topic, loop_qos)
+        self.pub_clock = node.create_publisher(Clock, clock_topic, loop_qos) if clock_topic else None
+        self.pub_diag = node.create_publisher(DiagnosticArray, diagnostics_topic,
+                                              qos(10) if cfg.timing == "lockstep" else loop_qos)
         # commands: reliable depth 10 (no loss; a reliable publisher needed), or best effort depth 1: matches
         # reliable and best-effort publishers, never queues stale torques and, like FCI's UDP, a lost packet is
         # lost (a reliable reader would hold newer samples behind a gap)
