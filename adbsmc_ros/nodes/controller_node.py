@@ -1,62 +1,13 @@
 """``adbsmc_controller``: any core controller (ADBSMC or a baseline) closing the 1 kHz torque loop over ROS 2.
 
-Per received state (sensor_msgs/JointState, mapped by joint NAME: any order, extra joints ignored)::
-
-    t = (stamp − stamp of the first state) [s]                      ROS time of the state (sim or wall)
-    ref = reference(t)                                               q_d, q̇_d, q̈_d from config/panda.yaml
-    τ_law, internals = controller.step(t, q, q̇, ref)                 without gravity if robot_adds_gravity
-    τ = SmoothStart(τ_law + τ_virtual)                               |τ| ≤ tau_max, first 0, |Δτ| ≤ rate·dt, never non-finite
-                                                                     (a failing law: ramp towards 0 at the rate bound)
-    controller.set_applied_torque(τ − τ_virtual)                      the observer sees what was sent
-    publish command(τ), reference, internals                          all stamped / tagged with that state
-
-This is the pipeline of :func:`adbsmc_ros.experiments.offline_panda.run_offline`, so a lockstep graph
-run and an offline run give the same trajectory. States (and the virtual disturbance) arrive as raw CDR,
-read in place at the expected layout or decoded by rclpy; the outputs go out as prepared CDR bytes
-(:mod:`adbsmc_ros.ros.cdr`, docs/ros_graph.md "The message path in bytes").
-
-Topics (defaults; every name is a parameter):
-
-* subscribes ``/joint_states`` (sensor_msgs/JointState, depth 1: only the newest state matters;
-  best effort by default, which matches any publisher; ``state_reliability:=reliable`` for a lossless
-  lockstep graph — ``adbsmc run`` sets it) and ``~/virtual_disturbance`` (std_msgs/Float64MultiArray, one torque [N·m] per joint in
-  ``joint_names`` order, RELIABLE depth 10, held until replaced, an empty array clears it): ADDED to
-  the law's output before the smooth start — how the paper's "2 N·m at 3.1 s" is applied on a real
-  robot (``disturbance_injector`` with ``target:=controller``).
-* publishes ``/effort_controller/commands`` (std_msgs/Float64MultiArray, RELIABLE, KEEP_LAST 1, what
-  ros2_control's forward command controller subscribes; ``command_depth`` > 1 only for a recorded
-  lockstep graph): torques [N·m] in ``joint_names`` order,
-  tagged ``layout.dim[0].label = "step"``, ``layout.data_offset = round(stamp / control_dt) mod 2³²``
-  (the bridge's convention, see :mod:`sim_bridge.mujoco_bridge`; ignored by ros2_control);
-  ``~/reference`` (sensor_msgs/JointState, RELIABLE depth 1000): position = q_d [rad], velocity =
-  q̇_d [rad/s], effort = q̈_d [rad/s²], header.stamp = the state's stamp; ``~/internals``
-  (sensor_msgs/JointState, RELIABLE depth 1000, header.stamp = the state's stamp): ``name`` labels one
-  value each, ``position`` holds the values, ``velocity`` and ``effort`` are zeros (kept non-empty so
-  that every CDR reader accepts the message). Labels: ``tau[i]`` (command sent), ``tau_law[i]`` (law
-  output before the smooth start), ``tau_virtual[i]``, then the controller's internals — for ADBSMC
-  ``s[i]`` (sliding variable), ``h_hat`` (ĥ), ``K_hat[0..2]`` (K̂_i), ``xi_hat[i]`` (observer ξ̂ [N·m]);
-  vectors are 0-based, i over ``joint_names``.
-
-A state gets NO command (and a throttled warning) when it is invalid — wrong array sizes, a
-required joint missing from ``name``, non-finite position or velocity — or stale: older than the
-last state answered, or (``max_state_age`` > 0) older than that against the node's clock. A repeat
-of the last stamp (the bridge republishing state 0 while discovery settles) is answered once only.
-Invalid parameters stop the node at start with a message naming them (exit code 2).
-
-Safety on hardware: commands are clipped to ``tau_max`` (FCI's recommended 87/12 N·m) and rate
-limited; a law that raises ramps the output to 0 instead of holding it; a watchdog (wall clock,
-``watchdog_timeout``: 10 ms by default without sim time) ramps the command to 0 when no state has been
-answered for that long — ros2_control's forward controller holds the last command forever otherwise.
-When the node process itself ends, nothing can ramp: deactivate the effort controller first
-(docs/hardware.md). A first state farther than ``max_start_error`` from the reference's start is
-warned about.
-
-Which robot: ``-p config:=fr3`` (config/fr3.yaml: ``robot: fr3``, the FR3 URDF's inertials and limits,
-``fr3_joint1..7``) or ``-p robot:=panda|fr3|/path/arm.urdf`` / ``-p robot_description:="$(cat arm.urdf)"``
-with any setup file; ``tau_max`` defaults to the robot's.
-
-On hardware: ``joint_names:=[fer_joint1, …]`` (or fr3_joint*), ``use_sim_time:=false``,
-``robot_adds_gravity:=true``; see docs/hardware.md.
+A thin rclpy face over :class:`~adbsmc_ros.core.control_loop.ControlLoop` (the offline runner drives the
+same object): per state on ``/joint_states`` (raw CDR, mapped by joint name) it answers one command on
+``/effort_controller/commands`` (torques without gravity, step-tagged, what ros2_control's forward
+controller takes), plus ``~/reference`` and ``~/internals``; ``~/virtual_disturbance`` adds joint torques.
+Promises: invalid or stale states get no command; the output is clipped to ``tau_max`` (≤ the robot's
+rated torque), rate limited, starts at 0, ramps to 0 when the law fails or the wall-clock watchdog fires,
+and is never non-finite; invalid parameters stop the node with exit 2. Per message, the topics, the
+internals' labels and the safety rules: docs/nodes.md; on hardware: docs/hardware.md.
 """
 from __future__ import annotations
 

@@ -1,39 +1,10 @@
-"""``disturbance_injector``: the Panda experiment's named disturbance scenarios, timed in ROS time.
+"""``disturbance_injector``: the paper's disturbance scenarios (config/scenarios.yaml), timed by the state's stamp.
 
-For every distinct state (sensor_msgs/JointState on ``/joint_states``, mapped by joint name) the
-injector evaluates the scenario of ``config/scenarios.yaml`` (param ``scenario``) at
-``t = stamp − stamp of the first state`` (the controller's time base, = sim time in sim)::
-
-    tau_ext = scenario.joint_torque(t, q, dq)        joint torques [N·m], held over the period
-    wrench  = scenario.wrench(t)                     (body, force [N], torque [N·m]) in the world frame, or None
-
-and publishes, answering that state:
-
-* ``target: bridge`` (sim): ``/mujoco_bridge/disturbance_torque`` (std_msgs/Float64MultiArray, 7
-  values, tagged like a command: ``layout.dim[0].label = "step"``, ``layout.data_offset =
-  round(stamp / control_dt) mod 2³²``) and ``/mujoco_bridge/disturbance_wrench``
-  (geometry_msgs/WrenchStamped, ``header.stamp`` = the state's stamp, ``frame_id`` = the body; zeros
-  when there is no wrench — an all-zero wrench is no wrench), the wrench published (before the torque)
-  only for the states where it changes, with ``wrench_on_change`` (default; the torque message says
-  which: ``layout.dim[1].label`` = ``"wrench"`` or ``"no_wrench"``, size 1: one message fewer per
-  step into the bridge and the recorder), else for every state; both RELIABLE (writer history 1000: a recorder lagging behind still gets every sample). With the bridge's
-  ``lockstep_wait_disturbance:=true`` the bridge steps only once the disturbance answering state k
-  is in (the wrench only when the torque message announces one), so step k applies exactly the
-  disturbance computed from state k (what
-  :func:`~adbsmc_ros.experiments.offline_panda.run_offline` does).
-* ``target: controller`` (hardware): one Float64MultiArray on the controller's
-  ``/adbsmc_controller/virtual_disturbance``: ``tau_ext + J(q)ᵀ [force; torque]`` (the wrench mapped
-  to joint torques with the Pinocchio model, world-aligned Jacobian of the body frame), added by the
-  controller to its output.
-
-States arrive as raw CDR (read in place at the ``joint_names`` layout, any other decoded by rclpy), the
-torque goes out as prepared CDR bytes (:mod:`adbsmc_ros.ros.cdr`, docs/ros_graph.md). A repeated stamp
-(the bridge republishing state 0) gets the same answer again; an invalid state
-(sizes, unknown, missing or repeated names, non-finite values; a repeat too) gets none, counted
-(``invalid``), with a throttled warning; a state older than the last one answered gets none either
-(``stale``). Scenario parameters can be
-overridden with their plain names (``-p duration:=3.0``, ``-p step_torque:=[...]``). Invalid
-parameters stop the node at start with a message naming them (exit code 2).
+A thin rclpy face over :class:`~adbsmc_ros.core.injection.Injection`: per distinct state it publishes the
+scenario's joint torque (step-tagged, held) and wrench (only when it changes, announced in the torque
+message) to the bridge (``target: bridge``, sim), or their joint-space sum to the controller's
+``~/virtual_disturbance`` (``target: controller``, hardware). Invalid or stale states get no answer
+(counted, warned); invalid parameters stop it with exit 2. Topics and rules: docs/nodes.md.
 """
 from __future__ import annotations
 

@@ -1,58 +1,12 @@
-"""``bag_recorder``: records the closed loop into a rosbag2 MCAP bag (metadata v9) with ``rosbags``.
+"""``bag_recorder``: records the closed loop into a rosbag2 MCAP bag (metadata v9, as Jazzy writes it) with ``rosbags``.
 
-Every topic needed to recompute metrics and plots offline, by default::
-
-    /joint_states                                  sensor_msgs/JointState       bridge: q, dq, tau_J
-    /effort_controller/commands                    std_msgs/Float64MultiArray   controller: torque, step-tagged
-    /adbsmc_controller/reference                   sensor_msgs/JointState       q_d, dq_d, ddq_d
-    /adbsmc_controller/internals                   sensor_msgs/JointState       labelled internals
-    /adbsmc_controller/virtual_disturbance         std_msgs/Float64MultiArray   injector (hardware target)
-    /mujoco_bridge/disturbance_torque              std_msgs/Float64MultiArray   injector (sim target), step-tagged
-    /mujoco_bridge/disturbance_wrench              geometry_msgs/WrenchStamped  injector (sim target)
-    /mujoco_bridge/external_torque_truth           sensor_msgs/JointState       bridge: applied external torque
-    /diagnostics                                   diagnostic_msgs/DiagnosticArray
-    /clock                                         rosgraph_msgs/Clock
-
-Other topics: ``topics:=/a,/b=pkg/msg/Type`` (a topic without a type is subscribed once it
-appears in the graph, with the type it has there; a discovered type that rosbags or the installed
-Python packages do not know is a warning and that topic is not recorded). Subscriptions are RELIABLE, KEEP_LAST ``depth``
-(default 10000: the DDS layer buffers while Python writes), except the topics listed in
-``best_effort_topics`` (comma-separated; e.g. franka's ``~/measured_joint_states``).
-
-Messages are taken as raw CDR (``raw=True``) and written as received. Log time, as ``ros2 bag
-record`` (``--use-sim-time`` when the node runs with ``use_sim_time:=true``) writes it: the
-recorder's ROS time when the message arrived — wall time, or with sim time the last ``/clock`` it
-received (0 before the first tick, as rosbag2's sim clock reads; a state published just before its
-step's clock tick is logged at the previous tick: readers align on header stamps, never on log
-time). With sim time and ``/clock`` recorded, the recorder's own reliable ``/clock`` subscription is
-that clock (the node's TimeSource subscribes best effort depth 1 and could skip ticks), and the
-TimeSource is switched off once that subscription exists (``use_sim_time`` reads false from then on),
-so that a tick is delivered once, not twice.
-
-Repeats are not recorded twice: a message byte-identical to the previous one on its topic is
-skipped when it carries its own time — a header stamp (the first field is a std_msgs/Header), a
-rosgraph_msgs/Clock, or a step-tagged Float64MultiArray (``layout.dim[0].label == "step"``) — so
-the bridge republishing state 0 until discovery settles leaves one state 0 in the bag. The skipped
-counts are written to the bag's ``custom_data`` (``adbsmc.repeats_skipped``, JSON) and printed.
-Untimed messages (e.g. a constant virtual disturbance) are always recorded.
-
-Metadata: rosbag2 version 9 as Jazzy writes it (``ros_distro: jazzy``), each topic with the QoS
-profiles its publishers offered, read from the graph when the topic's first message arrives (the
-connection is added then; a topic that never got a message is listed with the publishers known at
-the end, possibly none). A CDR buffer that ``rosbags`` cannot read — rclpy/Fast-CDR pads an empty float64
-sequence in a way rosbags rejects — is decoded with rclpy and re-serialised with rosbags' typestore
-(counted as ``repaired``), so that every reader (rosbags, ``mcap_ros2``, ``ros2 bag``) reads the bag.
-Buffers of a size already validated on that topic are written without decoding.
-
-The bag is written incrementally: a chunk is closed and flushed to disk every ``flush_period``
-seconds. SIGINT or SIGTERM stops it cleanly — also during start-up: the handlers are installed before
-the bag is opened, a signal then ends the recording as soon as it starts, and a start-up that fails
-after opening the bag closes and removes it: it drains what DDS still holds for the run's topics
-(:func:`drain`: until every recorded topic but ``drain_ignore`` — ``/diagnostics``, the status nodes
-keep publishing after a run — has been quiet for ``drain_quiet`` while it has a publisher, 0.5 s once
-its publishers are gone; at most ``drain_timeout``; what it took is logged and kept in the bag's
-custom data ``adbsmc.drain``), writes the MCAP summary and ``metadata.yaml``, prints the per-topic
-counts and exits 0. ``path`` must not exist (rosbags refuses to overwrite a bag).
+Every topic needed to recompute metrics and plots (``topics`` adds others, typed or discovered), taken as
+raw CDR and written as received, logged in ROS time like ``ros2 bag record``; byte-identical repeats of a
+timed message skipped (counted); the offered QoS kept in the metadata; written incrementally (a chunk
+every ``flush_period`` ≤ 1 s). Promises: SIGINT/SIGTERM ends it cleanly after draining what DDS still
+holds for the run's topics (:func:`drain`, judged by the topics, not by /diagnostics); a full disk is one
+error naming the path (exit 4), never a traceback. The default topics, log time, repeats, repairs and
+the drain: docs/nodes.md.
 """
 from __future__ import annotations
 
