@@ -1,9 +1,10 @@
 /* sim_bridge._plant_kernels: the plants' per-cycle arithmetic compiled (docs/speed.md, "The compiled path").
  *
  * PandaPlant (around MuJoCo's mj_step1 / mj_step2, which stay MuJoCo's): begin (the torque checks and
- * sums of a period), substep (Gaz friction from q̇ into qfrc_applied), after (divergence, q̈, τ_J, the
- * truth's mean), estimate (τ̂_ext's raw value and low-pass), wrench (F̂ = (J Jᵀ + εI)⁻¹ J τ̂ by
- * Cholesky). TwoDofPlant: rk4 (one control period of RK4 sub-steps on the paper's 2-DOF arm, the
+ * sums of a period), substep (the contact torque of the step before, Gaz friction from q̇ into
+ * qfrc_applied), after (divergence, q̈, τ_J, the truth's mean, the nominal model's state), estimate
+ * (τ̂_ext's raw value and low-pass), wrench (F̂ = (J Jᵀ + εI)⁻¹ J τ̂ by Cholesky), absmax (the input
+ * checks' max |τ|). TwoDofPlant: rk4 (one control period of RK4 sub-steps on the paper's 2-DOF arm, the
  * state disturbance w(q, q̇) of the paper's Case One with the campaign's joint friction).
  * Each is the numpy / scalar Python code of its class (the reference) in the same order of operations;
  * test/test_compiled.py holds them to it. Built with -ffp-contract=off. */
@@ -43,18 +44,25 @@ static PyObject *begin(PyObject *self, PyObject *const *a, Py_ssize_t nargs)
     return PyLong_FromLong(1);
 }
 
-/* substep(qvel, base, qfrc_applied, F, tau_f, fric_sum, friction): qfrc_applied = base − τ_f(q̇) with
- * τ_f = φ1/2 tanh(φ2/2 (q̇ + φ3)) − offset, fric_sum += τ_f; F = [φ2/2, φ3, φ1/2, offset] (7 each) */
+/* substep(qvel, base, qfrc_applied, F, tau_f, fric_sum, friction, qfrc_constraint or None, truth_sum):
+ * truth_sum += qfrc_constraint (the previous physics step's, when given), then qfrc_applied = base − τ_f(q̇)
+ * with τ_f = φ1/2 tanh(φ2/2 (q̇ + φ3)) − offset, fric_sum += τ_f; F = [φ2/2, φ3, φ1/2, offset] (7 each) */
 static PyObject *substep(PyObject *self, PyObject *const *a, Py_ssize_t nargs)
 {
-    if (k_nargs(nargs, 7, "substep"))
+    if (k_nargs(nargs, 9, "substep"))
         return NULL;
     double *qvel = k_vec(a[0], NJ, 0, "qvel"), *base = k_vec(a[1], NJ, 0, "base");
     double *qa = k_vec(a[2], NJ, 1, "qfrc_applied"), *F = k_vec(a[3], 4 * NJ, 0, "F");
     double *tf = k_vec(a[4], NJ, 1, "tau_f"), *fs = k_vec(a[5], NJ, 1, "fric_sum");
+    double *ts = k_vec(a[8], NJ, 1, "truth_sum"), *qc = NULL;
     int friction = PyObject_IsTrue(a[6]);
-    if (!qvel || !base || !qa || !F || !tf || !fs || friction < 0)
+    if (!qvel || !base || !qa || !F || !tf || !fs || !ts || friction < 0)
         return NULL;
+    if (a[7] != Py_None && !(qc = k_vec(a[7], NJ, 0, "qfrc_constraint")))
+        return NULL;
+    if (qc)
+        for (int i = 0; i < NJ; i++)
+            ts[i] = ts[i] + qc[i];
     for (int i = 0; i < NJ; i++) {
         if (friction) {
             double t = tanh(F[i] * (qvel[i] + F[NJ + i]));
@@ -70,20 +78,23 @@ static PyObject *substep(PyObject *self, PyObject *const *a, Py_ssize_t nargs)
     Py_RETURN_NONE;
 }
 
-/* after(qpos, qvel, dq_start, ddq, tau, fric_sum, B, tau_J, truth_sum, truth, inv_n, control_dt, max_speed)
- * -> False when q or q̇ is not finite or |q̇| > max_speed (nothing else written), else True with
- * q̈ = (q̇ − q̇_start)/dt, τ_J = τ − fric_sum/n − B q̈, truth = truth_sum / n */
+/* after(qpos, qvel, dq_start, ddq, tau, fric_sum, B, tau_J, truth_sum, truth, inv_n, control_dt, max_speed,
+ * qfrc_constraint, nqpos, nqvel, nqacc) -> False when q or q̇ is not finite or |q̇| > max_speed (nothing
+ * else written), else True with truth_sum += qfrc_constraint (the period's last physics step),
+ * q̈ = (q̇ − q̇_start)/dt, τ_J = τ − fric_sum/n − B q̈, truth = truth_sum / n, and the nominal model's
+ * state set for its gravity: nqpos = q, nqvel = 0, nqacc = q̈ (mj_rne without acceleration ignores it) */
 static PyObject *after(PyObject *self, PyObject *const *a, Py_ssize_t nargs)
 {
-    if (k_nargs(nargs, 13, "after"))
+    if (k_nargs(nargs, 17, "after"))
         return NULL;
     double inv_n, dt, vmax;
     double *qpos = k_vec(a[0], NJ, 0, "qpos"), *qvel = k_vec(a[1], NJ, 0, "qvel"), *dq0 = k_vec(a[2], NJ, 0, "dq_start");
     double *ddq = k_vec(a[3], NJ, 1, "ddq"), *tau = k_vec(a[4], NJ, 0, "tau"), *fs = k_vec(a[5], NJ, 0, "fric_sum");
-    double *B = k_vec(a[6], NJ, 0, "B"), *tJ = k_vec(a[7], NJ, 1, "tau_J"), *ts = k_vec(a[8], NJ, 0, "truth_sum");
-    double *tr = k_vec(a[9], NJ, 1, "truth");
-    if (!qpos || !qvel || !dq0 || !ddq || !tau || !fs || !B || !tJ || !ts || !tr || k_double(a[10], &inv_n)
-        || k_double(a[11], &dt) || k_double(a[12], &vmax))
+    double *B = k_vec(a[6], NJ, 0, "B"), *tJ = k_vec(a[7], NJ, 1, "tau_J"), *ts = k_vec(a[8], NJ, 1, "truth_sum");
+    double *tr = k_vec(a[9], NJ, 1, "truth"), *qc = k_vec(a[13], NJ, 0, "qfrc_constraint");
+    double *nq = k_vec(a[14], NJ, 1, "nqpos"), *nv = k_vec(a[15], NJ, 1, "nqvel"), *na = k_vec(a[16], NJ, 1, "nqacc");
+    if (!qpos || !qvel || !dq0 || !ddq || !tau || !fs || !B || !tJ || !ts || !tr || !qc || !nq || !nv || !na
+        || k_double(a[10], &inv_n) || k_double(a[11], &dt) || k_double(a[12], &vmax))
         return NULL;
     for (int i = 0; i < NJ; i++)
         if (!isfinite(qpos[i]) || !isfinite(qvel[i]) || fabs(qvel[i]) > vmax)
@@ -92,7 +103,11 @@ static PyObject *after(PyObject *self, PyObject *const *a, Py_ssize_t nargs)
         double d = (qvel[i] - dq0[i]) / dt;
         ddq[i] = d;
         tJ[i] = (tau[i] - fs[i] * inv_n) - B[i] * d;
+        ts[i] = ts[i] + qc[i];
         tr[i] = ts[i] * inv_n;
+        nq[i] = qpos[i];
+        nv[i] = 0.0;
+        na[i] = d;
     }
     Py_RETURN_TRUE;
 }
@@ -171,6 +186,26 @@ static PyObject *wrench(PyObject *self, PyObject *const *a, Py_ssize_t nargs)
     for (int i = 0; i < 6; i++)
         out[i] = b[i];
     Py_RETURN_TRUE;
+}
+
+/* absmax(a) -> max |a_i| of a float64 vector as np.abs(a).max() (NaN when a value is NaN; 0.0 when empty) */
+static PyObject *absmax(PyObject *self, PyObject *const *a, Py_ssize_t nargs)
+{
+    if (k_nargs(nargs, 1, "absmax"))
+        return NULL;
+    npy_intp n = k_size(a[0]);
+    if (n < 0)
+        return PyErr_Format(PyExc_TypeError, "absmax: a must be a C-contiguous float64 array");
+    const double *x = (const double *)PyArray_DATA((PyArrayObject *)a[0]);
+    double m = 0.0;
+    for (npy_intp i = 0; i < n; i++) {
+        double v = fabs(x[i]);
+        if (isnan(v))
+            return PyFloat_FromDouble(v);
+        if (v > m)
+            m = v;
+    }
+    return PyFloat_FromDouble(m);
 }
 
 /* -- the 2-DOF plant ------------------------------------------------------------------------------ */
@@ -258,6 +293,7 @@ static PyMethodDef methods[] = {
     {"estimate", (PyCFunction)(void (*)(void))estimate, METH_FASTCALL, "PandaPlant: τ̂_ext raw and filtered"},
     {"wrench", (PyCFunction)(void (*)(void))wrench, METH_FASTCALL, "PandaPlant.wrench_ext_hat's solve"},
     {"rk4", (PyCFunction)(void (*)(void))rk4, METH_FASTCALL, "TwoDofPlant: one control period of RK4"},
+    {"absmax", (PyCFunction)(void (*)(void))absmax, METH_FASTCALL, "max |a|, NaN-propagating (input checks)"},
     {NULL, NULL, 0, NULL},
 };
 

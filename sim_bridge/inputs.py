@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from adbsmc_ros.core import compiled as _compiled
+
 __all__ = ["InputRejected", "check_disturbance_torque", "check_wrench", "WarnOnce"]
 
 
@@ -28,10 +30,11 @@ def check_disturbance_torque(values, n: int = 7, torque_max: float = 1000.0) -> 
         return None
     if a.size != n:
         raise InputRejected(f"disturbance torque needs {n} values, got {a.size}")
-    if not np.all(np.isfinite(a)):
-        raise InputRejected(f"disturbance torque with non-finite values {a.tolist()}")
-    big = float(np.abs(a).max())
-    if big > torque_max:
+    kern = _compiled.load("sim_bridge._plant_kernels")
+    big = kern.absmax(a) if kern is not None else float(np.abs(a).max())  # NaN when a value is NaN
+    if not big <= torque_max:  # non-finite (said first) or too large
+        if not np.all(np.isfinite(a)):
+            raise InputRejected(f"disturbance torque with non-finite values {a.tolist()}")
         raise InputRejected(f"disturbance torque of {big:g} N·m exceeds disturbance_torque_max = {torque_max:g} N·m")
     return a.copy()
 

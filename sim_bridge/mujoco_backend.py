@@ -140,18 +140,18 @@ class MujocoBackend:
 
     # -- RobotBackend ----------------------------------------------------------------------------
     def read(self) -> RobotState:
-        st, d = self.state, self.plant.data
-        st.q[:] = d.qpos
-        st.dq[:] = d.qvel
-        st.tau_J[:] = self.plant._tau_J
+        st, v = self.state, self.plant._v  # (the plant's views of MjData's qpos, qvel)
+        np.copyto(st.q, v[0])
+        np.copyto(st.dq, v[1])
+        np.copyto(st.tau_J, self.plant._tau_J)
         st.time_ns = self.k * self._dt_ns
         return st
 
     def write(self, tau) -> tuple[str, ...]:
         plant = self.plant
-        d = plant.data
+        v = plant._v
         # the state of this cycle, read in place (the FCI rules only read it; no copies per cycle)
-        rec = self.fci.cycle(self.delay.push(tau), d.qpos, d.qvel, plant._tau_ext_hat, plant.wrench_ext_hat())
+        rec = self.fci.cycle(self.delay.push(tau), v[0], v[1], plant._tau_ext_hat, plant.wrench_ext_hat())
         self._stopped = rec.stopped
         if rec.stopped:
             plant.step_braked(tau_ext=self._dist_tau, wrench=self._wrench)

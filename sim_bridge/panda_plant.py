@@ -231,7 +231,6 @@ class PandaPlant:
         self._diverged = False
         self._kern = _compiled.load("sim_bridge._plant_kernels")
         self.compiled = self._kern is not None
-        self._F = np.concatenate([self._phi2_half, self._phi3, self._phi1_half, self._fric_offset])
         self._wrench_out = np.zeros(6)
         # views of MjData's arrays, taken once (each attribute access makes a new view, ~1 µs; the warning
         # counters' list ~25 µs): MjData's buffers live as long as it does, mj_resetData keeps them
@@ -248,6 +247,8 @@ class PandaPlant:
         self._phi2_half = 0.5 * np.asarray(p.friction_phi2, float)
         self._phi3 = np.asarray(p.friction_phi3, float)
         self._fric_offset = self._phi1_half * np.tanh(self._phi2_half * self._phi3)
+        # the kernel's copy of the friction terms: rebuilt with them (set_friction_phi1 on a kept plant)
+        self._F = np.concatenate([self._phi2_half, self._phi3, self._phi1_half, self._fric_offset])
 
     def set_friction_phi1(self, phi1) -> None:
         """Set the Gaz friction φ1 [N·m] (7) of the true plant, exactly as a plant built with it (friction
@@ -463,31 +464,32 @@ class PandaPlant:
         bid = self._set_wrench(wrench)
         base, qfrc_w, tau_f, fric_sum, F = self._base, self._qfrc_w, self._tau_f, self._fric_sum, self._F
         truth_sum, friction, substep, step1, step2 = self._truth_sum, self._friction, k.substep, mj.mj_step1, mj.mj_step2
+        constraint = None  # the contact torque of the physics step before, added by the next kernel
         for _ in range(self.n_substeps):
             step1(m, d)
-            substep(qvel, base, qfrc_applied, F, tau_f, fric_sum, friction)
+            substep(qvel, base, qfrc_applied, F, tau_f, fric_sum, friction, constraint, truth_sum)
             if bid >= 0:
                 qfrc_w[:] = 0.0
                 mj.mj_applyFT(m, d, self._force, self._torque, xpos[bid], bid, qfrc_w)
                 qfrc_applied += qfrc_w
                 truth_sum += qfrc_w
             step2(m, d)
-            truth_sum += qfrc_constraint
+            constraint = qfrc_constraint
         wc, (i0, i1, i2), (b0, b1, b2) = self._warn_counts, self._warn_ids, self._warn_base
         bad = wc[i0] != b0 or wc[i1] != b1 or wc[i2] != b2
+        # (after: the last contact torque, the readouts, and the nominal model at q with q̇ = 0, q̈ set)
         if bad or not k.after(qpos, qvel, self._dq_start, self._ddq, tau, fric_sum, self._B, self._tau_J,
-                              truth_sum, self._truth, 1.0 / self.n_substeps, self.control_dt, self._max_speed):
+                              truth_sum, self._truth, 1.0 / self.n_substeps, self.control_dt, self._max_speed,
+                              qfrc_constraint, nqpos, nqvel, nqacc):
             self._check_divergence()  # raises, with the numpy path's message
             raise SimulationDiverged(f"simulation diverged at t = {d.time:.6f} s")  # pragma: no cover
+        # the nominal model at the end-of-period sample: G₀ (q̇ = 0), then M₀ q̈ + C₀ q̇ + G₀
         nm, nd = self.nominal_model, self._nom
-        nqpos[:] = qpos
-        nqvel[:] = 0.0
         mj.mj_kinematics(nm, nd)
         mj.mj_comPos(nm, nd)
         mj.mj_comVel(nm, nd)
         mj.mj_rne(nm, nd, 0, self._g_nom)
-        nqvel[:] = qvel
-        nqacc[:] = self._ddq
+        np.copyto(nqvel, qvel)
         mj.mj_comVel(nm, nd)
         mj.mj_rne(nm, nd, 1, self._rne)
         k.estimate(self._rne, self._tau_J, self._tau_ext_raw, self._tau_ext_hat, self._alpha)
@@ -562,9 +564,12 @@ class PandaPlant:
         tau = self._tau_ext_hat if tau_ext_hat is None else self._vec(tau_ext_hat, "tau_ext_hat")
         if self.compiled:  # the same calls on the cached views, the solve in the kernel
             v = self._v
-            v[5][:] = v[0]
-            mj.mj_kinematics(nm, nd)
-            mj.mj_comPos(nm, nd)
+            # every writer of the nominal data's qpos runs mj_kinematics and mj_comPos on it at once (step,
+            # gravity, this): when it holds this q already, bit for bit, so does what mj_jac reads
+            if v[5].tobytes() != v[0].tobytes():
+                v[5][:] = v[0]
+                mj.mj_kinematics(nm, nd)
+                mj.mj_comPos(nm, nd)
             jac = self._jac
             mj.mj_jac(nm, nd, self._jac_lin, self._jac_ang, v[8][self._hand_id], self._hand_id)
             if self._kern.wrench(jac, np.ascontiguousarray(tau), self._wrench_out):
