@@ -7,6 +7,7 @@ from __future__ import annotations
 import array
 from typing import Any, Callable, Mapping
 import numpy as np
+from adbsmc_ros.core import compiled as _compiled
 from adbsmc_ros.core.smooth_start import PANDA_TAU_MAX
 from adbsmc_ros.core.timebase import time_of_stamp
 
@@ -66,8 +67,13 @@ class ControlLoop:
         self.law_failures = 0
         self.rejected = {"invalid": 0, "stale": 0, "duplicate": 0}
         self._qdq = np.zeros((2, self.n))  # q, dq of the current state (the controller copies them)
+        self._q, self._dq = self._qdq
         self._finite = np.zeros((2, self.n), dtype=bool)
         self._plan: list | None = None
+        self._pack: tuple | None = None  # (diag keys, segment widths) for the kernel's layout
+        # the compiled path (docs/speed.md): the state gathered and the internals laid out by kernels
+        self._kern = _compiled.load("adbsmc_ros.core._kernels")
+        self.compiled = self._kern is not None
 
     def set_virtual_disturbance(self, values) -> None:
         """Joint torques [N·m] (joint_names order) added to the law's output; empty clears."""
@@ -91,8 +97,8 @@ class ControlLoop:
                                            f"check the joint_names parameter")
         if len(pos) != len(names):
             raise StateRejected("invalid", f"state repeats joint names {list(names)}")
-        self._names = list(names)
-        self._idx = np.array([pos[nm] for nm in self.joint_names], dtype=int)
+        self._names = names if isinstance(names, tuple) else list(names)  # (a tuple compares to a tuple)
+        self._idx = np.array([pos[nm] for nm in self.joint_names], dtype=np.intp)
         return self._idx
 
     def check(self, names, t_ns: int, position, velocity, now_ns: int | None = None):
@@ -101,14 +107,17 @@ class ControlLoop:
         if len(position) != m or len(velocity) != m:
             raise StateRejected("invalid", f"state with {m} names, {len(position)} positions and "
                                            f"{len(velocity)} velocities")
-        idx = self._index(names)
-        q, dq = self._qdq
-        # a message's arrays are array.array('d'): read them in place
-        np.take(np.frombuffer(position, dtype=float) if isinstance(position, array.array)
-                else np.asarray(position, dtype=float), idx, out=q)
-        np.take(np.frombuffer(velocity, dtype=float) if isinstance(velocity, array.array)
-                else np.asarray(velocity, dtype=float), idx, out=dq)
-        if not np.isfinite(self._qdq, out=self._finite).all():
+        idx = self._idx if names == self._names and self._idx is not None else self._index(names)
+        q, dq = self._q, self._dq
+        # a message's arrays are array.array('d'): read in place (by the kernel, or np.frombuffer)
+        finite = -1 if self._kern is None else self._kern.gather(position, velocity, idx, self._qdq)
+        if finite < 0:
+            np.take(np.frombuffer(position, dtype=float) if isinstance(position, array.array)
+                    else np.asarray(position, dtype=float), idx, out=q)
+            np.take(np.frombuffer(velocity, dtype=float) if isinstance(velocity, array.array)
+                    else np.asarray(velocity, dtype=float), idx, out=dq)
+            finite = np.isfinite(self._qdq, out=self._finite).all()
+        if not finite:
             raise StateRejected("invalid", f"non-finite state q={q.tolist()} dq={dq.tolist()}")
         if self.last_ns is not None:
             if t_ns == self.last_ns:
@@ -164,6 +173,11 @@ class ControlLoop:
                 plan.append((key, width, out[i:i + width]))
                 i += width
             self._plan = plan
+            keys = tuple(key for key, _, _ in plan[3:])
+            if not {"tau", "tau_law", "tau_virtual"} & set(keys):  # (such a key is laid out by name below)
+                self._pack = keys, tuple(width for _, width, _ in plan)
+        if self._pack is not None and self._kern.pack(out, (tau, tau_law, self.tau_virtual), diag, *self._pack):
+            return
         for key, width, view in self._plan:
             if key == "tau":
                 v = tau

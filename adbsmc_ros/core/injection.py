@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import numpy as np
+from adbsmc_ros.core import compiled as _compiled
 from adbsmc_ros.core.timebase import time_of_stamp
 
 
@@ -22,6 +23,8 @@ class Injection:
         self.t0_ns = None
         self._names = None
         self._idx = None
+        self._kern = _compiled.load("adbsmc_ros.core._kernels")  # the state gathered by a kernel (docs/speed.md)
+        self.compiled = self._kern is not None
         scenario.reset()
 
     def _index(self, names):
@@ -33,7 +36,9 @@ class Injection:
             raise ValueError(f"state without joint(s) {missing} (has {list(names)}); check the joint_names parameter")
         if len(pos) != len(names):  # which of the repeated joint's values is meant is unknown
             raise ValueError(f"state repeats joint names {list(names)}")
-        self._names, self._idx = list(names), np.array([pos[nm] for nm in self.joint_names])
+        # (kept as given when a tuple: a tuple compares equal to a tuple only)
+        self._names = names if isinstance(names, tuple) else list(names)
+        self._idx = np.array([pos[nm] for nm in self.joint_names], dtype=np.intp)
         return self._idx
 
     def check(self, names, position, velocity):
@@ -41,6 +46,13 @@ class Injection:
         if len(position) != len(names) or len(velocity) != len(names):
             raise ValueError(f"state with {len(names)} names, {len(position)} positions, {len(velocity)} velocities")
         idx = self._index(names)
+        if self._kern is not None:  # into a new (2, n) block: q and dq are the caller's to keep
+            qdq = np.empty((2, len(idx)))
+            finite = self._kern.gather(position, velocity, idx, qdq)
+            if finite >= 0:
+                if not finite:
+                    raise ValueError("non-finite state")
+                return qdq[0], qdq[1]
         q = np.asarray(position, float)[idx]
         dq = np.asarray(velocity, float)[idx]
         if not (np.all(np.isfinite(q)) and np.all(np.isfinite(dq))):

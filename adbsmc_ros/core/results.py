@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from adbsmc_ros.core import compiled as _compiled
 from adbsmc_ros.core.metrics import run_metrics
 
 __all__ = ["RunResult", "InternalsRecorder", "save_metrics", "load_metrics"]
@@ -21,14 +22,32 @@ class InternalsRecorder:
 
     ``add(k, diag)`` copies the values of step k (the dict's arrays are the controller's own buffers,
     rewritten by its next step); :meth:`arrays` returns the names recorded at all N steps (a step whose
-    law failed has no diagnostics, and drops the names it lacks, as a list that came out short would)."""
+    law failed has no diagnostics, and drops the names it lacks, as a list that came out short would).
+
+    While every dict has the first one's keys, each a float or a float64 vector of the first one's size,
+    a kernel lays a step out as one row of an (N, L) block (the compiled path, docs/speed.md); the first
+    dict that does not splits the block into the per-name arrays, which take it from there."""
 
     def __init__(self, N: int):
         self.N = int(N)
         self._arrays: dict[str, np.ndarray] = {}
         self._counts: dict[str, int] = {}
+        self._kern = _compiled.load("adbsmc_ros.core._kernels")
+        self._block: np.ndarray | None = None  # the kernel's (N, L) rows, and their layout
+        self._layout: tuple | None = None      # (keys, widths: 0 for a float)
+        self._block_count = 0
 
     def add(self, k: int, diag) -> None:
+        if self._block is not None:
+            if self._kern.put_diag(self._block, k, diag, *self._layout):
+                self._block_count += 1
+                return
+            self._split()
+        elif self._kern is not None and not self._arrays and self._start_block(diag):
+            if self._kern.put_diag(self._block, k, diag, *self._layout):
+                self._block_count += 1
+                return
+            self._split()  # (a k outside [0, N): numpy's indexing decides)
         arrays, counts = self._arrays, self._counts
         for name, v in diag.items():
             a = arrays.get(name)
@@ -38,7 +57,43 @@ class InternalsRecorder:
             a[k] = v
             counts[name] += 1
 
+    def _start_block(self, diag) -> bool:
+        """The block for this dict's layout when every value is a float or a float64 vector."""
+        if not isinstance(diag, dict) or not diag:
+            return False
+        widths = []
+        for v in diag.values():
+            if isinstance(v, float):
+                widths.append(0)
+            elif (isinstance(v, np.ndarray) and v.dtype == np.float64 and v.ndim == 1 and v.size
+                  and v.flags.c_contiguous):
+                widths.append(int(v.size))
+            else:
+                return False
+        self._layout = (tuple(diag), tuple(widths))
+        self._block = np.empty((self.N, sum(max(w, 1) for w in widths)))
+        return True
+
+    def _names_in_block(self):
+        off = 0
+        for name, w in zip(*self._layout):
+            yield name, off, w
+            off += max(w, 1)
+
+    def _split(self) -> None:
+        """From the block to per-name arrays (the steps recorded so far carry every name of the layout)."""
+        for name, off, w in self._names_in_block():
+            a = self._block[:, off] if w == 0 else self._block[:, off:off + w]
+            self._arrays[name] = np.array(a)  # (N,) or (N, w), contiguous
+            self._counts[name] = self._block_count
+        self._block = self._layout = None
+
     def arrays(self) -> dict[str, np.ndarray]:
+        if self._block is not None:
+            if self._block_count != self.N:
+                return {}
+            return {name: np.array(self._block[:, off] if w == 0 else self._block[:, off:off + w])
+                    for name, off, w in self._names_in_block()}
         return {name: a for name, a in self._arrays.items() if self._counts[name] == self.N}
 
 

@@ -24,6 +24,15 @@ def sim_time(k: int, control_dt: float) -> float:
     return stamp_to_time(*time_to_stamp(k, control_dt))
 
 
+def sim_times(n: int, control_dt: float):
+    """t_0 … t_(n−1) [s] as an array: :func:`sim_time` of every k, bit for bit (the same integer split and
+    float operations, element-wise)."""
+    import numpy as np
+
+    t_ns = np.arange(int(n), dtype=np.int64) * np.int64(int(round(control_dt * 1e9)))
+    return (t_ns // _NS).astype(float) + (t_ns % _NS).astype(float) * 1e-9
+
+
 def time_of_stamp(t_ns: int, t0_ns: int) -> float:
     """Controller time [s] of a state stamped ``t_ns`` when the first state was stamped ``t0_ns``.
 

@@ -21,6 +21,7 @@ import time
 
 import numpy as np
 
+from adbsmc_ros.core import compiled
 from adbsmc_ros.core.config import load_panda_setup
 from adbsmc_ros.core.control_loop import ControlLoop
 from adbsmc_ros.core.injection import Injection
@@ -28,7 +29,7 @@ from adbsmc_ros.core.models import PinocchioModel
 from adbsmc_ros.core.params import ParameterError
 from adbsmc_ros.core.results import InternalsRecorder, RunResult
 from adbsmc_ros.core.scenarios import SCENARIOS, Scenario, load_scenario
-from adbsmc_ros.core.timebase import sim_time
+from adbsmc_ros.core.timebase import sim_time, sim_times
 
 __all__ = ["sim_time", "run_offline", "RATE_MAX", "UNCERTAINTY_KEYS", "apply_link_mass_error", "build_backend",
            "PlantCache", "worker_plants"]
@@ -206,42 +207,57 @@ def run_offline(controller: str, scenario: str | Scenario, duration: float | Non
     N = int(round(T / dt))
     dt_ns = int(round(dt * 1e9))
     n = len(names)
-    rec = {k: np.empty((N, n)) for k in ("q", "dq", "q_d", "dq_d", "tau", "xi", "xi_lumped")}
-    t_arr = np.empty(N)
+    t_arr = sim_times(N, dt)  # t_k = sim_time(k, dt), bit for bit
+    # per row k: q, q̇ of state k (rows 1..N written after state k+1 is read: one row more), the reference,
+    # the command, the truth over [t_k, t_k+1), the motor torque held (None: braked) and τ_J of state k+1
+    qbuf, dqbuf = np.empty((N + 1, n)), np.empty((N + 1, n))
+    rec = {k: np.empty((N, n)) for k in ("q_d", "dq_d", "tau", "xi", "motor", "tau_J")}
+    braked = np.zeros(N, dtype=bool)
+    no_motor = np.full(n, np.nan)
+    dsts = (qbuf[1:], dqbuf[1:], rec["q_d"], rec["dq_d"], rec["tau"], rec["xi"], rec["motor"], rec["tau_J"])
+    kern = compiled.load("adbsmc_ros.core._kernels")
+    rows = None if kern is None else kern.rows  # the compiled path: one call per cycle, else numpy's rows
     internals = InternalsRecorder(N)
     errors_at = None
     every = max(1, N // 20)
     wall1 = time.perf_counter()
     st = backend.read()  # state 0
+    qbuf[0], dqbuf[0] = st.q, st.dq
+    answer_disturbance, set_tau, set_wrench = inj.answer, backend.set_disturbance_torque, backend.set_disturbance_wrench
+    answer, write, read, truth, applied = (loop.answer, backend.write, backend.read, backend.external_torque_truth,
+                                           backend.applied_torque)
     for k in range(N):
         t_ns = k * dt_ns
-        t = sim_time(k, dt)
-        rec["q"][k], rec["dq"][k] = st.q, st.dq
         # the injector answers state k; the bridge checks and holds what it gets
-        tau_ext, wrench, _ = inj.answer(names, t_ns, st.q, st.dq)
+        tau_ext, wrench, _ = answer_disturbance(names, t_ns, st.q, st.dq)
         try:
-            backend.set_disturbance_torque(check_disturbance_torque(tau_ext, n))
-            backend.set_disturbance_wrench(None if wrench is None else check_wrench(*wrench, bodies))
+            set_tau(check_disturbance_torque(tau_ext, n))
+            set_wrench(None if wrench is None else check_wrench(*wrench, bodies))
         except InputRejected as exc:
-            raise ParameterError(f"scenario {scenario.name!r} at t = {t:.3f} s: {exc} (the bridge ignores such "
-                                 f"input; change the scenario)") from None
+            raise ParameterError(f"scenario {scenario.name!r} at t = {t_arr[k]:.3f} s: {exc} (the bridge ignores "
+                                 f"such input; change the scenario)") from None
         # the controller node answers state k; the bridge's loop writes the command: one cycle
-        tau, ref, _ = loop.answer(names, t_ns, st.q, st.dq)
-        new_errors = backend.write(tau)
+        tau, ref, _ = answer(names, t_ns, st.q, st.dq)
+        new_errors = write(tau)
         if new_errors and errors_at is None:
-            errors_at = {"t": t, "step": k, "errors": list(new_errors)}
-        st = backend.read()  # state k + 1, published with the truth of period k
-        t_arr[k] = t
-        rec["q_d"][k], rec["dq_d"][k], rec["tau"][k] = ref.q_d, ref.dq_d, tau
-        xi = backend.external_torque_truth()
-        rec["xi"][k] = xi
-        tau_motor = backend.applied_torque()  # None: the brakes held
-        rec["xi_lumped"][k] = xi if tau_motor is None else xi - (tau_motor - st.tau_J)
+            errors_at = {"t": float(t_arr[k]), "step": k, "errors": list(new_errors)}
+        st = read()  # state k + 1, published with the truth of period k
+        tau_motor = applied()  # None: the brakes held
+        if tau_motor is None:
+            braked[k] = True
+            tau_motor = no_motor
+        srcs = (st.q, st.dq, ref.q_d, ref.dq_d, tau, truth(), tau_motor, st.tau_J)
+        if rows is None or not rows(k, dsts, srcs):
+            for dst, src in zip(dsts, srcs):
+                dst[k] = src
         internals.add(k, loop.diag)
         if progress is not None and (k + 1) % every == 0:
             progress((k + 1) / N)
     wall2 = time.perf_counter()
-    lumped = rec.pop("xi_lumped")
+    # ξ_lumped = ξ − (τ_motor − τ_J) (ξ while braked), element-wise as per cycle
+    xi = rec["xi"]
+    lumped = xi - (rec.pop("motor") - rec.pop("tau_J"))
+    lumped[braked] = xi[braked]
     internals = internals.arrays()
     internals["xi_lumped"] = lumped
     counters = backend.counters()
@@ -272,5 +288,5 @@ def run_offline(controller: str, scenario: str | Scenario, duration: float | Non
         "uncertainty": {k: (np.asarray(v).tolist() if isinstance(v, (list, tuple, np.ndarray)) else v)
                         for k, v in unc.items()},
     }
-    return RunResult(controller, scenario.name, names, t_arr, rec["q"], rec["dq"], rec["q_d"],
+    return RunResult(controller, scenario.name, names, t_arr, qbuf[:N], dqbuf[:N], rec["q_d"],
                      rec["dq_d"], rec["tau"], rec["xi"], internals, info)
