@@ -791,6 +791,58 @@ static PyObject *put_diag(PyObject *self, PyObject *const *a, Py_ssize_t nargs)
     Py_RETURN_TRUE;
 }
 
+/* ar1(x, w, a, b, out) -> x after the last row: out[i] = x, then x = a x + b w[i], for every row i of the
+ * (m, n) float64 arrays w and out (RandomTorque._extend's recursion, the same operations) */
+static PyObject *ar1(PyObject *self, PyObject *const *a, Py_ssize_t nargs)
+{
+    if (k_nargs(nargs, 5, "ar1"))
+        return NULL;
+    npy_intp n = k_size(a[0]);
+    double ca, cb;
+    if (n <= 0 || k_double(a[2], &ca) || k_double(a[3], &cb))
+        return n <= 0 ? PyErr_Format(PyExc_TypeError, "ar1: x must be a float64 vector") : NULL;
+    npy_intp m = k_size(a[1]) / n;
+    const double *x0 = (const double *)PyArray_DATA((PyArrayObject *)a[0]);
+    double *w = k_vec(a[1], m * n, 0, "w"), *out = k_vec(a[4], m * n, 1, "out");
+    if (!w || !out)
+        return NULL;
+    npy_intp dims[1] = {n};
+    PyObject *ox = PyArray_SimpleNew(1, dims, NPY_DOUBLE);
+    if (!ox)
+        return NULL;
+    double *x = (double *)PyArray_DATA((PyArrayObject *)ox);
+    for (npy_intp j = 0; j < n; j++)
+        x[j] = x0[j];
+    for (npy_intp i = 0; i < m; i++)
+        for (npy_intp j = 0; j < n; j++) {
+            out[i * n + j] = x[j];
+            x[j] = ca * x[j] + cb * w[i * n + j];
+        }
+    return ox;
+}
+
+/* paper_w(q, k, out): out[i] = [k cos q1 + k cos(q1 + q2), k cos(q1 + q2)] for every row of the (N, 2)
+ * float64 q (PaperW.__call__, the same operations and libm's cos, as Python's math.cos) */
+static PyObject *paper_w(PyObject *self, PyObject *const *a, Py_ssize_t nargs)
+{
+    if (k_nargs(nargs, 3, "paper_w"))
+        return NULL;
+    npy_intp m = k_size(a[0]);
+    double k;
+    if (m < 0 || m % 2 || k_double(a[1], &k))
+        return m < 0 || m % 2 ? PyErr_Format(PyExc_TypeError, "paper_w: q must be an (N, 2) float64 array") : NULL;
+    const double *q = (const double *)PyArray_DATA((PyArrayObject *)a[0]);
+    double *out = k_vec(a[2], m, 1, "out");
+    if (!out)
+        return NULL;
+    for (npy_intp i = 0; i < m; i += 2) {
+        double c1 = cos(q[i]), c12 = cos(q[i] + q[i + 1]);
+        out[i] = k * c1 + k * c12;
+        out[i + 1] = k * c12;
+    }
+    Py_RETURN_NONE;
+}
+
 static PyMethodDef methods[] = {
     {"two_link", (PyCFunction)(void (*)(void))two_link, METH_FASTCALL, "TwoLinkModel.dynamics"},
     {"sinusoid", (PyCFunction)(void (*)(void))sinusoid, METH_FASTCALL, "JointSinusoid's three arrays"},
@@ -807,6 +859,8 @@ static PyMethodDef methods[] = {
     {"pack", (PyCFunction)(void (*)(void))pack, METH_FASTCALL, "ControlLoop's internals laid out"},
     {"rows", (PyCFunction)(void (*)(void))rows, METH_FASTCALL, "vectors into row k of arrays (recording)"},
     {"put_diag", (PyCFunction)(void (*)(void))put_diag, METH_FASTCALL, "InternalsRecorder's row k"},
+    {"ar1", (PyCFunction)(void (*)(void))ar1, METH_FASTCALL, "RandomTorque's recursion"},
+    {"paper_w", (PyCFunction)(void (*)(void))paper_w, METH_FASTCALL, "PaperW at every row of q"},
     {NULL, NULL, 0, NULL},
 };
 

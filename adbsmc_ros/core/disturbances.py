@@ -8,12 +8,18 @@
 * :class:`Step` — ``magnitude`` from ``t_on`` (until ``t_off``, if given).
 * :class:`Pulse` — a half-sine pulse of peak ``magnitude`` lasting ``duration`` from ``t_on``.
 * :class:`Sum` — the sum of several.
+
+``table(t)`` evaluates a time-only disturbance at every instant of ``t`` at once ((len(t), n), row i
+bit for bit ``d(t[i])``: vectorised for RandomTorque, Step, Sum and Zero, a loop otherwise);
+``PaperW.rows(q)`` evaluates w at every row of q the same way (the offline 2-DOF runner, docs/speed.md).
 """
 from __future__ import annotations
 
 import math
 
 import numpy as np
+
+from adbsmc_ros.core import compiled as _compiled
 
 __all__ = ["Disturbance", "PaperW", "RandomTorque", "Step", "Pulse", "Sum", "Zero"]
 
@@ -24,6 +30,14 @@ class Disturbance:
     def __call__(self, t: float, q=None, dq=None) -> np.ndarray:  # pragma: no cover - interface
         raise NotImplementedError
 
+    def table(self, t) -> np.ndarray:
+        """(len(t), n): row i is ``self(t[i])`` (a time-only disturbance; the general case calls it)."""
+        t = np.asarray(t, dtype=float).reshape(-1)
+        out = np.empty((t.size, self.n))
+        for i, ti in enumerate(t):
+            out[i] = self(ti)
+        return out
+
 
 class Zero(Disturbance):
     def __init__(self, n: int):
@@ -31,6 +45,9 @@ class Zero(Disturbance):
 
     def __call__(self, t, q=None, dq=None):
         return np.zeros(self.n)
+
+    def table(self, t) -> np.ndarray:
+        return np.zeros((np.asarray(t).size, self.n))
 
 
 class PaperW(Disturbance):
@@ -40,11 +57,25 @@ class PaperW(Disturbance):
 
     def __init__(self, g: float = 9.8, scale: float = 1.0):
         self.g, self.scale = float(g), float(scale)
+        self._kern = _compiled.load("adbsmc_ros.core._kernels")  # rows(): the compiled path, docs/speed.md
 
     def __call__(self, t, q=None, dq=None):
         c1, c12 = math.cos(q[0]), math.cos(q[0] + q[1])
         k = 2.0 * self.g * self.scale
         return np.array([k * c1 + k * c12, k * c12])
+
+    def rows(self, q) -> np.ndarray:
+        """(N, 2): row i is ``self(·, q[i])``, bit for bit (the kernel computes it with the same libm cos)."""
+        q = np.ascontiguousarray(q, dtype=float)
+        if q.ndim != 2 or q.shape[1] != 2:
+            raise ValueError(f"PaperW.rows needs q of shape (N, 2), got {q.shape}")
+        out = np.empty(q.shape)
+        if self._kern is not None:
+            self._kern.paper_w(q, 2.0 * self.g * self.scale, out)
+        else:
+            for i, qi in enumerate(q):
+                out[i] = self(None, qi)
+        return out
 
 
 class RandomTorque(Disturbance):
@@ -63,29 +94,52 @@ class RandomTorque(Disturbance):
         # stationary std of x+ = a x + sqrt(1 - a^2) w is that of w: scale w by std
         self._b = math.sqrt(1.0 - self._a**2)
         self._rng = np.random.default_rng(self.seed)
-        self._values = np.zeros((0, self.n))
+        self._values = np.zeros((0, self.n))  # rows [0, _count) are the samples drawn so far
+        self._count = 0
         self._x = self._rng.standard_normal(self.n)  # start in the stationary distribution
+        self._kern = _compiled.load("adbsmc_ros.core._kernels")  # the recursion in C (docs/speed.md)
 
     def _extend(self, k: int):
-        need = k + 1 - len(self._values)
+        have = self._count
+        need = k + 1 - have
         if need <= 0:
             return
         need = max(need, 4096)
         w = self._rng.standard_normal((need, self.n))
-        out = np.empty((need, self.n))
-        x = self._x
-        for i in range(need):
-            out[i] = x
-            x = self._a * x + self._b * w[i]
-        self._x = x
-        self._values = np.vstack([self._values, out])
+        if have + need > len(self._values):  # room for at least twice as many: amortised O(1) per sample
+            grown = np.empty((max(2 * len(self._values), have + need), self.n))
+            grown[:have] = self._values[:have]
+            self._values = grown
+        out = self._values[have:have + need]
+        if self._kern is not None:  # x+ = a x + b w, row after row: the loop below in C, the same operations
+            self._x = self._kern.ar1(self._x, w, self._a, self._b, out)
+        else:
+            x = self._x
+            for i in range(need):
+                out[i] = x
+                x = self._a * x + self._b * w[i]
+            self._x = x
+        self._count = have + need
 
     def __call__(self, t, q=None, dq=None):
         if t < self.t0:
             return np.zeros(self.n)
         k = int(math.floor((t - self.t0) / self.sample_dt + 1e-9))
-        self._extend(k)
+        if k >= self._count:
+            self._extend(k)
         return self.std * self._values[k]
+
+    def table(self, t) -> np.ndarray:
+        t = np.asarray(t, dtype=float).reshape(-1)
+        if not np.isfinite(t).all():
+            return super().table(t)  # (the general path's errors)
+        out = np.zeros((t.size, self.n))
+        on = ~(t < self.t0)
+        if on.any():
+            k = np.floor((t[on] - self.t0) / self.sample_dt + 1e-9).astype(np.int64)
+            self._extend(int(k.max()))
+            out[on] = self.std * self._values[k]
+        return out
 
 
 class Step(Disturbance):
@@ -99,6 +153,12 @@ class Step(Disturbance):
 
     def __call__(self, t, q=None, dq=None):
         return self.magnitude.copy() if self.t_on <= t < self.t_off else np.zeros(self.n)
+
+    def table(self, t) -> np.ndarray:
+        t = np.asarray(t, dtype=float).reshape(-1)
+        out = np.zeros((t.size, self.n))
+        out[(self.t_on <= t) & (t < self.t_off)] = self.magnitude
+        return out
 
 
 class Pulse(Disturbance):
@@ -129,4 +189,11 @@ class Sum(Disturbance):
         out = np.zeros(self.n)
         for p in self.parts:
             out = out + p(t, q, dq)
+        return out
+
+    def table(self, t) -> np.ndarray:
+        t = np.asarray(t, dtype=float).reshape(-1)
+        out = np.zeros((t.size, self.n))
+        for p in self.parts:
+            out = out + p.table(t)
         return out

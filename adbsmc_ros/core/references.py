@@ -1,7 +1,7 @@
 """Reference trajectories: q_d(t), q̇_d(t), q̈_d(t) analytic, in radians and seconds.
 
 * :class:`PaperSinusoid` — the paper's 2-DOF reference (Sec. 5.1):
-  q1d = cos(πt/12 + π/2), q2d = sin(πt/12 + π/2).
+  q1d = cos(πt/12 + π/2), q2d = sin(πt/12 + π/2); ``table(t)`` gives it at every instant of t at once.
 * :class:`JointSinusoid` — smooth joint-space reference for the Panda: q_d = q0 + A ⊙ sin(ω t + φ)
   · r(t), with a C² ramp r(t) (quintic smoothstep over ``ramp`` seconds) so that q_d, q̇_d and q̈_d
   start at q0, 0, 0: the arm starts on the reference at rest and the first torque can be zero.
@@ -32,6 +32,14 @@ class PaperSinusoid:
         ph = w * t + np.pi / 2.0
         c, s = np.cos(ph), np.sin(ph)
         return Reference(np.array([c, s]), np.array([-w * s, w * c]), np.array([-w * w * c, -w * w * s]))
+
+    def table(self, t) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(q_d, q̇_d, q̈_d), each (len(t), 2), row i those of ``self(t[i])`` (the same element-wise operations)."""
+        w = self.omega
+        ph = w * np.asarray(t, dtype=float).reshape(-1) + np.pi / 2.0
+        c, s = np.cos(ph), np.sin(ph)
+        return (np.stack([c, s], axis=1), np.stack([-w * s, w * c], axis=1),
+                np.stack([-w * w * c, -w * w * s], axis=1))
 
 
 def smoothstep5(x):
@@ -84,8 +92,8 @@ class JointSinusoid:
                 r = x ** 3 * (10 - 15 * x + 6 * x ** 2)
                 dr = 30 * x ** 2 * (1 - x) ** 2 / self.ramp
                 ddr = 60 * x * (1 - x) * (1 - 2 * x) / self.ramp ** 2
-                return Reference(*self._kern.sinusoid(t, self._C, True, r, dr, ddr))
-            return Reference(*self._kern.sinusoid(t, self._C, False, 0.0, 0.0, 0.0))
+                return Reference.of(*self._kern.sinusoid(t, self._C, True, r, dr, ddr))
+            return Reference.of(*self._kern.sinusoid(t, self._C, False, 0.0, 0.0, 0.0))
         w = self.omega
         arg = w * t + self.phi
         sin_arg = np.sin(arg)

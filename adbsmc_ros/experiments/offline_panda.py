@@ -207,7 +207,6 @@ def run_offline(controller: str, scenario: str | Scenario, duration: float | Non
     N = int(round(T / dt))
     dt_ns = int(round(dt * 1e9))
     n = len(names)
-    t_arr = sim_times(N, dt)  # t_k = sim_time(k, dt), bit for bit
     # per row k: q, q̇ of state k (rows 1..N written after state k+1 is read: one row more), the reference,
     # the command, the truth over [t_k, t_k+1), the motor torque held (None: braked) and τ_J of state k+1
     qbuf, dqbuf = np.empty((N + 1, n)), np.empty((N + 1, n))
@@ -221,6 +220,7 @@ def run_offline(controller: str, scenario: str | Scenario, duration: float | Non
     errors_at = None
     every = max(1, N // 20)
     wall1 = time.perf_counter()
+    t_arr = sim_times(N, dt)  # t_k = sim_time(k, dt), bit for bit
     st = backend.read()  # state 0
     qbuf[0], dqbuf[0] = st.q, st.dq
     answer_disturbance, set_tau, set_wrench = inj.answer, backend.set_disturbance_torque, backend.set_disturbance_wrench

@@ -11,7 +11,8 @@ import time
 
 import numpy as np
 
-from adbsmc_ros.core.controllers import CONTROLLERS, make_controller
+from adbsmc_ros.core import compiled
+from adbsmc_ros.core.controllers import CONTROLLERS, Reference, make_controller
 from adbsmc_ros.core.disturbances import PaperW, RandomTorque, Step, Sum
 from adbsmc_ros.core.models import ScaledModel, TwoLinkModel
 from adbsmc_ros.core.params import (
@@ -152,28 +153,36 @@ def run_case(controller: str, case: str, exp, gains: dict, duration: float | Non
     q0, dq0 = np.array(exp.q0), np.array(exp.dq0)
     plant.reset(q0, dq0)
     ctrl.reset(0.0, q0, dq0)
-    rec = {k: np.empty((N, n)) for k in ("q", "dq", "q_d", "dq_d", "tau", "xi")}
+    rec = {k: np.empty((N, n)) for k in ("q", "dq", "tau")}
     t_arr = np.arange(N) * exp.control_dt
     internals = InternalsRecorder(N)
     every = max(1, N // 20)
+    kern = compiled.load("adbsmc_ros.core._kernels")
+    rows = None if kern is None else kern.rows  # one call records a cycle (else numpy's rows)
+    dsts = (rec["q"], rec["dq"], rec["tau"])
+    step, add, plant_step, reference = ctrl.step, internals.add, plant.step, Reference.of
     wall1 = time.perf_counter()
-    for k in range(N):
-        t = t_arr[k]
+    # what depends on time only, at every t_k at once (each row bit for bit what a call at t_k gives): the
+    # reference and the held disturbance (part of the loop's time)
+    q_d, dq_d, ddq_d = ref.table(t_arr)
+    xi_held = held.table(t_arr)
+    for k, t in enumerate(t_arr.tolist()):
         q, dq = plant.q, plant.dq
-        r = ref(t)
-        tau, diag = ctrl.step(t, q, dq, r)
-        rec["q"][k], rec["dq"][k], rec["q_d"][k], rec["dq_d"][k], rec["tau"][k] = q, dq, r.q_d, r.dq_d, tau
-        xi_held = held(t)
-        rec["xi"][k] = w(t, q, dq) + xi_held
-        internals.add(k, diag)
+        tau, diag = step(t, q, dq, reference(q_d[k], dq_d[k], ddq_d[k]))
+        if rows is None or not rows(k, dsts, (q, dq, tau)):
+            rec["q"][k], rec["dq"][k], rec["tau"][k] = q, dq, tau
+        add(k, diag)
         if delay:
             pending.append(np.array(tau, dtype=float))
             tau_applied = pending.pop(0)
         else:
             tau_applied = tau
-        plant.step(tau_applied + xi_held, w_state)
+        plant_step(tau_applied + xi_held[k], w_state)
         if progress is not None and (k + 1) % every == 0:
             progress((k + 1) / N)
+    # ξ(t_k, q_k, q̇_k) = w(q_k) + the held part, row by row as the loop would have summed them
+    rec["xi"] = w.rows(rec["q"]) + xi_held
+    rec["q_d"], rec["dq_d"] = q_d, dq_d
     wall2 = time.perf_counter()
     internals = internals.arrays()
     # What the observer estimates with the nominal model: M̂q̈ + Ĉq̇ + Ĝ = (τ + ξ)/s, i.e. τ + ξ_L

@@ -227,6 +227,9 @@ class FciOutput:
     rate_limited: int
 
 
+_new_output = object.__new__
+
+
 class FciRules:
     """FCI's torque-loop rules with explicit, copyable state (:class:`FciState`)."""
 
@@ -420,8 +423,13 @@ class FciRules:
         if code & 64:
             s.clamped += 1
         s.commands_received += 1
-        return FciOutput(s.tau_d.copy(), False, s.mode, s.errors, (), True, contact, c_contact, s.commands_received,
-                         s.rejected, s.clamped, s.rate_limited)
+        # FciOutput(...) without the frozen dataclass's per-field object.__setattr__ (the same object)
+        out = _new_output(FciOutput)
+        out.__dict__.update(tau_d=s.tau_d.copy(), stopped=False, mode=s.mode, errors=s.errors, new_errors=(),
+                            command_ok=True, joint_contact=contact, cartesian_contact=c_contact,
+                            commands_received=s.commands_received, rejected=s.rejected, clamped=s.clamped,
+                            rate_limited=s.rate_limited)
+        return out
 
     @staticmethod
     def _validate(command):

@@ -53,6 +53,17 @@ class Reference:
     dq_d: np.ndarray
     ddq_d: np.ndarray
 
+    @classmethod
+    def of(cls, q_d, dq_d, ddq_d) -> "Reference":
+        """``Reference(q_d, dq_d, ddq_d)``, the same frozen object, without the dataclass's three
+        ``object.__setattr__`` calls (per control cycle: the references and the offline runners)."""
+        ref = _new_reference(cls)
+        ref.__dict__.update(q_d=q_d, dq_d=dq_d, ddq_d=ddq_d)
+        return ref
+
+
+_new_reference = object.__new__
+
 
 @dataclass
 class ControllerState:
