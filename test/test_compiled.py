@@ -533,3 +533,365 @@ def test_two_link_dynamics_compiled_is_bit_for_bit():
             np.testing.assert_array_equal(a, b)
     for a, b in zip(fast.dynamics([0.1, 0.2], [0.3, 0.4]), ref.dynamics([0.1, 0.2], [0.3, 0.4]), strict=True):
         np.testing.assert_array_equal(a, b)
+
+
+# -- the per-cycle path around the laws (docs/speed.md, "The per-cycle Python") -------------------------
+# These kernels copy and lay out values, and the disturbance kernels do the numpy code's element-wise
+# operations: every comparison below is bit for bit (assert_array_equal), not REL.
+
+PANDA_JOINTS = tuple(f"panda_joint{i}" for i in range(1, 8))
+
+
+def _state_forms(rng, q, dq):
+    """The same state in every form a ControlLoop / Injection may get, with the names to go with it: the
+    node's array.array('d') (in the joint order and permuted, with two extra joints), lists, float64
+    arrays (contiguous and strided), float32 arrays, array.array('f'), tuples of names."""
+    import array
+
+    perm = rng.permutation(9)
+    names9 = np.array(PANDA_JOINTS + ("panda_finger_joint1", "panda_finger_joint2"))[perm].tolist()
+    q9, dq9 = np.concatenate([q, [0.01, 0.02]])[perm], np.concatenate([dq, [0.0, -0.1]])[perm]
+    wide = np.zeros((2, 7))
+    wide[0] = q
+    strided_q, strided_dq = np.repeat(q, 2)[::2], np.repeat(dq, 2)[::2]
+    return [
+        (list(PANDA_JOINTS), array.array("d", q), array.array("d", dq)),
+        (PANDA_JOINTS, q.copy(), dq.copy()),
+        (names9, array.array("d", q9), array.array("d", dq9)),
+        (tuple(names9), q9.tolist(), dq9.tolist()),
+        (list(PANDA_JOINTS), strided_q, strided_dq),
+        (list(PANDA_JOINTS), q.astype(np.float32), dq.astype(np.float32)),
+        (list(PANDA_JOINTS), array.array("f", q), array.array("f", dq)),
+    ]
+
+
+@compiled_only
+def test_control_loop_compiled_equals_numpy(panda_model, panda_setup):
+    """Two ControlLoops on two compiled controllers, one loop with its kernels (gather, pack) and one
+    without, fed the same states in every form (node messages, lists, strided, float32, permuted names
+    with extra joints), non-finite, duplicate and stale states in between: the same commands, internals,
+    rejections and messages, bit for bit."""
+    from adbsmc_ros.core.control_loop import ControlLoop, StateRejected
+
+    ctrl = [make_controller("adbsmc", panda_model, panda_setup.gains["adbsmc"]) for _ in range(2)]
+    fast = ControlLoop(ctrl[0], panda_setup.reference, PANDA_JOINTS, 0.001, 900.0, 0.0)
+    before = compiled.set_enabled(False)
+    try:
+        ref = ControlLoop(ctrl[1], panda_setup.reference, PANDA_JOINTS, 0.001, 900.0, 0.0)
+    finally:
+        compiled.set_enabled(before)
+    assert fast.compiled and not ref.compiled and ctrl[1].compiled
+    rng = np.random.default_rng(21)
+    rejected = {"invalid": 0, "stale": 0, "duplicate": 0}
+    for k in range(N_STEPS):
+        r = panda_setup.reference(k * 1e-3)
+        q = r.q_d + 0.01 * rng.standard_normal(7)
+        dq = r.dq_d + 0.1 * rng.standard_normal(7)
+        forms = _state_forms(rng, q, dq)
+        names, pos, vel = forms[k % len(forms)]
+        t_ns = k * 1_000_000
+        u = rng.uniform()
+        if u < 0.03:
+            pos = np.array(pos, dtype=float)
+            pos[rng.integers(len(pos))] = np.nan if u < 0.015 else np.inf
+        elif u < 0.05:
+            t_ns = max(0, t_ns - 2_000_000)  # stale (or the first stamp again)
+        outs = []
+        for loop in (fast, ref):
+            try:
+                outs.append(loop.answer(names, t_ns, pos, vel))
+            except StateRejected as exc:
+                outs.append((exc.kind, str(exc)))
+        if isinstance(outs[1][0], str):
+            assert outs[0] == outs[1], (k, outs)
+            rejected[outs[1][0]] += 1
+            continue
+        (ta, ra, ia), (tb, rb, ib) = outs
+        np.testing.assert_array_equal(ta, tb, err_msg=f"tau {k}")
+        np.testing.assert_array_equal(ia, ib, err_msg=f"internals {k}")
+        np.testing.assert_array_equal(ra.q_d, rb.q_d)
+    assert fast.rejected == ref.rejected == rejected and rejected["invalid"] >= 3 and rejected["stale"] >= 2
+    assert fast.answered == ref.answered > 250 and fast.labels == ref.labels
+
+
+class _StubLaw:
+    """A law that returns the diagnostics it is given (test double: what is under test is the loop's
+    layout of them, not a law)."""
+
+    def __init__(self, diags):
+        from types import SimpleNamespace
+
+        self.diags, self.n = iter(diags), 7
+        self.state = SimpleNamespace(G_last=None)
+
+    def reset(self, t0, q, dq):
+        pass
+
+    def step(self, t, q, dq, ref):
+        d = next(self.diags)
+        if d is None:
+            raise FloatingPointError("a failing law")
+        return np.full(7, 0.1), d
+
+
+@compiled_only
+@pytest.mark.parametrize("first", ["arrays", "odd"])
+def test_control_loop_internals_layout_compiled_equals_numpy(panda_setup, first):
+    """The internals of diagnostics that keep or break the first step's layout — a vector of the wrong
+    size, None, a missing key, an int, a bool, a list, a float32 array, a 0-d array, a failed law ({} and
+    the ramp-down), a key named like a head segment ('tau') — laid out alike (NaN where the numpy code
+    puts NaN)."""
+    from adbsmc_ros.core.control_loop import ControlLoop
+
+    v7, v3 = np.arange(7.0), np.arange(3.0)
+    base = {"s": v7, "h": 0.5, "K": v3}
+    if first == "odd":
+        base = {"s": v7, "h": 0.5, "K": v3, "tau": np.ones(7), "flag": True}
+    diags = [base, {**base, "h": np.float64(0.25)}, {**base, "s": np.arange(6.0)}, {**base, "h": None},
+             {k: v for k, v in base.items() if k != "K"}, {**base, "h": 3}, {**base, "h": False},
+             {**base, "K": [1.0, 2.0, 3.0]}, {**base, "K": v3.astype(np.float32)}, {**base, "h": np.array(0.75)},
+             None, {**base, "s": np.arange(14.0)[::2]}, base]
+    loops = []
+    for on in (True, False):
+        before = compiled.set_enabled(on)
+        try:
+            loops.append(ControlLoop(_StubLaw(diags), panda_setup.reference, PANDA_JOINTS, 0.001, 900.0, 0.0))
+        finally:
+            compiled.set_enabled(before)
+    q = panda_setup.reference(0.0).q_d
+    for k in range(len(diags)):
+        a, b = (loop.answer(PANDA_JOINTS, k * 1_000_000, q, np.zeros(7))[2] for loop in loops)
+        np.testing.assert_array_equal(a, b, err_msg=f"step {k}")
+    assert loops[0].labels == loops[1].labels
+
+
+@compiled_only
+def test_injection_compiled_equals_numpy():
+    from adbsmc_ros.core.injection import Injection
+    from adbsmc_ros.core.scenarios import load_scenario
+
+    fast, ref = both(lambda: Injection(load_scenario("impact", overrides={"impact_t_on": 0.05}), PANDA_JOINTS))
+    assert fast.compiled and not ref.compiled
+    rng = np.random.default_rng(4)
+    for k in range(200):
+        q, dq = rng.uniform(-2, 2, 7), rng.uniform(-1, 1, 7)
+        if k % 17 == 5:
+            q[2] = np.nan
+        for names, pos, vel in _state_forms(rng, q, dq):
+            outs = []
+            for inj in (fast, ref):
+                try:
+                    outs.append(inj.answer(names, k * 1_000_000, pos, vel))
+                except ValueError as exc:
+                    outs.append(str(exc))
+            if isinstance(outs[1], str):
+                assert outs[0] == outs[1]
+                continue
+            (ta, wa, qa), (tb, wb, qb) = outs
+            np.testing.assert_array_equal(ta, tb)
+            np.testing.assert_array_equal(qa, qb)
+            assert (wa is None) == (wb is None)
+            if wb is not None:
+                assert wa[0] == wb[0]
+                np.testing.assert_array_equal(wa[1], wb[1])
+    q0 = fast.check(PANDA_JOINTS, np.zeros(7), np.zeros(7))[0]
+    fast.check(PANDA_JOINTS, np.ones(7), np.ones(7))
+    np.testing.assert_array_equal(q0, np.zeros(7))  # the q handed out is the caller's to keep
+
+
+def _recorder_runs(diags, N):
+    from adbsmc_ros.core.results import InternalsRecorder
+
+    out = []
+    for on in (True, False):
+        before = compiled.set_enabled(on)
+        try:
+            rec = InternalsRecorder(N)
+        finally:
+            compiled.set_enabled(before)
+        try:
+            for k, d in enumerate(diags):
+                rec.add(k, d)
+            out.append(rec.arrays())
+        except (ValueError, TypeError) as exc:
+            out.append(type(exc))
+    return out
+
+
+@compiled_only
+@pytest.mark.parametrize("case", ["steady", "new_key", "lost_key", "law_failed", "first_failed", "int", "matrix",
+                                  "wrong_size", "zero_d", "short"])
+def test_internals_recorder_compiled_equals_numpy(case):
+    """The block (kernel) and the per-name arrays (numpy) give the same arrays — names, order, shapes,
+    values — whether the dicts keep the first one's layout or break it at step 4, and the same error
+    when numpy refuses a value."""
+    N = 9
+    rng = np.random.default_rng(8)
+
+    def d(k):
+        return {"s": rng.standard_normal(7), "h_hat": float(rng.standard_normal()), "K_hat": rng.standard_normal(3)}
+
+    diags = [d(k) for k in range(N)]
+    if case == "new_key":
+        for k in range(4, N):
+            diags[k]["extra"] = 1.5
+    elif case == "lost_key":
+        del diags[4]["K_hat"]
+    elif case == "law_failed":
+        diags[4] = {}
+    elif case == "first_failed":
+        diags[0] = {}
+    elif case == "int":
+        diags[4]["h_hat"] = 7
+    elif case == "matrix":
+        diags = [{**x, "M": rng.standard_normal((2, 2))} for x in diags]
+    elif case == "wrong_size":
+        diags[4]["s"] = np.zeros(6)
+    elif case == "zero_d":
+        diags[4]["h_hat"] = np.array(0.5)
+    elif case == "short":
+        diags = diags[:N - 2]
+    a, b = _recorder_runs(diags, N)
+    if isinstance(b, type):
+        assert a is b
+        return
+    assert list(a) == list(b)
+    for name in b:
+        assert a[name].shape == b[name].shape and a[name].dtype == b[name].dtype, name
+        np.testing.assert_array_equal(a[name], b[name], err_msg=name)
+    if case == "steady":
+        assert set(b) == {"s", "h_hat", "K_hat"} and b["h_hat"].shape == (N,) and b["K_hat"].shape == (N, 3)
+        from adbsmc_ros.core.results import InternalsRecorder
+
+        rec = InternalsRecorder(N)
+        for k, x in enumerate(diags):
+            rec.add(k, x)
+        assert rec._block is not None  # the kernel's block took every step
+
+
+@compiled_only
+def test_rows_kernel():
+    k = compiled.load("adbsmc_ros.core._kernels")
+    a, b = np.zeros((3, 7)), np.zeros((3, 2))
+    assert k.rows(1, (a, b), (np.arange(7.0), np.array([5.0, 6.0])))
+    np.testing.assert_array_equal(a[1], np.arange(7.0))
+    np.testing.assert_array_equal(b[1], [5.0, 6.0])
+    assert not a[0].any() and not a[2].any()
+    for bad in ([1.0, 2.0], np.zeros(3), np.zeros(2, dtype=np.float32), np.zeros(4)[::2], None):
+        assert k.rows(2, (a, b), (np.ones(7), bad)) is False
+        assert not a[2].any()  # nothing written
+    assert k.rows(3, (a, b), (np.ones(7), np.ones(2))) is False  # a row outside: the caller's numpy indexing
+    ro = np.zeros((3, 2))
+    ro.flags.writeable = False
+    with pytest.raises(TypeError, match="dsts"):
+        k.rows(0, (a, ro), (np.ones(7), np.ones(2)))
+    with pytest.raises(TypeError, match="dsts"):
+        k.rows(0, (np.zeros(7),), (np.ones(7),))
+
+
+@compiled_only
+def test_disturbance_tables_and_kernels_are_bit_for_bit():
+    """RandomTorque's recursion in C and in numpy, its samples drawn in any order and grown over several
+    blocks; ``table(t)`` of every time-only disturbance against its calls; PaperW.rows against its calls
+    (both paths); PaperSinusoid.table against its calls; sim_times against sim_time."""
+    from adbsmc_ros.core.disturbances import PaperW, Pulse, RandomTorque, Step, Sum, Zero
+    from adbsmc_ros.core.references import PaperSinusoid
+    from adbsmc_ros.core.timebase import sim_time, sim_times
+
+    fast, ref = both(lambda: RandomTorque([0.5, 0.5, 0.1], 5.0, 11, 0.001))
+    assert fast._kern is not None and ref._kern is None
+    rng = np.random.default_rng(2)
+    for t in np.concatenate([rng.uniform(0, 3.0, 200), [9.5, 0.0, 20.0], rng.uniform(0, 20.0, 200)]):
+        np.testing.assert_array_equal(fast(t), ref(t))
+    t = np.arange(25000) * 1e-3
+    table = RandomTorque([0.5, 0.5], 5.0, 3, 0.001, t0=0.1).table(t)
+    calls = RandomTorque([0.5, 0.5], 5.0, 3, 0.001, t0=0.1)
+    np.testing.assert_array_equal(table, np.array([calls(x) for x in t]))
+    assert not table[:100].any() and table[100:].std() > 0.3
+    for make in (lambda: Sum([RandomTorque([0.5, 0.5], 5.0, 7, 0.001), Step([15.0, 15.0], 1.3)]),
+                 lambda: Step([1.0, -2.0], 0.5, 2.0), lambda: Pulse([3.0, 1.0], 0.2, 0.05), lambda: Zero(2)):
+        np.testing.assert_array_equal(make().table(t[:3000]), np.array([make()(x) for x in t[:3000]]))
+    wf, wr = both(lambda: PaperW(9.81, 0.7))
+    q = rng.uniform(-6, 6, (3000, 2))
+    by_call = np.array([wr(None, x) for x in q])
+    np.testing.assert_array_equal(wf.rows(q), by_call)
+    np.testing.assert_array_equal(wr.rows(q), by_call)
+    ps = PaperSinusoid()
+    tab = ps.table(t)
+    for i in range(0, t.size, 7):
+        r = ps(t[i])
+        for got, want in zip(tab, (r.q_d, r.dq_d, r.ddq_d)):
+            np.testing.assert_array_equal(got[i], want)
+    for dt in (0.001, 0.0017, 1 / 3000):
+        np.testing.assert_array_equal(sim_times(50000, dt), [sim_time(k, dt) for k in range(50000)])
+
+
+@compiled_only
+def test_panda_plant_kept_with_new_friction_and_the_reused_wrench_kinematics():
+    """A compiled plant given another friction φ1 steps bit for bit like one built with it (PlantCache
+    keeps plants); the wrench estimate, which reuses the nominal model's kinematics when they are at this
+    q already, equals one computed from scratch after a step, after gravity() at another q and after q
+    was written directly."""
+    from sim_bridge.panda_plant import GAZ_PHI1, PandaPlant
+
+    phi1 = (1.7 * np.asarray(GAZ_PHI1)).tolist()
+    kept, fresh = PandaPlant({}), PandaPlant({"friction_phi1": phi1})
+    kept.set_friction_phi1(phi1)
+    kept.reset()
+    for k in range(200):
+        tau = kept.gravity() + 3.0 * np.sin(0.05 * k + np.arange(7))
+        for p in (kept, fresh):
+            p.step(tau, tau_ext=np.full(7, 0.5) if k % 4 == 0 else None)
+        np.testing.assert_array_equal(kept.dq, fresh.dq)
+    np.testing.assert_array_equal(kept.tau_J(), fresh.tau_J())
+
+    def from_scratch(p):
+        other = PandaPlant({})
+        other.data.qpos[:] = p.data.qpos
+        other._tau_ext_hat[:] = p._tau_ext_hat
+        return other.wrench_ext_hat()
+
+    p = fresh
+    assert np.abs(p.wrench_ext_hat()).max() > 0.0
+    np.testing.assert_array_equal(p.wrench_ext_hat(), from_scratch(p))
+    p.gravity(np.zeros(7))  # the nominal data moved to another q
+    np.testing.assert_array_equal(p.wrench_ext_hat(), from_scratch(p))
+    p.data.qpos[3] += 0.1  # the plant's q changed under it
+    np.testing.assert_array_equal(p.wrench_ext_hat(), from_scratch(p))
+
+
+def test_disturbance_input_checks_on_both_paths():
+    """check_disturbance_torque with the kernel's max |τ| and with numpy's: the same values and errors."""
+    from sim_bridge.inputs import InputRejected, check_disturbance_torque
+
+    cases = [np.arange(7.0), [0.0] * 7, [], np.array([1.0, np.nan, 2000.0, 0, 0, 0, 0]),
+             [0.0, np.inf, 0, 0, 0, 0, 0], [-np.inf] * 7, [0.0, 0, 0, 0, 0, 0, 1000.5], [1000.0] * 7, np.zeros(6),
+             np.arange(7, dtype=np.float32), (3, 2, 1, 0, 0, 0, -999)]
+    for on in (True, False):
+        before = compiled.set_enabled(on)
+        try:
+            got = []
+            for c in cases:
+                try:
+                    v = check_disturbance_torque(c)
+                    got.append(None if v is None else v.tolist())
+                except InputRejected as exc:
+                    got.append(str(exc))
+        finally:
+            compiled.set_enabled(before)
+        if on:
+            first = got
+    assert got == first
+    assert "non-finite" in first[3] and "non-finite" in first[4] and "exceeds" in first[6] and first[7] == [1000.0] * 7
+
+
+def test_reference_of_is_the_dataclass():
+    import dataclasses
+
+    a, b = Reference.of(np.zeros(2), np.ones(2), np.arange(2.0)), Reference(np.zeros(2), np.ones(2), np.arange(2.0))
+    assert type(a) is Reference and [f.name for f in dataclasses.fields(a)] == ["q_d", "dq_d", "ddq_d"]
+    for f in ("q_d", "dq_d", "ddq_d"):
+        np.testing.assert_array_equal(getattr(a, f), getattr(b, f))
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        a.q_d = np.ones(2)
+    np.testing.assert_array_equal(dataclasses.replace(a, q_d=np.ones(2)).q_d, np.ones(2))

@@ -272,33 +272,52 @@ def test_a_reset_plant_runs_bit_for_bit_like_a_fresh_one():
     assert (cache.built, cache.reused) == (3, 2)
 
 
-def test_the_record_is_what_the_nodes_objects_give():
+@pytest.mark.parametrize("compiled_path", [True, False])
+def test_the_record_is_what_the_nodes_objects_give(compiled_path):
     """The offline record against the graph's objects driven by hand (no offline code): a ControlLoop fed
-    the recorded states answers the recorded commands, and a MujocoBackend fed those commands with the
-    Injection's disturbances (through the bridge's input checks) reaches the recorded states."""
+    the recorded states answers the recorded commands with the recorded reference and internals, and a
+    MujocoBackend fed those commands with the Injection's disturbances (through the bridge's input checks)
+    reaches the recorded states, truth and ξ_lumped = ξ − (τ_motor − τ_J) — on the compiled path (one
+    kernel call records a cycle) and on the numpy path (numpy's row assignments)."""
+    from adbsmc_ros.core import compiled
     from adbsmc_ros.core.control_loop import ControlLoop
     from adbsmc_ros.core.injection import Injection
     from sim_bridge.inputs import check_disturbance_torque, check_wrench
     from sim_bridge.mujoco_backend import MujocoBackend
 
-    sc = load_scenario("impact", overrides={"impact_t_on": 0.05, "impact_force": 20.0})
-    r = run_offline("adbsmc", sc, duration=0.2)
-    setup = load_panda_setup()
-    names = setup.joint_names
-    loop = ControlLoop(setup.make_controller("adbsmc", setup.model), setup.reference, names, DT, 900.0, 0.0)
-    inj = Injection(load_scenario("impact", overrides={"impact_t_on": 0.05, "impact_force": 20.0}), names)
-    backend = MujocoBackend({"q0": setup.reference(0.0).q_d.tolist()})
+    before = compiled.set_enabled(compiled_path)
+    try:
+        sc = load_scenario("impact", overrides={"impact_t_on": 0.05, "impact_force": 20.0})
+        r = run_offline("adbsmc", sc, duration=0.2)
+        setup = load_panda_setup()
+        names = setup.joint_names
+        loop = ControlLoop(setup.make_controller("adbsmc", setup.model), setup.reference, names, DT, 900.0, 0.0)
+        inj = Injection(load_scenario("impact", overrides={"impact_t_on": 0.05, "impact_force": 20.0}), names)
+        backend = MujocoBackend({"q0": setup.reference(0.0).q_d.tolist()})
+    finally:
+        compiled.set_enabled(before)
+    assert loop.compiled == compiled_path
     for k in range(r.t.size):
         st = backend.read()
         assert_array_equal(st.q, r.q[k], err_msg=f"state {k}")
+        assert_array_equal(st.dq, r.dq[k], err_msg=f"velocity {k}")
         tau_ext, wrench, _ = inj.answer(names, k * 1_000_000, st.q, st.dq)
         backend.set_disturbance_torque(check_disturbance_torque(tau_ext))
         backend.set_disturbance_wrench(None if wrench is None else check_wrench(*wrench, backend.body_names()))
-        tau, _, _ = loop.answer(names, k * 1_000_000, st.q, st.dq)
+        tau, ref, _ = loop.answer(names, k * 1_000_000, st.q, st.dq)
         assert_array_equal(tau, r.tau[k], err_msg=f"command {k}")
+        assert_array_equal(ref.q_d, r.q_d[k], err_msg=f"reference {k}")
+        assert_array_equal(ref.dq_d, r.dq_d[k], err_msg=f"reference velocity {k}")
+        for name, v in loop.diag.items():
+            assert_array_equal(v, r.internals[name][k], err_msg=f"internals {name} {k}")
         backend.write(tau)
-        assert_array_equal(backend.external_torque_truth(), r.xi[k], err_msg=f"truth {k}")
+        xi = backend.external_torque_truth().copy()
+        assert_array_equal(xi, r.xi[k], err_msg=f"truth {k}")
+        motor = backend.applied_torque()
+        lumped = xi if motor is None else xi - (motor - backend.read().tau_J)
+        assert_array_equal(lumped, r.internals["xi_lumped"][k], err_msg=f"xi_lumped {k}")
     assert np.abs(r.xi[60, :2]).max() > 1.0  # the knock reached the joints
+    assert set(r.internals) == set(loop.diag) | {"xi_lumped"}
 
 
 def test_a_disturbance_the_bridge_rejects_stops_the_offline_run():

@@ -1,7 +1,7 @@
 """The 2-DOF RK4 plant: physics checks and the fast path against the general (slow) path."""
 import numpy as np
 import pytest
-from numpy.testing import assert_allclose
+from numpy.testing import assert_allclose, assert_array_equal
 
 from adbsmc_ros.core.disturbances import PaperW
 from adbsmc_ros.core.models import ScaledModel, TwoLinkModel
@@ -74,3 +74,56 @@ def test_time_is_exact_multiple_of_control_dt():
     for _ in range(1234):
         plant.step(np.zeros(2))
     assert plant.t == 1234 * 0.001
+
+
+@pytest.mark.parametrize("compiled_path", [True, False])
+@pytest.mark.parametrize("case,overrides", [("case_one", {}), ("case_two", {"command_delay": 2, "friction_scale": 1.0})])
+def test_run_case_record_is_the_closed_loop_by_hand(paper_config, compiled_path, case, overrides):
+    """run_case's record (which evaluates the reference and the held disturbance for all instants at
+    once, records a cycle in one kernel call and ξ = w(q) + the held part after the loop) against the
+    closed loop written out step by step from the same objects: every array bit for bit, on the compiled
+    and the numpy path."""
+    from adbsmc_ros.core import compiled
+    from adbsmc_ros.core.controllers import make_controller
+    from adbsmc_ros.core.references import PaperSinusoid
+    from adbsmc_ros.experiments.offline_two_dof import (FRICTION_COULOMB, FRICTION_V0, FRICTION_VISCOUS,
+                                                         disturbance_for, load_paper_config, plant_model_for,
+                                                         run_case)
+    from sim_bridge.two_link_plant import PaperStateDisturbance
+
+    exp, gains = load_paper_config(overrides=overrides)
+    before = compiled.set_enabled(compiled_path)
+    try:
+        r = run_case("adbsmc", case, exp, gains, duration=1.5)
+        nominal = TwoLinkModel()
+        ctrl = make_controller("adbsmc", nominal, gains["adbsmc"])
+        plant = TwoDofPlant(plant_model_for(exp, nominal), exp.control_dt, exp.n_substeps)
+        w, held = disturbance_for(case, exp, nominal.g)
+    finally:
+        compiled.set_enabled(before)
+    assert ctrl.compiled == plant.compiled == compiled_path
+    fs = exp.friction_scale
+    w_state = PaperStateDisturbance(2.0 * w.g * w.scale, fs * FRICTION_VISCOUS, fs * FRICTION_COULOMB, FRICTION_V0,
+                                    friction=fs > 0.0)
+    ref, pending = PaperSinusoid(), [np.zeros(2) for _ in range(exp.command_delay)]
+    q0, dq0 = np.array(exp.q0), np.array(exp.dq0)
+    plant.reset(q0, dq0)
+    ctrl.reset(0.0, q0, dq0)
+    assert r.t.size == 1500
+    for k in range(r.t.size):
+        t = k * exp.control_dt
+        assert r.t[k] == t
+        q, dq = plant.q, plant.dq
+        rk = ref(r.t[k])
+        tau, diag = ctrl.step(t, q, dq, rk)
+        for name, got, want in (("q", r.q[k], q), ("dq", r.dq[k], dq), ("q_d", r.q_d[k], rk.q_d),
+                                ("dq_d", r.dq_d[k], rk.dq_d), ("tau", r.tau[k], tau)):
+            assert_array_equal(got, want, err_msg=f"{name} {k}")
+        xi_held = held(r.t[k])
+        assert_array_equal(r.xi[k], w(t, q, dq) + xi_held, err_msg=f"xi {k}")
+        for name, v in diag.items():
+            assert_array_equal(r.internals[name][k], v, err_msg=f"{name} {k}")
+        pending.append(np.array(tau, dtype=float))
+        plant.step(pending.pop(0) + xi_held, w_state)
+    if case == "case_two":
+        assert np.abs(r.xi[1400] - r.xi[1200]).max() > 10.0  # Case Two's step is in the record

@@ -111,11 +111,11 @@ class ControlLoop:
         q, dq = self._q, self._dq
         # a message's arrays are array.array('d'): read in place (by the kernel, or np.frombuffer)
         finite = -1 if self._kern is None else self._kern.gather(position, velocity, idx, self._qdq)
-        if finite < 0:
+        if finite < 0:  # (an array.array of another type than 'd' is converted, not reinterpreted)
             np.take(np.frombuffer(position, dtype=float) if isinstance(position, array.array)
-                    else np.asarray(position, dtype=float), idx, out=q)
+                    and position.typecode == "d" else np.asarray(position, dtype=float), idx, out=q)
             np.take(np.frombuffer(velocity, dtype=float) if isinstance(velocity, array.array)
-                    else np.asarray(velocity, dtype=float), idx, out=dq)
+                    and velocity.typecode == "d" else np.asarray(velocity, dtype=float), idx, out=dq)
             finite = np.isfinite(self._qdq, out=self._finite).all()
         if not finite:
             raise StateRejected("invalid", f"non-finite state q={q.tolist()} dq={dq.tolist()}")
@@ -174,7 +174,8 @@ class ControlLoop:
                 i += width
             self._plan = plan
             keys = tuple(key for key, _, _ in plan[3:])
-            if not {"tau", "tau_law", "tau_virtual"} & set(keys):  # (such a key is laid out by name below)
+            # (a diagnostics key named like a head segment is laid out by name below: the numpy path's)
+            if self._kern is not None and not {"tau", "tau_law", "tau_virtual"} & set(keys):
                 self._pack = keys, tuple(width for _, width, _ in plan)
         if self._pack is not None and self._kern.pack(out, (tau, tau_law, self.tau_virtual), diag, *self._pack):
             return
