@@ -1,62 +1,17 @@
-"""The MuJoCo Panda plant (or the FR3: parameter ``robot``), stepped like FCI's 1 kHz torque loop.
-
-``robot: fr3`` builds the plant from ``adbsmc_ros/models/fr3.urdf`` (franka_description's FR3
-inertials) through the same translator (:mod:`sim_bridge.panda_mjcf`); what differs from the Panda:
-joints ``fr3_joint1..7``; no hand (the wrench/K frame is the flange ``fr3_link8``, the point where the
-Panda's ``panda_hand`` origin is); no collision geometry (no contacts). Friction: Gaz et al.'s Panda
-identification is used for the FR3 too (ASSUMPTION: no FR3 friction identification is published;
-the FR3 shares the Panda's joint drive sizes); armature: Franka's FR3 rotor inertias (the default for
-both robots, and config/fr3.yaml's ``model_armature``).
-
-Equation of the simulated robot (SI units: rad, rad/s, N·m, kg·m²):
+r"""The MuJoCo Panda plant (or the FR3: parameter ``robot``), stepped like FCI's 1 kHz torque loop.
 
 .. math::
-    (M(q) + B)\\,\\ddot q + C(q,\\dot q)\\,\\dot q + G(q) = \\tau_{motor} - \\tau_f(\\dot q) + \\tau_{ext}
-      + J_b(q)^T w + \\tau_{contact}
+    (M(q) + B)\,\ddot q + C(q,\dot q)\,\dot q + G(q) = \tau_{motor} - \tau_f(\dot q) + \tau_{ext}
+      + J_b(q)^T w + \tau_{contact}
 
-* ``M, C, G`` — rigid-body terms of the example-robot-data URDF (identical to ``PinocchioModel``),
-  plus the optional unmodelled payload on the flange;
-* ``B`` — optional armature (reflected rotor inertia, ``armature_values``);
-* ``τ_f`` — optional Gaz et al. (2019) joint friction, evaluated from q̇ at every physics step:
-  ``τ_f(q̇) = φ1 / (1 + exp(−φ2 (q̇ + φ3))) − φ1 / (1 + exp(−φ2 φ3))`` (so τ_f(0) = 0), computed as
-  ``φ1/2 · (tanh(φ2 (q̇ + φ3)/2) − tanh(φ2 φ3/2))`` (identical, never overflows);
-* ``τ_motor`` — the TOTAL motor torque handed to :meth:`PandaPlant.step` (command + gravity, as
-  FCI adds gravity itself), held constant over the control period (zero-order hold over
-  ``n_substeps`` physics steps); it enters through ``qfrc_applied`` (no actuators, no force limits);
-* ``τ_ext`` — a joint-space disturbance; ``w`` — a world-frame wrench on one body, applied at that
-  body's frame ORIGIN (``mj_applyFT`` at ``xpos``, recomputed every physics step);
-* ``τ_contact`` — MuJoCo contact forces (arm–floor; arm–arm with ``self_collision``).
-
-Physics steps use ``mj_step1``/``mj_step2`` so the friction and wrench torques are computed from the
-state of the very step they act on. Readouts (documented choices):
-
-* :meth:`~PandaPlant.tau_J` — measured link-side torque, as the Panda's joint-torque sensors (they
-  sit after the gearbox: friction and rotor inertia are on the motor side):
-  ``τ_J = τ_motor − mean(τ_f) − B q̈``, q̈ = (q̇_end − q̇_start)/control_dt; hence
-  ``M q̈ + C q̇ + G = τ_J + τ_ext,total`` (link dynamics).
-* :meth:`~PandaPlant.external_torque_truth` — the mean over the last period's physics steps of
-  ``τ_ext + J_b^T w + qfrc_constraint`` (contacts only: joints are unlimited and there are no
-  equality constraints). An unmodelled payload is NOT included (it is part of the plant, not an
-  applied force) although the estimate sees it, as on the real robot.
-* :meth:`~PandaPlant.tau_ext_hat` — model-based estimate like libfranka's ``tau_ext_hat_filtered``:
-  ``τ̂_raw = M₀(q) q̈ + C₀(q, q̇) q̇ + G₀(q) − τ_J`` with the NOMINAL model (URDF: no payload, no
-  armature, no friction) at the end-of-period sample and the finite-difference q̈ of the period,
-  through a first-order low-pass (``tau_ext_filter_hz``). Sign: the torque the environment applies
-  to the robot (same as the truth; libfranka's sign convention may be the opposite — reflexes use
-  the magnitude).
-* :meth:`~PandaPlant.wrench_ext_hat` — like libfranka's ``O_F_ext_hat_K``: the external wrench at the
-  hand (``panda_hand`` frame origin, the default K frame here) in the base frame that explains the
-  estimate, ``F̂ = (J Jᵀ)⁻¹ J τ̂_ext`` with J the 6×7 hand Jacobian of the nominal model (linear rows
-  first; exact for a wrench applied there since J has full row rank away from singularities). Used
-  by the cartesian reflex.
-* :meth:`~PandaPlant.gravity` — ``G₀(q)`` of the nominal, payload-free model (MuJoCo ``mj_rne`` at
-  q̇ = 0 on a separate nominal model): what FCI adds to the command from its own model.
-* :meth:`~PandaPlant.step_braked` — brakes hold (robot Idle or stopped after an error): q kept, q̇ = 0,
-  time advances; τ_J = G_true(q) − τ_ext,applied (static link equilibrium; contacts not computed).
-
-The arithmetic around MuJoCo's calls in :meth:`~PandaPlant.step` and :meth:`~PandaPlant.wrench_ext_hat`
-has a compiled path (``compiled``; ``sim_bridge/_plant_kernels.c``, docs/speed.md) held to this numpy
-code by test/test_compiled.py.
+(SI units.) M, C, G of the URDF (identical to ``PinocchioModel``) plus an optional payload; B the rotor
+inertia; τ_f Gaz et al.'s friction (assumed for the FR3 too); τ_motor = command + gravity held over the
+control period (``n_substeps`` physics steps through ``qfrc_applied``); τ_ext, a world wrench w at a
+body's origin, MuJoCo contacts. Readouts as the robot gives them: :meth:`~PandaPlant.tau_J`,
+:meth:`~PandaPlant.tau_ext_hat`, :meth:`~PandaPlant.wrench_ext_hat`, :meth:`~PandaPlant.gravity` (the
+nominal model's), :meth:`~PandaPlant.external_torque_truth`, :meth:`~PandaPlant.step_braked`. A
+compiled path for the arithmetic around MuJoCo, held to this code by test/test_compiled.py. Every
+term and readout: docs/sim_bridge.md ("The plant").
 """
 from __future__ import annotations
 

@@ -1,31 +1,11 @@
-"""Read a closed-loop bag back into a :class:`~adbsmc_ros.core.results.RunResult`.
+"""Read a closed-loop bag back into a :class:`~adbsmc_ros.core.results.RunResult` (:func:`read_run`).
 
-Works on bags written by ``bag_recorder`` and on bags of ``ros2 bag record`` (MCAP or sqlite3,
-rosbag2 metadata v8/v9). Topics (all names are arguments):
-
-* required: ``state_topic`` (default ``/joint_states``, sensor_msgs/JointState: q, dq) and
-  ``reference_topic`` (default ``/adbsmc_controller/reference``, sensor_msgs/JointState: q_d, dq_d;
-  its ``name`` gives the joints and their order). Without reference messages and with a ``run.json``
-  beside the bag (``adbsmc run``, the golden set), the reference is recomputed from the config it
-  names, at the state stamps (``info["aligned"]`` says so). Samples are joined on equal header stamps (the
-  controller stamps its reference with the state it answers); when no stamp is shared (e.g. a
-  30 Hz ``/joint_states`` merged by joint_state_publisher on hardware) the reference is linearly
-  interpolated onto the state stamps. Repeated stamps keep their first message.
-* optional: ``internals_topic`` (``/adbsmc_controller/internals``, labelled values, see
-  :mod:`adbsmc_ros.nodes.controller_node`) → ``internals`` and ``tau`` (the command as sent);
-  without it ``tau`` comes from ``command_topic`` (``/effort_controller/commands``, step-tagged
-  Float64MultiArray) when tagged, else it is NaN; ``truth_topic``
-  (``/mujoco_bridge/external_torque_truth``) → ``xi``: the truth published with state k+1 is the
-  external torque applied over [t_k, t_k+1) — the offline runner's ``xi[k]`` (NaN for the last sample).
-
-``t`` is the state stamp relative to the first joined sample, converted as the controller does.
-A CDR buffer rosbags cannot decode (rclpy's padding of empty float64 sequences) is decoded with
-rclpy instead.
-
-A bag that was never closed — its recorder killed, its disk full: no ``metadata.yaml``, an MCAP
-without summary — is read too (:func:`open_bag`): every message of the MCAP's complete chunks, in
-file order, with a logged warning (``info["bag_unclosed"]`` of the RunResult says so). The bag is
-not modified. docs/safety.md, "Faults".
+Bags of ``bag_recorder`` and of ``ros2 bag record`` (MCAP or sqlite3, metadata v8/v9): the states and the
+controller's reference are required (joined on equal stamps, else interpolated; the reference recomputed
+from run.json when absent), internals, commands and the truth optional. A CDR buffer rosbags rejects is
+decoded with rclpy; a bag never closed (killed recorder, full disk: no metadata, an MCAP without summary)
+is read from its complete chunks with a warning (:func:`open_bag`), never modified. Topics, alignment and
+time: docs/commands.md.
 """
 from __future__ import annotations
 

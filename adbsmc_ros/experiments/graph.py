@@ -1,36 +1,15 @@
-"""Start a ROS 2 graph as separate processes on a private domain, watch it, stop it cleanly.
+"""Start a ROS 2 graph as separate processes on a private domain, watch it, stop it cleanly (:class:`Graph`).
 
-The project's graph runs (bridge + controller + injector + recorder, the graph tests, ``adbsmc
-bench``) all go through :class:`Graph`::
+::
 
     with Graph(log_dir="out/run1") as g:
         g.start_node("bridge", "sim_bridge.mujoco_bridge", params={"timing": "lockstep", "duration": 2.0})
         g.start_node("ctrl", "adbsmc_ros.nodes.controller_node")
-        g.wait_for_output("bridge", "ready", timeout=20)
         g.wait("bridge", timeout=60)          # raises NodeFailed if any node crashed meanwhile
 
-Isolation: every graph gets its own ``ROS_DOMAIN_ID`` (random in 100–230 unless given) and
-localhost-only discovery. The id is reserved host-wide for the graph's lifetime with an ``flock``'ed
-lock file (``<tmp>/adbsmc_ros_domain_<id>.lock``, see :func:`reserve_domain_id`), so concurrent graphs
-(parallel test runs, a bench next to an experiment) never share a domain; the kernel drops the lock
-when the process dies, so a crash leaves nothing stale behind. ROS 2 Jazzy honours ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` (Iron
-and later); ``ROS_LOCALHOST_ONLY=1`` is deprecated there but still honoured, and it *overrides*
-the discovery range with a warning on every node start, so it is only set when
-``legacy_localhost_only=True`` (for Humble).
-
-Processes die with their parent, whatever kills it (SIGKILL included): each node is its own process
-group (``setsid``), and a small reaper process per graph holds the read end of a pipe whose write end
-only this process holds — when the process is gone (every thread: the kernel closes its descriptors)
-the reaper reads EOF, sends SIGTERM to every node group still listed, and SIGKILL after
-``reap_grace`` seconds to what ignored it (a node stuck in a system call, or spinning at SCHED_FIFO,
-never runs its SIGTERM handler). Nodes started from the main thread also get ``PR_SET_PDEATHSIG`` =
-SIGTERM (Linux), the kernel's immediate notice; not from other threads, because the kernel sends it
-when the *thread* that forked exits, not the process. stdout and stderr of each node go
-to ``<log_dir>/<name>.log``. Stopping sends SIGINT (rclpy's clean shutdown), then SIGTERM, then
-SIGKILL to the whole group. Leaving the ``with`` block — normally, on an exception, or on Ctrl-C
-(KeyboardInterrupt) — stops every node still running. A node that exits non-zero on its own is a
-failure: :meth:`Graph.poll_failures` lists them and :meth:`Graph.wait` / :meth:`Graph.check`
-raise :class:`NodeFailed` with the tail of its log.
+Promises: a host-wide reserved ``ROS_DOMAIN_ID`` and localhost-only discovery per graph; every node dies
+with its parent whatever kills it (a reaper process per graph, ``PR_SET_PDEATHSIG`` from the main thread);
+logs per node; leaving the ``with`` block stops every node (SIGINT, SIGTERM, SIGKILL). docs/commands.md.
 """
 from __future__ import annotations
 

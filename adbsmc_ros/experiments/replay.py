@@ -6,31 +6,11 @@
                       [--command-topic /effort_controller/commands] [--joint-names j1,...,j7]
                       [--tolerance 1e-7] [--max-states N] [-p name:=value ...]
 
-The check a user runs on a bag from a real robot (``ros2 bag record`` of the topics in
-docs/hardware.md: the joint states, the controller's reference, internals and commands) or on any
-bag of ``adbsmc run``:
-
-1. starts ``adbsmc_controller`` (``--controller``, default: the bag's run.json/provenance.json, else
-   adbsmc; ``--config``) as its own process on a private ROS domain with localhost-only discovery
-   (:class:`~adbsmc_ros.experiments.graph.Graph`), on sim time;
-2. feeds it the bag's recorded states one message at a time — each preceded by ``/clock`` (the bag's
-   own clock tick at that stamp when it has one, else the state's stamp: a robot bag has no clock)
-   — and waits for the command answering each (matched by its step tag);
-3. compares each replayed command with the recorded one, message by message: per-joint max |Δτ|.
-   Exit 1 when any exceeds ``--tolerance`` or a recorded command gets no answer.
-
-Which states are fed: from the first state the recorded controller answered (its first command's
-step) on, every state it answered — a state it did not answer (invalid, stale, a repeat) left its
-internal state unchanged, so leaving it out replays the same history. Repeated stamps (a bridge
-republishing state 0) are fed once. Commands must carry the step tag (the node's default
-``tag_step``). The virtual disturbance (``~/virtual_disturbance``, the injector's hardware target) is
-fed too when the bag has it, before the first state logged at or after it.
-
-The default tolerance :data:`TAU_TOL` = 1e-7 N·m: the node computes the same floating-point pipeline
-from the same recorded doubles, so a replay of a bag recorded with the same code and libraries
-deviates by 0; the allowance is for last-bit differences of another CPU or BLAS (~1e-16 relative in
-torques of ~10 N·m, kept across the observer's and K̂'s memory), far below 1e-3 N·m or the command
-change that a 1e-6 rad state change causes (test/test_golden.py shows both fail).
+Feeds the bag's recorded states (the ones the recorded controller answered) one at a time to an
+``adbsmc_controller`` process on a private domain and compares each answer with the recorded command
+(matched by the step tag): exit 1 when any joint differs by more than ``--tolerance`` (:data:`TAU_TOL`,
+1e-7 N·m) or a command gets no answer — the check that today's code still does what ran on the arm.
+Which states are fed, and why the tolerance: docs/commands.md.
 """
 from __future__ import annotations
 

@@ -3,28 +3,14 @@
 ::
 
     adbsmc run [--controller adbsmc] [--scenario impact] [--timing lockstep|realtime] [--duration S]
-               [--config FILE] [--params-file FILE] [--out DIR]
+               [--config FILE] [--params-file FILE] [--out DIR] [--video] [--foxglove] [--no-plots]
 
-starts, on a private ROS domain with localhost-only discovery (:class:`~adbsmc_ros.experiments.graph.Graph`):
-
-the nodes of :func:`adbsmc_ros.graph_description.sim_graph` (the description ``launch/sim.launch.py``
-builds from as well, so the two cannot drift):
-
-1. ``bag_recorder`` → ``DIR/bag`` (MCAP), then waits until it sees the bridge's and injector's publishers;
-2. ``mujoco_bridge`` (``timing``, ``duration``, q0 = the reference's start, ``lockstep_wait_disturbance``
-   in lockstep so that step k applies the disturbance computed from state k);
-3. ``disturbance_injector`` (``scenario``, target bridge);
-4. ``adbsmc_controller`` (``controller``, ``config``), which answers states only once the recorder
-   subscribes to its reference and internals (nothing of the run is missing from the bag);
-
-shows the sim-time progress (the recorder logs it from ``/clock``), waits for the bridge to finish,
-stops the other nodes (SIGINT: the recorder drains and closes the bag), and writes ``DIR/bag/``,
-``DIR/run.json``, ``DIR/bridge.json`` (the bridge's summary), ``DIR/metrics.json``, ``DIR/table.md``,
-the plots, ``DIR/report.html`` (the report page), with ``--video`` ``DIR/video.mp4``, and
-``DIR/logs/<node>.log``; ``--foxglove`` serves the topics live to Foxglove while the run goes. Ctrl-C or a crashing node stops every process (Graph).
-
-In lockstep the trajectory equals :func:`~adbsmc_ros.experiments.offline_panda.run_offline`'s
-(test/test_closed_loop_graph.py asserts max |Δq| ≤ 1e-9 rad).
+Starts the nodes of :func:`adbsmc_ros.graph_description.sim_graph` (the launch file's description too) on a
+private domain (:class:`~adbsmc_ros.experiments.graph.Graph`), shows the sim-time progress, stops them
+cleanly (the recorder drains and closes the bag) and writes the bag, run.json, the bridge's summary,
+metrics, table, plots and report.html into ``DIR``. Promises: in lockstep the trajectory equals
+:func:`~adbsmc_ros.experiments.offline_panda.run_offline`'s; a node that fails mid-run stops the run,
+flagged incomplete with the reason; a ``/**`` typo stops it before anything starts. docs/commands.md.
 """
 from __future__ import annotations
 
