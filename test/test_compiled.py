@@ -895,3 +895,21 @@ def test_reference_of_is_the_dataclass():
     with pytest.raises(dataclasses.FrozenInstanceError):
         a.q_d = np.ones(2)
     np.testing.assert_array_equal(dataclasses.replace(a, q_d=np.ones(2)).q_d, np.ones(2))
+
+
+def test_disturbance_check_takes_a_received_cdr_view():
+    """The bridge's joint disturbance arrives as a view on a received CDR buffer: float64 values at
+    offset 4 mod 8, not aligned. The check must read it (numpy path) exactly as an aligned copy, and
+    reject a NaN in it — the kernel reads aligned arrays only (a TypeError here stopped the bridge)."""
+    from sim_bridge.inputs import InputRejected, check_disturbance_torque
+
+    values = np.array([0.5, -2.0, 0.0, 1e-300, -0.0, 3.25, 7.0])
+    view = np.frombuffer(bytes(4) + values.tobytes(), dtype="<f8", count=7, offset=4)
+    assert not view.flags.aligned
+    np.testing.assert_array_equal(check_disturbance_torque(view), check_disturbance_torque(values.copy()))
+    bad = values.copy()
+    bad[2] = np.nan
+    with pytest.raises(InputRejected, match="non-finite"):
+        check_disturbance_torque(np.frombuffer(bytes(4) + bad.tobytes(), dtype="<f8", count=7, offset=4))
+    with pytest.raises(InputRejected, match="exceeds"):
+        check_disturbance_torque(np.frombuffer(bytes(4) + (values * 1e4).tobytes(), dtype="<f8", count=7, offset=4))
