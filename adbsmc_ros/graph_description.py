@@ -214,7 +214,10 @@ def sim_graph(controller: str, scenario: str, duration: float, timing: str, cont
         # log time = sim time (as `ros2 bag record --use-sim-time`); a lagging recorder drains before it stops
         _node("recorder", rparams, params_file=pf),
         _node("bridge", bparams, expect_exit=True, params_file=pf),
+        # the realtime bridge publishes its states best effort (adbsmc_ros/ros/qos.py): a reliable reader would not
+        # match and no disturbance would be injected
         _node("injector", {"scenario": scenario, "target": "bridge", "use_sim_time": False,
+                           "state_reliability": "best_effort" if timing == "realtime" else "reliable",
                            "control_dt": float(control_dt), "joint_names": names, "wait_for_subscribers": 2,
                            **(injector_params or {})}, params_file=pf),
         _node("controller", cparams, params_file=pf),

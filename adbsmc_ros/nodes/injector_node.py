@@ -37,6 +37,10 @@ INJECTOR_SCHEMA = Schema(
         Param("scenarios_file", str, "", description="scenarios file ('' = the package's config/scenarios.yaml)"),
         Param("target", str, "bridge", description="bridge: the bridge's disturbance inputs (sim); controller: the "
               "controller's virtual-disturbance input (hardware)", choices=("bridge", "controller")),
+        Param("state_reliability", str, "auto", description="QoS reliability of the state subscription: reliable "
+              "(depth 100: every state answered, lockstep), best_effort (depth 1: matches any publisher — the "
+              "realtime bridge publishes best effort, adbsmc_ros/ros/qos.py), auto: reliable for target bridge, "
+              "best_effort for target controller", choices=("auto", "reliable", "best_effort")),
         Param("robot", str, "panda", description="target controller: the arm whose model maps the impact wrench "
               "to joint torques (panda, fr3 or a .urdf path; the FR3 URDF has no hand: impact_body:=fr3_link8)"),
         Param("joint_names", str, [f"panda_joint{i}" for i in range(1, 8)], size=7,
@@ -127,8 +131,9 @@ class InjectorNode:
         # lockstep: a reliable, deep queue so that no state is skipped (each must be answered); raw CDR, read in
         # place at the layout of joint_names (or one learned from the publisher), else decoded (ros/cdr.py)
         self.state_reader = JointStateReader(p.joint_names)
+        reliable = p.state_reliability == "reliable" or (p.state_reliability == "auto" and p.target == "bridge")
         self.sub = node.create_subscription(JointState, p.state_topic, self._on_raw_state,
-                                            reliable100 if p.target == "bridge" else best_effort1, raw=True)
+                                            reliable100 if reliable else best_effort1, raw=True)
         self.ready = p.wait_for_subscribers == 0
         self.last_ns = None
         self._last_wrench = None  # the wrench last published, (body, fx, fy, fz, mx, my, mz), None: none / zero
