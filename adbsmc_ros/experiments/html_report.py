@@ -1,20 +1,11 @@
 """The report page: one self-contained HTML file per run (or several runs overlaid) that opens offline.
 
 ``adbsmc report BAG [BAG…] --html OUT.html`` and ``adbsmc run`` (``out/run/report.html``) write it;
-:func:`write_campaign_html` writes ``campaign.html``. What a page holds (docs/report.md):
-
-* the metrics table (whole run, settled, per joint; several runs side by side);
-* interactive plots (Plotly, its JavaScript inlined gzip-compressed and unpacked by the browser's
-  ``DecompressionStream``, so the page needs no network): q and q_d, e per joint; τ with the robot's τ
-  bound; dτ/dt with the FCI rate bound; ĥ, K̂; ξ̂ against the injected truth; the disturbance; the
-  FCI timeline from ``/diagnostics`` (robot mode, errors, success rate, misses). The x axes of all plots
-  are linked; buttons zoom every plot to an event;
-* the scenario's events (the 3.1 s step or impact) marked in every plot;
-* provenance (controller, parameters, git revision, seed, timing) and the video when there is one.
-
-Decimation (:func:`decimate`) keeps, per bucket of ``buckets`` over the run, the sample with the
-minimum and the one with the maximum (so no peak is hidden), and every sample within
-:data:`EVENT_WINDOW` of an event (so a zoom into the 50 ms after an impact shows the full 1 kHz data).
+:func:`write_campaign_html` writes ``campaign.html``. It holds the metrics table, linked zoomable Plotly
+plots (tracking, error, τ and dτ/dt with their bounds, ĥ, K̂, ξ̂ against the truth, the disturbance, the
+FCI timeline) with the scenario's events marked, the provenance and the video when there is one;
+Plotly's JavaScript is inlined gzip-compressed (no network). :func:`decimate` keeps the min and max per
+bucket (no peak hidden) and every sample within :data:`EVENT_WINDOW` of an event. docs/report.md.
 """
 from __future__ import annotations
 

@@ -1,22 +1,11 @@
-"""``adbsmc report BAG``: metrics.json (the :mod:`adbsmc_ros.core.metrics` contract), plots and a table from a bag.
+"""``adbsmc report BAG [BAG…]``: metrics.json (the :mod:`adbsmc_ros.core.metrics` contract), plots and a table
+from a bag; ``--html OUT.html`` the report page (:mod:`adbsmc_ros.experiments.html_report`).
 
-The bag needs two topics (``--state-topic``, ``--reference-topic`` point the reader elsewhere):
-
-* ``/joint_states`` — sensor_msgs/JointState, the measured q, q̇;
-* ``/adbsmc_controller/reference`` — sensor_msgs/JointState published by ``adbsmc_controller``
-  (position = q_d, velocity = q̇_d), stamped with the state it answers.
-
-so a plain ``ros2 bag record /joint_states /adbsmc_controller/reference`` on the robot is enough.
-Optional: ``/adbsmc_controller/internals`` (torques, s, ĥ, K̂, ξ̂ → torque, ĥ and observer plots),
-``/effort_controller/commands`` (torques, when there are no internals),
-``/mujoco_bridge/external_torque_truth`` (the true disturbance, sim). See
-:mod:`adbsmc_ros.experiments.bags`.
-
-``--html OUT.html`` writes the report page (:mod:`adbsmc_ros.experiments.html_report`, docs/report.md):
-one bag, or several overlaid (one colour per run, metrics side by side).
-
-``--joints 1,2`` selects joints by their 1-based number (Panda joint 1 = the first of the
-reference's names) for the metrics and plots; default all.
+The bag needs ``/joint_states`` (q, q̇) and ``/adbsmc_controller/reference`` (q_d, q̇_d, stamped with the
+state it answers) — a plain ``ros2 bag record`` of those two on the robot is enough; internals, commands
+and the truth add the torque, ĥ and observer plots (:mod:`adbsmc_ros.experiments.bags`). ``--state-topic``
+/ ``--reference-topic`` point the reader elsewhere; ``--joints 1,2`` selects joints (1-based). Several bags:
+overlaid, one colour per run, metrics side by side. docs/report.md.
 """
 from __future__ import annotations
 

@@ -1,20 +1,15 @@
 """``adbsmc soak``: the full graph for a long time — realtime, then lockstep — watching memory, FCI
-violations, the bag and the CPU each step costs. docs/safety.md, "Soak".
+violations, the bag and the CPU each step costs.
 
 ::
 
     adbsmc soak [--realtime-minutes 10] [--lockstep-minutes 30] [--minutes M] [--out out/soak]
                 [--controller adbsmc] [--scenario random] [--sample-period 10] [--no-rt]
 
-Each phase starts :func:`~adbsmc_ros.graph_description.sim_graph`'s four nodes (the bridge without a
-duration: it runs until stopped), samples every ``--sample-period`` s each node's RSS and CPU time
-(``/proc``) and the sim time the recorder logs, stops the graph after the phase's minutes (the bridge
-first: its summary), and judges: RSS slope after warm-up ≤ 0.1 MB/min per node, no FCI violation, the
-bag closed and (lockstep) every state in it, the CPU per step steady (the median of the last third of
-the windows within 25 % of the first third's). Realtime runs the bridge, controller and injector at
-SCHED_FIFO 80/70/60 where permitted (bridge on the first CPU, controller and injector on the last),
-each bounded by ``RLIMIT_RTTIME`` (a thread that spins 1 s without blocking is killed: a violation,
-not a hung machine). Writes ``soak.json``, ``soak.md`` and ``soak.png``; exit 1 when a criterion fails.
+Per phase: :func:`~adbsmc_ros.graph_description.sim_graph`'s nodes (the bridge until stopped; realtime at
+SCHED_FIFO where permitted, bounded by ``RLIMIT_RTTIME``), RSS and CPU per node every sample period, then
+the verdicts (RSS slope after warm-up ≤ 0.1 MB/min, no violation, the bag complete, CPU per step steady);
+``soak.json``, ``soak.md``, ``soak.png``; exit 1 when a criterion fails. docs/safety.md, "Soak".
 """
 from __future__ import annotations
 

@@ -1,20 +1,14 @@
 """The QoS of what a bridge's loop publishes (states, truth, /clock, the loop's /diagnostics): one place
 for both bridges, chosen so that a subscriber's lag can never block or stall the loop.
 
-* ``realtime`` (the simulator's 1 kHz loop, and the robot-paced ``fci_bridge``): BEST_EFFORT,
-  KEEP_LAST 1, VOLATILE. Fast DDS then uses its pure synchronous flow controller: a publication is one
-  non-blocking send per matched reader and nothing else — no history kept for repairs, no hand-off to
-  the participant's asynchronous sender thread (``dds.asyn``), no lock shared with it. A reader that
-  lags loses samples, like a logger behind FCI's UDP. Readers must subscribe best effort (a reliable
-  reader does not match); ``adbsmc run`` tells the recorder so (``best_effort_topics``).
-* ``lockstep``: RELIABLE, KEEP_LAST 10000 — the loop waits for its controller by design, and the bag of a
-  lockstep run must be complete: a sample a lagging recorder missed is repaired only after the writer's
-  next heartbeat (Fast DDS: every 3 s), so the history must outlast that at the fastest lockstep rate
-  (~2000 steps/s: 6000 samples; 1000 lost a burst of 94 states in a 2 min soak at ~330 steps/s).
+* ``realtime`` (the simulator's 1 kHz loop and the robot-paced ``fci_bridge``): BEST_EFFORT, KEEP_LAST 1 —
+  one non-blocking send per matched reader, nothing handed to Fast DDS's busy-retrying sender thread; a
+  lagging reader loses samples. Every reader must subscribe best effort (``adbsmc run`` tells the
+  recorder and the injector so).
+* ``lockstep``: RELIABLE, KEEP_LAST 10000 — the loop waits for its controller by design, and the bag must
+  be complete: the history outlasts one 3 s heartbeat at the fastest lockstep rate.
 
-Why (measured, docs/ros_graph.md "QoS of the loop"): a RELIABLE writer hands samples it cannot deliver
-at once (a reader's full transport queue, a retransmission a reader asked for) to ``dds.asyn``, whose
-loop retries without sleeping; at SCHED_FIFO on the loop's CPU that thread starved the loop forever.
+Why, and what was measured: docs/ros_graph.md, "QoS of the loop".
 """
 from __future__ import annotations
 
