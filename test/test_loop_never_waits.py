@@ -25,7 +25,8 @@ from adbsmc_ros.experiments.graph import Graph, ros_param_args
 HERE = os.path.dirname(os.path.abspath(__file__))
 PD_HOLD = {"env": {"PYTHONPATH": HERE}}
 DT = 0.001
-DURATION = 3.0  # s of sim time
+DURATION = 10.0  # s of sim time (= wall time: realtime); start-up and discovery on a loaded machine took up to
+#                  2.9 s before the freeze (CI with both cores busy): the loop must run on well past the thaw
 START_TIMEOUT = 120.0  # s: node start-up on a loaded 2-core machine (a bound on a wait, not a rate)
 RUN_TIMEOUT = 120.0  # s: the bridge's whole run; a loop that stalls never ends (the old bug: > 10 min)
 FROZEN = 1.0  # s (wall) the recorder stays stopped: ≥ 1000 states it cannot take
