@@ -26,7 +26,8 @@ import numpy as np
 import pytest
 
 DT = 0.001
-DURATION = 3.0  # s of sim time
+DURATION = 60.0  # s of sim time: the kill (or the full disk) always comes first, at any lockstep speed — the run
+#                  stops there (3 s ended before the kill once lockstep ran at ~1200 steps/s on an idle machine)
 FLUSH = 1.0  # s: the recorder's flush_period (its default and its upper bound)
 MARGIN = 0.5  # s of wall time beyond one flush period before the kill (a bound on a wait)
 KILL_AFTER = 0.3  # s of sim time the recorder must have logged first
