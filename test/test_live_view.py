@@ -197,8 +197,8 @@ def test_foxglove_layout_names_topics_and_fields_that_exist():
 @pytest.mark.graph
 @pytest.mark.slow
 def test_adbsmc_run_with_foxglove_and_video(tmp_path):
-    """`adbsmc run --foxglove --video` end to end (1 s lockstep): a client connected during the run gets
-    /joint_states equal to what the run's bag holds; the run writes report.html and a 30-frame video."""
+    """`adbsmc run --foxglove --video` end to end (5 s lockstep): a client connected during the run gets
+    /joint_states equal to what the run's bag holds; the run writes report.html and a video of 30 frames per second."""
     from adbsmc_ros.experiments.run import run_graph
 
     port, ready, got = {}, threading.Event(), {}
@@ -217,7 +217,8 @@ def test_adbsmc_run_with_foxglove_and_video(tmp_path):
     th = threading.Thread(target=client, daemon=True)
     th.start()
     out = tmp_path / "run"
-    run_graph("adbsmc", "impact", 1.0, "lockstep", str(out), log=log, video=True, foxglove_port=0)
+    # 5 s: on an idle machine a 1 s lockstep run (~0.8 s wall) ended before the client had subscribed
+    run_graph("adbsmc", "impact", 5.0, "lockstep", str(out), log=log, video=True, foxglove_port=0)
     th.join(60)
     expected, _raw = _bag_states(str(out / "bag"))
     received = got["r"]["/joint_states"]
@@ -232,5 +233,5 @@ def test_adbsmc_run_with_foxglove_and_video(tmp_path):
     assert min(m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in refs) == 0
     import imageio_ffmpeg
 
-    samples = len(expected)  # states in the bag (1000 unless the recorder lost one under load)
+    samples = len(expected)  # states in the bag (5000 unless the recorder lost one under load)
     assert imageio_ffmpeg.count_frames_and_secs(str(out / "video.mp4"))[0] == round(samples * 0.001 * 30)
