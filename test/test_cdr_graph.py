@@ -136,4 +136,4 @@ def test_clock_has_one_reader_in_the_run_graph(tmp_path):
             assert node.count_subscribers("/joint_states") == 3  # recorder, injector, controller: all discovered
             readers = node.get_subscriptions_info_by_topic("/clock")
             assert [(r.node_name, r.qos_profile.reliability) for r in readers] == [
-                ("bag_recorder", ReliabilityPolicy.RELIABLE)], readers
+                ("bag_recorder_take", ReliabilityPolicy.RELIABLE)], readers  # the recorder's subscriptions node

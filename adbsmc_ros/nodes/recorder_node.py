@@ -1,9 +1,11 @@
 """``bag_recorder``: records the closed loop into a rosbag2 MCAP bag (metadata v9, as Jazzy writes it) with ``rosbags``.
 
 Every topic needed to recompute metrics and plots (``topics`` adds others, typed or discovered), taken as
-raw CDR and written as received, logged in ROS time like ``ros2 bag record``; byte-identical repeats of a
-timed message skipped (counted); the offered QoS kept in the metadata; written incrementally (a chunk
-every ``flush_period`` ≤ 1 s). Promises: SIGINT/SIGTERM ends it cleanly after draining what DDS still
+raw CDR in batches (every queued sample of every topic each ``take_period``, not one wake-up per message)
+and written without decoding in reception order, logged in ROS time at reception like ``ros2 bag
+record``; byte-identical repeats of a timed message skipped (counted); samples lost before the take
+counted from the publication sequence numbers; the offered QoS kept in the metadata; written
+incrementally (a chunk every ``flush_period`` ≤ 1 s). Promises: SIGINT/SIGTERM ends it cleanly after draining what DDS still
 holds for the run's topics (:func:`drain`, judged by the topics, not by /diagnostics); a full disk is one
 error naming the path (exit 4), never a traceback. The default topics, log time, repeats, repairs and
 the drain: docs/nodes.md.
@@ -29,6 +31,12 @@ from adbsmc_ros.ros.bag_io import close_as_jazzy, to_rosbags
 __all__ = ["RECORDER_SCHEMA", "DEFAULT_TOPICS", "to_rosbags", "close_as_jazzy", "main"]
 
 NODE_NAME = "bag_recorder"
+#: the node that owns the subscriptions: never added to an executor, so no message wakes the recorder;
+#: :meth:`Recorder.take` takes what DDS queued for them
+TAKE_NODE_NAME = NODE_NAME + "_take"
+#: the depth check: the fastest topic of the loop (1 kHz states) and how many take periods late a take may be
+RATE_BOUND = 1000.0  # Hz
+TAKE_MARGIN = 10
 
 #: topic -> message type of the closed loop (the defaults of the four nodes)
 DEFAULT_TOPICS = {
@@ -52,14 +60,19 @@ RECORDER_SCHEMA = Schema(
               description="comma-separated topics to record: '/name' (known or discovered type) or "
                           "'/name=pkg/msg/Type'"),
         Param("best_effort_topics", str, "", description="comma-separated topics subscribed best effort"),
-        Param("depth", int, 10000, "", "KEEP_LAST depth of every subscription", lo=1, hi=1_000_000),
+        Param("depth", int, 10000, "", "KEEP_LAST depth of every subscription: what DDS holds between two takes; "
+              "must be ≥ 1 kHz × take_period × 10 (a 1 kHz topic, a take ten periods late, checked at start-up)",
+              lo=1, hi=1_000_000),
+        Param("take_period", float, 0.02, "s", "take every queued sample of every topic this often (wall): the "
+              "recorder wakes at this rate, not per message (depth ≥ 1 kHz × take_period × 10)", lo=0.005, hi=0.1),
         Param("flush_period", float, 1.0, "s", "close the pending chunk and flush to disk this often (wall): what a "
               "killed recorder loses (at most 1 s, docs/safety.md)", lo=0.05, hi=1.0),
         Param("drain_timeout", float, 1.0, "s", "on SIGINT/SIGTERM: keep taking queued messages until every "
               "recorded topic (but drain_ignore) has gone quiet, at most this long", lo=0.0, hi=60.0),
         Param("drain_quiet", float, 3.5, "s", "drain: a topic with a publisher left is done after this long without a "
               "message (> Fast DDS's 3 s heartbeat period: what a reliable writer still has for us is announced "
-              "within one; a topic whose publishers are gone: after 0.5 s)", lo=0.05, hi=30.0),
+              "within one; a topic whose publishers are gone: once a take 0.05 s after that found nothing)",
+              lo=0.05, hi=30.0),
         Param("drain_ignore", str, "/diagnostics", description="drain: comma-separated topics not waited for "
               "(status heartbeats their nodes keep publishing after the run; still recorded meanwhile)"),
         Param("progress_period", float, 1.0, "s", "log 'progress: sim time … s' from /clock this often (wall; "
@@ -119,6 +132,10 @@ class Recorder:
                 self._check_type(typ, entry)
             self.wanted[name] = typ
         self.best_effort = {t.strip() for t in p.best_effort_topics.split(",") if t.strip()}
+        if p.depth < RATE_BOUND * p.take_period * TAKE_MARGIN:
+            raise ParameterError(f"parameter 'depth' = {p.depth} cannot hold what a {RATE_BOUND:g} Hz topic publishes in "
+                                 f"{TAKE_MARGIN} take periods of {p.take_period:g} s (need ≥ "
+                                 f"{RATE_BOUND * p.take_period * TAKE_MARGIN:.0f}; or a shorter take_period)")
         self._qos_rel = QoSProfile(depth=p.depth, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
         self._qos_be = QoSProfile(depth=p.depth, reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST)
         parent = os.path.dirname(os.path.abspath(p.path))
@@ -142,6 +159,19 @@ class Recorder:
             raise
 
     def _start(self, node) -> None:
+        from rclpy.node import Node
+        from rclpy.parameter import Parameter
+
+        # the subscriptions' node: global arguments (remaps) apply, but no sim time (its TimeSource would
+        # subscribe /clock for nothing), no parameter services, no rosout
+        self.take_node = Node(TAKE_NODE_NAME, namespace=node.get_namespace(), start_parameter_services=False,
+                              enable_rosout=False,
+                              parameter_overrides=[Parameter("use_sim_time", Parameter.Type.BOOL, False)])
+        self._pending: list = []  # (received ns, topic, raw) taken after a batch's cut: written with the next
+        self.lost: dict[str, int] = {}  # topic -> publication sequence numbers skipped (lost before the take)
+        self.seq_unchecked: set[str] = set()  # topics with more than one writer: gaps not judged
+        self._seq: dict[str, int] = {}
+        self.queue_full: dict[str, int] = {}  # topic -> takes that found its queue full (depth samples)
         self.conns = {}
         self.subs = {}
         self.repeats: dict[str, int] = {}
@@ -156,7 +186,7 @@ class Recorder:
         self.matched: set[str] = set()
         self.skipped: dict[str, str] = {}  # discovered topics whose type cannot be recorded
         self.last_clock = None
-        self.last_rx: dict[str, float] = {}  # topic -> monotonic time of its last message (the drain reads it)
+        self.last_rx: dict[str, float] = {}  # topic -> monotonic time of the last take that got one (the drain's)
         self.drain_report: dict | None = None
         self.write_error: str | None = None  # set when the bag could not be written (write_failed)
         self.log = node.get_logger()
@@ -164,7 +194,7 @@ class Recorder:
             if typ is not None:
                 self._subscribe(name, typ)
         if self.use_sim_time and "/clock" in self.subs:
-            # our reliable /clock subscription is the log clock (_log_time): the node's TimeSource would take
+            # our reliable /clock subscription is the log clock (take): the node's TimeSource would take
             # every tick a second time (best effort) for nothing — switching it off drops that subscription
             from rclpy.parameter import Parameter
 
@@ -187,9 +217,11 @@ class Recorder:
         self.repeats[name] = 0
         self._timed[name] = _time_kind(self.typestore, typ)
         self._valid_sizes[name] = set()
+        self.lost[name] = 0
+        self.queue_full[name] = 0
         qos = self._qos_be if name in self.best_effort else self._qos_rel
-        self.subs[name] = (self.node.create_subscription(pytype, name, lambda raw, n=name: self._on_raw(n, raw), qos,
-                                                         raw=True), pytype, typ)
+        # the callback never runs (the take node is not spun): take() takes the samples
+        self.subs[name] = (self.take_node.create_subscription(pytype, name, _never_called, qos, raw=True), pytype, typ)
 
     def discover(self) -> None:
         """Subscribe to wanted topics without a type once they appear; log first publisher matches."""
@@ -211,16 +243,78 @@ class Recorder:
                     continue
                 self.wanted[name] = types[0]
         for name, (sub, _, _) in self.subs.items():
-            if name not in self.matched and sub.get_publisher_count() > 0:
+            if name in self.matched and name in self.seq_unchecked:
+                continue
+            count = sub.get_publisher_count()
+            if count > 1:  # more than one writer: their sequence numbers interleave, gaps are not losses
+                self.seq_unchecked.add(name)
+            if name not in self.matched and count > 0:
                 self.matched.add(name)
                 self.log.info(f"publisher matched on {name}")
 
-    def _log_time(self) -> int:
-        if not self.use_sim_time:
-            return time.time_ns()
-        if "/clock" in self.subs:
-            return self.sim_ns
-        return self.node.get_clock().now().nanoseconds
+    def take(self, final: bool = False) -> int:
+        """Take every queued sample of every topic and write them in reception order; return how many.
+
+        The batch is cut at the wall time it started (DDS's reception stamps are wall time): a sample received
+        while the topics are being taken waits for the next batch, so that the bag's messages stay in reception
+        order across topics and batches (``final``: no cut, everything is written). Per topic, a gap in the
+        publication sequence numbers of its one writer is a sample lost before the take (counted in ``lost``)."""
+        cut = None if final else time.time_ns()
+        batch = self._pending
+        self._pending = []
+        depth = self.p.depth
+        taken_at = time.monotonic()
+        for name, (sub, _, _) in self.subs.items():
+            handle, mtype = sub.handle, sub.msg_type
+            n = 0
+            last = self._seq.get(name)
+            with handle:
+                while True:
+                    got = handle.take_message(mtype, True)
+                    if got is None:
+                        break
+                    raw, info = got
+                    n += 1
+                    seq = info.get("publication_sequence_number")
+                    if seq is None:
+                        self.seq_unchecked.add(name)
+                    elif last is not None:
+                        if seq > last + 1:
+                            self.lost[name] += seq - last - 1
+                        elif seq <= last:  # another writer (or a restarted one): gaps cannot be judged
+                            self.seq_unchecked.add(name)
+                    last = seq
+                    batch.append((info.get("received_timestamp") or time.time_ns(), name, raw))
+            if n:
+                self._seq[name] = last
+                self.last_rx[name] = taken_at
+                if n >= depth:  # the queue was full: older samples may have been replaced (the gaps say)
+                    self.queue_full[name] += 1
+        if not batch:
+            return 0
+        batch.sort(key=_received)
+        if cut is not None and batch[-1][0] > cut:
+            import bisect
+
+            i = bisect.bisect_right(batch, cut, key=_received)
+            batch, self._pending = batch[:i], batch[i:]
+        sim = self.use_sim_time
+        clock = "/clock" in self.subs
+        for received, name, raw in batch:
+            if name == "/clock" and len(raw) >= 12:
+                sec, nsec = struct.unpack_from("<iI" if raw[1] == 1 else ">iI", raw, 4)  # CDR header, then Time
+                self.sim_ns = max(self.sim_ns, sec * 1_000_000_000 + nsec)
+            # log time: ROS time at reception (sim time: the last /clock received before it)
+            t = received if not sim else self.sim_ns if clock else self.node.get_clock().now().nanoseconds
+            self._record(name, raw, t)
+        return len(batch)
+
+    def lost_report(self) -> dict:
+        """Samples lost before the take, per topic with one writer (publication sequence gaps); the rest."""
+        return {"lost": {n: v for n, v in self.lost.items() if n not in self.seq_unchecked},
+                "lost_total": sum(v for n, v in self.lost.items() if n not in self.seq_unchecked),
+                "unchecked": sorted(self.seq_unchecked & set(self.subs)),
+                "queue_full_takes": {n: v for n, v in self.queue_full.items() if v}}
 
     def _offered_qos(self, name: str) -> list:
         """The QoS profiles the publishers of ``name`` offer, as rosbags Qos (rosbag2's offered_qos_profiles)."""
@@ -261,12 +355,8 @@ class Recorder:
             return read_tag(msg.layout) is not None
         return True
 
-    def _on_raw(self, name: str, raw: bytes) -> None:
-        self.last_rx[name] = time.monotonic()
-        if name == "/clock" and len(raw) >= 12:
-            sec, nsec = struct.unpack_from("<iI" if raw[1] == 1 else ">iI", raw, 4)  # CDR header, then Time
-            self.sim_ns = max(self.sim_ns, sec * 1_000_000_000 + nsec)
-        t = self._log_time()
+    def _record(self, name: str, raw: bytes, t: int) -> None:
+        """Write one taken sample at log time ``t`` [ns] (unless a repeat; repaired if rosbags cannot read it)."""
         if self._is_repeat(name, raw):
             self.repeats[name] += 1
             return
@@ -314,6 +404,7 @@ class Recorder:
             for name in self.subs:  # topics that never got a message are listed too (count 0)
                 self._connection(name)
             self.writer.set_custom_data("adbsmc.repeats_skipped", json.dumps(self.repeats, sort_keys=True))
+            self.writer.set_custom_data("adbsmc.lost", json.dumps(self.lost_report(), sort_keys=True))
             if self.drain_report is not None:
                 self.writer.set_custom_data("adbsmc.drain", json.dumps(self.drain_report, sort_keys=True))
             close_as_jazzy(self.writer)
@@ -328,6 +419,18 @@ class Recorder:
         except Exception:
             pass
         shutil.rmtree(self.p.path, ignore_errors=True)  # it did not exist before (checked above)
+        take_node = getattr(self, "take_node", None)
+        if take_node is not None:
+            take_node.destroy_node()
+            self.take_node = None
+
+
+def _never_called(msg) -> None:  # pragma: no cover - the take node is never spun
+    raise AssertionError("bag_recorder: a subscription callback ran (its node must not be in an executor)")
+
+
+def _received(item) -> int:
+    return item[0]
 
 
 _STOP = {"flag": False}
@@ -357,10 +460,18 @@ def _loop(rec: Recorder, executor) -> int:
     next_discover = 0.0
     progress_every = rec.p.progress_period
     next_progress = time.monotonic() + progress_every
+    take_every = rec.p.take_period
+    next_take = time.monotonic() + take_every
     try:
         while not _STOP["flag"]:
-            executor.spin_once(timeout_sec=0.05)
+            # the executor has only the node's services (no subscription): it sleeps until the next take
+            executor.spin_once(timeout_sec=max(0.0, next_take - time.monotonic()))
             now = time.monotonic()
+            if now >= next_take:
+                rec.take()
+                next_take += take_every
+                if next_take <= now:  # a late take: the next one a full period on, not at once
+                    next_take = now + take_every
             if progress_every > 0 and now >= next_progress:
                 rec.progress()
                 next_progress = now + progress_every
@@ -390,19 +501,21 @@ def write_failed(rec: Recorder, exc: OSError) -> int:
     return EXIT_WRITE_FAILED
 
 
-#: drain: a topic whose publishers are gone is done after this long without a message (its queue is empty)
-GONE_QUIET = 0.5  # s
+#: drain: a topic whose publishers are gone is done once a take this long after that found nothing for it (what
+#: its writer sent is then in our queue: no repair can come from a writer that is gone)
+GONE_GRACE = 0.05  # s
 
 
 def drain(rec: Recorder, executor) -> dict:
     """Take what DDS still holds for the run's topics, then return (the bag is closed after).
 
     Every recorded topic but ``drain_ignore`` must settle: no message for ``drain_quiet`` while a
-    publisher is left (a reliable writer may still be sending), for :data:`GONE_QUIET` once its publishers
-    are gone; at most ``drain_timeout``. Topics in ``drain_ignore`` (``/diagnostics``: status the nodes
-    keep publishing after the run) are recorded meanwhile but never waited for. The report — messages
-    taken per topic, how long, why it ended, what was still arriving — is logged and written to the
-    bag's custom data (``adbsmc.drain``).
+    publisher is left (a reliable writer may still be sending), or — once its publishers are gone — a take
+    :data:`GONE_GRACE` after that which found nothing; at most ``drain_timeout``. It takes every
+    ``take_period``. Topics in ``drain_ignore`` (``/diagnostics``: status the nodes keep publishing after
+    the run) are recorded meanwhile but never waited for. The report — messages taken per topic, how long,
+    why it ended, what was still arriving, samples lost — is logged and written to the bag's custom data
+    (``adbsmc.drain``).
     """
     p = rec.p
     ignore = {t.strip() for t in p.drain_ignore.split(",") if t.strip()}
@@ -410,39 +523,65 @@ def drain(rec: Recorder, executor) -> dict:
     end = start + p.drain_timeout
     before = dict(rec.counts)
     waited = [n for n in rec.subs if n not in ignore]
-    gone: dict[str, bool] = {}
+    gone_at: dict[str, float] = {}  # topic -> when its publisher count was first seen 0 (forgotten if one comes)
     next_graph = 0.0
     reason = "timeout"
     while True:
         now = time.monotonic()
         if now >= next_graph:  # publisher counts are a graph query: not on every turn
-            gone = {n: rec.subs[n][0].get_publisher_count() == 0 for n in waited if n in rec.subs}
+            for n in waited:
+                if n in rec.subs and rec.subs[n][0].get_publisher_count() == 0:
+                    gone_at.setdefault(n, now)
+                else:
+                    gone_at.pop(n, None)
             next_graph = now + 0.05
-        pending = [n for n in waited if n in rec.subs and now - max(rec.last_rx.get(n, start), start)
-                   < (GONE_QUIET if gone.get(n) else p.drain_quiet)]
+        rec.take()  # after the graph query: a topic seen gone is judged by a take that came after it
+        now = time.monotonic()
+        pending = []
+        for n in waited:
+            if n not in rec.subs:
+                continue
+            last = max(rec.last_rx.get(n, start), start)
+            if n in gone_at:
+                if now - max(last, gone_at[n]) < GONE_GRACE:
+                    pending.append(n)
+            elif now - last < p.drain_quiet:
+                pending.append(n)
         if not pending:
             reason = "quiet"
             break
         if now >= end:
             break
-        executor.spin_once(timeout_sec=0.02)
+        executor.spin_once(timeout_sec=p.take_period)
+    rec.take(final=True)  # what came since the last cut (and the samples held back by it)
     now = time.monotonic()
     taken = {n: rec.counts.get(n, 0) - before.get(n, 0) for n in rec.counts}
     rec.drain_report = {
         "reason": reason, "before": before, "seconds": round(now - start, 3), "taken": taken, "taken_total": sum(taken.values()),
         "last_message_s": {n: round(rec.last_rx[n] - start, 3) for n in rec.subs if rec.last_rx.get(n, start) > start},
-        "publishers_gone": sorted(n for n, g in gone.items() if g),
+        "publishers_gone": sorted(gone_at),
         "still_arriving": sorted(n for n in rec.subs if now - rec.last_rx.get(n, -1e9) < p.drain_quiet),
         "pending_at_timeout": [] if reason == "quiet" else sorted(pending), "ignored": sorted(ignore)}
     r = rec.drain_report
+    lost = rec.lost_report()
     rec.log.info(f"drain: took {r['taken_total']} messages in {r['seconds']:.2f} s; ended: "
                  + ("every run topic quiet or without publishers" if reason == "quiet" else
                     f"drain_timeout {p.drain_timeout:g} s with {', '.join(r['pending_at_timeout'])} still arriving")
-                 + (f"; still arriving (not waited for): {', '.join(r['still_arriving'])}" if r["still_arriving"] else ""))
+                 + (f"; still arriving (not waited for): {', '.join(r['still_arriving'])}" if r["still_arriving"] else "")
+                 + f"; lost before a take: {lost['lost_total']}")
     return rec.drain_report
 
 
 def _finish(rec: Recorder) -> None:
+    try:
+        _finish_bag(rec)
+    finally:
+        take_node = getattr(rec, "take_node", None)
+        if take_node is not None:
+            take_node.destroy_node()
+
+
+def _finish_bag(rec: Recorder) -> None:
     if rec.write_error is not None:  # the disk refused: closing would only fail again
         rec.writer = None
         print(f"{NODE_NAME}: the bag {rec.p.path} was not closed ({rec.write_error})", flush=True)
@@ -459,8 +598,13 @@ def _finish(rec: Recorder) -> None:
     if reps:
         per += "; repeats skipped: " + ", ".join(f"{k} {v}" for k, v in reps.items())
     skipped = f"; not recorded (type unknown): {', '.join(rec.skipped)}" if rec.skipped else ""
+    lost = rec.lost_report()
+    lost_text = f"lost {lost['lost_total']} (publication sequence gaps" + (
+        f"; not judged, several writers: {', '.join(lost['unchecked'])})" if lost["unchecked"] else ")")
+    if lost["lost_total"]:
+        lost_text += ": " + ", ".join(f"{k} {v}" for k, v in lost["lost"].items() if v)
     print(f"{NODE_NAME}: wrote {total} messages to {rec.p.path} ({per}); repaired {rec.repaired}, dropped "
-          f"{rec.dropped}{skipped}", flush=True)
+          f"{rec.dropped}, {lost_text}{skipped}", flush=True)
 
 
 def parameter_rows() -> list[tuple[str, Param, bool]]:
