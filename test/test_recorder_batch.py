@@ -110,6 +110,8 @@ def test_batches_keep_reception_order_log_time_and_count_what_overflowed(tmp_pat
     assert res["lost"]["lost"]["/joint_states"] == EXTRA and res["lost"]["lost"]["/clock"] == 0
     assert res["lost"]["lost_total"] == EXTRA and res["lost"]["unchecked"] == []
     assert res["lost"]["queue_full_takes"] == {"/joint_states": 1}
+    assert res["lost"]["last_stamp_s"] == {"/clock": pytest.approx(0.020, abs=1e-12),
+                                           "/joint_states": pytest.approx((2000 + EXTRA + DEPTH - 1) * 1e-3, abs=1e-12)}
     meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
     assert json.loads(meta["custom_data"]["adbsmc.lost"])["lost_total"] == EXTRA
     assert f"lost {EXTRA} (publication sequence gaps): /joint_states {EXTRA}" in out

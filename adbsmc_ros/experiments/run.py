@@ -187,7 +187,7 @@ def run_graph(controller: str, scenario: str, duration: float | None, timing: st
         # the bridge is done (or the run stopped), so nothing new is published: stop the recorder first, while
         # the other publishers are alive (a reliable writer that exits takes its unsent samples with it); on a
         # loaded machine it may be seconds behind: it drains until the run's topics are quiet (the bridge's,
-        # whose publisher is gone, after 0.5 s; the controller's and injector's after drain_quiet, one DDS
+        # whose publisher is gone, at once; the controller's and injector's after drain_quiet, one DDS
         # heartbeat period: what they still have for it is announced within one), ignoring /diagnostics
         rc = g.stop("recorder", timeout=45.0)
         if rc != 0 and (failed is None or failed.name != "recorder"):

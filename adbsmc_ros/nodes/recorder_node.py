@@ -172,6 +172,7 @@ class Recorder:
         self.seq_unchecked: set[str] = set()  # topics with more than one writer: gaps not judged
         self._seq: dict[str, int] = {}
         self.queue_full: dict[str, int] = {}  # topic -> takes that found its queue full (depth samples)
+        self.last_stamp_ns: dict[str, int] = {}  # stamped topic / clock -> its last stamp taken [ns]
         self.conns = {}
         self.subs = {}
         self.repeats: dict[str, int] = {}
@@ -288,6 +289,9 @@ class Recorder:
             if n:
                 self._seq[name] = last
                 self.last_rx[name] = taken_at
+                if self._timed[name] in ("stamped", "clock") and len(raw) >= 12:  # header.stamp / clock first
+                    sec, nsec = struct.unpack_from("<iI" if raw[1] == 1 else ">iI", raw, 4)
+                    self.last_stamp_ns[name] = sec * 1_000_000_000 + nsec
                 if n >= depth:  # the queue was full: older samples may have been replaced (the gaps say)
                     self.queue_full[name] += 1
         if not batch:
@@ -314,7 +318,10 @@ class Recorder:
         return {"lost": {n: v for n, v in self.lost.items() if n not in self.seq_unchecked},
                 "lost_total": sum(v for n, v in self.lost.items() if n not in self.seq_unchecked),
                 "unchecked": sorted(self.seq_unchecked & set(self.subs)),
-                "queue_full_takes": {n: v for n, v in self.queue_full.items() if v}}
+                "queue_full_takes": {n: v for n, v in self.queue_full.items() if v},
+                # the last stamp taken per stamped topic and /clock: a tail DDS never delivered (its writer gone
+                # before a repair) leaves no gap, but its topic ends before the others
+                "last_stamp_s": {n: v * 1e-9 for n, v in self.last_stamp_ns.items()}}
 
     def _offered_qos(self, name: str) -> list:
         """The QoS profiles the publishers of ``name`` offer, as rosbags Qos (rosbag2's offered_qos_profiles)."""
