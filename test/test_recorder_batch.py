@@ -11,7 +11,8 @@ exactly what is queued when ``Recorder.take`` runs — no timing, no machine loa
 - order and log time: /clock ticks and states published interleaved land in the bag in publication order
   and each state is logged at the sim time of the last tick published before it (``ros2 bag record
   --use-sim-time`` semantics), although the batch took the topics one after the other;
-- a depth too small for the take period stops the node at start-up (exit 2, naming ``depth``).
+- a depth too small for the take period stops the node at start-up (exit 2, naming ``depth``);
+- the batch writer (``bag_io.write_batch``) writes the same bytes as rosbags' own ``Writer.write``.
 """
 from __future__ import annotations
 
@@ -22,7 +23,6 @@ import pytest
 
 from adbsmc_ros.experiments.graph import Graph, NodeFailed
 
-pytestmark = pytest.mark.graph
 
 DEPTH = 50  # the smallest depth the check admits at take_period 0.005 (1 kHz × 0.005 s × 10)
 EXTRA = 250  # published beyond the depth between two takes: lost, and counted
@@ -82,6 +82,7 @@ def _run(tmp_path):
     return bag, json.loads(line), out
 
 
+@pytest.mark.graph
 def test_batches_keep_reception_order_log_time_and_count_what_overflowed(tmp_path):
     from rosbags.rosbag2 import Reader
     from rosbags.typesys import Stores, get_typestore
@@ -117,6 +118,7 @@ def test_batches_keep_reception_order_log_time_and_count_what_overflowed(tmp_pat
     assert f"lost {EXTRA} (publication sequence gaps): /joint_states {EXTRA}" in out
 
 
+@pytest.mark.graph
 def test_a_depth_too_small_for_the_take_period_stops_the_node(tmp_path):
     with Graph(log_dir=tmp_path / "logs") as g:
         g.start_node("recorder", "adbsmc_ros.nodes.recorder_node", expect_exit=True,
@@ -127,3 +129,39 @@ def test_a_depth_too_small_for_the_take_period_stops_the_node(tmp_path):
         text = g.nodes["recorder"].output()
     assert "invalid parameter" in text and "'depth' = 199" in text and "need ≥ 200" in text
     assert not (tmp_path / "bag").exists()
+
+
+def test_write_batch_writes_the_bytes_rosbags_writes(tmp_path):
+    """The independent path is rosbags' own per-message ``Writer.write``: same messages (three channels,
+    sizes 0–20 kB, log times out of order, > 2 MiB so that chunks close mid-batch), byte-identical files."""
+    import numpy as np
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    from adbsmc_ros.ros.bag_io import write_batch
+
+    ts = get_typestore(Stores.ROS2_JAZZY)
+    rng = np.random.default_rng(15)
+    msgs = [(int(rng.integers(3)), int(rng.integers(0, 2**40)), rng.bytes(int(rng.integers(0, 20_000))))
+            for _ in range(400)]
+    assert sum(len(m[2]) for m in msgs) > 2 * 2**20
+
+    def bag(parent, batched):  # the same bag name in two folders: the name is inside the files
+        (tmp_path / parent).mkdir()
+        path = tmp_path / parent / "bag"
+        w = Writer(path, version=9, storage_plugin=StoragePlugin.MCAP)
+        w.open()
+        conns = [w.add_connection(f"/t{i}", "std_msgs/msg/String", typestore=ts) for i in range(3)]
+        items = [(conns[c], t, data) for c, t, data in msgs]
+        if batched:
+            write_batch(w, items[:150])
+            write_batch(w, items[150:])
+        else:
+            for conn, t, data in items:
+                w.write(conn, t, data)
+        w.close()
+        return (path / "bag.mcap").read_bytes(), (path / "metadata.yaml").read_text()
+
+    one = bag("one_by_one", False)
+    batched = bag("batched", True)
+    assert one[0] == batched[0] and one[1] == batched[1]

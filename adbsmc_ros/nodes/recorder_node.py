@@ -26,7 +26,7 @@ from adbsmc_ros.ros.params import declare_schema
 from adbsmc_ros.ros.node_main import help_text, node_main
 from adbsmc_ros.ros.rt import RT_PARAMS, apply_realtime_params
 from adbsmc_ros.fci.step_tag import read_tag
-from adbsmc_ros.ros.bag_io import close_as_jazzy, to_rosbags
+from adbsmc_ros.ros.bag_io import close_as_jazzy, to_rosbags, write_batch
 
 __all__ = ["RECORDER_SCHEMA", "DEFAULT_TOPICS", "to_rosbags", "close_as_jazzy", "main"]
 
@@ -168,6 +168,7 @@ class Recorder:
                               enable_rosout=False,
                               parameter_overrides=[Parameter("use_sim_time", Parameter.Type.BOOL, False)])
         self._pending: list = []  # (received ns, topic, raw) taken after a batch's cut: written with the next
+        self._out: list = []  # (connection, log time, raw) of the batch being written
         self.lost: dict[str, int] = {}  # topic -> publication sequence numbers skipped (lost before the take)
         self.seq_unchecked: set[str] = set()  # topics with more than one writer: gaps not judged
         self._seq: dict[str, int] = {}
@@ -311,6 +312,8 @@ class Recorder:
             # log time: ROS time at reception (sim time: the last /clock received before it)
             t = received if not sim else self.sim_ns if clock else self.node.get_clock().now().nanoseconds
             self._record(name, raw, t)
+        out, self._out = self._out, []
+        write_batch(self.writer, out)
         return len(batch)
 
     def lost_report(self) -> dict:
@@ -387,7 +390,7 @@ class Recorder:
                     self.dropped += 1
                     self.log.warning(f"message on {name} dropped: {exc}", throttle_duration_sec=1.0)
                     return
-        self.writer.write(self._connection(name), t, raw)
+        self._out.append((self._connection(name), t, raw))  # written by take() after the batch
         self.counts[name] += 1
         if name == "/clock":
             self.last_clock = raw

@@ -1,5 +1,6 @@
 """Writing rosbag2 bags as Jazzy's rosbag2 does, with rosbags: an rclpy message as a rosbags message
-(:func:`to_rosbags`) and a writer closed with Jazzy's metadata (:func:`close_as_jazzy`). docs/ros_graph.md.
+(:func:`to_rosbags`), a batch of messages written in one go (:func:`write_batch`, the same bytes as rosbags'
+``Writer.write``) and a writer closed with Jazzy's metadata (:func:`close_as_jazzy`). docs/ros_graph.md.
 """
 from __future__ import annotations
 
@@ -58,3 +59,55 @@ def close_as_jazzy(writer) -> None:
     writer.close()
     text = path.read_text(encoding="utf-8")
     path.write_text(text.replace("ros_distro: rosbags", "ros_distro: jazzy"), encoding="utf-8")
+
+
+_MESSAGE_HEAD = None  # struct.Struct("<BQHIQQ"): an MCAP Message record's opcode, length and fixed fields
+
+
+def write_batch(writer, items) -> None:
+    """Write ``items`` — (connection, log time ns, CDR bytes), in order — as ``writer.write`` would, one by one.
+
+    For rosbags' uncompressed MCAP storage, each message record is packed in one call, with the same
+    bookkeeping (the bag's, the file's and the chunk's time ranges, per-channel counts and chunk index, a
+    chunk closed past 1 MiB) and the same bytes as rosbags' own ``Writer.write`` (held to it: test/test_recorder_batch.py);
+    any other writer is written message by message through ``writer.write``."""
+    global _MESSAGE_HEAD
+    storage = getattr(writer, "storage", None)
+    if (type(storage).__name__ != "McapWriter" or getattr(writer, "compression_mode", None) is None
+            or writer.compression_mode.name != "NONE" or not hasattr(storage, "chunk")):
+        for conn, t, data in items:
+            writer.write(conn, t, data)
+        return
+    if _MESSAGE_HEAD is None:
+        import struct
+
+        _MESSAGE_HEAD = struct.Struct("<BQHIQQ")
+    pack = _MESSAGE_HEAD.pack
+    counts, stats = writer.counts, storage.channel_stats
+    known = {id(c) for c in writer.connections}
+    for conn, t, data in items:
+        if id(conn) not in known:  # not one of the writer's own objects: its checks (WriterError if unknown)
+            writer.write(conn, t, data)
+            continue
+        chunk = storage.chunk
+        bio = chunk.bio
+        if t < storage.message_start_time:
+            storage.message_start_time = t
+        if t > storage.message_end_time:
+            storage.message_end_time = t
+        if t < chunk.message_start_time:
+            chunk.message_start_time = t
+        if t > chunk.message_end_time:
+            chunk.message_end_time = t
+        cid = conn.id
+        stats[cid] += 1
+        chunk.msgs[cid].append((t, bio.tell()))
+        bio.write(pack(0x05, 22 + len(data), cid, 0, t, t))  # channel, sequence 0, log and publish time
+        bio.write(data)
+        if bio.tell() > 2**20:
+            storage.close_chunk()
+        counts[cid] += 1
+        if t < writer.min_timestamp:
+            writer.min_timestamp = t
+        if t > writer.max_timestamp:
+            writer.max_timestamp = t
