@@ -192,6 +192,14 @@ def sim_graph(controller: str, scenario: str, duration: float, timing: str, cont
     if timing == "lockstep":
         # a wall-clock timeout is the only way a lockstep run can differ from offline: make it generous
         bparams.update({"command_timeout": 10.0, "lockstep_wait_disturbance": True, "command_reliability": "reliable"})
+    else:
+        # realtime: the simulated robot behind the driver a user deploys — fci_bridge's command guard and
+        # franka_ros2's hardware interface both rate-limit against τ_J_d, the last torque the robot got
+        # (libfranka's limitRate). Without it a command lost on a busy machine (the robot reuses the previous
+        # torque) and the controller's next one, two smooth-start steps away, trip controller_torque_
+        # discontinuity, which the deployed path never sees. Counted (fci.rate_limited, …_after_loss);
+        # lockstep loses nothing and keeps the strict rule (a controller's own jump is an error there)
+        bparams["rate_limiter"] = True
     bparams.update(bridge_params or {})
     # the controller and the injector take their time from the state's stamp: no /clock stream for them
     # (one delivery fewer per step each). What the controller read of its node clock is off here as it is

@@ -215,7 +215,8 @@ class MujocoBackend:
     def counters(self) -> dict:
         st = self.fci.state
         return {"cycles": int(st.cycles), "commands_received": int(st.commands_received),
-                "rejected": int(st.rejected), "clamped": int(st.clamped), "rate_limited": int(st.rate_limited)}
+                "rejected": int(st.rejected), "clamped": int(st.clamped), "rate_limited": int(st.rate_limited),
+                "rate_limited_after_loss": int(st.rate_limited_after_loss)}
 
     def applied_torque(self) -> np.ndarray | None:
         """The motor torque τ_d + G₀(q) [N·m] the last :meth:`write` held over its period (the backend's

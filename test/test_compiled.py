@@ -379,8 +379,10 @@ def test_fci_rules_compiled_equal_numpy(rate_limiter, reflex):
             ra, rb = fast.recover(), ref.recover()
             assert ra == rb
     sa, sb = fast.state, ref.state
-    assert (sa.mode, sa.errors, sa.cycles, sa.commands_received, sa.rejected, sa.clamped, sa.rate_limited) == \
-        (sb.mode, sb.errors, sb.cycles, sb.commands_received, sb.rejected, sb.clamped, sb.rate_limited)
+    assert (sa.mode, sa.errors, sa.cycles, sa.commands_received, sa.rejected, sa.clamped, sa.rate_limited,
+            sa.rate_limited_after_loss, sa.reused) == \
+        (sb.mode, sb.errors, sb.cycles, sb.commands_received, sb.rejected, sb.clamped, sb.rate_limited,
+         sb.rate_limited_after_loss, sb.reused)
     np.testing.assert_array_equal(sa.tau_sent, sb.tau_sent)
     np.testing.assert_array_equal(sa.tau_d, sb.tau_d)
     # the run went through the rules it claims to

@@ -102,6 +102,28 @@ def test_rate_limiter_clips_to_tau_rate_max_dt():
     assert out.rate_limited == 2
 
 
+@pytest.mark.parametrize("rate_limiter", [False, True])
+def test_a_lost_command_then_a_smooth_ramp(rate_limiter):
+    """A controller ramping at 0.9 N·m per cycle (its smooth start: 900 N·m/s) loses one command: the robot
+    reuses the last torque, and the next command is 1.8 N·m from it. Strict FCI raises the discontinuity;
+    with the limiter (what fci_bridge's guard and franka_ros2 apply against τ_J_d) the robot moves 1 N·m
+    (τ̇_max·dt) and the cycle counts as rate limited after a loss; a limited cycle without a loss does not."""
+    fci = started({"rate_limiter": rate_limiter})
+    e1 = np.eye(7)[0]
+    assert not fci.cycle(0.9 * e1, Q_HOME, DQ0).errors  # 0 → 0.9: legal
+    out = fci.cycle(None, Q_HOME, DQ0)  # 1.8 lost: 0.9 reused
+    assert_allclose(out.tau_d, 0.9 * e1)
+    out = fci.cycle(2.7 * e1, Q_HOME, DQ0)  # 1.8 N·m from what the robot applies
+    if not rate_limiter:
+        assert out.new_errors == (CONTROLLER_TORQUE_DISCONTINUITY,)
+        return
+    assert not out.errors
+    assert_allclose(out.tau_d, 1.9 * e1, atol=1e-12)  # 0.9 + 1000 N·m/s · 1 ms
+    assert (fci.state.rate_limited, fci.state.rate_limited_after_loss) == (1, 1)
+    fci.cycle(4.5 * e1, Q_HOME, DQ0)  # 2.6 N·m away, no loss before it: limited, not after a loss
+    assert (fci.state.rate_limited, fci.state.rate_limited_after_loss) == (2, 1)
+
+
 def test_lost_packet_reuses_the_last_torque():
     fci = started()
     ramp_to(fci, [2.0, 0, 0, 0, 0, 0, -1.0])

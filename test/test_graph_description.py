@@ -309,3 +309,18 @@ def test_a_section_named_after_no_node_is_an_error_too(tmp_path):
     path.write_text(yaml.safe_dump({"mujoco_brige": {"ros__parameters": {"duration": 1.0}}}), encoding="utf-8")
     with pytest.raises(ParameterError, match="'mujoco_brige' names no node of the graph \\(nearest: 'mujoco_bridge'\\)"):
         _sim_specs(str(path))
+
+
+def test_the_realtime_bridge_limits_the_rate_as_the_deployed_drivers_do():
+    """Realtime: the simulated robot behind a driver that rate-limits against τ_J_d (fci_bridge's guard,
+    franka_ros2); lockstep loses no command and keeps FCI's strict rule; a user's bridge_params win."""
+    def bridge(timing, **kw):
+        specs = sim_graph("adbsmc", "impact", 1.0, timing, 0.001, [0.0] * 7, [f"j{i}" for i in range(7)], "/tmp/x", **kw)
+        return {s.key: s for s in specs}["bridge"].parameters
+
+    assert bridge("realtime")["rate_limiter"] is True
+    assert "rate_limiter" not in bridge("lockstep")  # the node's default: strict
+    from adbsmc_ros.fci.rules import FCI_SCHEMA
+
+    assert FCI_SCHEMA.defaults().rate_limiter is False
+    assert bridge("realtime", bridge_params={"rate_limiter": False})["rate_limiter"] is False

@@ -825,6 +825,8 @@ def realtime_record(rt: Mapping, seconds: float) -> dict:
         "bridge_overruns": _first(s, "bridge_overruns", "realtime.bridge_overruns"),
         "bridge_overruns_reported": _first(s, "bridge_overruns", "realtime.bridge_overruns") is not None,
         "late_commands": _first(s, "realtime.late_commands"),
+        "rate_limited": _first(s, "fci.rate_limited"),
+        "rate_limited_after_loss": _first(s, "fci.rate_limited_after_loss"),
         "rtt_us": {"p50": lat.get("p50_us"), "p99": lat.get("p99_us"), "max": lat.get("max_us")},
         "rss_mb": {k: {"start": v.get("start"), "end": v.get("end"), "max": v.get("max")}
                    for k, v in rt["rss_mb"].items()},

@@ -158,6 +158,8 @@ class FciState:
     rejected: int = 0                # non-finite or wrong-size commands (any mode)
     clamped: int = 0                 # cycles with at least one joint clamped to tau_max
     rate_limited: int = 0            # cycles clipped by the rate limiter
+    rate_limited_after_loss: int = 0  # of those, cycles right after one that reused the last torque
+    reused: bool = False             # the last running cycle had no command (lost, late or rejected)
 
     def copy(self) -> FciState:
         return replace(self, tau_d=self.tau_d.copy(), tau_sent=self.tau_sent.copy())
@@ -343,10 +345,12 @@ class FciRules:
             if new:
                 return self._output(True, new, False, contact)
             s.commands_received += 1
+            s.reused = False
             return self._output(False, new, True, contact)
         # no command (lost or late: PacketRules counts it) or a rejected one: reuse the last torque
         if command is not None:
             s.rejected += 1
+        s.reused = True
         return self._output(False, new, False, contact)
 
     # -- internals ------------------------------------------------------------------------------
@@ -374,6 +378,8 @@ class FciRules:
             return self._output(True, new, False, (contact, c_contact))
         if code & 32:
             s.rate_limited += 1
+            s.rate_limited_after_loss += s.reused
+        s.reused = False
         if code & 64:
             s.clamped += 1
         s.commands_received += 1
@@ -410,6 +416,7 @@ class FciRules:
                 # libfranka's limit_rate clips the commanded torque against the last commanded one
                 sent = s.tau_sent + np.clip(delta, -self._dtau_max, self._dtau_max)
                 s.rate_limited += 1
+                s.rate_limited_after_loss += s.reused
             else:
                 self._error(new, CONTROLLER_TORQUE_DISCONTINUITY)
                 return
