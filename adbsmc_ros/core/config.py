@@ -22,8 +22,9 @@ from adbsmc_ros.core.params import (
     split_prefix,
 )
 from adbsmc_ros.core.references import JOINT_SINUSOID_SCHEMA, JointSinusoid
+from adbsmc_ros.core.franka_limits import FRANKA_N_JOINTS
 
-N = 7
+N = FRANKA_N_JOINTS
 
 
 PANDA_SCHEMA = Schema(

@@ -16,15 +16,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from adbsmc_ros.core.franka_limits import FCI_TAU_RATE_MAX, FRANKA_N_JOINTS, FRANKA_TAU_MAX
 from adbsmc_ros.core.params import ParameterError
 
 __all__ = ["RobotSpec", "ROBOTS", "robot_spec", "robot_model", "fr3_urdf_path", "FR3_ARM_JOINTS", "HOME",
-           "check_per_joint_bound"]
+           "check_per_joint_bound", "FCI_TAU_RATE_MAX", "FRANKA_N_JOINTS", "FRANKA_TAU_MAX"]
 
 FR3_ARM_JOINTS = tuple(f"fr3_joint{i}" for i in range(1, 8))
 #: rad, the usual home pose of both arms (franka_ros / franka_ros2)
 HOME = (0.0, -0.785398163397, 0.0, -2.356194490192, 0.0, 1.570796326795, 0.785398163397)
-FCI_TAU_RATE_MAX = 1000.0  # N·m/s per joint (FCI.md)
 
 
 @dataclass(frozen=True)
@@ -55,7 +55,7 @@ def _panda() -> RobotSpec:
         q_min=(-2.8973, -1.7628, -2.8973, -3.0718, -2.8973, -0.0175, -2.8973),
         q_max=(2.8973, 1.7628, 2.8973, -0.0698, 2.8973, 3.7525, 2.8973),
         dq_max=(2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61),
-        tau_max=(87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0), tau_rate_max=FCI_TAU_RATE_MAX, home=HOME,
+        tau_max=FRANKA_TAU_MAX, tau_rate_max=FCI_TAU_RATE_MAX, home=HOME,
         limits_source="libfranka's Panda (FER) limits (FCI.md)")
 
 
@@ -65,7 +65,7 @@ def _fr3() -> RobotSpec:
         q_min=(-2.7437, -1.7837, -2.9007, -3.0421, -2.8065, 0.5445, -3.0159),
         q_max=(2.7437, 1.7837, 2.9007, -0.1518, 2.8065, 4.5169, 3.0159),
         dq_max=(2.62, 2.62, 2.62, 2.62, 5.26, 4.18, 5.26),
-        tau_max=(87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0), tau_rate_max=FCI_TAU_RATE_MAX, home=HOME,
+        tau_max=FRANKA_TAU_MAX, tau_rate_max=FCI_TAU_RATE_MAX, home=HOME,
         limits_source="Franka's published FR3 limits (docs: robot and interface specifications, FR3)")
 
 

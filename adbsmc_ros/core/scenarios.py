@@ -23,10 +23,11 @@ from adbsmc_ros.core.params import (
     load_param_file,
     split_prefix,
 )
+from adbsmc_ros.core.franka_limits import FRANKA_N_JOINTS
 
 __all__ = ["SCENARIOS", "SCENARIO_SCHEMAS", "Scenario", "load_scenario"]
 
-N = 7
+N = FRANKA_N_JOINTS
 SCENARIOS = ("random", "joint_step", "impact", "w_q")
 
 _COMMON = (

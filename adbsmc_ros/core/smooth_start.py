@@ -21,11 +21,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from adbsmc_ros.core import compiled as _compiled
+from adbsmc_ros.core.franka_limits import FCI_TAU_RATE_MAX, FRANKA_TAU_MAX
 
 __all__ = ["SmoothStart", "SmoothStartState", "FCI_TAU_RATE_MAX", "PANDA_TAU_MAX"]
 
-FCI_TAU_RATE_MAX = 1000.0  # N·m/s, FCI's torque-rate bound per joint
-PANDA_TAU_MAX = (87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0)  # N·m, FCI's recommended torque bound (FCI.md)
+PANDA_TAU_MAX = FRANKA_TAU_MAX  # N·m, FCI's recommended torque bound (FCI.md)
 
 
 @dataclass

@@ -24,6 +24,7 @@ import numpy as np
 
 from adbsmc_ros.core import compiled as _compiled
 from adbsmc_ros.core.params import Param, ParameterError, Params, Schema
+from adbsmc_ros.core.franka_limits import FRANKA_N_JOINTS, FRANKA_TAU_MAX
 
 __all__ = [
     "COMMUNICATION_CONSTRAINTS_VIOLATION",
@@ -41,7 +42,7 @@ __all__ = [
     "RobotMode",
 ]
 
-N = 7
+N = FRANKA_N_JOINTS
 
 COMMUNICATION_CONSTRAINTS_VIOLATION = "communication_constraints_violation"
 CONTROLLER_TORQUE_DISCONTINUITY = "controller_torque_discontinuity"
@@ -88,7 +89,7 @@ FCI_SCHEMA = Schema(
     "fci",
     (
         Param("control_dt", float, 0.001, "s", "control period (FCI: 1 ms)", lo=0.0, hi=0.1, lo_open=True),
-        Param("tau_max", float, [87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0], "N·m", "torque bound (commands clamped); the simulated "
+        Param("tau_max", float, list(FRANKA_TAU_MAX), "N·m", "torque bound (commands clamped); the simulated "
               "robot's at most its rated torque per joint (refused above)",
               size=N, lo=0.0, lo_open=True),
         Param("tau_rate_max", float, 1000.0, "N·m/s", "torque-rate bound per joint (the simulated robot's: "

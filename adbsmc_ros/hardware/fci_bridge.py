@@ -24,11 +24,12 @@ from adbsmc_ros.nodes.bridge_face import BridgeFace, joint_state_message
 from adbsmc_ros.ros.qos import loop_publication_qos
 from adbsmc_ros.ros.rt import RT_PARAMS
 from adbsmc_ros.ros.stamps import set_stamp
+from adbsmc_ros.core.franka_limits import FRANKA_N_JOINTS
 
 __all__ = ["FCI_BRIDGE_SCHEMA", "FciBridge", "main"]
 
 NODE_NAME = "fci_bridge"
-N = 7
+N = FRANKA_N_JOINTS
 FR3_JOINTS = tuple(f"fr3_joint{i}" for i in range(1, 8))
 
 FCI_BRIDGE_SCHEMA = Schema(

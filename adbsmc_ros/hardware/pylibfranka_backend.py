@@ -12,10 +12,11 @@ import json
 import os
 
 from adbsmc_ros.fci.backend import RobotState
+from adbsmc_ros.core.franka_limits import FRANKA_N_JOINTS
 
 __all__ = ["PylibfrankaBackend", "error_names", "realtime_kernel", "resolve_realtime"]
 
-N = 7
+N = FRANKA_N_JOINTS
 
 
 def error_names(errors) -> list[str]:
