@@ -191,7 +191,11 @@ def sim_graph(controller: str, scenario: str, duration: float, timing: str, cont
                "start_timeout": 120.0}
     if timing == "lockstep":
         # a wall-clock timeout is the only way a lockstep run can differ from offline: make it generous
-        bparams.update({"command_timeout": 10.0, "lockstep_wait_disturbance": True, "command_reliability": "reliable"})
+        # the per-step links to and from the controller and the injector are best effort, as in realtime: no
+        # acknowledgements (~20 % of the graph's CPU per step); a state whose answer is lost is republished
+        # every state_republish_period and answered again with the same answer (docs/ros_graph.md), so no step
+        # is missed and the run still equals the offline one. The recorder's subscriptions stay reliable
+        bparams.update({"command_timeout": 10.0, "lockstep_wait_disturbance": True})
     else:
         # realtime: the simulated robot behind the driver a user deploys — fci_bridge's command guard and
         # franka_ros2's hardware interface both rate-limit against τ_J_d, the last torque the robot got
@@ -208,7 +212,6 @@ def sim_graph(controller: str, scenario: str, duration: float, timing: str, cont
     cparams = {"controller": controller, "use_sim_time": False, "watchdog_timeout": 0.0, "max_state_age": 0.0,
                "wait_for_subscribers": 1, "joint_names": names}
     if timing == "lockstep":
-        cparams["state_reliability"] = "reliable"  # no lost state: lockstep must not depend on luck
         cparams["command_depth"] = 1000  # the recorder, lagging on a loaded machine, still gets every command
     if config:
         cparams["config"] = config
@@ -222,10 +225,10 @@ def sim_graph(controller: str, scenario: str, duration: float, timing: str, cont
         # log time = sim time (as `ros2 bag record --use-sim-time`); a lagging recorder drains before it stops
         _node("recorder", rparams, params_file=pf),
         _node("bridge", bparams, expect_exit=True, params_file=pf),
-        # the realtime bridge publishes its states best effort (adbsmc_ros/ros/qos.py): a reliable reader would not
-        # match and no disturbance would be injected
+        # states best effort: the realtime bridge publishes them best effort (adbsmc_ros/ros/qos.py: a reliable
+        # reader would not match and no disturbance would be injected); in lockstep a lost one is republished
         _node("injector", {"scenario": scenario, "target": "bridge", "use_sim_time": False,
-                           "state_reliability": "best_effort" if timing == "realtime" else "reliable",
+                           "state_reliability": "best_effort",
                            "control_dt": float(control_dt), "joint_names": names, "wait_for_subscribers": 2,
                            **(injector_params or {})}, params_file=pf),
         _node("controller", cparams, params_file=pf),

@@ -45,8 +45,8 @@ BRIDGE_SCHEMA = Schema(
               "before it counts as a miss", lo=0.0, lo_open=True, hi=60.0),
         Param("start_timeout", float, 0.0, "s", "lockstep: wall time to wait for a controller before step 0; "
               "exceeded → exit 1 (0: wait forever)", lo=0.0),
-        Param("state_republish_period", float, 0.05, "s", "lockstep: republish state 0 this often (wall) until "
-              "the first command arrives", lo=0.001, hi=10.0),
+        Param("state_republish_period", float, 0.05, "s", "lockstep: republish the current state this often "
+              "(wall) while its command or disturbance is missing (slow, or lost over a best-effort link)", lo=0.001, hi=10.0),
         Param("realtime_resync_cycles", int, 20, "", "no effect (kept so that parameter files stay valid): "
               "realtime restarts its schedule after every bridge overrun, see realtime_overrun_margin",
               lo=2, hi=100000),

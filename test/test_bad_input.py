@@ -318,3 +318,48 @@ def test_states_older_than_max_state_age_get_no_command():
     # no clock reading or the rule off: an old state is answered
     make(0.1).answer(PANDA, 0, HOME, [0.0] * 7, now_ns=None)
     make(0.0).answer(PANDA, 0, HOME, [0.0] * 7, now_ns=now)
+
+
+def test_the_controller_answers_a_repeated_state_with_the_same_command(monkeypatch):
+    """The lockstep bridge republishes a state whose answer it misses (lost over a best-effort link): a real
+    ``ControllerNode`` (in process, its publishers replaced by recorders) sends the same command bytes again,
+    without stepping the law a second time, counted in ``states_repeated``; the next state is answered anew."""
+    import rclpy
+
+    from adbsmc_ros.experiments.graph import reserve_domain_id
+    from adbsmc_ros.nodes.controller_node import ControllerNode
+
+    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    monkeypatch.setenv("ROS_STATIC_PEERS", "")
+    monkeypatch.delenv("ROS_LOCALHOST_ONLY", raising=False)
+    domain, lock = reserve_domain_id()
+    rclpy.init(args=["adbsmc_controller", "--ros-args", "-p", "controller:=adbsmc", "-p", "watchdog_timeout:=0.0",
+                     "-p", "max_state_age:=0.0"],
+               domain_id=domain)
+    obj = None
+    try:
+        obj = ControllerNode()
+        sent = {"cmd": [], "ref": [], "int": []}
+
+        class Rec:
+            def __init__(self, key):
+                self.key = key
+
+            def publish(self, raw):
+                sent[self.key].append(bytes(raw))
+
+            def get_subscription_count(self):
+                return 1
+
+        obj.pub_cmd, obj.pub_ref, obj.pub_int = Rec("cmd"), Rec("ref"), Rec("int")
+        for k in (0, 1, 1, 1, 2):
+            obj._on_state(_state(PANDA, _ms(k), HOME, [0.0] * 7))
+        assert obj.loop.answered == 3 and obj.loop.rejected["duplicate"] == 2
+        assert len(sent["cmd"]) == 5 and sent["cmd"][2] == sent["cmd"][1] and sent["cmd"][3] == sent["cmd"][1]
+        assert sent["cmd"][4] != sent["cmd"][1]  # tagged with step 2
+        assert len(sent["ref"]) == 3  # reference and internals once per answered state
+    finally:
+        if obj is not None:
+            obj.node.destroy_node()
+        rclpy.shutdown()
+        lock.release()

@@ -335,6 +335,42 @@ def test_lockstep_first_state_republished_until_answered():
     assert loop.commands_used == 10
 
 
+class LossyController(ScriptedController):
+    """The answers to the first publication of the ``lost`` steps never arrive (a best-effort link lost the
+    state or the command); a republished state is answered."""
+
+    def __init__(self, clock, lost):
+        super().__init__(clock)
+        self.lost = set(lost)
+
+    def publish(self, k, state, republish):
+        if k in self.lost and not republish:
+            self.pub_t[k] = self.clock.t
+            return
+        super().publish(k, state, republish)
+
+
+@pytest.mark.parametrize("republish_ms", [50, 1000])
+def test_lockstep_republishes_a_state_whose_answer_was_lost(republish_ms):
+    """Lockstep over best-effort links: a state whose answer is lost goes out again every republish period
+    until answered, so the step is not missed; with a period longer than the command timeout (500 ms) it
+    times out first (a miss)."""
+    clock = FakeClock()
+    ctrl = LossyController(clock, lost=(5, 7))
+    loop = BridgeLoop(FrozenArm(clock), clock, LoopConfig(timing="lockstep", control_dt_ns=DT, n_steps=20,
+                                                          command_timeout_ns=500 * MS, republish_ns=republish_ms * MS),
+                      ctrl)
+    ctrl.loop = loop
+    loop.run()
+    if republish_ms < 500:
+        assert loop.state_republishes == 2 and ctrl.republished == 2
+        assert loop.commands_used == 20 and loop.misses_timeout == 0
+        assert clock.t >= 2 * republish_ms * MS  # each lost step waited one period
+        assert loop.latency_stats()["max_us"] >= republish_ms * 1000  # the round trip counts from the first
+    else:
+        assert loop.state_republishes == 0 and loop.misses_timeout == 2 and loop.commands_used == 18
+
+
 def test_lockstep_dead_controller_aborts_on_the_20th_step_then_stops_waiting():
     timeout = 50 * MS
     loop, arm, ctrl, clock = make("lockstep", n_steps=1000, latency=lambda k: None if k >= 200 else 100 * US,

@@ -77,7 +77,11 @@ def test_adbsmc_run_starts_exactly_the_description(monkeypatch, tmp_path):
     by = {s.key: s for s in specs}
     assert [s.key for s in specs] == ["recorder", "bridge", "injector", "controller"]
     assert by["bridge"].parameters["lockstep_wait_disturbance"] is True
-    assert by["controller"].parameters["state_reliability"] == "reliable"
+    # lockstep's per-step links best effort (the nodes' defaults; a lost answer is recovered by the bridge's
+    # republish), the recorder's reliable
+    assert "state_reliability" not in by["controller"].parameters
+    assert "command_reliability" not in by["bridge"].parameters
+    assert by["injector"].parameters["state_reliability"] == "best_effort"
     assert by["injector"].parameters["target"] == "bridge"
     assert by["bridge"].expect_exit and not by["controller"].expect_exit
     # time from the states' stamps: no /clock for the controller and the injector (the recorder logs sim time)

@@ -76,7 +76,7 @@ class LoopHooks(Protocol):
     """What the loop asks of the ROS face."""
 
     def publish(self, k: int, state, republish: bool) -> None:
-        """Publish state k (``republish``: state 0 again, lockstep start-up)."""
+        """Publish state k (``republish``: state k again, lockstep, while its answer is missing)."""
 
     def command_matched(self) -> bool:
         """Lockstep start: a command publisher is matched."""
@@ -376,7 +376,7 @@ class BridgeLoop:
             self.state = self.backend.read() if not self.backend.paced else self.state
             self._t_pub_prev = self._t_pub
             self.tag = step_of_stamp(self.state.time_ns, self.dt_ns)  # what the controller tags its answer with
-        self._t_pub = self.clock.now_ns()
+            self._t_pub = self.clock.now_ns()  # (a republish keeps it: the round trip counts from the first)
         self._unpublished = False
         self.hooks.publish(self.k, self.state, republish)
         if republish:
@@ -490,6 +490,7 @@ class BridgeLoop:
             clk.wait(max(0, min(poll, next_re - now)))
         self.log_info("first command received; lockstep running")
         timeout = cfg.command_timeout_ns
+        republish = cfg.republish_ns
         gone_after = cfg.max_consecutive_misses
         now_ns, wait = clk.now_ns, clk.wait
         while True:
@@ -508,9 +509,15 @@ class BridgeLoop:
                         self.misses_without_wait += 1
                         self._timeouts_in_row += 1
             elif not ready:
-                deadline = now_ns() + timeout
+                t0 = now_ns()
+                deadline = t0 + timeout
+                # state k again every republish_ns while its answer is missing: over best-effort links a lost
+                # state, command or disturbance is recovered (the controller and the injector answer a repeated
+                # state with the same answer; the recorder skips the byte-identical repeat)
+                next_re = t0 + republish if republish > 0 else deadline
                 while not ready:
-                    remaining = deadline - now_ns()
+                    now = now_ns()
+                    remaining = deadline - now
                     if remaining <= 0:
                         if self._cmd_ready:
                             self.disturbance_timeouts += 1
@@ -518,7 +525,10 @@ class BridgeLoop:
                             self.misses_timeout += 1
                             self._timeouts_in_row += 1
                         break
-                    wait(remaining)
+                    if now >= next_re:
+                        self._publish(republish=True)
+                        next_re = now + republish
+                    wait(min(remaining, next_re - now))
                     ready = self._inputs_ready()
             if ready and self._dist_gated:
                 self.disturbances_waited += 1

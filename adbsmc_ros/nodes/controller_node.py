@@ -403,10 +403,12 @@ class ControllerNode:
             tau, ref, internals = self.loop.answer(msg.name, t_ns, msg.position, msg.velocity, now_ns)
         except StateRejected as exc:
             if exc.kind == "duplicate":
+                # the lockstep bridge republishes a state whose answer it misses (state 0 before its
+                # subscription matched; later a state or command lost over a best-effort link): the same
+                # command again, the law not stepped twice (counted in states_repeated; the recorder skips
+                # the byte-identical repeat)
+                self.pub_cmd.publish(self.msg_cmd.to_bytes())
                 if self.loop.answered == 1:
-                    # the bridge republishes state 0 until a command for it arrives: our first answer may
-                    # have gone out before the bridge's subscription matched; send the same answer again
-                    self.pub_cmd.publish(self.msg_cmd.to_bytes())
                     self.pub_ref.publish(self.msg_ref.to_bytes())
                     self.pub_int.publish(self.msg_int.to_bytes())
                 return
