@@ -195,7 +195,8 @@ def sim_graph(controller: str, scenario: str, duration: float, timing: str, cont
         # acknowledgements (~20 % of the graph's CPU per step); a state whose answer is lost is republished
         # every state_republish_period and answered again with the same answer (docs/ros_graph.md), so no step
         # is missed and the run still equals the offline one. The recorder's subscriptions stay reliable
-        bparams.update({"command_timeout": 10.0, "lockstep_wait_disturbance": True})
+        bparams.update({"command_timeout": 10.0, "lockstep_wait_disturbance": True,
+                        "disturbance_reliability": "best_effort"})
     else:
         # realtime: the simulated robot behind the driver a user deploys — fci_bridge's command guard and
         # franka_ros2's hardware interface both rate-limit against τ_J_d, the last torque the robot got

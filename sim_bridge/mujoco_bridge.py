@@ -75,6 +75,11 @@ BRIDGE_SCHEMA = Schema(
         Param("hold_last_command", bool, False, description="hold the last command when none arrived in time, "
               "like ros2_control's forward controller in front of FCI (no misses, no "
               "communication_constraints_violation); false: FCI rules on the topic"),
+        Param("disturbance_reliability", str, "reliable", description="QoS reliability of the disturbance "
+              "torque subscription: reliable (depth 10: a torque is held until replaced, so a one-off must not be "
+              "lost) or best_effort (depth 1: an injector answering every state in lockstep, which republishes a "
+              "state whose disturbance it misses); the wrench, sent on change only, is always reliable",
+              choices=("best_effort", "reliable")),
         Param("command_reliability", str, "best_effort", description="QoS reliability of the command "
               "subscription: best_effort (depth 1) matches reliable and best-effort publishers and, like FCI's UDP, "
               "loses a lost packet; reliable (depth 10) needs a reliable publisher and guarantees no loss "
@@ -254,8 +259,9 @@ class MujocoBridge(BridgeFace):
                           if self.sim else None)
         self.sub_dtau = self.sub_wrench = None
         if self.sim is not None:
+            dtau_qos = reliable10 if p.disturbance_reliability == "reliable" else qos(1, reliable=False)
             self.sub_dtau = node.create_subscription(Float64MultiArray, p.disturbance_torque_topic,
-                                                     self._on_raw_disturbance_torque, reliable10, raw=True)
+                                                     self._on_raw_disturbance_torque, dtau_qos, raw=True)
             self.sub_wrench = node.create_subscription(WrenchStamped, p.disturbance_wrench_topic,
                                                        self._on_disturbance_wrench, reliable10)
         self.srv_guiding = (node.create_service(Trigger, "~/guiding_recovery", self._on_guiding)

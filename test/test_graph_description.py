@@ -81,6 +81,7 @@ def test_adbsmc_run_starts_exactly_the_description(monkeypatch, tmp_path):
     # republish), the recorder's reliable
     assert "state_reliability" not in by["controller"].parameters
     assert "command_reliability" not in by["bridge"].parameters
+    assert by["bridge"].parameters["disturbance_reliability"] == "best_effort"
     assert by["injector"].parameters["state_reliability"] == "best_effort"
     assert by["injector"].parameters["target"] == "bridge"
     assert by["bridge"].expect_exit and not by["controller"].expect_exit
