@@ -12,9 +12,11 @@
 
 #define NJ 7
 
-static inline const double *in_vec(PyObject *o, npy_intp size)
+/* a read-only float64 vector of `size` values, any alignment (p NULL: not one) */
+static inline kin in_vec(PyObject *o, npy_intp size)
 {
-    return k_size1(o) == size ? (const double *)PyArray_DATA((PyArrayObject *)o) : NULL;
+    kin none = {NULL};
+    return k_size1(o) == size ? k_data(o) : none;
 }
 
 /* begin(tau, tau_ext or None, base, truth_sum, n_substeps, qvel, dq_start, fric_sum) -> 1 (base = τ
@@ -25,20 +27,22 @@ static PyObject *begin(PyObject *self, PyObject *const *a, Py_ssize_t nargs)
     if (k_nargs(nargs, 8, "begin"))
         return NULL;
     long nsub;
-    double *base = k_vec(a[2], NJ, 1, "base"), *ts = k_vec(a[3], NJ, 1, "truth_sum");
-    double *qvel = k_vec(a[5], NJ, 0, "qvel"), *dq0 = k_vec(a[6], NJ, 1, "dq_start"), *fs = k_vec(a[7], NJ, 1, "fric_sum");
-    if (!base || !ts || !qvel || !dq0 || !fs || k_long(a[4], &nsub))
+    double *base = k_out(a[2], NJ, "base"), *ts = k_out(a[3], NJ, "truth_sum");
+    const kin qvel = k_in(a[5], NJ, "qvel");
+    double *dq0 = k_out(a[6], NJ, "dq_start"), *fs = k_out(a[7], NJ, "fric_sum");
+    if (!base || !ts || !qvel.p || !dq0 || !fs || k_long(a[4], &nsub))
         return NULL;
-    const double *tau = in_vec(a[0], NJ), *te = NULL;
-    if (!tau || (a[1] != Py_None && !(te = in_vec(a[1], NJ))))
+    const kin tau = in_vec(a[0], NJ);
+    kin te = {NULL};
+    if (!tau.p || (a[1] != Py_None && !(te = in_vec(a[1], NJ)).p))
         return PyLong_FromLong(-1);
     for (int i = 0; i < NJ; i++)
-        if (!isfinite(tau[i]) || (te && !isfinite(te[i])))
+        if (!isfinite(KI(tau, i)) || (te.p && !isfinite(KI(te, i))))
             return PyLong_FromLong(0);
     for (int i = 0; i < NJ; i++) {
-        base[i] = te ? tau[i] + te[i] : tau[i];
-        ts[i] = te ? te[i] * (double)nsub : 0.0;
-        dq0[i] = qvel[i];
+        base[i] = te.p ? KI(tau, i) + KI(te, i) : KI(tau, i);
+        ts[i] = te.p ? KI(te, i) * (double)nsub : 0.0;
+        dq0[i] = KI(qvel, i);
         fs[i] = 0.0;
     }
     return PyLong_FromLong(1);
@@ -51,28 +55,29 @@ static PyObject *substep(PyObject *self, PyObject *const *a, Py_ssize_t nargs)
 {
     if (k_nargs(nargs, 9, "substep"))
         return NULL;
-    double *qvel = k_vec(a[0], NJ, 0, "qvel"), *base = k_vec(a[1], NJ, 0, "base");
-    double *qa = k_vec(a[2], NJ, 1, "qfrc_applied"), *F = k_vec(a[3], 4 * NJ, 0, "F");
-    double *tf = k_vec(a[4], NJ, 1, "tau_f"), *fs = k_vec(a[5], NJ, 1, "fric_sum");
-    double *ts = k_vec(a[8], NJ, 1, "truth_sum"), *qc = NULL;
+    const kin qvel = k_in(a[0], NJ, "qvel"), base = k_in(a[1], NJ, "base"), F = k_in(a[3], 4 * NJ, "F");
+    double *qa = k_out(a[2], NJ, "qfrc_applied");
+    double *tf = k_out(a[4], NJ, "tau_f"), *fs = k_out(a[5], NJ, "fric_sum");
+    double *ts = k_out(a[8], NJ, "truth_sum");
+    kin qc = {NULL};
     int friction = PyObject_IsTrue(a[6]);
-    if (!qvel || !base || !qa || !F || !tf || !fs || !ts || friction < 0)
+    if (!qvel.p || !base.p || !qa || !F.p || !tf || !fs || !ts || friction < 0)
         return NULL;
-    if (a[7] != Py_None && !(qc = k_vec(a[7], NJ, 0, "qfrc_constraint")))
+    if (a[7] != Py_None && !(qc = k_in(a[7], NJ, "qfrc_constraint")).p)
         return NULL;
-    if (qc)
+    if (qc.p)
         for (int i = 0; i < NJ; i++)
-            ts[i] = ts[i] + qc[i];
+            ts[i] = ts[i] + KI(qc, i);
     for (int i = 0; i < NJ; i++) {
         if (friction) {
-            double t = tanh(F[i] * (qvel[i] + F[NJ + i]));
-            t = t * F[2 * NJ + i];
-            t = t - F[3 * NJ + i];
+            double t = tanh(KI(F, i) * (KI(qvel, i) + KI(F, NJ + i)));
+            t = t * KI(F, 2 * NJ + i);
+            t = t - KI(F, 3 * NJ + i);
             tf[i] = t;
-            qa[i] = base[i] - t;
+            qa[i] = KI(base, i) - t;
             fs[i] = fs[i] + t;
         } else {
-            qa[i] = base[i];
+            qa[i] = KI(base, i);
         }
     }
     Py_RETURN_NONE;
@@ -88,24 +93,25 @@ static PyObject *after(PyObject *self, PyObject *const *a, Py_ssize_t nargs)
     if (k_nargs(nargs, 17, "after"))
         return NULL;
     double inv_n, dt, vmax;
-    double *qpos = k_vec(a[0], NJ, 0, "qpos"), *qvel = k_vec(a[1], NJ, 0, "qvel"), *dq0 = k_vec(a[2], NJ, 0, "dq_start");
-    double *ddq = k_vec(a[3], NJ, 1, "ddq"), *tau = k_vec(a[4], NJ, 0, "tau"), *fs = k_vec(a[5], NJ, 0, "fric_sum");
-    double *B = k_vec(a[6], NJ, 0, "B"), *tJ = k_vec(a[7], NJ, 1, "tau_J"), *ts = k_vec(a[8], NJ, 1, "truth_sum");
-    double *tr = k_vec(a[9], NJ, 1, "truth"), *qc = k_vec(a[13], NJ, 0, "qfrc_constraint");
-    double *nq = k_vec(a[14], NJ, 1, "nqpos"), *nv = k_vec(a[15], NJ, 1, "nqvel"), *na = k_vec(a[16], NJ, 1, "nqacc");
-    if (!qpos || !qvel || !dq0 || !ddq || !tau || !fs || !B || !tJ || !ts || !tr || !qc || !nq || !nv || !na
-        || k_double(a[10], &inv_n) || k_double(a[11], &dt) || k_double(a[12], &vmax))
+    const kin qpos = k_in(a[0], NJ, "qpos"), qvel = k_in(a[1], NJ, "qvel"), dq0 = k_in(a[2], NJ, "dq_start");
+    const kin tau = k_in(a[4], NJ, "tau"), fs = k_in(a[5], NJ, "fric_sum"), B = k_in(a[6], NJ, "B");
+    const kin qc = k_in(a[13], NJ, "qfrc_constraint");
+    double *ddq = k_out(a[3], NJ, "ddq"), *tJ = k_out(a[7], NJ, "tau_J"), *ts = k_out(a[8], NJ, "truth_sum");
+    double *tr = k_out(a[9], NJ, "truth");
+    double *nq = k_out(a[14], NJ, "nqpos"), *nv = k_out(a[15], NJ, "nqvel"), *na = k_out(a[16], NJ, "nqacc");
+    if (!qpos.p || !qvel.p || !dq0.p || !ddq || !tau.p || !fs.p || !B.p || !tJ || !ts || !tr || !qc.p || !nq || !nv
+        || !na || k_double(a[10], &inv_n) || k_double(a[11], &dt) || k_double(a[12], &vmax))
         return NULL;
     for (int i = 0; i < NJ; i++)
-        if (!isfinite(qpos[i]) || !isfinite(qvel[i]) || fabs(qvel[i]) > vmax)
+        if (!isfinite(KI(qpos, i)) || !isfinite(KI(qvel, i)) || fabs(KI(qvel, i)) > vmax)
             Py_RETURN_FALSE;
     for (int i = 0; i < NJ; i++) {
-        double d = (qvel[i] - dq0[i]) / dt;
+        double d = (KI(qvel, i) - KI(dq0, i)) / dt;
         ddq[i] = d;
-        tJ[i] = (tau[i] - fs[i] * inv_n) - B[i] * d;
-        ts[i] = ts[i] + qc[i];
+        tJ[i] = (KI(tau, i) - KI(fs, i) * inv_n) - KI(B, i) * d;
+        ts[i] = ts[i] + KI(qc, i);
         tr[i] = ts[i] * inv_n;
-        nq[i] = qpos[i];
+        nq[i] = KI(qpos, i);
         nv[i] = 0.0;
         na[i] = d;
     }
@@ -118,12 +124,12 @@ static PyObject *estimate(PyObject *self, PyObject *const *a, Py_ssize_t nargs)
     if (k_nargs(nargs, 5, "estimate"))
         return NULL;
     double alpha;
-    double *m = k_vec(a[0], NJ, 0, "model_torque"), *tJ = k_vec(a[1], NJ, 0, "tau_J");
-    double *raw = k_vec(a[2], NJ, 1, "raw"), *hat = k_vec(a[3], NJ, 1, "hat");
-    if (!m || !tJ || !raw || !hat || k_double(a[4], &alpha))
+    const kin m = k_in(a[0], NJ, "model_torque"), tJ = k_in(a[1], NJ, "tau_J");
+    double *raw = k_out(a[2], NJ, "raw"), *hat = k_out(a[3], NJ, "hat");
+    if (!m.p || !tJ.p || !raw || !hat || k_double(a[4], &alpha))
         return NULL;
     for (int i = 0; i < NJ; i++) {
-        raw[i] = m[i] - tJ[i];
+        raw[i] = KI(m, i) - KI(tJ, i);
         hat[i] = hat[i] + alpha * (raw[i] - hat[i]);
     }
     Py_RETURN_NONE;
@@ -135,8 +141,9 @@ static PyObject *wrench(PyObject *self, PyObject *const *a, Py_ssize_t nargs)
 {
     if (k_nargs(nargs, 3, "wrench"))
         return NULL;
-    double *J = k_vec(a[0], 6 * NJ, 0, "jac"), *tau = k_vec(a[1], NJ, 0, "tau"), *out = k_vec(a[2], 6, 1, "out");
-    if (!J || !tau || !out)
+    const kin J = k_in(a[0], 6 * NJ, "jac"), tau = k_in(a[1], NJ, "tau");
+    double *out = k_out(a[2], 6, "out");
+    if (!J.p || !tau.p || !out)
         return NULL;
     double A[36], b[6], L[36];
     double tr = 0.0;
@@ -144,13 +151,13 @@ static PyObject *wrench(PyObject *self, PyObject *const *a, Py_ssize_t nargs)
         for (int j = 0; j < 6; j++) {
             double acc = 0.0;
             for (int k = 0; k < NJ; k++)
-                acc += J[i * NJ + k] * J[j * NJ + k];
+                acc += KI(J, i * NJ + k) * KI(J, j * NJ + k);
             A[i * 6 + j] = acc;
         }
         tr += A[i * 6 + i];
         double acc = 0.0;
         for (int k = 0; k < NJ; k++)
-            acc += J[i * NJ + k] * tau[k];
+            acc += KI(J, i * NJ + k) * KI(tau, k);
         b[i] = acc;
     }
     const double eps = 1e-12 * tr / 6.0;
@@ -196,10 +203,10 @@ static PyObject *absmax(PyObject *self, PyObject *const *a, Py_ssize_t nargs)
     npy_intp n = k_size(a[0]);
     if (n < 0)
         return PyErr_Format(PyExc_TypeError, "absmax: a must be a C-contiguous float64 array");
-    const double *x = (const double *)PyArray_DATA((PyArrayObject *)a[0]);
+    const kin x = k_data(a[0]);
     double m = 0.0;
     for (npy_intp i = 0; i < n; i++) {
-        double v = fabs(x[i]);
+        double v = fabs(KI(x, i));
         if (isnan(v))
             return PyFloat_FromDouble(v);
         if (v > m)
@@ -255,17 +262,18 @@ static PyObject *rk4(PyObject *self, PyObject *const *a, Py_ssize_t nargs)
         return NULL;
     double h, vmax;
     long nsub;
-    double *q = k_vec(a[0], 2, 0, "q"), *dq = k_vec(a[1], 2, 0, "dq"), *tau = k_vec(a[2], 2, 0, "tau");
-    double *Pv = k_vec(a[3], 7, 0, "P"), *Wv = k_vec(a[4], 6, 0, "W");
-    double *qo = k_vec(a[8], 2, 1, "q_out"), *dqo = k_vec(a[9], 2, 1, "dq_out");
-    if (!q || !dq || !tau || !Pv || !Wv || !qo || !dqo || k_double(a[5], &h) || k_long(a[6], &nsub)
+    const kin q = k_in(a[0], 2, "q"), dq = k_in(a[1], 2, "dq"), tau = k_in(a[2], 2, "tau");
+    const kin Pv = k_in(a[3], 7, "P"), Wv = k_in(a[4], 6, "W");
+    double *qo = k_out(a[8], 2, "q_out"), *dqo = k_out(a[9], 2, "dq_out");
+    if (!q.p || !dq.p || !tau.p || !Pv.p || !Wv.p || !qo || !dqo || k_double(a[5], &h) || k_long(a[6], &nsub)
         || k_double(a[7], &vmax))
         return NULL;
-    twolink P = {Pv[0], Pv[1], Pv[2], Pv[3], Pv[4], Pv[5], Pv[6], Wv[0] != 0.0, Wv[1] != 0.0, Wv[2], Wv[3], Wv[4], Wv[5]};
-    const double t1 = tau[0], t2 = tau[1];
+    twolink P = {KI(Pv, 0),         KI(Pv, 1),         KI(Pv, 2), KI(Pv, 3), KI(Pv, 4), KI(Pv, 5), KI(Pv, 6),
+                 KI(Wv, 0) != 0.0, KI(Wv, 1) != 0.0, KI(Wv, 2), KI(Wv, 3), KI(Wv, 4), KI(Wv, 5)};
+    const double t1 = KI(tau, 0), t2 = KI(tau, 1);
     if (!isfinite(t1) || !isfinite(t2))
         return PyLong_FromLong(-1);
-    double q1 = q[0], q2 = q[1], v1 = dq[0], v2 = dq[1];
+    double q1 = KI(q, 0), q2 = KI(q, 1), v1 = KI(dq, 0), v2 = KI(dq, 1);
     for (long s = 0; s < nsub; s++) {
         double a1, a2, b1, b2, c1, c2, d1, d2;
         fd2(&P, q1, q2, v1, v2, t1, t2, &a1, &a2);

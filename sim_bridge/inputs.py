@@ -31,10 +31,9 @@ def check_disturbance_torque(values, n: int = 7, torque_max: float = 1000.0) -> 
     if a.size != n:
         raise InputRejected(f"disturbance torque needs {n} values, got {a.size}")
     kern = _compiled.load("sim_bridge._plant_kernels")
-    # the kernel reads aligned C-contiguous float64 only: a view on a received CDR buffer (8-byte values at
-    # offset 4 mod 8 of the payload) is not aligned and takes the numpy path (the same value)
-    fast = kern is not None and a.flags.c_contiguous and a.flags.aligned
-    big = kern.absmax(a) if fast else float(np.abs(a).max())  # NaN when a value is NaN
+    # the kernel reads C-contiguous float64 at any alignment (a view on received CDR bytes: offset 4 mod 8);
+    # a strided view takes the numpy path (the same value)
+    big = kern.absmax(a) if kern is not None and a.flags.c_contiguous else float(np.abs(a).max())  # NaN if a NaN
     if not big <= torque_max:  # non-finite (said first) or too large
         if not np.all(np.isfinite(a)):
             raise InputRejected(f"disturbance torque with non-finite values {a.tolist()}")

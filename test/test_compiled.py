@@ -897,16 +897,23 @@ def test_reference_of_is_the_dataclass():
     np.testing.assert_array_equal(dataclasses.replace(a, q_d=np.ones(2)).q_d, np.ones(2))
 
 
-def test_disturbance_check_takes_a_received_cdr_view():
+def test_disturbance_check_takes_a_received_cdr_view(monkeypatch):
     """The bridge's joint disturbance arrives as a view on a received CDR buffer: float64 values at
-    offset 4 mod 8, not aligned. The check must read it (numpy path) exactly as an aligned copy, and
-    reject a NaN in it — the kernel reads aligned arrays only (a TypeError here stopped the bridge)."""
+    offset 4 mod 8, not aligned. The check must read it exactly as an aligned copy, and reject a NaN in
+    it; with the kernels built, through the kernel (which reads unaligned inputs: once a TypeError here
+    stopped the bridge, then such views took the numpy path)."""
     from sim_bridge.inputs import InputRejected, check_disturbance_torque
 
+    kern = compiled.load("sim_bridge._plant_kernels")
+    seen = []
+    if kern is not None:
+        absmax = kern.absmax
+        monkeypatch.setattr(kern, "absmax", lambda a: seen.append(a.flags.aligned) or absmax(a))
     values = np.array([0.5, -2.0, 0.0, 1e-300, -0.0, 3.25, 7.0])
     view = np.frombuffer(bytes(4) + values.tobytes(), dtype="<f8", count=7, offset=4)
     assert not view.flags.aligned
     np.testing.assert_array_equal(check_disturbance_torque(view), check_disturbance_torque(values.copy()))
+    assert seen == ([False, True] if kern is not None else [])  # the view went to the kernel as it is
     bad = values.copy()
     bad[2] = np.nan
     with pytest.raises(InputRejected, match="non-finite"):

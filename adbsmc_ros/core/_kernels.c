@@ -7,15 +7,14 @@
  * followed by a product. Built with -ffp-contract=off: no fused multiply-add, IEEE as numpy.
  * test/test_compiled.py holds every kernel to its reference (1e-12 relative, 300 steps). */
 #include "_kernels_common.h"
-#include <stdint.h>
 #include <string.h>
 
 /* out = tau_full - G (robot adds gravity) or tau_full; tau_last = tau_full only when out is finite */
-static int finish(int n, const double *tau_full, const double *G, int rag, double *out, double *tau_last)
+static int finish(int n, const double *tau_full, kin G, int rag, double *out, double *tau_last)
 {
     int ok = 1;
     for (int i = 0; i < n; i++) {
-        double v = rag ? tau_full[i] - G[i] : tau_full[i];
+        double v = rag ? tau_full[i] - KI(G, i) : tau_full[i];
         out[i] = v;
         if (!isfinite(v))
             ok = 0;
@@ -28,13 +27,13 @@ static int finish(int n, const double *tau_full, const double *G, int rag, doubl
 
 static inline double sat(double x) { return k_clip(x, -1.0, 1.0); }
 
-static void matvec_add(int n, kmat M, const double *v, const double *add, double *out)
+static void matvec_add(int n, kmat M, const double *v, kin add, double *out)
 {
     for (int i = 0; i < n; i++) {
         double acc = 0.0;
         for (int j = 0; j < n; j++)
             acc += KM(M, i, j) * v[j];
-        out[i] = acc + add[i];
+        out[i] = acc + KI(add, i);
     }
 }
 
@@ -47,25 +46,25 @@ static PyObject *load5(PyObject *self, PyObject *const *a, Py_ssize_t nargs)
     npy_intp n = k_size(a[5]) / 5;
     if (n <= 0)
         return PyErr_Format(PyExc_TypeError, "load5: X must be a (5, n) float64 array");
-    const double *in[5];
+    kin in[5];
     for (int k = 0; k < 5; k++) {
         if (k_size1(a[k]) != n)
             return PyLong_FromLong(-1);
-        in[k] = (const double *)PyArray_DATA((PyArrayObject *)a[k]);
+        in[k] = k_data(a[k]);
     }
-    double *X = k_vec(a[5], 5 * n, 1, "X"), *E = k_vec(a[6], 2 * n, 1, "E");
+    double *X = k_out(a[5], 5 * n, "X"), *E = k_out(a[6], 2 * n, "E");
     if (!X || !E)
         return NULL;
     int ok = 1;
     for (npy_intp i = 0; i < n; i++) {
         for (int k = 0; k < 5; k++) {
-            double v = in[k][i];
+            double v = KI(in[k], i);
             X[k * n + i] = v;
             if (!isfinite(v))
                 ok = 0;
         }
-        E[i] = in[0][i] - in[2][i];
-        E[n + i] = in[1][i] - in[3][i];
+        E[i] = KI(in[0], i) - KI(in[2], i);
+        E[n + i] = KI(in[1], i) - KI(in[3], i);
     }
     return PyLong_FromLong(ok);
 }
@@ -81,16 +80,16 @@ static PyObject *applied(PyObject *self, PyObject *const *a, Py_ssize_t nargs)
         return PyErr_Format(PyExc_TypeError, "applied: tau_last must be a float64 vector");
     if (k_size1(a[0]) != n)
         Py_RETURN_FALSE;
-    const double *s = (const double *)PyArray_DATA((PyArrayObject *)a[0]);
-    double *G = k_vec(a[1], n, 0, "G"), *tl = k_vec(a[3], n, 1, "tau_last");
+    const kin s = k_data(a[0]), G = k_in(a[1], n, "G");
+    double *tl = k_out(a[3], n, "tau_last");
     int rag = PyObject_IsTrue(a[2]);
-    if (!G || !tl || rag < 0)
+    if (!G.p || !tl || rag < 0)
         return NULL;
     for (npy_intp i = 0; i < n; i++)
-        if (!isfinite(s[i]))
+        if (!isfinite(KI(s, i)))
             Py_RETURN_FALSE;
     for (npy_intp i = 0; i < n; i++)
-        tl[i] = rag ? s[i] + G[i] : s[i];
+        tl[i] = rag ? KI(s, i) + KI(G, i) : KI(s, i);
     Py_RETURN_TRUE;
 }
 
@@ -111,26 +110,26 @@ static PyObject *adbsmc_law(PyObject *self, PyObject *const *a, Py_ssize_t nargs
     kmat M;
     double dt, d0, d1, d2;
     long mode;
-    double *X = k_vec(a[0], 5 * n, 0, "X"), *B = k_vec(a[1], 3 * n, 1, "B"), *W6 = k_vec(a[2], 6 * n, 1, "W6");
-    double *nle = k_vec(a[4], n, 0, "nle"), *G = k_vec(a[5], n, 0, "G"), *C = k_vec(a[6], 12 * n + 5, 0, "C");
-    double *K = k_vec(a[7], 3, 1, "K"), *z = k_vec(a[8], n, 1, "z"), *xi = k_vec(a[9], n, 1, "xi");
-    double *ta = k_vec(a[10], n, 0, "tau_applied"), *tau = k_vec(a[11], n, 1, "tau_full");
-    double *out = k_vec(a[12], n, 1, "out"), *tl = k_vec(a[13], n, 1, "tau_last");
-    if (!X || !B || !W6 || !nle || !G || !C || !K || !z || !xi || !ta || !tau || !out || !tl
+    const kin X = k_in(a[0], 5 * n, "X"), nle = k_in(a[4], n, "nle"), G = k_in(a[5], n, "G");
+    const kin C = k_in(a[6], 12 * n + 5, "C"), ta = k_in(a[10], n, "tau_applied");
+    double *B = k_out(a[1], 3 * n, "B"), *W6 = k_out(a[2], 6 * n, "W6");
+    double *K = k_out(a[7], 3, "K"), *z = k_out(a[8], n, "z"), *xi = k_out(a[9], n, "xi");
+    double *tau = k_out(a[11], n, "tau_full"), *out = k_out(a[12], n, "out"), *tl = k_out(a[13], n, "tau_last");
+    if (!X.p || !B || !W6 || !nle.p || !G.p || !C.p || !K || !z || !xi || !ta.p || !tau || !out || !tl
         || k_mat(a[3], n, &M, "M") || k_double(a[14], &dt) || k_long(a[15], &mode) || k_double(a[17], &d0)
         || k_double(a[18], &d1) || k_double(a[19], &d2))
         return NULL;
     int rag = PyObject_IsTrue(a[16]);
     if (rag < 0)
         return NULL;
-    const double *dq = X + n, *ddq_d = X + 4 * n;
+    const kin dq = k_at(X, n), ddq_d = k_at(X, 4 * n);
     /* |E|^(γ−1) and α sig^γ1(e), β sig^γ2(ė) (W6[0:2n], W6[2n:4n]); ‖E‖ */
     double ss = 0.0;
     for (npy_intp i = 0; i < n2; i++) {
         double Ei = B[i];
-        double A = pow(fabs(Ei), C[i]);
+        double A = pow(fabs(Ei), KI(C, i));
         W6[i] = A;
-        W6[n2 + i] = (Ei * A) * C[n2 + i];
+        W6[n2 + i] = (Ei * A) * KI(C, n2 + i);
         ss += Ei * Ei;
     }
     const double norm_E = sqrt(ss);
@@ -143,25 +142,25 @@ static PyObject *adbsmc_law(PyObject *self, PyObject *const *a, Py_ssize_t nargs
     const double norm_s = sqrt(ss);
     double k0 = K[0], k1 = K[1], k2 = K[2];
     if (dt > 0.0) { /* Eq. 27, exact for a frozen input over dt */
-        k0 = k0 * d0 + (1.0 - d0) * norm_s / C[o + 2];
-        k1 = k1 * d1 + (1.0 - d1) * (norm_s * norm_E) / C[o + 3];
-        k2 = k2 * d2 + (1.0 - d2) * (norm_s * pow(norm_E, 2.0)) / C[o + 4];
+        k0 = k0 * d0 + (1.0 - d0) * norm_s / KI(C, o + 2);
+        k1 = k1 * d1 + (1.0 - d1) * (norm_s * norm_E) / KI(C, o + 3);
+        k2 = k2 * d2 + (1.0 - d2) * (norm_s * pow(norm_E, 2.0)) / KI(C, o + 4);
         K[0] = k0, K[1] = k1, K[2] = k2;
     }
     const double h_hat = k0 + k1 * norm_E + k2 * pow(norm_E, 2.0); /* Eq. 26 */
     /* observer: r = nle − τ − p, z+ = r + M (M + dt X⁻¹)⁻¹ (z − r), ξ̂ = z + p, p = X⁻¹ q̇ */
-    const double *Xinv = C + o + 5;
+    const kin Xinv = k_at(C, o + 5);
     int solved = 1;
     if (mode == 1) {
         if (dt > 0.0) {
             double r[KMAXN], w[KMAXN], L[KMAXN * KMAXN];
             for (npy_intp i = 0; i < n; i++) {
-                r[i] = (nle[i] - ta[i]) - Xinv[i] * dq[i];
+                r[i] = (KI(nle, i) - KI(ta, i)) - KI(Xinv, i) * KI(dq, i);
                 w[i] = z[i] - r[i];
             }
             /* Cholesky of A = M + dt X⁻¹ (lower triangle of the symmetric M), then A w = (z − r) */
             for (npy_intp j = 0; j < n && solved; j++) {
-                double d = KM(M, j, j) + dt * Xinv[j];
+                double d = KM(M, j, j) + dt * KI(Xinv, j);
                 for (npy_intp k = 0; k < j; k++)
                     d -= L[j * n + k] * L[j * n + k];
                 if (!(d > 0.0)) {
@@ -202,29 +201,29 @@ static PyObject *adbsmc_law(PyObject *self, PyObject *const *a, Py_ssize_t nargs
             }
         }
         for (npy_intp i = 0; i < n; i++)
-            xi[i] = z[i] + Xinv[i] * dq[i];
+            xi[i] = z[i] + KI(Xinv, i) * KI(dq, i);
     } else if (mode == 0) {
         for (npy_intp i = 0; i < n; i++)
             xi[i] = 0.0;
     }
     /* fal(ė, 2−γ2, δ), fal(s, a, δ) on F = [ė, s] (W6[4n:6n]) */
     for (npy_intp i = 0; i < n2; i++) {
-        double F = B[n + i], af = fabs(F), dl = C[9 * n + i];
+        double F = B[n + i], af = fabs(F), dl = KI(C, 9 * n + i);
         if (af < dl)
             af = dl;
-        W6[2 * n2 + i] = F * pow(af, C[2 * n2 + i]);
+        W6[2 * n2 + i] = F * pow(af, KI(C, 2 * n2 + i));
     }
-    const double coef_s = -C[o + 1] * (C[o] + h_hat);
+    const double coef_s = -KI(C, o + 1) * (KI(C, o) + h_hat);
     double v[KMAXN];
     for (npy_intp i = 0; i < n; i++) {
-        double coef_de = W6[i] * C[3 * n2 + i] - C[7 * n + i];
-        v[i] = ((ddq_d[i] + coef_de * W6[2 * n2 + i]) + coef_s * W6[2 * n2 + n + i]) + B[n2 + i] * C[8 * n + i];
+        double coef_de = W6[i] * KI(C, 3 * n2 + i) - KI(C, 7 * n + i);
+        v[i] = ((KI(ddq_d, i) + coef_de * W6[2 * n2 + i]) + coef_s * W6[2 * n2 + n + i]) + B[n2 + i] * KI(C, 8 * n + i);
     }
     for (npy_intp i = 0; i < n; i++) { /* Eqs. 28-30: M (q̈_d − shaping + τ_adp) + C q̇ + G − ξ̂ */
         double acc = 0.0;
         for (npy_intp j = 0; j < n; j++)
             acc += KM(M, i, j) * v[j];
-        tau[i] = (acc + nle[i]) - xi[i];
+        tau[i] = (acc + KI(nle, i)) - xi[i];
     }
     int ok = finish((int)n, tau, G, rag, out, tl);
     return Py_BuildValue("(dN)", h_hat, PyBool_FromLong(ok));
@@ -239,21 +238,22 @@ static PyObject *smc_law(PyObject *self, PyObject *const *a, Py_ssize_t nargs)
     if (n <= 0 || n > KMAXN)
         return PyErr_Format(PyExc_TypeError, "smc_law: nle must be a float64 vector of 1..%d values", KMAXN);
     kmat M;
-    double *X = k_vec(a[0], 5 * n, 0, "X"), *E = k_vec(a[1], 2 * n, 0, "E"), *nle = k_vec(a[3], n, 0, "nle");
-    double *G = k_vec(a[4], n, 0, "G"), *C = k_vec(a[5], 3 * n + 1, 0, "C"), *s = k_vec(a[6], n, 1, "s");
-    double *tau = k_vec(a[7], n, 1, "tau_full"), *out = k_vec(a[8], n, 1, "out"), *tl = k_vec(a[9], n, 1, "tau_last");
-    if (!X || !E || !nle || !G || !C || !s || !tau || !out || !tl || k_mat(a[2], n, &M, "M"))
+    const kin X = k_in(a[0], 5 * n, "X"), E = k_in(a[1], 2 * n, "E"), nle = k_in(a[3], n, "nle");
+    const kin G = k_in(a[4], n, "G"), C = k_in(a[5], 3 * n + 1, "C");
+    double *s = k_out(a[6], n, "s");
+    double *tau = k_out(a[7], n, "tau_full"), *out = k_out(a[8], n, "out"), *tl = k_out(a[9], n, "tau_last");
+    if (!X.p || !E.p || !nle.p || !G.p || !C.p || !s || !tau || !out || !tl || k_mat(a[2], n, &M, "M"))
         return NULL;
     int rag = PyObject_IsTrue(a[10]);
     if (rag < 0)
         return NULL;
-    const double phi = C[3 * n];
+    const double phi = KI(C, 3 * n);
     double v[KMAXN];
     for (npy_intp i = 0; i < n; i++) {
-        double e = E[i], de = E[n + i];
-        double si = C[i] * e + de;
+        double e = KI(E, i), de = KI(E, n + i);
+        double si = KI(C, i) * e + de;
         s[i] = si;
-        v[i] = ((X[4 * n + i] - C[i] * de) - C[n + i] * si) - C[2 * n + i] * sat(si / phi);
+        v[i] = ((KI(X, 4 * n + i) - KI(C, i) * de) - KI(C, n + i) * si) - KI(C, 2 * n + i) * sat(si / phi);
     }
     matvec_add((int)n, M, v, nle, tau);
     return PyBool_FromLong(finish((int)n, tau, G, rag, out, tl));
@@ -270,35 +270,35 @@ static PyObject *aismc_law(PyObject *self, PyObject *const *a, Py_ssize_t nargs)
         return PyErr_Format(PyExc_TypeError, "aismc_law: nle must be a float64 vector of 1..%d values", KMAXN);
     kmat M;
     double dt;
-    double *X = k_vec(a[0], 5 * n, 0, "X"), *E = k_vec(a[1], 2 * n, 0, "E"), *nle = k_vec(a[3], n, 0, "nle");
-    double *G = k_vec(a[4], n, 0, "G"), *C = k_vec(a[5], 4 * n + 4, 0, "C");
-    double *Ig = k_vec(a[6], n, 1, "integral"), *s0 = k_vec(a[7], n, 1, "s0"), *Kh = k_vec(a[8], n, 1, "K_hat");
-    double *so = k_vec(a[9], n, 1, "s_out"), *Ko = k_vec(a[10], n, 1, "K_out");
-    double *tau = k_vec(a[11], n, 1, "tau_full"), *out = k_vec(a[12], n, 1, "out"), *tl = k_vec(a[13], n, 1, "tau_last");
-    if (!X || !E || !nle || !G || !C || !Ig || !s0 || !Kh || !so || !Ko || !tau || !out || !tl
+    const kin X = k_in(a[0], 5 * n, "X"), E = k_in(a[1], 2 * n, "E"), nle = k_in(a[3], n, "nle");
+    const kin G = k_in(a[4], n, "G"), C = k_in(a[5], 4 * n + 4, "C");
+    double *Ig = k_out(a[6], n, "integral"), *s0 = k_out(a[7], n, "s0"), *Kh = k_out(a[8], n, "K_hat");
+    double *so = k_out(a[9], n, "s_out"), *Ko = k_out(a[10], n, "K_out");
+    double *tau = k_out(a[11], n, "tau_full"), *out = k_out(a[12], n, "out"), *tl = k_out(a[13], n, "tau_last");
+    if (!X.p || !E.p || !nle.p || !G.p || !C.p || !Ig || !s0 || !Kh || !so || !Ko || !tau || !out || !tl
         || k_mat(a[2], n, &M, "M") || k_double(a[14], &dt))
         return NULL;
     int first = PyObject_IsTrue(a[15]), rag = PyObject_IsTrue(a[16]);
     if (first < 0 || rag < 0)
         return NULL;
     const npy_intp o = 4 * n;
-    const double phi = C[o], sigma = C[o + 1], dead = C[o + 2], kmax = C[o + 3];
+    const double phi = KI(C, o), sigma = KI(C, o + 1), dead = KI(C, o + 2), kmax = KI(C, o + 3);
     double v[KMAXN];
     for (npy_intp i = 0; i < n; i++) {
-        double e = E[i], de = E[n + i], KD = C[i], KP = C[n + i];
+        double e = KI(E, i), de = KI(E, n + i), KD = KI(C, i), KP = KI(C, n + i);
         if (first)
             s0[i] = de + KD * e;
         Ig[i] = Ig[i] + e * dt; /* right rectangle rule */
         double si = ((de + KD * e) + KP * Ig[i]) - s0[i];
         if (dt > 0.0) {
             double as = fabs(si);
-            double rate = (as <= dead) ? 0.0 : C[3 * n + i] * as;
+            double rate = (as <= dead) ? 0.0 : KI(C, 3 * n + i) * as;
             rate = rate - sigma * Kh[i];
             Kh[i] = k_clip(Kh[i] + dt * rate, 0.0, kmax);
         }
         so[i] = si;
         Ko[i] = Kh[i];
-        v[i] = (((X[4 * n + i] - KD * de) - KP * e) - C[2 * n + i] * si) - Kh[i] * sat(si / phi);
+        v[i] = (((KI(X, 4 * n + i) - KD * de) - KP * e) - KI(C, 2 * n + i) * si) - Kh[i] * sat(si / phi);
     }
     matvec_add((int)n, M, v, nle, tau);
     return PyBool_FromLong(finish((int)n, tau, G, rag, out, tl));
@@ -317,12 +317,12 @@ static PyObject *t2f_law(PyObject *self, PyObject *const *a, Py_ssize_t nargs)
         return PyErr_Format(PyExc_TypeError, "t2f_law: nle (1..%d values) and w_rev must be float64 vectors", KMAXN);
     kmat M;
     long head;
-    double *X = k_vec(a[0], 5 * n, 0, "X"), *E = k_vec(a[1], 2 * n, 0, "E"), *nle = k_vec(a[3], n, 0, "nle");
-    double *G = k_vec(a[4], n, 0, "G"), *C = k_vec(a[5], 3 * n + 10, 0, "C"), *w = k_vec(a[6], L1, 0, "w_rev");
-    double *h = k_vec(a[7], 2 * L1 * 2 * n, 1, "hist"), *s = k_vec(a[9], n, 1, "s"), *Kf = k_vec(a[10], n, 1, "Kf");
-    double *tau = k_vec(a[11], n, 1, "tau_full"), *out = k_vec(a[12], n, 1, "out"), *tl = k_vec(a[13], n, 1, "tau_last");
-    if (!X || !E || !nle || !G || !C || !w || !h || !s || !Kf || !tau || !out || !tl || k_mat(a[2], n, &M, "M")
-        || k_long(a[8], &head))
+    const kin X = k_in(a[0], 5 * n, "X"), E = k_in(a[1], 2 * n, "E"), nle = k_in(a[3], n, "nle");
+    const kin G = k_in(a[4], n, "G"), C = k_in(a[5], 3 * n + 10, "C"), w = k_in(a[6], L1, "w_rev");
+    double *h = k_out(a[7], 2 * L1 * 2 * n, "hist"), *s = k_out(a[9], n, "s"), *Kf = k_out(a[10], n, "Kf");
+    double *tau = k_out(a[11], n, "tau_full"), *out = k_out(a[12], n, "out"), *tl = k_out(a[13], n, "tau_last");
+    if (!X.p || !E.p || !nle.p || !G.p || !C.p || !w.p || !h || !s || !Kf || !tau || !out || !tl
+        || k_mat(a[2], n, &M, "M") || k_long(a[8], &head))
         return NULL;
     if (head < 0 || head >= L1)
         return PyErr_Format(PyExc_ValueError, "t2f_law: head %ld outside 0..%zd", head, (Py_ssize_t)(L1 - 1));
@@ -331,24 +331,24 @@ static PyObject *t2f_law(PyObject *self, PyObject *const *a, Py_ssize_t nargs)
         return NULL;
     const npy_intp m = 2 * n, o = 3 * n;
     for (npy_intp j = 0; j < m; j++) {
-        h[head * m + j] = E[j];
-        h[(head + L1) * m + j] = E[j];
+        h[head * m + j] = KI(E, j);
+        h[(head + L1) * m + j] = KI(E, j);
     }
     double D[2 * KMAXN];
     for (npy_intp j = 0; j < m; j++)
         D[j] = 0.0;
     for (npy_intp k = 0; k < L1; k++) { /* Σ_j w_j [e, ė](t_{k−j}), oldest first */
-        const double wk = w[k], *row = h + (head + 1 + k) * m;
+        const double wk = KI(w, k), *row = h + (head + 1 + k) * m;
         for (npy_intp j = 0; j < m; j++)
             D[j] += wk * row[j];
     }
-    const double phi = C[o], h_mu = C[o + 1], c0 = C[o + 2], c1 = C[o + 3], c2 = C[o + 4];
-    const double two_lo = 2.0 * pow(C[o + 5], 2.0), two_hi = 2.0 * pow(C[o + 6], 2.0);
-    const double l0 = C[o + 7], l1 = C[o + 8], l2 = C[o + 9];
+    const double phi = KI(C, o), h_mu = KI(C, o + 1), c0 = KI(C, o + 2), c1 = KI(C, o + 3), c2 = KI(C, o + 4);
+    const double two_lo = 2.0 * pow(KI(C, o + 5), 2.0), two_hi = 2.0 * pow(KI(C, o + 6), 2.0);
+    const double l0 = KI(C, o + 7), l1 = KI(C, o + 8), l2 = KI(C, o + 9);
     double v[KMAXN];
     for (npy_intp i = 0; i < n; i++) {
-        double e = E[i], de = E[n + i], De = D[i] * h_mu, Dde = D[n + i] * h_mu;
-        double si = (de + C[i] * e) + C[n + i] * De;
+        double e = KI(E, i), de = KI(E, n + i), De = D[i] * h_mu, Dde = D[n + i] * h_mu;
+        double si = (de + KI(C, i) * e) + KI(C, n + i) * De;
         s[i] = si;
         double x = fabs(si), d;
         d = (x - c0) * (x - c0); /* numpy's power(·, 2) is a square */
@@ -364,7 +364,7 @@ static PyObject *t2f_law(PyObject *self, PyObject *const *a, Py_ssize_t nargs)
         }
         double Ki = ((f0 * l0 + f1 * l1) + f2 * l2) / ((f0 + f1) + f2);
         Kf[i] = Ki;
-        v[i] = (((X[4 * n + i] - C[i] * de) - C[n + i] * Dde) - Ki * sat(si / phi)) - C[2 * n + i] * si;
+        v[i] = (((KI(X, 4 * n + i) - KI(C, i) * de) - KI(C, n + i) * Dde) - Ki * sat(si / phi)) - KI(C, 2 * n + i) * si;
     }
     matvec_add((int)n, M, v, nle, tau);
     return PyBool_FromLong(finish((int)n, tau, G, rag, out, tl));
@@ -380,17 +380,17 @@ static PyObject *impedance_law(PyObject *self, PyObject *const *a, Py_ssize_t na
     if (n <= 0)
         return PyErr_Format(PyExc_TypeError, "impedance_law: nle must be a float64 vector");
     long row;
-    double *X = k_vec(a[0], 5 * n, 0, "X"), *E = k_vec(a[1], 2 * n, 0, "E"), *nle = k_vec(a[3], n, 0, "nle");
-    double *G = k_vec(a[4], n, 0, "G"), *C = k_vec(a[5], 2 * n, 0, "C");
-    double *tau = k_vec(a[6], n, 1, "tau_full"), *out = k_vec(a[7], n, 1, "out"), *tl = k_vec(a[8], n, 1, "tau_last");
-    if (!X || !E || !nle || !G || !C || !tau || !out || !tl || k_long(a[2], &row))
+    const kin X = k_in(a[0], 5 * n, "X"), E = k_in(a[1], 2 * n, "E"), nle = k_in(a[3], n, "nle");
+    const kin G = k_in(a[4], n, "G"), C = k_in(a[5], 2 * n, "C");
+    double *tau = k_out(a[6], n, "tau_full"), *out = k_out(a[7], n, "out"), *tl = k_out(a[8], n, "tau_last");
+    if (!X.p || !E.p || !nle.p || !G.p || !C.p || !tau || !out || !tl || k_long(a[2], &row))
         return NULL;
     int rag = PyObject_IsTrue(a[9]);
     if (rag < 0)
         return NULL;
-    const double *dv = (row == 1) ? X + n : E + n;
+    const kin dv = (row == 1) ? k_at(X, n) : k_at(E, n);
     for (npy_intp i = 0; i < n; i++)
-        tau[i] = (-(C[i] * E[i]) - C[n + i] * dv[i]) + nle[i];
+        tau[i] = (-(KI(C, i) * KI(E, i)) - KI(C, n + i) * KI(dv, i)) + KI(nle, i);
     return PyBool_FromLong(finish((int)n, tau, G, rag, out, tl));
 }
 
@@ -403,17 +403,17 @@ static PyObject *ctpd_law(PyObject *self, PyObject *const *a, Py_ssize_t nargs)
     if (n <= 0 || n > KMAXN)
         return PyErr_Format(PyExc_TypeError, "ctpd_law: nle must be a float64 vector of 1..%d values", KMAXN);
     kmat M;
-    double *X = k_vec(a[0], 5 * n, 0, "X"), *E = k_vec(a[1], 2 * n, 0, "E"), *nle = k_vec(a[3], n, 0, "nle");
-    double *G = k_vec(a[4], n, 0, "G"), *C = k_vec(a[5], 2 * n, 0, "C");
-    double *tau = k_vec(a[6], n, 1, "tau_full"), *out = k_vec(a[7], n, 1, "out"), *tl = k_vec(a[8], n, 1, "tau_last");
-    if (!X || !E || !nle || !G || !C || !tau || !out || !tl || k_mat(a[2], n, &M, "M"))
+    const kin X = k_in(a[0], 5 * n, "X"), E = k_in(a[1], 2 * n, "E"), nle = k_in(a[3], n, "nle");
+    const kin G = k_in(a[4], n, "G"), C = k_in(a[5], 2 * n, "C");
+    double *tau = k_out(a[6], n, "tau_full"), *out = k_out(a[7], n, "out"), *tl = k_out(a[8], n, "tau_last");
+    if (!X.p || !E.p || !nle.p || !G.p || !C.p || !tau || !out || !tl || k_mat(a[2], n, &M, "M"))
         return NULL;
     int rag = PyObject_IsTrue(a[9]);
     if (rag < 0)
         return NULL;
     double v[KMAXN];
     for (npy_intp i = 0; i < n; i++)
-        v[i] = (X[4 * n + i] - C[n + i] * E[n + i]) - C[i] * E[i];
+        v[i] = (KI(X, 4 * n + i) - KI(C, n + i) * KI(E, n + i)) - KI(C, i) * KI(E, i);
     matvec_add((int)n, M, v, nle, tau);
     return PyBool_FromLong(finish((int)n, tau, G, rag, out, tl));
 }
@@ -430,27 +430,28 @@ static PyObject *smooth_filter(PyObject *self, PyObject *const *a, Py_ssize_t na
     if (n <= 0)
         return PyErr_Format(PyExc_TypeError, "smooth_filter: tau must be a float64 vector");
     double ms;
-    double *x = k_vec(a[1], n, 1, "a"), *tau = k_vec(a[2], n, 1, "tau"), *tm = NULL;
+    double *x = k_out(a[1], n, "a"), *tau = k_out(a[2], n, "tau");
+    kin tm = {NULL};
     if (!x || !tau || k_double(a[4], &ms))
         return NULL;
-    if (a[3] != Py_None && !(tm = k_vec(a[3], n, 0, "tau_max")))
+    if (a[3] != Py_None && !(tm = k_in(a[3], n, "tau_max")).p)
         return NULL;
     if (k_size1(a[0]) != n)
         return PyLong_FromLong(-1);
-    const double *cmd = (const double *)PyArray_DATA((PyArrayObject *)a[0]);
+    const kin cmd = k_data(a[0]);
     for (npy_intp i = 0; i < n; i++)
-        if (!isfinite(cmd[i]))
+        if (!isfinite(KI(cmd, i)))
             return PyLong_FromLong(-2);
     for (npy_intp i = 0; i < n; i++)
-        x[i] = cmd[i];
+        x[i] = KI(cmd, i);
     int limited = 0, clipped = 0;
-    if (tm) {
+    if (tm.p) {
         for (npy_intp i = 0; i < n; i++)
-            if (fabs(x[i]) > tm[i])
+            if (fabs(x[i]) > KI(tm, i))
                 limited = 1;
         if (limited)
             for (npy_intp i = 0; i < n; i++)
-                x[i] = k_clip(x[i], -tm[i], tm[i]);
+                x[i] = k_clip(x[i], -KI(tm, i), KI(tm, i));
     }
     for (npy_intp i = 0; i < n; i++) {
         x[i] = x[i] - tau[i];
@@ -473,7 +474,7 @@ static PyObject *sinusoid(PyObject *self, PyObject *const *a, Py_ssize_t nargs)
         return PyErr_Format(PyExc_TypeError, "sinusoid: C must be a float64 vector of 1 + 6n values");
     const npy_intp n = (m - 1) / 6;
     double t, r, dr, ddr;
-    const double *C = (const double *)PyArray_DATA((PyArrayObject *)a[1]);
+    const kin C = k_data(a[1]);
     int ramping = PyObject_IsTrue(a[2]);
     if (k_double(a[0], &t) || ramping < 0 || k_double(a[3], &r) || k_double(a[4], &dr) || k_double(a[5], &ddr))
         return NULL;
@@ -487,18 +488,19 @@ static PyObject *sinusoid(PyObject *self, PyObject *const *a, Py_ssize_t nargs)
     }
     double *q = (double *)PyArray_DATA((PyArrayObject *)oq), *dq = (double *)PyArray_DATA((PyArrayObject *)odq),
            *ddq = (double *)PyArray_DATA((PyArrayObject *)oddq);
-    const double w = C[0], *q0 = C + 1, *A = C + 1 + n, *phi = C + 1 + 2 * n, *sphi = C + 1 + 3 * n,
-                 *Aw = C + 1 + 4 * n, *nAw2 = C + 1 + 5 * n;
+    const double w = KI(C, 0);
+    const kin q0 = k_at(C, 1), A = k_at(C, 1 + n), phi = k_at(C, 1 + 2 * n), sphi = k_at(C, 1 + 3 * n),
+              Aw = k_at(C, 1 + 4 * n), nAw2 = k_at(C, 1 + 5 * n);
     const double wt = w * t;
     for (npy_intp i = 0; i < n; i++) {
-        double arg = wt + phi[i], sa = sin(arg);
-        double y = A[i] * (sa - sphi[i]), dy = Aw[i] * cos(arg), ddy = nAw2[i] * sa;
+        double arg = wt + KI(phi, i), sa = sin(arg);
+        double y = KI(A, i) * (sa - KI(sphi, i)), dy = KI(Aw, i) * cos(arg), ddy = KI(nAw2, i) * sa;
         if (ramping) {
-            q[i] = q0[i] + r * y;
+            q[i] = KI(q0, i) + r * y;
             dq[i] = dr * y + r * dy;
             ddq[i] = (ddr * y + (2.0 * dr) * dy) + r * ddy;
         } else {
-            q[i] = q0[i] + y;
+            q[i] = KI(q0, i) + y;
             dq[i] = dy;
             ddq[i] = ddy;
         }
@@ -513,15 +515,15 @@ static PyObject *two_link(PyObject *self, PyObject *const *a, Py_ssize_t nargs)
 {
     if (k_nargs(nargs, 3, "two_link"))
         return NULL;
-    double *P = k_vec(a[2], 8, 0, "P");
-    if (!P)
+    const kin P = k_in(a[2], 8, "P");
+    if (!P.p)
         return NULL;
     if (k_size1(a[0]) != 2 || k_size1(a[1]) != 2)
         Py_RETURN_NONE;
-    const double *q = (const double *)PyArray_DATA((PyArrayObject *)a[0]);
-    const double *dq = (const double *)PyArray_DATA((PyArrayObject *)a[1]);
-    const double q1 = q[0], q2 = q[1], v1 = dq[0], v2 = dq[1];
-    const double m1 = P[0], m2 = P[1], l1 = P[2], l2 = P[3], J2 = P[4], g = P[5], l1s = P[6], l2s = P[7];
+    const kin q = k_data(a[0]), dq = k_data(a[1]);
+    const double q1 = KI(q, 0), q2 = KI(q, 1), v1 = KI(dq, 0), v2 = KI(dq, 1);
+    const double m1 = KI(P, 0), m2 = KI(P, 1), l1 = KI(P, 2), l2 = KI(P, 3), J2 = KI(P, 4), g = KI(P, 5),
+                 l1s = KI(P, 6), l2s = KI(P, 7);
     double c2 = cos(q2);
     double m11 = (m1 + m2) * l1s + m2 * l2s + 2.0 * l1 * l2 * m2 * c2;
     double m12 = m2 * l2s + m2 * l1 * l2 * c2;
@@ -547,34 +549,36 @@ static PyObject *two_link(PyObject *self, PyObject *const *a, Py_ssize_t nargs)
     return Py_BuildValue("(NNN)", oM, on, oG);
 }
 
-/* a float64 vector's data and length from an ndarray (1-D, C-contiguous, aligned) or any object with a
- * one-dimensional contiguous buffer of C doubles (array.array('d'): a ROS message's field); NULL when it is
- * neither (no exception: the caller's numpy path converts it) */
-static const double *k_doubles(PyObject *o, npy_intp *len, Py_buffer *view, int *held)
+/* a float64 vector's data and length from an ndarray (1-D, C-contiguous, any alignment: a view on received
+ * CDR bytes) or any object with a one-dimensional contiguous buffer of native C doubles (array.array('d'):
+ * a ROS message's field); p NULL when it is neither (no exception: the caller's numpy path converts it) */
+static kin k_doubles(PyObject *o, npy_intp *len, Py_buffer *view, int *held)
 {
+    kin none = {NULL};
     *held = 0;
     if (PyArray_Check(o)) {
         npy_intp m = k_size1(o);
         if (m < 0)
-            return NULL;
+            return none;
         *len = m;
-        return (const double *)PyArray_DATA((PyArrayObject *)o);
+        return k_data(o);
     }
     if (!PyObject_CheckBuffer(o))
-        return NULL;
+        return none;
     if (PyObject_GetBuffer(o, view, PyBUF_FORMAT | PyBUF_C_CONTIGUOUS) < 0) {
         PyErr_Clear();
-        return NULL;
+        return none;
     }
     *held = 1;
     if (view->ndim != 1 || view->itemsize != (Py_ssize_t)sizeof(double) || !view->format
-        || strcmp(view->format, "d") != 0 || ((uintptr_t)view->buf % sizeof(double)) != 0) {
+        || strcmp(view->format, "d") != 0) {
         PyBuffer_Release(view);
         *held = 0;
-        return NULL;
+        return none;
     }
     *len = (npy_intp)(view->len / (Py_ssize_t)sizeof(double));
-    return (const double *)view->buf;
+    kin v = {(const char *)view->buf};
+    return v;
 }
 
 /* gather(position, velocity, idx, qdq) -> 1 gathered and finite, 0 gathered but not all finite, -1 when
@@ -590,25 +594,25 @@ static PyObject *gather(PyObject *self, PyObject *const *a, Py_ssize_t nargs)
         return PyErr_Format(PyExc_TypeError, "gather: idx must be a one-dimensional intp array");
     npy_intp n = PyArray_SIZE((PyArrayObject *)oi);
     const npy_intp *idx = (const npy_intp *)PyArray_DATA((PyArrayObject *)oi);
-    double *out = k_vec(a[3], 2 * n, 1, "qdq");
+    double *out = k_out(a[3], 2 * n, "qdq");
     if (!out)
         return NULL;
     Py_buffer vp, vv;
     int hp, hv;
     npy_intp lp = 0, lv = 0;
-    const double *p = k_doubles(a[0], &lp, &vp, &hp);
-    if (!p)
+    const kin p = k_doubles(a[0], &lp, &vp, &hp);
+    if (!p.p)
         return PyLong_FromLong(-1);
-    const double *v = k_doubles(a[1], &lv, &vv, &hv);
+    const kin v = k_doubles(a[1], &lv, &vv, &hv);
     long code = 1;
-    if (!v)
+    if (!v.p)
         code = -1;
     for (npy_intp i = 0; code >= 0 && i < n; i++)
         if (idx[i] < 0 || idx[i] >= lp || idx[i] >= lv)
             code = -1;
     if (code > 0) {
         for (npy_intp i = 0; i < n; i++) {
-            double x = p[idx[i]], y = v[idx[i]];
+            double x = KI(p, idx[i]), y = KI(v, idx[i]);
             out[i] = x;
             out[n + i] = y;
             if (!isfinite(x) || !isfinite(y))
@@ -624,7 +628,7 @@ static PyObject *gather(PyObject *self, PyObject *const *a, Py_ssize_t nargs)
 
 /* one value of pack(): 1 a float64 vector of `w` values (*src set), 2 a float (*x set), 3 NaN (None, or the
  * wrong size), -1 anything else (the caller's numpy path) */
-static int pack_kind(PyObject *v, npy_intp w, const double **src, double *x)
+static int pack_kind(PyObject *v, npy_intp w, kin *src, double *x)
 {
     if (v == NULL || v == Py_None)
         return 3;
@@ -635,7 +639,7 @@ static int pack_kind(PyObject *v, npy_intp w, const double **src, double *x)
     npy_intp m = k_size(v);
     if (m < 0)
         return -1;
-    *src = (const double *)PyArray_DATA((PyArrayObject *)v);
+    *src = k_data(v);
     return m == w ? 1 : 3;
 }
 
@@ -665,7 +669,7 @@ static PyObject *pack(PyObject *self, PyObject *const *a, Py_ssize_t nargs)
             return PyErr_Format(PyExc_TypeError, "pack: widths must be >= 1");
         total += w;
     }
-    double *out = k_vec(a[0], total, 1, "out");
+    double *out = k_out(a[0], total, "out");
     if (!out)
         return NULL;
     for (int pass = 0; pass < 2; pass++) { /* check every value first, then write */
@@ -675,7 +679,7 @@ static PyObject *pack(PyObject *self, PyObject *const *a, Py_ssize_t nargs)
             PyObject *v = i < nh ? PyTuple_GET_ITEM(head, i) : PyDict_GetItemWithError(diag, PyTuple_GET_ITEM(keys, i - nh));
             if (v == NULL && PyErr_Occurred())
                 return NULL;
-            const double *src = NULL;
+            kin src = {NULL};
             double x = 0.0;
             int kind = pack_kind(v, w, &src, &x);
             if (kind < 0)
@@ -683,7 +687,7 @@ static PyObject *pack(PyObject *self, PyObject *const *a, Py_ssize_t nargs)
             if (pass == 1) {
                 if (kind == 1)
                     for (npy_intp j = 0; j < w; j++)
-                        out[off + j] = src[j];
+                        out[off + j] = KI(src, j);
                 else if (kind == 2)
                     out[off] = x;
                 else
@@ -715,7 +719,7 @@ static PyObject *rows(PyObject *self, PyObject *const *a, Py_ssize_t nargs)
             PyObject *d = PyTuple_GET_ITEM(dsts, i), *v = PyTuple_GET_ITEM(srcs, i);
             if (pass == 0) {
                 if (!PyArray_Check(d) || PyArray_TYPE((PyArrayObject *)d) != NPY_DOUBLE
-                    || PyArray_NDIM((PyArrayObject *)d) != 2 || !PyArray_IS_C_CONTIGUOUS((PyArrayObject *)d)
+                    || PyArray_NDIM((PyArrayObject *)d) != 2 || !k_f64((PyArrayObject *)d)
                     || !PyArray_ISALIGNED((PyArrayObject *)d) || !PyArray_ISWRITEABLE((PyArrayObject *)d))
                     return PyErr_Format(PyExc_TypeError, "rows: dsts[%zd] must be a writable 2-D C-contiguous "
                                                          "float64 array", i);
@@ -724,9 +728,9 @@ static PyObject *rows(PyObject *self, PyObject *const *a, Py_ssize_t nargs)
             } else {
                 npy_intp m = PyArray_DIM((PyArrayObject *)d, 1);
                 double *row = (double *)PyArray_DATA((PyArrayObject *)d) + (npy_intp)k * m;
-                const double *x = (const double *)PyArray_DATA((PyArrayObject *)v);
+                const kin x = k_data(v);
                 for (npy_intp j = 0; j < m; j++)
-                    row[j] = x[j];
+                    row[j] = KI(x, j);
             }
         }
     }
@@ -746,7 +750,7 @@ static PyObject *put_diag(PyObject *self, PyObject *const *a, Py_ssize_t nargs)
     if (k_long(a[1], &k))
         return NULL;
     if (!PyArray_Check(blk) || PyArray_TYPE((PyArrayObject *)blk) != NPY_DOUBLE || PyArray_NDIM((PyArrayObject *)blk) != 2
-        || !PyArray_IS_C_CONTIGUOUS((PyArrayObject *)blk) || !PyArray_ISALIGNED((PyArrayObject *)blk)
+        || !k_f64((PyArrayObject *)blk) || !PyArray_ISALIGNED((PyArrayObject *)blk)
         || !PyArray_ISWRITEABLE((PyArrayObject *)blk) || !PyTuple_Check(keys) || !PyTuple_Check(widths)
         || PyTuple_GET_SIZE(keys) != PyTuple_GET_SIZE(widths))
         return PyErr_Format(PyExc_TypeError, "put_diag: block must be a writable 2-D C-contiguous float64 array, "
@@ -780,9 +784,9 @@ static PyObject *put_diag(PyObject *self, PyObject *const *a, Py_ssize_t nargs)
                 if (k_size1(v) != w)
                     Py_RETURN_FALSE;
                 if (pass) {
-                    const double *x = (const double *)PyArray_DATA((PyArrayObject *)v);
+                    const kin x = k_data(v);
                     for (long j = 0; j < w; j++)
-                        row[off + j] = x[j];
+                        row[off + j] = KI(x, j);
                 }
                 off += w;
             }
@@ -802,9 +806,9 @@ static PyObject *ar1(PyObject *self, PyObject *const *a, Py_ssize_t nargs)
     if (n <= 0 || k_double(a[2], &ca) || k_double(a[3], &cb))
         return n <= 0 ? PyErr_Format(PyExc_TypeError, "ar1: x must be a float64 vector") : NULL;
     npy_intp m = k_size(a[1]) / n;
-    const double *x0 = (const double *)PyArray_DATA((PyArrayObject *)a[0]);
-    double *w = k_vec(a[1], m * n, 0, "w"), *out = k_vec(a[4], m * n, 1, "out");
-    if (!w || !out)
+    const kin x0 = k_data(a[0]), w = k_in(a[1], m * n, "w");
+    double *out = k_out(a[4], m * n, "out");
+    if (!w.p || !out)
         return NULL;
     npy_intp dims[1] = {n};
     PyObject *ox = PyArray_SimpleNew(1, dims, NPY_DOUBLE);
@@ -812,11 +816,11 @@ static PyObject *ar1(PyObject *self, PyObject *const *a, Py_ssize_t nargs)
         return NULL;
     double *x = (double *)PyArray_DATA((PyArrayObject *)ox);
     for (npy_intp j = 0; j < n; j++)
-        x[j] = x0[j];
+        x[j] = KI(x0, j);
     for (npy_intp i = 0; i < m; i++)
         for (npy_intp j = 0; j < n; j++) {
             out[i * n + j] = x[j];
-            x[j] = ca * x[j] + cb * w[i * n + j];
+            x[j] = ca * x[j] + cb * KI(w, i * n + j);
         }
     return ox;
 }
@@ -831,12 +835,12 @@ static PyObject *paper_w(PyObject *self, PyObject *const *a, Py_ssize_t nargs)
     double k;
     if (m < 0 || m % 2 || k_double(a[1], &k))
         return m < 0 || m % 2 ? PyErr_Format(PyExc_TypeError, "paper_w: q must be an (N, 2) float64 array") : NULL;
-    const double *q = (const double *)PyArray_DATA((PyArrayObject *)a[0]);
-    double *out = k_vec(a[2], m, 1, "out");
+    const kin q = k_data(a[0]);
+    double *out = k_out(a[2], m, "out");
     if (!out)
         return NULL;
     for (npy_intp i = 0; i < m; i += 2) {
-        double c1 = cos(q[i]), c12 = cos(q[i] + q[i + 1]);
+        double c1 = cos(KI(q, i)), c12 = cos(KI(q, i) + KI(q, i + 1));
         out[i] = k * c1 + k * c12;
         out[i + 1] = k * c12;
     }

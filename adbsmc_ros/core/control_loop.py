@@ -109,7 +109,8 @@ class ControlLoop:
                                            f"{len(velocity)} velocities")
         idx = self._idx if names == self._names and self._idx is not None else self._index(names)
         q, dq = self._q, self._dq
-        # a message's arrays are array.array('d'): read in place (by the kernel, or np.frombuffer)
+        # a message's arrays are array.array('d') (rclpy) or float64 views on received CDR bytes (cdr.py, at
+        # offset 4 mod 8): read in place by the kernel; anything else by numpy (np.frombuffer for array.array)
         finite = -1 if self._kern is None else self._kern.gather(position, velocity, idx, self._qdq)
         if finite < 0:  # (an array.array of another type than 'd' is converted, not reinterpreted)
             np.take(np.frombuffer(position, dtype=float) if isinstance(position, array.array)

@@ -442,27 +442,41 @@ def time_controller_steps(n_steps: int = 20000, names: Sequence[str] = CONTROLLE
     return out
 
 
-def time_node_cycle(n_steps: int = 10000, name: str = "adbsmc") -> np.ndarray:
+def time_node_cycle(n_steps: int = 10000, name: str = "adbsmc", source: str = "array") -> np.ndarray:
     """Wall time [s] of the controller node's cycle without the middleware:
     :meth:`~adbsmc_ros.core.control_loop.ControlLoop.answer` (name mapping of a JointState-like
-    state with array.array fields, checks, reference, law + observer, smooth start, applied torque,
-    internals) on the Panda, ``n_steps`` consecutive states along the reference."""
+    state, checks, reference, law + observer, smooth start, applied torque, internals) on the Panda,
+    ``n_steps`` consecutive states along the reference. ``source``: ``"array"`` (array.array fields, as
+    an rclpy message) or ``"cdr"`` (what the node reads: the views of ``JointStateReader`` on received
+    CDR bytes, float64 at offset 4 mod 8; the read itself is not timed)."""
     import array
 
     from adbsmc_ros.core.models import PinocchioModel
     from adbsmc_ros.core.config import load_panda_setup
     from adbsmc_ros.core.control_loop import ControlLoop
 
+    if source not in ("array", "cdr"):
+        raise ValueError(f"time_node_cycle: unknown source {source!r} (array, cdr)")
     setup = load_panda_setup()
     ctrl = setup.make_controller(name, PinocchioModel())
     loop = ControlLoop(ctrl, setup.reference, list(setup.joint_names), setup.control_dt, 900.0, 0.0)
     dt_ns = int(round(setup.control_dt * 1e9))
     idx = np.arange(ctrl.n)
     states = []
+    if source == "cdr":
+        from adbsmc_ros.ros.cdr import JointStateCodec, JointStateReader
+
+        codec, reader = JointStateCodec(setup.joint_names), JointStateReader(setup.joint_names)
     for k in range(n_steps):
         r = setup.reference(k * setup.control_dt)
-        states.append((list(setup.joint_names), k * dt_ns, array.array("d", r.q_d + 2e-3 * np.sin(3e-3 * k + idx)),
-                       array.array("d", r.dq_d)))
+        q = r.q_d + 2e-3 * np.sin(3e-3 * k + idx)
+        if source == "cdr":
+            codec.position[:], codec.velocity[:] = q, r.dq_d
+            codec.set_stamp(k * dt_ns)
+            v = reader.read(codec.to_bytes())  # a view on bytes, as the node's raw subscription gets
+            states.append((v.name, k * dt_ns, v.position, v.velocity))
+        else:
+            states.append((list(setup.joint_names), k * dt_ns, array.array("d", q), array.array("d", r.dq_d)))
     out = np.empty(n_steps)
     pc = time.perf_counter
     answer = loop.answer

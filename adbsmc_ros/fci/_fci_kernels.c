@@ -29,52 +29,55 @@ static inline npy_bool *k_bvec(PyObject *o, npy_intp size, const char *name)
     return (npy_bool *)PyArray_DATA((PyArrayObject *)o);
 }
 
-static inline const double *in_vec(PyObject *o, npy_intp size)
+/* a read-only float64 vector of `size` values, any alignment (p NULL: not one) */
+static inline kin in_vec(PyObject *o, npy_intp size)
 {
-    return k_size1(o) == size ? (const double *)PyArray_DATA((PyArrayObject *)o) : NULL;
+    kin none = {NULL};
+    return k_size1(o) == size ? k_data(o) : none;
 }
 
 static PyObject *move(PyObject *self, PyObject *const *a, Py_ssize_t nargs)
 {
     if (k_nargs(nargs, 12, "move"))
         return NULL;
-    double *sent = k_vec(a[5], NJ, 1, "tau_sent"), *taud = k_vec(a[6], NJ, 1, "tau_d");
+    double *sent = k_out(a[5], NJ, "tau_sent"), *taud = k_out(a[6], NJ, "tau_d");
     npy_bool *ct = k_bvec(a[7], NJ, "contact"), *cc = k_bvec(a[8], 6, "c_contact");
-    double *K = k_vec(a[9], 6 * NJ + 12 + 2, 0, "K");
+    const kin K = k_in(a[9], 6 * NJ + 12 + 2, "K");
     int reflex = PyObject_IsTrue(a[10]), limiter = PyObject_IsTrue(a[11]);
-    if (!sent || !taud || !ct || !cc || !K || reflex < 0 || limiter < 0)
+    if (!sent || !taud || !ct || !cc || !K.p || reflex < 0 || limiter < 0)
         return NULL;
-    const double *cmd = in_vec(a[0], NJ), *q = in_vec(a[1], NJ), *dq = in_vec(a[2], NJ), *th = NULL, *wh = NULL;
-    if (!cmd || !q || !dq)
+    const kin cmd = in_vec(a[0], NJ), q = in_vec(a[1], NJ), dq = in_vec(a[2], NJ);
+    kin th = {NULL}, wh = {NULL};
+    if (!cmd.p || !q.p || !dq.p)
         return PyLong_FromLong(-1);
-    if (a[3] != Py_None && !(th = in_vec(a[3], NJ)))
+    if (a[3] != Py_None && !(th = in_vec(a[3], NJ)).p)
         return PyLong_FromLong(-1);
-    if (a[4] != Py_None && !(wh = in_vec(a[4], 6)))
+    if (a[4] != Py_None && !(wh = in_vec(a[4], 6)).p)
         return PyLong_FromLong(-1);
     for (int i = 0; i < NJ; i++)
-        if (!isfinite(cmd[i]))
+        if (!isfinite(KI(cmd, i)))
             return PyLong_FromLong(-1); /* command_not_finite: the numpy path raises it */
-    const double *tmax = K, *qmin = K + NJ, *qmax = K + 2 * NJ, *dqmax = K + 3 * NJ, *lo = K + 4 * NJ,
-                 *up = K + 5 * NJ, *clo = K + 6 * NJ, *cup = K + 6 * NJ + 6;
-    const double dtau = K[6 * NJ + 12], limit = K[6 * NJ + 13];
+    const kin tmax = K, qmin = k_at(K, NJ), qmax = k_at(K, 2 * NJ), dqmax = k_at(K, 3 * NJ), lo = k_at(K, 4 * NJ),
+              up = k_at(K, 5 * NJ), clo = k_at(K, 6 * NJ), cup = k_at(K, 6 * NJ + 6);
+    const double dtau = KI(K, 6 * NJ + 12), limit = KI(K, 6 * NJ + 13);
     /* contact flags: above the lower thresholds; non-finite counts as contact */
     for (int i = 0; i < NJ; i++)
-        ct[i] = th ? !(fabs(th[i]) <= lo[i]) : 0;
+        ct[i] = th.p ? !(fabs(KI(th, i)) <= KI(lo, i)) : 0;
     for (int i = 0; i < 6; i++)
-        cc[i] = wh ? !(fabs(wh[i]) <= clo[i]) : 0;
+        cc[i] = wh.p ? !(fabs(KI(wh, i)) <= KI(clo, i)) : 0;
     /* state checks on the measured state (non-finite values are violations) */
     long code = 0;
     for (int i = 0; i < NJ; i++) {
-        if (!(q[i] >= qmin[i] && q[i] <= qmax[i]))
+        if (!(KI(q, i) >= KI(qmin, i) && KI(q, i) <= KI(qmax, i)))
             code |= 1;
-        if (!(fabs(dq[i]) <= dqmax[i]))
+        if (!(fabs(KI(dq, i)) <= KI(dqmax, i)))
             code |= 2;
-        if (reflex && th && !(fabs(th[i]) <= up[i]))
+        if (reflex && th.p && !(fabs(KI(th, i)) <= KI(up, i)))
             code |= 4;
     }
-    if (reflex && wh)
+    if (reflex && wh.p)
         for (int i = 0; i < 6; i++)
-            if (!(fabs(wh[i]) <= cup[i]))
+            if (!(fabs(KI(wh, i)) <= KI(cup, i)))
                 code |= 8;
     if (code)
         return PyLong_FromLong(code);
@@ -82,16 +85,16 @@ static PyObject *move(PyObject *self, PyObject *const *a, Py_ssize_t nargs)
     double s[NJ];
     int over = 0;
     for (int i = 0; i < NJ; i++)
-        if (fabs(cmd[i] - sent[i]) > limit)
+        if (fabs(KI(cmd, i) - sent[i]) > limit)
             over = 1;
     if (over && !limiter)
         return PyLong_FromLong(16);
     for (int i = 0; i < NJ; i++)
-        s[i] = over ? sent[i] + k_clip(cmd[i] - sent[i], -dtau, dtau) : cmd[i];
+        s[i] = over ? sent[i] + k_clip(KI(cmd, i) - sent[i], -dtau, dtau) : KI(cmd, i);
     if (over)
         code |= 32;
     for (int i = 0; i < NJ; i++) {
-        double t = k_clip(s[i], -tmax[i], tmax[i]);
+        double t = k_clip(s[i], -KI(tmax, i), KI(tmax, i));
         if (t != s[i])
             code |= 64;
         sent[i] = s[i];
