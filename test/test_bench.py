@@ -185,6 +185,9 @@ def test_offline_rtf_times_the_loop_apart_from_the_set_up(which):
     assert r["rtf"] == r["sim_s"] / r["loop_s"]
 
 
-def test_node_cycle_timing_runs_the_control_loop():
-    out = speed.time_node_cycle(30)
+@pytest.mark.parametrize("source", ["array", "cdr"])
+def test_node_cycle_timing_runs_the_control_loop(source):
+    out = speed.time_node_cycle(30, source=source)
     assert out.shape == (30,) and np.all(np.isfinite(out)) and np.all(out > 0)
+    with pytest.raises(ValueError, match="source"):
+        speed.time_node_cycle(3, source="bytes")

@@ -110,8 +110,11 @@ def run_bench(seconds: float = 60.0, out: str = "out/bench", json_path: str | No
         floor["dynamics_us"] = measures.percentiles_us(steps_s.pop("floor"))
         record["controller_step_us"] = {name: measures.percentiles_us(v) for name, v in steps_s.items()}
 
-    cyc = stage("node_cycle", lambda: measures.time_node_cycle(min(steps, 10000)))
-    record["node_cycle_us"] = {"adbsmc": None if cyc is None else measures.percentiles_us(cyc[100:])}
+    # the states as array.array fields (an rclpy message) and as the node reads them (views on raw CDR bytes)
+    cyc = stage("node_cycle", lambda: {src: measures.time_node_cycle(min(steps, 10000), source=src)
+                                       for src in ("array", "cdr")})
+    record["node_cycle_us"] = {key: None if cyc is None else measures.percentiles_us(cyc[src][100:])
+                               for key, src in (("adbsmc", "array"), ("adbsmc_cdr", "cdr"))}
 
     record["offline_rtf"], record["offline_setup_s"] = {}, {}
     for which in ("panda", "twolink"):

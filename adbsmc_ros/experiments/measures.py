@@ -274,11 +274,12 @@ def format_table(record: Mapping) -> str:
         rows.append((f"{name} step p50 / p99 / max [µs]", f"{_f(st['p50'])} / {_f(st['p99'])} / {_f(st['max'])}",
                      f"{_f(fd, 2)} / {_f(fd99, 2)}",
                      f"{_f(ratio(st['p50'], fd))}x / {_f(ratio(st['p99'], fd99))}x"))
-    nc = _get(record, "node_cycle_us.adbsmc")
-    if nc:
-        rows.append(("controller node cycle, no middleware (ADBSMC) p50 / p99 [µs]",
-                     f"{_f(nc['p50'])} / {_f(nc['p99'])}", f"{_f(fd, 2)} / {_f(fd99, 2)}",
-                     f"{_f(ratio(nc['p50'], fd))}x / {_f(ratio(nc['p99'], fd99))}x"))
+    for key, what in (("adbsmc", "ADBSMC"), ("adbsmc_cdr", "ADBSMC, states as raw CDR views")):
+        nc = _get(record, f"node_cycle_us.{key}")
+        if nc:
+            rows.append((f"controller node cycle, no middleware ({what}) p50 / p99 [µs]",
+                         f"{_f(nc['p50'])} / {_f(nc['p99'])}", f"{_f(fd, 2)} / {_f(fd99, 2)}",
+                         f"{_f(ratio(nc['p50'], fd))}x / {_f(ratio(nc['p99'], fd99))}x"))
     rows.append(("echo ping-pong round trip p50 / p99 [µs] (floor)", "-",
                  f"{_f(fe)} / {_f(_get(record, 'floor.echo_rtt_us.p99'))}", "1"))
     st = _get(record, "floor.echo_single_threaded")
