@@ -1,6 +1,6 @@
 """ament_python package adbsmc_ros: the controller side (adbsmc_ros) and the plant side (sim_bridge).
 
-Three small C extensions (the compiled path, docs/speed.md) are built against the installed numpy's
+Four small C extensions (the compiled path, docs/speed.md) are built against the installed numpy's
 headers; they are optional: without a compiler the package installs and runs on its numpy path.
 """
 from glob import glob
@@ -16,8 +16,8 @@ def _kernel_extensions():
     except ImportError:  # no numpy at build time: the numpy path only
         return []
     common = {
-        "include_dirs": [numpy.get_include(), "adbsmc_ros/core"],
-        "depends": ["adbsmc_ros/core/_kernels_common.h"],
+        "include_dirs": [numpy.get_include(), "adbsmc_ros/core", "sim_bridge"],
+        "depends": ["adbsmc_ros/core/_kernels_common.h", "adbsmc_ros/core/_law_kernels.h", "sim_bridge/_twolink_rk4.h"],
         # IEEE arithmetic as numpy's: no fused multiply-add, no fast-math
         "extra_compile_args": ["-O2", "-ffp-contract=off", "-fno-fast-math", "-std=c11"],
         "optional": True,
@@ -26,6 +26,7 @@ def _kernel_extensions():
         Extension("adbsmc_ros.core._kernels", ["adbsmc_ros/core/_kernels.c"], **common),
         Extension("adbsmc_ros.fci._fci_kernels", ["adbsmc_ros/fci/_fci_kernels.c"], **common),
         Extension("sim_bridge._plant_kernels", ["sim_bridge/_plant_kernels.c"], **common),
+        Extension("adbsmc_ros.experiments._loop_kernels", ["adbsmc_ros/experiments/_loop_kernels.c"], **common),
     ]
 
 

@@ -25,7 +25,8 @@ from adbsmc_ros.core.models import ScaledModel, TwoLinkModel
 REL = 1e-12
 N_STEPS = 300
 
-KERNELS = ("adbsmc_ros.core._kernels", "adbsmc_ros.fci._fci_kernels", "sim_bridge._plant_kernels")
+KERNELS = ("adbsmc_ros.core._kernels", "adbsmc_ros.fci._fci_kernels", "sim_bridge._plant_kernels",
+           "adbsmc_ros.experiments._loop_kernels")
 
 
 def test_the_kernels_are_built():

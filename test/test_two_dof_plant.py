@@ -127,3 +127,102 @@ def test_run_case_record_is_the_closed_loop_by_hand(paper_config, compiled_path,
         plant.step(pending.pop(0) + xi_held, w_state)
     if case == "case_two":
         assert np.abs(r.xi[1400] - r.xi[1200]).max() > 10.0  # Case Two's step is in the record
+
+
+# -- the closed loop in one C call (adbsmc_ros/experiments/_loop_kernels.c; docs/speed.md) -------------
+
+RECORD = ("t", "q", "dq", "q_d", "dq_d", "tau", "xi")
+
+
+def _both_loops(paper_config_overrides, case, **kw):
+    from adbsmc_ros.experiments.offline_two_dof import load_paper_config, run_case
+
+    exp, gains = load_paper_config(overrides=paper_config_overrides)
+    fast = run_case("adbsmc", case, exp, gains, duration=1.5, **kw)
+    ref = run_case("adbsmc", case, exp, gains, duration=1.5, loop_kernel=False, **kw)
+    return fast, ref
+
+
+@pytest.mark.skipif("not __import__('adbsmc_ros.core.compiled', fromlist=['x']).enabled("
+                    "'adbsmc_ros.experiments._loop_kernels')", reason="compiled path off")
+@pytest.mark.parametrize("case,overrides,kw", [
+    ("case_one", {}, {}),
+    ("case_two", {"friction_scale": 1.0, "payload": 0.5, "mass_error": [0.1, -0.2]}, {}),
+    ("case_one", {"adbsmc.observer": False, "plant_scale": 1.0}, {}),
+    ("case_two", {"observer_gain": "bandwidth", "w_scale": 2.0, "adbsmc.K_hat0": [1.0, 0.5, 0.2]}, {}),
+])
+def test_the_loop_kernel_records_what_the_loop_of_calls_records(case, overrides, kw):
+    """The whole closed loop in one C call (the same C as the per-call kernels, in the loop's order)
+    against run_case's loop of Python calls on the same objects: every array and every internal bit for
+    bit (the same operations: no tolerance), with and without the observer, with friction, payload, mass
+    errors, another observer gain and other initial gains. (The printed sign diverges within 20 ms: the
+    error test below covers a run that does not finish.)"""
+    fast, ref = _both_loops(overrides, case, **kw)
+    assert fast.info["loop"] == "compiled" and ref.info["loop"] == "python"
+    for name in RECORD:
+        assert_array_equal(getattr(fast, name), getattr(ref, name), err_msg=name)
+    assert list(fast.internals) == list(ref.internals)
+    for name, v in ref.internals.items():
+        assert fast.internals[name].shape == v.shape
+        assert_array_equal(fast.internals[name], v, err_msg=name)
+
+
+def test_the_loop_kernel_is_taken_only_where_it_applies(paper_config):
+    """Another controller, a command delay or the compiled path off: the loop of Python calls."""
+    from adbsmc_ros.core import compiled
+    from adbsmc_ros.experiments.offline_two_dof import load_paper_config, run_case
+
+    exp, gains = paper_config
+    on = compiled.enabled("adbsmc_ros.experiments._loop_kernels")
+    assert run_case("adbsmc", "case_one", exp, gains, duration=0.05).info["loop"] == ("compiled" if on else "python")
+    assert run_case("smc", "case_one", exp, gains, duration=0.05).info["loop"] == "python"
+    exp_d, gains_d = load_paper_config(overrides={"command_delay": 1})
+    assert run_case("adbsmc", "case_one", exp_d, gains_d, duration=0.05).info["loop"] == "python"
+    before = compiled.set_enabled(False)
+    try:
+        assert run_case("adbsmc", "case_one", exp, gains, duration=0.05).info["loop"] == "python"
+    finally:
+        compiled.set_enabled(before)
+
+
+@pytest.mark.skipif("not __import__('adbsmc_ros.core.compiled', fromlist=['x']).enabled("
+                    "'adbsmc_ros.experiments._loop_kernels')", reason="compiled path off")
+@pytest.mark.parametrize("bad", ["nan_torque", "diverges"])
+def test_a_cycle_the_loop_kernel_cannot_finish_raises_the_reference_error(paper_config, monkeypatch, bad):
+    """A held disturbance that turns NaN at 0.3 s, or one so large the arm's speed leaves max_speed:
+    the kernel stops at that cycle and run_case reruns the case on the reference loop, which raises its
+    own error (the same error as without the kernel)."""
+    from adbsmc_ros.experiments import offline_two_dof as o2
+
+    exp, gains = paper_config
+    real = o2.disturbance_for
+    stops = []
+
+    class Held:
+        def table(self, t):
+            x = np.zeros((t.size, 2))
+            if bad == "nan_torque":
+                x[300:] = np.nan
+            else:
+                x[300:] = 1e7
+            return x
+
+    def disturbance_for(case, exp, g):
+        return real(case, exp, g)[0], Held()
+
+    real_compiled = o2._run_loop_compiled
+
+    def spy(*a, **k):
+        out = real_compiled(*a, **k)
+        stops.append(out is None)
+        return out
+
+    monkeypatch.setattr(o2, "disturbance_for", disturbance_for)
+    monkeypatch.setattr(o2, "_run_loop_compiled", spy)
+    err = ValueError if bad == "nan_torque" else SimulationDiverged
+    with pytest.raises(err) as fast_err:
+        o2.run_case("adbsmc", "case_one", exp, gains, duration=1.0)
+    assert stops == [True]
+    with pytest.raises(err) as ref_err:
+        o2.run_case("adbsmc", "case_one", exp, gains, duration=1.0, loop_kernel=False)
+    assert str(fast_err.value) == str(ref_err.value)

@@ -12,7 +12,7 @@ import time
 import numpy as np
 
 from adbsmc_ros.core import compiled
-from adbsmc_ros.core.controllers import CONTROLLERS, Reference, make_controller
+from adbsmc_ros.core.controllers import ADBSMC, CONTROLLERS, Reference, make_controller
 from adbsmc_ros.core.disturbances import PaperW, RandomTorque, Step, Sum
 from adbsmc_ros.core.models import ScaledModel, TwoLinkModel
 from adbsmc_ros.core.params import (
@@ -128,44 +128,16 @@ def disturbance_for(case: str, exp, g: float):
     return PaperW(g=g, scale=exp.w_scale), Sum(parts)
 
 
-def run_case(controller: str, case: str, exp, gains: dict, duration: float | None = None,
-             reaching_sign: float = 1.0, progress=None) -> RunResult:
-    """Run one controller on one case; returns the RunResult (``progress(fraction)`` is called ~20×;
-    ``info`` holds the wall times of the set-up and of the stepping loop, ``setup_s`` and ``loop_s``)."""
-    wall0 = time.perf_counter()
-    nominal = TwoLinkModel()
-    plant_model = plant_model_for(exp, nominal)
-    kwargs = {"reaching_sign": reaching_sign} if controller == "adbsmc" else {}
-    ctrl = make_controller(controller, nominal, gains.get(controller, {}), **kwargs)
-    plant = TwoDofPlant(plant_model, exp.control_dt, exp.n_substeps)
-    w, held = disturbance_for(case, exp, nominal.g)
-    fs = exp.friction_scale
-    # w(q) acting continuously, with the plant-side joint friction (the controllers' model has none);
-    # a PaperStateDisturbance, which the compiled plant evaluates itself
-    w_state = PaperStateDisturbance(2.0 * w.g * w.scale, fs * FRICTION_VISCOUS, fs * FRICTION_COULOMB, FRICTION_V0,
-                                    friction=fs > 0.0)
-    delay = exp.command_delay
-    pending = [np.zeros(2) for _ in range(delay)]
-    ref = PaperSinusoid()
-    T = exp.duration if duration is None else float(duration)
-    N = int(round(T / exp.control_dt))
-    n = 2
-    q0, dq0 = np.array(exp.q0), np.array(exp.dq0)
-    plant.reset(q0, dq0)
-    ctrl.reset(0.0, q0, dq0)
-    rec = {k: np.empty((N, n)) for k in ("q", "dq", "tau")}
-    t_arr = np.arange(N) * exp.control_dt
-    internals = InternalsRecorder(N)
+def _run_loop(ctrl, plant, w_state, delay, tables, rec, internals, progress) -> None:
+    """The closed loop, one Python call per part and cycle (the reference of the compiled loop)."""
+    t_arr, q_d, dq_d, ddq_d, xi_held = tables
+    N = len(t_arr)
     every = max(1, N // 20)
+    pending = [np.zeros(2) for _ in range(delay)]
     kern = compiled.load("adbsmc_ros.core._kernels")
     rows = None if kern is None else kern.rows  # one call records a cycle (else numpy's rows)
     dsts = (rec["q"], rec["dq"], rec["tau"])
     step, add, plant_step, reference = ctrl.step, internals.add, plant.step, Reference.of
-    wall1 = time.perf_counter()
-    # what depends on time only, at every t_k at once (each row bit for bit what a call at t_k gives): the
-    # reference and the held disturbance (part of the loop's time)
-    q_d, dq_d, ddq_d = ref.table(t_arr)
-    xi_held = held.table(t_arr)
     for k, t in enumerate(t_arr.tolist()):
         q, dq = plant.q, plant.dq
         tau, diag = step(t, q, dq, reference(q_d[k], dq_d[k], ddq_d[k]))
@@ -180,11 +152,114 @@ def run_case(controller: str, case: str, exp, gains: dict, duration: float | Non
         plant_step(tau_applied + xi_held[k], w_state)
         if progress is not None and (k + 1) % every == 0:
             progress((k + 1) / N)
+
+
+DIAG_LAYOUT = (("s", 2), ("h_hat", 0), ("K_hat", 3), ("xi_hat", 2))  # the loop kernel's diagnostics row
+
+
+def _loop_kernel(ctrl, plant, w_state, delay):
+    """The loop kernel when this run is the one it covers — ADBSMC on the compiled path with the nominal
+    TwoLinkModel's compiled dynamics (robot without gravity of its own), the compiled plant with a
+    PaperStateDisturbance, no command delay — else None (the reference loop)."""
+    kern = compiled.load("adbsmc_ros.experiments._loop_kernels")
+    if (kern is None or type(ctrl) is not ADBSMC or not ctrl.compiled or ctrl.robot_adds_gravity or delay
+            or type(ctrl.model) is not TwoLinkModel or ctrl.model._kern is None or not plant.compiled
+            or type(w_state) is not PaperStateDisturbance or plant.q.shape != (2,)
+            or tuple(ctrl._diag) != tuple(name for name, _ in DIAG_LAYOUT)):
+        return None
+    obs = ctrl.observer
+    if obs is not None and not (ctrl.state.observer is obs.state and obs.state.started):
+        return None  # (reset() starts the observer: always so in run_case)
+    return kern
+
+
+def _run_loop_compiled(kern, ctrl, plant, w_state, tables, rec, progress):
+    """The closed loop in C (``_loop_kernels.twolink_adbsmc``: the same C as the per-call kernels, in the
+    order of :func:`_run_loop`), in ~20 calls for ``progress``; returns the internals, or None when a cycle
+    did not finish (an input, the torque or the plant's torque not finite, the plant diverged)."""
+    t_arr, q_d, dq_d, ddq_d, xi_held = tables
+    N = len(t_arr)
+    # dt of each step as Controller.step computes it (t − t_last) and e^(−ε dt) as ADBSMC computes it
+    dts = np.zeros(N)
+    dts[1:] = t_arr[1:] - t_arr[:-1]
+    # (t_k = k control_dt: a few distinct dt, each computed as ADBSMC does, once)
+    eps = ctrl.params.epsilon
+    values, which = np.unique(dts, return_inverse=True)
+    dec = np.array([np.exp(-eps * dt).tolist() if dt > 0.0 else [0.0, 0.0, 0.0] for dt in values.tolist()])[which]
+    st, obs = ctrl.state, ctrl.observer
+    z, xi = (obs.state.z, obs.state.xi_hat) if obs is not None else (np.zeros(2), np.zeros(2))
+    S = np.concatenate([plant.q, plant.dq, st.K_hat, z, xi, np.zeros(2)]).astype(float)
+    diag = np.empty((N, 8))
+    every = max(1, N // 20)
+    args = (dts, dec, np.ascontiguousarray(q_d), np.ascontiguousarray(dq_d), np.ascontiguousarray(ddq_d),
+            np.ascontiguousarray(xi_held), ctrl.model._P, ctrl._C, plant._P, w_state.kernel_terms(), S,
+            rec["q"], rec["dq"], rec["tau"], diag, plant.physics_dt, plant.n_substeps, plant.max_speed,
+            0 if obs is None else 1, False)
+    k = 0
+    while k < N:
+        k1 = min(N, k + every)
+        k, code = kern.twolink_adbsmc(k, k1, *args)
+        if code:
+            return None
+        if progress is not None:
+            progress(k / N)
+    plant.reset(S[0:2], S[2:4], plant.t0)
+    plant.k, plant.t = N, plant.t0 + N * plant.control_dt
+    out, off = {}, 0
+    for name, w in DIAG_LAYOUT:
+        out[name] = np.array(diag[:, off]) if w == 0 else np.array(diag[:, off:off + w])
+        off += max(w, 1)
+    return out
+
+
+def run_case(controller: str, case: str, exp, gains: dict, duration: float | None = None,
+             reaching_sign: float = 1.0, progress=None, loop_kernel: bool = True) -> RunResult:
+    """Run one controller on one case; returns the RunResult (``progress(fraction)`` is called ~20×;
+    ``info`` holds the wall times of the set-up and of the stepping loop, ``setup_s`` and ``loop_s``, and
+    ``loop``: ``compiled`` when the whole loop ran in C, else ``python``; ``loop_kernel=False`` keeps the
+    loop of Python calls, the reference)."""
+    wall0 = time.perf_counter()
+    nominal = TwoLinkModel()
+    plant_model = plant_model_for(exp, nominal)
+    kwargs = {"reaching_sign": reaching_sign} if controller == "adbsmc" else {}
+    ctrl = make_controller(controller, nominal, gains.get(controller, {}), **kwargs)
+    plant = TwoDofPlant(plant_model, exp.control_dt, exp.n_substeps)
+    w, held = disturbance_for(case, exp, nominal.g)
+    fs = exp.friction_scale
+    # w(q) acting continuously, with the plant-side joint friction (the controllers' model has none);
+    # a PaperStateDisturbance, which the compiled plant evaluates itself
+    w_state = PaperStateDisturbance(2.0 * w.g * w.scale, fs * FRICTION_VISCOUS, fs * FRICTION_COULOMB, FRICTION_V0,
+                                    friction=fs > 0.0)
+    delay = exp.command_delay
+    ref = PaperSinusoid()
+    T = exp.duration if duration is None else float(duration)
+    N = int(round(T / exp.control_dt))
+    n = 2
+    q0, dq0 = np.array(exp.q0), np.array(exp.dq0)
+    plant.reset(q0, dq0)
+    ctrl.reset(0.0, q0, dq0)
+    rec = {k: np.empty((N, n)) for k in ("q", "dq", "tau")}
+    t_arr = np.arange(N) * exp.control_dt
+    internals = InternalsRecorder(N)
+    fast = _loop_kernel(ctrl, plant, w_state, delay) if loop_kernel else None
+    wall1 = time.perf_counter()
+    # what depends on time only, at every t_k at once (each row bit for bit what a call at t_k gives): the
+    # reference and the held disturbance (part of the loop's time)
+    q_d, dq_d, ddq_d = ref.table(t_arr)
+    xi_held = held.table(t_arr)
+    tables = (t_arr, q_d, dq_d, ddq_d, xi_held)
+    if fast is not None:  # the whole loop in C; None when a cycle did not finish (its error comes from below)
+        diag = _run_loop_compiled(fast, ctrl, plant, w_state, tables, rec, progress)
+        if diag is None:
+            plant.reset(q0, dq0)
+            ctrl.reset(0.0, q0, dq0)
+    if fast is None or diag is None:  # the reference: one Python call per part and cycle
+        _run_loop(ctrl, plant, w_state, delay, tables, rec, internals, progress)
     # ξ(t_k, q_k, q̇_k) = w(q_k) + the held part, row by row as the loop would have summed them
     rec["xi"] = w.rows(rec["q"]) + xi_held
     rec["q_d"], rec["dq_d"] = q_d, dq_d
     wall2 = time.perf_counter()
-    internals = internals.arrays()
+    internals = internals.arrays() if fast is None or diag is None else diag
     # What the observer estimates with the nominal model: M̂q̈ + Ĉq̇ + Ĝ = (τ + ξ)/s, i.e. τ + ξ_L
     # with the lumped disturbance ξ_L = (ξ − (s − 1) τ) / s.
     sc = exp.plant_scale
@@ -192,4 +267,4 @@ def run_case(controller: str, case: str, exp, gains: dict, duration: float | Non
     return RunResult(controller, case, nominal.joint_names, t_arr, rec["q"], rec["dq"], rec["q_d"], rec["dq_d"],
                      rec["tau"], rec["xi"], internals,
                      {"plant_scale": exp.plant_scale, "control_dt": exp.control_dt, "setup_s": wall1 - wall0,
-                      "loop_s": wall2 - wall1})
+                      "loop_s": wall2 - wall1, "loop": "python" if fast is None or diag is None else "compiled"})
