@@ -3,7 +3,9 @@
 Closed loop at ``control_dt`` with a zero-order hold: at t_k the controller reads (q_k, q̇_k) and the
 reference, its torque is held while the plant integrates (RK4, ``n_substeps``) with the disturbance
 ξ(t, q, q̇) evaluated at every stage. Recorded per sample: q, q̇, q_d, q̇_d, τ, ξ(t_k, q_k, q̇_k) and the
-controller internals.
+controller internals. ADBSMC without a command delay runs its whole loop in C (``_loop_kernels``), the same
+numbers bit for bit as the loop of Python calls, which stays the reference and runs everything else
+(docs/speed.md, "The offline loops in C").
 """
 from __future__ import annotations
 
