@@ -109,7 +109,7 @@ def test_every_kernel_reads_unaligned_inputs_bit_for_bit(monkeypatch, panda_mode
     calls = _record(monkeypatch)
     run_offline("adbsmc", "impact", duration=0.05)
     exp, gains = load_paper_config()
-    run_case("adbsmc", "case_one", exp, gains, duration=0.05)
+    run_case("adbsmc", "case_one", exp, gains, duration=0.05, loop_kernel=False)  # the per-call kernels (two_link, rk4)
     setup = load_panda_setup()
     rng = np.random.default_rng(15)
     for name in CONTROLLERS:

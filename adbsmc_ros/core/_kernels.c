@@ -7,6 +7,8 @@
  * followed by a product. Built with -ffp-contract=off: no fused multiply-add, IEEE as numpy.
  * test/test_compiled.py holds every kernel to its reference (1e-12 relative, 300 steps). */
 #include "_kernels_common.h"
+#include "_law_kernels.h"
+#include <stdint.h>
 #include <string.h>
 
 /* out = tau_full - G (robot adds gravity) or tau_full; tau_last = tau_full only when out is finite */
@@ -106,7 +108,6 @@ static PyObject *adbsmc_law(PyObject *self, PyObject *const *a, Py_ssize_t nargs
     npy_intp n = k_size(a[4]);
     if (n <= 0 || n > KMAXN)
         return PyErr_Format(PyExc_TypeError, "adbsmc_law: nle must be a float64 vector of 1..%d values", KMAXN);
-    const npy_intp n2 = 2 * n, o = 11 * n;
     kmat M;
     double dt, d0, d1, d2;
     long mode;
@@ -122,110 +123,16 @@ static PyObject *adbsmc_law(PyObject *self, PyObject *const *a, Py_ssize_t nargs
     int rag = PyObject_IsTrue(a[16]);
     if (rag < 0)
         return NULL;
-    const kin dq = k_at(X, n), ddq_d = k_at(X, 4 * n);
-    /* |E|^(γ−1) and α sig^γ1(e), β sig^γ2(ė) (W6[0:2n], W6[2n:4n]); ‖E‖ */
-    double ss = 0.0;
-    for (npy_intp i = 0; i < n2; i++) {
-        double Ei = B[i];
-        double A = pow(fabs(Ei), KI(C, i));
-        W6[i] = A;
-        W6[n2 + i] = (Ei * A) * KI(C, n2 + i);
-        ss += Ei * Ei;
-    }
-    const double norm_E = sqrt(ss);
-    ss = 0.0;
-    for (npy_intp i = 0; i < n; i++) { /* Eq. 20 */
-        double s = (B[i] + W6[n2 + i]) + W6[n2 + n + i];
-        B[n2 + i] = s;
-        ss += s * s;
-    }
-    const double norm_s = sqrt(ss);
-    double k0 = K[0], k1 = K[1], k2 = K[2];
-    if (dt > 0.0) { /* Eq. 27, exact for a frozen input over dt */
-        k0 = k0 * d0 + (1.0 - d0) * norm_s / KI(C, o + 2);
-        k1 = k1 * d1 + (1.0 - d1) * (norm_s * norm_E) / KI(C, o + 3);
-        k2 = k2 * d2 + (1.0 - d2) * (norm_s * pow(norm_E, 2.0)) / KI(C, o + 4);
-        K[0] = k0, K[1] = k1, K[2] = k2;
-    }
-    const double h_hat = k0 + k1 * norm_E + k2 * pow(norm_E, 2.0); /* Eq. 26 */
-    /* observer: r = nle − τ − p, z+ = r + M (M + dt X⁻¹)⁻¹ (z − r), ξ̂ = z + p, p = X⁻¹ q̇ */
-    const kin Xinv = k_at(C, o + 5);
-    int solved = 1;
-    if (mode == 1) {
-        if (dt > 0.0) {
-            double r[KMAXN], w[KMAXN], L[KMAXN * KMAXN];
-            for (npy_intp i = 0; i < n; i++) {
-                r[i] = (KI(nle, i) - KI(ta, i)) - KI(Xinv, i) * KI(dq, i);
-                w[i] = z[i] - r[i];
-            }
-            /* Cholesky of A = M + dt X⁻¹ (lower triangle of the symmetric M), then A w = (z − r) */
-            for (npy_intp j = 0; j < n && solved; j++) {
-                double d = KM(M, j, j) + dt * KI(Xinv, j);
-                for (npy_intp k = 0; k < j; k++)
-                    d -= L[j * n + k] * L[j * n + k];
-                if (!(d > 0.0)) {
-                    solved = 0;
-                    break;
-                }
-                d = sqrt(d);
-                L[j * n + j] = d;
-                for (npy_intp i = j + 1; i < n; i++) {
-                    double v = KM(M, i, j);
-                    for (npy_intp k = 0; k < j; k++)
-                        v -= L[i * n + k] * L[j * n + k];
-                    L[i * n + j] = v / d;
-                }
-            }
-            if (solved) {
-                for (npy_intp i = 0; i < n; i++) {
-                    double v = w[i];
-                    for (npy_intp k = 0; k < i; k++)
-                        v -= L[i * n + k] * w[k];
-                    w[i] = v / L[i * n + i];
-                }
-                for (npy_intp i = n - 1; i >= 0; i--) {
-                    double v = w[i];
-                    for (npy_intp k = i + 1; k < n; k++)
-                        v -= L[k * n + i] * w[k];
-                    w[i] = v / L[i * n + i];
-                }
-                for (npy_intp i = 0; i < n; i++) {
-                    double acc = 0.0;
-                    for (npy_intp j = 0; j < n; j++)
-                        acc += KM(M, i, j) * w[j];
-                    z[i] = r[i] + acc;
-                }
-            } else { /* M + dt X⁻¹ not positive definite (a broken model): no estimate, no torque */
-                for (npy_intp i = 0; i < n; i++)
-                    z[i] = NAN;
-            }
-        }
-        for (npy_intp i = 0; i < n; i++)
-            xi[i] = z[i] + KI(Xinv, i) * KI(dq, i);
-    } else if (mode == 0) {
-        for (npy_intp i = 0; i < n; i++)
-            xi[i] = 0.0;
-    }
-    /* fal(ė, 2−γ2, δ), fal(s, a, δ) on F = [ė, s] (W6[4n:6n]) */
-    for (npy_intp i = 0; i < n2; i++) {
-        double F = B[n + i], af = fabs(F), dl = KI(C, 9 * n + i);
-        if (af < dl)
-            af = dl;
-        W6[2 * n2 + i] = F * pow(af, KI(C, 2 * n2 + i));
-    }
-    const double coef_s = -KI(C, o + 1) * (KI(C, o) + h_hat);
-    double v[KMAXN];
-    for (npy_intp i = 0; i < n; i++) {
-        double coef_de = W6[i] * KI(C, 3 * n2 + i) - KI(C, 7 * n + i);
-        v[i] = ((KI(ddq_d, i) + coef_de * W6[2 * n2 + i]) + coef_s * W6[2 * n2 + n + i]) + B[n2 + i] * KI(C, 8 * n + i);
-    }
-    for (npy_intp i = 0; i < n; i++) { /* Eqs. 28-30: M (q̈_d − shaping + τ_adp) + C q̇ + G − ξ̂ */
-        double acc = 0.0;
-        for (npy_intp j = 0; j < n; j++)
-            acc += KM(M, i, j) * v[j];
-        tau[i] = (acc + KI(nle, i)) - xi[i];
-    }
-    int ok = finish((int)n, tau, G, rag, out, tl);
+    /* the law core reads plain aligned arrays: the inputs (any alignment) copied in, value for value */
+    double Xa[5 * KMAXN], nlea[KMAXN], Ga[KMAXN], Ca[12 * KMAXN + 5], taa[KMAXN];
+    memcpy(Xa, X.p, (size_t)(5 * n) * sizeof(double));
+    memcpy(nlea, nle.p, (size_t)n * sizeof(double));
+    memcpy(Ga, G.p, (size_t)n * sizeof(double));
+    memcpy(Ca, C.p, (size_t)(12 * n + 5) * sizeof(double));
+    memcpy(taa, ta.p, (size_t)n * sizeof(double));
+    double h_hat;
+    int ok = adbsmc_law_core(n, Xa, B, W6, M, nlea, Ga, Ca, K, z, xi, taa, tau, out, tl, dt, mode, rag, d0, d1, d2,
+                             &h_hat);
     return Py_BuildValue("(dN)", h_hat, PyBool_FromLong(ok));
 }
 
@@ -520,18 +427,10 @@ static PyObject *two_link(PyObject *self, PyObject *const *a, Py_ssize_t nargs)
         return NULL;
     if (k_size1(a[0]) != 2 || k_size1(a[1]) != 2)
         Py_RETURN_NONE;
-    const kin q = k_data(a[0]), dq = k_data(a[1]);
-    const double q1 = KI(q, 0), q2 = KI(q, 1), v1 = KI(dq, 0), v2 = KI(dq, 1);
-    const double m1 = KI(P, 0), m2 = KI(P, 1), l1 = KI(P, 2), l2 = KI(P, 3), J2 = KI(P, 4), g = KI(P, 5),
-                 l1s = KI(P, 6), l2s = KI(P, 7);
-    double c2 = cos(q2);
-    double m11 = (m1 + m2) * l1s + m2 * l2s + 2.0 * l1 * l2 * m2 * c2;
-    double m12 = m2 * l2s + m2 * l1 * l2 * c2;
-    double m22 = m2 * l2s + J2;
-    double h = m2 * l1 * l2 * sin(q2);
-    double c12 = cos(q1 + q2);
-    double g2 = m2 * l2 * g * c12;
-    double g1 = (m1 * l2 + m2 * l1) * g * cos(q1) + g2;
+    double q[2], dq[2], Pa[8]; /* (any alignment: copied in) */
+    memcpy(q, PyArray_DATA((PyArrayObject *)a[0]), sizeof q);
+    memcpy(dq, PyArray_DATA((PyArrayObject *)a[1]), sizeof dq);
+    memcpy(Pa, P.p, sizeof Pa);
     npy_intp d22[2] = {2, 2}, d2[1] = {2};
     PyObject *oM = PyArray_SimpleNew(2, d22, NPY_DOUBLE);
     PyObject *on = PyArray_SimpleNew(1, d2, NPY_DOUBLE);
@@ -540,12 +439,8 @@ static PyObject *two_link(PyObject *self, PyObject *const *a, Py_ssize_t nargs)
         Py_XDECREF(oM), Py_XDECREF(on), Py_XDECREF(oG);
         return NULL;
     }
-    double *M = (double *)PyArray_DATA((PyArrayObject *)oM), *nle = (double *)PyArray_DATA((PyArrayObject *)on),
-           *G = (double *)PyArray_DATA((PyArrayObject *)oG);
-    M[0] = m11, M[1] = m12, M[2] = m12, M[3] = m22;
-    nle[0] = -h * v2 * v1 - h * (v1 + v2) * v2 + g1;
-    nle[1] = h * v1 * v1 + g2;
-    G[0] = g1, G[1] = g2;
+    two_link_core(Pa, q, dq, (double *)PyArray_DATA((PyArrayObject *)oM), (double *)PyArray_DATA((PyArrayObject *)on),
+                  (double *)PyArray_DATA((PyArrayObject *)oG));
     return Py_BuildValue("(NNN)", oM, on, oG);
 }
 
