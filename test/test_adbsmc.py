@@ -76,3 +76,18 @@ def test_two_identical_runs_are_bit_identical(paper_config):
         assert np.array_equal(getattr(a, name), getattr(b, name)), name
     for name in a.internals:
         assert np.array_equal(a.internals[name], b.internals[name]), name
+
+
+def test_a_subnormal_beta_is_a_named_parameter_error_not_an_overflow():
+    """β = 1.11e-308 (subnormal, inside the declared (0, ∞)): 1/(βγ2) is still finite but αγ1/(βγ2)
+    overflows — a ParameterError naming both parameters, never an overflow warning or an inf gain."""
+    import warnings
+
+    from adbsmc_ros.core.controllers import make_controller
+    from adbsmc_ros.core.models import TwoLinkModel
+    from adbsmc_ros.core.params import ParameterError
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with pytest.raises(ParameterError, match="adbsmc.beta"):
+            make_controller("adbsmc", TwoLinkModel(), {"beta": [1.11e-308] * 2, "alpha": [10.0] * 2})

@@ -83,7 +83,11 @@ class ADBSMC(Controller):
         if not np.all(np.isfinite(self._shape0)):  # a β inside (0, ∞) but so small that 1/(βγ2) overflows
             raise ParameterError(f"parameter 'adbsmc.beta' = {list(beta)}: 1/(beta·gamma2) overflows; "
                                  f"beta must be a normal positive number")
-        self._shape1 = alpha * p.gamma1 / (beta * p.gamma2)                             # αγ1 (βγ2)⁻¹
+        with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
+            self._shape1 = alpha * p.gamma1 / (beta * p.gamma2)                         # αγ1 (βγ2)⁻¹
+        if not np.all(np.isfinite(self._shape1)):  # e.g. a subnormal β: 1/(βγ2) finite, αγ1/(βγ2) not
+            raise ParameterError(f"parameters 'adbsmc.alpha' = {alpha.tolist()}, 'adbsmc.beta' = {beta.tolist()}: "
+                                 f"alpha·gamma1/(beta·gamma2) overflows; beta must be a normal positive number")
         self._neg_c = -np.broadcast_to(p.c, (n,)).astype(float)
         self._B = np.zeros(3 * n)           # [e, ė, s]; [e, ė] and [ė, s] are contiguous views
         self._s = self._B[2 * n:]
