@@ -25,7 +25,8 @@ from adbsmc_ros.core.models import ScaledModel, TwoLinkModel
 REL = 1e-12
 N_STEPS = 300
 
-KERNELS = ("adbsmc_ros.core._kernels", "adbsmc_ros.fci._fci_kernels", "sim_bridge._plant_kernels")
+KERNELS = ("adbsmc_ros.core._kernels", "adbsmc_ros.fci._fci_kernels", "sim_bridge._plant_kernels",
+           "adbsmc_ros.experiments._loop_kernels")
 
 
 def test_the_kernels_are_built():
@@ -379,8 +380,10 @@ def test_fci_rules_compiled_equal_numpy(rate_limiter, reflex):
             ra, rb = fast.recover(), ref.recover()
             assert ra == rb
     sa, sb = fast.state, ref.state
-    assert (sa.mode, sa.errors, sa.cycles, sa.commands_received, sa.rejected, sa.clamped, sa.rate_limited) == \
-        (sb.mode, sb.errors, sb.cycles, sb.commands_received, sb.rejected, sb.clamped, sb.rate_limited)
+    assert (sa.mode, sa.errors, sa.cycles, sa.commands_received, sa.rejected, sa.clamped, sa.rate_limited,
+            sa.rate_limited_after_loss, sa.reused) == \
+        (sb.mode, sb.errors, sb.cycles, sb.commands_received, sb.rejected, sb.clamped, sb.rate_limited,
+         sb.rate_limited_after_loss, sb.reused)
     np.testing.assert_array_equal(sa.tau_sent, sb.tau_sent)
     np.testing.assert_array_equal(sa.tau_d, sb.tau_d)
     # the run went through the rules it claims to
@@ -897,16 +900,23 @@ def test_reference_of_is_the_dataclass():
     np.testing.assert_array_equal(dataclasses.replace(a, q_d=np.ones(2)).q_d, np.ones(2))
 
 
-def test_disturbance_check_takes_a_received_cdr_view():
+def test_disturbance_check_takes_a_received_cdr_view(monkeypatch):
     """The bridge's joint disturbance arrives as a view on a received CDR buffer: float64 values at
-    offset 4 mod 8, not aligned. The check must read it (numpy path) exactly as an aligned copy, and
-    reject a NaN in it — the kernel reads aligned arrays only (a TypeError here stopped the bridge)."""
+    offset 4 mod 8, not aligned. The check must read it exactly as an aligned copy, and reject a NaN in
+    it; with the kernels built, through the kernel (which reads unaligned inputs: once a TypeError here
+    stopped the bridge, then such views took the numpy path)."""
     from sim_bridge.inputs import InputRejected, check_disturbance_torque
 
+    kern = compiled.load("sim_bridge._plant_kernels")
+    seen = []
+    if kern is not None:
+        absmax = kern.absmax
+        monkeypatch.setattr(kern, "absmax", lambda a: seen.append(a.flags.aligned) or absmax(a))
     values = np.array([0.5, -2.0, 0.0, 1e-300, -0.0, 3.25, 7.0])
     view = np.frombuffer(bytes(4) + values.tobytes(), dtype="<f8", count=7, offset=4)
     assert not view.flags.aligned
     np.testing.assert_array_equal(check_disturbance_torque(view), check_disturbance_torque(values.copy()))
+    assert seen == ([False, True] if kern is not None else [])  # the view went to the kernel as it is
     bad = values.copy()
     bad[2] = np.nan
     with pytest.raises(InputRejected, match="non-finite"):

@@ -274,11 +274,12 @@ def format_table(record: Mapping) -> str:
         rows.append((f"{name} step p50 / p99 / max [µs]", f"{_f(st['p50'])} / {_f(st['p99'])} / {_f(st['max'])}",
                      f"{_f(fd, 2)} / {_f(fd99, 2)}",
                      f"{_f(ratio(st['p50'], fd))}x / {_f(ratio(st['p99'], fd99))}x"))
-    nc = _get(record, "node_cycle_us.adbsmc")
-    if nc:
-        rows.append(("controller node cycle, no middleware (ADBSMC) p50 / p99 [µs]",
-                     f"{_f(nc['p50'])} / {_f(nc['p99'])}", f"{_f(fd, 2)} / {_f(fd99, 2)}",
-                     f"{_f(ratio(nc['p50'], fd))}x / {_f(ratio(nc['p99'], fd99))}x"))
+    for key, what in (("adbsmc", "ADBSMC"), ("adbsmc_cdr", "ADBSMC, states as raw CDR views")):
+        nc = _get(record, f"node_cycle_us.{key}")
+        if nc:
+            rows.append((f"controller node cycle, no middleware ({what}) p50 / p99 [µs]",
+                         f"{_f(nc['p50'])} / {_f(nc['p99'])}", f"{_f(fd, 2)} / {_f(fd99, 2)}",
+                         f"{_f(ratio(nc['p50'], fd))}x / {_f(ratio(nc['p99'], fd99))}x"))
     rows.append(("echo ping-pong round trip p50 / p99 [µs] (floor)", "-",
                  f"{_f(fe)} / {_f(_get(record, 'floor.echo_rtt_us.p99'))}", "1"))
     st = _get(record, "floor.echo_single_threaded")
@@ -442,27 +443,41 @@ def time_controller_steps(n_steps: int = 20000, names: Sequence[str] = CONTROLLE
     return out
 
 
-def time_node_cycle(n_steps: int = 10000, name: str = "adbsmc") -> np.ndarray:
+def time_node_cycle(n_steps: int = 10000, name: str = "adbsmc", source: str = "array") -> np.ndarray:
     """Wall time [s] of the controller node's cycle without the middleware:
     :meth:`~adbsmc_ros.core.control_loop.ControlLoop.answer` (name mapping of a JointState-like
-    state with array.array fields, checks, reference, law + observer, smooth start, applied torque,
-    internals) on the Panda, ``n_steps`` consecutive states along the reference."""
+    state, checks, reference, law + observer, smooth start, applied torque, internals) on the Panda,
+    ``n_steps`` consecutive states along the reference. ``source``: ``"array"`` (array.array fields, as
+    an rclpy message) or ``"cdr"`` (what the node reads: the views of ``JointStateReader`` on received
+    CDR bytes, float64 at offset 4 mod 8; the read itself is not timed)."""
     import array
 
     from adbsmc_ros.core.models import PinocchioModel
     from adbsmc_ros.core.config import load_panda_setup
     from adbsmc_ros.core.control_loop import ControlLoop
 
+    if source not in ("array", "cdr"):
+        raise ValueError(f"time_node_cycle: unknown source {source!r} (array, cdr)")
     setup = load_panda_setup()
     ctrl = setup.make_controller(name, PinocchioModel())
     loop = ControlLoop(ctrl, setup.reference, list(setup.joint_names), setup.control_dt, 900.0, 0.0)
     dt_ns = int(round(setup.control_dt * 1e9))
     idx = np.arange(ctrl.n)
     states = []
+    if source == "cdr":
+        from adbsmc_ros.ros.cdr import JointStateCodec, JointStateReader
+
+        codec, reader = JointStateCodec(setup.joint_names), JointStateReader(setup.joint_names)
     for k in range(n_steps):
         r = setup.reference(k * setup.control_dt)
-        states.append((list(setup.joint_names), k * dt_ns, array.array("d", r.q_d + 2e-3 * np.sin(3e-3 * k + idx)),
-                       array.array("d", r.dq_d)))
+        q = r.q_d + 2e-3 * np.sin(3e-3 * k + idx)
+        if source == "cdr":
+            codec.position[:], codec.velocity[:] = q, r.dq_d
+            codec.set_stamp(k * dt_ns)
+            v = reader.read(codec.to_bytes())  # a view on bytes, as the node's raw subscription gets
+            states.append((v.name, k * dt_ns, v.position, v.velocity))
+        else:
+            states.append((list(setup.joint_names), k * dt_ns, array.array("d", q), array.array("d", r.dq_d)))
     out = np.empty(n_steps)
     pc = time.perf_counter
     answer = loop.answer
@@ -825,6 +840,8 @@ def realtime_record(rt: Mapping, seconds: float) -> dict:
         "bridge_overruns": _first(s, "bridge_overruns", "realtime.bridge_overruns"),
         "bridge_overruns_reported": _first(s, "bridge_overruns", "realtime.bridge_overruns") is not None,
         "late_commands": _first(s, "realtime.late_commands"),
+        "rate_limited": _first(s, "fci.rate_limited"),
+        "rate_limited_after_loss": _first(s, "fci.rate_limited_after_loss"),
         "rtt_us": {"p50": lat.get("p50_us"), "p99": lat.get("p99_us"), "max": lat.get("max_us")},
         "rss_mb": {k: {"start": v.get("start"), "end": v.get("end"), "max": v.get("max")}
                    for k, v in rt["rss_mb"].items()},

@@ -11,9 +11,9 @@ rate rule on the command as sent (``controller_torque_discontinuity``, or clippe
 ``rate_limiter``); the τ_max clamp; non-finite → ``command_not_finite``; wrong size rejected; joint
 position and velocity limits; joint and cartesian reflexes (franka_ros2's default thresholds); after
 any error Reflex until :meth:`FciRules.recover` (refused while a loop runs); guiding back inside the
-limits. Lost packets and the success rate are the loop's (:class:`~adbsmc_ros.fci.bridge_loop.PacketRules`,
-which calls :meth:`FciRules.abort`). Nothing non-finite comes out. A running cycle with a valid command
-has a compiled path held to this code by test/test_compiled.py. Every rule: docs/sim_bridge.md.
+limits. Lost packets and the success rate are the loop's (``PacketRules``, which calls :meth:`FciRules.abort`).
+Nothing non-finite comes out; a compiled running cycle is held to this code by test/test_compiled.py.
+Every rule: docs/sim_bridge.md.
 """
 from __future__ import annotations
 
@@ -24,6 +24,7 @@ import numpy as np
 
 from adbsmc_ros.core import compiled as _compiled
 from adbsmc_ros.core.params import Param, ParameterError, Params, Schema
+from adbsmc_ros.core.franka_limits import FRANKA_N_JOINTS, FRANKA_TAU_MAX
 
 __all__ = [
     "COMMUNICATION_CONSTRAINTS_VIOLATION",
@@ -41,7 +42,7 @@ __all__ = [
     "RobotMode",
 ]
 
-N = 7
+N = FRANKA_N_JOINTS
 
 COMMUNICATION_CONSTRAINTS_VIOLATION = "communication_constraints_violation"
 CONTROLLER_TORQUE_DISCONTINUITY = "controller_torque_discontinuity"
@@ -88,7 +89,7 @@ FCI_SCHEMA = Schema(
     "fci",
     (
         Param("control_dt", float, 0.001, "s", "control period (FCI: 1 ms)", lo=0.0, hi=0.1, lo_open=True),
-        Param("tau_max", float, [87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0], "N·m", "torque bound (commands clamped); the simulated "
+        Param("tau_max", float, list(FRANKA_TAU_MAX), "N·m", "torque bound (commands clamped); the simulated "
               "robot's at most its rated torque per joint (refused above)",
               size=N, lo=0.0, lo_open=True),
         Param("tau_rate_max", float, 1000.0, "N·m/s", "torque-rate bound per joint (the simulated robot's: "
@@ -158,6 +159,8 @@ class FciState:
     rejected: int = 0                # non-finite or wrong-size commands (any mode)
     clamped: int = 0                 # cycles with at least one joint clamped to tau_max
     rate_limited: int = 0            # cycles clipped by the rate limiter
+    rate_limited_after_loss: int = 0  # of those, cycles right after one that reused the last torque
+    reused: bool = False             # the last running cycle had no command (lost, late or rejected)
 
     def copy(self) -> FciState:
         return replace(self, tau_d=self.tau_d.copy(), tau_sent=self.tau_sent.copy())
@@ -343,10 +346,12 @@ class FciRules:
             if new:
                 return self._output(True, new, False, contact)
             s.commands_received += 1
+            s.reused = False
             return self._output(False, new, True, contact)
         # no command (lost or late: PacketRules counts it) or a rejected one: reuse the last torque
         if command is not None:
             s.rejected += 1
+        s.reused = True
         return self._output(False, new, False, contact)
 
     # -- internals ------------------------------------------------------------------------------
@@ -374,6 +379,8 @@ class FciRules:
             return self._output(True, new, False, (contact, c_contact))
         if code & 32:
             s.rate_limited += 1
+            s.rate_limited_after_loss += s.reused
+        s.reused = False
         if code & 64:
             s.clamped += 1
         s.commands_received += 1
@@ -410,6 +417,7 @@ class FciRules:
                 # libfranka's limit_rate clips the commanded torque against the last commanded one
                 sent = s.tau_sent + np.clip(delta, -self._dtau_max, self._dtau_max)
                 s.rate_limited += 1
+                s.rate_limited_after_loss += s.reused
             else:
                 self._error(new, CONTROLLER_TORQUE_DISCONTINUITY)
                 return
