@@ -217,7 +217,9 @@ def sim_graph(controller: str, scenario: str, duration: float, timing: str, cont
     if config:
         cparams["config"] = config
     cparams.update(controller_params or {})
-    rparams = {"path": bag_path, "use_sim_time": True, "drain_timeout": 30.0}
+    # the drain ends once the controller's and the injector's topics hold the bridge's last step (control_dt
+    # reads a command's step tag), not after a quiet heartbeat period (docs/nodes.md)
+    rparams = {"path": bag_path, "use_sim_time": True, "drain_timeout": 30.0, "control_dt": float(control_dt)}
     if timing == "realtime":
         # the realtime loop publishes best effort (adbsmc_ros/ros/qos.py): a reliable reader would not match
         rparams["best_effort_topics"] = ",".join(REALTIME_LOOP_TOPICS)

@@ -86,3 +86,83 @@ def test_drain_takes_the_runs_topics_and_ends_while_a_heartbeat_goes_on(tmp_path
     assert report["reason"] == "quiet", report
     assert "/diagnostics" in report["ignored"]
     assert "drain: took" in log and "ended: every run topic quiet" in log
+
+
+STEPPED = r'''
+import os, sys, time
+import rclpy
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+role, n, go = sys.argv[1], int(sys.argv[2]), sys.argv[3]
+rclpy.init()
+node = rclpy.create_node("stepped_" + role)
+rel = QoSProfile(depth=max(n, 1), reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
+if role == "bridge":
+    pubs = [node.create_publisher(JointState, "/joint_states", rel)]
+else:
+    pubs = [node.create_publisher(JointState, "/adbsmc_controller/reference", rel),
+            node.create_publisher(Float64MultiArray, "/effort_controller/commands", rel)]
+while any(p.get_subscription_count() == 0 for p in pubs):
+    rclpy.spin_once(node, timeout_sec=0.05)
+print("matched", flush=True)
+while not os.path.exists(go):
+    time.sleep(0.02)
+state = JointState(name=[f"j{i}" for i in range(7)], position=[0.0] * 7, velocity=[0.0] * 7, effort=[0.0] * 7)
+cmd = Float64MultiArray(data=[0.0] * 7)
+cmd.layout.dim = [MultiArrayDimension(label="step", size=7, stride=7)]
+for k in range(n):
+    state.header.stamp.sec, state.header.stamp.nanosec = divmod(k * 1_000_000, 1_000_000_000)
+    state.position[0] = float(k)
+    pubs[0].publish(state)
+    if role != "bridge":
+        cmd.layout.data_offset = k
+        cmd.data[0] = float(k)
+        pubs[1].publish(cmd)
+print("published", n, flush=True)
+if role == "bridge":  # exit only once the recorder has every state (a writer that exits takes its unsent ones)
+    from rclpy.duration import Duration
+    pubs[0].wait_for_all_acked(Duration(seconds=60))
+while role != "bridge":  # the controller lives on after the run (as in adbsmc run, stopped after the recorder)
+    rclpy.spin_once(node, timeout_sec=0.1)
+'''
+
+
+@pytest.mark.graph
+@pytest.mark.parametrize("answered", ["every step", "all but the last"])
+def test_drain_ends_at_the_last_step_while_the_controller_lives(tmp_path, answered):
+    """The bridge (the steps' publisher) is gone; the controller still runs, so its topics can only be judged
+    by what they hold: with the reference and the commands of every step the drain ends without waiting
+    ``drain_quiet`` (listed in ``complete_at_last_step``); without the last step's it waits (not listed). The
+    bag holds everything either way."""
+    from adbsmc_ros.experiments.bags import read_topics
+
+    bag = tmp_path / "bag"
+    go = tmp_path / "go"
+    n_ctrl = N if answered == "every step" else N - 1
+    with Graph(log_dir=tmp_path / "logs") as g:
+        g.start_node("recorder", "adbsmc_ros.nodes.recorder_node", expect_exit=False, params={
+            "path": str(bag), "topics": "/joint_states,/adbsmc_controller/reference,/effort_controller/commands",
+            "drain_timeout": DRAIN_TIMEOUT})
+        g.wait_for_output("recorder", r"ready: recording", timeout=START_TIMEOUT)
+        g.start("bridge", [sys.executable, "-c", STEPPED, "bridge", str(N), str(go)], expect_exit=True)
+        g.start("controller", [sys.executable, "-c", STEPPED, "controller", str(n_ctrl), str(go)], expect_exit=False)
+        for key in ("bridge", "controller"):
+            g.wait_for_output(key, r"matched", timeout=START_TIMEOUT)
+        go.write_text("")
+        for key in ("bridge", "controller"):
+            g.wait_for_output(key, r"published", timeout=START_TIMEOUT)
+        g.wait("bridge", timeout=START_TIMEOUT)  # the steps' publisher is gone
+        assert g.stop("recorder", timeout=DRAIN_TIMEOUT + 30) == 0
+        assert g.nodes["controller"].running()
+    topics = read_topics(str(bag), ["/joint_states", "/adbsmc_controller/reference", "/effort_controller/commands"])
+    assert [int(m.position[0]) for m in topics["/joint_states"]] == list(range(N))
+    assert [int(m.position[0]) for m in topics["/adbsmc_controller/reference"]] == list(range(n_ctrl))
+    assert [int(m.data[0]) for m in topics["/effort_controller/commands"]] == list(range(n_ctrl))
+    import yaml
+
+    meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    report = json.loads(meta["custom_data"]["adbsmc.drain"])
+    assert report["reason"] == "quiet", report
+    want = ["/adbsmc_controller/reference", "/effort_controller/commands"] if n_ctrl == N else []
+    assert report["complete_at_last_step"] == want, report

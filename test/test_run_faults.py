@@ -8,9 +8,8 @@ replay`` read all the same. And a disk that fills while recording (a small tmpfs
 only): one clear error naming the bag's path, the run flagged incomplete, no crash in any other node.
 
 "Up to the kill minus one flush period" is checked without a wall-clock rate: the node is killed only
-once the recorder has logged a sim time X and at least one ``flush_period`` (plus margin) has passed
-since; every state with stamp ≤ X must then be in the bag (what the recorder had received by then was
-flushed by then).
+once the recorder has logged a sim time X and then two more progress lines (its loop has flushed since it
+wrote X's batch, see ``_killer``); every state with stamp ≤ X must then be in the bag.
 """
 from __future__ import annotations
 
@@ -20,7 +19,6 @@ import re
 import signal
 import subprocess
 import sys
-import time
 
 import numpy as np
 import pytest
@@ -29,29 +27,32 @@ DT = 0.001
 DURATION = 60.0  # s of sim time: the kill (or the full disk) always comes first, at any lockstep speed — the run
 #                  stops there (3 s ended before the kill once lockstep ran at ~1200 steps/s on an idle machine)
 FLUSH = 1.0  # s: the recorder's flush_period (its default and its upper bound)
-MARGIN = 0.5  # s of wall time beyond one flush period before the kill (a bound on a wait)
 KILL_AFTER = 0.3  # s of sim time the recorder must have logged first
 
 
-def _recorded_sim_time(g) -> float | None:
-    found = re.findall(r"progress: sim time ([0-9.]+) s", g.nodes["recorder"].output())
-    return float(found[-1]) if found else None
+def _recorded_sim_times(g) -> list[float]:
+    return [float(x) for x in re.findall(r"progress: sim time ([0-9.]+) s", g.nodes["recorder"].output())]
 
 
 def _killer(node: str):
-    """run_graph's monitor: SIGKILL ``node`` once the recorder logged sim time X ≥ KILL_AFTER and one flush
-    period (+ margin) has passed since; ``state["x"]`` = X."""
+    """run_graph's monitor: SIGKILL ``node`` once the recorder logged sim time X ≥ KILL_AFTER and then two more
+    progress lines; ``state["x"]`` = X. The recorder's loop takes, logs progress, then flushes when a flush
+    period is due, and progress_period = flush_period: the second line after X's comes from a loop turn after
+    the flush that wrote X's batch — whatever the load did to the recorder's schedule (a wall-clock margin
+    would not hold for a recorder starved of CPU)."""
     state: dict = {}
 
     def monitor(g, when):
         if when != "poll" or "killed" in state:
             return
+        times = _recorded_sim_times(g)
         if "x" not in state:
-            x = _recorded_sim_time(g)
-            if x is not None and x >= KILL_AFTER:
-                state["x"], state["wall"] = x, time.monotonic()
+            for i, x in enumerate(times):
+                if x >= KILL_AFTER:
+                    state["x"], state["line"] = x, i
+                    break
             return
-        if time.monotonic() - state["wall"] >= FLUSH + MARGIN:
+        if len(times) >= state["line"] + 3:
             g.signal(node, signal.SIGKILL)
             state["killed"] = True
     return monitor, state

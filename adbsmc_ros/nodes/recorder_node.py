@@ -73,6 +73,11 @@ RECORDER_SCHEMA = Schema(
               "message (> Fast DDS's 3 s heartbeat period: what a reliable writer still has for us is announced "
               "within one; a topic whose publishers are gone: once a take 0.05 s after that found nothing)",
               lo=0.05, hi=30.0),
+        Param("drain_steps_topic", str, "/joint_states", description="drain: the topic whose stamps are the run's "
+              "steps; once its publishers are gone, a topic still published ends as soon as it holds the last "
+              "step (docs/nodes.md) instead of after drain_quiet ('': off)"),
+        Param("control_dt", float, 0.001, "s", "drain: the step period, to read the step of a tagged message "
+              "(commands, disturbances)", lo=0.0, hi=0.1, lo_open=True),
         Param("drain_ignore", str, "/diagnostics", description="drain: comma-separated topics not waited for "
               "(status heartbeats their nodes keep publishing after the run; still recorded meanwhile)"),
         Param("progress_period", float, 1.0, "s", "log 'progress: sim time … s' from /clock this often (wall; "
@@ -174,6 +179,8 @@ class Recorder:
         self._seq: dict[str, int] = {}
         self.queue_full: dict[str, int] = {}  # topic -> takes that found its queue full (depth samples)
         self.last_stamp_ns: dict[str, int] = {}  # stamped topic / clock -> its last stamp taken [ns]
+        self.last_tag: dict[str, int] = {}  # tagged topic -> the step its last message taken is tagged with
+        self.announced = 0  # torque messages labelled 'wrench' taken: a wrench of that step was sent
         self.conns = {}
         self.subs = {}
         self.repeats: dict[str, int] = {}
@@ -290,9 +297,17 @@ class Recorder:
             if n:
                 self._seq[name] = last
                 self.last_rx[name] = taken_at
-                if self._timed[name] in ("stamped", "clock") and len(raw) >= 12:  # header.stamp / clock first
+                kind = self._timed[name]
+                if kind in ("stamped", "clock") and len(raw) >= 12:  # header.stamp / clock first
                     sec, nsec = struct.unpack_from("<iI" if raw[1] == 1 else ">iI", raw, 4)
                     self.last_stamp_ns[name] = sec * 1_000_000_000 + nsec
+                elif kind == "tagged":  # (one decode per topic and take: the last message's tag)
+                    try:
+                        tag = read_tag(self.typestore.deserialize_cdr(raw, self.subs[name][2]).layout)
+                    except Exception:  # noqa: BLE001 - not decodable: no tag (the repair path records it)
+                        tag = None
+                    if tag is not None:
+                        self.last_tag[name] = tag
                 if n >= depth:  # the queue was full: older samples may have been replaced (the gaps say)
                     self.queue_full[name] += 1
         if not batch:
@@ -371,6 +386,8 @@ class Recorder:
             self.repeats[name] += 1
             return
         self._last_raw[name] = raw
+        if name == ANNOUNCING_TOPIC and _announces_wrench(raw):
+            self.announced += 1
         size = len(raw)
         sizes = self._valid_sizes[name]
         if size not in sizes:
@@ -514,6 +531,33 @@ def write_failed(rec: Recorder, exc: OSError) -> int:
 #: drain: a topic whose publishers are gone is done once a take this long after that found nothing for it (what
 #: its writer sent is then in our queue: no repair can come from a writer that is gone)
 GONE_GRACE = 0.05  # s
+#: the injector's torque message says whether a wrench of its step was sent (layout.dim[1].label 'wrench' /
+#: 'no_wrench'); the wrench topic, sent on change only, is complete once it holds as many as were announced
+ANNOUNCING_TOPIC, ANNOUNCED_TOPIC = "/mujoco_bridge/disturbance_torque", "/mujoco_bridge/disturbance_wrench"
+_WRENCH_LABELS = (struct.pack("<I", 7) + b"wrench\x00", struct.pack(">I", 7) + b"wrench\x00")  # CDR strings
+
+
+def _announces_wrench(raw: bytes) -> bool:
+    """A torque message labelled 'wrench' (the label's CDR string lies in the layout, before the data)."""
+    head = raw[:128]
+    return _WRENCH_LABELS[0] in head or _WRENCH_LABELS[1] in head
+
+
+def _holds_last_step(rec, name: str, last_ns: int, dt_ns: int) -> bool:
+    """Whether topic ``name`` already holds the run's last step (stamped ``last_ns``) and lost nothing on the
+    way (no publication sequence gap): stamped topics by their last stamp, tagged ones by their last tag,
+    the announced wrench by its count; any other topic cannot tell (it waits ``drain_quiet``)."""
+    if rec.lost.get(name) or name in rec.seq_unchecked:
+        return False
+    kind = rec._timed.get(name)
+    if name == ANNOUNCED_TOPIC:
+        return ANNOUNCING_TOPIC in rec.subs and _holds_last_step(rec, ANNOUNCING_TOPIC, last_ns, dt_ns) \
+            and rec.counts.get(name, 0) >= rec.announced
+    if kind == "stamped":
+        return rec.last_stamp_ns.get(name, -1) >= last_ns
+    if kind == "tagged":
+        return rec.last_tag.get(name, -1) >= round(last_ns / dt_ns)
+    return False
 
 
 def drain(rec: Recorder, executor) -> dict:
@@ -536,6 +580,9 @@ def drain(rec: Recorder, executor) -> dict:
     gone_at: dict[str, float] = {}  # topic -> when its publisher count was first seen 0 (forgotten if one comes)
     next_graph = 0.0
     reason = "timeout"
+    steps = p.drain_steps_topic if p.drain_steps_topic in rec.subs else ""
+    dt_ns = max(1, round(p.control_dt * 1e9))
+    complete: set[str] = set()  # topics ended by holding the last step (publishers still alive)
     while True:
         now = time.monotonic()
         if now >= next_graph:  # publisher counts are a graph query: not on every turn
@@ -548,6 +595,9 @@ def drain(rec: Recorder, executor) -> dict:
         rec.take()  # after the graph query: a topic seen gone is judged by a take that came after it
         now = time.monotonic()
         pending = []
+        # the steps' topic settled without publishers: its last stamp is the run's last step
+        last_ns = rec.last_stamp_ns.get(steps) if steps and steps in gone_at and \
+            now - max(rec.last_rx.get(steps, start), gone_at[steps]) >= GONE_GRACE else None
         for n in waited:
             if n not in rec.subs:
                 continue
@@ -556,7 +606,11 @@ def drain(rec: Recorder, executor) -> dict:
                 if now - max(last, gone_at[n]) < GONE_GRACE:
                     pending.append(n)
             elif now - last < p.drain_quiet:
-                pending.append(n)
+                if last_ns is not None and _holds_last_step(rec, n, last_ns, dt_ns):
+                    complete.add(n)
+                else:
+                    complete.discard(n)
+                    pending.append(n)
         if not pending:
             reason = "quiet"
             break
@@ -569,13 +623,15 @@ def drain(rec: Recorder, executor) -> dict:
     rec.drain_report = {
         "reason": reason, "before": before, "seconds": round(now - start, 3), "taken": taken, "taken_total": sum(taken.values()),
         "last_message_s": {n: round(rec.last_rx[n] - start, 3) for n in rec.subs if rec.last_rx.get(n, start) > start},
-        "publishers_gone": sorted(gone_at),
+        "publishers_gone": sorted(gone_at), "complete_at_last_step": sorted(complete),
         "still_arriving": sorted(n for n in rec.subs if now - rec.last_rx.get(n, -1e9) < p.drain_quiet),
         "pending_at_timeout": [] if reason == "quiet" else sorted(pending), "ignored": sorted(ignore)}
     r = rec.drain_report
     lost = rec.lost_report()
     rec.log.info(f"drain: took {r['taken_total']} messages in {r['seconds']:.2f} s; ended: "
-                 + ("every run topic quiet or without publishers" if reason == "quiet" else
+                 + ("every run topic quiet, without publishers"
+                    + (f" or holding the last step ({', '.join(r['complete_at_last_step'])})"
+                       if r["complete_at_last_step"] else "") if reason == "quiet" else
                     f"drain_timeout {p.drain_timeout:g} s with {', '.join(r['pending_at_timeout'])} still arriving")
                  + (f"; still arriving (not waited for): {', '.join(r['still_arriving'])}" if r["still_arriving"] else "")
                  + f"; lost before a take: {lost['lost_total']}")
