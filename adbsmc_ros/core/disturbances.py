@@ -79,7 +79,17 @@ class PaperW(Disturbance):
 
 
 class RandomTorque(Disturbance):
-    """Band-limited Gaussian torque, std ``std`` [N·m] per joint, cut-off ``bandwidth`` [Hz]."""
+    """Band-limited Gaussian torque, std ``std`` [N·m] per joint, cut-off ``bandwidth`` [Hz].
+
+    Memory is bounded: the newest :attr:`WINDOW` samples are kept (drawn :attr:`CHUNK` at a time); a
+    query older than them replays the stream from the seed (the same values, in time O(k)), so a
+    1 kHz loop holds a fixed buffer however long it runs (issue 15: it grew 56 B per step before).
+    """
+
+    #: samples kept behind the newest one drawn (queried in any order without a replay)
+    WINDOW = 8192
+    #: samples drawn at a time (at most WINDOW, so that a chunk just drawn is kept whole)
+    CHUNK = 4096
 
     def __init__(self, std, bandwidth: float = 5.0, seed: int = 0, sample_dt: float = 0.001, t0: float = 0.0):
         std = np.atleast_1d(np.asarray(std, dtype=float))
@@ -93,41 +103,70 @@ class RandomTorque(Disturbance):
         self._a = math.exp(-2.0 * math.pi * self.bandwidth * self.sample_dt)
         # stationary std of x+ = a x + sqrt(1 - a^2) w is that of w: scale w by std
         self._b = math.sqrt(1.0 - self._a**2)
-        self._rng = np.random.default_rng(self.seed)
-        self._values = np.zeros((0, self.n))  # rows [0, _count) are the samples drawn so far
-        self._count = 0
-        self._x = self._rng.standard_normal(self.n)  # start in the stationary distribution
         self._kern = _compiled.load("adbsmc_ros.core._kernels")  # the recursion in C (docs/speed.md)
+        # rows [0, _count - _base) hold samples [_base, _count); written now, so that the pages are resident from the
+        # start (a loop's RSS does not creep up while the window fills)
+        self._values = np.zeros((self.WINDOW, self.n))
+        self._restart()
 
-    def _extend(self, k: int):
-        have = self._count
-        need = k + 1 - have
-        if need <= 0:
-            return
-        need = max(need, 4096)
-        w = self._rng.standard_normal((need, self.n))
-        if have + need > len(self._values):  # room for at least twice as many: amortised O(1) per sample
-            grown = np.empty((max(2 * len(self._values), have + need), self.n))
-            grown[:have] = self._values[:have]
-            self._values = grown
-        out = self._values[have:have + need]
+    def _restart(self) -> None:
+        """The stream at sample 0 (the seed's generator, nothing drawn, nothing kept)."""
+        self._rng = np.random.default_rng(self.seed)
+        self._x = self._rng.standard_normal(self.n)  # sample _count (not yet kept); start in the stationary distribution
+        self._count = 0  # samples drawn
+        self._base = 0  # the oldest sample kept
+
+    def _draw(self, m: int) -> None:
+        """Draw the next ``m`` ≤ WINDOW samples and keep them (with the newest of the older ones that still fit)."""
+        w = self._rng.standard_normal((m, self.n))
+        kept = self._count - self._base
+        keep = min(kept, self.WINDOW - m)
+        vals = self._values
+        if keep < kept:  # drop the oldest: move the newest ``keep`` to the front
+            vals[:keep] = vals[kept - keep:kept]
+            self._base = self._count - keep
+        out = vals[keep:keep + m]
         if self._kern is not None:  # x+ = a x + b w, row after row: the loop below in C, the same operations
             self._x = self._kern.ar1(self._x, w, self._a, self._b, out)
         else:
             x = self._x
-            for i in range(need):
+            for i in range(m):
                 out[i] = x
                 x = self._a * x + self._b * w[i]
             self._x = x
-        self._count = have + need
+        self._count += m
+
+    def _step_to(self, k: int) -> None:
+        """Draw until sample ``k`` is kept (from the seed again if it is older than the window)."""
+        if k < self._base:
+            self._restart()
+        while k >= self._count:
+            self._draw(min(self.WINDOW, max(self.CHUNK, k + 1 - self._count)))
 
     def __call__(self, t, q=None, dq=None):
         if t < self.t0:
             return np.zeros(self.n)
         k = int(math.floor((t - self.t0) / self.sample_dt + 1e-9))
-        if k >= self._count:
-            self._extend(k)
-        return self.std * self._values[k]
+        if k >= self._count or k < self._base:
+            self._step_to(k)
+        return self.std * self._values[k - self._base]
+
+    def _samples(self, k: np.ndarray) -> np.ndarray:
+        """(len(k), n): samples ``k`` (≥ 0, any order, any span): from the window, then streamed past as drawn."""
+        lo, hi = int(k.min()), int(k.max())
+        if lo < self._base:
+            self._restart()
+        if hi < self._count:
+            return self._values[k - self._base]
+        out = np.empty((k.size, self.n))
+        have = k < self._count
+        out[have] = self._values[k[have] - self._base]
+        while hi >= self._count:
+            first = self._count
+            self._draw(min(self.WINDOW, max(self.CHUNK, hi + 1 - first)))
+            sel = (k >= first) & (k < self._count)
+            out[sel] = self._values[k[sel] - self._base]
+        return out
 
     def table(self, t) -> np.ndarray:
         t = np.asarray(t, dtype=float).reshape(-1)
@@ -137,8 +176,7 @@ class RandomTorque(Disturbance):
         on = ~(t < self.t0)
         if on.any():
             k = np.floor((t[on] - self.t0) / self.sample_dt + 1e-9).astype(np.int64)
-            self._extend(int(k.max()))
-            out[on] = self.std * self._values[k]
+            out[on] = self.std * self._samples(k)
         return out
 
 
