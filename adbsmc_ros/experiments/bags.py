@@ -133,11 +133,23 @@ def open_bag(bag_path: str):
         return bag
 
 
-def read_topics(bag_path: str, topics: Iterable[str], info: dict | None = None) -> dict[str, list]:
+#: message types :func:`read_topics` can read in place (``in_place=True``): type -> codec class name (ros/cdr.py)
+_IN_PLACE = {"sensor_msgs/msg/JointState": "JointStateCodec", "std_msgs/msg/Float64MultiArray": "Float64MultiArrayCodec"}
+
+
+def read_topics(bag_path: str, topics: Iterable[str], info: dict | None = None,
+                in_place: bool = False) -> dict[str, list]:
     """``{topic: [msg, ...]}`` in log-time order for the topics present (rosbags typestore objects,
     or rclpy messages where rosbags could not decode the buffer). An unclosed bag (:func:`open_bag`) is read
-    too; ``info`` (if given) then gets ``bag_unclosed`` = what was recovered."""
+    too; ``info`` (if given) then gets ``bag_unclosed`` = what was recovered.
+
+    ``in_place``: JointState and Float64MultiArray buffers of a layout already seen on their topic (learned
+    from the first one rosbags decodes) come as read-only views read at known offsets
+    (:class:`~adbsmc_ros.ros.cdr.JointStateView`, ``Float64MultiArrayView``: the same fields, ~20× faster
+    than rosbags' decoder); any other layout is decoded as above."""
     from rosbags.typesys import Stores, get_typestore
+
+    from adbsmc_ros.ros import cdr
 
     topics = set(topics)
     ts = get_typestore(Stores.ROS2_JAZZY)
@@ -151,11 +163,28 @@ def read_topics(bag_path: str, topics: Iterable[str], info: dict | None = None) 
                 from rosbags.typesys import get_types_from_msg
 
                 ts.register(get_types_from_msg(conn.msgdef.data, conn.msgtype))
+        # per connection: the codecs of the layouts seen (in place), None: decoded always
+        layouts = {c.id: [] if in_place and c.msgtype in _IN_PLACE else None for c in conns}
         for conn, _t, raw in reader.messages(connections=conns):
-            try:
-                msg = ts.deserialize_cdr(raw, conn.msgtype)
-            except Exception:
-                msg = _rclpy_decode(raw, conn.msgtype)
+            known = layouts[conn.id]
+            msg = None
+            if known:
+                for codec in known:
+                    msg = codec.parse(raw)
+                    if msg is not None:
+                        break
+            if msg is None:
+                try:
+                    msg = ts.deserialize_cdr(raw, conn.msgtype)
+                except Exception:
+                    msg = _rclpy_decode(raw, conn.msgtype)
+                if known is not None and len(known) < cdr.MAX_LAYOUTS and bytes(raw[:4]) == cdr.ENCAPSULATION:
+                    try:
+                        codec = getattr(cdr, _IN_PLACE[conn.msgtype]).like(msg)
+                    except (ValueError, UnicodeError):  # cannot be laid out: stays on the decoder
+                        codec = None
+                    if codec is not None and codec.matches(raw):
+                        known.append(codec)
             out.setdefault(conn.topic, []).append(msg)
     return out
 
@@ -223,7 +252,7 @@ def read_run(bag_path: str, controller: str | None = None, scenario: str | None 
     scenario = scenario or meta.get("scenario", "unknown")
     wanted = [state_topic, reference_topic] + [t for t in (internals_topic, command_topic, truth_topic) if t]
     opened: dict = {}
-    data = read_topics(bag_path, wanted, opened)
+    data = read_topics(bag_path, wanted, opened, in_place=True)
     required = [(state_topic, "states")] + ([] if meta.get("config") is not None else [(reference_topic, "reference")])
     for topic, what in required:
         if not data.get(topic):

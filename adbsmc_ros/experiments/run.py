@@ -143,10 +143,13 @@ def run_graph(controller: str, scenario: str, duration: float | None, timing: st
                      expect_exit=spec.expect_exit, **extra)
 
     with Graph(log_dir=os.path.join(out, "logs")) as g:
+        # recorder, bridge and injector start together (their imports and discovery overlap): the recorder
+        # having matched every publisher of the bridge and the injector is the readiness that counts (the
+        # bridge publishes no state before the controller's command publisher matches it)
         start("recorder")
-        g.wait_for_output("recorder", r"ready: recording", timeout=60)
         start("bridge")
         start("injector")
+        g.wait_for_output("recorder", r"ready: recording", timeout=60)
         for topic in SIM_PRE_TOPICS:
             g.wait_for_output("recorder", f"publisher matched on {re.escape(topic)}\n", timeout=60)
         if foxglove_port is not None:  # the live view: a relay to the Foxglove WebSocket protocol (issue 17)
