@@ -4,7 +4,8 @@
   w1 = 2g cos q1 + 2g cos(q1+q2), w2 = 2g cos(q1+q2).
 * :class:`RandomTorque` — seeded band-limited Gaussian torque: white noise through a first-order
   low-pass (cut-off ``bandwidth`` Hz), sampled every ``sample_dt`` and held; its standard deviation
-  is ``std`` per joint. Sample k depends only on (seed, k), so any query order gives the same values.
+  is ``std`` per joint. Sample k depends only on (seed, k), so any query order gives the same values;
+  memory is bounded (the newest ``WINDOW`` samples kept, an older one replayed from the seed).
 * :class:`Step` — ``magnitude`` from ``t_on`` (until ``t_off``, if given).
 * :class:`Pulse` — a half-sine pulse of peak ``magnitude`` lasting ``duration`` from ``t_on``.
 * :class:`Sum` — the sum of several.
