@@ -10,6 +10,10 @@ STAMP   := $(VENV)/.installed
 FSIM_VENV  := .venv-franka-sim
 FSIM_STAMP := $(FSIM_VENV)/.installed
 PYTEST_ARGS ?=
+# make test runs the suite on this many pytest-xdist workers (--dist loadgroup: a test file, and the
+# franka-sim tests, each stay on one worker: conftest.py); PYTEST_WORKERS=0 runs it serially in one process (docs/testing.md)
+PYTEST_WORKERS ?= 2
+PYTEST_XDIST := $(if $(filter-out 0,$(PYTEST_WORKERS)),-n $(PYTEST_WORKERS) --dist loadgroup,-p no:xdist)
 RUN_ARGS ?=
 
 .PHONY: run test venv franka-sim bench soak lint clean paper compare rt-tests viz-deps
@@ -28,7 +32,7 @@ compare: $(STAMP)
 	$(VENV)/bin/adbsmc compare --scenario $(SCENARIO) $(RUN_ARGS)
 
 test: $(STAMP) $(FSIM_STAMP)
-	$(PY) -m pytest $(PYTEST_ARGS)
+	$(PY) -m pytest $(PYTEST_XDIST) $(PYTEST_ARGS)
 
 venv: $(STAMP)
 

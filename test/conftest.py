@@ -37,6 +37,17 @@ LOOP_NICENESS = -10
 PEER_REAL_TIME_FACTOR = 0.25
 
 
+def pytest_collection_modifyitems(config, items):
+    """Groups for pytest-xdist's ``--dist loadgroup`` (``make test``: ``-n 2``); inert without xdist.
+
+    A test file is one group: its module-scoped fixtures (a graph run read by several tests) are built
+    once, as in a serial run, not once per worker. Every test that uses franka-sim is in one group: one
+    server per session, and two 1 kHz FCI loops never compete for the 2 cores."""
+    for item in items:
+        uses_peer = "franka_sim" in getattr(item, "fixturenames", ())
+        item.add_marker(pytest.mark.xdist_group("franka_sim" if uses_peer else item.nodeid.split("::", 1)[0]))
+
+
 @pytest.fixture(scope="session")
 def franka_sim(tmp_path_factory):
     """franka-sim on a private 127.0.0.1:1337 (its own network namespace), for the fci_bridge tests.
