@@ -192,9 +192,10 @@ def sim_graph(controller: str, scenario: str, duration: float, timing: str, cont
     if timing == "lockstep":
         # a wall-clock timeout is the only way a lockstep run can differ from offline: make it generous
         # the per-step links to and from the controller and the injector are best effort, as in realtime: no
-        # acknowledgements (~20 % of the graph's CPU per step); a state whose answer is lost is republished
-        # every state_republish_period and answered again with the same answer (docs/ros_graph.md), so no step
-        # is missed and the run still equals the offline one. The recorder's subscriptions stay reliable
+        # acknowledgements (−2.5 % of the graph's CPU per step on a quiet machine, −18 % at load 3); a state
+        # whose answer is lost is republished every state_republish_period and answered again with the same
+        # answer (docs/ros_graph.md), so no step is missed and the run still equals the offline one. The
+        # recorder's subscriptions stay reliable
         bparams.update({"command_timeout": 10.0, "lockstep_wait_disturbance": True,
                         "disturbance_reliability": "best_effort"})
     else:
