@@ -209,10 +209,13 @@ class PacketRules:
 
 
 class _Ring:
-    """Last ``capacity`` int64 samples."""
+    """Last ``capacity`` int64 samples, in memory the loop owns from the start: the pages are written once
+    here (np.zeros alone maps them lazily), so the loop takes no page fault and the process's RSS does not
+    creep by 1.6 MB per ring over the first ``capacity`` cycles (what a soak would read as growth)."""
 
     def __init__(self, capacity: int):
         self.a = np.zeros(capacity, dtype=np.int64)
+        self.a.fill(0)
         self.n = 0
 
     def add(self, v: int) -> None:
