@@ -716,3 +716,30 @@ def test_the_loop_rings_are_resident_from_the_start():
     filled = rss_mb()
     assert built - before >= 0.9 * 1.6, (before, built)
     assert filled - built <= FILL_SLACK_MB, (built, filled)
+
+
+def test_the_loops_diagnostics_do_no_work_over_the_rings(monkeypatch):
+    """/diagnostics is published from inside the loop (every diagnostics_period): what it reads must not
+    scale with the rings. np.percentile over a full jitter ring cost the loop 5–14 ms ten times a second.
+    Made to fail if any percentile is computed for the loop's counters; the summary still has them."""
+    import adbsmc_ros.fci.bridge_loop as bl
+
+    loop, arm, ctrl, clock = make("realtime", n_steps=300)
+    loop.run()
+    summary = loop.realtime_counters()
+    assert summary["jitter_p50_us"] is not None and summary["jitter_p99_us"] is not None
+
+    def refuse(*a, **k):
+        raise AssertionError("a percentile computed for the loop's own counters")
+
+    monkeypatch.setattr(bl.np, "percentile", refuse)
+    with pytest.raises(AssertionError):
+        loop.realtime_counters()  # the patch is in effect
+    quick = loop.realtime_counters(percentiles=False)
+    assert quick["jitter_p50_us"] is None and quick["bridge_overruns"] == summary["bridge_overruns"]
+    # the face's /diagnostics take exactly this call (adbsmc_ros/nodes/bridge_face.py, BridgeFace.counters)
+    import inspect
+
+    from adbsmc_ros.nodes import bridge_face
+
+    assert "realtime_counters(percentiles=False)" in inspect.getsource(bridge_face.BridgeFace.counters)

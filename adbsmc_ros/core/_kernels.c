@@ -11,22 +11,6 @@
 #include <stdint.h>
 #include <string.h>
 
-/* out = tau_full - G (robot adds gravity) or tau_full; tau_last = tau_full only when out is finite */
-static int finish(int n, const double *tau_full, kin G, int rag, double *out, double *tau_last)
-{
-    int ok = 1;
-    for (int i = 0; i < n; i++) {
-        double v = rag ? tau_full[i] - KI(G, i) : tau_full[i];
-        out[i] = v;
-        if (!isfinite(v))
-            ok = 0;
-    }
-    if (ok)
-        for (int i = 0; i < n; i++)
-            tau_last[i] = tau_full[i];
-    return ok;
-}
-
 static inline double sat(double x) { return k_clip(x, -1.0, 1.0); }
 
 static void matvec_add(int n, kmat M, const double *v, kin add, double *out)

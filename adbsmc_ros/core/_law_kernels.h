@@ -6,12 +6,13 @@
 
 #include "_kernels_common.h"
 
-/* out = tau_full - G (robot adds gravity) or tau_full; tau_last = tau_full only when out is finite */
-static inline int law_finish(int n, const double *tau_full, const double *G, int rag, double *out, double *tau_last)
+/* out = tau_full - G (robot adds gravity) or tau_full; tau_last = tau_full only when out is finite (G at any
+ * alignment: every law's kernel shares this) */
+static inline int finish(int n, const double *tau_full, kin G, int rag, double *out, double *tau_last)
 {
     int ok = 1;
     for (int i = 0; i < n; i++) {
-        double v = rag ? tau_full[i] - G[i] : tau_full[i];
+        double v = rag ? tau_full[i] - KI(G, i) : tau_full[i];
         out[i] = v;
         if (!isfinite(v))
             ok = 0;
@@ -134,7 +135,8 @@ static inline int adbsmc_law_core(npy_intp n, const double *X, double *B, double
         tau[i] = (acc + nle[i]) - xi[i];
     }
     *h_hat_out = h_hat;
-    return law_finish((int)n, tau, G, rag, out, tl);
+    const kin Gk = {(const char *)G};
+    return finish((int)n, tau, Gk, rag, out, tl);
 }
 
 /* TwoLinkModel.dynamics's formulas operation for operation: M (2x2, row-major), nle, G

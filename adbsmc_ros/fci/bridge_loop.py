@@ -637,8 +637,10 @@ class BridgeLoop:
                 "p99_us": float(np.percentile(lat, 99)), "max_us": float(lat.max()),
                 "mean_us": float(lat.mean()), "min_us": float(lat.min())}
 
-    def jitter_stats(self) -> dict:
-        v = self._jit.values()
+    def jitter_stats(self, percentiles: bool = True) -> dict:
+        """Jitter counters; with ``percentiles`` also p50/p99 over the ring — 2 × np.percentile of up to
+        ``ring_capacity`` values, ~5–14 ms: for the summary, never from inside the loop (/diagnostics)."""
+        v = self._jit.values() if percentiles else self._jit.values()[:0]
         out = {"min_jitter_us": self.jitter_min_ns / 1e3, "max_jitter_us": self.jitter_max_ns / 1e3,
                "jitter_p50_us": None, "jitter_p99_us": None, "jitter_early": self.jitter_early,
                "jitter_over_100us": self.jitter_over_100us, "jitter_over_500us": self.jitter_over_500us}
@@ -666,10 +668,13 @@ class BridgeLoop:
             "bridge_overruns": self.bridge_overruns,
         }
 
-    def realtime_counters(self) -> dict:
+    def realtime_counters(self, percentiles: bool = True) -> dict:
+        """The realtime counters; ``percentiles`` False (the loop's own /diagnostics) leaves the jitter
+        percentiles out (None) — computing them took the loop 5–14 ms every diagnostics period once the
+        ring filled, i.e. a burst of bridge overruns ten times a second."""
         return {"overruns": self.bridge_overruns, "bridge_overruns": self.bridge_overruns,
                 "slipped_cycles": self.slipped_cycles, "resyncs": self.resyncs, "late_commands": self.late_commands,
-                **self.jitter_stats()}
+                **self.jitter_stats(percentiles)}
 
     def fci_counters(self) -> dict:
         """The robot's counters plus the packet rules' (lost, consecutive_misses)."""

@@ -219,7 +219,7 @@ class BridgeFace:
                **self.face_counters()}
         out.update({f"fci.{k}": v for k, v in loop.fci_counters().items()})
         if loop.cfg.timing == "realtime":
-            rt = loop.realtime_counters()
+            rt = loop.realtime_counters(percentiles=False)  # (called from the loop: no work over the rings)
             out.update({f"rt.{k}": (round(v, 1) if isinstance(v, float) else v) for k, v in rt.items()
                         if k not in ("jitter_p50_us", "jitter_p99_us")})
         return out
