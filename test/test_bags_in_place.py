@@ -6,6 +6,8 @@ The bag is written with rosbags' own Writer and serializer (MCAP), an independen
 """
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import pytest
 
@@ -87,3 +89,16 @@ def test_in_place_arrays_are_read_only(tmp_path):
     assert type(msg).__name__ == "JointStateView"
     with pytest.raises(ValueError):
         msg.position[0] = 1.0
+
+
+@pytest.mark.parametrize("in_place", [False, True])
+def test_topics_the_bag_lacks_give_nothing(in_place):
+    """Asked only for topics the bag does not hold, read_topics returns {} (rosbags reads every connection when
+    given none: the report of two golden bags asked for their absent extra topics and failed on that)."""
+    from adbsmc_ros.experiments.bags import read_topics
+
+    bag = os.path.join(os.path.dirname(__file__), "data", "golden", "adbsmc_impact", "bag")
+    assert read_topics(bag, ["/no_such_topic"], in_place=in_place) == {}
+    assert read_topics(bag, [], in_place=in_place) == {}
+    got = read_topics(bag, ["/joint_states", "/no_such_topic"], in_place=in_place)
+    assert set(got) == {"/joint_states"} and len(got["/joint_states"]) > 0

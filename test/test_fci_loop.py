@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import heapq
 
-import os
 
 import numpy as np
 import pytest
@@ -699,24 +698,29 @@ def test_robot_paced_command_wait_is_the_deadline():
 def test_the_loop_rings_are_resident_from_the_start():
     """The latency and jitter rings (200 000 int64 = 1.6 MB each) are written at construction: filling them
     later adds no resident memory (no page faults in the loop, no RSS creep a soak would read as growth).
-    Read from /proc/self/statm; FILL_SLACK_MB (0.2) allows for the interpreter's own small allocations."""
-    from adbsmc_ros.fci.bridge_loop import _Ring
+    Measured in a fresh interpreter (a long-lived test process may hand the ring pages it already has):
+    /proc/self/statm; FILL_SLACK_MB (0.2) allows for the interpreter's own small allocations."""
+    import subprocess
+    import sys
 
+    code = """
+import os
+from adbsmc_ros.fci.bridge_loop import _Ring
+def rss_mb():
+    with open("/proc/self/statm") as fh:
+        return int(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 1e6
+before = rss_mb()
+ring = _Ring(200_000)
+built = rss_mb()
+for i in range(200_000):
+    ring.add(i)
+print(before, built, rss_mb())
+"""
     FILL_SLACK_MB = 0.2
-
-    def rss_mb():
-        with open("/proc/self/statm") as fh:
-            return int(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 1e6
-
-    before = rss_mb()
-    ring = _Ring(200_000)
-    built = rss_mb()
-    for i in range(200_000):
-        ring.add(i)
-    filled = rss_mb()
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True)
+    before, built, filled = map(float, out.stdout.split())
     assert built - before >= 0.9 * 1.6, (before, built)
     assert filled - built <= FILL_SLACK_MB, (built, filled)
-
 
 def test_the_loops_diagnostics_do_no_work_over_the_rings(monkeypatch):
     """/diagnostics is published from inside the loop (every diagnostics_period): what it reads must not

@@ -158,6 +158,8 @@ def read_topics(bag_path: str, topics: Iterable[str], info: dict | None = None,
         if info is not None and isinstance(reader, UnclosedBag):
             info["bag_unclosed"] = reader.recovered
         conns = [c for c in reader.connections if c.topic in topics]
+        if not conns:  # (rosbags reads every connection when given none)
+            return out
         for conn in conns:
             if conn.msgtype not in ts.types:  # a type the Jazzy store lacks: register the bag's definition
                 from rosbags.typesys import get_types_from_msg
