@@ -63,6 +63,15 @@ class ADBSMC(Controller):
     schema = ADBSMC_SCHEMA
     uses_observer = True
 
+    @staticmethod
+    def _sync_observer(obs, st) -> None:
+        """The observer works on the controller state's observer state: adopted when the state has none
+        (step() without reset()), restored when the state was restored from a copy."""
+        if st.observer is None:
+            st.observer = obs.state
+        if obs.state is not st.observer:
+            obs.state = st.observer
+
     def __init__(self, model, params=None, robot_adds_gravity=False, reaching_sign: float = 1.0):
         super().__init__(model, params, robot_adds_gravity)
         p = self.params
@@ -146,10 +155,7 @@ class ADBSMC(Controller):
             d0 = d1 = d2 = 0.0
         obs = self.observer
         if obs is not None:
-            if st.observer is None:  # step() without reset(): the observer starts at this state
-                st.observer = obs.state
-            if obs.state is not st.observer:  # state restored from a copy
-                obs.state = st.observer
+            self._sync_observer(obs, st)
             if not obs.state.started:
                 obs.reset(self._dq)
                 st.observer = obs.state
@@ -204,10 +210,7 @@ class ADBSMC(Controller):
         # observer, with the torque the plant received over the last period
         obs = self.observer
         if obs is not None:
-            if st.observer is None:  # step() without reset(): the observer starts at this state
-                st.observer = obs.state
-            if obs.state is not st.observer:  # state restored from a copy
-                obs.state = st.observer
+            self._sync_observer(obs, st)
             tau_applied = st.tau_last if st.tau_last is not None else (G if self.robot_adds_gravity else self._xi_none)
             xi_hat = obs.update_nle(dt, M, nle, self._dq, tau_applied, self._q)
             st.observer = obs.state
