@@ -11,19 +11,19 @@ import sys
 
 # Modules that register subcommands, in the order shown by --help.
 COMMAND_MODULES = (
-    "adbsmc_ros.experiments.paper",
-    "adbsmc_ros.experiments.run",
-    "adbsmc_ros.experiments.compare",
-    "adbsmc_ros.experiments.report",
-    "adbsmc_ros.experiments.render",
-    "adbsmc_ros.experiments.live",
-    "adbsmc_ros.experiments.golden",
-    "adbsmc_ros.experiments.replay",
-    "adbsmc_ros.experiments.bench",
-    "adbsmc_ros.experiments.soak",
-    "adbsmc_ros.experiments.observer_gain_study",
-    "adbsmc_ros.experiments.campaign",
-    "adbsmc_ros.experiments.tune",
+    "adbsmc_ros.studies.paper",
+    "adbsmc_ros.graph.run",
+    "adbsmc_ros.studies.compare",
+    "adbsmc_ros.report.summary",
+    "adbsmc_ros.report.render",
+    "adbsmc_ros.report.live",
+    "adbsmc_ros.regression.golden",
+    "adbsmc_ros.regression.replay",
+    "adbsmc_ros.bench.record",
+    "adbsmc_ros.bench.soak",
+    "adbsmc_ros.studies.observer_gain",
+    "adbsmc_ros.studies.campaign",
+    "adbsmc_ros.studies.tune",
 )
 
 

@@ -1,7 +1,7 @@
 """Shared helper of the launch files: turn the plain-data graph description into launch actions.
 
 Imported lazily by ``sim.launch.py`` / ``hardware.launch.py`` (``launch`` and ``launch_ros`` are only
-needed when ``ros2 launch`` runs them; the description itself is :mod:`adbsmc_ros.graph_description`).
+needed when ``ros2 launch`` runs them; the description itself is :mod:`adbsmc_ros.graph.description`).
 """
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ def to_actions(specs, launch_dir: str | None = None):
     from launch.launch_description_sources import PythonLaunchDescriptionSource
     from launch_ros.actions import Node
 
-    from adbsmc_ros.graph_description import IncludeSpec, NodeSpec, ProcessSpec
+    from adbsmc_ros.graph.description import IncludeSpec, NodeSpec, ProcessSpec
 
     actions = []
     for spec in specs:

@@ -3,7 +3,7 @@
 ros2_control forward effort controller ``effort_controller`` spawned into its controller_manager, our
 ``adbsmc_controller`` and ``disturbance_injector`` (target controller) on ``/franka/joint_states``,
 and ``ros2 bag record`` of the regression topics — from
-:func:`adbsmc_ros.graph_description.hardware_graph`. Not tried on hardware by us (docs/hardware.md):
+:func:`adbsmc_ros.graph.description.hardware_graph`. Not tried on hardware by us (docs/hardware.md):
 check franka_bringup's launch-argument names for your franka_ros2 release.
 """
 from __future__ import annotations
@@ -16,7 +16,7 @@ def _specs(arm_id="fr3", robot_ip="172.16.0.2", controller="adbsmc", scenario="j
            config=""):
     from ament_index_python.packages import get_package_share_directory
 
-    from adbsmc_ros.graph_description import hardware_graph
+    from adbsmc_ros.graph.description import hardware_graph
 
     return hardware_graph(controller, scenario, arm_id, robot_ip, bag, config=config,
                           share_dir=get_package_share_directory("adbsmc_ros"))

@@ -1,6 +1,6 @@
 """``ros2 launch adbsmc_ros sim.launch.py [controller:=adbsmc] [scenario:=impact] [timing:=lockstep] [duration:=8.0]
 [out:=out/launch] [params_file:=FILE]``: the graph of ``adbsmc run`` — bag_recorder, mujoco_bridge, disturbance_injector,
-adbsmc_controller — from :func:`adbsmc_ros.graph_description.sim_graph`, the description ``adbsmc run``
+adbsmc_controller — from :func:`adbsmc_ros.graph.description.sim_graph`, the description ``adbsmc run``
 starts too. ``adbsmc report out/launch/bag`` computes the metrics afterwards.
 """
 from __future__ import annotations
@@ -13,7 +13,7 @@ def _specs(controller="adbsmc", scenario="impact", timing="lockstep", duration=N
            params_file=""):
     from adbsmc_ros.core.config import load_panda_setup
     from adbsmc_ros.core.scenarios import load_scenario
-    from adbsmc_ros.graph_description import sim_graph
+    from adbsmc_ros.graph.description import sim_graph
 
     setup = load_panda_setup(config or None)
     T = load_scenario(scenario).duration if duration in (None, "") else float(duration)

@@ -4,7 +4,7 @@ behind FCI's torque rules (:class:`adbsmc_ros.fci.rules.FciRules`) and a :class:
 ``write(tau)`` is one control cycle — delay line, FCI rules on state k, gravity added, the plant stepped
 one period (braked when FCI stops) — so the loop's clock (wall or lockstep) is the only clock.
 
-The bridge's loop and the offline runner (:func:`adbsmc_ros.experiments.offline_panda.run_offline`)
+The bridge's loop and the offline runner (:func:`adbsmc_ros.offline.panda.run_offline`)
 drive this one object. :meth:`MujocoBackend.reset` starts a new run on the same MuJoCo model (state,
 FCI rules, delay line, disturbances; friction φ1 and the delay may change), equal bit for bit to a
 fresh backend. Parameters: :data:`~sim_bridge.panda_plant.PLANT_SCHEMA`, :data:`~adbsmc_ros.fci.rules.FCI_SCHEMA`

@@ -16,7 +16,7 @@ def panda_model():
 
 @pytest.fixture(scope="session")
 def paper_config():
-    from adbsmc_ros.experiments.offline_two_dof import load_paper_config
+    from adbsmc_ros.offline.two_dof import load_paper_config
 
     return load_paper_config()
 
@@ -54,7 +54,7 @@ def franka_sim(tmp_path_factory):
 
     Session-scoped but only started when a test asks for it (the idle server costs a quarter core);
     stopped by PID (SIGTERM) at the end of the session."""
-    from adbsmc_ros.experiments.franka_sim_peer import FrankaSimPeer
+    from adbsmc_ros.graph.franka_sim_peer import FrankaSimPeer
 
     peer = FrankaSimPeer(tmp_path_factory.mktemp("franka_sim") / "server.log", niceness=LOOP_NICENESS,
                          real_time_factor=PEER_REAL_TIME_FACTOR)

@@ -1,4 +1,4 @@
-"""``adbsmc bench``'s accounting (adbsmc_ros/experiments/accounting.py, the per-step blocks of
+"""``adbsmc bench``'s accounting (adbsmc_ros/bench/accounting.py, the per-step blocks of
 measures.py): window cuts of sampled counters, per-step and per-thread figures, the wake-up probe's
 reduction, py-spy's reduction, the fci_peer block, the stage selection. Constructed inputs with known
 answers; the readers of /proc and the probe run for real but no timing is asserted."""
@@ -9,9 +9,9 @@ import sys
 
 import pytest
 
-from adbsmc_ros.experiments import accounting as acc
-from adbsmc_ros.experiments import bench
-from adbsmc_ros.experiments import measures
+from adbsmc_ros.bench import accounting as acc
+from adbsmc_ros.bench import record as bench
+from adbsmc_ros.bench import measures
 
 MS = 1_000_000  # ns
 
@@ -104,7 +104,7 @@ def test_wakeup_latencies_parse_and_count_stalls_as_episodes():
 
 def test_own_wakeup_probe_writes_what_the_parser_reads():
     """Our fallback probe (no cyclictest): 0.2 s at SCHED_OTHER; one line per wake-up, its policy."""
-    out = subprocess.run([sys.executable, "-m", "adbsmc_ros.experiments.wakeup_probe", "--priority", "0",
+    out = subprocess.run([sys.executable, "-m", "adbsmc_ros.bench.wakeup_probe", "--priority", "0",
                           "--seconds", "0.2"], capture_output=True, text=True, timeout=60)
     assert out.returncode == 0, out.stderr
     assert "# policy SCHED_OTHER 0" in out.stdout

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from adbsmc_ros.core.models import TwoLinkModel
-from adbsmc_ros.experiments.offline_two_dof import run_case
+from adbsmc_ros.offline.two_dof import run_case
 from sim_bridge.two_link_plant import SimulationDiverged
 
 T_REACH = 3.0  # s: after the initial error e(0) = [1, -0.9] has been removed (PAPER_NOTES: ~2 s)

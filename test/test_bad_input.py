@@ -113,7 +113,7 @@ CASES = [
 def test_bad_parameter_files_stop_each_node_naming_the_parameter(tmp_path):
     import yaml
 
-    from adbsmc_ros.experiments.graph import Graph
+    from adbsmc_ros.graph.supervisor import Graph
 
     procs = []
     with Graph(log_dir=str(tmp_path / "logs")) as g:  # only for its private-domain environment
@@ -180,7 +180,7 @@ def injector(monkeypatch):
     replaced by recorders: ``(obj, published, warnings)``."""
     import rclpy
 
-    from adbsmc_ros.experiments.graph import reserve_domain_id
+    from adbsmc_ros.graph.supervisor import reserve_domain_id
     from adbsmc_ros.nodes.injector_node import InjectorNode
 
     monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
@@ -326,7 +326,7 @@ def test_the_controller_answers_a_repeated_state_with_the_same_command(monkeypat
     without stepping the law a second time, counted in ``states_repeated``; the next state is answered anew."""
     import rclpy
 
-    from adbsmc_ros.experiments.graph import reserve_domain_id
+    from adbsmc_ros.graph.supervisor import reserve_domain_id
     from adbsmc_ros.nodes.controller_node import ControllerNode
 
     monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")

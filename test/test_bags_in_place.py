@@ -11,7 +11,7 @@ import os
 import numpy as np
 import pytest
 
-from adbsmc_ros.experiments.bags import read_topics
+from adbsmc_ros.report.bags import read_topics
 
 JS, FA = "sensor_msgs/msg/JointState", "std_msgs/msg/Float64MultiArray"
 
@@ -95,7 +95,7 @@ def test_in_place_arrays_are_read_only(tmp_path):
 def test_topics_the_bag_lacks_give_nothing(in_place):
     """Asked only for topics the bag does not hold, read_topics returns {} (rosbags reads every connection when
     given none: the report of two golden bags asked for their absent extra topics and failed on that)."""
-    from adbsmc_ros.experiments.bags import read_topics
+    from adbsmc_ros.report.bags import read_topics
 
     bag = os.path.join(os.path.dirname(__file__), "data", "golden", "adbsmc_impact", "bag")
     assert read_topics(bag, ["/no_such_topic"], in_place=in_place) == {}

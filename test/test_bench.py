@@ -3,7 +3,7 @@ table. No timing is asserted (those figures belong to the bench itself, not to a
 import numpy as np
 import pytest
 
-from adbsmc_ros.experiments import measures as speed
+from adbsmc_ros.bench import measures as speed
 
 
 NODES = ("bridge", "controller", "injector", "recorder")

@@ -89,7 +89,7 @@ START_CASES = [
 
 @pytest.mark.graph
 def test_nodes_refuse_bounds_above_the_robot_at_start_up(tmp_path):
-    from adbsmc_ros.experiments.graph import Graph
+    from adbsmc_ros.graph.supervisor import Graph
 
     with Graph(log_dir=str(tmp_path / "logs")) as g:  # only for its private-domain environment
         procs = []

@@ -8,7 +8,7 @@
   arm braked and every published state finite (nothing about when: that depends on the load);
 * invalid parameters stop the node with a non-zero exit code and a message naming the parameter.
 
-Each test runs its processes inside :class:`adbsmc_ros.experiments.graph.Graph`, which stops them
+Each test runs its processes inside :class:`adbsmc_ros.graph.supervisor.Graph`, which stops them
 all when the test ends, also on failure.
 """
 from __future__ import annotations
@@ -23,7 +23,7 @@ import numpy as np
 import pytest
 from numpy.testing import assert_array_equal
 
-from adbsmc_ros.experiments.graph import Graph, NodeFailed
+from adbsmc_ros.graph.supervisor import Graph, NodeFailed
 
 pytestmark = pytest.mark.graph
 
@@ -277,7 +277,7 @@ def test_graph_children_die_with_a_killed_parent(tmp_path):
 
     code = (
         "import sys, time\n"
-        "from adbsmc_ros.experiments.graph import Graph\n"
+        "from adbsmc_ros.graph.supervisor import Graph\n"
         f"g = Graph(log_dir={str(tmp_path)!r})\n"
         "n = g.start('sleeper', [sys.executable, '-c', 'import time; time.sleep(60)'])\n"
         "print(n.pid, flush=True)\n"

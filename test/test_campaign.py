@@ -8,7 +8,7 @@ import pytest
 from numpy.testing import assert_allclose
 from scipy import stats
 
-from adbsmc_ros.experiments.campaign import (
+from adbsmc_ros.studies.campaign import (
     _recovery,
     execute,
     mean_ci,
@@ -91,7 +91,7 @@ def test_uncertainty_draws_are_deterministic_and_in_range():
 
 
 def test_link_mass_error_scales_the_true_model_only_and_keeps_the_state():
-    from adbsmc_ros.experiments.offline_panda import apply_link_mass_error
+    from adbsmc_ros.offline.panda import apply_link_mass_error
     from sim_bridge.panda_plant import PandaPlant
 
     import mujoco
@@ -112,7 +112,7 @@ def test_command_delay_holds_the_first_command_back():
     a free step of the same plant (zero torque, the same held disturbance)."""
     from adbsmc_ros.core.disturbances import PaperW
     from adbsmc_ros.core.models import ScaledModel, TwoLinkModel
-    from adbsmc_ros.experiments.offline_two_dof import disturbance_for, load_paper_config, run_case
+    from adbsmc_ros.offline.two_dof import disturbance_for, load_paper_config, run_case
     from sim_bridge.two_link_plant import TwoDofPlant
 
     exp, gains = load_paper_config()
@@ -156,7 +156,7 @@ def test_a_panda_worker_keeps_its_plant_across_a_seed(monkeypatch):
     """Two Panda jobs of one seed in one worker: the second resets the first's plant (no rebuild) and gives
     the numbers of a worker that builds it afresh; the next seed (another payload) builds a new one. Jobs
     run seed by seed, results come back in the order of the jobs."""
-    from adbsmc_ros.experiments import offline_panda
+    from adbsmc_ros.offline import panda as offline_panda
 
     cache = offline_panda.PlantCache()
     monkeypatch.setattr(offline_panda, "worker_plants", lambda: cache)

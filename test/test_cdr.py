@@ -264,7 +264,7 @@ def test_publish_bytes_and_raw_subscriptions_through_rclpy(monkeypatch):
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-    from adbsmc_ros.experiments.graph import reserve_domain_id
+    from adbsmc_ros.graph.supervisor import reserve_domain_id
 
     monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     monkeypatch.setenv("ROS_STATIC_PEERS", "")

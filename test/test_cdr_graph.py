@@ -15,7 +15,7 @@ import time
 import numpy as np
 import pytest
 
-from adbsmc_ros.experiments.graph import Graph
+from adbsmc_ros.graph.supervisor import Graph
 
 pytestmark = pytest.mark.graph
 
@@ -115,7 +115,7 @@ def test_clock_has_one_reader_in_the_run_graph(tmp_path):
     the recorder alone, once (its reliable subscription)."""
     from rclpy.qos import ReliabilityPolicy
 
-    from adbsmc_ros.graph_description import sim_graph
+    from adbsmc_ros.graph.description import sim_graph
 
     specs = {s.key: s for s in sim_graph("adbsmc", "impact", 1.0, "lockstep", 0.001, HOME, PANDA,
                                          str(tmp_path / "bag"))}

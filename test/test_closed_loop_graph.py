@@ -11,7 +11,7 @@
 * a NaN, wrong-size, wrong-name or stale state gets no command (crafted states from this process);
 * the recorder closes a readable bag on SIGTERM.
 
-Every process runs inside :class:`~adbsmc_ros.experiments.graph.Graph`, which stops it when the test ends,
+Every process runs inside :class:`~adbsmc_ros.graph.supervisor.Graph`, which stops it when the test ends,
 also on failure.
 """
 from __future__ import annotations
@@ -27,7 +27,7 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from adbsmc_ros.experiments.graph import Graph, NodeFailed
+from adbsmc_ros.graph.supervisor import Graph, NodeFailed
 
 pytestmark = pytest.mark.graph
 
@@ -42,7 +42,7 @@ PANDA = [f"panda_joint{i}" for i in range(1, 8)]
 
 @pytest.fixture(scope="module")
 def graph_run(tmp_path_factory):
-    from adbsmc_ros.experiments.run import run_graph
+    from adbsmc_ros.graph.run import run_graph
 
     out = tmp_path_factory.mktemp("run")
     result = run_graph("adbsmc", "impact", DURATION, "lockstep", str(out), log=None, plots_on=False)
@@ -51,7 +51,7 @@ def graph_run(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def offline_run():
-    from adbsmc_ros.experiments.offline_panda import run_offline
+    from adbsmc_ros.offline.panda import run_offline
 
     return run_offline("adbsmc", "impact", duration=DURATION)
 
@@ -207,7 +207,7 @@ def test_bag_log_time_is_sim_time_and_metadata_is_jazzys(graph_run):
 
 
 def test_metrics_from_bag_equal_the_runs(graph_run, offline_run):
-    from adbsmc_ros.experiments.bags import read_run
+    from adbsmc_ros.report.bags import read_run
     from adbsmc_ros.core.scenarios import load_scenario
 
     out, result = graph_run

@@ -3,7 +3,7 @@ import json
 
 import pytest
 
-from adbsmc_ros.experiments.compare import run_compare
+from adbsmc_ros.studies.compare import run_compare
 
 
 @pytest.mark.graph

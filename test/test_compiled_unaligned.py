@@ -103,8 +103,8 @@ def test_every_kernel_reads_unaligned_inputs_bit_for_bit(monkeypatch, panda_mode
     every output buffer equal, bit for bit; every kernel of the three modules is among them."""
     from adbsmc_ros.core.config import load_panda_setup
     from adbsmc_ros.core.controllers import CONTROLLERS
-    from adbsmc_ros.experiments.offline_panda import run_offline
-    from adbsmc_ros.experiments.offline_two_dof import load_paper_config, run_case
+    from adbsmc_ros.offline.panda import run_offline
+    from adbsmc_ros.offline.two_dof import load_paper_config, run_case
 
     calls = _record(monkeypatch)
     run_offline("adbsmc", "impact", duration=0.05)

@@ -7,7 +7,7 @@ import pytest
 from numpy.testing import assert_allclose
 
 from adbsmc_ros.core.smooth_start import PANDA_TAU_MAX, SmoothStart
-from adbsmc_ros.experiments.graph import Graph
+from adbsmc_ros.graph.supervisor import Graph
 
 STEP = 0.9  # N·m per 1 ms cycle: SmoothStart's default rate bound (0.9 · FCI's 1000 N·m/s)
 

@@ -12,14 +12,14 @@ import time
 import numpy as np
 import pytest
 
-from adbsmc_ros.experiments.graph import Graph
+from adbsmc_ros.graph.supervisor import Graph
 
 
 @pytest.mark.graph
 def test_two_adbsmc_runs_at_once_never_see_each_other(tmp_path):
     """Two `adbsmc run`s at the same time (two threads, each its own Graph): each bag holds exactly its
     own steps, each bridge received exactly one command per step — a shared domain would double both."""
-    from adbsmc_ros.experiments.run import run_graph
+    from adbsmc_ros.graph.run import run_graph
 
     results, errors = {}, []
 

@@ -1,6 +1,6 @@
 """fci_bridge against franka-sim (the libfranka network protocol over a MuJoCo FR3), real ROS 2 graphs.
 
-Every process runs inside franka-sim's private network namespace (:mod:`adbsmc_ros.experiments.
+Every process runs inside franka-sim's private network namespace (:mod:`adbsmc_ros.graph.
 franka_sim_peer`): pylibfranka talks to 127.0.0.1:1337 there, DDS runs on that loopback. franka-sim
 runs below real time on this machine (0.6–0.95×) and stalls now and then, so nothing here judges a
 wall-clock rate: robot time (the stamps, franka's ``state.time``) and the motion are judged.
@@ -24,8 +24,8 @@ import time
 import numpy as np
 import pytest
 
-from adbsmc_ros.experiments.franka_sim_peer import nice_prefix
-from adbsmc_ros.experiments.graph import Graph, ros_param_args
+from adbsmc_ros.graph.franka_sim_peer import nice_prefix
+from adbsmc_ros.graph.supervisor import Graph, ros_param_args
 from conftest import LOOP_NICENESS
 
 pytestmark = pytest.mark.graph

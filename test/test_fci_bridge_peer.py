@@ -16,7 +16,7 @@ import textwrap
 import numpy as np
 import pytest
 
-from adbsmc_ros.experiments.franka_sim_peer import FrankaSimPeer, fr3_mjcf_path
+from adbsmc_ros.graph.franka_sim_peer import FrankaSimPeer, fr3_mjcf_path
 
 pytestmark = pytest.mark.graph
 

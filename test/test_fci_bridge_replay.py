@@ -23,8 +23,8 @@ TOPICS = ("/joint_states", "/adbsmc_controller/reference", "/adbsmc_controller/i
 
 
 def test_fci_bridge_bag_replays_and_reports(tmp_path, franka_sim):
-    from adbsmc_ros.experiments.bags import read_run, read_topics
-    from adbsmc_ros.experiments.replay import TAU_TOL, replay_bag
+    from adbsmc_ros.report.bags import read_run, read_topics
+    from adbsmc_ros.regression.replay import TAU_TOL, replay_bag
     from adbsmc_ros.cli import main as cli_main
 
     duration = 2.0  # s of robot time: the 1 s ramp-in and 1 s of the sinusoid
@@ -56,7 +56,7 @@ def test_fci_bridge_bag_replays_and_reports(tmp_path, franka_sim):
     assert res.missing == 0, res.text
     assert res.compared >= n_cmd - 1, res.text  # every recorded command was compared (module docstring)
     # same code, same libraries, same recorded doubles: the replay must reproduce each command
-    # within replay's own tolerance (TAU_TOL, justified in adbsmc_ros/experiments/replay.py)
+    # within replay's own tolerance (TAU_TOL, justified in adbsmc_ros/regression/replay.py)
     assert res.ok and np.all(res.max_dev <= TAU_TOL), res.text
 
     # adbsmc report (the command itself): metrics from the same bag (states and reference on equal stamps)

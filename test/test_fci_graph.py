@@ -15,7 +15,7 @@ import time
 import numpy as np
 import pytest
 
-from adbsmc_ros.experiments.graph import Graph
+from adbsmc_ros.graph.supervisor import Graph
 
 pytestmark = pytest.mark.graph
 TIMEOUT = 120.0  # s: generous, discovery on a loaded 2-core machine; never a rate assertion

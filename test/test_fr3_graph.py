@@ -19,8 +19,8 @@ Q_TOL = 1e-9  # rad: lockstep vs offline are the same floating-point pipeline (0
 
 
 def test_fr3_lockstep_graph_equals_offline(tmp_path):
-    from adbsmc_ros.experiments.offline_panda import run_offline
-    from adbsmc_ros.experiments.run import run_graph
+    from adbsmc_ros.offline.panda import run_offline
+    from adbsmc_ros.graph.run import run_graph
 
     g = run_graph("adbsmc", "impact", DURATION, "lockstep", str(tmp_path), config="fr3", log=None, plots_on=False)
     o = run_offline("adbsmc", "impact", duration=DURATION, config="fr3")
@@ -44,7 +44,7 @@ def test_bridge_robot_fr3_defaults_follow_the_robot(monkeypatch):
     from rclpy.context import Context
 
     from adbsmc_ros.core.robots import robot_spec
-    from adbsmc_ros.experiments.graph import domain_id_reserved
+    from adbsmc_ros.graph.supervisor import domain_id_reserved
     from sim_bridge.mujoco_bridge import MujocoBridge
 
     monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")

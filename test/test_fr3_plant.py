@@ -111,7 +111,7 @@ TRACK_MAX = 2e-3
 
 
 def test_fr3_offline_adbsmc_tracks():
-    from adbsmc_ros.experiments.offline_panda import run_offline
+    from adbsmc_ros.offline.panda import run_offline
 
     r = run_offline("adbsmc", "random", duration=4.0, config="fr3")
     assert r.info["robot"] == "fr3" and r.joint_names == FR3_ARM_JOINTS

@@ -4,7 +4,7 @@
   10 MB, carries its provenance, and every message reads with rosbags and with the independent
   ``mcap`` reader; its metrics recompute from the bag;
 * ``adbsmc golden check`` reproduces every bag closed loop (offline runner = lockstep graph, bit for
-  bit) within :data:`~adbsmc_ros.experiments.golden.TOLERANCES`;
+  bit) within :data:`~adbsmc_ros.regression.golden.TOLERANCES`;
 * ``adbsmc replay`` feeds every golden bag's states to a fresh controller node and gets the recorded
   commands back (every bag over its first :data:`PREFIX` states — the node path of each controller —
   and ADBSMC on joint_step in full, through the 3.1 s event; ``adbsmc golden check --replay`` replays
@@ -25,8 +25,8 @@ import shutil
 import numpy as np
 import pytest
 
-from adbsmc_ros.experiments import golden
-from adbsmc_ros.experiments.replay import TAU_TOL, replay_bag
+from adbsmc_ros.regression import golden
+from adbsmc_ros.regression.replay import TAU_TOL, replay_bag
 
 BAGS = golden.golden_bags()
 NAMES = [os.path.basename(os.path.dirname(b)) for b in BAGS]

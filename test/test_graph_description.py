@@ -17,7 +17,7 @@ import pytest
 import yaml
 
 from adbsmc_ros.core.params import ParameterError
-from adbsmc_ros.graph_description import (
+from adbsmc_ros.graph.description import (
     EXECUTABLES,
     HARDWARE_BAG_TOPICS,
     IncludeSpec,
@@ -36,7 +36,7 @@ class _Stop(Exception):
 
 
 class _RecordingGraph:
-    """Stands in for experiments.graph.Graph: records start_node calls, never starts a process."""
+    """Stands in for graph.supervisor.Graph: records start_node calls, never starts a process."""
 
     started: list = []
 
@@ -59,8 +59,8 @@ class _RecordingGraph:
 
 
 def test_adbsmc_run_starts_exactly_the_description(monkeypatch, tmp_path):
-    from adbsmc_ros.experiments import graph as graph_mod
-    from adbsmc_ros.experiments.run import run_graph
+    from adbsmc_ros.graph import supervisor as graph_mod
+    from adbsmc_ros.graph.run import run_graph
     from adbsmc_ros.core.config import load_panda_setup
 
     _RecordingGraph.started = []
@@ -259,7 +259,7 @@ def test_the_graph_file_reaches_every_node_and_the_descriptions_parameters_win()
     for s in specs:
         assert s.params_files == (GRAPH_YAML,)
         assert s.launch_kwargs()["parameters"] == [GRAPH_YAML, s.parameters]  # launch_ros: later entries win
-    from adbsmc_ros.experiments.graph import ros_param_args
+    from adbsmc_ros.graph.supervisor import ros_param_args
 
     # what adbsmc run passes: the file, then the node's own -p rules, which beat its section of the file
     args = ros_param_args({"duration": 0.3}, GRAPH_YAML, node="mujoco_bridge")
@@ -293,8 +293,8 @@ def test_a_shared_key_no_node_declares_stops_the_run_and_the_launch(tmp_path, mo
         assert w in str(info.value), str(info.value)
     assert "joint_names" not in str(info.value)  # a declared shared key is no error
     # adbsmc run stops before it starts anything
-    from adbsmc_ros.experiments import graph as graph_mod
-    from adbsmc_ros.experiments.run import run_graph
+    from adbsmc_ros.graph import supervisor as graph_mod
+    from adbsmc_ros.graph.run import run_graph
 
     _RecordingGraph.started = []
     monkeypatch.setattr(graph_mod, "Graph", _RecordingGraph)

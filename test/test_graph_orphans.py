@@ -21,7 +21,7 @@ GONE_WAIT = 30.0  # s: SIGTERM, the reaper's grace (2 s here), SIGKILL and init'
 
 PARENT = r'''
 import os, sys, threading, time
-from adbsmc_ros.experiments.graph import Graph
+from adbsmc_ros.graph.supervisor import Graph
 log_dir, mode = sys.argv[1], sys.argv[2]
 holder = {}
 def build():

@@ -1,4 +1,4 @@
-"""The live view (adbsmc_ros/experiments/live.py) over the Foxglove WebSocket protocol, loopback only.
+"""The live view (adbsmc_ros/report/live.py) over the Foxglove WebSocket protocol, loopback only.
 
 A protocol client (test/foxglove_client.py, the ``websockets`` package) subscribes like Foxglove does
 and decodes what it receives with rosbags; the expected values are the bag's, read with the
@@ -67,7 +67,7 @@ def _check_equal(received, expected):
 
 
 def test_bag_served_over_foxglove_websocket_equals_the_bag():
-    from adbsmc_ros.experiments.live import HOST, serve_bag
+    from adbsmc_ros.report.live import HOST, serve_bag
 
     expected, _raw = _bag_states(BAG)
     ready, stop, port = threading.Event(), threading.Event(), {}
@@ -97,7 +97,7 @@ def test_bag_served_over_foxglove_websocket_equals_the_bag():
 
 
 def test_bag_server_rejects_bad_input(tmp_path):
-    from adbsmc_ros.experiments.live import serve_bag
+    from adbsmc_ros.report.live import serve_bag
 
     with pytest.raises(FileNotFoundError):
         serve_bag(str(tmp_path / "missing"), port=0, log=lambda *a: None)
@@ -112,7 +112,7 @@ def test_relay_node_forwards_joint_states_from_the_graph(tmp_path):
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import JointState
 
-    from adbsmc_ros.experiments.graph import Graph
+    from adbsmc_ros.graph.supervisor import Graph
 
     expected, raw = _bag_states(GOLDEN)
     raw = raw[:300]
@@ -163,7 +163,7 @@ def test_foxglove_layout_names_topics_and_fields_that_exist():
     recorder writes, and every internals index the label the plot claims (checked on the full-topic bag)."""
     import json
 
-    from adbsmc_ros.experiments.bags import read_topics
+    from adbsmc_ros.report.bags import read_topics
     from adbsmc_ros.nodes.recorder_node import DEFAULT_TOPICS
 
     layout = json.load(open(os.path.join(HERE, "..", "docs", "foxglove_layout.json"), encoding="utf-8"))
@@ -199,7 +199,7 @@ def test_foxglove_layout_names_topics_and_fields_that_exist():
 def test_adbsmc_run_with_foxglove_and_video(tmp_path):
     """`adbsmc run --foxglove --video` end to end (5 s lockstep): a client connected during the run gets
     /joint_states equal to what the run's bag holds; the run writes report.html and a video of 30 frames per second."""
-    from adbsmc_ros.experiments.run import run_graph
+    from adbsmc_ros.graph.run import run_graph
 
     port, ready, got = {}, threading.Event(), {}
 
@@ -227,7 +227,7 @@ def test_adbsmc_run_with_foxglove_and_video(tmp_path):
     assert (out / "report.html").stat().st_size > 1_000_000
     # the controller waited for the recorder as well as the relay (wait_for_subscribers + 1): its first
     # answer, to state 0, is in the bag (with the relay counted as "the" subscriber it was not: 41 ms lost)
-    from adbsmc_ros.experiments.bags import read_topics
+    from adbsmc_ros.report.bags import read_topics
 
     refs = read_topics(str(out / "bag"), ["/adbsmc_controller/reference"])["/adbsmc_controller/reference"]
     assert min(m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in refs) == 0

@@ -20,7 +20,7 @@ import time
 
 import pytest
 
-from adbsmc_ros.experiments.graph import Graph, ros_param_args
+from adbsmc_ros.graph.supervisor import Graph, ros_param_args
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 PD_HOLD = {"env": {"PYTHONPATH": HERE}}
@@ -55,7 +55,7 @@ RTTIME = ("import os, resource, sys; resource.setrlimit(resource.RLIMIT_RTTIME, 
 
 def _recorder_params(bag: str) -> dict:
     """The recorder exactly as ``adbsmc run`` starts it in realtime (graph description), on the bridge's topics."""
-    from adbsmc_ros.graph_description import sim_graph
+    from adbsmc_ros.graph.description import sim_graph
 
     spec = {s.key: s for s in sim_graph("adbsmc", "impact", DURATION, "realtime", DT, [0.0] * 7,
                                         [f"panda_joint{i}" for i in range(1, 8)], bag)}["recorder"]
@@ -93,7 +93,7 @@ def _run(tmp_path, fifo: bool, controller: dict | None = None):
         assert rc == 0, f"bridge exit code {rc} (a negative code is a signal: -24 SIGXCPU, -9 SIGKILL = RLIMIT_RTTIME)"
         assert g.stop("recorder", timeout=30.0) == 0
     summary = json.loads((run / "bridge.json").read_text())
-    from adbsmc_ros.experiments.bags import read_topics
+    from adbsmc_ros.report.bags import read_topics
 
     states = read_topics(str(run / "bag"), ["/joint_states"])["/joint_states"]
     import yaml

@@ -14,7 +14,7 @@ import time
 
 import pytest
 
-from adbsmc_ros.experiments.graph import Graph
+from adbsmc_ros.graph.supervisor import Graph
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 GRAPH_YAML = os.path.join(ROOT, "config", "graph.yaml")

@@ -180,7 +180,7 @@ PROBE = ("import os\n"
 
 @pytest.mark.graph
 def test_bad_cpu_affinity_stops_every_node_with_exit_2_naming_it(tmp_path):
-    from adbsmc_ros.experiments.graph import Graph, ros_param_args
+    from adbsmc_ros.graph.supervisor import Graph, ros_param_args
 
     procs = []
     with Graph(log_dir=str(tmp_path / "logs")) as g:  # only for its private-domain environment
@@ -205,7 +205,7 @@ def test_refused_priority_is_one_warning_and_every_node_goes_on(tmp_path):
     allowed CPU: exactly one warning (the priority, not the affinity), the node goes on to its 'ready'
     (fci_bridge: to connecting to the robot, which is not there: exit 2 naming robot_ip), and every
     thread of the running node — the middleware's included — is on that CPU and not SCHED_FIFO."""
-    from adbsmc_ros.experiments.graph import Graph, ros_param_args
+    from adbsmc_ros.graph.supervisor import Graph, ros_param_args
 
     probe = subprocess.run([sys.executable, "-c", NO_RT, "-c", PROBE], capture_output=True, text=True, timeout=60)
     assert probe.stdout.strip() == "refused", ("the kernel must refuse SCHED_FIFO in the test's node processes",

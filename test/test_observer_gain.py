@@ -176,7 +176,7 @@ def test_cli_fr3_solves_like_the_panda(tmp_path):
 
 
 def test_config_switch_selects_the_gain():
-    from adbsmc_ros.experiments.offline_two_dof import load_paper_config
+    from adbsmc_ros.offline.two_dof import load_paper_config
 
     _, g_table = load_paper_config()
     assert_allclose(g_table["adbsmc"]["X_inv"], [125.0, 212.77])

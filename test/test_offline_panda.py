@@ -24,7 +24,7 @@ from adbsmc_ros.core.controllers import CONTROLLERS
 from adbsmc_ros.core.observer_gain import observer_gain_from_bandwidth
 from adbsmc_ros.core.params import ParameterError
 from adbsmc_ros.core.smooth_start import SmoothStart
-from adbsmc_ros.experiments.offline_panda import run_offline
+from adbsmc_ros.offline.panda import run_offline
 from adbsmc_ros.core.timebase import sim_time, stamp_to_time, time_to_stamp
 from adbsmc_ros.core.scenarios import SCENARIOS, load_scenario
 from adbsmc_ros.core.config import load_panda_setup
@@ -250,7 +250,7 @@ def test_a_reset_plant_runs_bit_for_bit_like_a_fresh_one():
     """PlantCache: a run on a reset backend (after a run that ended in an FCI reflex, with another friction
     and command delay) equals the same run on a freshly built backend, bit for bit; a payload or link-mass
     change builds a new backend, a friction or delay change does not."""
-    from adbsmc_ros.experiments.offline_panda import PlantCache
+    from adbsmc_ros.offline.panda import PlantCache
 
     lme = [0.1, -0.1, 0.05, 0.0, 0.15, -0.2, 0.1]
     cache = PlantCache()
@@ -332,7 +332,7 @@ def test_a_disturbance_the_bridge_rejects_stops_the_offline_run():
 
 
 def test_compare_writes_metrics_and_table(tmp_path):
-    from adbsmc_ros.experiments.compare import get_runner, run_compare
+    from adbsmc_ros.studies.compare import get_runner, run_compare
 
     out = tmp_path / "cmp"
     lines = []

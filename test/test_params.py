@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from adbsmc_ros.core.params import PER_JOINT, Param, ParameterError, Schema, load_param_file
-from adbsmc_ros.experiments.offline_two_dof import load_paper_config
+from adbsmc_ros.offline.two_dof import load_paper_config
 
 S = Schema("demo", (
     Param("gain", float, 1.0, "1/s", lo=0.0, lo_open=True),

@@ -4,7 +4,7 @@ import time
 
 import pytest
 
-from adbsmc_ros.experiments.graph import reserve_domain_id
+from adbsmc_ros.graph.supervisor import reserve_domain_id
 
 
 def test_rclpy_node_pub_sub_roundtrip():

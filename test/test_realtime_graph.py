@@ -14,8 +14,8 @@ import time
 
 import pytest
 
-from adbsmc_ros.experiments.graph import Graph
-from adbsmc_ros.graph_description import sim_graph
+from adbsmc_ros.graph.supervisor import Graph
+from adbsmc_ros.graph.description import sim_graph
 
 pytestmark = [pytest.mark.graph]
 

@@ -21,7 +21,7 @@ import sys
 
 import pytest
 
-from adbsmc_ros.experiments.graph import Graph, NodeFailed
+from adbsmc_ros.graph.supervisor import Graph, NodeFailed
 
 
 DEPTH = 50  # the smallest depth the check admits at take_period 0.005 (1 kHz × 0.005 s × 10)

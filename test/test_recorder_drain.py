@@ -16,7 +16,7 @@ import sys
 
 import pytest
 
-from adbsmc_ros.experiments.graph import Graph
+from adbsmc_ros.graph.supervisor import Graph
 
 N = 1000  # states published while the recorder is frozen (1 s of a 1 kHz run): more than its queue holds
 START_TIMEOUT = 120.0  # s, bounds a wait
@@ -54,7 +54,7 @@ while True:  # a status heartbeat that never stops (until the test stops this pr
 
 @pytest.mark.graph
 def test_drain_takes_the_runs_topics_and_ends_while_a_heartbeat_goes_on(tmp_path):
-    from adbsmc_ros.experiments.bags import read_topics
+    from adbsmc_ros.report.bags import read_topics
 
     bag = tmp_path / "bag"
     go = tmp_path / "go"
@@ -135,7 +135,7 @@ def test_drain_ends_at_the_last_step_while_the_controller_lives(tmp_path, answer
     by what they hold: with the reference and the commands of every step the drain ends without waiting
     ``drain_quiet`` (listed in ``complete_at_last_step``); without the last step's it waits (not listed). The
     bag holds everything either way."""
-    from adbsmc_ros.experiments.bags import read_topics
+    from adbsmc_ros.report.bags import read_topics
 
     bag = tmp_path / "bag"
     go = tmp_path / "go"

@@ -1,4 +1,4 @@
-"""The run video (adbsmc_ros/experiments/render.py): frame count, frames that move, and a frame at a
+"""The run video (adbsmc_ros/report/render.py): frame count, frames that move, and a frame at a
 known time equal to a render of the bag's q at that time.
 
 Input: test/data/report/adbsmc_impact (3.3 s, the 10 N impact at 3.1 s). q comes from the bag read
@@ -14,7 +14,7 @@ import os
 import numpy as np
 import pytest
 
-from adbsmc_ros.experiments import render
+from adbsmc_ros.report import render
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 BAG = os.path.join(HERE, "data", "report", "adbsmc_impact", "bag")
@@ -156,7 +156,7 @@ def test_report_page_embeds_the_video_and_chromium_plays_it(video, tmp_path):
 
     if not headless_browser.available() and os.environ.get("CI") != "true":  # CI installs it: fail there
         pytest.skip("headless Chromium missing: run `make viz-deps`")
-    from adbsmc_ros.experiments import html_report
+    from adbsmc_ros.report import html as html_report
 
     path, summary = video
     view = html_report.load_run_view(BAG)

@@ -1,4 +1,4 @@
-"""The report page (adbsmc_ros/experiments/html_report.py) as a user sees it: headless Chromium loads it.
+"""The report page (adbsmc_ros/report/html.py) as a user sees it: headless Chromium loads it.
 
 Inputs: test/data/report/adbsmc_impact (a full-topic 3.3 s lockstep graph run: internals, truth,
 injector topics, /diagnostics) and two golden bags (test/data/golden: states and commands only).
@@ -19,7 +19,7 @@ import pytest
 sys.path.insert(0, os.path.dirname(__file__))
 import headless_browser  # noqa: E402
 
-from adbsmc_ros.experiments import html_report  # noqa: E402
+from adbsmc_ros.report import html as html_report  # noqa: E402
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 FULL = os.path.join(HERE, "data", "report", "adbsmc_impact", "bag")
@@ -223,7 +223,7 @@ def test_report_cli_several_bags_without_html_is_an_error():
 
 def _campaign_rows():
     """Two controllers × one scenario × three seeds of synthetic metrics (the page only displays them)."""
-    from adbsmc_ros.experiments.campaign import sample_uncertainty
+    from adbsmc_ros.studies.campaign import sample_uncertainty
 
     rows = []
     t = np.linspace(0.0, 2.0, 400)
@@ -241,7 +241,7 @@ def _campaign_rows():
 
 @needs_browser
 def test_campaign_page_in_chromium(browser, tmp_path):
-    from adbsmc_ros.experiments.campaign import format_tables, paired, summarize
+    from adbsmc_ros.studies.campaign import format_tables, paired, summarize
 
     rows = _campaign_rows()
     ctrl, scen = ("adbsmc", "smc"), ("impact",)
@@ -267,7 +267,7 @@ def test_campaign_page_in_chromium(browser, tmp_path):
 def test_campaign_rerun_reproduces_its_row_and_writes_a_page(tmp_path):
     """Each seed's run is reachable: --rerun C,S,SEED gives that row's numbers again (same plant error,
     same seed) and its report page."""
-    from adbsmc_ros.experiments.campaign import rerun, run_campaign
+    from adbsmc_ros.studies.campaign import rerun, run_campaign
 
     doc = run_campaign("panda", ["smc"], ["joint_step"], seeds=2, duration=1.2, workers=1, out=str(tmp_path / "c"),
                        progress=False, log=lambda *a: None)

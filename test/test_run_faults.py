@@ -59,14 +59,14 @@ def _killer(node: str):
 
 
 def _run(tmp_path, monitor=None, **kw):
-    from adbsmc_ros.experiments.run import run_graph
+    from adbsmc_ros.graph.run import run_graph
 
     return run_graph("adbsmc", "joint_step", DURATION, "lockstep", str(tmp_path / "run"), log=None, plots_on=False,
                      monitor=monitor, bridge_params={"command_timeout": 1.0}, **kw)
 
 
 def _state_steps(bag) -> np.ndarray:
-    from adbsmc_ros.experiments.bags import read_topics
+    from adbsmc_ros.report.bags import read_topics
 
     states = read_topics(str(bag), ["/joint_states"])["/joint_states"]
     return np.unique([round((m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec) / 1e6) for m in states])
@@ -128,7 +128,7 @@ def test_a_disk_that_fills_while_recording_is_one_clear_error_and_an_incomplete_
     why = _mount_tmpfs(disk, "256k")  # a few hundred steps of the graph's ten topics
     if why is not None:
         pytest.skip(f"cannot mount a small tmpfs here ({why}); needs root, as CI has")
-    from adbsmc_ros.experiments.graph import GraphError
+    from adbsmc_ros.graph.supervisor import GraphError
 
     try:
         bag = disk / "bag"

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from adbsmc_ros.experiments.soak import TARGETS, cpu_per_step_steady, rss_slope
+from adbsmc_ros.bench.soak import TARGETS, cpu_per_step_steady, rss_slope
 
 
 def test_rss_slope_is_the_least_squares_slope_after_warm_up():
@@ -30,7 +30,7 @@ def test_cpu_per_step_windows_and_the_steady_verdict():
 @pytest.mark.graph
 @pytest.mark.slow
 def test_a_short_lockstep_soak_records_every_node_and_a_complete_bag(tmp_path):
-    from adbsmc_ros.experiments.soak import NODES, soak_phase
+    from adbsmc_ros.bench.soak import NODES, soak_phase
 
     rec = soak_phase("lockstep", 0.25, str(tmp_path / "lockstep"), sample_period=3.0, log=None)
     s = rec["samples"]

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from adbsmc_ros.core.params import Param, ParameterError
-from adbsmc_ros.experiments import tune as tune_mod
+from adbsmc_ros.studies import tune as tune_mod
 
 # One short search: computed-torque PD, Case Two (its 15 N·m step at 1.3 s inside the 1.6 s run), 2 training
 # seeds, 8 trials in batches of 3 (the last batch partial), TPE after 2 random trials, 2 held-out seeds. The
@@ -51,8 +51,8 @@ def two_workers(tmp_path_factory, base):
 def _objective_from_config(path, seeds):
     """The training objective by hand: the campaign's plant per seed, run_case, settled RMSE of joints 1–2
     (t ≥ settle_from) and mean |Δτ| per step, averaged over the seeds."""
-    from adbsmc_ros.experiments.campaign import sample_uncertainty
-    from adbsmc_ros.experiments.offline_two_dof import load_paper_config, run_case
+    from adbsmc_ros.studies.campaign import sample_uncertainty
+    from adbsmc_ros.offline.two_dof import load_paper_config, run_case
 
     exp, gains = load_paper_config(path)
     rmse, tv = [], []
@@ -70,7 +70,7 @@ def _objective_from_config(path, seeds):
 
 @pytest.mark.slow  # a few short searches: ~10-35 s on two busy cores
 def test_short_search_improves_the_training_objective_and_writes_a_config_that_loads(two_workers, base):
-    from adbsmc_ros.experiments.offline_two_dof import load_paper_config
+    from adbsmc_ros.offline.two_dof import load_paper_config
 
     out, res = two_workers
     cfg = out / "tuned.yaml"
@@ -194,8 +194,8 @@ def test_infeasible_is_a_constraint_never_the_best():
 def test_torque_at_the_bound_for_long_is_measured_on_the_run():
     """CT-PD at 8.84 × Kp meets the 1 rad initial error with ~900 N·m: |τ| stays at or above 0.99 × the
     2-DOF bound for longer than the limit; the count is checked against the run's own torques."""
-    from adbsmc_ros.experiments.campaign import sample_uncertainty
-    from adbsmc_ros.experiments.offline_two_dof import load_paper_config, run_case
+    from adbsmc_ros.studies.campaign import sample_uncertainty
+    from adbsmc_ros.offline.two_dof import load_paper_config, run_case
 
     ov = {"ctpd.Kp": [884.0, 884.0]}
     row = tune_mod.run_tune_job(("twolink", None, "ctpd", tuple(ov.items()), "case_one", 0, 1.0, 0.5))
@@ -234,7 +234,7 @@ def test_a_panda_config_written_by_tune_loads_in_the_setup_and_runs(tmp_path):
     """The file the nodes take (-p config:=…/tuned.yaml): load_panda_setup gives the tuned gains, every
     other value as in config/panda.yaml, and the offline runner runs on it."""
     from adbsmc_ros.core.config import load_panda_setup
-    from adbsmc_ros.experiments.offline_panda import run_offline
+    from adbsmc_ros.offline.panda import run_offline
 
     knobs, fixed = tune_mod.knobs_for("smc", "panda")
     ov = tune_mod.overrides_of(knobs, {k.name: (0.5 if k.vector else 0.02) for k in knobs}, fixed)

@@ -86,7 +86,7 @@ def test_run_case_record_is_the_closed_loop_by_hand(paper_config, compiled_path,
     from adbsmc_ros.core import compiled
     from adbsmc_ros.core.controllers import make_controller
     from adbsmc_ros.core.references import PaperSinusoid
-    from adbsmc_ros.experiments.offline_two_dof import (FRICTION_COULOMB, FRICTION_V0, FRICTION_VISCOUS,
+    from adbsmc_ros.offline.two_dof import (FRICTION_COULOMB, FRICTION_V0, FRICTION_VISCOUS,
                                                          disturbance_for, load_paper_config, plant_model_for,
                                                          run_case)
     from sim_bridge.two_link_plant import PaperStateDisturbance
@@ -135,7 +135,7 @@ RECORD = ("t", "q", "dq", "q_d", "dq_d", "tau", "xi")
 
 
 def _both_loops(paper_config_overrides, case, **kw):
-    from adbsmc_ros.experiments.offline_two_dof import load_paper_config, run_case
+    from adbsmc_ros.offline.two_dof import load_paper_config, run_case
 
     exp, gains = load_paper_config(overrides=paper_config_overrides)
     fast = run_case("adbsmc", case, exp, gains, duration=1.5, **kw)
@@ -170,7 +170,7 @@ def test_the_loop_kernel_records_what_the_loop_of_calls_records(case, overrides,
 def test_the_loop_kernel_is_taken_only_where_it_applies(paper_config):
     """Another controller, a command delay or the compiled path off: the loop of Python calls."""
     from adbsmc_ros.core import compiled
-    from adbsmc_ros.experiments.offline_two_dof import load_paper_config, run_case
+    from adbsmc_ros.offline.two_dof import load_paper_config, run_case
 
     exp, gains = paper_config
     on = compiled.enabled("adbsmc_ros.experiments._loop_kernels")
@@ -192,7 +192,7 @@ def test_a_cycle_the_loop_kernel_cannot_finish_raises_the_reference_error(paper_
     """A held disturbance that turns NaN at 0.3 s, or one so large the arm's speed leaves max_speed:
     the kernel stops at that cycle and run_case reruns the case on the reference loop, which raises its
     own error (the same error as without the kernel)."""
-    from adbsmc_ros.experiments import offline_two_dof as o2
+    from adbsmc_ros.offline import two_dof as o2
 
     exp, gains = paper_config
     real = o2.disturbance_for

@@ -3,7 +3,7 @@
 
     .venv/bin/python tools/fr3_on_franka_sim.py [--duration 4] [--controllers adbsmc,ctpd]
 
-Starts franka-sim (adbsmc_ros.experiments.franka_sim_peer: own network namespace, physics stepped once
+Starts franka-sim (adbsmc_ros.graph.franka_sim_peer: own network namespace, physics stepped once
 per state, start at home), then per controller runs the FCI loop in one process — readOnce → the
 controller (as the node runs it: law, SmoothStart at 900 N·m/s, τ_max) → writeOnce — for
 ``duration`` s of robot time on the smooth reference (no disturbance), and prints RMSE / max |e| of
@@ -67,7 +67,7 @@ def main() -> int:
         print(json.dumps(measure(a.inside, a.duration)), flush=True)
         return 0
     sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-    from adbsmc_ros.experiments.franka_sim_peer import FrankaSimPeer
+    from adbsmc_ros.graph.franka_sim_peer import FrankaSimPeer
 
     rows = []
     for name in a.controllers.split(","):

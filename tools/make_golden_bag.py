@@ -3,7 +3,7 @@
 
     .venv/bin/python tools/make_golden_bag.py [--update] [--only NAME ...]
 
-See adbsmc_ros/experiments/golden.py and docs/testing.md.
+See adbsmc_ros/regression/golden.py and docs/testing.md.
 """
 import sys
 

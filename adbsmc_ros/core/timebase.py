@@ -37,7 +37,7 @@ def time_of_stamp(t_ns: int, t0_ns: int) -> float:
     """Controller time [s] of a state stamped ``t_ns`` when the first state was stamped ``t0_ns``.
 
     The integer difference is split into (sec, nanosec) and converted as ``sec + nanosec·1e-9``,
-    exactly as :func:`adbsmc_ros.experiments.offline_panda.sim_time` converts k·control_dt: in sim
+    exactly as :func:`adbsmc_ros.offline.panda.sim_time` converts k·control_dt: in sim
     (first stamp 0) both runners feed the controller bit-identical times.
     """
     d = int(t_ns) - int(t0_ns)

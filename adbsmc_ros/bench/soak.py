@@ -6,7 +6,7 @@ violations, the bag and the CPU each step costs.
     adbsmc soak [--realtime-minutes 10] [--lockstep-minutes 30] [--minutes M] [--out out/soak]
                 [--controller adbsmc] [--scenario random] [--sample-period 10] [--no-rt]
 
-Per phase: :func:`~adbsmc_ros.graph_description.sim_graph`'s nodes (the bridge until stopped; realtime at
+Per phase: :func:`~adbsmc_ros.graph.description.sim_graph`'s nodes (the bridge until stopped; realtime at
 SCHED_FIFO where permitted, bounded by ``RLIMIT_RTTIME``), RSS and CPU per node every sample period, then
 the verdicts (RSS slope after warm-up ≤ 0.1 MB/min, no violation, the bag complete, CPU per step steady);
 ``soak.json``, ``soak.md``, ``soak.png``; exit 1 when a criterion fails. docs/safety.md, "Soak".
@@ -91,9 +91,9 @@ def soak_phase(timing: str, minutes: float, out: str, controller: str = "adbsmc"
                sample_period: float = 10.0, rt: bool = True, log=print) -> dict:
     """One soak phase (``timing`` lockstep | realtime) for ``minutes`` of wall time; returns its record."""
     from adbsmc_ros.core.config import load_panda_setup
-    from adbsmc_ros.graph_description import SIM_PRE_TOPICS, sim_graph
+    from adbsmc_ros.graph.description import SIM_PRE_TOPICS, sim_graph
 
-    from .graph import Graph, NodeFailed
+    from adbsmc_ros.graph.supervisor import Graph, NodeFailed
 
     log = log or (lambda *a, **k: None)
     setup = load_panda_setup(None)
@@ -226,7 +226,7 @@ def _state_steps(bag: str, dt: float) -> np.ndarray:
     """The distinct steps of the bag's /joint_states, from the raw CDR header stamps (no decoding: fast)."""
     import struct
 
-    from .bags import open_bag
+    from adbsmc_ros.report.bags import open_bag
 
     dt_ns = int(round(dt * 1e9))
     out = []

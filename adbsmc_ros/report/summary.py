@@ -1,9 +1,9 @@
 """``adbsmc report BAG [BAG…]``: metrics.json (the :mod:`adbsmc_ros.core.metrics` contract), plots and a table
-from a bag; ``--html OUT.html`` the report page (:mod:`adbsmc_ros.experiments.html_report`).
+from a bag; ``--html OUT.html`` the report page (:mod:`adbsmc_ros.report.html`).
 
 The bag needs ``/joint_states`` (q, q̇) and ``/adbsmc_controller/reference`` (q_d, q̇_d, stamped with the
 state it answers) — a plain ``ros2 bag record`` of those two on the robot is enough; internals, commands
-and the truth add the torque, ĥ and observer plots (:mod:`adbsmc_ros.experiments.bags`). ``--state-topic``
+and the truth add the torque, ĥ and observer plots (:mod:`adbsmc_ros.report.bags`). ``--state-topic``
 / ``--reference-topic`` point the reader elsewhere; ``--joints 1,2`` selects joints (1-based). Several bags:
 overlaid, one colour per run, metrics side by side. docs/report.md.
 """
@@ -58,7 +58,7 @@ def format_table(metrics: list[dict]) -> str:
 def write_outputs(result: RunResult, out: str, settle_from: float, joints=None, plots_on: bool = True,
                   log=print) -> dict:
     """metrics.json, table.md and the figures of one run into ``out``; returns the metrics entry."""
-    from . import plots
+    from adbsmc_ros.report import plots
 
     os.makedirs(out, exist_ok=True)
     m = result.metrics(settle_from, joints)
@@ -85,8 +85,8 @@ def write_outputs(result: RunResult, out: str, settle_from: float, joints=None, 
 
 def _html_cmd(args) -> int:
     """``--html``: the report page of one bag, or of several overlaid (issue 17)."""
-    from .bags import BagError
-    from .html_report import load_run_view, write_html
+    from adbsmc_ros.report.bags import BagError
+    from adbsmc_ros.report.html import load_run_view, write_html
 
     topics = {"state_topic": args.state_topic, "reference_topic": args.reference_topic,
               "internals_topic": args.internals_topic or None, "command_topic": args.command_topic or None,
@@ -113,7 +113,7 @@ def _html_cmd(args) -> int:
 
 
 def _cmd(args) -> int:
-    from .bags import BagError, read_run
+    from adbsmc_ros.report.bags import BagError, read_run
 
     if args.html:
         return _html_cmd(args)
@@ -148,7 +148,7 @@ def _cmd(args) -> int:
 
 
 def register(subparsers) -> None:
-    from .bags import DEFAULTS
+    from adbsmc_ros.report.bags import DEFAULTS
 
     p = subparsers.add_parser("report", help="metrics, plots and a table from a bag (adbsmc run's or ros2 bag record's)",
                               description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)

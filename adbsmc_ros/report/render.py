@@ -10,7 +10,7 @@ tracking error max_j |e_j| (t) with a cursor at t_i. Frames are encoded to H.264
 binary that the ``imageio-ffmpeg`` wheel ships.
 
 The OpenGL context is chosen once per process when mujoco is imported, so the rendering runs in a
-child process (``python -m adbsmc_ros.experiments.render --worker SPEC``) with ``MUJOCO_GL=egl``
+child process (``python -m adbsmc_ros.report.render --worker SPEC``) with ``MUJOCO_GL=egl``
 (headless EGL, Debian's libegl1 + libegl-mesa0), and with ``osmesa`` (libosmesa6) when EGL fails;
 ``MUJOCO_GL`` set by the caller is tried first. docs/report.md.
 """
@@ -66,8 +66,8 @@ def _spec(result, view_force=None, body="", fps=FPS, size=SIZE, title="") -> dic
 
 def _disturbance_force(bag: str, result):
     """(force (N, 3) [N], body) of the run: the bag's wrench, else recomputed from the scenario."""
-    from .html_report import _disturbance, _read_json, _scenario
-    from .bags import read_topics
+    from adbsmc_ros.report.html import _disturbance, _read_json, _scenario
+    from adbsmc_ros.report.bags import read_topics
 
     folder = os.path.dirname(os.path.abspath(bag).rstrip("/"))
     topics = {"disturbance_torque": "/mujoco_bridge/disturbance_torque",
@@ -89,7 +89,7 @@ def _run_worker(spec: dict, out: str, mode: str, log=None) -> dict:
         order += [b for b in GL_BACKENDS if b not in order]
         for backend in order:
             env = dict(os.environ, MUJOCO_GL=backend, PYOPENGL_PLATFORM=backend)
-            proc = subprocess.run([sys.executable, "-m", "adbsmc_ros.experiments.render", "--worker", path, out, mode],
+            proc = subprocess.run([sys.executable, "-m", "adbsmc_ros.report.render", "--worker", path, out, mode],
                                   env=env, capture_output=True, text=True)
             if proc.returncode == 0:
                 summary = json.loads(proc.stdout.strip().splitlines()[-1])
@@ -106,7 +106,7 @@ def render_video(bag: str, out_mp4: str, fps: float = FPS, size=SIZE, log=print,
     """Render the run in ``bag`` to ``out_mp4``; return {frames, fps, duration_s, wall_s, gl, bytes}."""
     from adbsmc_ros.core.controllers import LABELS
 
-    from .bags import read_run
+    from adbsmc_ros.report.bags import read_run
 
     if not fps > 0:
         raise ValueError(f"fps must be > 0, got {fps}")
@@ -282,7 +282,7 @@ def _worker(spec_path: str, out: str, mode: str) -> int:
 # -- CLI ----------------------------------------------------------------------------------------------------
 
 def _cmd(args) -> int:
-    from .bags import BagError
+    from adbsmc_ros.report.bags import BagError
 
     out = args.mp4 or os.path.join(os.path.dirname(os.path.abspath(args.bag).rstrip("/")), "video.mp4")
     try:
@@ -308,4 +308,4 @@ def register(subparsers) -> None:
 if __name__ == "__main__":
     if len(sys.argv) == 5 and sys.argv[1] == "--worker":
         sys.exit(_worker(sys.argv[2], sys.argv[3], sys.argv[4]))
-    sys.exit("usage: python -m adbsmc_ros.experiments.render --worker SPEC.npz OUT video|still")
+    sys.exit("usage: python -m adbsmc_ros.report.render --worker SPEC.npz OUT video|still")

@@ -1,6 +1,6 @@
 """The ROS graphs of this package as plain data: one description for ``adbsmc run`` and the launch files.
 
-``adbsmc run`` (:mod:`adbsmc_ros.experiments.run`) starts the nodes of :func:`sim_graph` as processes;
+``adbsmc run`` (:mod:`adbsmc_ros.graph.run`) starts the nodes of :func:`sim_graph` as processes;
 ``launch/sim.launch.py`` turns the same :func:`sim_graph` into ``launch_ros`` ``Node`` actions and
 ``launch/hardware.launch.py`` turns :func:`hardware_graph` into franka_bringup's launch (included),
 the ros2_control spawner of the effort controller, our controller, the injector and a

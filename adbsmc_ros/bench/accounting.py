@@ -7,7 +7,7 @@ and py-spy profiles reduced to per-step costs — what ``adbsmc bench`` accounts
   clock (CLOCK_MONOTONIC) the bridges and the echo stamp their windows with, so a window a node
   reports is cut out of the samples by linear interpolation (:func:`window_delta`);
 * :class:`WakeupProbe` runs a SCHED_FIFO 1 kHz sleeper — Debian's ``cyclictest`` (rt-tests), or
-  :mod:`adbsmc_ros.experiments.wakeup_probe` where it is missing — and reduces its latencies to
+  :mod:`adbsmc_ros.bench.wakeup_probe` where it is missing — and reduces its latencies to
   p50/p99/max and the stalls of ≥ 20 ms (:func:`wakeup_stats`);
 * :func:`pyspy_top` reduces py-spy's raw (collapsed) stacks to the top items of a node's cycle.
 
@@ -225,7 +225,7 @@ _LAT_RX = re.compile(r"^\s*(\d+):\s*(\d+):\s*(\d+)\s*$", re.M)
 
 def parse_latencies(text: str) -> list[int]:
     """Latencies [µs] in order from ``cyclictest -v`` output (``thread:count:latency`` lines; the
-    probe of :mod:`~adbsmc_ros.experiments.wakeup_probe` writes the same); other lines are ignored."""
+    probe of :mod:`~adbsmc_ros.bench.wakeup_probe` writes the same); other lines are ignored."""
     return [int(m.group(3)) for m in _LAT_RX.finditer(text)]
 
 
@@ -276,7 +276,7 @@ class WakeupProbe:
         if tool == "cyclictest":
             return [shutil.which("cyclictest") or "cyclictest", "-m", "-q", "-v", "--default-system", "-t", "1",
                     "-p", str(self.priority), "-i", str(self.interval_us)]
-        return [sys.executable, "-m", "adbsmc_ros.experiments.wakeup_probe", "--priority", str(self.priority),
+        return [sys.executable, "-m", "adbsmc_ros.bench.wakeup_probe", "--priority", str(self.priority),
                 "--interval-us", str(self.interval_us)]
 
     def start(self) -> WakeupProbe:

@@ -5,11 +5,11 @@
     adbsmc run [--controller adbsmc] [--scenario impact] [--timing lockstep|realtime] [--duration S]
                [--config FILE] [--params-file FILE] [--out DIR] [--video] [--foxglove] [--no-plots]
 
-Starts the nodes of :func:`adbsmc_ros.graph_description.sim_graph` (the launch file's description too) on a
-private domain (:class:`~adbsmc_ros.experiments.graph.Graph`), shows the sim-time progress, stops them
+Starts the nodes of :func:`adbsmc_ros.graph.description.sim_graph` (the launch file's description too) on a
+private domain (:class:`~adbsmc_ros.graph.supervisor.Graph`), shows the sim-time progress, stops them
 cleanly (the recorder drains and closes the bag) and writes the bag, run.json, the bridge's summary,
 metrics, table, plots and report.html into ``DIR``. Promises: in lockstep the trajectory equals
-:func:`~adbsmc_ros.experiments.offline_panda.run_offline`'s; a node that fails mid-run stops the run,
+:func:`~adbsmc_ros.offline.panda.run_offline`'s; a node that fails mid-run stops the run,
 flagged incomplete with the reason; a ``/**`` typo stops it before anything starts. docs/commands.md.
 """
 from __future__ import annotations
@@ -23,7 +23,7 @@ import sys
 import time
 
 from adbsmc_ros.core.params import ParameterError
-from adbsmc_ros.graph_description import EXECUTABLES, SIM_PRE_TOPICS, sim_graph
+from adbsmc_ros.graph.description import EXECUTABLES, SIM_PRE_TOPICS, sim_graph
 
 __all__ = ["register", "run_graph", "NODE_MODULES"]
 
@@ -61,9 +61,9 @@ def run_graph(controller: str, scenario: str, duration: float | None, timing: st
     stopped ("end"); ``adbsmc bench`` samples memory and CPU with it. ``controller_params`` are added
     to the controller's (``bridge_params`` to the bridge's), e.g. ``rt_priority``.
 
-    ``video`` renders ``out/video.mp4`` (:mod:`~adbsmc_ros.experiments.render`); ``foxglove_port`` starts
+    ``video`` renders ``out/video.mp4`` (:mod:`~adbsmc_ros.report.render`); ``foxglove_port`` starts
     the Foxglove relay node (:mod:`~adbsmc_ros.nodes.foxglove_relay`) on 127.0.0.1 beside the graph. With
-    ``plots_on`` the report page ``out/report.html`` is written (:mod:`~adbsmc_ros.experiments.html_report`).
+    ``plots_on`` the report page ``out/report.html`` is written (:mod:`~adbsmc_ros.report.html`).
 
     ``bag_path``: where the recorder writes the bag (default ``out/bag``; must not exist). A node that fails
     mid-run (crashes, is killed, the recorder's disk fills) stops the run: the others are stopped cleanly,
@@ -74,14 +74,14 @@ def run_graph(controller: str, scenario: str, duration: float | None, timing: st
     run's own parameters win over it); a ``/**`` key no node declares stops the run before anything starts.
 
     ``log`` receives progress lines (``None``: quiet). Raises :class:`ParameterError` before starting
-    anything when an argument is invalid, :class:`~adbsmc_ros.experiments.graph.NodeFailed` when a
+    anything when an argument is invalid, :class:`~adbsmc_ros.graph.supervisor.NodeFailed` when a
     node fails.
     """
     from adbsmc_ros.core.controllers import CONTROLLERS
 
-    from .bags import BagError, read_run
-    from .graph import Graph, GraphError, NodeFailed
-    from .report import write_outputs
+    from adbsmc_ros.report.bags import BagError, read_run
+    from adbsmc_ros.graph.supervisor import Graph, GraphError, NodeFailed
+    from adbsmc_ros.report.summary import write_outputs
     from adbsmc_ros.core.scenarios import SCENARIOS, load_scenario
     from adbsmc_ros.core.config import load_panda_setup
 
@@ -120,7 +120,7 @@ def run_graph(controller: str, scenario: str, duration: float | None, timing: st
             injector_params["impact_body"] = "fr3_link8"
     meta = {"controller": controller, "scenario": scenario, "duration": T, "timing": timing, "config": cfg,
             "control_dt": setup.control_dt, "settle_from": settle}
-    from .html_report import run_provenance
+    from adbsmc_ros.report.html import run_provenance
 
     meta.update(run_provenance(setup, scen, controller))  # the report page's provenance (issue 17)
     with open(os.path.join(out, "run.json"), "w", encoding="utf-8") as fh:
@@ -246,11 +246,11 @@ def run_graph(controller: str, scenario: str, duration: float | None, timing: st
         f"wall {wall:.1f} s")
     write_outputs(result, out, settle, None, plots_on=plots_on, log=log)
     if video:
-        from .render import render_video
+        from adbsmc_ros.report.render import render_video
 
         render_video(bag, os.path.join(out, "video.mp4"), result=result, log=log)
     if plots_on:
-        from .html_report import load_run_view, write_html
+        from adbsmc_ros.report.html import load_run_view, write_html
 
         write_html([load_run_view(bag, settle_from=settle, result=result)], os.path.join(out, "report.html"), log=log)
     if problems:
@@ -259,7 +259,7 @@ def run_graph(controller: str, scenario: str, duration: float | None, timing: st
 
 
 def _cmd(args) -> int:
-    from .graph import GraphError
+    from adbsmc_ros.graph.supervisor import GraphError
 
     try:
         result = run_graph(args.controller, args.scenario, args.duration, args.timing, args.out, args.config,

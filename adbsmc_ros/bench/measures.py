@@ -2,7 +2,7 @@
 measured in the same run (absolute times on shared 2-core machines are not stable; ratios compare).
 
 Floors: ``floor.dynamics_us`` (Pinocchio crba + nle + gravity, interleaved with the controllers'
-steps), ``floor.echo_*`` (a bare two-process rclpy ping-pong, :mod:`~adbsmc_ros.experiments.echo`),
+steps), ``floor.echo_*`` (a bare two-process rclpy ping-pong, :mod:`~adbsmc_ros.bench.echo`),
 ``floor.wakeup_latency_us`` (a SCHED_FIFO 1 kHz sleeper). Ours: ``controller_step_us``,
 ``node_cycle_us``, ``offline_rtf`` / ``offline_setup_s``, ``lockstep`` and ``realtime`` (rates, CPU and
 wake-ups per step per node, success, violations, memory), ``fci_peer``, ``make_run``, ``profile``.
@@ -497,13 +497,13 @@ def offline_rtf(which: str, duration: float | None = None) -> dict:
     the first step) and ``loop_s`` (the stepping loop); ``rtf`` = simulated s per wall s of the loop."""
     t0 = time.perf_counter()
     if which == "panda":
-        from .offline_panda import run_offline
+        from adbsmc_ros.offline.panda import run_offline
 
         T = 8.0 if duration is None else float(duration)
         info = run_offline("adbsmc", "impact", duration=T).info
         setup_s = info["setup_s"]
     elif which == "twolink":
-        from adbsmc_ros.experiments.offline_two_dof import load_paper_config, run_case
+        from adbsmc_ros.offline.two_dof import load_paper_config, run_case
 
         T = 20.0 if duration is None else float(duration)
         exp, gains = load_paper_config()
@@ -532,19 +532,19 @@ def rss_mb(pid: int) -> float | None:
 
 def echo_floor(seconds: float, workdir: str, log: Callable[[str], None] | None = None,
                executor: str = "events") -> dict:
-    """The two-process ping-pong (:mod:`adbsmc_ros.experiments.echo`) on a private domain, with our
+    """The two-process ping-pong (:mod:`adbsmc_ros.bench.echo`) on a private domain, with our
     nodes' EventsExecutor (``executor="single"``: SingleThreadedExecutor, for comparison)."""
-    from .accounting import ProcSampler
-    from .graph import Graph
+    from adbsmc_ros.bench.accounting import ProcSampler
+    from adbsmc_ros.graph.supervisor import Graph
 
     out = os.path.join(os.path.abspath(workdir), f"echo_{executor}.json")
     sampler = ProcSampler(period=SAMPLE_PERIOD).start()
     with Graph(log_dir=os.path.join(workdir, "logs")) as g:
-        node = g.start_node("pong", "adbsmc_ros.experiments.echo", args=["pong", "--executor", executor],
+        node = g.start_node("pong", "adbsmc_ros.bench.echo", args=["pong", "--executor", executor],
                             expect_exit=False)
         sampler.add("pong", node.pid)
         g.wait_for_output("pong", r"pong: ready", timeout=60)
-        node = g.start_node("ping", "adbsmc_ros.experiments.echo", args=["ping", "--seconds", str(seconds), "--out",
+        node = g.start_node("ping", "adbsmc_ros.bench.echo", args=["ping", "--seconds", str(seconds), "--out",
                                                                          out, "--executor", executor])
         sampler.add("ping", node.pid)
         deadline = time.monotonic() + 90.0 + 3.0 * seconds
@@ -581,7 +581,7 @@ WINDOW_SLACK_NS = int(3 * SAMPLE_PERIOD * 1e9)
 
 def echo_cpu(samples: Mapping, t0_ns: int, t1_ns: int, round_trips: int) -> dict:
     """{ping, pong, total}: CPU µs per round trip of the two echo processes over the measured window."""
-    from .accounting import per_step
+    from adbsmc_ros.bench.accounting import per_step
 
     return per_step({k: samples.get(k, []) for k in ("ping", "pong")}, t0_ns, t1_ns, round_trips,
                     slack=WINDOW_SLACK_NS)
@@ -590,7 +590,7 @@ def echo_cpu(samples: Mapping, t0_ns: int, t1_ns: int, round_trips: int) -> dict
 def bridge_lockstep(seconds: float, workdir: str) -> dict:
     """Bridge + the controller node running the lightest law (joint impedance) in lockstep: the bridge's
     summary (the two-process loop without injector and recorder)."""
-    from .graph import Graph
+    from adbsmc_ros.graph.supervisor import Graph
 
     summary_path = os.path.join(os.path.abspath(workdir), "bridge.json")
     with Graph(log_dir=os.path.join(workdir, "logs")) as g:
@@ -663,12 +663,12 @@ def _threads_fifo(pid: int) -> tuple[int, int]:
 
 class _GraphMonitor:
     """What the bench watches while a graph runs (``run_graph``'s ``monitor``): every node's CPU and
-    threads from its start (:class:`~adbsmc_ros.experiments.accounting.ProcSampler`), its memory
+    threads from its start (:class:`~adbsmc_ros.bench.accounting.ProcSampler`), its memory
     (:class:`_RssMonitor`, optional), each node's scheduling once the controller has answered its
     first state, and — with ``probe_path`` — the wake-up probe from then to the bridge's end."""
 
     def __init__(self, rss: _RssMonitor | None = None, probe_path: str | None = None, log=None):
-        from .accounting import ProcSampler
+        from adbsmc_ros.bench.accounting import ProcSampler
 
         self.sampler = ProcSampler(period=SAMPLE_PERIOD).start()
         self.rss = rss
@@ -680,7 +680,7 @@ class _GraphMonitor:
         self.log = log
 
     def __call__(self, graph, when: str) -> None:
-        from .accounting import WakeupProbe, scheduling_of
+        from adbsmc_ros.bench.accounting import WakeupProbe, scheduling_of
 
         for name, node in graph.nodes.items():
             self.sampler.add(name, node.pid)
@@ -732,7 +732,7 @@ def graph_accounting(samples: Mapping, thread_samples: Mapping, summary: Mapping
       left behind (a recorder's backlog drained after the bridge stopped) and the shutdown.
 
     Keys are None when the summary has no window (a bridge that does not report it)."""
-    from .accounting import CLK_TCK, per_step, threads_per_step, value_at
+    from adbsmc_ros.bench.accounting import CLK_TCK, per_step, threads_per_step, value_at
 
     t0, t1 = summary.get("t_first_command_ns"), summary.get("t_end_ns")
     steps = summary.get("cycles_since_first_command") or 0
@@ -757,7 +757,7 @@ def graph_accounting(samples: Mapping, thread_samples: Mapping, summary: Mapping
 def graph_lockstep(seconds: float, workdir: str, log=None) -> dict:
     """The full ``adbsmc run`` graph (bridge, ADBSMC, injector, recorder) in lockstep, impact scenario;
     ``info["accounting"]``: :func:`graph_accounting` of the run."""
-    from .run import run_graph
+    from adbsmc_ros.graph.run import run_graph
 
     mon = _GraphMonitor(log=log)
     try:
@@ -792,8 +792,8 @@ def graph_realtime(seconds: float, workdir: str, log=None, rt_priorities: Mappin
     default scheduling), every process bounded by :data:`RT_TIME_LIMIT_S`; with ``probe`` the
     machine's wake-up latency over the same window. Returns the bridge's summary, the RSS of every
     node, the per-step accounting, what scheduling each node got and the probe's result."""
-    from .accounting import rt_time_limit
-    from .run import run_graph
+    from adbsmc_ros.bench.accounting import rt_time_limit
+    from adbsmc_ros.graph.run import run_graph
 
     rtp = dict(rt_priorities or {})
     mon = _GraphMonitor(rss=_RssMonitor(log=log), probe_path=os.path.join(workdir, "wakeup.txt") if probe else None,
@@ -890,12 +890,12 @@ def fci_peer(seconds: float, workdir: str, log=None, real_time_factor: float = 1
     bridge and controller at ``rt_priorities`` where permitted, franka-sim at SCHED_FIFO
     ``server_rt_priority`` (:data:`FCI_PEER_SERVER_PRIORITY`; where not permitted nice
     :data:`FCI_PEER_SERVER_NICENESS`); every process in franka-sim's network namespace
-    (:class:`~adbsmc_ros.experiments.franka_sim_peer.FrankaSimPeer`). Returns the bridge's summary, the
+    (:class:`~adbsmc_ros.graph.franka_sim_peer.FrankaSimPeer`). Returns the bridge's summary, the
     server's statistics (``serve --stats``) and the scheduling each got, or ``{"skipped": reason}``
     where franka-sim is not installed."""
-    from .accounting import rt_time_limit, scheduling_of
-    from .franka_sim_peer import FrankaSimPeer, fr3_mjcf_path, franka_sim_python
-    from .graph import Graph
+    from adbsmc_ros.bench.accounting import rt_time_limit, scheduling_of
+    from adbsmc_ros.graph.franka_sim_peer import FrankaSimPeer, fr3_mjcf_path, franka_sim_python
+    from adbsmc_ros.graph.supervisor import Graph
 
     if not (franka_sim_python().exists() and fr3_mjcf_path().exists()):
         return {"skipped": f"franka-sim is not installed ({franka_sim_python()}, {fr3_mjcf_path()}): make franka-sim"}
@@ -1094,8 +1094,8 @@ def profile_graph(seconds: float, workdir: str, log=None, rate: int = 100, top: 
     and adds wake-ups: the per-step figures come from ``reference`` (:func:`graph_accounting` of an
     unprofiled run, e.g. the bench's lockstep stage) when given, else from this run (then inflated).
     Also writes ``DIR/profile.md``. ``{"skipped": reason}`` without py-spy."""
-    from .accounting import pyspy_top
-    from .run import run_graph
+    from adbsmc_ros.bench.accounting import pyspy_top
+    from adbsmc_ros.graph.run import run_graph
 
     if _pyspy() is None:
         return {"skipped": "py-spy is not installed (pip install -c constraints.txt py-spy)"}

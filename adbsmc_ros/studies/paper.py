@@ -13,8 +13,8 @@ from adbsmc_ros.core.controllers import LABELS
 from adbsmc_ros.core.params import ParameterError
 from adbsmc_ros.core.results import save_metrics
 
-from . import plots
-from adbsmc_ros.experiments.offline_two_dof import CASES, load_paper_config, run_case
+from adbsmc_ros.report import plots
+from adbsmc_ros.offline.two_dof import CASES, load_paper_config, run_case
 
 __all__ = ["register", "run_paper", "PAPER_TABLE2", "format_table2"]
 

@@ -118,7 +118,7 @@ def _print(doc, log):
 def _closed_loop(robot, X_lmi, ref_name, X_ref, duration, log) -> list:
     rows = []
     if robot == "twolink":
-        from adbsmc_ros.experiments.offline_two_dof import CASES, load_paper_config, run_case
+        from adbsmc_ros.offline.two_dof import CASES, load_paper_config, run_case
 
         for name, X in ((ref_name, X_ref), ("lmi", X_lmi)):
             exp, gains = load_paper_config(overrides={"adbsmc.X_inv": list(map(float, X))})
@@ -128,7 +128,7 @@ def _closed_loop(robot, X_lmi, ref_name, X_ref, duration, log) -> list:
                 rows.append({"gain": name, "scenario": case, "whole_rmse": m["whole"]["rmse_pooled"],
                              "settled_rmse": m["settled"]["rmse_pooled"], "max_abs": m["whole"]["max_abs_pooled"]})
     else:
-        from .offline_panda import run_offline
+        from adbsmc_ros.offline.panda import run_offline
         from adbsmc_ros.core.config import load_panda_setup
 
         for name, X in ((ref_name, X_ref), ("lmi", X_lmi)):

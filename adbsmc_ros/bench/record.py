@@ -5,10 +5,10 @@
     adbsmc bench [--json FILE] [--seconds S] [--out DIR] [--steps N] [--echo-seconds S]
                  [--what STAGE[,STAGE...]] [--fci-seconds S] [--profile-seconds S]
 
-Runs the stages of :mod:`adbsmc_ros.experiments.measures` in order with progress lines (controller
+Runs the stages of :mod:`adbsmc_ros.bench.measures` in order with progress lines (controller
 steps and the dynamics floor, the offline runners, the node cycle, the echo floor, lockstep, realtime
 as deployed with the wake-up probe, ``fci_peer``, ``make_run``; ``profile`` only when asked) and writes
-a record holding every key of :data:`~adbsmc_ros.experiments.measures.REQUIRED_KEYS` and ``targets``
+a record holding every key of :data:`~adbsmc_ros.bench.measures.REQUIRED_KEYS` and ``targets``
 (the issue's targets as ratios to the floor of the same run). Keys of stages not run are None; the
 targets that need them are not judged. The stages, the keys and the targets: docs/speed.md.
 """
@@ -23,7 +23,7 @@ import sys
 import time
 import traceback
 
-from adbsmc_ros.experiments import measures
+from adbsmc_ros.bench import measures
 
 __all__ = ["run_bench", "register", "STAGES", "parse_what"]
 

@@ -3,13 +3,13 @@
 
 ::
 
-    python -m adbsmc_ros.experiments.wakeup_probe [--priority 90] [--interval-us 1000] [--seconds S]
+    python -m adbsmc_ros.bench.wakeup_probe [--priority 90] [--interval-us 1000] [--seconds S]
 
 Sets SCHED_FIFO at ``--priority`` where permitted (else stays SCHED_OTHER and says so), sleeps to
 absolute deadlines every ``--interval-us`` (``time.sleep``: clock_nanosleep on CLOCK_MONOTONIC),
 keeps each wake-up's lateness in memory and, at SIGINT/SIGTERM or after ``--seconds``, prints
 ``# policy NAME PRIORITY`` and one ``0:count:latency_us`` line per wake-up — cyclictest's ``-v``
-format, read by :func:`adbsmc_ros.experiments.accounting.parse_latencies`. A deadline missed by more
+format, read by :func:`adbsmc_ros.bench.accounting.parse_latencies`. A deadline missed by more
 than a period is skipped (as cyclictest does), so one stall is one late wake-up. Python adds its
 own few µs to every figure; a stall of the machine (≥ 20 ms) shows the same.
 """

@@ -84,7 +84,7 @@ def load_inputs(bag: str, state_topic: str, command_topic: str, control_dt: floa
     disturbances [(log_ns, values)], states' log times {t_ns: log_ns}, joint names of the reference or None)."""
     from rosbags.typesys import Stores, get_typestore
 
-    from .bags import BagError, open_bag, read_topics
+    from adbsmc_ros.report.bags import BagError, open_bag, read_topics
 
     if not os.path.isdir(bag):
         raise BagError(f"bag {bag!r} is not a rosbag2 directory")
@@ -143,7 +143,7 @@ def replay_bag(bag: str, controller: str | None = None, config: str | None = Non
     from adbsmc_ros.core.controllers import CONTROLLERS
     from adbsmc_ros.core.config import load_panda_setup
 
-    from .graph import Graph
+    from adbsmc_ros.graph.supervisor import Graph
 
     log = log or (lambda *a, **k: None)
     meta = _bag_meta(bag)
@@ -274,8 +274,8 @@ def _kv(text: str):
 
 
 def _cmd(args) -> int:
-    from .bags import BagError
-    from .graph import GraphError
+    from adbsmc_ros.report.bags import BagError
+    from adbsmc_ros.graph.supervisor import GraphError
 
     names = [n.strip() for n in args.joint_names.split(",")] if args.joint_names else None
     try:

@@ -31,7 +31,7 @@ import yaml
 from adbsmc_ros.core.controllers import LABELS, controller_schema
 from adbsmc_ros.core.params import ParameterError, config_path
 
-from . import campaign
+from adbsmc_ros.studies import campaign
 
 __all__ = ["TUNED", "SPAN", "SATURATION_LIMIT_S", "TWOLINK_TAU_BOUND", "TORQUE_WEIGHT", "Knob", "knobs_for",
            "run_tune_job", "objective_of", "tune", "search", "best_trial", "write_config", "rebuild_race",
@@ -120,7 +120,7 @@ def knobs_for(controller: str, plant: str, config: str | None = None) -> tuple[l
     schema = controller_schema(controller)
     fixed: dict = {}
     if plant == "twolink":
-        from .offline_two_dof import load_paper_config
+        from adbsmc_ros.offline.two_dof import load_paper_config
 
         exp, gains = load_paper_config(config)
         n = 2
@@ -176,7 +176,7 @@ def run_tune_job(job: tuple) -> dict:
     failed, info, r, dt = False, {}, None, 0.001
     try:
         if plant == "twolink":
-            from .offline_two_dof import load_paper_config, run_case
+            from adbsmc_ros.offline.two_dof import load_paper_config, run_case
 
             exp, gains = load_paper_config(config, overrides)
             exp = exp.replace(random_seed=int(seed), payload=unc["payload"], friction_scale=unc["friction_scale"],
@@ -193,7 +193,7 @@ def run_tune_job(job: tuple) -> dict:
             from adbsmc_ros.core.scenarios import load_scenario
             from adbsmc_ros.core.smooth_start import PANDA_TAU_MAX
 
-            from .offline_panda import run_offline
+            from adbsmc_ros.offline.panda import run_offline
 
             setup = load_panda_setup(config or plant, overrides)
             robot = setup.robot.name if setup.robot is not None else "panda"
@@ -446,7 +446,7 @@ def write_config(path: str, plant: str, base: str | None, overrides: dict, heade
 
 def _check_config(path, plant, overrides):
     if plant == "twolink":
-        from .offline_two_dof import load_paper_config
+        from adbsmc_ros.offline.two_dof import load_paper_config
 
         exp, gains = load_paper_config(path)
         got = {k: (getattr(exp, k) if "." not in k else gains[k.split(".")[0]][k.split(".", 1)[1]]) for k in overrides}

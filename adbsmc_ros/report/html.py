@@ -260,10 +260,10 @@ def _disturbance(data: dict, result: RunResult, scen, topics: dict) -> dict:
 
 def load_run_view(bag: str, label: str | None = None, settle_from: float | None = None, controller=None,
                   scenario=None, result: RunResult | None = None, **topics) -> RunView:
-    """Read ``bag`` (:func:`~adbsmc_ros.experiments.bags.read_run`, topic options as there) and the
+    """Read ``bag`` (:func:`~adbsmc_ros.report.bags.read_run`, topic options as there) and the
     rest the page shows: /diagnostics, the injector's topics, run.json, bridge.json, provenance.json,
     a ``video.mp4`` beside the bag. ``result``: the bag's RunResult when already read (not read again)."""
-    from .bags import DEFAULTS, read_run, read_topics
+    from adbsmc_ros.report.bags import DEFAULTS, read_run, read_topics
 
     kw = {k: topics.get(k, DEFAULTS[k]) for k in DEFAULTS}
     result = result if result is not None else read_run(bag, controller, scenario, **kw)

@@ -2,8 +2,8 @@
 
 ::
 
-    python -m adbsmc_ros.experiments.echo pong
-    python -m adbsmc_ros.experiments.echo ping --seconds 10 --out echo.json
+    python -m adbsmc_ros.bench.echo pong
+    python -m adbsmc_ros.bench.echo ping --seconds 10 --out echo.json
 
 ``ping`` plays the bridge (a 7-joint JointState every 1 ms, reliable writer), ``pong`` the controller
 with nothing to compute (best-effort depth-1 reader, a Float64MultiArray answer); both spin an

@@ -152,7 +152,7 @@ def _versions() -> dict:
 
 def record_one(controller: str, scenario: str, root: str = GOLDEN_DIR, duration: float = DURATION, log=print) -> dict:
     """One lockstep graph run → ``root/<controller>_<scenario>/`` (bag, metrics, run, provenance)."""
-    from .run import run_graph
+    from adbsmc_ros.graph.run import run_graph
 
     out = os.path.join(root, _name(controller, scenario))
     with tempfile.TemporaryDirectory(prefix="adbsmc_golden_") as tmp:
@@ -229,9 +229,9 @@ def record(update: bool = False, only=None, root: str = GOLDEN_DIR, log=print) -
 # -- checking -------------------------------------------------------------------------------------------
 
 def read_golden(bag: str) -> dict:
-    """A golden bag as a RunResult (:func:`~adbsmc_ros.experiments.bags.read_run`: states by stamp,
+    """A golden bag as a RunResult (:func:`~adbsmc_ros.report.bags.read_run`: states by stamp,
     repeats skipped, commands by step tag) and its provenance."""
-    from .bags import read_run
+    from adbsmc_ros.report.bags import read_run
 
     folder = os.path.dirname(os.path.abspath(bag))
     path = os.path.join(folder, "provenance.json")
@@ -277,7 +277,7 @@ def _table(name: str, devs: dict, joints) -> tuple[str, bool]:
 
 def _offline(job):
     """One closed-loop re-run (in a worker process): (RunResult, wall seconds)."""
-    from .offline_panda import run_offline
+    from adbsmc_ros.offline.panda import run_offline
 
     controller, scenario, duration, config = job
     t0 = time.monotonic()
@@ -310,7 +310,7 @@ def check(bags=None, config: str | None = None, replay: bool = False, log=print,
                           compare_run(g, now), g["names"])
         log(text)
         if replay:
-            from .replay import replay_bag
+            from adbsmc_ros.regression.replay import replay_bag
 
             rep = replay_bag(bag, config=config, log=None)
             log(rep.text)

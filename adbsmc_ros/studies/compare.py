@@ -1,8 +1,8 @@
 """``adbsmc compare``: every controller on one Panda scenario; Table 3 beside the paper's numbers,
 figures in the manner of Figs. 10-13.
 
-The runner is swappable (``--runner``): ``offline`` (default; :func:`~adbsmc_ros.experiments.
-offline_panda.run_offline`, one process, no ROS) or ``graph`` (``adbsmc_ros.experiments.run.run_graph``,
+The runner is swappable (``--runner``): ``offline`` (default; :func:`~adbsmc_ros.offline.panda.
+run_offline`, one process, no ROS) or ``graph`` (``adbsmc_ros.graph.run.run_graph``,
 the lockstep ROS 2 graph, when that module exists). Runs go to a process pool (``--workers``, default 2);
 each finished run prints a progress line. Writes ``DIR/metrics.json`` (the contract of
 :mod:`adbsmc_ros.core.metrics`, all 7 joints, plus an ``info`` entry with the FCI and SmoothStart
@@ -24,7 +24,7 @@ from adbsmc_ros.core.metrics import error_metrics
 from adbsmc_ros.core.params import ParameterError
 from adbsmc_ros.core.results import save_metrics
 
-from . import plots
+from adbsmc_ros.report import plots
 from adbsmc_ros.core.scenarios import SCENARIOS, load_scenario
 from adbsmc_ros.core.config import load_panda_setup
 
@@ -51,18 +51,18 @@ TITLES = {
 def get_runner(name: str):
     """The run function for ``--runner``: ``run(controller, scenario, duration, config) -> RunResult``."""
     if name == "offline":
-        from .offline_panda import run_offline
+        from adbsmc_ros.offline.panda import run_offline
 
         return run_offline
     if name == "graph":
         try:
-            mod = importlib.import_module("adbsmc_ros.experiments.run")
+            mod = importlib.import_module("adbsmc_ros.graph.run")
         except ModuleNotFoundError as exc:
-            if exc.name != "adbsmc_ros.experiments.run":
+            if exc.name != "adbsmc_ros.graph.run":
                 raise
             mod = None
         if getattr(mod, "run_graph", None) is None:
-            raise ParameterError("runner 'graph' is not available: adbsmc_ros.experiments.run.run_graph does not "
+            raise ParameterError("runner 'graph' is not available: adbsmc_ros.graph.run.run_graph does not "
                                  "exist; use --runner offline")
         return _run_graph_lockstep
     raise ParameterError(f"unknown runner {name!r}; allowed: {', '.join(RUNNERS)}")
@@ -71,7 +71,7 @@ def get_runner(name: str):
 def _run_graph_lockstep(controller, scenario, duration=None, config=None, out=None):
     """The graph runner behind ``--runner graph``: one lockstep ROS 2 graph run per controller, its bag,
     logs and plots under ``out/graph_runs/<controller>``."""
-    from .run import run_graph
+    from adbsmc_ros.graph.run import run_graph
 
     run_dir = os.path.join(out or os.path.join("out", "compare", scenario), "graph_runs", controller)
     return run_graph(controller, scenario, duration, "lockstep", run_dir, config=config, log=None, plots_on=False)

@@ -91,7 +91,7 @@ def run_job(job: tuple, keep_result: bool = False) -> dict:
     t0 = time.perf_counter()
     failed, info = False, {}
     if plant == "panda":
-        from .offline_panda import run_offline, worker_plants
+        from adbsmc_ros.offline.panda import run_offline, worker_plants
         from adbsmc_ros.core.scenarios import load_scenario
 
         scen = load_scenario(scenario, overrides={"seed": int(seed), "duration": float(duration)})
@@ -105,7 +105,7 @@ def run_job(job: tuple, keep_result: bool = False) -> dict:
                 raise
             r, failed, info = None, True, {"exception": repr(exc)}
     else:
-        from adbsmc_ros.experiments.offline_two_dof import run_case
+        from adbsmc_ros.offline.two_dof import run_case
 
         exp, gains = _paper_config()
         exp = exp.replace(random_seed=int(seed), payload=unc["payload"], friction_scale=unc["friction_scale"],
@@ -141,7 +141,7 @@ _PAPER = {}
 
 def _paper_config():
     if "cfg" not in _PAPER:
-        from adbsmc_ros.experiments.offline_two_dof import load_paper_config
+        from adbsmc_ros.offline.two_dof import load_paper_config
 
         _PAPER["cfg"] = load_paper_config()
     return _PAPER["cfg"]
@@ -315,7 +315,7 @@ def _progress(total, enabled=True):
 def execute(jobs, workers=2, scheduler=None, progress=True) -> list[dict]:
     """Run every job; local processes, in-process (``workers == 1``), or a Dask scheduler address /
     ``distributed.Client``. Jobs are started seed by seed (a worker keeps its plant while the seed's
-    model stays: :class:`~adbsmc_ros.experiments.offline_panda.PlantCache`); results come back in the
+    model stays: :class:`~adbsmc_ros.offline.panda.PlantCache`); results come back in the
     order of ``jobs``."""
     results: list = [None] * len(jobs)
     order = sorted(range(len(jobs)), key=lambda i: (jobs[i][0], jobs[i][3]))  # (plant, seed), stable
@@ -419,7 +419,7 @@ def run_campaign(plant="panda", controllers=None, scenarios=None, seeds=10, dura
         with open(os.path.join(out, "campaign.json"), "w", encoding="utf-8") as fh:
             json.dump(doc, fh, indent=1, default=float)
         if plots_on:
-            from .html_report import write_campaign_html
+            from adbsmc_ros.report.html import write_campaign_html
 
             write_campaign_html(doc, rows, os.path.join(out, "campaign.html"), tables_md=table, log=log)
             for metric in ("settled_rmse", "max_abs", "torque_variation"):
@@ -438,7 +438,7 @@ def run_campaign(plant="panda", controllers=None, scenarios=None, seeds=10, dura
 def rerun(plant: str, controller: str, scenario: str, seed: int, duration: float | None = None, out: str = "out/campaign_run",
           log=print) -> dict:
     """Run one campaign job again (same plant error, same numbers) and write its report page ``out/report.html``."""
-    from .html_report import RunView, write_html
+    from adbsmc_ros.report.html import RunView, write_html
 
     d = DEFAULTS[plant]
     T = float(duration if duration is not None else d["duration"])
@@ -452,7 +452,7 @@ def rerun(plant: str, controller: str, scenario: str, seed: int, duration: float
     view = RunView(result=r, label=f"{LABELS.get(controller, controller)}, {scenario}, seed {seed}",
                    settle_from=d["settle_from"], meta=meta)
     if plant == "panda":
-        from .html_report import _robot_limits, _scenario, _events, _disturbance
+        from adbsmc_ros.report.html import _robot_limits, _scenario, _events, _disturbance
 
         view.tau_max, view.tau_rate_max, _ = _robot_limits(r.joint_names)
         scen = _scenario(scenario, {"seed": seed})

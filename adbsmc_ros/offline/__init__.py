@@ -1,0 +1,1 @@
+"""The offline runners: the lockstep graph's objects in one process, no middleware (docs/architecture.md)."""
