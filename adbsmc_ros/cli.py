@@ -11,19 +11,19 @@ import sys
 
 # Modules that register subcommands, in the order shown by --help.
 COMMAND_MODULES = (
-    "adbsmc_ros.studies.paper",
-    "adbsmc_ros.graph.run",
-    "adbsmc_ros.studies.compare",
-    "adbsmc_ros.report.summary",
-    "adbsmc_ros.report.render",
-    "adbsmc_ros.report.live",
-    "adbsmc_ros.regression.golden",
-    "adbsmc_ros.regression.replay",
-    "adbsmc_ros.bench.record",
-    "adbsmc_ros.bench.soak",
-    "adbsmc_ros.studies.observer_gain",
-    "adbsmc_ros.studies.campaign",
-    "adbsmc_ros.studies.tune",
+    "adbsmc_ros.commands.paper",
+    "adbsmc_ros.commands.run",
+    "adbsmc_ros.commands.compare",
+    "adbsmc_ros.commands.report",
+    "adbsmc_ros.commands.render",
+    "adbsmc_ros.commands.live",
+    "adbsmc_ros.commands.golden",
+    "adbsmc_ros.commands.replay",
+    "adbsmc_ros.commands.bench",
+    "adbsmc_ros.commands.soak",
+    "adbsmc_ros.commands.observer_gain",
+    "adbsmc_ros.commands.campaign",
+    "adbsmc_ros.commands.tune",
 )
 
 

@@ -25,7 +25,7 @@ import traceback
 
 from adbsmc_ros.bench import measures
 
-__all__ = ["run_bench", "register", "STAGES", "parse_what"]
+__all__ = ["run_bench", "command", "STAGES", "parse_what"]
 
 #: every stage, in the order they run
 STAGES = ("controller_steps", "node_cycle", "offline_panda", "offline_twolink", "echo_floor", "echo_single_threaded",
@@ -229,7 +229,7 @@ def _realtime_block(rt, seconds: float) -> dict:
     return block
 
 
-def _cmd(args: argparse.Namespace) -> int:
+def command(args: argparse.Namespace) -> int:
     try:
         parse_what(args.what)
     except ValueError as exc:
@@ -238,24 +238,6 @@ def _cmd(args: argparse.Namespace) -> int:
     record = run_bench(args.seconds, args.out, args.json, args.steps, args.echo_seconds, what=args.what,
                        fci_seconds=args.fci_seconds, profile_seconds=args.profile_seconds)
     return 1 if record["errors"] else 0
-
-
-def register(subparsers) -> None:
-    p = subparsers.add_parser("bench", help="measure the machine's floor and ours (table + JSON)",
-                              description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--seconds", type=float, default=60.0,
-                   help="length of the realtime full-graph run [s] (default 60)")
-    p.add_argument("--json", default=None, help="write the record here (default: OUT/bench.json)")
-    p.add_argument("--out", default=os.path.join("out", "bench"), help="working folder (default: out/bench)")
-    p.add_argument("--steps", type=int, default=20000, help="controller steps per controller (default 20000)")
-    p.add_argument("--echo-seconds", type=float, default=10.0, help="length of the echo floor [s] (default 10)")
-    p.add_argument("--what", default="default",
-                   help="stages to run, comma-separated (stage names or groups; default: all but profile)")
-    p.add_argument("--fci-seconds", type=float, default=measures.FCI_PEER_SECONDS,
-                   help="robot time of the fci_peer stage [s] (default 30)")
-    p.add_argument("--profile-seconds", type=float, default=4.0,
-                   help="sim time of the profile stage [s] (default 4; py-spy slows the graph several fold)")
-    p.set_defaults(func=_cmd)
 
 
 if __name__ == "__main__":  # pragma: no cover

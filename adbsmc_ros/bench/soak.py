@@ -13,7 +13,6 @@ the verdicts (RSS slope after warm-up ≤ 0.1 MB/min, no violation, the bag comp
 """
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import re
@@ -23,7 +22,7 @@ import time
 
 import numpy as np
 
-__all__ = ["register", "soak_phase", "rss_slope", "cpu_per_step_steady", "TARGETS"]
+__all__ = ["command", "soak_phase", "rss_slope", "cpu_per_step_steady", "TARGETS"]
 
 #: the soak's criteria (issue 16, item 7)
 TARGETS = {"rss_slope_mb_per_min": 0.1, "cpu_per_step_ratio": 1.25, "warmup_fraction": 0.2, "warmup_min_s": 60.0,
@@ -292,7 +291,7 @@ def _plot(phases: list[dict], path: str) -> None:
     plt.close(fig)
 
 
-def _cmd(args) -> int:
+def command(args) -> int:
     rt_min = args.minutes if args.minutes is not None else args.realtime_minutes
     ls_min = args.minutes if args.minutes is not None else args.lockstep_minutes
     out = os.path.abspath(args.out)
@@ -320,18 +319,3 @@ def _cmd(args) -> int:
     print(f"load average {host['loadavg_start'][0]:.1f} at the start, {host['loadavg_end'][0]:.1f} at the end "
           f"({host['cpus']} CPUs); wrote {out}/soak.json, soak.md, soak.png")
     return 0 if all(p["pass"] for p in phases) else 1
-
-
-def register(subparsers) -> None:
-    p = subparsers.add_parser("soak", help="long realtime and lockstep runs: memory, violations, bag, CPU per step",
-                              description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--realtime-minutes", type=float, default=10.0)
-    p.add_argument("--lockstep-minutes", type=float, default=30.0)
-    p.add_argument("--minutes", type=float, default=None, help="both phases this long (a short soak: make soak SOAK_MINUTES=2)")
-    p.add_argument("--controller", default="adbsmc")
-    p.add_argument("--scenario", default="random", help="random (a disturbance all the time), joint_step, impact, w_q")
-    p.add_argument("--sample-period", type=float, default=10.0, help="s between RSS / CPU samples")
-    p.add_argument("--no-rt", action="store_true", help="no SCHED_FIFO in the realtime phase")
-    p.add_argument("--out", default="out/soak")
-    p.set_defaults(func=_cmd)
-

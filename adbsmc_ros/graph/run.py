@@ -14,7 +14,6 @@ flagged incomplete with the reason; a ``/**`` typo stops it before anything star
 """
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import re
@@ -25,7 +24,7 @@ import time
 from adbsmc_ros.core.params import ParameterError
 from adbsmc_ros.graph.description import EXECUTABLES, SIM_PRE_TOPICS, sim_graph
 
-__all__ = ["register", "run_graph", "NODE_MODULES"]
+__all__ = ["command", "run_graph", "NODE_MODULES"]
 
 #: key -> python module of each node (from the one graph description the launch files use too)
 NODE_MODULES = {key: module for key, (_exe, module, _name) in EXECUTABLES.items()}
@@ -258,7 +257,7 @@ def run_graph(controller: str, scenario: str, duration: float | None, timing: st
     return result
 
 
-def _cmd(args) -> int:
+def command(args) -> int:
     from adbsmc_ros.graph.supervisor import GraphError
 
     try:
@@ -270,22 +269,3 @@ def _cmd(args) -> int:
         print(f"adbsmc run: {exc}", file=sys.stderr)
         return 1
     return 0 if result.info.get("complete", True) else 1
-
-
-def register(subparsers) -> None:
-    p = subparsers.add_parser("run", help="one closed-loop run over ROS 2 (bridge, controller, injector, recorder)",
-                              description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--controller", default="adbsmc", help="adbsmc, smc, aismc, t2f_sfosmc, impedance, impedance_ed, ctpd")
-    p.add_argument("--scenario", default="impact", help="random, joint_step, impact, w_q (config/scenarios.yaml)")
-    p.add_argument("--timing", default="lockstep", choices=("lockstep", "realtime"))
-    p.add_argument("--duration", type=float, default=None, help="sim seconds (default: the scenario's, 8 s)")
-    p.add_argument("--config", default=None, help="panda setup file (default: config/panda.yaml)")
-    p.add_argument("--out", default="out/run", help="output folder (default: out/run)")
-    p.add_argument("--no-plots", action="store_true", help="no PNG plots and no report.html")
-    p.add_argument("--video", action="store_true", help="render DIR/video.mp4 (MuJoCo offscreen; shown in report.html)")
-    p.add_argument("--foxglove", action="store_true",
-                   help="serve the graph's topics live over the Foxglove WebSocket protocol on 127.0.0.1")
-    p.add_argument("--foxglove-port", type=int, default=8765, help="port of --foxglove (default 8765)")
-    p.add_argument("--params-file", default=None, help="a ROS 2 parameter file for every node (node-named sections "
-                   "and /**, e.g. config/graph.yaml); the run's own options win; a /** key no node declares stops the run")
-    p.set_defaults(func=_cmd)

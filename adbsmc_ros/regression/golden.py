@@ -14,7 +14,6 @@ node. When and how to re-record: docs/testing.md.
 """
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import shutil
@@ -28,7 +27,7 @@ import numpy as np
 from adbsmc_ros.core.params import ParameterError
 
 __all__ = ["GOLDEN_DIR", "SET", "DURATION", "KEEP", "TOLERANCES", "record", "check", "compare_run", "filter_bag",
-           "register", "RECORD_COMMAND"]
+           "command", "RECORD_COMMAND"]
 
 REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 GOLDEN_DIR = os.path.join(REPO, "test", "data", "golden")
@@ -327,22 +326,7 @@ def check(bags=None, config: str | None = None, replay: bool = False, log=print,
 
 # -- CLI ------------------------------------------------------------------------------------------------
 
-def _cmd(args) -> int:
+def command(args) -> int:
     if args.action == "record":
         return record(update=args.update, only=args.only)
     return check(args.bags, config=args.config, replay=args.replay, workers=args.workers)
-
-
-def register(subparsers) -> None:
-    p = subparsers.add_parser("golden", help="record or check the golden bag set (test/data/golden)",
-                              description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    sub = p.add_subparsers(dest="action", required=True, metavar="ACTION")
-    r = sub.add_parser("record", help="record the golden set from lockstep graph runs")
-    r.add_argument("--update", action="store_true", help="re-record bags that exist")
-    r.add_argument("--only", nargs="+", default=None, metavar="NAME", help="only these (e.g. adbsmc_impact)")
-    c = sub.add_parser("check", help="check today's code against golden bags (closed loop)")
-    c.add_argument("bags", nargs="*", metavar="BAG", help="bag folders (default: the whole set)")
-    c.add_argument("--config", default=None, help="panda setup file (default: config/panda.yaml)")
-    c.add_argument("--replay", action="store_true", help="also replay each bag open loop through a controller node")
-    c.add_argument("--workers", type=int, default=2, help="processes for the closed-loop re-runs (default 2)")
-    p.set_defaults(func=_cmd)

@@ -14,7 +14,6 @@ Which states are fed, and why the tolerance: docs/commands.md.
 """
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import sys
@@ -27,7 +26,7 @@ from adbsmc_ros.core.params import ParameterError
 from adbsmc_ros.fci.step_tag import U32
 from adbsmc_ros.fci.step_tag import read_tag
 
-__all__ = ["replay_bag", "ReplayResult", "TAU_TOL", "register"]
+__all__ = ["replay_bag", "ReplayResult", "TAU_TOL", "command"]
 
 TAU_TOL = 1e-7  # N·m
 VIRTUAL_TOPIC = "/adbsmc_controller/virtual_disturbance"
@@ -264,16 +263,7 @@ def _feed(g, feed, clock, virtual, log_of, replayed, dt_ns, answer_timeout, log)
         replayed.update(got)
 
 
-def _kv(text: str):
-    name, sep, value = text.partition(":=")
-    if not sep or not name:
-        raise argparse.ArgumentTypeError(f"expected name:=value, got {text!r}")
-    import yaml
-
-    return name, yaml.safe_load(value)
-
-
-def _cmd(args) -> int:
+def command(args) -> int:
     from adbsmc_ros.report.bags import BagError
     from adbsmc_ros.graph.supervisor import GraphError
 
@@ -286,21 +276,3 @@ def _cmd(args) -> int:
         print(f"adbsmc replay: {exc}", file=sys.stderr)
         return 2 if isinstance(exc, BagError) else 1
     return 0 if res.ok else 1
-
-
-def register(subparsers) -> None:
-    p = subparsers.add_parser("replay", help="open-loop replay of a bag through a fresh controller node",
-                              description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("bag", metavar="BAG")
-    p.add_argument("--controller", default=None, help="adbsmc, smc, aismc, t2f_sfosmc, impedance, impedance_ed, ctpd "
-                   "(default: the bag's run.json, else adbsmc)")
-    p.add_argument("--config", default=None, help="panda setup file (default: the bag's run.json, else config/panda.yaml)")
-    p.add_argument("--state-topic", default="/joint_states", help="the states in the bag (e.g. /franka/joint_states)")
-    p.add_argument("--command-topic", default="/effort_controller/commands")
-    p.add_argument("--joint-names", default=None, help="comma-separated, the controller's joint_names "
-                   "(default: the bag's reference names, else the config's)")
-    p.add_argument("--tolerance", type=float, default=TAU_TOL, help=f"N·m per joint (default {TAU_TOL:g})")
-    p.add_argument("--max-states", type=int, default=None, help="replay only the first N states (a prefix)")
-    p.add_argument("-p", "--param", type=_kv, action="append", metavar="NAME:=VALUE",
-                   help="extra controller node parameter, as on the robot (e.g. robot_adds_gravity:=true)")
-    p.set_defaults(func=_cmd)

@@ -12,7 +12,6 @@ the layout for these topics is ``docs/foxglove_layout.json``. docs/report.md.
 """
 from __future__ import annotations
 
-import argparse
 import os
 import sys
 import threading
@@ -20,7 +19,7 @@ import time
 
 from adbsmc_ros.ros.foxglove_io import HEADER_TYPES, HOST, PORT, channel_for, header_stamp_ns, start_server
 
-__all__ = ["register", "serve_bag", "HOST", "PORT"]
+__all__ = ["command", "serve_bag", "HOST", "PORT"]
 
 
 def _listener():
@@ -95,7 +94,7 @@ def serve_bag(bag: str, port: int = PORT, rate: float = 1.0, loop: bool = False,
 
 # -- CLI ----------------------------------------------------------------------------------------------------
 
-def _cmd(args) -> int:
+def command(args) -> int:
     topics = [t for t in args.topics.split(",") if t] or None
     try:
         serve_bag(args.bag, args.port, args.rate, args.loop, args.wait_client, topics)
@@ -105,16 +104,3 @@ def _cmd(args) -> int:
     except KeyboardInterrupt:
         return 0
     return 0
-
-
-def register(subparsers) -> None:
-    p = subparsers.add_parser("live", help="serve a bag over the Foxglove WebSocket protocol (127.0.0.1)",
-                              description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("bag", metavar="BAG", help="rosbag2 directory")
-    p.add_argument("--port", type=int, default=PORT, help=f"TCP port on 127.0.0.1 (default {PORT}; 0 = any free port)")
-    p.add_argument("--rate", type=float, default=1.0, help="playback speed (1 = recorded pace, 0 = as fast as possible)")
-    p.add_argument("--loop", action="store_true", help="start over at the end")
-    p.add_argument("--wait-client", action="store_true", help="start playing once a client subscribes")
-    p.add_argument("--topics", default="", help="comma-separated topics (default: all in the bag)")
-    p.set_defaults(func=_cmd)
-

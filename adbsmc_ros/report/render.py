@@ -16,7 +16,6 @@ child process (``python -m adbsmc_ros.report.render --worker SPEC``) with ``MUJO
 """
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import subprocess
@@ -26,7 +25,7 @@ import time
 
 import numpy as np
 
-__all__ = ["register", "render_video", "render_still", "frame_times", "frame_indices", "FPS", "SIZE", "GL_BACKENDS"]
+__all__ = ["command", "render_video", "render_still", "frame_times", "frame_indices", "FPS", "SIZE", "GL_BACKENDS"]
 
 FPS = 30
 SIZE = (640, 480)  # width, height (multiples of 16: H.264 macro blocks)
@@ -281,7 +280,7 @@ def _worker(spec_path: str, out: str, mode: str) -> int:
 
 # -- CLI ----------------------------------------------------------------------------------------------------
 
-def _cmd(args) -> int:
+def command(args) -> int:
     from adbsmc_ros.report.bags import BagError
 
     out = args.mp4 or os.path.join(os.path.dirname(os.path.abspath(args.bag).rstrip("/")), "video.mp4")
@@ -291,18 +290,6 @@ def _cmd(args) -> int:
         print(f"adbsmc render: {exc}", file=sys.stderr)
         return 2
     return 0
-
-
-def register(subparsers) -> None:
-    p = subparsers.add_parser("render", help="a video of a run from its bag (MuJoCo offscreen, MP4)",
-                              description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("bag", metavar="BAG", help="rosbag2 directory")
-    p.add_argument("--mp4", default=None, help="output file (default: video.mp4 beside the bag, where the report finds it)")
-    p.add_argument("--fps", type=float, default=FPS, help=f"frames per second of sim time (default {FPS})")
-    p.add_argument("--width", type=int, default=SIZE[0], help="frame width, a multiple of 16")
-    p.add_argument("--height", type=int, default=SIZE[1], help="frame height, a multiple of 16")
-    p.add_argument("--state-topic", default="/joint_states", help="JointState topic of q")
-    p.set_defaults(func=_cmd)
 
 
 if __name__ == "__main__":

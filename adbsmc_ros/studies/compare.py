@@ -28,7 +28,7 @@ from adbsmc_ros.report import plots
 from adbsmc_ros.core.scenarios import SCENARIOS, load_scenario
 from adbsmc_ros.core.config import load_panda_setup
 
-__all__ = ["register", "run_compare", "get_runner", "PAPER_TABLE3", "format_table3", "RUNNERS"]
+__all__ = ["command", "run_compare", "get_runner", "PAPER_TABLE3", "format_table3", "RUNNERS"]
 
 RUNNERS = ("offline", "graph")
 TABLE_JOINTS = (0, 1)  # the paper analyses joints 1 and 2
@@ -218,27 +218,10 @@ def format_table3(results, controllers, scenario, settle_from, duration) -> str:
     return "\n".join(lines)
 
 
-def _cmd(args) -> int:
+def command(args) -> int:
     runner = "offline" if args.offline else args.runner
     controllers = [c.strip() for c in args.controllers.split(",") if c.strip()] if args.controllers else None
     _, table, _ = run_compare(args.scenario, args.duration, args.out, controllers, runner, args.workers, args.config)
     print()
     print(table)
     return 0
-
-
-def register(sub) -> None:
-    p = sub.add_parser("compare", help="every controller on one Panda scenario: Table 3 and Figs. 10-13",
-                       description="Run every controller on a Panda scenario (MuJoCo plant behind FCI semantics); "
-                                   "write metrics.json, table.md (Table 3 layout, joints 1-2) and figures.")
-    p.add_argument("--scenario", required=True, choices=SCENARIOS)
-    p.add_argument("--duration", type=float, default=None, help="seconds per run (default: the scenario's, 8 s)")
-    p.add_argument("--out", default=None, help="output folder (default out/compare/<scenario>)")
-    p.add_argument("--controllers", default=None,
-                   help=f"comma-separated subset (default: config/panda.yaml's list; known: {','.join(CONTROLLERS)})")
-    p.add_argument("--runner", choices=RUNNERS, default="offline",
-                   help="offline (one process, no ROS; default) or graph (the lockstep ROS 2 graph)")
-    p.add_argument("--offline", action="store_true", help="same as --runner offline")
-    p.add_argument("--workers", type=int, default=2, help="parallel processes (default 2)")
-    p.add_argument("--config", default=None, help="ROS 2 parameter file (default config/panda.yaml)")
-    p.set_defaults(func=_cmd)

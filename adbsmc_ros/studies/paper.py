@@ -16,7 +16,7 @@ from adbsmc_ros.core.results import save_metrics
 from adbsmc_ros.report import plots
 from adbsmc_ros.offline.two_dof import CASES, load_paper_config, run_case
 
-__all__ = ["register", "run_paper", "PAPER_TABLE2", "format_table2"]
+__all__ = ["command", "run_paper", "PAPER_TABLE2", "format_table2"]
 
 # The paper's Table 2 (pooled over the two joints, as printed; "MAE" there is ambiguous).
 PAPER_TABLE2 = {
@@ -133,20 +133,9 @@ def format_table2(metrics, controllers, cases, settle_from, duration, tv=None) -
     return "\n".join(lines)
 
 
-def _cmd(args) -> int:
+def command(args) -> int:
     cases = CASES if args.case == "both" else ("case_" + args.case,)
     _, table = run_paper(cases, args.duration, args.config, args.out, workers=args.workers)
     print()
     print(table)
     return 0
-
-
-def register(sub) -> None:
-    p = sub.add_parser("paper", help="the paper's 2-DOF study: Table 2 and Figs. 3-8",
-                       description="Run SMC, T2F-SFOSMC, AISMC and ADBSMC on the paper's 2-DOF Cases One and Two.")
-    p.add_argument("--case", choices=("one", "two", "both"), default="both")
-    p.add_argument("--duration", type=float, default=None, help="seconds per run (default: the config's, 20 s)")
-    p.add_argument("--config", default=None, help="ROS 2 parameter file (default config/paper_2dof.yaml)")
-    p.add_argument("--out", default="out/paper", help="output folder (default out/paper)")
-    p.add_argument("--workers", type=int, default=None, help="parallel processes (default: one per core)")
-    p.set_defaults(func=_cmd)
