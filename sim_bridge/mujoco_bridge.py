@@ -355,7 +355,7 @@ class MujocoBridge(BridgeFace):
     # -- diagnostics and summary: the face's own parts ---------------------------------------------
     def warnings(self) -> list[str]:
         rate = self.loop.success_rate()
-        misses = int(self.loop.misses_timeout)
+        misses = int(self.loop.counters.misses_timeout)
         timed_out = misses > self._diag_misses
         self._diag_misses = misses
         low = self.backend.running and rate < self.params.success_rate_warn

@@ -204,10 +204,10 @@ def test_states_are_published_on_schedule_never_early_even_with_callbacks_in_the
     t0 = ctrl.pub_t[0]
     expected = {k: t0 + k * DT for k in range(n)}
     assert ctrl.pub_t == expected
-    assert loop.jitter_early == 0 and loop.jitter_min_ns == 0 and loop.jitter_max_ns == 0
-    assert loop.packets.lost == 0 and loop.late_commands == 0 and loop.bridge_overruns == 0
+    assert loop.counters.jitter_early == 0 and loop.counters.jitter_min_ns == 0 and loop.counters.jitter_max_ns == 0
+    assert loop.packets.lost == 0 and loop.counters.late_commands == 0 and loop.counters.bridge_overruns == 0
     # each echo is a duplicate, never used for k+1 (the last one comes after the run)
-    assert loop.commands_used == n and loop.commands_stale == n - 1
+    assert loop.counters.commands_used == n and loop.counters.commands_stale == n - 1
 
 
 def test_early_wakeups_are_not_published_early_with_busy_wait():
@@ -215,7 +215,7 @@ def test_early_wakeups_are_not_published_early_with_busy_wait():
     loop.run()
     t0 = ctrl.pub_t[0]
     assert ctrl.pub_t == {k: t0 + k * DT for k in range(100)}
-    assert loop.jitter_early == 0
+    assert loop.counters.jitter_early == 0
 
 
 T0 = 2 * DT  # the realtime loop schedules state 0 two periods after its start (fake time 0)
@@ -229,8 +229,8 @@ def test_positive_jitter_is_recorded_with_its_size():
     assert ctrl.pub_t[4] == T0 + 4 * DT
     assert ctrl.pub_t[5] == T0 + 5 * DT + 300 * US
     assert ctrl.pub_t[6] == T0 + 6 * DT  # schedule kept
-    assert loop.jitter_max_ns == 300 * US and loop.jitter_over_100us == 1 and loop.jitter_over_500us == 0
-    assert loop.bridge_overruns == 0 and loop.packets.lost == 0
+    assert loop.counters.jitter_max_ns == 300 * US and loop.counters.jitter_over_100us == 1 and loop.counters.jitter_over_500us == 0
+    assert loop.counters.bridge_overruns == 0 and loop.packets.lost == 0
 
 
 # -- realtime: the bridge's own stalls are not the controller's -------------------------------------
@@ -241,13 +241,13 @@ def test_bridge_stall_in_the_plant_step_is_an_overrun_not_a_controller_miss():
     n = 300
     loop, arm, ctrl, clock = make(n_steps=n, latency=lambda k: 100 * US, stall={100: 10 * MS})
     loop.run()
-    assert loop.packets.lost == 0 and loop.late_commands == 0 and loop.error_events == []
-    assert loop.commands_used == n
-    assert loop.bridge_overruns == 1 and loop.resyncs == 1
+    assert loop.packets.lost == 0 and loop.counters.late_commands == 0 and loop.error_events == []
+    assert loop.counters.commands_used == n
+    assert loop.counters.bridge_overruns == 1 and loop.counters.resyncs == 1
     # state 101 due at T_101 = pub(100) + 1 ms; it went out after the 10 ms step: 100 µs + 10 ms after pub(100)
     late = ctrl.pub_t[101] - (ctrl.pub_t[100] + DT)
     assert late == 100 * US + 10 * MS - DT
-    assert loop.slipped_cycles == late // DT == 9
+    assert loop.counters.slipped_cycles == late // DT == 9
     assert all(ctrl.pub_t[k + 1] - ctrl.pub_t[k] == DT for k in range(101, n - 1))  # back on a 1 ms grid
 
 
@@ -258,17 +258,17 @@ def test_bridge_oversleeping_its_deadline_is_an_overrun_not_a_controller_miss():
     clock.oversleep(T0 + 50 * DT, 10 * MS)  # the wait for the command of state 50 (starts at T_50)
     loop.run()
     assert ctrl.pub_t[50] == T0 + 50 * DT
-    assert loop.packets.lost == 0 and loop.late_commands == 0 and loop.error_events == []
-    assert loop.commands_used == 200 and arm.written[50] is not None
+    assert loop.packets.lost == 0 and loop.counters.late_commands == 0 and loop.error_events == []
+    assert loop.counters.commands_used == 200 and arm.written[50] is not None
     # two overruns from the one stall: waking 9.7 ms after the deadline of 50, then publishing 51 that late
-    assert loop.bridge_overruns == 2 and loop.resyncs == 1
+    assert loop.counters.bridge_overruns == 2 and loop.counters.resyncs == 1
 
 
 def test_a_long_bridge_stall_never_raises_communication_constraints_violation():
     loop, arm, ctrl, clock = make(n_steps=200, latency=lambda k: 100 * US, stall={50: 50 * MS, 120: 30 * MS})
     loop.run()
     assert loop.error_events == [] and arm.errors() == () and loop.packets.lost == 0
-    assert loop.slipped_cycles == (50 * MS + 100 * US - DT) // DT + (30 * MS + 100 * US - DT) // DT
+    assert loop.counters.slipped_cycles == (50 * MS + 100 * US - DT) // DT + (30 * MS + 100 * US - DT) // DT
 
 
 # -- realtime: the controller's misses ------------------------------------------------------------
@@ -283,7 +283,7 @@ def test_controller_stall_of_19_cycles_is_survived():
     assert loop.error_events == [] and arm.errors() == ()
     assert loop.packets.lost == FCI_MAX_MISSES - 1 and loop.packets.max_consecutive == FCI_MAX_MISSES - 1
     assert all(arm.written[k] is None for k in range(100, 119)) and not any(arm.stopped[1:])
-    assert loop.bridge_overruns == 0
+    assert loop.counters.bridge_overruns == 0
 
 
 def test_controller_stall_of_20_cycles_aborts_on_the_20th():
@@ -301,21 +301,21 @@ def test_a_late_command_is_lost_and_never_used_for_the_next_state():
     """State 50 is answered 1.2 ms after its publication: after its deadline (1 ms)."""
     loop, arm, ctrl, clock = make(n_steps=100, latency=lambda k: 1200 * US if k == 50 else 100 * US)
     loop.run()
-    assert loop.late_commands == 1 and loop.packets.lost == 1 and loop.error_events == []
+    assert loop.counters.late_commands == 1 and loop.packets.lost == 1 and loop.error_events == []
     assert arm.written[50] is None and arm.written[51] is not None
-    assert loop.commands_used == 99 and loop.bridge_overruns == 0
+    assert loop.counters.commands_used == 99 and loop.counters.bridge_overruns == 0
 
 
 def test_answer_at_the_deadline_is_in_time():
     loop, arm, ctrl, clock = make(n_steps=50, latency=lambda k: DT)  # exactly T_{k+1}
     loop.run()
-    assert loop.packets.lost == 0 and loop.late_commands == 0 and loop.commands_used == 50
+    assert loop.packets.lost == 0 and loop.counters.late_commands == 0 and loop.counters.commands_used == 50
 
 
 def test_hold_last_command_counts_no_miss():
     loop, arm, ctrl, clock = make(n_steps=200, latency=_silent(100, 50), hold_last_command=True)
     loop.run()
-    assert loop.packets.lost == 0 and loop.error_events == [] and loop.commands_held == 50
+    assert loop.packets.lost == 0 and loop.error_events == [] and loop.counters.commands_held == 50
 
 
 # -- lockstep -------------------------------------------------------------------------------------
@@ -324,7 +324,7 @@ def test_lockstep_waits_for_every_command_and_counts_exactly():
     n = 500
     loop, arm, ctrl, clock = make("lockstep", n_steps=n, latency=lambda k: 37 * MS if k % 100 == 0 else 300 * US)
     loop.run()
-    assert loop.commands_used == n and loop.misses_timeout == 0 and loop.packets.lost == 0
+    assert loop.counters.commands_used == n and loop.counters.misses_timeout == 0 and loop.packets.lost == 0
     assert sorted(ctrl.pub_t) == list(range(n)) and all(w is not None for w in arm.written)
 
 
@@ -333,7 +333,7 @@ def test_lockstep_first_state_republished_until_answered():
                                   republish_ns=50 * MS)
     loop.run()
     assert ctrl.republished == 2  # at 50 and 100 ms; the answer comes at 120 ms
-    assert loop.commands_used == 10
+    assert loop.counters.commands_used == 10
 
 
 class LossyController(ScriptedController):
@@ -364,12 +364,12 @@ def test_lockstep_republishes_a_state_whose_answer_was_lost(republish_ms):
     ctrl.loop = loop
     loop.run()
     if republish_ms < 500:
-        assert loop.state_republishes == 2 and ctrl.republished == 2
-        assert loop.commands_used == 20 and loop.misses_timeout == 0
+        assert loop.counters.state_republishes == 2 and ctrl.republished == 2
+        assert loop.counters.commands_used == 20 and loop.counters.misses_timeout == 0
         assert clock.t >= 2 * republish_ms * MS  # each lost step waited one period
         assert loop.latency_stats()["max_us"] >= republish_ms * 1000  # the round trip counts from the first
     else:
-        assert loop.state_republishes == 0 and loop.misses_timeout == 2 and loop.commands_used == 18
+        assert loop.counters.state_republishes == 0 and loop.counters.misses_timeout == 2 and loop.counters.commands_used == 18
 
 
 def test_lockstep_dead_controller_aborts_on_the_20th_step_then_stops_waiting():
@@ -379,7 +379,7 @@ def test_lockstep_dead_controller_aborts_on_the_20th_step_then_stops_waiting():
     loop.run()
     ev = loop.error_events[0]
     assert ev["step"] - ev["last_command_step"] == FCI_MAX_MISSES
-    assert loop.misses_timeout == 800 and loop.misses_without_wait == 800 - FCI_MAX_MISSES
+    assert loop.counters.misses_timeout == 800 and loop.counters.misses_without_wait == 800 - FCI_MAX_MISSES
     # only the first 20 steps after the kill waited (command_timeout each); fake time, exact
     t_last = ctrl.pub_t[999]
     assert t_last - ctrl.pub_t[200] == FCI_MAX_MISSES * timeout
@@ -423,7 +423,7 @@ def test_robot_paced_loop_counts_skipped_robot_cycles_as_bridge_overruns():
     loop = BridgeLoop(arm, clock, LoopConfig(timing="realtime", n_steps=100), ctrl)
     ctrl.loop = loop
     loop.run()
-    assert loop.bridge_overruns == 3 and loop.packets.lost == 0 and loop.commands_used == 100
+    assert loop.counters.bridge_overruns == 3 and loop.packets.lost == 0 and loop.counters.commands_used == 100
 
 
 def test_robot_paced_negative_jitter_is_recorded():
@@ -433,8 +433,8 @@ def test_robot_paced_negative_jitter_is_recorded():
     loop = BridgeLoop(arm, clock, LoopConfig(timing="realtime", n_steps=60), ctrl)
     ctrl.loop = loop
     loop.run()
-    assert loop.jitter_min_ns == -40 * US and loop.jitter_early == 1
-    assert loop.jitter_max_ns == 40 * US  # the next cycle comes a full period after the nominal one
+    assert loop.counters.jitter_min_ns == -40 * US and loop.counters.jitter_early == 1
+    assert loop.counters.jitter_max_ns == 40 * US  # the next cycle comes a full period after the nominal one
 
 
 def test_robot_paced_deadline_leaves_the_write_margin():
@@ -444,7 +444,7 @@ def test_robot_paced_deadline_leaves_the_write_margin():
     loop = BridgeLoop(arm, clock, LoopConfig(timing="realtime", n_steps=30, write_margin_ns=200 * US), ctrl)
     ctrl.loop = loop
     loop.run()
-    assert loop.late_commands == 1 and arm.written[10] is None  # 900 µs > 1 ms − 200 µs
+    assert loop.counters.late_commands == 1 and arm.written[10] is None  # 900 µs > 1 ms − 200 µs
 
 
 def test_a_non_finite_command_stops_at_once_and_is_not_a_lost_packet():
@@ -583,9 +583,9 @@ def test_robot_paced_tag_comes_from_the_robots_time_not_a_cycle_count():
     as a loop counter would expect them, match none."""
     loop, robot, guard, ctrl = guarded(n_steps=100, skip={40: 3})
     loop.run()
-    assert loop.commands_used == 100 and loop.commands_stale == 0 and loop.late_commands == 0
+    assert loop.counters.commands_used == 100 and loop.counters.commands_stale == 0 and loop.counters.late_commands == 0
     assert loop.tag == step_of_stamp(T_ROBOT0 + 102 * DT, DT)  # the last state: robot cycle 99 + 3
-    assert loop.bridge_overruns == 3 and loop.slipped_cycles == 3  # the robot ran 3 cycles without us
+    assert loop.counters.bridge_overruns == 3 and loop.counters.slipped_cycles == 3  # the robot ran 3 cycles without us
 
     class CountingTags(ScriptedController):  # tags its k-th answer with k, whatever the state's time
         def publish(self, k, state, republish):
@@ -596,7 +596,7 @@ def test_robot_paced_tag_comes_from_the_robots_time_not_a_cycle_count():
     loop2 = BridgeLoop(PacedRobot(clock), clock, LoopConfig(timing="realtime", n_steps=100), other)
     other.loop = loop2
     loop2.run()
-    assert loop2.commands_used == 0 and loop2.commands_stale == 100
+    assert loop2.counters.commands_used == 0 and loop2.counters.commands_stale == 100
 
 
 def test_guard_as_write_filter_ramps_up_holds_then_ramps_to_zero_after_the_timeout():
@@ -621,7 +621,7 @@ def test_guard_as_write_filter_ramps_up_holds_then_ramps_to_zero_after_the_timeo
     np.testing.assert_allclose(w[down], expect_down, rtol=0, atol=1e-12)
     assert np.all(w[first_stale + int(np.ceil(3.0 / GUARD_STEP)) - 1:] == 0.0)  # exactly 0, and stays
     assert np.all(np.abs(np.diff(w, axis=0)) <= GUARD_STEP + 1e-12)
-    assert loop.commands_held == n - (last + 1) and loop.commands_used == last + 1
+    assert loop.counters.commands_held == n - (last + 1) and loop.counters.commands_used == last + 1
     assert loop.packets.lost == 0 and loop.error_events == [] and robot.errors() == ()
     assert guard.timed_out and guard.counters.timeouts == 1 and guard.counters.timeout_cycles == n - first_stale
     # on_written saw every write, with what was written
@@ -639,7 +639,7 @@ def test_guard_timeout_runs_on_the_robots_clock_gaps_included():
     w = np.array(robot.written)
     assert np.all(w[last + 1:gap_at, 0] == 3.0)  # held before the gap
     assert w[gap_at, 0] == pytest.approx(3.0 - GUARD_STEP, abs=1e-12)  # the first ramp step right after it
-    assert loop.bridge_overruns == gap and loop.packets.lost == 0 and guard.counters.timeouts == 1
+    assert loop.counters.bridge_overruns == gap and loop.packets.lost == 0 and guard.counters.timeouts == 1
 
 
 def test_guard_stop_ramps_to_zero_then_the_loop_ends():
@@ -692,7 +692,7 @@ def test_robot_paced_command_wait_is_the_deadline():
         loop = BridgeLoop(robot, clock, LoopConfig(timing="realtime", n_steps=30, command_wait_ns=wait_ns), ctrl)
         ctrl.loop = loop
         loop.run()
-        assert loop.late_commands == late and (robot.written[10] is None) == bool(late)
+        assert loop.counters.late_commands == late and (robot.written[10] is None) == bool(late)
 
 
 def test_the_loop_rings_are_resident_from_the_start():
@@ -747,3 +747,26 @@ def test_the_loops_diagnostics_do_no_work_over_the_rings(monkeypatch):
     from adbsmc_ros.nodes import bridge_face
 
     assert "realtime_counters(percentiles=False)" in inspect.getsource(bridge_face.BridgeFace.counters)
+
+
+
+def test_the_loops_counters_are_one_record_and_all_of_it_is_reported():
+    """Issue 24: the counters are one dataclass (``loop.counters``), not loose attributes of the loop, and
+    every field reaches /diagnostics or the summary through ``step_counters``/``realtime_counters``."""
+    import dataclasses
+
+    from adbsmc_ros.fci.bridge_loop import LoopCounters
+
+    loop, arm, ctrl, clock = make(n_steps=50, latency=lambda k: None if k % 7 == 3 else 100 * US)
+    loop.run()
+    fields = {f.name for f in dataclasses.fields(LoopCounters)}
+    assert not any(name in vars(loop) for name in fields), "a counter is a loose attribute of the loop again"
+    reported = {**loop.step_counters(), **loop.realtime_counters()}
+    in_ns = {"jitter_min_ns": "min_jitter_us", "jitter_max_ns": "max_jitter_us"}
+    missing = {f for f in fields if in_ns.get(f, f) not in reported}
+    assert not missing, f"counted but never reported: {sorted(missing)}"
+    for f in fields:  # the reported value is the record's (µs for the two times)
+        got = reported[in_ns.get(f, f)]
+        assert got == (getattr(loop.counters, f) / 1e3 if f in in_ns else getattr(loop.counters, f)), f
+    assert loop.counters.states_published == 50 and loop.counters.commands_used == 50 - len(
+        [k for k in range(50) if k % 7 == 3])

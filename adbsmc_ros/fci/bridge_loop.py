@@ -15,7 +15,7 @@ from __future__ import annotations
 import array
 import time
 from dataclasses import dataclass
-from typing import Protocol
+from typing import ClassVar, Protocol
 
 import numpy as np
 
@@ -165,6 +165,57 @@ class LoopConfig:
     command_source: str = "the command topic"  # for messages
 
 
+
+@dataclass
+class LoopCounters:
+    """What a :class:`BridgeLoop` counted since it was built: one record, read by ``/diagnostics``, the
+    summary and the tests (``loop.counters.commands_used``), never loose attributes of the loop."""
+
+    # per step (``step()``: /diagnostics and the summary)
+    states_published: int = 0  # states published for the first time
+    state_republishes: int = 0  # a state published again (lockstep's republish of an unanswered state)
+    commands_received: int = 0  # every command offered, whatever became of it
+    commands_used: int = 0  # commands that stepped the robot in their cycle
+    commands_stale: int = 0  # tagged for an older state, or superseded before use
+    commands_wrong_size: int = 0
+    commands_untagged: int = 0
+    misses_timeout: int = 0  # lockstep: steps taken on a timeout (no command)
+    commands_held: int = 0  # cycles in which the write filter held (or ramped) what the robot got
+    misses_without_wait: int = 0  # lockstep: timeouts while not waiting (the controller presumed dead)
+    disturbance_timeouts: int = 0
+    disturbances_waited: int = 0
+    bridge_overruns: int = 0  # realtime: cycles the bridge itself was late in (never a controller miss)
+    # realtime only (``realtime()``)
+    late_commands: int = 0
+    slipped_cycles: int = 0
+    resyncs: int = 0
+    jitter_min_ns: int = 0  # publication jitter against the schedule, signed
+    jitter_max_ns: int = 0
+    jitter_early: int = 0
+    jitter_over_100us: int = 0
+    jitter_over_500us: int = 0
+
+    STEP: ClassVar[tuple[str, ...]] = (
+        "states_published", "state_republishes", "commands_received", "commands_used", "commands_stale",
+        "commands_wrong_size", "commands_untagged", "misses_timeout", "commands_held", "misses_without_wait",
+        "disturbance_timeouts", "disturbances_waited", "bridge_overruns")
+
+    def step(self) -> dict:
+        """The per-step counters, by name (what /diagnostics and the summary carry)."""
+        return {name: getattr(self, name) for name in self.STEP}
+
+    def jitter(self) -> dict:
+        """The jitter counters, in µs where they are times."""
+        return {"min_jitter_us": self.jitter_min_ns / 1e3, "max_jitter_us": self.jitter_max_ns / 1e3,
+                "jitter_early": self.jitter_early, "jitter_over_100us": self.jitter_over_100us,
+                "jitter_over_500us": self.jitter_over_500us}
+
+    def realtime(self) -> dict:
+        """The realtime counters (``overruns`` is the older name of ``bridge_overruns``)."""
+        return {"overruns": self.bridge_overruns, "bridge_overruns": self.bridge_overruns,
+                "slipped_cycles": self.slipped_cycles, "resyncs": self.resyncs, "late_commands": self.late_commands}
+
+
 class PacketRules:
     """FCI's lost-packet rules (see the module docstring): counts, the miss streak, the success window."""
 
@@ -248,28 +299,7 @@ class BridgeLoop:
         self.k = 0  # index of the latest published (or next to publish) state
         self.state = None  # the backend's RobotState of cycle k
         self.tag = U32  # step tag of the latest published state: step_of_stamp(its time_ns); none yet: -1
-        # counters
-        self.states_published = 0
-        self.state_republishes = 0
-        self.commands_received = 0
-        self.commands_used = 0
-        self.commands_stale = 0
-        self.commands_wrong_size = 0
-        self.commands_untagged = 0
-        self.commands_held = 0
-        self.misses_timeout = 0
-        self.misses_without_wait = 0
-        self.disturbance_timeouts = 0
-        self.disturbances_waited = 0
-        self.late_commands = 0
-        self.bridge_overruns = 0
-        self.slipped_cycles = 0
-        self.resyncs = 0
-        self.jitter_min_ns = 0
-        self.jitter_max_ns = 0
-        self.jitter_early = 0
-        self.jitter_over_100us = 0
-        self.jitter_over_500us = 0
+        self.counters = LoopCounters()  # what the loop counted (/diagnostics, the summary)
         self.first_command_step = None
         self.last_command_step = None
         self.t_first_command_ns = None
@@ -298,20 +328,20 @@ class BridgeLoop:
         """A command arrived: ``data`` n torques [N·m] (any sequence; array.array is read without a copy),
         ``tag`` the step it answers (None: untagged)."""
         t = self.clock.now_ns()
-        self.commands_received += 1
+        self.counters.commands_received += 1
         if len(data) != self.n:
-            self.commands_wrong_size += 1
+            self.counters.commands_wrong_size += 1
             return
         self._timeouts_in_row = 0  # the controller is alive: lockstep waits for commands again
         if self.filter is not None and not self.filter.receive(data, 0 if self.state is None else self.state.time_ns):
             return  # rejected by the filter (non-finite), counted there; the last valid command stays
         if tag is None:
-            self.commands_untagged += 1
+            self.counters.commands_untagged += 1
             if self._unpublished:
                 # state k is not published yet: the latest published state, k-1, was already stepped — an
                 # untagged command now answers it, late; never one for k
                 self._late(self.tag, 1, t - self._t_pub)
-                self.commands_stale += 1
+                self.counters.commands_stale += 1
                 return
         elif self._unpublished or tag != self.tag:
             # tagged for a state already stepped (age 1 = the one stepped last), or for one not published yet
@@ -319,7 +349,7 @@ class BridgeLoop:
             if 0 < age < _USED_RING:
                 self._late(tag, age, (t - self._t_pub) if (age == 1 and self._unpublished)
                            else (t - self._t_pub_prev) if age == 1 else None)
-            self.commands_stale += 1
+            self.counters.commands_stale += 1
             return
         self._cmd[:] = np.frombuffer(data, dtype=float) if isinstance(data, array.array) else data
         if not self._cmd_ready:
@@ -332,16 +362,16 @@ class BridgeLoop:
         """An answer to the state tagged ``tag``, stepped ``age`` cycles ago: late (realtime) unless that step
         had its command."""
         j = tag % _USED_RING
-        if self._used[j] or self.states_published < age:
+        if self._used[j] or self.counters.states_published < age:
             return  # a duplicate answer (or one for a state never published), not a late one
         self._used[j] = True  # counted once
         if latency_ns is not None:
             self._record_latency(latency_ns)
         if self.cfg.timing == "realtime":
-            self.late_commands += 1
+            self.counters.late_commands += 1
 
     def _record_latency(self, dt_ns: int) -> None:
-        if self.states_published <= 1 and self.cfg.timing == "lockstep":
+        if self.counters.states_published <= 1 and self.cfg.timing == "lockstep":
             return  # state 0 may have been republished: its latency means nothing
         self._lat.add(dt_ns)
 
@@ -383,16 +413,16 @@ class BridgeLoop:
         self._unpublished = False
         self.hooks.publish(self.k, self.state, republish)
         if republish:
-            self.state_republishes += 1
+            self.counters.state_republishes += 1
         else:
-            self.states_published += 1
+            self.counters.states_published += 1
 
     def _take_command(self):
         """The command answering state k, or None; empties the mailbox."""
         if not self._cmd_ready:
             return None
         self._cmd_ready = False
-        self.commands_used += 1
+        self.counters.commands_used += 1
         if self.first_command_step is None:
             self.first_command_step = self.k
             self.t_first_command_ns = self.clock.now_ns()
@@ -413,11 +443,11 @@ class BridgeLoop:
                 self._stop_t = self.clock.now_ns()
                 f.shutdown()
             if command is None:
-                self.commands_held += 1  # the filter holds (or ramps) what the robot gets
+                self.counters.commands_held += 1  # the filter holds (or ramps) what the robot gets
             command = f.filter(command, self.state)
         elif command is None and self.cfg.hold_last_command and self._have_command:
             command = self._cmd  # ros2_control's forward controller: the last command is held
-            self.commands_held += 1
+            self.counters.commands_held += 1
         ok = command is not None and bool(np.isfinite(command).all())
         new = ()
         # a lost packet is a missing command; a non-finite one is not lost: the robot refuses it at once
@@ -506,10 +536,10 @@ class BridgeLoop:
                 ready = self._inputs_ready()
                 if not ready:
                     if self._cmd_ready:
-                        self.disturbance_timeouts += 1
+                        self.counters.disturbance_timeouts += 1
                     else:  # (a stale command reset _timeouts_in_row: the next step waits again)
-                        self.misses_timeout += 1
-                        self.misses_without_wait += 1
+                        self.counters.misses_timeout += 1
+                        self.counters.misses_without_wait += 1
                         self._timeouts_in_row += 1
             elif not ready:
                 t0 = now_ns()
@@ -523,9 +553,9 @@ class BridgeLoop:
                     remaining = deadline - now
                     if remaining <= 0:
                         if self._cmd_ready:
-                            self.disturbance_timeouts += 1
+                            self.counters.disturbance_timeouts += 1
                         else:
-                            self.misses_timeout += 1
+                            self.counters.misses_timeout += 1
                             self._timeouts_in_row += 1
                         break
                     if now >= next_re:
@@ -534,7 +564,7 @@ class BridgeLoop:
                     wait(min(remaining, next_re - now))
                     ready = self._inputs_ready()
             if ready and self._dist_gated:
-                self.disturbances_waited += 1
+                self.counters.disturbances_waited += 1
             self._cycle(self._take_command())
             if self._done():
                 return
@@ -542,16 +572,16 @@ class BridgeLoop:
 
     def _jitter(self, jitter: int) -> None:
         self._jit.add(jitter)
-        if jitter < self.jitter_min_ns:
-            self.jitter_min_ns = jitter
-        if jitter > self.jitter_max_ns:
-            self.jitter_max_ns = jitter
+        if jitter < self.counters.jitter_min_ns:
+            self.counters.jitter_min_ns = jitter
+        if jitter > self.counters.jitter_max_ns:
+            self.counters.jitter_max_ns = jitter
         if jitter < 0:
-            self.jitter_early += 1
+            self.counters.jitter_early += 1
         elif jitter > 100_000:
-            self.jitter_over_100us += 1
+            self.counters.jitter_over_100us += 1
             if jitter > 500_000:
-                self.jitter_over_500us += 1
+                self.counters.jitter_over_500us += 1
 
     def _run_realtime(self) -> None:
         cfg, clk = self.cfg, self.clock
@@ -575,8 +605,8 @@ class BridgeLoop:
                     self._jitter(now - t_due)
                     gap = (robot_ns - last_robot_ns) // dt - 1
                     if gap > 0:  # the robot ran cycles without hearing from us
-                        self.bridge_overruns += gap
-                        self.slipped_cycles += gap
+                        self.counters.bridge_overruns += gap
+                        self.counters.slipped_cycles += gap
                 last_robot_ns = robot_ns
                 t_due = now
             else:
@@ -592,9 +622,9 @@ class BridgeLoop:
                 late = now - t_due
                 self._jitter(late)
                 if late >= margin:  # the bridge itself is late: its overrun, the schedule restarts here
-                    self.bridge_overruns += 1
-                    self.slipped_cycles += late // dt
-                    self.resyncs += 1
+                    self.counters.bridge_overruns += 1
+                    self.counters.slipped_cycles += late // dt
+                    self.counters.resyncs += 1
                     t_due = now
             self._publish()
             deadline = t_due + span
@@ -611,12 +641,12 @@ class BridgeLoop:
                 # (Robot-paced, the robot's clock counts the cycles it ran without us, at the next read.)
                 excused = True
                 if not paced:
-                    self.bridge_overruns += 1
+                    self.counters.bridge_overruns += 1
                 if not self._cmd_ready:
                     wait(0)
             elif self._cmd_ready and self._cmd_t > deadline:
                 self._cmd_ready = False  # received after the deadline: lost for FCI
-                self.late_commands += 1
+                self.counters.late_commands += 1
             self._cycle(self._take_command(), excused=excused)
             if self._done():
                 return
@@ -640,10 +670,9 @@ class BridgeLoop:
     def jitter_stats(self, percentiles: bool = True) -> dict:
         """Jitter counters; with ``percentiles`` also p50/p99 over the ring — 2 × np.percentile of up to
         ``ring_capacity`` values, ~5–14 ms: for the summary, never from inside the loop (/diagnostics)."""
+        out = self.counters.jitter()
+        out["jitter_p50_us"] = out["jitter_p99_us"] = None
         v = self._jit.values() if percentiles else self._jit.values()[:0]
-        out = {"min_jitter_us": self.jitter_min_ns / 1e3, "max_jitter_us": self.jitter_max_ns / 1e3,
-               "jitter_p50_us": None, "jitter_p99_us": None, "jitter_early": self.jitter_early,
-               "jitter_over_100us": self.jitter_over_100us, "jitter_over_500us": self.jitter_over_500us}
         if v.size:
             jit = v * 1e-3
             out["jitter_p50_us"] = float(np.percentile(jit, 50))
@@ -652,29 +681,13 @@ class BridgeLoop:
 
     def step_counters(self) -> dict:
         """The loop's per-step counters, shared by /diagnostics and the summary."""
-        return {
-            "states_published": self.states_published,
-            "state_republishes": self.state_republishes,
-            "commands_received": self.commands_received,
-            "commands_used": self.commands_used,
-            "commands_stale": self.commands_stale,
-            "commands_wrong_size": self.commands_wrong_size,
-            "commands_untagged": self.commands_untagged,
-            "misses_timeout": self.misses_timeout,
-            "commands_held": self.commands_held,
-            "misses_without_wait": self.misses_without_wait,
-            "disturbance_timeouts": self.disturbance_timeouts,
-            "disturbances_waited": self.disturbances_waited,
-            "bridge_overruns": self.bridge_overruns,
-        }
+        return self.counters.step()
 
     def realtime_counters(self, percentiles: bool = True) -> dict:
         """The realtime counters; ``percentiles`` False (the loop's own /diagnostics) leaves the jitter
         percentiles out (None) — computing them took the loop 5–14 ms every diagnostics period once the
         ring filled, i.e. a burst of bridge overruns ten times a second."""
-        return {"overruns": self.bridge_overruns, "bridge_overruns": self.bridge_overruns,
-                "slipped_cycles": self.slipped_cycles, "resyncs": self.resyncs, "late_commands": self.late_commands,
-                **self.jitter_stats(percentiles)}
+        return {**self.counters.realtime(), **self.jitter_stats(percentiles)}
 
     def fci_counters(self) -> dict:
         """The robot's counters plus the packet rules' (lost, consecutive_misses)."""

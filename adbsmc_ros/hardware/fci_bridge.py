@@ -183,11 +183,11 @@ class FciBridge(BridgeFace):
     def face_counters(self) -> dict:
         c, b = self.guard.counters, self.backend
         return {
-            "torque_control": b.controlling, "cycles": self.cycles, "missed_cycles": self.loop.bridge_overruns,
+            "torque_control": b.controlling, "cycles": self.cycles, "missed_cycles": self.loop.counters.bridge_overruns,
             "commands_accepted": c.accepted, "commands_nonfinite": c.nonfinite,
             "command_timeout_active": self.guard.timed_out, "command_timeouts": c.timeouts,
             "timeout_cycles": c.timeout_cycles, "rate_limited": c.rate_limited, "clipped": c.clipped,
-            "answered_in_cycle": self.loop.commands_used,
+            "answered_in_cycle": self.loop.counters.commands_used,
             "control_exceptions": b.exceptions, "recoveries": b.recoveries, "last_error": ",".join(b.last_error),
             "max_abs_torque_written": round(self.max_abs_written, 4), "nonfinite_written": self.nonfinite_written,
         }
