@@ -10,7 +10,7 @@ control period (``n_substeps`` physics steps through ``qfrc_applied``); τ_ext, 
 body's origin, MuJoCo contacts. Readouts as the robot gives them: :meth:`~PandaPlant.tau_J`,
 :meth:`~PandaPlant.tau_ext_hat`, :meth:`~PandaPlant.wrench_ext_hat`, :meth:`~PandaPlant.gravity` (the
 nominal model's), :meth:`~PandaPlant.external_torque_truth`, :meth:`~PandaPlant.step_braked`. A
-compiled path for the arithmetic around MuJoCo, held to this code by test/test_compiled.py. Every
+compiled path for the arithmetic around MuJoCo, held to this code by test/unit/core/test_compiled.py. Every
 term and readout: docs/sim_bridge.md ("The plant").
 """
 from __future__ import annotations

@@ -11,7 +11,7 @@ Two code paths give the same numbers (tested): a scalar fast path for 2-DOF mode
 ``fd2`` and a general numpy path through ``model.forward_dynamics``. The scalar path has a compiled
 twin (``compiled``; ``sim_bridge/_plant_kernels.c``, docs/speed.md) for the paper's arm (a
 :class:`TwoLinkModel`, possibly scaled) with no disturbance or a :class:`PaperStateDisturbance`; the
-scalar Python stays its reference (test/test_compiled.py).
+scalar Python stays its reference (test/unit/core/test_compiled.py).
 """
 from __future__ import annotations
 

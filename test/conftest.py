@@ -4,8 +4,7 @@ import os
 import numpy as np
 import pytest
 
-REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-
+from helpers.constants import LOOP_NICENESS, PEER_REAL_TIME_FACTOR  # test/ is on sys.path: this file is in it
 
 @pytest.fixture(scope="session")
 def panda_model():
@@ -26,24 +25,18 @@ def rng():
     return np.random.default_rng(12345)
 
 
-#: nice value of franka-sim, fci_bridge and the controller in the fci_bridge tests: the 1 kHz loop
-#: runs with real-time priority on a robot PC; on this shared 2-core machine (load often > 5) it
-#: needs a larger CPU share to keep up. Timing is never asserted; robot time is judged.
-LOOP_NICENESS = -10
-#: franka-sim paced at this fraction of real time in the fci_bridge tests: the Python bridge and
-#: controller, a recorder and franka-sim share 2 cores with other jobs (load 10-15 seen), and answering
-#: a state within 1 ms of wall time is what a real-time robot PC is for. Robot time, the dynamics and
-#: FCI's cycle-counted rules are unchanged (tools/franka_sim_server.py slow_down).
-PEER_REAL_TIME_FACTOR = 0.25
+GRAPH_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), "graph")
 
 
 def pytest_collection_modifyitems(config, items):
-    """Groups for pytest-xdist's ``--dist loadgroup`` (``make test``: ``-n 2``); inert without xdist.
+    """The graph marker from the folder (test/graph/), and groups for pytest-xdist's ``--dist loadgroup`` (``make test``: ``-n 2``); inert without xdist.
 
     A test file is one group: its module-scoped fixtures (a graph run read by several tests) are built
     once, as in a serial run, not once per worker. Every test that uses franka-sim is in one group: one
     server per session, and two 1 kHz FCI loops never compete for the 2 cores."""
     for item in items:
+        if os.path.commonpath([GRAPH_DIR, str(item.path)]) == GRAPH_DIR:
+            item.add_marker(pytest.mark.graph)  # the folder says it: every test under test/graph/ is a graph test
         uses_peer = "franka_sim" in getattr(item, "fixturenames", ())
         item.add_marker(pytest.mark.xdist_group("franka_sim" if uses_peer else item.nodeid.split("::", 1)[0]))
 

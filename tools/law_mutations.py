@@ -4,7 +4,7 @@ the fast law tests against it, and report which tests kill it. The tree itself i
 the sources (package, sim_bridge, config, test) are copied to a temporary folder and the tests run
 there, with that folder first on sys.path (the check below asserts the mutated copy was imported).
 
-    .venv/bin/python tools/law_mutations.py [pytest files...]   (default: test/test_law_pinned.py)
+    .venv/bin/python tools/law_mutations.py [pytest files...]   (default: test/unit/core/test_law_pinned.py)
 """
 import os
 import shutil
@@ -30,7 +30,7 @@ MUTATIONS = [
 
 
 def main(argv):
-    tests = argv or ["test/test_law_pinned.py"]
+    tests = argv or ["test/unit/core/test_law_pinned.py"]
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for label, rel, *pairs in MUTATIONS:

@@ -2,7 +2,7 @@
 
 Each node module has ``parameter_rows()`` (its ``--help`` prints the same table through
 :func:`adbsmc_ros.ros.params.parameter_table`); this tool only collects them, and nothing in the package
-imports it. ``test/test_parameter_docs.py`` compares the page with :func:`render`. Regenerate with::
+imports it. ``test/unit/commands/test_parameter_docs.py`` compares the page with :func:`render`. Regenerate with::
 
     .venv/bin/python tools/parameter_docs.py > docs/parameters.md
 """

@@ -11,7 +11,7 @@ and py-spy profiles reduced to per-step costs — what ``adbsmc bench`` accounts
   p50/p99/max and the stalls of ≥ 20 ms (:func:`wakeup_stats`);
 * :func:`pyspy_top` reduces py-spy's raw (collapsed) stacks to the top items of a node's cycle.
 
-The reductions are pure functions of plain data (unit-tested in test/test_bench.py); no timing is asserted.
+The reductions are pure functions of plain data (unit-tested in test/unit/commands/test_bench.py); no timing is asserted.
 """
 from __future__ import annotations
 

@@ -5,7 +5,7 @@ were built (``adbsmc_ros.core._kernels``, ``adbsmc_ros.fci._fci_kernels``, ``sim
 ``adbsmc_ros.experiments._loop_kernels``; setup.py) and the environment variable ``ADBSMC_COMPILED`` is
 not ``0``. :func:`set_enabled` changes it for objects built afterwards (tests build both paths). Every
 object chooses its path once, at construction, and keeps its numpy code as the reference the compiled
-one is tested against (test/test_compiled.py). :func:`load` imports one extension module, or returns
+one is tested against (test/unit/core/test_compiled.py). :func:`load` imports one extension module, or returns
 None when it is off or missing. docs/speed.md, "The compiled path".
 """
 from __future__ import annotations

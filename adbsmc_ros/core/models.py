@@ -161,7 +161,7 @@ class TwoLinkModel(RobotModel):
     def dynamics(self, q, dq):
         """(M, nle = C q̇ + G, G) in scalar arithmetic (the same formulas as :meth:`mass_matrix`,
         :meth:`coriolis`, :meth:`gravity`; equal to round-off, tested). Compiled when the kernels are
-        built (the same operations, bit for bit: test/test_compiled.py)."""
+        built (the same operations, bit for bit: test/unit/core/test_compiled.py)."""
         if self._kern is not None:
             out = self._kern.two_link(q, dq, self._P)
             if out is not None:

@@ -6,7 +6,7 @@
   · r(t), with a C² ramp r(t) (quintic smoothstep over ``ramp`` seconds) so that q_d, q̇_d and q̈_d
   start at q0, 0, 0: the arm starts on the reference at rest and the first torque can be zero.
   Its evaluation has a compiled path (``compiled``; docs/speed.md), bit for bit this numpy code
-  (test/test_compiled.py).
+  (test/unit/core/test_compiled.py).
 """
 from __future__ import annotations
 

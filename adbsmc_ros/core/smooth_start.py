@@ -10,7 +10,7 @@ the user's (libfranka's ``limit_rate`` is off since 0.10), so it sits between th
 (``rate_max`` 900 N·m/s by default, Δt = ``control_dt``, ``tau_max`` per joint). A command that is
 None, of the wrong size or not finite never goes out: the last output is held (counted in
 ``nonfinite``); :meth:`SmoothStart.ramp_down` steps towards zero at the rate bound. State in
-:class:`SmoothStartState`; a compiled running cycle held to this code by test/test_compiled.py.
+:class:`SmoothStartState`; a compiled running cycle held to this code by test/unit/core/test_compiled.py.
 docs/safety.md.
 """
 from __future__ import annotations

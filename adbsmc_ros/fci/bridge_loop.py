@@ -7,7 +7,7 @@ as the controller tags), FCI's lost-packet rules (:class:`PacketRules`; the 20-i
 ``LoopConfig.lost_packet_abort``), an optional :class:`WriteFilter` between the matched command and
 ``backend.write`` (hardware: the command guard), a stop that lets the filter ramp to rest, and the
 counters, jitter and latency of the summary. Promises: no rclpy, no wall time of its own (every rule
-is a fake-clock test in ``test/test_fci_loop.py``).
+is a fake-clock test in ``test/unit/fci/test_fci_loop.py``).
 docs/sim_bridge.md ("The bridge in three parts") and docs/ros_graph.md ("Timing modes") tell the rules.
 """
 from __future__ import annotations

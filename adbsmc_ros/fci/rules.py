@@ -12,7 +12,7 @@ rate rule on the command as sent (``controller_torque_discontinuity``, or clippe
 position and velocity limits; joint and cartesian reflexes (franka_ros2's default thresholds); after
 any error Reflex until :meth:`FciRules.recover` (refused while a loop runs); guiding back inside the
 limits. Lost packets and the success rate are the loop's (``PacketRules``, which calls :meth:`FciRules.abort`).
-Nothing non-finite comes out; a compiled running cycle is held to this code by test/test_compiled.py.
+Nothing non-finite comes out; a compiled running cycle is held to this code by test/unit/core/test_compiled.py.
 Every rule: docs/sim_bridge.md.
 """
 from __future__ import annotations

@@ -5,7 +5,7 @@
 ``launch/hardware.launch.py`` turns :func:`hardware_graph` into franka_bringup's launch (included),
 the ros2_control spawner of the effort controller, our controller, the injector and a
 ``ros2 bag record``. Nothing here imports rclpy or launch: the description is tested without them
-(``test/test_graph_description.py``) and cannot drift from what ``adbsmc run`` starts, because
+(``test/unit/commands/test_graph_description.py``) and cannot drift from what ``adbsmc run`` starts, because
 ``adbsmc run`` starts exactly these :class:`NodeSpec`.
 
 A :class:`NodeSpec` is what a ``launch_ros.actions.Node`` needs — package, executable, node name,

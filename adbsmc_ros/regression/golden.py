@@ -48,7 +48,7 @@ RECORD_COMMAND = "adbsmc golden record --update"
 #: The allowances leave room for last-bit differences (a BLAS or CPU-dispatch change, a faster but
 #: reordered implementation: ~1e-16 relative per step, which a stable loop does not amplify past
 #: ~1e-12) and stay far below any control effect: the tracking error is ~1e-4 rad, and a 1e-6 rad
-#: state or a 1e-3 N·m command change is a failure (test/test_golden.py). τ and q̇ get 100× q's
+#: state or a 1e-3 N·m command change is a failure (test/unit/commands/test_golden.py). τ and q̇ get 100× q's
 #: allowance: the loop's gain from q to τ is ~1e2–1e3 N·m/rad.
 TOLERANCES = {
     "/joint_states": {"position": 1e-9, "velocity": 1e-7},           # rad, rad/s

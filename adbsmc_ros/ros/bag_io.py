@@ -69,7 +69,7 @@ def write_batch(writer, items) -> None:
 
     For rosbags' uncompressed MCAP storage, each message record is packed in one call, with the same
     bookkeeping (the bag's, the file's and the chunk's time ranges, per-channel counts and chunk index, a
-    chunk closed past 1 MiB) and the same bytes as rosbags' own ``Writer.write`` (held to it: test/test_recorder_batch.py);
+    chunk closed past 1 MiB) and the same bytes as rosbags' own ``Writer.write`` (held to it: test/unit/nodes/test_recorder_batch.py);
     any other writer is written message by message through ``writer.write``."""
     global _MESSAGE_HEAD
     storage = getattr(writer, "storage", None)

@@ -9,7 +9,7 @@ subscription: one whose layout bytes (size, encapsulation, frame_id, names, labe
 values, stamps, tags and padding) are those of a known codec is read at that codec's offsets; any other
 goes to rclpy's deserializer, and its layout is learned (at most :data:`MAX_LAYOUTS`) so that a
 publisher with other names, order or sizes is fast from its next message on. Both give the same
-values. test/test_cdr.py holds everything to ``rclpy.serialization``; docs/ros_graph.md ("The message
+values. test/unit/ros/test_cdr.py holds everything to ``rclpy.serialization``; docs/ros_graph.md ("The message
 path in bytes"). Imports no node.
 """
 from __future__ import annotations

@@ -1,0 +1,77 @@
+"""A bag recorded through fci_bridge (franka-sim), then ``adbsmc replay`` and ``adbsmc report`` on it.
+
+What a robot user does (docs/hardware.md "Recording and reporting"): record /joint_states, the
+controller's reference, internals and commands (plus /diagnostics and the bridge's /clock) while
+ADBSMC closes the loop through the FCI bridge; then replay the bag open loop through a fresh
+controller node and compute the metrics from it. The recorder is the project's ``bag_recorder``
+on sim time (as ``ros2 bag record --use-sim-time``), in franka-sim's network namespace with the loop.
+"""
+from __future__ import annotations
+
+import json
+import os
+
+import numpy as np
+from test_fci_bridge_graph import DT, _graph, _start_bridge, _start_controller
+
+
+#: the topics a robot user records (docs/hardware.md), and the bridge's robot-time clock
+TOPICS = ("/joint_states", "/adbsmc_controller/reference", "/adbsmc_controller/internals",
+          "/effort_controller/commands", "/diagnostics", "/clock")
+
+
+def test_fci_bridge_bag_replays_and_reports(tmp_path, franka_sim):
+    from adbsmc_ros.report.bags import read_run, read_topics
+    from adbsmc_ros.regression.replay import TAU_TOL, replay_bag
+    from adbsmc_ros.cli import main as cli_main
+
+    duration = 2.0  # s of robot time: the 1 s ramp-in and 1 s of the sinusoid
+    tmp = tmp_path / "rec"
+    bag = tmp / "bag"
+    with _graph(tmp_path, franka_sim, "rec") as g:
+        g.start_node("recorder", "adbsmc_ros.nodes.recorder_node", expect_exit=False,
+                     params={"path": os.fspath(bag), "topics": ",".join(TOPICS), "use_sim_time": True,
+                             # fci_bridge's loop publishes best effort (adbsmc_ros/ros/qos.py)
+                             "best_effort_topics": "/joint_states,/clock,/diagnostics"})
+        g.wait_for_output("recorder", "ready:", timeout=60)
+        _start_controller(g)
+        g.wait_for_output("controller", "ready:", timeout=60)
+        # the recorder and the controller subscribe /joint_states: torque control starts once both see it
+        _start_bridge(g, tmp, duration=duration, command_timeout=0.1, wait_for_subscribers=2)
+        g.wait("bridge", timeout=180)
+        g.stop("controller")
+        assert g.stop("recorder") == 0
+        summary = json.loads((tmp / "bridge.json").read_text())
+    assert summary["control_exceptions"] == 0, summary
+
+    data = read_topics(os.fspath(bag), list(TOPICS))
+    n_cmd = len(data.get("/effort_controller/commands", []))
+    # the controller answered (nearly) every one of the duration / dt states; the bag holds its commands
+    assert n_cmd >= 0.5 * duration / DT, f"only {n_cmd} commands recorded"
+    assert data.get("/clock"), "fci_bridge's /clock was not recorded"
+
+    res = replay_bag(os.fspath(bag), controller="adbsmc", config="fr3", log_dir=os.fspath(tmp_path / "replay"))
+    assert res.missing == 0, res.text
+    assert res.compared >= n_cmd - 1, res.text  # every recorded command was compared (module docstring)
+    # same code, same libraries, same recorded doubles: the replay must reproduce each command
+    # within replay's own tolerance (TAU_TOL, justified in adbsmc_ros/regression/replay.py)
+    assert res.ok and np.all(res.max_dev <= TAU_TOL), res.text
+
+    # adbsmc report (the command itself): metrics from the same bag (states and reference on equal stamps)
+    out = tmp_path / "report"
+    assert cli_main(["report", os.fspath(bag), "--out", os.fspath(out), "--settle-from", "1.0",
+                     "--controller", "adbsmc", "--scenario", "smooth", "--no-plots"]) == 0
+    saved = json.loads((out / "metrics.json").read_text())
+    assert len(saved) == 1
+    m = saved[0]
+    assert read_run(os.fspath(bag)).info["aligned"] == "stamp"
+    # the metrics recomputed independently from the bag's states and references at equal stamps
+    st = {(int(s.header.stamp.sec), int(s.header.stamp.nanosec)): np.asarray(s.position) for s in data["/joint_states"]}
+    refs = [(r.header.stamp.sec + 1e-9 * r.header.stamp.nanosec, st.get((int(r.header.stamp.sec),
+             int(r.header.stamp.nanosec))), np.asarray(r.position)) for r in data["/adbsmc_controller/reference"]]
+    t0 = next(t for t, q, _ in refs if q is not None)  # read_run's time 0: the first stamp of both
+    e = np.array([q - qd for t, q, qd in refs if q is not None and t - t0 >= 1.0 - 1e-9])
+    assert len(e) > 100
+    np.testing.assert_allclose(m["settled"]["max_abs_pooled"], np.abs(e).max(), rtol=1e-12)
+    # and the loop tracked (the bound of test_fci_bridge_graph.py: 5 % of the 0.2 rad amplitude)
+    assert m["settled"]["max_abs_pooled"] < 0.01, m["settled"]

@@ -1,0 +1,233 @@
+"""The live view (adbsmc_ros/report/live.py) over the Foxglove WebSocket protocol, loopback only.
+
+A protocol client (test/helpers/foxglove_client.py, the ``websockets`` package) subscribes like Foxglove does
+and decodes what it receives with rosbags; the expected values are the bag's, read with the
+independent ``mcap`` reader. Two paths: a bag served by ``adbsmc live`` and the rclpy relay node that
+``adbsmc run --foxglove`` starts (real process on a private ROS domain, fed the bag's messages).
+"""
+from __future__ import annotations
+
+import functools
+import os
+import re
+import struct
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from helpers import foxglove_client  # noqa: E402
+from helpers.paths import DATA, REPO
+
+BAG = os.path.join(DATA, "report", "adbsmc_impact", "bag")
+GOLDEN = os.path.join(DATA, "golden", "adbsmc_joint_step", "bag")
+
+
+def _bag_states(bag):
+    """{stamp_ns: (name, position, velocity)} and the raw CDR of /joint_states, via the mcap library."""
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    values, raw = {}, []
+    path = os.path.join(bag, next(f for f in os.listdir(bag) if f.endswith(".mcap")))
+    with open(path, "rb") as fh:
+        for _s, _ch, msg, m in make_reader(fh, decoder_factories=[DecoderFactory()]).iter_decoded_messages(
+                topics=["/joint_states"]):
+            st = m.header.stamp.sec * 10**9 + m.header.stamp.nanosec
+            if st not in values:
+                values[st] = (tuple(m.name), np.array(m.position), np.array(m.velocity))
+                raw.append((st, bytes(msg.data)))
+    return values, raw
+
+
+@functools.lru_cache(maxsize=1)
+def _typestore():
+    from rosbags.typesys import Stores, get_typestore
+
+    return get_typestore(Stores.ROS2_JAZZY)
+
+
+def _decode(payload):
+    return _typestore().deserialize_cdr(payload, "sensor_msgs/msg/JointState")
+
+
+def _check_equal(received, expected):
+    for log_time, payload in received:
+        m = _decode(payload)
+        st = m.header.stamp.sec * 10**9 + m.header.stamp.nanosec
+        assert st in expected, f"a state with a stamp the bag does not have: {st}"
+        name, q, dq = expected[st]
+        assert tuple(m.name) == name
+        np.testing.assert_array_equal(m.position, q, err_msg=f"q at {st} ns")
+        np.testing.assert_array_equal(m.velocity, dq, err_msg=f"dq at {st} ns")
+        assert log_time == st, "logged at the header stamp"
+
+
+def test_bag_served_over_foxglove_websocket_equals_the_bag():
+    from adbsmc_ros.report.live import HOST, serve_bag
+
+    expected, _raw = _bag_states(BAG)
+    ready, stop, port = threading.Event(), threading.Event(), {}
+    result = {}
+
+    def serve():
+        result["sent"] = serve_bag(BAG, port=0, rate=4.0, wait_client=True, topics=["/joint_states", "/diagnostics"],
+                                   log=lambda *a: None, stop=stop,
+                                   ready=lambda s: (port.update(port=s.port), ready.set()))
+
+    th = threading.Thread(target=serve, daemon=True)
+    th.start()
+    try:
+        assert ready.wait(30), "the server did not start"
+        assert HOST == "127.0.0.1"
+        got, chans = foxglove_client.collect(f"ws://{HOST}:{port['port']}", ["/joint_states"],
+                                             lambda g: len(g["/joint_states"]) >= len(expected), timeout=60)
+    finally:
+        stop.set()
+        th.join(30)
+    js = [c for c in chans.values() if c["topic"] == "/joint_states"]
+    assert js and js[0]["encoding"] == "cdr" and js[0]["schemaEncoding"] == "ros2msg"
+    assert js[0]["schemaName"] == "sensor_msgs/msg/JointState" and "float64[] position" in js[0]["schema"]
+    assert {c["topic"] for c in chans.values()} == {"/joint_states", "/diagnostics"}
+    assert len(got["/joint_states"]) == len(expected) == 3300, "every state of the bag arrives"
+    _check_equal(got["/joint_states"], expected)
+
+
+def test_bag_server_rejects_bad_input(tmp_path):
+    from adbsmc_ros.report.live import serve_bag
+
+    with pytest.raises(FileNotFoundError):
+        serve_bag(str(tmp_path / "missing"), port=0, log=lambda *a: None)
+    with pytest.raises(ValueError, match="rate"):
+        serve_bag(BAG, port=0, rate=-1.0, log=lambda *a: None)
+
+
+def test_relay_node_forwards_joint_states_from_the_graph(tmp_path):
+    """The relay process subscribes on a private domain; a participant here publishes the golden bag's
+    /joint_states (raw CDR, as recorded); the Foxglove client receives exactly those values."""
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import JointState
+
+    from adbsmc_ros.graph.supervisor import Graph
+
+    expected, raw = _bag_states(GOLDEN)
+    raw = raw[:300]
+    want = {st for st, _ in raw}
+    with Graph(log_dir=str(tmp_path / "logs")) as g:
+        g.start_node("foxglove", "adbsmc_ros.nodes.foxglove_relay", args=["--port", "0", "--topics", "/joint_states"],
+                     expect_exit=False)
+        line = g.wait_for_output("foxglove", r"ready: foxglove relay on ws://127\.0\.0\.1:(\d+)", timeout=60)
+        port = int(line.group(1))
+        got, done, seen = {}, threading.Event(), set()
+
+        def until(r):  # cheap (the client must keep up): the stamp from the CDR header of the new messages only
+            new = r["/joint_states"][len(got.setdefault("n", [])):]
+            got["n"].extend(new)
+            for _t, p in new:
+                sec, nsec = struct.unpack_from("<iI", p, 4)
+                seen.add(sec * 10**9 + nsec)
+            return want <= seen or done.is_set()
+
+        def client():
+            got["r"], got["c"] = foxglove_client.collect(f"ws://127.0.0.1:{port}", ["/joint_states"], until, timeout=90)
+
+        th = threading.Thread(target=client, daemon=True)
+        th.start()
+        with g.participant("feeder") as (node, ex):
+            pub = node.create_publisher(JointState, "/joint_states", QoSProfile(depth=1000,
+                                                                                reliability=ReliabilityPolicy.RELIABLE))
+            deadline = time.monotonic() + 90
+            while th.is_alive() and time.monotonic() < deadline:  # until the client has every state (discovery)
+                for _st, payload in raw:
+                    pub.publish(payload)
+                    time.sleep(0.001)
+                    if not th.is_alive():
+                        break
+                ex.spin_once(timeout_sec=0.01)
+        done.set()
+        th.join(30)
+        log = open(g.nodes["foxglove"].log_path, encoding="utf-8").read()
+        assert re.search(r"ready: foxglove relay on ws://127\.0\.0\.1:", log), "the relay binds to loopback only"
+    received = got["r"]["/joint_states"]
+    stamps = {_decode(p).header.stamp.sec * 10**9 + _decode(p).header.stamp.nanosec for _t, p in received}
+    assert want <= stamps, f"{len(want - stamps)} of the bag's states never arrived"
+    _check_equal(received, expected)
+
+
+def test_foxglove_layout_names_topics_and_fields_that_exist():
+    """docs/foxglove_layout.json: valid JSON, every panel of the tree configured, every path on a topic the
+    recorder writes, and every internals index the label the plot claims (checked on the full-topic bag)."""
+    import json
+
+    from adbsmc_ros.report.bags import read_topics
+    from adbsmc_ros.nodes.recorder_node import DEFAULT_TOPICS
+
+    layout = json.load(open(os.path.join(REPO, "docs", "foxglove_layout.json"), encoding="utf-8"))
+    cfg = layout["configById"]
+
+    def leaves(node):
+        return [node] if isinstance(node, str) else leaves(node["first"]) + leaves(node["second"])
+
+    assert sorted(leaves(layout["layout"])) == sorted(cfg), "panels in the tree = panels configured"
+    paths = [p["value"] for c in cfg.values() for p in c.get("paths", [])]
+    paths += [c[k] for c in cfg.values() for k in ("topicPath", "topicToRender") if k in c]
+    for p in paths:
+        topic = "/" + p.lstrip("/").split(".")[0]
+        assert topic in DEFAULT_TOPICS, f"{p}: {topic} is not recorded"
+    labels = list(read_topics(BAG, ["/adbsmc_controller/internals"])["/adbsmc_controller/internals"][0].name)
+    claims = {"s": "s[{}]", "h_hat": "h_hat", "K_hat": "K_hat[{}]", "xi_hat": "xi_hat[{}]"}
+    for c in cfg.values():
+        for p in c.get("paths", []):
+            m = re.fullmatch(r"/adbsmc_controller/internals\.position\[(\d+)\]", p["value"])
+            if not m:
+                continue
+            label = labels[int(m.group(1))]
+            key = re.match(r"[A-Za-z_]+", p["label"]).group(0)
+            want = claims[key]
+            if "{}" in want:
+                digits = re.search(r"\d+$", p["label"]).group(0)
+                want = want.format(int(digits) - (0 if key == "K_hat" else 1))
+            assert label == want, f"{p['value']} is {label!r}, the plot calls it {p['label']!r}"
+
+
+@pytest.mark.slow
+def test_adbsmc_run_with_foxglove_and_video(tmp_path):
+    """`adbsmc run --foxglove --video` end to end (5 s lockstep): a client connected during the run gets
+    /joint_states equal to what the run's bag holds; the run writes report.html and a video of 30 frames per second."""
+    from adbsmc_ros.graph.run import run_graph
+
+    port, ready, got = {}, threading.Event(), {}
+
+    def log(line, *a, **k):
+        m = re.search(r"ready: foxglove relay on ws://127\.0\.0\.1:(\d+)", str(line))
+        if m:
+            port["p"] = int(m.group(1))
+            ready.set()
+
+    def client():
+        if ready.wait(120):
+            got["r"], _ = foxglove_client.collect(f"ws://127.0.0.1:{port['p']}", ["/joint_states"], lambda r: False,
+                                                  timeout=180)
+
+    th = threading.Thread(target=client, daemon=True)
+    th.start()
+    out = tmp_path / "run"
+    # 5 s: on an idle machine a 1 s lockstep run (~0.8 s wall) ended before the client had subscribed
+    run_graph("adbsmc", "impact", 5.0, "lockstep", str(out), log=log, video=True, foxglove_port=0)
+    th.join(60)
+    expected, _raw = _bag_states(str(out / "bag"))
+    received = got["r"]["/joint_states"]
+    assert received, "the client received no state"
+    _check_equal(received, expected)
+    assert (out / "report.html").stat().st_size > 1_000_000
+    # the controller waited for the recorder as well as the relay (wait_for_subscribers + 1): its first
+    # answer, to state 0, is in the bag (with the relay counted as "the" subscriber it was not: 41 ms lost)
+    from adbsmc_ros.report.bags import read_topics
+
+    refs = read_topics(str(out / "bag"), ["/adbsmc_controller/reference"])["/adbsmc_controller/reference"]
+    assert min(m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in refs) == 0
+    import imageio_ffmpeg
+
+    samples = len(expected)  # states in the bag (5000 unless the recorder lost one under load)
+    assert imageio_ffmpeg.count_frames_and_secs(str(out / "video.mp4"))[0] == round(samples * 0.001 * 30)

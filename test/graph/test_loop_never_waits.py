@@ -1,0 +1,143 @@
+"""The bridge's realtime loop never waits on a reader (issue 16, item 3; docs/ros_graph.md "QoS of the loop").
+
+Real graphs (Graph: subprocesses, private domain). A realtime ``mujoco_bridge`` runs its duration while the
+graph's recorder — with the parameters ``adbsmc run`` gives it in realtime — is frozen with SIGSTOP and
+thawed again; and while a controller drives it into an FCI error. Judged by steps and the end, never by
+a wall-clock rate: the bridge runs all N steps and exits 0, the recorder only loses samples (and records
+again once thawed). Where SCHED_FIFO is permitted, a second run puts the bridge at priority 80 pinned to
+one CPU with the starved recorder on the same CPU (the topology of issue 16) under RLIMIT_RTTIME, so a
+loop that spins instead of sleeping is killed by the kernel (a failure) instead of starving the machine.
+"""
+from __future__ import annotations
+
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from adbsmc_ros.graph.supervisor import Graph, ros_param_args
+from helpers.paths import HELPERS
+from helpers.constants import START_TIMEOUT
+
+PD_HOLD = {"env": {"PYTHONPATH": HELPERS}}
+DT = 0.001
+DURATION = 10.0  # s of sim time (= wall time: realtime); start-up and discovery on a loaded machine took up to
+#                  2.9 s before the freeze (CI with both cores busy): the loop must run on well past the thaw
+RUN_TIMEOUT = 120.0  # s: the bridge's whole run; a loop that stalls never ends (the old bug: > 10 min)
+FROZEN = 1.0  # s (wall) the recorder stays stopped: ≥ 1000 states it cannot take
+#: RLIMIT_RTTIME for the SCHED_FIFO run [µs of CPU without a blocking call]: SIGXCPU, then SIGKILL. The loop
+#: sleeps every cycle; start-up (MuJoCo, Pinocchio imports) runs before the priority is set
+RTTIME_US = (500_000, 1_000_000)
+
+PROBE = ("import os\n"
+         "try:\n"
+         "    os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))\n"
+         "    print('permitted')\n"
+         "except PermissionError:\n"
+         "    print('refused')\n")
+
+
+def _fifo_permitted() -> bool:
+    out = subprocess.run([sys.executable, "-c", PROBE], capture_output=True, text=True, timeout=30)
+    return out.stdout.strip() == "permitted"
+
+
+#: run "python -c RTTIME -m module ...": RLIMIT_RTTIME set in the child only (a process cannot raise its own
+#: hard limit again without CAP_SYS_RESOURCE), then exec
+RTTIME = ("import os, resource, sys; resource.setrlimit(resource.RLIMIT_RTTIME, (%d, %d)); "
+          "os.execv(sys.executable, [sys.executable, *sys.argv[1:]])" % RTTIME_US)
+
+
+def _recorder_params(bag: str) -> dict:
+    """The recorder exactly as ``adbsmc run`` starts it in realtime (graph description), on the bridge's topics."""
+    from adbsmc_ros.graph.description import sim_graph
+
+    spec = {s.key: s for s in sim_graph("adbsmc", "impact", DURATION, "realtime", DT, [0.0] * 7,
+                                        [f"panda_joint{i}" for i in range(1, 8)], bag)}["recorder"]
+    return {**spec.parameters, "topics": "/joint_states,/clock,/mujoco_bridge/external_torque_truth,/diagnostics",
+            "drain_timeout": 10.0}
+
+
+def _last_progress(g) -> float:
+    found = re.findall(r"progress: sim time ([0-9.]+) s", g.nodes["recorder"].output())
+    return float(found[-1]) if found else 0.0
+
+
+def _run(tmp_path, fifo: bool, controller: dict | None = None):
+    run = tmp_path / "run"
+    cpu = str(sorted(os.sched_getaffinity(0))[0])
+    rt = {"rt_priority": 80, "cpu_affinity": cpu} if fifo else {}
+    with Graph(log_dir=run / "logs") as g:
+        g.start_node("recorder", "adbsmc_ros.nodes.recorder_node", expect_exit=False,
+                     params={**_recorder_params(str(run / "bag")), "progress_period": 0.2,
+                             **({"cpu_affinity": cpu} if fifo else {})})  # starved: same CPU, ordinary priority
+        g.wait_for_output("recorder", r"ready: recording", timeout=START_TIMEOUT)
+        bridge = ros_param_args({"timing": "realtime", "duration": DURATION, "summary_path": str(run / "bridge.json"),
+                                 **rt})
+        g.start("bridge", [g.python, *(["-c", RTTIME] if fifo else []), "-m", "sim_bridge.mujoco_bridge", *bridge])
+        if controller is not None:
+            g.start_node("controller", "pd_hold_node", **PD_HOLD, params=controller, expect_exit=False)
+        g.wait_for_output("recorder", r"publisher matched on /joint_states\n", timeout=START_TIMEOUT)
+        g.wait_for_output("recorder", r"progress: sim time [0-9.]+ s", timeout=START_TIMEOUT)
+        assert g.nodes["bridge"].running(), "the bridge ended before the recorder was stopped; raise DURATION"
+        before = _last_progress(g)
+        g.signal("recorder", signal.SIGSTOP)
+        time.sleep(FROZEN)  # the loop runs on; the stopped reader's queue overflows
+        g.signal("recorder", signal.SIGCONT)
+        rc = g.wait("bridge", timeout=RUN_TIMEOUT)
+        assert rc == 0, f"bridge exit code {rc} (a negative code is a signal: -24 SIGXCPU, -9 SIGKILL = RLIMIT_RTTIME)"
+        assert g.stop("recorder", timeout=30.0) == 0
+    summary = json.loads((run / "bridge.json").read_text())
+    from adbsmc_ros.report.bags import read_topics
+
+    states = read_topics(str(run / "bag"), ["/joint_states"])["/joint_states"]
+    import yaml
+
+    meta = yaml.safe_load((run / "bag" / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    return summary, states, before, meta
+
+
+def _check(summary, states, before, meta):
+    n = round(DURATION / DT)
+    # the loop ran its duration: every step, one state per cycle, and ended on its own (exit 0 above)
+    assert summary["steps"] == n and summary["states_published"] == n, summary
+    assert summary["all_finite"] and not summary["diverged"]
+    # the reader only lost samples: fewer than published, and it recorded again once thawed
+    stamps = sorted(m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for m in states)
+    assert 0 < len(states) < n, len(states)
+    assert stamps[-1] > before + 0.1, (stamps[-1], before)
+    # what the loop publishes is offered best effort (adbsmc_ros/ros/qos.py): nothing the loop must wait for
+    topic = {t["topic_metadata"]["name"]: t["topic_metadata"] for t in meta["topics_with_message_count"]}
+    offered = topic["/joint_states"]["offered_qos_profiles"]
+    assert offered and all(q["reliability"] == "best_effort" for q in offered), offered
+
+
+def test_realtime_loop_finishes_while_its_reader_is_frozen(tmp_path):
+    _check(*_run(tmp_path, fifo=False))
+
+
+#: a PD that jumps by ~3 N·m in its second command (kp · amplitude · 2π f · 1 ms): the bridge raises
+#: controller_torque_discontinuity (FCI's 1 N·m per cycle) and brakes; the loop must still run to its end
+JUMPER = {"kp": [1000.0] * 7, "kd": [0.0] * 7, "amplitude": [0.5] * 7, "frequency": 1.0, "max_torque_step": 5.0}
+
+
+def test_realtime_loop_finishes_after_an_fci_error_with_its_reader_frozen(tmp_path):
+    summary, states, before, meta = _run(tmp_path, fifo=False, controller=JUMPER)
+    _check(summary, states, before, meta)
+    assert summary["error_events"], summary  # an FCI error stopped the robot (which one depends on the load)
+    assert summary["robot_mode"] == "Reflex"
+
+
+def test_realtime_loop_at_sched_fifo_finishes_with_a_starved_reader_on_its_cpu(tmp_path):
+    """Issue 16's topology: bridge SCHED_FIFO 80 pinned to one CPU, the recorder on the same CPU, an FCI
+    error, the recorder stopped and thawed. Under RLIMIT_RTTIME a spinning loop is killed (exit -24/-9)."""
+    if not _fifo_permitted():
+        pytest.skip("SCHED_FIFO is not permitted here (no CAP_SYS_NICE / rtprio limit): the SIGSTOP tests cover it")
+    summary, states, before, meta = _run(tmp_path, fifo=True, controller=JUMPER)
+    _check(summary, states, before, meta)
+    assert summary["error_events"], summary
