@@ -14,6 +14,14 @@ def panda_model():
 
 
 @pytest.fixture(scope="session")
+def panda_setup():
+    """The Panda's setup file as the nodes load it (gains, reference), built once."""
+    from adbsmc_ros.core.config import load_panda_setup
+
+    return load_panda_setup()
+
+
+@pytest.fixture(scope="session")
 def paper_config():
     from adbsmc_ros.offline.two_dof import load_paper_config
 

@@ -18,9 +18,9 @@ import pytest
 from numpy.testing import assert_allclose
 
 from adbsmc_ros.core import compiled
-from adbsmc_ros.core.config import load_panda_setup
 from adbsmc_ros.core.controllers import CONTROLLERS, Reference, make_controller
 from adbsmc_ros.core.models import ScaledModel, TwoLinkModel
+from helpers.laws import trajectory
 
 REL = 1e-12
 N_STEPS = 300
@@ -73,21 +73,6 @@ class Worst:
             assert_allclose(g, w, rtol=0, atol=REL * max(scale, 1e-300), err_msg=f"{self.name}: {k} (scale {scale:.3g})")
 
 
-def trajectory(reference, n, steps, seed, variable_dt):
-    """States off the reference (|e| on both sides of the boundary layers, ė of both signs), a constant
-    or jittered period."""
-    rng = np.random.default_rng(seed)
-    dts = 1e-3 * (1.0 + (0.3 * rng.uniform(-1, 1, steps) if variable_dt else np.zeros(steps)))
-    t = np.concatenate([[0.0], np.cumsum(dts[:-1])])
-    out = []
-    for k in range(steps):
-        ref = reference(t[k])
-        q = ref.q_d + 0.02 * np.sin(7.0 * t[k] + np.arange(n)) + 1e-3 * rng.standard_normal(n)
-        dq = ref.dq_d + 0.3 * np.cos(5.0 * t[k] + 2.0 * np.arange(n)) + 1e-2 * rng.standard_normal(n)
-        out.append((float(t[k]), q, dq, ref))
-    return out
-
-
 def drive(name, fast, ref, traj, clip):
     w = Worst(name)
     _, q0, dq0, _ = traj[0]
@@ -111,11 +96,6 @@ def drive(name, fast, ref, traj, clip):
         w.add("observer.z", fast.observer.state.z, ref.observer.state.z)
     w.check(nonzero=("tau",))
     return w
-
-
-@pytest.fixture(scope="module")
-def panda_setup():
-    return load_panda_setup()
 
 
 @compiled_only

@@ -23,7 +23,7 @@ from numpy.testing import assert_allclose
 from adbsmc_ros.core.controllers import CONTROLLERS, Reference, make_controller
 from adbsmc_ros.core.models import ScaledModel, TwoLinkModel
 from adbsmc_ros.core.observer import DisturbanceObserver
-from adbsmc_ros.core.config import load_panda_setup
+from helpers.laws import trajectory
 
 REL = 1e-12   # relative to each quantity's largest |value| over the run: round-off only
 N_STEPS = 300
@@ -144,21 +144,6 @@ def slow_baseline(name, model, p, state, t, q, dq, ref):
 
 # -- drive both with the same inputs ----------------------------------------------------------------
 
-def trajectory(reference, n, steps, seed, variable_dt):
-    """States off a reference (so every term is active: |e| on both sides of δ, ė of both signs),
-    times with a constant or a jittered period, and a 'sent' torque that differs from the law's."""
-    rng = np.random.default_rng(seed)
-    dts = 1e-3 * (1.0 + (0.3 * rng.uniform(-1, 1, steps) if variable_dt else np.zeros(steps)))
-    t = np.concatenate([[0.0], np.cumsum(dts[:-1])])
-    out = []
-    for k in range(steps):
-        ref = reference(t[k])
-        q = ref.q_d + 0.02 * np.sin(7.0 * t[k] + np.arange(n)) + 1e-3 * rng.standard_normal(n)
-        dq = ref.dq_d + 0.3 * np.cos(5.0 * t[k] + 2.0 * np.arange(n)) + 1e-2 * rng.standard_normal(n)
-        out.append((float(t[k]), q, dq, ref))
-    return out
-
-
 def compare(name, lean, slow_step, slow_set, traj, clip):
     got, want = {}, {}
     for t, q, dq, ref in traj:
@@ -178,11 +163,6 @@ def compare(name, lean, slow_step, slow_set, traj, clip):
         assert scale > 0.0, f"{name}: {k} is identically zero: the comparison would prove nothing"
         assert_allclose(g, w, rtol=0, atol=REL * scale, err_msg=f"{name}: {k} (scale {scale:.3g})")
     return got
-
-
-@pytest.fixture(scope="module")
-def panda_setup():
-    return load_panda_setup()
 
 
 @pytest.mark.parametrize("robot_adds_gravity", [True, False])
