@@ -21,6 +21,7 @@ from adbsmc_ros.core import compiled
 from adbsmc_ros.core.controllers import CONTROLLERS, Reference, make_controller
 from adbsmc_ros.core.models import ScaledModel, TwoLinkModel
 from helpers.laws import trajectory
+from adbsmc_ros.core.models import PANDA_ARM_JOINTS
 
 REL = 1e-12
 N_STEPS = 300
@@ -522,7 +523,7 @@ def test_two_link_dynamics_compiled_is_bit_for_bit():
 # These kernels copy and lay out values, and the disturbance kernels do the numpy code's element-wise
 # operations: every comparison below is bit for bit (assert_array_equal), not REL.
 
-PANDA_JOINTS = tuple(f"panda_joint{i}" for i in range(1, 8))
+PANDA_JOINTS = PANDA_ARM_JOINTS
 
 
 def _state_forms(rng, q, dq):

@@ -18,9 +18,10 @@ import numpy as np
 import pytest
 
 from adbsmc_ros.core import compiled
+from adbsmc_ros.core.models import PANDA_ARM_JOINTS
 
 MODULES = ("adbsmc_ros.core._kernels", "adbsmc_ros.fci._fci_kernels", "sim_bridge._plant_kernels")
-PANDA_JOINTS = tuple(f"panda_joint{i}" for i in range(1, 8))
+PANDA_JOINTS = PANDA_ARM_JOINTS
 
 #: per kernel, the positions of its read-only array arguments (tuples / dicts there: every array in them);
 #: every other array argument is an output or an in-out buffer (aligned only)

@@ -18,8 +18,9 @@ import pytest
 from adbsmc_ros.core.disturbances import RandomTorque
 from adbsmc_ros.core.injection import Injection
 from adbsmc_ros.core.scenarios import load_scenario
+from adbsmc_ros.core.models import PANDA_ARM_JOINTS
 
-JOINTS = [f"panda_joint{i}" for i in range(1, 8)]
+JOINTS = list(PANDA_ARM_JOINTS)
 DT_NS = 1_000_000
 #: cycles measured after the warm-up: one RandomTorque window, so that the generator draws (and drops) two
 #: chunks in the measured span

@@ -9,9 +9,10 @@ import numpy as np
 import pytest
 
 from adbsmc_ros.core.control_loop import ControlLoop, StateRejected
+from adbsmc_ros.core.models import PANDA_ARM_JOINTS
 
 HOME = [0.0, -0.785398163397, 0.0, -2.356194490192, 0.0, 1.570796326795, 0.785398163397]
-PANDA = [f"panda_joint{i}" for i in range(1, 8)]
+PANDA = list(PANDA_ARM_JOINTS)
 
 
 @pytest.fixture(scope="module")

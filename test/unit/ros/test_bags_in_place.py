@@ -13,6 +13,7 @@ import pytest
 
 from adbsmc_ros.report.bags import read_topics
 from helpers.paths import DATA
+from adbsmc_ros.core.models import PANDA_ARM_JOINTS
 
 JS, FA = "sensor_msgs/msg/JointState", "std_msgs/msg/Float64MultiArray"
 
@@ -37,7 +38,7 @@ def _write_bag(path):
         dim = [T["std_msgs/msg/MultiArrayDimension"](label=lab, size=s, stride=st) for lab, s, st in dims]
         return T[FA](layout=T["std_msgs/msg/MultiArrayLayout"](dim=dim, data_offset=k), data=rng.normal(size=n))
 
-    arm = [f"panda_joint{i}" for i in range(1, 8)]
+    arm = list(PANDA_ARM_JOINTS)
     with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as w:
         cs = w.add_connection("/joint_states", JS, typestore=ts)
         cc = w.add_connection("/commands", FA, typestore=ts)

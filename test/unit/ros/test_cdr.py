@@ -30,10 +30,11 @@ from rclpy.serialization import deserialize_message, serialize_message  # noqa: 
 from rosgraph_msgs.msg import Clock  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension  # noqa: E402
+from adbsmc_ros.core.models import PANDA_ARM_JOINTS
 
 PROFILE = settings(max_examples=80, deadline=None, derandomize=True,
                    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
-PANDA = [f"panda_joint{i}" for i in range(1, 8)]
+PANDA = list(PANDA_ARM_JOINTS)
 
 
 def _from_bits(u: int) -> float:
