@@ -10,6 +10,7 @@ import pytest
 
 from adbsmc_ros.core.control_loop import ControlLoop, StateRejected
 from adbsmc_ros.core.models import PANDA_ARM_JOINTS
+from helpers import msgs
 
 HOME = [0.0, -0.785398163397, 0.0, -2.356194490192, 0.0, 1.570796326795, 0.785398163397]
 PANDA = list(PANDA_ARM_JOINTS)
@@ -213,12 +214,7 @@ def injector(monkeypatch):
 
 
 def _state(names, t_ns, q, dq):
-    from sensor_msgs.msg import JointState
-
-    m = JointState()
-    m.header.stamp.sec, m.header.stamp.nanosec = t_ns // 1_000_000_000, t_ns % 1_000_000_000
-    m.name, m.position, m.velocity = list(names), [float(x) for x in q], [float(x) for x in dq]
-    return m
+    return msgs.joint_state(names, t_ns, q, dq)
 
 
 @pytest.mark.parametrize("case, names, q, dq, words", [

@@ -31,6 +31,7 @@ from rosgraph_msgs.msg import Clock  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension  # noqa: E402
 from adbsmc_ros.core.models import PANDA_ARM_JOINTS
+from helpers import msgs
 
 PROFILE = settings(max_examples=80, deadline=None, derandomize=True,
                    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
@@ -55,12 +56,7 @@ def bits(a) -> bytes:
 
 
 def joint_state(names, frame_id, t_ns, pos, vel, eff) -> JointState:
-    m = JointState()
-    m.header.stamp.sec, m.header.stamp.nanosec = t_ns // 1_000_000_000, t_ns % 1_000_000_000
-    m.header.frame_id = frame_id
-    m.name = list(names)
-    m.position, m.velocity, m.effort = list(pos), list(vel), list(eff)
-    return m
+    return msgs.joint_state(names, t_ns, pos, vel, eff, frame_id=frame_id)
 
 
 def multi_array(dims, offset, data) -> Float64MultiArray:
