@@ -64,8 +64,8 @@ lint: $(STAMP)
 	$(VENV)/bin/lint-imports
 
 # the C kernels (docs/speed.md, the compiled path) are built by the editable install: rebuild when they change
-KERNEL_SRC := $(wildcard adbsmc_ros/core/*.c adbsmc_ros/core/*.h adbsmc_ros/fci/*.c sim_bridge/*.c sim_bridge/*.h \
-  adbsmc_ros/experiments/*.c)
+KERNEL_SRC := $(wildcard adbsmc_ros/core/*.c adbsmc_ros/core/csrc/*.[ch] adbsmc_ros/fci/*.c adbsmc_ros/fci/csrc/*.h \
+  sim_bridge/*.c sim_bridge/csrc/*.h adbsmc_ros/offline/*.c)
 
 $(STAMP): requirements.txt constraints.txt setup.py $(KERNEL_SRC)
 	@if [ ! -x $(PY) ]; then \

@@ -15,18 +15,23 @@ def _kernel_extensions():
         import numpy
     except ImportError:  # no numpy at build time: the numpy path only
         return []
-    common = {
-        "include_dirs": [numpy.get_include(), "adbsmc_ros/core", "sim_bridge"],
-        "depends": ["adbsmc_ros/core/_kernels_common.h", "adbsmc_ros/core/_law_kernels.h", "sim_bridge/_twolink_rk4.h"],
-        # IEEE arithmetic as numpy's: no fused multiply-add, no fast-math
-        "extra_compile_args": ["-O2", "-ffp-contract=off", "-fno-fast-math", "-std=c11"],
-        "optional": True,
-    }
+    # the C of each layer (docs/speed.md, "The compiled path"): an extension sees the headers of its own
+    # layer and of the layers below it, no others (the layers of .importlinter, for the C)
+    core, fci, sim = "adbsmc_ros/core/csrc", "adbsmc_ros/fci/csrc", "sim_bridge/csrc"
+    # IEEE arithmetic as numpy's: no fused multiply-add, no fast-math
+    flags = {"extra_compile_args": ["-O2", "-ffp-contract=off", "-fno-fast-math", "-std=c11"], "optional": True}
+
+    def ext(name, sources, layers, **kw):
+        return Extension(name, sources, include_dirs=[numpy.get_include(), *layers],
+                         depends=sorted(h for d in layers for h in glob(d + "/*.h")), **flags, **kw)
+
     return [
-        Extension("adbsmc_ros.core._kernels", ["adbsmc_ros/core/_kernels.c"], **common),
-        Extension("adbsmc_ros.fci._fci_kernels", ["adbsmc_ros/fci/_fci_kernels.c"], **common),
-        Extension("sim_bridge._plant_kernels", ["sim_bridge/_plant_kernels.c"], **common),
-        Extension("adbsmc_ros.experiments._loop_kernels", ["adbsmc_ros/experiments/_loop_kernels.c"], **common),
+        ext("adbsmc_ros.core._kernels",
+            ["adbsmc_ros/core/_kernels.c", *(f"{core}/bind_{part}.c" for part in ("laws", "signals", "marshal"))],
+            [core], define_macros=[("K_ARRAY_API", "adbsmc_core_kernels_ARRAY_API")]),
+        ext("adbsmc_ros.fci._fci_kernels", ["adbsmc_ros/fci/_fci_kernels.c"], [core, fci]),
+        ext("sim_bridge._plant_kernels", ["sim_bridge/_plant_kernels.c"], [core, sim]),
+        ext("adbsmc_ros.offline._loop_kernels", ["adbsmc_ros/offline/_loop_kernels.c"], [core, sim]),
     ]
 
 

@@ -5,11 +5,12 @@
  * qfrc_applied), after (divergence, q̈, τ_J, the truth's mean, the nominal model's state), estimate
  * (τ̂_ext's raw value and low-pass), wrench (F̂ = (J Jᵀ + εI)⁻¹ J τ̂ by Cholesky), absmax (the input
  * checks' max |τ|). TwoDofPlant: rk4 (one control period of RK4 sub-steps on the paper's 2-DOF arm, the
- * state disturbance w(q, q̇) of the paper's Case One with the campaign's joint friction).
+ * state disturbance w(q, q̇) of the paper's Case One with the campaign's joint friction; its arithmetic in
+ * csrc/twolink_rk4.h, the arm's in adbsmc_ros/core/csrc/twolink.h).
  * Each is the numpy / scalar Python code of its class (the reference) in the same order of operations;
  * test/test_compiled.py holds them to it. Built with -ffp-contract=off. */
-#include "_kernels_common.h"
-#include "_twolink_rk4.h"
+#include "kpy.h"
+#include "twolink_rk4.h"
 
 #define NJ 7
 
@@ -219,28 +220,35 @@ static PyObject *absmax(PyObject *self, PyObject *const *a, Py_ssize_t nargs)
 /* -- the 2-DOF plant ------------------------------------------------------------------------------ */
 
 /* rk4(q, dq, tau, P, W, h, n_substeps, max_speed, q_out, dq_out) -> 1, 0 when |q̇| left max_speed
- * (or became NaN) in a sub-step, -1 when τ is not finite (nothing written); P = [m1, m2, l1, l2, J2, g,
- * scale], W = [has_w, friction, k, b, fc, v0]; TwoDofPlant._rk4_fast's arithmetic */
+ * (or became NaN) in a sub-step, -1 when τ is not finite (nothing written); P = TWOLINK_PLANT_CONSTS,
+ * W = PAPER_W_CONSTS (csrc/twolink_rk4.h); TwoDofPlant._rk4_fast's arithmetic */
 static PyObject *rk4(PyObject *self, PyObject *const *a, Py_ssize_t nargs)
 {
     if (k_nargs(nargs, 10, "rk4"))
         return NULL;
-    double h, vmax;
-    long nsub;
+    double Pbuf[16], Wbuf[16];
+    twolink_rk4_steps steps;
     const kin q = k_in(a[0], 2, "q"), dq = k_in(a[1], 2, "dq"), tau = k_in(a[2], 2, "tau");
-    const kin Pv = k_in(a[3], 7, "P"), Wv = k_in(a[4], 6, "W");
+    const double *Pv = k_consts(a[3], twolink_plant_consts_size(0), "P", Pbuf, 16);
+    const double *Wv = k_consts(a[4], paper_w_consts_size(0), "W", Wbuf, 16);
     double *qo = k_out(a[8], 2, "q_out"), *dqo = k_out(a[9], 2, "dq_out");
-    if (!q.p || !dq.p || !tau.p || !Pv.p || !Wv.p || !qo || !dqo || k_double(a[5], &h) || k_long(a[6], &nsub)
-        || k_double(a[7], &vmax))
+    if (!q.p || !dq.p || !tau.p || !Pv || !Wv || !qo || !dqo || k_double(a[5], &steps.h)
+        || k_long(a[6], &steps.n_substeps) || k_double(a[7], &steps.vmax))
         return NULL;
-    twolink P = {KI(Pv, 0),         KI(Pv, 1),         KI(Pv, 2), KI(Pv, 3), KI(Pv, 4), KI(Pv, 5), KI(Pv, 6),
-                 KI(Wv, 0) != 0.0, KI(Wv, 1) != 0.0, KI(Wv, 2), KI(Wv, 3), KI(Wv, 4), KI(Wv, 5)};
+    const twolink_plant P = twolink_plant_of(Pv, Wv);
     const double t1 = KI(tau, 0), t2 = KI(tau, 1);
     if (!isfinite(t1) || !isfinite(t2))
         return PyLong_FromLong(-1);
     double q0[2] = {KI(q, 0), KI(q, 1)}, dq0[2] = {KI(dq, 0), KI(dq, 1)};
-    return PyLong_FromLong(twolink_rk4(&P, q0, dq0, t1, t2, h, nsub, vmax, qo, dqo));
+    const twolink_rk4_io io = {q0, dq0, qo, dqo};
+    return PyLong_FromLong(twolink_rk4(&P, &io, &steps, t1, t2));
 }
+
+static const kc_table layouts[] = {
+    KC_TABLE("twolink_plant", twolink_plant), KC_TABLE("paper_w", paper_w), {NULL, NULL, 0},
+};
+
+static PyObject *layout(PyObject *self, PyObject *const *a, Py_ssize_t nargs) { return k_layout(layouts, a, nargs); }
 
 static PyMethodDef methods[] = {
     {"begin", (PyCFunction)(void (*)(void))begin, METH_FASTCALL, "PandaPlant.step: the period's torque"},
@@ -250,6 +258,8 @@ static PyMethodDef methods[] = {
     {"wrench", (PyCFunction)(void (*)(void))wrench, METH_FASTCALL, "PandaPlant.wrench_ext_hat's solve"},
     {"rk4", (PyCFunction)(void (*)(void))rk4, METH_FASTCALL, "TwoDofPlant: one control period of RK4"},
     {"absmax", (PyCFunction)(void (*)(void))absmax, METH_FASTCALL, "max |a|, NaN-propagating (input checks)"},
+    {"_layout", (PyCFunction)(void (*)(void))layout, METH_FASTCALL,
+     "_layout(kernel, n) -> ((name, offset, size), ...): a kernel's constants struct"},
     {NULL, NULL, 0, NULL},
 };
 

@@ -24,6 +24,12 @@ from adbsmc_ros.core.models import RobotModel, ScaledModel, TwoLinkModel
 
 __all__ = ["TwoDofPlant", "SimulationDiverged", "PaperStateDisturbance"]
 
+#: the rk4 kernel's constants, in the order of sim_bridge/csrc/twolink_rk4.h: the plant's arm
+#: (TwoLinkModel.kernel_terms("fd2"), TWO_LINK_CONSTANTS) and its scale × the model
+PLANT_CONSTANTS = (("arm", 8), ("scale", 1))
+#: the state disturbance's (PaperStateDisturbance.kernel_terms): w acts, with friction, k, b, f_c, v0
+PAPER_W_CONSTANTS = (("has_w", 1), ("friction", 1), ("k", 1), ("b", 1), ("fc", 1), ("v0", 1))
+
 
 class PaperStateDisturbance:
     """The state-dependent torque of the paper's Case One with optional joint friction:
@@ -35,7 +41,8 @@ class PaperStateDisturbance:
         self.k, self.b, self.fc, self.v0, self.friction = float(k), float(b), float(fc), float(v0), bool(friction)
         if self.friction and not self.v0 > 0.0:
             raise ValueError(f"friction smoothing v0 must be > 0, got {v0}")
-        self._terms = np.array([1.0, float(self.friction), self.k, self.b, self.fc, self.v0])
+        self._terms = _compiled.pack(PAPER_W_CONSTANTS, 0, has_w=1.0, friction=float(self.friction), k=self.k, b=self.b,
+                                     fc=self.fc, v0=self.v0)
 
     def __call__(self, q, dq):
         c1, c12 = math.cos(q[0]), math.cos(q[0] + q[1])
@@ -47,7 +54,7 @@ class PaperStateDisturbance:
         return w - self.b * dq - self.fc * np.tanh(dq / self.v0)
 
     def kernel_terms(self) -> np.ndarray:
-        """[1, friction, k, b, f_c, v0]: what the rk4 kernel reads."""
+        """What the rk4 kernel reads (PAPER_W_CONSTANTS)."""
         return self._terms
 
 
@@ -74,19 +81,20 @@ class TwoDofPlant:
         self._P = self._two_link_terms(model) if self.fast else None
         self._kern = _compiled.load("sim_bridge._plant_kernels") if self._P is not None else None
         self.compiled = self._kern is not None
-        self._no_w = np.zeros(6)
+        self._no_w = _compiled.pack(PAPER_W_CONSTANTS, 0, has_w=0.0, friction=0.0, k=0.0, b=0.0, fc=0.0, v0=0.0)
         self.reset(np.zeros(self.n), np.zeros(self.n))
 
     @staticmethod
     def _two_link_terms(model):
-        """[m1, m2, l1, l2, J2, g, scale] when ``model`` is a TwoLinkModel scaled 0 or more times, else None."""
+        """The rk4 kernel's PLANT_CONSTANTS (the arm as TwoLinkModel.fd2 computes it, the scale) when ``model``
+        is a TwoLinkModel scaled 0 or more times, else None."""
         scale = 1.0
         while isinstance(model, ScaledModel):
             scale *= model.factor
             model = model.base
         if type(model) is not TwoLinkModel:
             return None
-        return np.array([model.m1, model.m2, model.l1, model.l2, model.J2, model.g, scale], dtype=float)
+        return _compiled.pack(PLANT_CONSTANTS, 0, arm=model.kernel_terms("fd2"), scale=scale)
 
     def reset(self, q0, dq0, t0: float = 0.0) -> None:
         self.q = np.array(q0, dtype=float)

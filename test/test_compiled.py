@@ -26,7 +26,7 @@ REL = 1e-12
 N_STEPS = 300
 
 KERNELS = ("adbsmc_ros.core._kernels", "adbsmc_ros.fci._fci_kernels", "sim_bridge._plant_kernels",
-           "adbsmc_ros.experiments._loop_kernels")
+           "adbsmc_ros.offline._loop_kernels")
 
 
 def test_the_kernels_are_built():

@@ -129,7 +129,7 @@ def test_run_case_record_is_the_closed_loop_by_hand(paper_config, compiled_path,
         assert np.abs(r.xi[1400] - r.xi[1200]).max() > 10.0  # Case Two's step is in the record
 
 
-# -- the closed loop in one C call (adbsmc_ros/experiments/_loop_kernels.c; docs/speed.md) -------------
+# -- the closed loop in one C call (adbsmc_ros/offline/_loop_kernels.c; docs/speed.md) -------------
 
 RECORD = ("t", "q", "dq", "q_d", "dq_d", "tau", "xi")
 
@@ -144,7 +144,7 @@ def _both_loops(paper_config_overrides, case, **kw):
 
 
 @pytest.mark.skipif("not __import__('adbsmc_ros.core.compiled', fromlist=['x']).enabled("
-                    "'adbsmc_ros.experiments._loop_kernels')", reason="compiled path off")
+                    "'adbsmc_ros.offline._loop_kernels')", reason="compiled path off")
 @pytest.mark.parametrize("case,overrides,kw", [
     ("case_one", {}, {}),
     ("case_two", {"friction_scale": 1.0, "payload": 0.5, "mass_error": [0.1, -0.2]}, {}),
@@ -173,7 +173,7 @@ def test_the_loop_kernel_is_taken_only_where_it_applies(paper_config):
     from adbsmc_ros.experiments.offline_two_dof import load_paper_config, run_case
 
     exp, gains = paper_config
-    on = compiled.enabled("adbsmc_ros.experiments._loop_kernels")
+    on = compiled.enabled("adbsmc_ros.offline._loop_kernels")
     assert run_case("adbsmc", "case_one", exp, gains, duration=0.05).info["loop"] == ("compiled" if on else "python")
     assert run_case("smc", "case_one", exp, gains, duration=0.05).info["loop"] == "python"
     exp_d, gains_d = load_paper_config(overrides={"command_delay": 1})
@@ -186,7 +186,7 @@ def test_the_loop_kernel_is_taken_only_where_it_applies(paper_config):
 
 
 @pytest.mark.skipif("not __import__('adbsmc_ros.core.compiled', fromlist=['x']).enabled("
-                    "'adbsmc_ros.experiments._loop_kernels')", reason="compiled path off")
+                    "'adbsmc_ros.offline._loop_kernels')", reason="compiled path off")
 @pytest.mark.parametrize("bad", ["nan_torque", "diverges"])
 def test_a_cycle_the_loop_kernel_cannot_finish_raises_the_reference_error(paper_config, monkeypatch, bad):
     """A held disturbance that turns NaN at 0.3 s, or one so large the arm's speed leaves max_speed:

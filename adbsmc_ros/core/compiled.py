@@ -2,18 +2,26 @@
 
 :func:`enabled` says whether objects built now take the compiled path: on when the extension modules
 were built (``adbsmc_ros.core._kernels``, ``adbsmc_ros.fci._fci_kernels``, ``sim_bridge._plant_kernels``,
-``adbsmc_ros.experiments._loop_kernels``; setup.py) and the environment variable ``ADBSMC_COMPILED`` is
+``adbsmc_ros.offline._loop_kernels``; setup.py) and the environment variable ``ADBSMC_COMPILED`` is
 not ``0``. :func:`set_enabled` changes it for objects built afterwards (tests build both paths). Every
 object chooses its path once, at construction, and keeps its numpy code as the reference the compiled
 one is tested against (test/test_compiled.py). :func:`load` imports one extension module, or returns
 None when it is off or missing. docs/speed.md, "The compiled path".
+
+A kernel's constants travel as one float64 vector that its C reads as a struct (``adbsmc_ros/core/csrc/
+kconsts.h``): the Python side names them in a (name, length) table per kernel — a length is an int, or
+``"n"`` / ``"2n"`` (per joint) — and :func:`pack` lays the values out by it; :func:`layout` is the
+table's (name, offset, size) for n joints, which test/test_kernel_layout.py holds to the C struct's own
+(the extension's ``_layout``).
 """
 from __future__ import annotations
 
 import importlib
 import os
 
-__all__ = ["ENV", "enabled", "set_enabled", "load", "why_not"]
+import numpy as np
+
+__all__ = ["ENV", "enabled", "set_enabled", "load", "why_not", "pack", "layout"]
 
 ENV = "ADBSMC_COMPILED"
 
@@ -64,3 +72,37 @@ def set_enabled(flag: bool | None) -> bool:
     before = _env_on if _forced is None else _forced
     _forced = None if flag is None else bool(flag)
     return before
+
+
+def _length(spec, n: int) -> int:
+    """A table's length: an int, or "n" / "kn" values per joint."""
+    if isinstance(spec, str):
+        if not spec.endswith("n"):
+            raise ValueError(f"a constants length is an int or 'n', '2n', ..., got {spec!r}")
+        return int(spec[:-1] or 1) * n
+    return int(spec)
+
+
+def layout(table, n: int) -> tuple[tuple[str, int, int], ...]:
+    """``table``'s (name, offset, size) rows for ``n`` joints (the C struct's, test/test_kernel_layout.py)."""
+    rows, off = [], 0
+    for name, spec in table:
+        size = _length(spec, n)
+        rows.append((name, off, size))
+        off += size
+    return tuple(rows)
+
+
+def pack(table, n: int, **values) -> np.ndarray:
+    """The constants vector of a kernel: ``values[name]`` for each (name, length) of ``table`` in order, each
+    exactly its length (a number for a length of 1), as float64 (the values as given, bit for bit)."""
+    missing, extra = [nm for nm, _ in table if nm not in values], set(values) - {nm for nm, _ in table}
+    if missing or extra:
+        raise ValueError(f"constants: missing {missing}, unknown {sorted(extra)}")
+    parts = []
+    for name, _off, size in layout(table, n):
+        v = np.asarray(values[name], dtype=float).reshape(-1)
+        if v.size != size:
+            raise ValueError(f"constants: {name!r} has {v.size} values, its table says {size}")
+        parts.append(v)
+    return np.concatenate(parts)

@@ -98,6 +98,12 @@ TWO_LINK_SCHEMA = Schema(
 )
 
 
+#: the two-link arm's constants for the C, in the order of TWOLINK_CONSTS (adbsmc_ros/core/csrc/twolink.h):
+#: every term of M, C q̇, G is one of them times cos q2, sin q2, cos q1 or cos(q1 + q2), or one of them
+TWO_LINK_CONSTANTS = (("m11_0", 1), ("m11_c2", 1), ("m12_0", 1), ("m12_c2", 1), ("m22", 1), ("h_s2", 1),
+                      ("g1_c1", 1), ("g2_c12", 1))
+
+
 class TwoLinkModel(RobotModel):
     """The paper's 2-DOF manipulator (Sec. 5.1), M and G exactly as printed.
 
@@ -122,7 +128,24 @@ class TwoLinkModel(RobotModel):
         from adbsmc_ros.core import compiled  # (docs/speed.md: dynamics' compiled twin, bit for bit)
 
         self._kern = compiled.load("adbsmc_ros.core._kernels")
-        self._P = np.array([p.m1, p.m2, p.l1, p.l2, p.J2, p.g, p.l1**2, p.l2**2], dtype=float)
+        self._P = self.kernel_terms("dynamics")
+
+    def kernel_terms(self, form: str) -> np.ndarray:
+        """The arm's constants for the C (TWO_LINK_CONSTANTS; adbsmc_ros/core/csrc/twolink.h), each computed
+        as the Python it stands for computes it: ``form`` "dynamics" as :meth:`dynamics` (with l²), "fd2" as
+        :meth:`fd2` (with l·l), so that each kernel is its reference's operations, bit for bit."""
+        from adbsmc_ros.core import compiled
+
+        m1, m2, l1, l2, J2, g = self.m1, self.m2, self.l1, self.l2, self.J2, self.g
+        if form == "dynamics":
+            m11_0, m12_0, m22 = (m1 + m2) * l1**2 + m2 * l2**2, m2 * l2**2, m2 * l2**2 + J2
+        elif form == "fd2":
+            m11_0, m12_0, m22 = (m1 + m2) * l1 * l1 + m2 * l2 * l2, m2 * l2 * l2, m2 * l2 * l2 + J2
+        else:
+            raise ValueError(f"kernel_terms: form must be 'dynamics' or 'fd2', got {form!r}")
+        return compiled.pack(TWO_LINK_CONSTANTS, 2, m11_0=m11_0, m11_c2=2.0 * l1 * l2 * m2, m12_0=m12_0,
+                             m12_c2=m2 * l1 * l2, m22=m22, h_s2=m2 * l1 * l2, g1_c1=(m1 * l2 + m2 * l1) * g,
+                             g2_c12=m2 * l2 * g)
 
     def mass_matrix(self, q):
         c2 = np.cos(q[1])

@@ -163,7 +163,7 @@ def _loop_kernel(ctrl, plant, w_state, delay):
     """The loop kernel when this run is the one it covers — ADBSMC on the compiled path with the nominal
     TwoLinkModel's compiled dynamics (robot without gravity of its own), the compiled plant with a
     PaperStateDisturbance, no command delay — else None (the reference loop)."""
-    kern = compiled.load("adbsmc_ros.experiments._loop_kernels")
+    kern = compiled.load("adbsmc_ros.offline._loop_kernels")
     if (kern is None or type(ctrl) is not ADBSMC or not ctrl.compiled or ctrl.robot_adds_gravity or delay
             or type(ctrl.model) is not TwoLinkModel or ctrl.model._kern is None or not plant.compiled
             or type(w_state) is not PaperStateDisturbance or plant.q.shape != (2,)
@@ -194,7 +194,7 @@ def _run_loop_compiled(kern, ctrl, plant, w_state, tables, rec, progress):
     diag = np.empty((N, 8))
     every = max(1, N // 20)
     args = (dts, dec, np.ascontiguousarray(q_d), np.ascontiguousarray(dq_d), np.ascontiguousarray(ddq_d),
-            np.ascontiguousarray(xi_held), ctrl.model._P, ctrl._C, plant._P, w_state.kernel_terms(), S,
+            np.ascontiguousarray(xi_held), ctrl.model._P, ctrl._consts, plant._P, w_state.kernel_terms(), S,
             rec["q"], rec["dq"], rec["tau"], diag, plant.physics_dt, plant.n_substeps, plant.max_speed,
             0 if obs is None else 1, False)
     k = 0

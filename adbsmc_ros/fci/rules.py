@@ -187,6 +187,11 @@ class FciOutput:
 _new_output = object.__new__
 
 
+#: the compiled running cycle's constants, in the order of FCI_CONSTS (adbsmc_ros/fci/csrc/fci_move.h)
+FCI_CONSTANTS = (("tau_max", 7), ("q_min", 7), ("q_max", 7), ("dq_max", 7), ("reflex_lower", 7), ("reflex_upper", 7),
+                 ("cartesian_lower", 6), ("cartesian_upper", 6), ("dtau_max", 1), ("dtau_limit", 1))
+
+
 class FciRules:
     """FCI's torque-loop rules with explicit, copyable state (:class:`FciState`)."""
 
@@ -206,10 +211,11 @@ class FciRules:
         self.state = FciState()
         self._kern = _compiled.load("adbsmc_ros.fci._fci_kernels")
         self.compiled = self._kern is not None
-        # the kernel's constants (adbsmc_ros/fci/_fci_kernels.c), the rate limit as _apply_command widens it
-        self._K = np.concatenate([self._tau_max, self._q_min, self._q_max, self._dq_max, self._lower, self._upper,
-                                  self._c_lower, self._c_upper,
-                                  [self._dtau_max, self._dtau_max * (1.0 + 1e-9)]]).astype(float)
+        # the kernel's constants (FCI_CONSTANTS), the rate limit as _apply_command widens it
+        self._K = _compiled.pack(FCI_CONSTANTS, 0, tau_max=self._tau_max, q_min=self._q_min, q_max=self._q_max,
+                                 dq_max=self._dq_max, reflex_lower=self._lower, reflex_upper=self._upper,
+                                 cartesian_lower=self._c_lower, cartesian_upper=self._c_upper,
+                                 dtau_max=self._dtau_max, dtau_limit=self._dtau_max * (1.0 + 1e-9))
 
     # -- public ---------------------------------------------------------------------------------
     @property

@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 import numpy as np
+from adbsmc_ros.core import compiled
 from adbsmc_ros.core.observer import DisturbanceObserver, ObserverState
 from adbsmc_ros.core.params import PER_JOINT, Param, ParameterError, Schema
 from adbsmc_ros.core.controllers.base import Controller, ControllerState, _abs, _add, _maximum, _multiply, _power, sig
@@ -27,6 +28,12 @@ ADBSMC_SCHEMA = Schema(
         Param("observer", bool, True, "", "use the nonlinear disturbance observer (Sec. 3)"),
         Param("X_inv", float, [125.0, 212.77], "kg·m²/s", "observer gain X⁻¹ = 1/ρ̄ (Table 1: ρ̄ = diag{0.008, 0.0047})", lo=0.0, lo_open=True, size=PER_JOINT),
     ),
+)
+
+#: the ``adbsmc_law`` kernel's constants, in the order of ADBSMC_CONSTS (adbsmc_ros/core/csrc/law_adbsmc.h)
+ADBSMC_CONSTANTS = (
+    ("exp_E", "2n"), ("alpha_beta", "2n"), ("exp_fal", "2n"), ("neg_shape1", "n"), ("shape0", "n"),
+    ("neg_sigma_c", "n"), ("delta", "2n"), ("k", 1), ("sigma", 1), ("eps", 3), ("X_inv", "n"),
 )
 
 
@@ -98,26 +105,26 @@ class ADBSMC(Controller):
             raise ParameterError(f"parameters 'adbsmc.alpha' = {alpha.tolist()}, 'adbsmc.beta' = {beta.tolist()}: "
                                  f"alpha·gamma1/(beta·gamma2) overflows; beta must be a normal positive number")
         self._neg_c = -np.broadcast_to(p.c, (n,)).astype(float)
-        self._B = np.zeros(3 * n)           # [e, ė, s]; [e, ė] and [ė, s] are contiguous views
-        self._s = self._B[2 * n:]
-        self._F = self._B[n:]
-        self._set_error_buffer(self._B[:2 * n])
-        self._E_flat = self._B[:2 * n]
+        self._e_de_s = np.zeros(3 * n)      # [e, ė, s]; [e, ė] and [ė, s] are contiguous views
+        self._s = self._e_de_s[2 * n:]
+        self._de_s = self._e_de_s[n:]
+        self._set_error_buffer(self._e_de_s[:2 * n])
+        self._E_flat = self._e_de_s[:2 * n]
         self._delta_vec = np.full(2 * n, float(p.delta))
         self._k = float(p.k)
         self._eps = tuple(float(x) for x in p.epsilon)
-        self._A = np.zeros(2 * n)           # |e|^(γ1−1), |ė|^(γ2−1)
-        self._S = np.zeros(2 * n)           # α sig^γ1(e), β sig^γ2(ė)
-        self._AF = np.zeros(2 * n)
+        self._abs_pow = np.zeros(2 * n)     # |e|^(γ1−1), |ė|^(γ2−1)
+        self._sig = np.zeros(2 * n)         # α sig^γ1(e), β sig^γ2(ė)
+        self._fal_pow = np.zeros(2 * n)     # max(|ė|, δ)^(1−γ2), max(|s|, δ)^(a−1)
         self._fal = np.zeros(2 * n)         # fal(ė, 2−γ2, δ), fal(s, a, δ)
-        self._U, self._v = np.zeros(n), np.zeros(n)
-        self._coef, self._R = np.zeros(2 * n), np.zeros(2 * n)
+        self._reach_lin, self._v = np.zeros(n), np.zeros(n)  # −σ c s; q̈_d − shaping + σ τ_adp
+        self._coef, self._fal_terms = np.zeros(2 * n), np.zeros(2 * n)  # the fal terms' coefficients, their products
         self._coef_de, self._coef_s = self._coef[:n], self._coef[n:]
-        self._R_de, self._R_s = self._R[:n], self._R[n:]
+        self._fal_terms_de, self._fal_terms_s = self._fal_terms[:n], self._fal_terms[n:]
         self._neg_shape1 = -self._shape1
         self._neg_sigma_c = self.reaching_sign * self._neg_c
-        self._S_e, self._S_de = self._S[:n], self._S[n:]
-        self._A_e = self._A[:n]
+        self._sig_e, self._sig_de = self._sig[:n], self._sig[n:]
+        self._abs_pow_e = self._abs_pow[:n]
         self._fal_de, self._fal_s = self._fal[:n], self._fal[n:]
         self._tau = np.zeros(n)
         self._xi_none = np.zeros(n)         # ξ̂ without the observer
@@ -135,13 +142,14 @@ class ADBSMC(Controller):
             self.state.observer = self.observer.state
 
     def _compiled_setup(self):
-        """C = [|E| exponents, α β (2n each), fal exponents (2n), −αγ1(βγ2)⁻¹, (βγ2)⁻¹, −σc (n each), δ (2n),
-        k, σ, ε0, ε1, ε2, X⁻¹ (n)] (the layout the ``adbsmc_law`` kernel reads)."""
-        p = self.params
-        self._C = np.concatenate([self._exp_E, self._alpha_beta, self._exp_fal, self._neg_shape1, self._shape0,
-                                  self._neg_sigma_c, self._delta_vec, [self._k, self.reaching_sign], self._eps,
-                                  np.broadcast_to(np.asarray(p.X_inv, dtype=float), (self.n,))]).astype(float)
-        self._W6 = np.zeros(6 * self.n)
+        """The ``adbsmc_law`` kernel's constants, laid out by :data:`ADBSMC_CONSTANTS`, and its work buffer."""
+        p, n = self.params, self.n
+        self._consts = compiled.pack(
+            ADBSMC_CONSTANTS, n, exp_E=self._exp_E, alpha_beta=self._alpha_beta, exp_fal=self._exp_fal,
+            neg_shape1=self._neg_shape1, shape0=self._shape0, neg_sigma_c=self._neg_sigma_c, delta=self._delta_vec,
+            k=self._k, sigma=self.reaching_sign, eps=self._eps,
+            X_inv=np.broadcast_to(np.asarray(p.X_inv, dtype=float), (n,)))
+        self._work = np.zeros(6 * n)  # |E|^(γ−1), α sig^γ1(e) β sig^γ2(ė), fal(ė) fal(s)
 
     def _law_compiled(self, t, dt, M, nle, G, out, tau_last):
         """:meth:`_law` through the ``adbsmc_law`` kernel (the observer in the kernel: (M + dt X⁻¹) w = z − r
@@ -167,9 +175,9 @@ class ADBSMC(Controller):
         else:
             mode, z, xi = 0, self._xi_none, self._xi_none
         tau_applied = st.tau_last if st.tau_last is not None else (G if self.robot_adds_gravity else self._xi_none)
-        h_hat, ok = self._kern.adbsmc_law(self._X, self._B, self._W6, M, nle, G, self._C, st.K_hat, z, xi,
-                                          tau_applied, self._tau, out, tau_last, dt, mode, self.robot_adds_gravity,
-                                          d0, d1, d2)
+        h_hat, ok = self._kern.adbsmc_law(self._X, self._e_de_s, self._work, M, nle, G, self._consts, st.K_hat, z,
+                                          xi, tau_applied, self._tau, out, tau_last, dt, mode,
+                                          self.robot_adds_gravity, d0, d1, d2)
         st.s = self._s
         st.h_hat = h_hat
         d = self._diag
@@ -186,13 +194,13 @@ class ADBSMC(Controller):
         (both exact rewritings), so that e and ė, ė and s share each numpy call; every operand is a
         preallocated array or view (a Python float in a ufunc costs twice an array)."""
         st = self.state
-        E, A, S, s = self._E_flat, self._A, self._S, self._s
-        _abs(E, out=A)
-        _power(A, self._exp_E, out=A)                 # |e|^(γ1−1), |ė|^(γ2−1)
-        _multiply(E, A, out=S)
-        S *= self._alpha_beta                         # α sig^γ1(e), β sig^γ2(ė)
-        _add(self._e, self._S_e, out=s)
-        s += self._S_de                               # Eq. 20
+        E, abs_pow, sig, s = self._E_flat, self._abs_pow, self._sig, self._s
+        _abs(E, out=abs_pow)
+        _power(abs_pow, self._exp_E, out=abs_pow)     # |e|^(γ1−1), |ė|^(γ2−1)
+        _multiply(E, abs_pow, out=sig)
+        sig *= self._alpha_beta                       # α sig^γ1(e), β sig^γ2(ė)
+        _add(self._e, self._sig_e, out=s)
+        s += self._sig_de                               # Eq. 20
         norm_E = math.sqrt(E.dot(E))
         norm_s = math.sqrt(s.dot(s))
         K = st.K_hat
@@ -216,24 +224,24 @@ class ADBSMC(Controller):
             st.observer = obs.state
         else:
             xi_hat = self._xi_none
-        F, AF, fal_ = self._F, self._AF, self._fal
-        _abs(F, out=AF)
-        _maximum(AF, self._delta_vec, out=AF)
-        _power(AF, self._exp_fal, out=AF)
-        _multiply(F, AF, out=fal_)                    # fal(ė, 2−γ2, δ), fal(s, a, δ)
+        de_s, fal_pow, fal_ = self._de_s, self._fal_pow, self._fal
+        _abs(de_s, out=fal_pow)
+        _maximum(fal_pow, self._delta_vec, out=fal_pow)
+        _power(fal_pow, self._exp_fal, out=fal_pow)   # max(|[ė, s]|, δ)^[1−γ2, a−1]
+        _multiply(de_s, fal_pow, out=fal_)            # fal(ė, 2−γ2, δ), fal(s, a, δ)
         # v = q̈_d − shaping + σ τ_adp with shaping = (βγ2)⁻¹ (1 + αγ1 |e|^(γ1−1)) ⊙ fal(ė, 2−γ2, δ) and
         # τ_adp = −c s − (k + ĥ) fal(s, a, δ) (Eq. 25, fal for sig^n), σ = reaching_sign: one product of
         # the stacked coefficients [−(βγ2)⁻¹(1 + αγ1 |e|^(γ1−1)), −σ(k + ĥ)] with [fal(ė), fal(s)]
-        Cf, R, v, U = self._coef, self._R, self._v, self._U
+        coef, fal_terms, v, reach_lin = self._coef, self._fal_terms, self._v, self._reach_lin
         coef_de = self._coef_de
-        _multiply(self._A_e, self._neg_shape1, out=coef_de)
+        _multiply(self._abs_pow_e, self._neg_shape1, out=coef_de)
         coef_de -= self._shape0
         self._coef_s.fill(-self.reaching_sign * (self._k + h_hat))
-        _multiply(Cf, fal_, out=R)
-        _add(self._ddq_d, self._R_de, out=v)
-        v += self._R_s
-        _multiply(s, self._neg_sigma_c, out=U)
-        v += U
+        _multiply(coef, fal_, out=fal_terms)
+        _add(self._ddq_d, self._fal_terms_de, out=v)
+        v += self._fal_terms_s
+        _multiply(s, self._neg_sigma_c, out=reach_lin)  # −σ c s
+        v += reach_lin
         tau = M.dot(v, out=self._tau)                 # Eqs. 28-30: M (q̈_d − shaping + τ_adp) + C q̇ + G − ξ̂
         tau += nle
         tau -= xi_hat

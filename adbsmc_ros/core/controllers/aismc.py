@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 import numpy as np
+from adbsmc_ros.core import compiled
 from adbsmc_ros.core.params import PER_JOINT, Param, Schema
 from adbsmc_ros.core.controllers.base import Controller, ControllerState, _sat, per_joint
 
@@ -22,6 +23,11 @@ AISMC_SCHEMA = Schema(
         Param("K_max", float, 500.0, "rad/s²", "upper bound of the adaptive gain (projection)", lo=0.0, lo_open=True),
     ),
 )
+
+
+#: the ``aismc_law`` kernel's constants, in the order of AISMC_CONSTS (adbsmc_ros/core/csrc/law_aismc.h)
+AISMC_CONSTANTS = (("K_D", "n"), ("K_P", "n"), ("c", "n"), ("gamma", "n"), ("phi", 1), ("sigma", 1), ("dead_zone", 1),
+                   ("K_max", 1))
 
 
 @dataclass
@@ -57,8 +63,10 @@ class AISMC(Controller):
 
     def _compiled_setup(self):
         p, n = self.params, self.n
-        self._C = np.concatenate([per_joint(p.K_D, n), per_joint(p.K_P, n), per_joint(p.c, n), per_joint(p.gamma, n),
-                                  [float(p.phi), float(p.sigma), float(p.dead_zone), float(p.K_max)]])
+        self._consts = compiled.pack(
+            AISMC_CONSTANTS, n, K_D=per_joint(p.K_D, n), K_P=per_joint(p.K_P, n), c=per_joint(p.c, n),
+            gamma=per_joint(p.gamma, n), phi=float(p.phi), sigma=float(p.sigma), dead_zone=float(p.dead_zone),
+            K_max=float(p.K_max))
         self._tau_full = np.zeros(n)
 
     def _law_compiled(self, t, dt, M, nle, G, out, tau_last):
@@ -69,7 +77,7 @@ class AISMC(Controller):
         if st.K_hat.dtype != np.float64 or st.integral.dtype != np.float64:  # pragma: no cover - set by hand
             st.K_hat, st.integral = np.asarray(st.K_hat, float), np.asarray(st.integral, float)
         d = self._diag
-        return self._kern.aismc_law(self._X, self._E_flat, M, nle, G, self._C, st.integral, st.s0, st.K_hat, d["s"],
+        return self._kern.aismc_law(self._X, self._E_flat, M, nle, G, self._consts, st.integral, st.s0, st.K_hat, d["s"],
                                     d["K_hat"], self._tau_full, out, tau_last, dt, first, self.robot_adds_gravity)
 
     def _law(self, t, dt, M, nle, G):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+from adbsmc_ros.core import compiled
 
 from adbsmc_ros.core.params import PER_JOINT, Param, Schema
 from adbsmc_ros.core.controllers.base import Controller, per_joint
@@ -17,6 +18,10 @@ CTPD_SCHEMA = Schema(
 )
 
 
+#: the ``ctpd_law`` kernel's constants, in the order of CTPD_CONSTS (adbsmc_ros/core/csrc/law_ctpd.h)
+CTPD_CONSTANTS = (("Kp", "n"), ("Kd", "n"))
+
+
 class ComputedTorquePD(Controller):
     """Computed-torque PD: τ = M (q̈_d − K_d ė − K_p e) + C q̇ + G."""
 
@@ -29,11 +34,11 @@ class ComputedTorquePD(Controller):
 
     def _compiled_setup(self):
         p, n = self.params, self.n
-        self._C = np.concatenate([per_joint(p.Kp, n), per_joint(p.Kd, n)])
+        self._consts = compiled.pack(CTPD_CONSTANTS, n, Kp=per_joint(p.Kp, n), Kd=per_joint(p.Kd, n))
         self._tau_full = np.zeros(n)
 
     def _law_compiled(self, t, dt, M, nle, G, out, tau_last):
-        return self._kern.ctpd_law(self._X, self._E_flat, M, nle, G, self._C, self._tau_full, out, tau_last,
+        return self._kern.ctpd_law(self._X, self._E_flat, M, nle, G, self._consts, self._tau_full, out, tau_last,
                                    self.robot_adds_gravity)
 
     def _law(self, t, dt, M, nle, G):

@@ -4,6 +4,7 @@ docs/baselines.md.
 from __future__ import annotations
 
 import numpy as np
+from adbsmc_ros.core import compiled
 from adbsmc_ros.core.params import PER_JOINT, Param, Schema
 from adbsmc_ros.core.controllers.base import Controller, per_joint
 
@@ -16,6 +17,10 @@ IMPEDANCE_SCHEMA = Schema(
         Param("damp_relative", bool, False, "", "damp q̇ − q̇_d instead of q̇ (libfranka's example damps q̇)"),
     ),
 )
+
+
+#: the ``impedance_law`` kernel's constants, in the order of IMPEDANCE_CONSTS (adbsmc_ros/core/csrc/law_impedance.h)
+IMPEDANCE_CONSTANTS = (("K", "n"), ("D", "n"))
 
 
 class JointImpedance(Controller):
@@ -34,13 +39,13 @@ class JointImpedance(Controller):
 
     def _compiled_setup(self):
         p, n = self.params, self.n
-        self._C = np.concatenate([per_joint(p.K, n), per_joint(p.D, n)])
+        self._consts = compiled.pack(IMPEDANCE_CONSTANTS, n, K=per_joint(p.K, n), D=per_joint(p.D, n))
         self._tau_full = np.zeros(n)
         damp_error = bool(p.damp_relative) if self._damp_error is None else self._damp_error
         self._dv_row = 2 if damp_error else 1
 
     def _law_compiled(self, t, dt, M, nle, G, out, tau_last):
-        return self._kern.impedance_law(self._X, self._E_flat, self._dv_row, nle, G, self._C, self._tau_full, out,
+        return self._kern.impedance_law(self._X, self._E_flat, self._dv_row, nle, G, self._consts, self._tau_full, out,
                                         tau_last, self.robot_adds_gravity)
 
     def _law(self, t, dt, M, nle, G):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+from adbsmc_ros.core import compiled
 from adbsmc_ros.core.params import PER_JOINT, Param, Schema
 from adbsmc_ros.core.controllers.base import Controller, _sat, per_joint
 
@@ -16,6 +17,10 @@ SMC_SCHEMA = Schema(
         Param("phi", float, 0.01, "rad/s", "boundary layer φ of sat(s/φ) (shared with ADBSMC's δ)", lo=0.0, lo_open=True),
     ),
 )
+
+
+#: the ``smc_law`` kernel's constants, in the order of SMC_CONSTS (adbsmc_ros/core/csrc/law_smc.h)
+SMC_CONSTANTS = (("lam", "n"), ("c", "n"), ("K", "n"), ("phi", 1))
 
 
 class SMC(Controller):
@@ -37,11 +42,12 @@ class SMC(Controller):
 
     def _compiled_setup(self):
         p, n = self.params, self.n
-        self._C = np.concatenate([per_joint(p.lam, n), per_joint(p.c, n), per_joint(p.K, n), [float(p.phi)]])
+        self._consts = compiled.pack(SMC_CONSTANTS, n, lam=per_joint(p.lam, n), c=per_joint(p.c, n), K=per_joint(p.K, n),
+                                     phi=float(p.phi))
         self._tau_full = np.zeros(n)
 
     def _law_compiled(self, t, dt, M, nle, G, out, tau_last):
-        return self._kern.smc_law(self._X, self._E_flat, M, nle, G, self._C, self._diag["s"], self._tau_full, out,
+        return self._kern.smc_law(self._X, self._E_flat, M, nle, G, self._consts, self._diag["s"], self._tau_full, out,
                                   tau_last, self.robot_adds_gravity)
 
     def _law(self, t, dt, M, nle, G):

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 import numpy as np
+from adbsmc_ros.core import compiled
 from adbsmc_ros.core.params import ParameterError
 from adbsmc_ros.core.controllers.base import Controller, ControllerState, _sat, per_joint
 from adbsmc_ros.core.params import PER_JOINT, Param, Schema
@@ -57,6 +58,11 @@ def it2_fuzzy_gain(x, centers, sig_lo, sig_hi, levels):
     return (f @ np.asarray(levels, float)) / f.sum(axis=-1)
 
 
+#: the ``t2f_law`` kernel's constants, in the order of T2F_CONSTS (adbsmc_ros/core/csrc/law_t2f.h)
+T2F_CONSTANTS = (("lambda1", "n"), ("lambda2", "n"), ("k_s", "n"), ("phi", 1), ("h_mu", 1), ("centres", 3),
+                 ("sigma_lo", 1), ("sigma_hi", 1), ("levels", 3))
+
+
 @dataclass
 class T2FState(ControllerState):
     hist: np.ndarray | None = None   # (2(L+1), 2n): [e, ė] samples in a ring stored twice (see _law)
@@ -95,9 +101,10 @@ class T2FSFOSMC(Controller):
 
     def _compiled_setup(self):
         p, n = self.params, self.n
-        self._C = np.concatenate([per_joint(p.lambda1, n), per_joint(p.lambda2, n), per_joint(p.k_s, n),
-                                  [float(p.phi), float(self._h_mu)], np.asarray(p.s_centers, dtype=float),
-                                  [float(p.sigma_lower), float(p.sigma_upper)], np.asarray(p.K_levels, dtype=float)])
+        self._consts = compiled.pack(
+            T2F_CONSTANTS, n, lambda1=per_joint(p.lambda1, n), lambda2=per_joint(p.lambda2, n), k_s=per_joint(p.k_s, n),
+            phi=float(p.phi), h_mu=float(self._h_mu), centres=np.asarray(p.s_centers, dtype=float),
+            sigma_lo=float(p.sigma_lower), sigma_hi=float(p.sigma_upper), levels=np.asarray(p.K_levels, dtype=float))
         self._tau_full = np.zeros(n)
         self._s_buf, self._K_buf = np.zeros(n), np.zeros(n)
 
@@ -109,7 +116,7 @@ class T2FSFOSMC(Controller):
             st.hist[:, :n], st.hist[:, n:] = self._e, self._de
             st.filled, st.head = L1, L1 - 1
         st.head = (st.head + 1) % L1
-        ok = self._kern.t2f_law(self._X, self._E_flat, M, nle, G, self._C, self._w_rev, st.hist, st.head, self._s_buf,
+        ok = self._kern.t2f_law(self._X, self._E_flat, M, nle, G, self._consts, self._w_rev, st.hist, st.head, self._s_buf,
                                 self._K_buf, self._tau_full, out, tau_last, self.robot_adds_gravity)
         self._diag["s"], self._diag["K_fuzzy"] = self._s_buf, self._K_buf
         return ok

@@ -1,43 +1,26 @@
-/* Shared helpers of the C kernels (adbsmc_ros.core._kernels, adbsmc_ros.fci._fci_kernels,
- * sim_bridge._plant_kernels): argument checks for float64 numpy arrays and scalars.
+/* The bindings' side of the C kernels (every extension's argument parsing): checks of float64 numpy
+ * arrays and scalars, and the export of a kernel's constants layout. Only binding files include it; the
+ * cores (kmem.h, the law and plant headers) are pure C.
  *
- * Read-only arrays (kin, kmat) may sit at any address: the hot messages are numpy views on received CDR
- * bytes, whose float64 values lie at offset 4 mod 8 (adbsmc_ros/ros/cdr.py). A misaligned double load —
- * or even a misaligned double pointer — is undefined behaviour in C, so their values are read with
- * memcpy (KI, KM: one plain load on x86-64 and arm64; the same values, bit for bit). Every array a
- * kernel writes (k_out) is one of its caller's preallocated numpy buffers and must be aligned.
- * A wrong array (dtype, byte order, layout, size, read-only output) is a TypeError naming the argument,
- * never a read or write out of bounds. */
-#ifndef ADBSMC_KERNELS_COMMON_H
-#define ADBSMC_KERNELS_COMMON_H
+ * A read-only argument (k_in, k_mat) may sit at any alignment (kmem.h); every array a kernel writes
+ * (k_out) is one of its caller's preallocated numpy buffers and must be aligned. A wrong array (dtype,
+ * byte order, layout, size, read-only output) is a TypeError naming the argument, never a read or write
+ * out of bounds. */
+#ifndef ADBSMC_KPY_H
+#define ADBSMC_KPY_H
 
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
 #define NPY_NO_DEPRECATED_API NPY_1_7_API_VERSION
+#ifdef K_ARRAY_API /* an extension of several files (setup.py defines it): one numpy C API table, the module file's */
+#define PY_ARRAY_UNIQUE_SYMBOL K_ARRAY_API
+#ifndef K_MODULE_TU
+#define NO_IMPORT_ARRAY
+#endif
+#endif
 #include <numpy/arrayobject.h>
-#include <math.h>
-#include <string.h>
-
-#define KMAXN 64 /* joints a kernel handles (stack buffers) */
-
-/* a read-only float64 vector at any alignment (p NULL: none); read its values with KI */
-typedef struct {
-    const char *p;
-} kin;
-
-static inline double KI(kin v, npy_intp i)
-{
-    double x;
-    memcpy(&x, v.p + i * (npy_intp)sizeof(double), sizeof x);
-    return x;
-}
-
-/* the vector from value i on */
-static inline kin k_at(kin v, npy_intp i)
-{
-    kin r = {v.p + i * (npy_intp)sizeof(double)};
-    return r;
-}
+#include "kmem.h"
+#include "kconsts.h"
 
 /* native-endian float64, C-contiguous (any alignment) */
 static inline int k_f64(PyArrayObject *a)
@@ -69,6 +52,24 @@ static inline kin k_in(PyObject *o, npy_intp size, const char *name)
     return v;
 }
 
+/* a kernel's packed constants (k_in's checks) as an aligned pointer for its T_consts_bind: the array's own
+ * values when aligned, else copied into buf (cap values; the same values, bit for bit); NULL on error */
+static inline const double *k_consts(PyObject *o, npy_intp size, const char *name, double *buf, npy_intp cap)
+{
+    const kin v = k_in(o, size, name);
+    if (!v.p)
+        return NULL;
+    if (PyArray_ISALIGNED((PyArrayObject *)o))
+        return (const double *)PyArray_DATA((PyArrayObject *)o);
+    if (size > cap) {
+        PyErr_Format(PyExc_TypeError, "%s: an unaligned array of %zd values (at most %zd)", name, (Py_ssize_t)size,
+                     (Py_ssize_t)cap);
+        return NULL;
+    }
+    memcpy(buf, v.p, (size_t)size * sizeof(double));
+    return buf;
+}
+
 /* the values of an array k_size or k_size1 accepted (as an input) */
 static inline kin k_data(PyObject *o)
 {
@@ -93,11 +94,6 @@ static inline npy_intp k_size1(PyObject *o)
 }
 
 /* a read-only (n, n) float64 matrix, any strides, any alignment */
-typedef struct {
-    const char *p;
-    npy_intp s0, s1;
-} kmat;
-
 static inline int k_mat(PyObject *o, npy_intp n, kmat *m, const char *name)
 {
     if (!PyArray_Check(o) || PyArray_TYPE((PyArrayObject *)o) != NPY_DOUBLE
@@ -112,15 +108,6 @@ static inline int k_mat(PyObject *o, npy_intp n, kmat *m, const char *name)
     m->s1 = PyArray_STRIDE(a, 1);
     return 0;
 }
-
-static inline double KM_at(kmat m, npy_intp i, npy_intp j)
-{
-    double x;
-    memcpy(&x, m.p + i * m.s0 + j * m.s1, sizeof x);
-    return x;
-}
-
-#define KM(m, i, j) KM_at((m), (npy_intp)(i), (npy_intp)(j))
 
 static inline int k_nargs(Py_ssize_t nargs, Py_ssize_t want, const char *fn)
 {
@@ -144,14 +131,46 @@ static inline int k_long(PyObject *o, long *x)
     return (*x == -1 && PyErr_Occurred()) ? -1 : 0;
 }
 
-static inline double k_clip(double x, double lo, double hi)
+/* -- the constants layouts, for the test that holds the Python tables to them ------------------------- */
+
+typedef struct {
+    const char *kernel;
+    const kc_row *rows;
+    size_t count;
+} kc_table;
+
+#define KC_TABLE(kernel, T) {kernel, T##_consts_rows, KC_NROWS(T)}
+
+/* _layout(kernel, n) -> ((name, offset, size), ...): the kernel's constants struct laid out for n joints,
+ * from the X-macro list its struct is declared from (tables: the module's kernels, NULL-terminated) */
+static inline PyObject *k_layout(const kc_table *tables, PyObject *const *a, Py_ssize_t nargs)
 {
-    /* np.clip / np.maximum then np.minimum: NaN stays NaN */
-    if (x < lo)
-        x = lo;
-    if (x > hi)
-        x = hi;
-    return x;
+    long n;
+    if (k_nargs(nargs, 2, "_layout") || k_long(a[1], &n))
+        return NULL;
+    const char *kernel = PyUnicode_AsUTF8(a[0]);
+    if (!kernel)
+        return NULL;
+    for (const kc_table *t = tables; t->kernel; t++) {
+        if (strcmp(t->kernel, kernel) != 0)
+            continue;
+        PyObject *out = PyTuple_New((Py_ssize_t)t->count);
+        if (!out)
+            return NULL;
+        long off = 0;
+        for (size_t i = 0; i < t->count; i++) {
+            long size = t->rows[i].per_joint * n + t->rows[i].fixed;
+            PyObject *row = Py_BuildValue("(sll)", t->rows[i].name, off, size);
+            if (!row) {
+                Py_DECREF(out);
+                return NULL;
+            }
+            PyTuple_SET_ITEM(out, (Py_ssize_t)i, row);
+            off += size;
+        }
+        return out;
+    }
+    return PyErr_Format(PyExc_KeyError, "_layout: no kernel %s", kernel);
 }
 
 #endif

@@ -1,0 +1,179 @@
+/* adbsmc_ros.core._kernels: the bindings of the models, references and disturbances (TwoLinkModel.dynamics
+ * through twolink.h; SmoothStart's running cycle, JointSinusoid, RandomTorque's recursion, PaperW), each
+ * the numpy / scalar Python code of its class in the same order of operations (test/test_compiled.py). */
+#include "bindings.h"
+#include "twolink.h"
+
+/* smooth_filter(cmd, a, tau, tau_max or None, max_step) -> limited | clipped << 1 for one running cycle of
+ * SmoothStart.filter: cmd copied into the work buffer a, the τ_max clip, then the rate clip, tau (the
+ * last output) updated; -2 when cmd is n float64 values not all finite, -1 when it is not n float64
+ * values at all (nothing written: the caller's numpy path converts or holds) */
+PyObject *smooth_filter(PyObject *self, PyObject *const *a, Py_ssize_t nargs)
+{
+    if (k_nargs(nargs, 5, "smooth_filter"))
+        return NULL;
+    npy_intp n = k_size(a[2]);
+    if (n <= 0)
+        return PyErr_Format(PyExc_TypeError, "smooth_filter: tau must be a float64 vector");
+    double ms;
+    double *x = k_out(a[1], n, "a"), *tau = k_out(a[2], n, "tau");
+    kin tm = {NULL};
+    if (!x || !tau || k_double(a[4], &ms))
+        return NULL;
+    if (a[3] != Py_None && !(tm = k_in(a[3], n, "tau_max")).p)
+        return NULL;
+    if (k_size1(a[0]) != n)
+        return PyLong_FromLong(-1);
+    const kin cmd = k_data(a[0]);
+    for (npy_intp i = 0; i < n; i++)
+        if (!isfinite(KI(cmd, i)))
+            return PyLong_FromLong(-2);
+    for (npy_intp i = 0; i < n; i++)
+        x[i] = KI(cmd, i);
+    int limited = 0, clipped = 0;
+    if (tm.p) {
+        for (npy_intp i = 0; i < n; i++)
+            if (fabs(x[i]) > KI(tm, i))
+                limited = 1;
+        if (limited)
+            for (npy_intp i = 0; i < n; i++)
+                x[i] = k_clip(x[i], -KI(tm, i), KI(tm, i));
+    }
+    for (npy_intp i = 0; i < n; i++) {
+        x[i] = x[i] - tau[i];
+        if (fabs(x[i]) > ms)
+            clipped = 1;
+    }
+    for (npy_intp i = 0; i < n; i++)
+        tau[i] = tau[i] + (clipped ? k_clip(x[i], -ms, ms) : x[i]);
+    return PyLong_FromLong(limited | (clipped << 1));
+}
+
+/* sinusoid(t, C, ramping, r, dr, ddr) -> (q_d, q̇_d, q̈_d), three new arrays: JointSinusoid.__call__ with
+ * C = [ω, q0, A, φ, sin φ, A ω, −A ω² (n each)] and the ramp factors r, ṙ, r̈ computed by the caller */
+PyObject *sinusoid(PyObject *self, PyObject *const *a, Py_ssize_t nargs)
+{
+    if (k_nargs(nargs, 6, "sinusoid"))
+        return NULL;
+    npy_intp m = k_size(a[1]);
+    if (m < 7 || (m - 1) % 6)
+        return PyErr_Format(PyExc_TypeError, "sinusoid: C must be a float64 vector of 1 + 6n values");
+    const npy_intp n = (m - 1) / 6;
+    double t, r, dr, ddr;
+    const kin C = k_data(a[1]);
+    int ramping = PyObject_IsTrue(a[2]);
+    if (k_double(a[0], &t) || ramping < 0 || k_double(a[3], &r) || k_double(a[4], &dr) || k_double(a[5], &ddr))
+        return NULL;
+    npy_intp dims[1] = {n};
+    PyObject *oq = PyArray_SimpleNew(1, dims, NPY_DOUBLE);
+    PyObject *odq = PyArray_SimpleNew(1, dims, NPY_DOUBLE);
+    PyObject *oddq = PyArray_SimpleNew(1, dims, NPY_DOUBLE);
+    if (!oq || !odq || !oddq) {
+        Py_XDECREF(oq), Py_XDECREF(odq), Py_XDECREF(oddq);
+        return NULL;
+    }
+    double *q = (double *)PyArray_DATA((PyArrayObject *)oq), *dq = (double *)PyArray_DATA((PyArrayObject *)odq),
+           *ddq = (double *)PyArray_DATA((PyArrayObject *)oddq);
+    const double w = KI(C, 0);
+    const kin q0 = k_at(C, 1), A = k_at(C, 1 + n), phi = k_at(C, 1 + 2 * n), sphi = k_at(C, 1 + 3 * n),
+              Aw = k_at(C, 1 + 4 * n), nAw2 = k_at(C, 1 + 5 * n);
+    const double wt = w * t;
+    for (npy_intp i = 0; i < n; i++) {
+        double arg = wt + KI(phi, i), sa = sin(arg);
+        double y = KI(A, i) * (sa - KI(sphi, i)), dy = KI(Aw, i) * cos(arg), ddy = KI(nAw2, i) * sa;
+        if (ramping) {
+            q[i] = KI(q0, i) + r * y;
+            dq[i] = dr * y + r * dy;
+            ddq[i] = (ddr * y + (2.0 * dr) * dy) + r * ddy;
+        } else {
+            q[i] = KI(q0, i) + y;
+            dq[i] = dy;
+            ddq[i] = ddy;
+        }
+    }
+    return Py_BuildValue("(NNN)", oq, odq, oddq);
+}
+
+/* two_link(q, dq, P) -> (M, nle, G), new arrays, TwoLinkModel.dynamics (twolink.h; P = TWOLINK_CONSTS as
+ * TwoLinkModel.kernel_terms packs them), or None when q, dq are not two float64 values each (the caller's
+ * Python path) */
+PyObject *two_link(PyObject *self, PyObject *const *a, Py_ssize_t nargs)
+{
+    if (k_nargs(nargs, 3, "two_link"))
+        return NULL;
+    double Pbuf[8];
+    const double *P = k_consts(a[2], twolink_consts_size(0), "P", Pbuf, 8);
+    if (!P)
+        return NULL;
+    if (k_size1(a[0]) != 2 || k_size1(a[1]) != 2)
+        Py_RETURN_NONE;
+    double q[2], dq[2]; /* (any alignment: copied in) */
+    memcpy(q, PyArray_DATA((PyArrayObject *)a[0]), sizeof q);
+    memcpy(dq, PyArray_DATA((PyArrayObject *)a[1]), sizeof dq);
+    npy_intp d22[2] = {2, 2}, d2[1] = {2};
+    PyObject *oM = PyArray_SimpleNew(2, d22, NPY_DOUBLE);
+    PyObject *on = PyArray_SimpleNew(1, d2, NPY_DOUBLE);
+    PyObject *oG = PyArray_SimpleNew(1, d2, NPY_DOUBLE);
+    if (!oM || !on || !oG) {
+        Py_XDECREF(oM), Py_XDECREF(on), Py_XDECREF(oG);
+        return NULL;
+    }
+    twolink_consts c;
+    twolink_consts_bind(&c, P, 0);
+    twolink_dynamics(&c, q, dq, (double *)PyArray_DATA((PyArrayObject *)oM), (double *)PyArray_DATA((PyArrayObject *)on),
+                     (double *)PyArray_DATA((PyArrayObject *)oG));
+    return Py_BuildValue("(NNN)", oM, on, oG);
+}
+
+/* ar1(x, w, a, b, out) -> x after the last row: out[i] = x, then x = a x + b w[i], for every row i of the
+ * (m, n) float64 arrays w and out (RandomTorque._extend's recursion, the same operations) */
+PyObject *ar1(PyObject *self, PyObject *const *a, Py_ssize_t nargs)
+{
+    if (k_nargs(nargs, 5, "ar1"))
+        return NULL;
+    npy_intp n = k_size(a[0]);
+    double ca, cb;
+    if (n <= 0 || k_double(a[2], &ca) || k_double(a[3], &cb))
+        return n <= 0 ? PyErr_Format(PyExc_TypeError, "ar1: x must be a float64 vector") : NULL;
+    npy_intp m = k_size(a[1]) / n;
+    const kin x0 = k_data(a[0]), w = k_in(a[1], m * n, "w");
+    double *out = k_out(a[4], m * n, "out");
+    if (!w.p || !out)
+        return NULL;
+    npy_intp dims[1] = {n};
+    PyObject *ox = PyArray_SimpleNew(1, dims, NPY_DOUBLE);
+    if (!ox)
+        return NULL;
+    double *x = (double *)PyArray_DATA((PyArrayObject *)ox);
+    for (npy_intp j = 0; j < n; j++)
+        x[j] = KI(x0, j);
+    for (npy_intp i = 0; i < m; i++)
+        for (npy_intp j = 0; j < n; j++) {
+            out[i * n + j] = x[j];
+            x[j] = ca * x[j] + cb * KI(w, i * n + j);
+        }
+    return ox;
+}
+
+/* paper_w(q, k, out): out[i] = [k cos q1 + k cos(q1 + q2), k cos(q1 + q2)] for every row of the (N, 2)
+ * float64 q (PaperW.__call__, the same operations and libm's cos, as Python's math.cos) */
+PyObject *paper_w(PyObject *self, PyObject *const *a, Py_ssize_t nargs)
+{
+    if (k_nargs(nargs, 3, "paper_w"))
+        return NULL;
+    npy_intp m = k_size(a[0]);
+    double k;
+    if (m < 0 || m % 2 || k_double(a[1], &k))
+        return m < 0 || m % 2 ? PyErr_Format(PyExc_TypeError, "paper_w: q must be an (N, 2) float64 array") : NULL;
+    const kin q = k_data(a[0]);
+    double *out = k_out(a[2], m, "out");
+    if (!out)
+        return NULL;
+    for (npy_intp i = 0; i < m; i += 2) {
+        double c1 = cos(KI(q, i)), c12 = cos(KI(q, i) + KI(q, i + 1));
+        out[i] = k * c1 + k * c12;
+        out[i + 1] = k * c12;
+    }
+    Py_RETURN_NONE;
+}
+

@@ -1,0 +1,1 @@
+"""The offline runners (no ROS graph): closed loops stepped in-process."""
