@@ -1,7 +1,7 @@
 """The kernels on unaligned inputs (docs/speed.md, "The compiled path"): the hot messages are numpy views
 on received CDR bytes (adbsmc_ros/ros/cdr.py), float64 at offset 4 mod 8.
 
-Every kernel's read-only arrays are read with memcpy (adbsmc_ros/core/_kernels_common.h), so an
+Every kernel's read-only arrays are read with memcpy (adbsmc_ros/core/csrc/kmem.h), so an
 unaligned C-contiguous float64 view must give what an aligned copy of it gives, bit for bit (the same
 loads, the same operations); writable outputs stay aligned-only. The calls replayed are the ones the
 project's own objects make (recorded on the way through an offline Panda run, a 2-DOF run and every

@@ -14,7 +14,7 @@ from adbsmc_ros.core.params import Params, Schema
 
 # ufuncs of the hot path, bound once (a module global is cheaper to reach than ``np.<name>``)
 _abs, _power, _multiply, _add, _subtract, _maximum = np.abs, np.power, np.multiply, np.add, np.subtract, np.maximum
-MAX_COMPILED_JOINTS = 64  # the kernels' stack buffers (KMAXN in _kernels_common.h)
+MAX_COMPILED_JOINTS = 64  # the kernels' stack buffers (KMAXN in core/csrc/kmem.h)
 
 
 def per_joint(v, n: int) -> np.ndarray:
