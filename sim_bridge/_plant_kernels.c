@@ -1,6 +1,7 @@
 /* sim_bridge._plant_kernels: the plants' per-cycle arithmetic compiled (docs/speed.md, "The compiled path").
  *
- * PandaPlant (around MuJoCo's mj_step1 / mj_step2, which stay MuJoCo's): begin (the torque checks and
+ * The bindings (argument parsing) of two pure C headers. PandaPlant (csrc/panda_plant.h; around MuJoCo's
+ * mj_step1 / mj_step2, which stay MuJoCo's): begin (the torque checks and
  * sums of a period), substep (the contact torque of the step before, Gaz friction from q̇ into
  * qfrc_applied), after (divergence, q̈, τ_J, the truth's mean, the nominal model's state), estimate
  * (τ̂_ext's raw value and low-pass), wrench (F̂ = (J Jᵀ + εI)⁻¹ J τ̂ by Cholesky), absmax (the input
@@ -10,9 +11,10 @@
  * Each is the numpy / scalar Python code of its class (the reference) in the same order of operations;
  * test/test_compiled.py holds them to it. Built with -ffp-contract=off. */
 #include "kpy.h"
+#include "panda_plant.h"
 #include "twolink_rk4.h"
 
-#define NJ 7
+#define NJ PANDA_NJ
 
 /* a read-only float64 vector of `size` values, any alignment (p NULL: not one) */
 static inline kin in_vec(PyObject *o, npy_intp size)
@@ -21,106 +23,68 @@ static inline kin in_vec(PyObject *o, npy_intp size)
     return k_size1(o) == size ? k_data(o) : none;
 }
 
-/* begin(tau, tau_ext or None, base, truth_sum, n_substeps, qvel, dq_start, fric_sum) -> 1 (base = τ
- * (+ τ_ext), truth_sum = τ_ext · n or 0, dq_start = q̇, fric_sum = 0), 0 when τ or τ_ext is 7 float64
- * values not all finite, -1 when either is not 7 float64 values (nothing written either way) */
+/* begin(tau, tau_ext or None, base, truth_sum, n_substeps, qvel, dq_start, fric_sum) -> panda_begin's 1 or 0,
+ * -1 when τ or τ_ext is not 7 float64 values (nothing written) */
 static PyObject *begin(PyObject *self, PyObject *const *a, Py_ssize_t nargs)
 {
     if (k_nargs(nargs, 8, "begin"))
         return NULL;
     long nsub;
-    double *base = k_out(a[2], NJ, "base"), *ts = k_out(a[3], NJ, "truth_sum");
+    const panda_sums s = {k_out(a[2], NJ, "base"), k_out(a[3], NJ, "truth_sum"), k_out(a[6], NJ, "dq_start"),
+                          k_out(a[7], NJ, "fric_sum")};
     const kin qvel = k_in(a[5], NJ, "qvel");
-    double *dq0 = k_out(a[6], NJ, "dq_start"), *fs = k_out(a[7], NJ, "fric_sum");
-    if (!base || !ts || !qvel.p || !dq0 || !fs || k_long(a[4], &nsub))
+    if (!s.base || !s.truth_sum || !qvel.p || !s.dq_start || !s.fric_sum || k_long(a[4], &nsub))
         return NULL;
     const kin tau = in_vec(a[0], NJ);
     kin te = {NULL};
     if (!tau.p || (a[1] != Py_None && !(te = in_vec(a[1], NJ)).p))
         return PyLong_FromLong(-1);
-    for (int i = 0; i < NJ; i++)
-        if (!isfinite(KI(tau, i)) || (te.p && !isfinite(KI(te, i))))
-            return PyLong_FromLong(0);
-    for (int i = 0; i < NJ; i++) {
-        base[i] = te.p ? KI(tau, i) + KI(te, i) : KI(tau, i);
-        ts[i] = te.p ? KI(te, i) * (double)nsub : 0.0;
-        dq0[i] = KI(qvel, i);
-        fs[i] = 0.0;
-    }
-    return PyLong_FromLong(1);
+    return PyLong_FromLong(panda_begin(tau, te, nsub, qvel, &s));
 }
 
 /* substep(qvel, base, qfrc_applied, F, tau_f, fric_sum, friction, qfrc_constraint or None, truth_sum):
- * truth_sum += qfrc_constraint (the previous physics step's, when given), then qfrc_applied = base − τ_f(q̇)
- * with τ_f = φ1/2 tanh(φ2/2 (q̇ + φ3)) − offset, fric_sum += τ_f; F = [φ2/2, φ3, φ1/2, offset] (7 each) */
+ * panda_substep; F = GAZ_CONSTS (csrc/panda_plant.h) */
 static PyObject *substep(PyObject *self, PyObject *const *a, Py_ssize_t nargs)
 {
     if (k_nargs(nargs, 9, "substep"))
         return NULL;
-    const kin qvel = k_in(a[0], NJ, "qvel"), base = k_in(a[1], NJ, "base"), F = k_in(a[3], 4 * NJ, "F");
-    double *qa = k_out(a[2], NJ, "qfrc_applied");
-    double *tf = k_out(a[4], NJ, "tau_f"), *fs = k_out(a[5], NJ, "fric_sum");
-    double *ts = k_out(a[8], NJ, "truth_sum");
+    double Fbuf[4 * NJ];
+    const kin qvel = k_in(a[0], NJ, "qvel"), base = k_in(a[1], NJ, "base");
+    const double *Fv = k_consts(a[3], gaz_consts_size(0), "F", Fbuf, 4 * NJ);
+    double *qa = k_out(a[2], NJ, "qfrc_applied"), *tf = k_out(a[4], NJ, "tau_f");
+    const panda_sums s = {NULL, k_out(a[8], NJ, "truth_sum"), NULL, k_out(a[5], NJ, "fric_sum")};
     kin qc = {NULL};
     int friction = PyObject_IsTrue(a[6]);
-    if (!qvel.p || !base.p || !qa || !F.p || !tf || !fs || !ts || friction < 0)
+    if (!qvel.p || !base.p || !qa || !Fv || !tf || !s.fric_sum || !s.truth_sum || friction < 0)
         return NULL;
     if (a[7] != Py_None && !(qc = k_in(a[7], NJ, "qfrc_constraint")).p)
         return NULL;
-    if (qc.p)
-        for (int i = 0; i < NJ; i++)
-            ts[i] = ts[i] + KI(qc, i);
-    for (int i = 0; i < NJ; i++) {
-        if (friction) {
-            double t = tanh(KI(F, i) * (KI(qvel, i) + KI(F, NJ + i)));
-            t = t * KI(F, 2 * NJ + i);
-            t = t - KI(F, 3 * NJ + i);
-            tf[i] = t;
-            qa[i] = KI(base, i) - t;
-            fs[i] = fs[i] + t;
-        } else {
-            qa[i] = KI(base, i);
-        }
-    }
+    gaz_consts F;
+    gaz_consts_bind(&F, Fv, 0);
+    panda_substep(&F, friction, qvel, base, qc, qa, tf, &s);
     Py_RETURN_NONE;
 }
 
 /* after(qpos, qvel, dq_start, ddq, tau, fric_sum, B, tau_J, truth_sum, truth, inv_n, control_dt, max_speed,
- * qfrc_constraint, nqpos, nqvel, nqacc) -> False when q or q̇ is not finite or |q̇| > max_speed (nothing
- * else written), else True with truth_sum += qfrc_constraint (the period's last physics step),
- * q̈ = (q̇ − q̇_start)/dt, τ_J = τ − fric_sum/n − B q̈, truth = truth_sum / n, and the nominal model's
- * state set for its gravity: nqpos = q, nqvel = 0, nqacc = q̈ (mj_rne without acceleration ignores it) */
+ * qfrc_constraint, nqpos, nqvel, nqacc) -> panda_after's result as a bool */
 static PyObject *after(PyObject *self, PyObject *const *a, Py_ssize_t nargs)
 {
     if (k_nargs(nargs, 17, "after"))
         return NULL;
-    double inv_n, dt, vmax;
-    const kin qpos = k_in(a[0], NJ, "qpos"), qvel = k_in(a[1], NJ, "qvel"), dq0 = k_in(a[2], NJ, "dq_start");
-    const kin tau = k_in(a[4], NJ, "tau"), fs = k_in(a[5], NJ, "fric_sum"), B = k_in(a[6], NJ, "B");
-    const kin qc = k_in(a[13], NJ, "qfrc_constraint");
-    double *ddq = k_out(a[3], NJ, "ddq"), *tJ = k_out(a[7], NJ, "tau_J"), *ts = k_out(a[8], NJ, "truth_sum");
-    double *tr = k_out(a[9], NJ, "truth");
-    double *nq = k_out(a[14], NJ, "nqpos"), *nv = k_out(a[15], NJ, "nqvel"), *na = k_out(a[16], NJ, "nqacc");
-    if (!qpos.p || !qvel.p || !dq0.p || !ddq || !tau.p || !fs.p || !B.p || !tJ || !ts || !tr || !qc.p || !nq || !nv
-        || !na || k_double(a[10], &inv_n) || k_double(a[11], &dt) || k_double(a[12], &vmax))
+    panda_after_io io = {k_in(a[0], NJ, "qpos"), k_in(a[1], NJ, "qvel"), k_in(a[2], NJ, "dq_start"),
+                         k_in(a[4], NJ, "tau"), k_in(a[5], NJ, "fric_sum"), k_in(a[6], NJ, "B"),
+                         k_in(a[13], NJ, "qfrc_constraint"), 0.0, 0.0, 0.0,
+                         k_out(a[3], NJ, "ddq"), k_out(a[7], NJ, "tau_J"), k_out(a[8], NJ, "truth_sum"),
+                         k_out(a[9], NJ, "truth"), k_out(a[14], NJ, "nqpos"), k_out(a[15], NJ, "nqvel"),
+                         k_out(a[16], NJ, "nqacc")};
+    if (!io.qpos.p || !io.qvel.p || !io.dq_start.p || !io.ddq || !io.tau.p || !io.fric_sum.p || !io.armature.p
+        || !io.tau_J || !io.truth_sum || !io.truth || !io.qfrc_constraint.p || !io.nqpos || !io.nqvel || !io.nqacc
+        || k_double(a[10], &io.inv_n) || k_double(a[11], &io.control_dt) || k_double(a[12], &io.max_speed))
         return NULL;
-    for (int i = 0; i < NJ; i++)
-        if (!isfinite(KI(qpos, i)) || !isfinite(KI(qvel, i)) || fabs(KI(qvel, i)) > vmax)
-            Py_RETURN_FALSE;
-    for (int i = 0; i < NJ; i++) {
-        double d = (KI(qvel, i) - KI(dq0, i)) / dt;
-        ddq[i] = d;
-        tJ[i] = (KI(tau, i) - KI(fs, i) * inv_n) - KI(B, i) * d;
-        ts[i] = ts[i] + KI(qc, i);
-        tr[i] = ts[i] * inv_n;
-        nq[i] = KI(qpos, i);
-        nv[i] = 0.0;
-        na[i] = d;
-    }
-    Py_RETURN_TRUE;
+    return PyBool_FromLong(panda_after(&io));
 }
 
-/* estimate(model_torque, tau_J, raw, hat, alpha): raw = model_torque − τ_J, hat += α (raw − hat) */
+/* estimate(model_torque, tau_J, raw, hat, alpha): panda_estimate */
 static PyObject *estimate(PyObject *self, PyObject *const *a, Py_ssize_t nargs)
 {
     if (k_nargs(nargs, 5, "estimate"))
@@ -130,15 +94,12 @@ static PyObject *estimate(PyObject *self, PyObject *const *a, Py_ssize_t nargs)
     double *raw = k_out(a[2], NJ, "raw"), *hat = k_out(a[3], NJ, "hat");
     if (!m.p || !tJ.p || !raw || !hat || k_double(a[4], &alpha))
         return NULL;
-    for (int i = 0; i < NJ; i++) {
-        raw[i] = KI(m, i) - KI(tJ, i);
-        hat[i] = hat[i] + alpha * (raw[i] - hat[i]);
-    }
+    panda_estimate(m, tJ, alpha, raw, hat);
     Py_RETURN_NONE;
 }
 
-/* wrench(jac (6, 7), tau (7), out (6)) -> False if J Jᵀ + εI is not positive definite: F̂ = (J Jᵀ + εI)⁻¹ J τ,
- * ε = 1e-12 trace(J Jᵀ)/6, by Cholesky (PandaPlant.wrench_ext_hat's numpy code uses LU: same to round-off) */
+/* wrench(jac (6, 7), tau (7), out (6)) -> panda_wrench's result as a bool (PandaPlant.wrench_ext_hat's numpy
+ * code uses LU: same to round-off) */
 static PyObject *wrench(PyObject *self, PyObject *const *a, Py_ssize_t nargs)
 {
     if (k_nargs(nargs, 3, "wrench"))
@@ -147,54 +108,7 @@ static PyObject *wrench(PyObject *self, PyObject *const *a, Py_ssize_t nargs)
     double *out = k_out(a[2], 6, "out");
     if (!J.p || !tau.p || !out)
         return NULL;
-    double A[36], b[6], L[36];
-    double tr = 0.0;
-    for (int i = 0; i < 6; i++) {
-        for (int j = 0; j < 6; j++) {
-            double acc = 0.0;
-            for (int k = 0; k < NJ; k++)
-                acc += KI(J, i * NJ + k) * KI(J, j * NJ + k);
-            A[i * 6 + j] = acc;
-        }
-        tr += A[i * 6 + i];
-        double acc = 0.0;
-        for (int k = 0; k < NJ; k++)
-            acc += KI(J, i * NJ + k) * KI(tau, k);
-        b[i] = acc;
-    }
-    const double eps = 1e-12 * tr / 6.0;
-    for (int i = 0; i < 6; i++)
-        A[i * 6 + i] += eps;
-    for (int j = 0; j < 6; j++) {
-        double d = A[j * 6 + j];
-        for (int k = 0; k < j; k++)
-            d -= L[j * 6 + k] * L[j * 6 + k];
-        if (!(d > 0.0))
-            Py_RETURN_FALSE;
-        d = sqrt(d);
-        L[j * 6 + j] = d;
-        for (int i = j + 1; i < 6; i++) {
-            double v = A[i * 6 + j];
-            for (int k = 0; k < j; k++)
-                v -= L[i * 6 + k] * L[j * 6 + k];
-            L[i * 6 + j] = v / d;
-        }
-    }
-    for (int i = 0; i < 6; i++) {
-        double v = b[i];
-        for (int k = 0; k < i; k++)
-            v -= L[i * 6 + k] * b[k];
-        b[i] = v / L[i * 6 + i];
-    }
-    for (int i = 5; i >= 0; i--) {
-        double v = b[i];
-        for (int k = i + 1; k < 6; k++)
-            v -= L[k * 6 + i] * b[k];
-        b[i] = v / L[i * 6 + i];
-    }
-    for (int i = 0; i < 6; i++)
-        out[i] = b[i];
-    Py_RETURN_TRUE;
+    return PyBool_FromLong(panda_wrench(J, tau, out));
 }
 
 /* absmax(a) -> max |a_i| of a float64 vector as np.abs(a).max() (NaN when a value is NaN; 0.0 when empty) */
@@ -205,16 +119,7 @@ static PyObject *absmax(PyObject *self, PyObject *const *a, Py_ssize_t nargs)
     npy_intp n = k_size(a[0]);
     if (n < 0)
         return PyErr_Format(PyExc_TypeError, "absmax: a must be a C-contiguous float64 array");
-    const kin x = k_data(a[0]);
-    double m = 0.0;
-    for (npy_intp i = 0; i < n; i++) {
-        double v = fabs(KI(x, i));
-        if (isnan(v))
-            return PyFloat_FromDouble(v);
-        if (v > m)
-            m = v;
-    }
-    return PyFloat_FromDouble(m);
+    return PyFloat_FromDouble(panda_absmax(k_data(a[0]), n));
 }
 
 /* -- the 2-DOF plant ------------------------------------------------------------------------------ */
@@ -245,7 +150,7 @@ static PyObject *rk4(PyObject *self, PyObject *const *a, Py_ssize_t nargs)
 }
 
 static const kc_table layouts[] = {
-    KC_TABLE("twolink_plant", twolink_plant), KC_TABLE("paper_w", paper_w), {NULL, NULL, 0},
+    KC_TABLE("gaz", gaz), KC_TABLE("twolink_plant", twolink_plant), KC_TABLE("paper_w", paper_w), {NULL, NULL, 0},
 };
 
 static PyObject *layout(PyObject *self, PyObject *const *a, Py_ssize_t nargs) { return k_layout(layouts, a, nargs); }

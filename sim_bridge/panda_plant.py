@@ -29,6 +29,9 @@ from sim_bridge.panda_mjcf import ARMATURE_FR3, ROBOT_MJCF, build_panda_mjcf
 
 __all__ = ["GAZ_PHI1", "GAZ_PHI2", "GAZ_PHI3", "HOME_Q", "PLANT_SCHEMA", "PandaPlant", "SimulationDiverged"]
 
+#: the substep kernel's Gaz friction constants, in the order of GAZ_CONSTS (sim_bridge/csrc/panda_plant.h)
+FRICTION_CONSTANTS = (("phi2_half", 7), ("phi3", 7), ("phi1_half", 7), ("offset", 7))
+
 _log = logging.getLogger(__name__)
 
 HOME_Q = (0.0, -math.pi / 4, 0.0, -3 * math.pi / 4, 0.0, math.pi / 2, math.pi / 4)
@@ -159,7 +162,7 @@ class PandaPlant:
         self._body_id = {nm: i for i, nm in enumerate(self.body_names)}
 
         self._set_friction(p)
-        self._B = np.array(self.model.dof_armature)
+        self._armature = np.array(self.model.dof_armature)
         alpha = 1.0 - math.exp(-2.0 * math.pi * p.tau_ext_filter_hz * self.control_dt)
         self._alpha = alpha
         self._max_speed = p.max_joint_speed
@@ -208,7 +211,8 @@ class PandaPlant:
         self._phi3 = np.asarray(p.friction_phi3, float)
         self._fric_offset = self._phi1_half * np.tanh(self._phi2_half * self._phi3)
         # the kernel's copy of the friction terms: rebuilt with them (set_friction_phi1 on a kept plant)
-        self._F = np.concatenate([self._phi2_half, self._phi3, self._phi1_half, self._fric_offset])
+        self._friction_consts = _compiled.pack(FRICTION_CONSTANTS, 0, phi2_half=self._phi2_half, phi3=self._phi3,
+                                               phi1_half=self._phi1_half, offset=self._fric_offset)
 
     def set_friction_phi1(self, phi1) -> None:
         """Set the Gaz friction φ1 [N·m] (7) of the true plant, exactly as a plant built with it (friction
@@ -392,7 +396,7 @@ class PandaPlant:
         tau_J = self._tau_J
         tau_J[:] = tau
         tau_J -= fric_sum * inv_n
-        tau_J -= self._B * ddq
+        tau_J -= self._armature * ddq
         np.multiply(truth_sum, inv_n, out=self._truth)
         # nominal model at the end-of-period sample: G₀ (for gravity()) and M₀ q̈ + C₀ q̇ + G₀
         nm, nd = self.nominal_model, self._nom
@@ -422,7 +426,7 @@ class PandaPlant:
             k.begin(tau, tau_ext, self._base, self._truth_sum, self.n_substeps, qvel, self._dq_start,
                     self._fric_sum)
         bid = self._set_wrench(wrench)
-        base, qfrc_w, tau_f, fric_sum, F = self._base, self._qfrc_w, self._tau_f, self._fric_sum, self._F
+        base, qfrc_w, tau_f, fric_sum, F = self._base, self._qfrc_w, self._tau_f, self._fric_sum, self._friction_consts
         truth_sum, friction, substep, step1, step2 = self._truth_sum, self._friction, k.substep, mj.mj_step1, mj.mj_step2
         constraint = None  # the contact torque of the physics step before, added by the next kernel
         for _ in range(self.n_substeps):
@@ -438,7 +442,7 @@ class PandaPlant:
         wc, (i0, i1, i2), (b0, b1, b2) = self._warn_counts, self._warn_ids, self._warn_base
         bad = wc[i0] != b0 or wc[i1] != b1 or wc[i2] != b2
         # (after: the last contact torque, the readouts, and the nominal model at q with q̇ = 0, q̈ set)
-        if bad or not k.after(qpos, qvel, self._dq_start, self._ddq, tau, fric_sum, self._B, self._tau_J,
+        if bad or not k.after(qpos, qvel, self._dq_start, self._ddq, tau, fric_sum, self._armature, self._tau_J,
                               truth_sum, self._truth, 1.0 / self.n_substeps, self.control_dt, self._max_speed,
                               qfrc_constraint, nqpos, nqvel, nqacc):
             self._check_divergence()  # raises, with the numpy path's message

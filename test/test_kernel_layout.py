@@ -19,7 +19,9 @@ from adbsmc_ros.core.controllers.impedance import IMPEDANCE_CONSTANTS
 from adbsmc_ros.core.controllers.smc import SMC_CONSTANTS
 from adbsmc_ros.core.controllers.t2f_sfosmc import T2F_CONSTANTS
 from adbsmc_ros.core.models import TWO_LINK_CONSTANTS
+from adbsmc_ros.core.references import SINUSOID_CONSTANTS
 from adbsmc_ros.fci.rules import FCI_CONSTANTS
+from sim_bridge.panda_plant import FRICTION_CONSTANTS
 from sim_bridge.two_link_plant import PAPER_W_CONSTANTS, PLANT_CONSTANTS
 
 #: (extension, the kernel's name in its _layout, the Python table)
@@ -31,7 +33,9 @@ TABLES = [
     ("adbsmc_ros.core._kernels", "impedance", IMPEDANCE_CONSTANTS),
     ("adbsmc_ros.core._kernels", "ctpd", CTPD_CONSTANTS),
     ("adbsmc_ros.core._kernels", "two_link", TWO_LINK_CONSTANTS),
+    ("adbsmc_ros.core._kernels", "sinusoid", SINUSOID_CONSTANTS),
     ("adbsmc_ros.fci._fci_kernels", "fci", FCI_CONSTANTS),
+    ("sim_bridge._plant_kernels", "gaz", FRICTION_CONSTANTS),
     ("sim_bridge._plant_kernels", "twolink_plant", PLANT_CONSTANTS),
     ("sim_bridge._plant_kernels", "paper_w", PAPER_W_CONSTANTS),
 ]

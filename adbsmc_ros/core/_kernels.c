@@ -15,12 +15,14 @@
 #include "law_impedance.h"
 #include "law_smc.h"
 #include "law_t2f.h"
+#include "signals.h"
 #include "twolink.h"
 
 /* the constants structs' layouts, from the X-macro lists they are declared from (test/test_kernel_layout.py) */
 static const kc_table layouts[] = {
     KC_TABLE("adbsmc", adbsmc), KC_TABLE("smc", smc), KC_TABLE("aismc", aismc), KC_TABLE("t2f", t2f),
-    KC_TABLE("impedance", impedance), KC_TABLE("ctpd", ctpd), KC_TABLE("two_link", twolink), {NULL, NULL, 0},
+    KC_TABLE("impedance", impedance), KC_TABLE("ctpd", ctpd), KC_TABLE("two_link", twolink), KC_TABLE("sinusoid", sinusoid),
+    {NULL, NULL, 0},
 };
 
 static PyObject *layout(PyObject *self, PyObject *const *a, Py_ssize_t nargs) { return k_layout(layouts, a, nargs); }

@@ -18,6 +18,10 @@ from adbsmc_ros.core.params import PER_JOINT, Param, Schema
 
 __all__ = ["PaperSinusoid", "JointSinusoid", "JOINT_SINUSOID_SCHEMA", "smoothstep5"]
 
+#: the sinusoid kernel's constants, in the order of SINUSOID_CONSTS (adbsmc_ros/core/csrc/signals.h)
+SINUSOID_CONSTANTS = (("omega", 1), ("q0", "n"), ("A", "n"), ("phi", "n"), ("sin_phi", "n"), ("Aw", "n"),
+                      ("neg_Aw2", "n"))
+
 
 class PaperSinusoid:
     """q_d = [cos(w t + π/2), sin(w t + π/2)], w = π/12 rad/s (paper Sec. 5.1)."""
@@ -77,9 +81,10 @@ class JointSinusoid:
         self._neg_Aw2 = -self.A * self.omega * self.omega
         self._kern = _compiled.load("adbsmc_ros.core._kernels")
         self.compiled = self._kern is not None
-        bc = [np.broadcast_to(np.asarray(v, dtype=float), (n,)) for v in
-              (self.q0, self.A, self.phi, self._sin_phi, self._Aw, self._neg_Aw2)]
-        self._C = np.concatenate([[float(self.omega)], *bc])
+        per_joint = {k: np.broadcast_to(np.asarray(v, dtype=float), (n,)) for k, v in
+                     (("q0", self.q0), ("A", self.A), ("phi", self.phi), ("sin_phi", self._sin_phi), ("Aw", self._Aw),
+                      ("neg_Aw2", self._neg_Aw2))}
+        self._consts = _compiled.pack(SINUSOID_CONSTANTS, n, omega=float(self.omega), **per_joint)
 
     def __call__(self, t: float) -> Reference:
         """Reference(q_d, q̇_d, q̈_d) at ``t`` [s], three new arrays. The ramp factors are scalars
@@ -92,8 +97,8 @@ class JointSinusoid:
                 r = x ** 3 * (10 - 15 * x + 6 * x ** 2)
                 dr = 30 * x ** 2 * (1 - x) ** 2 / self.ramp
                 ddr = 60 * x * (1 - x) * (1 - 2 * x) / self.ramp ** 2
-                return Reference.of(*self._kern.sinusoid(t, self._C, True, r, dr, ddr))
-            return Reference.of(*self._kern.sinusoid(t, self._C, False, 0.0, 0.0, 0.0))
+                return Reference.of(*self._kern.sinusoid(t, self._consts, True, r, dr, ddr))
+            return Reference.of(*self._kern.sinusoid(t, self._consts, False, 0.0, 0.0, 0.0))
         w = self.omega
         arg = w * t + self.phi
         sin_arg = np.sin(arg)

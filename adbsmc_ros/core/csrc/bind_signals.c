@@ -1,7 +1,8 @@
-/* adbsmc_ros.core._kernels: the bindings of the models, references and disturbances (TwoLinkModel.dynamics
- * through twolink.h; SmoothStart's running cycle, JointSinusoid, RandomTorque's recursion, PaperW), each
- * the numpy / scalar Python code of its class in the same order of operations (test/test_compiled.py). */
+/* adbsmc_ros.core._kernels: the bindings of the models, references and disturbances — TwoLinkModel.dynamics
+ * (twolink.h); SmoothStart's running cycle, JointSinusoid, RandomTorque's recursion, PaperW (signals.h) —
+ * each the numpy / scalar Python code of its class in the same order of operations (test/test_compiled.py). */
 #include "bindings.h"
+#include "signals.h"
 #include "twolink.h"
 
 /* smooth_filter(cmd, a, tau, tau_max or None, max_step) -> limited | clipped << 1 for one running cycle of
@@ -28,29 +29,11 @@ PyObject *smooth_filter(PyObject *self, PyObject *const *a, Py_ssize_t nargs)
     for (npy_intp i = 0; i < n; i++)
         if (!isfinite(KI(cmd, i)))
             return PyLong_FromLong(-2);
-    for (npy_intp i = 0; i < n; i++)
-        x[i] = KI(cmd, i);
-    int limited = 0, clipped = 0;
-    if (tm.p) {
-        for (npy_intp i = 0; i < n; i++)
-            if (fabs(x[i]) > KI(tm, i))
-                limited = 1;
-        if (limited)
-            for (npy_intp i = 0; i < n; i++)
-                x[i] = k_clip(x[i], -KI(tm, i), KI(tm, i));
-    }
-    for (npy_intp i = 0; i < n; i++) {
-        x[i] = x[i] - tau[i];
-        if (fabs(x[i]) > ms)
-            clipped = 1;
-    }
-    for (npy_intp i = 0; i < n; i++)
-        tau[i] = tau[i] + (clipped ? k_clip(x[i], -ms, ms) : x[i]);
-    return PyLong_FromLong(limited | (clipped << 1));
+    return PyLong_FromLong(smooth_filter_core(n, cmd, tm, ms, x, tau));
 }
 
 /* sinusoid(t, C, ramping, r, dr, ddr) -> (q_d, q̇_d, q̈_d), three new arrays: JointSinusoid.__call__ with
- * C = [ω, q0, A, φ, sin φ, A ω, −A ω² (n each)] and the ramp factors r, ṙ, r̈ computed by the caller */
+ * C = SINUSOID_CONSTS (signals.h) and the ramp factors r, ṙ, r̈ computed by the caller */
 PyObject *sinusoid(PyObject *self, PyObject *const *a, Py_ssize_t nargs)
 {
     if (k_nargs(nargs, 6, "sinusoid"))
@@ -59,10 +42,12 @@ PyObject *sinusoid(PyObject *self, PyObject *const *a, Py_ssize_t nargs)
     if (m < 7 || (m - 1) % 6)
         return PyErr_Format(PyExc_TypeError, "sinusoid: C must be a float64 vector of 1 + 6n values");
     const npy_intp n = (m - 1) / 6;
-    double t, r, dr, ddr;
-    const kin C = k_data(a[1]);
-    int ramping = PyObject_IsTrue(a[2]);
-    if (k_double(a[0], &t) || ramping < 0 || k_double(a[3], &r) || k_double(a[4], &dr) || k_double(a[5], &ddr))
+    double t, Cbuf[6 * KMAXN + 1];
+    sinusoid_ramp rp;
+    const double *Cv = k_consts(a[1], sinusoid_consts_size(n), "C", Cbuf, 6 * KMAXN + 1);
+    rp.ramping = PyObject_IsTrue(a[2]);
+    if (!Cv || k_double(a[0], &t) || rp.ramping < 0 || k_double(a[3], &rp.r) || k_double(a[4], &rp.dr)
+        || k_double(a[5], &rp.ddr))
         return NULL;
     npy_intp dims[1] = {n};
     PyObject *oq = PyArray_SimpleNew(1, dims, NPY_DOUBLE);
@@ -72,25 +57,10 @@ PyObject *sinusoid(PyObject *self, PyObject *const *a, Py_ssize_t nargs)
         Py_XDECREF(oq), Py_XDECREF(odq), Py_XDECREF(oddq);
         return NULL;
     }
-    double *q = (double *)PyArray_DATA((PyArrayObject *)oq), *dq = (double *)PyArray_DATA((PyArrayObject *)odq),
-           *ddq = (double *)PyArray_DATA((PyArrayObject *)oddq);
-    const double w = KI(C, 0);
-    const kin q0 = k_at(C, 1), A = k_at(C, 1 + n), phi = k_at(C, 1 + 2 * n), sphi = k_at(C, 1 + 3 * n),
-              Aw = k_at(C, 1 + 4 * n), nAw2 = k_at(C, 1 + 5 * n);
-    const double wt = w * t;
-    for (npy_intp i = 0; i < n; i++) {
-        double arg = wt + KI(phi, i), sa = sin(arg);
-        double y = KI(A, i) * (sa - KI(sphi, i)), dy = KI(Aw, i) * cos(arg), ddy = KI(nAw2, i) * sa;
-        if (ramping) {
-            q[i] = KI(q0, i) + r * y;
-            dq[i] = dr * y + r * dy;
-            ddq[i] = (ddr * y + (2.0 * dr) * dy) + r * ddy;
-        } else {
-            q[i] = KI(q0, i) + y;
-            dq[i] = dy;
-            ddq[i] = ddy;
-        }
-    }
+    sinusoid_consts c;
+    sinusoid_consts_bind(&c, Cv, n);
+    sinusoid_core(&c, n, t, &rp, (double *)PyArray_DATA((PyArrayObject *)oq), (double *)PyArray_DATA((PyArrayObject *)odq),
+                  (double *)PyArray_DATA((PyArrayObject *)oddq));
     return Py_BuildValue("(NNN)", oq, odq, oddq);
 }
 
@@ -147,11 +117,7 @@ PyObject *ar1(PyObject *self, PyObject *const *a, Py_ssize_t nargs)
     double *x = (double *)PyArray_DATA((PyArrayObject *)ox);
     for (npy_intp j = 0; j < n; j++)
         x[j] = KI(x0, j);
-    for (npy_intp i = 0; i < m; i++)
-        for (npy_intp j = 0; j < n; j++) {
-            out[i * n + j] = x[j];
-            x[j] = ca * x[j] + cb * KI(w, i * n + j);
-        }
+    ar1_core(m, n, ca, cb, w, x, out);
     return ox;
 }
 
@@ -169,11 +135,7 @@ PyObject *paper_w(PyObject *self, PyObject *const *a, Py_ssize_t nargs)
     double *out = k_out(a[2], m, "out");
     if (!out)
         return NULL;
-    for (npy_intp i = 0; i < m; i += 2) {
-        double c1 = cos(KI(q, i)), c12 = cos(KI(q, i) + KI(q, i + 1));
-        out[i] = k * c1 + k * c12;
-        out[i + 1] = k * c12;
-    }
+    paper_w_core(m, k, q, out);
     Py_RETURN_NONE;
 }
 
