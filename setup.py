@@ -41,7 +41,7 @@ setup(
         ("share/" + package_name + "/config", glob("config/*.yaml")),
         ("share/" + package_name + "/launch", glob("launch/*.py")),
     ],
-    package_data={"adbsmc_ros": ["models/*.urdf"]},
+    package_data={"adbsmc_ros": ["models/*.urdf", "report/assets/*"]},
     include_package_data=True,
     install_requires=["setuptools"],
     zip_safe=False,

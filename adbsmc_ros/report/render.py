@@ -65,14 +65,14 @@ def _spec(result, view_force=None, body="", fps=FPS, size=SIZE, title="") -> dic
 
 def _disturbance_force(bag: str, result):
     """(force (N, 3) [N], body) of the run: the bag's wrench, else recomputed from the scenario."""
-    from adbsmc_ros.report.html import _disturbance, _read_json, _scenario
+    from adbsmc_ros.report.run_view import disturbance_of, read_json, scenario_of
     from adbsmc_ros.report.bags import read_topics
 
     folder = os.path.dirname(os.path.abspath(bag).rstrip("/"))
     topics = {"disturbance_torque": "/mujoco_bridge/disturbance_torque",
               "disturbance_wrench": "/mujoco_bridge/disturbance_wrench"}
     data = read_topics(bag, list(topics.values()))
-    d = _disturbance(data, result, _scenario(result.scenario, _read_json(os.path.join(folder, "run.json"))), topics)
+    d = disturbance_of(data, result, scenario_of(result.scenario, read_json(os.path.join(folder, "run.json"))), topics)
     return d.get("force"), d.get("body") or ""
 
 

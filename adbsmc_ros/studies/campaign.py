@@ -452,12 +452,12 @@ def rerun(plant: str, controller: str, scenario: str, seed: int, duration: float
     view = RunView(result=r, label=f"{LABELS.get(controller, controller)}, {scenario}, seed {seed}",
                    settle_from=d["settle_from"], meta=meta)
     if plant == "panda":
-        from adbsmc_ros.report.html import _robot_limits, _scenario, _events, _disturbance
+        from adbsmc_ros.report.run_view import disturbance_of, events_of, robot_limits, scenario_of
 
-        view.tau_max, view.tau_rate_max, _ = _robot_limits(r.joint_names)
-        scen = _scenario(scenario, {"seed": seed})
-        view.disturbance = _disturbance({}, r, scen, {"disturbance_torque": "", "disturbance_wrench": ""})
-        view.events = _events(scen, None, r.t)
+        view.tau_max, view.tau_rate_max, _ = robot_limits(r.joint_names)
+        scen = scenario_of(scenario, {"seed": seed})
+        view.disturbance = disturbance_of({}, r, scen, {"disturbance_torque": "", "disturbance_wrench": ""})
+        view.events = events_of(scen, None, r.t)
     else:
         view.tau_max = (float("inf"),) * r.q.shape[1]
     path = write_html([view], os.path.join(out, "report.html"), log=log)
