@@ -14,18 +14,18 @@ from __future__ import annotations
 
 import json
 import math
-import multiprocessing
 import os
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from typing import NamedTuple
 
 import numpy as np
 
 from adbsmc_ros.core.controllers import CONTROLLERS, LABELS
 from adbsmc_ros.core.params import ParameterError
+from adbsmc_ros.studies.executor import Executor, progress_bar
 
-__all__ = ["command", "run_campaign", "sample_uncertainty", "run_job", "summarize", "paired", "mean_ci",
-           "format_tables", "PLANTS", "CAMPAIGN_TAG", "EVENTS"]
+__all__ = ["command", "run_campaign", "sample_uncertainty", "CampaignJob", "run_job", "run_metrics", "execute", "summarize",
+           "paired", "mean_ci", "format_tables", "fmt_ci", "PLANTS", "CAMPAIGN_TAG", "EVENTS"]
 
 PLANTS = ("twolink", "panda")
 CAMPAIGN_TAG = 20261215  # mixed into every seed so campaign draws do not coincide with other seeded streams
@@ -41,6 +41,17 @@ DEFAULTS = {
               "scenarios": ("random", "joint_step", "impact"), "duration": 4.0, "settle_from": 1.0},
 }
 
+
+
+class CampaignJob(NamedTuple):
+    """One campaign run (named fields; a plain 6-tuple in this order is accepted where a job is)."""
+
+    plant: str
+    controller: str
+    scenario: str
+    seed: int
+    duration: float
+    settle_from: float
 
 def sample_uncertainty(plant: str, seed: int) -> dict:
     """The model uncertainty of seed ``seed`` (see the module docstring); deterministic."""
@@ -71,7 +82,7 @@ def _recovery(t, e, t_on):
     return float(t[last + 1] - t_on)
 
 
-def _run_metrics(t, e, tau, settle_from, scenario, failed) -> dict:
+def run_metrics(t, e, tau, settle_from, scenario, failed) -> dict:
     if failed or not np.all(np.isfinite(e)):
         return {k: float("inf") for k in METRICS} | {"failed": True}
     s = t >= settle_from - 1e-12
@@ -83,7 +94,7 @@ def _run_metrics(t, e, tau, settle_from, scenario, failed) -> dict:
     return out
 
 
-def run_job(job: tuple, keep_result: bool = False) -> dict:
+def run_job(job: CampaignJob, keep_result: bool = False) -> dict:
     """One run: ``(plant, controller, scenario, seed, duration, settle_from)`` → a dict of metrics (pure)
     and the run's error trace (campaign.html); ``keep_result`` adds the RunResult (``--rerun``)."""
     plant, controller, scenario, seed, duration, settle_from = job
@@ -115,10 +126,10 @@ def run_job(job: tuple, keep_result: bool = False) -> dict:
         except (ArithmeticError, ValueError, np.linalg.LinAlgError) as exc:
             r, failed, info = None, True, {"exception": repr(exc)}
     if r is None:
-        m = _run_metrics(None, np.array([[np.inf]]), None, settle_from, scenario, True)
+        m = run_metrics(None, np.array([[np.inf]]), None, settle_from, scenario, True)
     else:
         e = r.e[:, :2]
-        m = _run_metrics(r.t, e, r.tau[:, :2], settle_from, scenario, failed)
+        m = run_metrics(r.t, e, r.tau[:, :2], settle_from, scenario, failed)
     out = {"plant": plant, "controller": controller, "scenario": scenario, "seed": int(seed), "uncertainty": unc,
            **m, "info": info, "wall_s": time.perf_counter() - t0}
     if r is not None:
@@ -232,7 +243,7 @@ def paired(rows, reference, controllers, scenarios, metric="settled_rmse") -> li
 
 # -- tables and plots ------------------------------------------------------------------------------
 
-def _fmt(s, digits=2):
+def fmt_ci(s, digits=2):
     """mean [lo, hi]; runs whose value is inf (diverged, or never recovered) are counted as "k × ∞"."""
     if not s:
         return "–"
@@ -259,8 +270,8 @@ def format_tables(summary, pairs, meta) -> str:
         lines += [f"## {sc}", "", "| controller | n | failed | RMSE whole | RMSE settled | max abs | max abs settled | torque variation | recovery [s] |",
                   "|---|---:|---:|---|---|---|---|---|---|"]
         for e in (e for e in summary if e["scenario"] == sc):
-            lines.append(f"| {e['label']} | {e['n']} | {e['failed']} | {_fmt(e['whole_rmse'])} | {_fmt(e['settled_rmse'])} | "
-                         f"{_fmt(e['max_abs'])} | {_fmt(e['settled_max_abs'])} | {_fmt(e['torque_variation'])} | {_fmt(e.get('recovery_s'))} |")
+            lines.append(f"| {e['label']} | {e['n']} | {e['failed']} | {fmt_ci(e['whole_rmse'])} | {fmt_ci(e['settled_rmse'])} | "
+                         f"{fmt_ci(e['max_abs'])} | {fmt_ci(e['settled_max_abs'])} | {fmt_ci(e['torque_variation'])} | {fmt_ci(e.get('recovery_s'))} |")
         lines.append("")
     lines += ["## Paired comparisons (by seed)", "",
               "| scenario | metric | reference | other | n | reference wins | mean(other − reference) [95 % CI] | other / reference | verdict |",
@@ -268,7 +279,7 @@ def format_tables(summary, pairs, meta) -> str:
     for p in pairs:
         lines.append(f"| {p['scenario']} | {p['metric']} | {LABELS.get(p['reference'], p['reference'])} | "
                      f"{LABELS.get(p['other'], p['other'])} | {p['n']} | {p['win_fraction']:.2f} | "
-                     f"{_fmt(p['diff_other_minus_reference'])} | {p['ratio_of_means']:.2f} | {p['verdict']} |")
+                     f"{fmt_ci(p['diff_other_minus_reference'])} | {p['ratio_of_means']:.2f} | {p['verdict']} |")
     lines.append("")
     return "\n".join(lines)
 
@@ -306,48 +317,19 @@ def plot_campaign(rows, controllers, scenarios, path, metric="settled_rmse", tit
 
 # -- executors ---------------------------------------------------------------------------------------
 
-def _progress(total, enabled=True):
-    from tqdm import tqdm
-
-    return tqdm(total=total, disable=not enabled, unit="run", dynamic_ncols=True)
-
-
 def execute(jobs, workers=2, scheduler=None, progress=True) -> list[dict]:
-    """Run every job; local processes, in-process (``workers == 1``), or a Dask scheduler address /
-    ``distributed.Client``. Jobs are started seed by seed (a worker keeps its plant while the seed's
-    model stays: :class:`~adbsmc_ros.offline.panda.PlantCache`); results come back in the
-    order of ``jobs``."""
-    results: list = [None] * len(jobs)
-    order = sorted(range(len(jobs)), key=lambda i: (jobs[i][0], jobs[i][3]))  # (plant, seed), stable
-    bar = _progress(len(jobs), progress)
+    """Run every job (:class:`CampaignJob`) on the studies' :class:`~adbsmc_ros.studies.executor.Executor`:
+    local processes, in-process (``workers == 1``), or a Dask scheduler address / ``distributed.Client``.
+    Jobs are started seed by seed (a worker keeps its plant while the seed's model stays:
+    :class:`~adbsmc_ros.offline.panda.PlantCache`); results come back in the order of ``jobs``."""
+    jobs = [CampaignJob(*j) for j in jobs]
+    order = sorted(range(len(jobs)), key=lambda i: (jobs[i].plant, jobs[i].seed))  # (plant, seed), stable
+    bar = progress_bar(len(jobs), progress)
     try:
-        if scheduler is not None:
-            from distributed import Client, as_completed as dask_completed
-
-            own = not hasattr(scheduler, "submit")
-            client = Client(scheduler) if own else scheduler
-            try:
-                futs = client.map(run_job, [jobs[i] for i in order], pure=False)
-                index = {f.key: i for i, f in zip(order, futs)}
-                for fut in dask_completed(futs):
-                    results[index[fut.key]] = fut.result()
-                    bar.update(1)
-            finally:
-                if own:
-                    client.close()
-        elif workers == 1:
-            for i in order:
-                results[i] = run_job(jobs[i])
-                bar.update(1)
-        else:
-            with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-                futs = {pool.submit(run_job, jobs[i]): i for i in order}
-                for fut in as_completed(futs):
-                    results[futs[fut]] = fut.result()
-                    bar.update(1)
+        with Executor(run_job, workers, scheduler) as ex:
+            return ex.map(jobs, bar, order)
     finally:
         bar.close()
-    return results
 
 
 def run_campaign(plant="panda", controllers=None, scenarios=None, seeds=10, duration=None, workers=2,
@@ -378,7 +360,7 @@ def run_campaign(plant="panda", controllers=None, scenarios=None, seeds=10, dura
     if reference not in controllers:
         raise ParameterError(f"--reference {reference!r} is not among the controllers")
     seed_list = list(range(int(seed0), int(seed0) + int(seeds)))
-    jobs = [(plant, c, sc, s, T, settle) for sc in scenarios for c in controllers for s in seed_list]
+    jobs = [CampaignJob(plant, c, sc, s, T, settle) for sc in scenarios for c in controllers for s in seed_list]
     where = f"Dask scheduler {scheduler}" if scheduler is not None else f"{workers} local process(es)"
     log(f"adbsmc campaign: {plant}, {len(controllers)} controllers × {len(scenarios)} scenarios × {len(seed_list)} "
         f"seeds = {len(jobs)} runs of {T:g} s on {where}")
@@ -386,7 +368,7 @@ def run_campaign(plant="panda", controllers=None, scenarios=None, seeds=10, dura
     if from_runs:
         with open(from_runs, encoding="utf-8") as fh:
             rows = [r for r in json.load(fh) if (r["controller"], r["scenario"], r["seed"]) in
-                    {(j[1], j[2], j[3]) for j in jobs}]
+                    {(j.controller, j.scenario, j.seed) for j in jobs}]
         if len(rows) != len(jobs):
             raise ParameterError(f"{from_runs} has {len(rows)} of the {len(jobs)} runs asked for")
         log(f"  (statistics recomputed from {from_runs}; nothing run)")
@@ -442,7 +424,7 @@ def rerun(plant: str, controller: str, scenario: str, seed: int, duration: float
 
     d = DEFAULTS[plant]
     T = float(duration if duration is not None else d["duration"])
-    row = run_job((plant, controller, scenario, int(seed), T, d["settle_from"]), keep_result=True)
+    row = run_job(CampaignJob(plant, controller, scenario, int(seed), T, d["settle_from"]), keep_result=True)
     r = row.pop("result")
     if r is None:
         raise ParameterError(f"the run failed: {row['info']}")

@@ -19,11 +19,10 @@ from __future__ import annotations
 import copy
 import json
 import math
-import multiprocessing
 import os
 import time
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 import yaml
@@ -32,9 +31,10 @@ from adbsmc_ros.core.controllers import LABELS, controller_schema
 from adbsmc_ros.core.params import ParameterError, config_path
 
 from adbsmc_ros.studies import campaign
+from adbsmc_ros.studies.executor import Executor, progress_bar
 
 __all__ = ["TUNED", "SPAN", "SATURATION_LIMIT_S", "TWOLINK_TAU_BOUND", "TORQUE_WEIGHT", "Knob", "knobs_for",
-           "run_tune_job", "objective_of", "tune", "search", "best_trial", "write_config", "rebuild_race",
+           "TuneJob", "run_tune_job", "objective_of", "tune", "search", "best_trial", "write_config", "rebuild_race",
            "command"]
 
 PLANTS = ("panda", "fr3", "twolink")
@@ -166,9 +166,25 @@ def overrides_of(knobs, values: dict, fixed: dict) -> dict:
 
 # -- one run ---------------------------------------------------------------------------------------
 
-def run_tune_job(job: tuple) -> dict:
+class TuneJob(NamedTuple):
+    """One training or held-out run (named fields; a plain 8-tuple in this order is accepted where a job is).
+    ``overrides``: the config overrides as sorted (key, value) pairs (hashable, the same on every worker)."""
+
+    plant: str
+    config: str | None
+    controller: str
+    overrides: tuple
+    scenario: str
+    seed: int
+    duration: float
+    settle_from: float
+
+
+def run_tune_job(job: TuneJob) -> dict:
     """One run: ``(plant, config, controller, overrides, scenario, seed, duration, settle_from)`` → the
-    campaign's metrics + ``saturated_s`` (time with some |τ_i| at the bound) (pure)."""
+    campaign's metrics + ``saturated_s`` (time with some |τ_i| at the bound) (pure). Not
+    :func:`campaign.run_job <adbsmc_ros.studies.campaign.run_job>`: a trial's run loads its config with the
+    suggested overrides (Panda, FR3 or 2-DOF), and a value the loader refuses is an infeasible trial."""
     plant, config, controller, overrides, scenario, seed, duration, settle_from = job
     overrides = dict(overrides)
     unc = campaign.sample_uncertainty("twolink" if plant == "twolink" else "panda", seed)
@@ -214,10 +230,10 @@ def run_tune_job(job: tuple) -> dict:
     except ParameterError as exc:  # a suggested value the loader refuses: infeasible, said why
         failed, info, r = True, {"parameter_error": str(exc)}, None
     if r is None:
-        m = campaign._run_metrics(None, np.array([[np.inf]]), None, settle_from, scenario, True)
+        m = campaign.run_metrics(None, np.array([[np.inf]]), None, settle_from, scenario, True)
         sat = float("inf")
     else:
-        m = campaign._run_metrics(r.t, r.e[:, :2], r.tau[:, :2], settle_from, scenario, failed)
+        m = campaign.run_metrics(r.t, r.e[:, :2], r.tau[:, :2], settle_from, scenario, failed)
         at = np.abs(r.tau) >= SATURATION_LEVEL * np.asarray(bound, float)
         sat = float(np.count_nonzero(at.any(axis=1)) * dt)
     return {"plant": plant, "controller": controller, "scenario": scenario, "seed": int(seed), **m,
@@ -243,55 +259,6 @@ def objective_of(rows, weight: float) -> dict:
         violation = 1e-6
     return {"value": value, "settled_rmse": rmse, "torque_variation": tv, "feasible": feasible,
             "violation": violation, "failed_runs": failed, "saturated_runs": int(sat_bad)}
-
-
-# -- executors -------------------------------------------------------------------------------------
-
-class Runner:
-    """Runs jobs in order-preserving batches: in this process (1 worker), a spawn pool kept for the
-    whole search, or a Dask scheduler (address or ``distributed.Client``)."""
-
-    def __init__(self, workers: int = 2, scheduler=None):
-        self.workers, self.scheduler = int(workers), scheduler
-        self._pool = self._client = None
-        self._own_client = False
-        if scheduler is not None:
-            from distributed import Client
-
-            self._own_client = not hasattr(scheduler, "submit")
-            self._client = Client(scheduler) if self._own_client else scheduler
-        elif self.workers > 1:
-            self._pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=multiprocessing.get_context("spawn"))
-
-    def map(self, jobs, bar=None) -> list:
-        if self._client is not None:
-            from distributed import as_completed as dask_completed
-
-            futs = self._client.map(run_tune_job, jobs, pure=False)
-            index = {f.key: i for i, f in enumerate(futs)}
-            out = [None] * len(jobs)
-            for fut in dask_completed(futs):
-                out[index[fut.key]] = fut.result()
-                bar and bar.update(1)
-            return out
-        if self._pool is not None:
-            futs = [self._pool.submit(run_tune_job, j) for j in jobs]
-            out = []
-            for f in futs:
-                out.append(f.result())
-                bar and bar.update(1)
-            return out
-        out = []
-        for j in jobs:
-            out.append(run_tune_job(j))
-            bar and bar.update(1)
-        return out
-
-    def close(self):
-        if self._pool is not None:
-            self._pool.shutdown()
-        if self._client is not None and self._own_client:
-            self._client.close()
 
 
 # -- the search ------------------------------------------------------------------------------------
@@ -329,8 +296,8 @@ def _evaluate_batch(runner, numbers, params_of, knobs, fixed, spec, bar):
         ov = tuple(sorted(overrides_of(knobs, params_of[num], fixed).items()))
         for sc in spec["scenarios"]:
             for s in spec["train_seeds"]:
-                jobs.append((spec["plant"], spec["config"], spec["controller"], ov, sc, s, spec["duration"],
-                             spec["settle_from"]))
+                jobs.append(TuneJob(spec["plant"], spec["config"], spec["controller"], ov, sc, s, spec["duration"],
+                                    spec["settle_from"]))
                 owner.append(num)
     rows = runner.map(jobs, bar)
     out = {}
@@ -360,7 +327,7 @@ def search(spec: dict, trials: int, runner, out: str, seed: int = 0, batch: int 
     done = sum(t.state == TrialState.COMPLETE for t in study.trials)
     if done:
         log(f"  resuming {os.path.join(out, 'study.db')}: {done} of {trials} trials done")
-    bar = campaign._progress(max(0, trials - done) * len(spec["scenarios"]) * len(spec["train_seeds"]), progress)
+    bar = progress_bar(max(0, trials - done) * len(spec["scenarios"]) * len(spec["train_seeds"]), progress)
     try:
         while True:
             all_t = study.get_trials(deepcopy=False)
@@ -471,7 +438,7 @@ def evaluate(runner, plant, config, entries, scenarios, seeds, duration, settle_
     for label, ctrl, ov in entries:
         for sc in scenarios:
             for s in seeds:
-                jobs.append((plant, config, ctrl, tuple(sorted(ov.items())), sc, s, duration, settle_from))
+                jobs.append(TuneJob(plant, config, ctrl, tuple(sorted(ov.items())), sc, s, duration, settle_from))
                 labels.append(label)
     rows = runner.map(jobs, bar)
     for r, lab in zip(rows, labels):
@@ -503,14 +470,14 @@ def judge_table(doc, title) -> str:
              "|---|---|---:|---:|---|---|---|---|"]
     for e in doc["summary"]:
         lines.append(f"| {_label(e['controller'])} | {e['scenario']} | {e['n']} | {e['failed']} | "
-                     f"{campaign._fmt(e['settled_rmse'])} | {campaign._fmt(e['whole_rmse'])} | "
-                     f"{campaign._fmt(e['max_abs'])} | {campaign._fmt(e['torque_variation'])} |")
+                     f"{campaign.fmt_ci(e['settled_rmse'])} | {campaign.fmt_ci(e['whole_rmse'])} | "
+                     f"{campaign.fmt_ci(e['max_abs'])} | {campaign.fmt_ci(e['torque_variation'])} |")
     lines += ["", "Paired by seed (reference: " + _label(doc["meta"]["reference"]) + "; verdict on other − reference):", "",
               "| scenario | metric | other | n | reference wins | mean(other − reference) [95 % CI] | other / reference | verdict |",
               "|---|---|---|---:|---:|---|---:|---|"]
     for p in doc["paired"]:
         lines.append(f"| {p['scenario']} | {p['metric']} | {_label(p['other'])} | {p['n']} | {p['win_fraction']:.2f} | "
-                     f"{campaign._fmt(p['diff_other_minus_reference'])} | {p['ratio_of_means']:.2f} | {p['verdict']} |")
+                     f"{campaign.fmt_ci(p['diff_other_minus_reference'])} | {p['ratio_of_means']:.2f} | {p['verdict']} |")
     return "\n".join(lines) + "\n"
 
 
@@ -633,7 +600,7 @@ def tune(plant="twolink", controllers=("adbsmc",), scenarios=None, train_seeds=3
         f"{', '.join(test_scenarios)}; "
         f"on {where}")
     os.makedirs(out, exist_ok=True)
-    runner = Runner(workers, scheduler)
+    runner = Executor(run_tune_job, workers, scheduler)
     results = {}
     t0 = time.perf_counter()
     try:
@@ -680,7 +647,7 @@ def _finish(study, spec, runner, sub, test, test_scenarios, progress, log) -> di
               f"{', '.join(best_ov)} changed.\n")
     write_config(os.path.join(sub, "tuned.yaml"), plant, spec["config"], best_ov, header)
     init_ov = overrides_of(knobs, initial.params, spec["fixed"])
-    bar = campaign._progress(2 * len(test_scenarios) * len(test), progress)
+    bar = progress_bar(2 * len(test_scenarios) * len(test), progress)
     try:
         rows = evaluate(runner, plant, spec["config"], [(c + "@initial", c, init_ov), (c + "@tuned", c, best_ov)],
                         test_scenarios, test, spec["duration"], spec["settle_from"], bar)
@@ -757,8 +724,8 @@ def _race(results, plant, controllers, scenarios, test_scenarios, test, T, settl
             p = next(x for x in h["paired"] if x["scenario"] == sc and x["metric"] == "settled_rmse")
             i0, i1 = summ[(c + "@initial", sc)], summ[(c + "@tuned", sc)]
             verdict = {"other better": "tuned better", "reference better": "initial better"}.get(p["verdict"], p["verdict"])
-            lines.append(f"| {LABELS.get(c, c)} | {sc} | {campaign._fmt(i0['settled_rmse'])} | "
-                         f"{campaign._fmt(i1['settled_rmse'])} | {p['ratio_of_means']:.2f} | {verdict} | "
+            lines.append(f"| {LABELS.get(c, c)} | {sc} | {campaign.fmt_ci(i0['settled_rmse'])} | "
+                         f"{campaign.fmt_ci(i1['settled_rmse'])} | {p['ratio_of_means']:.2f} | {verdict} | "
                          f"{i0['torque_variation']['mean']:.3g} → {i1['torque_variation']['mean']:.3g} |")
     lines.append("")
     lines.append(judge_table(doc, "Held-out, every controller tuned"))
