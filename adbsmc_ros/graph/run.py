@@ -76,21 +76,14 @@ def run_graph(controller: str, scenario: str, duration: float | None, timing: st
     anything when an argument is invalid, :class:`~adbsmc_ros.graph.supervisor.NodeFailed` when a
     node fails.
     """
-    from adbsmc_ros.core.controllers import CONTROLLERS
-
-    from adbsmc_ros.report.bags import BagError, read_run
-    from adbsmc_ros.graph.supervisor import Graph, GraphError, NodeFailed
-    from adbsmc_ros.report.summary import write_outputs
-    from adbsmc_ros.core.scenarios import SCENARIOS, load_scenario
     from adbsmc_ros.core.config import load_panda_setup
+    from adbsmc_ros.core.params import config_path
+    from adbsmc_ros.core.scenarios import load_scenario
+    from adbsmc_ros.graph.supervisor import Graph
+    from adbsmc_ros.report.html import run_provenance
 
     log = log or (lambda *a, **k: None)
-    if controller not in CONTROLLERS:
-        raise ParameterError(f"unknown controller {controller!r}; allowed: {', '.join(CONTROLLERS)}")
-    if scenario not in SCENARIOS:
-        raise ParameterError(f"unknown scenario {scenario!r}; allowed: {', '.join(SCENARIOS)}")
-    if timing not in ("lockstep", "realtime"):
-        raise ParameterError(f"timing must be lockstep or realtime, got {timing!r}")
+    _check(controller, scenario, timing)
     setup = load_panda_setup(config)
     scen = load_scenario(scenario)
     T = scen.duration if duration is None else float(duration)
@@ -100,17 +93,8 @@ def run_graph(controller: str, scenario: str, duration: float | None, timing: st
     if not T > settle:
         settle = 0.0
     out = os.path.abspath(out)
-    if bag_path:  # elsewhere (another disk): never removed, as the recorder never overwrites a bag
-        bag = os.path.abspath(bag_path)
-        if os.path.exists(bag):
-            raise ParameterError(f"bag path {bag!r} exists; a bag is never overwritten")
-    else:
-        bag = os.path.join(out, "bag")
-        if os.path.exists(bag):
-            shutil.rmtree(bag)
+    bag = _fresh_bag(out, bag_path)
     os.makedirs(out, exist_ok=True)
-    from adbsmc_ros.core.params import config_path
-
     cfg = os.path.abspath(config_path(config)) if config else ""  # "fr3" → config/fr3.yaml
     injector_params = {}
     if setup.robot is not None and setup.robot.name == "fr3":  # the MuJoCo FR3 (no hand: impacts on the flange)
@@ -119,11 +103,8 @@ def run_graph(controller: str, scenario: str, duration: float | None, timing: st
             injector_params["impact_body"] = "fr3_link8"
     meta = {"controller": controller, "scenario": scenario, "duration": T, "timing": timing, "config": cfg,
             "control_dt": setup.control_dt, "settle_from": settle}
-    from adbsmc_ros.report.html import run_provenance
-
     meta.update(run_provenance(setup, scen, controller))  # the report page's provenance (issue 17)
-    with open(os.path.join(out, "run.json"), "w", encoding="utf-8") as fh:
-        json.dump(meta, fh, indent=1)
+    _write_meta(out, meta)
     q0 = [float(v) for v in setup.reference(0.0).q_d]
     timeout = timeout or (120.0 + 30.0 * T)
     t_start = time.monotonic()
@@ -134,72 +115,133 @@ def run_graph(controller: str, scenario: str, duration: float | None, timing: st
         injector_params=injector_params, controller_params=controller_params, params_file=params_file or "")}
     if foxglove_port is not None:  # the relay subscribes to the controller's topics too: wait for it and the recorder
         specs["controller"].parameters["wait_for_subscribers"] += 1
+    with Graph(log_dir=os.path.join(out, "logs")) as g:
+        _start_in_order(g, specs, foxglove_port, monitor, log)
+        failed = _wait_for_the_bridge(g, T, t_start, timeout, monitor, log)
+        if monitor is not None:
+            monitor(g, "end")
+        problems = _stop_in_order(g, failed, foxglove_port, log)
+    wall = time.monotonic() - t_start
+    result, settle = _read_and_check(out, bag, meta, problems, wall, controller, scenario, setup.control_dt, T, timing,
+                                     settle, log)
+    _write_run_outputs(result, out, bag, settle, plots_on, video, log)
+    if problems:
+        log(f"  WARNING: this run is incomplete ({'; '.join(problems)}): its metrics are flagged in run.json")
+    return result
 
+
+def _check(controller: str, scenario: str, timing: str) -> None:
+    """ParameterError for an unknown controller, scenario or timing, before anything starts."""
+    from adbsmc_ros.core.controllers import CONTROLLERS
+    from adbsmc_ros.core.scenarios import SCENARIOS
+
+    if controller not in CONTROLLERS:
+        raise ParameterError(f"unknown controller {controller!r}; allowed: {', '.join(CONTROLLERS)}")
+    if scenario not in SCENARIOS:
+        raise ParameterError(f"unknown scenario {scenario!r}; allowed: {', '.join(SCENARIOS)}")
+    if timing not in ("lockstep", "realtime"):
+        raise ParameterError(f"timing must be lockstep or realtime, got {timing!r}")
+
+
+def _fresh_bag(out: str, bag_path: str | None) -> str:
+    """Where the recorder writes: ``bag_path`` (elsewhere, another disk: must not exist, never removed, as the
+    recorder never overwrites a bag) or ``out/bag`` (an old one removed)."""
+    if bag_path:
+        bag = os.path.abspath(bag_path)
+        if os.path.exists(bag):
+            raise ParameterError(f"bag path {bag!r} exists; a bag is never overwritten")
+        return bag
+    bag = os.path.join(out, "bag")
+    if os.path.exists(bag):
+        shutil.rmtree(bag)
+    return bag
+
+
+def _write_meta(out: str, meta: dict) -> None:
+    with open(os.path.join(out, "run.json"), "w", encoding="utf-8") as fh:
+        json.dump(meta, fh, indent=1)
+
+
+def _start_in_order(g, specs: dict, foxglove_port: int | None, monitor, log) -> None:
+    """Recorder, bridge and injector together (their imports and discovery overlap): the recorder having
+    matched every publisher of the bridge and the injector is the readiness that counts (the bridge
+    publishes no state before the controller's command publisher matches it); then the controller."""
     def start(key):
         spec = specs[key]
         extra = {"params_file": spec.params_files[0], "node_name": spec.name} if spec.params_files else {}
         g.start_node(key, spec.module, params=spec.parameters, remap=dict(spec.remappings) or None,
                      expect_exit=spec.expect_exit, **extra)
 
-    with Graph(log_dir=os.path.join(out, "logs")) as g:
-        # recorder, bridge and injector start together (their imports and discovery overlap): the recorder
-        # having matched every publisher of the bridge and the injector is the readiness that counts (the
-        # bridge publishes no state before the controller's command publisher matches it)
-        start("recorder")
-        start("bridge")
-        start("injector")
-        g.wait_for_output("recorder", r"ready: recording", timeout=60)
-        for topic in SIM_PRE_TOPICS:
-            g.wait_for_output("recorder", f"publisher matched on {re.escape(topic)}\n", timeout=60)
-        if foxglove_port is not None:  # the live view: a relay to the Foxglove WebSocket protocol (issue 17)
-            g.start_node("foxglove", "adbsmc_ros.nodes.foxglove_relay", args=["--port", str(int(foxglove_port))],
-                         expect_exit=False)
-            log("  " + g.wait_for_output("foxglove", r"ready: foxglove relay on ws://[0-9.:]+", timeout=60).group(0))
-        start("controller")
+    start("recorder")
+    start("bridge")
+    start("injector")
+    g.wait_for_output("recorder", r"ready: recording", timeout=60)
+    for topic in SIM_PRE_TOPICS:
+        g.wait_for_output("recorder", f"publisher matched on {re.escape(topic)}\n", timeout=60)
+    if foxglove_port is not None:  # the live view: a relay to the Foxglove WebSocket protocol (issue 17)
+        g.start_node("foxglove", "adbsmc_ros.nodes.foxglove_relay", args=["--port", str(int(foxglove_port))],
+                     expect_exit=False)
+        log("  " + g.wait_for_output("foxglove", r"ready: foxglove relay on ws://[0-9.:]+", timeout=60).group(0))
+    start("controller")
+    if monitor is not None:
+        monitor(g, "started")
+    log("  graph up: recorder, bridge, injector, controller (logs in "
+        f"{os.path.relpath(g.log_dir)}); waiting for the bridge")
+
+
+def _wait_for_the_bridge(g, T: float, t_start: float, timeout: float, monitor, log):
+    """Poll until the bridge exits (its run done); return the NodeFailed of a node that crashed or was
+    killed mid-run (any node: the run stops there, flagged: docs/safety.md, "Faults"), else None."""
+    from adbsmc_ros.graph.supervisor import GraphError, NodeFailed
+
+    last = [None]
+    deadline = time.monotonic() + timeout
+    while True:
+        try:
+            g.wait("bridge", timeout=0.5)
+            return None
+        except NodeFailed as exc:
+            return exc
+        except GraphError:  # the short timeout: keep polling
+            if time.monotonic() > deadline:
+                raise
+        _progress(g, T, t_start, log, last)
         if monitor is not None:
-            monitor(g, "started")
-        log("  graph up: recorder, bridge, injector, controller (logs in "
-            f"{os.path.relpath(g.log_dir)}); waiting for the bridge")
-        last = [None]
-        deadline = time.monotonic() + timeout
-        failed = None  # the NodeFailed of a node that crashed or was killed mid-run
-        while True:
-            try:
-                g.wait("bridge", timeout=0.5)
-                break
-            except NodeFailed as exc:  # any node: the run stops here, flagged (docs/safety.md, "Faults")
-                failed = exc
-                break
-            except GraphError:  # the short timeout: keep polling
-                if time.monotonic() > deadline:
-                    raise
-            _progress(g, T, t_start, log, last)
-            if monitor is not None:
-                monitor(g, "poll")
-        if monitor is not None:
-            monitor(g, "end")
-        problems = []
-        if failed is not None:
-            why = _last_error(failed.tail)
-            problems.append(f"{failed.name} exited with {failed.returncode} mid-run{': ' + why if why else ''} "
-                            f"(log {failed.log_path})")
-            log(f"  {failed.name} failed (exit code {failed.returncode}): stopping the run; {problems[-1]}")
-            g.forget_failure(failed.name)
-            g.stop("bridge")  # first: the source of the steps (its summary is written), so the run's topics go quiet
-        # the bridge is done (or the run stopped), so nothing new is published: stop the recorder first, while
-        # the other publishers are alive (a reliable writer that exits takes its unsent samples with it); on a
-        # loaded machine it may be seconds behind: it drains until the run's topics are quiet (the bridge's,
-        # whose publisher is gone, at once; the controller's and injector's after drain_quiet, one DDS
-        # heartbeat period: what they still have for it is announced within one), ignoring /diagnostics
-        rc = g.stop("recorder", timeout=45.0)
-        if rc != 0 and (failed is None or failed.name != "recorder"):
-            why = _last_error(g.nodes["recorder"].tail())
-            problems.append(f"bag_recorder exited with {rc}{': ' + why if why else ''} (log {g.nodes['recorder'].log_path})")
-        for key in ("bridge", "controller", "injector"):  # (the bridge only if the run stopped early)
-            g.stop(key)
-        if foxglove_port is not None:
-            g.stop("foxglove")
-    wall = time.monotonic() - t_start
+            monitor(g, "poll")
+
+
+def _stop_in_order(g, failed, foxglove_port: int | None, log) -> list[str]:
+    """Stop the graph, the recorder first; return the problems seen (a node failed, the recorder's exit)."""
+    problems = []
+    if failed is not None:
+        why = _last_error(failed.tail)
+        problems.append(f"{failed.name} exited with {failed.returncode} mid-run{': ' + why if why else ''} "
+                        f"(log {failed.log_path})")
+        log(f"  {failed.name} failed (exit code {failed.returncode}): stopping the run; {problems[-1]}")
+        g.forget_failure(failed.name)
+        g.stop("bridge")  # first: the source of the steps (its summary is written), so the run's topics go quiet
+    # the bridge is done (or the run stopped), so nothing new is published: stop the recorder first, while
+    # the other publishers are alive (a reliable writer that exits takes its unsent samples with it); on a
+    # loaded machine it may be seconds behind: it drains until the run's topics are quiet (the bridge's,
+    # whose publisher is gone, at once; the controller's and injector's after drain_quiet, one DDS
+    # heartbeat period: what they still have for it is announced within one), ignoring /diagnostics
+    rc = g.stop("recorder", timeout=45.0)
+    if rc != 0 and (failed is None or failed.name != "recorder"):
+        why = _last_error(g.nodes["recorder"].tail())
+        problems.append(f"bag_recorder exited with {rc}{': ' + why if why else ''} (log {g.nodes['recorder'].log_path})")
+    for key in ("bridge", "controller", "injector"):  # (the bridge only if the run stopped early)
+        g.stop(key)
+    if foxglove_port is not None:
+        g.stop("foxglove")
+    return problems
+
+
+def _read_and_check(out, bag, meta, problems, wall, controller, scenario, control_dt, T, timing, settle, log):
+    """The bag read back and the run's integrity judged (problems appended; run.json rewritten with the
+    verdict); returns (the RunResult, the settled window's start)."""
+    from adbsmc_ros.graph.supervisor import GraphError
+    from adbsmc_ros.report.bags import BagError, read_run
+
     summary = {}
     try:
         with open(os.path.join(out, "bridge.json"), encoding="utf-8") as fh:
@@ -207,12 +249,11 @@ def run_graph(controller: str, scenario: str, duration: float | None, timing: st
     except (OSError, ValueError):
         problems.append("the bridge wrote no summary (bridge.json): it was killed")
     try:
-        result = read_run(bag, controller, scenario, control_dt=setup.control_dt)
+        result = read_run(bag, controller, scenario, control_dt=control_dt)
     except BagError as exc:
         problems.append(f"the bag cannot be read: {exc}")
         meta.update({"wall_s": wall, "samples": 0, "complete": False, "problems": problems})
-        with open(os.path.join(out, "run.json"), "w", encoding="utf-8") as fh:
-            json.dump(meta, fh, indent=1)
+        _write_meta(out, meta)
         raise GraphError("adbsmc run failed: " + "; ".join(problems)) from None
     if result.t.size and settle > 0.0 and not result.t[-1] > settle:  # a run stopped early: metrics over all of it
         log(f"  the run ends at {result.t[-1]:.3f} s, before settle_from = {settle:g} s: metrics from t = 0")
@@ -224,7 +265,7 @@ def run_graph(controller: str, scenario: str, duration: float | None, timing: st
         "steps", "states_published", "state_republishes", "commands_used", "commands_stale", "misses_timeout",
         "steps_per_second", "robot_mode", "current_errors", "latency", "control_command_success_rate",
         "disturbance_timeouts")}})
-    n_steps = int(round(T / setup.control_dt))
+    n_steps = int(round(T / control_dt))
     if summary and int(summary["steps"]) < n_steps:
         problems.append(f"the bridge ran {summary['steps']} of {n_steps} steps")
     # Integrity: every step must be in the bag, and in lockstep no step may have run on a timeout (a
@@ -238,11 +279,17 @@ def run_graph(controller: str, scenario: str, duration: float | None, timing: st
     result.info["complete"] = not problems
     result.info["problems"] = problems
     meta.update({"wall_s": wall, "samples": int(result.t.size), "complete": not problems, "problems": problems})
-    with open(os.path.join(out, "run.json"), "w", encoding="utf-8") as fh:
-        json.dump(meta, fh, indent=1)
+    _write_meta(out, meta)
     log(f"  done: {summary.get('steps')} steps, {summary.get('steps_per_second') or 0:.0f} steps/s, mode "
         f"{summary.get('robot_mode')}, errors {summary.get('current_errors')}, misses {summary.get('misses_timeout')}; "
         f"wall {wall:.1f} s")
+    return result, settle
+
+
+def _write_run_outputs(result, out: str, bag: str, settle: float, plots_on: bool, video: bool, log) -> None:
+    """metrics.json, plots and the table; the video; the report page."""
+    from adbsmc_ros.report.summary import write_outputs
+
     write_outputs(result, out, settle, None, plots_on=plots_on, log=log)
     if video:
         from adbsmc_ros.report.render import render_video
@@ -252,9 +299,6 @@ def run_graph(controller: str, scenario: str, duration: float | None, timing: st
         from adbsmc_ros.report.html import load_run_view, write_html
 
         write_html([load_run_view(bag, settle_from=settle, result=result)], os.path.join(out, "report.html"), log=log)
-    if problems:
-        log(f"  WARNING: this run is incomplete ({'; '.join(problems)}): its metrics are flagged in run.json")
-    return result
 
 
 def command(args) -> int:
