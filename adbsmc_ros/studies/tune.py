@@ -13,6 +13,10 @@ the same seed gives the same trials with 1, 2 or a Dask cluster of workers, and 
 offline runners load as they are, then judged against the initial gains on held-out seeds (the
 campaign's intervals and paired comparisons). Several controllers in one call: the fair race (same
 budget, same training set, same held-out set). See docs/tuning.md.
+
+Here: the knobs, the search, the config file, the held-out evaluation and the command; one run and the
+objective are :mod:`~adbsmc_ros.studies.tune_runs`, the judgement's tables and the history plot
+:mod:`~adbsmc_ros.studies.tune_report`; the runs go through :mod:`~adbsmc_ros.studies.executor`.
 """
 from __future__ import annotations
 
@@ -22,7 +26,6 @@ import math
 import os
 import time
 from dataclasses import dataclass
-from typing import NamedTuple
 
 import numpy as np
 import yaml
@@ -32,6 +35,8 @@ from adbsmc_ros.core.params import ParameterError, config_path
 
 from adbsmc_ros.studies import campaign
 from adbsmc_ros.studies.executor import Executor, progress_bar
+from adbsmc_ros.studies.tune_report import judge_doc, judge_table, plot_history
+from adbsmc_ros.studies.tune_runs import SATURATION_LIMIT_S, TWOLINK_TAU_BOUND, TuneJob, objective_of, run_tune_job
 
 __all__ = ["TUNED", "SPAN", "SATURATION_LIMIT_S", "TWOLINK_TAU_BOUND", "TORQUE_WEIGHT", "Knob", "knobs_for",
            "TuneJob", "run_tune_job", "objective_of", "tune", "search", "best_trial", "write_config", "rebuild_race",
@@ -52,10 +57,6 @@ TUNED = {
     "ctpd": ("Kp", "Kd"),
 }
 SPAN = 10.0                 # search range: initial × [1/SPAN, SPAN] (log), cut to the Param's bounds
-SATURATION_LIMIT_S = 0.1    # s: a run with some |τ_i| ≥ SATURATION_LEVEL × bound for longer (in all) is infeasible
-SATURATION_LEVEL = 0.99
-TWOLINK_TAU_BOUND = 200.0   # N·m per joint, ours (the paper's arm has no actuator limit): ~4× the largest
-                            # torque of the untuned controllers after the first second (46 N·m)
 TORQUE_WEIGHT = 1e-3        # rad per (N·m per step): 1 N·m/step of torque variation weighs as 1 mrad RMSE
 BATCH = 4                   # trials asked (and run in parallel) together; fixed, independent of --workers
 STARTUP = 8                 # TPE's random start: trials (the initial gains included) before it models anything
@@ -162,103 +163,6 @@ def overrides_of(knobs, values: dict, fixed: dict) -> dict:
     for k in knobs:
         out[k.key] = k.value(values[k.name])
     return out
-
-
-# -- one run ---------------------------------------------------------------------------------------
-
-class TuneJob(NamedTuple):
-    """One training or held-out run (named fields; a plain 8-tuple in this order is accepted where a job is).
-    ``overrides``: the config overrides as sorted (key, value) pairs (hashable, the same on every worker)."""
-
-    plant: str
-    config: str | None
-    controller: str
-    overrides: tuple
-    scenario: str
-    seed: int
-    duration: float
-    settle_from: float
-
-
-def run_tune_job(job: TuneJob) -> dict:
-    """One run: ``(plant, config, controller, overrides, scenario, seed, duration, settle_from)`` → the
-    campaign's metrics + ``saturated_s`` (time with some |τ_i| at the bound) (pure). Not
-    :func:`campaign.run_job <adbsmc_ros.studies.campaign.run_job>`: a trial's run loads its config with the
-    suggested overrides (Panda, FR3 or 2-DOF), and a value the loader refuses is an infeasible trial."""
-    plant, config, controller, overrides, scenario, seed, duration, settle_from = job
-    overrides = dict(overrides)
-    unc = campaign.sample_uncertainty("twolink" if plant == "twolink" else "panda", seed)
-    t0 = time.perf_counter()
-    failed, info, r, dt = False, {}, None, 0.001
-    try:
-        if plant == "twolink":
-            from adbsmc_ros.offline.two_dof import load_paper_config, run_case
-
-            exp, gains = load_paper_config(config, overrides)
-            exp = exp.replace(random_seed=int(seed), payload=unc["payload"], friction_scale=unc["friction_scale"],
-                              mass_error=np.asarray(unc["mass_error"]), command_delay=unc["command_delay"])
-            bound, dt = np.full(2, TWOLINK_TAU_BOUND), exp.control_dt
-            try:
-                r = run_case(controller, scenario, exp, gains, duration)
-            except (ArithmeticError, ValueError, RuntimeError, np.linalg.LinAlgError) as exc:  # + SimulationDiverged
-                if isinstance(exc, ParameterError):
-                    raise
-                failed, info = True, {"exception": repr(exc)}
-        else:
-            from adbsmc_ros.core.config import load_panda_setup
-            from adbsmc_ros.core.scenarios import load_scenario
-            from adbsmc_ros.core.smooth_start import PANDA_TAU_MAX
-
-            from adbsmc_ros.offline.panda import run_offline
-
-            setup = load_panda_setup(config or plant, overrides)
-            robot = setup.robot.name if setup.robot is not None else "panda"
-            bound = PANDA_TAU_MAX if robot == "panda" else np.asarray(setup.robot.tau_max, float)
-            dt = setup.control_dt
-            ov = {"seed": int(seed), "duration": float(duration)}
-            if robot == "fr3" and scenario == "impact":
-                ov["impact_body"] = "fr3_link8"
-            scen = load_scenario(scenario, overrides=ov)
-            try:
-                r = run_offline(controller, scen, duration=duration, setup=setup, uncertainty=unc)
-                failed = bool(r.info.get("errors"))
-                info = {"errors": list(r.info.get("errors", [])), "law_failures": int(r.info.get("law_failures", 0))}
-            except (RuntimeError, FloatingPointError, ValueError) as exc:
-                if isinstance(exc, ParameterError):
-                    raise
-                failed, info = True, {"exception": repr(exc)}
-    except ParameterError as exc:  # a suggested value the loader refuses: infeasible, said why
-        failed, info, r = True, {"parameter_error": str(exc)}, None
-    if r is None:
-        m = campaign.run_metrics(None, np.array([[np.inf]]), None, settle_from, scenario, True)
-        sat = float("inf")
-    else:
-        m = campaign.run_metrics(r.t, r.e[:, :2], r.tau[:, :2], settle_from, scenario, failed)
-        at = np.abs(r.tau) >= SATURATION_LEVEL * np.asarray(bound, float)
-        sat = float(np.count_nonzero(at.any(axis=1)) * dt)
-    return {"plant": plant, "controller": controller, "scenario": scenario, "seed": int(seed), **m,
-            "saturated_s": sat, "info": info, "wall_s": time.perf_counter() - t0}
-
-
-def objective_of(rows, weight: float) -> dict:
-    """Mean settled RMSE + weight × mean torque variation over ``rows``; feasibility and its violation
-    (> 0 infeasible: failed runs count 1 each, plus the seconds at the bound beyond the limit)."""
-    failed = sum(bool(r["failed"]) for r in rows)
-    over = sum(max(0.0, r["saturated_s"] - SATURATION_LIMIT_S) for r in rows if math.isfinite(r["saturated_s"]))
-    sat_bad = sum(r["saturated_s"] > SATURATION_LIMIT_S for r in rows)
-    fin = [r for r in rows if not r["failed"]]
-    if fin:
-        rmse = float(np.mean([r["settled_rmse"] for r in fin]))
-        tv = float(np.mean([r["torque_variation"] for r in fin]))
-        value = rmse + weight * tv
-    else:
-        rmse = tv = value = float("inf")
-    feasible = failed == 0 and sat_bad == 0
-    violation = float(failed + over) if not feasible else -1.0
-    if not feasible and violation <= 0.0:
-        violation = 1e-6
-    return {"value": value, "settled_rmse": rmse, "torque_variation": tv, "feasible": feasible,
-            "violation": violation, "failed_runs": failed, "saturated_runs": int(sat_bad)}
 
 
 # -- the search ------------------------------------------------------------------------------------
@@ -446,99 +350,6 @@ def evaluate(runner, plant, config, entries, scenarios, seeds, duration, settle_
     return rows
 
 
-def _judge_doc(rows, names, scenarios, reference, meta):
-    summary = campaign.summarize(rows, names, scenarios)
-    pairs = []
-    for metric in ("settled_rmse", "whole_rmse", "max_abs", "settled_max_abs", "torque_variation", "recovery_s"):
-        pr = campaign.paired(rows, reference, names, scenarios, metric)
-        if metric == "recovery_s":
-            pr = [p for p in pr if p["scenario"] in campaign.EVENTS]
-        pairs += pr
-    return {"meta": meta, "summary": summary, "paired": pairs}
-
-
-def _label(name):
-    if name.endswith("@tuned"):
-        return LABELS.get(name[:-6], name[:-6]) + ", tuned"
-    if name.endswith("@initial"):
-        return LABELS.get(name[:-8], name[:-8]) + ", initial"
-    return LABELS.get(name, name)
-
-
-def judge_table(doc, title) -> str:
-    lines = [f"## {title}", "", "| controller | scenario | n | failed | RMSE settled | RMSE whole | max abs | torque variation |",
-             "|---|---|---:|---:|---|---|---|---|"]
-    for e in doc["summary"]:
-        lines.append(f"| {_label(e['controller'])} | {e['scenario']} | {e['n']} | {e['failed']} | "
-                     f"{campaign.fmt_ci(e['settled_rmse'])} | {campaign.fmt_ci(e['whole_rmse'])} | "
-                     f"{campaign.fmt_ci(e['max_abs'])} | {campaign.fmt_ci(e['torque_variation'])} |")
-    lines += ["", "Paired by seed (reference: " + _label(doc["meta"]["reference"]) + "; verdict on other − reference):", "",
-              "| scenario | metric | other | n | reference wins | mean(other − reference) [95 % CI] | other / reference | verdict |",
-              "|---|---|---|---:|---:|---|---:|---|"]
-    for p in doc["paired"]:
-        lines.append(f"| {p['scenario']} | {p['metric']} | {_label(p['other'])} | {p['n']} | {p['win_fraction']:.2f} | "
-                     f"{campaign.fmt_ci(p['diff_other_minus_reference'])} | {p['ratio_of_means']:.2f} | {p['verdict']} |")
-    return "\n".join(lines) + "\n"
-
-
-# -- plots -----------------------------------------------------------------------------------------
-
-def plot_history(study, knobs, path, title):
-    """Objective per trial (feasible dots, infeasible crosses, running best) and parameter importances
-    (PED-ANOVA over the feasible trials)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    import optuna
-    from optuna.trial import TrialState
-
-    done = [t for t in study.get_trials(deepcopy=False) if t.state == TrialState.COMPLETE]
-    feas = [t for t in done if t.user_attrs.get("feasible") and t.value is not None and math.isfinite(t.value)]
-    infeas = [t for t in done if t not in feas]
-    fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 3.8), gridspec_kw={"width_ratios": [1.6, 1]})
-    if feas:
-        a1.semilogy([t.number for t in feas], [t.value for t in feas], "o", ms=4, label="feasible")
-        best, xs, ys = math.inf, [], []
-        for t in sorted(feas, key=lambda t: t.number):
-            best = min(best, t.value)
-            xs.append(t.number)
-            ys.append(best)
-        a1.step(xs, ys, where="post", color="k", lw=1.2, label="best so far")
-        t0 = next((t for t in feas if t.number == 0), None)
-        if t0 is not None:
-            a1.axhline(t0.value, color="tab:red", ls="--", lw=1, label="initial gains (trial 0)")
-    if infeas:
-        y = max([t.value for t in feas], default=1.0)
-        a1.plot([t.number for t in infeas], [y] * len(infeas), "x", color="tab:gray", label="infeasible (at top)")
-    a1.set_xlabel("trial")
-    a1.set_ylabel("objective (training seeds)")
-    a1.grid(True, which="both", alpha=0.3)
-    a1.legend(fontsize=7)
-    a1.set_title(title, fontsize=9)
-    imp = {}
-    if len(feas) >= 3:
-        sub = optuna.create_study(direction="minimize")
-        sub.add_trials(feas)
-        try:
-            imp = optuna.importance.get_param_importances(
-                sub, evaluator=optuna.importance.PedAnovaImportanceEvaluator())
-        except (RuntimeError, ValueError):
-            imp = {}
-    if imp:
-        names = list(imp)[::-1]
-        a2.barh(names, [imp[n] for n in names])
-        a2.set_xlabel("importance (PED-ANOVA, feasible trials)")
-        a2.tick_params(axis="y", labelsize=8)
-    else:
-        a2.text(0.5, 0.5, "fewer than 3 feasible trials:\nno importances", ha="center", va="center")
-        a2.set_axis_off()
-    fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-    return imp
-
-
 # -- the command -----------------------------------------------------------------------------------
 
 def _spec(plant, controller, scenarios, train_seeds, duration, settle_from, weight, config):
@@ -659,7 +470,7 @@ def _finish(study, spec, runner, sub, test, test_scenarios, progress, log) -> di
             "objective_best": best.value, "objective_initial": initial.value, "infeasible_trials": n_inf,
             "weight": spec["weight"], "tuned": {k: (v if not isinstance(v, np.ndarray) else v.tolist())
                                                for k, v in best_ov.items()}, "importances": imp}
-    doc = _judge_doc(rows, [c + "@initial", c + "@tuned"], test_scenarios, c + "@initial", meta)
+    doc = judge_doc(rows, [c + "@initial", c + "@tuned"], test_scenarios, c + "@initial", meta)
     text = (f"# adbsmc tune: {LABELS.get(c, c)} on {plant}\n\n"
             f"Training objective (mean settled RMSE + {spec['weight']:g} × mean torque variation, seeds "
             f"{spec['train_seeds'][0]}..{spec['train_seeds'][-1]}): initial {initial.value:.4e}, tuned {best.value:.4e} "
@@ -695,12 +506,12 @@ def _race(results, plant, controllers, scenarios, test_scenarios, test, T, settl
             "duration": T, "settle_from": settle,
             "reference": ref, "tuned": True, "trials": trials, "train_seeds": train, "weight": weight,
             "labels": {c: LABELS[c] for c in names}}
-    doc = _judge_doc(rows, names, test_scenarios, ref, meta)
+    doc = judge_doc(rows, names, test_scenarios, ref, meta)
     with open(os.path.join(out, "race_campaign.json"), "w", encoding="utf-8") as fh:
         json.dump(doc, fh, indent=1, default=float)
     # the initial gains on the same held-out seeds (no new runs): today's verdicts on the race's seeds
     rows0 = [dict(x, controller=c) for c in names for x in results[c]["rows"] if x["controller"] == c + "@initial"]
-    doc0 = _judge_doc(rows0, names, test_scenarios, ref, meta | {"tuned": False})
+    doc0 = judge_doc(rows0, names, test_scenarios, ref, meta | {"tuned": False})
     with open(os.path.join(out, "race_initial_campaign.json"), "w", encoding="utf-8") as fh:
         json.dump(doc0, fh, indent=1, default=float)
     lines = [f"# The fair race on {plant}: {len(names)} controllers, each tuned with {trials} trials", "",
