@@ -10,6 +10,9 @@
 Promises: a host-wide reserved ``ROS_DOMAIN_ID`` and localhost-only discovery per graph; every node dies
 with its parent whatever kills it (a reaper process per graph, ``PR_SET_PDEATHSIG`` from the main thread);
 logs per node; leaving the ``with`` block stops every node (SIGINT, SIGTERM, SIGKILL). docs/commands.md.
+
+About 600 lines, one job: the domain reservation, the reaper and the node handles are the parts of that one
+promise (a graph that cannot outlive its parent), kept together.
 """
 from __future__ import annotations
 
