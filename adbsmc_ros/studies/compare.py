@@ -11,10 +11,9 @@ counters), ``DIR/table.md`` (joints 1-2, as Table 3) and the figures.
 from __future__ import annotations
 
 import importlib
-import multiprocessing
 import os
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from typing import NamedTuple
 
 
 import numpy as np
@@ -25,6 +24,7 @@ from adbsmc_ros.core.params import ParameterError
 from adbsmc_ros.core.results import save_metrics
 
 from adbsmc_ros.report import plots
+from adbsmc_ros.studies.executor import Executor
 from adbsmc_ros.core.scenarios import SCENARIOS, load_scenario
 from adbsmc_ros.core.config import load_panda_setup
 
@@ -77,8 +77,19 @@ def _run_graph_lockstep(controller, scenario, duration=None, config=None, out=No
     return run_graph(controller, scenario, duration, "lockstep", run_dir, config=config, log=None, plots_on=False)
 
 
-def _job(args):
-    runner_name, controller, scenario, duration, config, out = args
+class CompareJob(NamedTuple):
+    """One run of the comparison: a controller on the scenario, through ``runner`` (offline or graph)."""
+
+    runner: str
+    controller: str
+    scenario: str
+    duration: float
+    config: str | None
+    out: str
+
+
+def _job(job: CompareJob):
+    runner_name, controller, scenario, duration, config, out = job
     run = get_runner(runner_name)
     t0 = time.perf_counter()
     kwargs = {"out": out} if runner_name == "graph" else {}
@@ -118,7 +129,7 @@ def run_compare(scenario: str, duration=None, out=None, controllers=None, runner
         raise ParameterError(f"--duration {T} s must be longer than settle_from = {scen.settle_from} s")
     out = out or os.path.join("out", "compare", scenario)
     os.makedirs(out, exist_ok=True)
-    jobs = [(runner, c, scenario, T, config, out) for c in controllers]
+    jobs = [CompareJob(runner, c, scenario, T, config, out) for c in controllers]
     # a graph run already uses both cores (four node processes): run those one at a time
     workers = 1 if runner == "graph" else max(1, min(int(workers), len(jobs)))
     log(f"adbsmc compare: scenario {scenario} ({TITLES[scenario]}), {len(jobs)} controllers, {T:g} s each at "
@@ -127,28 +138,19 @@ def run_compare(scenario: str, duration=None, out=None, controllers=None, runner
     results = {}
     done = 0
 
-    def _report(job, res, wall):
+    def arrived(i, res_wall):
         nonlocal done
+        job, (res, wall) = jobs[i], res_wall
+        results[job.controller] = res
         done += 1
         tm = _table_metrics(res, scen.settle_from)
         errs = ",".join(res.info.get("errors", [])) or "none"
-        log(f"  [{done}/{len(jobs)}] {LABELS[job[1]]:28s} {wall:5.1f} s: RMSE j1-2 {tm['whole']['rmse_pooled']:.2e} rad, "
+        log(f"  [{done}/{len(jobs)}] {LABELS[job.controller]:28s} {wall:5.1f} s: RMSE j1-2 {tm['whole']['rmse_pooled']:.2e} rad, "
             f"max|e| {tm['whole']['max_abs_pooled']:.2e} rad, FCI errors {errs}, "
             f"rate-clipped {res.info.get('smooth_clipped', 0)}")
 
-    if workers == 1:
-        for job in jobs:
-            res, wall = _job(job)
-            results[job[1]] = res
-            _report(job, res, wall)
-    else:
-        with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-            futs = {pool.submit(_job, job): job for job in jobs}
-            for fut in as_completed(futs):
-                job = futs[fut]
-                res, wall = fut.result()
-                results[job[1]] = res
-                _report(job, res, wall)
+    with Executor(_job, workers) as ex:
+        ex.map(jobs, on_result=arrived)
     metrics = [_entry(results[c], scen.settle_from) for c in controllers]
     save_metrics(os.path.join(out, "metrics.json"), metrics)
     table = format_table3(results, controllers, scenario, scen.settle_from, T)

@@ -1,4 +1,4 @@
-"""The one executor of the studies' runs (campaign, tune): a job function over a list of jobs, in this
+"""The one executor of the studies' runs (campaign, tune, paper, compare): a job function over a list of jobs, in this
 process (1 worker), in a spawn pool of processes kept open until :meth:`Executor.close`, or on a Dask
 scheduler (an address, or a ``distributed.Client`` handed in); results come back in the order of the
 jobs whatever order they ran in, so the same jobs give the same rows on 1, 2 or a cluster of workers.
@@ -37,9 +37,11 @@ class Executor:
         elif self.workers != 1:
             self._pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=multiprocessing.get_context("spawn"))
 
-    def map(self, jobs: Sequence, bar=None, order: Sequence[int] | None = None) -> list:
+    def map(self, jobs: Sequence, bar=None, order: Sequence[int] | None = None,
+            on_result: Callable[[int, object], None] | None = None) -> list:
         """``fn(job)`` for every job, started in ``order`` (indices; default: the jobs' own), returned in
-        the order of ``jobs``; ``bar`` (a progress bar) counts each result as it arrives."""
+        the order of ``jobs``; as each result arrives ``bar`` (a progress bar) counts it and
+        ``on_result(index, result)`` sees it (a progress line)."""
         jobs = list(jobs)
         order = list(range(len(jobs))) if order is None else list(order)
         out: list = [None] * len(jobs)
@@ -49,21 +51,27 @@ class Executor:
             futs = self._client.map(self.fn, [jobs[i] for i in order], pure=False)
             index = {f.key: i for i, f in zip(order, futs, strict=True)}
             for fut in dask_completed(futs):
-                out[index[fut.key]] = fut.result()
-                if bar is not None:
-                    bar.update(1)
+                i = index[fut.key]
+                out[i] = fut.result()
+                self._arrived(bar, on_result, i, out[i])
         elif self._pool is not None:
             pending = {self._pool.submit(self.fn, jobs[i]): i for i in order}
             for fut in as_completed(pending):
-                out[pending[fut]] = fut.result()
-                if bar is not None:
-                    bar.update(1)
+                i = pending[fut]
+                out[i] = fut.result()
+                self._arrived(bar, on_result, i, out[i])
         else:
             for i in order:
                 out[i] = self.fn(jobs[i])
-                if bar is not None:
-                    bar.update(1)
+                self._arrived(bar, on_result, i, out[i])
         return out
+
+    @staticmethod
+    def _arrived(bar, on_result, i: int, result) -> None:
+        if bar is not None:
+            bar.update(1)
+        if on_result is not None:
+            on_result(i, result)
 
     def close(self) -> None:
         if self._pool is not None:

@@ -2,10 +2,9 @@
 Cases One and Two, Table 2 beside the paper's numbers, figures in the manner of Figs. 3–8."""
 from __future__ import annotations
 
-import multiprocessing
 import os
 import time
-from concurrent.futures import ProcessPoolExecutor
+from typing import NamedTuple
 
 import numpy as np
 
@@ -14,6 +13,7 @@ from adbsmc_ros.core.params import ParameterError
 from adbsmc_ros.core.results import save_metrics
 
 from adbsmc_ros.report import plots
+from adbsmc_ros.studies.executor import Executor
 from adbsmc_ros.offline.two_dof import CASES, load_paper_config, run_case
 
 __all__ = ["command", "run_paper", "PAPER_TABLE2", "format_table2"]
@@ -28,8 +28,18 @@ PAPER_TABLE2 = {
 CASE_TITLES = {"case_one": "Case One (w(q) + random)", "case_two": "Case Two (+ 15 N·m at 1.3 s)"}
 
 
-def _job(args):
-    controller, case, config, overrides, duration = args
+class PaperJob(NamedTuple):
+    """One run of the study: a controller on a case of the paper's 2-DOF arm."""
+
+    controller: str
+    case: str
+    config: str | None
+    overrides: dict | None
+    duration: float
+
+
+def _job(job: PaperJob):
+    controller, case, config, overrides, duration = job
     exp, gains = load_paper_config(config, overrides)
     t0 = time.perf_counter()
     result = run_case(controller, case, exp, gains, duration)
@@ -44,26 +54,23 @@ def run_paper(cases=CASES, duration=None, config=None, out="out/paper", workers=
     if not T > exp.settle_from:
         raise ParameterError(f"--duration {T} s must be longer than settle_from = {exp.settle_from} s")
     os.makedirs(out, exist_ok=True)
-    jobs = [(c, case, config, overrides, T) for case in cases for c in exp.controllers]
+    jobs = [PaperJob(c, case, config, overrides, T) for case in cases for c in exp.controllers]
     workers = workers or min(len(jobs), max(1, os.cpu_count() or 1))
     log(f"adbsmc paper: {len(jobs)} runs ({', '.join(exp.controllers)} × {', '.join(cases)}), "
         f"{T:g} s each at {1.0 / exp.control_dt:g} Hz, {workers} worker(s)")
     t_start = time.perf_counter()
     results = {}
-    if workers == 1:
-        it = map(_job, jobs)
-    else:
-        pool = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"))
-        it = pool.map(_job, jobs)
-    try:
-        for i, (job, (res, wall)) in enumerate(zip(jobs, it), 1):
-            results[(job[0], job[1])] = res
-            m = res.metrics(exp.settle_from)
-            log(f"  [{i}/{len(jobs)}] {job[1]:8s} {LABELS[job[0]]:28s} done in {wall:4.1f} s: "
-                f"RMSE {m['whole']['rmse_pooled']:.4f} rad (settled {m['settled']['rmse_pooled']:.5f})")
-    finally:
-        if workers != 1:
-            pool.shutdown()
+
+    def arrived(i, res_wall):
+        res, wall = res_wall
+        job = jobs[i]
+        results[(job.controller, job.case)] = res
+        m = res.metrics(exp.settle_from)
+        log(f"  [{len(results)}/{len(jobs)}] {job.case:8s} {LABELS[job.controller]:28s} done in {wall:4.1f} s: "
+            f"RMSE {m['whole']['rmse_pooled']:.4f} rad (settled {m['settled']['rmse_pooled']:.5f})")
+
+    with Executor(_job, workers) as ex:
+        ex.map(jobs, on_result=arrived)
     metrics = [results[(c, case)].metrics(exp.settle_from) for case in cases for c in exp.controllers]
     save_metrics(os.path.join(out, "metrics.json"), metrics)
     tv = {key: (torque_variation(res, exp.settle_from), max_torque_step(res)) for key, res in results.items()}
