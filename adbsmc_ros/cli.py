@@ -46,14 +46,21 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     from adbsmc_ros.core.params import ParameterError
+    from adbsmc_ros.experiments import outputs
 
     parser = build_parser()
     args = parser.parse_args(argv)
+    outputs.reset()
     try:
         return int(args.func(args) or 0)
     except ParameterError as exc:  # bad input: one clear line, exit 2, for every subcommand
         print(f"adbsmc {args.cmd}: {exc}", file=sys.stderr)
         return 2
+    except (outputs.OutputError, OSError) as exc:  # an output not written (disk full, ...): one line, exit 4
+        if not outputs.is_output_failure(exc):  # any other OSError is no output failure: as before
+            raise
+        print(f"adbsmc {args.cmd}: {outputs.as_output_error(exc)}", file=sys.stderr)
+        return outputs.EXIT_CODE
     except KeyboardInterrupt:
         print("adbsmc: interrupted", file=sys.stderr)
         return 130

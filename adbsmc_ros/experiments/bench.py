@@ -16,14 +16,13 @@ from __future__ import annotations
 
 import argparse
 import datetime as _dt
-import json
 import os
 import platform
 import sys
 import time
 import traceback
 
-from adbsmc_ros.experiments import measures
+from adbsmc_ros.experiments import measures, outputs
 
 __all__ = ["run_bench", "register", "STAGES", "parse_what"]
 
@@ -73,7 +72,7 @@ def run_bench(seconds: float = 60.0, out: str = "out/bench", json_path: str | No
     under ``skipped``."""
     wanted = parse_what(what)
     out = os.path.abspath(out)
-    os.makedirs(out, exist_ok=True)
+    outputs.makedirs(out)
     t_all = time.monotonic()
     errors: dict[str, str] = {}
     skipped: dict[str, str] = {}
@@ -86,10 +85,13 @@ def run_bench(seconds: float = 60.0, out: str = "out/bench", json_path: str | No
         try:
             res = fn()
         except Exception as exc:  # noqa: BLE001 - every failure is reported, the bench goes on
+            why = outputs.reason_of(exc)
+            if why is not None:  # but not past a full disk: nothing more could be written
+                raise outputs.as_output_error(exc) if outputs.is_output_failure(exc) else outputs.OutputError(
+                    out, f"{why} (in the {name} stage)") from None
             errors[name] = f"{type(exc).__name__}: {exc}"
             log(f"  {name} FAILED: {errors[name]}")
-            (open(os.path.join(out, f"{name}.error.txt"), "w", encoding="utf-8")
-             .write(traceback.format_exc()))
+            outputs.write_text(os.path.join(out, f"{name}.error.txt"), traceback.format_exc())
             return None
         log(f"  {name}: {time.monotonic() - t0:.1f} s")
         return res
@@ -200,9 +202,7 @@ def run_bench(seconds: float = 60.0, out: str = "out/bench", json_path: str | No
     if missing:
         record["missing_keys"] = missing
     path = json_path or os.path.join(out, "bench.json")
-    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-    with open(path, "w", encoding="utf-8") as fh:
-        json.dump(record, fh, indent=1, default=str)
+    outputs.write_json(path, record, indent=1, default=str)
     log("")
     log(measures.format_table(record))
     la0, la1 = record["host"]["loadavg_start"], record["host"]["loadavg_end"]

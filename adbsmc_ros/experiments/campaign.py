@@ -24,6 +24,8 @@ import numpy as np
 from adbsmc_ros.core.controllers import CONTROLLERS, LABELS
 from adbsmc_ros.core.params import ParameterError
 
+from . import outputs
+
 __all__ = ["register", "run_campaign", "sample_uncertainty", "run_job", "summarize", "paired", "mean_ci",
            "format_tables", "PLANTS", "CAMPAIGN_TAG", "EVENTS"]
 
@@ -299,8 +301,10 @@ def plot_campaign(rows, controllers, scenarios, path, metric="settled_rmse", tit
     axes[0][0].set_ylabel(metric.replace("_", " ") + (" [rad]" if "rmse" in metric or "abs" in metric else ""))
     fig.suptitle(title or f"{metric} over seeds", fontsize=10)
     fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
+    try:
+        outputs.save_figure(fig, path, dpi=90)
+    finally:
+        plt.close(fig)
     return path
 
 
@@ -410,14 +414,13 @@ def run_campaign(plant="panda", controllers=None, scenarios=None, seeds=10, dura
             "wall_s": wall, "labels": {c: LABELS[c] for c in controllers}}
     doc = {"meta": meta, "summary": summary, "paired": pairs}
     table = format_tables(summary, pairs, meta)
-    if out:
-        os.makedirs(out, exist_ok=True)
-        with open(os.path.join(out, "table.md"), "w", encoding="utf-8") as fh:
-            fh.write(table)
-        with open(os.path.join(out, "runs.json"), "w", encoding="utf-8") as fh:
-            json.dump(rows, fh, indent=0, default=float)
-        with open(os.path.join(out, "campaign.json"), "w", encoding="utf-8") as fh:
-            json.dump(doc, fh, indent=1, default=float)
+    if out:  # the runs first: from a complete runs.json the rest is rebuilt (--from-runs) without running
+        outputs.makedirs(out)
+        runs_json = os.path.join(out, "runs.json")
+        outputs.write_json(runs_json, rows, f"{os.path.basename(runs_json)} (every run: the rest is rebuilt "
+                           f"by adding --from-runs {runs_json})", indent=0, default=float)
+        outputs.write_json(os.path.join(out, "campaign.json"), doc, indent=1, default=float)
+        outputs.write_text(os.path.join(out, "table.md"), table)
         if plots_on:
             from .html_report import write_campaign_html
 
@@ -426,9 +429,7 @@ def run_campaign(plant="panda", controllers=None, scenarios=None, seeds=10, dura
                 plot_campaign(rows, controllers, scenarios, os.path.join(out, f"{plant}_{metric}.png"), metric,
                               f"{plant}: {metric.replace('_', ' ')} over {len(seed_list)} seeds × model uncertainty")
     if json_path:
-        os.makedirs(os.path.dirname(os.path.abspath(json_path)), exist_ok=True)
-        with open(json_path, "w", encoding="utf-8") as fh:
-            json.dump(summary + [{"paired": pairs, "meta": meta}], fh, indent=1, default=float)
+        outputs.write_json(json_path, summary + [{"paired": pairs, "meta": meta}], indent=1, default=float)
     log(table)
     log(f"adbsmc campaign: {len(jobs)} runs in {wall:.1f} s wall" + (f"; wrote {out}/" if out else ""))
     doc["rows"] = rows
@@ -446,7 +447,7 @@ def rerun(plant: str, controller: str, scenario: str, seed: int, duration: float
     r = row.pop("result")
     if r is None:
         raise ParameterError(f"the run failed: {row['info']}")
-    os.makedirs(out, exist_ok=True)
+    outputs.makedirs(out)
     r.info.setdefault("bag", f"(none: offline {plant} run of the campaign, seed {seed})")
     meta = {"seed": int(seed), "uncertainty": row["uncertainty"], "duration": T, "campaign": True}
     view = RunView(result=r, label=f"{LABELS.get(controller, controller)}, {scenario}, seed {seed}",
@@ -461,8 +462,8 @@ def rerun(plant: str, controller: str, scenario: str, seed: int, duration: float
     else:
         view.tau_max = (float("inf"),) * r.q.shape[1]
     path = write_html([view], os.path.join(out, "report.html"), log=log)
-    with open(os.path.join(out, "run.json"), "w", encoding="utf-8") as fh:
-        json.dump({k: v for k, v in row.items() if k != "trace"}, fh, indent=1, default=float)
+    outputs.write_json(os.path.join(out, "run.json"), {k: v for k, v in row.items() if k != "trace"}, indent=1,
+                       default=float)
     log(f"adbsmc campaign --rerun: {controller} on {scenario}, seed {seed}: settled RMSE {row['settled_rmse']:.3e}; {path}")
     return row
 

@@ -22,7 +22,7 @@ import numpy as np
 from adbsmc_ros.core.controllers import CONTROLLERS, LABELS
 from adbsmc_ros.core.metrics import error_metrics
 from adbsmc_ros.core.params import ParameterError
-from adbsmc_ros.core.results import save_metrics
+from . import outputs
 
 from . import plots
 from adbsmc_ros.core.scenarios import SCENARIOS, load_scenario
@@ -117,7 +117,7 @@ def run_compare(scenario: str, duration=None, out=None, controllers=None, runner
     if not T > scen.settle_from:
         raise ParameterError(f"--duration {T} s must be longer than settle_from = {scen.settle_from} s")
     out = out or os.path.join("out", "compare", scenario)
-    os.makedirs(out, exist_ok=True)
+    outputs.makedirs(out)
     jobs = [(runner, c, scenario, T, config, out) for c in controllers]
     # a graph run already uses both cores (four node processes): run those one at a time
     workers = 1 if runner == "graph" else max(1, min(int(workers), len(jobs)))
@@ -150,10 +150,9 @@ def run_compare(scenario: str, duration=None, out=None, controllers=None, runner
                 results[job[1]] = res
                 _report(job, res, wall)
     metrics = [_entry(results[c], scen.settle_from) for c in controllers]
-    save_metrics(os.path.join(out, "metrics.json"), metrics)
+    outputs.write_json(os.path.join(out, "metrics.json"), metrics, indent=2, newline=True)  # core.results.load_metrics
     table = format_table3(results, controllers, scenario, scen.settle_from, T)
-    with open(os.path.join(out, "table.md"), "w", encoding="utf-8") as fh:
-        fh.write(table)
+    outputs.write_text(os.path.join(out, "table.md"), table)
     if plots_on:
         figs = _figures(results, controllers, scenario, out)
         log(f"  figures: {', '.join(os.path.basename(f) for f in figs)}")

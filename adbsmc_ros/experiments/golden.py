@@ -27,6 +27,8 @@ import numpy as np
 
 from adbsmc_ros.core.params import ParameterError
 
+from . import outputs
+
 __all__ = ["GOLDEN_DIR", "SET", "DURATION", "KEEP", "TOLERANCES", "record", "check", "compare_run", "filter_bag",
            "register", "RECORD_COMMAND"]
 
@@ -118,7 +120,10 @@ def filter_bag(src: str, dst: str, topics=KEEP, drop_fields=None) -> dict:
             if "adbsmc.repeats_skipped" in custom:
                 writer.set_custom_data("adbsmc.repeats_skipped", str(custom["adbsmc.repeats_skipped"]))
     except BaseException:
-        writer.close()
+        try:
+            writer.close()
+        except OSError:  # (its disk full too: the first error is the one to report)
+            pass
         raise
     close_as_jazzy(writer)
     return counts
@@ -155,24 +160,31 @@ def record_one(controller: str, scenario: str, root: str = GOLDEN_DIR, duration:
     from .run import run_graph
 
     out = os.path.join(root, _name(controller, scenario))
+    if os.path.isdir(out):  # replaced only once its successor is complete
+        outputs.kept(out, f"the previous golden bag {_name(controller, scenario)}, unchanged")
     with tempfile.TemporaryDirectory(prefix="adbsmc_golden_") as tmp:
         t0 = time.monotonic()
-        result = run_graph(controller, scenario, duration, "lockstep", tmp, log=None, plots_on=False)
+        try:
+            result = run_graph(controller, scenario, duration, "lockstep", tmp, log=None, plots_on=False)
+        finally:
+            outputs.forget(tmp)  # a temporary run: nothing of it is kept
         if not result.info.get("complete", False):
             raise IncompleteRun(f"{_name(controller, scenario)}: the graph run is incomplete "
                                f"({result.info.get('problems')}); not recorded")
         staging = out + ".new"
         shutil.rmtree(staging, ignore_errors=True)
-        os.makedirs(staging)
-        counts = filter_bag(os.path.join(tmp, "bag"), os.path.join(staging, "bag"), KEEP, DROP_FIELDS)
+        with outputs.writing(staging, record=False):  # a failure: the staging folder removed, `out` untouched
+            os.makedirs(staging)
+            counts = filter_bag(os.path.join(tmp, "bag"), os.path.join(staging, "bag"), KEEP, DROP_FIELDS)
         steps = int(round(duration / 0.001))
         if any(counts.get(t, 0) != steps for t in KEEP):
             # the command link is KEEP_LAST 1 (what ros2_control needs): a recorder starved of CPU can miss
             # a command the bridge got; such a bag is not a faithful record
             shutil.rmtree(staging, ignore_errors=True)
             raise IncompleteRun(f"{_name(controller, scenario)}: the bag holds {counts} for {steps} steps")
-        for f in ("metrics.json", "run.json"):
-            shutil.copy(os.path.join(tmp, f), os.path.join(staging, f))
+        with outputs.writing(staging, record=False):
+            for f in ("metrics.json", "run.json"):
+                shutil.copy(os.path.join(tmp, f), os.path.join(staging, f))
         wall = time.monotonic() - t0
     commit = _git("rev-parse", "HEAD")
     dirty = bool(_git("status", "--porcelain", "--", ".", ":!test/data/golden"))
@@ -186,11 +198,12 @@ def record_one(controller: str, scenario: str, root: str = GOLDEN_DIR, duration:
         "messages": counts, "versions": _versions(), "tolerances": TOLERANCES,
         "recorded_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     }
-    with open(os.path.join(staging, "provenance.json"), "w", encoding="utf-8") as fh:
-        json.dump(prov, fh, indent=2)
-        fh.write("\n")
+    with outputs.writing(staging, record=False):
+        outputs.write_json(os.path.join(staging, "provenance.json"), prov, indent=2, newline=True)
     shutil.rmtree(out, ignore_errors=True)
     os.replace(staging, out)
+    outputs.forget(staging)
+    outputs.kept(out, f"the golden bag {_name(controller, scenario)}")
     log(f"  {_name(controller, scenario)}: {counts.get('/joint_states', 0)} states, "
         f"{_dir_size(out) / 1e6:.2f} MB, {wall:.1f} s")
     return prov
@@ -206,7 +219,7 @@ def record(update: bool = False, only=None, root: str = GOLDEN_DIR, log=print) -
         unknown = set(only) - {_name(c, s) for c, s in SET}
         if unknown:
             raise ParameterError(f"unknown golden bag(s) {sorted(unknown)}; the set: {[_name(c, s) for c, s in SET]}")
-    os.makedirs(root, exist_ok=True)
+    outputs.makedirs(root)
     done = 0
     for i, (c, s) in enumerate(todo, 1):
         if os.path.isdir(os.path.join(root, _name(c, s))) and not update:

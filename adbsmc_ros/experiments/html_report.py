@@ -793,7 +793,9 @@ def write_html(views: list[RunView], out_html: str, joints=None, title: str | No
             raise ValueError(f"runs with different joint counts cannot be overlaid ({v.label})")
     joints = list(range(n)) if joints is None else list(joints)
     out_dir = os.path.dirname(os.path.abspath(out_html))
-    os.makedirs(out_dir, exist_ok=True)
+    from .outputs import makedirs
+
+    makedirs(out_dir)
     keep = _keep_windows(views)
     metrics = [v.result.metrics(v.settle_from, joints) for v in views]
     figs, sections = [], []
@@ -845,10 +847,9 @@ def write_html(views: list[RunView], out_html: str, joints=None, title: str | No
     sections += plot_sections
     sections.append("<h2 id='provenance'>Provenance</h2>" + "".join(_provenance(v) for v in views))
     page = _page(title, sections, figs, events, note)
-    tmp = out_html + ".tmp"
-    with open(tmp, "w", encoding="utf-8") as fh:
-        fh.write(page)
-    os.replace(tmp, out_html)
+    from .outputs import write_text
+
+    write_text(out_html, page)
     if log:
         log(f"wrote {out_html} ({os.path.getsize(out_html) / 1e6:.2f} MB, {len(figs)} plots)")
     return out_html
@@ -934,9 +935,9 @@ def write_campaign_html(doc: dict, rows: list[dict], out_html: str, tables_md: s
     page = _page(title, sections, figs, [], note)
     page = page.replace("<script>" + JS, "<script id='campaign' type='application/json'>"
                         + _script_safe(json.dumps(extra, allow_nan=False)) + "</script><script>" + JS + CAMPAIGN_JS)
-    os.makedirs(os.path.dirname(os.path.abspath(out_html)), exist_ok=True)
-    with open(out_html, "w", encoding="utf-8") as fh:
-        fh.write(page)
+    from .outputs import write_text
+
+    write_text(out_html, page)
     if log:
         log(f"wrote {out_html} ({os.path.getsize(out_html) / 1e6:.2f} MB)")
     return out_html

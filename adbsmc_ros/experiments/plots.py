@@ -2,7 +2,6 @@
 observer estimate against the true disturbance. PNG via matplotlib's Agg backend (no display)."""
 from __future__ import annotations
 
-import os
 
 import matplotlib
 
@@ -21,10 +20,13 @@ def _label(name):
 
 
 def _save(fig, path):
-    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    from .outputs import save_figure
+
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    try:
+        save_figure(fig, path, dpi=110)
+    finally:
+        plt.close(fig)
     return path
 
 

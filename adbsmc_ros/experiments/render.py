@@ -78,23 +78,40 @@ def _disturbance_force(bag: str, result):
 
 
 def _run_worker(spec: dict, out: str, mode: str, log=None) -> dict:
-    """Write ``spec`` to a temp .npz, run the worker on it (EGL, then OSMesa); return its JSON summary."""
+    """Write ``spec`` to a temp .npz, run the worker on it (EGL, then OSMesa); return its JSON summary.
+    The worker writes ``out`` under its partial name (:func:`~adbsmc_ros.experiments.outputs.partial_path`),
+    renamed when complete; a write failure it (or its ffmpeg) reports is an
+    :class:`~adbsmc_ros.experiments.outputs.OutputError` naming ``out``, and nothing is left there."""
+    from . import outputs
+
+    part = outputs.partial_path(out)
     with tempfile.TemporaryDirectory(prefix="adbsmc_render_") as tmp:
         path = os.path.join(tmp, "spec.npz")
         arrays = {k: v for k, v in spec.items() if isinstance(v, np.ndarray)}
         meta = {k: v for k, v in spec.items() if not isinstance(v, np.ndarray)}
-        np.savez(path, __meta__=np.array(json.dumps(meta)), **arrays)
+        with outputs.writing(path, record=False):
+            np.savez(path, __meta__=np.array(json.dumps(meta)), **arrays)
         tried = []
         order = [os.environ["MUJOCO_GL"]] if os.environ.get("MUJOCO_GL") in GL_BACKENDS else []
         order += [b for b in GL_BACKENDS if b not in order]
         for backend in order:
             env = dict(os.environ, MUJOCO_GL=backend, PYOPENGL_PLATFORM=backend)
-            proc = subprocess.run([sys.executable, "-m", "adbsmc_ros.experiments.render", "--worker", path, out, mode],
+            proc = subprocess.run([sys.executable, "-m", "adbsmc_ros.experiments.render", "--worker", path, part, mode],
                                   env=env, capture_output=True, text=True)
+            why = outputs.reason_in_text(proc.stderr)  # ffmpeg may end "successfully" on a file it could not write
+            if why is not None:
+                for p in (part, out):
+                    if os.path.exists(p):
+                        os.unlink(p)
+                raise outputs.OutputError(out, why)
             if proc.returncode == 0:
+                with outputs.writing(out, partial=(part,)):
+                    os.replace(part, out)
                 summary = json.loads(proc.stdout.strip().splitlines()[-1])
                 summary["gl"] = backend
                 return summary
+            if os.path.exists(part):
+                os.unlink(part)
             tried.append(f"MUJOCO_GL={backend}: exit {proc.returncode}: {proc.stderr.strip()[-600:]}")
             if proc.returncode != GL_FAILED:
                 break
@@ -115,7 +132,9 @@ def render_video(bag: str, out_mp4: str, fps: float = FPS, size=SIZE, log=print,
     force, body = _disturbance_force(bag, result)
     title = f"{LABELS.get(result.controller, result.controller)}, {result.scenario}"
     spec = _spec(result, force, body, fps, size, title)
-    os.makedirs(os.path.dirname(os.path.abspath(out_mp4)), exist_ok=True)
+    from .outputs import makedirs
+
+    makedirs(os.path.dirname(os.path.abspath(out_mp4)))
     summary = _run_worker(spec, out_mp4, "video")
     summary.update({"wall_s": time.monotonic() - t0, "bytes": os.path.getsize(out_mp4), "path": out_mp4})
     if log:

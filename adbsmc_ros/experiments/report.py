@@ -17,7 +17,9 @@ import sys
 import numpy as np
 
 from adbsmc_ros.core.controllers import LABELS
-from adbsmc_ros.core.results import RunResult, save_metrics
+from adbsmc_ros.core.results import RunResult
+
+from . import outputs
 
 __all__ = ["register", "write_outputs", "format_table", "parse_joints"]
 
@@ -60,12 +62,11 @@ def write_outputs(result: RunResult, out: str, settle_from: float, joints=None, 
     """metrics.json, table.md and the figures of one run into ``out``; returns the metrics entry."""
     from . import plots
 
-    os.makedirs(out, exist_ok=True)
+    outputs.makedirs(out)
     m = result.metrics(settle_from, joints)
-    save_metrics(os.path.join(out, "metrics.json"), [m])
+    outputs.write_json(os.path.join(out, "metrics.json"), [m], indent=2, newline=True)  # core.results.load_metrics
     table = format_table([m])
-    with open(os.path.join(out, "table.md"), "w", encoding="utf-8") as fh:
-        fh.write(table)
+    outputs.write_text(os.path.join(out, "table.md"), table)
     figs = []
     if plots_on:
         tag = f"{LABELS.get(result.controller, result.controller)}, {result.scenario}"

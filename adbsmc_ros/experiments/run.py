@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import os
 import re
 import shutil
@@ -24,6 +25,8 @@ import time
 
 from adbsmc_ros.core.params import ParameterError
 from adbsmc_ros.graph_description import EXECUTABLES, SIM_PRE_TOPICS, sim_graph
+
+from . import outputs
 
 __all__ = ["register", "run_graph", "NODE_MODULES"]
 
@@ -47,6 +50,15 @@ def _last_error(tail: str) -> str:
         if ": error: " in line or "invalid parameter" in line or "Error" in line:
             return line.strip()[:300]
     return ""
+
+
+def _bag_note(result, dt: float) -> str:
+    """What the bag holds, for the messages: "the bag up to step K (t = X s, N samples)[, readable as an unclosed bag]"."""
+    if not result.t.size:
+        return "the bag, with no complete sample"
+    t_end = float(result.t[-1])
+    text = f"the bag up to step {int(round(t_end / dt))} (t = {t_end:.3f} s, {result.t.size} samples)"
+    return text + (", readable as an unclosed bag" if result.info.get("bag_unclosed") else "")
 
 
 def run_graph(controller: str, scenario: str, duration: float | None, timing: str, out: str, config: str | None = None,
@@ -109,7 +121,7 @@ def run_graph(controller: str, scenario: str, duration: float | None, timing: st
         bag = os.path.join(out, "bag")
         if os.path.exists(bag):
             shutil.rmtree(bag)
-    os.makedirs(out, exist_ok=True)
+    outputs.makedirs(out)
     from adbsmc_ros.core.params import config_path
 
     cfg = os.path.abspath(config_path(config)) if config else ""  # "fr3" → config/fr3.yaml
@@ -123,8 +135,10 @@ def run_graph(controller: str, scenario: str, duration: float | None, timing: st
     from .html_report import run_provenance
 
     meta.update(run_provenance(setup, scen, controller))  # the report page's provenance (issue 17)
-    with open(os.path.join(out, "run.json"), "w", encoding="utf-8") as fh:
-        json.dump(meta, fh, indent=1)
+    # flagged incomplete until the run is judged (a process killed, a disk full: this version stays, true)
+    outputs.write_json(os.path.join(out, "run.json"), {**meta, "complete": False, "problems": [
+        "the run did not finish: this run.json was written at its start"]}, "run.json (the run's settings, "
+        "flagged incomplete)", indent=1)
     q0 = [float(v) for v in setup.reference(0.0).q_d]
     timeout = timeout or (120.0 + 30.0 * T)
     t_start = time.monotonic()
@@ -205,16 +219,23 @@ def run_graph(controller: str, scenario: str, duration: float | None, timing: st
     try:
         with open(os.path.join(out, "bridge.json"), encoding="utf-8") as fh:
             summary = json.load(fh)
+        outputs.kept(os.path.join(out, "bridge.json"))
     except (OSError, ValueError):
-        problems.append("the bridge wrote no summary (bridge.json): it was killed")
+        problems.append("the bridge wrote no summary (bridge.json): it was killed or could not write it")
+    reader_log = logging.getLogger(BagError.__module__)  # its "never closed" warning: a problem below instead
+    level = reader_log.level
+    reader_log.setLevel(logging.ERROR)
     try:
         result = read_run(bag, controller, scenario, control_dt=setup.control_dt)
     except BagError as exc:
         problems.append(f"the bag cannot be read: {exc}")
         meta.update({"wall_s": wall, "samples": 0, "complete": False, "problems": problems})
-        with open(os.path.join(out, "run.json"), "w", encoding="utf-8") as fh:
-            json.dump(meta, fh, indent=1)
+        log("  the run failed: " + "; ".join(problems))
+        outputs.write_json(os.path.join(out, "run.json"), meta, indent=1, keep_previous=True)
         raise GraphError("adbsmc run failed: " + "; ".join(problems)) from None
+    finally:
+        reader_log.setLevel(level)
+    outputs.kept(bag, _bag_note(result, setup.control_dt))
     if result.t.size and settle > 0.0 and not result.t[-1] > settle:  # a run stopped early: metrics over all of it
         log(f"  the run ends at {result.t[-1]:.3f} s, before settle_from = {settle:g} s: metrics from t = 0")
         settle = 0.0
@@ -239,11 +260,15 @@ def run_graph(controller: str, scenario: str, duration: float | None, timing: st
     result.info["complete"] = not problems
     result.info["problems"] = problems
     meta.update({"wall_s": wall, "samples": int(result.t.size), "complete": not problems, "problems": problems})
-    with open(os.path.join(out, "run.json"), "w", encoding="utf-8") as fh:
-        json.dump(meta, fh, indent=1)
-    log(f"  done: {summary.get('steps')} steps, {summary.get('steps_per_second') or 0:.0f} steps/s, mode "
-        f"{summary.get('robot_mode')}, errors {summary.get('current_errors')}, misses {summary.get('misses_timeout')}; "
-        f"wall {wall:.1f} s")
+    if summary:
+        log(f"  {'done' if not problems else 'stopped'}: {summary.get('steps')} steps, "
+            f"{summary.get('steps_per_second') or 0:.0f} steps/s, mode {summary.get('robot_mode')}, errors "
+            f"{summary.get('current_errors')}, misses {summary.get('misses_timeout')}; wall {wall:.1f} s")
+    else:  # what is known without the bridge's summary: the bag
+        log(f"  stopped: no bridge summary; {_bag_note(result, setup.control_dt)}; wall {wall:.1f} s")
+    if problems:  # before the outputs are written (a full disk may stop them): the reasons are seen
+        log(f"  incomplete: {'; '.join(problems)}")
+    outputs.write_json(os.path.join(out, "run.json"), meta, indent=1, keep_previous=True)
     write_outputs(result, out, settle, None, plots_on=plots_on, log=log)
     if video:
         from .render import render_video

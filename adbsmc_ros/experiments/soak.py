@@ -23,6 +23,8 @@ import time
 
 import numpy as np
 
+from . import outputs
+
 __all__ = ["register", "soak_phase", "rss_slope", "cpu_per_step_steady", "TARGETS"]
 
 #: the soak's criteria (issue 16, item 7)
@@ -97,7 +99,7 @@ def soak_phase(timing: str, minutes: float, out: str, controller: str = "adbsmc"
 
     log = log or (lambda *a, **k: None)
     setup = load_panda_setup(None)
-    os.makedirs(out, exist_ok=True)
+    outputs.makedirs(out)
     bag = os.path.join(out, "bag")
     if os.path.exists(bag):
         import shutil
@@ -288,15 +290,17 @@ def _plot(phases: list[dict], path: str) -> None:
         axes[1, j].set(title="CPU per step, all nodes (windows after warm-up)", xlabel="window",
                        ylabel="CPU [ms / step]")
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    try:
+        outputs.save_figure(fig, path, dpi=100)
+    finally:
+        plt.close(fig)
 
 
 def _cmd(args) -> int:
     rt_min = args.minutes if args.minutes is not None else args.realtime_minutes
     ls_min = args.minutes if args.minutes is not None else args.lockstep_minutes
     out = os.path.abspath(args.out)
-    os.makedirs(out, exist_ok=True)
+    outputs.makedirs(out)
     phases = []
     host = {"loadavg_start": os.getloadavg(), "cpus": os.cpu_count()}
     try:
@@ -311,10 +315,8 @@ def _cmd(args) -> int:
     table = _table(phases)
     record = {"command": " ".join(["adbsmc", "soak", *sys.argv[2:]]), "host": host, "targets": TARGETS,
               "phases": phases}
-    with open(os.path.join(out, "soak.json"), "w", encoding="utf-8") as fh:
-        json.dump(record, fh, indent=1, default=float)
-    with open(os.path.join(out, "soak.md"), "w", encoding="utf-8") as fh:
-        fh.write(table + "\n")
+    outputs.write_json(os.path.join(out, "soak.json"), record, indent=1, default=float)
+    outputs.write_text(os.path.join(out, "soak.md"), table + "\n")
     _plot(phases, os.path.join(out, "soak.png"))
     print(table)
     print(f"load average {host['loadavg_start'][0]:.1f} at the start, {host['loadavg_end'][0]:.1f} at the end "

@@ -31,7 +31,7 @@ import yaml
 from adbsmc_ros.core.controllers import LABELS, controller_schema
 from adbsmc_ros.core.params import ParameterError, config_path
 
-from . import campaign
+from . import campaign, outputs
 
 __all__ = ["TUNED", "SPAN", "SATURATION_LIMIT_S", "TWOLINK_TAU_BOUND", "TORQUE_WEIGHT", "Knob", "knobs_for",
            "run_tune_job", "objective_of", "tune", "search", "best_trial", "write_config", "rebuild_race",
@@ -383,7 +383,8 @@ def search(spec: dict, trials: int, runner, out: str, seed: int = 0, batch: int 
             frozen = {t.number: t for t in study.get_trials(deepcopy=False) if t.number in pending}
             params_of = {num: frozen[num].params for num in numbers}
             results = _evaluate_batch(runner, numbers, params_of, knobs, fixed, spec, bar)
-            with open(runs_path, "a", encoding="utf-8") as fh:
+            with outputs.writing(runs_path, f"{os.path.basename(runs_path)} up to its last complete line",
+                                 keep_on_error=True), open(runs_path, "a", encoding="utf-8") as fh:
                 for num in numbers:
                     for r in results[num][1]:
                         fh.write(json.dumps({"trial": num, **{k: r[k] for k in ("scenario", "seed", "settled_rmse",
@@ -437,9 +438,8 @@ def write_config(path: str, plant: str, base: str | None, overrides: dict, heade
                     n2 = n2.get(p, {}) if isinstance(n2, dict) else {}
                 if isinstance(n2, dict):
                     n2.pop(parts[-1], None)
-    with open(path, "w", encoding="utf-8") as fh:
-        fh.write(header)
-        yaml.safe_dump(doc, fh, sort_keys=False, default_flow_style=None, allow_unicode=True, width=120)
+    outputs.write_text(path, header + yaml.safe_dump(doc, sort_keys=False, default_flow_style=None, allow_unicode=True,
+                                                     width=120))
     _check_config(path, plant, overrides)
     return path
 
@@ -567,8 +567,10 @@ def plot_history(study, knobs, path, title):
         a2.text(0.5, 0.5, "fewer than 3 feasible trials:\nno importances", ha="center", va="center")
         a2.set_axis_off()
     fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
+    try:
+        outputs.save_figure(fig, path, dpi=90)
+    finally:
+        plt.close(fig)
     return imp
 
 
@@ -632,19 +634,29 @@ def tune(plant="twolink", controllers=("adbsmc",), scenarios=None, train_seeds=3
         f"{len(scenarios)} scenario(s) × {len(train)} training seeds × {T:g} s; held-out seeds {test[0]}..{test[-1]} × "
         f"{', '.join(test_scenarios)}; "
         f"on {where}")
-    os.makedirs(out, exist_ok=True)
+    outputs.makedirs(out)
     runner = Runner(workers, scheduler)
     results = {}
     t0 = time.perf_counter()
     try:
         for c in controllers:
             sub = os.path.join(out, c) if len(controllers) > 1 else out
-            os.makedirs(sub, exist_ok=True)
+            outputs.makedirs(sub)
             spec = specs[c]
             log(f"[{c}] search: " + ", ".join(f"{k.name} in [{k.lo:.3g}, {k.hi:.3g}]" for k in spec["knobs"]))
             tc = time.perf_counter()
-            study = search(spec, trials, runner, sub, seed=seed, batch=batch, startup=startup, log=log,
-                           progress=progress)
+            db = os.path.join(sub, "study.db")
+            try:
+                study = search(spec, trials, runner, sub, seed=seed, batch=batch, startup=startup, log=log,
+                               progress=progress)
+            except outputs.OutputError:
+                raise
+            except Exception as exc:  # the study's SQLite file could not be written (optuna wraps the error)
+                why = outputs.reason_of(exc)
+                if why is None:
+                    raise
+                raise outputs.OutputError(db, why) from None
+            outputs.kept(db, f"{os.path.relpath(db)} with every trial told (the same command resumes it)")
             results[c] = _finish(study, spec, runner, sub, test, test_scenarios, progress, log) | {"search_wall_s": time.perf_counter() - tc}
         if len(controllers) > 1:
             results["race"] = _race(results, plant, controllers, scenarios, test_scenarios, test, T, settle, out,
@@ -663,8 +675,7 @@ def _finish(study, spec, runner, sub, test, test_scenarios, progress, log) -> di
     initial = next(t for t in done if t.number == 0)
     best = best_trial(study)
     trials_doc = [{"number": t.number, "params": t.params, "value": t.value, **t.user_attrs} for t in done]
-    with open(os.path.join(sub, "trials.json"), "w", encoding="utf-8") as fh:
-        json.dump(trials_doc, fh, indent=1, default=float)
+    outputs.write_json(os.path.join(sub, "trials.json"), trials_doc, indent=1, default=float)
     imp = plot_history(study, knobs, os.path.join(sub, "history.png"),
                        f"{LABELS.get(c, c)} on {plant}: {len(done)} trials")
     n_inf = sum(not t.user_attrs.get("feasible") for t in done)
@@ -701,10 +712,8 @@ def _finish(study, spec, runner, sub, test, test_scenarios, progress, log) -> di
                         for k, v in best_ov.items()) + "\n\n"
             + judge_table(doc, f"Held-out seeds {test[0]}..{test[-1]} ({len(test)}) × {', '.join(test_scenarios)}, "
                                "initial vs tuned"))
-    with open(os.path.join(sub, "heldout.md"), "w", encoding="utf-8") as fh:
-        fh.write(text)
-    with open(os.path.join(sub, "heldout.json"), "w", encoding="utf-8") as fh:
-        json.dump(doc | {"rows": rows}, fh, indent=1, default=float)
+    outputs.write_json(os.path.join(sub, "heldout.json"), doc | {"rows": rows}, indent=1, default=float)
+    outputs.write_text(os.path.join(sub, "heldout.md"), text)
     log(text)
     return {"best": best.number, "objective_best": best.value, "objective_initial": initial.value,
             "overrides": best_ov, "initial_overrides": init_ov, "infeasible": n_inf, "importances": imp,
@@ -729,13 +738,11 @@ def _race(results, plant, controllers, scenarios, test_scenarios, test, T, settl
             "reference": ref, "tuned": True, "trials": trials, "train_seeds": train, "weight": weight,
             "labels": {c: LABELS[c] for c in names}}
     doc = _judge_doc(rows, names, test_scenarios, ref, meta)
-    with open(os.path.join(out, "race_campaign.json"), "w", encoding="utf-8") as fh:
-        json.dump(doc, fh, indent=1, default=float)
+    outputs.write_json(os.path.join(out, "race_campaign.json"), doc, indent=1, default=float)
     # the initial gains on the same held-out seeds (no new runs): today's verdicts on the race's seeds
     rows0 = [dict(x, controller=c) for c in names for x in results[c]["rows"] if x["controller"] == c + "@initial"]
     doc0 = _judge_doc(rows0, names, test_scenarios, ref, meta | {"tuned": False})
-    with open(os.path.join(out, "race_initial_campaign.json"), "w", encoding="utf-8") as fh:
-        json.dump(doc0, fh, indent=1, default=float)
+    outputs.write_json(os.path.join(out, "race_initial_campaign.json"), doc0, indent=1, default=float)
     lines = [f"# The fair race on {plant}: {len(names)} controllers, each tuned with {trials} trials", "",
              f"Same training set (seeds {train[0]}..{train[-1]} × {', '.join(scenarios)}, {T:g} s), same objective "
              f"(settled RMSE + {weight:g} × torque variation), same held-out seeds {test[0]}..{test[-1]} × "
@@ -764,8 +771,7 @@ def _race(results, plant, controllers, scenarios, test_scenarios, test, T, settl
     lines.append(judge_table(doc, "Held-out, every controller tuned"))
     lines.append(judge_table(doc0, "Held-out, every controller at its initial gains (the same seeds)"))
     text = "\n".join(lines)
-    with open(os.path.join(out, "race.md"), "w", encoding="utf-8") as fh:
-        fh.write(text)
+    outputs.write_text(os.path.join(out, "race.md"), text)
     log(text)
     return doc
 
