@@ -17,7 +17,7 @@ import numpy as np
 
 from adbsmc_ros.core.params import Param, ParameterError, Params, Schema
 from adbsmc_ros.fci.step_tag import STEP_LABEL, U32
-from adbsmc_ros.nodes.bridge_face import BridgeFace, qos
+from adbsmc_ros.nodes.bridge_face import EXIT_WRITE_FAILED, BridgeFace, qos
 from adbsmc_ros.ros.params import declare_schema, ParameterGuard, ros_default
 from adbsmc_ros.ros.node_main import node_main
 from adbsmc_ros.ros.cdr import Float64MultiArrayReader, JointStateCodec
@@ -444,14 +444,16 @@ def _loop(bridge: MujocoBridge, executor) -> int:
     return 0
 
 
-def _finish(bridge: MujocoBridge) -> None:
+def _finish(bridge: MujocoBridge) -> int:
+    written = True
     try:
-        bridge.write_summary(bridge.params.summary_path)
+        written = bridge.write_summary(bridge.params.summary_path)
     finally:
         s = bridge.summary()
         print(f"{NODE_NAME}: done: {s['steps']} steps, {s['states_published']} states, "
               f"{s['commands_used']} commands used, mode {s['robot_mode']}, "
               f"errors {s['current_errors']}, {s['steps_per_second'] or 0:.0f} steps/s", flush=True)
+    return 0 if written else EXIT_WRITE_FAILED
 
 
 def main(argv=None) -> int:

@@ -20,7 +20,7 @@ import numpy as np
 from adbsmc_ros.core.params import Param, ParameterError, Schema
 from adbsmc_ros.hardware.command_guard import CommandGuard, DEFAULT_RATE
 from adbsmc_ros.hardware.pylibfranka_backend import PylibfrankaBackend, resolve_realtime
-from adbsmc_ros.nodes.bridge_face import BridgeFace, joint_state_message
+from adbsmc_ros.nodes.bridge_face import EXIT_WRITE_FAILED, BridgeFace, joint_state_message
 from adbsmc_ros.ros.qos import loop_publication_qos
 from adbsmc_ros.ros.rt import RT_PARAMS
 from adbsmc_ros.ros.stamps import set_stamp
@@ -248,15 +248,17 @@ def _loop(obj: FciBridge, executor) -> int:
     return 0
 
 
-def _finish(obj: FciBridge) -> None:
+def _finish(obj: FciBridge) -> int:
+    written = True
     try:
-        obj.write_summary(obj.p.summary_path)
+        written = obj.write_summary(obj.p.summary_path)
     finally:
         s = obj.summary()
         print(f"{NODE_NAME}: {s['cycles']} cycles, commands {s['commands_accepted']} accepted, "
               f"{s['commands_wrong_size']} wrong size, {s['commands_nonfinite']} non-finite; "
               f"command timeouts {s['command_timeouts']}, control exceptions {s['control_exceptions']}, "
               f"recoveries {s['recoveries']}", flush=True)
+    return 0 if written else EXIT_WRITE_FAILED
 
 
 def main(argv=None) -> int:

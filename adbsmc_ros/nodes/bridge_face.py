@@ -16,6 +16,7 @@ import array
 import json
 import math
 import os
+import sys
 import time
 
 import numpy as np
@@ -24,6 +25,9 @@ from adbsmc_ros.fci.step_tag import STEP_LABEL, read_tag
 from adbsmc_ros.ros.qos import LOOP_DEPTH_LOCKSTEP, loop_publication_qos
 from adbsmc_ros.ros.cdr import ClockCodec, Float64MultiArrayReader, JointStateCodec
 from adbsmc_ros.ros.stamps import set_stamp
+
+#: the exit code of a bridge whose summary could not be written (the recorder's on a full disk too)
+EXIT_WRITE_FAILED = 4
 
 __all__ = ["BridgeFace", "RosClock", "PUB_DEPTH", "joint_state_message", "qos"]
 
@@ -299,12 +303,29 @@ class BridgeFace:
         end = loop.wall_end_ns or self.clock.now_ns()
         return (end - (loop.wall_start_ns or end)) * 1e-9
 
-    def write_summary(self, path: str) -> None:
-        """:meth:`summary` as JSON at ``path`` (written to a temporary file, then renamed: never half a file)."""
+    def write_summary(self, path: str) -> bool:
+        """:meth:`summary` as JSON at ``path`` (written to a temporary file, then renamed: never half a file).
+        False when it cannot be written (a full disk, ...): one error line naming the path, the temporary
+        file removed, nothing at ``path`` (the node then exits :data:`EXIT_WRITE_FAILED`)."""
         if not path:
-            return
-        os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+            return True
         tmp = path + ".tmp"
-        with open(tmp, "w", encoding="utf-8") as fh:
-            json.dump(self.summary(), fh, indent=1, default=float)
-        os.replace(tmp, path)
+        try:
+            os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+            with open(tmp, "w", encoding="utf-8") as fh:
+                json.dump(self.summary(), fh, indent=1, default=float)
+            os.replace(tmp, path)
+            return True
+        except OSError as exc:
+            for p in (tmp, path):  # no half summary, and no previous run's under this run's name
+                try:
+                    os.unlink(p)
+                except OSError:
+                    pass
+            try:  # (stderr may be a log on the same full disk)
+                print(f"{self.node.get_name()}: error: cannot write the summary {os.path.abspath(path)}: "
+                      f"{exc.strerror or exc} (errno {exc.errno}); the loop was not affected",
+                      file=sys.stderr, flush=True)
+            except OSError:
+                pass
+            return False

@@ -27,7 +27,7 @@ def node_main(name: str, argv, help_fn: Callable[[], str], make: Callable[[], An
     ``loop(obj, executor)`` runs it (an EventsExecutor with the node added) and may return an exit code; ``finish(obj)`` runs last,
     also after Ctrl-C or an exception.
     Exit codes: 0 normal end (also after Ctrl-C / SIGTERM), 2 invalid parameter, 1 other start error,
-    or what ``loop`` returned.
+    or what ``loop`` returned, or (when that is 0) what ``finish`` returned (4: its summary not written).
     """
     argv = list(sys.argv if argv is None else argv)
     _ARGV[:] = argv
@@ -74,7 +74,9 @@ def node_main(name: str, argv, help_fn: Callable[[], str], make: Callable[[], An
     finally:
         if obj is not None:
             try:
-                finish(obj)
+                rc = finish(obj)
+                if isinstance(rc, int) and rc and not code:
+                    code = rc
             finally:
                 obj.node.destroy_node()
         if rclpy.ok():
