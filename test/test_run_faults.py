@@ -148,3 +148,51 @@ def test_a_disk_that_fills_while_recording_is_one_clear_error_and_an_incomplete_
         assert (tmp_path / "run" / "bridge.json").exists()  # the bridge ended cleanly (SIGINT: its summary)
     finally:
         subprocess.run(["umount", str(disk)], capture_output=True, timeout=60)
+
+
+@pytest.mark.graph
+def test_adbsmc_run_on_a_disk_that_fills_is_one_clear_error_exit_4_and_a_readable_bag(tmp_path):
+    """``adbsmc run --out`` on a 3 MB tmpfs (issue 23, item 5): everything — the bag, run.json, the bridge's
+    summary, the logs — on the disk that fills. The recorder stops (exit 4), then ``adbsmc run`` itself
+    meets the full disk writing its outputs: one line naming the path and what was kept, exit 4, no
+    traceback, no ``done:`` line, no half file; the bag it names is readable up to the step it names."""
+    from adbsmc_ros.experiments.bags import read_run
+    from adbsmc_ros.experiments.outputs import EXIT_CODE
+
+    disk = tmp_path / "disk"
+    why = _mount_tmpfs(disk, "3m")  # ~1 s of the graph's topics
+    if why is not None:
+        pytest.skip(f"cannot mount a small tmpfs here ({why}); needs root, as CI has")
+    try:
+        out = disk / "run"
+        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        p = subprocess.run([sys.executable, "-m", "adbsmc_ros.cli", "run", "--controller", "adbsmc", "--scenario",
+                            "joint_step", "--duration", str(DURATION), "--out", str(out)],
+                           capture_output=True, text=True, timeout=900, env=env)
+        assert p.returncode == EXIT_CODE, p.stdout[-3000:] + p.stderr[-3000:]
+        assert "Traceback" not in p.stderr, p.stderr[-3000:]
+        lines = [x for x in p.stderr.splitlines() if x.strip()]
+        assert len(lines) == 1, p.stderr
+        m = re.fullmatch(r"adbsmc run: cannot write (\S+): No space left on device \(errno 28\); kept: (.*)", lines[0])
+        assert m, lines[0]
+        failed, kept = m.group(1), m.group(2)
+        assert failed.startswith(str(out) + os.sep), failed
+        assert not re.search(r"^\s*done:", p.stdout, re.M), p.stdout[-2000:]  # not told as a run that finished
+        assert "recorder exited with 4" in p.stdout and "cannot write the bag" in p.stdout, p.stdout[-2000:]
+        # nothing half: no temporary of ours, none of the bridge's (it failed cleanly too)
+        left = [f for f in os.listdir(out) if f.startswith(".") or f.endswith(".tmp")]
+        assert not left, left
+        meta = json.loads((out / "run.json").read_text())  # run.json, if kept, says the run is incomplete
+        assert meta["complete"] is False
+        bridge_log = (out / "logs" / "bridge.log").read_text(errors="replace")
+        assert "Traceback" not in bridge_log, bridge_log[-2000:]
+        # the bag named in the message is read up to the step named there, as an unclosed bag
+        k = re.search(r"the bag up to step (\d+) \(t = ([0-9.]+) s, (\d+) samples\), readable as an unclosed bag",
+                      kept)
+        assert k, kept
+        result = read_run(str(out / "bag"), "adbsmc", "joint_step", control_dt=DT)
+        assert result.info["bag_unclosed"]["messages"] > 0
+        assert result.t.size == int(k.group(3)) and int(round(result.t[-1] / DT)) == int(k.group(1))
+        assert result.t.size > 100  # some hundred steps fit the 3 MB before it filled
+    finally:
+        subprocess.run(["umount", str(disk)], capture_output=True, timeout=60)
