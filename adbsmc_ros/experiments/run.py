@@ -239,6 +239,7 @@ def run_graph(controller: str, scenario: str, duration: float | None, timing: st
     if result.t.size and settle > 0.0 and not result.t[-1] > settle:  # a run stopped early: metrics over all of it
         log(f"  the run ends at {result.t[-1]:.3f} s, before settle_from = {settle:g} s: metrics from t = 0")
         settle = 0.0
+        meta["settle_from"] = settle  # run.json: the window its metrics used (adbsmc report BAG reads it)
     if result.info.get("bag_unclosed"):
         problems.append(f"the bag was never closed: read {result.info['bag_unclosed']['messages']} messages from its "
                         "complete chunks")
