@@ -301,3 +301,27 @@ def test_golden_record_on_a_full_disk_keeps_the_previous_bag(small_disk, tmp_pat
         f"kept: the previous golden bag {name}, unchanged")
     assert (previous / "provenance.json").read_text() == '{"previous": true}\n'
     assert not (small_disk / f"{name}.new").exists()
+
+
+def test_golden_record_writes_the_bag_through_the_same_writers_when_there_is_room(tmp_path, monkeypatch):
+    """The success path of the writers ``golden record`` now goes through: staging, filtered bag,
+    provenance.json, then the rename (the run itself: the golden set's own, as above)."""
+    from adbsmc_ros.experiments import golden, run
+    from adbsmc_ros.experiments.bags import read_run
+
+    name = "adbsmc_joint_step"
+
+    def recorded_run(controller, scenario, duration, timing, out, **kw):
+        shutil.copytree(BAG, os.path.join(out, "bag"))
+        for f in ("metrics.json", "run.json"):
+            shutil.copy(os.path.join(GOLDEN, name, f), os.path.join(out, f))
+        return types.SimpleNamespace(info={"complete": True})
+
+    monkeypatch.setattr(run, "run_graph", recorded_run)
+    assert golden.record(only=[name], root=str(tmp_path), log=lambda *a: None) == 0
+    prov = json.loads((tmp_path / name / "provenance.json").read_text())
+    assert prov["controller"] == "adbsmc" and prov["messages"]["/joint_states"] == round(golden.DURATION / 0.001)
+    a, b = read_run(str(tmp_path / name / "bag"), "adbsmc", "joint_step"), read_run(BAG, "adbsmc", "joint_step")
+    assert (a.q == b.q).all() and a.t.size == b.t.size  # the same messages, byte for byte
+    assert not (tmp_path / f"{name}.new").exists()
+    _no_partials(tmp_path)
