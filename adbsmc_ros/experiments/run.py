@@ -262,7 +262,7 @@ def run_graph(controller: str, scenario: str, duration: float | None, timing: st
     result.info["problems"] = problems
     meta.update({"wall_s": wall, "samples": int(result.t.size), "complete": not problems, "problems": problems})
     if summary:
-        log(f"  {'done' if not problems else 'stopped'}: {summary.get('steps')} steps, "
+        log(f"  {'done' if int(summary['steps']) >= n_steps else 'stopped'}: {summary.get('steps')} steps, "
             f"{summary.get('steps_per_second') or 0:.0f} steps/s, mode {summary.get('robot_mode')}, errors "
             f"{summary.get('current_errors')}, misses {summary.get('misses_timeout')}; wall {wall:.1f} s")
     else:  # what is known without the bridge's summary: the bag
