@@ -15,6 +15,7 @@ flagged incomplete with the reason; a ``/**`` typo stops it before anything star
 from __future__ import annotations
 
 import json
+import logging
 import os
 import re
 import shutil
@@ -23,6 +24,8 @@ import time
 
 from adbsmc_ros.core.params import ParameterError
 from adbsmc_ros.graph.description import EXECUTABLES, SIM_PRE_TOPICS, sim_graph
+
+from adbsmc_ros.report import outputs
 
 __all__ = ["command", "run_graph", "NODE_MODULES"]
 
@@ -46,6 +49,15 @@ def _last_error(tail: str) -> str:
         if ": error: " in line or "invalid parameter" in line or "Error" in line:
             return line.strip()[:300]
     return ""
+
+
+def _bag_note(result, dt: float) -> str:
+    """What the bag holds, for the messages: "the bag up to step K (t = X s, N samples)[, readable as an unclosed bag]"."""
+    if not result.t.size:
+        return "the bag, with no complete sample"
+    t_end = float(result.t[-1])
+    text = f"the bag up to step {int(round(t_end / dt))} (t = {t_end:.3f} s, {result.t.size} samples)"
+    return text + (", readable as an unclosed bag" if result.info.get("bag_unclosed") else "")
 
 
 def run_graph(controller: str, scenario: str, duration: float | None, timing: str, out: str, config: str | None = None,
@@ -94,7 +106,7 @@ def run_graph(controller: str, scenario: str, duration: float | None, timing: st
         settle = 0.0
     out = os.path.abspath(out)
     bag = _fresh_bag(out, bag_path)
-    os.makedirs(out, exist_ok=True)
+    outputs.makedirs(out)
     cfg = os.path.abspath(config_path(config)) if config else ""  # "fr3" → config/fr3.yaml
     injector_params = {}
     if setup.robot is not None and setup.robot.name == "fr3":  # the MuJoCo FR3 (no hand: impacts on the flange)
@@ -104,7 +116,10 @@ def run_graph(controller: str, scenario: str, duration: float | None, timing: st
     meta = {"controller": controller, "scenario": scenario, "duration": T, "timing": timing, "config": cfg,
             "control_dt": setup.control_dt, "settle_from": settle}
     meta.update(run_provenance(setup, scen, controller))  # the report page's provenance (issue 17)
-    _write_meta(out, meta)
+    # flagged incomplete until the run is judged (a process killed, a disk full: this version stays, true)
+    outputs.write_json(os.path.join(out, "run.json"), {**meta, "complete": False, "problems": [
+        "the run did not finish: this run.json was written at its start"]}, "run.json (the run's settings, "
+        "flagged incomplete)", indent=1)
     q0 = [float(v) for v in setup.reference(0.0).q_d]
     timeout = timeout or (120.0 + 30.0 * T)
     t_start = time.monotonic()
@@ -155,11 +170,6 @@ def _fresh_bag(out: str, bag_path: str | None) -> str:
     if os.path.exists(bag):
         shutil.rmtree(bag)
     return bag
-
-
-def _write_meta(out: str, meta: dict) -> None:
-    with open(os.path.join(out, "run.json"), "w", encoding="utf-8") as fh:
-        json.dump(meta, fh, indent=1)
 
 
 def _start_in_order(g, specs: dict, foxglove_port: int | None, monitor, log) -> None:
@@ -246,18 +256,27 @@ def _read_and_check(out, bag, meta, problems, wall, controller, scenario, contro
     try:
         with open(os.path.join(out, "bridge.json"), encoding="utf-8") as fh:
             summary = json.load(fh)
+        outputs.kept(os.path.join(out, "bridge.json"))
     except (OSError, ValueError):
-        problems.append("the bridge wrote no summary (bridge.json): it was killed")
+        problems.append("the bridge wrote no summary (bridge.json): it was killed or could not write it")
+    reader_log = logging.getLogger(BagError.__module__)  # its "never closed" warning: a problem below instead
+    level = reader_log.level
+    reader_log.setLevel(logging.ERROR)
     try:
         result = read_run(bag, controller, scenario, control_dt=control_dt)
     except BagError as exc:
         problems.append(f"the bag cannot be read: {exc}")
         meta.update({"wall_s": wall, "samples": 0, "complete": False, "problems": problems})
-        _write_meta(out, meta)
+        log("  the run failed: " + "; ".join(problems))
+        outputs.write_json(os.path.join(out, "run.json"), meta, indent=1, keep_previous=True)
         raise GraphError("adbsmc run failed: " + "; ".join(problems)) from None
+    finally:
+        reader_log.setLevel(level)
+    outputs.kept(bag, _bag_note(result, control_dt))
     if result.t.size and settle > 0.0 and not result.t[-1] > settle:  # a run stopped early: metrics over all of it
         log(f"  the run ends at {result.t[-1]:.3f} s, before settle_from = {settle:g} s: metrics from t = 0")
         settle = 0.0
+        meta["settle_from"] = settle  # run.json: the window its metrics used (adbsmc report BAG reads it)
     if result.info.get("bag_unclosed"):
         problems.append(f"the bag was never closed: read {result.info['bag_unclosed']['messages']} messages from its "
                         "complete chunks")
@@ -279,10 +298,15 @@ def _read_and_check(out, bag, meta, problems, wall, controller, scenario, contro
     result.info["complete"] = not problems
     result.info["problems"] = problems
     meta.update({"wall_s": wall, "samples": int(result.t.size), "complete": not problems, "problems": problems})
-    _write_meta(out, meta)
-    log(f"  done: {summary.get('steps')} steps, {summary.get('steps_per_second') or 0:.0f} steps/s, mode "
-        f"{summary.get('robot_mode')}, errors {summary.get('current_errors')}, misses {summary.get('misses_timeout')}; "
-        f"wall {wall:.1f} s")
+    if summary:
+        log(f"  {'done' if int(summary['steps']) >= n_steps else 'stopped'}: {summary.get('steps')} steps, "
+            f"{summary.get('steps_per_second') or 0:.0f} steps/s, mode {summary.get('robot_mode')}, errors "
+            f"{summary.get('current_errors')}, misses {summary.get('misses_timeout')}; wall {wall:.1f} s")
+    else:  # what is known without the bridge's summary: the bag
+        log(f"  stopped: no bridge summary; {_bag_note(result, control_dt)}; wall {wall:.1f} s")
+    if problems:  # before the outputs are written (a full disk may stop them): the reasons are seen
+        log(f"  incomplete: {'; '.join(problems)}")
+    outputs.write_json(os.path.join(out, "run.json"), meta, indent=1, keep_previous=True)
     return result, settle
 
 

@@ -10,6 +10,7 @@ import os
 import numpy as np
 
 from adbsmc_ros.core.controllers import LABELS
+from adbsmc_ros.report.outputs import write_text
 from adbsmc_ros.report.page import CAMPAIGN_JS, COLORS, JS, clean, fmt, page_html, script_safe
 from adbsmc_ros.report.run_view import git_revision, plain
 
@@ -94,9 +95,7 @@ def write_campaign_html(doc: dict, rows: list[dict], out_html: str, tables_md: s
     page = page_html(title, sections, figs, [], note)
     page = page.replace("<script>" + JS, "<script id='campaign' type='application/json'>"
                         + script_safe(json.dumps(extra, allow_nan=False)) + "</script><script>" + JS + CAMPAIGN_JS)
-    os.makedirs(os.path.dirname(os.path.abspath(out_html)), exist_ok=True)
-    with open(out_html, "w", encoding="utf-8") as fh:
-        fh.write(page)
+    write_text(out_html, page)
     if log:
         log(f"wrote {out_html} ({os.path.getsize(out_html) / 1e6:.2f} MB)")
     return out_html

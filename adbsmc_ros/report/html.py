@@ -24,6 +24,7 @@ import numpy as np
 
 from adbsmc_ros.core.controllers import LABELS
 from adbsmc_ros.report.campaign_page import write_campaign_html
+from adbsmc_ros.report.outputs import makedirs, write_text
 from adbsmc_ros.report.figures import (BUCKETS, EVENT_WINDOW, adaptive_fig, decimate, disturbance_fig, joint_fig,
                                        keep_windows, minmax_indices, observer_fig, timeline_fig, torque_rate)
 from adbsmc_ros.report.page import COLORS, clean, fmt, page_html, plotly_js_gz_b64
@@ -155,7 +156,7 @@ def write_html(views: list[RunView], out_html: str, joints=None, title: str | No
             raise ValueError(f"runs with different joint counts cannot be overlaid ({v.label})")
     joints = list(range(n)) if joints is None else list(joints)
     out_dir = os.path.dirname(os.path.abspath(out_html))
-    os.makedirs(out_dir, exist_ok=True)
+    makedirs(out_dir)
     keep = keep_windows(views)
     metrics = [v.result.metrics(v.settle_from, joints) for v in views]
     figs, sections = [], []
@@ -207,10 +208,7 @@ def write_html(views: list[RunView], out_html: str, joints=None, title: str | No
     sections += plot_sections
     sections.append("<h2 id='provenance'>Provenance</h2>" + "".join(_provenance(v) for v in views))
     page = page_html(title, sections, figs, events, note)
-    tmp = out_html + ".tmp"
-    with open(tmp, "w", encoding="utf-8") as fh:
-        fh.write(page)
-    os.replace(tmp, out_html)
+    write_text(out_html, page)
     if log:
         log(f"wrote {out_html} ({os.path.getsize(out_html) / 1e6:.2f} MB, {len(figs)} plots)")
     return out_html

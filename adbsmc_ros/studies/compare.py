@@ -21,7 +21,7 @@ import numpy as np
 from adbsmc_ros.core.controllers import CONTROLLERS, LABELS
 from adbsmc_ros.core.metrics import error_metrics
 from adbsmc_ros.core.params import ParameterError
-from adbsmc_ros.core.results import save_metrics
+from adbsmc_ros.report import outputs
 
 from adbsmc_ros.report import plots
 from adbsmc_ros.studies.executor import Executor
@@ -128,7 +128,7 @@ def run_compare(scenario: str, duration=None, out=None, controllers=None, runner
     if not T > scen.settle_from:
         raise ParameterError(f"--duration {T} s must be longer than settle_from = {scen.settle_from} s")
     out = out or os.path.join("out", "compare", scenario)
-    os.makedirs(out, exist_ok=True)
+    outputs.makedirs(out)
     jobs = [CompareJob(runner, c, scenario, T, config, out) for c in controllers]
     # a graph run already uses both cores (four node processes): run those one at a time
     workers = 1 if runner == "graph" else max(1, min(int(workers), len(jobs)))
@@ -152,10 +152,9 @@ def run_compare(scenario: str, duration=None, out=None, controllers=None, runner
     with Executor(_job, workers) as ex:
         ex.map(jobs, on_result=arrived)
     metrics = [_entry(results[c], scen.settle_from) for c in controllers]
-    save_metrics(os.path.join(out, "metrics.json"), metrics)
+    outputs.write_json(os.path.join(out, "metrics.json"), metrics, indent=2, newline=True)  # core.results.load_metrics
     table = format_table3(results, controllers, scenario, scen.settle_from, T)
-    with open(os.path.join(out, "table.md"), "w", encoding="utf-8") as fh:
-        fh.write(table)
+    outputs.write_text(os.path.join(out, "table.md"), table)
     if plots_on:
         figs = _figures(results, controllers, scenario, out)
         log(f"  figures: {', '.join(os.path.basename(f) for f in figs)}")

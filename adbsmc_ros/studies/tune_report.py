@@ -8,6 +8,7 @@ import math
 
 from adbsmc_ros.core.controllers import LABELS
 
+from adbsmc_ros.report import outputs
 from adbsmc_ros.studies import campaign
 
 
@@ -100,6 +101,8 @@ def plot_history(study, knobs, path, title):
         a2.text(0.5, 0.5, "fewer than 3 feasible trials:\nno importances", ha="center", va="center")
         a2.set_axis_off()
     fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
+    try:
+        outputs.save_figure(fig, path, dpi=90)
+    finally:
+        plt.close(fig)
     return imp
