@@ -21,10 +21,11 @@ import types
 
 import pytest
 
+from helpers.paths import DATA
 from adbsmc_ros.cli import main
 import adbsmc_ros.report.outputs as outputs
 
-GOLDEN = os.path.join(os.path.dirname(os.path.abspath(__file__)), "data", "golden")
+GOLDEN = os.path.join(DATA, "golden")
 BAG = os.path.join(GOLDEN, "adbsmc_joint_step", "bag")
 NOSPACE = "No space left on device (errno 28)"
 
