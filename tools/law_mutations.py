@@ -1,65 +1,459 @@
 #!/usr/bin/env python3
-"""Apply each hand-written mutation of the ADBSMC law (issue 9) to a scratch copy of the package, run
-the fast law tests against it, and report which tests kill it. The tree itself is never modified:
-the sources (package, sim_bridge, config, test) are copied to a temporary folder and the tests run
-there, with that folder first on sys.path (the check below asserts the mutated copy was imported).
+"""Hand-written mutants of the ADBSMC law, its observer and the FCI rules, on both paths (issues 9, 23).
 
-    .venv/bin/python tools/law_mutations.py [pytest files...]   (default: test/test_law_pinned.py)
+Each mutant is one source edit (a few exact text replacements) of either
+
+* the numpy reference (``adbsmc_ros/core/controllers/adbsmc.py``, ``.../base.py``, ``core/observer.py``,
+  ``core/models.py``, ``fci/rules.py``), tested with ``ADBSMC_COMPILED=0`` (the numpy path), or
+* the C kernels (``core/_law_kernels.h``, ``core/_kernels.c``, ``fci/_fci_kernels.c``), rebuilt for the
+  mutant and tested with the compiled path on,
+
+applied to a scratch copy of the sources (adbsmc_ros, sim_bridge, config, test, setup.py, pytest.ini) in a
+temporary folder: the tree is never modified. The copy comes first on PYTHONPATH; the extensions are built
+in it once (``setup.py build_ext --inplace``) and, for a C mutant, the extensions that include the mutated
+file are deleted and rebuilt (setuptools rebuilds nothing else; a mutant that does not compile is an error,
+never a kill). A small pytest plugin records, at the end of each test session, which ``adbsmc_ros`` was
+imported and which kernels were loaded from where: a numpy run must have loaded none, a compiled run the
+freshly built kernels of the copy — else the run is an error.
+
+Before any mutant, the unmutated copy must pass the tests on both paths. Every pattern must occur exactly
+once in today's sources (test/test_law_mutations_tool.py checks it too): a rewrite that removes one makes
+this tool exit 2 instead of silently skipping a mutant.
+
+    .venv/bin/python tools/law_mutations.py [--path numpy|c] [--only KEY ...] [--list] [--check]
+
+Exit status: 0 every mutant killed, 1 a mutant survived, 2 a pattern, build, baseline or path check failed.
+docs/testing.md §1 has the table and the survivors' explanations.
 """
+from __future__ import annotations
+
+import argparse
+import json
 import os
+import re
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
+import time
+from dataclasses import dataclass
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-CTRL, OBS = "adbsmc_ros/core/controllers.py", "adbsmc_ros/core/observer.py"
+
+# the sources of each path
+ADBSMC, BASE = "adbsmc_ros/core/controllers/adbsmc.py", "adbsmc_ros/core/controllers/base.py"
+OBS, MODELS, RULES = "adbsmc_ros/core/observer.py", "adbsmc_ros/core/models.py", "adbsmc_ros/fci/rules.py"
+LAW_H, KERN_C, FCI_C = "adbsmc_ros/core/_law_kernels.h", "adbsmc_ros/core/_kernels.c", "adbsmc_ros/fci/_fci_kernels.c"
+
+#: the extension modules (setup.py) and their C source
+EXTENSIONS = {
+    "adbsmc_ros.core._kernels": "adbsmc_ros/core/_kernels.c",
+    "adbsmc_ros.fci._fci_kernels": "adbsmc_ros/fci/_fci_kernels.c",
+    "sim_bridge._plant_kernels": "sim_bridge/_plant_kernels.c",
+    "adbsmc_ros.experiments._loop_kernels": "adbsmc_ros/experiments/_loop_kernels.c",
+}
+
+#: the fast tests that pin the law, the observer and the FCI rules (by hand-computed values, analytic
+#: responses and the slow reference of the lean step)
+NUMPY_TESTS = ["test/test_law_pinned.py", "test/test_observer.py", "test/test_fci.py", "test/test_lean_step.py"]
+#: the compiled path: the same, with the test that loads every kernel (and fails when one is not built);
+#: a mutant these do not kill then meets test_compiled.py (every kernel against its numpy reference)
+C_TESTS = NUMPY_TESTS + ["test/test_compiled.py::test_the_kernels_are_built"]
+C_TESTS_THEN = ["test/test_compiled.py"]
+
+
+@dataclass(frozen=True)
+class Mutation:
+    key: str            # short name, shared by the numpy and the C version of one mutation
+    label: str
+    path: str           # "numpy" or "c"
+    file: str
+    pairs: tuple        # ((old, new), ...): each old must occur exactly once (in the text as edited so far)
+
+
+def _m(key, label, path, file, *pairs):
+    return Mutation(key, label, path, file, tuple(pairs))
+
+
+#: the nine mutations of docs/testing.md §1 (issue 9), each on both paths
+DOCUMENTED = ("surface-no-e", "gamma-swap", "beta-half", "beta-half-surface", "shaping-sign", "K-frozen",
+              "adapt-norm-E", "h-norm-E", "L-order")
+
 MUTATIONS = [
-    ("surface without its linear e term", CTRL, "return e + p.alpha * sig(e, p.gamma1)", "return p.alpha * sig(e, p.gamma1)"),
-    ("gamma1/gamma2 swapped", CTRL, "p.alpha * sig(e, p.gamma1) + p.beta * sig(de, p.gamma2)",
-     "p.alpha * sig(e, p.gamma2) + p.beta * sig(de, p.gamma1)"),
-    ("beta halved (surface and shaping)", CTRL, "p.beta * sig(de, p.gamma2)", "0.5 * p.beta * sig(de, p.gamma2)",
-     "/ (p.beta * p.gamma2)", "/ (0.5 * p.beta * p.gamma2)"),
-    ("beta halved in the surface only", CTRL, "p.beta * sig(de, p.gamma2)", "0.5 * p.beta * sig(de, p.gamma2)"),
-    ("shaping term sign flipped", CTRL, "- M @ shaping", "+ M @ shaping"),
-    ("K_hat frozen (no adaptation)", CTRL, "        if dt > 0.0:\n            u = norm_s", "        if False:\n            u = norm_s"),
-    ("||E||^i -> ||E|| in the adaptive law", CTRL, "norm_E ** np.arange(3)", "norm_E * np.ones(3)"),
-    ("||E||^2 -> ||E|| in h_hat (Eq. 26)", CTRL, "st.K_hat[2] * norm_E**2", "st.K_hat[2] * norm_E"),
-    ("L = M^-1 X^-1 instead of X^-1 M^-1", OBS, "self.X_inv[:, None] * np.linalg.inv(M)", "np.linalg.inv(M) * self.X_inv[None, :]"),
+    # -- the law (Eqs. 20, 25-30) -------------------------------------------------------------------------
+    _m("surface-no-e", "surface without its linear e term", "numpy", ADBSMC,
+       ("_add(self._e, self._S_e, out=s)", "np.copyto(s, self._S_e)")),
+    _m("surface-no-e", "surface without its linear e term", "c", LAW_H,
+       ("double s = (B[i] + W6[n2 + i]) + W6[n2 + n + i];", "double s = W6[n2 + i] + W6[n2 + n + i];")),
+    _m("gamma-swap", "γ1 and γ2 swapped in |e|^(γ−1), |ė|^(γ−1) (surface and shaping)", "numpy", ADBSMC,
+       ("_power(A, self._exp_E, out=A)", "_power(A, self._exp_E[::-1], out=A)")),
+    _m("gamma-swap", "γ1 and γ2 swapped in |e|^(γ−1), |ė|^(γ−1) (surface and shaping)", "c", LAW_H,
+       ("double A = pow(fabs(Ei), C[i]);", "double A = pow(fabs(Ei), C[(i + n) % n2]);")),
+    _m("beta-half", "β halved (surface and shaping term)", "numpy", ADBSMC,
+       ("alpha, beta = np.broadcast_to(p.alpha, (n,)), np.broadcast_to(p.beta, (n,))",
+        "alpha, beta = np.broadcast_to(p.alpha, (n,)), 0.5 * np.broadcast_to(p.beta, (n,))")),
+    _m("beta-half", "β halved (surface and shaping term)", "c", LAW_H,
+       ("W6[n2 + i] = (Ei * A) * C[n2 + i];", "W6[n2 + i] = (Ei * A) * C[n2 + i] * (i < n ? 1.0 : 0.5);"),
+       ("double coef_de = W6[i] * C[3 * n2 + i] - C[7 * n + i];",
+        "double coef_de = 2.0 * (W6[i] * C[3 * n2 + i] - C[7 * n + i]);")),
+    _m("beta-half-surface", "β halved in the surface only", "numpy", ADBSMC,
+       ("S *= self._alpha_beta", "S *= self._alpha_beta * np.repeat([1.0, 0.5], self.n)")),
+    _m("beta-half-surface", "β halved in the surface only", "c", LAW_H,
+       ("W6[n2 + i] = (Ei * A) * C[n2 + i];", "W6[n2 + i] = (Ei * A) * C[n2 + i] * (i < n ? 1.0 : 0.5);")),
+    _m("shaping-sign", "shaping term's sign flipped", "numpy", ADBSMC,
+       ("_add(self._ddq_d, self._R_de, out=v)", "_subtract(self._ddq_d, self._R_de, out=v)")),
+    _m("shaping-sign", "shaping term's sign flipped", "c", LAW_H,
+       ("v[i] = ((ddq_d[i] + coef_de * W6[2 * n2 + i])", "v[i] = ((ddq_d[i] - coef_de * W6[2 * n2 + i])")),
+    _m("K-frozen", "K̂ frozen (no adaptation)", "numpy", ADBSMC,
+       ("if dt > 0.0:  # Eq. 27", "if False:  # Eq. 27")),
+    _m("K-frozen", "K̂ frozen (no adaptation)", "c", LAW_H,
+       ("if (dt > 0.0) { /* Eq. 27", "if (0) { /* Eq. 27")),
+    _m("adapt-norm-E", "‖E‖ⁱ → ‖E‖ in the adaptive law", "numpy", ADBSMC,
+       ("k0 = k0 * d0 + (1.0 - d0) * norm_s / e0", "k0 = k0 * d0 + (1.0 - d0) * (norm_s * norm_E) / e0"),
+       ("(norm_s * norm_E ** 2) / e2", "(norm_s * norm_E) / e2")),
+    _m("adapt-norm-E", "‖E‖ⁱ → ‖E‖ in the adaptive law", "c", LAW_H,
+       ("(1.0 - d0) * norm_s / C[o + 2]", "(1.0 - d0) * (norm_s * norm_E) / C[o + 2]"),
+       ("(norm_s * pow(norm_E, 2.0)) / C[o + 4]", "(norm_s * norm_E) / C[o + 4]")),
+    _m("h-norm-E", "‖E‖² → ‖E‖ in ĥ (Eq. 26)", "numpy", ADBSMC,
+       ("h_hat = k0 + k1 * norm_E + k2 * norm_E ** 2", "h_hat = k0 + k1 * norm_E + k2 * norm_E")),
+    _m("h-norm-E", "‖E‖² → ‖E‖ in ĥ (Eq. 26)", "c", LAW_H,
+       ("k2 * pow(norm_E, 2.0); /* Eq. 26 */", "k2 * norm_E; /* Eq. 26 */")),
+    _m("L-order", "L = M⁻¹X⁻¹ instead of X⁻¹M⁻¹", "numpy", OBS,
+       ("W.dot(d, out=w)\n            M.dot(w, out=d)", "M.dot(d, out=w)\n            W.dot(w, out=d)")),
+    _m("L-order", "L = M⁻¹X⁻¹ instead of X⁻¹M⁻¹", "c", LAW_H,
+       # z+ = r + (M + dt X⁻¹)⁻¹ M (z − r): w = M (z − r) before the solve, z+ = r + w after it
+       ("w[i] = z[i] - r[i];\n            }",
+        "w[i] = z[i] - r[i];\n            }\n            {\n                double t[KMAXN];\n"
+        "                for (npy_intp i = 0; i < n; i++) {\n                    double a = 0.0;\n"
+        "                    for (npy_intp j = 0; j < n; j++)\n                        a += KM(M, i, j) * w[j];\n"
+        "                    t[i] = a;\n                }\n"
+        "                for (npy_intp i = 0; i < n; i++)\n                    w[i] = t[i];\n            }"),
+       ("acc += KM(M, i, j) * w[j];", "acc += (i == j ? 1.0 : 0.0) * w[j];")),
+    # -- the law beyond the nine -------------------------------------------------------------------------
+    _m("fal-zone", "fal's linear zone inverted (max(|x|, δ) → min(|x|, δ))", "numpy", ADBSMC,
+       ("_maximum(AF, self._delta_vec, out=AF)", "np.minimum(AF, self._delta_vec, out=AF)")),
+    _m("fal-zone", "fal's linear zone inverted (max(|x|, δ) → min(|x|, δ))", "c", LAW_H,
+       ("if (af < dl)\n            af = dl;", "if (af > dl)\n            af = dl;")),
+    _m("k-dropped", "constant reaching gain k dropped (k + ĥ → ĥ)", "numpy", ADBSMC,
+       ("self._coef_s.fill(-self.reaching_sign * (self._k + h_hat))", "self._coef_s.fill(-self.reaching_sign * h_hat)")),
+    _m("k-dropped", "constant reaching gain k dropped (k + ĥ → ĥ)", "c", LAW_H,
+       ("-C[o + 1] * (C[o] + h_hat)", "-C[o + 1] * h_hat")),
+    _m("cs-dropped", "linear reaching term −c s dropped", "numpy", ADBSMC,
+       ("        v += U\n", "        v += 0.0 * U\n")),
+    _m("cs-dropped", "linear reaching term −c s dropped", "c", LAW_H,
+       (") + B[n2 + i] * C[8 * n + i];", ");")),
+    _m("gravity-sign", "robot adds gravity: τ + G sent instead of τ − G", "numpy", BASE,
+       ("tau = np.subtract(tau_full, G) if self.robot_adds_gravity", "tau = np.add(tau_full, G) if self.robot_adds_gravity")),
+    _m("gravity-sign", "robot adds gravity: τ + G sent instead of τ − G", "c", LAW_H,
+       ("double v = rag ? tau_full[i] - KI(G, i) : tau_full[i];", "double v = rag ? tau_full[i] + KI(G, i) : tau_full[i];")),
+    _m("applied-gravity", "applied torque without gravity back (τ_sent − G instead of + G)", "numpy", BASE,
+       ("np.add(tau_sent, st.G_last, out=st.tau_last)", "np.subtract(tau_sent, st.G_last, out=st.tau_last)")),
+    _m("applied-gravity", "applied torque without gravity back (τ_sent − G instead of + G)", "c", KERN_C,
+       ("tl[i] = rag ? KI(s, i) + KI(G, i) : KI(s, i);", "tl[i] = rag ? KI(s, i) - KI(G, i) : KI(s, i);")),
+    _m("finite-check", "non-finite torque not detected", "numpy", BASE,
+       ("np.isfinite(tau, out=self._finite)", "self._finite.fill(True)")),
+    _m("finite-check", "non-finite torque not detected", "c", LAW_H,
+       ("if (!isfinite(v))\n            ok = 0;", "if (0)\n            ok = 0;")),
+    # -- the observer (Eqs. 11-13, implicit Euler) -----------------------------------------------------------
+    _m("obs-implicit", "implicit-Euler term dt X⁻¹ dropped from M + dt X⁻¹", "numpy", MODELS,
+       ("return np.linalg.inv(self.mass_matrix(q) + np.diag(c * d))", "return np.linalg.inv(self.mass_matrix(q))")),
+    _m("obs-implicit", "implicit-Euler term dt X⁻¹ dropped from M + dt X⁻¹", "c", LAW_H,
+       ("double d = KM(M, j, j) + dt * Xinv[j];", "double d = KM(M, j, j);")),
+    _m("obs-p-sign", "p = X⁻¹q̇ added to r instead of subtracted", "numpy", OBS,
+       ("            r -= p\n", "            r += p\n")),
+    _m("obs-p-sign", "p = X⁻¹q̇ added to r instead of subtracted", "c", LAW_H,
+       ("r[i] = (nle[i] - ta[i]) - Xinv[i] * dq[i];", "r[i] = (nle[i] - ta[i]) + Xinv[i] * dq[i];")),
+    _m("obs-xi-no-p", "ξ̂ = z instead of z + X⁻¹q̇", "numpy", OBS,
+       ("return _add(z, p, out=st.xi_hat)", "return _add(z, 0.0 * p, out=st.xi_hat)")),
+    _m("obs-xi-no-p", "ξ̂ = z instead of z + X⁻¹q̇", "c", LAW_H,
+       ("xi[i] = z[i] + Xinv[i] * dq[i];", "xi[i] = z[i];")),
+    _m("obs-no-tau", "the observer ignores the applied torque", "numpy", OBS,
+       ("r = _subtract(nle, tau_applied, out=self._r)", "r = _subtract(nle, 0.0 * tau_applied, out=self._r)")),
+    _m("obs-no-tau", "the observer ignores the applied torque", "c", LAW_H,
+       ("r[i] = (nle[i] - ta[i])", "r[i] = (nle[i] - 0.0 * ta[i])")),
+    _m("obs-cholesky", "Cholesky diagonal: d += L² instead of d −= L²", "c", LAW_H,
+       ("d -= L[j * n + k] * L[j * n + k];", "d += L[j * n + k] * L[j * n + k];")),
+    _m("obs-backsub", "back substitution: v += instead of v −=", "c", LAW_H,
+       ("v -= L[k * n + i] * w[k];", "v += L[k * n + i] * w[k];")),
+    # -- the FCI rules --------------------------------------------------------------------------------------
+    _m("fci-rate-sign", "rate limiter steps away from the command (τ_sent − clip)", "numpy", RULES,
+       ("sent = s.tau_sent + np.clip(delta,", "sent = s.tau_sent - np.clip(delta,")),
+    _m("fci-rate-sign", "rate limiter steps away from the command (τ_sent − clip)", "c", FCI_C,
+       ("sent[i] + k_clip(KI(cmd, i) - sent[i], -dtau, dtau)", "sent[i] - k_clip(KI(cmd, i) - sent[i], -dtau, dtau)")),
+    _m("fci-rate-bound", "torque-rate bound doubled in the check", "numpy", RULES,
+       ("np.any(np.abs(delta) > limit)", "np.any(np.abs(delta) > 2.0 * limit)")),
+    _m("fci-rate-bound", "torque-rate bound doubled in the check", "c", FCI_C,
+       ("fabs(KI(cmd, i) - sent[i]) > limit", "fabs(KI(cmd, i) - sent[i]) > 2.0 * limit")),
+    _m("fci-rate-clip", "rate limiter clips to 2 τ̇_max·dt", "numpy", RULES,
+       ("np.clip(delta, -self._dtau_max, self._dtau_max)", "np.clip(delta, -2.0 * self._dtau_max, 2.0 * self._dtau_max)")),
+    _m("fci-rate-clip", "rate limiter clips to 2 τ̇_max·dt", "c", FCI_C,
+       ("k_clip(KI(cmd, i) - sent[i], -dtau, dtau)", "k_clip(KI(cmd, i) - sent[i], -2.0 * dtau, 2.0 * dtau)")),
+    _m("fci-no-discontinuity", "without the limiter the rate is clipped instead of raising", "numpy", RULES,
+       ("            if self.params.rate_limiter:\n", "            if True:\n")),
+    _m("fci-no-discontinuity", "without the limiter the rate is clipped instead of raising", "c", FCI_C,
+       ("if (over && !limiter)", "if (0)")),
+    _m("fci-reflex-lower", "joint reflex at the contact (lower) threshold", "numpy", RULES,
+       ("not np.all(np.abs(tau_hat) <= self._upper)", "not np.all(np.abs(tau_hat) <= self._lower)")),
+    _m("fci-reflex-lower", "joint reflex at the contact (lower) threshold", "c", FCI_C,
+       ("!(fabs(KI(th, i)) <= KI(up, i))", "!(fabs(KI(th, i)) <= KI(lo, i))")),
+    _m("fci-reflex-high", "joint reflex threshold raised by 20 %", "numpy", RULES,
+       ("not np.all(np.abs(tau_hat) <= self._upper)", "not np.all(np.abs(tau_hat) <= 1.2 * self._upper)")),
+    _m("fci-reflex-high", "joint reflex threshold raised by 20 %", "c", FCI_C,
+       ("!(fabs(KI(th, i)) <= KI(up, i))", "!(fabs(KI(th, i)) <= 1.2 * KI(up, i))")),
+    _m("fci-cart-reflex", "cartesian reflex at the contact (lower) threshold", "numpy", RULES,
+       ("not np.all(np.abs(w_hat) <= self._c_upper)", "not np.all(np.abs(w_hat) <= self._c_lower)")),
+    _m("fci-cart-reflex", "cartesian reflex at the contact (lower) threshold", "c", FCI_C,
+       ("!(fabs(KI(wh, i)) <= KI(cup, i))", "!(fabs(KI(wh, i)) <= KI(clo, i))")),
+    _m("fci-contact", "joint contact flag at the reflex (upper) threshold", "numpy", RULES,
+       ("contact = ~(np.abs(tau_hat) <= self._lower)", "contact = ~(np.abs(tau_hat) <= self._upper)")),
+    _m("fci-contact", "joint contact flag at the reflex (upper) threshold", "c", FCI_C,
+       ("!(fabs(KI(th, i)) <= KI(lo, i)) : 0;", "!(fabs(KI(th, i)) <= KI(up, i)) : 0;")),
+    _m("fci-speed-signed", "joint speed limit checked on q̇, not |q̇|", "numpy", RULES,
+       ("np.all(np.abs(dq) <= self._dq_max)", "np.all(dq <= self._dq_max)")),
+    _m("fci-speed-signed", "joint speed limit checked on q̇, not |q̇|", "c", FCI_C,
+       ("!(fabs(KI(dq, i)) <= KI(dqmax, i))", "!(KI(dq, i) <= KI(dqmax, i))")),
+    _m("fci-qmin", "lower joint limits not checked", "numpy", RULES,
+       ("if not np.all((q >= self._q_min) & (q <= self._q_max)):", "if not np.all(q <= self._q_max):")),
+    _m("fci-qmin", "lower joint limits not checked", "c", FCI_C,
+       ("!(KI(q, i) >= KI(qmin, i) && KI(q, i) <= KI(qmax, i))", "!(KI(q, i) <= KI(qmax, i))")),
+    _m("fci-tau-max", "τ_max clamp at 2 τ_max", "numpy", RULES,
+       ("np.clip(sent, -self._tau_max, self._tau_max)", "np.clip(sent, -2.0 * self._tau_max, 2.0 * self._tau_max)")),
+    _m("fci-tau-max", "τ_max clamp at 2 τ_max", "c", FCI_C,
+       ("k_clip(s[i], -KI(tmax, i), KI(tmax, i))", "k_clip(s[i], -2.0 * KI(tmax, i), 2.0 * KI(tmax, i))")),
+    _m("fci-sent-clamped", "the rate rule's memory is the clamped torque, not the command as sent", "numpy", RULES,
+       ("s.tau_sent[:] = sent", "s.tau_sent[:] = tau")),
+    _m("fci-sent-clamped", "the rate rule's memory is the clamped torque, not the command as sent", "c", FCI_C,
+       ("sent[i] = s[i];", "sent[i] = t;")),
+    _m("fci-clamp-count", "clamped cycles not counted", "numpy", RULES,
+       ("if np.any(tau != sent):", "if False:")),
+    _m("fci-clamp-count", "clamped cycles not counted", "c", FCI_C,
+       ("if (t != s[i])\n            code |= 64;", "if (0)\n            code |= 64;")),
+    _m("fci-non-finite", "a non-finite command passes", "numpy", RULES,
+       ("return bool(np.isfinite(cmd).all()), cmd", "return True, cmd"),
+       ('if not np.isfinite(tau).all():  # pragma: no cover', 'if False:  # pragma: no cover')),
+    _m("fci-non-finite", "a non-finite command passes", "c", FCI_C,
+       ("if (!isfinite(KI(cmd, i)))\n            return PyLong_FromLong(-1);",
+        "if (0)\n            return PyLong_FromLong(-1);")),
 ]
 
+# the pytest plugin of each run: what the session imported, written at its end
+PROBE = '''
+import json, os, sys
 
-def main(argv):
-    tests = argv or ["test/test_law_pinned.py"]
+KERNELS = %r
+
+
+def pytest_sessionfinish(session, exitstatus):
+    pkg = sys.modules.get("adbsmc_ros")
+    loaded = {m: getattr(sys.modules.get(m), "__file__", None) for m in KERNELS}
+    with open(os.environ["LAW_MUTATIONS_PROBE"], "w") as fh:
+        json.dump({"package": getattr(pkg, "__file__", None), "loaded": loaded}, fh)
+''' % (list(EXTENSIONS),)
+
+
+class ToolError(Exception):
+    """A pattern, a build, the baseline or the path check failed: exit 2."""
+
+
+def apply(text: str, m: Mutation) -> str:
+    """The mutated text; ToolError when a pattern does not occur exactly once (or changes nothing)."""
+    for old, new in m.pairs:
+        count = text.count(old)
+        if count != 1 or old == new:
+            raise ToolError(f"mutation {m.key} ({m.path}): pattern {old!r} occurs {count} times in {m.file} "
+                            f"(must be exactly once: update the pattern after a rewrite)")
+        text = text.replace(old, new)
+    return text
+
+
+def check_patterns(mutations=None, repo=REPO) -> list[str]:
+    """Every problem with the mutation list (default: MUTATIONS) against the sources at ``repo`` ([] when
+    all apply)."""
+    mutations = MUTATIONS if mutations is None else mutations
+    problems = []
+    seen = set()
+    for m in mutations:
+        if (m.key, m.path) in seen:
+            problems.append(f"mutation {m.key} ({m.path}) listed twice")
+        seen.add((m.key, m.path))
+        try:
+            with open(os.path.join(repo, m.file), encoding="utf-8") as fh:
+                apply(fh.read(), m)
+        except (ToolError, OSError) as exc:
+            problems.append(str(exc))
+    for key in DOCUMENTED:
+        for path in ("numpy", "c"):
+            if (key, path) not in seen:
+                problems.append(f"documented mutation {key} has no {path} version")
+    return problems
+
+
+def dependents(rel: str, tmp: str) -> list[str]:
+    """The extension modules whose C source is ``rel`` or includes it."""
+    name = os.path.basename(rel)
+    out = []
+    for mod, src in EXTENSIONS.items():
+        text = open(os.path.join(tmp, src), encoding="utf-8").read()
+        if src == rel or re.search(r'#include\s+"%s"' % re.escape(name), text):
+            out.append(mod)
+    return out
+
+
+def so_path(tmp: str, mod: str) -> str | None:
+    """The built extension module of the copy (None: not built)."""
+    folder = os.path.join(tmp, *mod.split(".")[:-1])
+    leaf = mod.split(".")[-1] + "."
+    for f in os.listdir(folder):
+        if f.startswith(leaf) and f.endswith(".so"):
+            return os.path.join(folder, f)
+    return None
+
+
+def build(tmp: str, mods: list[str]) -> float:
+    """Delete the built ``mods`` and rebuild (setup.py build_ext --inplace in the copy); returns the build's
+    start time. The extensions are optional in setup.py: a failure is found by the missing file."""
+    for mod in mods:
+        so = so_path(tmp, mod)
+        if so:
+            os.remove(so)
+    t0 = time.time()
+    res = subprocess.run([sys.executable, "setup.py", "-q", "build_ext", "--inplace"], cwd=tmp,
+                         capture_output=True, text=True, timeout=900)
+    missing = [mod for mod in mods if so_path(tmp, mod) is None]
+    if res.returncode or missing:
+        raise ToolError(f"build failed ({', '.join(missing) or 'setup.py'}):\n{res.stdout[-2000:]}{res.stderr[-4000:]}")
+    return t0
+
+
+def run_tests(tmp: str, path: str, tests: list[str], fresh: tuple | None) -> list[str]:
+    """Run ``tests`` in the copy on ``path``; returns the failed test ids ([] passed). ToolError when the
+    session did not run the copy on the intended path (``fresh`` = (build start, the mutant's extension
+    modules): those must have been loaded, built after that time)."""
+    probe = os.path.join(tmp, "probe.json")
+    if os.path.exists(probe):
+        os.remove(probe)
+    env = dict(os.environ, PYTHONPATH=tmp + os.pathsep + os.environ.get("PYTHONPATH", ""),
+               LAW_MUTATIONS_PROBE=probe, ADBSMC_COMPILED="0" if path == "numpy" else "1")
+    res = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-p", "no:xdist",
+                          "-p", "_law_mutations_probe", "--tb=no", "-rf", *tests], cwd=tmp, env=env,
+                         capture_output=True, text=True, timeout=1800)
+    if res.returncode not in (0, 1):  # 2-5: interrupted, internal error, usage error, nothing collected
+        raise ToolError(f"pytest exited {res.returncode}:\n{res.stdout[-3000:]}{res.stderr[-3000:]}")
+    try:
+        seen = json.load(open(probe, encoding="utf-8"))
+    except OSError as exc:
+        raise ToolError(f"the session wrote no probe ({exc})") from exc
+    if not (seen["package"] or "").startswith(tmp + os.sep):
+        raise ToolError(f"the session imported adbsmc_ros from {seen['package']}, not the copy {tmp}")
+    for mod, f in seen["loaded"].items():
+        if path == "numpy" and f is not None:
+            raise ToolError(f"numpy run loaded the kernel {mod} ({f})")
+        if path == "c":
+            if f is None or not f.startswith(tmp + os.sep):
+                raise ToolError(f"compiled run did not load {mod} from the copy (loaded: {f})")
+            if fresh is not None and mod in fresh[1] and os.path.getmtime(f) < fresh[0]:
+                raise ToolError(f"compiled run loaded a stale {mod} ({f} older than the mutant's build)")
+    failed = [ln.split(" ")[1] for ln in res.stdout.splitlines() if ln.startswith("FAILED ")]
+    if res.returncode == 1 and not failed:
+        raise ToolError(f"pytest failed without a FAILED line:\n{res.stdout[-3000:]}")
+    return failed
+
+
+def copy_tree(tmp: str) -> None:
+    for sub in ("adbsmc_ros", "sim_bridge", "config", "test"):
+        shutil.copytree(os.path.join(REPO, sub), os.path.join(tmp, sub),
+                        ignore=shutil.ignore_patterns("__pycache__", "data", "*.so", "*.egg-info"))
+    for f in ("pytest.ini", "setup.py"):
+        shutil.copy(os.path.join(REPO, f), tmp)
+    with open(os.path.join(tmp, "_law_mutations_probe.py"), "w", encoding="utf-8") as fh:
+        fh.write(PROBE)
+
+
+def killers(failed: list[str]) -> str:
+    """'test_x.py (n)' per file, the files in order."""
+    files: dict[str, int] = {}
+    for f in failed:
+        name = os.path.basename(f.split("::")[0])
+        files[name] = files.get(name, 0) + 1
+    return ", ".join(f"{k} ({v})" for k, v in files.items())
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--path", choices=("numpy", "c", "both"), default="both")
+    ap.add_argument("--only", nargs="+", metavar="KEY", help="only these mutations (keys: --list)")
+    ap.add_argument("--list", action="store_true", help="list the mutations and exit")
+    ap.add_argument("--check", action="store_true", help="only check that every pattern occurs once")
+    args = ap.parse_args(argv)
+    problems = check_patterns()
+    if args.list:
+        for m in MUTATIONS:
+            print(f"{m.path:5} {m.key:22} {m.file:40} {m.label}")
+    if problems:
+        for p in problems:
+            print("ERROR:", p, file=sys.stderr)
+        return 2
+    if args.check or args.list:
+        print(f"{len(MUTATIONS)} mutations, every pattern found exactly once")
+        return 0
+    if args.only:
+        unknown = set(args.only) - {m.key for m in MUTATIONS}
+        if unknown:
+            print("ERROR: unknown mutation(s):", ", ".join(sorted(unknown)), file=sys.stderr)
+            return 2
+    # a SIGTERM (make interrupted, a CI timeout) unwinds: the copy is removed, the running pytest killed
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
+    todo = [m for m in MUTATIONS if (args.path in ("both", m.path)) and (not args.only or m.key in args.only)]
+    paths = [p for p in ("numpy", "c") if any(m.path == p for m in todo)]
+    t_start = time.time()
     rows = []
-    with tempfile.TemporaryDirectory() as tmp:
-        for label, rel, *pairs in MUTATIONS:
-            for sub in ("adbsmc_ros", "sim_bridge", "config", "test"):
-                shutil.rmtree(os.path.join(tmp, sub), ignore_errors=True)
-                shutil.copytree(os.path.join(REPO, sub), os.path.join(tmp, sub),
-                                ignore=shutil.ignore_patterns("__pycache__", "data"))
-            shutil.copy(os.path.join(REPO, "pytest.ini"), tmp)
-            path = os.path.join(tmp, rel)
-            text = open(path, encoding="utf-8").read()
-            for old, new in zip(pairs[::2], pairs[1::2]):
-                if text.count(old) != 1:
-                    rows.append((label, "NOT APPLIED (pattern not found once: the code changed)"))
-                    break
-                text = text.replace(old, new)
-            else:
-                open(path, "w", encoding="utf-8").write(text)
-                env = dict(os.environ, PYTHONPATH=tmp + os.pathsep + os.environ.get("PYTHONPATH", ""))
-                res = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "--tb=no",
-                                      "-rf", *tests], cwd=tmp, env=env, capture_output=True, text=True, timeout=900)
-                failed = [ln.split(" ")[1] for ln in res.stdout.splitlines() if ln.startswith("FAILED ")]
-                check = subprocess.run([sys.executable, "-c", "import adbsmc_ros, sys; print(adbsmc_ros.__file__)"],
-                                       cwd=tmp, env=env, capture_output=True, text=True).stdout.strip()
-                assert check.startswith(tmp), f"the mutated copy was not imported ({check})"
-                rows.append((label, ("KILLED by " + ", ".join(failed)) if res.returncode else "SURVIVED"))
-    for label, outcome in rows:
-        print(f"| {label} | {outcome} |")
-    return 0 if all(o.startswith("KILLED") for _, o in rows) else 1
+    try:
+        with tempfile.TemporaryDirectory(prefix="law_mutations_") as tmp:
+            copy_tree(tmp)
+            if "c" in paths:
+                build(tmp, list(EXTENSIONS))
+            for path in paths:  # the unmutated copy must pass, on the path it is run on
+                failed = run_tests(tmp, path, NUMPY_TESTS if path == "numpy" else C_TESTS + C_TESTS_THEN, None)
+                if failed:
+                    raise ToolError(f"the unmutated sources fail on the {path} path: {', '.join(failed)}")
+                print(f"baseline {path}: passed ({time.time() - t_start:.0f} s)", flush=True)
+            for m in sorted(todo, key=lambda m: m.path != "numpy"):
+                target = os.path.join(tmp, m.file)
+                original = open(target, encoding="utf-8").read()
+                t0 = time.time()
+                try:
+                    with open(target, "w", encoding="utf-8") as fh:
+                        fh.write(apply(original, m))
+                    mods = dependents(m.file, tmp) if m.path == "c" else []
+                    built = (build(tmp, mods), mods) if m.path == "c" else None
+                    failed = run_tests(tmp, m.path, NUMPY_TESTS if m.path == "numpy" else C_TESTS, built)
+                    if m.path == "c" and not failed:
+                        failed = run_tests(tmp, m.path, C_TESTS_THEN, built)
+                finally:
+                    with open(target, "w", encoding="utf-8") as fh:
+                        fh.write(original)
+                    if m.path == "c":  # the next build restores them from the original source
+                        for mod in dependents(m.file, tmp):
+                            so = so_path(tmp, mod)
+                            if so:
+                                os.remove(so)
+                outcome = f"killed: {killers(failed)}" if failed else "SURVIVED"
+                rows.append((m, outcome, time.time() - t0))
+                print(f"{m.path:5} {m.key:22} {outcome} ({time.time() - t0:.0f} s)", flush=True)
+    except ToolError as exc:
+        print("ERROR:", exc, file=sys.stderr)
+        return 2
+    wall = time.time() - t_start
+    print("\n| mutation | path | result |\n|---|---|---|")
+    for m, outcome, _ in rows:
+        print(f"| {m.label} (`{m.key}`) | {'numpy' if m.path == 'numpy' else 'C'} | {outcome} |")
+    for path in paths:
+        mine = [o for m, o, _ in rows if m.path == path]
+        print(f"{path}: {sum(o.startswith('killed') for o in mine)} of {len(mine)} killed")
+    print(f"wall time {wall:.0f} s")
+    return 0 if all(o.startswith("killed") for _, o, _ in rows) else 1
 
 
 if __name__ == "__main__":
-    sys.exit(main(sys.argv[1:]))
+    sys.exit(main())

@@ -1,0 +1,68 @@
+"""tools/law_mutations.py stays able to run: every pattern of every mutant occurs exactly once in today's
+sources, every C mutant's file is built into an extension (so its rebuild takes the mutant), and a pattern
+that a rewrite removed (or duplicated) is an error — exit 2 — not a silently skipped mutant.
+Fast: reads the sources, builds and runs nothing (``make mutants`` runs the mutants; docs/testing.md §1).
+"""
+import importlib.util
+import os
+import sys
+
+import pytest
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+@pytest.fixture(scope="module")
+def tool():
+    spec = importlib.util.spec_from_file_location("law_mutations", os.path.join(REPO, "tools", "law_mutations.py"))
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = mod  # dataclasses look their module up there
+    try:
+        spec.loader.exec_module(mod)
+        yield mod
+    finally:
+        sys.modules.pop(spec.name, None)
+
+
+def test_every_pattern_occurs_exactly_once_in_todays_sources(tool):
+    assert tool.check_patterns() == []
+    for m in tool.MUTATIONS:
+        text = open(os.path.join(REPO, m.file), encoding="utf-8").read()
+        for old, _ in m.pairs:
+            assert text.count(old) == 1, (m.key, m.path, old)
+        assert tool.apply(text, m) != text
+
+
+def test_the_documented_mutations_exist_on_both_paths(tool):
+    """docs/testing.md §1's nine mutations, each for the numpy reference and the C kernels."""
+    have = {(m.key, m.path) for m in tool.MUTATIONS}
+    assert len(tool.DOCUMENTED) == 9
+    for key in tool.DOCUMENTED:
+        assert (key, "numpy") in have and (key, "c") in have, key
+    paths = {m.path for m in tool.MUTATIONS}
+    assert paths == {"numpy", "c"}
+
+
+def test_every_c_mutant_is_compiled_into_an_extension(tool):
+    """A C mutant's file is an extension's source or included by one, so the tool's rebuild takes it; a
+    numpy mutant's file is Python."""
+    for m in tool.MUTATIONS:
+        if m.path == "c":
+            assert tool.dependents(m.file, REPO), m.file
+        else:
+            assert m.file.endswith(".py"), m.file
+
+
+def test_a_pattern_that_no_longer_occurs_makes_the_tool_exit_2(tool, monkeypatch, capsys):
+    gone = tool.Mutation("gone", "a rewritten line", "numpy", tool.ADBSMC, (("this text is not in the law", "x"),))
+    twice = tool.Mutation("twice", "an ambiguous pattern", "numpy", tool.ADBSMC, (("import", "x"),))
+    problems = tool.check_patterns([gone, twice])
+    assert any("gone" in p and "occurs 0 times" in p for p in problems), problems
+    assert any("twice" in p and "times" in p and "occurs 1 " not in p for p in problems), problems
+    with pytest.raises(tool.ToolError, match="occurs 0 times"):
+        tool.apply("some source", gone)
+    monkeypatch.setattr(tool, "MUTATIONS", tool.MUTATIONS + [gone])
+    assert tool.main(["--check"]) == 2
+    assert "occurs 0 times" in capsys.readouterr().err
+    monkeypatch.setattr(tool, "MUTATIONS", tool.MUTATIONS[:-1])
+    assert tool.main(["--check"]) == 0
