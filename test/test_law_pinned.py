@@ -308,3 +308,18 @@ def test_sat_clips_to_the_unit_interval():
 
     assert_allclose(sat(np.array([-3.0, -1.0, -0.25, 0.0, 0.5, 1.0, 2.0])), [-1.0, -1.0, -0.25, 0.0, 0.5, 1.0, 1.0],
                     rtol=0, atol=0)
+
+
+@pytest.mark.parametrize("robot_adds_gravity", [False, True], ids=["full", "robot_adds_gravity"])
+def test_a_torque_that_overflows_is_refused_and_not_taken_as_applied(robot_adds_gravity):
+    """Finite inputs whose torque overflows (q̈_d = [1e308, 1e308]: (M q̈_d)_1 = 2.6e308 > the largest
+    double, in any order of summation) are a FloatingPointError naming the non-finite torque, never an
+    inf returned; the step leaves no applied torque and no time behind (the observer's next step must not
+    integrate it). On either path (the numpy code's check and the kernel's)."""
+    ctrl, _ = make({"observer": True}, robot_adds_gravity=robot_adds_gravity)
+    q, dq = state_of(*OUTER)
+    ctrl.reset(0.0, q, dq)
+    huge = Reference(REF.q_d, REF.dq_d, np.array([1e308, 1e308]))
+    with pytest.raises(FloatingPointError, match="non-finite torque"), np.errstate(over="ignore", invalid="ignore"):
+        ctrl.step(0.0, q, dq, huge)
+    assert ctrl.state.tau_last is None and ctrl.state.t_last is None
