@@ -16,7 +16,7 @@ PYTEST_WORKERS ?= 2
 PYTEST_XDIST := $(if $(filter-out 0,$(PYTEST_WORKERS)),-n $(PYTEST_WORKERS) --dist loadgroup,-p no:xdist)
 RUN_ARGS ?=
 
-.PHONY: run test venv franka-sim bench soak lint clean paper compare rt-tests viz-deps
+.PHONY: run test venv franka-sim bench soak lint clean paper compare rt-tests viz-deps mutants flaky
 
 # The main job: bridge + ADBSMC controller + injector + recorder over ROS 2, impact scenario, lockstep.
 run: $(STAMP)
@@ -58,6 +58,20 @@ rt-tests:
 SOAK_MINUTES ?=
 soak: $(STAMP)
 	$(VENV)/bin/adbsmc soak $(if $(SOAK_MINUTES),--minutes $(SOAK_MINUTES),)
+
+# The hand-written mutants of the law, the observer and the FCI rules on both paths (numpy reference and C
+# kernels, each C mutant rebuilt in a scratch copy; not part of make test; docs/testing.md §1). MUTANTS_ARGS:
+# e.g. --path c, --only K-frozen
+MUTANTS_ARGS ?=
+mutants: $(STAMP)
+	$(PY) tools/law_mutations.py $(MUTANTS_ARGS)
+
+# Repeat the graph tests N times, each in a fresh pytest session (docs/testing.md, "Repeating a test"):
+# make flaky N=5 TESTS=test/test_faults.py (PYTEST_ARGS go to pytest, e.g. -k name)
+N ?= 5
+TESTS ?= test
+flaky: $(STAMP) $(FSIM_STAMP)
+	$(PY) tools/flaky.py -n $(N) $(TESTS) -- -p no:xdist $(PYTEST_ARGS)
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check adbsmc_ros sim_bridge test tools
