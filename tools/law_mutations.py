@@ -209,9 +209,9 @@ MUTATIONS = [
        ("contact = ~(np.abs(tau_hat) <= self._lower)", "contact = ~(np.abs(tau_hat) <= self._upper)")),
     _m("fci-contact", "joint contact flag at the reflex (upper) threshold", "c", FCI_C,
        ("!(fabs(KI(th, i)) <= KI(lo, i)) : 0;", "!(fabs(KI(th, i)) <= KI(up, i)) : 0;")),
-    _m("fci-speed-signed", "joint speed limit checked on q̇, not |q̇|", "numpy", RULES,
+    _m("fci-speed-signed", "joint speed limit checked on the signed q̇, not its magnitude", "numpy", RULES,
        ("np.all(np.abs(dq) <= self._dq_max)", "np.all(dq <= self._dq_max)")),
-    _m("fci-speed-signed", "joint speed limit checked on q̇, not |q̇|", "c", FCI_C,
+    _m("fci-speed-signed", "joint speed limit checked on the signed q̇, not its magnitude", "c", FCI_C,
        ("!(fabs(KI(dq, i)) <= KI(dqmax, i))", "!(KI(dq, i) <= KI(dqmax, i))")),
     _m("fci-qmin", "lower joint limits not checked", "numpy", RULES,
        ("if not np.all((q >= self._q_min) & (q <= self._q_max)):", "if not np.all(q <= self._q_max):")),
@@ -447,7 +447,8 @@ def main(argv=None) -> int:
     wall = time.time() - t_start
     print("\n| mutation | path | result |\n|---|---|---|")
     for m, outcome, _ in rows:
-        print(f"| {m.label} (`{m.key}`) | {'numpy' if m.path == 'numpy' else 'C'} | {outcome} |")
+        label = m.label.replace("|", "\\|")
+        print(f"| {label} (`{m.key}`) | {'numpy' if m.path == 'numpy' else 'C'} | {outcome} |")
     for path in paths:
         mine = [o for m, o, _ in rows if m.path == path]
         print(f"{path}: {sum(o.startswith('killed') for o in mine)} of {len(mine)} killed")
