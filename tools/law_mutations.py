@@ -11,8 +11,8 @@ Each mutant is one source edit (a few exact text replacements) of either
 applied to a scratch copy of the sources (adbsmc_ros, sim_bridge, config, test, setup.py, pytest.ini) in a
 temporary folder: the tree is never modified. The copy comes first on PYTHONPATH; the extensions are built
 in it once (``setup.py build_ext --inplace``) and, for a C mutant, the extensions that include the mutated
-file are deleted and rebuilt (setuptools rebuilds nothing else; a mutant that does not compile is an error,
-never a kill). A small pytest plugin records, at the end of each test session, which ``adbsmc_ros`` was
+file are deleted and rebuilt (setuptools rebuilds the rest only when out of date; a mutant that does not
+compile is an error, never a kill). A small pytest plugin records, at the end of each test session, which ``adbsmc_ros`` was
 imported and which kernels were loaded from where: a numpy run must have loaded none, a compiled run the
 freshly built kernels of the copy — else the run is an error.
 
@@ -20,7 +20,7 @@ Before any mutant, the unmutated copy must pass the tests on both paths. Every p
 once in today's sources (test/test_law_mutations_tool.py checks it too): a rewrite that removes one makes
 this tool exit 2 instead of silently skipping a mutant.
 
-    .venv/bin/python tools/law_mutations.py [--path numpy|c] [--only KEY ...] [--list] [--check]
+    .venv/bin/python tools/law_mutations.py [--path numpy|c|both] [--only KEY ...] [--list] [--check]
 
 Exit status: 0 every mutant killed, 1 a mutant survived, 2 a pattern, build, baseline or path check failed.
 docs/testing.md §1 has the table and the survivors' explanations.
@@ -336,7 +336,7 @@ def run_tests(tmp: str, path: str, tests: list[str], fresh: tuple | None) -> lis
     env = dict(os.environ, PYTHONPATH=tmp + os.pathsep + os.environ.get("PYTHONPATH", ""),
                LAW_MUTATIONS_PROBE=probe, ADBSMC_COMPILED="0" if path == "numpy" else "1")
     res = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-p", "no:xdist",
-                          "-p", "_law_mutations_probe", "--tb=no", "-rf", *tests], cwd=tmp, env=env,
+                          "-p", "_law_mutations_probe", "--tb=no", "-rfE", *tests], cwd=tmp, env=env,
                          capture_output=True, text=True, timeout=1800)
     if res.returncode not in (0, 1):  # 2-5: interrupted, internal error, usage error, nothing collected
         raise ToolError(f"pytest exited {res.returncode}:\n{res.stdout[-3000:]}{res.stderr[-3000:]}")
@@ -354,9 +354,10 @@ def run_tests(tmp: str, path: str, tests: list[str], fresh: tuple | None) -> lis
                 raise ToolError(f"compiled run did not load {mod} from the copy (loaded: {f})")
             if fresh is not None and mod in fresh[1] and os.path.getmtime(f) < fresh[0]:
                 raise ToolError(f"compiled run loaded a stale {mod} ({f} older than the mutant's build)")
-    failed = [ln.split(" ")[1] for ln in res.stdout.splitlines() if ln.startswith("FAILED ")]
+    # a failed test, or an error in a test's fixture (e.g. a module-scoped run the mutant breaks)
+    failed = [ln.split(" ")[1] for ln in res.stdout.splitlines() if ln.startswith(("FAILED ", "ERROR "))]
     if res.returncode == 1 and not failed:
-        raise ToolError(f"pytest failed without a FAILED line:\n{res.stdout[-3000:]}")
+        raise ToolError(f"pytest failed without a FAILED or ERROR line:\n{res.stdout[-3000:]}")
     return failed
 
 
