@@ -23,6 +23,7 @@ CONTROLLER = "adbsmc_ros.nodes.controller_node"
 PANDA = [f"panda_joint{i}" for i in range(1, 8)]
 HOME = [0.0, -0.785398163397, 0.0, -2.356194490192, 0.0, 1.570796326795, 0.785398163397]
 K = 60  # states fed to both controllers
+DISCOVERY_TIMEOUT = 120.0  # s: a bound on waiting for discovery on a loaded 2-core machine, never a window
 
 
 def _state(names, frame_id, k, q, dq):
@@ -126,14 +127,19 @@ def test_clock_has_one_reader_in_the_run_graph(tmp_path):
         for key in ("recorder", "injector", "controller"):
             g.wait_for_output(key, "ready", timeout=90)
         with g.participant("probe") as (node, ex):
-            deadline = time.monotonic() + 30.0
-            while time.monotonic() < deadline:  # discovery: every node's readers known
+            # discovery, waited for as an event: every node's reader of /joint_states known (a node's TimeSource
+            # subscribes /clock before the node's own subscriptions, and a participant announces its readers in
+            # order: so any /clock reader of theirs is known too), and the recorder's main node's TimeSource
+            # reader gone (it switches sim time off once its own /clock subscription exists). An extra reader
+            # that stays fails the wait, naming the readers.
+            def clock_readers():
+                return [(r.node_name, r.qos_profile.reliability) for r in node.get_subscriptions_info_by_topic("/clock")]
+
+            expected = [("bag_recorder_take", ReliabilityPolicy.RELIABLE)]  # the recorder's subscriptions node
+            deadline = time.monotonic() + DISCOVERY_TIMEOUT
+            while not (node.count_subscribers("/joint_states") == 3 and clock_readers() == expected):
+                assert time.monotonic() < deadline, (
+                    f"waited {DISCOVERY_TIMEOUT:.0f} s for 3 readers of /joint_states (recorder, injector, controller; "
+                    f"have {node.count_subscribers('/joint_states')}) and {expected} alone on /clock: {clock_readers()}")
+                g.check()
                 ex.spin_once(timeout_sec=0.05)
-                if node.count_subscribers("/joint_states") >= 3:
-                    break
-            for _ in range(20):
-                ex.spin_once(timeout_sec=0.05)
-            assert node.count_subscribers("/joint_states") == 3  # recorder, injector, controller: all discovered
-            readers = node.get_subscriptions_info_by_topic("/clock")
-            assert [(r.node_name, r.qos_profile.reliability) for r in readers] == [
-                ("bag_recorder_take", ReliabilityPolicy.RELIABLE)], readers  # the recorder's subscriptions node

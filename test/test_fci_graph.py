@@ -4,7 +4,12 @@ reads /diagnostics. One test per semantic: a NaN command stops at once with its 
 is a discontinuity; recovery is refused while a loop runs; a position-limit stop is left by the
 guiding move; reflexes are on by default (a 60 N push on the hand); the controller frozen (SIGSTOP)
 and resumed (SIGCONT) — the bridge brakes on the 20th lost packet, WARN before — and after recovery
-and the controller's restart the loop runs again."""
+and the controller's restart the loop runs again.
+
+No verdict depends on this process keeping pace: where the crafted controller answers, the lockstep bridge
+waits up to ANSWERED for each answer (a stall only delays the step); where a test stops answering on
+purpose, the error events' step tags (the step of the abort, the last command used) say which steps went
+unanswered, and every wait is an event (an error in /diagnostics, a step counter), bounded by TIMEOUT."""
 from __future__ import annotations
 
 import contextlib
@@ -19,6 +24,14 @@ from adbsmc_ros.experiments.graph import Graph
 
 pytestmark = pytest.mark.graph
 TIMEOUT = 120.0  # s: generous, discovery on a loaded 2-core machine; never a rate assertion
+#: lockstep command_timeout [s] where the crafted controller answers every state: the bridge waits this long
+#: for the answer before a step counts as lost, so a stall of this process (GC, the other xdist worker, load)
+#: only delays a step; a miss needs a stall of a minute (the parameter's maximum): a bound, not a window
+ANSWERED = 60.0
+#: command_timeout [s] where a test stops answering on purpose: each lost packet costs one timeout, so the
+#: aborting streak takes max_consecutive_misses × this; an unwanted streak would need the controller silent
+#: that long (≥ 10 s below) while it answers
+SILENT = 0.5
 
 
 @contextlib.contextmanager
@@ -37,7 +50,7 @@ def crafted(g, monkeypatch, policy):
         rel = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
         pub = node.create_publisher(Float64MultiArray, "/effort_controller/commands", rel)
         wpub = node.create_publisher(WrenchStamped, "/mujoco_bridge/disturbance_wrench", rel)
-        box = {"k": -1, "q": None, "diag": [], "cdiag": [], "policy": policy}
+        box = {"k": -1, "q": None, "diag": [], "cdiag": [], "policy": policy, "answered": set()}
 
         def on_state(msg):
             k = round((msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec) / 1_000_000)
@@ -53,6 +66,7 @@ def crafted(g, monkeypatch, policy):
             out.layout.data_offset = k & 0xFFFFFFFF
             out.data = array.array("d", [float(v) for v in cmd])
             pub.publish(out)
+            box["answered"].add(k)
 
         def on_diag(msg):
             for st in msg.status:
@@ -101,7 +115,7 @@ def crafted(g, monkeypatch, policy):
 
 
 def _bridge(g, tmp_path, **params):
-    base = {"timing": "lockstep", "command_reliability": "reliable", "command_timeout": 0.05,
+    base = {"timing": "lockstep", "command_reliability": "reliable", "command_timeout": ANSWERED,
             "diagnostics_period": 0.01, "summary_path": str(tmp_path / "bridge.json")}
     base.update(params)
     g.start_node("bridge", "sim_bridge.mujoco_bridge", params=base, expect_exit=False)
@@ -127,7 +141,8 @@ def test_nan_command_stops_at_once_named_and_not_a_lost_packet(tmp_path, monkeyp
             until(lambda: "command_not_finite" in _errors(box))
         s = _summary(g, tmp_path)
     assert [(e["error"], e["step"]) for e in s["error_events"]] == [("command_not_finite", nan_at)]
-    assert s["fci"]["lost"] == 0 and s["all_finite"]
+    # no lost packet: every step up to the NaN had its answer (tagged; the bridge waits ANSWERED for it)
+    assert set(range(nan_at + 1)) <= box["answered"] and s["fci"]["lost"] == 0 and s["all_finite"]
 
 
 def test_jump_as_sent_is_a_discontinuity_even_beyond_tau_max(tmp_path, monkeypatch):
@@ -153,19 +168,29 @@ def test_jump_as_sent_is_a_discontinuity_even_beyond_tau_max(tmp_path, monkeypat
 
 
 def test_recovery_refused_while_running_then_accepted_after_an_error(tmp_path, monkeypatch):
+    """The first lost packet aborts here (max_consecutive_misses 1: the recovery, not the streak, is under
+    test; the 20-packet streak is the frozen-controller test's): the crafted controller stops answering at a
+    step it chose, and the bridge's error event must name that step and the one before as its last command."""
+    patience = 10.0  # s, command_timeout: one miss costs this; an unwanted one needs this process silent as long
     with Graph(log_dir=str(tmp_path / "logs")) as g:
-        _bridge(g, tmp_path)
-        mode = {"answer": True}
-        with crafted(g, monkeypatch, lambda k, q: ZERO if mode["answer"] else None) as (box, until, call, _p):
+        _bridge(g, tmp_path, command_timeout=patience, max_consecutive_misses=1)
+        stop = {"at": None}
+        with crafted(g, monkeypatch, lambda k, q: None if stop["at"] is not None and k >= stop["at"] else ZERO) as (
+                box, until, call, _p):
             until(lambda: box["k"] > 20)
             r = call("/mujoco_bridge/error_recovery")
-            assert not r.success and "control loop is running" in r.message
-            mode["answer"] = False  # stop answering: the 20th lost packet aborts the motion
+            assert not r.success and "control loop is running" in r.message, r.message
+            stop["at"] = box["k"] + 2  # a state not received yet (the one in hand may be answered already)
             until(lambda: "communication_constraints_violation" in _errors(box))
             r = call("/mujoco_bridge/error_recovery")
-            assert r.success and "communication_constraints_violation" in r.message
-            mode["answer"] = True
+            assert r.success and "communication_constraints_violation" in r.message, r.message
+            stop_at, stop["at"] = stop["at"], None
             until(lambda: box["diag"] and box["diag"][-1][2].get("robot_mode") == "Move" and not _errors(box))
+        s = _summary(g, tmp_path)
+    # the abort is the step left unanswered, the last command the answer before it: the step tags say so
+    events = [(e["error"], e["step"], e["last_command_step"]) for e in s["error_events"]]
+    assert events == [("communication_constraints_violation", stop_at, stop_at - 1)], (stop_at, events)
+    assert s["fci"]["lost"] >= 1 and s["current_errors"] == [] and s["all_finite"]
 
 
 def test_guiding_brings_the_arm_back_from_a_position_limit_stop(tmp_path, monkeypatch):
@@ -216,7 +241,7 @@ def test_controller_frozen_then_resumed_bridge_brakes_and_the_loop_runs_again(tm
     from diagnostic_msgs.msg import DiagnosticStatus
 
     with Graph(log_dir=str(tmp_path / "logs")) as g:
-        _bridge(g, tmp_path)
+        _bridge(g, tmp_path, command_timeout=SILENT)  # the 20 lost packets take 20 × SILENT = 10 s
         g.start_node("controller", "adbsmc_ros.nodes.controller_node", expect_exit=False,
                      params={"use_sim_time": True, "state_reliability": "reliable"})
         with crafted(g, monkeypatch, lambda k, q: None) as (box, until, call, _p):
@@ -239,6 +264,9 @@ def test_controller_frozen_then_resumed_bridge_brakes_and_the_loop_runs_again(tm
             until(lambda: int(box["diag"][-1][2]["step"]) > step + 100 and box["diag"][-1][2]["robot_mode"] == "Move")
         s = _summary(g, tmp_path)
     assert [e["error"] for e in s["error_events"]] == ["communication_constraints_violation"], s["error_events"]
+    # the abort is the 20th step in a row without a command after the last one used (the step tags)
+    ev = s["error_events"][0]
+    assert ev["step"] == ev["last_command_step"] + 20, ev
     assert n_err >= 1 and s["all_finite"]
 
 
@@ -246,7 +274,7 @@ def test_bad_disturbances_are_rejected_counted_and_warned_within_bounds(tmp_path
     """200 wrenches on 200 unknown bodies, a 10⁶-value torque, NaN, an absurd force: all ignored and
     counted; unknown-body warnings stop at 16 (bounded memory); the loop runs on without an error."""
     with Graph(log_dir=str(tmp_path / "logs")) as g:
-        _bridge(g, tmp_path, command_timeout=2.0)  # our own publishing must not look like a dead controller
+        _bridge(g, tmp_path)  # (ANSWERED: our own publishing between answers must not look like a dead controller)
         with crafted(g, monkeypatch, lambda k, q: ZERO) as (box, until, call, push):
             until(lambda: box["k"] > 20)
             n_bodies = 200
