@@ -140,7 +140,7 @@ def _check(summary, states, before, meta, freeze):
     # the reader only lost samples (the ones before it matched, and what overflowed while it was stopped) and
     # recorded again once thawed
     stamps = sorted(m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for m in states)
-    assert 0 < len(states) < n, len(states)
+    assert 0 < len(states) < summary["states_published"], (len(states), summary["states_published"])
     assert stamps[-1] > k_thaw * DT and stamps[-1] > before + 0.1, (stamps[-1], k_thaw, before)
     # what the loop publishes is offered best effort (adbsmc_ros/ros/qos.py): nothing the loop must wait for
     topic = {t["topic_metadata"]["name"]: t["topic_metadata"] for t in meta["topics_with_message_count"]}
