@@ -30,7 +30,7 @@ TIMEOUT = 120.0  # s: generous, discovery on a loaded 2-core machine; never a ra
 ANSWERED = 60.0
 #: command_timeout [s] where a test stops answering on purpose: each lost packet costs one timeout, so the
 #: aborting streak takes max_consecutive_misses × this; an unwanted streak would need the controller silent
-#: that long (≥ 10 s below) while it answers
+#: that long (10 s) while it answers
 SILENT = 0.5
 
 
@@ -168,12 +168,12 @@ def test_jump_as_sent_is_a_discontinuity_even_beyond_tau_max(tmp_path, monkeypat
 
 
 def test_recovery_refused_while_running_then_accepted_after_an_error(tmp_path, monkeypatch):
-    """The first lost packet aborts here (max_consecutive_misses 1: the recovery, not the streak, is under
-    test; the 20-packet streak is the frozen-controller test's): the crafted controller stops answering at a
-    step it chose, and the bridge's error event must name that step and the one before as its last command."""
-    patience = 10.0  # s, command_timeout: one miss costs this; an unwanted one needs this process silent as long
+    """The crafted controller stops answering at a step it chose: the 20th lost packet in a row aborts, and
+    the bridge's error event must be explained by the step tags: 20 steps after its last command used, which
+    is the answer to the step before the chosen one (or, had this process stalled SILENT just then, an earlier
+    one, and the answers between counted as stale: late, not missing)."""
     with Graph(log_dir=str(tmp_path / "logs")) as g:
-        _bridge(g, tmp_path, command_timeout=patience, max_consecutive_misses=1)
+        _bridge(g, tmp_path, command_timeout=SILENT)  # the 20 lost packets take 20 × SILENT = 10 s
         stop = {"at": None}
         with crafted(g, monkeypatch, lambda k, q: None if stop["at"] is not None and k >= stop["at"] else ZERO) as (
                 box, until, call, _p):
@@ -187,10 +187,12 @@ def test_recovery_refused_while_running_then_accepted_after_an_error(tmp_path, m
             stop_at, stop["at"] = stop["at"], None
             until(lambda: box["diag"] and box["diag"][-1][2].get("robot_mode") == "Move" and not _errors(box))
         s = _summary(g, tmp_path)
-    # the abort is the step left unanswered, the last command the answer before it: the step tags say so
-    events = [(e["error"], e["step"], e["last_command_step"]) for e in s["error_events"]]
-    assert events == [("communication_constraints_violation", stop_at, stop_at - 1)], (stop_at, events)
-    assert s["fci"]["lost"] >= 1 and s["current_errors"] == [] and s["all_finite"]
+    assert [e["error"] for e in s["error_events"]] == ["communication_constraints_violation"], s["error_events"]
+    ev = s["error_events"][0]
+    last = ev["last_command_step"]
+    assert ev["step"] == last + 20 and last <= stop_at - 1 and last in box["answered"], (stop_at, ev)
+    assert s["commands_stale"] >= stop_at - 1 - last, (stop_at, ev, s["commands_stale"])
+    assert s["current_errors"] == [] and s["all_finite"]
 
 
 def test_guiding_brings_the_arm_back_from_a_position_limit_stop(tmp_path, monkeypatch):
