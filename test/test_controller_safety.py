@@ -34,18 +34,22 @@ def test_ramp_down_reaches_exact_zero_at_the_rate_bound():
 
 
 TIMEOUT = 120.0  # s: a bound on each wait (start-up, discovery, an answer) on a loaded 2-core machine, never a window
+#: s (wall) without a state before the node's watchdog ramps: the burst must build up a torque between two
+#: ramps, and a round trip state → answer → next state took > 50 ms on the loaded machine (peak 0.9 N·m);
+#: any value tests the same mechanism, this one only makes a ramp in the middle of the burst need a 2 s stall
+WATCHDOG = 2.0
 
 
 @pytest.mark.graph
 def test_watchdog_ramps_the_command_to_zero_when_states_stop(tmp_path):
-    """Answer states far from the reference (the output ramps up), then stop: with watchdog_timeout = 50 ms
+    """Answer states far from the reference (the output ramps up), then stop: with watchdog_timeout = WATCHDOG
     the node itself ramps its command to exactly 0 at the rate bound, and then stays silent.
 
     Lockstep with the node: state k+1 is sent once the answer to state k came (the step tag), so no state
     is lost or read late. Judged by the commands' tags and the node's own counters (/diagnostics: commands
     answered, watchdog_cycles): every command received is an answer (the first with its tag) or a watchdog
     ramp command (repeating the tag of the last answer); a ramp in the middle of the burst (this process
-    stalled 50 ms between two states) is told apart by its tag and counted, never taken for the last one."""
+    stalled WATCHDOG between two states) is told apart by its tag and counted, never taken for the last one."""
     import time
 
     from diagnostic_msgs.msg import DiagnosticArray
@@ -60,7 +64,7 @@ def test_watchdog_ramps_the_command_to_zero_when_states_stop(tmp_path):
     diag = []  # the node's counters, one dict per /diagnostics status
     with Graph(log_dir=tmp_path / "logs") as g:
         g.start_node("controller", CONTROLLER, expect_exit=False,
-                     params={"max_state_age": 0.0, "warn_period": 0.0, "watchdog_timeout": 0.05,
+                     params={"max_state_age": 0.0, "warn_period": 0.0, "watchdog_timeout": WATCHDOG,
                              "state_reliability": "reliable", "command_depth": 1000})
         g.wait_for_output("controller", "ready", timeout=TIMEOUT)
         rel = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)

@@ -118,7 +118,8 @@ def _run(tmp_path, fifo: bool, controller: dict | None = None):
         until(lambda: _last_progress(g) > (k_thaw + 100) * DT,
               f"the thawed recorder to record states stamped after the thaw (step {k_thaw} + 100)")
         rc = g.stop("bridge", timeout=30.0)
-        assert rc == 0, f"bridge exit code {rc} (a negative code is a signal: -24 SIGXCPU, -9 SIGKILL = RLIMIT_RTTIME)"
+        assert rc == 0, (f"bridge exit code {rc} (a negative code is a signal: -24 SIGXCPU, -9 SIGKILL = RLIMIT_RTTIME)"
+                         f"\n--- bridge log ---\n{g.nodes['bridge'].tail()}")
         assert g.stop("recorder", timeout=30.0) == 0
     summary = json.loads((run / "bridge.json").read_text())
     from adbsmc_ros.experiments.bags import read_topics
