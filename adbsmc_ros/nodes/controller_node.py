@@ -81,8 +81,10 @@ CONTROLLER_NODE_SCHEMA = Schema(
         Param("wait_for_subscribers", int, 0, "", "answer no state until the reference and internals topics have at "
               "least this many subscribers (a recorder; 0: don't wait)", lo=0, hi=100),
         Param("warn_period", float, 1.0, "s", "throttle period of warnings about rejected states", lo=0.0),
-        Param("diagnostics_period", float, 0.1, "s", "period (wall) of this node's /diagnostics status: WARN while "
-              "the watchdog ramps or the law fails, OK otherwise (0: none)", lo=0.0, hi=60.0),
+        Param("diagnostics_period", float, 0.1, "s", "period (wall) of this node's /diagnostics status: WARN for as "
+              "long as no state has been answered within watchdog_timeout (within one period with the watchdog "
+              "off), when the watchdog ramped or the law failed since the last status, OK otherwise (0: none)",
+              lo=0.0, hi=60.0),
         Param("diagnostics_topic", str, "/diagnostics", description="diagnostic_msgs/DiagnosticArray output"),
         Param("state_topic", str, "/joint_states", description="sensor_msgs/JointState input"),
         Param("command_topic", str, "/effort_controller/commands",
@@ -241,10 +243,14 @@ class ControllerNode:
         self.msg_int = None  # laid out at the first answer (the controller's internals are known then)
         self.ready_to_answer = p.wait_for_subscribers == 0
         self.commands = 0
+        self.published = 0  # every command message sent: answers, repeats, watchdog ramp, disabled answers
         self.watchdog_cycles = 0
         self.last_answer_wall = None
         use_sim_time = bool(node.get_parameter("use_sim_time").value)
         self.watchdog_timeout = (0.0 if use_sim_time else 0.01) if p.watchdog_timeout < 0 else p.watchdog_timeout
+        # the status calls the state stream lost after this much wall time without an answered state: the
+        # watchdog's timeout, or with the watchdog off one status period (a 1 kHz loop that skipped ~100 cycles)
+        self.stale_after = self.watchdog_timeout if self.watchdog_timeout > 0.0 else p.diagnostics_period
         if self.watchdog_timeout > 0.0:
             from rclpy.clock import Clock, ClockType
 
@@ -291,31 +297,64 @@ class ControllerNode:
             return  # already at zero: the forward controller holds 0, nothing more to send
         self.v_cmd[:] = self.loop.smooth.ramp_down()
         self.pub_cmd.publish(self.msg_cmd.to_bytes())
+        self.published += 1
         self.watchdog_cycles += 1
         self.log.warning(f"no state answered for {self.watchdog_timeout * 1e3:.0f} ms: ramping the torque to 0",
                          throttle_duration_sec=self.p.warn_period)
 
+    def stream_status(self, now: float | None = None) -> tuple[float | None, bool, str]:
+        """(state age [s] or None before the first answer, lost, ramp) of the state stream, wall clock.
+
+        ``lost``: no state answered for ``stale_after`` (the watchdog's timeout; one status period with
+        the watchdog off). ``ramp``: ``none`` while states arrive; once lost, ``ramping`` (the watchdog
+        is taking the held torque to 0), ``at_zero`` (it did: 0 is held) or ``off`` (no watchdog: the
+        robot holds the last torque)."""
+        if self.last_answer_wall is None:
+            return None, False, "none"
+        age = (time.monotonic() if now is None else now) - self.last_answer_wall
+        if age < self.stale_after:
+            return age, False, "none"
+        if self.watchdog_timeout <= 0.0:
+            return age, True, "off"
+        return age, True, "ramping" if np.any(self.loop.smooth.state.tau) else "at_zero"
+
     def _publish_diagnostics(self) -> None:
-        """/diagnostics: ``adbsmc_controller: control loop`` — WARN when the watchdog ramped the command
-        or the law failed since the last status (what an operator must see), OK otherwise."""
+        """/diagnostics: ``adbsmc_controller: control loop`` — WARN for as long as the state stream is
+        lost (:meth:`stream_status`), and when the watchdog ramped or the law failed since the last
+        status; OK otherwise (docs/nodes.md "Status")."""
         from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 
         now = (self.watchdog_cycles, self.loop.law_failures)
         ramped, failed = now[0] > self._diag_last[0], now[1] > self._diag_last[1]
         self._diag_last = now
+        age, lost, ramp = self.stream_status()
+        tau = self.loop.smooth.state.tau
         st = DiagnosticStatus(name=f"{NODE_NAME}: control loop", hardware_id=self.p.controller)
-        if ramped or failed:
+        problems = []
+        if lost:
+            held = {"ramping": "the watchdog ramps the torque to 0", "at_zero": "the watchdog holds 0 N·m",
+                    "off": f"watchdog off: the last torque ({float(np.linalg.norm(tau)):.3f} N·m) is held"}[ramp]
+            problems.append(f"no state answered for {age:.3f} s: {held}")
+        elif ramped:
+            problems.append("watchdog: no state answered for a while, torque ramped towards 0 (states resumed)")
+        if failed:
+            problems.append("control law failed: torque ramped towards 0")
+        if problems:
             st.level = DiagnosticStatus.WARN
-            st.message = ", ".join(m for m, on in (("watchdog: no state answered, torque ramped towards 0", ramped),
-                                                   ("control law failed: torque ramped towards 0", failed)) if on)
+            st.message = ", ".join(problems)
         else:
             st.level = DiagnosticStatus.OK
             st.message = "running" if self.commands else "waiting for states"
         rej = self.loop.rejected
-        values = {"commands": self.commands, "watchdog_cycles": now[0], "law_failures": now[1],
+        last = self.loop.last_ns
+        values = {"commands": self.commands, "commands_published": self.published,
+                  "last_step": "none" if last is None else step_of_stamp(last, self.dt_ns),
+                  "state_age_s": "never" if age is None else f"{age:.3f}", "ramp": ramp,
+                  "watchdog_timeout_s": f"{self.watchdog_timeout:g}", "tau_held_norm": f"{float(np.linalg.norm(tau)):.3f}",
+                  "watchdog_cycles": now[0], "law_failures": now[1],
                   "states_invalid": rej["invalid"], "states_stale": rej["stale"], "states_repeated": rej["duplicate"],
                   "virtual_rejected": self.virtual_rejected, "restarts": self.restarts,
-                  "tau_max_abs": f"{float(np.abs(self.loop.smooth.state.tau).max()):.3f}"}
+                  "tau_max_abs": f"{float(np.abs(tau).max()):.3f}"}
         st.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
         msg = self._DiagnosticArray()
         msg.header.stamp = self.node.get_clock().now().to_msg()
@@ -354,6 +393,7 @@ class ControllerNode:
         if self.p.tag_step:
             write_tag(self.msg_cmd, step_of_stamp(stamp_ns(msg.header.stamp), self.dt_ns))
         self.pub_cmd.publish(self.msg_cmd.to_bytes())
+        self.published += 1
         self.last_answer_wall = time.monotonic()
 
     def _on_raw_virtual(self, raw: bytes) -> None:
@@ -408,6 +448,7 @@ class ControllerNode:
                 # command again, the law not stepped twice (counted in states_repeated; the recorder skips
                 # the byte-identical repeat)
                 self.pub_cmd.publish(self.msg_cmd.to_bytes())
+                self.published += 1
                 if self.loop.answered == 1:
                     self.pub_ref.publish(self.msg_ref.to_bytes())
                     self.pub_int.publish(self.msg_int.to_bytes())
@@ -419,6 +460,7 @@ class ControllerNode:
         if self.p.tag_step:
             write_tag(self.msg_cmd, step_of_stamp(t_ns, self.dt_ns))
         self.pub_cmd.publish(self.msg_cmd.to_bytes())
+        self.published += 1
         self.commands += 1
         self.last_answer_wall = time.monotonic()
         if self.commands == 1 and self.loop.start_error > self.p.max_start_error:
