@@ -261,7 +261,9 @@ def test_bridge_killed_controller_ramps_to_zero_and_goes_quiet(tmp_path):
     seq = [tau for tag, tau in cmds if tag == K]
     ramp = [seq[0]] + [b for a, b in zip(seq, seq[1:]) if not np.array_equal(a, b)]
     expected = rate_bound_ramp(seq[0], RAMP_STEP)
-    assert len(expected) > 3, f"a torque of > 2 N·m to ramp from: the answer to state {K} is {seq[0]}"
+    # (the kill lands some steps after the > 2 N·m the probe saw: the answer to K is whatever the law
+    # sent then; the multi-cycle ramp is checked cycle by cycle in test_states_stop_… as well)
+    assert len(expected) > 1, f"a torque to ramp from: the answer to state {K} is {seq[0]}"
     assert len(ramp) == len(expected), (len(ramp), len(expected), ramp[-3:])
     for got, want in zip(ramp, expected):
         np.testing.assert_array_equal(got, want)  # same float operations: exact
@@ -335,7 +337,7 @@ def test_states_stop_status_warns_with_the_ramp_until_states_come_back(tmp_path,
     # the watchdog ramps at 25 N·m/s (0.025 N·m per 1 ms tick): ~5 N·m take ≥ 200 ticks, i.e. ≥ 4 status
     # periods of 0.05 s of the same executor — a status during the ramp is certain, whatever the load
     params = {"max_state_age": 0.0, "warn_period": 0.0, "diagnostics_period": 0.05, "smooth_start_rate": 25.0,
-              "command_depth": 100000}
+              "command_depth": 100000, "wait_for_subscribers": 1}
     params.update({"watchdog_timeout": 0.5} if watchdog == "on" else {"use_sim_time": True})
     off = list(HOME)
     off[0] += 0.3  # 0.3 rad off the reference on joint 1: the law asks for a large torque
@@ -351,6 +353,10 @@ def test_states_stop_status_warns_with_the_ramp_until_states_come_back(tmp_path,
             p.until(lambda: p.ctrl and p.ctrl[-1]["ramp"] == lost and int(p.ctrl[-1]["commands"]) == n,
                     f"a controller status with ramp {lost} after the last of {n} answered states")
             during = [s for s in p.ctrl if int(s["commands"]) == n]
+            published = int(p.ctrl[-1]["commands_published"])
+            p.until(lambda: len(p.cmds) >= published, f"the {published} commands the controller counts")
+            # the commands after the answer to state n - 1 keep its tag: the watchdog's ramp
+            ramp = [c for tag, c in p.cmds if tag == n - 1]
             after = p.statuses(3, "no state")
             assert g.nodes["controller"].running()
             # states again (continuing the stamps): OK once one was answered within the timeout
@@ -377,6 +383,13 @@ def test_states_stop_status_warns_with_the_ramp_until_states_come_back(tmp_path,
             assert s["level"] == WARN and 0.0 < _num(s, "tau_held_norm") <= held + 5e-4, s
         norms = [_num(s, "tau_held_norm") for s in ramping]
         assert norms == sorted(norms, reverse=True), norms  # the held torque falls
+        # cycle by cycle the rate bound's ramp from the answer to the last state (same float operations:
+        # exact), ending at exactly 0; byte-identical repeats would be answers to a state sent twice
+        ramp = [ramp[0]] + [b for a, b in zip(ramp, ramp[1:]) if not np.array_equal(a, b)]
+        expected = rate_bound_ramp(tau, 25.0 * 0.001)
+        assert len(ramp) == len(expected) > 40, (len(ramp), len(expected))
+        for got, want in zip(ramp, expected):
+            np.testing.assert_array_equal(got, want)
         for s in after:
             assert s["tau_held_norm"] == "0.000" and int(s["watchdog_cycles"]) > 0, s
     else:
