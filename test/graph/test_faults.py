@@ -15,6 +15,7 @@ import threading
 import time
 
 import numpy as np
+import pytest
 
 from adbsmc_ros.graph.supervisor import Graph
 
