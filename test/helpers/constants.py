@@ -12,3 +12,8 @@ PEER_REAL_TIME_FACTOR = 0.25
 
 #: s: node start-up on a loaded 2-core machine — a bound on a wait, never a rate or a verdict
 START_TIMEOUT = 120.0
+
+#: every node executable (both bridges, controller, injector, recorder) -> its Python module
+NODE_MODULES = {"mujoco_bridge": "sim_bridge.mujoco_bridge", "fci_bridge": "adbsmc_ros.hardware.fci_bridge",
+                "adbsmc_controller": "adbsmc_ros.nodes.controller_node",
+                "disturbance_injector": "adbsmc_ros.nodes.injector_node", "bag_recorder": "adbsmc_ros.nodes.recorder_node"}

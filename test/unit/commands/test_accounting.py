@@ -13,6 +13,7 @@ from adbsmc_ros.bench import accounting as acc
 from adbsmc_ros.bench import record as bench
 from adbsmc_ros.bench import measures
 
+
 MS = 1_000_000  # ns
 
 
@@ -204,18 +205,3 @@ def test_what_selects_stages_and_groups_in_run_order():
     assert set(bench.parse_what("default")) == set(bench.STAGES) - {"profile"}
     with pytest.raises(ValueError, match="unknown stage 'nope'"):
         bench.parse_what("echo,nope")
-
-
-@pytest.mark.graph
-def test_echo_floor_reports_its_window_and_both_processes_cpu(tmp_path):
-    """The real two-process echo for 1 s: every ping is accounted (answered or lost), the JSON carries
-    the measured window, and both processes' CPU over it is found (> 0: they ran). No timing judged."""
-    import json
-
-    e = measures.echo_floor(1.0, str(tmp_path))
-    assert e["pings"] == 1000
-    raw = json.loads((tmp_path / "echo_events.json").read_text())
-    assert raw["answered"] + raw["lost"] == raw["pings"] == 1000
-    assert raw["t_first_ns"] < raw["t_last_ns"]
-    cpu = e["cpu_us_per_round_trip"]
-    assert cpu["ping"] > 0 and cpu["pong"] > 0 and cpu["total"] == pytest.approx(cpu["ping"] + cpu["pong"])

@@ -2,8 +2,6 @@
 warning in the nodes), or a start-up error naming the parameter (exit 2)."""
 from __future__ import annotations
 
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -12,7 +10,10 @@ from adbsmc_ros.core.control_loop import ControlLoop, StateRejected
 from adbsmc_ros.core.models import PANDA_ARM_JOINTS
 from helpers import msgs
 
+
 HOME = [0.0, -0.785398163397, 0.0, -2.356194490192, 0.0, 1.570796326795, 0.785398163397]
+
+
 PANDA = list(PANDA_ARM_JOINTS)
 
 
@@ -86,56 +87,6 @@ def test_bad_virtual_disturbance_is_rejected(loop_factory, values, words):
     assert np.all(loop.tau_virtual == 1.0)  # the last valid one is kept
 
 
-# -- parameter files: a clear start-up error naming the parameter (exit 2) ----------------------------
-
-BRIDGE, CONTROLLER, INJECTOR = "sim_bridge.mujoco_bridge", "adbsmc_ros.nodes.controller_node", \
-    "adbsmc_ros.nodes.injector_node"
-CASES = [
-    ("bridge unknown key", BRIDGE, "mujoco_bridge", {"timing_mode": "lockstep"}, "'timing_mode'"),
-    ("bridge wrong type", BRIDGE, "mujoco_bridge", {"n_substeps": "two"}, "'n_substeps'"),
-    ("bridge out of range", BRIDGE, "mujoco_bridge", {"control_dt": 0.5}, "'control_dt'"),
-    ("bridge wrong length", BRIDGE, "mujoco_bridge", {"q0": [0.0] * 6}, "'q0'"),
-    ("bridge inconsistent limits", BRIDGE, "mujoco_bridge", {"q_min": [3.0] * 7}, "'q_min'"),
-    ("bridge q0 outside limits", BRIDGE, "mujoco_bridge", {"q0": [0.0] * 7}, "'q0'"),
-    ("bridge physics_dt", BRIDGE, "mujoco_bridge", {"physics_dt": 0.0003}, "physics_dt"),
-    ("bridge reflex thresholds", BRIDGE, "mujoco_bridge", {"cartesian_reflex_lower": [50.0] * 6},
-     "cartesian_reflex_lower"),
-    ("bridge unknown body", BRIDGE, "mujoco_bridge", {"wrench_default_body": "gripper"}, "'wrench_default_body'"),
-    ("controller unknown key", CONTROLLER, "adbsmc_controller", {"adbsmc": {"alpah": [1.0] * 7}}, "adbsmc.alpah"),
-    ("controller wrong type", CONTROLLER, "adbsmc_controller", {"tau_max": "87"}, "'tau_max'"),
-    ("controller gain out of range", CONTROLLER, "adbsmc_controller", {"adbsmc": {"gamma2": 2.0}}, "gamma"),
-    ("controller duplicate joints", CONTROLLER, "adbsmc_controller", {"joint_names": ["a"] * 7}, "'joint_names'"),
-    ("injector inconsistent dt", INJECTOR, "disturbance_injector", {"control_dt": 0.002}, "sample_dt"),
-    ("injector unknown scenario key", INJECTOR, "disturbance_injector",
-     {"scenario": "impact", "impact_forse": 1.0}, "'impact_forse'"),
-]
-
-
-@pytest.mark.graph
-def test_bad_parameter_files_stop_each_node_naming_the_parameter(tmp_path):
-    import yaml
-
-    from adbsmc_ros.graph.supervisor import Graph
-
-    procs = []
-    with Graph(log_dir=str(tmp_path / "logs")) as g:  # only for its private-domain environment
-        for i, (case, module, node, params, words) in enumerate(CASES):
-            path = tmp_path / f"case{i}.yaml"
-            path.write_text(yaml.safe_dump({node: {"ros__parameters": params}}), encoding="utf-8")
-            procs.append((case, words, subprocess.Popen([sys.executable, "-m", module, "--ros-args", "--params-file",
-                                                         str(path)], env=g.env, stdout=subprocess.PIPE,
-                                                        stderr=subprocess.PIPE, text=True)))
-            if len(procs) % 4 == 0:  # a few at a time: 2 cores
-                for p in procs[-4:]:
-                    p[2].wait(timeout=120)
-        for case, words, p in procs:
-            out, err = p.communicate(timeout=120)
-            assert p.returncode == 2, (case, p.returncode, err[-1500:])
-            assert words in err and "invalid parameter" in err, (case, err[-1500:])
-
-
-# -- the bridge's disturbance inputs (sim_bridge/inputs.py) -------------------------------------------
-
 def test_disturbance_torque_checks():
     from sim_bridge.inputs import InputRejected, check_disturbance_torque
 
@@ -173,8 +124,6 @@ def test_warned_body_names_are_bounded():
     assert sum(firsts) == 16 and len(w) == 16 and w.overflow == 1000 - 16
     assert not w.first("body0")  # already warned: not again
 
-
-# -- the injector's state input (an in-process disturbance_injector node, its callback called directly) --
 
 @pytest.fixture
 def injector(monkeypatch):
@@ -279,8 +228,6 @@ def test_injector_counts_an_undecodable_state_buffer_as_invalid(injector):
     obj._on_raw_state(good)
     assert [tag for tag, _ in published] == [3] and obj.state_reader.fast == 1
 
-
-# -- the controller's max_state_age rule (against the node clock) -------------------------------------
 
 def test_states_older_than_max_state_age_get_no_command():
     """``max_state_age`` = 0.1 s: a state stamped more than 0.1 s before the node clock's now is
