@@ -13,9 +13,10 @@ import time
 SUBPROTOCOLS = ["foxglove.sdk.v1", "foxglove.websocket.v1"]
 
 
-def collect(url: str, topics, until, timeout: float = 30.0):
+def collect(url: str, topics, until, timeout: float = 30.0, subscribed=None):
     """Subscribe to ``topics``; return ``({topic: [(log_time_ns, payload_bytes)]}, {channel_id: channel})``
-    once ``until(received)`` is true, the server closes, or ``timeout`` (a bound on the wait) passes."""
+    once ``until(received)`` is true, the server closes, or ``timeout`` (a bound on the wait) passes.
+    ``subscribed`` (a threading.Event) is set once a subscription to every topic has been sent."""
     from websockets.exceptions import ConnectionClosed
     from websockets.sync.client import connect
 
@@ -39,6 +40,8 @@ def collect(url: str, topics, until, timeout: float = 30.0):
                             subs[next_id] = c["id"]
                             ws.send(json.dumps({"op": "subscribe", "subscriptions": [{"id": next_id, "channelId": c["id"]}]}))
                             next_id += 1
+                    if subscribed is not None and {chans[c]["topic"] for c in subs.values()} >= set(got):
+                        subscribed.set()
             elif m and m[0] == 1:
                 sub, log_time = struct.unpack_from("<IQ", m, 1)
                 got[chans[subs[sub]]["topic"]].append((log_time, bytes(m[13:])))

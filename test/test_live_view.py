@@ -66,28 +66,49 @@ def _check_equal(received, expected):
         assert log_time == st, "logged at the header stamp"
 
 
+def _message_count(bag, topics):
+    from rosbags.rosbag2 import Reader
+
+    with Reader(bag) as reader:
+        return sum(c.msgcount for c in reader.connections if c.topic in topics)
+
+
 def test_bag_served_over_foxglove_websocket_equals_the_bag():
+    """Every state arrives by design, however fast client and server run: playback starts once the client
+    subscribed (wait_client), the server's per-client backlog holds the whole bag (a client that reads slower
+    than the 4x playback falls behind, nothing is dropped), and the server keeps serving until the client has
+    every state (hold); the server's own count of what it sent is the bag's."""
     from adbsmc_ros.experiments.live import HOST, serve_bag
 
     expected, _raw = _bag_states(BAG)
-    ready, stop, port = threading.Event(), threading.Event(), {}
+    topics = ["/joint_states", "/diagnostics"]
+    n_messages = _message_count(BAG, topics)
+    ready, stop, port, played = threading.Event(), threading.Event(), {}, threading.Event()
     result = {}
 
+    def log(line, *a, **k):
+        if "end of the bag" in str(line):
+            played.set()
+
     def serve():
-        result["sent"] = serve_bag(BAG, port=0, rate=4.0, wait_client=True, topics=["/joint_states", "/diagnostics"],
-                                   log=lambda *a: None, stop=stop,
+        result["sent"] = serve_bag(BAG, port=0, rate=4.0, wait_client=True, topics=topics,
+                                   log=log, stop=stop, backlog=n_messages, hold=True,
                                    ready=lambda s: (port.update(port=s.port), ready.set()))
 
     th = threading.Thread(target=serve, daemon=True)
     th.start()
     try:
-        assert ready.wait(30), "the server did not start"
+        assert ready.wait(120), "the server did not start listening within 120 s"
         assert HOST == "127.0.0.1"
+        # (the timeout bounds the wait only: the client returns once it has every state)
         got, chans = foxglove_client.collect(f"ws://{HOST}:{port['port']}", ["/joint_states"],
-                                             lambda g: len(g["/joint_states"]) >= len(expected), timeout=60)
+                                             lambda g: len(g["/joint_states"]) >= len(expected), timeout=200)
+        assert played.wait(60), "the server did not reach the end of the bag within 60 s"
     finally:
         stop.set()
-        th.join(30)
+        th.join(60)
+    assert not th.is_alive(), "the bag server did not stop within 60 s of stop"
+    assert result["sent"] == n_messages, f"the server sent {result['sent']} of the bag's {n_messages} messages"
     js = [c for c in chans.values() if c["topic"] == "/joint_states"]
     assert js and js[0]["encoding"] == "cdr" and js[0]["schemaEncoding"] == "ros2msg"
     assert js[0]["schemaName"] == "sensor_msgs/msg/JointState" and "float64[] position" in js[0]["schema"]
@@ -198,32 +219,43 @@ def test_foxglove_layout_names_topics_and_fields_that_exist():
 @pytest.mark.slow
 def test_adbsmc_run_with_foxglove_and_video(tmp_path):
     """`adbsmc run --foxglove --video` end to end (5 s lockstep): a client connected during the run gets
-    /joint_states equal to what the run's bag holds; the run writes report.html and a video of 30 frames per second."""
+    /joint_states equal to what the run's bag holds, and no more than the relay counted as forwarded; the run
+    writes report.html and a video of 30 frames per second.
+
+    The run cannot end before the client is there, however fast it goes: run_graph reports the relay's
+    readiness through ``log`` before it starts the controller (no state is published before the controller
+    answers), and ``log`` returns only once the client has subscribed."""
     from adbsmc_ros.experiments.run import run_graph
 
-    port, ready, got = {}, threading.Event(), {}
+    port, ready, subscribed, got = {}, threading.Event(), threading.Event(), {}
 
     def log(line, *a, **k):
         m = re.search(r"ready: foxglove relay on ws://127\.0\.0\.1:(\d+)", str(line))
         if m:
             port["p"] = int(m.group(1))
             ready.set()
+            # hold the run here (the controller not started yet) until the client subscribed /joint_states
+            assert subscribed.wait(180), "the Foxglove client did not subscribe to the relay within 180 s"
 
     def client():
-        if ready.wait(120):
+        if ready.wait(240):
             got["r"], _ = foxglove_client.collect(f"ws://127.0.0.1:{port['p']}", ["/joint_states"], lambda r: False,
-                                                  timeout=180)
+                                                  timeout=280, subscribed=subscribed)
 
     th = threading.Thread(target=client, daemon=True)
     th.start()
     out = tmp_path / "run"
-    # 5 s: on an idle machine a 1 s lockstep run (~0.8 s wall) ended before the client had subscribed
     run_graph("adbsmc", "impact", 5.0, "lockstep", str(out), log=log, video=True, foxglove_port=0)
-    th.join(60)
+    th.join(60)  # the relay stopped with the run: the server closed the connection
+    assert not th.is_alive(), "the client did not see the relay's server close within 60 s of the run's end"
     expected, _raw = _bag_states(str(out / "bag"))
     received = got["r"]["/joint_states"]
     assert received, "the client received no state"
     _check_equal(received, expected)
+    # the relay's own count (printed when stopped): the client got nothing it did not forward
+    fwd = re.search(r"forwarded .*?/joint_states (\d+)", (out / "logs" / "foxglove.log").read_text(encoding="utf-8"))
+    assert fwd, "the relay did not report what it forwarded"
+    assert 0 < len(received) <= int(fwd.group(1)), (len(received), fwd.group(0))
     assert (out / "report.html").stat().st_size > 1_000_000
     # the controller waited for the recorder as well as the relay (wait_for_subscribers + 1): its first
     # answer, to state 0, is in the bag (with the relay counted as "the" subscriber it was not: 41 ms lost)

@@ -39,9 +39,14 @@ def _listener():
 
 
 def serve_bag(bag: str, port: int = PORT, rate: float = 1.0, loop: bool = False, wait_client: bool = False,
-              topics=None, log=print, stop: threading.Event | None = None, ready=None) -> int:
+              topics=None, log=print, stop: threading.Event | None = None, ready=None, backlog: int | None = None,
+              hold: bool = False) -> int:
     """Serve ``bag``'s messages over the Foxglove WebSocket protocol until the end (or ``stop``);
-    return how many messages were logged. ``ready(server)`` is called once the server listens."""
+    return how many messages were logged. ``ready(server)`` is called once the server listens. ``backlog``:
+    messages the server buffers per client before it drops the oldest (default the SDK's 1024; a client
+    that must get every message of the bag, however slow it reads, needs at least the bag's count); ``hold``:
+    after the last message keep serving until ``stop`` is set (what is still buffered for a slow client goes
+    out; without it the server stops 0.5 s after the last message)."""
     import foxglove
     from rosbags.rosbag2 import Reader
 
@@ -57,7 +62,7 @@ def serve_bag(bag: str, port: int = PORT, rate: float = 1.0, loop: bool = False,
         conns = [c for c in reader.connections if topics is None or c.topic in topics]
         chans = {c.id: channel_for(c.topic, c.msgtype, ctx, c.msgdef.data if c.msgdef and c.msgdef.data else None)
                  for c in conns}
-        server = start_server(port, f"adbsmc bag {os.path.basename(os.path.abspath(bag))}", ctx, listener)
+        server = start_server(port, f"adbsmc bag {os.path.basename(os.path.abspath(bag))}", ctx, listener, backlog)
         try:
             log(f"adbsmc live: serving {bag} on ws://{HOST}:{server.port} ({len(chans)} topics); in Foxglove: "
                 f"Open connection → Foxglove WebSocket → ws://{HOST}:{server.port}; layout docs/foxglove_layout.json")
@@ -86,7 +91,12 @@ def serve_bag(bag: str, port: int = PORT, rate: float = 1.0, loop: bool = False,
                     sent += 1
                 if not loop:
                     break
-            time.sleep(0.5)  # let the last messages go out
+            if hold:
+                log(f"adbsmc live: end of the bag ({sent} messages); serving until stopped")
+                while not stop.wait(0.1):  # the caller says when its client has everything
+                    pass
+            else:
+                time.sleep(0.5)  # let the last messages go out
         finally:
             server.stop()
     log(f"adbsmc live: {sent} messages served")

@@ -31,11 +31,13 @@ def channel_for(topic: str, msgtype: str, context, msgdef: str | None = None):
     return foxglove.Channel(topic, schema=schema, message_encoding="cdr", context=context)
 
 
-def start_server(port: int, name: str, context, listener=None):
-    """A Foxglove WebSocket server on 127.0.0.1:``port`` (0: any free port; ``server.port`` tells)."""
+def start_server(port: int, name: str, context, listener=None, backlog: int | None = None):
+    """A Foxglove WebSocket server on 127.0.0.1:``port`` (0: any free port; ``server.port`` tells).
+    ``backlog``: messages buffered per client before the oldest is dropped (the SDK's default, 1024, if None)."""
     import foxglove
 
-    return foxglove.start_server(name=name, host=HOST, port=int(port), context=context, server_listener=listener)
+    return foxglove.start_server(name=name, host=HOST, port=int(port), context=context, server_listener=listener,
+                                 message_backlog_size=None if backlog is None else int(backlog))
 
 
 def header_stamp_ns(raw: bytes) -> int | None:
