@@ -2,10 +2,13 @@
 
 * lockstep: the test controller closes the loop for 2 s of sim time — exactly 2000 states and 2000
   commands on both sides — and a second run reproduces the trajectory bit for bit;
-* lockstep, controller SIGKILLed mid-run: ``communication_constraints_violation`` exactly at the 20th
-  missed step, then the bridge stops waiting and finishes ``duration`` quickly;
+* lockstep, controller gone mid-run (it exits after a fixed number of states): ``communication_constraints_
+  violation`` exactly at the 20th missed step, then the bridge stops waiting and finishes ``duration``;
 * realtime: SIGKILL of the controller mid-run ends in ``communication_constraints_violation`` with the
   arm braked and every published state finite (nothing about when: that depends on the load);
+
+No verdict here depends on how fast the machine runs: the tests wait for events (a node's log line, the
+states a listener received) and judge the nodes' summaries; a wall-clock timeout only bounds a wait.
 * invalid parameters stop the node with a non-zero exit code and a message naming the parameter.
 
 Each test runs its processes inside :class:`adbsmc_ros.experiments.graph.Graph`, which stops them
@@ -81,30 +84,35 @@ def test_lockstep_exact_counts_and_deterministic(tmp_path):
 
 
 def test_lockstep_controller_killed_stops_waiting(tmp_path):
-    """Lockstep, SIGKILL of the controller: the violation on exactly the 20th missed step, then no waiting.
+    """Lockstep, the controller gone mid-run: the violation on exactly the 20th missed step, then no waiting.
 
     The deterministic counterpart of the realtime kill test: lockstep counts one miss per step (each
     after ``command_timeout``), so the error is raised 20 steps after the last command used; the
     remaining steps then run without waiting (counted in misses_without_wait), not 0.05 s per step.
+    The controller leaves after answering ``stop_after`` states (pd_hold ``max_states``: it exits): where
+    it stops is fixed by the node, not by when this test would act — a kill after a wall-clock sleep
+    could come after the bridge's last step on a loaded machine (or an idle one).
     """
     duration, timeout = 4.0, 0.05
     n = round(duration / DT)
+    stop_after = 500  # states the controller answers, then exits (well before n - 2 * FCI_MAX_MISSES)
     run = tmp_path / "lockstep_kill"
     with Graph(log_dir=run / "logs") as g:
         g.start_node("bridge", BRIDGE, params={
             "timing": "lockstep", "duration": duration, "command_timeout": timeout, "start_timeout": 60.0,
             "summary_path": str(run / "bridge.json")})
-        g.start_node("controller", CONTROLLER, **PD_HOLD, expect_exit=False)
-        g.wait_for_output("bridge", "lockstep running", timeout=60)
-        time.sleep(0.3)  # ~500 steps at the measured 1.5–2 k steps/s
-        assert g.nodes["bridge"].running(), "the bridge ended before the controller was killed; raise duration"
-        g.forget_failure("controller")
-        g.signal("controller", signal.SIGKILL)
-        g.wait("bridge", timeout=120)
+        g.start_node("controller", CONTROLLER, **PD_HOLD, params={"max_states": stop_after})
+        assert g.wait("controller", timeout=300) == 0  # it answered stop_after states and left
+        counts = re.search(r"(\d+) states, (\d+) commands", g.nodes["controller"].output())
+        assert counts, g.nodes["controller"].tail()
+        answered = int(counts.group(2))
+        assert int(counts.group(1)) == answered >= stop_after, counts.group(0)
+        g.wait("bridge", timeout=300)
     s = json.loads((run / "bridge.json").read_text())
     assert s["steps"] == n and s["states_published"] == n, s
     last = s["last_command_step"]
-    assert last is not None and last < n - 2 * FCI_MAX_MISSES, f"the controller was killed too late: {s}"
+    # it answered states 0 .. answered - 1; its last answer may die with its process undelivered: one step earlier
+    assert last is not None and answered - 2 <= last <= answered - 1 < n - 2 * FCI_MAX_MISSES, (answered, s)
     events = s["error_events"]
     assert [e["error"] for e in events] == ["communication_constraints_violation"], events
     assert events[0]["step"] - events[0]["last_command_step"] == FCI_MAX_MISSES, events
@@ -120,22 +128,57 @@ def test_lockstep_controller_killed_stops_waiting(tmp_path):
     # the exact fake-clock time of it is in test_fci_loop.py)
 
 
-def _realtime_kill_run(run, duration: float) -> tuple[dict, dict]:
+def _realtime_kill_run(run) -> tuple[dict, dict]:
+    """A realtime bridge that runs until stopped, a controller SIGKILLed once the bridge says (/diagnostics)
+    that it runs on its commands, states recorded here (best effort, as the realtime bridge publishes them)
+    until one stamped after the FCI error came: the bridge is stopped only then. Every step of it waits for
+    an event, none for a time (the timeouts bound the waits)."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import JointState
+
+    rec = {"stamp_ns": [], "position": [], "velocity": [], "effort": []}
+    status = {}
+    best_effort = QoSProfile(depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST)
     with Graph(log_dir=run / "logs") as g:
-        g.start_node("bridge", BRIDGE, params={
-            "timing": "realtime", "duration": duration, "summary_path": str(run / "bridge.json")})
-        g.start_node("listener", CONTROLLER, **PD_HOLD, params={"publish": False, "record_path": str(run / "states.npz"),
-                                                              "listen_reliability": "best_effort"},  # realtime: best effort
-                     expect_exit=False)
-        g.start_node("controller", CONTROLLER, **PD_HOLD, expect_exit=False)
-        g.wait_for_output("controller", "first state received", timeout=30)
-        time.sleep(0.5)  # the loop runs for a while
-        assert g.nodes["bridge"].running(), "the bridge ended before the controller was killed; raise duration"
-        g.forget_failure("controller")
-        g.signal("controller", signal.SIGKILL)
-        g.wait("bridge", timeout=60)
-        g.stop("listener")
-    return json.loads((run / "bridge.json").read_text()), dict(np.load(run / "states.npz"))
+        with g.participant("listener") as (node, ex):
+            def on_state(m):
+                rec["stamp_ns"].append(m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec)
+                for key in ("position", "velocity", "effort"):
+                    rec[key].append(np.array(getattr(m, key), dtype=float))
+
+            def on_diag(m):
+                for st in m.status:
+                    if st.name == "mujoco_bridge: FCI":
+                        status.update({kv.key: kv.value for kv in st.values})
+
+            def spin_until(done, what, timeout=120.0):
+                deadline = time.monotonic() + timeout
+                while not done():
+                    assert time.monotonic() < deadline, f"waited {timeout:g} s for {what}"
+                    g.check()
+                    ex.spin_once(timeout_sec=0.05)
+
+            node.create_subscription(JointState, "/joint_states", on_state, best_effort)
+            node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, best_effort)
+            # duration 0: until stopped — the kill can never come after the bridge's last step
+            g.start_node("bridge", BRIDGE, params={
+                "timing": "realtime", "duration": 0.0, "summary_path": str(run / "bridge.json")}, expect_exit=False)
+            g.start_node("controller", CONTROLLER, **PD_HOLD, expect_exit=False)
+            spin_until(lambda: status.get("robot_mode") == "Move" and int(status.get("commands_used", 0)) > 0,
+                       "the bridge's /diagnostics to report mode Move with commands used")
+            g.forget_failure("controller")
+            g.signal("controller", signal.SIGKILL)
+            k_error = int(g.wait_for_output("bridge", r"FCI error at step (\d+)", timeout=120).group(1))
+            spin_until(lambda: rec["stamp_ns"] and rec["stamp_ns"][-1] > (k_error + 10) * 1_000_000,
+                       f"a state stamped after the FCI error (step {k_error})")
+        g.stop("bridge")  # SIGINT: the bridge writes its summary
+    out = {k: np.array(v) for k, v in rec.items()}
+    return json.loads((run / "bridge.json").read_text()), out
+
+
+def last_error_step(s: dict) -> int:
+    return max([e["step"] for e in s["error_events"]] or [0])
 
 
 def test_realtime_controller_killed_raises_communication_violation(tmp_path):
@@ -147,9 +190,9 @@ def test_realtime_controller_killed_raises_communication_violation(tmp_path):
     load (the exact 20th-miss rule is unit-tested with a fake clock in test_fci_loop.py, and lockstep
     checks it in a real graph above); throughput and on-time figures belong to ``adbsmc bench``.
     """
-    duration = 4.0
-    s, rec = _realtime_kill_run(tmp_path / "run", duration)
-    assert s["steps"] == round(duration / DT) and s["states_published"] == s["steps"], s
+    s, rec = _realtime_kill_run(tmp_path / "run")
+    # stopped by SIGINT: state k may be out while step k has not run yet (one more state than steps)
+    assert s["steps"] > last_error_step(s) and s["steps"] <= s["states_published"] <= s["steps"] + 1, s
     assert s["first_command_step"] is not None, s
     events = s["error_events"]
     assert events and all(e["error"] == "communication_constraints_violation" for e in events), events
