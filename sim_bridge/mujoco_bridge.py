@@ -110,6 +110,9 @@ BRIDGE_SCHEMA = Schema(
 )
 
 
+#: s (wall): how long a lockstep bridge waits at its end for its reliable readers to acknowledge every state
+ACK_TIMEOUT = 60.0
+
 #: parameters the running bridge applies when changed (ros2 param set); every other one is read_only
 DYNAMIC = ("success_rate_warn", "disturbance_torque_max", "disturbance_force_max", "disturbance_moment_max",
            "warn_period")
@@ -372,6 +375,24 @@ class MujocoBridge(BridgeFace):
             f"state {self.params.state_topic}, command {self.params.command_topic}")
         self.loop.run()
 
+    def wait_acknowledged(self, timeout_s: float = ACK_TIMEOUT) -> bool:
+        """Lockstep, after the last step: wait (at most ``timeout_s`` of wall time) until every reliable reader
+        of the loop's states, clock and truth has acknowledged all of them — a writer that exits takes what
+        it has not delivered with it, so a recorder running behind would lose the run's last steps. A dead
+        reader is unmatched when its lease ends; the bound covers a frozen one (logged, then the bridge exits)."""
+        import time
+
+        from rclpy.duration import Duration
+
+        pubs = [p for p in (self.pub_state, self.pub_clock, self.pub_truth) if p is not None]
+        deadline = time.monotonic() + timeout_s
+        while pubs and time.monotonic() < deadline:  # short slices: SIGINT is handled between them
+            pubs = [p for p in pubs if not p.wait_for_all_acked(Duration(nanoseconds=100_000_000))]
+        if pubs:
+            self.node.get_logger().warning(f"{', '.join(p.topic_name for p in pubs)}: a reliable reader did not "
+                                           f"acknowledge every sample within {timeout_s:g} s; exiting anyway")
+        return not pubs
+
     # -- summary ---------------------------------------------------------------------------
     def summary_extra(self) -> dict:
         """The simulator's summary keys besides the common ones (docs/ros_graph.md "Summary file"): ``sim_time``,
@@ -434,6 +455,8 @@ def _loop(bridge: MujocoBridge, executor) -> int:
     bridge.clock.executor = executor  # (node_main froze the start-up objects: gc.freeze)
     try:
         bridge.run()
+        if bridge.timing == "lockstep":  # the bag must be complete: the last steps reach every reliable reader
+            bridge.wait_acknowledged()
     except TimeoutError as exc:
         print(f"{NODE_NAME}: {exc}", file=sys.stderr)
         return 1

@@ -18,13 +18,28 @@ DURATION = 3.4  # s: the impact pulse (3.1 .. 3.15 s) lies inside
 Q_TOL = 1e-9  # rad: lockstep vs offline are the same floating-point pipeline (0 in practice), as for the Panda
 
 
+def _recorder_lost(bag) -> dict:
+    """The recorder's own loss accounting, from the bag's custom data (``adbsmc.lost``)."""
+    import yaml
+
+    meta = yaml.safe_load((bag / "metadata.yaml").read_text(encoding="utf-8"))["rosbag2_bagfile_information"]
+    return json.loads(meta["custom_data"]["adbsmc.lost"])
+
+
 def test_fr3_lockstep_graph_equals_offline(tmp_path):
+    """Every one of the 3400 steps must be in the bag, whatever the load — complete by design: every reliable
+    writer of the run keeps the whole run in its history (10000 samples: the bridge's states, the controller's
+    commands, reference and internals), so a recorder running seconds behind is repaired from it; the
+    controller lives until the recorder drained, and the lockstep bridge exits only once its readers
+    acknowledged every state. The recorder's own loss counter says nothing was lost."""
     from adbsmc_ros.experiments.offline_panda import run_offline
     from adbsmc_ros.experiments.run import run_graph
 
     g = run_graph("adbsmc", "impact", DURATION, "lockstep", str(tmp_path), config="fr3", log=None, plots_on=False)
     o = run_offline("adbsmc", "impact", duration=DURATION, config="fr3")
-    assert g.info["complete"], g.info["problems"]
+    lost = _recorder_lost(tmp_path / "bag")
+    assert lost["lost_total"] == 0, lost  # (topics with several writers, /diagnostics, are not judged by it)
+    assert g.info["complete"], (g.info["problems"], lost)
     summary = json.loads((tmp_path / "bridge.json").read_text())
     assert summary["joint_names"] == list(FR3_ARM_JOINTS)
     assert summary["current_errors"] == [] and summary["all_finite"] and summary["misses_timeout"] == 0

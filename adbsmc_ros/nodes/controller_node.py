@@ -76,7 +76,7 @@ CONTROLLER_NODE_SCHEMA = Schema(
               choices=("best_effort", "reliable")),
         Param("tag_step", bool, True, description="tag commands with the step they answer (the bridge's lockstep)"),
         Param("command_depth", int, 1, "", "KEEP_LAST depth of the command publisher (RELIABLE): 1 on hardware (no "
-              "stale torque queued); a lockstep graph with a recorder sets 1000, so that a recorder lagging behind "
+              "stale torque queued); a lockstep graph with a recorder sets 10000, so that a recorder lagging behind "
               "still gets every command", lo=1, hi=100000),
         Param("wait_for_subscribers", int, 0, "", "answer no state until the reference and internals topics have at "
               "least this many subscribers (a recorder; 0: don't wait)", lo=0, hi=100),
@@ -206,8 +206,13 @@ class ControllerNode:
         reliable1 = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
         reliable10 = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
         # reference and internals: a deep writer history, so that a reliable reader starved for a moment (the bag
-        # recorder while Python writes) still gets every sample resent
-        reliable_deep = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
+        # recorder while Python writes) still gets every sample resent — as deep as the lockstep bridge's states
+        # (ros/qos.py: 10 s at 1 kHz, more than one 3 s heartbeat at the fastest lockstep rate; with 1000 a
+        # recorder repaired only after a heartbeat lost references, and the bag aligned samples with them)
+        from adbsmc_ros.ros.qos import LOOP_DEPTH_LOCKSTEP
+
+        reliable_deep = QoSProfile(depth=LOOP_DEPTH_LOCKSTEP, reliability=ReliabilityPolicy.RELIABLE,
+                                   history=HistoryPolicy.KEEP_LAST)
         cmd_qos = QoSProfile(depth=p.command_depth, reliability=ReliabilityPolicy.RELIABLE,
                              history=HistoryPolicy.KEEP_LAST)
         self.pub_cmd = node.create_publisher(Float64MultiArray, p.command_topic, cmd_qos)
