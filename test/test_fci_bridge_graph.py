@@ -44,6 +44,10 @@ RATE_TOL = 1e-5
 TRACK_BOUND = 0.01
 #: rad: the other joints hold the start pose within this
 HOLD_BOUND = 0.01
+#: s of robot time without a command before fci_bridge ramps the torque to 0, in the runs that must track:
+#: long enough that no load stall of the controller ever reaches it (2 s robot time = 8 s of wall time at
+#: the peer's real-time factor); the ramp itself is tested with 0.05 s where the controller is killed
+COMMAND_TIMEOUT = 2.0
 
 
 def controller_params(**extra):
@@ -126,9 +130,9 @@ def _run_loop(tmp_path, peer, tag, duration, injector=None, ctrl_extra=None):
             g.start_node("injector", "adbsmc_ros.nodes.injector_node", params=injector, expect_exit=False)
             g.wait_for_output("injector", "ready:", timeout=60)
         g.wait_for_output("controller", "ready:", timeout=60)
-        _start_bridge(g, tmp, duration=duration, command_timeout=0.1,
+        _start_bridge(g, tmp, duration=duration, command_timeout=COMMAND_TIMEOUT,
                       wait_for_subscribers=2 if injector is None else 3)
-        g.wait("bridge", timeout=180)
+        g.wait("bridge", timeout=240)
         g.stop("controller")
         if injector is not None:
             g.stop("injector")
@@ -143,9 +147,12 @@ def test_fci_bridge_closed_loop_tracks_smooth_reference(tmp_path, franka_sim):
     rec, summary, log = _run_loop(tmp_path, franka_sim, "smooth", duration)
     assert summary["control_exceptions"] == 0, summary
     assert summary["commands_nonfinite"] == 0 and summary["nonfinite_written"] == 0
-    # robot time: the bridge ran `duration` of it, one state per cycle; the probe got nearly all of them
+    # robot time: the bridge ran `duration` of it, one state per cycle, every cycle answered in time or
+    # within the command timeout (never reached: the torque was the controller's all along)
     assert summary["robot_time"] - summary["robot_time_start"] >= duration
-    assert len(rec["t"]) >= 0.5 * duration / DT  # the Python probe drops some under load (KEEP_LAST)
+    assert summary["command_timeouts"] == 0, summary
+    # the probe's states (best effort: it may lose some under load; what it has is judged): the bridge's, in order
+    assert 0 < len(rec["t"]) <= summary["states_published"] and np.all(np.diff(rec["t"]) > 0)
     err_max, e, sel = _tracking(rec, 1.0)
     assert np.all(err_max[:2] < TRACK_BOUND), f"joints 1-2 max |e| {err_max[:2]} rad (bound {TRACK_BOUND})"
     assert np.all(err_max[2:] < HOLD_BOUND), f"joints 3-7 max |e| {err_max[2:]} rad (bound {HOLD_BOUND})"
@@ -257,12 +264,19 @@ def test_fci_bridge_controller_killed_ramp_comm_violation_recovery(tmp_path, fra
         bridge = g.nodes["bridge"]
         peer.enforce_comm_constraints_now(True)  # this session only (enforcing from the start would let
         # a load stall of the bridge abort the motion before the kill)
-        os.kill(bridge.pid, signal.SIGSTOP)  # the FCI client stalls: 150 cycles without a command
-        time.sleep(0.15 / rtf)
-        os.kill(bridge.pid, signal.SIGCONT)
-        g.wait_for_output("bridge", "torque control aborted", timeout=30)
+        # the FCI client stalls: nominally 150 cycles without a command (20 abort the motion). How many
+        # cycles franka-sim runs in a stall of wall time depends on the load: stall again, twice as long,
+        # until the bridge reports the abort (judged after 0.1 s of robot time, by the bridge's own log)
+        for attempt in range(5):
+            os.kill(bridge.pid, signal.SIGSTOP)
+            time.sleep(0.15 / rtf * 2 ** attempt)
+            os.kill(bridge.pid, signal.SIGCONT)
+            _wait_robot_time(g, peer, 0.1, f"clock_wait_stall{attempt}")
+            if "torque control aborted" in bridge.output():
+                break
+        assert "torque control aborted" in bridge.output(), "5 stalls of the bridge never aborted the motion"
         peer.enforce_comm_constraints_now(False)
-        time.sleep(0.3)
+        _wait_robot_time(g, peer, 0.1, "clock_wait_aborted")  # the states keep coming in Reflex
         out = g.start("call", [*peer.netns_prefix, sys.executable, PROBE, "call", "/fci_bridge/error_recovery"])
         assert g.wait("call", timeout=60) == 0
         answer = json.loads(out.output().strip().splitlines()[-1])
@@ -330,7 +344,7 @@ def test_fci_bridge_nan_and_wrong_size_never_reach_the_robot(tmp_path, franka_si
         g.start("good", [*franka_sim.netns_prefix, sys.executable, PROBE, "publish", "/effort_controller/commands",
                          "[0.5, 0, 0, 0, 0, 0, 0]", "5"])
         assert g.wait("good", timeout=60) == 0
-        time.sleep(0.5)
+        _wait_robot_time(g, peer=franka_sim, seconds=0.2)  # 200 robot cycles written with what was accepted
         g.stop("bridge")
         g.stop("probe")
         summary = json.loads((tmp / "bridge.json").read_text())

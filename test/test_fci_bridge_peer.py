@@ -47,7 +47,7 @@ CLIENT = textwrap.dedent("""
 
 def test_fci_bridge_peer_loopback_torque_loop(franka_sim):
     out = subprocess.run([*franka_sim.netns_prefix, sys.executable, "-c", CLIENT],
-                         capture_output=True, text=True, timeout=60)
+                         capture_output=True, text=True, timeout=240)  # bounds a hang only
     assert out.returncode == 0, out.stderr[-3000:]
     res = json.loads(out.stdout.strip().splitlines()[-1])
     assert res["mode"] == "RobotMode.Move"
@@ -94,7 +94,7 @@ def test_fci_bridge_peer_counts_the_robot_side_of_a_session(tmp_path):
     peer.start()
     try:
         out = subprocess.run([*peer.netns_prefix, sys.executable, "-c", CLIENT], capture_output=True, text=True,
-                             timeout=60)
+                             timeout=240)  # bounds a hang only
         assert out.returncode == 0, out.stderr[-3000:]
     finally:
         assert peer.stop() == 0, peer.output()[-2000:]

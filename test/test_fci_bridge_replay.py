@@ -10,10 +10,11 @@ from __future__ import annotations
 
 import json
 import os
+import re
 
 import numpy as np
 import pytest
-from test_fci_bridge_graph import DT, _graph, _start_bridge, _start_controller
+from test_fci_bridge_graph import COMMAND_TIMEOUT, _graph, _start_bridge, _start_controller, _start_loop_node
 
 pytestmark = pytest.mark.graph
 
@@ -24,37 +25,54 @@ TOPICS = ("/joint_states", "/adbsmc_controller/reference", "/adbsmc_controller/i
 
 def test_fci_bridge_bag_replays_and_reports(tmp_path, franka_sim):
     from adbsmc_ros.experiments.bags import read_run, read_topics
-    from adbsmc_ros.experiments.replay import TAU_TOL, replay_bag
+    from adbsmc_ros.experiments.replay import TAU_TOL, recorder_losses, replay_bag
+    from adbsmc_ros.ros.qos import LOOP_DEPTH_LOCKSTEP
     from adbsmc_ros.cli import main as cli_main
 
     duration = 2.0  # s of robot time: the 1 s ramp-in and 1 s of the sinusoid
     tmp = tmp_path / "rec"
     bag = tmp / "bag"
     with _graph(tmp_path, franka_sim, "rec") as g:
-        g.start_node("recorder", "adbsmc_ros.nodes.recorder_node", expect_exit=False,
-                     params={"path": os.fspath(bag), "topics": ",".join(TOPICS), "use_sim_time": True,
-                             # fci_bridge's loop publishes best effort (adbsmc_ros/ros/qos.py)
-                             "best_effort_topics": "/joint_states,/clock,/diagnostics"})
+        # the recorder at the loop's CPU priority (it shares the 2 cores with the 1 kHz loop)
+        _start_loop_node(g, "recorder", "adbsmc_ros.nodes.recorder_node", expect_exit=False,
+                         params={"path": os.fspath(bag), "topics": ",".join(TOPICS), "use_sim_time": True,
+                                 # fci_bridge's loop publishes best effort (adbsmc_ros/ros/qos.py)
+                                 "best_effort_topics": "/joint_states,/clock,/diagnostics"})
         g.wait_for_output("recorder", "ready:", timeout=60)
-        _start_controller(g)
+        # the controller's outputs complete in the bag by design: it answers no state before the recorder
+        # subscribed its reference and internals (wait_for_subscribers), its reliable writers keep the whole
+        # run (command_depth, and 10000 for the reference and internals), and it lives until the recorder drained
+        _start_controller(g, wait_for_subscribers=1, command_depth=LOOP_DEPTH_LOCKSTEP)
         g.wait_for_output("controller", "ready:", timeout=60)
         # the recorder and the controller subscribe /joint_states: torque control starts once both see it
-        _start_bridge(g, tmp, duration=duration, command_timeout=0.1, wait_for_subscribers=2)
-        g.wait("bridge", timeout=180)
+        _start_bridge(g, tmp, duration=duration, command_timeout=COMMAND_TIMEOUT, wait_for_subscribers=2)
+        g.wait("bridge", timeout=240)
+        assert g.stop("recorder", timeout=60.0) == 0  # first: it drains while the controller's writers live
         g.stop("controller")
-        assert g.stop("recorder") == 0
         summary = json.loads((tmp / "bridge.json").read_text())
-    assert summary["control_exceptions"] == 0, summary
+        answered = int(re.search(r"adbsmc_controller: (\d+) commands", g.nodes["controller"].output()).group(1))
+    assert summary["control_exceptions"] == 0 and summary["recoveries"] == 0, summary
 
     data = read_topics(os.fspath(bag), list(TOPICS))
-    n_cmd = len(data.get("/effort_controller/commands", []))
-    # the controller answered (nearly) every one of the duration / dt states; the bag holds its commands
-    assert n_cmd >= 0.5 * duration / DT, f"only {n_cmd} commands recorded"
+    lost = recorder_losses(os.fspath(bag))
+    assert lost is not None, "the recorder wrote no loss accounting into the bag"
+    tags = {int(m.layout.data_offset) for m in data.get("/effort_controller/commands", [])}
+    # every command the controller sent is in the bag (by design, above) and the recorder counted no loss of them
+    assert len(tags) == answered > 0, (len(tags), answered)
+    assert lost["lost"].get("/effort_controller/commands") == 0, lost
+    # the states: best effort (the loop never waits for a reader); what the bag lacks the recorder counted
+    n_states = len({(m.header.stamp.sec, m.header.stamp.nanosec) for m in data["/joint_states"]})
+    assert n_states + lost["lost"]["/joint_states"] <= summary["states_published"], (n_states, lost, summary)
     assert data.get("/clock"), "fci_bridge's /clock was not recorded"
 
     res = replay_bag(os.fspath(bag), controller="adbsmc", config="fr3", log_dir=os.fspath(tmp_path / "replay"))
+    print("\n" + res.text)
     assert res.missing == 0, res.text
-    assert res.compared >= n_cmd - 1, res.text  # every recorded command was compared (module docstring)
+    # every recorded command is compared, except those after a break of the recorded history (a state the
+    # controller answered that the best-effort recording lost): only there may the replay stop comparing
+    assert res.compared + res.not_comparable == len(tags), res.text
+    if res.break_step is not None:
+        assert lost["lost"]["/joint_states"] > 0, (res.text, lost)
     # same code, same libraries, same recorded doubles: the replay must reproduce each command
     # within replay's own tolerance (TAU_TOL, justified in adbsmc_ros/experiments/replay.py)
     assert res.ok and np.all(res.max_dev <= TAU_TOL), res.text

@@ -40,6 +40,9 @@ class ReplayResult:
     states_fed: int = 0
     compared: int = 0
     missing: int = 0                       # recorded commands the replay did not answer
+    not_comparable: int = 0                # recorded commands after a break of the recorded history
+    break_step: int | None = None          # step tag where the bag stops holding the controller's history
+    break_reason: str = ""
     max_dev: np.ndarray | None = None      # per joint, N·m
     worst_step: np.ndarray | None = None   # step tag of each joint's max deviation
     tolerance: float = TAU_TOL
@@ -55,6 +58,9 @@ class ReplayResult:
         head = (f"replay {self.bag}: {self.controller}, {self.states_fed} states fed, {self.compared} commands "
                 f"compared, {self.missing} unanswered, {self.wall_s:.1f} s "
                 f"({self.states_fed / max(self.wall_s, 1e-9):.0f} states/s)")
+        if self.break_step is not None:
+            head += (f"\n  {self.not_comparable} later recorded commands not compared: from step {self.break_step} "
+                     f"on the bag does not hold the controller's history ({self.break_reason})")
         if self.max_dev is None:
             return head + "\n  nothing compared"
         row = "  /effort_controller/commands max |Δτ| [N·m] per joint (tol {:.0e}): ".format(self.tolerance)
@@ -79,16 +85,64 @@ def _stamp(m) -> int:
     return int(m.header.stamp.sec) * 1_000_000_000 + int(m.header.stamp.nanosec)
 
 
+#: the controller's outputs, one message per state it answered, stamped with that state (besides the command)
+ANSWER_TOPICS = ("/adbsmc_controller/reference", "/adbsmc_controller/internals")
+
+
+def recorder_losses(bag: str) -> dict | None:
+    """The recorder's own loss accounting of ``bag`` (``adbsmc.lost`` in metadata.yaml's custom data:
+    samples lost per topic, counted from publication sequence gaps, and the topics it could not judge);
+    None when the bag has none (another recorder, or a bag never closed)."""
+    import yaml
+
+    path = os.path.join(bag, "metadata.yaml")
+    try:
+        with open(path, encoding="utf-8") as fh:
+            meta = yaml.safe_load(fh) or {}
+        return json.loads(meta["rosbag2_bagfile_information"]["custom_data"]["adbsmc.lost"])
+    except (OSError, KeyError, TypeError, ValueError):
+        return None
+
+
+def history_break(answered, states, losses, witnesses) -> tuple[int | None, str]:
+    """The first step from which the bag no longer holds the controller's history, and why (None, "": never).
+
+    ``answered``: the steps some recorded output of the controller answers (commands, reference, internals);
+    ``states``: the steps whose state is in the bag; ``witnesses``: the topics those outputs came from. The
+    controller's next answer depends on every state it answered before, so the replay reproduces an answer
+    only while it feeds exactly those states: the history breaks (1) at a state the controller answered that
+    the bag lacks (a best-effort recording lost it), (2) at a recorded state with no recorded answer, when
+    the recorder counted losses on every witness topic — the controller may have answered it, the bag
+    cannot say. Without the recorder's accounting (``losses`` None) a state without answer counts as not
+    answered (the bag is taken as complete)."""
+    first = answered[0]
+    missing_state = next((k for k in answered if k not in states), None)
+    cut = (missing_state, f"the controller answered state {missing_state}, which the bag lacks") \
+        if missing_state is not None else (None, "")
+    if losses is not None:
+        lost, unchecked = losses.get("lost", {}), set(losses.get("unchecked", []))
+        complete = [t for t in witnesses if t in lost and t not in unchecked and not lost[t]]
+        if not complete:
+            done = set(answered)
+            unsure = next((k for k in sorted(states) if first < k < answered[-1] and k not in done), None)
+            if unsure is not None and (cut[0] is None or unsure < cut[0]):
+                cut = (unsure, f"state {unsure} has no recorded answer and the recorder lost samples of "
+                               f"{', '.join(witnesses)}: whether the controller answered it is unknown")
+    return cut
+
+
 def load_inputs(bag: str, state_topic: str, command_topic: str, control_dt: float, clock_topic: str = "/clock"):
     """(states to feed [(t_ns, msg)], recorded commands {tag: τ}, clock times [ns] or None, virtual
-    disturbances [(log_ns, values)], states' log times {t_ns: log_ns}, joint names of the reference or None)."""
+    disturbances [(log_ns, values)], states' log times {t_ns: log_ns}, joint names of the reference or None,
+    (break step or None, why)): the states the recorded controller answered, up to the first break of its
+    recorded history (:func:`history_break`)."""
     from rosbags.typesys import Stores, get_typestore
 
     from .bags import BagError, open_bag, read_topics
 
     if not os.path.isdir(bag):
         raise BagError(f"bag {bag!r} is not a rosbag2 directory")
-    data = read_topics(bag, [state_topic, command_topic, clock_topic, "/adbsmc_controller/reference"])
+    data = read_topics(bag, [state_topic, command_topic, clock_topic, *ANSWER_TOPICS])
     if not data.get(state_topic):
         raise BagError(f"bag {bag} has no messages on {state_topic} (states); topics: {sorted(data)} — "
                        "name the state topic with --state-topic")
@@ -106,12 +160,21 @@ def load_inputs(bag: str, state_topic: str, command_topic: str, control_dt: floa
     for m in data[state_topic]:
         states.setdefault(_stamp(m), m)
     ordered = sorted(states)
-    answered = [s for s in ordered if (int(round(s / dt_ns)) & U32) in recorded]
-    if not answered:
+    if not any((int(round(s / dt_ns)) & U32) in recorded for s in ordered):
         raise BagError(f"no recorded command answers a state of {state_topic} (tags vs stamps / control_dt "
                        f"{control_dt} s)")
-    first = answered[0]
-    feed = [(s, states[s]) for s in answered if s >= first]
+    # every state the controller answered, by step: its commands' tags, and the stamps of its reference and
+    # internals (one each per answered state): a command the recording lost leaves the others
+    step_of = {int(round(s / dt_ns)) & U32: s for s in ordered}  # step tags (mod 2³², as the commands carry)
+    answered = set(recorded)
+    witnesses = [command_topic]
+    for topic in ANSWER_TOPICS:
+        if data.get(topic):
+            answered |= {int(round(_stamp(m) / dt_ns)) & U32 for m in data[topic]}
+            witnesses.append(topic)
+    answered = sorted(answered)  # from the controller's first answer (the recorder subscribed before it)
+    cut = history_break(answered, set(step_of), recorder_losses(bag), witnesses)
+    feed = [(step_of[k], states[step_of[k]]) for k in answered if k in step_of and (cut[0] is None or k < cut[0])]
     clock = None
     if data.get(clock_topic):
         clock = np.array(sorted({int(m.clock.sec) * 1_000_000_000 + int(m.clock.nanosec) for m in data[clock_topic]}),
@@ -131,7 +194,7 @@ def load_inputs(bag: str, state_topic: str, command_topic: str, control_dt: floa
                         pass
     refs = data.get("/adbsmc_controller/reference")
     names = list(refs[0].name) if refs else None
-    return feed, recorded, clock, virtual, log_of, names
+    return feed, recorded, clock, virtual, log_of, names, cut
 
 
 def replay_bag(bag: str, controller: str | None = None, config: str | None = None, *,
@@ -155,7 +218,7 @@ def replay_bag(bag: str, controller: str | None = None, config: str | None = Non
     config = config or (meta.get("config") or None)
     setup = load_panda_setup(config)
     control_dt = float(setup.control_dt)
-    feed, recorded, clock, virtual, log_of, ref_names = load_inputs(bag, state_topic, command_topic, control_dt)
+    feed, recorded, clock, virtual, log_of, ref_names, cut = load_inputs(bag, state_topic, command_topic, control_dt)
     if max_states is not None:
         if max_states < 1:
             raise ParameterError(f"max_states must be >= 1, got {max_states}")
@@ -186,8 +249,14 @@ def replay_bag(bag: str, controller: str | None = None, config: str | None = Non
     n = len(names)
     dev = np.zeros(n)
     worst = np.zeros(n, dtype=np.int64)
+    res.break_step, res.break_reason = cut
+    if cut[0] is not None:
+        fed_tags = {int(round(s / dt_ns)) & U32 for s, _ in feed}
+        res.not_comparable = sum(1 for tag in recorded if tag not in fed_tags)
     for s, _ in feed:
         tag = int(round(s / dt_ns)) & U32
+        if tag not in recorded:  # answered (its reference or internals say), its command not recorded
+            continue
         a, b = replayed.get(tag), recorded[tag]
         if a is None or a.size != n or b.size != n:
             res.missing += 1
