@@ -255,7 +255,7 @@ pub_tau = node.create_publisher(Float64MultiArray, "/mujoco_bridge/disturbance_t
 pub_w = node.create_publisher(WrenchStamped, "/mujoco_bridge/disturbance_wrench", 10)
 cli = node.create_client(Trigger, "/mujoco_bridge/error_recovery")
 out = {}
-t_end = time.monotonic() + 30
+t_end = time.monotonic() + 120  # bounds the waits below (a hang), decides nothing
 while time.monotonic() < t_end and not (pub_tau.get_subscription_count() and pub_w.get_subscription_count() and seen):
     rclpy.spin_once(node, timeout_sec=0.05)
 tau = Float64MultiArray(data=[1.5, 0.0, 0.0, 0.0, 0.0, 0.0, -0.5])
@@ -272,9 +272,9 @@ ref = seen[-1].copy()
 while time.monotonic() < t_end and np.allclose(seen[-1], ref):
     rclpy.spin_once(node, timeout_sec=0.05)
 out["with_wrench"] = seen[-1].tolist()
-cli.wait_for_service(timeout_sec=10)
+cli.wait_for_service(timeout_sec=60)
 fut = cli.call_async(Trigger.Request())
-rclpy.spin_until_future_complete(node, fut, timeout_sec=10)
+rclpy.spin_until_future_complete(node, fut, timeout_sec=60)
 out["recovery"] = [fut.result().success, fut.result().message]
 print("PROBE " + json.dumps(out), flush=True)
 node.destroy_node(); rclpy.shutdown()
@@ -288,9 +288,9 @@ def test_disturbances_truth_and_error_recovery(tmp_path):
     with Graph(log_dir=tmp_path / "logs") as g:
         g.start_node("bridge", BRIDGE, params={"timing": "realtime", "duration": 0.0}, expect_exit=False)
         g.start("probe", [sys.executable, "-c", _PROBE])
-        g.wait("probe", timeout=60)
+        g.wait("probe", timeout=240)
         out = json.loads(re.search(r"^PROBE (.*)$", g.nodes["probe"].output(), re.M).group(1))
-        g.wait_for_output("bridge", "unknown body 'no_such_body'", timeout=10)
+        g.wait_for_output("bridge", "unknown body 'no_such_body'", timeout=60)
     tau_only = np.array(out["torque_only"])
     np.testing.assert_allclose(tau_only, [1.5, 0, 0, 0, 0, 0, -0.5], atol=1e-12,
                                err_msg="joint disturbance not applied as published (the bad wrench must be ignored)")

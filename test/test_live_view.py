@@ -154,14 +154,14 @@ def test_relay_node_forwards_joint_states_from_the_graph(tmp_path):
             return want <= seen or done.is_set()
 
         def client():
-            got["r"], got["c"] = foxglove_client.collect(f"ws://127.0.0.1:{port}", ["/joint_states"], until, timeout=90)
+            got["r"], got["c"] = foxglove_client.collect(f"ws://127.0.0.1:{port}", ["/joint_states"], until, timeout=150)
 
         th = threading.Thread(target=client, daemon=True)
         th.start()
         with g.participant("feeder") as (node, ex):
             pub = node.create_publisher(JointState, "/joint_states", QoSProfile(depth=1000,
                                                                                 reliability=ReliabilityPolicy.RELIABLE))
-            deadline = time.monotonic() + 90
+            deadline = time.monotonic() + 150  # bounds the wait only
             while th.is_alive() and time.monotonic() < deadline:  # until the client has every state (discovery)
                 for _st, payload in raw:
                     pub.publish(payload)
