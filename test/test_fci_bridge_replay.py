@@ -95,3 +95,58 @@ def test_fci_bridge_bag_replays_and_reports(tmp_path, franka_sim):
     np.testing.assert_allclose(m["settled"]["max_abs_pooled"], np.abs(e).max(), rtol=1e-12)
     # and the loop tracked (the bound of test_fci_bridge_graph.py: 5 % of the 0.2 rad amplitude)
     assert m["settled"]["max_abs_pooled"] < 0.01, m["settled"]
+
+
+def test_history_break_is_where_the_bag_stops_holding_the_controllers_history():
+    """The rule of :func:`history_break` on small cases (steps; topics as the replay names them)."""
+    from adbsmc_ros.experiments.replay import history_break
+
+    cmd, ref = "/effort_controller/commands", "/adbsmc_controller/reference"
+    answered = [0, 1, 2, 4, 5]  # state 3 not answered (the controller skipped it)
+    assert history_break(answered, {0, 1, 2, 3, 4, 5}, None, [cmd, ref]) == (None, "")
+    # an answered state the bag lacks: the history breaks there
+    assert history_break(answered, {0, 1, 2, 3, 5}, None, [cmd, ref])[0] == 4
+    # a state without a recorded answer is unsure only when every answer topic lost samples
+    some = {"lost": {cmd: 2, ref: 0, "/joint_states": 0}, "unchecked": []}
+    every = {"lost": {cmd: 2, ref: 1, "/joint_states": 0}, "unchecked": []}
+    assert history_break(answered, {0, 1, 2, 3, 4, 5}, some, [cmd, ref]) == (None, "")
+    assert history_break(answered, {0, 1, 2, 3, 4, 5}, every, [cmd, ref])[0] == 3
+    # a topic the recorder could not judge (several writers) is no complete witness
+    unjudged = {"lost": {cmd: 2, ref: 0}, "unchecked": [ref]}
+    assert history_break(answered, {0, 1, 2, 3, 4, 5}, unjudged, [cmd, ref])[0] == 3
+
+
+def test_replay_stops_at_a_state_the_bag_lost(tmp_path):
+    """The failure a loaded recording once caused: the golden ADBSMC bag with one answered state removed
+    (a best-effort recording losing it). The replay compares every command before it — exactly — and
+    reports the later ones as not comparable; it does not compare answers to a history it never fed."""
+    from rosbags.rosbag2 import Reader, StoragePlugin, Writer
+
+    from adbsmc_ros.experiments.replay import TAU_TOL, replay_bag
+
+    import shutil
+
+    from adbsmc_ros.experiments.bags import read_topics
+
+    golden = os.path.join(os.path.dirname(__file__), "data", "golden", "adbsmc_joint_step")
+    folder = tmp_path / "adbsmc_joint_step"
+    folder.mkdir()
+    for f in ("provenance.json", "run.json"):  # the controller and config of the recording
+        shutil.copy(os.path.join(golden, f), folder)
+    lost_step = 40
+    dst = folder / "bag"
+    with Reader(os.path.join(golden, "bag")) as r, Writer(dst, version=9, storage_plugin=StoragePlugin.MCAP) as w:
+        conns = {c.id: w.add_connection(c.topic, c.msgtype, msgdef=c.msgdef.data, rihs01=c.digest,
+                                        offered_qos_profiles=c.ext.offered_qos_profiles) for c in r.connections}
+        for c, t, raw in r.messages():
+            if c.topic == "/joint_states" and int.from_bytes(raw[4:8], "little") == 0 \
+                    and int.from_bytes(raw[8:12], "little") == lost_step * 1_000_000:
+                continue  # state 40 (stamp 0 s + 40 ms): lost
+            w.write(conns[c.id], t, raw)
+    tags = {int(m.layout.data_offset) for m in read_topics(os.fspath(dst), ["/effort_controller/commands"])[
+        "/effort_controller/commands"]}
+    res = replay_bag(os.fspath(dst), log=None, log_dir=os.fspath(tmp_path / "replay"))
+    assert res.break_step == lost_step, res.text
+    assert res.compared == lost_step and res.missing == 0, res.text  # states 0 .. 39, each reproduced
+    assert res.ok and np.all(res.max_dev <= TAU_TOL), res.text
+    assert res.compared + res.not_comparable == len(tags), res.text
