@@ -217,6 +217,7 @@ def test_foxglove_layout_names_topics_and_fields_that_exist():
 
 @pytest.mark.graph
 @pytest.mark.slow
+@pytest.mark.timeout(900)  # a hang guard: the run, its video and report took > 300 s at load 28 (two busy loops beside)
 def test_adbsmc_run_with_foxglove_and_video(tmp_path):
     """`adbsmc run --foxglove --video` end to end (5 s lockstep): a client connected during the run gets
     /joint_states equal to what the run's bag holds, and no more than the relay counted as forwarded; the run
