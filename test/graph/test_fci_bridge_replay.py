@@ -10,9 +10,10 @@ from __future__ import annotations
 
 import json
 import os
+import re
 
 import numpy as np
-from test_fci_bridge_graph import DT, _graph, _start_bridge, _start_controller
+from test_fci_bridge_graph import COMMAND_TIMEOUT, _graph, _start_bridge, _start_controller, _start_loop_node
 
 
 #: the topics a robot user records (docs/hardware.md), and the bridge's robot-time clock
@@ -22,37 +23,54 @@ TOPICS = ("/joint_states", "/adbsmc_controller/reference", "/adbsmc_controller/i
 
 def test_fci_bridge_bag_replays_and_reports(tmp_path, franka_sim):
     from adbsmc_ros.report.bags import read_run, read_topics
-    from adbsmc_ros.regression.replay import TAU_TOL, replay_bag
+    from adbsmc_ros.regression.replay import TAU_TOL, recorder_losses, replay_bag
+    from adbsmc_ros.ros.qos import LOOP_DEPTH_LOCKSTEP
     from adbsmc_ros.cli import main as cli_main
 
     duration = 2.0  # s of robot time: the 1 s ramp-in and 1 s of the sinusoid
     tmp = tmp_path / "rec"
     bag = tmp / "bag"
     with _graph(tmp_path, franka_sim, "rec") as g:
-        g.start_node("recorder", "adbsmc_ros.nodes.recorder_node", expect_exit=False,
-                     params={"path": os.fspath(bag), "topics": ",".join(TOPICS), "use_sim_time": True,
-                             # fci_bridge's loop publishes best effort (adbsmc_ros/ros/qos.py)
-                             "best_effort_topics": "/joint_states,/clock,/diagnostics"})
+        # the recorder at the loop's CPU priority (it shares the 2 cores with the 1 kHz loop)
+        _start_loop_node(g, "recorder", "adbsmc_ros.nodes.recorder_node", expect_exit=False,
+                         params={"path": os.fspath(bag), "topics": ",".join(TOPICS), "use_sim_time": True,
+                                 # fci_bridge's loop publishes best effort (adbsmc_ros/ros/qos.py)
+                                 "best_effort_topics": "/joint_states,/clock,/diagnostics"})
         g.wait_for_output("recorder", "ready:", timeout=60)
-        _start_controller(g)
+        # the controller's outputs complete in the bag by design: it answers no state before the recorder
+        # subscribed its reference and internals (wait_for_subscribers), its reliable writers keep the whole
+        # run (command_depth, and 10000 for the reference and internals), and it lives until the recorder drained
+        _start_controller(g, wait_for_subscribers=1, command_depth=LOOP_DEPTH_LOCKSTEP)
         g.wait_for_output("controller", "ready:", timeout=60)
         # the recorder and the controller subscribe /joint_states: torque control starts once both see it
-        _start_bridge(g, tmp, duration=duration, command_timeout=0.1, wait_for_subscribers=2)
-        g.wait("bridge", timeout=180)
+        _start_bridge(g, tmp, duration=duration, command_timeout=COMMAND_TIMEOUT, wait_for_subscribers=2)
+        g.wait("bridge", timeout=240)
+        assert g.stop("recorder", timeout=60.0) == 0  # first: it drains while the controller's writers live
         g.stop("controller")
-        assert g.stop("recorder") == 0
         summary = json.loads((tmp / "bridge.json").read_text())
-    assert summary["control_exceptions"] == 0, summary
+        answered = int(re.search(r"adbsmc_controller: (\d+) commands", g.nodes["controller"].output()).group(1))
+    assert summary["control_exceptions"] == 0 and summary["recoveries"] == 0, summary
 
     data = read_topics(os.fspath(bag), list(TOPICS))
-    n_cmd = len(data.get("/effort_controller/commands", []))
-    # the controller answered (nearly) every one of the duration / dt states; the bag holds its commands
-    assert n_cmd >= 0.5 * duration / DT, f"only {n_cmd} commands recorded"
+    lost = recorder_losses(os.fspath(bag))
+    assert lost is not None, "the recorder wrote no loss accounting into the bag"
+    tags = {int(m.layout.data_offset) for m in data.get("/effort_controller/commands", [])}
+    # every command the controller sent is in the bag (by design, above) and the recorder counted no loss of them
+    assert len(tags) == answered > 0, (len(tags), answered)
+    assert lost["lost"].get("/effort_controller/commands") == 0, lost
+    # the states: best effort (the loop never waits for a reader); what the bag lacks the recorder counted
+    n_states = len({(m.header.stamp.sec, m.header.stamp.nanosec) for m in data["/joint_states"]})
+    assert n_states + lost["lost"]["/joint_states"] <= summary["states_published"], (n_states, lost, summary)
     assert data.get("/clock"), "fci_bridge's /clock was not recorded"
 
     res = replay_bag(os.fspath(bag), controller="adbsmc", config="fr3", log_dir=os.fspath(tmp_path / "replay"))
+    print("\n" + res.text)
     assert res.missing == 0, res.text
-    assert res.compared >= n_cmd - 1, res.text  # every recorded command was compared (module docstring)
+    # every recorded command is compared, except those after a break of the recorded history (a state the
+    # controller answered that the best-effort recording lost): only there may the replay stop comparing
+    assert res.compared + res.not_comparable == len(tags), res.text
+    if res.break_step is not None:
+        assert lost["lost"]["/joint_states"] > 0, (res.text, lost)
     # same code, same libraries, same recorded doubles: the replay must reproduce each command
     # within replay's own tolerance (TAU_TOL, justified in adbsmc_ros/regression/replay.py)
     assert res.ok and np.all(res.max_dev <= TAU_TOL), res.text
@@ -75,3 +93,58 @@ def test_fci_bridge_bag_replays_and_reports(tmp_path, franka_sim):
     np.testing.assert_allclose(m["settled"]["max_abs_pooled"], np.abs(e).max(), rtol=1e-12)
     # and the loop tracked (the bound of test_fci_bridge_graph.py: 5 % of the 0.2 rad amplitude)
     assert m["settled"]["max_abs_pooled"] < 0.01, m["settled"]
+
+
+def test_history_break_is_where_the_bag_stops_holding_the_controllers_history():
+    """The rule of :func:`history_break` on small cases (steps; topics as the replay names them)."""
+    from adbsmc_ros.regression.replay import history_break
+
+    cmd, ref = "/effort_controller/commands", "/adbsmc_controller/reference"
+    answered = [0, 1, 2, 4, 5]  # state 3 not answered (the controller skipped it)
+    assert history_break(answered, {0, 1, 2, 3, 4, 5}, None, [cmd, ref]) == (None, "")
+    # an answered state the bag lacks: the history breaks there
+    assert history_break(answered, {0, 1, 2, 3, 5}, None, [cmd, ref])[0] == 4
+    # a state without a recorded answer is unsure only when every answer topic lost samples
+    some = {"lost": {cmd: 2, ref: 0, "/joint_states": 0}, "unchecked": []}
+    every = {"lost": {cmd: 2, ref: 1, "/joint_states": 0}, "unchecked": []}
+    assert history_break(answered, {0, 1, 2, 3, 4, 5}, some, [cmd, ref]) == (None, "")
+    assert history_break(answered, {0, 1, 2, 3, 4, 5}, every, [cmd, ref])[0] == 3
+    # a topic the recorder could not judge (several writers) is no complete witness
+    unjudged = {"lost": {cmd: 2, ref: 0}, "unchecked": [ref]}
+    assert history_break(answered, {0, 1, 2, 3, 4, 5}, unjudged, [cmd, ref])[0] == 3
+
+
+def test_replay_stops_at_a_state_the_bag_lost(tmp_path):
+    """The failure a loaded recording once caused: the golden ADBSMC bag with one answered state removed
+    (a best-effort recording losing it). The replay compares every command before it — exactly — and
+    reports the later ones as not comparable; it does not compare answers to a history it never fed."""
+    from rosbags.rosbag2 import Reader, StoragePlugin, Writer
+
+    from adbsmc_ros.regression.replay import TAU_TOL, replay_bag
+
+    import shutil
+
+    from adbsmc_ros.report.bags import read_topics
+
+    golden = os.path.join(os.path.dirname(__file__), "data", "golden", "adbsmc_joint_step")
+    folder = tmp_path / "adbsmc_joint_step"
+    folder.mkdir()
+    for f in ("provenance.json", "run.json"):  # the controller and config of the recording
+        shutil.copy(os.path.join(golden, f), folder)
+    lost_step = 40
+    dst = folder / "bag"
+    with Reader(os.path.join(golden, "bag")) as r, Writer(dst, version=9, storage_plugin=StoragePlugin.MCAP) as w:
+        conns = {c.id: w.add_connection(c.topic, c.msgtype, msgdef=c.msgdef.data, rihs01=c.digest,
+                                        offered_qos_profiles=c.ext.offered_qos_profiles) for c in r.connections}
+        for c, t, raw in r.messages():
+            if c.topic == "/joint_states" and int.from_bytes(raw[4:8], "little") == 0 \
+                    and int.from_bytes(raw[8:12], "little") == lost_step * 1_000_000:
+                continue  # state 40 (stamp 0 s + 40 ms): lost
+            w.write(conns[c.id], t, raw)
+    tags = {int(m.layout.data_offset) for m in read_topics(os.fspath(dst), ["/effort_controller/commands"])[
+        "/effort_controller/commands"]}
+    res = replay_bag(os.fspath(dst), log=None, log_dir=os.fspath(tmp_path / "replay"))
+    assert res.break_step == lost_step, res.text
+    assert res.compared == lost_step and res.missing == 0, res.text  # states 0 .. 39, each reproduced
+    assert res.ok and np.all(res.max_dev <= TAU_TOL), res.text
+    assert res.compared + res.not_comparable == len(tags), res.text
