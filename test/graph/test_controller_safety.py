@@ -1,35 +1,13 @@
-"""What keeps a torque from lingering on the arm: the smooth start's absolute bound and ramp-down, a
-failing law, and the controller node's watchdog (a real node in a subprocess, crafted states)."""
+"""What keeps a torque from lingering on the arm: the controller node's watchdog (a real node in a subprocess,
+crafted states). The smooth start's bound and ramp-down alone: test/unit/core/test_smooth_start.py."""
 from __future__ import annotations
 
 import numpy as np
 from numpy.testing import assert_allclose
 
-from adbsmc_ros.core.smooth_start import PANDA_TAU_MAX, SmoothStart
 from adbsmc_ros.graph.supervisor import Graph
 
 STEP = 0.9  # N·m per 1 ms cycle: SmoothStart's default rate bound (0.9 · FCI's 1000 N·m/s)
-
-
-def test_absolute_bound_holds_and_is_approached_at_the_rate_bound():
-    ss = SmoothStart(7, 0.001, tau_max=PANDA_TAU_MAX)
-    ss.filter(np.zeros(7))
-    outs = np.array([ss.filter(np.full(7, 500.0))[0] for _ in range(200)])
-    assert np.all(np.abs(np.diff(outs, axis=0)) <= STEP + 1e-12)
-    assert_allclose(outs[-1], PANDA_TAU_MAX)  # 87 N·m needs 97 cycles at 0.9 N·m per cycle
-    assert ss.state.limited == 200
-
-
-def test_ramp_down_reaches_exact_zero_at_the_rate_bound():
-    ss = SmoothStart(7, 0.001)
-    ss.filter(np.zeros(7))
-    for _ in range(10):
-        ss.filter(np.array([5.0, -5.0, 2.0, 0.0, 1.0, -1.0, 0.3]))
-    start = ss.state.tau.copy()
-    outs = [ss.ramp_down() for _ in range(10)]
-    assert np.all(np.abs(np.diff(np.vstack([start] + outs), axis=0)) <= STEP + 1e-12)
-    n_needed = int(np.ceil(np.abs(start).max() / STEP))
-    assert np.all(outs[n_needed - 1] == 0.0) and np.any(outs[n_needed - 2] != 0.0)
 
 
 TIMEOUT = 120.0  # s: a bound on each wait (start-up, discovery, an answer) on a loaded 2-core machine, never a window
