@@ -24,15 +24,13 @@ import time
 import numpy as np
 import pytest
 
-from adbsmc_ros.graph.franka_sim_peer import nice_prefix
-from adbsmc_ros.graph.supervisor import Graph, ros_param_args
-from helpers.constants import LOOP_NICENESS
+from helpers.fci_graph import COMMAND_TIMEOUT, peer_graph, start_bridge, start_controller
 from helpers.paths import HELPERS
 
 
 PROBE = os.path.join(HELPERS, "fci_probe.py")
 FR3_START = [0.0, -0.785398163397, 0.0, -2.356194490192, 0.0, 1.570796326795, 0.785398163397]  # home: the peer starts the arm there (config/fr3.yaml reference.q0)
-DT = 0.001
+from helpers.fci_graph import DT  # noqa: E402  (the robot cycle, once)
 RATE_STEP = 0.95  # N·m per 1 ms cycle: fci_bridge's default tau_rate_max (950 N·m/s) × dt
 #: N·m: the bridge bounds each step from the robot's tau_J_d, which the FCI wire carries as float32
 #: (relative precision 6e-8; |τ| ≤ 87 N·m → 5e-6)
@@ -43,20 +41,6 @@ RATE_TOL = 1e-5
 TRACK_BOUND = 0.01
 #: rad: the other joints hold the start pose within this
 HOLD_BOUND = 0.01
-#: s of robot time without a command before fci_bridge ramps the torque to 0, in the runs that must track:
-#: long enough that no load stall of the controller ever reaches it (2 s robot time = 8 s of wall time at
-#: the peer's real-time factor); the ramp itself is tested with 0.05 s where the controller is killed
-COMMAND_TIMEOUT = 2.0
-
-
-def controller_params(**extra):
-    return {"config": "fr3", "use_sim_time": True, "controller": "adbsmc", **extra}
-
-
-def _graph(tmp_path, peer, tag):
-    return Graph(log_dir=tmp_path / tag / "logs", argv_prefix=peer.netns_prefix)
-
-
 def _start_probe(g, out):
     g.start("probe", [sys.executable, PROBE, "record", os.fspath(out)], expect_exit=False)
     g.wait_for_output("probe", "recording", timeout=30)
@@ -66,26 +50,6 @@ def _wait_robot_time(g, peer, seconds, name="clock_wait"):
     """Block until the bridge's /clock (robot time) advanced ``seconds``; the wall timeout only guards a hang."""
     g.start(name, [*peer.netns_prefix, sys.executable, PROBE, "wait_clock", repr(float(seconds))])
     assert g.wait(name, timeout=60 + 40 * seconds) == 0
-
-
-def _start_loop_node(g, name, module, params, **kw):
-    """A node of the 1 kHz loop (bridge, controller), with the loop's CPU priority (LOOP_NICENESS)."""
-    argv = [*nice_prefix(LOOP_NICENESS), sys.executable, "-m", module, *ros_param_args(params)]
-    return g.start(name, argv, **kw)
-
-
-def _start_bridge(g, tmp, name="bridge", **params):
-    from helpers.constants import PEER_REAL_TIME_FACTOR as rtf
-
-    # wait for the answer to each state up to 3/4 of the (slowed) cycle, as FCI leaves a client its cycle
-    p = {"robot_ip": "127.0.0.1", "summary_path": os.fspath(tmp / f"{name}.json"),
-         "command_wait": 0.75 * DT / rtf, **params}
-    _start_loop_node(g, name, "adbsmc_ros.hardware.fci_bridge", p)
-    g.wait_for_output(name, "ready: torque control", timeout=60)
-
-
-def _start_controller(g, name="controller", **extra):
-    _start_loop_node(g, name, "adbsmc_ros.nodes.controller_node", controller_params(**extra), expect_exit=False)
 
 
 def _load(path):
@@ -121,15 +85,15 @@ def _tracking(rec, t_from, t_to=np.inf):
 
 def _run_loop(tmp_path, peer, tag, duration, injector=None, ctrl_extra=None):
     tmp = tmp_path / tag
-    with _graph(tmp_path, peer, tag) as g:
+    with peer_graph(tmp_path, peer, tag) as g:
         _start_probe(g, tmp / "rec.json")
         # controller and injector first, so that both start their clocks on the bridge's first states
-        _start_controller(g, **(ctrl_extra or {}))
+        start_controller(g, **(ctrl_extra or {}))
         if injector is not None:
             g.start_node("injector", "adbsmc_ros.nodes.injector_node", params=injector, expect_exit=False)
             g.wait_for_output("injector", "ready:", timeout=60)
         g.wait_for_output("controller", "ready:", timeout=60)
-        _start_bridge(g, tmp, duration=duration, command_timeout=COMMAND_TIMEOUT,
+        start_bridge(g, tmp, duration=duration, command_timeout=COMMAND_TIMEOUT,
                       wait_for_subscribers=2 if injector is None else 3)
         g.wait("bridge", timeout=240)
         g.stop("controller")
@@ -251,10 +215,10 @@ def test_fci_bridge_controller_killed_ramp_comm_violation_recovery(tmp_path, fra
     tmp = tmp_path / "kill"
     tmp.mkdir()
     peer = franka_sim
-    with _graph(tmp_path, peer, "kill") as g:
+    with peer_graph(tmp_path, peer, "kill") as g:
         _start_probe(g, tmp / "rec.json")
-        _start_bridge(g, tmp, command_timeout=0.05)
-        _start_controller(g)
+        start_bridge(g, tmp, command_timeout=0.05)
+        start_controller(g)
         g.wait_for_output("controller", "first state answered", timeout=60)
         _wait_robot_time(g, peer, 0.5, "clock_wait1")  # mid ramp-in, the arm still near home
         g.signal("controller", signal.SIGKILL)
@@ -281,7 +245,7 @@ def test_fci_bridge_controller_killed_ramp_comm_violation_recovery(tmp_path, fra
         answer = json.loads(out.output().strip().splitlines()[-1])
         assert answer["success"], answer
         assert "communication_constraints_violation" in answer["message"], answer
-        _start_controller(g, name="controller2")
+        start_controller(g, name="controller2")
         g.wait_for_output("controller2", "first state answered", timeout=60)
         _wait_robot_time(g, peer, 3.0, "clock_wait3")  # 3 s of robot time under controller2, whatever the load
         g.stop("controller2")
@@ -332,9 +296,9 @@ def test_fci_bridge_controller_killed_ramp_comm_violation_recovery(tmp_path, fra
 
 def test_fci_bridge_nan_and_wrong_size_never_reach_the_robot(tmp_path, franka_sim):
     tmp = tmp_path / "bad"
-    with _graph(tmp_path, franka_sim, "bad") as g:
+    with peer_graph(tmp_path, franka_sim, "bad") as g:
         _start_probe(g, tmp / "rec.json")
-        _start_bridge(g, tmp, command_timeout=5.0)
+        start_bridge(g, tmp, command_timeout=5.0)
         for tag, values in (("nan", "[NaN, 0, 0, 0, 0, 0, 0]"), ("inf", "[0, 0, Infinity, 0, 0, 0, 0]"),
                             ("short", "[0.1, 0.2, 0.3]"), ("long", "[0.1, 0, 0, 0, 0, 0, 0, 0]")):
             g.start(tag, [*franka_sim.netns_prefix, sys.executable, PROBE, "publish", "/effort_controller/commands",

@@ -13,7 +13,7 @@ import os
 import re
 
 import numpy as np
-from test_fci_bridge_graph import COMMAND_TIMEOUT, _graph, _start_bridge, _start_controller, _start_loop_node
+from helpers.fci_graph import COMMAND_TIMEOUT, peer_graph, start_bridge, start_controller, start_loop_node
 
 
 #: the topics a robot user records (docs/hardware.md), and the bridge's robot-time clock
@@ -30,9 +30,9 @@ def test_fci_bridge_bag_replays_and_reports(tmp_path, franka_sim):
     duration = 2.0  # s of robot time: the 1 s ramp-in and 1 s of the sinusoid
     tmp = tmp_path / "rec"
     bag = tmp / "bag"
-    with _graph(tmp_path, franka_sim, "rec") as g:
+    with peer_graph(tmp_path, franka_sim, "rec") as g:
         # the recorder at the loop's CPU priority (it shares the 2 cores with the 1 kHz loop)
-        _start_loop_node(g, "recorder", "adbsmc_ros.nodes.recorder_node", expect_exit=False,
+        start_loop_node(g, "recorder", "adbsmc_ros.nodes.recorder_node", expect_exit=False,
                          params={"path": os.fspath(bag), "topics": ",".join(TOPICS), "use_sim_time": True,
                                  # fci_bridge's loop publishes best effort (adbsmc_ros/ros/qos.py)
                                  "best_effort_topics": "/joint_states,/clock,/diagnostics"})
@@ -40,10 +40,10 @@ def test_fci_bridge_bag_replays_and_reports(tmp_path, franka_sim):
         # the controller's outputs complete in the bag by design: it answers no state before the recorder
         # subscribed its reference and internals (wait_for_subscribers), its reliable writers keep the whole
         # run (command_depth, and 10000 for the reference and internals), and it lives until the recorder drained
-        _start_controller(g, wait_for_subscribers=1, command_depth=LOOP_DEPTH_LOCKSTEP)
+        start_controller(g, wait_for_subscribers=1, command_depth=LOOP_DEPTH_LOCKSTEP)
         g.wait_for_output("controller", "ready:", timeout=60)
         # the recorder and the controller subscribe /joint_states: torque control starts once both see it
-        _start_bridge(g, tmp, duration=duration, command_timeout=COMMAND_TIMEOUT, wait_for_subscribers=2)
+        start_bridge(g, tmp, duration=duration, command_timeout=COMMAND_TIMEOUT, wait_for_subscribers=2)
         g.wait("bridge", timeout=240)
         assert g.stop("recorder", timeout=60.0) == 0  # first: it drains while the controller's writers live
         g.stop("controller")
