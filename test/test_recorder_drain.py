@@ -3,10 +3,15 @@ any topic (issue 16, item 2) — judged by what the drain took and what the bag 
 
 A talker process publishes N stamped states (RELIABLE, a writer history deep enough for all of them)
 while the recorder is frozen (SIGSTOP), then keeps publishing /diagnostics at 10 Hz — a status
-heartbeat, as the controller's is after a run. The recorder is thawed and asked to stop at once: its
+heartbeat, as the controller's is after a run. The recorder is asked to stop while frozen and thawed: its
 drain must take all N states (the bag lacks none) and end on its own ("quiet") although /diagnostics
 never stops — not on ``drain_timeout`` (set far above any wait here, so that a drain held open by the
 heartbeat would show as "timeout").
+
+Every step of these tests waits for the event that proves what it needs — a node's own line ("matched",
+"published", "acked"; the recorder's "publisher matched on" / "no publisher left on", its readers' own
+matching) — and every verdict is the recorder's report (``adbsmc.drain``: counts, why it ended, which topics
+held the last step) and the step tags in the bag. The waits' timeouts only bound them.
 """
 from __future__ import annotations
 
@@ -68,8 +73,11 @@ def test_drain_takes_the_runs_topics_and_ends_while_a_heartbeat_goes_on(tmp_path
         g.signal("recorder", signal.SIGSTOP)
         go.write_text("")
         g.wait_for_output("talker", r"published", timeout=START_TIMEOUT)
+        # the stop is asked while the recorder is frozen (SIGINT stays pending) and comes with the thaw: its loop
+        # sees it before another take, so every state is the drain's to take — by order, not by how fast we are
+        g.signal("recorder", signal.SIGINT)
         g.signal("recorder", signal.SIGCONT)
-        assert g.stop("recorder", timeout=DRAIN_TIMEOUT + 30) == 0  # SIGINT at once: the drain has it all to do
+        assert g.stop("recorder", timeout=DRAIN_TIMEOUT + 30) == 0
         log = g.nodes["recorder"].output()
         assert g.nodes["talker"].running(), "the heartbeat must still be going while the recorder drains"
     states = read_topics(str(bag), ["/joint_states"])["/joint_states"]
@@ -79,8 +87,8 @@ def test_drain_takes_the_runs_topics_and_ends_while_a_heartbeat_goes_on(tmp_path
 
     meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
     report = json.loads(meta["custom_data"]["adbsmc.drain"])
-    # what the drain took: every state but the few the recorder's loop took between the thaw and the stop
-    # (none came before the freeze), and it ended on its own
+    # what the drain took: every state (none came before the freeze; the loop takes nothing once the stop is
+    # asked), and it ended on its own
     assert report["before"]["/joint_states"] + report["taken"]["/joint_states"] == N, report
     assert report["taken"]["/joint_states"] > N // 2, report
     assert report["reason"] == "quiet", report
@@ -120,12 +128,19 @@ for k in range(n):
         cmd.data[0] = float(k)
         pubs[1].publish(cmd)
 print("published", n, flush=True)
-if role == "bridge":  # exit only once the recorder has every state (a writer that exits takes its unsent ones)
-    from rclpy.duration import Duration
-    pubs[0].wait_for_all_acked(Duration(seconds=60))
+# every sample in the recorder's reader before anything else happens (a writer that exits takes its unacknowledged
+# samples with it; the controller's, acknowledged, make the drain's verdict one of what the recorder holds)
+from rclpy.duration import Duration
+if not all(p.wait_for_all_acked(Duration(seconds=120)) for p in pubs):
+    print("not acknowledged by the recorder within 120 s", flush=True)
+    sys.exit(1)
+print("acked", flush=True)
 while role != "bridge":  # the controller lives on after the run (as in adbsmc run, stopped after the recorder)
     rclpy.spin_once(node, timeout_sec=0.1)
 '''
+
+
+TOPICS = ("/joint_states", "/adbsmc_controller/reference", "/effort_controller/commands")
 
 
 @pytest.mark.graph
@@ -142,20 +157,25 @@ def test_drain_ends_at_the_last_step_while_the_controller_lives(tmp_path, answer
     n_ctrl = N if answered == "every step" else N - 1
     with Graph(log_dir=tmp_path / "logs") as g:
         g.start_node("recorder", "adbsmc_ros.nodes.recorder_node", expect_exit=False, params={
-            "path": str(bag), "topics": "/joint_states,/adbsmc_controller/reference,/effort_controller/commands",
-            "drain_timeout": DRAIN_TIMEOUT})
+            "path": str(bag), "topics": ",".join(TOPICS), "drain_timeout": DRAIN_TIMEOUT})
         g.wait_for_output("recorder", r"ready: recording", timeout=START_TIMEOUT)
         g.start("bridge", [sys.executable, "-c", STEPPED, "bridge", str(N), str(go)], expect_exit=True)
         g.start("controller", [sys.executable, "-c", STEPPED, "controller", str(n_ctrl), str(go)], expect_exit=False)
         for key in ("bridge", "controller"):
             g.wait_for_output(key, r"matched", timeout=START_TIMEOUT)
+        # matched on both sides: the writers see the recorder, and the recorder's readers see the writers (a sample
+        # sent before the reader matched its writer is never delivered: a volatile reader does not ask for it)
+        for topic in TOPICS:
+            g.wait_for_output("recorder", f"publisher matched on {topic}\n", timeout=START_TIMEOUT)
         go.write_text("")
         for key in ("bridge", "controller"):
-            g.wait_for_output(key, r"published", timeout=START_TIMEOUT)
-        g.wait("bridge", timeout=START_TIMEOUT)  # the steps' publisher is gone
+            g.wait_for_output(key, r"acked", timeout=START_TIMEOUT)  # every sample is in the recorder's reader
+        g.wait("bridge", timeout=START_TIMEOUT)
+        # the steps' publisher is gone as the recorder's reader sees it: the drain can judge by the last step at once
+        g.wait_for_output("recorder", r"no publisher left on /joint_states\n", timeout=START_TIMEOUT)
         assert g.stop("recorder", timeout=DRAIN_TIMEOUT + 30) == 0
         assert g.nodes["controller"].running()
-    topics = read_topics(str(bag), ["/joint_states", "/adbsmc_controller/reference", "/effort_controller/commands"])
+    topics = read_topics(str(bag), list(TOPICS))
     assert [int(m.position[0]) for m in topics["/joint_states"]] == list(range(N))
     assert [int(m.position[0]) for m in topics["/adbsmc_controller/reference"]] == list(range(n_ctrl))
     assert [int(m.data[0]) for m in topics["/effort_controller/commands"]] == list(range(n_ctrl))
@@ -164,5 +184,7 @@ def test_drain_ends_at_the_last_step_while_the_controller_lives(tmp_path, answer
     meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
     report = json.loads(meta["custom_data"]["adbsmc.drain"])
     assert report["reason"] == "quiet", report
+    assert "/joint_states" in report["publishers_gone"], report
     want = ["/adbsmc_controller/reference", "/effort_controller/commands"] if n_ctrl == N else []
     assert report["complete_at_last_step"] == want, report
+    assert json.loads(meta["custom_data"]["adbsmc.lost"])["lost_total"] == 0

@@ -192,7 +192,8 @@ class Recorder:
         self.repaired = 0
         self.dropped = 0
         self._valid_sizes: dict[str, set[int]] = {}
-        self.matched: set[str] = set()
+        self.matched: set[str] = set()  # topics that had a publisher once ("publisher matched on" logged)
+        self.unmatched: set[str] = set()  # of those, the ones whose publishers are gone ("no publisher left on")
         self.skipped: dict[str, str] = {}  # discovered topics whose type cannot be recorded
         self.last_clock = None
         self.last_rx: dict[str, float] = {}  # topic -> monotonic time of the last take that got one (the drain's)
@@ -252,14 +253,18 @@ class Recorder:
                     continue
                 self.wanted[name] = types[0]
         for name, (sub, _, _) in self.subs.items():
-            if name in self.matched and name in self.seq_unchecked:
-                continue
-            count = sub.get_publisher_count()
+            count = sub.get_publisher_count()  # the reader's own matched writers (not the graph cache)
             if count > 1:  # more than one writer: their sequence numbers interleave, gaps are not losses
                 self.seq_unchecked.add(name)
             if name not in self.matched and count > 0:
                 self.matched.add(name)
                 self.log.info(f"publisher matched on {name}")
+            # the event a stop can wait for (the drain judges the other topics by the steps' topic once it is gone)
+            if count == 0 and name in self.matched and name not in self.unmatched:
+                self.unmatched.add(name)
+                self.log.info(f"no publisher left on {name}")
+            elif count > 0:
+                self.unmatched.discard(name)
 
     def take(self, final: bool = False) -> int:
         """Take every queued sample of every topic and write them in reception order; return how many.
@@ -493,6 +498,8 @@ def _loop(rec: Recorder, executor) -> int:
         while not _STOP["flag"]:
             # the executor has only the node's services (no subscription): it sleeps until the next take
             executor.spin_once(timeout_sec=max(0.0, next_take - time.monotonic()))
+            if _STOP["flag"]:  # a stop asked while waiting: everything left is the drain's (and in its report)
+                break
             now = time.monotonic()
             if now >= next_take:
                 rec.take()
@@ -598,6 +605,9 @@ def drain(rec: Recorder, executor) -> dict:
         # the steps' topic settled without publishers: its last stamp is the run's last step
         last_ns = rec.last_stamp_ns.get(steps) if steps and steps in gone_at and \
             now - max(rec.last_rx.get(steps, start), gone_at[steps]) >= GONE_GRACE else None
+        # the steps' publishers are gone but their topic has not settled yet: no topic ends by drain_quiet before
+        # it can be judged by the last step (the quiet window must not decide what the step tags can)
+        settling = bool(steps) and steps in gone_at and last_ns is None
         for n in waited:
             if n not in rec.subs:
                 continue
@@ -605,7 +615,7 @@ def drain(rec: Recorder, executor) -> dict:
             if n in gone_at:
                 if now - max(last, gone_at[n]) < GONE_GRACE:
                     pending.append(n)
-            elif now - last < p.drain_quiet:
+            elif now - last < p.drain_quiet or settling:
                 if last_ns is not None and _holds_last_step(rec, n, last_ns, dt_ns):
                     complete.add(n)
                 else:
