@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from adbsmc_ros.core.params import ParameterError
+from adbsmc_ros.ros.qos import LOOP_DEPTH_LOCKSTEP
 
 __all__ = ["NodeSpec", "ProcessSpec", "IncludeSpec", "sim_graph", "hardware_graph", "PACKAGE", "EXECUTABLES",
            "HARDWARE_BAG_TOPICS", "SIM_PRE_TOPICS", "REALTIME_LOOP_TOPICS",
@@ -214,7 +215,10 @@ def sim_graph(controller: str, scenario: str, duration: float, timing: str, cont
     cparams = {"controller": controller, "use_sim_time": False, "watchdog_timeout": 0.0, "max_state_age": 0.0,
                "wait_for_subscribers": 1, "joint_names": names}
     if timing == "lockstep":
-        cparams["command_depth"] = 1000  # the recorder, lagging on a loaded machine, still gets every command
+        # the recorder, lagging on a loaded machine, still gets every sample resent: the controller's and the
+        # injector's writer histories as deep as the bridge's (more steps than a test run has, and more than one
+        # 3 s heartbeat at 3 kHz; adbsmc_ros/ros/qos.py)
+        cparams["command_depth"] = cparams["record_depth"] = LOOP_DEPTH_LOCKSTEP
     if config:
         cparams["config"] = config
     cparams.update(controller_params or {})
@@ -234,6 +238,7 @@ def sim_graph(controller: str, scenario: str, duration: float, timing: str, cont
         _node("injector", {"scenario": scenario, "target": "bridge", "use_sim_time": False,
                            "state_reliability": "best_effort",
                            "control_dt": float(control_dt), "joint_names": names, "wait_for_subscribers": 2,
+                           **({"output_depth": LOOP_DEPTH_LOCKSTEP} if timing == "lockstep" else {}),
                            **(injector_params or {})}, params_file=pf),
         _node("controller", cparams, params_file=pf),
     ]

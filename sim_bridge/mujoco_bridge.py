@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import re
 import sys
+import time
 
 import numpy as np
 
@@ -434,6 +435,8 @@ def _loop(bridge: MujocoBridge, executor) -> int:
     bridge.clock.executor = executor  # (node_main froze the start-up objects: gc.freeze)
     try:
         bridge.run()
+        if bridge.timing == "lockstep":
+            wait_acknowledged(bridge)
     except TimeoutError as exc:
         print(f"{NODE_NAME}: {exc}", file=sys.stderr)
         return 1
@@ -442,6 +445,34 @@ def _loop(bridge: MujocoBridge, executor) -> int:
         print(f"{NODE_NAME}: simulation diverged at step {bridge.loop.k}: {exc}", file=sys.stderr)
         return 3
     return 0
+
+
+#: s: how long a lockstep bridge waits at its end for its reliable readers (the recorder) to acknowledge every
+#: sample it published (a bound, never reached when the reader lives: it acknowledges within a heartbeat)
+ACK_TIMEOUT = 120.0
+
+
+def wait_acknowledged(bridge: MujocoBridge, timeout: float = ACK_TIMEOUT) -> bool:
+    """Lockstep's completeness by design: before it exits, the bridge waits (bounded by ``timeout``, ended
+    early by a stop) until every reliable reader of its loop topics (states, clock, truth, diagnostics) has
+    acknowledged every sample — a writer that exits takes its unacknowledged samples with it, and a tail that
+    never arrived leaves no sequence gap for the recorder to count. Logs how long it took; returns whether
+    everything was acknowledged."""
+    import rclpy
+    from rclpy.duration import Duration
+
+    pubs = [pub for pub in (bridge.pub_state, bridge.pub_clock, bridge.pub_truth, bridge.pub_diag) if pub is not None]
+    t0 = time.monotonic()
+    left = list(pubs)
+    while left and time.monotonic() - t0 < timeout and rclpy.ok(context=bridge.node.context):
+        left = [pub for pub in left if not pub.wait_for_all_acked(Duration(seconds=0.5))]
+    log = bridge.node.get_logger()
+    if left:
+        log.warning(f"end: {', '.join(pub.topic_name for pub in left)} not acknowledged by every reliable reader "
+                    f"after {time.monotonic() - t0:.1f} s: a recorder may lack their last samples")
+        return False
+    log.info(f"end: every sample acknowledged by the reliable readers in {time.monotonic() - t0:.2f} s")
+    return True
 
 
 def _finish(bridge: MujocoBridge) -> None:

@@ -265,10 +265,15 @@ def _state(JointState, k, names=PANDA, q=None, n=None):
     return msg
 
 
+#: s: bounds every wait of the crafted-state test (a generous bound, never a window: each wait ends on its event)
+EVENT_TIMEOUT = 120.0
+
+
 @contextlib.contextmanager
 def crafted_client(g, monkeypatch, on_command, command_depth=100):
     """An rclpy participant in this process on the graph's domain, localhost-only like the nodes:
-    yields (publish_state(msg), spin_for(seconds)); ``on_command(msg)`` gets every command received."""
+    yields (state publisher, wait_until(what, done)); ``on_command(msg)`` gets every command received and
+    ``wait_until`` spins until ``done()`` holds (failing after :data:`EVENT_TIMEOUT`, naming ``what``)."""
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
@@ -279,45 +284,47 @@ def crafted_client(g, monkeypatch, on_command, command_depth=100):
         pub = node.create_publisher(JointState, "/joint_states",
                                     QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
 
-        def spin_for(seconds):
-            end = time.monotonic() + seconds
-            while True:
-                ex.spin_once(timeout_sec=min(0.01, max(seconds, 0.0)))
-                if time.monotonic() >= end:
-                    return
+        def wait_until(what, done, every=None):
+            deadline = time.monotonic() + EVENT_TIMEOUT
+            while not done():
+                assert time.monotonic() < deadline, f"waited {EVENT_TIMEOUT:g} s for {what}"
+                if every is not None:
+                    every()
+                for _ in range(10):
+                    ex.spin_once(timeout_sec=0.01)
 
-        yield pub.publish, spin_for
-
-
-def answer_state0(publish, spin_for, got, timeout=30.0):
-    """Publish state 0 until the controller answers (discovery settles)."""
-    from sensor_msgs.msg import JointState
-
-    deadline = time.monotonic() + timeout
-    while not got:
-        assert time.monotonic() < deadline, "the controller never answered a valid state"
-        publish(_state(JointState, 0))
-        spin_for(0.1)
+        yield pub, wait_until
 
 
 def test_bad_states_get_no_command_and_recorder_closes_on_sigterm(tmp_path, monkeypatch):
+    """Invalid and stale states get no command — judged by the controller's own rejection counts (its log) and
+    by the order of its commands (one reliable writer delivers in order: once the answer to a later valid state
+    is here, an answer to an earlier state can no longer come), never by a quiet window."""
+    from rclpy.duration import Duration
     from sensor_msgs.msg import JointState
 
     bag = tmp_path / "bag"
     with Graph(log_dir=tmp_path / "logs") as g:
         # the wall-clock watchdog (test_controller_safety.py) would ramp between the spaced states here
+        # (command_depth: the recorder can still get a command resent after the next one, as in adbsmc run)
         g.start_node("controller", CONTROLLER, params={"max_state_age": 0.0, "warn_period": 0.0,
-                                                       "watchdog_timeout": 0.0}, expect_exit=False)
+                                                       "watchdog_timeout": 0.0, "command_depth": 100}, expect_exit=False)
         g.start_node("recorder", RECORDER, expect_exit=False, params={
             "path": str(bag), "topics": "/joint_states,/effort_controller/commands"})
-        g.wait_for_output("controller", "ready", timeout=60)
-        g.wait_for_output("recorder", "ready", timeout=60)
+        g.wait_for_output("controller", "ready", timeout=EVENT_TIMEOUT)
+        g.wait_for_output("recorder", "ready", timeout=EVENT_TIMEOUT)
         got = []
-        with crafted_client(g, monkeypatch, lambda m: got.append(int(m.layout.data_offset))) as (publish, spin_for):
+        ctrl = g.nodes["controller"]
+
+        def rejected(kind, n):  # the controller's own count, from its log ("no command: … (n kind so far)")
+            return f"({n} {kind} so far)" in ctrl.output()
+
+        with crafted_client(g, monkeypatch, lambda m: got.append(int(m.layout.data_offset))) as (pub, wait_until):
             # the recorder must see our state publisher before the first state (volatile: no late joiners)
-            g.wait_for_output("recorder", r"publisher matched on /joint_states", timeout=60)
-            answer_state0(publish, spin_for, got)
-            spin_for(0.3)
+            g.wait_for_output("recorder", r"publisher matched on /joint_states", timeout=EVENT_TIMEOUT)
+            # state 0 until the controller answers (discovery settles); its repeats are answered again (tag 0)
+            wait_until("the controller's answer to a valid state 0", lambda: bool(got),
+                       every=lambda: pub.publish(_state(JointState, 0)))
             got.clear()
             bad = [
                 _state(JointState, 1, q=[float("nan")] + [0.0] * 6),                 # NaN
@@ -325,30 +332,31 @@ def test_bad_states_get_no_command_and_recorder_closes_on_sigterm(tmp_path, monk
                 _state(JointState, 3, names=[f"fer_joint{i}" for i in range(1, 8)]),  # wrong names
                 _state(JointState, 4, names=PANDA[:6]),                               # a joint missing
             ]
-            for msg in bad:
-                publish(msg)
-                spin_for(0.15)
-            # (a late repeat of the answer to state 0 may still come in on a loaded machine)
-            assert [t for t in got if t != 0] == [], f"commands were sent for invalid states (tags {got})"
-            got.clear()
-            # valid: shuffled order with extra (finger) joints → answered; then an older stamp → not
+            for i, msg in enumerate(bad, 1):  # one at a time: the controller's state queue is KEEP_LAST 1
+                pub.publish(msg)
+                wait_until(f"the controller's rejection of bad state {i} (its log: '({i} invalid so far)')",
+                           lambda i=i: rejected("invalid", i))
+            # valid: shuffled order with extra (finger) joints → answered; its answer comes after any answer to
+            # the bad states would have
             names = PANDA[::-1] + ["panda_finger_joint1"]
             home = _state(JointState, 0).position.tolist()
-            publish(_state(JointState, 5, names=names, q=home[::-1] + [0.04]))
-            deadline = time.monotonic() + 30.0  # the answer's latency depends on the load: wait for it
-            while not got and time.monotonic() < deadline:
-                spin_for(0.05)
-            spin_for(0.3)
-            assert got == [5], f"a valid state (shuffled, extra joint) was not answered once: {got}"
-            publish(_state(JointState, 2))
-            spin_for(0.3)
-            assert got == [5], f"a stale state was answered: {got}"
-        assert "no command" in g.nodes["controller"].output()
+            pub.publish(_state(JointState, 5, names=names, q=home[::-1] + [0.04]))
+            wait_until("the answer to valid state 5", lambda: 5 in got)
+            assert [t for t in got if t != 0] == [5], f"commands for invalid states, or 5 not once (tags {got})"
+            # an older stamp → rejected as stale, then a newer valid one → answered, and nothing between
+            pub.publish(_state(JointState, 2))
+            wait_until("the controller's rejection of stale state 2 (its log: '(1 stale so far)')",
+                       lambda: rejected("stale", 1))
+            pub.publish(_state(JointState, 6))
+            wait_until("the answer to valid state 6", lambda: 6 in got)
+            assert [t for t in got if t != 0] == [5, 6], f"a stale state was answered: {got}"
+            # the recorder has every state we sent before our writer goes (one that exits takes its unacked samples)
+            assert pub.wait_for_all_acked(Duration(seconds=EVENT_TIMEOUT)), "the recorder never acknowledged our states"
         g.signal("recorder", signal.SIGTERM)
-        assert g.wait("recorder", timeout=30) == 0
+        assert g.wait("recorder", timeout=EVENT_TIMEOUT) == 0
     counts, _, tags, _, _ = _rosbags_counts(str(bag))
-    assert tags["/effort_controller/commands"] == {0, 5}
-    assert counts["/joint_states"] >= 6
+    assert tags["/effort_controller/commands"] == {0, 5, 6}
+    assert counts["/joint_states"] >= 8  # state 0 (its repeats skipped), the 4 bad ones, 5, stale 2, 6
 
 
 def test_report_on_a_minimal_bag(graph_run, tmp_path):

@@ -121,8 +121,8 @@ class BridgeFace:
         loop_qos = loop_publication_qos(cfg.timing)
         self.pub_state = node.create_publisher(JointState, state_topic, loop_qos)
         self.pub_clock = node.create_publisher(Clock, clock_topic, loop_qos) if clock_topic else None
-        self.pub_diag = node.create_publisher(DiagnosticArray, diagnostics_topic,
-                                              qos(10) if cfg.timing == "lockstep" else loop_qos)
+        # (lockstep: as deep as the states, so that the bag holds every status of the run too)
+        self.pub_diag = node.create_publisher(DiagnosticArray, diagnostics_topic, loop_qos)
         # commands: reliable depth 10 (no loss; a reliable publisher needed), or best effort depth 1: matches
         # reliable and best-effort publishers, never queues stale torques and, like FCI's UDP, a lost packet is
         # lost (a reliable reader would hold newer samples behind a gap)

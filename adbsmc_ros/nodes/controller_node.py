@@ -76,8 +76,11 @@ CONTROLLER_NODE_SCHEMA = Schema(
               choices=("best_effort", "reliable")),
         Param("tag_step", bool, True, description="tag commands with the step they answer (the bridge's lockstep)"),
         Param("command_depth", int, 1, "", "KEEP_LAST depth of the command publisher (RELIABLE): 1 on hardware (no "
-              "stale torque queued); a lockstep graph with a recorder sets 1000, so that a recorder lagging behind "
+              "stale torque queued); a lockstep graph with a recorder sets 10000, so that a recorder lagging behind "
               "still gets every command", lo=1, hi=100000),
+        Param("record_depth", int, 1000, "", "KEEP_LAST depth of the reference and internals publishers (RELIABLE): "
+              "what a reliable reader lagging behind (the recorder) can still get resent; adbsmc run's lockstep graph "
+              "sets 10000, as for the bridge's loop topics (adbsmc_ros/ros/qos.py)", lo=1, hi=100000),
         Param("wait_for_subscribers", int, 0, "", "answer no state until the reference and internals topics have at "
               "least this many subscribers (a recorder; 0: don't wait)", lo=0, hi=100),
         Param("warn_period", float, 1.0, "s", "throttle period of warnings about rejected states", lo=0.0),
@@ -207,7 +210,8 @@ class ControllerNode:
         reliable10 = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
         # reference and internals: a deep writer history, so that a reliable reader starved for a moment (the bag
         # recorder while Python writes) still gets every sample resent
-        reliable_deep = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
+        reliable_deep = QoSProfile(depth=p.record_depth, reliability=ReliabilityPolicy.RELIABLE,
+                                   history=HistoryPolicy.KEEP_LAST)
         cmd_qos = QoSProfile(depth=p.command_depth, reliability=ReliabilityPolicy.RELIABLE,
                              history=HistoryPolicy.KEEP_LAST)
         self.pub_cmd = node.create_publisher(Float64MultiArray, p.command_topic, cmd_qos)

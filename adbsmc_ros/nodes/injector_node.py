@@ -47,6 +47,9 @@ INJECTOR_SCHEMA = Schema(
               description="names of the 7 arm joints in the state, in model order (fer_joint* on franka_ros2)"),
         Param("control_dt", float, 0.001, "s", "control period (step tag = round(stamp / control_dt))",
               lo=1e-5, hi=0.1),
+        Param("output_depth", int, 1000, "", "KEEP_LAST depth of the output publishers (RELIABLE): what a reliable "
+              "reader lagging behind (the recorder) can still get resent; adbsmc run's lockstep graph sets 10000, as "
+              "for the bridge's loop topics (adbsmc_ros/ros/qos.py)", lo=1, hi=100000),
         Param("wait_for_subscribers", int, 0, "", "answer no state until every output topic has at least this "
               "many subscribers (0: don't wait)", lo=0, hi=100),
         Param("wrench_on_change", bool, True, description="target bridge: publish the wrench only for the states "
@@ -111,7 +114,8 @@ class InjectorNode:
         reliable100 = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
         # outputs: a deep writer history, so that a reliable reader starved for a moment (the bag recorder) still
         # gets every sample resent; readers keep their own depth (the bridge 10, the controller 10)
-        reliable_deep = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
+        reliable_deep = QoSProfile(depth=p.output_depth, reliability=ReliabilityPolicy.RELIABLE,
+                                   history=HistoryPolicy.KEEP_LAST)
         self.pubs = []
         # the torque as prepared CDR buffers, one per layout.dim[1] label (wrench / no_wrench: two sizes)
         self._tau_codecs = {label: Float64MultiArrayCodec([(STEP_LABEL, 7, 7), (label, 1, 1)], 7)
