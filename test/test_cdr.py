@@ -34,6 +34,7 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension  # noqa: E402
 PROFILE = settings(max_examples=80, deadline=None, derandomize=True,
                    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
 PANDA = [f"panda_joint{i}" for i in range(1, 8)]
+MATCH_TIMEOUT = 120.0  # s: bounds the waits for matching and delivery (a loaded 2-core machine); never a verdict
 
 
 def _from_bits(u: int) -> float:
@@ -281,7 +282,7 @@ def test_publish_bytes_and_raw_subscriptions_through_rclpy(monkeypatch):
         node.create_subscription(JointState, "/cdr_probe", msg_got.append, qos)
         ex = SingleThreadedExecutor(context=context)
         ex.add_node(node)
-        deadline = time.monotonic() + 30.0
+        deadline = time.monotonic() + MATCH_TIMEOUT
         while pub.get_subscription_count() < 2:
             assert time.monotonic() < deadline, "the subscriptions never matched"
             ex.spin_once(timeout_sec=0.05)

@@ -25,6 +25,7 @@ from adbsmc_ros.experiments.graph import Graph
 log_dir, mode = sys.argv[1], sys.argv[2]
 holder = {}
 def build():
+    holder["tid"] = threading.get_native_id()
     g = holder["g"] = Graph(log_dir=log_dir, reap_grace=2.0)
     # a process that ignores SIGTERM: only SIGKILL ends it
     g.start("stubborn", [sys.executable, "-c",
@@ -41,6 +42,7 @@ if mode == "thread":  # started from a thread that then ends
 else:
     build()
 g = holder["g"]
+print("TID", holder["tid"], flush=True)  # the OS thread that started them (the main thread's id in "main")
 print("PIDS", *[n.pid for n in g.nodes.values()], flush=True)
 time.sleep(600)
 ''' % NODE_WAIT
@@ -62,12 +64,24 @@ def _start_parent(tmp_path, mode):
     parent = subprocess.Popen([sys.executable, "-c", PARENT, str(tmp_path / "logs"), mode], stdout=subprocess.PIPE,
                               text=True)
     deadline = time.monotonic() + NODE_WAIT + 30
-    line = ""
+    line, tid = "", None
     while not line.startswith("PIDS"):
         line = parent.stdout.readline()
         assert line or parent.poll() is None, "the parent exited before its nodes were up"
         assert time.monotonic() < deadline, "the parent's nodes did not come up"
-    return parent, [int(p) for p in line.split()[1:]]
+        if line.startswith("TID"):
+            tid = int(line.split()[1])
+    return parent, [int(p) for p in line.split()[1:]], tid
+
+
+def _sigkill_pending(pid: int) -> bool:
+    """SIGKILL sent to ``pid`` but not yet acted on (its pending masks in /proc)."""
+    try:
+        with open(f"/proc/{pid}/status") as fh:
+            masks = [int(ln.split()[1], 16) for ln in fh if ln.startswith(("SigPnd:", "ShdPnd:"))]
+    except FileNotFoundError:
+        return True  # gone: as good as killed
+    return any(m & (1 << (signal.SIGKILL - 1)) for m in masks)
 
 
 def _assert_all_gone(pids):
@@ -87,13 +101,18 @@ def _assert_all_gone(pids):
 @pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM], ids=["SIGKILL", "SIGTERM"])
 @pytest.mark.parametrize("mode", ["main", "thread"])
 def test_every_node_dies_with_its_killed_parent(tmp_path, sig, mode):
-    parent, pids = _start_parent(tmp_path, mode)
+    parent, pids, tid = _start_parent(tmp_path, mode)
     try:
         assert len(pids) == 2 and all(_alive(p) for p in pids)
         if mode == "thread":
-            # the thread that started them has ended: they must live on while their parent does
-            time.sleep(1.0)
-            assert all(_alive(p) for p in pids), "a node died when the thread that started it ended"
+            # the thread that started them has ended — as the kernel sees it: its task is gone, so a death signal
+            # tied to it has been sent by now — and they must live on while their parent does
+            deadline = time.monotonic() + GONE_WAIT
+            while os.path.exists(f"/proc/{parent.pid}/task/{tid}"):
+                assert time.monotonic() < deadline, f"the starting thread {tid} never ended"
+                time.sleep(0.05)
+            assert all(_alive(p) and not _sigkill_pending(p) for p in pids), \
+                "a node was killed when the thread that started it ended"
         parent.send_signal(sig)
         parent.wait(timeout=30)
         _assert_all_gone(pids)

@@ -29,11 +29,12 @@ def test_rclpy_node_pub_sub_roundtrip():
         pub = node.create_publisher(Float64MultiArray, "env_check", 10)
         ex = rclpy.executors.SingleThreadedExecutor(context=ctx)
         ex.add_node(node)
-        deadline = time.monotonic() + 30.0  # generous: discovery on a loaded 2-core machine
+        deadline = time.monotonic() + 120.0  # bounds the wait for discovery on a loaded 2-core machine
         while not got and time.monotonic() < deadline:
             pub.publish(Float64MultiArray(data=[1.0, 2.0]))
             ex.spin_once(timeout_sec=0.05)
-        assert got and got[0] == [1.0, 2.0]
+        assert got, "no message of our own publisher came back within 120 s (discovery never matched)"
+        assert got[0] == [1.0, 2.0]
         node.destroy_node()
     finally:
         rclpy.shutdown(context=ctx)
