@@ -270,10 +270,9 @@ EVENT_TIMEOUT = 120.0
 
 
 @contextlib.contextmanager
-def crafted_client(g, monkeypatch, on_command, command_depth=100):
+def crafted_participant(g, on_command, command_depth=100):
     """An rclpy participant in this process on the graph's domain, localhost-only like the nodes:
-    yields (state publisher, wait_until(what, done)); ``on_command(msg)`` gets every command received and
-    ``wait_until`` spins until ``done()`` holds (failing after :data:`EVENT_TIMEOUT`, naming ``what``)."""
+    yields (node, executor, state publisher); ``on_command(msg)`` gets every command received."""
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
@@ -283,17 +282,46 @@ def crafted_client(g, monkeypatch, on_command, command_depth=100):
                                  QoSProfile(depth=command_depth, reliability=ReliabilityPolicy.RELIABLE))
         pub = node.create_publisher(JointState, "/joint_states",
                                     QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
+        yield node, ex, pub
 
-        def wait_until(what, done, every=None):
-            deadline = time.monotonic() + EVENT_TIMEOUT
-            while not done():
-                assert time.monotonic() < deadline, f"waited {EVENT_TIMEOUT:g} s for {what}"
-                if every is not None:
-                    every()
-                for _ in range(10):
-                    ex.spin_once(timeout_sec=0.01)
 
-        yield pub, wait_until
+@contextlib.contextmanager
+def crafted_client(g, monkeypatch, on_command, command_depth=100):
+    """:func:`crafted_participant` as (publish_state(msg), spin_for(seconds)) (test_controller_safety.py)."""
+    with crafted_participant(g, on_command, command_depth) as (node, ex, pub):
+        def spin_for(seconds):
+            end = time.monotonic() + seconds
+            while True:
+                ex.spin_once(timeout_sec=min(0.01, max(seconds, 0.0)))
+                if time.monotonic() >= end:
+                    return
+
+        yield pub.publish, spin_for
+
+
+def answer_state0(publish, spin_for, got, timeout=EVENT_TIMEOUT):
+    """Publish state 0 until the controller answers (discovery settles)."""
+    from sensor_msgs.msg import JointState
+
+    deadline = time.monotonic() + timeout
+    while not got:
+        assert time.monotonic() < deadline, f"the controller never answered a valid state 0 within {timeout:g} s"
+        publish(_state(JointState, 0))
+        spin_for(0.1)
+
+
+def _waiter(ex):
+    """wait_until(what, done, every=None): spin ``ex`` until ``done()`` (calling ``every()`` between turns), failing
+    after :data:`EVENT_TIMEOUT` with a message naming ``what``."""
+    def wait_until(what, done, every=None):
+        deadline = time.monotonic() + EVENT_TIMEOUT
+        while not done():
+            assert time.monotonic() < deadline, f"waited {EVENT_TIMEOUT:g} s for {what}"
+            if every is not None:
+                every()
+            for _ in range(10):
+                ex.spin_once(timeout_sec=0.01)
+    return wait_until
 
 
 def test_bad_states_get_no_command_and_recorder_closes_on_sigterm(tmp_path, monkeypatch):
@@ -319,7 +347,8 @@ def test_bad_states_get_no_command_and_recorder_closes_on_sigterm(tmp_path, monk
         def rejected(kind, n):  # the controller's own count, from its log ("no command: … (n kind so far)")
             return f"({n} {kind} so far)" in ctrl.output()
 
-        with crafted_client(g, monkeypatch, lambda m: got.append(int(m.layout.data_offset))) as (pub, wait_until):
+        with crafted_participant(g, lambda m: got.append(int(m.layout.data_offset))) as (_node, ex, pub):
+            wait_until = _waiter(ex)
             # the recorder must see our state publisher before the first state (volatile: no late joiners)
             g.wait_for_output("recorder", r"publisher matched on /joint_states", timeout=EVENT_TIMEOUT)
             # state 0 until the controller answers (discovery settles); its repeats are answered again (tag 0)
