@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import re
 import sys
+import time
 
 import numpy as np
 
@@ -109,9 +110,6 @@ BRIDGE_SCHEMA = Schema(
     ),
 )
 
-
-#: s (wall): how long a lockstep bridge waits at its end for its reliable readers to acknowledge every state
-ACK_TIMEOUT = 60.0
 
 #: parameters the running bridge applies when changed (ros2 param set); every other one is read_only
 DYNAMIC = ("success_rate_warn", "disturbance_torque_max", "disturbance_force_max", "disturbance_moment_max",
@@ -375,24 +373,6 @@ class MujocoBridge(BridgeFace):
             f"state {self.params.state_topic}, command {self.params.command_topic}")
         self.loop.run()
 
-    def wait_acknowledged(self, timeout_s: float = ACK_TIMEOUT) -> bool:
-        """Lockstep, after the last step: wait (at most ``timeout_s`` of wall time) until every reliable reader
-        of the loop's states, clock and truth has acknowledged all of them — a writer that exits takes what
-        it has not delivered with it, so a recorder running behind would lose the run's last steps. A dead
-        reader is unmatched when its lease ends; the bound covers a frozen one (logged, then the bridge exits)."""
-        import time
-
-        from rclpy.duration import Duration
-
-        pubs = [p for p in (self.pub_state, self.pub_clock, self.pub_truth) if p is not None]
-        deadline = time.monotonic() + timeout_s
-        while pubs and time.monotonic() < deadline:  # short slices: SIGINT is handled between them
-            pubs = [p for p in pubs if not p.wait_for_all_acked(Duration(nanoseconds=100_000_000))]
-        if pubs:
-            self.node.get_logger().warning(f"{', '.join(p.topic_name for p in pubs)}: a reliable reader did not "
-                                           f"acknowledge every sample within {timeout_s:g} s; exiting anyway")
-        return not pubs
-
     # -- summary ---------------------------------------------------------------------------
     def summary_extra(self) -> dict:
         """The simulator's summary keys besides the common ones (docs/ros_graph.md "Summary file"): ``sim_time``,
@@ -455,8 +435,8 @@ def _loop(bridge: MujocoBridge, executor) -> int:
     bridge.clock.executor = executor  # (node_main froze the start-up objects: gc.freeze)
     try:
         bridge.run()
-        if bridge.timing == "lockstep":  # the bag must be complete: the last steps reach every reliable reader
-            bridge.wait_acknowledged()
+        if bridge.timing == "lockstep":
+            wait_acknowledged(bridge)
     except TimeoutError as exc:
         print(f"{NODE_NAME}: {exc}", file=sys.stderr)
         return 1
@@ -465,6 +445,34 @@ def _loop(bridge: MujocoBridge, executor) -> int:
         print(f"{NODE_NAME}: simulation diverged at step {bridge.loop.k}: {exc}", file=sys.stderr)
         return 3
     return 0
+
+
+#: s: how long a lockstep bridge waits at its end for its reliable readers (the recorder) to acknowledge every
+#: sample it published (a bound, never reached when the reader lives: it acknowledges within a heartbeat)
+ACK_TIMEOUT = 120.0
+
+
+def wait_acknowledged(bridge: MujocoBridge, timeout: float = ACK_TIMEOUT) -> bool:
+    """Lockstep's completeness by design: before it exits, the bridge waits (bounded by ``timeout``, ended
+    early by a stop) until every reliable reader of its loop topics (states, clock, truth, diagnostics) has
+    acknowledged every sample — a writer that exits takes its unacknowledged samples with it, and a tail that
+    never arrived leaves no sequence gap for the recorder to count. Logs how long it took; returns whether
+    everything was acknowledged."""
+    import rclpy
+    from rclpy.duration import Duration
+
+    pubs = [pub for pub in (bridge.pub_state, bridge.pub_clock, bridge.pub_truth, bridge.pub_diag) if pub is not None]
+    t0 = time.monotonic()
+    left = list(pubs)
+    while left and time.monotonic() - t0 < timeout and rclpy.ok(context=bridge.node.context):
+        left = [pub for pub in left if not pub.wait_for_all_acked(Duration(seconds=0.5))]
+    log = bridge.node.get_logger()
+    if left:
+        log.warning(f"end: {', '.join(pub.topic_name for pub in left)} not acknowledged by every reliable reader "
+                    f"after {time.monotonic() - t0:.1f} s: a recorder may lack their last samples")
+        return False
+    log.info(f"end: every sample acknowledged by the reliable readers in {time.monotonic() - t0:.2f} s")
+    return True
 
 
 def _finish(bridge: MujocoBridge) -> int:

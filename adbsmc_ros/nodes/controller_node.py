@@ -78,6 +78,9 @@ CONTROLLER_NODE_SCHEMA = Schema(
         Param("command_depth", int, 1, "", "KEEP_LAST depth of the command publisher (RELIABLE): 1 on hardware (no "
               "stale torque queued); a lockstep graph with a recorder sets 10000, so that a recorder lagging behind "
               "still gets every command", lo=1, hi=100000),
+        Param("record_depth", int, 1000, "", "KEEP_LAST depth of the reference and internals publishers (RELIABLE): "
+              "what a reliable reader lagging behind (the recorder) can still get resent; adbsmc run's lockstep graph "
+              "sets 10000, as for the bridge's loop topics (adbsmc_ros/ros/qos.py)", lo=1, hi=100000),
         Param("wait_for_subscribers", int, 0, "", "answer no state until the reference and internals topics have at "
               "least this many subscribers (a recorder; 0: don't wait)", lo=0, hi=100),
         Param("warn_period", float, 1.0, "s", "throttle period of warnings about rejected states", lo=0.0),
@@ -208,12 +211,8 @@ class ControllerNode:
         reliable1 = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
         reliable10 = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
         # reference and internals: a deep writer history, so that a reliable reader starved for a moment (the bag
-        # recorder while Python writes) still gets every sample resent — as deep as the lockstep bridge's states
-        # (ros/qos.py: 10 s at 1 kHz, more than one 3 s heartbeat at the fastest lockstep rate; with 1000 a
-        # recorder repaired only after a heartbeat lost references, and the bag aligned samples with them)
-        from adbsmc_ros.ros.qos import LOOP_DEPTH_LOCKSTEP
-
-        reliable_deep = QoSProfile(depth=LOOP_DEPTH_LOCKSTEP, reliability=ReliabilityPolicy.RELIABLE,
+        # recorder while Python writes) still gets every sample resent
+        reliable_deep = QoSProfile(depth=p.record_depth, reliability=ReliabilityPolicy.RELIABLE,
                                    history=HistoryPolicy.KEEP_LAST)
         cmd_qos = QoSProfile(depth=p.command_depth, reliability=ReliabilityPolicy.RELIABLE,
                              history=HistoryPolicy.KEEP_LAST)
