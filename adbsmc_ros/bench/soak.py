@@ -23,6 +23,7 @@ import time
 import numpy as np
 
 from adbsmc_ros.report import outputs
+from adbsmc_ros.ros.rt import fifo_permitted
 
 __all__ = ["command", "soak_phase", "rss_slope", "cpu_per_step_steady", "TARGETS"]
 
@@ -79,15 +80,6 @@ def cpu_per_step_steady(t_s, cpu_s, steps, warmup_s: float) -> dict:
     return out
 
 
-def _fifo_permitted() -> bool:
-    import subprocess
-
-    probe = ("import os\ntry:\n    os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))\n    print('yes')\n"
-             "except PermissionError:\n    print('no')\n")
-    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=30)
-    return out.stdout.strip() == "yes"
-
-
 def soak_phase(timing: str, minutes: float, out: str, controller: str = "adbsmc", scenario: str = "random",
                sample_period: float = 10.0, rt: bool = True, log=print) -> dict:
     """One soak phase (``timing`` lockstep | realtime) for ``minutes`` of wall time; returns its record."""
@@ -109,7 +101,7 @@ def soak_phase(timing: str, minutes: float, out: str, controller: str = "adbsmc"
                                          setup.joint_names, bag, summary_path=summary_path)}
     params = {k: dict(s.parameters) for k, s in specs.items()}
     params["bridge"]["duration"] = 0.0  # until stopped
-    fifo = timing == "realtime" and rt and _fifo_permitted()
+    fifo = timing == "realtime" and rt and fifo_permitted()
     cpus = sorted(os.sched_getaffinity(0))
     if fifo:  # (the soak process's own RLIMIT_RTTIME is inherited by the nodes; it is not realtime itself)
         resource.setrlimit(resource.RLIMIT_RTTIME, RTTIME_US)

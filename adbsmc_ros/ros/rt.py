@@ -19,7 +19,7 @@ from collections.abc import Mapping, Sequence
 
 from adbsmc_ros.core.params import Param, ParameterError
 
-__all__ = ["apply_realtime", "apply_realtime_params", "parse_cpus", "RT_PRIORITY_MAX", "RT_PRIORITY", "CPU_AFFINITY",
+__all__ = ["fifo_permitted", "FIFO_PROBE", "apply_realtime", "apply_realtime_params", "parse_cpus", "RT_PRIORITY_MAX", "RT_PRIORITY", "CPU_AFFINITY",
            "RT_PARAMS", "ORDINARY_THREADS"]
 
 RT_PRIORITY_MAX = 99  # SCHED_FIFO priorities on Linux are 1..99
@@ -153,3 +153,24 @@ def apply_realtime_params(params: Mapping, logger=None) -> dict:
         return apply_realtime(priority, cpus, logger)
     except ValueError as exc:  # the schema's range already holds it; kept for a caller without one
         raise ParameterError(f"parameter '{RT_PRIORITY.name}' = {priority!r}: {exc}") from None
+
+
+#: a child process's test of SCHED_FIFO: prints "permitted" or "refused" (``python -c FIFO_PROBE``); the child
+#: is left at priority 1 only for the instant before it exits
+FIFO_PROBE = ("import os\n"
+              "try:\n"
+              "    os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))\n"
+              "    print('permitted')\n"
+              "except PermissionError:\n"
+              "    print('refused')\n")
+
+
+def fifo_permitted(prefix: Sequence[str] = ()) -> bool:
+    """Whether a process started here may take SCHED_FIFO (asked of a child, never of this process);
+    ``prefix``: argv before ``-c FIFO_PROBE`` (e.g. ``python -c SETUP`` that drops the capability first)."""
+    import subprocess
+    import sys
+
+    argv = list(prefix) or [sys.executable]
+    out = subprocess.run([*argv, "-c", FIFO_PROBE], capture_output=True, text=True, timeout=60)
+    return out.stdout.strip() == "permitted"

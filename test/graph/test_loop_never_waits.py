@@ -16,13 +16,12 @@ import json
 import os
 import re
 import signal
-import subprocess
-import sys
 import time
 
 import pytest
 
 from adbsmc_ros.graph.supervisor import Graph, ros_param_args
+from adbsmc_ros.ros.rt import fifo_permitted
 from helpers.paths import HELPERS
 from helpers.constants import START_TIMEOUT
 
@@ -34,19 +33,6 @@ FROZEN_STEPS = 2000  # steps the loop must run while its reader is stopped: ≥ 
 #: RLIMIT_RTTIME for the SCHED_FIFO run [µs of CPU without a blocking call]: SIGXCPU, then SIGKILL. The loop
 #: sleeps every cycle; start-up (MuJoCo, Pinocchio imports) runs before the priority is set
 RTTIME_US = (500_000, 1_000_000)
-
-PROBE = ("import os\n"
-         "try:\n"
-         "    os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))\n"
-         "    print('permitted')\n"
-         "except PermissionError:\n"
-         "    print('refused')\n")
-
-
-def _fifo_permitted() -> bool:
-    out = subprocess.run([sys.executable, "-c", PROBE], capture_output=True, text=True, timeout=30)
-    return out.stdout.strip() == "permitted"
-
 
 #: run "python -c RTTIME -m module ...": RLIMIT_RTTIME set in the child only (a process cannot raise its own
 #: hard limit again without CAP_SYS_RESOURCE), then exec
@@ -174,7 +160,7 @@ def _check_error(summary, freeze):
 def test_realtime_loop_at_sched_fifo_finishes_with_a_starved_reader_on_its_cpu(tmp_path):
     """Issue 16's topology: bridge SCHED_FIFO 80 pinned to one CPU, the recorder on the same CPU, an FCI
     error, the recorder stopped and thawed. Under RLIMIT_RTTIME a spinning loop is killed (exit -24/-9)."""
-    if not _fifo_permitted():
+    if not fifo_permitted():
         pytest.skip("SCHED_FIFO is not permitted here (no CAP_SYS_NICE / rtprio limit): the SIGSTOP tests cover it")
     summary, states, before, meta, freeze = _run(tmp_path, fifo=True, controller=JUMPER)
     _check(summary, states, before, meta, freeze)

@@ -32,14 +32,6 @@ NO_RT = ("import ctypes, os, resource, sys; resource.setrlimit(resource.RLIMIT_R
          "os.execv(sys.executable, [sys.executable, *sys.argv[1:]])")
 
 
-PROBE = ("import os\n"
-         "try:\n"
-         "    os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))\n"
-         "    print('permitted')\n"
-         "except PermissionError:\n"
-         "    print('refused')\n")
-
-
 def test_bad_cpu_affinity_stops_every_node_with_exit_2_naming_it(tmp_path):
     from adbsmc_ros.graph.supervisor import Graph, ros_param_args
 
@@ -67,9 +59,9 @@ def test_refused_priority_is_one_warning_and_every_node_goes_on(tmp_path):
     thread of the running node — the middleware's included — is on that CPU and not SCHED_FIFO."""
     from adbsmc_ros.graph.supervisor import Graph, ros_param_args
 
-    probe = subprocess.run([sys.executable, "-c", NO_RT, "-c", PROBE], capture_output=True, text=True, timeout=60)
-    assert probe.stdout.strip() == "refused", ("the kernel must refuse SCHED_FIFO in the test's node processes",
-                                               probe.stdout, probe.stderr)
+    from adbsmc_ros.ros.rt import fifo_permitted
+
+    assert not fifo_permitted([sys.executable, "-c", NO_RT]), "the kernel must refuse SCHED_FIFO in the test's node processes"
     cpu = max(os.sched_getaffinity(0))
     ready = {"mujoco_bridge": r"ready: timing=", "adbsmc_controller": r"ready: controller=",
              "disturbance_injector": r"ready: scenario", "bag_recorder": r"ready: recording",
