@@ -15,24 +15,19 @@ import time
 import numpy as np
 
 from adbsmc_ros.graph.supervisor import Graph
+from adbsmc_ros.core.models import PANDA_ARM_JOINTS
+from helpers import msgs
 
 
 CONTROLLER = "adbsmc_ros.nodes.controller_node"
-PANDA = [f"panda_joint{i}" for i in range(1, 8)]
+PANDA = list(PANDA_ARM_JOINTS)
 HOME = [0.0, -0.785398163397, 0.0, -2.356194490192, 0.0, 1.570796326795, 0.785398163397]
 K = 60  # states fed to both controllers
 DISCOVERY_TIMEOUT = 120.0  # s: a bound on waiting for discovery on a loaded 2-core machine, never a window
 
 
 def _state(names, frame_id, k, q, dq):
-    from sensor_msgs.msg import JointState
-
-    m = JointState()
-    m.header.stamp.sec, m.header.stamp.nanosec = divmod(k * 1_000_000, 1_000_000_000)
-    m.header.frame_id = frame_id
-    m.name = list(names)
-    m.position, m.velocity, m.effort = [float(v) for v in q], [float(v) for v in dq], [0.0] * len(names)
-    return m
+    return msgs.joint_state(names, k * 1_000_000, q, dq, [0.0] * len(names), frame_id=frame_id)
 
 
 def test_another_publishers_layout_is_decoded_and_gives_the_same_commands(tmp_path, monkeypatch):

@@ -16,7 +16,6 @@ also on failure.
 """
 from __future__ import annotations
 
-import array
 import contextlib
 import json
 import os
@@ -27,7 +26,9 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
+from adbsmc_ros.core.models import PANDA_ARM_JOINTS
 from adbsmc_ros.graph.supervisor import Graph, NodeFailed
+from helpers.msgs import home_state
 
 
 DURATION = 4.0
@@ -36,7 +37,7 @@ Q_TOL = 1e-9  # rad: lockstep vs offline (both are the same floating-point pipel
 CONTROLLER = "adbsmc_ros.nodes.controller_node"
 INJECTOR = "adbsmc_ros.nodes.injector_node"
 RECORDER = "adbsmc_ros.nodes.recorder_node"
-PANDA = [f"panda_joint{i}" for i in range(1, 8)]
+PANDA = list(PANDA_ARM_JOINTS)
 
 
 @pytest.fixture(scope="module")
@@ -251,19 +252,6 @@ def test_invalid_parameters_stop_the_node(tmp_path, module, params, name):
 
 # -- bad states get no command ---------------------------------------------------------------------
 
-def _state(JointState, k, names=PANDA, q=None, n=None):
-    msg = JointState()
-    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(k * 1_000_000, 1_000_000_000)
-    m = len(names) if n is None else n
-    home = [0.0, -0.785398163397, 0.0, -2.356194490192, 0.0, 1.570796326795, 0.785398163397]
-    pos = list(home) + [0.04] * (len(names) - 7) if q is None else list(q)
-    msg.name = list(names)
-    msg.position = array.array("d", pos[:m])
-    msg.velocity = array.array("d", [0.0] * m)
-    msg.effort = array.array("d", [0.0] * m)
-    return msg
-
-
 #: s: bounds every wait of the crafted-state test (a generous bound, never a window: each wait ends on its event)
 EVENT_TIMEOUT = 120.0
 
@@ -282,31 +270,6 @@ def crafted_participant(g, on_command, command_depth=100):
         pub = node.create_publisher(JointState, "/joint_states",
                                     QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
         yield node, ex, pub
-
-
-@contextlib.contextmanager
-def crafted_client(g, monkeypatch, on_command, command_depth=100):
-    """:func:`crafted_participant` as (publish_state(msg), spin_for(seconds)) (test_controller_safety.py)."""
-    with crafted_participant(g, on_command, command_depth) as (node, ex, pub):
-        def spin_for(seconds):
-            end = time.monotonic() + seconds
-            while True:
-                ex.spin_once(timeout_sec=min(0.01, max(seconds, 0.0)))
-                if time.monotonic() >= end:
-                    return
-
-        yield pub.publish, spin_for
-
-
-def answer_state0(publish, spin_for, got, timeout=EVENT_TIMEOUT):
-    """Publish state 0 until the controller answers (discovery settles)."""
-    from sensor_msgs.msg import JointState
-
-    deadline = time.monotonic() + timeout
-    while not got:
-        assert time.monotonic() < deadline, f"the controller never answered a valid state 0 within {timeout:g} s"
-        publish(_state(JointState, 0))
-        spin_for(0.1)
 
 
 def _waiter(ex):
@@ -328,7 +291,6 @@ def test_bad_states_get_no_command_and_recorder_closes_on_sigterm(tmp_path, monk
     by the order of its commands (one reliable writer delivers in order: once the answer to a later valid state
     is here, an answer to an earlier state can no longer come), never by a quiet window."""
     from rclpy.duration import Duration
-    from sensor_msgs.msg import JointState
 
     bag = tmp_path / "bag"
     with Graph(log_dir=tmp_path / "logs") as g:
@@ -352,13 +314,13 @@ def test_bad_states_get_no_command_and_recorder_closes_on_sigterm(tmp_path, monk
             g.wait_for_output("recorder", r"publisher matched on /joint_states", timeout=EVENT_TIMEOUT)
             # state 0 until the controller answers (discovery settles); its repeats are answered again (tag 0)
             wait_until("the controller's answer to a valid state 0", lambda: bool(got),
-                       every=lambda: pub.publish(_state(JointState, 0)))
+                       every=lambda: pub.publish(home_state(0)))
             got.clear()
             bad = [
-                _state(JointState, 1, q=[float("nan")] + [0.0] * 6),                 # NaN
-                _state(JointState, 2, n=6),                                           # wrong size
-                _state(JointState, 3, names=[f"fer_joint{i}" for i in range(1, 8)]),  # wrong names
-                _state(JointState, 4, names=PANDA[:6]),                               # a joint missing
+                home_state(1, q=[float("nan")] + [0.0] * 6),                 # NaN
+                home_state(2, n=6),                                           # wrong size
+                home_state(3, names=[f"fer_joint{i}" for i in range(1, 8)]),  # wrong names
+                home_state(4, names=PANDA[:6]),                               # a joint missing
             ]
             for i, msg in enumerate(bad, 1):  # one at a time: the controller's state queue is KEEP_LAST 1
                 pub.publish(msg)
@@ -367,15 +329,15 @@ def test_bad_states_get_no_command_and_recorder_closes_on_sigterm(tmp_path, monk
             # valid: shuffled order with extra (finger) joints → answered; its answer comes after any answer to
             # the bad states would have
             names = PANDA[::-1] + ["panda_finger_joint1"]
-            home = _state(JointState, 0).position.tolist()
-            pub.publish(_state(JointState, 5, names=names, q=home[::-1] + [0.04]))
+            home = home_state(0).position.tolist()
+            pub.publish(home_state(5, names=names, q=home[::-1] + [0.04]))
             wait_until("the answer to valid state 5", lambda: 5 in got)
             assert [t for t in got if t != 0] == [5], f"commands for invalid states, or 5 not once (tags {got})"
             # an older stamp → rejected as stale, then a newer valid one → answered, and nothing between
-            pub.publish(_state(JointState, 2))
+            pub.publish(home_state(2))
             wait_until("the controller's rejection of stale state 2 (its log: '(1 stale so far)')",
                        lambda: rejected("stale", 1))
-            pub.publish(_state(JointState, 6))
+            pub.publish(home_state(6))
             wait_until("the answer to valid state 6", lambda: 6 in got)
             assert [t for t in got if t != 0] == [5, 6], f"a stale state was answered: {got}"
             # the recorder has every state we sent before our writer goes (one that exits takes its unacked samples)

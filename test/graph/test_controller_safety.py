@@ -33,7 +33,9 @@ def test_watchdog_ramps_the_command_to_zero_when_states_stop(tmp_path):
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
 
-    from test_closed_loop_graph import CONTROLLER, _state
+    from helpers.msgs import home_state
+
+    CONTROLLER = "adbsmc_ros.nodes.controller_node"
 
     n_states = 21  # state 0 at the reference, then 20 states 0.3 rad off
     got = []  # (tag, torques) in arrival order
@@ -66,13 +68,13 @@ def test_watchdog_ramps_the_command_to_zero_when_states_stop(tmp_path):
             while not answered(0):  # discovery: state 0 again until answered (the node skips the repeats)
                 assert time.monotonic() < deadline, f"waited {TIMEOUT:.0f} s for the answer to state 0"
                 g.check()
-                pub.publish(_state(JointState, 0))
+                pub.publish(home_state(0))
                 for _ in range(10):
                     ex.spin_once(timeout_sec=0.01)
-            off = _state(JointState, 0).position.tolist()
+            off = home_state(0).position.tolist()
             off[0] += 0.3  # 0.3 rad off the reference on joint 1: the law asks for a large torque
             for k in range(1, n_states):
-                pub.publish(_state(JointState, k, q=off))
+                pub.publish(home_state(k, q=off))
                 until(lambda k=k: answered(k), f"the answer to state {k}")
             until(lambda: got[-1][0] == n_states - 1 and np.all(got[-1][1] == 0.0),
                   "the command ramped to 0 after the last state")

@@ -17,6 +17,7 @@ import time
 import numpy as np
 import pytest
 
+from adbsmc_ros.core.models import PANDA_ARM_JOINTS
 from adbsmc_ros.graph.supervisor import Graph
 
 #: bound of every wait [s]: generous for a loaded 2-core machine; a wait that ends in time decides nothing
@@ -24,7 +25,7 @@ TIMEOUT = 120.0
 CONTROLLER = "adbsmc_ros.nodes.controller_node"
 CONTROL_STATUS = "adbsmc_controller: control loop"
 BRIDGE_STATUS = "mujoco_bridge: FCI"
-PANDA = [f"panda_joint{i}" for i in range(1, 8)]
+PANDA = list(PANDA_ARM_JOINTS)
 HOME = [0.0, -0.785398163397, 0.0, -2.356194490192, 0.0, 1.570796326795, 0.785398163397]
 
 

@@ -24,6 +24,7 @@ from adbsmc_ros.graph.supervisor import Graph, ros_param_args
 from adbsmc_ros.ros.rt import fifo_permitted
 from helpers.paths import HELPERS
 from helpers.constants import START_TIMEOUT
+from adbsmc_ros.core.models import PANDA_ARM_JOINTS
 
 PD_HOLD = {"env": {"PYTHONPATH": HELPERS}}
 DT = 0.001
@@ -45,7 +46,7 @@ def _recorder_params(bag: str) -> dict:
     from adbsmc_ros.graph.description import sim_graph
 
     spec = {s.key: s for s in sim_graph("adbsmc", "impact", DURATION, "realtime", DT, [0.0] * 7,
-                                        [f"panda_joint{i}" for i in range(1, 8)], bag)}["recorder"]
+                                        list(PANDA_ARM_JOINTS), bag)}["recorder"]
     return {**spec.parameters, "topics": "/joint_states,/clock,/mujoco_bridge/external_torque_truth,/diagnostics",
             "drain_timeout": 10.0}
 

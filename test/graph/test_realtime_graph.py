@@ -17,6 +17,7 @@ import pytest
 from adbsmc_ros.graph.supervisor import Graph
 from adbsmc_ros.graph.description import sim_graph
 from helpers.constants import START_TIMEOUT
+from adbsmc_ros.core.models import PANDA_ARM_JOINTS
 
 pytestmark = [pytest.mark.graph]
 
@@ -27,7 +28,7 @@ def test_the_injector_answers_the_realtime_bridges_states(tmp_path):
     from std_msgs.msg import Float64MultiArray
 
     specs = {s.key: s for s in sim_graph("adbsmc", "random", 8.0, "realtime", 0.001, [0.0] * 7,
-                                         [f"panda_joint{i}" for i in range(1, 8)], str(tmp_path / "bag"))}
+                                         list(PANDA_ARM_JOINTS), str(tmp_path / "bag"))}
     inj = dict(specs["injector"].parameters, wait_for_subscribers=0)  # no recorder/controller in this graph
     assert inj["state_reliability"] == "best_effort"
     got = []
