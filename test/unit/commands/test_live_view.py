@@ -1,7 +1,7 @@
 """The live view's bag server (adbsmc_ros/report/live.py) over the Foxglove WebSocket protocol, loopback only,
 and the Foxglove layout: a protocol client (test/helpers/foxglove_client.py) subscribes like Foxglove does and
 decodes what it receives with rosbags; the expected values are the bag's, read with the independent ``mcap``
-reader. No ROS graph (the relay node and ``adbsmc run --foxglove``: test/graph/test_live_view.py)."""
+reader. No ROS graph (the relay node and ``adbsmc run --foxglove``: test/graph/test_live_relay.py)."""
 from __future__ import annotations
 
 import os
