@@ -9,7 +9,7 @@
  * state disturbance w(q, q̇) of the paper's Case One with the campaign's joint friction; its arithmetic in
  * csrc/twolink_rk4.h, the arm's in adbsmc_ros/core/csrc/twolink.h).
  * Each is the numpy / scalar Python code of its class (the reference) in the same order of operations;
- * test/test_compiled.py holds them to it. Built with -ffp-contract=off. */
+ * test/unit/core/test_compiled.py holds them to it. Built with -ffp-contract=off. */
 #include "kpy.h"
 #include "panda_plant.h"
 #include "twolink_rk4.h"

@@ -6,7 +6,7 @@
  * of its class (the reference: ADBSMC._law, SMC._law, ...) written as loops over the same preallocated
  * buffers, in the same order of operations; sums and matrix-vector products are plain left-to-right
  * loops, and the observer's (M + dt X^-1)^-1 (z - r) is a Cholesky solve. Built with -ffp-contract=off:
- * no fused multiply-add, IEEE as numpy. test/test_compiled.py holds every kernel to its reference. */
+ * no fused multiply-add, IEEE as numpy. test/unit/core/test_compiled.py holds every kernel to its reference. */
 #define K_MODULE_TU
 #include "bindings.h"
 #include "law_adbsmc.h"
@@ -18,7 +18,7 @@
 #include "signals.h"
 #include "twolink.h"
 
-/* the constants structs' layouts, from the X-macro lists they are declared from (test/test_kernel_layout.py) */
+/* the constants structs' layouts, from the X-macro lists they are declared from (test/unit/core/test_kernel_layout.py) */
 static const kc_table layouts[] = {
     KC_TABLE("adbsmc", adbsmc), KC_TABLE("smc", smc), KC_TABLE("aismc", aismc), KC_TABLE("t2f", t2f),
     KC_TABLE("impedance", impedance), KC_TABLE("ctpd", ctpd), KC_TABLE("two_link", twolink), KC_TABLE("sinusoid", sinusoid),

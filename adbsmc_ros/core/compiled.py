@@ -11,7 +11,7 @@ None when it is off or missing. docs/speed.md, "The compiled path".
 A kernel's constants travel as one float64 vector that its C reads as a struct (``adbsmc_ros/core/csrc/
 kconsts.h``): the Python side names them in a (name, length) table per kernel — a length is an int, or
 ``"n"`` / ``"2n"`` (per joint) — and :func:`pack` lays the values out by it; :func:`layout` is the
-table's (name, offset, size) for n joints, which test/test_kernel_layout.py holds to the C struct's own
+table's (name, offset, size) for n joints, which test/unit/core/test_kernel_layout.py holds to the C struct's own
 (the extension's ``_layout``).
 """
 from __future__ import annotations
@@ -84,7 +84,7 @@ def _length(spec, n: int) -> int:
 
 
 def layout(table, n: int) -> tuple[tuple[str, int, int], ...]:
-    """``table``'s (name, offset, size) rows for ``n`` joints (the C struct's, test/test_kernel_layout.py)."""
+    """``table``'s (name, offset, size) rows for ``n`` joints (the C struct's, test/unit/core/test_kernel_layout.py)."""
     rows, off = [], 0
     for name, spec in table:
         size = _length(spec, n)

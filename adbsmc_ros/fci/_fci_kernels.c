@@ -7,7 +7,7 @@
  *       values, q / dq / the estimates not float64 vectors of 7 / 6 values): nothing written, the
  *       caller's numpy path runs the cycle;
  *   else fci_move_core's bit set. K = FCI_CONSTS (fci_move.h) as rules.py packs them.
- * test/test_compiled.py holds it to the numpy code. */
+ * test/unit/core/test_compiled.py holds it to the numpy code. */
 #include "kpy.h"
 #include "fci_move.h"
 

@@ -523,7 +523,7 @@ def _loop(rec: Recorder, executor) -> int:
 
 def write_failed(rec: Recorder, exc: OSError) -> int:
     """The bag cannot be written (``exc``): one clear error naming the path, no more writing (what was flushed
-    stays readable: an unclosed bag, adbsmc_ros/experiments/bags.py), exit :data:`EXIT_WRITE_FAILED`."""
+    stays readable: an unclosed bag, adbsmc_ros/report/bags.py), exit :data:`EXIT_WRITE_FAILED`."""
     rec.write_error = f"cannot write the bag {rec.p.path}: {exc.strerror or exc} (errno {exc.errno})"
     clock = rec.last_clock
     t = ""

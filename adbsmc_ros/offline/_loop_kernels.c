@@ -5,7 +5,7 @@
  * TwoLinkModel.dynamics, ADBSMC's law with its observer, the recording of q, q̇, τ and the diagnostics, the
  * held disturbance added and TwoDofPlant's RK4 period with the Case One w(q, q̇) — through the very C the
  * per-call kernels run (law_adbsmc.h, twolink.h, twolink_rk4.h), in the same order: the same numbers bit
- * for bit as the loop of Python calls (test/test_two_dof_plant.py). Anything abnormal stops the loop with a
+ * for bit as the loop of Python calls (test/unit/sim/test_two_dof_plant.py). Anything abnormal stops the loop with a
  * code; the caller then reruns the case on its reference path, which raises the error the user sees.
  * loop_run is the loop (pure C); twolink_adbsmc only parses its arguments. Built with -ffp-contract=off. */
 #include "kpy.h"

@@ -1,6 +1,6 @@
 /* adbsmc_ros.core._kernels: the bindings of the controllers' step and of the laws. Each parses and checks
  * its arguments (kpy.h: a wrong array is a TypeError naming it) and calls its law's pure C core
- * (law_*.h); no arithmetic here. test/test_compiled.py holds every law to its numpy reference. */
+ * (law_*.h); no arithmetic here. test/unit/core/test_compiled.py holds every law to its numpy reference. */
 #include "bindings.h"
 #include "law_adbsmc.h"
 #include "law_aismc.h"

@@ -1,5 +1,5 @@
 /* adbsmc_ros.core._kernels: the marshalling — a received state's q, q̇ gathered by index, the control loop's
- * internals laid out, recording rows and the internals recorder's rows (no law; test/test_compiled.py
+ * internals laid out, recording rows and the internals recorder's rows (no law; test/unit/core/test_compiled.py
  * holds each to the numpy code it replaces). */
 #include "bindings.h"
 

@@ -1,6 +1,6 @@
 /* adbsmc_ros.core._kernels: the bindings of the models, references and disturbances — TwoLinkModel.dynamics
  * (twolink.h); SmoothStart's running cycle, JointSinusoid, RandomTorque's recursion, PaperW (signals.h) —
- * each the numpy / scalar Python code of its class in the same order of operations (test/test_compiled.py). */
+ * each the numpy / scalar Python code of its class in the same order of operations (test/unit/core/test_compiled.py). */
 #include "bindings.h"
 #include "signals.h"
 #include "twolink.h"

@@ -7,7 +7,7 @@
  *   T_consts_bind(c, p, n)      the struct over the packed vector p (aligned; vectors point into it);
  *   T_consts_rows[]             the list as data (name, per_joint, fixed; a value is (0, 1)), which the
  *                               binding exports (kpy.h, k_layout) for the test that holds the Python
- *                               side's (name, length) table to it (test/test_kernel_layout.py).
+ *                               side's (name, length) table to it (test/unit/core/test_kernel_layout.py).
  * The Python side packs the vector from its own table of the same names and lengths, in this order
  * (adbsmc_ros.core.compiled.pack). */
 #ifndef ADBSMC_KCONSTS_H
