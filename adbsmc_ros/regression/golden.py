@@ -21,6 +21,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -274,13 +275,31 @@ def _table(name: str, devs: dict, joints) -> tuple[str, bool]:
     return "\n".join(lines), ok
 
 
-def _offline(job):
-    """One closed-loop re-run (in a worker process): (RunResult, wall seconds)."""
+@dataclass(frozen=True)
+class Rerun:
+    """One golden bag's closed-loop re-run: what to run."""
+
+    controller: str
+    scenario: str
+    duration: float
+    config: str | None
+
+
+@dataclass(frozen=True)
+class RerunResult:
+    """A re-run's RunResult and its wall time, s."""
+
+    run: object
+    wall_s: float
+
+
+def _offline(job: Rerun) -> RerunResult:
+    """One closed-loop re-run (in a worker process)."""
     from adbsmc_ros.offline.panda import run_offline
 
-    controller, scenario, duration, config = job
     t0 = time.monotonic()
-    return run_offline(controller, scenario, duration=duration, config=config), time.monotonic() - t0
+    run = run_offline(job.controller, job.scenario, duration=job.duration, config=job.config)
+    return RerunResult(run=run, wall_s=time.monotonic() - t0)
 
 
 def check(bags=None, config: str | None = None, replay: bool = False, log=print, workers: int = 2) -> int:
@@ -296,17 +315,18 @@ def check(bags=None, config: str | None = None, replay: bool = False, log=print,
     bags = [b if os.path.basename(os.path.normpath(b)) == "bag" or not os.path.isdir(os.path.join(b, "bag"))
             else os.path.join(b, "bag") for b in bags]
     goldens = [read_golden(b) for b in bags]
-    jobs = [(g["prov"]["controller"], g["prov"]["scenario"], g["prov"]["duration_s"], config) for g in goldens]
+    jobs = [Rerun(controller=g["prov"]["controller"], scenario=g["prov"]["scenario"], duration=g["prov"]["duration_s"],
+                  config=config) for g in goldens]
     if workers > 1 and len(jobs) > 1:
         with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
             runs = list(pool.map(_offline, jobs))
     else:
         runs = [_offline(job) for job in jobs]
     failed = []
-    for i, (bag, g, (now, wall)) in enumerate(zip(bags, goldens, runs), 1):
+    for i, (bag, g, rerun) in enumerate(zip(bags, goldens, runs), 1):
         name = _name(g["prov"]["controller"], g["prov"]["scenario"])
-        text, ok = _table(f"[{i}/{len(bags)}] {name} (closed loop, offline runner, {wall:.1f} s)",
-                          compare_run(g, now), g["names"])
+        text, ok = _table(f"[{i}/{len(bags)}] {name} (closed loop, offline runner, {rerun.wall_s:.1f} s)",
+                          compare_run(g, rerun.run), g["names"])
         log(text)
         if replay:
             from adbsmc_ros.regression.replay import replay_bag

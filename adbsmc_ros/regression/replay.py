@@ -78,9 +78,23 @@ def _stamp(m) -> int:
     return int(m.header.stamp.sec) * 1_000_000_000 + int(m.header.stamp.nanosec)
 
 
-def load_inputs(bag: str, state_topic: str, command_topic: str, control_dt: float, clock_topic: str = "/clock"):
-    """(states to feed [(t_ns, msg)], recorded commands {tag: τ}, clock times [ns] or None, virtual
-    disturbances [(log_ns, values)], states' log times {t_ns: log_ns}, joint names of the reference or None)."""
+@dataclass
+class ReplayInputs:
+    """What a bag gives a replay: the states to feed [(t_ns, msg)], the recorded commands {tag: τ}, the
+    clock times [ns] (None: no /clock), the virtual disturbances [(log_ns, values)], the states' log times
+    {t_ns: log_ns}, and the joint names of the reference (None: none recorded)."""
+
+    feed: list
+    recorded: dict
+    clock: np.ndarray | None
+    virtual: list
+    log_of: dict
+    names: list | None
+
+
+def load_inputs(bag: str, state_topic: str, command_topic: str, control_dt: float,
+                clock_topic: str = "/clock") -> ReplayInputs:
+    """The :class:`ReplayInputs` of ``bag`` (a clear BagError when it cannot be replayed)."""
     from rosbags.typesys import Stores, get_typestore
 
     from adbsmc_ros.report.bags import BagError, open_bag, read_topics
@@ -130,7 +144,7 @@ def load_inputs(bag: str, state_topic: str, command_topic: str, control_dt: floa
                         pass
     refs = data.get("/adbsmc_controller/reference")
     names = list(refs[0].name) if refs else None
-    return feed, recorded, clock, virtual, log_of, names
+    return ReplayInputs(feed=feed, recorded=recorded, clock=clock, virtual=virtual, log_of=log_of, names=names)
 
 
 def replay_bag(bag: str, controller: str | None = None, config: str | None = None, *,
@@ -154,7 +168,9 @@ def replay_bag(bag: str, controller: str | None = None, config: str | None = Non
     config = config or (meta.get("config") or None)
     setup = load_panda_setup(config)
     control_dt = float(setup.control_dt)
-    feed, recorded, clock, virtual, log_of, ref_names = load_inputs(bag, state_topic, command_topic, control_dt)
+    inputs = load_inputs(bag, state_topic, command_topic, control_dt)
+    feed, recorded, clock, virtual, log_of, ref_names = (inputs.feed, inputs.recorded, inputs.clock, inputs.virtual,
+                                                         inputs.log_of, inputs.names)
     if max_states is not None:
         if max_states < 1:
             raise ParameterError(f"max_states must be >= 1, got {max_states}")

@@ -16,7 +16,7 @@ import json
 import math
 import os
 import time
-from typing import NamedTuple
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -40,11 +40,17 @@ DEFAULTS = {
     "panda": {"controllers": ("adbsmc", "smc", "t2f_sfosmc", "aismc", "impedance", "impedance_ed", "ctpd"),
               "scenarios": ("random", "joint_step", "impact"), "duration": 4.0, "settle_from": 1.0},
 }
+#: the model uncertainty of a seed, in words (campaign.json's meta, the tables)
+UNCERTAINTY_TEXT = {
+    "panda": "payload U(0, 3) kg, friction × U(0.5, 1.5), link masses × (1 + U(−0.2, 0.2)), command delay 0/1 cycle",
+    "twolink": ("payload U(0, 0.3) kg on link 2, friction × U(0.5, 1.5) of (0.1 q̇ + 0.2 tanh(q̇/0.01)) N·m, "
+                "m1, m2 × (1 + U(−0.2, 0.2)), command delay 0/1 cycle, on top of the 1.2× plant"),
+}
 
 
-
-class CampaignJob(NamedTuple):
-    """One campaign run (named fields; a plain 6-tuple in this order is accepted where a job is)."""
+@dataclass(frozen=True)
+class CampaignJob:
+    """One campaign run: a controller on a scenario of ``plant`` with seed ``seed``'s model uncertainty."""
 
     plant: str
     controller: str
@@ -52,6 +58,7 @@ class CampaignJob(NamedTuple):
     seed: int
     duration: float
     settle_from: float
+
 
 def sample_uncertainty(plant: str, seed: int) -> dict:
     """The model uncertainty of seed ``seed`` (see the module docstring); deterministic."""
@@ -95,9 +102,10 @@ def run_metrics(t, e, tau, settle_from, scenario, failed) -> dict:
 
 
 def run_job(job: CampaignJob, keep_result: bool = False) -> dict:
-    """One run: ``(plant, controller, scenario, seed, duration, settle_from)`` → a dict of metrics (pure)
-    and the run's error trace (campaign.html); ``keep_result`` adds the RunResult (``--rerun``)."""
-    plant, controller, scenario, seed, duration, settle_from = job
+    """One run: a :class:`CampaignJob` → a dict of metrics (pure) and the run's error trace (campaign.html);
+    ``keep_result`` adds the RunResult (``--rerun``)."""
+    plant, controller, scenario, seed = job.plant, job.controller, job.scenario, job.seed
+    duration, settle_from = job.duration, job.settle_from
     unc = sample_uncertainty(plant, seed)
     t0 = time.perf_counter()
     failed, info = False, {}
@@ -322,7 +330,10 @@ def execute(jobs, workers=2, scheduler=None, progress=True) -> list[dict]:
     local processes, in-process (``workers == 1``), or a Dask scheduler address / ``distributed.Client``.
     Jobs are started seed by seed (a worker keeps its plant while the seed's model stays:
     :class:`~adbsmc_ros.offline.panda.PlantCache`); results come back in the order of ``jobs``."""
-    jobs = [CampaignJob(*j) for j in jobs]
+    jobs = list(jobs)
+    for j in jobs:
+        if not isinstance(j, CampaignJob):
+            raise TypeError(f"a campaign job is a CampaignJob, got {type(j).__name__}: {j!r}")
     order = sorted(range(len(jobs)), key=lambda i: (jobs[i].plant, jobs[i].seed))  # (plant, seed), stable
     bar = progress_bar(len(jobs), progress)
     try:
@@ -330,6 +341,18 @@ def execute(jobs, workers=2, scheduler=None, progress=True) -> list[dict]:
             return ex.map(jobs, bar, order)
     finally:
         bar.close()
+
+
+def _check_names(plant: str, controllers, scenarios) -> None:
+    for c in controllers:
+        if c not in CONTROLLERS:
+            raise ParameterError(f"unknown controller {c!r}; allowed: {', '.join(CONTROLLERS)}")
+    allowed = ("case_one", "case_two") if plant == "twolink" else ("random", "joint_step", "impact", "w_q")
+    for s in scenarios:
+        if s not in allowed:
+            raise ParameterError(f"unknown scenario {s!r} for plant {plant}; allowed: {', '.join(allowed)}")
+    if plant == "twolink" and any(c in ("impedance", "impedance_ed") for c in controllers):
+        raise ParameterError("the impedance baselines have Panda gains only (7 joints); not on the 2-DOF plant")
 
 
 def run_campaign(plant="panda", controllers=None, scenarios=None, seeds=10, duration=None, workers=2,
@@ -341,15 +364,7 @@ def run_campaign(plant="panda", controllers=None, scenarios=None, seeds=10, dura
     d = DEFAULTS[plant]
     controllers = tuple(controllers or d["controllers"])
     scenarios = tuple(scenarios or d["scenarios"])
-    for c in controllers:
-        if c not in CONTROLLERS:
-            raise ParameterError(f"unknown controller {c!r}; allowed: {', '.join(CONTROLLERS)}")
-    allowed = ("case_one", "case_two") if plant == "twolink" else ("random", "joint_step", "impact", "w_q")
-    for s in scenarios:
-        if s not in allowed:
-            raise ParameterError(f"unknown scenario {s!r} for plant {plant}; allowed: {', '.join(allowed)}")
-    if plant == "twolink" and any(c in ("impedance", "impedance_ed") for c in controllers):
-        raise ParameterError("the impedance baselines have Panda gains only (7 joints); not on the 2-DOF plant")
+    _check_names(plant, controllers, scenarios)
     if int(seeds) < 2:
         raise ParameterError(f"--seeds must be >= 2 (a confidence interval needs two samples), got {seeds}")
     T = float(duration if duration is not None else d["duration"])
@@ -360,7 +375,8 @@ def run_campaign(plant="panda", controllers=None, scenarios=None, seeds=10, dura
     if reference not in controllers:
         raise ParameterError(f"--reference {reference!r} is not among the controllers")
     seed_list = list(range(int(seed0), int(seed0) + int(seeds)))
-    jobs = [CampaignJob(plant, c, sc, s, T, settle) for sc in scenarios for c in controllers for s in seed_list]
+    jobs = [CampaignJob(plant=plant, controller=c, scenario=sc, seed=s, duration=T, settle_from=settle)
+            for sc in scenarios for c in controllers for s in seed_list]
     where = f"Dask scheduler {scheduler}" if scheduler is not None else f"{workers} local process(es)"
     log(f"adbsmc campaign: {plant}, {len(controllers)} controllers × {len(scenarios)} scenarios × {len(seed_list)} "
         f"seeds = {len(jobs)} runs of {T:g} s on {where}")
@@ -382,13 +398,9 @@ def run_campaign(plant="panda", controllers=None, scenarios=None, seeds=10, dura
         if metric == "recovery_s":
             pr = [p for p in pr if p["scenario"] in EVENTS]
         pairs += pr
-    unc_text = ("payload U(0, 3) kg, friction × U(0.5, 1.5), link masses × (1 + U(−0.2, 0.2)), command delay 0/1 cycle"
-                if plant == "panda" else
-                "payload U(0, 0.3) kg on link 2, friction × U(0.5, 1.5) of (0.1 q̇ + 0.2 tanh(q̇/0.01)) N·m, "
-                "m1, m2 × (1 + U(−0.2, 0.2)), command delay 0/1 cycle, on top of the 1.2× plant")
     meta = {"plant": plant, "controllers": list(controllers), "scenarios": list(scenarios), "seeds": len(seed_list),
             "seed0": int(seed0), "duration": T, "settle_from": settle, "reference": reference,
-            "uncertainty_text": unc_text, "executor": "dask" if scheduler is not None else "local",
+            "uncertainty_text": UNCERTAINTY_TEXT[plant], "executor": "dask" if scheduler is not None else "local",
             "wall_s": wall, "labels": {c: LABELS[c] for c in controllers}}
     doc = {"meta": meta, "summary": summary, "paired": pairs}
     table = format_tables(summary, pairs, meta)
@@ -424,7 +436,8 @@ def rerun(plant: str, controller: str, scenario: str, seed: int, duration: float
 
     d = DEFAULTS[plant]
     T = float(duration if duration is not None else d["duration"])
-    row = run_job(CampaignJob(plant, controller, scenario, int(seed), T, d["settle_from"]), keep_result=True)
+    row = run_job(CampaignJob(plant=plant, controller=controller, scenario=scenario, seed=int(seed), duration=T,
+                             settle_from=d["settle_from"]), keep_result=True)
     r = row.pop("result")
     if r is None:
         raise ParameterError(f"the run failed: {row['info']}")

@@ -13,8 +13,7 @@ from __future__ import annotations
 import importlib
 import os
 import time
-from typing import NamedTuple
-
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -24,11 +23,11 @@ from adbsmc_ros.core.params import ParameterError
 from adbsmc_ros.core.results import save_metrics
 
 from adbsmc_ros.report import plots
-from adbsmc_ros.studies.executor import Executor
+from adbsmc_ros.studies.executor import Executor, TimedRun, timed
 from adbsmc_ros.core.scenarios import SCENARIOS, load_scenario
 from adbsmc_ros.core.config import load_panda_setup
 
-__all__ = ["command", "run_compare", "get_runner", "PAPER_TABLE3", "format_table3", "RUNNERS"]
+__all__ = ["command", "run_compare", "CompareJob", "CompareResult", "get_runner", "PAPER_TABLE3", "format_table3", "RUNNERS"]
 
 RUNNERS = ("offline", "graph")
 TABLE_JOINTS = (0, 1)  # the paper analyses joints 1 and 2
@@ -77,7 +76,8 @@ def _run_graph_lockstep(controller, scenario, duration=None, config=None, out=No
     return run_graph(controller, scenario, duration, "lockstep", run_dir, config=config, log=None, plots_on=False)
 
 
-class CompareJob(NamedTuple):
+@dataclass(frozen=True)
+class CompareJob:
     """One run of the comparison: a controller on the scenario, through ``runner`` (offline or graph)."""
 
     runner: str
@@ -88,13 +88,20 @@ class CompareJob(NamedTuple):
     out: str
 
 
-def _job(job: CompareJob):
-    runner_name, controller, scenario, duration, config, out = job
-    run = get_runner(runner_name)
-    t0 = time.perf_counter()
-    kwargs = {"out": out} if runner_name == "graph" else {}
-    result = run(controller, scenario, duration=duration, config=config, **kwargs)
-    return result, time.perf_counter() - t0
+@dataclass(frozen=True)
+class CompareResult:
+    """What :func:`run_compare` wrote: the metrics (metrics.json's entries, in the controllers' order),
+    Table 3 (table.md) and the runs by controller."""
+
+    metrics: list
+    table: str
+    results: dict
+
+
+def _job(job: CompareJob) -> TimedRun:
+    run = get_runner(job.runner)
+    kwargs = {"out": job.out} if job.runner == "graph" else {}
+    return timed(run, job.controller, job.scenario, duration=job.duration, config=job.config, **kwargs)
 
 
 def _entry(res, settle_from: float) -> dict:
@@ -114,7 +121,7 @@ def _table_metrics(res, settle_from: float) -> dict:
 
 def run_compare(scenario: str, duration=None, out=None, controllers=None, runner="offline", workers=2,
                 config=None, log=print, plots_on=True):
-    """Run the comparison; write metrics.json, table.md and figures into ``out``; return (metrics, table, results)."""
+    """Run the comparison; write metrics.json, table.md and figures into ``out``; return a :class:`CompareResult`."""
     if scenario not in SCENARIOS:
         raise ParameterError(f"unknown scenario {scenario!r}; allowed: {', '.join(SCENARIOS)}")
     setup = load_panda_setup(config)  # validates every gain before anything runs
@@ -129,7 +136,8 @@ def run_compare(scenario: str, duration=None, out=None, controllers=None, runner
         raise ParameterError(f"--duration {T} s must be longer than settle_from = {scen.settle_from} s")
     out = out or os.path.join("out", "compare", scenario)
     os.makedirs(out, exist_ok=True)
-    jobs = [CompareJob(runner, c, scenario, T, config, out) for c in controllers]
+    jobs = [CompareJob(runner=runner, controller=c, scenario=scenario, duration=T, config=config, out=out)
+            for c in controllers]
     # a graph run already uses both cores (four node processes): run those one at a time
     workers = 1 if runner == "graph" else max(1, min(int(workers), len(jobs)))
     log(f"adbsmc compare: scenario {scenario} ({TITLES[scenario]}), {len(jobs)} controllers, {T:g} s each at "
@@ -138,9 +146,9 @@ def run_compare(scenario: str, duration=None, out=None, controllers=None, runner
     results = {}
     done = 0
 
-    def arrived(i, res_wall):
+    def arrived(i, run: TimedRun):
         nonlocal done
-        job, (res, wall) = jobs[i], res_wall
+        job, res, wall = jobs[i], run.result, run.wall_s
         results[job.controller] = res
         done += 1
         tm = _table_metrics(res, scen.settle_from)
@@ -161,7 +169,7 @@ def run_compare(scenario: str, duration=None, out=None, controllers=None, runner
         log(f"  figures: {', '.join(os.path.basename(f) for f in figs)}")
     wall = time.perf_counter() - t_start
     log(f"adbsmc compare: {len(jobs)} runs in {wall:.1f} s wall; wrote {out}/table.md, metrics.json")
-    return metrics, table, results
+    return CompareResult(metrics=metrics, table=table, results=results)
 
 
 def _figures(results, controllers, scenario, out):
@@ -223,7 +231,7 @@ def format_table3(results, controllers, scenario, settle_from, duration) -> str:
 def command(args) -> int:
     runner = "offline" if args.offline else args.runner
     controllers = [c.strip() for c in args.controllers.split(",") if c.strip()] if args.controllers else None
-    _, table, _ = run_compare(args.scenario, args.duration, args.out, controllers, runner, args.workers, args.config)
+    done = run_compare(args.scenario, args.duration, args.out, controllers, runner, args.workers, args.config)
     print()
-    print(table)
+    print(done.table)
     return 0

@@ -7,10 +7,27 @@ docs/tuning.md.
 from __future__ import annotations
 
 import multiprocessing
+import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
 
-__all__ = ["Executor", "progress_bar"]
+__all__ = ["Executor", "TimedRun", "timed", "progress_bar"]
+
+
+@dataclass(frozen=True)
+class TimedRun:
+    """A job's result and the wall time it took in its worker, s."""
+
+    result: object
+    wall_s: float
+
+
+def timed(fn: Callable, *args, **kwargs) -> TimedRun:
+    """``fn(*args, **kwargs)`` and its wall time."""
+    t0 = time.perf_counter()
+    result = fn(*args, **kwargs)
+    return TimedRun(result=result, wall_s=time.perf_counter() - t0)
 
 
 def progress_bar(total: int, enabled: bool = True):

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import os
 import time
-from typing import NamedTuple
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -13,10 +13,10 @@ from adbsmc_ros.core.params import ParameterError
 from adbsmc_ros.core.results import save_metrics
 
 from adbsmc_ros.report import plots
-from adbsmc_ros.studies.executor import Executor
+from adbsmc_ros.studies.executor import Executor, TimedRun, timed
 from adbsmc_ros.offline.two_dof import CASES, load_paper_config, run_case
 
-__all__ = ["command", "run_paper", "PAPER_TABLE2", "format_table2"]
+__all__ = ["command", "run_paper", "PaperJob", "PaperResult", "PAPER_TABLE2", "format_table2"]
 
 # The paper's Table 2 (pooled over the two joints, as printed; "MAE" there is ambiguous).
 PAPER_TABLE2 = {
@@ -28,7 +28,8 @@ PAPER_TABLE2 = {
 CASE_TITLES = {"case_one": "Case One (w(q) + random)", "case_two": "Case Two (+ 15 N·m at 1.3 s)"}
 
 
-class PaperJob(NamedTuple):
+@dataclass(frozen=True)
+class PaperJob:
     """One run of the study: a controller on a case of the paper's 2-DOF arm."""
 
     controller: str
@@ -38,31 +39,39 @@ class PaperJob(NamedTuple):
     duration: float
 
 
-def _job(job: PaperJob):
-    controller, case, config, overrides, duration = job
-    exp, gains = load_paper_config(config, overrides)
-    t0 = time.perf_counter()
-    result = run_case(controller, case, exp, gains, duration)
-    return result, time.perf_counter() - t0
+@dataclass(frozen=True)
+class PaperResult:
+    """What :func:`run_paper` wrote: the metrics (metrics.json's entries), Table 2 (table.md) and the runs
+    by (controller, case)."""
+
+    metrics: list
+    table: str
+    results: dict
+
+
+def _job(job: PaperJob) -> TimedRun:
+    exp, gains = load_paper_config(job.config, job.overrides)
+    return timed(run_case, job.controller, job.case, exp, gains, job.duration)
 
 
 def run_paper(cases=CASES, duration=None, config=None, out="out/paper", workers=None, overrides=None,
               log=print, plots_on=True):
-    """Run the study; write table.md, metrics.json and figures into ``out``; return (metrics, table)."""
+    """Run the study; write table.md, metrics.json and figures into ``out``; return a :class:`PaperResult`."""
     exp, _ = load_paper_config(config, overrides)  # validate before starting anything
     T = exp.duration if duration is None else float(duration)
     if not T > exp.settle_from:
         raise ParameterError(f"--duration {T} s must be longer than settle_from = {exp.settle_from} s")
     os.makedirs(out, exist_ok=True)
-    jobs = [PaperJob(c, case, config, overrides, T) for case in cases for c in exp.controllers]
+    jobs = [PaperJob(controller=c, case=case, config=config, overrides=overrides, duration=T)
+            for case in cases for c in exp.controllers]
     workers = workers or min(len(jobs), max(1, os.cpu_count() or 1))
     log(f"adbsmc paper: {len(jobs)} runs ({', '.join(exp.controllers)} × {', '.join(cases)}), "
         f"{T:g} s each at {1.0 / exp.control_dt:g} Hz, {workers} worker(s)")
     t_start = time.perf_counter()
     results = {}
 
-    def arrived(i, res_wall):
-        res, wall = res_wall
+    def arrived(i, run: TimedRun):
+        res, wall = run.result, run.wall_s
         job = jobs[i]
         results[(job.controller, job.case)] = res
         m = res.metrics(exp.settle_from)
@@ -81,7 +90,7 @@ def run_paper(cases=CASES, duration=None, config=None, out="out/paper", workers=
         figs = _figures(results, exp, cases, out)
         log(f"  figures: {', '.join(os.path.basename(f) for f in figs)}")
     log(f"adbsmc paper: {len(jobs)} runs in {time.perf_counter() - t_start:.1f} s wall; wrote {out}/table.md, metrics.json")
-    return metrics, table
+    return PaperResult(metrics=metrics, table=table, results=results)
 
 
 def _figures(results, exp, cases, out):
@@ -142,7 +151,7 @@ def format_table2(metrics, controllers, cases, settle_from, duration, tv=None) -
 
 def command(args) -> int:
     cases = CASES if args.case == "both" else ("case_" + args.case,)
-    _, table = run_paper(cases, args.duration, args.config, args.out, workers=args.workers)
+    done = run_paper(cases, args.duration, args.config, args.out, workers=args.workers)
     print()
-    print(table)
+    print(done.table)
     return 0

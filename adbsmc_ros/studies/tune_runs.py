@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import math
 import time
-from typing import NamedTuple
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -22,8 +22,9 @@ TWOLINK_TAU_BOUND = 200.0   # N·m per joint, ours (the paper's arm has no actua
 
 # -- one run ---------------------------------------------------------------------------------------
 
-class TuneJob(NamedTuple):
-    """One training or held-out run (named fields; a plain 8-tuple in this order is accepted where a job is).
+@dataclass(frozen=True)
+class TuneJob:
+    """One training or held-out run.
     ``overrides``: the config overrides as sorted (key, value) pairs (hashable, the same on every worker)."""
 
     plant: str
@@ -37,12 +38,11 @@ class TuneJob(NamedTuple):
 
 
 def run_tune_job(job: TuneJob) -> dict:
-    """One run: ``(plant, config, controller, overrides, scenario, seed, duration, settle_from)`` → the
-    campaign's metrics + ``saturated_s`` (time with some |τ_i| at the bound) (pure). Not
-    :func:`campaign.run_job <adbsmc_ros.studies.campaign.run_job>`: a trial's run loads its config with the
+    """One run: a :class:`TuneJob` → the campaign's metrics + ``saturated_s`` (time with some |τ_i| at the
+    bound) (pure). Not :func:`campaign.run_job <adbsmc_ros.studies.campaign.run_job>`: a trial's run loads its config with the
     suggested overrides (Panda, FR3 or 2-DOF), and a value the loader refuses is an infeasible trial."""
-    plant, config, controller, overrides, scenario, seed, duration, settle_from = job
-    overrides = dict(overrides)
+    plant, config, controller, scenario, seed = job.plant, job.config, job.controller, job.scenario, job.seed
+    duration, settle_from, overrides = job.duration, job.settle_from, dict(job.overrides)
     unc = campaign.sample_uncertainty("twolink" if plant == "twolink" else "panda", seed)
     t0 = time.perf_counter()
     failed, info, r, dt = False, {}, None, 0.001

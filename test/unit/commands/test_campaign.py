@@ -9,6 +9,7 @@ from numpy.testing import assert_allclose
 from scipy import stats
 
 from adbsmc_ros.studies.campaign import (
+    CampaignJob,
     _recovery,
     execute,
     mean_ci,
@@ -128,7 +129,8 @@ def test_command_delay_holds_the_first_command_back():
     assert np.abs(r.tau[0]).max() > 1.0  # the controller did command a torque at step 0
 
 
-JOBS = [("twolink", c, sc, s, 0.4, 0.2) for c in ("smc", "adbsmc") for sc in ("case_one",) for s in (0, 1)]
+JOBS = [CampaignJob(plant="twolink", controller=c, scenario=sc, seed=s, duration=0.4, settle_from=0.2)
+        for c in ("smc", "adbsmc") for sc in ("case_one",) for s in (0, 1)]
 
 
 def _strip(rows):
@@ -161,7 +163,8 @@ def test_a_panda_worker_keeps_its_plant_across_a_seed(monkeypatch):
 
     cache = offline_panda.PlantCache()
     monkeypatch.setattr(offline_panda, "worker_plants", lambda: cache)
-    jobs = [("panda", c, "joint_step", s, 0.3, 0.1) for s in (7, 8) for c in ("smc", "impedance")]
+    jobs = [CampaignJob(plant="panda", controller=c, scenario="joint_step", seed=s, duration=0.3, settle_from=0.1)
+            for s in (7, 8) for c in ("smc", "impedance")]
     rows = execute(jobs[::-1][1:] + [jobs[-1]], workers=1, progress=False)  # seeds interleaved in the list
     assert [(r["controller"], r["seed"]) for r in rows] == [("smc", 8), ("impedance", 7), ("smc", 7), ("impedance", 8)]
     assert (cache.built, cache.reused) == (2, 2)

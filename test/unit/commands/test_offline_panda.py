@@ -336,13 +336,14 @@ def test_compare_writes_metrics_and_table(tmp_path):
 
     out = tmp_path / "cmp"
     lines = []
-    metrics, table, _ = run_compare("random", duration=1.5, out=str(out), controllers=["smc", "adbsmc"],
-                                    workers=2, log=lines.append, plots_on=False)
+    done = run_compare("random", duration=1.5, out=str(out), controllers=["smc", "adbsmc"], workers=2,
+                       log=lines.append, plots_on=False)
     assert any("[2/2]" in ln for ln in lines)
     data = json.loads((out / "metrics.json").read_text())
     assert [m["controller"] for m in data] == ["smc", "adbsmc"]
     assert all(len(m["whole"]["rmse"]) == 7 and m["scenario"] == "random" for m in data)
-    assert "| ADBSMC | 0.0029 |" in (out / "table.md").read_text() and table.startswith("# Table 3")
+    assert "| ADBSMC | 0.0029 |" in (out / "table.md").read_text() and done.table.startswith("# Table 3")
+    assert [m["controller"] for m in done.metrics] == ["smc", "adbsmc"] and set(done.results) == {"smc", "adbsmc"}
     with pytest.raises(ParameterError):
         get_runner("bogus")
     with pytest.raises(ParameterError, match="duration"):
