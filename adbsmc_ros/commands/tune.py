@@ -1,8 +1,9 @@
-"""``adbsmc tune``'s arguments; the work is :func:`adbsmc_ros.studies.tune.command`."""
+"""``adbsmc tune``'s arguments and the :class:`~adbsmc_ros.studies.tune.TuneSpec` they build; the work is
+:func:`adbsmc_ros.studies.tune.command`."""
 from __future__ import annotations
 
 from adbsmc_ros.studies import tune as job
-from adbsmc_ros.studies.tune import BATCH, PLANTS, STARTUP, TEST_SEED0, TORQUE_WEIGHT
+from adbsmc_ros.studies.tune import BATCH, PLANTS, STARTUP, TEST_SEED0, TORQUE_WEIGHT, TuneSpec, controllers_named
 
 
 def register(sub) -> None:
@@ -36,4 +37,23 @@ def register(sub) -> None:
     p.add_argument("--scheduler", default=None, help="Dask scheduler address tcp://host:port (default: local)")
     p.add_argument("--out", default="out/tune", help="folder: study.db (resumable), tuned.yaml, heldout.md, plots")
     p.add_argument("--no-progress", dest="no_progress", action="store_true", help="no progress bar")
-    p.set_defaults(func=job.command)
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    """The parsed arguments as a :class:`TuneSpec`, to the work."""
+    return job.command(spec_of(args))
+
+
+def spec_of(args) -> TuneSpec:
+    """The :class:`TuneSpec` of the parsed arguments (checked by :func:`~adbsmc_ros.studies.tune.tune`)."""
+    def split(s):
+        return tuple(x.strip() for x in s.split(",") if x.strip()) if s else None
+
+    return TuneSpec(plant=args.plant, controllers=tuple(controllers_named(split(args.controller), args.plant)),
+                    config=args.config, scenarios=split(args.scenarios), test_scenarios=split(args.test_scenarios),
+                    duration=args.duration, settle_from=args.settle_from, weight=args.torque_weight,
+                    trials=args.trials, batch=args.batch, startup=args.startup, seed=args.seed,
+                    train_seeds=args.train_seeds, test_seeds=args.test_seeds, train_seed0=args.train_seed0,
+                    test_seed0=args.test_seed0, workers=args.workers, scheduler=args.scheduler, out=args.out,
+                    progress=not args.no_progress)

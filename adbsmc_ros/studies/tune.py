@@ -14,8 +14,9 @@ offline runners load as they are, then judged against the initial gains on held-
 campaign's intervals and paired comparisons). Several controllers in one call: the fair race (same
 budget, same training set, same held-out set). See docs/tuning.md.
 
-Here: the knobs, the search, the config file, the held-out evaluation and the command; one run and the
-objective are :mod:`~adbsmc_ros.studies.tune_runs`, the judgement's tables and the history plot
+Here: the knobs, the search, the config file, the held-out evaluation and the command; what a tune is
+asked to do (:class:`TuneSpec`) is :mod:`~adbsmc_ros.studies.tune_spec`, one run and the objective
+:mod:`~adbsmc_ros.studies.tune_runs`, the judgement's tables and the history plot
 :mod:`~adbsmc_ros.studies.tune_report`; the runs go through :mod:`~adbsmc_ros.studies.executor`.
 """
 from __future__ import annotations
@@ -36,11 +37,12 @@ from adbsmc_ros.core.params import ParameterError, config_path
 from adbsmc_ros.studies import campaign
 from adbsmc_ros.studies.executor import Executor, progress_bar
 from adbsmc_ros.studies.tune_report import judge_doc, judge_table, plot_history
+from adbsmc_ros.studies.tune_spec import BATCH, STARTUP, TEST_SEED0, TORQUE_WEIGHT, TuneSpec, controllers_named
 from adbsmc_ros.studies.tune_runs import SATURATION_LIMIT_S, TWOLINK_TAU_BOUND, TuneJob, objective_of, run_tune_job
 
-__all__ = ["TUNED", "SPAN", "SATURATION_LIMIT_S", "TWOLINK_TAU_BOUND", "TORQUE_WEIGHT", "Knob", "knobs_for",
-           "TuneJob", "run_tune_job", "objective_of", "tune", "search", "best_trial", "write_config", "rebuild_race",
-           "command"]
+__all__ = ["TUNED", "SPAN", "SATURATION_LIMIT_S", "TWOLINK_TAU_BOUND", "TORQUE_WEIGHT", "BATCH", "STARTUP", "TEST_SEED0",
+           "Knob", "knobs_for", "TuneJob", "TuneSpec", "run_tune_job", "objective_of", "tune", "controllers_named",
+           "search", "best_trial", "write_config", "rebuild_race", "command"]
 
 PLANTS = ("panda", "fr3", "twolink")
 
@@ -57,10 +59,6 @@ TUNED = {
     "ctpd": ("Kp", "Kd"),
 }
 SPAN = 10.0                 # search range: initial × [1/SPAN, SPAN] (log), cut to the Param's bounds
-TORQUE_WEIGHT = 1e-3        # rad per (N·m per step): 1 N·m/step of torque variation weighs as 1 mrad RMSE
-BATCH = 4                   # trials asked (and run in parallel) together; fixed, independent of --workers
-STARTUP = 8                 # TPE's random start: trials (the initial gains included) before it models anything
-TEST_SEED0 = 1000           # first held-out seed (training seeds start at 0)
 
 
 @dataclass(frozen=True)
@@ -200,8 +198,9 @@ def _evaluate_batch(runner, numbers, params_of, knobs, fixed, spec, bar):
         ov = tuple(sorted(overrides_of(knobs, params_of[num], fixed).items()))
         for sc in spec["scenarios"]:
             for s in spec["train_seeds"]:
-                jobs.append(TuneJob(spec["plant"], spec["config"], spec["controller"], ov, sc, s, spec["duration"],
-                                    spec["settle_from"]))
+                jobs.append(TuneJob(plant=spec["plant"], config=spec["config"], controller=spec["controller"],
+                                    overrides=ov, scenario=sc, seed=s, duration=spec["duration"],
+                                    settle_from=spec["settle_from"]))
                 owner.append(num)
     rows = runner.map(jobs, bar)
     out = {}
@@ -342,7 +341,8 @@ def evaluate(runner, plant, config, entries, scenarios, seeds, duration, settle_
     for label, ctrl, ov in entries:
         for sc in scenarios:
             for s in seeds:
-                jobs.append(TuneJob(plant, config, ctrl, tuple(sorted(ov.items())), sc, s, duration, settle_from))
+                jobs.append(TuneJob(plant=plant, config=config, controller=ctrl, overrides=tuple(sorted(ov.items())),
+                                    scenario=sc, seed=s, duration=duration, settle_from=settle_from))
                 labels.append(label)
     rows = runner.map(jobs, bar)
     for r, lab in zip(rows, labels):
@@ -385,48 +385,48 @@ def _check_args(plant, controllers, scenarios, train, test, trials, duration, se
         raise ParameterError(f"--batch, --workers and --startup must be >= 1, got {batch}, {workers}, {startup}")
 
 
-def tune(plant="twolink", controllers=("adbsmc",), scenarios=None, train_seeds=3, test_seeds=10, trials=20, workers=2,
-         scheduler=None, out="out/tune", duration=None, settle_from=None, weight=TORQUE_WEIGHT, seed=0, batch=BATCH,
-         config=None, train_seed0=0, test_seed0=TEST_SEED0, startup=STARTUP, test_scenarios=None, progress=True,
-         log=print) -> dict:
-    """Tune each of ``controllers`` (same budget, same training set), write DIR/<name>/{study.db,
+def tune(spec: TuneSpec, log=print) -> dict:
+    """Tune each of ``spec.controllers`` (same budget, same training set), write DIR/<name>/{study.db,
     tuned.yaml, heldout.md, heldout.json, history.png, trials.json}; with several controllers also the
     race (DIR/race.md, DIR/race_campaign.json). Returns {controller: result dict, 'race': doc}."""
-    controllers = list(controllers)
+    if not isinstance(spec, TuneSpec):
+        raise TypeError(f"tune() takes a TuneSpec, got {type(spec).__name__}")
+    plant, controllers, out = spec.plant, list(spec.controllers), spec.out
     d = campaign.DEFAULTS["twolink" if plant == "twolink" else "panda"]
-    scenarios = list(scenarios or d["scenarios"])
-    test_scenarios = list(test_scenarios or scenarios)
-    T = float(duration if duration is not None else d["duration"])
-    settle = float(settle_from if settle_from is not None else d["settle_from"])
-    _check_args(plant, controllers, list(dict.fromkeys(scenarios + test_scenarios)), train_seeds, test_seeds, trials, T, settle, weight, batch, workers,
-                startup)
-    train = list(range(int(train_seed0), int(train_seed0) + int(train_seeds)))
-    test = list(range(int(test_seed0), int(test_seed0) + int(test_seeds)))
+    scenarios = list(spec.scenarios or d["scenarios"])
+    test_scenarios = list(spec.test_scenarios or scenarios)
+    T = float(spec.duration if spec.duration is not None else d["duration"])
+    settle = float(spec.settle_from if spec.settle_from is not None else d["settle_from"])
+    _check_args(plant, controllers, list(dict.fromkeys(scenarios + test_scenarios)), spec.train_seeds, spec.test_seeds,
+                spec.trials, T, settle, spec.weight, spec.batch, spec.workers, spec.startup)
+    train = list(range(int(spec.train_seed0), int(spec.train_seed0) + int(spec.train_seeds)))
+    test = list(range(int(spec.test_seed0), int(spec.test_seed0) + int(spec.test_seeds)))
     if set(train) & set(test):
         raise ParameterError(f"training seeds {train[0]}..{train[-1]} and held-out seeds {test[0]}..{test[-1]} overlap")
-    specs = {c: _spec(plant, c, scenarios, train, T, settle, weight, config) for c in controllers}  # validate first
-    where = f"Dask scheduler {scheduler}" if scheduler is not None else f"{workers} local process(es)"
-    log(f"adbsmc tune: {plant}, {', '.join(controllers)}; {trials} trials each (batches of {batch}) × "
+    specs = {c: _spec(plant, c, scenarios, train, T, settle, spec.weight, spec.config) for c in controllers}  # validate
+    where = f"Dask scheduler {spec.scheduler}" if spec.scheduler is not None else f"{spec.workers} local process(es)"
+    log(f"adbsmc tune: {plant}, {', '.join(controllers)}; {spec.trials} trials each (batches of {spec.batch}) × "
         f"{len(scenarios)} scenario(s) × {len(train)} training seeds × {T:g} s; held-out seeds {test[0]}..{test[-1]} × "
         f"{', '.join(test_scenarios)}; "
         f"on {where}")
     os.makedirs(out, exist_ok=True)
-    runner = Executor(run_tune_job, workers, scheduler)
+    runner = Executor(run_tune_job, spec.workers, spec.scheduler)
     results = {}
     t0 = time.perf_counter()
     try:
         for c in controllers:
             sub = os.path.join(out, c) if len(controllers) > 1 else out
             os.makedirs(sub, exist_ok=True)
-            spec = specs[c]
-            log(f"[{c}] search: " + ", ".join(f"{k.name} in [{k.lo:.3g}, {k.hi:.3g}]" for k in spec["knobs"]))
+            cspec = specs[c]
+            log(f"[{c}] search: " + ", ".join(f"{k.name} in [{k.lo:.3g}, {k.hi:.3g}]" for k in cspec["knobs"]))
             tc = time.perf_counter()
-            study = search(spec, trials, runner, sub, seed=seed, batch=batch, startup=startup, log=log,
-                           progress=progress)
-            results[c] = _finish(study, spec, runner, sub, test, test_scenarios, progress, log) | {"search_wall_s": time.perf_counter() - tc}
+            study = search(cspec, spec.trials, runner, sub, seed=spec.seed, batch=spec.batch, startup=spec.startup,
+                           log=log, progress=spec.progress)
+            results[c] = (_finish(study, cspec, runner, sub, test, test_scenarios, spec.progress, log)
+                          | {"search_wall_s": time.perf_counter() - tc})
         if len(controllers) > 1:
             results["race"] = _race(results, plant, controllers, scenarios, test_scenarios, test, T, settle, out,
-                                    trials, train, weight, log)
+                                    spec.trials, train, spec.weight, log)
     finally:
         runner.close()
     log(f"adbsmc tune: done in {time.perf_counter() - t0:.0f} s wall; wrote {out}/")
@@ -570,15 +570,7 @@ def rebuild_race(out: str, log=print) -> dict:
                  meta["train_seeds"], meta["weight"], log)
 
 
-def command(args) -> int:
-    split = lambda s: [x.strip() for x in s.split(",") if x.strip()] if s else None  # noqa: E731
-    ctrls = split(args.controller) or []
-    if ctrls == ["all"]:
-        ctrls = list(campaign.DEFAULTS["twolink" if args.plant == "twolink" else "panda"]["controllers"])
-        if args.plant == "twolink":
-            ctrls.append("ctpd")
-    tune(args.plant, ctrls, split(args.scenarios), args.train_seeds, args.test_seeds, args.trials, args.workers,
-         args.scheduler, args.out, args.duration, args.settle_from, args.torque_weight, args.seed, args.batch,
-         args.config, args.train_seed0, args.test_seed0, args.startup, split(args.test_scenarios),
-         progress=not args.no_progress)
+def command(spec: TuneSpec) -> int:
+    """The command's work: :func:`tune` on the spec its arguments built (:func:`adbsmc_ros.commands.tune.spec_of`)."""
+    tune(spec)
     return 0

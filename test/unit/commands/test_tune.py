@@ -18,9 +18,14 @@ from helpers.paths import REPO
 # initial gains are config/paper_2dof.yaml's with a soft CT-PD (ω_n = 5 rad/s, ζ = 1: Kp 25, Kd 10) — the
 # printed w(q) leaves it a steady error of ~g/Kp, so stiffer gains within the torque bound are better.
 CTRL = "ctpd"
-SMALL = dict(plant="twolink", controllers=[CTRL], scenarios=["case_two"], train_seeds=2, test_seeds=2, trials=8,
-             batch=3, startup=2, duration=1.6, settle_from=1.0, progress=False, log=lambda *a, **k: None)
+SMALL = dict(plant="twolink", controllers=(CTRL,), scenarios=("case_two",), train_seeds=2, test_seeds=2, trials=8,
+             batch=3, startup=2, duration=1.6, settle_from=1.0, progress=False)
 TRAIN, TEST = [0, 1], [tune_mod.TEST_SEED0, tune_mod.TEST_SEED0 + 1]
+
+
+def _tune(**spec):
+    """``tune()`` on the TuneSpec of these fields, quietly."""
+    return tune_mod.tune(tune_mod.TuneSpec(**spec), log=lambda *a, **k: None)
 
 
 @pytest.fixture(scope="module")
@@ -45,7 +50,7 @@ def _trials(out):
 @pytest.fixture(scope="module")
 def two_workers(tmp_path_factory, base):
     out = tmp_path_factory.mktemp("tune2")
-    res = tune_mod.tune(**SMALL, config=base, workers=2, out=str(out))
+    res = _tune(**SMALL, config=base, workers=2, out=str(out))
     return out, res[CTRL]
 
 
@@ -106,7 +111,7 @@ def test_one_worker_gives_the_same_trials_and_held_out_seeds_never_enter_the_sea
     search = tune_mod.search
 
     def recording_job(job):
-        seen[phase[0]].append(job[5])
+        seen[phase[0]].append(job.seed)
         return run(job)
 
     def recording_search(*a, **k):
@@ -118,7 +123,7 @@ def test_one_worker_gives_the_same_trials_and_held_out_seeds_never_enter_the_sea
 
     monkeypatch.setattr(tune_mod, "run_tune_job", recording_job)
     monkeypatch.setattr(tune_mod, "search", recording_search)
-    tune_mod.tune(**SMALL, config=base, workers=1, out=str(tmp_path))
+    _tune(**SMALL, config=base, workers=1, out=str(tmp_path))
     assert _trials(tmp_path) == _trials(two_workers[0])
     assert len(seen["search"]) == SMALL["trials"] * len(TRAIN) and set(seen["search"]) == set(TRAIN)
     assert not set(seen["search"]) & set(TEST)
@@ -132,7 +137,7 @@ def test_a_dask_cluster_gives_the_same_trials(two_workers, base, tmp_path):
     from distributed import LocalCluster
 
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=False, dashboard_address=None) as cluster:
-        tune_mod.tune(**SMALL, config=base, workers=1, scheduler=cluster.scheduler_address, out=str(tmp_path))
+        _tune(**SMALL, config=base, workers=1, scheduler=cluster.scheduler_address, out=str(tmp_path))
     assert _trials(tmp_path) == _trials(two_workers[0])
 
 
@@ -151,20 +156,20 @@ def test_an_interrupted_search_resumes_where_it_stopped(two_workers, base, tmp_p
 
     monkeypatch.setattr(tune_mod, "run_tune_job", dies_on_the_eighth_run)
     with pytest.raises(KeyboardInterrupt):
-        tune_mod.tune(**SMALL, config=base, workers=1, out=str(tmp_path))
+        _tune(**SMALL, config=base, workers=1, out=str(tmp_path))
     monkeypatch.setattr(tune_mod, "run_tune_job", run)
     counted = []
     monkeypatch.setattr(tune_mod, "run_tune_job", lambda job: counted.append(job) or run(job))
-    tune_mod.tune(**SMALL, config=base, workers=1, out=str(tmp_path))
+    _tune(**SMALL, config=base, workers=1, out=str(tmp_path))
     assert _trials(tmp_path) == _trials(two_workers[0])
     # resumed: trials 3, 4, 5 (the interrupted batch, re-run whole), 6, 7 → 5 trials' training runs, + held-out
     assert len(counted) == 5 * len(TRAIN) + 2 * len(TEST)
     # a finished study is not run again; other settings on the same study file are refused
     counted.clear()
-    tune_mod.tune(**SMALL, config=base, workers=1, out=str(tmp_path))
+    _tune(**SMALL, config=base, workers=1, out=str(tmp_path))
     assert len(counted) == 2 * len(TEST)
     with pytest.raises(ParameterError, match="other settings"):
-        tune_mod.tune(**(SMALL | {"train_seeds": 3}), config=base, workers=1, out=str(tmp_path))
+        _tune(**(SMALL | {"train_seeds": 3}), config=base, workers=1, out=str(tmp_path))
 
 
 def test_infeasible_is_a_constraint_never_the_best():
@@ -199,7 +204,8 @@ def test_torque_at_the_bound_for_long_is_measured_on_the_run():
     from adbsmc_ros.offline.two_dof import load_paper_config, run_case
 
     ov = {"ctpd.Kp": [884.0, 884.0]}
-    row = tune_mod.run_tune_job(("twolink", None, "ctpd", tuple(ov.items()), "case_one", 0, 1.0, 0.5))
+    row = tune_mod.run_tune_job(tune_mod.TuneJob(plant="twolink", config=None, controller="ctpd", overrides=tuple(ov.items()),
+                                                 scenario="case_one", seed=0, duration=1.0, settle_from=0.5))
     exp, gains = load_paper_config(None, ov)
     u = sample_uncertainty("twolink", 0)
     r = run_case("ctpd", "case_one", exp.replace(random_seed=0, payload=u["payload"], friction_scale=u["friction_scale"],
@@ -286,9 +292,8 @@ def test_paper_claims_prints_the_tuned_verdict_beside_todays(tmp_path, capsys):
 def test_the_race_pairs_every_tuned_controller_on_the_same_held_out_runs(tmp_path):
     """Two controllers, the same budget and seeds: the race document holds each one's tuned held-out rows
     (the very rows of its own judgement), paired against the first; the initial gains' document beside it."""
-    res = tune_mod.tune(plant="twolink", controllers=["smc", "ctpd"], scenarios=["case_one"], train_seeds=1,
-                        test_seeds=2, trials=2, batch=2, startup=1, duration=0.6, settle_from=0.3, workers=1,
-                        out=str(tmp_path), progress=False, log=lambda *a, **k: None)
+    res = _tune(plant="twolink", controllers=("smc", "ctpd"), scenarios=("case_one",), train_seeds=1, test_seeds=2,
+                trials=2, batch=2, startup=1, duration=0.6, settle_from=0.3, workers=1, out=str(tmp_path), progress=False)
     race = json.loads((tmp_path / "race_campaign.json").read_text())
     init = json.loads((tmp_path / "race_initial_campaign.json").read_text())
     assert race["meta"]["reference"] == "smc" and race["meta"]["trials"] == 2
