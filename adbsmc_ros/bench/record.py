@@ -64,36 +64,48 @@ def _loadavg():
         return None
 
 
+class _Stages:
+    """Runs the stages asked for, each with its progress lines; a failure is recorded under ``errors`` (its
+    traceback in ``out``), a stage that cannot run here says why under ``skipped``."""
+
+    def __init__(self, wanted: tuple[str, ...], out: str, log):
+        self.wanted, self.out, self.log = wanted, out, log
+        self.t_all = time.monotonic()
+        self.errors: dict[str, str] = {}
+        self.skipped: dict[str, str] = {}
+
+    def __call__(self, name, fn):
+        if name not in self.wanted:
+            return None
+        t0 = time.monotonic()
+        self.log(f"[{time.monotonic() - self.t_all:6.1f} s] {name} ...")
+        try:
+            res = fn()
+        except Exception as exc:  # noqa: BLE001 - every failure is reported, the bench goes on
+            self.errors[name] = f"{type(exc).__name__}: {exc}"
+            self.log(f"  {name} FAILED: {self.errors[name]}")
+            (open(os.path.join(self.out, f"{name}.error.txt"), "w", encoding="utf-8")
+             .write(traceback.format_exc()))
+            return None
+        self.log(f"  {name}: {time.monotonic() - t0:.1f} s")
+        return res
+
+    def quiet(self, m):
+        self.log("  " + m)
+
+
 def run_bench(seconds: float = 60.0, out: str = "out/bench", json_path: str | None = None, steps: int = 20000,
               echo_seconds: float = 10.0, log=print, what: str | None = None,
               fci_seconds: float = measures.FCI_PEER_SECONDS, profile_seconds: float = 4.0) -> dict:
     """Run the measurements ``what`` names (:func:`parse_what`; default: all but the profile), write the
     JSON record, print the table; return the record. A failing measurement is recorded under
     ``errors`` and leaves its keys None (the others still run); a stage that cannot run here says why
-    under ``skipped``."""
+    under ``skipped``. The stages in their order: :func:`_steps`, :func:`_offline`, :func:`_floors`,
+    :func:`_lockstep`, :func:`_realtime`, :func:`_fci_and_make_run`, :func:`_profile`; then :func:`_finish`."""
     wanted = parse_what(what)
     out = os.path.abspath(out)
     os.makedirs(out, exist_ok=True)
-    t_all = time.monotonic()
-    errors: dict[str, str] = {}
-    skipped: dict[str, str] = {}
-
-    def stage(name, fn):
-        if name not in wanted:
-            return None
-        t0 = time.monotonic()
-        log(f"[{time.monotonic() - t_all:6.1f} s] {name} ...")
-        try:
-            res = fn()
-        except Exception as exc:  # noqa: BLE001 - every failure is reported, the bench goes on
-            errors[name] = f"{type(exc).__name__}: {exc}"
-            log(f"  {name} FAILED: {errors[name]}")
-            (open(os.path.join(out, f"{name}.error.txt"), "w", encoding="utf-8")
-             .write(traceback.format_exc()))
-            return None
-        log(f"  {name}: {time.monotonic() - t0:.1f} s")
-        return res
-
+    stage = _Stages(wanted, out, log)
     record: dict = {
         "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
         "host": {"platform": platform.platform(), "python": platform.python_version(), "cpus": os.cpu_count(),
@@ -101,7 +113,19 @@ def run_bench(seconds: float = 60.0, out: str = "out/bench", json_path: str | No
         "settings": {"seconds": seconds, "steps": steps, "echo_seconds": echo_seconds, "fci_seconds": fci_seconds,
                      "what": list(wanted)},
     }
+    floor = _steps(stage, record, steps)
+    _offline(stage, record)
+    _floors(stage, record, floor, echo_seconds)
+    acc = _lockstep(stage, record)
+    _realtime(stage, record, floor, seconds)
+    _fci_and_make_run(stage, record, fci_seconds)
+    _profile(stage, record, profile_seconds, acc)
+    return _finish(stage, record, json_path)
 
+
+def _steps(stage: _Stages, record: dict, steps: int) -> dict:
+    """controller_steps (and the dynamics floor), node_cycle; returns the floor's dict, begun."""
+    log = stage.log
     steps_s = stage("controller_steps", lambda: measures.time_controller_steps(
         steps, progress=lambda m: log("  " + m) if m.endswith(("5/20", "10/20", "15/20", "20/20")) else None))
     floor = {"dynamics_us": None, "echo_rtt_us": None, "echo_on_time": None}
@@ -115,13 +139,21 @@ def run_bench(seconds: float = 60.0, out: str = "out/bench", json_path: str | No
                                        for src in ("array", "cdr")})
     record["node_cycle_us"] = {key: None if cyc is None else measures.percentiles_us(cyc[src][100:])
                                for key, src in (("adbsmc", "array"), ("adbsmc_cdr", "cdr"))}
+    return floor
 
+
+def _offline(stage: _Stages, record: dict) -> None:
+    """offline_panda, offline_twolink: the offline runners' real-time factor and setup time."""
     record["offline_rtf"], record["offline_setup_s"] = {}, {}
     for which in ("panda", "twolink"):
         r = stage(f"offline_{which}", lambda which=which: measures.offline_rtf(which))
         record["offline_rtf"][which] = None if r is None else r["rtf"]
         record["offline_setup_s"][which] = None if r is None else r["setup_s"]
 
+
+def _floors(stage: _Stages, record: dict, floor: dict, echo_seconds: float) -> None:
+    """echo_floor, echo_single_threaded: the middleware's floor; the floor's dict into the record."""
+    out, log = stage.out, stage.log
     echo = stage("echo_floor", lambda: measures.echo_floor(echo_seconds, os.path.join(out, "echo"),
                                                        log=lambda m: log("  " + m)))
     floor["echo_cpu_us_per_round_trip"] = None
@@ -141,6 +173,10 @@ def run_bench(seconds: float = 60.0, out: str = "out/bench", json_path: str | No
         floor["dynamics_us"] = {"p50": None, "p99": None, "max": None}
     record["floor"] = floor
 
+
+def _lockstep(stage: _Stages, record: dict) -> dict:
+    """bridge_lockstep, graph_lockstep; returns the graph's per-step accounting ({} when not run)."""
+    out, log = stage.out, stage.log
     b = stage("bridge_lockstep", lambda: measures.bridge_lockstep(5.0, os.path.join(out, "bridge_lockstep")))
     g = stage("graph_lockstep", lambda: measures.graph_lockstep(8.0, os.path.join(out, "graph_lockstep"),
                                                              log=lambda m: log("  " + m)))
@@ -155,10 +191,13 @@ def run_bench(seconds: float = 60.0, out: str = "out/bench", json_path: str | No
         "threads": acc.get("threads"),
         "accounting_window_s": acc.get("window_s"),
     }
+    return acc
 
-    def quiet(m):
-        log("  " + m)
 
+def _realtime(stage: _Stages, record: dict, floor: dict, seconds: float) -> None:
+    """graph_realtime (the wake-up probe into the floor), realtime_default (skipped when the first had
+    default scheduling already)."""
+    out, quiet, skipped = stage.out, stage.quiet, stage.skipped
     rt = stage("graph_realtime", lambda: measures.graph_realtime(seconds, os.path.join(out, "graph_realtime"),
                                                               log=quiet))
     record["realtime"] = _realtime_block(rt, seconds)
@@ -166,35 +205,47 @@ def run_bench(seconds: float = 60.0, out: str = "out/bench", json_path: str | No
     floor["wakeup_latency_us"] = {k: wake.get(k) for k in ("p50", "p99", "max")}
     floor["stalls_over_20ms"] = wake.get("stalls_over_20ms")
     floor["wakeup_probe"] = {k: wake.get(k) for k in ("tool", "policy", "priority", "count", "window_s", "note")}
-    if rt is not None and record["realtime"].get("under_fifo") is False and "realtime_default" in wanted:
+    if rt is not None and record["realtime"].get("under_fifo") is False and "realtime_default" in stage.wanted:
         skipped["realtime_default"] = "the realtime run had default scheduling already (SCHED_FIFO not permitted)"
-        wanted = tuple(st for st in wanted if st != "realtime_default")
+        stage.wanted = tuple(st for st in stage.wanted if st != "realtime_default")
     rd = stage("realtime_default", lambda: measures.graph_realtime(
         seconds, os.path.join(out, "realtime_default"), log=quiet, rt_priorities=None))
     record["realtime_default"] = ({"skipped": skipped["realtime_default"]} if "realtime_default" in skipped
                                   else _realtime_block(rd, seconds))
 
+
+def _fci_and_make_run(stage: _Stages, record: dict, fci_seconds: float) -> None:
+    """fci_peer (skipped where franka-sim cannot run), make_run."""
+    out, quiet = stage.out, stage.quiet
     fp = stage("fci_peer", lambda: measures.fci_peer(fci_seconds, os.path.join(out, "fci_peer"), log=quiet))
     if fp is not None and fp.get("skipped"):
-        skipped["fci_peer"] = fp["skipped"]
-        log(f"  fci_peer skipped: {fp['skipped']}")
+        stage.skipped["fci_peer"] = fp["skipped"]
+        stage.log(f"  fci_peer skipped: {fp['skipped']}")
     if fp is None:
-        fp = {"skipped": "failed (errors.fci_peer)" if "fci_peer" in errors else "not asked (--what)"}
+        fp = {"skipped": "failed (errors.fci_peer)" if "fci_peer" in stage.errors else "not asked (--what)"}
     record["fci_peer"] = measures.fci_peer_record(fp)
 
     mr = stage("make_run", lambda: measures.make_run(os.path.join(out, "make_run"), log=quiet))
     record["make_run"] = mr or {"wall_s": None, "after_last_step_s": None}
 
-    prof = stage("profile", lambda: measures.profile_graph(profile_seconds, os.path.join(out, "profile"), log=quiet,
-                                                           reference=acc or None))
+
+def _profile(stage: _Stages, record: dict, profile_seconds: float, acc: dict) -> None:
+    """profile (py-spy over the lockstep graph), only when asked."""
+    prof = stage("profile", lambda: measures.profile_graph(profile_seconds, os.path.join(stage.out, "profile"),
+                                                           log=stage.quiet, reference=acc or None))
     if prof is not None:
         if prof.get("skipped"):
-            skipped["profile"] = prof["skipped"]
+            stage.skipped["profile"] = prof["skipped"]
         record["profile"] = prof
+
+
+def _finish(stage: _Stages, record: dict, json_path: str | None) -> dict:
+    """The targets and the missing keys into the record; write it, print the table; return it."""
+    out, log, errors = stage.out, stage.log, stage.errors
     record["host"]["loadavg_end"] = _loadavg()
-    record["wall_s"] = time.monotonic() - t_all
+    record["wall_s"] = time.monotonic() - stage.t_all
     record["errors"] = errors
-    record["skipped"] = skipped
+    record["skipped"] = stage.skipped
     record["targets"] = measures.evaluate_targets(record)
     missing = measures.missing_keys(record)
     if missing:

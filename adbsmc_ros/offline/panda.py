@@ -18,6 +18,7 @@ from __future__ import annotations
 import json
 import threading
 import time
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -142,54 +143,25 @@ def run_offline(controller: str, scenario: str | Scenario, duration: float | Non
     any of :data:`UNCERTAINTY_KEYS` (default: none). ``command_delay_cycles``: the command computed
     from state k reaches FCI at cycle k + that (mujoco_bridge's parameter of the same name: the
     ros2_control chain's extra cycle(s)); an uncertainty ``command_delay`` adds to it. ``plants``: a
-    :class:`PlantCache` to take the backend from (default: a new one)."""
-    from sim_bridge.inputs import InputRejected, check_disturbance_torque, check_wrench
-    from sim_bridge.mujoco_backend import BACKEND_SCHEMAS
+    :class:`PlantCache` to take the backend from (default: a new one).
 
+    In steps: check the inputs (:func:`_checked_scenario`, :func:`_backend_params`, :func:`_plant_uncertainty`),
+    build the graph's objects, run the cycles (:func:`_cycles`, into a :class:`_Record`), then the
+    lumped disturbance and the counters (:func:`_info`)."""
     wall0 = time.perf_counter()
     setup = setup or load_panda_setup(config)
     robot = setup.robot.name if setup.robot is not None else "panda"
     if robot not in ("panda", "fr3"):
         raise ParameterError(f"the offline runner's MuJoCo plant exists for robot panda and fr3, not {robot!r}")
-    if isinstance(scenario, str):
-        if scenario not in SCENARIOS:
-            raise ParameterError(f"unknown scenario {scenario!r}; allowed: {', '.join(SCENARIOS)}")
-        scenario = load_scenario(scenario)
-        if robot == "fr3" and getattr(scenario.params, "impact_body", None) == "panda_hand":
-            scenario = load_scenario(scenario.name, overrides={"impact_body": "fr3_link8"})
+    scenario = _checked_scenario(scenario, robot)
     dt = setup.control_dt
     if abs(scenario.sample_dt - dt) > 1e-15:
         raise ParameterError(f"scenario parameter 'sample_dt' = {scenario.sample_dt} must equal control_dt = {dt}")
-    plant_params = dict(plant_params or {})
-    fci_params = dict(fci_params or {})
-    for name, d, schema in (("plant_params", plant_params, BACKEND_SCHEMAS["plant"]),
-                            ("fci_params", fci_params, BACKEND_SCHEMAS["fci"])):
-        unknown = sorted(set(d) - set(schema.names))
-        if unknown:
-            raise ParameterError(f"unknown {name} key(s) {unknown}; allowed: {', '.join(schema.names)}")
-        if "control_dt" in d and d["control_dt"] != dt:
-            raise ParameterError(f"{name}['control_dt'] = {d['control_dt']} contradicts control_dt = {dt}")
-        d["control_dt"] = dt
-    if plant_params.setdefault("robot", robot) != robot:
-        raise ParameterError(f"plant_params['robot'] = {plant_params['robot']!r} contradicts the setup's robot {robot!r}")
+    plant_params, fci_params = _backend_params(plant_params, fci_params, dt, robot)
     ref0 = setup.reference(0.0)
     plant_params.setdefault("q0", ref0.q_d.tolist())
     unc = dict(uncertainty or {})
-    bad = sorted(set(unc) - set(UNCERTAINTY_KEYS))
-    if bad:
-        raise ParameterError(f"unknown uncertainty key(s) {bad}; allowed: {', '.join(UNCERTAINTY_KEYS)}")
-    if unc.get("payload", 0.0):
-        plant_params["payload_mass"] = float(unc["payload"])
-    if "friction_scale" in unc:
-        from sim_bridge.panda_plant import GAZ_PHI1
-
-        fs = float(unc["friction_scale"])
-        if not (np.isfinite(fs) and fs >= 0.0):
-            raise ParameterError(f"friction_scale must be finite and >= 0, got {fs!r}")
-        plant_params["friction_phi1"] = (fs * np.asarray(GAZ_PHI1, float)).tolist()
-    delay_cycles = int(command_delay_cycles) + int(unc.get("command_delay", 0))
-    if not 0 <= delay_cycles <= 10:
-        raise ParameterError(f"command delay must be 0..10 cycles in all, got {delay_cycles}")
+    delay_cycles = _plant_uncertainty(plant_params, unc, command_delay_cycles)
     T = scenario.duration if duration is None else float(duration)
     if not T > 0.0:
         raise ParameterError(f"duration must be > 0, got {T}")
@@ -205,24 +177,113 @@ def run_offline(controller: str, scenario: str | Scenario, duration: float | Non
     inj = Injection(scenario, names)  # (resets the scenario)
     bodies = backend.body_names()
     N = int(round(T / dt))
-    dt_ns = int(round(dt * 1e9))
-    n = len(names)
-    # per row k: q, q̇ of state k (rows 1..N written after state k+1 is read: one row more), the reference,
-    # the command, the truth over [t_k, t_k+1), the motor torque held (None: braked) and τ_J of state k+1
-    qbuf, dqbuf = np.empty((N + 1, n)), np.empty((N + 1, n))
-    rec = {k: np.empty((N, n)) for k in ("q_d", "dq_d", "tau", "xi", "motor", "tau_J")}
-    braked = np.zeros(N, dtype=bool)
-    no_motor = np.full(n, np.nan)
-    dsts = (qbuf[1:], dqbuf[1:], rec["q_d"], rec["dq_d"], rec["tau"], rec["xi"], rec["motor"], rec["tau_J"])
+    rec = _Record.empty(N, len(names))
     kern = compiled.load("adbsmc_ros.core._kernels")
     rows = None if kern is None else kern.rows  # the compiled path: one call per cycle, else numpy's rows
     internals = InternalsRecorder(N)
-    errors_at = None
-    every = max(1, N // 20)
     wall1 = time.perf_counter()
     t_arr = sim_times(N, dt)  # t_k = sim_time(k, dt), bit for bit
+    errors_at = _cycles(backend, loop, inj, names, bodies, scenario.name, t_arr, dt, rec, rows, internals, progress)
+    wall2 = time.perf_counter()
+    # ξ_lumped = ξ − (τ_motor − τ_J) (ξ while braked), element-wise as per cycle
+    xi = rec.rec["xi"]
+    lumped = xi - (rec.rec.pop("motor") - rec.rec.pop("tau_J"))
+    lumped[rec.braked] = xi[rec.braked]
+    internals = internals.arrays()
+    internals["xi_lumped"] = lumped
+    info = _info(backend, loop, setup, controller, robot, scenario, dt, N, errors_at, delay_cycles, unc,
+                 (wall0, wall1, wall2))
+    return RunResult(controller, scenario.name, names, t_arr, rec.q[:N], rec.dq[:N], rec.rec["q_d"],
+                     rec.rec["dq_d"], rec.rec["tau"], rec.rec["xi"], internals, info)
+
+
+def _checked_scenario(scenario: str | Scenario, robot: str) -> Scenario:
+    """The scenario object of a name (the FR3's impact on its own flange link), or the one given."""
+    if isinstance(scenario, str):
+        if scenario not in SCENARIOS:
+            raise ParameterError(f"unknown scenario {scenario!r}; allowed: {', '.join(SCENARIOS)}")
+        scenario = load_scenario(scenario)
+        if robot == "fr3" and getattr(scenario.params, "impact_body", None) == "panda_hand":
+            scenario = load_scenario(scenario.name, overrides={"impact_body": "fr3_link8"})
+    return scenario
+
+
+def _backend_params(plant_params: dict | None, fci_params: dict | None, dt: float, robot: str) -> tuple[dict, dict]:
+    """Copies of the plant's and FCI's parameters, checked against the backend's schemas, with the setup's
+    control_dt and robot."""
+    from sim_bridge.mujoco_backend import BACKEND_SCHEMAS
+
+    plant_params = dict(plant_params or {})
+    fci_params = dict(fci_params or {})
+    for name, d, schema in (("plant_params", plant_params, BACKEND_SCHEMAS["plant"]),
+                            ("fci_params", fci_params, BACKEND_SCHEMAS["fci"])):
+        unknown = sorted(set(d) - set(schema.names))
+        if unknown:
+            raise ParameterError(f"unknown {name} key(s) {unknown}; allowed: {', '.join(schema.names)}")
+        if "control_dt" in d and d["control_dt"] != dt:
+            raise ParameterError(f"{name}['control_dt'] = {d['control_dt']} contradicts control_dt = {dt}")
+        d["control_dt"] = dt
+    if plant_params.setdefault("robot", robot) != robot:
+        raise ParameterError(f"plant_params['robot'] = {plant_params['robot']!r} contradicts the setup's robot {robot!r}")
+    return plant_params, fci_params
+
+
+def _plant_uncertainty(plant_params: dict, unc: dict, command_delay_cycles: int) -> int:
+    """Checks ``unc`` (:data:`UNCERTAINTY_KEYS`), puts its payload and friction into ``plant_params``; returns
+    the command delay in cycles, in all."""
+    bad = sorted(set(unc) - set(UNCERTAINTY_KEYS))
+    if bad:
+        raise ParameterError(f"unknown uncertainty key(s) {bad}; allowed: {', '.join(UNCERTAINTY_KEYS)}")
+    if unc.get("payload", 0.0):
+        plant_params["payload_mass"] = float(unc["payload"])
+    if "friction_scale" in unc:
+        from sim_bridge.panda_plant import GAZ_PHI1
+
+        fs = float(unc["friction_scale"])
+        if not (np.isfinite(fs) and fs >= 0.0):
+            raise ParameterError(f"friction_scale must be finite and >= 0, got {fs!r}")
+        plant_params["friction_phi1"] = (fs * np.asarray(GAZ_PHI1, float)).tolist()
+    delay_cycles = int(command_delay_cycles) + int(unc.get("command_delay", 0))
+    if not 0 <= delay_cycles <= 10:
+        raise ParameterError(f"command delay must be 0..10 cycles in all, got {delay_cycles}")
+    return delay_cycles
+
+
+@dataclass
+class _Record:
+    """An offline run's rows. Per row k: q, q̇ of state k (rows 1..N written after state k+1 is read: one row
+    more), the reference, the command, the truth over [t_k, t_k+1), the motor torque held (None: braked)
+    and τ_J of state k+1; ``dsts``: the row destinations in the order :func:`_cycles` fills them."""
+
+    q: np.ndarray
+    dq: np.ndarray
+    rec: dict
+    braked: np.ndarray
+    dsts: tuple
+
+    @classmethod
+    def empty(cls, N: int, n: int) -> _Record:
+        qbuf, dqbuf = np.empty((N + 1, n)), np.empty((N + 1, n))
+        rec = {k: np.empty((N, n)) for k in ("q_d", "dq_d", "tau", "xi", "motor", "tau_J")}
+        braked = np.zeros(N, dtype=bool)
+        dsts = (qbuf[1:], dqbuf[1:], rec["q_d"], rec["dq_d"], rec["tau"], rec["xi"], rec["motor"], rec["tau_J"])
+        return cls(q=qbuf, dq=dqbuf, rec=rec, braked=braked, dsts=dsts)
+
+
+def _cycles(backend, loop, inj, names, bodies, scenario_name, t_arr, dt, rec: _Record, rows, internals,
+            progress) -> dict | None:
+    """The N control cycles in the lockstep order, into ``rec`` and ``internals``; returns the first FCI
+    error (time, step, errors) or None."""
+    from sim_bridge.inputs import InputRejected, check_disturbance_torque, check_wrench
+
+    N, n = len(t_arr), len(names)
+    dt_ns = int(round(dt * 1e9))
+    no_motor = np.full(n, np.nan)
+    dsts, braked = rec.dsts, rec.braked
+    errors_at = None
+    every = max(1, N // 20)
     st = backend.read()  # state 0
-    qbuf[0], dqbuf[0] = st.q, st.dq
+    rec.q[0], rec.dq[0] = st.q, st.dq
     answer_disturbance, set_tau, set_wrench = inj.answer, backend.set_disturbance_torque, backend.set_disturbance_wrench
     answer, write, read, truth, applied = (loop.answer, backend.write, backend.read, backend.external_torque_truth,
                                            backend.applied_torque)
@@ -234,7 +295,7 @@ def run_offline(controller: str, scenario: str | Scenario, duration: float | Non
             set_tau(check_disturbance_torque(tau_ext, n))
             set_wrench(None if wrench is None else check_wrench(*wrench, bodies))
         except InputRejected as exc:
-            raise ParameterError(f"scenario {scenario.name!r} at t = {t_arr[k]:.3f} s: {exc} (the bridge ignores "
+            raise ParameterError(f"scenario {scenario_name!r} at t = {t_arr[k]:.3f} s: {exc} (the bridge ignores "
                                  f"such input; change the scenario)") from None
         # the controller node answers state k; the bridge's loop writes the command: one cycle
         tau, ref, _ = answer(names, t_ns, st.q, st.dq)
@@ -253,16 +314,15 @@ def run_offline(controller: str, scenario: str | Scenario, duration: float | Non
         internals.add(k, loop.diag)
         if progress is not None and (k + 1) % every == 0:
             progress((k + 1) / N)
-    wall2 = time.perf_counter()
-    # ξ_lumped = ξ − (τ_motor − τ_J) (ξ while braked), element-wise as per cycle
-    xi = rec["xi"]
-    lumped = xi - (rec.pop("motor") - rec.pop("tau_J"))
-    lumped[braked] = xi[braked]
-    internals = internals.arrays()
-    internals["xi_lumped"] = lumped
+    return errors_at
+
+
+def _info(backend, loop, setup, controller, robot, scenario, dt, N, errors_at, delay_cycles, unc, walls) -> dict:
+    """The run's ``info``: the setup, FCI's, smooth start's and the law's counters, the wall times."""
+    wall0, wall1, wall2 = walls
     counters = backend.counters()
     sm = loop.smooth.state
-    info = {
+    return {
         "robot": robot,
         "control_dt": dt,
         "duration": N * dt,
@@ -288,5 +348,3 @@ def run_offline(controller: str, scenario: str | Scenario, duration: float | Non
         "uncertainty": {k: (np.asarray(v).tolist() if isinstance(v, (list, tuple, np.ndarray)) else v)
                         for k, v in unc.items()},
     }
-    return RunResult(controller, scenario.name, names, t_arr, qbuf[:N], dqbuf[:N], rec["q_d"],
-                     rec["dq_d"], rec["tau"], rec["xi"], internals, info)

@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import os
 from collections.abc import Iterable
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -248,7 +249,9 @@ def read_run(bag_path: str, controller: str | None = None, scenario: str | None 
              command_topic: str | None = DEFAULTS["command_topic"],
              truth_topic: str | None = DEFAULTS["truth_topic"], control_dt: float | None = None) -> RunResult:
     """The RunResult of a bag (see the module docstring). ``controller``/``scenario`` default to
-    ``run.json`` beside the bag (written by ``adbsmc run``), else ``"unknown"``."""
+    ``run.json`` beside the bag (written by ``adbsmc run``), else ``"unknown"``. In steps: the topics
+    (:func:`read_topics`), the states aligned with the reference (:func:`_align`), the commanded torques
+    and internals (:func:`_torques`), the disturbance truth (:func:`_truth`)."""
     meta = _run_meta(bag_path)
     controller = controller or meta.get("controller", "unknown")
     scenario = scenario or meta.get("scenario", "unknown")
@@ -262,6 +265,35 @@ def read_run(bag_path: str, controller: str | None = None, scenario: str | None 
                            f"{sorted(data)} — point the reader at others with the topic options")
     states = _by_stamp(data[state_topic])
     info = {"bag": os.path.abspath(bag_path), "aligned": "stamp", **opened}
+    al = _align(states, data, state_topic, reference_topic, meta, info)
+    names, stamps = al.names, al.stamps
+    q, dq = _rows(al.smsgs, names, "position"), _rows(al.smsgs, names, "velocity")
+    d0 = stamps - stamps[0]
+    t = (d0 // 1_000_000_000).astype(float) + (d0 % 1_000_000_000).astype(float) * 1e-9
+    n_s = len(stamps)
+    dt = control_dt or meta.get("control_dt") or (float(np.median(np.diff(stamps))) * 1e-9 if n_s > 1 else 0.001)
+    info["control_dt"] = dt
+    internals, tau = _torques(data, internals_topic, command_topic, stamps, names, dt)
+    xi = _truth(data, truth_topic, stamps, names)
+    info.update({"samples": int(n_s), "first_stamp_ns": int(stamps[0]),
+                 "topics": {k: len(v) for k, v in data.items()}})
+    return RunResult(controller, scenario, names, t, q, dq, al.q_d, al.dq_d, tau, xi, internals, info)
+
+
+@dataclass
+class _Aligned:
+    """The states a run is made of and the reference at their stamps."""
+
+    names: tuple
+    stamps: np.ndarray
+    smsgs: list
+    q_d: np.ndarray
+    dq_d: np.ndarray
+
+
+def _align(states: dict, data: dict, state_topic: str, reference_topic: str, meta: dict, info: dict) -> _Aligned:
+    """The states with the reference at their stamps: on the shared stamps, else interpolated within the
+    reference's span, else (no reference topic) recomputed from run.json's config; how, in ``info['aligned']``."""
     if not data.get(reference_topic):  # recompute the reference from the run's config (run.json)
         from adbsmc_ros.core.config import load_panda_setup
 
@@ -275,39 +307,36 @@ def read_run(bag_path: str, controller: str | None = None, scenario: str | None 
         q_d = np.array([r.q_d for r in refs_])
         dq_d = np.array([r.dq_d for r in refs_])
         info["aligned"] = "reference recomputed from run.json's config (no reference topic)"
-        common = None
-    else:
-        refs = _by_stamp(data[reference_topic])
-        names = tuple(next(iter(refs.values())).name)
-        common = sorted(set(states) & set(refs))
-    if common is None:
-        pass
-    elif common:
+        return _Aligned(names=names, stamps=stamps, smsgs=smsgs, q_d=q_d, dq_d=dq_d)
+    refs = _by_stamp(data[reference_topic])
+    names = tuple(next(iter(refs.values())).name)
+    common = sorted(set(states) & set(refs))
+    if common:
         stamps = np.array(common, dtype=np.int64)
         smsgs = [states[s] for s in common]
         rmsgs = [refs[s] for s in common]
         q_d, dq_d = _rows(rmsgs, names, "position"), _rows(rmsgs, names, "velocity")
-    else:  # no shared stamp: interpolate the reference onto the state stamps within its span
-        r_st = np.array(sorted(refs), dtype=np.int64)
-        s_all = np.array(sorted(states), dtype=np.int64)
-        keep = s_all[(s_all >= r_st[0]) & (s_all <= r_st[-1])]
-        if keep.size == 0:
-            raise BagError(f"the stamps of {state_topic} and {reference_topic} do not overlap")
-        stamps = keep
-        smsgs = [states[int(s)] for s in keep]
-        rm = [refs[int(s)] for s in r_st]
-        rq, rdq = _rows(rm, names, "position"), _rows(rm, names, "velocity")
-        x, xp = (keep - r_st[0]).astype(float), (r_st - r_st[0]).astype(float)
-        q_d = np.column_stack([np.interp(x, xp, rq[:, j]) for j in range(len(names))])
-        dq_d = np.column_stack([np.interp(x, xp, rdq[:, j]) for j in range(len(names))])
-        info["aligned"] = "interpolated"
-    q, dq = _rows(smsgs, names, "position"), _rows(smsgs, names, "velocity")
-    d0 = stamps - stamps[0]
-    t = (d0 // 1_000_000_000).astype(float) + (d0 % 1_000_000_000).astype(float) * 1e-9
-    n_s = len(stamps)
-    dt = control_dt or meta.get("control_dt") or (float(np.median(np.diff(stamps))) * 1e-9 if n_s > 1 else 0.001)
-    info["control_dt"] = dt
+        return _Aligned(names=names, stamps=stamps, smsgs=smsgs, q_d=q_d, dq_d=dq_d)
+    # no shared stamp: interpolate the reference onto the state stamps within its span
+    r_st = np.array(sorted(refs), dtype=np.int64)
+    s_all = np.array(sorted(states), dtype=np.int64)
+    keep = s_all[(s_all >= r_st[0]) & (s_all <= r_st[-1])]
+    if keep.size == 0:
+        raise BagError(f"the stamps of {state_topic} and {reference_topic} do not overlap")
+    smsgs = [states[int(s)] for s in keep]
+    rm = [refs[int(s)] for s in r_st]
+    rq, rdq = _rows(rm, names, "position"), _rows(rm, names, "velocity")
+    x, xp = (keep - r_st[0]).astype(float), (r_st - r_st[0]).astype(float)
+    q_d = np.column_stack([np.interp(x, xp, rq[:, j]) for j in range(len(names))])
+    dq_d = np.column_stack([np.interp(x, xp, rdq[:, j]) for j in range(len(names))])
+    info["aligned"] = "interpolated"
+    return _Aligned(names=names, stamps=keep, smsgs=smsgs, q_d=q_d, dq_d=dq_d)
 
+
+def _torques(data: dict, internals_topic, command_topic, stamps, names, dt: float) -> tuple[dict, np.ndarray]:
+    """The law's internals and τ per state: from the internals topic (its ``tau``), else the commands
+    matched by their step tag; NaN where none."""
+    n_s = len(stamps)
     internals: dict[str, np.ndarray] = {}
     tau = np.full((n_s, len(names)), np.nan)
     if internals_topic and data.get(internals_topic):
@@ -331,14 +360,18 @@ def read_run(bag_path: str, controller: str | None = None, scenario: str | None 
             v = by_tag.get(int(round(int(s) / dt_ns)) & U32)
             if v is not None and v.size == len(names):
                 tau[i] = v
-    xi = None
-    if truth_topic and data.get(truth_topic):
-        truth = _by_stamp(data[truth_topic])
-        xi = np.full((n_s, len(names)), np.nan)
-        for i in range(n_s - 1):
-            m = truth.get(int(stamps[i + 1]))
-            if m is not None:
-                xi[i] = _rows([m], names, "effort")[0]
-    info.update({"samples": int(n_s), "first_stamp_ns": int(stamps[0]),
-                 "topics": {k: len(v) for k, v in data.items()}})
-    return RunResult(controller, scenario, names, t, q, dq, q_d, dq_d, tau, xi, internals, info)
+    return internals, tau
+
+
+def _truth(data: dict, truth_topic, stamps, names):
+    """The external-torque truth over [t_k, t_k+1) (published with state k+1) per state; None without the topic."""
+    if not (truth_topic and data.get(truth_topic)):
+        return None
+    n_s = len(stamps)
+    truth = _by_stamp(data[truth_topic])
+    xi = np.full((n_s, len(names)), np.nan)
+    for i in range(n_s - 1):
+        m = truth.get(int(stamps[i + 1]))
+        if m is not None:
+            xi[i] = _rows([m], names, "effort")[0]
+    return xi

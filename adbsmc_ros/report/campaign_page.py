@@ -68,18 +68,7 @@ def write_campaign_html(doc: dict, rows: list[dict], out_html: str, tables_md: s
                     "<div id='fig-run' class='plot' data-time='0' style='height:320px'></div>")
     if tables_md:
         sections.append("<h2 id='tables'>Summary and paired comparisons</h2>" + _markdown_tables(tables_md))
-    hdr = "".join(f"<th>{h}</th>" for h in ("#", "controller", "scenario", "seed", "payload [kg]", "friction ×",
-                                              "delay", "RMSE settled", "max |e|", "torque var.", "recovery [s]", "failed"))
-    body = []
-    for i, r in enumerate(rows):
-        u = r.get("uncertainty", {})
-        body.append(f"<tr id='run-{i}' class='runrow' data-run='{i}'><td>{i}</td><td>{html.escape(r['controller'])}</td>"
-                    f"<td>{html.escape(r['scenario'])}</td><td>{r['seed']}</td><td>{u.get('payload', 0):.2f}</td>"
-                    f"<td>{u.get('friction_scale', 1):.2f}</td><td>{u.get('command_delay', 0)}</td>"
-                    f"<td>{fmt(r.get('settled_rmse'))}</td><td>{fmt(r.get('max_abs'))}</td>"
-                    f"<td>{fmt(r.get('torque_variation'))}</td><td>{fmt(r.get('recovery_s'), '.3f')}</td>"
-                    f"<td>{'yes' if r.get('failed') else ''}</td></tr>")
-    sections.append(f"<h2 id='runs'>Every run</h2><table class='metrics' id='runs-table'><tr>{hdr}</tr>{''.join(body)}</table>")
+    sections.append(_runs_table(rows))
     sections.insert(0, "<nav><a href='#tables'>tables</a> <a href='#run'>one run</a> <a href='#runs'>every run</a></nav>")
     rows_js = [{"controller": r["controller"], "scenario": r["scenario"], "seed": r["seed"],
                 "uncertainty": r.get("uncertainty", {}), "settled_rmse": r.get("settled_rmse"), "max_abs": r.get("max_abs"),
@@ -100,6 +89,22 @@ def write_campaign_html(doc: dict, rows: list[dict], out_html: str, tables_md: s
     if log:
         log(f"wrote {out_html} ({os.path.getsize(out_html) / 1e6:.2f} MB)")
     return out_html
+
+
+def _runs_table(rows: list[dict]) -> str:
+    """The "Every run" section: one row per run (its plant, its metrics), each a link to its detail."""
+    hdr = "".join(f"<th>{h}</th>" for h in ("#", "controller", "scenario", "seed", "payload [kg]", "friction ×",
+                                              "delay", "RMSE settled", "max |e|", "torque var.", "recovery [s]", "failed"))
+    body = []
+    for i, r in enumerate(rows):
+        u = r.get("uncertainty", {})
+        body.append(f"<tr id='run-{i}' class='runrow' data-run='{i}'><td>{i}</td><td>{html.escape(r['controller'])}</td>"
+                    f"<td>{html.escape(r['scenario'])}</td><td>{r['seed']}</td><td>{u.get('payload', 0):.2f}</td>"
+                    f"<td>{u.get('friction_scale', 1):.2f}</td><td>{u.get('command_delay', 0)}</td>"
+                    f"<td>{fmt(r.get('settled_rmse'))}</td><td>{fmt(r.get('max_abs'))}</td>"
+                    f"<td>{fmt(r.get('torque_variation'))}</td><td>{fmt(r.get('recovery_s'), '.3f')}</td>"
+                    f"<td>{'yes' if r.get('failed') else ''}</td></tr>")
+    return f"<h2 id='runs'>Every run</h2><table class='metrics' id='runs-table'><tr>{hdr}</tr>{''.join(body)}</table>"
 
 
 def _markdown_tables(md: str) -> str:
