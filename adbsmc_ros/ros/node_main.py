@@ -8,7 +8,7 @@ import gc
 import sys
 from typing import Any, Callable
 from adbsmc_ros.core.params import ParameterError
-from adbsmc_ros.ros.params import _ARGV, parameter_table
+from adbsmc_ros.ros.params import parameter_table, set_node_argv
 
 
 def help_text(name: str, doc: str, rows, more: str = "") -> str:
@@ -30,7 +30,7 @@ def node_main(name: str, argv, help_fn: Callable[[], str], make: Callable[[], An
     or what ``loop`` returned.
     """
     argv = list(sys.argv if argv is None else argv)
-    _ARGV[:] = argv
+    set_node_argv(argv)
     from rclpy.utilities import remove_ros_args
 
     parser = argparse.ArgumentParser(prog=name, add_help=False)

@@ -14,7 +14,8 @@ import numpy as np
 
 from adbsmc_ros.core.params import Param, ParameterError, Params, Schema
 
-__all__ = ["ROS_RESERVED", "ros_default", "plain", "param_descriptor", "parameter_table", "declare_schema", "declare_value",
+__all__ = ["ROS_RESERVED", "set_node_argv",
+           "ros_default", "plain", "param_descriptor", "parameter_table", "declare_schema", "declare_value",
     "ParameterGuard", "shared_only_names"]
 
 #: parameters every rclpy node has (or may be given) besides its own schema
@@ -42,8 +43,14 @@ def plain(value: Any) -> Any:
     return value
 
 
-#: the node's own command line (set by :func:`node_main`): where ``--params-file`` sections come from
+#: the node's own command line (set by :func:`set_node_argv`, from ``node_main``): where ``--params-file``
+#: sections come from
 _ARGV: list[str] = []
+
+
+def set_node_argv(argv) -> None:
+    """The node's own command line, for the parameter files' sections (``node_main`` sets it)."""
+    _ARGV[:] = list(argv)
 
 _FLOAT_MAX = sys.float_info.max
 _INT_MIN, _INT_MAX = -(2**63), 2**63 - 1
