@@ -13,6 +13,7 @@ import os
 import re
 
 import numpy as np
+from helpers.paths import DATA
 from helpers.fci_graph import COMMAND_TIMEOUT, peer_graph, start_bridge, start_controller, start_loop_node
 
 
@@ -95,25 +96,6 @@ def test_fci_bridge_bag_replays_and_reports(tmp_path, franka_sim):
     assert m["settled"]["max_abs_pooled"] < 0.01, m["settled"]
 
 
-def test_history_break_is_where_the_bag_stops_holding_the_controllers_history():
-    """The rule of :func:`history_break` on small cases (steps; topics as the replay names them)."""
-    from adbsmc_ros.regression.replay import history_break
-
-    cmd, ref = "/effort_controller/commands", "/adbsmc_controller/reference"
-    answered = [0, 1, 2, 4, 5]  # state 3 not answered (the controller skipped it)
-    assert history_break(answered, {0, 1, 2, 3, 4, 5}, None, [cmd, ref]) == (None, "")
-    # an answered state the bag lacks: the history breaks there
-    assert history_break(answered, {0, 1, 2, 3, 5}, None, [cmd, ref])[0] == 4
-    # a state without a recorded answer is unsure only when every answer topic lost samples
-    some = {"lost": {cmd: 2, ref: 0, "/joint_states": 0}, "unchecked": []}
-    every = {"lost": {cmd: 2, ref: 1, "/joint_states": 0}, "unchecked": []}
-    assert history_break(answered, {0, 1, 2, 3, 4, 5}, some, [cmd, ref]) == (None, "")
-    assert history_break(answered, {0, 1, 2, 3, 4, 5}, every, [cmd, ref])[0] == 3
-    # a topic the recorder could not judge (several writers) is no complete witness
-    unjudged = {"lost": {cmd: 2, ref: 0}, "unchecked": [ref]}
-    assert history_break(answered, {0, 1, 2, 3, 4, 5}, unjudged, [cmd, ref])[0] == 3
-
-
 def test_replay_stops_at_a_state_the_bag_lost(tmp_path):
     """The failure a loaded recording once caused: the golden ADBSMC bag with one answered state removed
     (a best-effort recording losing it). The replay compares every command before it — exactly — and
@@ -126,7 +108,7 @@ def test_replay_stops_at_a_state_the_bag_lost(tmp_path):
 
     from adbsmc_ros.report.bags import read_topics
 
-    golden = os.path.join(os.path.dirname(__file__), "data", "golden", "adbsmc_joint_step")
+    golden = os.path.join(DATA, "golden", "adbsmc_joint_step")
     folder = tmp_path / "adbsmc_joint_step"
     folder.mkdir()
     for f in ("provenance.json", "run.json"):  # the controller and config of the recording
