@@ -6,7 +6,8 @@ and written without decoding in reception order, logged in ROS time at reception
 record``; byte-identical repeats of a timed message skipped (counted); samples lost before the take
 counted from the publication sequence numbers; the offered QoS kept in the metadata; written
 incrementally (a chunk every ``flush_period`` ≤ 1 s). Promises: SIGINT/SIGTERM ends it cleanly after draining what DDS still
-holds for the run's topics (:func:`drain`, judged by the topics, not by /diagnostics); a full disk is one
+holds for the run's topics (:func:`drain`, judged by the topics, not by /diagnostics: the policy is
+:mod:`adbsmc_ros.nodes.recorder_drain`); a full disk is one
 error naming the path (exit 4), never a traceback. The default topics, log time, repeats, repairs and
 the drain: docs/nodes.md.
 """
@@ -27,6 +28,8 @@ from adbsmc_ros.ros.node_main import help_text, node_main
 from adbsmc_ros.ros.rt import RT_PARAMS, apply_realtime_params
 from adbsmc_ros.fci.step_tag import read_tag
 from adbsmc_ros.ros.bag_io import close_as_jazzy, to_rosbags, write_batch
+from adbsmc_ros.nodes.recorder_drain import (DRAIN_PARAMS, DrainPolicy, DrainRules, TopicView, carries_label,
+                                             drain_report, label_marks, parse_announced, report_line)
 
 __all__ = ["RECORDER_SCHEMA", "DEFAULT_TOPICS", "to_rosbags", "close_as_jazzy", "main"]
 
@@ -67,19 +70,7 @@ RECORDER_SCHEMA = Schema(
               "recorder wakes at this rate, not per message (depth ≥ 1 kHz × take_period × 10)", lo=0.005, hi=0.1),
         Param("flush_period", float, 1.0, "s", "close the pending chunk and flush to disk this often (wall): what a "
               "killed recorder loses (at most 1 s, docs/safety.md)", lo=0.05, hi=1.0),
-        Param("drain_timeout", float, 1.0, "s", "on SIGINT/SIGTERM: keep taking queued messages until every "
-              "recorded topic (but drain_ignore) has gone quiet, at most this long", lo=0.0, hi=60.0),
-        Param("drain_quiet", float, 3.5, "s", "drain: a topic with a publisher left is done after this long without a "
-              "message (> Fast DDS's 3 s heartbeat period: what a reliable writer still has for us is announced "
-              "within one; a topic whose publishers are gone: once a take 0.05 s after that found nothing)",
-              lo=0.05, hi=30.0),
-        Param("drain_steps_topic", str, "/joint_states", description="drain: the topic whose stamps are the run's "
-              "steps; once its publishers are gone, a topic still published ends as soon as it holds the last "
-              "step (docs/nodes.md) instead of after drain_quiet ('': off)"),
-        Param("control_dt", float, 0.001, "s", "drain: the step period, to read the step of a tagged message "
-              "(commands, disturbances)", lo=0.0, hi=0.1, lo_open=True),
-        Param("drain_ignore", str, "/diagnostics", description="drain: comma-separated topics not waited for "
-              "(status heartbeats their nodes keep publishing after the run; still recorded meanwhile)"),
+        *DRAIN_PARAMS,
         Param("progress_period", float, 1.0, "s", "log 'progress: sim time … s' from /clock this often (wall; "
               "0: never)", lo=0.0),
         *RT_PARAMS,
@@ -136,6 +127,9 @@ class Recorder:
             if typ is not None:
                 self._check_type(typ, entry)
             self.wanted[name] = typ
+        self.announcing = {}  # announcing topic -> [(announced topic, the label's CDR marks)]
+        for topic, (announcer, label) in parse_announced(p.drain_announced).items():
+            self.announcing.setdefault(announcer, []).append((topic, label_marks(label)))
         self.best_effort = {t.strip() for t in p.best_effort_topics.split(",") if t.strip()}
         if p.depth < RATE_BOUND * p.take_period * TAKE_MARGIN:
             raise ParameterError(f"parameter 'depth' = {p.depth} cannot hold what a {RATE_BOUND:g} Hz topic publishes in "
@@ -180,7 +174,7 @@ class Recorder:
         self.queue_full: dict[str, int] = {}  # topic -> takes that found its queue full (depth samples)
         self.last_stamp_ns: dict[str, int] = {}  # stamped topic / clock -> its last stamp taken [ns]
         self.last_tag: dict[str, int] = {}  # tagged topic -> the step its last message taken is tagged with
-        self.announced = 0  # torque messages labelled 'wrench' taken: a wrench of that step was sent
+        self.announced: dict[str, int] = {}  # announced topic -> its announcer's messages taken carrying the label
         self.conns = {}
         self.subs = {}
         self.repeats: dict[str, int] = {}
@@ -391,8 +385,9 @@ class Recorder:
             self.repeats[name] += 1
             return
         self._last_raw[name] = raw
-        if name == ANNOUNCING_TOPIC and _announces_wrench(raw):
-            self.announced += 1
+        for topic, marks in self.announcing.get(name, ()):
+            if carries_label(raw, marks):
+                self.announced[topic] = self.announced.get(topic, 0) + 1
         size = len(raw)
         sizes = self._valid_sizes[name]
         if size not in sizes:
@@ -535,61 +530,21 @@ def write_failed(rec: Recorder, exc: OSError) -> int:
     return EXIT_WRITE_FAILED
 
 
-#: drain: a topic whose publishers are gone is done once a take this long after that found nothing for it (what
-#: its writer sent is then in our queue: no repair can come from a writer that is gone)
-GONE_GRACE = 0.05  # s
-#: the injector's torque message says whether a wrench of its step was sent (layout.dim[1].label 'wrench' /
-#: 'no_wrench'); the wrench topic, sent on change only, is complete once it holds as many as were announced
-ANNOUNCING_TOPIC, ANNOUNCED_TOPIC = "/mujoco_bridge/disturbance_torque", "/mujoco_bridge/disturbance_wrench"
-_WRENCH_LABELS = (struct.pack("<I", 7) + b"wrench\x00", struct.pack(">I", 7) + b"wrench\x00")  # CDR strings
-
-
-def _announces_wrench(raw: bytes) -> bool:
-    """A torque message labelled 'wrench' (the label's CDR string lies in the layout, before the data)."""
-    head = raw[:128]
-    return _WRENCH_LABELS[0] in head or _WRENCH_LABELS[1] in head
-
-
-def _holds_last_step(rec, name: str, last_ns: int, dt_ns: int) -> bool:
-    """Whether topic ``name`` already holds the run's last step (stamped ``last_ns``) and lost nothing on the
-    way (no publication sequence gap): stamped topics by their last stamp, tagged ones by their last tag,
-    the announced wrench by its count; any other topic cannot tell (it waits ``drain_quiet``)."""
-    if rec.lost.get(name) or name in rec.seq_unchecked:
-        return False
-    kind = rec._timed.get(name)
-    if name == ANNOUNCED_TOPIC:
-        return ANNOUNCING_TOPIC in rec.subs and _holds_last_step(rec, ANNOUNCING_TOPIC, last_ns, dt_ns) \
-            and rec.counts.get(name, 0) >= rec.announced
-    if kind == "stamped":
-        return rec.last_stamp_ns.get(name, -1) >= last_ns
-    if kind == "tagged":
-        return rec.last_tag.get(name, -1) >= round(last_ns / dt_ns)
-    return False
-
-
 def drain(rec: Recorder, executor) -> dict:
-    """Take what DDS still holds for the run's topics, then return (the bag is closed after).
-
-    Every recorded topic but ``drain_ignore`` must settle: no message for ``drain_quiet`` while a
-    publisher is left (a reliable writer may still be sending), or — once its publishers are gone — a take
-    :data:`GONE_GRACE` after that which found nothing; at most ``drain_timeout``. It takes every
-    ``take_period``. Topics in ``drain_ignore`` (``/diagnostics``: status the nodes keep publishing after
-    the run) are recorded meanwhile but never waited for. The report — messages taken per topic, how long,
-    why it ended, what was still arriving, samples lost — is logged and written to the bag's custom data
-    (``adbsmc.drain``).
-    """
+    """Take what DDS still holds for the run's topics every ``take_period`` until the drain policy
+    (:mod:`adbsmc_ros.nodes.recorder_drain`, docs/nodes.md) ends it, then return (the bag is closed after). The
+    report is logged and written to the bag's custom data (``adbsmc.drain``)."""
     p = rec.p
-    ignore = {t.strip() for t in p.drain_ignore.split(",") if t.strip()}
+    ignore = frozenset(t.strip() for t in p.drain_ignore.split(",") if t.strip())
     start = time.monotonic()
-    end = start + p.drain_timeout
+    steps = p.drain_steps_topic if p.drain_steps_topic in rec.subs else ""
+    announced = {t: a for t, (a, _) in parse_announced(p.drain_announced).items()}
+    policy = DrainPolicy(DrainRules(p.drain_quiet, p.drain_timeout, steps, max(1, round(p.control_dt * 1e9)),
+                                    ignore, announced), start)
     before = dict(rec.counts)
     waited = [n for n in rec.subs if n not in ignore]
     gone_at: dict[str, float] = {}  # topic -> when its publisher count was first seen 0 (forgotten if one comes)
     next_graph = 0.0
-    reason = "timeout"
-    steps = p.drain_steps_topic if p.drain_steps_topic in rec.subs else ""
-    dt_ns = max(1, round(p.control_dt * 1e9))
-    complete: set[str] = set()  # topics ended by holding the last step (publishers still alive)
     while True:
         now = time.monotonic()
         if now >= next_graph:  # publisher counts are a graph query: not on every turn
@@ -600,52 +555,25 @@ def drain(rec: Recorder, executor) -> dict:
                     gone_at.pop(n, None)
             next_graph = now + 0.05
         rec.take()  # after the graph query: a topic seen gone is judged by a take that came after it
-        now = time.monotonic()
-        pending = []
-        # the steps' topic settled without publishers: its last stamp is the run's last step
-        last_ns = rec.last_stamp_ns.get(steps) if steps and steps in gone_at and \
-            now - max(rec.last_rx.get(steps, start), gone_at[steps]) >= GONE_GRACE else None
-        # the steps' publishers are gone but their topic has not settled yet: no topic ends by drain_quiet before
-        # it can be judged by the last step (the quiet window must not decide what the step tags can)
-        settling = bool(steps) and steps in gone_at and last_ns is None
-        for n in waited:
-            if n not in rec.subs:
-                continue
-            last = max(rec.last_rx.get(n, start), start)
-            if n in gone_at:
-                if now - max(last, gone_at[n]) < GONE_GRACE:
-                    pending.append(n)
-            elif now - last < p.drain_quiet or settling:
-                if last_ns is not None and _holds_last_step(rec, n, last_ns, dt_ns):
-                    complete.add(n)
-                else:
-                    complete.discard(n)
-                    pending.append(n)
-        if not pending:
-            reason = "quiet"
-            break
-        if now >= end:
+        verdict = policy.judge(time.monotonic(), _views(rec, gone_at))
+        if verdict.reason is not None:
             break
         executor.spin_once(timeout_sec=p.take_period)
     rec.take(final=True)  # what came since the last cut (and the samples held back by it)
-    now = time.monotonic()
-    taken = {n: rec.counts.get(n, 0) - before.get(n, 0) for n in rec.counts}
-    rec.drain_report = {
-        "reason": reason, "before": before, "seconds": round(now - start, 3), "taken": taken, "taken_total": sum(taken.values()),
-        "last_message_s": {n: round(rec.last_rx[n] - start, 3) for n in rec.subs if rec.last_rx.get(n, start) > start},
-        "publishers_gone": sorted(gone_at), "complete_at_last_step": sorted(complete),
-        "still_arriving": sorted(n for n in rec.subs if now - rec.last_rx.get(n, -1e9) < p.drain_quiet),
-        "pending_at_timeout": [] if reason == "quiet" else sorted(pending), "ignored": sorted(ignore)}
-    r = rec.drain_report
-    lost = rec.lost_report()
-    rec.log.info(f"drain: took {r['taken_total']} messages in {r['seconds']:.2f} s; ended: "
-                 + ("every run topic quiet, without publishers"
-                    + (f" or holding the last step ({', '.join(r['complete_at_last_step'])})"
-                       if r["complete_at_last_step"] else "") if reason == "quiet" else
-                    f"drain_timeout {p.drain_timeout:g} s with {', '.join(r['pending_at_timeout'])} still arriving")
-                 + (f"; still arriving (not waited for): {', '.join(r['still_arriving'])}" if r["still_arriving"] else "")
-                 + f"; lost before a take: {lost['lost_total']}")
+    rec.drain_report = drain_report(verdict, start, time.monotonic(), before, rec.counts, rec.last_rx, list(rec.subs),
+                                    sorted(gone_at), p.drain_quiet)
+    rec.log.info(report_line(rec.drain_report, p.drain_timeout, rec.lost_report()["lost_total"]))
     return rec.drain_report
+
+
+def _views(rec: Recorder, gone_at: dict[str, float]) -> dict[str, TopicView]:
+    """What the drain policy judges, per subscribed topic (its last take, publishers, last step, gaps)."""
+    kinds = rec._timed
+    return {n: TopicView(rec.last_rx.get(n), gone_at.get(n), kinds.get(n),
+                         rec.last_stamp_ns.get(n) if kinds.get(n) in ("stamped", "clock") else None,
+                         rec.last_tag.get(n) if kinds.get(n) == "tagged" else None,
+                         not rec.lost.get(n) and n not in rec.seq_unchecked, rec.counts.get(n, 0),
+                         rec.announced.get(n, 0)) for n in rec.subs}
 
 
 def _finish(rec: Recorder) -> None:
