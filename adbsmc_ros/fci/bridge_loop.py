@@ -9,6 +9,9 @@ as the controller tags), FCI's lost-packet rules (:class:`PacketRules`; the 20-i
 counters, jitter and latency of the summary. Promises: no rclpy, no wall time of its own (every rule
 is a fake-clock test in ``test/unit/fci/test_fci_loop.py``).
 docs/sim_bridge.md ("The bridge in three parts") and docs/ros_graph.md ("Timing modes") tell the rules.
+Why ~700 lines in one module: the two schedules share one mailbox, one tag matching, one packet rule and one
+stop; split apart, each rule would be read in two places (the counters already are one record,
+:class:`LoopCounters`; the packet rules, :class:`PacketRules`).
 """
 from __future__ import annotations
 

@@ -9,7 +9,8 @@ incrementally (a chunk every ``flush_period`` ≤ 1 s). Promises: SIGINT/SIGTERM
 holds for the run's topics (:func:`drain`, judged by the topics, not by /diagnostics: the policy is
 :mod:`adbsmc_ros.nodes.recorder_drain`); a full disk is one
 error naming the path (exit 4), never a traceback. The default topics, log time, repeats, repairs and
-the drain: docs/nodes.md.
+the drain: docs/nodes.md. Why ~630 lines: the take, the write and the loss accounting work on one set of
+readers and one writer (the drain's decisions are apart: :mod:`adbsmc_ros.nodes.recorder_drain`).
 """
 from __future__ import annotations
 
