@@ -5,7 +5,10 @@ Fast: reads the sources, builds and runs nothing (``make mutants`` runs the muta
 """
 import importlib.util
 import os
+import shutil
+import subprocess
 import sys
+import sysconfig
 
 import pytest
 
@@ -51,6 +54,39 @@ def test_every_c_mutant_is_compiled_into_an_extension(tool):
             assert tool.dependents(m.file, REPO), m.file
         else:
             assert m.file.endswith(".py"), m.file
+
+
+def test_the_rebuilt_extensions_are_those_whose_compile_reads_the_file(tool):
+    """The tool's include closure (setup.py's sources and include dirs, quoted includes followed as the
+    compiler does) against the compiler's own dependency list (``cc -MM``, an independent path): for every
+    extension, the same files of the tree. So a mutated header rebuilds exactly the extensions it is
+    compiled into (law_adbsmc.h both the per-call and the offline loop kernel)."""
+    cc = shutil.which("cc") or shutil.which("gcc")
+    if cc is None:
+        pytest.skip("no C compiler: the compiled path (and its mutants) cannot be built here")
+    exts = tool.extensions(REPO)
+    assert {"adbsmc_ros.core._kernels", "adbsmc_ros.fci._fci_kernels"} <= set(exts)
+    for mod, (sources, dirs) in exts.items():
+        flags = [f"-I{d}" for d in (*dirs, sysconfig.get_paths()["include"])]
+        res = subprocess.run([cc, "-MM", *flags, *sources], cwd=REPO, capture_output=True, text=True, timeout=600)
+        assert res.returncode == 0, res.stderr
+        deps = res.stdout.replace("\\\n", " ").split()
+        ours = {os.path.normpath(d) for d in deps if not d.endswith(":") and not os.path.isabs(d)}
+        assert tool.includes(REPO, sources, dirs) == ours, mod
+    mutated = {m.file for m in tool.MUTATIONS if m.path == "c"}
+    assert set(tool.dependents(tool.LAW_H, REPO)) == {"adbsmc_ros.core._kernels", "adbsmc_ros.offline._loop_kernels"}
+    assert tool.dependents(tool.FCI_H, REPO) == ["adbsmc_ros.fci._fci_kernels"]
+    assert mutated == {tool.LAW_H, tool.COMMON_H, tool.BIND_LAWS, tool.FCI_H, tool.FCI_C}
+
+
+def test_a_quoted_include_found_nowhere_is_an_error(tool, tmp_path):
+    (tmp_path / "a.c").write_text('#include "there.h"\n#include <stdio.h>\n')
+    (tmp_path / "inc").mkdir()
+    (tmp_path / "inc" / "there.h").write_text('#include "gone.h"\n')
+    with pytest.raises(tool.ToolError, match="gone.h"):
+        tool.includes(str(tmp_path), ["a.c"], ["inc"])
+    (tmp_path / "inc" / "gone.h").write_text("/* found */\n")
+    assert tool.includes(str(tmp_path), ["a.c"], ["inc"]) == {"a.c", "inc/there.h", "inc/gone.h"}
 
 
 def test_a_pattern_that_no_longer_occurs_makes_the_tool_exit_2(tool, monkeypatch, capsys):
