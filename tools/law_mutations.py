@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import argparse
 import functools
+import glob
 import json
 import os
 import re
@@ -362,26 +363,35 @@ def so_path(tmp: str, mod: str) -> str | None:
     return None
 
 
-def build(tmp: str, mods: list[str]) -> float:
-    """Delete the built ``mods`` and rebuild (setup.py build_ext --inplace in the copy); returns the build's
-    start time. The extensions are optional in setup.py: a failure is found by the missing file."""
+def built_files(tmp: str, mod: str) -> list[str]:
+    """Every built file of extension ``mod`` in the copy: the in-place one and setuptools' own in build/
+    (which --inplace copies back, its time kept: left there, an old one would stand in for a failed build)."""
+    parts = mod.split(".")
+    pattern = os.path.join(*parts[:-1], parts[-1] + ".*so")
+    return glob.glob(os.path.join(tmp, pattern)) + glob.glob(os.path.join(tmp, "build", "*", pattern))
+
+
+def build(tmp: str, mods: list[str]) -> tuple[float, str]:
+    """Delete every built file of ``mods`` (in place and in build/) and rebuild (setup.py build_ext --inplace
+    in the copy); returns the build's start time and its output. The extensions are optional in setup.py: a
+    failure is found by the missing file."""
     for mod in mods:
-        so = so_path(tmp, mod)
-        if so:
-            os.remove(so)
+        for f in built_files(tmp, mod):
+            os.remove(f)
     t0 = time.time()
     res = subprocess.run([sys.executable, "setup.py", "-q", "build_ext", "--inplace"], cwd=tmp,
                          capture_output=True, text=True, timeout=900)
+    log = f"{res.stdout[-2000:]}{res.stderr[-4000:]}"
     missing = [mod for mod in mods if so_path(tmp, mod) is None]
     if res.returncode or missing:
-        raise ToolError(f"build failed ({', '.join(missing) or 'setup.py'}):\n{res.stdout[-2000:]}{res.stderr[-4000:]}")
-    return t0
+        raise ToolError(f"build failed ({', '.join(missing) or 'setup.py'}):\n{log}")
+    return t0, log
 
 
 def run_tests(tmp: str, path: str, tests: list[str], fresh: tuple | None) -> list[str]:
     """Run ``tests`` in the copy on ``path``; returns the failed test ids ([] passed). ToolError when the
     session did not run the copy on the intended path (``fresh`` = (build start, the mutant's extension
-    modules): those must have been loaded, built after that time)."""
+    modules, the build's output): those must have been loaded, built after that time)."""
     probe = os.path.join(tmp, "probe.json")
     if os.path.exists(probe):
         os.remove(probe)
@@ -404,8 +414,11 @@ def run_tests(tmp: str, path: str, tests: list[str], fresh: tuple | None) -> lis
         if path == "c":
             if f is None or not f.startswith(tmp + os.sep):
                 raise ToolError(f"compiled run did not load {mod} from the copy (loaded: {f})")
-            if fresh is not None and mod in fresh[1] and os.path.getmtime(f) < fresh[0]:
-                raise ToolError(f"compiled run loaded a stale {mod} ({f} older than the mutant's build)")
+            # st_ctime, not the mtime: --inplace copies the built file with its mtime cut to whole seconds
+            # (distutils' copy_file), earlier than the build's start when the build took under a second
+            if fresh is not None and mod in fresh[2] and os.stat(f).st_ctime < fresh[0]:
+                raise ToolError(f"compiled run loaded a stale {mod} ({f} older than the mutant's build); "
+                                f"the build said:\n{fresh[1]}")
     # a failed test, or an error in a test's fixture (e.g. a module-scoped run the mutant breaks)
     failed = [ln.split(" ")[1] for ln in res.stdout.splitlines() if ln.startswith(("FAILED ", "ERROR "))]
     if res.returncode == 1 and not failed:
@@ -479,7 +492,7 @@ def main(argv=None) -> int:
                     with open(target, "w", encoding="utf-8") as fh:
                         fh.write(apply(original, m))
                     mods = dependents(m.file, tmp) if m.path == "c" else []
-                    built = (build(tmp, mods), mods) if m.path == "c" else None
+                    built = (*build(tmp, mods), mods) if m.path == "c" else None
                     failed = run_tests(tmp, m.path, NUMPY_TESTS if m.path == "numpy" else C_TESTS, built)
                     if m.path == "c" and not failed:
                         failed = run_tests(tmp, m.path, C_TESTS_THEN, built)
@@ -488,9 +501,8 @@ def main(argv=None) -> int:
                         fh.write(original)
                     if m.path == "c":  # the next build restores them from the original source
                         for mod in dependents(m.file, tmp):
-                            so = so_path(tmp, mod)
-                            if so:
-                                os.remove(so)
+                            for f in built_files(tmp, mod):
+                                os.remove(f)
                 outcome = f"killed: {killers(failed)}" if failed else "SURVIVED"
                 rows.append((m, outcome, time.time() - t0))
                 print(f"{m.path:5} {m.key:22} {outcome} ({time.time() - t0:.0f} s)", flush=True)

@@ -1,7 +1,8 @@
 """tools/law_mutations.py stays able to run: every pattern of every mutant occurs exactly once in today's
 sources, every C mutant's file is built into an extension (so its rebuild takes the mutant), and a pattern
 that a rewrite removed (or duplicated) is an error — exit 2 — not a silently skipped mutant.
-Fast: reads the sources, builds and runs nothing (``make mutants`` runs the mutants; docs/testing.md §1).
+Fast: reads the sources and runs the preprocessor's dependency listing (``cc -MM``) once per extension;
+builds and runs no mutant (``make mutants`` runs them; docs/testing.md §1).
 """
 import importlib.util
 import os
@@ -87,6 +88,19 @@ def test_a_quoted_include_found_nowhere_is_an_error(tool, tmp_path):
         tool.includes(str(tmp_path), ["a.c"], ["inc"])
     (tmp_path / "inc" / "gone.h").write_text("/* found */\n")
     assert tool.includes(str(tmp_path), ["a.c"], ["inc"]) == {"a.c", "inc/there.h", "inc/gone.h"}
+
+
+def test_a_mutants_rebuild_deletes_every_built_copy_of_its_extensions(tool, tmp_path):
+    """The in-place file and setuptools' own in build/ (--inplace copies that one back: left there, an old
+    one would stand in for a build that failed), and nothing of another extension."""
+    name = "_fci_kernels.cpython-312-x86_64-linux-gnu.so"
+    files = [tmp_path / "adbsmc_ros" / "fci" / name,
+             tmp_path / "build" / "lib.linux-x86_64-cpython-312" / "adbsmc_ros" / "fci" / name]
+    other = tmp_path / "adbsmc_ros" / "fci" / "_fci_kernels_extra.cpython-312-x86_64-linux-gnu.so"
+    for f in (*files, other):
+        f.parent.mkdir(parents=True, exist_ok=True)
+        f.write_bytes(b"")
+    assert sorted(tool.built_files(str(tmp_path), "adbsmc_ros.fci._fci_kernels")) == sorted(map(str, files))
 
 
 def test_a_pattern_that_no_longer_occurs_makes_the_tool_exit_2(tool, monkeypatch, capsys):
