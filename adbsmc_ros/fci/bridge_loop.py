@@ -537,10 +537,14 @@ class BridgeLoop:
                 if not ready:
                     if self._cmd_ready:
                         self.counters.disturbance_timeouts += 1
-                    else:  # (a stale command reset _timeouts_in_row: the next step waits again)
+                    else:
                         self.counters.misses_timeout += 1
                         self.counters.misses_without_wait += 1
-                        self._timeouts_in_row += 1
+                        # 0: a command (stale, or for a state not published yet) came in that wait(0) and reset
+                        # the streak — the controller is alive, the next step waits again (even with
+                        # max_consecutive_misses = 1); otherwise one more step without a command
+                        if self._timeouts_in_row:
+                            self._timeouts_in_row += 1
             elif not ready:
                 t0 = now_ns()
                 deadline = t0 + timeout

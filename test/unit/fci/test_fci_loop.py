@@ -385,6 +385,44 @@ def test_lockstep_dead_controller_aborts_on_the_20th_step_then_stops_waiting():
     assert t_last - ctrl.pub_t[200] == FCI_MAX_MISSES * timeout
 
 
+class RevivingController(ScriptedController):
+    """Answers the states before ``silent_from``, none from there to ``back_at``; at state ``back_at`` it comes
+    back: first (at once) a stale answer tagged for the state before, then every state from ``back_at`` on."""
+
+    def __init__(self, clock, silent_from: int, back_at: int):
+        super().__init__(clock, latency=lambda k: 100 * US if k < silent_from or k >= back_at else None)
+        self.back_at = back_at
+
+    def publish(self, k, state, republish):
+        if k == self.back_at and not republish:
+            tag = step_of_stamp(state.time_ns, DT) - 1
+            self.clock.at(self.clock.t, lambda: self.loop.offer_command(np.zeros(7), tag))
+        super().publish(k, state, republish)
+
+
+def test_lockstep_with_one_allowed_miss_waits_again_after_a_stale_answer():
+    """max_consecutive_misses = 1: one timeout and the controller is presumed gone (steps run without waiting;
+    on the fake clock no time passes then, so its scheduled answers never come); the stale answer it sends on
+    coming back proves it alive, so the next step waits again and gets its answer — from state back_at + 1 on
+    every step is answered. (Before the fix the stale answer's reset was undone in the same iteration: no step
+    ever waited again and not one command more was used.)"""
+    n, silent_from, back_at = 300, 100, 150
+    clock = FakeClock()
+    ctrl = RevivingController(clock, silent_from, back_at)
+    loop = BridgeLoop(FrozenArm(clock), clock, LoopConfig(timing="lockstep", control_dt_ns=DT, n_steps=n,
+                                                          command_timeout_ns=50 * MS, max_consecutive_misses=1), ctrl)
+    ctrl.loop = loop
+    loop.run()
+    c = loop.counters
+    # state silent_from waited its timeout; silent_from+1 .. back_at ran without waiting (the stale answer to
+    # back_at - 1 came in the wait(0) of step back_at, too late for it)
+    assert c.misses_timeout == back_at - silent_from + 1
+    assert c.misses_without_wait == back_at - silent_from
+    # the answer to state back_at came after its step (stale); every later state was waited for and answered
+    assert c.commands_used == silent_from + (n - back_at - 1), c.step()
+    assert loop.last_command_step == n - 1 and c.commands_stale == 2
+
+
 def test_lockstep_refuses_a_robot_paced_backend():
     clock = FakeClock()
     arm = FrozenArm(clock)
