@@ -10,6 +10,8 @@ control_dt (the backend's time). docs/ros_graph.md (topics, timing modes, summar
 """
 from __future__ import annotations
 
+from adbsmc_ros.ros.shutdown import STOP  # first: SIGINT/SIGTERM only set the stop flag from here on
+
 import re
 import sys
 
@@ -432,6 +434,7 @@ def _loop(bridge: MujocoBridge, executor) -> int:
     from sim_bridge.panda_plant import SimulationDiverged
 
     bridge.clock.executor = executor  # (node_main froze the start-up objects: gc.freeze)
+    bridge.clock.stopped = STOP  # SIGINT/SIGTERM: the loop ends at its next wait (a state published, not stepped)
     try:
         bridge.run()
     except TimeoutError as exc:

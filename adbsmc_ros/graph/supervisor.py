@@ -9,7 +9,8 @@
 
 Promises: a host-wide reserved ``ROS_DOMAIN_ID`` and localhost-only discovery per graph; every node dies
 with its parent whatever kills it (a reaper process per graph, ``PR_SET_PDEATHSIG`` from the main thread);
-logs per node; leaving the ``with`` block stops every node (SIGINT, SIGTERM, SIGKILL). docs/commands.md.
+logs per node; leaving the ``with`` block stops every node (one SIGINT, then SIGTERM, SIGKILL after bounded
+waits; docs/nodes.md "Stopping a node"). docs/commands.md.
 
 About 600 lines, one job: the domain reservation, the reaper and the node handles are the parts of that one
 promise (a graph that cannot outlive its parent), kept together.
@@ -244,6 +245,8 @@ class NodeProcess:
     started: float
     stopping: bool = False  # set when the graph stops it: its exit code is not a failure
     expect_exit: bool = True  # False: any exit (even 0) before stop() is a failure
+    sigint_at: float | None = None  # when the graph sent its one SIGINT (time.monotonic)
+    escalations: list[str] = field(default_factory=list)  # "SIGTERM", "SIGKILL": sent because it did not stop
     _log_fh: Any = field(default=None, repr=False)
 
     @property
@@ -286,7 +289,8 @@ class Graph:
     legacy_localhost_only:
         Also set ``ROS_LOCALHOST_ONLY=1`` (needed on Humble; deprecated and noisy on Jazzy).
     stop_timeout:
-        Seconds to wait after SIGINT and again after SIGTERM before escalating.
+        Seconds to wait after the one SIGINT, and again after SIGTERM, before escalating (reported:
+        ``NodeProcess.escalations`` and a line on stderr); a second SIGINT is never sent.
     argv_prefix:
         Prepended to every started command, e.g. ``nsenter --net=/proc/PID/ns/net --`` to run the
         nodes in another network namespace (the franka-sim peer's; the prefix must exec in place).
@@ -541,10 +545,14 @@ class Graph:
         """Send ``sig`` to the node's process group (e.g. SIGKILL to simulate a crash).
 
         The node is not marked as stopped: a non-zero exit after this still counts as a failure
-        unless :meth:`forget_failure` is called (tests that kill a node on purpose do so).
+        unless :meth:`forget_failure` is called (tests that kill a node on purpose do so). A SIGINT sent
+        here counts as the graph's one SIGINT: :meth:`stop` does not send another.
         """
         node = self._get(name)
         if node.running():
+            if sig == signal.SIGINT:
+                self._interrupt(node)
+                return
             try:
                 os.killpg(node.pid, sig)
             except ProcessLookupError:
@@ -554,22 +562,49 @@ class Graph:
         """Do not count the exit of ``name`` as a failure (it was killed on purpose)."""
         self._get(name).stopping = True
 
+    def _interrupt(self, node: NodeProcess) -> None:
+        """The node's one SIGINT (docs/nodes.md, "Stopping a node"): a second one would land in a shutdown
+        already under way — the nodes ignore it, other programs may not — so it is never sent."""
+        if node.sigint_at is not None or not node.running():
+            return
+        node.sigint_at = time.monotonic()
+        try:
+            os.killpg(node.pid, signal.SIGINT)
+        except ProcessLookupError:
+            pass
+
+    def _escalate(self, node: NodeProcess, sig: int, waited: float) -> None:
+        """SIGTERM / SIGKILL to a node still running ``waited`` s after its SIGINT (or SIGTERM): recorded in
+        ``node.escalations`` and said on stderr — a node that needs it did not keep its shutdown contract."""
+        name = signal.Signals(sig).name
+        node.escalations.append(name)
+        print(f"graph: node '{node.name}' (pid {node.pid}) still running {waited:.1f} s after "
+              f"{'SIGINT' if sig == signal.SIGTERM else 'SIGTERM'}: {name}; log {node.log_path}",
+              file=sys.stderr, flush=True)
+        try:
+            os.killpg(node.pid, sig)
+        except ProcessLookupError:
+            pass
+
     def stop(self, name: str, timeout: float | None = None) -> int:
-        """SIGINT, then SIGTERM, then SIGKILL to the node's process group; return its exit code."""
+        """Stop the node: one SIGINT (none if the graph sent it already, e.g. :meth:`stop_all`), then — still
+        running ``timeout`` s after that SIGINT — SIGTERM, and ``timeout`` s later SIGKILL (each escalation in
+        ``node.escalations`` and on stderr); return its exit code."""
         node = self._get(name)
         node.stopping = True
         timeout = self.stop_timeout if timeout is None else timeout
-        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
-            if node.popen.poll() is not None:
-                break
+        self._interrupt(node)
+        t0 = node.sigint_at if node.sigint_at is not None else time.monotonic()
+        for sig, wait_s in ((signal.SIGTERM, timeout), (signal.SIGKILL, timeout), (None, 10.0)):
+            remaining = t0 + wait_s - time.monotonic()
             try:
-                os.killpg(node.pid, sig)
-            except ProcessLookupError:
+                node.popen.wait(max(0.0, remaining))
                 break
-            try:
-                node.popen.wait(timeout if sig != signal.SIGKILL else 10.0)
             except subprocess.TimeoutExpired:
-                continue
+                if sig is None:
+                    break
+                self._escalate(node, sig, time.monotonic() - t0)
+                t0 = time.monotonic()
         rc = node.popen.wait()
         # reap anything left in the group (children of the node)
         try:
@@ -583,14 +618,12 @@ class Graph:
         return rc
 
     def stop_all(self, timeout: float | None = None) -> dict[str, int]:
-        """Stop every node (SIGINT to all first, so they shut down in parallel)."""
+        """Stop every node: SIGINT to all first (so they shut down in parallel), then :meth:`stop` each —
+        which sends no second SIGINT and escalates only after ``timeout``."""
         for node in self.nodes.values():
             if node.running():
                 node.stopping = True
-                try:
-                    os.killpg(node.pid, signal.SIGINT)
-                except ProcessLookupError:
-                    pass
+                self._interrupt(node)
         codes = {}
         for name in list(self.nodes):
             try:

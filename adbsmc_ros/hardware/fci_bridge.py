@@ -12,7 +12,8 @@ docs/hardware.md (route B: topics, safety, what is tested).
 """
 from __future__ import annotations
 
-import signal
+from adbsmc_ros.ros.shutdown import STOP  # first: SIGINT/SIGTERM only set the stop flag from here on
+
 import sys
 
 import numpy as np
@@ -241,8 +242,7 @@ def _make() -> FciBridge:
 
 def _loop(obj: FciBridge, executor) -> int:
     """The loop owns the main thread; the executor runs inside its waits (commands, the recovery service)."""
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, obj.request_stop)
+    STOP.on_stop(obj.request_stop)  # SIGINT/SIGTERM: the guard ramps the torque to 0, then the loop ends
     obj.clock.executor = executor
     obj.run()
     return 0
@@ -264,7 +264,7 @@ def _finish(obj: FciBridge) -> int:
 def main(argv=None) -> int:
     from adbsmc_ros.ros.node_main import node_main
 
-    return node_main(NODE_NAME, argv, _help, _make, _loop, _finish, signal_handlers=False)
+    return node_main(NODE_NAME, argv, _help, _make, _loop, _finish)
 
 
 if __name__ == "__main__":

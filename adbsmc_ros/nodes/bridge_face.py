@@ -46,11 +46,14 @@ class RosClock:
         self._ok = rclpy.ok
         self._context = context
         self.executor = None  # set by the node's loop once the executor exists
+        #: ends the loop at its next wait when true (mujoco_bridge: a signal's stop request; fci_bridge keeps it
+        #: false and stops through BridgeLoop.request_stop, which ramps the torque first)
+        self.stopped = lambda: False
 
     def wait(self, timeout_ns: int) -> None:
         from adbsmc_ros.fci.bridge_loop import LoopStop
 
-        if not self._ok(context=self._context):
+        if self.stopped() or not self._ok(context=self._context):
             raise LoopStop
         self.executor.spin_once(timeout_sec=max(0, timeout_ns) * 1e-9)
 

@@ -11,6 +11,8 @@ internals' labels and the safety rules: docs/nodes.md; on hardware: docs/hardwar
 """
 from __future__ import annotations
 
+from adbsmc_ros.ros.shutdown import STOP  # first: SIGINT/SIGTERM only set the stop flag from here on
+
 import sys
 import time
 from typing import Any
@@ -514,7 +516,7 @@ def _loop(obj: ControllerNode, executor) -> None:
     gc.freeze()
     announced = False
     spin_once = executor.spin_once
-    while rclpy.ok():
+    while rclpy.ok() and not STOP.requested:  # (a signal only sets the flag: seen within one spin timeout)
         spin_once(timeout_sec=0.1)
         if not announced and obj.commands:
             announced = True

@@ -8,6 +8,8 @@ message) to the bridge (``target: bridge``, sim), or their joint-space sum to th
 """
 from __future__ import annotations
 
+from adbsmc_ros.ros.shutdown import STOP  # first: SIGINT/SIGTERM only set the stop flag from here on
+
 import sys
 
 import numpy as np
@@ -245,7 +247,7 @@ def _help() -> str:
 def _loop(obj: InjectorNode, executor) -> None:
     import rclpy
 
-    while rclpy.ok():
+    while rclpy.ok() and not STOP.requested:  # (a signal only sets the flag: seen within one spin timeout)
         executor.spin_once(timeout_sec=0.1)
 
 

@@ -12,10 +12,11 @@ the drain: docs/nodes.md.
 """
 from __future__ import annotations
 
+from adbsmc_ros.ros.shutdown import STOP  # first: SIGINT/SIGTERM only set the stop flag from here on
+
 import json
 import os
 import shutil
-import signal
 import struct
 import sys
 import time
@@ -145,7 +146,6 @@ class Recorder:
         self._qos_be = QoSProfile(depth=p.depth, reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST)
         parent = os.path.dirname(os.path.abspath(p.path))
         os.makedirs(parent, exist_ok=True)
-        _install_signal_handlers()  # before the bag exists: a signal from now on only ends the loop
         self.writer = None
         writer = Writer(p.path, version=9, storage_plugin=StoragePlugin.MCAP)
         try:
@@ -460,28 +460,11 @@ def _received(item) -> int:
     return item[0]
 
 
-_STOP = {"flag": False}
-
-
-def _on_signal(signum, frame) -> None:
-    _STOP["flag"] = True
-
-
-def _install_signal_handlers() -> None:
-    """SIGINT/SIGTERM only set the stop flag (the loop then drains and closes the bag)."""
-    import threading
-
-    if threading.current_thread() is threading.main_thread():
-        signal.signal(signal.SIGINT, _on_signal)
-        signal.signal(signal.SIGTERM, _on_signal)
-
-
 #: exit code when the bag could not be written (a full disk, a read-only file system, a removed directory)
 EXIT_WRITE_FAILED = 4
 
 
 def _loop(rec: Recorder, executor) -> int:
-    _install_signal_handlers()
     flush_every = rec.p.flush_period
     next_flush = time.monotonic() + flush_every
     next_discover = 0.0
@@ -490,7 +473,7 @@ def _loop(rec: Recorder, executor) -> int:
     take_every = rec.p.take_period
     next_take = time.monotonic() + take_every
     try:
-        while not _STOP["flag"]:
+        while not STOP.requested:  # SIGINT/SIGTERM (adbsmc_ros/ros/shutdown.py): drain, then close the bag
             # the executor has only the node's services (no subscription): it sleeps until the next take
             executor.spin_once(timeout_sec=max(0.0, next_take - time.monotonic()))
             now = time.monotonic()
@@ -683,8 +666,7 @@ def _help() -> str:
 
 
 def main(argv=None) -> int:
-    _install_signal_handlers()  # before rclpy and the bag: a signal during start-up still closes the bag
-    return node_main(NODE_NAME, argv, _help, Recorder, _loop, _finish, signal_handlers=False)
+    return node_main(NODE_NAME, argv, _help, Recorder, _loop, _finish)
 
 
 if __name__ == "__main__":
