@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from adbsmc_ros.ros.shutdown import STOP  # first: SIGINT/SIGTERM only set the stop flag from here on
 
+import os
 import re
 import sys
 
@@ -460,6 +461,9 @@ def _finish(bridge: MujocoBridge) -> int:
 
 
 def main(argv=None) -> int:
+    # the bridge renders nothing: without this, importing mujoco imports glfw, whose library probe runs a python
+    # child in the node's process group — a SIGINT to the group in those instants is a traceback in the log
+    os.environ.setdefault("MUJOCO_GL", "disable")
     return node_main(NODE_NAME, argv, _help_text, MujocoBridge, _loop, _finish)
 
 

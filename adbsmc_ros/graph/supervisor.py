@@ -34,6 +34,8 @@ from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+from adbsmc_ros.ros.shutdown import NODE_MODULES
+
 __all__ = ["DomainLock", "Graph", "GraphError", "NodeFailed", "NodeProcess", "domain_id_reserved", "free_domain_id",
            "reserve_domain_id", "ros_param_args"]
 
@@ -234,6 +236,28 @@ def _child_setup(parent_pid: int, pdeathsig: bool = True) -> None:  # pragma: no
         os._exit(1)
 
 
+def _catches_sigterm(pid: int) -> bool:
+    """Process ``pid`` has exec'd and catches SIGTERM (its SigCgt mask): a node's stop handler is installed
+    (adbsmc_ros/ros/shutdown.py). Before exec the child still shows its parent's handlers: the cmdline must
+    not be this process's any more."""
+    try:
+        with open(f"/proc/{pid}/cmdline", "rb") as fh:
+            if fh.read() == _OWN_CMDLINE:
+                return False
+        with open(f"/proc/{pid}/status") as fh:
+            caught = next(int(line.split()[1], 16) for line in fh if line.startswith("SigCgt:"))
+    except (OSError, StopIteration, ValueError):
+        return False
+    return bool(caught & (1 << (signal.SIGTERM - 1)))
+
+
+try:
+    with open("/proc/self/cmdline", "rb") as _fh:
+        _OWN_CMDLINE = _fh.read()
+except OSError:  # pragma: no cover - not Linux
+    _OWN_CMDLINE = b""
+
+
 @dataclass
 class NodeProcess:
     """One started node: its Popen, log file and what the graph knows about it."""
@@ -246,6 +270,7 @@ class NodeProcess:
     stopping: bool = False  # set when the graph stops it: its exit code is not a failure
     expect_exit: bool = True  # False: any exit (even 0) before stop() is a failure
     sigint_at: float | None = None  # when the graph sent its one SIGINT (time.monotonic)
+    stop_handler: bool = False  # one of our nodes: SIGINT waits (bounded) until its stop handler is installed
     escalations: list[str] = field(default_factory=list)  # "SIGTERM", "SIGKILL": sent because it did not stop
     _log_fh: Any = field(default=None, repr=False)
 
@@ -468,7 +493,9 @@ class Graph:
         """Start ``python -m module [args] --ros-args -p k:=v ...`` as node ``name``; ``node_name`` (the ROS
         node's name) makes ``params`` win over that node's section of ``params_file`` (:func:`ros_param_args`)."""
         argv = [self.python, "-m", module, *args, *ros_param_args(params, params_file, remap, node_name)]
-        return self.start(name, argv, **kwargs)
+        node = self.start(name, argv, **kwargs)
+        node.stop_handler = module in NODE_MODULES
+        return node
 
     # -- watching --------------------------------------------------------------------------
     def _get(self, name: str) -> NodeProcess:
@@ -567,6 +594,13 @@ class Graph:
         already under way — the nodes ignore it, other programs may not — so it is never sent."""
         if node.sigint_at is not None or not node.running():
             return
+        if node.stop_handler:
+            # in its first instants (the interpreter's start, before the node module's first import) a node still
+            # has Python's default handler: a SIGINT then raises KeyboardInterrupt in the start-up code. Its stop
+            # handler catches SIGTERM, which Python alone never does: wait (bounded) until /proc shows it
+            deadline = time.monotonic() + self.stop_timeout
+            while node.running() and not _catches_sigterm(node.pid) and time.monotonic() < deadline:
+                time.sleep(0.002)
         node.sigint_at = time.monotonic()
         try:
             os.killpg(node.pid, signal.SIGINT)

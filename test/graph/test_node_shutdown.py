@@ -2,8 +2,8 @@
 
 Real graphs as ``adbsmc run`` starts them (recorder, bridge, injector, controller: subprocesses on a private
 domain). One node per test is signalled — once while the graph steps, twice 1–50 ms apart while it steps,
-or once during its start-up (as soon as its stop handler is in place: its /proc status shows SIGTERM caught,
-which neither Python's nor — with the fix — rclpy's handlers do) — and must exit 0 with no traceback, no
+or once during its start-up (``Graph.signal`` right after the start: the supervisor holds its SIGINT until
+the node's stop handler is in, which its /proc status shows as SIGTERM caught) — and must exit 0 with no traceback, no
 KeyboardInterrupt and no abort in its output, its log saying the stop was requested. The graph's own stop
 (one SIGINT to every node at once: ``Graph.stop_all``) is then judged the same way for all the others, and
 the supervisor must not have needed to escalate (no SIGTERM/SIGKILL: its bound is minutes). Before the fix:
@@ -42,7 +42,7 @@ def _handler_installed(pid: int) -> bool:
         with open(f"/proc/{pid}/status") as fh:
             caught = next(int(line.split()[1], 16) for line in fh if line.startswith("SigCgt:"))
     except (OSError, StopIteration):
-        return False
+        return True  # (gone: it exited — judged by its exit code)
     return bool(caught & SIGTERM_BIT)
 
 
@@ -87,12 +87,15 @@ def test_a_node_stopped_by_sigint_exits_0_without_a_traceback(tmp_path, timing, 
         for s in specs:
             g.start_node(s.key, s.module, params=s.parameters, expect_exit=False)
         node = g.nodes[target]
+        g.forget_failure(target)  # its exit from here on is judged below
         if mode == "startup":
-            _until(g, lambda: _handler_installed(node.pid), f"{target}'s stop handler (SigCgt: SIGTERM)")
+            # at once: the supervisor's SIGINT waits only until the node's stop handler is in (its SigCgt shows
+            # SIGTERM caught, which Python alone never does), then it lands in the node's start-up
+            g.signal(target, signal.SIGINT)
+            assert node.sigint_at is not None and (not node.running() or _handler_installed(node.pid))
         else:
             _running(g)
-        g.forget_failure(target)  # its exit from here on is judged below
-        os.killpg(node.pid, signal.SIGINT)
+            os.killpg(node.pid, signal.SIGINT)
         if mode == "double":
             gap = rng.uniform(0.001, 0.05)
             time.sleep(gap)  # (only spaces the two signals: nothing is judged by it)
