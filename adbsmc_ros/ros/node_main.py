@@ -96,4 +96,5 @@ def node_main(name: str, argv, help_fn: Callable[[], str], make: Callable[[], An
         rclpy.get_default_context().try_shutdown()
         if STOP.signals:
             print(f"{name}: {STOP.describe()}", flush=True)
+        STOP.finished()  # a signal from here on would only hit the interpreter's exit: ignored
     return code

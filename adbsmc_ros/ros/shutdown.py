@@ -53,6 +53,14 @@ class StopRequest:
         self.installed = True
         return True
 
+    def finished(self) -> None:
+        """The node is done (summary written, rclpy shut down): SIGINT and SIGTERM are ignored from now on. Python's
+        exit restores the default action of every signal it handles — a late second SIGINT would then kill the
+        exiting process (exit -2) — but keeps an ignored one ignored. (SIGKILL still ends a hung exit.)"""
+        if threading.current_thread() is threading.main_thread():
+            for sig in self.SIGNALS:
+                signal.signal(sig, signal.SIG_IGN)
+
     def request(self) -> None:
         """Request the stop (what the first signal does; also e.g. a bridge's own ``duration``)."""
         if self.requested:
