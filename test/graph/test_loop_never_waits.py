@@ -108,7 +108,9 @@ def _run(tmp_path, fifo: bool, controller: dict | None = None):
         if controller is not None:  # the FCI error first, then the freeze: the loop must run on after both
             until(lambda: diag[-1]["current_errors"], "the FCI error the controller provokes", START_TIMEOUT)
         before = _last_progress(g)
-        k_freeze = step()
+        # the watcher may lag behind its queue of statuses (one per spin): the recorder's /clock progress is a lower
+        # bound of the bridge's step too — else a stale step lets the freeze "pass" on statuses from before it
+        k_freeze = max(step(), int(before / DT))
         g.signal("recorder", signal.SIGSTOP)
         until(lambda: step() >= k_freeze + FROZEN_STEPS,
               f"the bridge's step to pass {k_freeze} + {FROZEN_STEPS} with its reader frozen (it waits on it?)")
