@@ -10,6 +10,9 @@ control_dt (the backend's time). docs/ros_graph.md (topics, timing modes, summar
 """
 from __future__ import annotations
 
+from adbsmc_ros.ros.shutdown import STOP  # first: SIGINT/SIGTERM only set the stop flag from here on
+
+import os
 import re
 import sys
 import time
@@ -433,6 +436,7 @@ def _loop(bridge: MujocoBridge, executor) -> int:
     from sim_bridge.panda_plant import SimulationDiverged
 
     bridge.clock.executor = executor  # (node_main froze the start-up objects: gc.freeze)
+    bridge.clock.stopped = STOP  # SIGINT/SIGTERM: the loop ends at its next wait (a state published, not stepped)
     try:
         bridge.run()
         if bridge.timing == "lockstep":
@@ -488,6 +492,9 @@ def _finish(bridge: MujocoBridge) -> int:
 
 
 def main(argv=None) -> int:
+    # the bridge renders nothing: without this, importing mujoco imports glfw, whose library probe runs a python
+    # child in the node's process group — a SIGINT to the group in those instants is a traceback in the log
+    os.environ.setdefault("MUJOCO_GL", "disable")
     return node_main(NODE_NAME, argv, _help_text, MujocoBridge, _loop, _finish)
 
 

@@ -9,7 +9,8 @@
 
 Promises: a host-wide reserved ``ROS_DOMAIN_ID`` and localhost-only discovery per graph; every node dies
 with its parent whatever kills it (a reaper process per graph, ``PR_SET_PDEATHSIG`` from the main thread);
-logs per node; leaving the ``with`` block stops every node (SIGINT, SIGTERM, SIGKILL). docs/commands.md.
+logs per node; leaving the ``with`` block stops every node (one SIGINT, then SIGTERM, SIGKILL after bounded
+waits; docs/nodes.md "Stopping a node"). docs/commands.md.
 
 About 600 lines, one job: the domain reservation, the reaper and the node handles are the parts of that one
 promise (a graph that cannot outlive its parent), kept together.
@@ -32,6 +33,8 @@ import time
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
+
+from adbsmc_ros.ros.shutdown import NODE_MODULES
 
 __all__ = ["DomainLock", "Graph", "GraphError", "NodeFailed", "NodeProcess", "domain_id_reserved", "free_domain_id",
            "reserve_domain_id", "ros_param_args"]
@@ -233,6 +236,28 @@ def _child_setup(parent_pid: int, pdeathsig: bool = True) -> None:  # pragma: no
         os._exit(1)
 
 
+def _catches_sigterm(pid: int) -> bool:
+    """Process ``pid`` has exec'd and catches SIGTERM (its SigCgt mask): a node's stop handler is installed
+    (adbsmc_ros/ros/shutdown.py). Before exec the child still shows its parent's handlers: the cmdline must
+    not be this process's any more."""
+    try:
+        with open(f"/proc/{pid}/cmdline", "rb") as fh:
+            if fh.read() == _OWN_CMDLINE:
+                return False
+        with open(f"/proc/{pid}/status") as fh:
+            caught = next(int(line.split()[1], 16) for line in fh if line.startswith("SigCgt:"))
+    except (OSError, StopIteration, ValueError):
+        return False
+    return bool(caught & (1 << (signal.SIGTERM - 1)))
+
+
+try:
+    with open("/proc/self/cmdline", "rb") as _fh:
+        _OWN_CMDLINE = _fh.read()
+except OSError:  # pragma: no cover - not Linux
+    _OWN_CMDLINE = b""
+
+
 @dataclass
 class NodeProcess:
     """One started node: its Popen, log file and what the graph knows about it."""
@@ -244,6 +269,9 @@ class NodeProcess:
     started: float
     stopping: bool = False  # set when the graph stops it: its exit code is not a failure
     expect_exit: bool = True  # False: any exit (even 0) before stop() is a failure
+    sigint_at: float | None = None  # when the graph sent its one SIGINT (time.monotonic)
+    stop_handler: bool = False  # one of our nodes: SIGINT waits (bounded) until its stop handler is installed
+    escalations: list[str] = field(default_factory=list)  # "SIGTERM", "SIGKILL": sent because it did not stop
     _log_fh: Any = field(default=None, repr=False)
 
     @property
@@ -286,7 +314,8 @@ class Graph:
     legacy_localhost_only:
         Also set ``ROS_LOCALHOST_ONLY=1`` (needed on Humble; deprecated and noisy on Jazzy).
     stop_timeout:
-        Seconds to wait after SIGINT and again after SIGTERM before escalating.
+        Seconds to wait after the one SIGINT, and again after SIGTERM, before escalating (reported:
+        ``NodeProcess.escalations`` and a line on stderr); a second SIGINT is never sent.
     argv_prefix:
         Prepended to every started command, e.g. ``nsenter --net=/proc/PID/ns/net --`` to run the
         nodes in another network namespace (the franka-sim peer's; the prefix must exec in place).
@@ -464,7 +493,9 @@ class Graph:
         """Start ``python -m module [args] --ros-args -p k:=v ...`` as node ``name``; ``node_name`` (the ROS
         node's name) makes ``params`` win over that node's section of ``params_file`` (:func:`ros_param_args`)."""
         argv = [self.python, "-m", module, *args, *ros_param_args(params, params_file, remap, node_name)]
-        return self.start(name, argv, **kwargs)
+        node = self.start(name, argv, **kwargs)
+        node.stop_handler = module in NODE_MODULES
+        return node
 
     # -- watching --------------------------------------------------------------------------
     def _get(self, name: str) -> NodeProcess:
@@ -541,10 +572,14 @@ class Graph:
         """Send ``sig`` to the node's process group (e.g. SIGKILL to simulate a crash).
 
         The node is not marked as stopped: a non-zero exit after this still counts as a failure
-        unless :meth:`forget_failure` is called (tests that kill a node on purpose do so).
+        unless :meth:`forget_failure` is called (tests that kill a node on purpose do so). A SIGINT sent
+        here counts as the graph's one SIGINT: :meth:`stop` does not send another.
         """
         node = self._get(name)
         if node.running():
+            if sig == signal.SIGINT:
+                self._interrupt(node)
+                return
             try:
                 os.killpg(node.pid, sig)
             except ProcessLookupError:
@@ -554,22 +589,56 @@ class Graph:
         """Do not count the exit of ``name`` as a failure (it was killed on purpose)."""
         self._get(name).stopping = True
 
+    def _interrupt(self, node: NodeProcess) -> None:
+        """The node's one SIGINT (docs/nodes.md, "Stopping a node"): a second one would land in a shutdown
+        already under way — the nodes ignore it, other programs may not — so it is never sent."""
+        if node.sigint_at is not None or not node.running():
+            return
+        if node.stop_handler:
+            # in its first instants (the interpreter's start, before the node module's first import) a node still
+            # has Python's default handler: a SIGINT then raises KeyboardInterrupt in the start-up code. Its stop
+            # handler catches SIGTERM, which Python alone never does: wait (bounded) until /proc shows it
+            deadline = time.monotonic() + self.stop_timeout
+            while node.running() and not _catches_sigterm(node.pid) and time.monotonic() < deadline:
+                time.sleep(0.002)
+        node.sigint_at = time.monotonic()
+        try:
+            os.killpg(node.pid, signal.SIGINT)
+        except ProcessLookupError:
+            pass
+
+    def _escalate(self, node: NodeProcess, sig: int, waited: float) -> None:
+        """SIGTERM / SIGKILL to a node still running ``waited`` s after its SIGINT (or SIGTERM): recorded in
+        ``node.escalations`` and said on stderr — a node that needs it did not keep its shutdown contract."""
+        name = signal.Signals(sig).name
+        node.escalations.append(name)
+        print(f"graph: node '{node.name}' (pid {node.pid}) still running {waited:.1f} s after "
+              f"{'SIGINT' if sig == signal.SIGTERM else 'SIGTERM'}: {name}; log {node.log_path}",
+              file=sys.stderr, flush=True)
+        try:
+            os.killpg(node.pid, sig)
+        except ProcessLookupError:
+            pass
+
     def stop(self, name: str, timeout: float | None = None) -> int:
-        """SIGINT, then SIGTERM, then SIGKILL to the node's process group; return its exit code."""
+        """Stop the node: one SIGINT (none if the graph sent it already, e.g. :meth:`stop_all`), then — still
+        running ``timeout`` s after that SIGINT — SIGTERM, and ``timeout`` s later SIGKILL (each escalation in
+        ``node.escalations`` and on stderr); return its exit code."""
         node = self._get(name)
         node.stopping = True
         timeout = self.stop_timeout if timeout is None else timeout
-        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
-            if node.popen.poll() is not None:
-                break
+        self._interrupt(node)
+        t0 = node.sigint_at if node.sigint_at is not None else time.monotonic()
+        for sig, wait_s in ((signal.SIGTERM, timeout), (signal.SIGKILL, timeout), (None, 10.0)):
+            remaining = t0 + wait_s - time.monotonic()
             try:
-                os.killpg(node.pid, sig)
-            except ProcessLookupError:
+                node.popen.wait(max(0.0, remaining))
                 break
-            try:
-                node.popen.wait(timeout if sig != signal.SIGKILL else 10.0)
             except subprocess.TimeoutExpired:
-                continue
+                if sig is None:
+                    break
+                self._escalate(node, sig, time.monotonic() - t0)
+                t0 = time.monotonic()
         rc = node.popen.wait()
         # reap anything left in the group (children of the node)
         try:
@@ -583,14 +652,12 @@ class Graph:
         return rc
 
     def stop_all(self, timeout: float | None = None) -> dict[str, int]:
-        """Stop every node (SIGINT to all first, so they shut down in parallel)."""
+        """Stop every node: SIGINT to all first (so they shut down in parallel), then :meth:`stop` each —
+        which sends no second SIGINT and escalates only after ``timeout``."""
         for node in self.nodes.values():
             if node.running():
                 node.stopping = True
-                try:
-                    os.killpg(node.pid, signal.SIGINT)
-                except ProcessLookupError:
-                    pass
+                self._interrupt(node)
         codes = {}
         for name in list(self.nodes):
             try:
