@@ -477,7 +477,7 @@ def _loop(rec: Recorder, executor) -> int:
         while not STOP.requested:  # SIGINT/SIGTERM (adbsmc_ros/ros/shutdown.py): drain, then close the bag
             # the executor has only the node's services (no subscription): it sleeps until the next take
             executor.spin_once(timeout_sec=max(0.0, next_take - time.monotonic()))
-            if _STOP["flag"]:  # a stop asked while waiting: everything left is the drain's (and in its report)
+            if STOP.requested:  # a stop asked while waiting: everything left is the drain's (and in its report)
                 break
             now = time.monotonic()
             if now >= next_take:
