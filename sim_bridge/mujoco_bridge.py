@@ -468,7 +468,8 @@ def wait_acknowledged(bridge: MujocoBridge, timeout: float = ACK_TIMEOUT) -> boo
     pubs = [pub for pub in (bridge.pub_state, bridge.pub_clock, bridge.pub_truth, bridge.pub_diag) if pub is not None]
     t0 = time.monotonic()
     left = list(pubs)
-    while left and time.monotonic() - t0 < timeout and rclpy.ok(context=bridge.node.context):
+    # a stop (SIGINT/SIGTERM: our flag; rclpy's own handlers are off, so rclpy.ok() stays true) ends the wait
+    while left and time.monotonic() - t0 < timeout and not STOP.requested and rclpy.ok(context=bridge.node.context):
         left = [pub for pub in left if not pub.wait_for_all_acked(Duration(seconds=0.5))]
     log = bridge.node.get_logger()
     if left:

@@ -30,7 +30,11 @@ PD_HOLD = {"env": {"PYTHONPATH": HELPERS}}
 DT = 0.001
 DURATION = 10.0  # s: only the graph description's duration for the recorder's parameters (the bridge runs until stopped)
 RUN_TIMEOUT = 300.0  # s: a bound on each wait for the loop's steps; a loop that stalls never gets there (the old bug)
-FROZEN_STEPS = 2000  # steps the loop must run while its reader is stopped: ≥ 2000 states it cannot take
+#: steps the loop must run while its reader is stopped (≥ 500 states it cannot take). Kept well under 1 s of
+#: wall time: a reader frozen longer than Fast DDS's shared-memory port health check (healthy_check_timeout_ms,
+#: 1000 ms by default) was once never delivered to again after its thaw (recorder at 132 states for the whole
+#: 200 s run, 2026-12-25) — a middleware limit on a reader, not a wait of the loop (which this test judges)
+FROZEN_STEPS = 500
 #: RLIMIT_RTTIME for the SCHED_FIFO run [µs of CPU without a blocking call]: SIGXCPU, then SIGKILL. The loop
 #: sleeps every cycle; start-up (MuJoCo, Pinocchio imports) runs before the priority is set
 RTTIME_US = (500_000, 1_000_000)
