@@ -347,14 +347,19 @@ def execute(jobs, workers=2, scheduler=None, progress=True) -> list[dict]:
         bar.close()
 
 
-def _check_names(plant: str, controllers, scenarios) -> None:
-    for c in controllers:
-        if c not in CONTROLLERS:
-            raise ParameterError(f"unknown controller {c!r}; allowed: {', '.join(CONTROLLERS)}")
+def check_scenarios(plant: str, scenarios) -> None:
+    """ParameterError for a scenario the plant has not (the 2-DOF's two cases, the arm's four): campaign and tune."""
     allowed = ("case_one", "case_two") if plant == "twolink" else ("random", "joint_step", "impact", "w_q")
     for s in scenarios:
         if s not in allowed:
             raise ParameterError(f"unknown scenario {s!r} for plant {plant}; allowed: {', '.join(allowed)}")
+
+
+def _check_names(plant: str, controllers, scenarios) -> None:
+    for c in controllers:
+        if c not in CONTROLLERS:
+            raise ParameterError(f"unknown controller {c!r}; allowed: {', '.join(CONTROLLERS)}")
+    check_scenarios(plant, scenarios)
     if plant == "twolink" and any(c in ("impedance", "impedance_ed") for c in controllers):
         raise ParameterError("the impedance baselines have Panda gains only (7 joints); not on the 2-DOF plant")
 

@@ -368,10 +368,7 @@ def _check_args(plant, controllers, scenarios, train, test, trials, duration, se
     for c in controllers:
         if c not in TUNED:
             raise ParameterError(f"unknown controller {c!r}; allowed: {', '.join(TUNED)}")
-    allowed = ("case_one", "case_two") if plant == "twolink" else ("random", "joint_step", "impact", "w_q")
-    for s in scenarios:
-        if s not in allowed:
-            raise ParameterError(f"unknown scenario {s!r} for plant {plant}; allowed: {', '.join(allowed)}")
+    campaign.check_scenarios(plant, scenarios)
     if int(train) < 1:
         raise ParameterError(f"--train-seeds must be >= 1, got {train}")
     if int(test) < 2:
